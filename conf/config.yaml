@@ -1,0 +1,22 @@
+# Root config of the pipeline. Every key is typed and documented in
+# pipeline/config/ (the structured schema `base_config`): an unknown key or a
+# value of the wrong type fails at start-up. Choose a stage with +stage=<name>.
+defaults:
+  - base_config          # the typed schema (pipeline/config/__init__.py)
+  - dataset: synthetic   # synthetic (default) | ue_adl (recorded Vicon data)
+  - rerun: sample        # sample | all | off: which trials go to the .rrd logs
+  - override hydra/launcher: joblib   # -m sweeps run their jobs in parallel
+  - override hydra/help: pipeline     # `python -m pipeline --help` lists the stages
+  - _self_
+
+hydra:
+  job:
+    name: pipeline          # fixed job name (python -m gives none of its own)
+    chdir: false            # stages resolve paths against the launch directory
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}   # one folder per job, named by its overrides
+  launcher:
+    n_jobs: 2               # parallel sweep jobs (this project's machines have 2 cores)

@@ -1,0 +1,3 @@
+# Log every trial (large recordings on the full dataset).
+enabled: true
+trials: all

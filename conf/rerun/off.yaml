@@ -1,0 +1,2 @@
+# Write no .rrd recordings.
+enabled: false

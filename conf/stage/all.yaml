@@ -1,0 +1,2 @@
+# +stage=all
+name: all

@@ -1,0 +1,2 @@
+# +stage=calibrate
+name: calibrate

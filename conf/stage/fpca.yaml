@@ -1,0 +1,2 @@
+# +stage=fpca
+name: fpca

@@ -1,0 +1,2 @@
+# +stage=identify
+name: identify

@@ -1,0 +1,2 @@
+# +stage=normalize
+name: normalize

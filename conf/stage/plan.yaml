@@ -1,0 +1,2 @@
+# +stage=plan
+name: plan

@@ -1,0 +1,2 @@
+# +stage=synth
+name: synth

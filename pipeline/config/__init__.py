@@ -1,0 +1,120 @@
+"""Structured configs: the typed schema of every key in ``conf/``.
+
+Hydra validates the composed YAML against :class:`Config` at start-up, so a
+misspelt key or a value of the wrong type fails before any work starts, naming
+the key. Each stage's options live in a module of their own in this package;
+this module assembles them and registers the schema in Hydra's ConfigStore.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from hydra.core.config_store import ConfigStore
+
+from .calibrate import CalibrateConfig
+from .dataset import DatasetConfig
+from .fpca import FpcaConfig
+from .identify import IdentifyConfig
+from .normalize import NormalizeConfig
+from .plan import PlanConfig
+from .synth import SynthConfig
+
+
+@dataclass
+class StageConfig:
+    """The stage to run (``+stage=<name>``); ``all`` runs every stage in order."""
+
+    name: str = "all"
+
+
+@dataclass
+class PathsConfig:
+    """Where data and run folders live (relative paths are from ``root``)."""
+
+    root: str = "."  # project root; the launch directory by default
+    raw: str = "data/raw"  # raw (marker) datasets, one folder per dataset name
+    processed: str = "data/processed"  # stage outputs, one folder per dataset name
+    shared: str = "../shared"  # read-only shared material (paper, recorded data)
+
+
+@dataclass
+class RerunConfig:
+    """Which trials every stage logs to its ``.rrd`` recording."""
+
+    enabled: bool = True  # write a recording per stage
+    trials: str = "sample"  # sample | all
+    sample_size: int = 4  # trials logged in `sample` mode (spread over subjects and tasks)
+
+
+@dataclass
+class ComputeConfig:
+    """Parallelism: joblib on one machine, or a Dask cluster."""
+
+    n_jobs: int = -1  # joblib workers on this machine (-1: all cores)
+    scheduler_address: Optional[str] = None  # e.g. tcp://10.0.0.5:8786 to run on a Dask cluster
+    progress: bool = True  # progress bar on long runs
+
+
+@dataclass
+class ArmConfig:
+    """The dummy-human arm shared by every stage (see shared/ARM_MODEL.md)."""
+
+    hand_length_mm: float = 80.0  # wrist to hand centre; fixed, not calibrated
+    # Joint ranges of motion D_q (rad), [low, high] for q1..q7.
+    joint_limits_rad: list[list[float]] = field(
+        default_factory=lambda: [
+            [-3.0, 1.5],  # q1 shoulder, about the forward axis
+            [-1.8, 1.6],  # q2 shoulder, horizontal swing
+            [-1.7, 1.7],  # q3 shoulder, elevation / depression
+            [-0.3, 2.7],  # q4 elbow flexion / extension
+            [-2.2, 1.2],  # q5 pronation / supination
+            [-1.3, 1.3],  # q6 wrist flexion / extension
+            [-0.7, 1.0],  # q7 radial / ulnar deviation
+        ]
+    )
+
+
+@dataclass
+class Config:
+    """Root schema of the pipeline's configuration."""
+
+    stage: Optional[StageConfig] = None  # chosen with +stage=<name>
+    seed: int = 0  # seed of every random choice outside dataset generation
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    arm: ArmConfig = field(default_factory=ArmConfig)
+    rerun: RerunConfig = field(default_factory=RerunConfig)
+    compute: ComputeConfig = field(default_factory=ComputeConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
+    fpca: FpcaConfig = field(default_factory=FpcaConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+
+
+def register_configs() -> None:
+    """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``."""
+    cs = ConfigStore.instance()
+    cs.store(name="base_config", node=Config)
+
+
+__all__ = [
+    "ArmConfig",
+    "CalibrateConfig",
+    "ComputeConfig",
+    "Config",
+    "DatasetConfig",
+    "FpcaConfig",
+    "IdentifyConfig",
+    "NormalizeConfig",
+    "PathsConfig",
+    "PlanConfig",
+    "RerunConfig",
+    "StageConfig",
+    "SynthConfig",
+    "register_configs",
+]
+

@@ -1,0 +1,203 @@
+"""The 7-DoF dummy-human arm: forward kinematics and joint Jacobians.
+
+Conventions follow ``shared/ARM_MODEL.md`` (right arm, chest-plate base frame,
+x lateral, y anterior, z up; zero pose = arm extended forward and horizontal):
+
+* upper arm ``R_ua = Ry(q1) Rz(q2) Rx(q3)`` about the shoulder centre,
+* forearm   ``R_fa = R_ua Rz(q4) Ry(q5)`` about the elbow,
+* hand      ``R_h  = R_fa Rx(q6) Rz(q7)`` about the wrist,
+
+elbow at ``shoulder + R_ua (0, l_ua, 0)``, wrist ``l_fa`` further along the
+forearm's local y, hand centre ``l_hand`` further along the hand's local y.
+
+Every function is vectorised over a leading batch of poses. Lengths are in mm
+and angles in rad throughout; array shapes are given in the docstrings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+N_JOINTS = 7
+#: Names of the arm's points, in the order of :attr:`ArmPose.points_mm`.
+POINT_NAMES = ("shoulder", "elbow", "wrist", "hand")
+#: Segment frames, in the order of :attr:`ArmPose.frames`.
+SEGMENT_NAMES = ("upper_arm", "forearm", "hand")
+#: Index of the last joint that moves each segment (joint i is q[i]).
+SEGMENT_LAST_JOINT = {"upper_arm": 2, "forearm": 4, "hand": 6}
+
+# Local rotation axis of each joint (ARM_MODEL.md table): 0 = x, 1 = y, 2 = z.
+JOINT_AXIS = (1, 2, 0, 2, 1, 0, 2)
+
+FloatArray = NDArray[np.float64]
+
+
+def axis_rotation(axis: int, angle_rad: FloatArray) -> FloatArray:
+    """Right-handed rotation matrices about a coordinate axis.
+
+    Parameters
+    ----------
+    axis : int
+        0 for x, 1 for y, 2 for z.
+    angle_rad : array, shape (...)
+        Rotation angles.
+
+    Returns
+    -------
+    R : array, shape (..., 3, 3)
+    """
+    angle_rad = np.asarray(angle_rad, dtype=float)
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    R = np.zeros(angle_rad.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """Segment lengths and shoulder placement of one arm (mm).
+
+    Attributes
+    ----------
+    l_ua_mm, l_fa_mm, l_hand_mm : float
+        Upper-arm, forearm and wrist-to-hand-centre lengths.
+    shoulder_mm : array, shape (3,)
+        Shoulder centre in the chest-plate frame (the offset ``t``).
+    """
+
+    l_ua_mm: float = 300.0
+    l_fa_mm: float = 260.0
+    l_hand_mm: float = 80.0
+    shoulder_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ArmPose:
+    """Forward kinematics of a batch of poses.
+
+    Attributes
+    ----------
+    points_mm : array, shape (n, 4, 3)
+        Shoulder, elbow, wrist and hand-centre positions (:data:`POINT_NAMES`).
+    frames : array, shape (n, 3, 3, 3)
+        Rotation of the upper-arm, forearm and hand frames (:data:`SEGMENT_NAMES`)
+        with respect to the base.
+    joint_axes : array, shape (n, 7, 3)
+        World direction of each joint's rotation axis.
+    joint_origins_mm : array, shape (n, 7, 3)
+        A point on each joint's axis (shoulder, elbow or wrist centre).
+    """
+
+    points_mm: FloatArray
+    frames: FloatArray
+    joint_axes: FloatArray
+    joint_origins_mm: FloatArray
+
+    @property
+    def shoulder_mm(self) -> FloatArray:
+        return self.points_mm[:, 0]
+
+    @property
+    def elbow_mm(self) -> FloatArray:
+        return self.points_mm[:, 1]
+
+    @property
+    def wrist_mm(self) -> FloatArray:
+        return self.points_mm[:, 2]
+
+    @property
+    def hand_mm(self) -> FloatArray:
+        return self.points_mm[:, 3]
+
+
+def forward_kinematics(q_rad: FloatArray, geometry: ArmGeometry) -> ArmPose:
+    """Forward kinematics of the 7-DoF chain for a batch of poses.
+
+    Parameters
+    ----------
+    q_rad : array, shape (n, 7) or (7,)
+        Joint angles.
+    geometry : ArmGeometry
+        Segment lengths and shoulder position.
+
+    Returns
+    -------
+    ArmPose
+        Points, segment frames and joint axes, each with a leading axis of n.
+    """
+    q = np.atleast_2d(np.asarray(q_rad, dtype=float))
+    if q.shape[-1] != N_JOINTS:
+        raise ValueError(f"q_rad must have 7 columns, got shape {q.shape}")
+    n = q.shape[0]
+    # Cumulative rotation after each joint: R_k = R_{k-1} @ Rot(axis_k, q_k).
+    local = np.stack([axis_rotation(JOINT_AXIS[k], q[:, k]) for k in range(N_JOINTS)], axis=1)
+    cumulative = np.empty((n, N_JOINTS, 3, 3))
+    R = np.broadcast_to(np.eye(3), (n, 3, 3))
+    axes = np.empty((n, N_JOINTS, 3))
+    for k in range(N_JOINTS):
+        # Axis of joint k in the world = its local axis mapped by the rotation before it.
+        axes[:, k] = R[:, :, JOINT_AXIS[k]]
+        R = R @ local[:, k]
+        cumulative[:, k] = R
+    R_ua, R_fa, R_h = cumulative[:, 2], cumulative[:, 4], cumulative[:, 6]
+    shoulder = np.broadcast_to(np.asarray(geometry.shoulder_mm, dtype=float), (n, 3))
+    elbow = shoulder + geometry.l_ua_mm * R_ua[:, :, 1]
+    wrist = elbow + geometry.l_fa_mm * R_fa[:, :, 1]
+    hand = wrist + geometry.l_hand_mm * R_h[:, :, 1]
+    points = np.stack([shoulder, elbow, wrist, hand], axis=1)
+    origins = np.stack([shoulder] * 3 + [elbow] * 2 + [wrist] * 2, axis=1)
+    frames = np.stack([R_ua, R_fa, R_h], axis=1)
+    return ArmPose(points_mm=points, frames=frames, joint_axes=axes, joint_origins_mm=origins)
+
+
+def point_jacobian(pose: ArmPose, points_mm: FloatArray, last_joint: int) -> FloatArray:
+    """Jacobian of points rigidly attached to a segment with respect to q.
+
+    For a revolute joint with unit axis ``a`` through ``o``, a point ``p``
+    downstream of it moves as ``dp/dq = a x (p - o)``; joints after
+    ``last_joint`` do not move the point.
+
+    Parameters
+    ----------
+    pose : ArmPose
+        Forward kinematics of the n poses.
+    points_mm : array, shape (n, m, 3)
+        Points fixed to the segment moved by joints ``0..last_joint``.
+    last_joint : int
+        Index (0-based) of the last joint that moves the segment.
+
+    Returns
+    -------
+    J : array, shape (n, m, 3, 7)
+        ``J[k, j, :, i] = d points[k, j] / d q_i`` in mm/rad.
+    """
+    n, m, _ = points_mm.shape
+    J = np.zeros((n, m, 3, N_JOINTS))
+    lever = points_mm[:, None, :, :] - pose.joint_origins_mm[:, : last_joint + 1, None, :]
+    axes = np.broadcast_to(pose.joint_axes[:, : last_joint + 1, None, :], lever.shape)
+    J[..., : last_joint + 1] = np.cross(axes, lever).transpose(0, 2, 3, 1)
+    return J
+
+
+def arm_points_jacobian(pose: ArmPose) -> FloatArray:
+    """Jacobian of the elbow, wrist and hand-centre positions with respect to q.
+
+    Returns
+    -------
+    J : array, shape (n, 4, 3, 7)
+        In the order of :data:`POINT_NAMES` (the shoulder row is zero).
+    """
+    n = pose.points_mm.shape[0]
+    J = np.zeros((n, 4, 3, N_JOINTS))
+    J[:, 1:2] = point_jacobian(pose, pose.points_mm[:, 1:2], 2)
+    J[:, 2:3] = point_jacobian(pose, pose.points_mm[:, 2:3], 4)
+    J[:, 3:4] = point_jacobian(pose, pose.points_mm[:, 3:4], 6)
+    return J

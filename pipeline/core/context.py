@@ -1,0 +1,150 @@
+"""Run context and trial selection shared by every stage."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+from .tasks import TASK_CLASSES, TASKS, tasks_of_class
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """Where a stage reads and writes.
+
+    Attributes
+    ----------
+    run_dir : Path
+        This run's folder under ``outputs/`` (logs, ``.rrd`` recordings, figures).
+    raw_dir : Path
+        ``data/raw/<dataset name>``: the marker dataset.
+    processed_dir : Path
+        ``data/processed/<dataset name>``: every later stage's outputs.
+    shared_dir : Path
+        Read-only shared material (the paper, recorded data).
+    """
+
+    run_dir: Path
+    raw_dir: Path
+    processed_dir: Path
+    shared_dir: Path
+
+    @classmethod
+    def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
+        root = Path(cfg.paths.root).expanduser().resolve()
+
+        def under_root(p: str) -> Path:
+            path = Path(p).expanduser()
+            return path if path.is_absolute() else root / path
+
+        return cls(
+            run_dir=Path(run_dir).resolve(),
+            raw_dir=under_root(cfg.paths.raw) / cfg.dataset.name,
+            processed_dir=under_root(cfg.paths.processed) / cfg.dataset.name,
+            shared_dir=under_root(cfg.paths.shared),
+        )
+
+
+def subject_ids(subjects: Any) -> list[int]:
+    """Subject ids from ``dataset.subjects``: a count n (ids 1..n) or a list of ids."""
+    if isinstance(subjects, bool):
+        raise ConfigError(f"dataset.subjects must be a count or a list of ids, got {subjects!r}")
+    if isinstance(subjects, int):
+        if subjects < 1:
+            raise ConfigError(f"dataset.subjects must be at least 1, got {subjects}")
+        return list(range(1, subjects + 1))
+    try:
+        ids = [int(s) for s in subjects]
+    except (TypeError, ValueError):
+        raise ConfigError(f"dataset.subjects must be a count or a list of ids, got {subjects!r}") from None
+    if not ids:
+        raise ConfigError("dataset.subjects is an empty list: select at least one subject")
+    bad = [s for s in ids if s < 1]
+    if bad:
+        raise ConfigError(f"dataset.subjects has invalid id(s) {bad}: ids start at 1")
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"dataset.subjects lists an id twice: {ids}")
+    return sorted(ids)
+
+
+def task_ids(tasks: Any) -> list[int]:
+    """Validated task ids from ``dataset.tasks`` (1-30, paper Table 5)."""
+    ids = [int(t) for t in tasks]
+    if not ids:
+        raise ConfigError("dataset.tasks is empty: select at least one task (ids 1-30)")
+    unknown = [t for t in ids if t not in TASKS]
+    if unknown:
+        raise ConfigError(f"dataset.tasks has unknown task id(s) {unknown}: ids are 1-30 (paper Table 5)")
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"dataset.tasks lists a task twice: {ids}")
+    return sorted(ids)
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The subjects and tasks a stage processes, and a tag naming the subset."""
+
+    subjects: tuple[int, ...]
+    tasks: tuple[int, ...]
+    tag: str
+
+
+def _id_list(prefix: str, ids: list[int]) -> str:
+    return prefix + "-".join(str(i) for i in ids)
+
+
+def selection_from_config(
+    dataset_cfg: Any,
+    available_subjects: list[int] | None = None,
+    available_tasks: list[int] | None = None,
+) -> Selection:
+    """Resolve ``dataset.subjects/tasks/task_class/exclude_subjects`` into a selection.
+
+    The tag is ``all`` for the whole dataset, otherwise a short description of
+    the subset (``class-transitive``, ``excl-s03``, ``tasks-1-2``), so outputs of
+    different selections (sweep jobs) never overwrite each other.
+
+    Parameters
+    ----------
+    dataset_cfg
+        The ``dataset`` config node.
+    available_subjects, available_tasks : list of int, optional
+        What the dataset on disk holds (its manifest). A selection that is a
+        strict subset of it gets the subset in its tag; one that asks for ids
+        the dataset lacks is an error.
+    """
+    subjects = subject_ids(dataset_cfg.subjects)
+    tasks = task_ids(dataset_cfg.tasks)
+    parts = []
+    for label, chosen, available in (("subjects", subjects, available_subjects), ("tasks", tasks, available_tasks)):
+        if available is None:
+            continue
+        absent = sorted(set(chosen) - set(available))
+        if absent:
+            raise ConfigError(
+                f"dataset.{label} selects {absent}, which the dataset {dataset_cfg.name!r} does not hold "
+                f"(it has {sorted(available)})"
+            )
+        if set(chosen) != set(available):
+            parts.append(_id_list("subj-" if label == "subjects" else "tasks-", chosen))
+    if dataset_cfg.task_class is not None:
+        if dataset_cfg.task_class not in TASK_CLASSES:
+            raise ConfigError(
+                f"dataset.task_class={dataset_cfg.task_class!r} is not one of {TASK_CLASSES}"
+            )
+        tasks = [t for t in tasks if t in tasks_of_class(dataset_cfg.task_class)]
+        parts.append(f"class-{dataset_cfg.task_class}")
+    excluded = sorted(int(s) for s in dataset_cfg.exclude_subjects)
+    if excluded:
+        unknown = [s for s in excluded if s not in subjects]
+        if unknown:
+            raise ConfigError(f"dataset.exclude_subjects names subject(s) {unknown} not in dataset.subjects")
+        subjects = [s for s in subjects if s not in excluded]
+        parts.append("excl-" + "-".join(f"s{s:02d}" for s in excluded))
+    if not subjects:
+        raise ConfigError("the selection leaves no subject (dataset.subjects minus dataset.exclude_subjects)")
+    if not tasks:
+        raise ConfigError("the selection leaves no task (dataset.tasks within dataset.task_class)")
+    return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")

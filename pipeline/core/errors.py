@@ -1,0 +1,23 @@
+"""Exceptions with messages that name the file, trial or key at fault."""
+
+from __future__ import annotations
+
+
+class PipelineError(Exception):
+    """Base class of the errors the pipeline reports to the user (exit code 2)."""
+
+
+class ConfigError(PipelineError):
+    """A configuration value is invalid; raised at start-up, before any work."""
+
+
+class MissingInputError(PipelineError):
+    """A stage's input is missing: the message names the stage to run first."""
+
+
+class DataError(PipelineError):
+    """An input file or trial is malformed: the message names the file or trial."""
+
+
+class StageFailed(PipelineError):
+    """A stage could process nothing at all (its rejected table says why)."""

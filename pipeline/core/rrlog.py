@@ -1,0 +1,173 @@
+"""Rerun logging shared by the stages: one explicit recording per ``.rrd`` file.
+
+Long series go through ``send_columns`` (one call per entity, not one ``log``
+per frame). Positions are logged in mm in the chest-plate (or lab) frame with
+z up; times on a ``time`` timeline in seconds.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .arm import FloatArray
+
+TIMELINE = "time"
+
+
+def trial_entity(subject: int, task: int, rep: int) -> str:
+    """Entity path prefix of one trial, e.g. ``s01/t05/r1``."""
+    return f"s{subject:02d}/t{task:02d}/r{rep}"
+
+
+@contextmanager
+def recording(path: str | Path, application_id: str, blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
+    """Open a recording that is saved to ``path`` when the block ends.
+
+    The file is written under a temporary name and renamed when complete, so
+    a crash never leaves a truncated ``.rrd`` behind. A fixed recording id
+    (derived from the file name) keeps reruns comparable.
+
+    Parameters
+    ----------
+    path : path
+        Destination ``.rrd`` file.
+    application_id : str
+        Rerun application id (groups recordings in the viewer).
+    blueprint : rerun.blueprint.Blueprint, optional
+        Default layout the viewer opens on.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{path.name}")
+    rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
+    rec.save(tmp, default_blueprint=blueprint)
+    try:
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        yield rec
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _time_index(time_s: FloatArray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(TIMELINE, duration=np.asarray(time_s, dtype=float))]
+
+
+def log_point_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    time_s: FloatArray,
+    points_mm: FloatArray,
+    *,
+    radius_mm: float = 6.0,
+    color: Sequence[int] | None = None,
+) -> None:
+    """Log a moving point cloud: ``points_mm`` of shape (n_frames, n_points, 3).
+
+    NaN points (occluded markers) are dropped from their frame.
+    """
+    points_mm = np.asarray(points_mm, dtype=float)
+    visible = np.all(np.isfinite(points_mm), axis=-1)
+    lengths = visible.sum(axis=1)
+    flat = points_mm[visible]
+    rec.send_columns(
+        entity,
+        indexes=_time_index(time_s),
+        columns=rr.Points3D.columns(positions=flat).partition(lengths),
+    )
+    static: dict[str, Any] = {"radii": [radius_mm]}
+    if color is not None:
+        static["colors"] = [color]
+    rec.log(entity, rr.Points3D.from_fields(**static), static=True)
+
+
+def log_skeleton_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    time_s: FloatArray,
+    chain_mm: FloatArray,
+    *,
+    radius_mm: float = 8.0,
+    color: Sequence[int] = (230, 160, 60),
+) -> None:
+    """Log a moving kinematic chain as one line strip per frame.
+
+    Parameters
+    ----------
+    chain_mm : array, shape (n_frames, n_points, 3)
+        The chain's points in order (e.g. shoulder, elbow, wrist, hand).
+    """
+    chain_mm = np.asarray(chain_mm, dtype=float)
+    n = chain_mm.shape[0]
+    rec.send_columns(
+        entity,
+        indexes=_time_index(time_s),
+        columns=rr.LineStrips3D.columns(strips=list(chain_mm)).partition(np.ones(n, dtype=int)),
+    )
+    rec.log(entity, rr.LineStrips3D.from_fields(radii=[radius_mm], colors=[color]), static=True)
+
+
+def log_scalar_series(
+    rec: rr.RecordingStream,
+    entity_prefix: str,
+    time_s: FloatArray,
+    values: FloatArray,
+    names: Sequence[str],
+) -> None:
+    """Log each column of ``values`` (shape (n_frames, k)) as a time series.
+
+    Column ``j`` goes to ``{entity_prefix}/{names[j]}``; NaN samples are skipped.
+    """
+    values = np.asarray(values, dtype=float)
+    time_s = np.asarray(time_s, dtype=float)
+    for j, name in enumerate(names):
+        ok = np.isfinite(values[:, j])
+        entity = f"{entity_prefix}/{name}"
+        rec.send_columns(entity, indexes=_time_index(time_s[ok]), columns=rr.Scalars.columns(scalars=values[ok, j]))
+        rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+
+
+def select_trials(
+    trials: Sequence[tuple[int, int, int]], mode: str, sample_size: int
+) -> list[tuple[int, int, int]]:
+    """Trials to log: all of them, or a deterministic spread-out sample.
+
+    The sample takes ``sample_size`` trials spaced evenly through the sorted
+    list, so it covers different subjects and tasks and does not depend on
+    a random state.
+    """
+    ordered = sorted(trials)
+    if mode == "all":
+        return ordered
+    if mode != "sample":
+        raise ValueError(f"rerun.trials must be 'sample' or 'all', got {mode!r}")
+    if sample_size <= 0 or not ordered:
+        return []
+    idx = np.unique(np.linspace(0, len(ordered) - 1, min(sample_size, len(ordered))).round().astype(int))
+    return [ordered[i] for i in idx]
+
+
+def recording_entities(path: str | Path) -> dict[str, int]:
+    """Entity paths in a ``.rrd`` file and their row counts (reads it back)."""
+    from rerun.chunk import RrdReader
+
+    summary = str(RrdReader(str(path)).store().summary())
+    entities: dict[str, int] = {}
+    for line in summary.splitlines():
+        match = re.match(r"^(\S+) rows=(\d+)", line.strip())
+        if match:
+            entities[match.group(1)] = int(match.group(2))
+    return entities

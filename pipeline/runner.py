@@ -1,0 +1,89 @@
+"""Stage runner: which stages exist, in which order, and what each needs first.
+
+A stage is a module with three functions:
+
+* ``validate(cfg) -> None``: check the stage's options; raise
+  :class:`~pipeline.core.errors.ConfigError` naming the key. Called for every
+  stage of the run at start-up, before any work.
+* ``inputs(cfg, ctx) -> list[Path]``: the files it reads that an earlier stage
+  writes; a missing one stops the run at once, naming the stage to run first.
+* ``run(cfg, ctx) -> None``: do the work.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import time
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+from .core.context import RunContext
+from .core.errors import ConfigError, MissingInputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """A stage of the pipeline: its name, what it does and where it lives."""
+
+    name: str
+    summary: str
+    module: str
+
+    def load(self) -> ModuleType:
+        return importlib.import_module(self.module)
+
+
+#: The stages, in the order ``+stage=all`` runs them.
+STAGES: tuple[StageSpec, ...] = (
+    StageSpec("synth", "generate the synthetic Phase-Space marker dataset (or import a recorded one)", "pipeline.synth"),
+    StageSpec("calibrate", "per-subject calibration of the 14 arm-model parameters (eq. 1-2)", "pipeline.calibrate"),
+    StageSpec("identify", "EKF joint-angle identification of every trial (eq. 3)", "pipeline.identify"),
+    StageSpec("normalize", "time normalisation onto a common grid (eq. 4)", "pipeline.normalize"),
+    StageSpec("fpca", "per-joint functional PCA with scikit-fda (eq. 5-8)", "pipeline.fpca"),
+    StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.plan"),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)
+
+
+def stages_to_run(name: str) -> list[StageSpec]:
+    """The stages selected by ``+stage=<name>`` (``all`` is every stage in order)."""
+    if name == "all":
+        return list(STAGES)
+    for spec in STAGES:
+        if spec.name == name:
+            return [spec]
+    raise ConfigError(f"unknown stage {name!r}; choose one of: all, {', '.join(STAGE_NAMES)}")
+
+
+def producer_of(stage: str) -> str:
+    """The stage that runs before ``stage`` (whose outputs it reads)."""
+    i = STAGE_NAMES.index(stage)
+    return STAGE_NAMES[i - 1] if i > 0 else stage
+
+
+def run(cfg: Any, ctx: RunContext) -> None:
+    """Validate every selected stage, then run them in order."""
+    if cfg.stage is None:
+        raise ConfigError(
+            "no stage chosen: add +stage=<name> with <name> one of all, " + ", ".join(STAGE_NAMES)
+        )
+    specs = stages_to_run(cfg.stage.name)
+    modules = [(spec, spec.load()) for spec in specs]
+    for _, module in modules:
+        module.validate(cfg)
+    for i, (spec, module) in enumerate(modules):
+        # In `all`, a stage's inputs come from the stages run before it.
+        missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
+        if missing:
+            raise MissingInputError(
+                f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
+                f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
+            )
+        log.info("stage %s: %s", spec.name, spec.summary)
+        start = time.perf_counter()
+        module.run(cfg, ctx)
+        log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
