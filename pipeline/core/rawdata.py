@@ -1,0 +1,172 @@
+"""The raw marker dataset on disk (``data/raw/<name>/``) and how to read it.
+
+Layout, written by the synth stage (or the recorded-data importer):
+
+* ``manifest.json``: what the dataset holds (source, subjects, tasks, reps,
+  rate, marker names, the settings that generated it);
+* ``markers.parquet``: long format, schema :data:`pipeline.core.schemas.MARKERS`,
+  lab frame, mm, NaN where occluded; every frame has one row per marker, rows
+  ordered by subject, task, rep, frame and marker (manifest order), one or more
+  row groups per subject;
+* ``truth/joints.parquet`` and ``truth/subjects.parquet``: ground truth of a
+  synthetic dataset. No stage reads ``truth/``; tests and evaluations do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from .arm import FloatArray
+from .errors import DataError, MissingInputError
+from .io import read_json, read_table
+
+MANIFEST = "manifest.json"
+MARKERS_FILE = "markers.parquet"
+TRUTH_DIR = "truth"
+FORMAT = "pipeline-raw/1"
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial's markers as arrays.
+
+    Attributes
+    ----------
+    subject, task, rep : int
+        Trial key.
+    time_s : array, shape (n_frames,)
+        Sample times.
+    markers_mm : array, shape (n_frames, n_markers, 3)
+        Marker positions in the lab frame, NaN where occluded, markers in the
+        order of :attr:`marker_names`.
+    marker_names : tuple of str
+    """
+
+    subject: int
+    task: int
+    rep: int
+    time_s: FloatArray
+    markers_mm: FloatArray
+    marker_names: tuple[str, ...]
+
+    @property
+    def key(self) -> tuple[int, int, int]:
+        return (self.subject, self.task, self.rep)
+
+    def select(self, names: tuple[str, ...] | list[str]) -> FloatArray:
+        """Markers ``names`` only, shape (n_frames, len(names), 3)."""
+        index = {n: i for i, n in enumerate(self.marker_names)}
+        missing = [n for n in names if n not in index]
+        if missing:
+            raise DataError(f"trial {self.key}: no marker(s) {missing}; it has {list(self.marker_names)}")
+        return self.markers_mm[:, [index[n] for n in names]]
+
+
+def read_manifest(raw_dir: Path) -> dict[str, Any]:
+    """The dataset's manifest; names the synth stage if the dataset is absent."""
+    path = raw_dir / MANIFEST
+    if not path.exists():
+        raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); run `python -m pipeline +stage=synth` first")
+    manifest = read_json(path)
+    if manifest.get("format") != FORMAT:
+        raise DataError(f"{path}: unknown dataset format {manifest.get('format')!r} (expected {FORMAT!r})")
+    return manifest
+
+
+def read_subject_trials(
+    raw_dir: Path, subject: int, tasks: list[int] | tuple[int, ...] | None = None
+) -> list[Trial]:
+    """All trials of one subject (optionally only some tasks), as arrays.
+
+    Parameters
+    ----------
+    raw_dir : Path
+        ``data/raw/<dataset name>``.
+    subject : int
+    tasks : list of int, optional
+        Restrict to these task ids.
+
+    Returns
+    -------
+    list of Trial
+        Sorted by (task, rep).
+    """
+    manifest = read_manifest(raw_dir)
+    names = tuple(manifest["arm_markers"]) + tuple(manifest["chest_markers"])
+    path = raw_dir / MARKERS_FILE
+    filters = [("subject", "=", subject)]
+    if tasks is not None:
+        filters.append(("task", "in", list(tasks)))
+    table = read_table(path, filters=filters, producer="synth")
+    return trials_from_table(table, names, where=str(path))
+
+
+def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str = "markers") -> list[Trial]:
+    """Split a long-format marker table into per-trial arrays.
+
+    Rows must hold every marker of every frame in ``marker_names`` order
+    (the layout the synth stage writes); anything else is a :class:`DataError`
+    naming the trial.
+    """
+    m = len(marker_names)
+    if table.num_rows == 0:
+        return []
+    subject = table["subject"].to_numpy()
+    task = table["task"].to_numpy()
+    rep = table["rep"].to_numpy()
+    key = subject.astype(np.int64) * 1_000_000 + task.astype(np.int64) * 1_000 + rep.astype(np.int64)
+    boundaries = np.flatnonzero(np.diff(key)) + 1
+    starts = np.concatenate([[0], boundaries])
+    stops = np.concatenate([boundaries, [len(key)]])
+    xyz = np.stack([table[c].to_numpy(zero_copy_only=False) for c in ("x_mm", "y_mm", "z_mm")], axis=-1)
+    time_s = table["time_s"].to_numpy()
+    marker_col = table["marker"]
+    if pa.types.is_dictionary(marker_col.type):
+        marker_col = marker_col.cast(pa.string())
+    markers = np.asarray(marker_col.to_numpy(zero_copy_only=False))
+    trials = []
+    for a, b in zip(starts, stops):
+        k = (int(subject[a]), int(task[a]), int(rep[a]))
+        if (b - a) % m:
+            raise DataError(f"{where}: trial {k} has {b - a} rows, not a whole number of frames of {m} markers")
+        n = (b - a) // m
+        expected = np.tile(np.asarray(marker_names, dtype=object), n)
+        if not np.array_equal(markers[a:b], expected):
+            raise DataError(f"{where}: trial {k} rows are not ordered frame by frame in marker order {marker_names}")
+        trials.append(
+            Trial(
+                subject=k[0], task=k[1], rep=k[2],
+                time_s=time_s[a:b:m].copy(),
+                markers_mm=xyz[a:b].reshape(n, m, 3),
+                marker_names=marker_names,
+            )
+        )
+    order = sorted(range(len(trials)), key=lambda i: trials[i].key)
+    return [trials[i] for i in order]
+
+
+def read_truth_joints(raw_dir: Path) -> pa.Table:
+    """True joint angles of a synthetic dataset (for tests and evaluation only)."""
+    return read_table(raw_dir / TRUTH_DIR / "joints.parquet", producer="synth")
+
+
+def read_truth_subjects(raw_dir: Path) -> pa.Table:
+    """True 14 model parameters per subject (for tests and evaluation only)."""
+    return read_table(raw_dir / TRUTH_DIR / "subjects.parquet", producer="synth")
+
+
+def trial_keys(table: pa.Table) -> list[tuple[int, int, int]]:
+    """Distinct (subject, task, rep) keys of a table, sorted."""
+    keys = pc.unique(
+        pc.add(
+            pc.add(pc.multiply(pc.cast(table["subject"], pa.int64()), 1_000_000), pc.multiply(pc.cast(table["task"], pa.int64()), 1_000)),
+            pc.cast(table["rep"], pa.int64()),
+        )
+    ).to_numpy()
+    return sorted((int(k // 1_000_000), int(k // 1_000 % 1_000), int(k % 1_000)) for k in keys)
