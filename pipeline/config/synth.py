@@ -1,12 +1,74 @@
-"""Options of the synth stage."""
+"""Options of the synth stage: the synthetic Phase-Space marker dataset."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+
+@dataclass
+class MotionConfig:
+    """How movements vary between subjects and repetitions."""
+
+    scripts_file: str = "conf/synth/tasks.yaml"  # task scripts (phases between key poses)
+    key_poses_file: str = "conf/synth/key_poses.yaml"  # named joint-space key poses
+    duration_range_s: list[float] = field(default_factory=lambda: [2.0, 10.0])  # a trial's total duration is kept in this range
+    rest_s: list[float] = field(default_factory=lambda: [0.3, 0.6])  # still time before and after the movement
+    pose_sd_subject_rad: float = 0.08  # a subject's own style: offset of each key pose, per joint
+    pose_sd_rep_rad: float = 0.03  # repetition-to-repetition scatter of each key pose, per joint
+    speed_sd_subject: float = 0.15  # log-sd of a subject's overall speed factor
+    speed_sd_rep: float = 0.06  # log-sd of a repetition's speed factor
+    phase_sd: float = 0.10  # log-sd of each phase's duration
+    overlap_range: list[float] = field(default_factory=lambda: [0.0, 0.25])  # blending of consecutive movements (fraction)
+    amplitude_sd: float = 0.15  # relative scatter of oscillation amplitudes
+
+
+@dataclass
+class SubjectsConfig:
+    """How subjects' bodies and marker placements vary (mm, rad)."""
+
+    l_ua_mean_mm: float = 300.0  # upper arm length
+    l_ua_sd_mm: float = 20.0
+    l_ua_range_mm: list[float] = field(default_factory=lambda: [260.0, 340.0])
+    l_fa_mean_mm: float = 255.0  # forearm length
+    l_fa_sd_mm: float = 16.0
+    l_fa_range_mm: list[float] = field(default_factory=lambda: [220.0, 290.0])
+    length_correlation: float = 0.6  # tall people have both segments long
+    shoulder_sd_mm: list[float] = field(default_factory=lambda: [15.0, 12.0, 12.0])  # offset t around nominal
+    support_along_sd_mm: float = 10.0  # support placement along its segment
+    support_angle_sd_rad: float = 0.12  # support rotation about its segment
+    support_radial_sd_mm: float = 4.0  # support distance from the segment axis
+
+
+@dataclass
+class TrunkConfig:
+    """Trunk sway and turn: the chest plate moves in the lab frame."""
+
+    sway_mm: float = 6.0  # amplitude of the chest plate's translation sway
+    sway_deg: float = 2.0  # amplitude of its rotation sway (turn, lean, roll)
+    sway_freq_hz: list[float] = field(default_factory=lambda: [0.1, 0.5])  # range of sway frequencies
+    heading_range_deg: list[float] = field(default_factory=lambda: [-15.0, 15.0])  # subject's facing in the lab
+    chest_height_mm: float = 1250.0  # chest plate height in the lab
+
+
+@dataclass
+class OcclusionConfig:
+    """Runs of missing samples (NaN), per marker."""
+
+    arm_rate_per_s: float = 0.08  # gap starts per second, each upper-arm / forearm marker
+    hand_rate_per_s: float = 0.25  # hand markers are hidden more often
+    chest_rate_per_s: float = 0.03  # chest plate markers
+    mean_gap_s: float = 0.15  # mean gap length
+    max_gap_s: float = 0.6  # longest gap
+    support_gap_rate_per_s: float = 0.0  # whole-support dropouts (all markers of one support at once)
 
 
 @dataclass
 class SynthConfig:
-    """Options of the synth stage (see its module in `pipeline/`)."""
+    """Synthetic dataset generation (paper: 33 subjects x 30 tasks x 3 reps, Phase Space at 100 Hz)."""
 
-    placeholder: bool = False  # to be replaced by the stage's real options
+    rate_hz: float = 100.0  # sampling rate
+    noise_mm: float = 0.5  # Gaussian measurement noise, per coordinate
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
+    trunk: TrunkConfig = field(default_factory=TrunkConfig)
+    occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)

@@ -124,7 +124,9 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
     boundaries = np.flatnonzero(np.diff(key)) + 1
     starts = np.concatenate([[0], boundaries])
     stops = np.concatenate([boundaries, [len(key)]])
-    xyz = np.stack([table[c].to_numpy(zero_copy_only=False) for c in ("x_mm", "y_mm", "z_mm")], axis=-1)
+    xyz = np.stack(
+        [table[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in ("x_mm", "y_mm", "z_mm")], axis=-1
+    )
     time_s = table["time_s"].to_numpy()
     marker_col = table["marker"]
     if pa.types.is_dictionary(marker_col.type):

@@ -171,3 +171,66 @@ def recording_entities(path: str | Path) -> dict[str, int]:
         if match:
             entities[match.group(1)] = int(match.group(2))
     return entities
+
+
+def trial_blueprint() -> rrb.Blueprint:
+    """Default layout: the 3D scene beside the joint-angle time series."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="markers and skeleton", origin="/"),
+            rrb.TimeSeriesView(name="joint angles (rad)", origin="/"),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+_MARKER_COLORS = {"arm": (80, 160, 255), "chest": (120, 220, 120), "predicted": (255, 90, 90)}
+
+
+def log_trial(
+    rec: rr.RecordingStream,
+    entity: str,
+    offset_s: float,
+    time_s: FloatArray,
+    *,
+    markers_mm: dict[str, FloatArray] | None = None,
+    skeleton_mm: dict[str, FloatArray] | None = None,
+    series: dict[str, tuple[FloatArray, Sequence[str]]] | None = None,
+    gap_s: float = 1.0,
+) -> float:
+    """Log one trial on the shared ``time`` timeline, starting at ``offset_s``.
+
+    Trials are laid end to end (with ``gap_s`` between them) and each is
+    cleared when it ends, so the 3D view shows one trial at a time.
+
+    Parameters
+    ----------
+    entity : str
+        Trial prefix, e.g. :func:`trial_entity`.
+    markers_mm : dict of str to array, shape (n, m, 3)
+        Point clouds, logged under ``{entity}/markers/{name}``.
+    skeleton_mm : dict of str to array, shape (n, k, 3)
+        Chains, logged under ``{entity}/{name}``.
+    series : dict of str to (array (n, j), names)
+        Time series, logged under ``{entity}/{name}/{column}``.
+
+    Returns
+    -------
+    float
+        The offset at which the next trial should start.
+    """
+    t = offset_s + np.asarray(time_s, dtype=float)
+    for name, points in (markers_mm or {}).items():
+        log_point_series(rec, f"{entity}/markers/{name}", t, points, color=_MARKER_COLORS.get(name))
+    for name, chain in (skeleton_mm or {}).items():
+        log_skeleton_series(rec, f"{entity}/{name}", t, chain)
+    for name, (values, columns) in (series or {}).items():
+        log_scalar_series(rec, f"{entity}/{name}", t, values, columns)
+    end = float(t[-1]) + 1.0 / max(len(t), 1)
+    rec.set_time(TIMELINE, duration=end)
+    for name in list(markers_mm or {}):
+        rec.log(f"{entity}/markers/{name}", rr.Clear(recursive=False))
+    for name in list(skeleton_mm or {}):
+        rec.log(f"{entity}/{name}", rr.Clear(recursive=False))
+    return end + gap_s

@@ -30,9 +30,10 @@ MARKERS = pa.schema(
         pa.field("frame", pa.int32(), nullable=False),
         pa.field("time_s", pa.float64(), nullable=False),
         pa.field("marker", pa.dictionary(pa.int8(), pa.string()), nullable=False),
-        pa.field("x_mm", pa.float64()),
-        pa.field("y_mm", pa.float64()),
-        pa.field("z_mm", pa.float64()),
+        # float32: resolution under 0.2 um at 2 m, far below any camera's noise.
+        pa.field("x_mm", pa.float32()),
+        pa.field("y_mm", pa.float32()),
+        pa.field("z_mm", pa.float32()),
     ]
 )
 
