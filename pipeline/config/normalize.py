@@ -1,12 +1,29 @@
-"""Options of the normalize stage."""
+"""Options of the normalize stage (time normalisation, paper eq. 4)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 
 @dataclass
 class NormalizeConfig:
-    """Options of the normalize stage (see its module in `pipeline/`)."""
+    """How every trial is brought onto the common normalised-time grid.
 
-    placeholder: bool = False  # to be replaced by the stage's real options
+    See :mod:`pipeline.time_warping` for the methods and how the reference
+    trajectory is chosen.
+    """
+
+    method: str = "affine"  # affine (eq. 4: stretch + shift) | dtw (dtaidistance) | elastic (scikit-fda Fisher-Rao)
+    n_samples: int = 100  # points of the common grid over normalised time [0, 1]
+    reference: str = "per_task"  # per_task: one reference per task | global: one for the whole dataset
+    reference_iterations: int = 1  # times the reference is replaced by the mean of the aligned trials and re-fitted
+    n_fit: int = 100  # reference times at which eq. 4's norm is evaluated
+    max_stretch_ratio: float = 2.0  # S stays within [r/ratio, r*ratio], r = trial duration / reference duration
+    max_extrapolated_fraction: float = 0.25  # reject a warp mapping more of the reference window outside the trial
+    min_coverage: float = 0.5  # reject a warp covering less of the trial's own span than this
+    min_frames: int = 20  # trials with fewer usable frames are rejected (too short to warp)
+    max_gap_frames: int = 5  # NaN/flagged runs up to this length are interpolated (trimmed at the ends); longer: rejected
+    flat_tol_rad: float = 1.0e-3  # a trial (or reference) in which no joint moves this much is flat: rejected
+    dtw_window_fraction: Optional[float] = None  # dtw only: Sakoe-Chiba band as a fraction of the longer trial
+    elastic_penalty: float = 0.0  # elastic only: scikit-fda's warping penalty (0: free warping)

@@ -1,0 +1,601 @@
+"""Time normalisation of joint trajectories onto a common grid (paper eq. 4).
+
+The paper says it uses "Dynamic Time Warping", but its eq. 4 is an affine
+warp: for each trial ``i`` it seeks the time stretch :math:`S_i > 0` and shift
+:math:`T_i` (s) that solve
+
+.. math::
+    (S_i, T_i) = \\arg\\min_{S_i > 0,\\, T_i} \\lVert q_{ref}(t) - q_i(S_i t - T_i) \\rVert ,
+    \\qquad t \\in [0, t_{ref}],
+
+against a reference trajectory :math:`q_{ref}` of duration :math:`t_{ref}`.
+The warped trial :math:`q_i(S_i t - T_i)` then lives on the reference's time
+base and is resampled at ``n_samples`` points of normalised time
+``t_norm = t / t_ref`` in [0, 1]. This module implements eq. 4 (the default,
+:func:`fit_affine_warps`, vectorised over every trial of a group), and two
+alternatives the issue asks for: full multivariate DTW
+(:func:`dtw_normalize`, dtaidistance) and scikit-fda's Fisher-Rao elastic
+registration (:func:`elastic_normalize`).
+
+Conventions
+-----------
+* A trial's time starts at 0 at its first sample (``time_s - time_s[0]``) and
+  is resampled onto a uniform grid if it is not uniform already.
+* Outside its recorded span a trial is held at its first/last sample (the arm
+  is at rest there), so a warp whose window pokes out of the trial reads the
+  end posture; how much of the window does is reported
+  (``extrapolated_fraction``) and too much is a rejection.
+* The norm of eq. 4 is the L2 norm over the reference window and the seven
+  joints (rad), discretised on ``n_fit`` equally spaced reference times.
+
+How the reference is chosen (:func:`choose_reference`): within a group
+(one task, or the whole dataset), among the trials that are long enough and
+not flat, the one whose duration is the median of the group (ties: the
+lowest ``(subject, task, rep)``). It is a real, typical recording, and its
+choice depends on no random state. Optionally the reference is then replaced
+by the mean of the aligned trials and the alignment repeated
+(``reference_iterations``), a Procrustes-style refinement that makes the
+result less dependent on the one trial picked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.arm import FloatArray
+
+N_JOINTS = 7
+
+
+@dataclass(frozen=True)
+class PaddedTrials:
+    """A group of trials padded into one array (vectorised evaluation).
+
+    Attributes
+    ----------
+    values : array, shape (n_trials, max_frames, 7)
+        Joint angles (rad) on each trial's uniform grid; past a trial's last
+        frame the last sample is repeated.
+    derivative : array, shape (n_trials, max_frames, 7)
+        Central-difference time derivative (rad/s), zero past the last frame.
+    n_frames : array of int, shape (n_trials,)
+    dt_s : array, shape (n_trials,)
+        Sample period of each trial (s).
+    """
+
+    values: FloatArray
+    derivative: FloatArray
+    n_frames: np.ndarray
+    dt_s: FloatArray
+
+    @property
+    def duration_s(self) -> FloatArray:
+        """Recorded span of each trial, ``(n_frames - 1) * dt`` (s)."""
+        return (self.n_frames - 1) * self.dt_s
+
+    @classmethod
+    def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> "PaddedTrials":
+        """Pad uniformly sampled trials, each of shape (n_frames_i, 7), n_frames_i >= 2."""
+        n_frames = np.array([c.shape[0] for c in curves], dtype=np.int64)
+        if np.any(n_frames < 2):
+            raise ValueError("every trial needs at least 2 frames")
+        m = int(n_frames.max())
+        values = np.empty((len(curves), m, N_JOINTS))
+        for i, c in enumerate(curves):
+            values[i, : c.shape[0]] = c
+            values[i, c.shape[0] :] = c[-1]
+        dt_s = np.asarray(dt_s, dtype=float)
+        deriv = np.gradient(values, axis=1) / dt_s[:, None, None]
+        # Zero slope past the end (the hold) and one-sided at the last frame.
+        frame = np.arange(m)[None, :]
+        last = (n_frames - 1)[:, None]
+        deriv[frame > last] = 0.0
+        rows = np.arange(len(curves))
+        deriv[rows, n_frames - 1] = (values[rows, n_frames - 1] - values[rows, n_frames - 2]) / dt_s[:, None]
+        return cls(values=values, derivative=deriv, n_frames=n_frames, dt_s=dt_s)
+
+    def evaluate(self, s: FloatArray, *, with_derivative: bool = False) -> tuple[FloatArray, FloatArray | None]:
+        """Linear interpolation of every trial at its own times.
+
+        Parameters
+        ----------
+        s : array, shape (n_trials, m)
+            Times (s) in each trial's own time base.
+
+        Returns
+        -------
+        q : array, shape (n_trials, m, 7)
+            Joint angles (rad), held at the end samples outside the trial.
+        dq : array, shape (n_trials, m, 7) or None
+            Time derivative (rad/s), zero outside the trial.
+        """
+        pos = s / self.dt_s[:, None]
+        last = (self.n_frames - 1)[:, None].astype(float)
+        inside = (pos >= 0.0) & (pos <= last)
+        pos = np.clip(pos, 0.0, last)
+        i0 = np.minimum(np.floor(pos).astype(np.int64), (self.n_frames - 2)[:, None])
+        frac = (pos - i0)[..., None]
+        idx0 = i0[..., None]
+        v0 = np.take_along_axis(self.values, idx0, axis=1)
+        v1 = np.take_along_axis(self.values, idx0 + 1, axis=1)
+        q = v0 + frac * (v1 - v0)
+        if not with_derivative:
+            return q, None
+        d0 = np.take_along_axis(self.derivative, idx0, axis=1)
+        d1 = np.take_along_axis(self.derivative, idx0 + 1, axis=1)
+        dq = (d0 + frac * (d1 - d0)) * inside[..., None]
+        return q, dq
+
+
+@dataclass(frozen=True)
+class AffineWarps:
+    """Result of eq. 4 for a group of trials.
+
+    Attributes
+    ----------
+    stretch : array, shape (n_trials,)
+        :math:`S_i` (dimensionless, > 0): trial seconds per reference second.
+    shift_s : array, shape (n_trials,)
+        :math:`T_i` (s): the trial time at reference time ``t`` is ``S_i t - T_i``.
+    rms_rad : array, shape (n_trials,)
+        RMS residual of eq. 4 over the window and the joints (rad).
+    extrapolated_fraction : array, shape (n_trials,)
+        Fraction of the reference window mapped outside the trial's span.
+    coverage : array, shape (n_trials,)
+        Fraction of the trial's own span that the window covers.
+    """
+
+    stretch: FloatArray
+    shift_s: FloatArray
+    rms_rad: FloatArray
+    extrapolated_fraction: FloatArray
+    coverage: FloatArray
+
+
+class FlatReferenceError(ValueError):
+    """The reference trajectory does not move: eq. 4 has no unique solution."""
+
+
+def check_reference(reference: FloatArray, ref_dt_s: float, flat_tol_rad: float) -> None:
+    """Refuse a reference that is too short, non-finite or flat (raises ValueError)."""
+    if reference.ndim != 2 or reference.shape[1] != N_JOINTS or reference.shape[0] < 3:
+        raise ValueError(f"reference must have shape (n_frames >= 3, 7), got {reference.shape}")
+    if not np.all(np.isfinite(reference)):
+        raise ValueError("reference has non-finite samples")
+    if not ref_dt_s > 0:
+        raise ValueError(f"reference sample period must be > 0, got {ref_dt_s}")
+    span = np.ptp(reference, axis=0)
+    if np.all(span < flat_tol_rad):
+        raise FlatReferenceError(
+            f"flat reference: no joint moves more than {span.max():.2e} rad (< {flat_tol_rad} rad), "
+            "so eq. 4 cannot determine a stretch and shift"
+        )
+
+
+def warp_window_stats(
+    stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float, trial_duration_s: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Extrapolated fraction of the window and coverage of the trial.
+
+    The window ``[-T, S t_ref - T]`` (trial time) is compared with the trial's
+    span ``[0, d]``.
+    """
+    lo = -shift_s
+    hi = stretch * ref_duration_s - shift_s
+    overlap = np.clip(np.minimum(hi, trial_duration_s) - np.maximum(lo, 0.0), 0.0, None)
+    window = hi - lo
+    return 1.0 - overlap / window, overlap / trial_duration_s
+
+
+def _residual(
+    trials: PaddedTrials, ref: FloatArray, t_fit: FloatArray, log_s: FloatArray, shift: FloatArray, jac: bool
+) -> tuple[FloatArray, FloatArray | None]:
+    """Eq. 4 residual ``q_i(S t - T) - q_ref(t)`` (n, m, 7) and its Jacobian (n, m*7, 2)."""
+    s_val = np.exp(log_s)
+    s = s_val[:, None] * t_fit[None, :] - shift[:, None]
+    q, dq = trials.evaluate(s, with_derivative=jac)
+    r = q - ref[None]
+    if not jac:
+        return r, None
+    n, m, _ = r.shape
+    # d/d(log S) of q_i(S t - T) = q_i'(s) S t ; d/dT = -q_i'(s).
+    j = np.stack([dq * (s_val[:, None, None] * t_fit[None, :, None]), -dq], axis=-1)
+    return r, j.reshape(n, m * N_JOINTS, 2)
+
+
+def fit_affine_warps(
+    reference: FloatArray,
+    ref_dt_s: float,
+    trials: PaddedTrials,
+    *,
+    n_fit: int = 100,
+    max_stretch_ratio: float = 2.0,
+    n_iter: int = 40,
+    grid_stretch: int = 7,
+    grid_shift: int = 9,
+    flat_tol_rad: float = 1e-3,
+) -> AffineWarps:
+    """Solve eq. 4 for every trial of a group at once.
+
+    Strategy: a coarse grid search over ``(S, T)`` around the duration ratio
+    (eq. 4 is not convex in ``S, T``: a local method alone can lock onto a
+    wrong sub-movement), then Levenberg-Marquardt on ``(log S, T)`` for all
+    trials simultaneously (batched 2x2 normal equations; ``log S`` keeps
+    ``S > 0``). Hand-written rather than ``scipy.optimize.least_squares`` per
+    trial because the batched form is one numpy pass per iteration for
+    thousands of trials (the benchmark's 5 s budget).
+
+    Parameters
+    ----------
+    reference : array, shape (n_ref_frames, 7)
+        :math:`q_{ref}` (rad) sampled every ``ref_dt_s`` from t = 0.
+    ref_dt_s : float
+        Reference sample period (s).
+    trials : PaddedTrials
+        The trials to align.
+    n_fit : int
+        Reference times at which eq. 4's norm is evaluated.
+    flat_tol_rad : float
+        A reference in which no joint moves this much is refused (eq. 4 is
+        then indifferent to ``S, T``).
+    max_stretch_ratio : float
+        ``S`` stays within ``[r0 / ratio, r0 * ratio]`` with ``r0`` the ratio
+        of the trial's duration to the reference's.
+
+    Returns
+    -------
+    AffineWarps
+    """
+    reference = np.asarray(reference, dtype=float)
+    check_reference(reference, ref_dt_s, flat_tol_rad)
+    ref_duration = (reference.shape[0] - 1) * ref_dt_s
+    t_fit = np.linspace(0.0, ref_duration, n_fit)
+    ref_trials = PaddedTrials.from_list([reference], np.array([ref_dt_s]))
+    ref_fit = ref_trials.evaluate(t_fit[None, :])[0][0]  # (n_fit, 7)
+
+    n = trials.values.shape[0]
+    dur = trials.duration_s
+    r0 = dur / ref_duration
+    lo_log, hi_log = np.log(r0 / max_stretch_ratio), np.log(r0 * max_stretch_ratio)
+
+    # Coarse search: stretches around r0; shifts placing the window's centre
+    # at different points of the trial. Evaluated on a coarser reference grid.
+    coarse = max(20, n_fit // 3)
+    t_coarse = np.linspace(0.0, ref_duration, coarse)
+    ref_coarse = ref_trials.evaluate(t_coarse[None, :])[0][0]
+    ratios = np.exp(np.linspace(-np.log(1.4), np.log(1.4), grid_stretch))
+    centres = np.linspace(-0.25, 0.25, grid_shift)
+    best_cost = np.full(n, np.inf)
+    best_log_s = np.log(r0)
+    best_shift = r0 * ref_duration / 2 - dur / 2
+    for a in ratios:
+        s_val = r0 * a
+        for c in centres:
+            shift = s_val * ref_duration / 2 - dur / 2 - c * dur
+            s = s_val[:, None] * t_coarse[None, :] - shift[:, None]
+            q, _ = trials.evaluate(s)
+            cost = np.sum((q - ref_coarse[None]) ** 2, axis=(1, 2))
+            better = cost < best_cost
+            best_cost = np.where(better, cost, best_cost)
+            best_log_s = np.where(better, np.log(s_val), best_log_s)
+            best_shift = np.where(better, shift, best_shift)
+
+    # Levenberg-Marquardt, per-trial damping.
+    log_s, shift = best_log_s.copy(), best_shift.copy()
+    r, jmat = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+    cost = np.sum(r**2, axis=(1, 2))
+    lam = np.full(n, 1e-3)
+    for _ in range(n_iter):
+        jtj = np.einsum("nki,nkj->nij", jmat, jmat)
+        jtr = np.einsum("nki,nk->ni", jmat, r.reshape(n, -1))
+        diag = np.einsum("nii->ni", jtj) + 1e-12
+        a = jtj + lam[:, None, None] * diag[:, :, None] * np.eye(2)[None]
+        step = -np.linalg.solve(a, jtr[..., None])[..., 0]
+        new_log_s = np.clip(log_s + step[:, 0], lo_log, hi_log)
+        new_shift = shift + step[:, 1]
+        r_new, _ = _residual(trials, ref_fit, t_fit, new_log_s, new_shift, jac=False)
+        cost_new = np.sum(r_new**2, axis=(1, 2))
+        accept = cost_new < cost
+        log_s = np.where(accept, new_log_s, log_s)
+        shift = np.where(accept, new_shift, shift)
+        lam = np.where(accept, lam / 3.0, lam * 4.0)
+        cost = np.where(accept, cost_new, cost)
+        if np.all(np.abs(step[:, 0]) < 1e-9) and np.all(np.abs(step[:, 1]) < 1e-9 * ref_duration):
+            break
+        r, jmat = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+
+    stretch = np.exp(log_s)
+    extrap, coverage = warp_window_stats(stretch, shift, ref_duration, dur)
+    rms = np.sqrt(cost / (n_fit * N_JOINTS))
+    return AffineWarps(stretch=stretch, shift_s=shift, rms_rad=rms, extrapolated_fraction=extrap, coverage=coverage)
+
+
+def apply_affine_warps(
+    trials: PaddedTrials, stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float, t_norm: FloatArray
+) -> FloatArray:
+    """Resample warped trials on normalised time.
+
+    Returns
+    -------
+    array, shape (n_trials, n_samples, 7)
+        :math:`q_i(S_i\\, t_{norm} t_{ref} - T_i)` (rad).
+    """
+    s = stretch[:, None] * (t_norm[None, :] * ref_duration_s) - shift_s[:, None]
+    return trials.evaluate(s)[0]
+
+
+def choose_reference(durations_s: FloatArray, keys: list[tuple[int, int, int]], eligible: np.ndarray) -> int:
+    """Index of the reference trial: median duration among ``eligible`` trials.
+
+    With an even count the lower median is taken; ties go to the lowest key.
+    Returns -1 when no trial is eligible.
+    """
+    idx = np.flatnonzero(eligible)
+    if idx.size == 0:
+        return -1
+    order = sorted(idx, key=lambda i: (durations_s[i], keys[i]))
+    return int(order[(len(order) - 1) // 2])
+
+
+def _affine_fit(t_ref_s: FloatArray, t_trial_s: FloatArray) -> tuple[float, float]:
+    """Least-squares ``t_trial = S t_ref - T`` of a warping path; returns (S, T)."""
+    a = np.stack([t_ref_s, -np.ones_like(t_ref_s)], axis=1)
+    (s, t), *_ = np.linalg.lstsq(a, t_trial_s, rcond=None)
+    return float(s), float(t)
+
+
+@dataclass(frozen=True)
+class NonlinearWarps:
+    """Normalised curves from DTW or elastic registration, and their affine summary.
+
+    Attributes
+    ----------
+    curves : array, shape (n_trials, n_samples, 7)
+        Normalised trajectories (rad) on ``t_norm``.
+    stretch, shift_s : array, shape (n_trials,)
+        Least-squares affine fit ``t_trial = S t - T`` of each warping function,
+        so the per-trial columns mean the same as with the affine method.
+    """
+
+    curves: FloatArray
+    stretch: FloatArray
+    shift_s: FloatArray
+    extra: dict = field(default_factory=dict)
+
+
+def dtw_normalize(
+    reference: FloatArray,
+    ref_dt_s: float,
+    curves: list[FloatArray],
+    dt_s: FloatArray,
+    t_norm: FloatArray,
+    *,
+    window_fraction: float | None = None,
+) -> NonlinearWarps:
+    """Full multivariate dynamic time warping (dtaidistance, C implementation).
+
+    Each trial is matched to the reference frame by frame (7-D Euclidean
+    local cost); at every reference frame the trial samples matched to it are
+    averaged, giving the trial on the reference's time base, which is then
+    resampled on ``t_norm``. Trials are processed one by one: DTW has no
+    batched form, but each alignment is a compiled dynamic programme.
+
+    Parameters
+    ----------
+    window_fraction : float, optional
+        Sakoe-Chiba band as a fraction of the longer series (None: no band).
+    """
+    from dtaidistance import dtw_ndim
+
+    reference = np.ascontiguousarray(reference, dtype=np.double)
+    n_ref = reference.shape[0]
+    t_ref = np.arange(n_ref) * ref_dt_s
+    ref_duration = t_ref[-1]
+    out = np.empty((len(curves), t_norm.size, N_JOINTS))
+    stretch = np.empty(len(curves))
+    shift = np.empty(len(curves))
+    for i, c in enumerate(curves):
+        c = np.ascontiguousarray(c, dtype=np.double)
+        kwargs = {}
+        if window_fraction is not None:
+            kwargs["window"] = max(2, int(window_fraction * max(n_ref, c.shape[0])))
+        path = np.asarray(dtw_ndim.warping_path(reference, c, use_c=True, **kwargs))
+        ri, ci = path[:, 0], path[:, 1]
+        counts = np.bincount(ri, minlength=n_ref)
+        on_ref = np.stack([np.bincount(ri, weights=c[ci, j], minlength=n_ref) for j in range(N_JOINTS)], axis=1)
+        on_ref /= counts[:, None]
+        for j in range(N_JOINTS):
+            out[i, :, j] = np.interp(t_norm * ref_duration, t_ref, on_ref[:, j])
+        stretch[i], shift[i] = _affine_fit(t_ref[ri], ci * dt_s[i])
+    return NonlinearWarps(curves=out, stretch=stretch, shift_s=shift)
+
+
+def elastic_normalize(
+    reference: FloatArray,
+    ref_dt_s: float,
+    curves: list[FloatArray],
+    dt_s: FloatArray,
+    t_norm: FloatArray,
+    *,
+    penalty: float = 0.0,
+) -> NonlinearWarps:
+    """Fisher-Rao elastic registration (scikit-fda) of every trial to the reference.
+
+    scikit-fda registers univariate curves only, and warping the seven joints
+    independently would break their coupling, so one warping function per
+    trial is computed on a scalar *driver*: the trial's joint trajectory
+    projected on the reference's dominant direction of joint motion (first
+    principal direction of its postures). The same warp is applied to all
+    seven joints. Trials are first mapped linearly onto the reference's
+    duration (``S = d_i / d_ref``, ``T = 0``).
+    """
+    import skfda
+    from skfda.preprocessing.registration import FisherRaoElasticRegistration
+
+    reference = np.asarray(reference, dtype=float)
+    ref_duration = (reference.shape[0] - 1) * ref_dt_s
+    padded = PaddedTrials.from_list(curves, dt_s)
+    r0 = padded.duration_s / ref_duration
+    linear = apply_affine_warps(padded, r0, np.zeros(len(curves)), ref_duration, t_norm)  # (n, k, 7)
+    ref_padded = PaddedTrials.from_list([reference], np.array([ref_dt_s]))
+    ref_grid = apply_affine_warps(ref_padded, np.ones(1), np.zeros(1), ref_duration, t_norm)[0]
+    centred = ref_grid - ref_grid.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    direction = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
+    driver = linear @ direction  # (n, k)
+    template = skfda.FDataGrid(ref_grid @ direction[None, :].T, t_norm)
+    reg = FisherRaoElasticRegistration(template=template, penalty=penalty)
+    reg.fit_transform(skfda.FDataGrid(driver, t_norm))
+    gamma = reg.warping_.data_matrix[..., 0]  # (n, k): registered(t) = linear(gamma(t))
+    out = np.empty_like(linear)
+    for i in range(len(curves)):
+        for j in range(N_JOINTS):
+            out[i, :, j] = np.interp(gamma[i], t_norm, linear[i, :, j])
+    stretch = np.empty(len(curves))
+    shift = np.empty(len(curves))
+    for i in range(len(curves)):
+        # trial time of reference time t: r0 * t_ref * gamma(t / t_ref)
+        stretch[i], shift[i] = _affine_fit(t_norm * ref_duration, r0[i] * ref_duration * gamma[i])
+    return NonlinearWarps(curves=out, stretch=stretch, shift_s=shift, extra={"gamma": gamma})
+
+
+@dataclass(frozen=True)
+class NormalizedTrials:
+    """Every accepted trial on the common grid, with its warp.
+
+    Attributes
+    ----------
+    keys : list of (subject, task, rep)
+    t_norm : array, shape (n_samples,)
+        Normalised time in [0, 1].
+    curves : array, shape (n_trials, n_samples, 7)
+        Normalised joint trajectories (rad).
+    stretch, shift_s, rms_rad : array, shape (n_trials,)
+        Eq. 4's ``S_i``, ``T_i`` (s) and the RMS residual against the
+        reference (rad; NaN for methods other than ``affine``).
+    reference_duration_s : array, shape (n_trials,)
+        Duration of the reference the trial was aligned to (s).
+    references : dict
+        Group name (``task-05`` or ``all``) -> key of the reference trial.
+    """
+
+    keys: list[tuple[int, int, int]]
+    t_norm: FloatArray
+    curves: FloatArray
+    stretch: FloatArray
+    shift_s: FloatArray
+    rms_rad: FloatArray
+    reference_duration_s: FloatArray
+    references: dict
+
+
+def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
+    """Normalise cleaned trials (:class:`pipeline.joint_trials.JointTrial`) group by group.
+
+    Parameters
+    ----------
+    trials : list of JointTrial
+        Trials that passed :func:`pipeline.joint_trials.clean_trial`.
+    opts
+        The ``normalize`` config node (``method``, ``n_samples``,
+        ``reference``, ``reference_iterations``, ``n_fit``,
+        ``max_stretch_ratio``, ``max_extrapolated_fraction``,
+        ``min_coverage``, ``dtw_window_fraction``, ``elastic_penalty``).
+    rejections : pipeline.joint_trials.Rejections
+        Receives the trials whose warp is unusable.
+    """
+    t_norm = np.linspace(0.0, 1.0, int(opts.n_samples))
+    if opts.reference == "per_task":
+        groups: dict[str, list] = {}
+        for tr in trials:
+            groups.setdefault(f"task-{tr.key[1]:02d}", []).append(tr)
+    else:
+        groups = {"all": list(trials)}
+    keys: list = []
+    parts: list[tuple] = []
+    references: dict = {}
+    for name in sorted(groups):
+        group = sorted(groups[name], key=lambda tr: tr.key)
+        gkeys = [tr.key for tr in group]
+        durations = np.array([tr.duration_s for tr in group])
+        ref_i = choose_reference(durations, gkeys, np.ones(len(group), dtype=bool))
+        ref = group[ref_i]
+        references[name] = ref.key
+        reference, ref_dt = ref.q_rad, ref.dt_s
+        ref_duration = ref.duration_s
+        curves_list = [tr.q_rad for tr in group]
+        dts = np.array([tr.dt_s for tr in group])
+        keep = np.ones(len(group), dtype=bool)
+        try:
+            check_reference(reference, ref_dt, float(opts.flat_tol_rad))
+        except ValueError as exc:
+            for k in gkeys:
+                rejections.add(k, "flat_reference", f"group {name}: reference trial {ref.key}: {exc}")
+            continue
+        for it in range(int(opts.reference_iterations) + 1):
+            if opts.method == "affine":
+                padded = PaddedTrials.from_list(curves_list, dts)
+                warps = fit_affine_warps(
+                    reference,
+                    ref_dt,
+                    padded,
+                    n_fit=int(opts.n_fit),
+                    max_stretch_ratio=float(opts.max_stretch_ratio),
+                    flat_tol_rad=float(opts.flat_tol_rad),
+                )
+                out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_duration, t_norm)
+                stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
+                keep = (warps.extrapolated_fraction <= opts.max_extrapolated_fraction) & (
+                    warps.coverage >= opts.min_coverage
+                )
+            elif opts.method == "dtw":
+                res = dtw_normalize(reference, ref_dt, curves_list, dts, t_norm, window_fraction=opts.dtw_window_fraction)
+                out, stretch, shift = res.curves, res.stretch, res.shift_s
+                rms = np.full(len(group), np.nan)
+            elif opts.method == "elastic":
+                res = elastic_normalize(reference, ref_dt, curves_list, dts, t_norm, penalty=float(opts.elastic_penalty))
+                out, stretch, shift = res.curves, res.stretch, res.shift_s
+                rms = np.full(len(group), np.nan)
+            else:  # validate() rejects this at start-up
+                raise ValueError(f"unknown normalize.method {opts.method!r}")
+            if it < int(opts.reference_iterations) and keep.any():
+                # Procrustes-style refinement: the reference becomes the mean of
+                # the aligned trials, sampled back at the reference's frames.
+                mean_curve = out[keep].mean(axis=0)
+                t_ref_frames = np.arange(reference.shape[0]) * ref_dt / ref_duration
+                reference = np.stack([np.interp(t_ref_frames, t_norm, mean_curve[:, j]) for j in range(N_JOINTS)], axis=1)
+        if opts.method == "affine":
+            for i in np.flatnonzero(~keep):
+                k = gkeys[i]
+                rejections.add(
+                    k,
+                    "warp_out_of_range",
+                    f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
+                    f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
+                    f"{warps.coverage[i]:.0%} of it (limits normalize.max_extrapolated_fraction="
+                    f"{opts.max_extrapolated_fraction}, normalize.min_coverage={opts.min_coverage})",
+                )
+        finite = np.all(np.isfinite(out), axis=(1, 2))
+        for i in np.flatnonzero(keep & ~finite):
+            k = gkeys[i]
+            rejections.add(k, "non_finite", f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: normalised curve is not finite")
+        keep &= finite
+        keys.extend(k for k, ok in zip(gkeys, keep) if ok)
+        parts.append((out[keep], stretch[keep], shift[keep], rms[keep], np.full(int(keep.sum()), ref_duration)))
+    if not parts:
+        empty = np.empty((0,))
+        return NormalizedTrials([], t_norm, np.empty((0, t_norm.size, N_JOINTS)), empty, empty, empty, empty, references)
+    order = sorted(range(len(keys)), key=lambda i: keys[i])
+    cat = [np.concatenate([p[m] for p in parts])[order] for m in range(5)]
+    return NormalizedTrials(
+        keys=[keys[i] for i in order],
+        t_norm=t_norm,
+        curves=cat[0],
+        stretch=cat[1],
+        shift_s=cat[2],
+        rms_rad=cat[3],
+        reference_duration_s=cat[4],
+        references=references,
+    )
