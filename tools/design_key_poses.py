@@ -21,13 +21,15 @@ GEOMETRY = ArmGeometry(300.0, 260.0, 80.0)
 LIMITS = np.array(ArmConfig().joint_limits_rad)
 
 # name: (hand target mm from the shoulder, seed posture, weight of the seed pull, comment)
+T4_0 = [-0.28, -0.86, -0.92, 0.86, -1.52, -0.12, 0.77]
 T1_0 = [-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65]
 T1_F = [-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15]
 T2_F = [0.65, -0.40, 0.07, 0.79, -1.32, 0.87, 0.63]
 T3_F = [-1.67, -0.68, -0.33, -0.21, -0.09, -0.26, 0.52]
 T4_F = [0.65, -0.78, -0.12, 2.18, -1.52, 0.57, 0.59]
 TARGETS = {
-    "rest": (None, T1_0, "hand resting on the table, front right (paper T.1 q0)"),
+    "rest": ((180, 250, -400), T4_0, "hand resting on the table near the body, elbow flexed (seed: paper T.4 q0)"),
+    "table_near": ((170, 400, -370), T4_0, "object on the table just in front of the resting hand"),
     "table_left": (None, T1_F, "hand on the table, left (paper T.1 q_fin)"),
     "front_high": (None, T2_F, "hand in front at shoulder height (paper T.2 q_fin)"),
     "overhead": (None, T3_F, "hand above the head (paper T.3 q_fin)"),

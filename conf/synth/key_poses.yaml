@@ -1,11 +1,12 @@
 # Key poses of the synthetic daily-living movements: joint angles q1..q7 (rad,
 # ARM_MODEL.md convention) of the nominal dummy human (300 / 260 / 80 mm).
-# Five are the paper's Table 1 poses; the others were found with
+# Four are the paper's Table 1 goal poses; the others (rest included) were found with
 # tools/design_key_poses.py (hand-centre target + pull toward a natural seed
 # posture, inside the joint ranges). Hand positions are from the shoulder:
 # x right, y forward, z up. Each subject and repetition perturbs these.
 key_poses:
-  rest: [-0.31, -0.58, -0.80, 0.47, -1.23, 0.22, 0.65]  # hand resting on the table, front right (paper T.1 q0); hand at (191, 404, -401) mm
+  rest: [-0.75, -0.81, -1.25, 1.17, -1.46, -0.10, 1.00]  # hand resting on the table near the body, elbow flexed (seed: paper T.4 q0); hand at (180, 251, -401) mm
+  table_near: [-0.25, -0.79, -0.78, 0.84, -1.52, -0.12, 0.71]  # object on the table just in front of the resting hand; hand at (170, 400, -370) mm
   table_left: [-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15]  # hand on the table, left (paper T.1 q_fin); hand at (-254, 464, -311) mm
   front_high: [0.65, -0.40, 0.07, 0.79, -1.32, 0.87, 0.63]  # hand in front at shoulder height (paper T.2 q_fin); hand at (-42, 534, 31) mm
   overhead: [-1.67, -0.68, -0.33, -0.21, -0.09, -0.26, 0.52]  # hand above the head (paper T.3 q_fin); hand at (184, 437, 413) mm

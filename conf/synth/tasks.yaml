@@ -55,12 +55,12 @@ tasks:
     - {kind: grasp, duration_s: 0.4}
     - {kind: return, to: rest, duration_s: 1.4}
   12:  # Glass: grasp, drink for 3 s, put it back
-    - {kind: reach, to: table_front, duration_s: 1.0}
+    - {kind: reach, to: table_near, duration_s: 1.0}
     - {kind: grasp, duration_s: 0.4}
     - {kind: transport, to: mouth, duration_s: 1.1}
     - {kind: transport, to: mouth, offset: {q6: 0.35, q5: 0.2}, duration_s: 0.6}
     - {kind: hold, duration_s: 2.4}
-    - {kind: transport, to: table_front, duration_s: 1.1}
+    - {kind: transport, to: table_near, duration_s: 1.1}
     - {kind: grasp, duration_s: 0.3}
     - {kind: return, to: rest, duration_s: 0.9}
   13:  # Phone receiver to the ear for 3 s
@@ -87,11 +87,11 @@ tasks:
     - {kind: grasp, duration_s: 0.3}
     - {kind: return, to: rest, duration_s: 0.8}
   16:  # Apple: mimic biting, put it back
-    - {kind: reach, to: table_front, duration_s: 1.0}
+    - {kind: reach, to: table_near, duration_s: 1.0}
     - {kind: grasp, duration_s: 0.4}
     - {kind: transport, to: mouth, duration_s: 1.0}
     - {kind: hold, duration_s: 1.0}
-    - {kind: transport, to: table_front, duration_s: 1.0}
+    - {kind: transport, to: table_near, duration_s: 1.0}
     - {kind: grasp, duration_s: 0.3}
     - {kind: return, to: rest, duration_s: 0.8}
   17:  # Hat from its top, on own head

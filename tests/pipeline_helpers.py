@@ -1,0 +1,52 @@
+"""Compose the pipeline's Hydra config and run stages in-process (for tests)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from pipeline import runner
+from pipeline.config import register_configs
+from pipeline.core.context import RunContext
+
+REPO = Path(__file__).resolve().parents[1]
+CONF_DIR = REPO / "conf"
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    """The composed, schema-validated config for ``overrides`` (as on the command line)."""
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+def data_overrides(root: Path, name: str = "tiny") -> list[str]:
+    """Overrides that keep a test's dataset and outputs under ``root``."""
+    return [
+        f"paths.root={REPO}",
+        f"paths.raw={root / 'raw'}",
+        f"paths.processed={root / 'processed'}",
+        f"dataset.name={name}",
+        "compute.n_jobs=1",
+        "compute.progress=false",
+    ]
+
+
+def run_stage(stage: str, overrides: list[str], run_dir: Path) -> tuple[DictConfig, RunContext]:
+    """Run ``+stage=<stage>`` in this process; returns the config and run context."""
+    cfg = compose_config([f"+stage={stage}", *overrides])
+    ctx = RunContext.from_config(cfg, run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    runner.run(cfg, ctx)
+    return cfg, ctx
+
+
+def run_cli(args: list[str], cwd: Path = REPO, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``python -m pipeline ARGS`` in a subprocess (the real command line)."""
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout
+    )

@@ -1,0 +1,167 @@
+"""The synth stage end to end: files, truth, determinism, bad input, Rerun."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from numpy.testing import assert_allclose
+
+from pipeline.core import rrlog
+from pipeline.core.errors import ConfigError
+from pipeline.core.markers import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel, kabsch_frames, to_body_frame
+from pipeline.core.rawdata import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
+from tests.conftest import TINY_SELECTION, TinyDataset
+from tests.pipeline_helpers import compose_config, data_overrides, run_stage
+
+MARKER_COLUMNS = ["subject", "task", "rep", "frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"]
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_writes_markers_truth_and_manifest(tiny_dataset: TinyDataset) -> None:
+    raw = tiny_dataset.raw_dir
+    markers = pq.read_table(raw / "markers.parquet")
+    assert markers.column_names[: len(MARKER_COLUMNS)] == MARKER_COLUMNS
+    manifest = read_manifest(raw)
+    assert manifest["subjects"] == [1, 2] and manifest["tasks"] == [1, 6, 12] and manifest["reps"] == 2
+    assert len(manifest["arm_markers"]) == 16 and len(manifest["chest_markers"]) == 4
+    assert manifest["n_trials"] == 12
+    assert markers.num_rows == manifest["n_frames"] * 20
+    truth = read_truth_joints(raw)
+    assert truth.column_names == ["subject", "task", "rep", "frame", "time_s"] + [f"q{i}" for i in range(1, 8)]
+    assert truth.num_rows == manifest["n_frames"]
+    subjects = read_truth_subjects(raw).to_pandas()
+    assert list(subjects.columns) == ["subject", *PARAM_NAMES]
+    assert subjects["l_ua_mm"].between(260, 340).all() and subjects["l_fa_mm"].between(220, 290).all()
+    assert (raw / "truth").is_dir() and not (raw / "joints").exists()
+
+
+def test_markers_follow_the_model_with_the_configured_noise(tiny_dataset: TinyDataset) -> None:
+    raw = tiny_dataset.raw_dir
+    truth = read_truth_joints(raw).to_pandas()
+    params = read_truth_subjects(raw).to_pandas().set_index("subject")
+    model = RigidSupportMarkerModel()
+    residuals, distance_errors = [], []
+    for trial in read_subject_trials(raw, 1):
+        q = truth.query(f"subject == 1 and task == {trial.task} and rep == {trial.rep}")[
+            [f"q{i}" for i in range(1, 8)]].to_numpy()
+        predicted = model.predict(q, params.loc[1].to_numpy())
+        R, o = kabsch_frames(trial.markers_mm[:, 16:], CHEST_LAYOUT_MM)
+        residuals.append((to_body_frame(trial.markers_mm[:, :16], R, o) - predicted).reshape(-1))
+        # Distances within a rigid support see the marker noise alone: sd = sqrt(2) * noise.
+        for sl in model.support_slices.values():
+            m = trial.markers_mm[:, sl]
+            d_meas = np.linalg.norm(m[:, :, None] - m[:, None, :], axis=-1)
+            d_true = np.linalg.norm(predicted[:, sl][:, :, None] - predicted[:, sl][:, None, :], axis=-1)
+            iu = np.triu_indices(m.shape[1], 1)
+            distance_errors.append((d_meas - d_true)[:, iu[0], iu[1]].ravel())
+    d = np.concatenate(distance_errors)
+    d = d[np.isfinite(d)]
+    assert np.sqrt(2) * 0.5 * 0.9 < d.std() < np.sqrt(2) * 0.5 * 1.1
+    r = np.concatenate(residuals)
+    r = r[np.isfinite(r)]
+    # In the chest-plate frame the plate fit's own noise adds a rigid misalignment (lever ~0.6 m).
+    assert r.std() < 2.5 and abs(r.mean()) < 0.3
+
+
+def test_chest_plate_moves_and_occlusions_hit_the_hand_most(tiny_dataset: TinyDataset) -> None:
+    trials = read_subject_trials(tiny_dataset.raw_dir, 2)
+    chest = np.concatenate([t.markers_mm[:, 16:] for t in trials])
+    centre = np.nanmean(chest, axis=1)
+    assert np.nanstd(centre, axis=0).max() > 1.0  # mm of trunk sway
+    missing = np.concatenate([np.isnan(t.markers_mm[..., 0]) for t in trials])
+    arm_rate, hand_rate = missing[:, :12].mean(), missing[:, 12:16].mean()
+    assert 0 < arm_rate < hand_rate
+    # Gaps are runs, not scattered samples.
+    col = missing[:, 12]
+    runs = np.flatnonzero(np.diff(col.astype(int)) == 1).size
+    assert runs < col.sum()
+
+
+def test_same_seed_same_bytes_other_seed_other_data(tmp_path: Path) -> None:
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    small = ["dataset.subjects=[2]", "dataset.tasks=[6]", "dataset.reps=1", "rerun=off"]
+    run_stage("synth", data_overrides(a) + small, a / "run")
+    run_stage("synth", data_overrides(b) + small, b / "run")
+    run_stage("synth", data_overrides(c) + small + ["dataset.seed=1"], c / "run")
+    da, db, dc = (_digest(p / "raw" / "tiny") for p in (a, b, c))
+    assert da == db
+    assert da["markers.parquet"] != dc["markers.parquet"]
+
+
+def test_a_subject_does_not_depend_on_the_others(tiny_dataset: TinyDataset, tmp_path: Path) -> None:
+    alone = ["dataset.subjects=[2]", "dataset.tasks=[1,6,12]", "dataset.reps=2", "rerun=off"]
+    _, ctx = run_stage("synth", data_overrides(tmp_path) + alone, tmp_path / "run")
+    ours = pq.read_table(ctx.raw_dir / "markers.parquet").to_pandas()
+    full = pq.read_table(tiny_dataset.raw_dir / "markers.parquet", filters=[("subject", "=", 2)]).to_pandas()
+    assert_allclose(ours[["x_mm", "y_mm", "z_mm"]].to_numpy(), full[["x_mm", "y_mm", "z_mm"]].to_numpy())
+
+
+def test_rerun_recording_holds_markers_skeleton_and_joint_angles(tiny_dataset: TinyDataset) -> None:
+    path = tiny_dataset.run_dir / "synth.rrd"
+    entities = rrlog.recording_entities(path)
+    trial = rrlog.trial_entity(1, 1, 1)
+    assert f"/{trial}/markers/arm" in entities
+    assert f"/{trial}/markers/chest" in entities
+    assert f"/{trial}/skeleton" in entities
+    assert all(f"/{trial}/joints_true/q{i}" in entities for i in range(1, 8))
+    sampled = {e.split("/markers")[0] for e in entities if e.endswith("/markers/arm")}
+    assert len(sampled) == 4  # rerun.sample_size
+
+
+def test_rerun_all_logs_every_trial(tmp_path: Path) -> None:
+    small = ["dataset.subjects=1", "dataset.tasks=[1,2]", "dataset.reps=2", "rerun=all"]
+    _, ctx = run_stage("synth", data_overrides(tmp_path) + small, tmp_path / "run")
+    entities = rrlog.recording_entities(ctx.run_dir / "synth.rrd")
+    assert len([e for e in entities if e.endswith("/markers/arm")]) == 4
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("dataset.tasks=[1,31]", r"unknown task id\(s\) \[31\]"),
+        ("dataset.subjects=[0,1]", r"invalid id\(s\) \[0\]"),
+        ("synth.noise_mm=-0.1", "synth.noise_mm must be >= 0"),
+        ("dataset.tasks=[]", "dataset.tasks is empty"),
+        ("dataset.subjects=[]", "dataset.subjects is an empty list"),
+        ("dataset.reps=0", "dataset.reps must be >= 1"),
+    ],
+)
+def test_bad_selection_fails_at_start_up(tmp_path: Path, override: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        run_stage("synth", data_overrides(tmp_path) + [override], tmp_path / "run")
+    assert not (tmp_path / "raw").exists()
+
+
+def test_other_dataset_under_the_same_name_is_refused_and_left_untouched(tiny_dataset: TinyDataset) -> None:
+    before = _digest(tiny_dataset.raw_dir)
+    root = tiny_dataset.raw_dir.parents[1]
+    overrides = data_overrides(root) + TINY_SELECTION
+    with pytest.raises(ConfigError, match="already holds a different dataset named 'tiny'"):
+        run_stage("synth", overrides + ["dataset.seed=99"], root / "run-refused")
+    assert _digest(tiny_dataset.raw_dir) == before
+    # The same settings find the dataset up to date and keep it.
+    run_stage("synth", overrides + ["rerun=off"], root / "run-again")
+    assert _digest(tiny_dataset.raw_dir) == before
+
+
+def test_overwrite_replaces_a_dataset(tmp_path: Path) -> None:
+    small = data_overrides(tmp_path) + ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
+    _, ctx = run_stage("synth", small, tmp_path / "r1")
+    run_stage("synth", small + ["dataset.seed=5", "dataset.overwrite=true"], tmp_path / "r2")
+    assert read_manifest(ctx.raw_dir)["settings"]["seed"] == 5
+    assert not [p for p in ctx.raw_dir.parent.iterdir() if p.name.startswith(".tmp")]
+
+
+def test_config_types_are_checked_by_the_schema() -> None:
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="dataset.reps=many"):
+        compose_config(["dataset.reps=many"])
