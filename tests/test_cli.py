@@ -1,0 +1,78 @@
+"""The command line: Hydra stage runner, config validation at start-up, sweeps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pipeline import runner
+from pipeline.core.errors import ConfigError
+from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_cli, run_stage
+
+
+def test_help_lists_every_stage() -> None:
+    result = run_cli(["--help"])
+    assert result.returncode == 0, result.stderr
+    for stage in ("all", *runner.STAGE_NAMES):
+        assert stage in result.stdout
+    assert "+stage=" in result.stdout
+
+
+def test_misspelt_key_fails_at_start_up_naming_it(tmp_path: Path) -> None:
+    result = run_cli(["+stage=synth", "datset.name=x", f"hydra.run.dir={tmp_path}"])
+    assert result.returncode != 0
+    assert "datset" in result.stderr
+
+
+def test_wrong_type_fails_at_start_up_naming_the_key(tmp_path: Path) -> None:
+    result = run_cli(["+stage=synth", "synth.noise_mm=loud", f"hydra.run.dir={tmp_path}"])
+    assert result.returncode != 0
+    assert "synth.noise_mm" in result.stderr
+
+
+def test_no_stage_and_unknown_stage_are_clear_errors(tmp_path: Path) -> None:
+    cfg = compose_config(data_overrides(tmp_path))
+    with pytest.raises(ConfigError, match=r"add \+stage=<name>"):
+        runner.run(cfg, None)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown stage 'fly'"):
+        runner.stages_to_run("fly")
+
+
+def test_missing_input_names_the_stage_to_run_first(tmp_path: Path) -> None:
+    from pipeline.core.errors import MissingInputError
+
+    with pytest.raises(MissingInputError, match=r"\+stage=synth"):
+        run_stage("calibrate", data_overrides(tmp_path), tmp_path / "run")
+
+
+def test_a_failed_stage_exits_2_with_the_message(tmp_path: Path) -> None:
+    args = ["+stage=synth", *data_overrides(tmp_path), "dataset.tasks=[99]", f"hydra.run.dir={tmp_path / 'run'}"]
+    result = run_cli(args)
+    assert result.returncode == 2
+    assert "unknown task id(s) [99]" in result.stderr + result.stdout
+
+
+def test_multirun_sweep_puts_each_job_in_a_folder_named_by_its_overrides(tmp_path: Path) -> None:
+    sweep = tmp_path / "multirun"
+    args = [
+        "-m", "+stage=synth", *data_overrides(tmp_path), "dataset.subjects=1", "dataset.tasks=[1]",
+        "dataset.reps=1", "rerun=off", "dataset.name=a,b", f"hydra.sweep.dir={sweep}",
+    ]
+    result = run_cli(args)
+    assert result.returncode == 0, result.stderr[-2000:]
+    jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
+    assert any("dataset.name=a" in j for j in jobs) and any("dataset.name=b" in j for j in jobs)
+    assert (tmp_path / "raw" / "a" / "markers.parquet").exists()
+    assert (tmp_path / "raw" / "b" / "markers.parquet").exists()
+
+
+def test_default_run_folder_is_under_outputs() -> None:
+    cfg = compose_config([])
+    assert REPO / "conf" / "config.yaml"
+    from omegaconf import OmegaConf
+
+    conf = OmegaConf.load(REPO / "conf" / "config.yaml")
+    assert str(conf.hydra.run.dir).startswith("outputs/")
+    assert str(conf.hydra.sweep.dir).startswith("outputs/multirun")
+    assert cfg.stage is None
