@@ -75,6 +75,13 @@ class PaddedTrials:
         """Recorded span of each trial, ``(n_frames - 1) * dt`` (s)."""
         return (self.n_frames - 1) * self.dt_s
 
+    def __post_init__(self) -> None:
+        n, m, _ = self.values.shape
+        object.__setattr__(self, "_flat_values", self.values.reshape(n * m, N_JOINTS))
+        object.__setattr__(
+            self, "_joined", np.concatenate([self.values, self.derivative], axis=2).reshape(n * m, 2 * N_JOINTS)
+        )
+
     @classmethod
     def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> "PaddedTrials":
         """Pad uniformly sampled trials, each of shape (n_frames_i, 7), n_frames_i >= 2."""
@@ -111,22 +118,22 @@ class PaddedTrials:
         dq : array, shape (n_trials, m, 7) or None
             Time derivative (rad/s), zero outside the trial.
         """
+        n, m_frames, _ = self.values.shape
         pos = s / self.dt_s[:, None]
         last = (self.n_frames - 1)[:, None].astype(float)
         inside = (pos >= 0.0) & (pos <= last)
         pos = np.clip(pos, 0.0, last)
-        i0 = np.minimum(np.floor(pos).astype(np.int64), (self.n_frames - 2)[:, None])
+        i0 = np.minimum(pos.astype(np.int64), (self.n_frames - 2)[:, None])  # pos >= 0: floor
         frac = (pos - i0)[..., None]
-        idx0 = i0[..., None]
-        v0 = np.take_along_axis(self.values, idx0, axis=1)
-        v1 = np.take_along_axis(self.values, idx0 + 1, axis=1)
-        q = v0 + frac * (v1 - v0)
+        # One flat gather per array (much faster than take_along_axis).
+        flat = (i0 + (np.arange(n) * m_frames)[:, None]).ravel()
+        table = self._joined if with_derivative else self._flat_values
+        v0 = table[flat].reshape(*s.shape, -1)
+        v1 = table[flat + 1].reshape(*s.shape, -1)
+        both = v0 + frac * (v1 - v0)
         if not with_derivative:
-            return q, None
-        d0 = np.take_along_axis(self.derivative, idx0, axis=1)
-        d1 = np.take_along_axis(self.derivative, idx0 + 1, axis=1)
-        dq = (d0 + frac * (d1 - d0)) * inside[..., None]
-        return q, dq
+            return both, None
+        return both[..., :N_JOINTS], both[..., N_JOINTS:] * inside[..., None]
 
 
 @dataclass(frozen=True)
@@ -191,18 +198,18 @@ def warp_window_stats(
 
 def _residual(
     trials: PaddedTrials, ref: FloatArray, t_fit: FloatArray, log_s: FloatArray, shift: FloatArray, jac: bool
-) -> tuple[FloatArray, FloatArray | None]:
-    """Eq. 4 residual ``q_i(S t - T) - q_ref(t)`` (n, m, 7) and its Jacobian (n, m*7, 2)."""
+) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None]:
+    """Eq. 4 residual ``q_i(S t - T) - q_ref(t)`` (n, m, 7) and its two Jacobian columns.
+
+    The columns are d/d(log S) = q_i'(s) S t and d/dT = -q_i'(s), each (n, m, 7).
+    """
     s_val = np.exp(log_s)
     s = s_val[:, None] * t_fit[None, :] - shift[:, None]
     q, dq = trials.evaluate(s, with_derivative=jac)
     r = q - ref[None]
     if not jac:
         return r, None
-    n, m, _ = r.shape
-    # d/d(log S) of q_i(S t - T) = q_i'(s) S t ; d/dT = -q_i'(s).
-    j = np.stack([dq * (s_val[:, None, None] * t_fit[None, :, None]), -dq], axis=-1)
-    return r, j.reshape(n, m * N_JOINTS, 2)
+    return r, (dq * (s_val[:, None, None] * t_fit[None, :, None]), -dq)
 
 
 def fit_affine_warps(
@@ -212,7 +219,8 @@ def fit_affine_warps(
     *,
     n_fit: int = 100,
     max_stretch_ratio: float = 2.0,
-    n_iter: int = 40,
+    n_iter: int = 30,
+    tol: float = 1e-6,
     grid_stretch: int = 7,
     grid_shift: int = 9,
     flat_tol_rad: float = 1e-3,
@@ -284,17 +292,19 @@ def fit_affine_warps(
 
     # Levenberg-Marquardt, per-trial damping.
     log_s, shift = best_log_s.copy(), best_shift.copy()
-    r, jmat = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+    r, (ja, jb) = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
     cost = np.sum(r**2, axis=(1, 2))
     lam = np.full(n, 1e-3)
     for _ in range(n_iter):
-        jtj = np.einsum("nki,nkj->nij", jmat, jmat)
-        jtr = np.einsum("nki,nk->ni", jmat, r.reshape(n, -1))
-        diag = np.einsum("nii->ni", jtj) + 1e-12
-        a = jtj + lam[:, None, None] * diag[:, :, None] * np.eye(2)[None]
-        step = -np.linalg.solve(a, jtr[..., None])[..., 0]
-        new_log_s = np.clip(log_s + step[:, 0], lo_log, hi_log)
-        new_shift = shift + step[:, 1]
+        # Batched 2x2 normal equations (J^T J + lam diag) step = -J^T r.
+        aa, ab, bb = (np.sum(x * y, axis=(1, 2)) for x, y in ((ja, ja), (ja, jb), (jb, jb)))
+        ra, rb = np.sum(ja * r, axis=(1, 2)), np.sum(jb * r, axis=(1, 2))
+        a11, a22 = aa * (1 + lam) + 1e-12, bb * (1 + lam) + 1e-12
+        det = a11 * a22 - ab * ab
+        step_u = -(a22 * ra - ab * rb) / det
+        step_t = -(a11 * rb - ab * ra) / det
+        new_log_s = np.clip(log_s + step_u, lo_log, hi_log)
+        new_shift = shift + step_t
         r_new, _ = _residual(trials, ref_fit, t_fit, new_log_s, new_shift, jac=False)
         cost_new = np.sum(r_new**2, axis=(1, 2))
         accept = cost_new < cost
@@ -302,9 +312,9 @@ def fit_affine_warps(
         shift = np.where(accept, new_shift, shift)
         lam = np.where(accept, lam / 3.0, lam * 4.0)
         cost = np.where(accept, cost_new, cost)
-        if np.all(np.abs(step[:, 0]) < 1e-9) and np.all(np.abs(step[:, 1]) < 1e-9 * ref_duration):
+        if np.all(np.abs(step_u) < tol) and np.all(np.abs(step_t) < tol * ref_duration):
             break
-        r, jmat = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+        r, (ja, jb) = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
 
     stretch = np.exp(log_s)
     extrap, coverage = warp_window_stats(stretch, shift, ref_duration, dur)
@@ -445,7 +455,7 @@ def elastic_normalize(
     _, _, vt = np.linalg.svd(centred, full_matrices=False)
     direction = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
     driver = linear @ direction  # (n, k)
-    template = skfda.FDataGrid(ref_grid @ direction[None, :].T, t_norm)
+    template = skfda.FDataGrid((ref_grid @ direction)[None, :], t_norm)
     reg = FisherRaoElasticRegistration(template=template, penalty=penalty)
     reg.fit_transform(skfda.FDataGrid(driver, t_norm))
     gamma = reg.warping_.data_matrix[..., 0]  # (n, k): registered(t) = linear(gamma(t))

@@ -108,3 +108,30 @@ def write_joints_folder(table: pa.Table, processed_dir: Path) -> Path:
         part = table.filter(pa.compute.equal(table.column("subject"), s))
         write_table(part, folder / f"subject-{int(s):02d}.parquet")
     return folder
+
+
+def compose_config(overrides: list[str]):
+    """The pipeline's config composed as the command line would (no Hydra run)."""
+    from hydra import compose, initialize_config_dir
+
+    from pipeline.config import register_configs
+
+    register_configs()
+    conf_dir = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = None):
+    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/)."""
+    from pipeline.core.context import RunContext
+
+    overrides = [
+        "+stage=normalize",
+        f"dataset.name={name}",
+        f"paths.raw={tmp_path / 'raw'}",
+        f"paths.processed={tmp_path / 'processed'}",
+        *(extra or []),
+    ]
+    cfg = compose_config(overrides)
+    return cfg, RunContext.from_config(cfg, tmp_path / "run")

@@ -17,7 +17,7 @@ class NormalizeConfig:
     method: str = "affine"  # affine (eq. 4: stretch + shift) | dtw (dtaidistance) | elastic (scikit-fda Fisher-Rao)
     n_samples: int = 100  # points of the common grid over normalised time [0, 1]
     reference: str = "per_task"  # per_task: one reference per task | global: one for the whole dataset
-    reference_iterations: int = 1  # times the reference is replaced by the mean of the aligned trials and re-fitted
+    reference_iterations: int = 0  # times the reference is replaced by the mean of the aligned trials and re-fitted (each pass costs one more fit)
     n_fit: int = 100  # reference times at which eq. 4's norm is evaluated
     max_stretch_ratio: float = 2.0  # S stays within [r/ratio, r*ratio], r = trial duration / reference duration
     max_extrapolated_fraction: float = 0.25  # reject a warp mapping more of the reference window outside the trial

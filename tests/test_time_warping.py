@@ -1,0 +1,145 @@
+"""Eq. 4 affine time warping and the DTW / elastic alternatives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from pipeline.joint_trials import JointTrial, Rejections
+from pipeline.time_warping import (
+    FlatReferenceError,
+    PaddedTrials,
+    apply_affine_warps,
+    choose_reference,
+    dtw_normalize,
+    elastic_normalize,
+    fit_affine_warps,
+    normalize_trials,
+)
+from tests.joint_curves import RATE_HZ, TaskProfile, compose_config, warped_trial
+
+DT = 1.0 / RATE_HZ
+
+
+@pytest.fixture
+def profile() -> TaskProfile:
+    return TaskProfile(np.random.default_rng(7), duration_s=3.0, n_moves=3)
+
+
+def _reference(profile: TaskProfile) -> np.ndarray:
+    return profile(np.arange(0.0, profile.duration_s + 1e-9, DT))
+
+
+def test_padded_trials_interpolate_and_hold_ends() -> None:
+    q = np.linspace(0, 1, 11)[:, None] * np.arange(1, 8)[None, :]  # slope j+1 per 10 frames
+    pt = PaddedTrials.from_list([q, q[:5]], np.array([0.1, 0.1]))
+    s = np.array([[-1.0, 0.05, 0.95, 5.0], [-1.0, 0.05, 0.35, 5.0]])
+    v, dv = pt.evaluate(s, with_derivative=True)
+    assert_allclose(v[0, :, 0], [0.0, 0.05, 0.95, 1.0])
+    assert_allclose(v[1, :, 0], [0.0, 0.05, 0.35, 0.4])  # held at its own last frame
+    assert_allclose(dv[0, 1:3, 2], [3.0, 3.0])
+    assert_allclose(dv[:, [0, 3]], 0.0)  # zero slope outside the trial
+
+
+def test_known_stretch_and_shift_recovered_within_2_percent(profile: TaskProfile) -> None:
+    rng = np.random.default_rng(3)
+    stretch = rng.uniform(0.7, 1.5, 40)
+    shift = rng.uniform(-0.6, -0.1, 40)  # T < 0: the trial starts with extra rest
+    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
+    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(40, DT)))
+    assert_allclose(warps.stretch, stretch, rtol=0.02)
+    assert_allclose(warps.shift_s, shift, rtol=0.02)
+    assert np.all(warps.stretch > 0)
+    assert np.max(warps.rms_rad) < 1e-3
+
+
+def test_positive_shift_and_noise(profile: TaskProfile) -> None:
+    """A trial that starts late (T > 0: window begins before the recording) and noisy samples."""
+    rng = np.random.default_rng(4)
+    stretch, shift = np.array([0.9, 1.2, 1.05]), np.array([0.2, 0.3, -0.2])
+    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
+    curves = [c + rng.normal(0, 0.003, c.shape) for c in curves]
+    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(3, DT)))
+    assert_allclose(warps.stretch, stretch, rtol=0.02)
+    assert_allclose(warps.shift_s, shift, rtol=0.02)
+
+
+def test_warped_curves_match_the_reference(profile: TaskProfile) -> None:
+    ref = _reference(profile)
+    curves = [warped_trial(profile, s, t)[1] for s, t in ((0.8, -0.2), (1.3, -0.4))]
+    pt = PaddedTrials.from_list(curves, np.full(2, DT))
+    w = fit_affine_warps(ref, DT, pt)
+    t_norm = np.linspace(0, 1, 100)
+    out = apply_affine_warps(pt, w.stretch, w.shift_s, profile.duration_s, t_norm)
+    assert_allclose(out, np.broadcast_to(profile(t_norm * profile.duration_s), out.shape), atol=2e-3)
+
+
+def test_flat_reference_is_refused(profile: TaskProfile) -> None:
+    flat = np.zeros((300, 7)) + 0.2
+    pt = PaddedTrials.from_list([_reference(profile)], np.array([DT]))
+    with pytest.raises(FlatReferenceError, match="flat reference"):
+        fit_affine_warps(flat, DT, pt)
+
+
+def test_choose_reference_takes_the_median_duration() -> None:
+    keys = [(1, 1, 1), (1, 1, 2), (2, 1, 1), (2, 1, 2)]
+    d = np.array([3.0, 1.0, 2.0, 2.0])
+    assert choose_reference(d, keys, np.ones(4, bool)) == 2  # lower median, tie -> lowest key
+    assert choose_reference(d, keys, np.zeros(4, bool)) == -1
+
+
+def test_group_normalisation_is_relative_to_the_median_trial(profile: TaskProfile) -> None:
+    """With a data-chosen reference, S_i and T_i compose with the reference's own warp."""
+    rng = np.random.default_rng(5)
+    stretch = rng.uniform(0.75, 1.3, 9)
+    shift = rng.uniform(-0.5, -0.1, 9)
+    trials = [JointTrial((s + 1, 1, 1), warped_trial(profile, a, b)[1], DT) for s, (a, b) in enumerate(zip(stretch, shift))]
+    opts = compose_config(["normalize.reference_iterations=0"]).normalize
+    rej = Rejections()
+    res = normalize_trials(trials, opts, rej)
+    ref = [i for i, t in enumerate(trials) if t.key == res.references["task-01"]][0]
+    s_rel = stretch / stretch[ref]
+    t_rel = shift - s_rel * shift[ref]
+    assert len(rej) == 0 and len(res.keys) == 9
+    assert_allclose(res.stretch, s_rel, rtol=0.02)
+    assert_allclose(res.shift_s, t_rel, rtol=0.02, atol=0.02 * profile.duration_s)
+    assert res.curves.shape == (9, 100, 7) and np.all(np.isfinite(res.curves))
+
+
+def test_warp_out_of_range_is_rejected(profile: TaskProfile) -> None:
+    """A trial holding only half of the motion cannot be aligned: recorded, not kept."""
+    good = [JointTrial((s, 1, 1), warped_trial(profile, 1.0 + 0.05 * s, -0.2)[1], DT) for s in range(1, 6)]
+    half = warped_trial(profile, 1.0, -0.2)[1][:120]
+    opts = compose_config(["normalize.reference_iterations=0"]).normalize
+    rej = Rejections()
+    res = normalize_trials(good + [JointTrial((9, 1, 1), half, DT)], opts, rej)
+    assert (9, 1, 1) not in res.keys
+    assert rej.counts() == {"warp_out_of_range": 1}
+    assert "outside the trial" in rej.rows[0][2]
+
+
+def test_dtw_aligns_and_summarises_the_warp(profile: TaskProfile) -> None:
+    ref = _reference(profile)
+    stretch, shift = np.array([0.8, 1.25]), np.array([-0.3, -0.1])
+    curves = [warped_trial(profile, s, t, pad_end_s=0.0)[1] for s, t in zip(stretch, shift)]
+    t_norm = np.linspace(0, 1, 100)
+    res = dtw_normalize(ref, DT, curves, np.full(2, DT), t_norm)
+    target = profile(t_norm * profile.duration_s)
+    assert np.max(np.abs(res.curves - target[None])) < 0.05
+    # The affine summary of a DTW path is close to, not exactly, eq. 4's.
+    assert_allclose(res.stretch, stretch, rtol=0.1)
+
+
+def test_elastic_registration_aligns(profile: TaskProfile) -> None:
+    ref = _reference(profile)
+    curves = [warped_trial(profile, s, t)[1] for s, t in ((0.85, -0.2), (1.2, -0.3), (1.0, -0.1))]
+    t_norm = np.linspace(0, 1, 60)
+    res = elastic_normalize(ref, DT, curves, np.full(3, DT), t_norm)
+    target = profile(t_norm * profile.duration_s)
+    lin = [np.abs(res.extra["gamma"][i] - t_norm).max() for i in range(3)]
+    err = np.abs(res.curves - target[None]).max(axis=(1, 2))
+    assert np.all(np.isfinite(res.curves))
+    assert np.all(np.diff(res.extra["gamma"], axis=1) >= -1e-12)  # warps are monotone
+    assert max(lin) > 0.01  # it did warp
+    assert np.max(err) < 0.15
