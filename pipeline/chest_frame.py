@@ -1,0 +1,257 @@
+"""Arm markers in the chest-plate frame (issue 3, item 1).
+
+The chest plate is a rigid support of four markers with a known layout
+(:data:`pipeline.core.markers.CHEST_LAYOUT_MM`); a per-frame rigid fit
+(Kabsch/SVD, :func:`pipeline.core.markers.kabsch_frames`) gives the plate's
+pose in the lab, and the arm markers are expressed in it, so trunk motion does
+not leak into the joint angles.
+
+A chest marker whose distance to the fitted layout exceeds ``outlier_mm``
+(a ghost or swap) is dropped and the frame refitted, provided three markers
+remain. A frame with fewer than three good chest markers has no reference
+frame: its arm markers become NaN (missing) and the frame is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .core.arm import FloatArray
+from .core.markers import CHEST_LAYOUT_MM, kabsch_frames, to_body_frame
+
+
+@njit(cache=True)
+def _polar_rotations(X, W, R_out, o_out, ok_out):
+    """Rigid fits of a layout to each frame through the polar decomposition.
+
+    For each frame the cross-covariance ``A = sum w (y - y_mean)(x - x_mean)^T``
+    has the Kabsch rotation as its orthogonal polar factor when ``det A > 0``
+    (the generic case for a non-coplanar layout); the scaled Newton iteration
+    ``A <- (g A + A^-T / g) / 2`` finds it in a handful of 3x3 steps, far
+    cheaper than a batched LAPACK SVD. ``ok_out`` is 1 for a fitted frame,
+    -1 for one with fewer than three markers (no fit) and 0 where
+    ``det A <= 0``: those few are left to the SVD path.
+
+    X : (n, m, 3) observed markers (NaN missing); W : (m, 3) layout.
+    """
+    n, m = X.shape[0], X.shape[1]
+    A = np.empty((3, 3))
+    C = np.empty((3, 3))
+    ym = np.empty(3)
+    xm = np.empty(3)
+    for k in range(n):
+        cnt = 0
+        for i in range(3):
+            ym[i] = 0.0
+            xm[i] = 0.0
+        for j in range(m):
+            if np.isfinite(X[k, j, 0]) and np.isfinite(X[k, j, 1]) and np.isfinite(X[k, j, 2]):
+                cnt += 1
+                for i in range(3):
+                    ym[i] += X[k, j, i]
+                    xm[i] += W[j, i]
+        ok_out[k] = -1  # too few markers: no fit (NaN)
+        if cnt < 3:
+            continue
+        ok_out[k] = 0  # left to the SVD path unless the iteration succeeds
+        for i in range(3):
+            ym[i] /= cnt
+            xm[i] /= cnt
+        for a in range(3):
+            for b in range(3):
+                A[a, b] = 0.0
+        for j in range(m):
+            if np.isfinite(X[k, j, 0]) and np.isfinite(X[k, j, 1]) and np.isfinite(X[k, j, 2]):
+                for a in range(3):
+                    da = X[k, j, a] - ym[a]
+                    for b in range(3):
+                        A[a, b] += da * (W[j, b] - xm[b])
+        good = False
+        for _it in range(30):
+            C[0, 0] = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+            C[0, 1] = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+            C[0, 2] = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+            C[1, 0] = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+            C[1, 1] = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+            C[1, 2] = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+            C[2, 0] = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+            C[2, 1] = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+            C[2, 2] = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+            det = A[0, 0] * C[0, 0] + A[0, 1] * C[0, 1] + A[0, 2] * C[0, 2]
+            if not det > 0.0:
+                break
+            na = 0.0
+            nc = 0.0
+            for a in range(3):
+                for b in range(3):
+                    na += A[a, b] * A[a, b]
+                    nc += C[a, b] * C[a, b]
+            # A^-T = C / det; scaling g = sqrt(|A^-1| / |A|) speeds up convergence.
+            g = np.sqrt(np.sqrt(nc) / det / np.sqrt(na))
+            change = 0.0
+            for a in range(3):
+                for b in range(3):
+                    v = 0.5 * (g * A[a, b] + C[a, b] / (det * g))
+                    change += (v - A[a, b]) ** 2
+                    A[a, b] = v
+            if change < 1e-24:
+                good = True
+                break
+        if not good:
+            continue
+        ok_out[k] = 1
+        for a in range(3):
+            s = ym[a]
+            for b in range(3):
+                R_out[k, a, b] = A[a, b]
+                s -= A[a, b] * xm[b]
+            o_out[k, a] = s
+
+
+def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Same result as :func:`pipeline.core.markers.kabsch_frames`, compiled.
+
+    The polar-decomposition kernel handles the generic frames; the few it
+    declines (reflection-prone or degenerate) go through the SVD version.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n, m, 3)
+    layout_mm : array, shape (m, 3)
+
+    Returns
+    -------
+    R : array, shape (n, 3, 3); o_mm : array, shape (n, 3)
+        NaN where fewer than three markers are visible.
+    """
+    X = np.ascontiguousarray(markers_mm, dtype=float)
+    n = len(X)
+    R = np.full((n, 3, 3), np.nan)
+    o = np.full((n, 3), np.nan)
+    ok = np.zeros(n, dtype=np.int8)
+    if n:
+        _polar_rotations(X, np.ascontiguousarray(layout_mm, dtype=float), R, o, ok)
+    rest = np.flatnonzero(ok == 0)
+    if len(rest):
+        R[rest], o[rest] = kabsch_frames(X[rest], layout_mm)
+    return R, o
+
+
+@dataclass(frozen=True)
+class ChestFit:
+    """Quality of the per-frame chest-plate fit.
+
+    Attributes
+    ----------
+    ok : array of bool, shape (n,)
+        The frame has a reference frame (at least three good chest markers).
+    n_markers : array of int, shape (n,)
+        Chest markers used.
+    rms_mm : array, shape (n,)
+        RMS distance of the used chest markers to the fitted layout (NaN if not ok).
+    n_outliers : int
+        Chest marker samples dropped as outliers.
+    """
+
+    ok: np.ndarray
+    n_markers: np.ndarray
+    rms_mm: FloatArray
+    n_outliers: int
+
+
+def _fit_residuals(chest_mm: FloatArray, layout_mm: FloatArray, R: FloatArray, o: FloatArray) -> FloatArray:
+    """Distance of each chest marker to the fitted layout, shape (n, m)."""
+    fitted = np.einsum("nij,mj->nmi", R, layout_mm) + o[:, None, :]
+    return np.linalg.norm(chest_mm - fitted, axis=-1)
+
+
+def moving_average(x: FloatArray, window: int) -> FloatArray:
+    """Centred, NaN-aware moving average along axis 0 (edges use the part of the window inside).
+
+    Parameters
+    ----------
+    x : array, shape (n, ...)
+    window : int
+        Odd number of samples.
+    """
+    n = len(x)
+    if window <= 1 or n == 0:
+        return x.copy()
+    finite = np.isfinite(x)
+    csum = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(np.where(finite, x, 0.0), axis=0)])
+    ccount = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(finite, axis=0)])
+    half = window // 2
+    hi = np.minimum(np.arange(n) + half + 1, n)
+    lo = np.maximum(np.arange(n) - half, 0)
+    count = ccount[hi] - ccount[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (csum[hi] - csum[lo]) / count
+    return np.where(finite, out, np.nan)  # keep gaps as gaps
+
+
+def arm_in_chest_frame(
+    arm_lab_mm: FloatArray,
+    chest_lab_mm: FloatArray,
+    layout_mm: FloatArray = CHEST_LAYOUT_MM,
+    outlier_mm: float = 10.0,
+    smooth_frames: int = 1,
+) -> tuple[FloatArray, ChestFit]:
+    """Express lab-frame arm markers in each frame's chest-plate frame.
+
+    Parameters
+    ----------
+    arm_lab_mm : array, shape (n, m_arm, 3)
+        Arm markers in the lab frame, NaN where occluded.
+    chest_lab_mm : array, shape (n, m_chest, 3)
+        Chest markers in the lab frame (``layout_mm`` order), NaN where occluded.
+    layout_mm : array, shape (m_chest, 3)
+        The chest plate's marker layout in its own frame.
+    outlier_mm : float
+        A chest marker further than this from the fitted layout is dropped.
+    smooth_frames : int
+        If above 1, the (cleaned) chest markers are averaged over this many
+        frames before the final fit. The plate is rigid and the trunk moves
+        slowly, so this cuts the plate's pose noise, which otherwise reaches
+        every joint angle (a 0.5 mm marker noise on an 80 mm plate tilts the
+        frame by ~0.3 deg); it assumes no trunk motion faster than the window.
+
+    Returns
+    -------
+    arm_chest_mm : array, shape (n, m_arm, 3)
+        Arm markers in the chest-plate frame; NaN where occluded or where the
+        frame has no chest fit.
+    fit : ChestFit
+    """
+    chest = np.array(chest_lab_mm, dtype=float)
+    R, o = fast_kabsch_frames(chest, layout_mm)
+    n_outliers = 0
+    if np.isfinite(outlier_mm):
+        with np.errstate(invalid="ignore"):
+            dist = _fit_residuals(chest, layout_mm, R, o)
+        visible = np.all(np.isfinite(chest), axis=-1)
+        # Only drop a marker when three remain; with exactly three the fit
+        # cannot tell which one is wrong, and a bad fit shows in rms_mm.
+        bad = (dist > outlier_mm) & (visible.sum(axis=1, keepdims=True) >= 4)
+        # Drop only the worst marker per frame: one ghost spreads error over the others.
+        worst = np.zeros_like(bad)
+        rows = np.flatnonzero(bad.any(axis=1))
+        if len(rows):
+            worst[rows, np.nanargmax(np.where(bad[rows], dist[rows], -np.inf), axis=1)] = True
+            chest[worst] = np.nan
+            n_outliers = int(worst.sum())
+            R_re, o_re = fast_kabsch_frames(chest[rows], layout_mm)
+            R[rows], o[rows] = R_re, o_re
+    if smooth_frames > 1:
+        R, o = fast_kabsch_frames(moving_average(chest, int(smooth_frames) | 1), layout_mm)
+    ok = np.all(np.isfinite(R), axis=(1, 2))
+    n_used = np.all(np.isfinite(chest), axis=-1).sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        dist = _fit_residuals(chest, layout_mm, R, o)
+        finite = np.isfinite(dist)
+        rms = np.sqrt(np.where(finite, dist**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
+    rms = np.where(ok, rms, np.nan)
+    arm = to_body_frame(np.asarray(arm_lab_mm, dtype=float), R, o)  # NaN rows stay NaN
+    return arm, ChestFit(ok=ok, n_markers=n_used, rms_mm=rms, n_outliers=n_outliers)
