@@ -6,22 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 from pipeline import runner
-from pipeline.config import register_configs
+from pipeline.config import CONF_DIR, compose_config
 from pipeline.core.context import RunContext
 
 REPO = Path(__file__).resolve().parents[1]
-CONF_DIR = REPO / "conf"
-
-
-def compose_config(overrides: list[str]) -> DictConfig:
-    """The composed, schema-validated config for ``overrides`` (as on the command line)."""
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("config", overrides=overrides)
+__all__ = ["CONF_DIR", "REPO", "compose_config", "data_overrides", "run_cli", "run_stage"]
 
 
 def data_overrides(root: Path, name: str = "tiny") -> list[str]:

@@ -9,9 +9,12 @@ this module assembles them and registers the schema in Hydra's ConfigStore.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig
 
 from .calibrate import CalibrateConfig
 from .dataset import DatasetConfig
@@ -95,10 +98,24 @@ class Config:
     plan: PlanConfig = field(default_factory=PlanConfig)
 
 
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+
 def register_configs() -> None:
     """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``."""
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
+
+
+def compose_config(overrides: list[str] | None = None) -> DictConfig:
+    """The composed, validated config for command-line style ``overrides``.
+
+    For scripts, notebooks and tests that use the pipeline without its
+    command line (no run folder, no logging set-up).
+    """
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides or []))
 
 
 __all__ = [
@@ -115,6 +132,7 @@ __all__ = [
     "RerunConfig",
     "StageConfig",
     "SynthConfig",
+    "compose_config",
     "register_configs",
 ]
 

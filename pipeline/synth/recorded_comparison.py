@@ -145,19 +145,14 @@ def comparison_table(recorded: pd.DataFrame, synthetic: pd.DataFrame, pairs=PAIR
 def main() -> None:  # pragma: no cover - a report for people
     import argparse
 
-    from hydra import compose, initialize_config_dir
-
-    from ..config import register_configs
+    from ..config import compose_config
     from . import _generate_trials, _library, marker_model
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subjects", type=int, default=33)
     parser.add_argument("--ue-adl", type=Path, default=Path("../shared/data/ue_adl"))
     args = parser.parse_args()
-    register_configs()
-    conf_dir = Path(__file__).resolve().parents[2] / "conf"
-    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
-        cfg = compose("config", overrides=[f"dataset.subjects={args.subjects}"])
+    cfg = compose_config([f"dataset.subjects={args.subjects}"])
     library, model = _library(cfg), marker_model(cfg)
     tasks = sorted({p.synthetic_task for p in PAIRS})
     trials = []
