@@ -25,3 +25,4 @@ class DatasetConfig:
     task_class: Optional[str] = None  # selection: intransitive | transitive | tool_mediated
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
     overwrite: bool = False  # replace an existing dataset of the same name but other settings
+    recorded_dir: Optional[str] = None  # source=ue_adl: folder of the recordings (default <paths.shared>/data/ue_adl)

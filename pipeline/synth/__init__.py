@@ -9,6 +9,9 @@ angles and each subject's 14 parameters go to ``truth/``.
 Re-running with the same settings finds the dataset up to date and keeps it;
 other settings under the same name stop at start-up unless
 ``dataset.overwrite=true``.
+
+With ``dataset=ue_adl`` (``dataset.source=ue_adl``) the stage imports the
+recorded UE-ADL Vicon trials instead (:mod:`pipeline.synth.ue_adl`).
 """
 
 from __future__ import annotations
@@ -33,10 +36,11 @@ from ..core.markers import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerMo
 from ..core.rawdata import FORMAT, MANIFEST, MARKERS_FILE, TRUTH_DIR, read_json
 from ..core.schemas import JOINT_COLUMNS, MARKERS, SUBJECT_PARAMS, TRUTH_JOINTS
 from .generate import SyntheticSubject, generate_subject, marker_table, truth_joint_table
+from . import ue_adl
 from .scripts import TaskLibrary, load_task_library
 
 log = logging.getLogger(__name__)
-SUPPORTED_SOURCES = ("synthetic",)
+SUPPORTED_SOURCES = ("synthetic", "ue_adl")
 
 
 def _synth_config(cfg: Any) -> SynthConfig:
@@ -55,8 +59,27 @@ def _library(cfg: Any) -> TaskLibrary:
     )
 
 
+def recorded_dir(cfg: Any) -> Path:
+    """Folder of the recorded UE-ADL data (``dataset.recorded_dir`` or under ``paths.shared``)."""
+    if cfg.dataset.recorded_dir:
+        path = Path(cfg.dataset.recorded_dir).expanduser()
+        return path if path.is_absolute() else _root(cfg) / path
+    return RunContext.from_config(cfg, ".").shared_dir / "data" / "ue_adl"
+
+
 def dataset_settings(cfg: Any) -> dict[str, Any]:
     """Everything that determines the dataset's bytes (compared against the manifest)."""
+    if cfg.dataset.source == "ue_adl":
+        files = ue_adl.check_selection(recorded_dir(cfg), subject_ids(cfg.dataset.subjects),
+                                       task_ids(cfg.dataset.tasks), int(cfg.dataset.reps))
+        return {
+            "format": FORMAT,
+            "source": "ue_adl",
+            "subjects": subject_ids(cfg.dataset.subjects),
+            "tasks": task_ids(cfg.dataset.tasks),
+            "reps": int(cfg.dataset.reps),
+            "files": {p.name: p.stat().st_size for p in files.values()},
+        }
     return {
         "format": FORMAT,
         "source": cfg.dataset.source,
@@ -100,13 +123,16 @@ def validate(cfg: Any) -> None:
         raise ConfigError(
             f"dataset.source={cfg.dataset.source!r}: the synth stage generates {SUPPORTED_SOURCES}"
         )
-    subject_ids(cfg.dataset.subjects)
+    subjects = subject_ids(cfg.dataset.subjects)
     tasks = task_ids(cfg.dataset.tasks)
     _check_numbers(cfg)
-    library = _library(cfg)
-    unscripted = [t for t in tasks if t not in library.scripts]
-    if unscripted:
-        raise ConfigError(f"{cfg.synth.motion.scripts_file} has no script for task(s) {unscripted}")
+    if cfg.dataset.source == "ue_adl":
+        ue_adl.check_selection(recorded_dir(cfg), subjects, tasks, int(cfg.dataset.reps))
+    else:
+        library = _library(cfg)
+        unscripted = [t for t in tasks if t not in library.scripts]
+        if unscripted:
+            raise ConfigError(f"{cfg.synth.motion.scripts_file} has no script for task(s) {unscripted}")
     raw_dir = RunContext.from_config(cfg, ".").raw_dir
     manifest = raw_dir / MANIFEST
     if manifest.exists() and not cfg.dataset.overwrite:
@@ -201,6 +227,81 @@ def write_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
     return manifest
 
 
+def write_recorded_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
+    """Import the selected UE-ADL right-arm trials (and static trials) atomically; returns the manifest."""
+    folder = recorded_dir(cfg)
+    subjects, tasks = subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks)
+    files = ue_adl.check_selection(folder, subjects, tasks, int(cfg.dataset.reps))
+    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
+    static_names = names + ue_adl.LANDMARKS
+    stats = {"n_frames": 0, "durations_s": [], "rate_hz": set()}
+
+    def trial_tables():
+        for (s, t, r), path in files.items():
+            trial = ue_adl.read_vicon_trajectories(path)
+            stats["n_frames"] += trial.markers_mm.shape[0]
+            stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
+            stats["rate_hz"].add(trial.rate_hz)
+            yield ue_adl.trial_table(s, t, r, trial, names)
+
+    def static_tables():
+        for s in subjects:
+            trial = ue_adl.read_vicon_trajectories(ue_adl.static_file(folder, s))
+            yield ue_adl.trial_table(s, 0, 0, trial, static_names)
+
+    with atomic_path(raw_dir) as tmp:
+        tmp.mkdir(parents=True)
+        write_tables(trial_tables(), tmp / MARKERS_FILE, MARKERS)
+        write_tables(static_tables(), tmp / "static.parquet", MARKERS)
+        if len(stats["rate_hz"]) != 1:
+            raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
+        durations = np.array(stats["durations_s"])
+        manifest = {
+            "format": FORMAT,
+            "name": cfg.dataset.name,
+            "source": "ue_adl",
+            "subjects": subjects,
+            "tasks": tasks,
+            "reps": int(cfg.dataset.reps),
+            "rate_hz": stats["rate_hz"].pop(),
+            "marker_model": ue_adl.MARKER_MODEL,
+            "arm_markers": list(ue_adl.ARM_MARKERS),
+            "chest_markers": list(ue_adl.TRUNK_MARKERS),
+            "static_markers": list(static_names),
+            "task_labels": {str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
+            "n_trials": len(files),
+            "n_frames": stats["n_frames"],
+            "duration_s": {"min": float(durations.min()), "median": float(np.median(durations)),
+                           "max": float(durations.max())},
+            "settings": json_roundtrip(dataset_settings(cfg)),
+        }
+        write_json(manifest, tmp / MANIFEST)
+    return manifest
+
+
+def log_recorded(cfg: Any, ctx: RunContext) -> Path | None:
+    """Write ``synth.rrd`` for an imported recorded dataset: arm and trunk markers."""
+    if not cfg.rerun.enabled:
+        return None
+    from ..core.rawdata import read_subject_trials
+
+    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
+            for r in range(1, int(cfg.dataset.reps) + 1)]
+    chosen = set(rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size))
+    n_arm = len(ue_adl.ARM_MARKERS)
+    path = ctx.run_dir / "synth.rrd"
+    with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
+        offset = 0.0
+        for subject in sorted({k[0] for k in chosen}):
+            for trial in read_subject_trials(ctx.raw_dir, subject):
+                if trial.key in chosen:
+                    offset = rrlog.log_trial(
+                        rec, rrlog.trial_entity(*trial.key), offset, trial.time_s,
+                        markers_mm={"arm": trial.markers_mm[:, :n_arm], "chest": trial.markers_mm[:, n_arm:]},
+                    )
+    return path
+
+
 def log_recording(cfg: Any, ctx: RunContext) -> Path | None:
     """Write ``synth.rrd``: markers, skeleton and true joint angles of the sampled trials."""
     if not cfg.rerun.enabled:
@@ -247,11 +348,12 @@ def run(cfg: Any, ctx: RunContext) -> None:
         log.info("synth: %s is up to date (same settings); not regenerated", ctx.raw_dir)
     else:
         start = time.perf_counter()
-        manifest = write_dataset(cfg, ctx.raw_dir)
+        writer = write_recorded_dataset if cfg.dataset.source == "ue_adl" else write_dataset
+        manifest = writer(cfg, ctx.raw_dir)
         log.info(
             "synth: wrote %d trials, %d frames to %s in %.1f s",
             manifest["n_trials"], manifest["n_frames"], ctx.raw_dir, time.perf_counter() - start,
         )
-    path = log_recording(cfg, ctx)
+    path = log_recorded(cfg, ctx) if cfg.dataset.source == "ue_adl" else log_recording(cfg, ctx)
     if path is not None:
         log.info("synth: Rerun recording %s", path)
