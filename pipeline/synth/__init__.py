@@ -17,6 +17,7 @@ recorded UE-ADL Vicon trials instead (:mod:`pipeline.synth.ue_adl`).
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from pathlib import Path
@@ -51,7 +52,7 @@ def _root(cfg: Any) -> Path:
     return Path(cfg.paths.root).expanduser().resolve()
 
 
-def _library(cfg: Any) -> TaskLibrary:
+def task_library(cfg: Any) -> TaskLibrary:
     root = _root(cfg)
     motion = cfg.synth.motion
     return load_task_library(
@@ -129,7 +130,7 @@ def validate(cfg: Any) -> None:
     if cfg.dataset.source == "ue_adl":
         ue_adl.check_selection(recorded_dir(cfg), subjects, tasks, int(cfg.dataset.reps))
     else:
-        library = _library(cfg)
+        library = task_library(cfg)
         unscripted = [t for t in tasks if t not in library.scripts]
         if unscripted:
             raise ConfigError(f"{cfg.synth.motion.scripts_file} has no script for task(s) {unscripted}")
@@ -149,8 +150,6 @@ def validate(cfg: Any) -> None:
 
 def json_roundtrip(obj: Any) -> Any:
     """``obj`` as it reads back from JSON (tuples become lists, etc.)."""
-    import json
-
     return json.loads(json.dumps(obj, sort_keys=True, default=str))
 
 
@@ -173,7 +172,7 @@ def marker_model(cfg: Any) -> RigidSupportMarkerModel:
 
 def write_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
     """Generate every subject and write the dataset folder atomically; returns the manifest."""
-    library = _library(cfg)
+    library = task_library(cfg)
     model = marker_model(cfg)
     names = tuple(model.marker_names) + CHEST_MARKER_NAMES
     subjects = subject_ids(cfg.dataset.subjects)
@@ -309,7 +308,7 @@ def log_recording(cfg: Any, ctx: RunContext) -> Path | None:
     keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
             for r in range(1, int(cfg.dataset.reps) + 1)]
     chosen = rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
-    library, model = _library(cfg), marker_model(cfg)
+    library, model = task_library(cfg), marker_model(cfg)
     by_subject: dict[int, list[tuple[int, int]]] = {}
     for s, t, r in chosen:
         by_subject.setdefault(s, []).append((t, r))
@@ -317,7 +316,7 @@ def log_recording(cfg: Any, ctx: RunContext) -> Path | None:
     with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for subject, pairs in sorted(by_subject.items()):
-            generated = _generate_trials(cfg, subject, pairs, library, model)
+            generated = generate_trials(cfg, subject, pairs, library, model)
             for trial in generated:
                 offset = rrlog.log_trial(
                     rec, rrlog.trial_entity(trial.subject, trial.task, trial.rep), offset, trial.time_s,
@@ -329,7 +328,7 @@ def log_recording(cfg: Any, ctx: RunContext) -> Path | None:
     return path
 
 
-def _generate_trials(cfg: Any, subject: int, pairs: list[tuple[int, int]], library: TaskLibrary,
+def generate_trials(cfg: Any, subject: int, pairs: list[tuple[int, int]], library: TaskLibrary,
                      model: RigidSupportMarkerModel):
     """Regenerate only some trials of a subject (deterministic: same bytes as the full run)."""
     full = generate_subject(

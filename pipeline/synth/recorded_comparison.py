@@ -146,19 +146,19 @@ def main() -> None:  # pragma: no cover - a report for people
     import argparse
 
     from ..config import compose_config
-    from . import _generate_trials, _library, marker_model
+    from . import generate_trials, task_library, marker_model
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subjects", type=int, default=33)
     parser.add_argument("--ue-adl", type=Path, default=Path("../shared/data/ue_adl"))
     args = parser.parse_args()
     cfg = compose_config([f"dataset.subjects={args.subjects}"])
-    library, model = _library(cfg), marker_model(cfg)
+    library, model = task_library(cfg), marker_model(cfg)
     tasks = sorted({p.synthetic_task for p in PAIRS})
     trials = []
     for s in range(1, args.subjects + 1):
         pairs = [(t, r) for t in tasks for r in range(1, int(cfg.dataset.reps) + 1)]
-        trials += [(t.task, t.q_rad) for t in _generate_trials(cfg, s, pairs, library, model)]
+        trials += [(t.task, t.q_rad) for t in generate_trials(cfg, s, pairs, library, model)]
     table = comparison_table(recorded_metrics(args.ue_adl), synthetic_metrics(trials, float(cfg.synth.rate_hz)))
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.float_format", "{:.1f}".format):
         print(table.drop(columns=["n_recorded", "n_synthetic"]).to_string(index=False))

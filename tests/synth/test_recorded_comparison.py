@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.synth import _generate_trials, _library, marker_model
+from pipeline.synth import generate_trials, task_library, marker_model
 from pipeline.synth.recorded_comparison import PAIRS, comparison_table, recorded_metrics, synthetic_metrics
 from tests.pipeline_helpers import REPO, compose_config
 
@@ -17,12 +17,12 @@ PRIMARY = ("duration_s", "elbow_excursion_deg", "elbow_peak_speed_deg_s")
 @pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
 def test_synthetic_tasks_fall_in_the_recorded_ranges() -> None:
     cfg = compose_config(["dataset.subjects=12"])
-    library, model = _library(cfg), marker_model(cfg)
+    library, model = task_library(cfg), marker_model(cfg)
     tasks = sorted({p.synthetic_task for p in PAIRS})
     trials = []
     for s in range(1, 13):
         pairs = [(t, r) for t in tasks for r in (1, 2, 3)]
-        trials += [(t.task, t.q_rad) for t in _generate_trials(cfg, s, pairs, library, model)]
+        trials += [(t.task, t.q_rad) for t in generate_trials(cfg, s, pairs, library, model)]
     table = comparison_table(recorded_metrics(UE_ADL), synthetic_metrics(trials, 100.0))
     assert set(table["pair"]) == {p.description for p in PAIRS}
     rows = table[table["metric"].isin(PRIMARY)]
