@@ -27,6 +27,14 @@ Conventions
   (``extrapolated_fraction``) and too much is a rejection.
 * The norm of eq. 4 is the L2 norm over the reference window and the seven
   joints (rad), discretised on ``n_fit`` equally spaced reference times.
+* By default (``normalize.remove_offset``) the comparison allows each trial
+  a constant offset per joint, eliminated in closed form: eq. 4 read
+  literally compares raw angles, so a subject whose mean posture differs from
+  the reference's (the dominant between-subject difference) gets its warp
+  pulled towards stretching into the rest phases, where the end postures
+  cancel part of the offset. Timing is what eq. 4 is meant to align; the
+  offset is not removed from the output curves. ``remove_offset=false`` gives
+  the literal eq. 4.
 
 How the reference is chosen (:func:`choose_reference`): within a group
 (one task, or the whole dataset), among the trials that are long enough and
@@ -51,22 +59,23 @@ N_JOINTS = 7
 
 @dataclass(frozen=True)
 class PaddedTrials:
-    """A group of trials padded into one array (vectorised evaluation).
+    """Trials of different lengths stored end to end (vectorised evaluation).
 
     Attributes
     ----------
-    values : array, shape (n_trials, max_frames, 7)
-        Joint angles (rad) on each trial's uniform grid; past a trial's last
-        frame the last sample is repeated.
-    derivative : array, shape (n_trials, max_frames, 7)
-        Central-difference time derivative (rad/s), zero past the last frame.
+    table : array, shape (total_frames, 14)
+        Every trial's samples, one after the other: columns 0-6 the joint
+        angles (rad), 7-13 their central-difference time derivative (rad/s,
+        one-sided at the ends).
+    offsets : array of int, shape (n_trials,)
+        Row of each trial's first frame in ``table``.
     n_frames : array of int, shape (n_trials,)
     dt_s : array, shape (n_trials,)
         Sample period of each trial (s).
     """
 
-    values: FloatArray
-    derivative: FloatArray
+    table: FloatArray
+    offsets: np.ndarray
     n_frames: np.ndarray
     dt_s: FloatArray
 
@@ -76,60 +85,63 @@ class PaddedTrials:
         return (self.n_frames - 1) * self.dt_s
 
     def __post_init__(self) -> None:
-        n, m, _ = self.values.shape
-        object.__setattr__(self, "_flat_values", self.values.reshape(n * m, N_JOINTS))
-        object.__setattr__(
-            self, "_joined", np.concatenate([self.values, self.derivative], axis=2).reshape(n * m, 2 * N_JOINTS)
-        )
+        # Contiguous copy of the angle columns: a gather of whole rows is
+        # several times faster than one of a column slice.
+        object.__setattr__(self, "values_table", np.ascontiguousarray(self.table[:, :N_JOINTS]))
 
     @classmethod
     def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> "PaddedTrials":
-        """Pad uniformly sampled trials, each of shape (n_frames_i, 7), n_frames_i >= 2."""
+        """Store uniformly sampled trials, each of shape (n_frames_i, 7), n_frames_i >= 2."""
         n_frames = np.array([c.shape[0] for c in curves], dtype=np.int64)
         if np.any(n_frames < 2):
             raise ValueError("every trial needs at least 2 frames")
-        m = int(n_frames.max())
-        values = np.empty((len(curves), m, N_JOINTS))
-        for i, c in enumerate(curves):
-            values[i, : c.shape[0]] = c
-            values[i, c.shape[0] :] = c[-1]
         dt_s = np.asarray(dt_s, dtype=float)
-        deriv = np.gradient(values, axis=1) / dt_s[:, None, None]
-        # Zero slope past the end (the hold) and one-sided at the last frame.
-        frame = np.arange(m)[None, :]
-        last = (n_frames - 1)[:, None]
-        deriv[frame > last] = 0.0
-        rows = np.arange(len(curves))
-        deriv[rows, n_frames - 1] = (values[rows, n_frames - 1] - values[rows, n_frames - 2]) / dt_s[:, None]
-        return cls(values=values, derivative=deriv, n_frames=n_frames, dt_s=dt_s)
+        values = np.concatenate(curves, axis=0)
+        offsets = np.concatenate([[0], np.cumsum(n_frames)[:-1]]).astype(np.int64)
+        # Central differences over the concatenation, then one-sided ones at
+        # each trial's first and last frame (where the neighbour belongs to
+        # another trial).
+        dt_rows = np.repeat(dt_s, n_frames)[:, None]
+        deriv = np.empty_like(values)
+        deriv[1:-1] = (values[2:] - values[:-2]) / (2 * dt_rows[1:-1])
+        first, last = offsets, offsets + n_frames - 1
+        deriv[first] = (values[first + 1] - values[first]) / dt_s[:, None]
+        deriv[last] = (values[last] - values[last - 1]) / dt_s[:, None]
+        return cls(table=np.hstack([values, deriv]), offsets=offsets, n_frames=n_frames, dt_s=dt_s)
 
-    def evaluate(self, s: FloatArray, *, with_derivative: bool = False) -> tuple[FloatArray, FloatArray | None]:
+    def evaluate(
+        self, s: FloatArray, *, with_derivative: bool = False, rows: np.ndarray | None = None
+    ) -> tuple[FloatArray, FloatArray | None]:
         """Linear interpolation of every trial at its own times.
 
         Parameters
         ----------
         s : array, shape (n_trials, m)
             Times (s) in each trial's own time base.
+        rows : array of int, optional
+            Evaluate only these trials (``s`` then has one row per entry).
 
         Returns
         -------
         q : array, shape (n_trials, m, 7)
             Joint angles (rad), held at the end samples outside the trial.
         dq : array, shape (n_trials, m, 7) or None
-            Time derivative (rad/s), zero outside the trial.
+            Time derivative (rad/s), zero outside the trial (the hold).
         """
-        n, m_frames, _ = self.values.shape
-        pos = s / self.dt_s[:, None]
-        last = (self.n_frames - 1)[:, None].astype(float)
+        dt, n_frames, offsets = (
+            (self.dt_s, self.n_frames, self.offsets) if rows is None else (self.dt_s[rows], self.n_frames[rows], self.offsets[rows])
+        )
+        pos = s / dt[:, None]
+        last = (n_frames - 1)[:, None].astype(float)
         inside = (pos >= 0.0) & (pos <= last)
         pos = np.clip(pos, 0.0, last)
-        i0 = np.minimum(pos.astype(np.int64), (self.n_frames - 2)[:, None])  # pos >= 0: floor
+        i0 = np.minimum(pos.astype(np.int64), (n_frames - 2)[:, None])  # pos >= 0: floor
         frac = (pos - i0)[..., None]
-        # One flat gather per array (much faster than take_along_axis).
-        flat = (i0 + (np.arange(n) * m_frames)[:, None]).ravel()
-        table = self._joined if with_derivative else self._flat_values
-        v0 = table[flat].reshape(*s.shape, -1)
-        v1 = table[flat + 1].reshape(*s.shape, -1)
+        # One flat gather per end point (much faster than take_along_axis).
+        flat = (i0 + offsets[:, None]).ravel()
+        table = self.table if with_derivative else self.values_table
+        v0 = np.take(table, flat, axis=0).reshape(*s.shape, -1)
+        v1 = np.take(table, flat + 1, axis=0).reshape(*s.shape, -1)
         both = v0 + frac * (v1 - v0)
         if not with_derivative:
             return both, None
@@ -152,6 +164,8 @@ class AffineWarps:
         Fraction of the reference window mapped outside the trial's span.
     coverage : array, shape (n_trials,)
         Fraction of the trial's own span that the window covers.
+    at_bound : array of bool, shape (n_trials,)
+        ``S`` ended on its ``max_stretch_ratio`` limit: no interior minimum.
     """
 
     stretch: FloatArray
@@ -159,6 +173,7 @@ class AffineWarps:
     rms_rad: FloatArray
     extrapolated_fraction: FloatArray
     coverage: FloatArray
+    at_bound: np.ndarray
 
 
 class FlatReferenceError(ValueError):
@@ -197,142 +212,199 @@ def warp_window_stats(
 
 
 def _residual(
-    trials: PaddedTrials, ref: FloatArray, t_fit: FloatArray, log_s: FloatArray, shift: FloatArray, jac: bool
+    trials: PaddedTrials,
+    ref: FloatArray,
+    t_fit: FloatArray,
+    log_s: FloatArray,
+    shift: FloatArray,
+    jac: bool,
+    remove_offset: bool = False,
+    rows: np.ndarray | None = None,
 ) -> tuple[FloatArray, tuple[FloatArray, FloatArray] | None]:
     """Eq. 4 residual ``q_i(S t - T) - q_ref(t)`` (n, m, 7) and its two Jacobian columns.
 
-    The columns are d/d(log S) = q_i'(s) S t and d/dT = -q_i'(s), each (n, m, 7).
+    ``ref`` (n, m, 7) and ``t_fit`` (n, m) are each trial's reference samples
+    and times. The columns are d/d(log S) = q_i'(s) S t and d/dT = -q_i'(s),
+    each (n, m, 7).
+    With ``remove_offset`` each joint's mean residual over the window is
+    subtracted (the optimal constant offset, eliminated in closed form), and
+    the Jacobian columns likewise.
     """
     s_val = np.exp(log_s)
-    s = s_val[:, None] * t_fit[None, :] - shift[:, None]
-    q, dq = trials.evaluate(s, with_derivative=jac)
-    r = q - ref[None]
+    s = s_val[:, None] * t_fit - shift[:, None]
+    q, dq = trials.evaluate(s, with_derivative=jac, rows=rows)
+    r = q - ref
+    if remove_offset:
+        r = r - r.mean(axis=1, keepdims=True)
     if not jac:
         return r, None
-    return r, (dq * (s_val[:, None, None] * t_fit[None, :, None]), -dq)
+    ja, jb = dq * (s_val[:, None, None] * t_fit[..., None]), -dq
+    if remove_offset:
+        ja = ja - ja.mean(axis=1, keepdims=True)
+        jb = jb - jb.mean(axis=1, keepdims=True)
+    return r, (ja, jb)
 
 
 def fit_affine_warps(
-    reference: FloatArray,
-    ref_dt_s: float,
+    reference: FloatArray | list[FloatArray],
+    ref_dt_s: float | list[float],
     trials: PaddedTrials,
     *,
+    ref_index: np.ndarray | None = None,
     n_fit: int = 100,
     max_stretch_ratio: float = 2.0,
     n_iter: int = 30,
-    tol: float = 1e-6,
+    tol: float = 1e-4,
     grid_stretch: int = 7,
     grid_shift: int = 9,
     flat_tol_rad: float = 1e-3,
+    remove_offset: bool = True,
 ) -> AffineWarps:
-    """Solve eq. 4 for every trial of a group at once.
+    """Solve eq. 4 for many trials at once (all groups in one batch).
 
     Strategy: a coarse grid search over ``(S, T)`` around the duration ratio
     (eq. 4 is not convex in ``S, T``: a local method alone can lock onto a
     wrong sub-movement), then Levenberg-Marquardt on ``(log S, T)`` for all
-    trials simultaneously (batched 2x2 normal equations; ``log S`` keeps
-    ``S > 0``). Hand-written rather than ``scipy.optimize.least_squares`` per
-    trial because the batched form is one numpy pass per iteration for
-    thousands of trials (the benchmark's 5 s budget).
+    trials simultaneously (batched closed-form 2x2 normal equations; ``log S``
+    keeps ``S > 0``). Hand-written rather than ``scipy.optimize.least_squares``
+    per trial because the batched form is one numpy pass per iteration for
+    thousands of trials (the benchmark's 5 s budget for 2970 trials).
 
     Parameters
     ----------
-    reference : array, shape (n_ref_frames, 7)
-        :math:`q_{ref}` (rad) sampled every ``ref_dt_s`` from t = 0.
-    ref_dt_s : float
-        Reference sample period (s).
+    reference : array, shape (n_ref_frames, 7), or list of such arrays
+        :math:`q_{ref}` (rad) sampled every ``ref_dt_s`` from t = 0; one, or
+        one per group with ``ref_index`` giving each trial's.
+    ref_dt_s : float or list of float
+        Reference sample period(s) (s).
     trials : PaddedTrials
         The trials to align.
+    ref_index : array of int, shape (n_trials,), optional
+        Which reference each trial is aligned to (all to the first if None).
     n_fit : int
         Reference times at which eq. 4's norm is evaluated.
-    flat_tol_rad : float
-        A reference in which no joint moves this much is refused (eq. 4 is
-        then indifferent to ``S, T``).
     max_stretch_ratio : float
         ``S`` stays within ``[r0 / ratio, r0 * ratio]`` with ``r0`` the ratio
         of the trial's duration to the reference's.
+    n_iter, tol : int, float
+        Levenberg-Marquardt iterations and step tolerance (log S; T relative
+        to the reference duration).
+    grid_stretch, grid_shift : int
+        Size of the initial grid search.
+    flat_tol_rad : float
+        A reference in which no joint moves this much is refused (eq. 4 is
+        then indifferent to ``S, T``): :class:`FlatReferenceError`.
+    remove_offset : bool
+        Compare shapes, not postures: a free constant offset per joint is
+        eliminated from eq. 4's residual (variable projection), so a
+        subject's own mean posture does not bias the timing (see the module
+        docstring).
 
     Returns
     -------
     AffineWarps
     """
-    reference = np.asarray(reference, dtype=float)
-    check_reference(reference, ref_dt_s, flat_tol_rad)
-    ref_duration = (reference.shape[0] - 1) * ref_dt_s
-    t_fit = np.linspace(0.0, ref_duration, n_fit)
-    ref_trials = PaddedTrials.from_list([reference], np.array([ref_dt_s]))
-    ref_fit = ref_trials.evaluate(t_fit[None, :])[0][0]  # (n_fit, 7)
+    refs = [np.asarray(reference, dtype=float)] if not isinstance(reference, list) else [np.asarray(r, float) for r in reference]
+    dts = np.atleast_1d(np.asarray(ref_dt_s, dtype=float))
+    if dts.size == 1 and len(refs) > 1:
+        dts = np.full(len(refs), dts[0])
+    for r, d in zip(refs, dts):
+        check_reference(r, float(d), flat_tol_rad)
+    n = trials.n_frames.size
+    ref_index = np.zeros(n, dtype=np.int64) if ref_index is None else np.asarray(ref_index, dtype=np.int64)
+    ref_durations = np.array([(r.shape[0] - 1) * d for r, d in zip(refs, dts)])
+    ref_store = PaddedTrials.from_list(refs, dts)
 
-    n = trials.values.shape[0]
+    def sampled(m: int) -> tuple[FloatArray, FloatArray]:
+        """Each trial's reference times (n, m) and samples (n, m, 7)."""
+        t = ref_durations[:, None] * np.linspace(0.0, 1.0, m)[None, :]
+        q = ref_store.evaluate(t)[0]
+        return t[ref_index], q[ref_index]
+
+    t_fit, ref_fit = sampled(n_fit)
+    t_coarse, ref_coarse = sampled(max(20, n_fit // 3))
+    ref_dur = ref_durations[ref_index]
     dur = trials.duration_s
-    r0 = dur / ref_duration
+    r0 = dur / ref_dur
     lo_log, hi_log = np.log(r0 / max_stretch_ratio), np.log(r0 * max_stretch_ratio)
 
     # Coarse search: stretches around r0; shifts placing the window's centre
     # at different points of the trial. Evaluated on a coarser reference grid.
-    coarse = max(20, n_fit // 3)
-    t_coarse = np.linspace(0.0, ref_duration, coarse)
-    ref_coarse = ref_trials.evaluate(t_coarse[None, :])[0][0]
     ratios = np.exp(np.linspace(-np.log(1.4), np.log(1.4), grid_stretch))
     centres = np.linspace(-0.25, 0.25, grid_shift)
     best_cost = np.full(n, np.inf)
     best_log_s = np.log(r0)
-    best_shift = r0 * ref_duration / 2 - dur / 2
+    best_shift = r0 * ref_dur / 2 - dur / 2
     for a in ratios:
         s_val = r0 * a
         for c in centres:
-            shift = s_val * ref_duration / 2 - dur / 2 - c * dur
-            s = s_val[:, None] * t_coarse[None, :] - shift[:, None]
-            q, _ = trials.evaluate(s)
-            cost = np.sum((q - ref_coarse[None]) ** 2, axis=(1, 2))
+            shift = s_val * ref_dur / 2 - dur / 2 - c * dur
+            r, _ = _residual(trials, ref_coarse, t_coarse, np.log(s_val), shift, jac=False, remove_offset=remove_offset)
+            cost = np.sum(r**2, axis=(1, 2))
             better = cost < best_cost
             best_cost = np.where(better, cost, best_cost)
             best_log_s = np.where(better, np.log(s_val), best_log_s)
             best_shift = np.where(better, shift, best_shift)
 
-    # Levenberg-Marquardt, per-trial damping.
+    # Levenberg-Marquardt, per-trial damping; converged trials leave the
+    # active set, so late iterations only touch the few slow ones.
     log_s, shift = best_log_s.copy(), best_shift.copy()
-    r, (ja, jb) = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+    r, _ = _residual(trials, ref_fit, t_fit, log_s, shift, jac=False, remove_offset=remove_offset)
     cost = np.sum(r**2, axis=(1, 2))
     lam = np.full(n, 1e-3)
+    active = np.arange(n)
     for _ in range(n_iter):
+        if active.size == 0:
+            break
+        a_ = active
+        r, (ja, jb) = _residual(
+            trials, ref_fit[a_], t_fit[a_], log_s[a_], shift[a_], jac=True, remove_offset=remove_offset, rows=a_
+        )
         # Batched 2x2 normal equations (J^T J + lam diag) step = -J^T r.
         aa, ab, bb = (np.sum(x * y, axis=(1, 2)) for x, y in ((ja, ja), (ja, jb), (jb, jb)))
         ra, rb = np.sum(ja * r, axis=(1, 2)), np.sum(jb * r, axis=(1, 2))
-        a11, a22 = aa * (1 + lam) + 1e-12, bb * (1 + lam) + 1e-12
+        a11, a22 = aa * (1 + lam[a_]) + 1e-12, bb * (1 + lam[a_]) + 1e-12
         det = a11 * a22 - ab * ab
         step_u = -(a22 * ra - ab * rb) / det
         step_t = -(a11 * rb - ab * ra) / det
-        new_log_s = np.clip(log_s + step_u, lo_log, hi_log)
-        new_shift = shift + step_t
-        r_new, _ = _residual(trials, ref_fit, t_fit, new_log_s, new_shift, jac=False)
+        new_log_s = np.clip(log_s[a_] + step_u, lo_log[a_], hi_log[a_])
+        new_shift = shift[a_] + step_t
+        r_new, _ = _residual(
+            trials, ref_fit[a_], t_fit[a_], new_log_s, new_shift, jac=False, remove_offset=remove_offset, rows=a_
+        )
         cost_new = np.sum(r_new**2, axis=(1, 2))
-        accept = cost_new < cost
-        log_s = np.where(accept, new_log_s, log_s)
-        shift = np.where(accept, new_shift, shift)
-        lam = np.where(accept, lam / 3.0, lam * 4.0)
-        cost = np.where(accept, cost_new, cost)
-        if np.all(np.abs(step_u) < tol) and np.all(np.abs(step_t) < tol * ref_duration):
-            break
-        r, (ja, jb) = _residual(trials, ref_fit, t_fit, log_s, shift, jac=True)
+        old_cost = cost[a_]
+        accept = cost_new < old_cost
+        log_s[a_] = np.where(accept, new_log_s, log_s[a_])
+        shift[a_] = np.where(accept, new_shift, shift[a_])
+        lam[a_] = np.where(accept, lam[a_] / 3.0, lam[a_] * 4.0)
+        cost[a_] = np.where(accept, cost_new, cost[a_])
+        # Converged: the step is tiny (tol in log S, i.e. relative stretch, and
+        # tol x reference duration in T), or an accepted step no longer helps.
+        small = (np.abs(step_u) < tol) & (np.abs(step_t) < tol * ref_dur[a_])
+        small |= accept & (old_cost - cost_new <= 1e-10 * old_cost)
+        active = a_[~(small | (lam[a_] > 1e10))]
 
     stretch = np.exp(log_s)
-    extrap, coverage = warp_window_stats(stretch, shift, ref_duration, dur)
+    extrap, coverage = warp_window_stats(stretch, shift, ref_dur, dur)
     rms = np.sqrt(cost / (n_fit * N_JOINTS))
-    return AffineWarps(stretch=stretch, shift_s=shift, rms_rad=rms, extrapolated_fraction=extrap, coverage=coverage)
+    at_bound = (log_s <= lo_log + 1e-9) | (log_s >= hi_log - 1e-9)
+    return AffineWarps(
+        stretch=stretch, shift_s=shift, rms_rad=rms, extrapolated_fraction=extrap, coverage=coverage, at_bound=at_bound
+    )
 
 
 def apply_affine_warps(
-    trials: PaddedTrials, stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float, t_norm: FloatArray
+    trials: PaddedTrials, stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float | FloatArray, t_norm: FloatArray
 ) -> FloatArray:
-    """Resample warped trials on normalised time.
+    """Resample warped trials on normalised time (``ref_duration_s``: one, or one per trial).
 
     Returns
     -------
     array, shape (n_trials, n_samples, 7)
         :math:`q_i(S_i\\, t_{norm} t_{ref} - T_i)` (rad).
     """
-    s = stretch[:, None] * (t_norm[None, :] * ref_duration_s) - shift_s[:, None]
+    s = stretch[:, None] * (t_norm[None, :] * np.reshape(ref_duration_s, (-1, 1))) - shift_s[:, None]
     return trials.evaluate(s)[0]
 
 
@@ -501,111 +573,129 @@ class NormalizedTrials:
     references: dict
 
 
+def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) -> FloatArray:
+    """A normalised curve (n_samples, 7) sampled back at a reference's ``n_frames``."""
+    t = np.linspace(0.0, 1.0, n_frames)
+    return np.stack([np.interp(t, t_norm, curve[:, j]) for j in range(N_JOINTS)], axis=1)
+
+
 def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
-    """Normalise cleaned trials (:class:`pipeline.joint_trials.JointTrial`) group by group.
+    """Normalise cleaned trials (:class:`pipeline.joint_trials.JointTrial`).
+
+    Trials are grouped (one group per task, or one for all), each group's
+    reference is chosen (:func:`choose_reference`), and every trial is
+    aligned to its group's reference: for ``affine`` all groups in one
+    batched :func:`fit_affine_warps` call, for ``dtw`` / ``elastic`` group by
+    group. With ``reference_iterations`` > 0 each group's reference is then
+    replaced by the mean of its aligned (accepted) trials and the fit
+    repeated.
 
     Parameters
     ----------
     trials : list of JointTrial
         Trials that passed :func:`pipeline.joint_trials.clean_trial`.
     opts
-        The ``normalize`` config node (``method``, ``n_samples``,
-        ``reference``, ``reference_iterations``, ``n_fit``,
-        ``max_stretch_ratio``, ``max_extrapolated_fraction``,
-        ``min_coverage``, ``dtw_window_fraction``, ``elastic_penalty``).
+        The ``normalize`` config node (see :class:`pipeline.config.normalize.NormalizeConfig`).
     rejections : pipeline.joint_trials.Rejections
-        Receives the trials whose warp is unusable.
+        Receives the trials whose warp is unusable (``warp_out_of_range``,
+        ``flat_reference``, ``non_finite``).
     """
     t_norm = np.linspace(0.0, 1.0, int(opts.n_samples))
-    if opts.reference == "per_task":
-        groups: dict[str, list] = {}
-        for tr in trials:
-            groups.setdefault(f"task-{tr.key[1]:02d}", []).append(tr)
-    else:
-        groups = {"all": list(trials)}
-    keys: list = []
-    parts: list[tuple] = []
-    references: dict = {}
-    for name in sorted(groups):
-        group = sorted(groups[name], key=lambda tr: tr.key)
-        gkeys = [tr.key for tr in group]
+    by_group: dict[str, list] = {}
+    for tr in sorted(trials, key=lambda tr: tr.key):
+        by_group.setdefault(f"task-{tr.key[1]:02d}" if opts.reference == "per_task" else "all", []).append(tr)
+    names, members, references, ref_trials = [], [], {}, []
+    for name in sorted(by_group):
+        group = by_group[name]
         durations = np.array([tr.duration_s for tr in group])
-        ref_i = choose_reference(durations, gkeys, np.ones(len(group), dtype=bool))
-        ref = group[ref_i]
+        ref = group[choose_reference(durations, [tr.key for tr in group], np.ones(len(group), dtype=bool))]
         references[name] = ref.key
-        reference, ref_dt = ref.q_rad, ref.dt_s
-        ref_duration = ref.duration_s
-        curves_list = [tr.q_rad for tr in group]
-        dts = np.array([tr.dt_s for tr in group])
-        keep = np.ones(len(group), dtype=bool)
         try:
-            check_reference(reference, ref_dt, float(opts.flat_tol_rad))
+            check_reference(ref.q_rad, ref.dt_s, float(opts.flat_tol_rad))
         except ValueError as exc:
-            for k in gkeys:
-                rejections.add(k, "flat_reference", f"group {name}: reference trial {ref.key}: {exc}")
+            for tr in group:
+                rejections.add(tr.key, "flat_reference", f"group {name}: reference trial {ref.key}: {exc}")
             continue
-        for it in range(int(opts.reference_iterations) + 1):
-            if opts.method == "affine":
-                padded = PaddedTrials.from_list(curves_list, dts)
-                warps = fit_affine_warps(
-                    reference,
-                    ref_dt,
-                    padded,
-                    n_fit=int(opts.n_fit),
-                    max_stretch_ratio=float(opts.max_stretch_ratio),
-                    flat_tol_rad=float(opts.flat_tol_rad),
-                )
-                out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_duration, t_norm)
-                stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
-                keep = (warps.extrapolated_fraction <= opts.max_extrapolated_fraction) & (
-                    warps.coverage >= opts.min_coverage
-                )
-            elif opts.method == "dtw":
-                res = dtw_normalize(reference, ref_dt, curves_list, dts, t_norm, window_fraction=opts.dtw_window_fraction)
-                out, stretch, shift = res.curves, res.stretch, res.shift_s
-                rms = np.full(len(group), np.nan)
-            elif opts.method == "elastic":
-                res = elastic_normalize(reference, ref_dt, curves_list, dts, t_norm, penalty=float(opts.elastic_penalty))
-                out, stretch, shift = res.curves, res.stretch, res.shift_s
-                rms = np.full(len(group), np.nan)
-            else:  # validate() rejects this at start-up
-                raise ValueError(f"unknown normalize.method {opts.method!r}")
-            if it < int(opts.reference_iterations) and keep.any():
-                # Procrustes-style refinement: the reference becomes the mean of
-                # the aligned trials, sampled back at the reference's frames.
-                mean_curve = out[keep].mean(axis=0)
-                t_ref_frames = np.arange(reference.shape[0]) * ref_dt / ref_duration
-                reference = np.stack([np.interp(t_ref_frames, t_norm, mean_curve[:, j]) for j in range(N_JOINTS)], axis=1)
+        names.append(name)
+        members.append(group)
+        ref_trials.append(ref)
+    flat_trials = [tr for group in members for tr in group]
+    group_index = np.concatenate([np.full(len(g), i) for i, g in enumerate(members)]).astype(np.int64) if members else np.zeros(0, np.int64)
+    n = len(flat_trials)
+    ref_curves = [r.q_rad for r in ref_trials]
+    ref_dts = [r.dt_s for r in ref_trials]
+    ref_durations = np.array([r.duration_s for r in ref_trials])
+    curves_list = [tr.q_rad for tr in flat_trials]
+    dts = np.array([tr.dt_s for tr in flat_trials])
+    keep = np.ones(n, dtype=bool)
+    out = np.empty((n, t_norm.size, N_JOINTS))
+    stretch, shift, rms = np.empty(n), np.empty(n), np.full(n, np.nan)
+    padded = PaddedTrials.from_list(curves_list, dts) if opts.method == "affine" and n else None
+    warps = None
+    for it in range(int(opts.reference_iterations) + 1):
+        if n == 0:
+            break
         if opts.method == "affine":
-            for i in np.flatnonzero(~keep):
-                k = gkeys[i]
-                rejections.add(
-                    k,
-                    "warp_out_of_range",
-                    f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
-                    f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
-                    f"{warps.coverage[i]:.0%} of it (limits normalize.max_extrapolated_fraction="
-                    f"{opts.max_extrapolated_fraction}, normalize.min_coverage={opts.min_coverage})",
-                )
-        finite = np.all(np.isfinite(out), axis=(1, 2))
-        for i in np.flatnonzero(keep & ~finite):
-            k = gkeys[i]
-            rejections.add(k, "non_finite", f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: normalised curve is not finite")
-        keep &= finite
-        keys.extend(k for k, ok in zip(gkeys, keep) if ok)
-        parts.append((out[keep], stretch[keep], shift[keep], rms[keep], np.full(int(keep.sum()), ref_duration)))
-    if not parts:
-        empty = np.empty((0,))
-        return NormalizedTrials([], t_norm, np.empty((0, t_norm.size, N_JOINTS)), empty, empty, empty, empty, references)
-    order = sorted(range(len(keys)), key=lambda i: keys[i])
-    cat = [np.concatenate([p[m] for p in parts])[order] for m in range(5)]
+            warps = fit_affine_warps(
+                ref_curves,
+                ref_dts,
+                padded,
+                ref_index=group_index,
+                n_fit=int(opts.n_fit),
+                max_stretch_ratio=float(opts.max_stretch_ratio),
+                flat_tol_rad=float(opts.flat_tol_rad),
+                remove_offset=bool(opts.remove_offset),
+            )
+            out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_durations[group_index], t_norm)
+            stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
+            keep = (
+                (warps.extrapolated_fraction <= opts.max_extrapolated_fraction)
+                & (warps.coverage >= opts.min_coverage)
+                & ~warps.at_bound
+            )
+        else:
+            for g in range(len(members)):
+                idx = np.flatnonzero(group_index == g)
+                if opts.method == "dtw":
+                    res = dtw_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, window_fraction=opts.dtw_window_fraction)
+                elif opts.method == "elastic":
+                    res = elastic_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, penalty=float(opts.elastic_penalty))
+                else:  # validate() rejects this at start-up
+                    raise ValueError(f"unknown normalize.method {opts.method!r}")
+                out[idx], stretch[idx], shift[idx] = res.curves, res.stretch, res.shift_s
+        if it < int(opts.reference_iterations):
+            # Procrustes-style refinement: each reference becomes the mean of
+            # its group's aligned trials, sampled back at its own frames.
+            for g in range(len(members)):
+                sel = (group_index == g) & keep
+                if sel.any():
+                    ref_curves[g] = _resample_reference(out[sel].mean(axis=0), t_norm, ref_curves[g].shape[0])
+    if warps is not None:
+        for i in np.flatnonzero(~keep):
+            k = flat_trials[i].key
+            rejections.add(
+                k,
+                "warp_out_of_range",
+                f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
+                f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
+                f"{warps.coverage[i]:.0%} of it{', S on its normalize.max_stretch_ratio bound' if warps.at_bound[i] else ''} "
+                f"(limits normalize.max_extrapolated_fraction={opts.max_extrapolated_fraction}, "
+                f"normalize.min_coverage={opts.min_coverage}, normalize.max_stretch_ratio={opts.max_stretch_ratio})",
+            )
+    finite = np.all(np.isfinite(out), axis=(1, 2))
+    for i in np.flatnonzero(keep & ~finite):
+        k = flat_trials[i].key
+        rejections.add(k, "non_finite", f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: normalised curve is not finite")
+    keep &= finite
+    sel = np.flatnonzero(keep)
+    order = np.array(sorted(sel, key=lambda i: flat_trials[i].key), dtype=np.int64)
     return NormalizedTrials(
-        keys=[keys[i] for i in order],
+        keys=[flat_trials[i].key for i in order],
         t_norm=t_norm,
-        curves=cat[0],
-        stretch=cat[1],
-        shift_s=cat[2],
-        rms_rad=cat[3],
-        reference_duration_s=cat[4],
+        curves=out[order] if order.size else np.empty((0, t_norm.size, N_JOINTS)),
+        stretch=stretch[order],
+        shift_s=shift[order],
+        rms_rad=rms[order],
+        reference_duration_s=ref_durations[group_index[order]] if order.size else np.empty(0),
         references=references,
     )

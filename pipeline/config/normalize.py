@@ -18,6 +18,7 @@ class NormalizeConfig:
     n_samples: int = 100  # points of the common grid over normalised time [0, 1]
     reference: str = "per_task"  # per_task: one reference per task | global: one for the whole dataset
     reference_iterations: int = 0  # times the reference is replaced by the mean of the aligned trials and re-fitted (each pass costs one more fit)
+    remove_offset: bool = True  # eq. 4 up to a constant per-joint offset (timing, not posture); false: literal eq. 4
     n_fit: int = 100  # reference times at which eq. 4's norm is evaluated
     max_stretch_ratio: float = 2.0  # S stays within [r/ratio, r*ratio], r = trial duration / reference duration
     max_extrapolated_fraction: float = 0.25  # reject a warp mapping more of the reference window outside the trial

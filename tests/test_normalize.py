@@ -1,0 +1,145 @@
+"""The normalize stage: joints/ folder in, normalized.parquet and rejections out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from numpy.testing import assert_allclose
+
+from pipeline import normalize
+from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
+from pipeline.core.io import read_table
+from pipeline.core.rrlog import recording_entities
+from pipeline.joint_trials import Rejections, clean_trial, split_trials
+from pipeline.runner import run as run_stages
+from tests.joint_curves import make_dataset, stage_context, write_joints_folder
+
+
+def _with_bad_trials(table: pa.Table) -> pa.Table:
+    """Append a too-short trial (s9 t1 r1) and a flat one (s9 t12 r1)."""
+    n_short, n_flat = 10, 200
+    short = {
+        "subject": np.full(n_short, 9, np.int16), "task": np.full(n_short, 1, np.int8), "rep": np.full(n_short, 1, np.int8),
+        "frame": np.arange(n_short, dtype=np.int32), "time_s": np.arange(n_short) / 100.0,
+        **{f"q{j}": np.linspace(0, 0.5, n_short) for j in range(1, 8)},
+    }
+    flat = {
+        "subject": np.full(n_flat, 9, np.int16), "task": np.full(n_flat, 12, np.int8), "rep": np.full(n_flat, 1, np.int8),
+        "frame": np.arange(n_flat, dtype=np.int32), "time_s": np.arange(n_flat) / 100.0,
+        **{f"q{j}": np.full(n_flat, 0.1 * j) for j in range(1, 8)},
+    }
+    return pa.concat_tables([table, pa.table(short, schema=table.schema), pa.table(flat, schema=table.schema)])
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    cfg, ctx = stage_context(tmp_path)
+    table = _with_bad_trials(make_dataset(subjects=3, tasks=(1, 12), reps=2, nan_trials=((2, 12, 1),)))
+    write_joints_folder(table, ctx.processed_dir)
+    return cfg, ctx
+
+
+def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
+    cfg, ctx = dataset
+    run_stages(cfg, ctx)
+    out = read_table(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    assert out.schema.equals(normalize.NORMALIZED_SCHEMA)
+    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    assert len(keys) == 3 * 2 * 2 - 1  # the NaN trial is out
+    assert (2, 12, 1) not in keys and (9, 1, 1) not in keys
+    assert_allclose(t_norm, np.linspace(0, 1, 100))
+    assert curves.shape == (11, 100, 7) and np.all(np.isfinite(curves))
+    df = out.to_pandas()
+    per_trial = df.groupby(["subject", "task", "rep"])[["stretch", "shift_s"]].nunique()
+    assert (per_trial == 1).all().all()  # one warp per trial
+    assert (df["stretch"] > 0).all()
+    rej = read_table(ctx.processed_dir / normalize.REJECTED_FILE).to_pandas()
+    reasons = {(r.subject, r.task, r.rep): r.reason for r in rej.itertuples()}
+    assert reasons == {(2, 12, 1): "nan_samples", (9, 1, 1): "too_short", (9, 12, 1): "flat"}
+    assert rej.loc[rej.reason == "nan_samples", "detail"].iloc[0].startswith("trial s02 t12 r1")
+    # The reference trial maps onto itself.
+    refs = [tuple(k) for k in __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())["references"].values()]
+    ref_rows = df.set_index(["subject", "task", "rep"]).loc[refs]
+    assert_allclose(ref_rows["stretch"], 1.0, atol=1e-6)
+    assert_allclose(ref_rows["shift_s"], 0.0, atol=1e-6)
+    ents = recording_entities(ctx.run_dir / "normalize.rrd")
+    assert any(e.startswith("/normalized/s") for e in ents) and any(e.startswith("/raw/s") for e in ents)
+    assert any(e.startswith("/reference/task-01") for e in ents)
+
+
+def test_same_input_gives_identical_bytes(dataset, tmp_path) -> None:
+    cfg, ctx = dataset
+    run_stages(cfg, ctx)
+    first = (ctx.processed_dir / normalize.NORMALIZED_FILE).read_bytes()
+    run_stages(cfg, ctx)
+    assert (ctx.processed_dir / normalize.NORMALIZED_FILE).read_bytes() == first
+
+
+def test_short_gaps_are_filled_and_long_ones_rejected() -> None:
+    t = np.arange(100) / 100.0
+    q = np.tile(np.sin(np.pi * t)[:, None], (1, 7))
+    q[40:43] = np.nan  # 3 frames: filled
+    q[:2] = np.nan  # leading: trimmed
+    rej = Rejections()
+    tr = clean_trial((1, 1, 1), t, q.copy(), min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3, rejections=rej)
+    assert tr is not None and tr.q_rad.shape == (98, 7) and np.all(np.isfinite(tr.q_rad))
+    assert_allclose(tr.q_rad[38:41, 0], np.sin(np.pi * t[40:43]), atol=2e-3)
+    q[60:70] = np.nan
+    assert clean_trial((1, 1, 2), t, q, min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3, rejections=rej) is None
+    assert rej.rows[0][1] == "nan_samples" and "a run of 10 frames" in rej.rows[0][2]
+
+
+def test_flag_columns_mark_samples_bad() -> None:
+    table = make_dataset(subjects=1, tasks=(1,), reps=1)
+    n = table.num_rows
+    bad = np.zeros(n, bool)
+    bad[50:60] = True
+    table = table.append_column("diverged", pa.array(bad))
+    (_, _, q), = split_trials(table)
+    assert np.isnan(q[50:60]).all() and np.isfinite(q[:50]).all()
+    table = table.drop_columns(["diverged"]).append_column("valid", pa.array(~bad))
+    (_, _, q), = split_trials(table)
+    assert np.isnan(q[50:60]).all()
+
+
+def test_every_trial_rejected_fails_clearly(tmp_path) -> None:
+    cfg, ctx = stage_context(tmp_path)
+    table = make_dataset(subjects=1, tasks=(1,), reps=2, nan_trials=((1, 1, 1), (1, 1, 2)))
+    write_joints_folder(table, ctx.processed_dir)
+    with pytest.raises(StageFailed, match="every trial .* was rejected"):
+        normalize.run(cfg, ctx)
+    assert pq.read_table(ctx.processed_dir / normalize.REJECTED_FILE).num_rows == 2
+    assert not (ctx.processed_dir / normalize.NORMALIZED_FILE).exists()
+
+
+def test_missing_input_names_the_identify_stage(tmp_path) -> None:
+    cfg, ctx = stage_context(tmp_path)
+    with pytest.raises(MissingInputError, match="identify"):
+        run_stages(cfg, ctx)
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("normalize.method=warp", "normalize.method"),
+        ("normalize.reference=best", "normalize.reference"),
+        ("normalize.n_samples=2", "normalize.n_samples"),
+        ("normalize.max_stretch_ratio=0.5", "normalize.max_stretch_ratio"),
+        ("normalize.dtw_window_fraction=0", "normalize.dtw_window_fraction"),
+    ],
+)
+def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
+    cfg, _ = stage_context(tmp_path, extra=[override])
+    with pytest.raises(ConfigError, match=match):
+        normalize.validate(cfg)
+
+
+@pytest.mark.parametrize("method", ["dtw", "elastic"])
+def test_alternative_methods_run_the_stage(tmp_path, method) -> None:
+    cfg, ctx = stage_context(tmp_path, extra=[f"normalize.method={method}", "rerun=off", "normalize.n_samples=50"])
+    write_joints_folder(make_dataset(subjects=2, tasks=(1,), reps=2), ctx.processed_dir)
+    normalize.run(cfg, ctx)
+    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    assert len(keys) == 4 and curves.shape == (4, 50, 7) and np.all(np.isfinite(curves))
