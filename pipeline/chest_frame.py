@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from .core.arm import FloatArray
-from .core.markers import CHEST_LAYOUT_MM, kabsch_frames, to_body_frame
+from .core.markers import CHEST_LAYOUT_MM, kabsch_frames
 
 
 @njit(cache=True)
@@ -162,10 +162,43 @@ class ChestFit:
     n_outliers: int
 
 
+@njit(cache=True)
+def _layout_distances(chest, layout, R, o, out):
+    """out[k, j] = |chest[k, j] - (R[k] layout[j] + o[k])| (NaN propagates)."""
+    for k in range(chest.shape[0]):
+        for j in range(chest.shape[1]):
+            s = 0.0
+            for a in range(3):
+                v = chest[k, j, a] - o[k, a] - R[k, a, 0] * layout[j, 0] - R[k, a, 1] * layout[j, 1] - R[k, a, 2] * layout[j, 2]
+                s += v * v
+            out[k, j] = np.sqrt(s)
+
+
+@njit(cache=True)
+def _to_body(points, R, o, out):
+    """out[k, j] = R[k]^T (points[k, j] - o[k]) (NaN propagates)."""
+    for k in range(points.shape[0]):
+        for j in range(points.shape[1]):
+            d0 = points[k, j, 0] - o[k, 0]
+            d1 = points[k, j, 1] - o[k, 1]
+            d2 = points[k, j, 2] - o[k, 2]
+            for a in range(3):
+                out[k, j, a] = R[k, 0, a] * d0 + R[k, 1, a] * d1 + R[k, 2, a] * d2
+
+
 def _fit_residuals(chest_mm: FloatArray, layout_mm: FloatArray, R: FloatArray, o: FloatArray) -> FloatArray:
     """Distance of each chest marker to the fitted layout, shape (n, m)."""
-    fitted = np.einsum("nij,mj->nmi", R, layout_mm) + o[:, None, :]
-    return np.linalg.norm(chest_mm - fitted, axis=-1)
+    out = np.empty(chest_mm.shape[:2])
+    _layout_distances(np.ascontiguousarray(chest_mm), np.ascontiguousarray(layout_mm, dtype=float), R, o, out)
+    return out
+
+
+def to_chest_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> FloatArray:
+    """Compiled :func:`pipeline.core.markers.to_body_frame`: ``R^T (x - o)``, shape (n, m, 3)."""
+    points = np.ascontiguousarray(points_mm, dtype=float)
+    out = np.empty_like(points)
+    _to_body(points, np.ascontiguousarray(R), np.ascontiguousarray(o_mm), out)
+    return out
 
 
 def moving_average(x: FloatArray, window: int) -> FloatArray:
@@ -253,5 +286,5 @@ def arm_in_chest_frame(
         finite = np.isfinite(dist)
         rms = np.sqrt(np.where(finite, dist**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
     rms = np.where(ok, rms, np.nan)
-    arm = to_body_frame(np.asarray(arm_lab_mm, dtype=float), R, o)  # NaN rows stay NaN
+    arm = to_chest_frame(arm_lab_mm, R, o)  # NaN rows (no chest fit) stay NaN
     return arm, ChestFit(ok=ok, n_markers=n_used, rms_mm=rms, n_outliers=n_outliers)

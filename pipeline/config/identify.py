@@ -1,12 +1,25 @@
-"""Options of the identify stage."""
+"""Options of the identify stage: the EKF of paper eq. 3 and its robustness checks."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
 class IdentifyConfig:
-    """Options of the identify stage (see its module in `pipeline/`)."""
+    """Random-walk EKF (+ RTS smoother) from chest-frame markers to the 7 joint angles.
 
-    placeholder: bool = False  # to be replaced by the stage's real options
+    The chest-plate frame options are ``calibrate.chest`` (both stages use the same frame).
+    """
+
+    # Q = diag(std^2): std of the random-walk increment w_k per frame (at the dataset's rate), q1..q7.
+    process_std_rad: list[float] = field(default_factory=lambda: [0.003] * 7)
+    measurement_std_mm: float = 0.5  # R = std^2 I: std of each marker coordinate
+    initial_std_rad: float = 0.05  # P_0 = std^2 I around the initial state
+    initial_frames: int = 5  # the initial state is a least-squares fit of this many first frames
+    smoother: bool = True  # Rauch-Tung-Striebel backward pass (false: the paper's forward filter)
+    gate_mm: float = 15.0  # a marker whose residual after the update exceeds this is rejected (jump / ghost)
+    max_iterations: int = 3  # linearisations per update (1: plain EKF); extra ones only after big steps
+    relin_tol_rad: float = 0.02  # re-linearise when the update step exceeds this
+    max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
+    max_residual_mm: float = 10.0  # reject a trial whose RMS marker residual after identification exceeds this
