@@ -1,0 +1,195 @@
+"""Per-joint fPCA (eq. 5-8) and the fpca stage."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import skfda
+from numpy.testing import assert_allclose
+from skfda.preprocessing.dim_reduction import FPCA
+
+from pipeline import fpca, normalize
+from pipeline.core.basis import read_basis
+from pipeline.core.errors import ConfigError, DataError
+from pipeline.core.io import read_table
+from pipeline.core.rrlog import recording_entities
+from pipeline.functional_pca import fit_joint_fpca, quadrature_weights, reconstruct, time_average
+from tests.joint_curves import make_dataset, stage_context, write_joints_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def curves(rng) -> tuple[np.ndarray, np.ndarray]:
+    """40 smooth random curves on 100 samples (offset + 3 modes + noise)."""
+    t = np.linspace(0, 1, 100)
+    modes = np.stack([np.sin(np.pi * t), np.cos(2 * np.pi * t), t**2])
+    x = rng.normal(size=(40, 1)) + rng.normal(size=(40, 3)) * [1.0, 0.5, 0.2] @ modes + 0.01 * rng.normal(size=(40, 100))
+    return t, x
+
+
+def test_scikit_fda_grid_components_are_orthonormal_with_simpson_weights(curves) -> None:
+    """The check the module relies on: skfda's grid FPCA normalises with the grid's quadrature weights."""
+    t, x = curves
+    w = quadrature_weights(t)
+    assert_allclose(w.sum(), 1.0)
+    fit = FPCA(n_components=5).fit(skfda.FDataGrid(x, t))
+    c = fit.components_.data_matrix[..., 0]
+    assert_allclose((c * w) @ c.T, np.eye(5), atol=1e-10)
+    # Plain sample means would not give unit norms (the end weights differ).
+    assert np.max(np.abs((c @ c.T) / t.size - np.eye(5))) > 1e-4
+
+
+def test_components_unit_norm_orthogonal_and_ratios_match_scikit_fda(curves) -> None:
+    t, x = curves
+    w = quadrature_weights(t)
+    fit = fit_joint_fpca(t, x, 6)
+    assert_allclose((fit.components * w) @ fit.components.T, np.eye(6), atol=1e-10)
+    assert_allclose(fit.q_bar, time_average(x, w))
+    assert_allclose(fit.mean @ w, 0.0, atol=1e-12)  # S_0 of curves centred by their time average
+    ref = FPCA(n_components=6).fit(skfda.FDataGrid(x - fit.q_bar[:, None], t))
+    assert_allclose(fit.explained_variance_ratio, ref.explained_variance_ratio_, rtol=1e-9)
+    assert np.all(np.diff(fit.explained_variance_ratio) <= 0)
+    assert fit.explained_variance_ratio[:3].sum() > 0.99  # three modes and a little noise
+
+
+def test_reconstruction_error_falls_to_rounding_with_all_components(curves) -> None:
+    t, x = curves
+    fit = fit_joint_fpca(t, x, x.shape[0] - 1)  # the centred curves span n - 1 directions
+    errors = [np.max(np.abs(reconstruct(fit, k) - x)) for k in (0, 1, 3, 10, x.shape[0] - 1)]
+    assert all(a >= b for a, b in zip(errors, errors[1:]))
+    assert errors[2] < 0.05 < errors[0]
+    assert errors[-1] < 1e-12
+
+
+@pytest.mark.parametrize("representation, smoothing", [("grid", 1e-6), ("bspline", 0.0), ("bspline", 1e-5)])
+def test_penalised_and_bspline_components_are_orthonormal_on_the_grid(curves, representation, smoothing) -> None:
+    t, x = curves
+    w = quadrature_weights(t)
+    fit = fit_joint_fpca(t, x, 4, representation=representation, n_basis=15, smoothing=smoothing)
+    assert_allclose((fit.components * w) @ fit.components.T, np.eye(4), atol=1e-10)
+    assert np.all(fit.explained_variance_ratio >= 0) and fit.explained_variance_ratio.sum() <= 1 + 1e-12
+    assert fit.explained_variance_ratio[:3].sum() > 0.98
+
+
+def test_roughness_penalty_smooths_components(curves) -> None:
+    t, x = curves
+    rough = fit_joint_fpca(t, x, 4).components[3]
+    smooth = fit_joint_fpca(t, x, 4, smoothing=1e-3).components[3]
+    curvature = lambda c: np.sum(np.diff(c, 2) ** 2)  # noqa: E731
+    assert curvature(smooth) < 0.5 * curvature(rough)
+
+
+def test_fewer_trials_than_components_is_refused(curves) -> None:
+    t, x = curves
+    with pytest.raises(ValueError, match="need more trials than components"):
+        fit_joint_fpca(t, x[:8], 8)
+    bad = x.copy()
+    bad[3, 10] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        fit_joint_fpca(t, bad, 3)
+
+
+def _prepare(tmp_path, extra=(), tasks=(1, 12, 22), subjects=3):
+    cfg, ctx = stage_context(
+        tmp_path, extra=[f"dataset.subjects={subjects}", f"dataset.tasks=[{','.join(map(str, tasks))}]", *extra]
+    )
+    write_joints_folder(make_dataset(subjects=subjects, tasks=tasks, reps=2), ctx.processed_dir)
+    normalize.run(cfg, ctx)
+    return cfg, ctx
+
+
+def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
+    cfg, ctx = _prepare(tmp_path, extra=["fpca.n_components=5"])
+    fpca.run(cfg, ctx)
+    out = ctx.processed_dir / "fpca" / "all"
+    basis = read_basis(out)
+    assert basis.components.shape == (7, 5, 100)
+    w = quadrature_weights(basis.t_norm)
+    for j in range(7):
+        assert_allclose((basis.components[j] * w) @ basis.components[j].T, np.eye(5), atol=1e-10)
+    scores = read_table(out / fpca.SCORES_FILE).to_pandas()
+    assert list(scores.columns) == ["subject", "task", "rep", "joint", "q_bar"] + [f"alpha_{i}" for i in range(1, 6)]
+    assert len(scores) == 18 * 7
+    # Rebuild a trial from the written files (eq. 5) and compare with the normalised one.
+    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    row = scores[(scores.subject == keys[4][0]) & (scores.task == keys[4][1]) & (scores.rep == keys[4][2])].sort_values("joint")
+    alpha = row[[f"alpha_{i}" for i in range(1, 6)]].to_numpy()
+    rebuilt = row["q_bar"].to_numpy()[:, None] + basis.mean_rad + np.einsum("ji,jin->jn", alpha, basis.components)
+    assert np.max(np.abs(rebuilt - curves[4].T)) < 0.05
+    assert (ctx.run_dir / "fig4_explained_variance.png").stat().st_size > 10_000
+    assert (ctx.run_dir / "fig5_components.png").stat().st_size > 10_000
+    summary = json.loads((ctx.run_dir / "fpca_summary.json").read_text())
+    assert_allclose(summary["explained_variance_ratio"]["mean"], basis.explained_variance_ratio.mean(axis=0))
+    ents = recording_entities(ctx.run_dir / "fpca.rrd")
+    assert "/fpca/all/variance/mean" in ents and "/fpca/all/basis/q1/S1" in ents
+    assert "/fpca/all/contribution/q7/S5" in ents and any(e.startswith("/fpca/all/trials/s") for e in ents)
+
+
+def test_selections_go_to_their_own_folders(tmp_path) -> None:
+    cfg, ctx = _prepare(tmp_path, extra=["fpca.n_components=3", "dataset.task_class=transitive"])
+    fpca.run(cfg, ctx)
+    scores = read_table(ctx.processed_dir / "fpca" / "class-transitive" / fpca.SCORES_FILE).to_pandas()
+    assert set(scores.task) == {12}
+    assert not (ctx.processed_dir / "fpca" / "all").exists()
+    loso, _ = stage_context(
+        tmp_path, extra=["dataset.subjects=3", "dataset.tasks=[1,12,22]", "fpca.n_components=3", "dataset.exclude_subjects=[2]", "rerun=off"]
+    )
+    fpca.run(loso, ctx)
+    scores = read_table(ctx.processed_dir / "fpca" / "excl-s02" / fpca.SCORES_FILE).to_pandas()
+    assert set(scores.subject) == {1, 3} and len(scores) == 12 * 7
+
+
+def test_selection_with_too_few_trials_fails_clearly(tmp_path) -> None:
+    cfg, ctx = _prepare(tmp_path, extra=["dataset.task_class=transitive"])  # 6 trials, 8 components
+    with pytest.raises(DataError, match="class-transitive.*6 normalised trial.*more trials than components"):
+        fpca.run(cfg, ctx)
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("fpca.representation=fourier", "fpca.representation"),
+        ("fpca.n_components=0", "fpca.n_components"),
+        ("fpca.n_components=100", "fpca.n_components"),
+        ("fpca.smoothing=-1", "fpca.smoothing"),
+        ("dataset.task_class=gestures", "dataset.task_class"),
+    ],
+)
+def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
+    cfg, _ = stage_context(tmp_path, extra=[override])
+    with pytest.raises(ConfigError, match=match):
+        fpca.validate(cfg)
+
+
+@pytest.mark.slow
+def test_a_multirun_sweep_gives_one_basis_per_class(tmp_path) -> None:
+    """A real ``-m`` sweep (joblib launcher) over task classes writes separate folders."""
+    tasks = "[1,2,12,13]"
+    _prepare(tmp_path, tasks=(1, 2, 12, 13))
+    cmd = [
+        sys.executable, "-m", "pipeline", "-m", "+stage=fpca",
+        "dataset.task_class=intransitive,transitive",
+        "dataset.name=t", "dataset.subjects=3", f"dataset.tasks={tasks}",
+        f"paths.raw={tmp_path / 'raw'}", f"paths.processed={tmp_path / 'processed'}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}", "fpca.n_components=4", "rerun=off",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    folders = {p.name for p in (tmp_path / "processed" / "t" / "fpca").iterdir()}
+    assert folders == {"class-intransitive", "class-transitive"}
+    tasks_in = {
+        name: set(read_table(tmp_path / "processed" / "t" / "fpca" / name / fpca.SCORES_FILE).column("task").to_pylist())
+        for name in folders
+    }
+    assert tasks_in == {"class-intransitive": {1, 2}, "class-transitive": {12, 13}}
+    figs = sorted(str(p.parent) for p in (tmp_path / "sweep").rglob("fig4_explained_variance.png"))
+    assert len(figs) == 2 and figs[0] != figs[1]  # each job's run folder has its own figures
+    assert any("intransitive" in f for f in figs)
