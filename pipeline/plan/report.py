@@ -103,6 +103,14 @@ def details_table(df: pd.DataFrame) -> str:
 
 def measured_summary(df: pd.DataFrame, paper: dict) -> str:
     """The issue's acceptance figures in prose."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN groups (every row failed) print nan
+        return _measured_summary(df, paper)
+
+
+def _measured_summary(df: pd.DataFrame, paper: dict) -> str:
     out = []
     for (placement, variant), g in df.groupby(["placement", "variant"], sort=True):
         obs = g[g.n_obstacles > 0]

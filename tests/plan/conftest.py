@@ -1,0 +1,46 @@
+"""Fixtures of the planner tests: a stand-in fPCA basis (the real one needs the whole chain)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.core.arm import ArmGeometry
+from pipeline.core.basis import write_basis
+from pipeline.plan.demo_basis import demo_basis
+from pipeline.plan.trajectory import BasisInterpolant
+
+#: The dummy human of the planner (ARM_MODEL.md lengths, plan.shoulder_mm default).
+GEOMETRY = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
+LIMITS = np.array([[-3.0, 1.5], [-1.8, 1.6], [-1.7, 1.7], [-0.3, 2.7], [-2.2, 1.2], [-1.3, 1.3], [-0.7, 1.0]])
+#: Paper Table 1.
+POSES = {
+    "T1": ([-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65], [-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15]),
+    "T2": ([0.09, -0.79, -0.62, 0.65, -1.50, 0.06, 0.76], [0.65, -0.40, 0.07, 0.79, -1.32, 0.87, 0.63]),
+    "T3": ([-0.48, -0.07, -0.71, 0.03, -0.86, 0.52, 0.47], [-1.67, -0.68, -0.33, -0.21, -0.09, -0.26, 0.52]),
+    "T4": ([-0.28, -0.86, -0.92, 0.86, -1.52, -0.12, 0.77], [0.65, -0.78, -0.12, 2.18, -1.52, 0.57, 0.59]),
+}
+
+
+@pytest.fixture(scope="session")
+def basis():
+    return demo_basis()
+
+
+@pytest.fixture(scope="session")
+def interp(basis) -> BasisInterpolant:
+    return BasisInterpolant.from_basis(basis)
+
+
+@pytest.fixture(scope="session")
+def basis_dir(tmp_path_factory, basis) -> Path:
+    folder = tmp_path_factory.mktemp("basis")
+    write_basis(basis, folder)
+    return folder
+
+
+def poses(task: str) -> tuple[np.ndarray, np.ndarray]:
+    q0, qf = POSES[task]
+    return np.array(q0), np.array(qf)

@@ -1,0 +1,43 @@
+"""Algorithm 1 on an obstacle placed on the free-motion path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.plan.incremental import plan_incremental
+from pipeline.plan.obstacles import ObstacleField, min_distances
+from pipeline.plan.optimize import PlanProblem
+
+from .test_optimize import _problem
+
+
+@pytest.mark.parametrize("variant", ["exact", "penalty"])
+def test_blocked_free_motion_enrols_a_second_component_and_clears(interp, variant) -> None:
+    pb, free = _problem(interp)
+    assert min_distances(pb.samples(pb.initial_x(free, 1)), pb.geometry, pb.obstacles.centres_mm)[0] < 10.0  # hit
+    res = plan_incremental(pb, free, variant=variant, smax=4)
+    assert res.M >= 2
+    d = min_distances(pb.samples(res.x), pb.geometry, pb.obstacles.centres_mm)
+    assert d[0] > pb.obstacles.radii_mm[0]
+    r0, r1 = pb.endpoint_errors(res.x)
+    assert max(np.abs(r0).max(), np.abs(r1).max()) < 1e-3
+    assert len(res.cost_by_M) >= 2 and res.cost_by_M[1] < res.cost_by_M[0]
+    assert 0.0 < res.first_share <= 1.0 + 1e-12
+
+
+def test_no_obstacle_is_the_closed_form_with_one_component(interp) -> None:
+    pb, free = _problem(interp)
+    empty = PlanProblem(interp, 1.5, pb.q0, pb.q_fin, ObstacleField(np.zeros((0, 3)), np.zeros(0)), pb.geometry)
+    res = plan_incremental(empty, free, variant="penalty")
+    assert res.M == 1 and res.cost_by_M[0] < 1e-20 and "closed form" in res.stop_reason
+
+
+def test_literal_eq19_cannot_leave_a_penetrated_sphere(interp) -> None:
+    """The documented flaw of eq. (19) as printed: no gradient inside, so nothing moves."""
+    pb, free = _problem(interp)
+    lit = ObstacleField(pb.obstacles.centres_mm, pb.obstacles.radii_mm, form="literal", softmin_mm=0.0)
+    pb_lit = PlanProblem(interp, 1.5, pb.q0, pb.q_fin, lit, pb.geometry, rho=pb.rho, joint_limits=pb.joint_limits)
+    res = plan_incremental(pb_lit, free, variant="exact", smax=3)
+    d = min_distances(pb_lit.samples(res.x), pb.geometry, lit.centres_mm)
+    assert d[0] < lit.radii_mm[0]

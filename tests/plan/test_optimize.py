@@ -1,0 +1,61 @@
+"""Cost (17): gradients, the exact-endpoint variant and joint limits."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from pipeline.plan.free_motion import closed_form
+from pipeline.plan.obstacles import ObstacleField
+from pipeline.plan.optimize import PlanProblem, extend, solve
+from pipeline.plan.trajectory import Trajectory
+
+from .conftest import GEOMETRY, LIMITS, poses
+
+
+def _problem(interp, task="T2", radius=50.0, limits=LIMITS, **kw):
+    q0, qf = poses(task)
+    e = interp.evaluate(np.array([0.0, 1.0]))
+    free = closed_form(q0, qf, e[:, :, 0], e[:, :, 1])
+    tr = Trajectory(interp, free.q_bar, free.alpha, 1.5)
+    from pipeline.core.arm import forward_kinematics
+
+    centre = forward_kinematics(tr.positions(np.array([0.75])), GEOMETRY).points_mm[0, 2]  # the wrist mid-motion
+    field = ObstacleField(centre[None], np.array([radius]))
+    return PlanProblem(interp, 1.5, q0, qf, field, GEOMETRY, rho=0.25, joint_limits=limits, **kw), free
+
+
+def test_cost_gradient_matches_finite_differences(interp, rng) -> None:
+    pb, free = _problem(interp)
+    x = extend(pb.initial_x(free, 1), 3) + rng.normal(size=28) * 0.05
+    f, g = pb.cost(x)
+    for _ in range(3):
+        dx = rng.normal(size=x.size) * 1e-6
+        fd = (pb.cost(x + dx, gradient=False)[0] - pb.cost(x - dx, gradient=False)[0]) / 2
+        assert_allclose(g @ dx, fd, rtol=1e-4, atol=1e-15)
+
+
+def test_exact_variant_m1_is_the_closed_form_and_m2_keeps_the_endpoints(interp) -> None:
+    pb, free = _problem(interp)
+    x1 = pb.initial_x(free, 1)
+    r1 = solve(pb, x1, variant="exact")
+    assert_allclose(r1.x, x1, atol=1e-12)
+    r2 = solve(pb, extend(r1.x, 2), variant="exact")
+    r0, rf = pb.endpoint_errors(r2.x)
+    assert max(np.abs(r0).max(), np.abs(rf).max()) < 1e-9
+    assert r2.cost < r1.cost  # the 7 new weights buy distance
+
+
+def test_joint_limit_constraints_hold_on_the_samples(interp) -> None:
+    tight = LIMITS.copy()
+    pb, free = _problem(interp, limits=None)
+    free_q = pb.samples(pb.initial_x(free, 1))
+    tight[:, 0] = np.minimum(free_q.min(axis=0), LIMITS[:, 1]) - 0.02  # just room for the free motion
+    tight[:, 1] = free_q.max(axis=0) + 0.02
+    pb, free = _problem(interp, limits=tight)
+    res = solve(pb, extend(pb.initial_x(free, 1), 2), variant="exact")
+    q = pb.samples(res.x)
+    assert np.all(q >= tight[:, 0] - 1e-6) and np.all(q <= tight[:, 1] + 1e-6)
+    unconstrained = _problem(interp, limits=None)[0]
+    q_free = unconstrained.samples(solve(unconstrained, extend(pb.initial_x(free, 1), 2), variant="exact").x)
+    assert np.any(q_free < tight[:, 0] - 1e-3) or np.any(q_free > tight[:, 1] + 1e-3)  # the limits did bind
