@@ -1,0 +1,210 @@
+"""The compiled EKF / RTS kernel of pipeline.ekf against references and synthetic truth."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from pipeline.core.markers import RigidSupportMarkerModel
+from pipeline.ekf import (
+    FLAG_CLAMPED,
+    FLAG_NO_MARKER,
+    FLAG_SUPPORT_MISSING,
+    EkfSettings,
+    MarkerChain,
+    initial_states,
+    pose_from_supports,
+    run_ekf,
+)
+from tests.arm_synthetic import LIMITS, make_trial, subject_params
+
+
+@pytest.fixture(scope="module")
+def model() -> RigidSupportMarkerModel:
+    return RigidSupportMarkerModel()
+
+
+@pytest.fixture(scope="module")
+def subject(model: RigidSupportMarkerModel):
+    rng = np.random.default_rng(7)
+    params = subject_params(rng)
+    trials = [make_trial(rng, model, params, (1, t, 1), n_frames=300) for t in range(1, 7)]
+    return params, MarkerChain.from_model(model, params), trials
+
+
+def settings(**kw) -> EkfSettings:
+    base = EkfSettings(
+        process_std_rad=np.full(7, 0.003), measurement_std_mm=0.5, initial_std_rad=0.05, gate_mm=15.0,
+        max_iterations=3, relin_tol_rad=0.02, smoother=True, lower_rad=LIMITS[:, 0].copy(), upper_rad=LIMITS[:, 1].copy(),
+    )
+    return dataclasses.replace(base, **kw)
+
+
+def stacked(trials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    y = np.concatenate([t.arm_chest_mm for t in trials])
+    q = np.concatenate([t.q_rad for t in trials])
+    offsets = np.concatenate([[0], np.cumsum([len(t.q_rad) for t in trials])])
+    return y, q, offsets
+
+
+def identify(chain: MarkerChain, y, offsets, s: EkfSettings):
+    x0, _ = initial_states(y, offsets, chain, s, 5)
+    return run_ekf(y, offsets, chain, s, x0)
+
+
+def rmse_deg(a, b) -> np.ndarray:
+    return np.degrees(np.sqrt(np.mean((a - b) ** 2, axis=0)))
+
+
+def test_compiled_model_matches_the_core_marker_model(model, rng) -> None:
+    params = subject_params(rng)
+    chain = MarkerChain.from_model(model, params)
+    q = rng.uniform(LIMITS[:, 0], LIMITS[:, 1], (40, 7))
+    markers, jac = chain.predict(q)
+    assert_allclose(markers, model.predict(q, params), atol=1e-9)
+    assert_allclose(jac, model.jacobian_q(q, params), atol=1e-9)
+    pose = model.predict_with_pose(q, params)[1]
+    assert_allclose(chain.joints_xyz(q), pose.points_mm[:, :3], atol=1e-9)
+
+
+def test_one_update_equals_the_covariance_form_ekf(subject) -> None:
+    """Information-form update == K = P H^T (H P H^T + R)^-1 (plain EKF, one linearisation)."""
+    _, chain, trials = subject
+    y = trials[0].arm_chest_mm[:2].copy()
+    y[1, 3] = np.nan  # a missing marker drops out of the update
+    s = settings(max_iterations=1, gate_mm=np.inf, smoother=False, initial_std_rad=0.1)
+    x0 = trials[0].q_rad[:1] + 0.01
+    res = run_ekf(y, np.array([0, 2]), chain, s, x0)
+    # numpy reference
+    q, P = x0[0].copy(), np.eye(7) * 0.1**2
+    Q, sigma2 = np.diag(s.process_std_rad**2), s.measurement_std_mm**2
+    for k in range(2):
+        if k:
+            P = P + Q
+        f, J = chain.predict(q)
+        vis = np.all(np.isfinite(y[k]), axis=-1)
+        H = J[0][vis].reshape(-1, 7)
+        r = (y[k][vis] - f[0][vis]).reshape(-1)
+        S = H @ P @ H.T + sigma2 * np.eye(len(r))
+        K = P @ H.T @ np.linalg.inv(S)
+        q = q + K @ r
+        P = (np.eye(7) - K @ H) @ P
+        assert_allclose(res.q_rad[k], q, atol=1e-10)
+    assert_array_equal(res.n_used, [16, 15])
+
+
+def test_rts_smoother_matches_a_reference_pass(subject) -> None:
+    _, chain, trials = subject
+    y, offsets = trials[1].arm_chest_mm[:60], np.array([0, 60])
+    s = settings(max_iterations=1, gate_mm=np.inf)
+    x0 = trials[1].q_rad[:1]
+    smooth = run_ekf(y, offsets, chain, s, x0).q_rad
+    # Reference: forward EKF keeping P_{k|k}, then the textbook RTS recursion.
+    q, P = x0[0].copy(), np.eye(7) * s.initial_std_rad**2
+    Q, sigma2 = np.diag(s.process_std_rad**2), s.measurement_std_mm**2
+    xf, Pf = [], []
+    for k in range(60):
+        if k:
+            P = P + Q
+        f, J = chain.predict(q)
+        vis = np.all(np.isfinite(y[k]), axis=-1)
+        H = J[0][vis].reshape(-1, 7)
+        r = (y[k][vis] - f[0][vis]).reshape(-1)
+        P = np.linalg.inv(np.linalg.inv(P) + H.T @ H / sigma2)
+        q = q + P @ H.T @ r / sigma2
+        xf.append(q.copy())
+        Pf.append(P.copy())
+    xs = [xf[-1]]
+    for k in range(58, -1, -1):
+        C = Pf[k] @ np.linalg.inv(Pf[k] + Q)
+        xs.insert(0, xf[k] + C @ (xs[0] - xf[k]))
+    assert_allclose(smooth, np.array(xs), atol=1e-8)
+
+
+def test_accuracy_on_noisy_occluded_trials(subject) -> None:
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials)
+    res = identify(chain, y, offsets, settings())
+    assert np.all(np.isfinite(res.q_rad))
+    assert np.all(rmse_deg(res.q_rad, q) < 1.0)
+    filtered = identify(chain, y, offsets, settings(smoother=False)).q_rad
+    # Offline smoothing gains over the paper's forward filter on every joint.
+    assert np.all(rmse_deg(res.q_rad, q) < rmse_deg(filtered, q))
+    assert np.all(rmse_deg(filtered, q) < 1.5)
+
+
+def test_deterministic(subject) -> None:
+    _, chain, trials = subject
+    y, _, offsets = stacked(trials[:2])
+    a = identify(chain, y, offsets, settings())
+    b = identify(chain, y, offsets, settings())
+    assert_array_equal(a.q_rad, b.q_rad)
+
+
+def test_frames_without_markers_only_predict_and_are_flagged(subject) -> None:
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:1])
+    y[100:120] = np.nan
+    res = identify(chain, y, offsets, settings())
+    assert np.all(res.flags[100:120] & FLAG_NO_MARKER)
+    assert not np.any(res.flags[:100] & FLAG_NO_MARKER)
+    assert np.all(res.n_used[100:120] == 0)
+    assert np.all(np.isfinite(res.q_rad))
+    # forward filter holds the last estimate through the gap (random walk prediction)
+    assert_array_equal(res.q_filtered_rad[100:120], np.repeat(res.q_filtered_rad[99:100], 20, axis=0))
+
+
+def test_a_support_missing_for_a_stretch(subject, model) -> None:
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:1])
+    y[50:110, model.support_slices["hand"]] = np.nan
+    res = identify(chain, y, offsets, settings())
+    assert np.all(res.flags[50:110] & FLAG_SUPPORT_MISSING)
+    assert np.all(np.isfinite(res.q_rad))
+    # the other supports still fix the shoulder and elbow
+    assert np.all(rmse_deg(res.q_rad[50:110, :5], q[50:110, :5]) < 1.5)
+    # and the hand is back on track once it reappears
+    assert np.all(rmse_deg(res.q_rad[150:], q[150:]) < 1.0)
+
+
+def test_innovation_gate_rejects_jumps(subject) -> None:
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:2])
+    clean = identify(chain, y, offsets, settings()).q_rad
+    bad = y.copy()
+    bad[80:100, 2] += [60.0, -40.0, 30.0]  # a ghost on an upper-arm marker
+    bad[200:230, 14] = bad[200:230, 15]  # two hand markers swapped onto each other
+    gated = identify(chain, bad, offsets, settings())
+    ungated = identify(chain, bad, offsets, settings(gate_mm=np.inf))
+    assert gated.n_gated[80:100].sum() >= 20
+    assert gated.n_gated[200:230].sum() >= 30
+    assert not gated.used[80:100, 2].any()
+    assert np.max(np.abs(np.degrees(gated.q_rad - clean))) < 0.5
+    assert np.max(np.abs(np.degrees(ungated.q_rad - clean))) > 2.0
+
+
+def test_estimates_stay_inside_the_joint_limits(subject) -> None:
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:2])
+    lo, hi = LIMITS[:, 0].copy(), LIMITS[:, 1].copy()
+    mid = np.median(q, axis=0)
+    lo[3], hi[3] = mid[3] - 0.1, mid[3] + 0.1  # a tight elbow range the motion leaves
+    res = identify(chain, y, offsets, settings(lower_rad=lo, upper_rad=hi))
+    assert np.all(res.q_rad >= lo - 1e-12) and np.all(res.q_rad <= hi + 1e-12)
+    assert np.any(res.flags & FLAG_CLAMPED)
+
+
+def test_initial_state_and_closed_form_pose(subject) -> None:
+    _, chain, trials = subject
+    trial = trials[3]
+    guess = pose_from_supports(trial.arm_chest_mm[:5], chain, LIMITS[:, 0], LIMITS[:, 1])
+    assert np.all(rmse_deg(guess, trial.q_rad[:5]) < 3.0)
+    x0, rms = initial_states(trial.arm_chest_mm, np.array([0, len(trial.q_rad)]), chain, settings(), 5)
+    assert np.all(np.abs(np.degrees(x0[0] - trial.q_rad[2])) < 1.0)
+    # a least-squares optimum fits the static start at least as well as the true pose does
+    f = chain.predict(np.repeat(trial.q_rad[2:3], 5, axis=0))[0]
+    rms_truth = np.sqrt(np.nanmean(np.sum((trial.arm_chest_mm[:5] - f) ** 2, axis=-1)))
+    assert rms[0] <= rms_truth + 1e-9
