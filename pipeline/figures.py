@@ -11,18 +11,24 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .core.arm import FloatArray  # noqa: E402
-from .core.basis import FunctionalBasis  # noqa: E402
-from .core.schemas import JOINT_COLUMNS  # noqa: E402
+from .core.arm import FloatArray
+from .core.basis import FunctionalBasis
+from .core.schemas import JOINT_COLUMNS
 
 FIG4_FILE = "fig4_explained_variance.png"
 FIG5_FILE = "fig5_components.png"
+
+
+def _pyplot():
+    """Matplotlib on the Agg backend, imported on first use (it is slow to import)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def variance_summary(evr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -65,6 +71,7 @@ def component_contributions(basis: FunctionalBasis, score_sd: FloatArray, q_bar_
 
 def plot_fig4(evr: FloatArray, path: Path, title: str = "") -> Path:
     """Bars: mean explained-variance ratio over joints (+- sd); line: cumulative."""
+    plt = _pyplot()
     mean, std, cum = variance_summary(evr)
     k = np.arange(1, mean.size + 1)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
@@ -88,6 +95,7 @@ def plot_fig5(
     t_norm: FloatArray, mean_traj: FloatArray, contribution: FloatArray, path: Path, n_show: int = 4, title: str = ""
 ) -> Path:
     """Rows: fPC1..fPCn; columns: joints. Black: mean; colour: mean +- contribution."""
+    plt = _pyplot()
     n_show = min(n_show, contribution.shape[1])
     fig, axes = plt.subplots(n_show, 7, figsize=(16, 2.2 * n_show + 0.6), dpi=90, sharex=True, squeeze=False)
     for i in range(n_show):

@@ -95,23 +95,37 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
     Boolean flag columns mark samples as bad (set to NaN, see
     :data:`GOOD_FLAG_PREFIXES`), so they go through the same NaN policy.
     """
-    table = table.sort_by([(k, "ascending") for k in (*TRIAL_KEYS, "frame")])
-    keys = np.stack([table.column(k).to_numpy().astype(np.int64) for k in TRIAL_KEYS], axis=1)
+    def key_columns(tab: pa.Table) -> np.ndarray:
+        return np.stack([tab.column(k).to_numpy().astype(np.int64) for k in (*TRIAL_KEYS, "frame")])  # (4, n)
+
+    keys = key_columns(table)
+    # Sort only if needed (the identify stage writes trials in order already):
+    # rows are ordered if each step increases the first key that changes.
+    if keys.shape[1] > 1:
+        step = np.diff(keys, axis=1)
+        nz = step != 0
+        first = np.argmax(nz, axis=0)
+        if not np.all(nz.any(axis=0) & (step[first, np.arange(step.shape[1])] > 0)):
+            table = table.sort_by([(k, "ascending") for k in (*TRIAL_KEYS, "frame")])
+            keys = key_columns(table)
+    keys = keys[:3]
     time_s = table.column("time_s").to_numpy().astype(float)
-    q = np.stack([table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in JOINT_COLUMNS], axis=1)
+    # Joint-major (7, n): stacking columns is a cheap concatenation; each
+    # trial is handed out as a (n_frames, 7) view.
+    q = np.stack([table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in JOINT_COLUMNS])
     for name in table.column_names:
         if name in (*TRIAL_KEYS, "frame", "time_s", *JOINT_COLUMNS):
             continue
         if pa.types.is_boolean(table.schema.field(name).type):
             flag = table.column(name).fill_null(False).to_numpy(zero_copy_only=False).astype(bool)
             bad = ~flag if name.lower().startswith(GOOD_FLAG_PREFIXES) else flag
-            q[bad] = np.nan
-    if keys.shape[0] == 0:
+            q[:, bad] = np.nan
+    if keys.shape[1] == 0:
         return []
-    change = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0, axis=1)) + 1
+    change = np.flatnonzero(np.any(np.diff(keys, axis=1) != 0, axis=0)) + 1
     starts = np.concatenate([[0], change])
-    ends = np.concatenate([change, [keys.shape[0]]])
-    return [(tuple(int(v) for v in keys[a]), time_s[a:b], q[a:b]) for a, b in zip(starts, ends)]
+    ends = np.concatenate([change, [keys.shape[1]]])
+    return [(tuple(int(v) for v in keys[:, a]), time_s[a:b], q[:, a:b].T) for a, b in zip(starts, ends)]
 
 
 def _nan_runs(bad: np.ndarray) -> list[tuple[int, int]]:

@@ -7,7 +7,7 @@ Reads ``<processed>/joints/`` (identify stage), writes
   ``reference_duration_s`` (the reference's duration, s: ``t_norm *
   reference_duration_s`` is reference time) and ``rms_rad`` (eq. 4's RMS
   residual; NaN for dtw/elastic);
-* ``<processed>/normalized_rejected.parquet``: ``subject, task, rep, reason,
+* ``<processed>/normalize_rejected.parquet``: ``subject, task, rep, reason,
   detail`` for every trial left out (too short, flat, NaN samples, warp out
   of range);
 * ``<run>/normalize_summary.json`` and ``<run>/normalize.rrd``.
@@ -37,7 +37,7 @@ from .time_warping import NormalizedTrials, normalize_trials
 log = logging.getLogger(__name__)
 
 NORMALIZED_FILE = "normalized.parquet"
-REJECTED_FILE = "normalized_rejected.parquet"
+REJECTED_FILE = "normalize_rejected.parquet"
 METHODS = ("affine", "dtw", "elastic")
 REFERENCES = ("per_task", "global")
 

@@ -63,18 +63,20 @@ class PaddedTrials:
 
     Attributes
     ----------
-    table : array, shape (total_frames, 14)
-        Every trial's samples, one after the other: columns 0-6 the joint
-        angles (rad), 7-13 their central-difference time derivative (rad/s,
-        one-sided at the ends).
+    values : array, shape (total_frames, 7)
+        Every trial's joint angles (rad), one trial after the other.
+    derivative : array, shape (total_frames, 7)
+        Their central-difference time derivative (rad/s; one-sided at each
+        trial's first and last frame).
     offsets : array of int, shape (n_trials,)
-        Row of each trial's first frame in ``table``.
+        Row of each trial's first frame.
     n_frames : array of int, shape (n_trials,)
     dt_s : array, shape (n_trials,)
         Sample period of each trial (s).
     """
 
-    table: FloatArray
+    values: FloatArray
+    derivative: FloatArray
     offsets: np.ndarray
     n_frames: np.ndarray
     dt_s: FloatArray
@@ -83,11 +85,6 @@ class PaddedTrials:
     def duration_s(self) -> FloatArray:
         """Recorded span of each trial, ``(n_frames - 1) * dt`` (s)."""
         return (self.n_frames - 1) * self.dt_s
-
-    def __post_init__(self) -> None:
-        # Contiguous copy of the angle columns: a gather of whole rows is
-        # several times faster than one of a column slice.
-        object.__setattr__(self, "values_table", np.ascontiguousarray(self.table[:, :N_JOINTS]))
 
     @classmethod
     def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> "PaddedTrials":
@@ -98,16 +95,16 @@ class PaddedTrials:
         dt_s = np.asarray(dt_s, dtype=float)
         values = np.concatenate(curves, axis=0)
         offsets = np.concatenate([[0], np.cumsum(n_frames)[:-1]]).astype(np.int64)
-        # Central differences over the concatenation, then one-sided ones at
-        # each trial's first and last frame (where the neighbour belongs to
-        # another trial).
-        dt_rows = np.repeat(dt_s, n_frames)[:, None]
+        # Central differences over the concatenation (in place: these arrays
+        # are large), then one-sided ones at each trial's first and last
+        # frame, where the neighbour belongs to another trial.
         deriv = np.empty_like(values)
-        deriv[1:-1] = (values[2:] - values[:-2]) / (2 * dt_rows[1:-1])
+        np.subtract(values[2:], values[:-2], out=deriv[1:-1])
+        deriv[1:-1] /= (2.0 * np.repeat(dt_s, n_frames))[1:-1, None]
         first, last = offsets, offsets + n_frames - 1
         deriv[first] = (values[first + 1] - values[first]) / dt_s[:, None]
         deriv[last] = (values[last] - values[last - 1]) / dt_s[:, None]
-        return cls(table=np.hstack([values, deriv]), offsets=offsets, n_frames=n_frames, dt_s=dt_s)
+        return cls(values=values, derivative=deriv, offsets=offsets, n_frames=n_frames, dt_s=dt_s)
 
     def evaluate(
         self, s: FloatArray, *, with_derivative: bool = False, rows: np.ndarray | None = None
@@ -139,13 +136,14 @@ class PaddedTrials:
         frac = (pos - i0)[..., None]
         # One flat gather per end point (much faster than take_along_axis).
         flat = (i0 + offsets[:, None]).ravel()
-        table = self.table if with_derivative else self.values_table
-        v0 = np.take(table, flat, axis=0).reshape(*s.shape, -1)
-        v1 = np.take(table, flat + 1, axis=0).reshape(*s.shape, -1)
-        both = v0 + frac * (v1 - v0)
+        v0 = np.take(self.values, flat, axis=0).reshape(*s.shape, N_JOINTS)
+        v1 = np.take(self.values, flat + 1, axis=0).reshape(*s.shape, N_JOINTS)
+        q = v0 + frac * (v1 - v0)
         if not with_derivative:
-            return both, None
-        return both[..., :N_JOINTS], both[..., N_JOINTS:] * inside[..., None]
+            return q, None
+        d0 = np.take(self.derivative, flat, axis=0).reshape(*s.shape, N_JOINTS)
+        d1 = np.take(self.derivative, flat + 1, axis=0).reshape(*s.shape, N_JOINTS)
+        return q, (d0 + frac * (d1 - d0)) * inside[..., None]
 
 
 @dataclass(frozen=True)

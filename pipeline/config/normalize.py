@@ -24,7 +24,7 @@ class NormalizeConfig:
     max_extrapolated_fraction: float = 0.25  # reject a warp mapping more of the reference window outside the trial
     min_coverage: float = 0.5  # reject a warp covering less of the trial's own span than this
     min_frames: int = 20  # trials with fewer usable frames are rejected (too short to warp)
-    max_gap_frames: int = 5  # NaN/flagged runs up to this length are interpolated (trimmed at the ends); longer: rejected
+    max_gap_frames: int = 10  # NaN runs (and identify `ok`=false frames) up to this length are interpolated (trimmed at the ends); longer: rejected
     flat_tol_rad: float = 1.0e-3  # a trial (or reference) in which no joint moves this much is flat: rejected
     dtw_window_fraction: Optional[float] = None  # dtw only: Sakoe-Chiba band as a fraction of the longer trial
     elastic_penalty: float = 0.0  # elastic only: scikit-fda's warping penalty (0: free warping)

@@ -1,0 +1,198 @@
+"""Benchmark: time normalisation (eq. 4) and per-joint fPCA of the full default dataset.
+
+Runs on the joint trajectories of the default dataset (33 subjects x 30
+tasks x 3 reps = 2970 trials x 7 joints): the identify stage's ``joints/``
+folder if it exists, else the synth stage's ``truth/joints.parquet`` (say
+which with ``--joints``). Prints, side by side:
+
+* the affine normalisation of all trials (eq. 4, this project) and, on the
+  same curves, scikit-fda's ``LeastSquaresShiftRegistration`` (shift only,
+  one joint at a time, per task: the nearest library baseline), each with
+  the within-task RMS spread that remains after alignment (lower is better;
+  "duration only" is the plain linear map of each trial onto [0, 1]);
+* the fPCA of the 7 joints, and the whole normalize + fpca stages end to end
+  (read, fit, write, figures, Rerun), against the issue's goals (affine
+  normalisation < 5 s, whole stage < 15 s).
+
+Usage: python benchmarks/bench_fpca.py [--joints PATH] [--raw DIR] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import PeakMemory, print_table, timer, write_json  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TARGET_NORMALIZE_S = 5.0
+TARGET_STAGE_S = 15.0
+
+
+def _default_joints(raw_root: Path, processed_root: Path) -> Path:
+    for candidate in (processed_root / "synthetic" / "joints", raw_root / "synthetic" / "truth" / "joints.parquet"):
+        if candidate.exists():
+            return candidate
+    raise SystemExit(
+        "no joint trajectories of the default dataset: run `python -m pipeline +stage=synth` "
+        "(and identify), or pass --joints PATH"
+    )
+
+
+def within_task_rms(keys: list[tuple[int, int, int]], curves: np.ndarray) -> float:
+    """RMS distance (rad) of each aligned trial to its task's mean curve, over all samples and joints.
+
+    Each trial's own time-averaged posture is removed first, so the figure
+    measures timing/shape agreement, not posture offsets.
+    """
+    tasks = np.array([k[1] for k in keys])
+    centred = curves - curves.mean(axis=1, keepdims=True)
+    sq = 0.0
+    for t in np.unique(tasks):
+        block = centred[tasks == t]
+        sq += np.sum((block - block.mean(axis=0)) ** 2)
+    return float(np.sqrt(sq / centred.size))
+
+
+def shift_registration(keys, linear: np.ndarray, t_norm: np.ndarray) -> np.ndarray:
+    """scikit-fda least-squares shift registration, per task and joint."""
+    import skfda
+    from skfda.preprocessing.registration import LeastSquaresShiftRegistration
+
+    out = np.empty_like(linear)
+    tasks = np.array([k[1] for k in keys])
+    for t in np.unique(tasks):
+        idx = np.flatnonzero(tasks == t)
+        for j in range(linear.shape[2]):
+            fd = skfda.FDataGrid(linear[idx, :, j], t_norm, extrapolation="bounds")
+            out[idx, :, j] = LeastSquaresShiftRegistration().fit_transform(fd).data_matrix[..., 0]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--joints", default=None, help="joints/ folder or joints.parquet of the default dataset")
+    parser.add_argument("--raw", default=str(REPO / "data" / "raw"), help="raw datasets root (manifest, truth)")
+    parser.add_argument("--processed", default=str(REPO / "data" / "processed"), help="processed root")
+    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = parser.parse_args()
+
+    import pyarrow.parquet as pq
+
+    from pipeline import fpca, normalize
+    from pipeline.config import compose_config
+    from pipeline.core.context import RunContext
+    from pipeline.functional_pca import fit_all_joints
+    from pipeline.joint_trials import Rejections, clean_trial, split_trials
+    from pipeline.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
+
+    joints = Path(args.joints) if args.joints else _default_joints(Path(args.raw), Path(args.processed))
+    work = Path(tempfile.mkdtemp(prefix="bench-fpca-"))
+    try:
+        processed = work / "processed"
+        (processed / "synthetic" / "joints").mkdir(parents=True)
+        src = joints if joints.is_file() else None
+        if src is not None:
+            (processed / "synthetic" / "joints" / "joints.parquet").symlink_to(src.resolve())
+        else:
+            for f in sorted(joints.glob("*.parquet")):
+                (processed / "synthetic" / "joints" / f.name).symlink_to(f.resolve())
+        cfg = compose_config(
+            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=normalize"]
+        )
+        opts = cfg.normalize
+
+        start = timer()
+        table = pq.read_table(processed / "synthetic" / "joints")
+        raw = split_trials(table)
+        rej = Rejections()
+        trials = [
+            tr for key, time_s, q in raw
+            if (tr := clean_trial(key, time_s, q, min_frames=opts.min_frames, max_gap_frames=opts.max_gap_frames,
+                                  flat_tol_rad=opts.flat_tol_rad, rejections=rej)) is not None
+        ]
+        t_read = timer() - start
+
+        start = timer()
+        result = normalize_trials(trials, opts, rej)
+        t_affine = timer() - start
+
+        # The same curves, duration-normalised only (S = d_i / d_ref... here d_i / 1: onto [0, 1]).
+        by_key = {tr.key: tr for tr in trials}
+        kept = [by_key[k] for k in result.keys]
+        padded = PaddedTrials.from_list([tr.q_rad for tr in kept], np.array([tr.dt_s for tr in kept]))
+        dur = padded.duration_s
+        linear = apply_affine_warps(padded, dur, np.zeros(len(kept)), np.ones(len(kept)), result.t_norm)
+        start = timer()
+        shifted = shift_registration(result.keys, linear, result.t_norm)
+        t_shift = timer() - start
+
+        start = timer()
+        fits = fit_all_joints(result.t_norm, result.curves, int(cfg.fpca.n_components))
+        t_fpca = timer() - start
+        evr = np.stack([f.explained_variance_ratio for f in fits])
+
+        # Whole stages, as the command line runs them (default config, rerun sample).
+        ctx = RunContext.from_config(cfg, work / "run")
+        fpca_cfg = compose_config(
+            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=fpca"]
+        )
+        with PeakMemory() as memory:
+            start = timer()
+            normalize.run(cfg, ctx)
+            t_norm_stage = timer() - start
+            start = timer()
+            fpca.run(fpca_cfg, ctx)
+            t_fpca_stage = timer() - start
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+    n = len(result.keys)
+    rows = [
+        {"step": "read + check trials", "method": "pyarrow + joint_trials", "seconds": t_read, "within-task RMS (rad)": "", "goal": ""},
+        {"step": "time alignment", "method": "duration only (linear onto [0,1])", "seconds": "", "within-task RMS (rad)": within_task_rms(result.keys, linear), "goal": ""},
+        {"step": "time alignment", "method": "eq. 4 affine S,T (this project)", "seconds": t_affine, "within-task RMS (rad)": within_task_rms(result.keys, result.curves), "goal": f"< {TARGET_NORMALIZE_S:g} s: {'met' if t_affine < TARGET_NORMALIZE_S else 'NOT met'}"},
+        {"step": "time alignment", "method": "skfda LeastSquaresShiftRegistration (per task, per joint)", "seconds": t_shift, "within-task RMS (rad)": within_task_rms(result.keys, shifted), "goal": "baseline"},
+        {"step": "fPCA, 7 joints", "method": f"skfda FPCA grid, s_max={cfg.fpca.n_components}", "seconds": t_fpca, "within-task RMS (rad)": "", "goal": ""},
+        {"step": "normalize stage", "method": "end to end", "seconds": t_norm_stage, "within-task RMS (rad)": "", "goal": ""},
+        {"step": "fpca stage", "method": "end to end (+ figures, rrd)", "seconds": t_fpca_stage, "within-task RMS (rad)": "", "goal": ""},
+        {"step": "normalize + fpca stages", "method": "end to end", "seconds": t_norm_stage + t_fpca_stage, "within-task RMS (rad)": "", "goal": f"< {TARGET_STAGE_S:g} s: {'met' if t_norm_stage + t_fpca_stage < TARGET_STAGE_S else 'NOT met'}"},
+    ]
+    print(f"joints: {joints}  ({len(raw)} trials read, {n} normalised, {len(rej)} rejected {rej.counts()})")
+    print_table("Normalisation and fPCA of the default dataset", rows)
+    cum = np.cumsum(evr.mean(axis=0))
+    var_rows = [
+        {"components": k, "mean explained (%)": 100 * evr[:, :k].sum(axis=1).mean(), "sd over joints (%)": 100 * evr[:, :k].sum(axis=1).std(),
+         "min joint (%)": 100 * evr[:, :k].sum(axis=1).min(), "paper": {3: "> 80 %", 4: "~ 85 %"}.get(k, "")}
+        for k in range(1, 5)
+    ]
+    print_table("Cumulative explained variance (first k fPCs, over the 7 joints)", var_rows)
+    print(f"\npeak memory of the two stages: {memory.peak_bytes / 2**30:.2f} GiB")
+    write_json(
+        args.json,
+        {
+            "joints": str(joints),
+            "n_trials": n,
+            "rejected": rej.counts(),
+            "seconds": {"read": t_read, "affine": t_affine, "lstsq_shift_baseline": t_shift, "fpca": t_fpca,
+                        "normalize_stage": t_norm_stage, "fpca_stage": t_fpca_stage},
+            "within_task_rms_rad": {"duration_only": within_task_rms(result.keys, linear),
+                                    "affine": within_task_rms(result.keys, result.curves),
+                                    "lstsq_shift": within_task_rms(result.keys, shifted)},
+            "explained_variance_ratio": evr.tolist(),
+            "cumulative_mean": cum.tolist(),
+            "peak_memory_gib": memory.peak_bytes / 2**30,
+            "goals": {"affine_s": TARGET_NORMALIZE_S, "stage_s": TARGET_STAGE_S},
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
