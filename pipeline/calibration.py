@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from .core.arm import N_JOINTS, FloatArray
 from .core.markers import MarkerModel
@@ -195,8 +196,11 @@ def calibrate_subject(
             p_start = np.clip(p0 + rng.uniform(-0.5, 0.5, n_p) * (hi_p - lo_p), lo_p, hi_p)
         q_start = pose_from_supports(y, MarkerChain.from_model(model, p_start), lower_q, upper_q)
         z0 = np.clip(np.concatenate([p_start, q_start.reshape(-1)]), lo, hi)
-        sol = least_squares(residual, z0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
-                            f_scale=f_scale_mm, x_scale="jac", max_nfev=max_nfev)
+        # One BLAS thread: the matrices are small (a few hundred rows), and
+        # threads only contend with the other subjects' workers.
+        with threadpool_limits(1):
+            sol = least_squares(residual, z0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
+                                f_scale=f_scale_mm, x_scale="jac", max_nfev=max_nfev)
         total_nfev += sol.nfev
         rms = float(np.sqrt(np.sum(sol.fun**2) / max(visible.sum(), 1)))
         if best is None or rms < best[1]:
