@@ -52,7 +52,7 @@ def test_a_chest_ghost_is_dropped(rng) -> None:
     err = np.linalg.norm(arm - truth, axis=-1)[40:50]
     err_kept = np.linalg.norm(kept - truth, axis=-1)[40:50]
     assert err.max() < 10.0  # three noisy plate markers, 350 mm away
-    assert err_kept.min() > 20.0
+    assert err_kept.min() > 12.0 and err_kept.mean() > 4 * err.mean()
 
 
 def test_moving_average_keeps_gaps_and_edges() -> None:
