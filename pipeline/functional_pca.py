@@ -171,6 +171,9 @@ def fit_joint_fpca(
     w = quadrature_weights(t_norm)
     q_bar = time_average(curves, w)
     centred = curves - q_bar[:, None]
+    spread = centred - centred.mean(axis=0)
+    if float(np.sum(spread**2 * w)) <= 1e-20 * max(1.0, float(np.sum(curves**2 * w))):
+        raise ValueError("the curves do not vary across trials (zero variance): no principal component exists")
     fd = skfda.FDataGrid(centred, t_norm)
     regularization = (
         L2Regularization(LinearDifferentialOperator(2), regularization_parameter=smoothing) if smoothing > 0 else None
@@ -215,5 +218,17 @@ def fit_all_joints(
     n_components: int,
     **kwargs,
 ) -> list[JointFpca]:
-    """:func:`fit_joint_fpca` for each joint of ``curves`` (n_trials, n_samples, 7)."""
-    return [fit_joint_fpca(t_norm, curves[:, :, j], n_components, **kwargs) for j in range(curves.shape[2])]
+    """:func:`fit_joint_fpca` for each joint of ``curves`` (n_trials, n_samples, 7).
+
+    Raises
+    ------
+    ValueError
+        Naming the joint (``q1``..``q7``) whose fit failed.
+    """
+    fits = []
+    for j in range(curves.shape[2]):
+        try:
+            fits.append(fit_joint_fpca(t_norm, curves[:, :, j], n_components, **kwargs))
+        except ValueError as exc:
+            raise ValueError(f"joint q{j + 1}: {exc}") from exc
+    return fits

@@ -19,7 +19,7 @@ from pipeline.core.basis import read_basis
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
-from pipeline.functional_pca import fit_joint_fpca, quadrature_weights, reconstruct, time_average
+from pipeline.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,6 +94,9 @@ def test_fewer_trials_than_components_is_refused(curves) -> None:
     bad[3, 10] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         fit_joint_fpca(t, bad, 3)
+    still = np.repeat(x[:, :1], 7, axis=1)[:, :, None] * np.ones((1, 1, 100))  # (40, 7, 100): constant in time
+    with pytest.raises(ValueError, match="joint q1: .*zero variance"):
+        fit_all_joints(t, np.moveaxis(still, 1, 2), 3)
 
 
 def _prepare(tmp_path, extra=(), tasks=(1, 12, 22), subjects=3):
@@ -127,6 +130,9 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     assert (ctx.run_dir / "fig5_components.png").stat().st_size > 10_000
     summary = json.loads((ctx.run_dir / "fpca_summary.json").read_text())
     assert_allclose(summary["explained_variance_ratio"]["mean"], basis.explained_variance_ratio.mean(axis=0))
+    first = (out / "basis.parquet").read_bytes(), (out / fpca.SCORES_FILE).read_bytes()
+    fpca.run(cfg, ctx)  # same input, same bytes
+    assert ((out / "basis.parquet").read_bytes(), (out / fpca.SCORES_FILE).read_bytes()) == first
     ents = recording_entities(ctx.run_dir / "fpca.rrd")
     assert "/fpca/all/variance/mean" in ents and "/fpca/all/basis/q1/S1" in ents
     assert "/fpca/all/contribution/q7/S5" in ents and any(e.startswith("/fpca/all/trials/s") for e in ents)
