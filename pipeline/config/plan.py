@@ -17,13 +17,14 @@ class PlanConfig:
     variant: str = "all"  # penalty (eq. 17 as printed) | exact (start/goal as equalities) | all
     # -- inputs -----------------------------------------------------------------------------
     basis: Optional[str] = None  # folder with basis.parquet/variance.parquet; default processed/fpca/<tag>
+    basis_window: str = "auto"  # full (paper: u in [0, 1]) | auto (reach phase [0, b] of rest-to-rest bases) | "a,b"
     # -- model ------------------------------------------------------------------------------
     duration_s: float = 1.5  # t'_fin of every planned motion (s)
     shoulder_mm: list[float] = field(default_factory=lambda: [180.0, -60.0, 110.0])  # shoulder in the chest-plate frame (nominal t of the marker model)
     upper_arm_mm: float = 300.0  # l_ua of the dummy human (ARM_MODEL.md)
     forearm_mm: float = 260.0  # l_fa of the dummy human
     # -- cost (17) and potential (18-19) ----------------------------------------------------
-    rho: float = 0.25  # obstacle weight rho (rad^2 mm^2): cost = endpoint error (rad^2) + rho * sum 1/m_i^2
+    rho: float = 0.1  # obstacle weight rho (rad^2 mm^2): cost = endpoint error (rad^2) + rho * sum 1/m_i^2
     potential: str = "penetration"  # penetration (pushes out of a penetrated sphere) | literal (eq. 19 as printed)
     penetration_weight: float = 10.0  # kappa of the quadratic penetration penalty (penetration form)
     softmin_mm: float = 2.0  # smooth-minimum temperature of m_i (0: hard minimum)
@@ -38,10 +39,10 @@ class PlanConfig:
     method: str = "slsqp"  # slsqp | trust-constr (scipy interior-point-like trust-region SQP)
     max_iter: int = 200  # iterations per local solve
     tol: float = 1.0e-9  # optimiser tolerance on the scaled cost
-    n_eval: int = 60  # trajectory samples on which the potential is evaluated during optimisation
-    n_limit: int = 60  # samples on which the joint limits are imposed
+    n_eval: int = 100  # trajectory samples on which the potential is evaluated during optimisation
+    n_limit: int = 100  # samples on which the joint limits are imposed
     limit_margin_rad: float = 0.005  # joint ranges shrunk by this in the optimisation (motion between samples)
-    n_output: int = 200  # samples per trajectory in trajectories.parquet, figures, .rrd, checks
+    n_output: int = 200  # samples per trajectory in trajectories.parquet, figures, .rrd, and the dense checks
     # -- beyond the paper -------------------------------------------------------------------
     global_search: str = "none"  # none | multistart: restarts around the local optimum at the enrolled M
     global_starts: int = 8  # restarts of the multistart search

@@ -47,12 +47,31 @@ def scenarios_path(cfg: Any) -> Path:
     return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
 
 
+def resolve_window(value: Any, basis=None) -> tuple[float, float]:
+    """``plan.basis_window`` -> ``(a, b)``: ``full``, ``auto`` (needs the basis) or ``"a,b"``."""
+    from .trajectory import auto_window_end
+
+    text = str(value).strip().lower()
+    if text == "full":
+        return (0.0, 1.0)
+    if text == "auto":
+        return (0.0, 1.0) if basis is None else (0.0, auto_window_end(basis))
+    try:
+        a, b = (float(v) for v in text.strip("[]()").split(","))
+    except ValueError:
+        raise ConfigError(f"plan.basis_window={value!r}: use full, auto or 'a,b' with 0 <= a < b <= 1") from None
+    if not 0.0 <= a < b <= 1.0:
+        raise ConfigError(f"plan.basis_window={value!r}: need 0 <= a < b <= 1")
+    return (a, b)
+
+
 def validate(cfg: Any) -> None:
     """Check the plan options at start-up (ConfigError naming the key)."""
     from .scenarios import selected
 
     p = cfg.plan
     selected(p)
+    resolve_window(p.basis_window)
     checks = [
         (p.duration_s > 0, "plan.duration_s must be positive"),
         (p.rho >= 0, "plan.rho must be >= 0"),
@@ -96,12 +115,15 @@ def run(cfg: Any, ctx: RunContext) -> None:
 
     settings = PlanSettings.from_config(cfg)
     folder = basis_folder(cfg, ctx)
-    interp = BasisInterpolant.from_basis(read_basis(folder))
+    basis = read_basis(folder)
+    window = resolve_window(cfg.plan.basis_window, basis)
+    interp = BasisInterpolant.from_basis(basis, window)
     data = load_scenarios(scenarios_path(cfg))
     tasks, counts, placements, variants = selected(cfg.plan)
     out = ctx.run_dir / "plan"
-    log.info("plan: basis %s (%d components), %d task(s) x %d obstacle count(s) x %d placement(s) x %d variant(s)",
-             folder, interp.n_components, len(tasks), len(counts), len(placements), len(variants))
+    log.info("plan: basis %s (%d components, window [%.2f, %.2f] of its time), %d task(s) x %d obstacle "
+             "count(s) x %d placement(s) x %d variant(s)", folder, interp.n_components, *window, len(tasks),
+             len(counts), len(placements), len(variants))
     outcomes = []
     for task in tasks:
         for n_obs in counts:
@@ -119,7 +141,8 @@ def run(cfg: Any, ctx: RunContext) -> None:
     traj_table = trajectories_table([trajectory_frame(o, settings) for o in outcomes])
     write_table(traj_table, out / "trajectories.parquet")
     write_report(out, results_table(rows).to_pandas(), traj_table.to_pandas(), data.paper,
-                 figures=bool(cfg.plan.figures), basis_label=str(folder))
+                 figures=bool(cfg.plan.figures),
+                 basis_label=f"{folder} (window [{window[0]:.2f}, {window[1]:.2f}] of the basis time)")
     if cfg.rerun.enabled:
         from .rrd import write_scenario_recording
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from ..core.arm import N_JOINTS, ArmGeometry, FloatArray
 from .obstacles import ObstacleField
@@ -99,7 +100,7 @@ def chomp_baseline(
     z0 = q_init[1:-1].ravel()
     if bounds is not None:
         z0 = np.clip(z0, [b[0] for b in bounds], [b[1] for b in bounds])
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):  # as the planner
         warnings.simplefilter("ignore")
         res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=bounds,
                        options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-9, "maxcor": 20})

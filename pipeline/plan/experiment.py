@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+from threadpoolctl import threadpool_limits
 
 from ..core.arm import N_JOINTS, POINT_NAMES, ArmGeometry, FloatArray, forward_kinematics
 from ..core.schemas import JOINT_COLUMNS
@@ -62,6 +63,7 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("fallback_joints", pa.list_(pa.int8())),  # joints whose S_1(1) - S_1(0) was ~0
         pa.field("closed_form_exact", pa.bool_()),
         pa.field("duration_s", pa.float64()),
+        pa.field("basis_window", pa.list_(pa.float64())),  # [a, b] of the basis time the motion spans
         pa.field("jerk_norm_rad", pa.float64()),  # paper-style, 1 ms time base (humanlike.py)
         pa.field("jerk_integral_rad2_s5", pa.float64()),
         pa.field("dimensionless_jerk", pa.float64()),
@@ -83,7 +85,7 @@ class PlanSettings:
     geometry: ArmGeometry
     joint_limits: FloatArray  # (7, 2) rad
     duration_s: float = 1.5
-    rho: float = 0.25
+    rho: float = 0.1
     potential: str = "penetration"
     penetration_weight: float = 10.0
     softmin_mm: float = 2.0
@@ -97,8 +99,8 @@ class PlanSettings:
     method: str = "slsqp"
     max_iter: int = 200
     tol: float = 1e-9
-    n_eval: int = 60
-    n_limit: int = 60
+    n_eval: int = 100
+    n_limit: int = 100
     limit_margin_rad: float = 0.005
     n_output: int = 200
     global_search: str = "none"
@@ -165,7 +167,7 @@ def _empty_row(task: str, n_obs: int, placement: str, variant: str, settings: Pl
         "within_joint_limits": False, "cost_by_M": [], "cost_M0": nan, "first_component_share": nan,
         "stop_reason": "", "runtime_s": nan, "n_evaluations": 0, "cost_global": nan,
         "runtime_global_s": nan, "fallback_joints": [], "closed_form_exact": False,
-        "duration_s": settings.duration_s, "jerk_norm_rad": nan, "jerk_integral_rad2_s5": nan,
+        "duration_s": settings.duration_s, "basis_window": [], "jerk_norm_rad": nan, "jerk_integral_rad2_s5": nan,
         "dimensionless_jerk": nan, "log_dimensionless_jerk": nan, "sparc": nan, "speed_peaks": [],
         "min_jerk_r2": [], "speed_min_jerk_r2": nan,
     }
@@ -192,8 +194,29 @@ def plan_scenario(
     placement: str,
     variants: list[str],
 ) -> ScenarioOutcome:
-    """Plan one scenario for every variant (module docstring); never raises on bad input."""
+    """Plan one scenario for every variant (module docstring); never raises on bad input.
+
+    BLAS is limited to one thread meanwhile: the optimiser's linear algebra
+    is on 20-30 variables, where OpenBLAS worker threads only add
+    synchronisation, and on a loaded machine their busy-waiting made SLSQP
+    iterations ~1000x slower (measured: 1.3 s against 1 ms per scenario).
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _plan_scenario(settings, interp, data, task, n_obs, placement, variants)
+
+
+def _plan_scenario(
+    settings: PlanSettings,
+    interp: BasisInterpolant,
+    data: ScenarioData,
+    task: str,
+    n_obs: int,
+    placement: str,
+    variants: list[str],
+) -> ScenarioOutcome:
     rows = {v: _empty_row(task, n_obs, placement, v, settings) for v in variants}
+    for r in rows.values():
+        r["basis_window"] = list(interp.window)
     outcome = ScenarioOutcome(task, n_obs, placement, np.zeros((0, 4)), None)
 
     def fail(message: str) -> ScenarioOutcome:
@@ -262,7 +285,7 @@ def plan_scenario(
         problem = PlanProblem(
             interp, settings.duration_s, q0, qf, field_, geo, rho=settings.rho, weight_reg=settings.weight_reg,
             joint_limits=settings.joint_limits if settings.use_joint_limits else None,
-            n_eval=settings.n_eval, n_limit=settings.n_limit, offset_alpha=offset,
+            n_eval=settings.n_eval, n_limit=settings.n_limit, n_check=settings.n_output, offset_alpha=offset,
         )
         res = plan_incremental(
             problem, free, variant=v, smax=settings.smax, R_tol=settings.R_tol, clearance_mm=settings.clearance_mm,

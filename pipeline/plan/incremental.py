@@ -8,8 +8,8 @@ true after the first solve (``r_0 = inf`` and costs decrease), so we read it
 as "the cost improved by less than ``R_tol``", relative to the previous cost:
 
 * stop with ``M`` when its solution is already good enough: every obstacle
-  cleared by ``clearance_mm`` (on the planner's samples) and start/goal errors
-  below ``endpoint_tol_rad`` (the paper's "if the corresponding solution is
+  cleared by ``clearance_mm`` (on ``n_check`` dense samples), start/goal
+  errors below ``endpoint_tol_rad`` and the joint ranges respected (the paper's "if the corresponding solution is
   sufficiently far from the obstacles, this choice already defines the
   optimal solution"); with no obstacle that is the closed form, ``M = 1``;
 * stop when enrolling component ``M`` lowered the cost by less than
@@ -70,13 +70,19 @@ def zero_component_cost(problem: PlanProblem) -> float:
 
 
 def is_satisfied(problem: PlanProblem, x: FloatArray, clearance_mm: float, endpoint_tol_rad: float) -> bool:
-    """Obstacles cleared by ``clearance_mm`` on the samples, and start/goal within tolerance."""
+    """Good enough to stop: on the dense samples, every obstacle cleared by ``clearance_mm``,
+    start/goal within ``endpoint_tol_rad`` and (if imposed) the joint ranges respected."""
     r0, r1 = problem.endpoint_errors(x)
     if max(np.abs(r0).max(), np.abs(r1).max()) > endpoint_tol_rad:
         return False
+    q = problem.dense_samples(x)
+    if problem.joint_limits is not None:
+        lim = problem.joint_limits
+        if np.any(q < lim[:, 0] - 1e-9) or np.any(q > lim[:, 1] + 1e-9):
+            return False
     if not problem.obstacles.n:
         return True
-    m = min_distances(problem.samples(x), problem.geometry, problem.obstacles.centres_mm)
+    m = min_distances(q, problem.geometry, problem.obstacles.centres_mm)
     return bool(np.all(m > problem.obstacles.radii_mm + clearance_mm))
 
 
@@ -110,7 +116,7 @@ def plan_incremental(
             f, _ = problem.cost(x_init, gradient=False)
             costs.append(f)
             kept = x_init
-            reason = "closed form already clears every obstacle"
+            reason = "closed form already clears every obstacle (within the joint ranges)"
             break
         res = solve(problem, x_init, variant=variant, method=method, max_iter=max_iter, tol=tol,
                     limit_margin_rad=limit_margin_rad)
@@ -122,7 +128,7 @@ def plan_incremental(
             break
         kept = res.x
         if is_satisfied(problem, res.x, clearance_mm, endpoint_tol_rad):
-            reason = "obstacles cleared and start/goal met"
+            reason = "obstacles cleared, start/goal met, within the joint ranges"
             break
     M_kept = kept.size // N_JOINTS - 1
     r_final = costs[M_kept - 1]

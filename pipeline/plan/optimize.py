@@ -74,6 +74,9 @@ class PlanProblem:
         Samples of the trajectory on which the potential is evaluated.
     n_limit : int
         Samples on which the joint limits are imposed.
+    n_check : int
+        Samples of the dense check that decides whether a solution is good
+        enough (Algorithm 1's stopping test).
     frozen : FreeMotion, optional
         Closed form whose fallback joints' weights are kept as a fixed offset.
     """
@@ -88,7 +91,8 @@ class PlanProblem:
     weight_reg: float = 0.0
     joint_limits: FloatArray | None = None
     n_eval: int = 60
-    n_limit: int = 25
+    n_limit: int = 60
+    n_check: int = 200
     offset_alpha: FloatArray | None = None  # (7, K) frozen fallback weights, or None
     u_eval: FloatArray = field(init=False)
     G: FloatArray = field(init=False)  # (7, 1+s, m) basis at u_eval
@@ -99,6 +103,8 @@ class PlanProblem:
     off1: FloatArray = field(init=False)
     G_lim: FloatArray = field(init=False)
     off_lim: FloatArray = field(init=False)
+    G_check: FloatArray = field(init=False)
+    off_check: FloatArray = field(init=False)
     scale: float = field(init=False)
 
     def __post_init__(self) -> None:
@@ -112,6 +118,8 @@ class PlanProblem:
         self.G_lim = self.interpolant.evaluate(u_lim)
         self.off = self._offset(self.G)
         self.off_lim = self._offset(self.G_lim)
+        self.G_check = self.interpolant.evaluate(np.linspace(0.0, 1.0, self.n_check))
+        self.off_check = self._offset(self.G_check)
         off_ends = self._offset(ends)
         self.off0, self.off1 = off_ends[:, 0], off_ends[:, 1]
         # Cost scale: the potential at contact, so the scaled cost is O(1).
@@ -144,6 +152,12 @@ class PlanProblem:
         q_bar, alpha = self.unpack(x)
         M = alpha.shape[1]
         return (self.off + q_bar[:, None] + np.einsum("jk,jkm->jm", alpha, self.G[:, 1 : 1 + M])).T
+
+    def dense_samples(self, x: FloatArray) -> FloatArray:
+        """q at the ``n_check`` samples of the dense check, shape (n_check, 7)."""
+        q_bar, alpha = self.unpack(x)
+        M = alpha.shape[1]
+        return (self.off_check + q_bar[:, None] + np.einsum("jk,jkm->jm", alpha, self.G_check[:, 1 : 1 + M])).T
 
     def endpoint_matrix(self, M: int) -> tuple[FloatArray, FloatArray]:
         """``A`` (14, 7(M+1)) and ``b`` (14,) with ``A x = b`` iff start and goal are met."""
@@ -312,7 +326,7 @@ def solve(
         A, b = problem.endpoint_matrix(M)
         x_p = x_init + np.linalg.lstsq(A, b - A @ x_init, rcond=1e-10)[0]
         N = null_space(A, rcond=1e-10)
-        if N.shape[1] == 0 or not problem.obstacles.n:
+        if N.shape[1] == 0:
             f, _ = problem.cost(x_p, gradient=False)
             return SolveResult(x_p, M, f, 1, True, "no free weights (closed form)", time.perf_counter() - start)
 
@@ -329,12 +343,27 @@ def solve(
         z, ok, msg = _minimize(fun, z0, lim_z, method, max_iter, tol)
         x = x_p + N @ z
     else:
-        def fun(x):
-            n_eval[0] += 1
-            f, g = problem.cost(x)
-            return f / scale, g / scale
+        # Precondition: in w with x = x_init + T w, T = [V_r diag(sqrt(scale) / s), N] from the
+        # SVD A = U diag(s) V_r^T of the endpoint map, the scaled endpoint term is ||r / sqrt(scale)
+        # + U w_r||^2 (unit curvature) and the null-space part w_n only moves the potential. Without
+        # it the endpoint term is ~1/scale times stiffer than the potential and BFGS crawls.
+        A, _ = problem.endpoint_matrix(M)
+        _, sv, Vt = np.linalg.svd(A, full_matrices=True)
+        rank = int(np.sum(sv > 1e-10 * sv[0]))
+        T = Vt.T.copy()
+        T[:, :rank] *= np.sqrt(scale) / sv[:rank]
 
-        x, ok, msg = _minimize(fun, x_init, lim, method, max_iter, tol)
+        def fun(w):
+            n_eval[0] += 1
+            f, g = problem.cost(x_init + T @ w)
+            return f / scale, (T.T @ g) / scale
+
+        lim_w = None
+        if lim is not None:
+            cf, cj = lim
+            lim_w = (lambda w: cf(x_init + T @ w), lambda w: cj(x_init + T @ w) @ T)
+        w, ok, msg = _minimize(fun, np.zeros(x_init.size), lim_w, method, max_iter, tol)
+        x = x_init + T @ w
     f, _ = problem.cost(x, gradient=False)
     return SolveResult(x, M, f, n_eval[0], ok, msg, time.perf_counter() - start)
 

@@ -20,6 +20,15 @@ make the jerk piecewise constant and the jerk metrics grid-dependent. The
 fPCA basis is smooth (the fPCA stage smooths it), so a quintic interpolant
 does not ring.
 
+**Basis window (beyond the paper).** A basis learned from whole daily-living
+trials that start and end at rest (this project's synthetic tasks: reach,
+act, return) has ``S_i(1) ~ S_i(0)`` for every component: it cannot express a
+net displacement, and eq. (15) divides by ~0. The interpolant can map the
+motion onto a window ``[a, b]`` of the basis time instead
+(``u_basis = a + (b - a) u``; derivatives pick up ``(b - a)^k``), e.g. the
+reach phase ``[0, b]`` of rest-to-rest trials; :func:`auto_window_end`
+chooses ``b``. The full window ``[0, 1]`` is the paper's model.
+
 Weights are stored as ``alpha`` of shape (7, M): column ``i - 1`` is the
 vector ``alpha_i``. Everything is linear in ``(q_bar, alpha)``, so the
 planner precomputes "design" arrays of the basis at its sample times once and
@@ -55,9 +64,10 @@ class BasisInterpolant:
 
     basis: FunctionalBasis
     spline: BSpline = field(repr=False)
+    window: tuple[float, float] = (0.0, 1.0)
 
     @classmethod
-    def from_basis(cls, basis: FunctionalBasis) -> "BasisInterpolant":
+    def from_basis(cls, basis: FunctionalBasis, window: tuple[float, float] = (0.0, 1.0)) -> "BasisInterpolant":
         t = np.asarray(basis.t_norm, dtype=float)
         if t.size < SPLINE_DEGREE + 1:
             raise DataError(f"basis grid has {t.size} samples; at least {SPLINE_DEGREE + 1} are needed")
@@ -67,7 +77,17 @@ class BasisInterpolant:
             raise DataError(f"basis t_norm must span [0, 1], got [{t[0]:g}, {t[-1]:g}]")
         values = np.concatenate([basis.mean_rad[:, None, :], basis.components], axis=1)  # (7, 1+s, n)
         spline = make_interp_spline(t, values.reshape(-1, t.size).T, k=SPLINE_DEGREE)
-        return cls(basis=basis, spline=spline)
+        a, b = float(window[0]), float(window[1])
+        if not (0.0 <= a < b <= 1.0):
+            raise ValueError(f"basis window must satisfy 0 <= start < end <= 1, got {window}")
+        return cls(basis=basis, spline=spline, window=(a, b))
+
+    def windowed(self, window: tuple[float, float]) -> "BasisInterpolant":
+        """The same basis with the motion mapped onto ``[window[0], window[1]]`` of its time."""
+        a, b = float(window[0]), float(window[1])
+        if not (0.0 <= a < b <= 1.0):
+            raise ValueError(f"basis window must satisfy 0 <= start < end <= 1, got {window}")
+        return BasisInterpolant(basis=self.basis, spline=self.spline, window=(a, b))
 
     @property
     def n_components(self) -> int:
@@ -89,8 +109,28 @@ class BasisInterpolant:
             ``G[:, 0]`` is ``S_0``, ``G[:, i]`` is ``S_i`` (rad per u^derivative).
         """
         u = np.asarray(u, dtype=float)
-        vals = self.spline(u, nu=derivative) if derivative else self.spline(u)
+        a, b = self.window
+        span = b - a
+        uu = a + span * u  # the motion's u in [0, 1] runs over the window of the basis time
+        vals = self.spline(uu, nu=derivative) * span**derivative if derivative else self.spline(uu)
         return vals.T.reshape(N_JOINTS, 1 + self.n_components, u.size)
+
+
+def auto_window_end(basis: FunctionalBasis, *, prefer_full: float = 0.9) -> float:
+    """End ``b`` of the window ``[0, b]`` that gives the first component the most net displacement.
+
+    ``b = argmax_u min_j |S_1j(u) - S_1j(0)|`` over the grid (the worst joint
+    decides, since eq. 15 divides by each joint's displacement), except that
+    the full window (``b = 1``) is kept when its displacement is at least
+    ``prefer_full`` times that maximum (a point-to-point basis then gives the
+    paper's model unchanged).
+    """
+    c = basis.components[:, 0]  # (7, n)
+    disp = np.abs(c - c[:, :1]).min(axis=0)  # (n,)
+    best = int(np.argmax(disp))
+    if disp[-1] >= prefer_full * disp[best] or best == 0:
+        return 1.0
+    return float(basis.t_norm[best])
 
 
 def evaluate_trajectory(design: FloatArray, q_bar: FloatArray, alpha: FloatArray, *, offset: bool = True) -> FloatArray:

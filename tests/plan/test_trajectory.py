@@ -41,3 +41,31 @@ def test_bad_grid_is_a_clear_error(basis) -> None:
     shifted = FunctionalBasis(basis.t_norm * 0.5, basis.mean_rad, basis.components, basis.explained_variance_ratio)
     with pytest.raises(DataError, match=r"span \[0, 1\]"):
         BasisInterpolant.from_basis(shifted)
+
+
+def _rest_to_rest_basis() -> FunctionalBasis:
+    """Components that start and end at the same value (like trials that return to rest)."""
+    u = np.linspace(0.0, 1.0, 101)
+    comps = np.stack([np.sqrt(2) * np.sin(np.pi * k * u) for k in (1, 2, 3)])  # unit L2 norm
+    return FunctionalBasis(u, np.zeros((7, u.size)), np.broadcast_to(comps, (7, 3, u.size)).copy(), np.full((7, 3), 1 / 3))
+
+
+def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
+    from pipeline.plan.free_motion import closed_form
+    from pipeline.plan.trajectory import auto_window_end
+
+    basis = _rest_to_rest_basis()
+    assert auto_window_end(basis) == pytest.approx(0.5)
+    full = BasisInterpolant.from_basis(basis)
+    half = full.windowed((0.0, 0.5))
+    u = np.linspace(0, 1, 11)
+    assert_allclose(half.evaluate(u), full.evaluate(0.5 * u), atol=1e-12)
+    assert_allclose(half.evaluate(u, 1), 0.5 * full.evaluate(0.5 * u, 1), atol=1e-9)
+    q0, qf = np.zeros(7), np.linspace(-0.5, 0.8, 7)
+    for interp, falls_back in ((full, True), (half, False)):
+        e = interp.evaluate(np.array([0.0, 1.0]))
+        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1])
+        assert fm.fallback.all() == falls_back and np.all(np.isfinite(fm.alpha))
+    a, b = Trajectory(half, fm.q_bar, fm.alpha, 1.0).endpoints()
+    assert_allclose(a, q0, atol=1e-9) and assert_allclose(b, qf, atol=1e-9)
+    assert np.abs(fm.alpha).max() < 1.0  # |Delta| / sqrt(2): no blow-up
