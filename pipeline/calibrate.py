@@ -7,6 +7,7 @@ Reads ``data/raw/<dataset>/`` (markers, manifest), writes to
   14 parameters (:data:`pipeline.core.markers.PARAM_NAMES`, units in the
   names), ``residual_rms_mm`` (RMS marker distance of the fit),
   ``n_frames_used`` (N_p actually used), ``n_residuals`` (marker samples),
+  ``n_outliers`` (samples beyond ``calibrate.outlier_mm``, left out of the RMS),
   ``nfev``, ``at_bounds`` (parameters that ended on a D_p bound) and
   ``status`` (the optimiser's message);
 * ``calibrate_rejected.parquet``: subjects that could not be calibrated and why;
@@ -54,6 +55,7 @@ CALIBRATION = pa.schema(
         pa.field("residual_rms_mm", pa.float64(), nullable=False),
         pa.field("n_frames_used", pa.int32(), nullable=False),
         pa.field("n_residuals", pa.int32(), nullable=False),
+        pa.field("n_outliers", pa.int32(), nullable=False),
         pa.field("nfev", pa.int32(), nullable=False),
         pa.field("at_bounds", pa.string(), nullable=False),
         pa.field("status", pa.string(), nullable=False),
@@ -109,7 +111,7 @@ def validate(cfg: Any) -> None:
     if int(c.n_frames) < 2:
         raise ConfigError(f"calibrate.n_frames must be at least 2 (N_p), got {c.n_frames}")
     for name in ("deviation_length_mm", "deviation_shoulder_mm", "deviation_along_mm", "deviation_angle_rad",
-                 "deviation_radial_mm", "f_scale_mm", "max_residual_mm"):
+                 "deviation_radial_mm", "f_scale_mm", "max_residual_mm", "outlier_mm"):
         if not float(getattr(c, name)) > 0:
             raise ConfigError(f"calibrate.{name} must be > 0, got {getattr(c, name)}")
     if c.loss not in LOSSES:
@@ -142,6 +144,7 @@ class SubjectJob:
     f_scale_mm: float
     max_nfev: int
     max_residual_mm: float
+    outlier_mm: float
     n_restarts: int
     seed: int
     chest_outlier_mm: float
@@ -175,7 +178,7 @@ def calibrate_one(job: SubjectJob) -> SubjectOutcome:
             result = calibrate_subject(
                 data.markers_mm, model, job.p0, job.deviation, job.lower_q, job.upper_q,
                 n_frames=job.n_frames, loss=job.loss, f_scale_mm=job.f_scale_mm, max_nfev=job.max_nfev,
-                max_residual_mm=job.max_residual_mm, n_restarts=job.n_restarts, seed=job.seed * 1000 + job.subject,
+                max_residual_mm=job.max_residual_mm, outlier_mm=job.outlier_mm, n_restarts=job.n_restarts, seed=job.seed * 1000 + job.subject,
             )
     except (ValueError, np.linalg.LinAlgError) as exc:
         return SubjectOutcome(job.subject, data.n_trials, None, f"calibration failed: {exc}")
@@ -187,7 +190,7 @@ def calibrate_one(job: SubjectJob) -> SubjectOutcome:
         )
     row = {"subject": job.subject, **dict(zip(PARAM_NAMES, result.params.tolist())),
            "residual_rms_mm": result.residual_rms_mm, "n_frames_used": len(result.frames),
-           "n_residuals": result.n_residuals, "nfev": result.nfev, "at_bounds": ",".join(result.at_bounds),
+           "n_residuals": result.n_residuals, "n_outliers": result.n_outliers, "nfev": result.nfev, "at_bounds": ",".join(result.at_bounds),
            "status": result.status}
     return SubjectOutcome(job.subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
                           q_rad=result.q_rad, params=result.params)
@@ -227,7 +230,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             raw_dir=ctx.raw_dir, subject=s, tasks=tuple(selection.tasks), hand_length_mm=float(cfg.arm.hand_length_mm),
             p0=initial_params(cfg, model), deviation=deviations(cfg), lower_q=lower, upper_q=upper,
             n_frames=int(c.n_frames), loss=str(c.loss), f_scale_mm=float(c.f_scale_mm), max_nfev=int(c.max_nfev),
-            max_residual_mm=float(c.max_residual_mm), n_restarts=int(c.n_restarts), seed=int(cfg.seed),
+            max_residual_mm=float(c.max_residual_mm), outlier_mm=float(c.outlier_mm), n_restarts=int(c.n_restarts), seed=int(cfg.seed),
             chest_outlier_mm=float(c.chest.outlier_mm), chest_smooth_frames=int(c.chest.smooth_frames),
         ),)
         for s in selection.subjects

@@ -54,9 +54,11 @@ class CalibrationResult:
     frames : array of int, shape (N_p,)
         Indices of the calibration frames in the stacked frames.
     residual_rms_mm : float
-        RMS distance between measured and predicted markers over the used samples.
+        RMS distance between measured and predicted markers over the inlier samples.
     n_residuals : int
         Marker samples in the fit.
+    n_outliers : int
+        Samples further than ``outlier_mm`` from the fit.
     converged : bool
         The optimiser stopped on a tolerance and the residual is below the threshold.
     status : str
@@ -71,6 +73,7 @@ class CalibrationResult:
     frames: np.ndarray
     residual_rms_mm: float
     n_residuals: int
+    n_outliers: int
     converged: bool
     status: str
     at_bounds: tuple[str, ...]
@@ -100,6 +103,19 @@ def choose_frames(markers_mm: FloatArray, n_frames: int, chain: MarkerChain, min
     return ok[pick]
 
 
+def _inlier_rms(residual: FloatArray, outlier_mm: float) -> tuple[float, int]:
+    """RMS marker distance over samples within ``outlier_mm``, and the outlier count.
+
+    ``residual`` holds the kept coordinates of every visible marker sample in
+    order, so consecutive triples are one sample's (x, y, z).
+    """
+    d = np.linalg.norm(residual.reshape(-1, 3), axis=1)
+    inlier = d <= outlier_mm
+    if not inlier.any():
+        return float("inf"), int(len(d))
+    return float(np.sqrt(np.mean(d[inlier] ** 2))), int((~inlier).sum())
+
+
 def parameter_bounds(model: MarkerModel, p0: FloatArray, deviation: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``D_p``: the box ``p0 +- deviation``, shape (n_params,) each."""
     deviation = np.broadcast_to(np.asarray(deviation, dtype=float), p0.shape)
@@ -119,6 +135,7 @@ def calibrate_subject(
     f_scale_mm: float = 2.0,
     max_nfev: int = 200,
     max_residual_mm: float = 3.0,
+    outlier_mm: float = 15.0,
     n_restarts: int = 3,
     seed: int = 0,
 ) -> CalibrationResult:
@@ -143,6 +160,10 @@ def calibrate_subject(
         Function evaluations per attempt.
     max_residual_mm : float
         Residual RMS above which the fit counts as not converged (and is restarted).
+    outlier_mm : float
+        Marker samples further than this from the fitted model are outliers
+        (ghosts, swaps): counted, and left out of the residual RMS, so one bad
+        sample does not fail a fit the robust loss already shrugged off.
     n_restarts : int
         Extra attempts from perturbed parameters.
     seed : int
@@ -202,20 +223,21 @@ def calibrate_subject(
             sol = least_squares(residual, z0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
                                 f_scale=f_scale_mm, x_scale="jac", max_nfev=max_nfev)
         total_nfev += sol.nfev
-        rms = float(np.sqrt(np.sum(sol.fun**2) / max(visible.sum(), 1)))
+        rms, n_out = _inlier_rms(sol.fun, outlier_mm)
         if best is None or rms < best[1]:
-            best = (sol, rms)
-        if rms <= max_residual_mm and sol.status > 0:
+            best = (sol, rms, n_out)
+        if rms <= max_residual_mm and sol.status > 0 and n_out <= 0.1 * max(visible.sum(), 1):
             break
-    sol, rms = best
+    sol, rms, n_out = best
     p, q = unpack(sol.x)
     span = hi_p - lo_p
     at_bounds = tuple(
         name for name, v, a, b, w in zip(model.param_names, p, lo_p, hi_p, span) if min(v - a, b - v) < 1e-6 * max(w, 1.0)
     )
-    converged = bool(sol.status > 0 and rms <= max_residual_mm)
+    # Converged: a tolerance was met, the inliers fit, and outliers are few.
+    converged = bool(sol.status > 0 and rms <= max_residual_mm and n_out <= 0.1 * max(visible.sum(), 1))
     status = f"{sol.message} (attempts: {attempts})"
     return CalibrationResult(
-        params=p, q_rad=q, frames=frames, residual_rms_mm=rms, n_residuals=int(visible.sum()),
+        params=p, q_rad=q, frames=frames, residual_rms_mm=rms, n_residuals=int(visible.sum()), n_outliers=n_out,
         converged=converged, status=status, at_bounds=at_bounds, nfev=total_nfev,
     )

@@ -5,7 +5,7 @@ Reads the raw markers and ``calibration.parquet``; writes to
 
 * ``joints/subject-NN.parquet``: one file per subject, all with the schema
   :data:`JOINTS` (``subject, task, rep, frame, time_s, q1..q7`` in rad, plus
-  ``n_markers`` used in the frame's update, ``flags`` (bit 1: no usable
+  ``n_markers`` used in the frame's update, ``quality_flags`` (bit 1: no usable
   marker, the angles are predicted/smoothed only; bit 2: a support had no
   usable marker; bit 4: clamped to a joint limit) and ``ok`` (False where
   bit 1 is set)), so ``pyarrow.parquet.read_table(joints_dir)`` reads them
@@ -63,7 +63,7 @@ JOINTS = pa.schema(
     + [pa.field(q, pa.float64(), nullable=False) for q in JOINT_COLUMNS]
     + [
         pa.field("n_markers", pa.int8(), nullable=False),
-        pa.field("flags", pa.uint8(), nullable=False),
+        pa.field("quality_flags", pa.uint8(), nullable=False),
         pa.field("ok", pa.bool_(), nullable=False),
     ]
 )
@@ -229,7 +229,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
             "subject": keys[:, 0].astype(np.int16), "task": keys[:, 1].astype(np.int8), "rep": keys[:, 2].astype(np.int8),
             "frame": frame, "time_s": np.concatenate(data.time_s)[keep],
             **{name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)},
-            "n_markers": res.n_used[keep].astype(np.int8), "flags": res.flags[keep],
+            "n_markers": res.n_used[keep].astype(np.int8), "quality_flags": res.flags[keep],
             "ok": (res.flags[keep] & FLAG_NO_MARKER) == 0,
         }
         joints = pa.table(columns, schema=JOINTS)

@@ -29,6 +29,7 @@ class CalibrateConfig:
     loss: str = "soft_l1"  # linear (eq. 1 as written) | soft_l1 | huber | cauchy | arctan (robust to ghosts)
     f_scale_mm: float = 2.0  # residual scale of the robust loss
     max_nfev: int = 200  # residual evaluations per attempt
-    max_residual_mm: float = 3.0  # RMS marker residual above which a fit counts as not converged
+    max_residual_mm: float = 3.0  # RMS marker residual (inliers) above which a fit counts as not converged
+    outlier_mm: float = 15.0  # marker samples this far from the fit are outliers: counted, left out of the RMS
     n_restarts: int = 3  # extra attempts from perturbed p_0 when a fit does not converge (seeded by `seed`)
     chest: ChestFrameConfig = field(default_factory=ChestFrameConfig)

@@ -1,0 +1,177 @@
+"""The identify stage on the tiny synthetic dataset: joints/, accuracy, bad input, Dask, recording."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from numpy.testing import assert_array_equal
+
+from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
+from pipeline.core.io import read_table
+from pipeline.core.markers import RigidSupportMarkerModel
+from pipeline.core.rawdata import read_truth_joints
+from pipeline.core.rrlog import recording_entities
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
+from pipeline.identify import JOINTS, JOINTS_DIR, REJECTED_FILE, TRIALS_FILE
+from tests.identify_helpers import copy_raw, damage, overrides_with
+from tests.pipeline_helpers import compose_config, run_stage
+
+MODEL = RigidSupportMarkerModel()
+
+
+@pytest.fixture(scope="module")
+def identified(tiny_dataset, tmp_path_factory):
+    root = tmp_path_factory.mktemp("identify")
+    overrides = overrides_with(tiny_dataset.overrides, processed=root / "processed")
+    run_stage("calibrate", overrides + ["rerun=off"], root / "run-calibrate")
+    _, ctx = run_stage("identify", overrides, root / "run")
+    return ctx, overrides
+
+
+def per_trial_rmse_deg(joints_dir, raw_dir) -> np.ndarray:
+    est = pq.read_table(joints_dir).to_pandas()
+    truth = read_truth_joints(raw_dir).to_pandas()
+    merged = est.merge(truth, on=["subject", "task", "rep", "frame"], suffixes=("", "_true"))
+    assert len(merged) == len(est)
+    err = np.degrees(np.stack([merged[q] - merged[q + "_true"] for q in JOINT_COLUMNS], axis=1))
+    groups = merged.groupby(["subject", "task", "rep"]).indices
+    return np.array([np.sqrt(np.mean(err[i] ** 2, axis=0)) for i in groups.values()])
+
+
+def test_joints_folder_reads_as_one_table(identified, tiny_dataset) -> None:
+    ctx, _ = identified
+    folder = ctx.processed_dir / JOINTS_DIR
+    assert sorted(p.name for p in folder.iterdir()) == ["subject-01.parquet", "subject-02.parquet"]
+    table = pq.read_table(folder)
+    for name in JOINTS.names:
+        assert table.schema.field(name).type == JOINTS.field(name).type
+    truth = read_truth_joints(tiny_dataset.raw_dir)
+    assert table.num_rows == truth.num_rows
+    q = np.stack([table[c].to_numpy() for c in JOINT_COLUMNS], axis=1)
+    assert np.all(np.isfinite(q))
+    limits = np.asarray(compose_config([]).arm.joint_limits_rad)
+    assert np.all(q >= limits[:, 0]) and np.all(q <= limits[:, 1])
+
+
+def test_accuracy_against_the_truth(identified, tiny_dataset) -> None:
+    ctx, _ = identified
+    rmse = per_trial_rmse_deg(ctx.processed_dir / JOINTS_DIR, tiny_dataset.raw_dir)
+    assert rmse.shape == (12, 7)
+    assert np.all(np.median(rmse, axis=0) <= 1.0)
+    assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
+
+
+def test_trial_table_reports_innovation_and_counts(identified) -> None:
+    ctx, _ = identified
+    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas()
+    assert len(trials) == 12 and trials["accepted"].all()
+    assert trials["residual_rms_mm"].between(0.3, 2.0).all()
+    assert (trials["innovation_rms_mm"] >= trials["residual_rms_mm"]).all()
+    assert (trials["n_missing"] > 0).any()  # the synthetic occlusion gaps are counted
+    assert read_table(ctx.processed_dir / REJECTED_FILE).num_rows == 0
+
+
+def test_recording_has_markers_skeleton_and_angles(identified) -> None:
+    ctx, _ = identified
+    entities = recording_entities(ctx.run_dir / "identify.rrd")
+    for suffix in ("markers/arm", "markers/predicted", "skeleton", "joints/q1", "joints/q7", "innovation_mm/rms"):
+        assert any(e.endswith(suffix) and "/s0" in e for e in entities), (suffix, sorted(entities))
+
+
+def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, tiny_dataset, tmp_path) -> None:
+    _, base = identified
+    raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
+    hand = [n for n in MODEL.marker_names if n.startswith("hand")]
+    damage(raw, [
+        ((1, 6, 1), hand, slice(60, 140), None),  # the hand support gone for 0.8 s
+        ((1, 12, 2), ["forearm_2"], slice(30, 70), np.array([45.0, -30.0, 20.0])),  # a ghost
+        ((2, 1, 2), list(MODEL.marker_names), slice(20, None), None),  # the arm vanishes after 0.2 s
+    ])
+    overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
+    run_stage("calibrate", overrides, tmp_path / "run-c")
+    _, ctx = run_stage("identify", overrides, tmp_path / "run-i")
+    rejected = read_table(ctx.processed_dir / REJECTED_FILE).to_pylist()
+    assert [r["key"] for r in rejected] == ["s02/t01/r2"]
+    assert "no usable marker" in rejected[0]["reason"]
+    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
+    assert not trials.loc[(2, 1, 2), "accepted"] and trials["accepted"].sum() == 11
+    assert trials.loc[(1, 12, 2), "n_gated"] >= 40
+    assert trials.loc[(1, 6, 1), "n_support_missing_frames"] >= 80
+    joints = pq.read_table(ctx.processed_dir / JOINTS_DIR).to_pandas()
+    assert not ((joints.subject == 2) & (joints.task == 1) & (joints.rep == 2)).any()
+    gap = joints[(joints.subject == 1) & (joints.task == 6) & (joints.rep == 1) & joints.frame.between(60, 139)]
+    assert (gap["quality_flags"] & FLAG_SUPPORT_MISSING).all() and np.isfinite(gap[list(JOINT_COLUMNS)]).all().all()
+    assert ((joints["quality_flags"] & FLAG_NO_MARKER) == 0).eq(joints["ok"]).all()
+    # accuracy of the damaged-but-kept trials stays within the goal
+    rmse = per_trial_rmse_deg(ctx.processed_dir / JOINTS_DIR, tiny_dataset.raw_dir)
+    assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
+
+
+def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tmp_path) -> None:
+    _, base = identified
+    overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
+    run_stage("calibrate", overrides, tmp_path / "run-c")
+    run_stage("identify", overrides, tmp_path / "run-i")
+    before = pq.read_table(tmp_path / "processed" / "tiny" / JOINTS_DIR)
+    with pytest.raises(StageFailed, match="no trial"):
+        run_stage("identify", overrides + ["identify.max_residual_mm=0.001"], tmp_path / "run-j")
+    rejected = read_table(tmp_path / "processed" / "tiny" / REJECTED_FILE)
+    assert rejected.num_rows == 12
+    assert pq.read_table(tmp_path / "processed" / "tiny" / JOINTS_DIR).equals(before)
+
+
+def test_needs_the_calibration(tiny_dataset, tmp_path) -> None:
+    overrides = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed") + ["rerun=off"]
+    with pytest.raises(MissingInputError, match="calibrate"):
+        run_stage("identify", overrides, tmp_path / "run")
+
+
+def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> None:
+    import logging
+
+    from distributed import LocalCluster
+
+    caplog.set_level(logging.INFO, logger="pipeline.subject_parallel")
+    ctx, base = identified
+    with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False, dashboard_address=":0") as cluster:
+        overrides = overrides_with(base, processed=tmp_path / "processed")
+        overrides += ["rerun=off", f"compute.scheduler_address={cluster.scheduler_address}"]
+        (tmp_path / "processed" / "tiny").mkdir(parents=True)
+        (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes(
+            (ctx.processed_dir / "calibration.parquet").read_bytes()
+        )
+        _, dctx = run_stage("identify", overrides, tmp_path / "run")
+    assert f"running on the Dask cluster at {cluster.scheduler_address}" in caplog.text
+    local = pq.read_table(ctx.processed_dir / JOINTS_DIR)
+    remote = pq.read_table(dctx.processed_dir / JOINTS_DIR)
+    assert remote.equals(local)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("identify.process_std_rad=[0.1]", "identify.process_std_rad"),
+        ("identify.measurement_std_mm=0", "identify.measurement_std_mm"),
+        ("identify.max_iterations=0", "identify.max_iterations"),
+        ("identify.max_unobserved_fraction=2", "identify.max_unobserved_fraction"),
+    ],
+)
+def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
+    from pipeline import identify
+
+    with pytest.raises(ConfigError, match=message):
+        identify.validate(compose_config(["+stage=identify", override]))
+
+
+def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path) -> None:
+    ctx, base = identified
+    overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off", "identify.smoother=false"]
+    (tmp_path / "processed" / "tiny").mkdir(parents=True)
+    (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes((ctx.processed_dir / "calibration.parquet").read_bytes())
+    _, fctx = run_stage("identify", overrides, tmp_path / "run")
+    smooth = pq.read_table(ctx.processed_dir / JOINTS_DIR)
+    forward = pq.read_table(fctx.processed_dir / JOINTS_DIR)
+    assert_array_equal(smooth["frame"].to_numpy(), forward["frame"].to_numpy())
+    assert not np.array_equal(smooth["q1"].to_numpy(), forward["q1"].to_numpy())
