@@ -89,7 +89,7 @@ class PlanSettings:
     potential: str = "penetration"
     penetration_weight: float = 10.0
     softmin_mm: float = 2.0
-    weight_reg: float = 0.0
+    weight_reg: float = 1e-4
     use_joint_limits: bool = True
     min_delta: float = 0.01
     smax: int = 4

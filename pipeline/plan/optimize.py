@@ -4,14 +4,21 @@ Decision vector for ``M`` components: ``x = (q_bar, alpha_1, ..., alpha_M)``,
 7 (M + 1) entries (``alpha_i`` the 7 weights of component ``i``), so adding a
 component appends 7 zeros to a warm start.
 
-Cost (17), with an optional ridge term (not in the paper, 0 by default):
+Cost (17), with a ridge term on the weights of components 2.. (not in the
+paper; ``plan.weight_reg``, 1e-4 by default, 0 gives the paper's cost):
 
 .. math::
 
     J(x) = \\|q(0) - q_0\\|^2 + \\|q(t'_{fin}) - q_{fin}\\|^2 + \\rho P(q, P_O)
            + \\lambda \\sum_{i \\ge 2} \\|\\alpha_i\\|^2
 
-in rad^2 (``rho`` in rad^2 mm^2, ``P`` in 1/mm^2).
+in rad^2 (``rho`` in rad^2 mm^2, ``P`` in 1/mm^2). Why the ridge: once a
+component beyond the first is enrolled, the start/goal term leaves 7 weights
+free, and ``1/m^2`` keeps decreasing with distance, so without it the optimum
+pushes the arm as far from the obstacle as the joint ranges allow (measured on
+a synthetic-ADL basis, exact variant, window [0, 0.55]: median peak joint
+speed 8.7 rad/s and 7.8 rad/s still at the goal, against 3.1 and 0.8 rad/s
+with ``lambda = 1e-4``; 8/8 on-path scenarios cleared either way).
 
 Variants (``plan.variant``):
 
