@@ -149,16 +149,10 @@ def run(cfg: Any, ctx: RunContext) -> None:
         raise DataError(f"{folder}: no trials")
     rejections = Rejections()
     trials = []
+    # Plain values once: an OmegaConf attribute lookup per trial adds up.
+    checks = {"min_frames": int(c.min_frames), "max_gap_frames": int(c.max_gap_frames), "flat_tol_rad": float(c.flat_tol_rad)}
     for key, time_s, q in raw:
-        tr = clean_trial(
-            key,
-            time_s,
-            q,
-            min_frames=int(c.min_frames),
-            max_gap_frames=int(c.max_gap_frames),
-            flat_tol_rad=float(c.flat_tol_rad),
-            rejections=rejections,
-        )
+        tr = clean_trial(key, time_s, q, rejections=rejections, **checks)
         if tr is not None:
             trials.append(tr)
     t_read = time.perf_counter() - start
