@@ -143,3 +143,25 @@ def test_alternative_methods_run_the_stage(tmp_path, method) -> None:
     normalize.run(cfg, ctx)
     keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
     assert len(keys) == 4 and curves.shape == (4, 50, 7) and np.all(np.isfinite(curves))
+
+
+def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> None:
+    """The synth stage's ``truth/joints.parquet`` (same columns as identify's output) as a joints/ folder."""
+    import shutil
+
+    from pipeline import fpca
+    from pipeline.core.basis import read_basis
+    from tests.pipeline_helpers import run_stage
+
+    overrides = [o for o in tiny_dataset.overrides if not o.startswith("paths.processed=")]
+    overrides += [f"paths.processed={tmp_path / 'processed'}", "fpca.n_components=3", "rerun=off"]
+    joints = tmp_path / "processed" / "tiny" / "joints"
+    joints.mkdir(parents=True)
+    shutil.copy(tiny_dataset.raw_dir / "truth" / "joints.parquet", joints / "truth.parquet")
+    _, ctx = run_stage("normalize", overrides, tmp_path / "run")
+    keys, _, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    assert len(keys) == 12 and np.all(np.isfinite(curves))
+    run_stage("fpca", overrides, tmp_path / "run")
+    basis = read_basis(ctx.processed_dir / "fpca" / "all")
+    assert basis.components.shape == (7, 3, 100)
+    assert np.all(np.diff(basis.explained_variance_ratio, axis=1) <= 1e-12)
