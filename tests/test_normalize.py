@@ -136,13 +136,30 @@ def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
         normalize.validate(cfg)
 
 
-@pytest.mark.parametrize("method", ["dtw", "elastic"])
-def test_alternative_methods_run_the_stage(tmp_path, method) -> None:
-    cfg, ctx = stage_context(tmp_path, extra=[f"normalize.method={method}", "rerun=off", "normalize.n_samples=50"])
-    write_joints_folder(make_dataset(subjects=2, tasks=(1,), reps=2), ctx.processed_dir)
+@pytest.mark.parametrize(
+    "options",
+    [
+        ["normalize.method=dtw"],
+        ["normalize.method=elastic"],
+        ["normalize.reference=global", "normalize.reference_iterations=1"],
+    ],
+)
+def test_alternative_options_run_the_stage(tmp_path, options) -> None:
+    cfg, ctx = stage_context(tmp_path, extra=[*options, "rerun=off", "normalize.n_samples=50"])
+    write_joints_folder(make_dataset(subjects=2, tasks=(1, 12), reps=2), ctx.processed_dir)
     normalize.run(cfg, ctx)
     keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
-    assert len(keys) == 4 and curves.shape == (4, 50, 7) and np.all(np.isfinite(curves))
+    rejected = read_table(ctx.processed_dir / normalize.REJECTED_FILE).num_rows
+    assert np.all(np.isfinite(curves)) and curves.shape[1:] == (50, 7)
+    assert len(keys) + rejected == 8  # every trial is kept or recorded
+    refs = __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())["references"]
+    if "normalize.reference=global" in options:
+        # One reference for different motions: the reference's task aligns, the
+        # other may not (eq. 4 cannot map one motion onto another); none is lost silently.
+        assert list(refs) == ["all"]
+        assert {k for k in keys if k[1] == refs["all"][1]} == {(s, refs["all"][1], r) for s in (1, 2) for r in (1, 2)}
+    else:
+        assert list(refs) == ["task-01", "task-12"] and len(keys) == 8
 
 
 def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> None:
