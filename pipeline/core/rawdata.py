@@ -129,16 +129,25 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
     )
     time_s = table["time_s"].to_numpy()
     marker_col = table["marker"]
-    if pa.types.is_dictionary(marker_col.type):
-        marker_col = marker_col.cast(pa.string())
-    markers = np.asarray(marker_col.to_numpy(zero_copy_only=False))
+    if pa.types.is_dictionary(marker_col.type) and marker_col.null_count == 0:
+        # Compare dictionary codes, not a million Python strings (the check
+        # dominated the read time): the expected names map to their codes.
+        encoded = marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray) else marker_col
+        lookup = {name: i for i, name in enumerate(encoded.dictionary.to_pylist())}
+        markers = encoded.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+        pattern = np.array([lookup.get(name, -1) for name in marker_names], dtype=np.int64)
+    else:
+        if pa.types.is_dictionary(marker_col.type):
+            marker_col = marker_col.cast(pa.string())
+        markers = np.asarray(marker_col.to_numpy(zero_copy_only=False))
+        pattern = np.asarray(marker_names, dtype=object)
     trials = []
     for a, b in zip(starts, stops):
         k = (int(subject[a]), int(task[a]), int(rep[a]))
         if (b - a) % m:
             raise DataError(f"{where}: trial {k} has {b - a} rows, not a whole number of frames of {m} markers")
         n = (b - a) // m
-        expected = np.tile(np.asarray(marker_names, dtype=object), n)
+        expected = np.tile(pattern, n)
         if not np.array_equal(markers[a:b], expected):
             raise DataError(f"{where}: trial {k} rows are not ordered frame by frame in marker order {marker_names}")
         trials.append(
