@@ -12,7 +12,8 @@ against a reference trajectory :math:`q_{ref}` of duration :math:`t_{ref}`.
 The warped trial :math:`q_i(S_i t - T_i)` then lives on the reference's time
 base and is resampled at ``n_samples`` points of normalised time
 ``t_norm = t / t_ref`` in [0, 1]. This module implements eq. 4 (the default,
-:func:`fit_affine_warps`, vectorised over every trial of a group), and two
+:func:`fit_affine_warps`, one batched fit over every trial of the dataset,
+each against its group's reference), and two
 alternatives the issue asks for: full multivariate DTW
 (:func:`dtw_normalize`, dtaidistance) and scikit-fda's Fisher-Rao elastic
 registration (:func:`elastic_normalize`).
@@ -24,7 +25,9 @@ Conventions
 * Outside its recorded span a trial is held at its first/last sample (the arm
   is at rest there), so a warp whose window pokes out of the trial reads the
   end posture; how much of the window does is reported
-  (``extrapolated_fraction``) and too much is a rejection.
+  (``extrapolated_fraction``) and too much is a rejection, as is a window
+  covering too little of the trial (``coverage``) or a stretch stuck on its
+  ``max_stretch_ratio`` bound (no interior minimum).
 * The norm of eq. 4 is the L2 norm over the reference window and the seven
   joints (rad), discretised on ``n_fit`` equally spaced reference times.
 * By default (``normalize.remove_offset``) the comparison allows each trial
@@ -44,6 +47,12 @@ choice depends on no random state. Optionally the reference is then replaced
 by the mean of the aligned trials and the alignment repeated
 (``reference_iterations``), a Procrustes-style refinement that makes the
 result less dependent on the one trial picked.
+
+One reference for the whole dataset (``normalize.reference=global``) is
+offered because the paper speaks of "a reference signal", but eq. 4 cannot
+map one task's motion onto another's: on the default synthetic dataset that
+option rejects more than half of the trials (warp out of range), so the
+default is one reference per task.
 """
 
 from __future__ import annotations
