@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline.config import Config  # noqa: E402
 from pipeline.core.basis import read_basis  # noqa: E402
+from pipeline.plan import resolve_window  # noqa: E402
 from pipeline.plan.baseline import chomp_baseline  # noqa: E402
 from pipeline.plan.experiment import PlanSettings, plan_scenario  # noqa: E402
 from pipeline.plan.free_motion import closed_form  # noqa: E402
@@ -49,6 +50,11 @@ from pipeline.plan.scenarios import load_scenarios  # noqa: E402
 from pipeline.plan.trajectory import BasisInterpolant  # noqa: E402
 
 N_WAYPOINTS = 100
+
+
+def _jsonable(o):
+    """numpy scalars -> Python scalars for json.dumps."""
+    return o.item() if hasattr(o, "item") else str(o)
 
 
 def jerk_figures(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
@@ -92,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
 
         basis = demo_basis()
         basis_label = "demo_basis() (stand-in, PCA of synthetic minimum-jerk curves)"
-    interp = BasisInterpolant.from_basis(basis)
+    window = resolve_window(cfg.plan.basis_window, basis)  # as the stage: plan.basis_window (auto)
+    interp = BasisInterpolant.from_basis(basis, window)
+    basis_label += f", window [{window[0]:.2f}, {window[1]:.2f}]"
     data = load_scenarios(ROOT / "conf/plan/paper.yaml")
 
     # Warm-up: numba compilation/cache load is not part of a plan's runtime.
@@ -176,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     print("(timings on a shared, loaded machine; rerun for clean figures)")
     if args.json:
         Path(args.json).write_text(json.dumps({"basis": basis_label, "scenarios": rows, "summary": summary,
-                                               "closed_form_us_per_call": cf_us}, indent=2))
+                                               "closed_form_us_per_call": cf_us}, indent=2, default=_jsonable))
     return 0
 
 

@@ -12,9 +12,12 @@ as "the cost improved by less than ``R_tol``", relative to the previous cost:
   errors below ``endpoint_tol_rad`` and the joint ranges respected (the paper's "if the corresponding solution is
   sufficiently far from the obstacles, this choice already defines the
   optimal solution"); with no obstacle that is the closed form, ``M = 1``;
-* stop when enrolling component ``M`` lowered the cost by less than
-  ``R_tol * r_{M-1}``: component ``M`` is then *not* enrolled and the
-  ``M - 1`` solution is kept (fewer components, the more human-like);
+* otherwise stop when enrolling component ``M`` lowered the cost by less
+  than ``R_tol * r_{M-1}``: component ``M`` is then *not* enrolled and the
+  ``M - 1`` solution is kept (fewer components, the more human-like); the
+  good-enough test comes first, so a component that makes the solution
+  acceptable (e.g. brings a free motion back into the joint ranges at no
+  cost gain) is always kept;
 * stop at ``M = s_max``.
 
 Recorded: ``M`` enrolled, the cost after each ``M`` tried, the cost ``r_0``
@@ -123,13 +126,14 @@ def plan_incremental(
         solves.append(res)
         n_ev += res.n_evaluations
         costs.append(res.cost)
+        if is_satisfied(problem, res.x, clearance_mm, endpoint_tol_rad):
+            kept = res.x
+            reason = "obstacles cleared, start/goal met, within the joint ranges"
+            break
         if M > 1 and costs[-2] - res.cost < R_tol * costs[-2]:
             reason = f"M = {M} improved the cost by less than R_tol = {R_tol:g} (relative): not enrolled"
             break
         kept = res.x
-        if is_satisfied(problem, res.x, clearance_mm, endpoint_tol_rad):
-            reason = "obstacles cleared, start/goal met, within the joint ranges"
-            break
     M_kept = kept.size // N_JOINTS - 1
     r_final = costs[M_kept - 1]
     denom = cost_M0 - r_final
