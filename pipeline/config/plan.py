@@ -47,6 +47,8 @@ class PlanConfig:
     global_search: str = "none"  # none | multistart: restarts around the local optimum at the enrolled M
     global_starts: int = 8  # restarts of the multistart search
     global_sigma: float = 0.5  # std of the perturbation of the weights of components >= 2
+    max_joint_speed_rad_s: float = 3.0  # joint speed limit of the time-optimal retiming (results: min_duration_s)
+    max_joint_acc_rad_s2: float = 20.0  # joint acceleration limit of the same retiming
     # -- outputs ----------------------------------------------------------------------------
     figures: bool = True  # Fig. 10/11-like PNGs
     # -- scenario data ----------------------------------------------------------------------

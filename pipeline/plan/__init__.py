@@ -89,6 +89,8 @@ def validate(cfg: Any) -> None:
         (p.max_iter >= 1, "plan.max_iter must be >= 1"),
         (p.global_search in ("none", "multistart"), "plan.global_search must be none or multistart"),
         (p.global_starts >= 1, "plan.global_starts must be >= 1"),
+        (p.max_joint_speed_rad_s > 0 and p.max_joint_acc_rad_s2 > 0, "plan.max_joint_speed_rad_s and "
+         "plan.max_joint_acc_rad_s2 must be positive"),
         (len(p.shoulder_mm) == 3, "plan.shoulder_mm must hold 3 coordinates (mm)"),
         (p.upper_arm_mm > 0 and p.forearm_mm > 0, "plan.upper_arm_mm and plan.forearm_mm must be positive"),
     ]

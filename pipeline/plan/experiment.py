@@ -72,6 +72,10 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("speed_peaks", pa.list_(pa.int8())),  # per joint
         pa.field("min_jerk_r2", pa.list_(pa.float64())),  # per joint
         pa.field("speed_min_jerk_r2", pa.float64()),
+        pa.field("start_speed_rad_s", pa.float64()),  # max |q'| over joints at t = 0
+        pa.field("end_speed_rad_s", pa.float64()),  # ... at t = t'_fin
+        pa.field("peak_speed_rad_s", pa.float64()),  # max |q'| over joints and time
+        pa.field("min_duration_s", pa.float64()),  # shortest t'_fin of the same path within the speed/acc limits
     ]
 )
 
@@ -106,6 +110,8 @@ class PlanSettings:
     global_search: str = "none"
     global_starts: int = 8
     global_sigma: float = 0.5
+    max_joint_speed_rad_s: float = 3.0
+    max_joint_acc_rad_s2: float = 20.0
     seed: int = 0
 
     @classmethod
@@ -127,7 +133,8 @@ class PlanSettings:
             endpoint_tol_rad=float(p.endpoint_tol_rad), method=str(p.method), max_iter=int(p.max_iter),
             tol=float(p.tol), n_eval=int(p.n_eval), n_limit=int(p.n_limit), limit_margin_rad=float(p.limit_margin_rad), n_output=int(p.n_output),
             global_search=str(p.global_search), global_starts=int(p.global_starts),
-            global_sigma=float(p.global_sigma), seed=int(cfg.seed),
+            global_sigma=float(p.global_sigma), max_joint_speed_rad_s=float(p.max_joint_speed_rad_s),
+            max_joint_acc_rad_s2=float(p.max_joint_acc_rad_s2), seed=int(cfg.seed),
         )
 
 
@@ -169,7 +176,8 @@ def _empty_row(task: str, n_obs: int, placement: str, variant: str, settings: Pl
         "runtime_global_s": nan, "fallback_joints": [], "closed_form_exact": False,
         "duration_s": settings.duration_s, "basis_window": [], "jerk_norm_rad": nan, "jerk_integral_rad2_s5": nan,
         "dimensionless_jerk": nan, "log_dimensionless_jerk": nan, "sparc": nan, "speed_peaks": [],
-        "min_jerk_r2": [], "speed_min_jerk_r2": nan,
+        "min_jerk_r2": [], "speed_min_jerk_r2": nan, "start_speed_rad_s": nan, "end_speed_rad_s": nan,
+        "peak_speed_rad_s": nan, "min_duration_s": nan,
     }
 
 
@@ -317,6 +325,23 @@ def _to_trajectory(interp: BasisInterpolant, problem: PlanProblem, x: FloatArray
     return Trajectory(interp, q_bar.copy(), alpha.copy(), duration_s)
 
 
+def min_duration(traj: Trajectory, t_out: FloatArray, max_speed: float, max_acc: float) -> float:
+    """Time-optimal linear retiming of a planned path (beyond the paper).
+
+    The path in joint space does not depend on ``t'_fin`` (eq. 10 only warps
+    time linearly; start, goal and obstacle distances are geometric), and
+    speeds scale as ``1/T``, accelerations as ``1/T^2``. So the shortest
+    duration that keeps every joint within ``max_speed`` (rad/s) and
+    ``max_acc`` (rad/s^2) is, in closed form,
+    ``T* = max(T max|q'| / v_max, T sqrt(max|q''| / a_max))`` for the
+    trajectory planned with duration ``T``.
+    """
+    T = traj.duration_s
+    v = float(np.abs(traj.speeds(t_out)).max())
+    a = float(np.abs(traj.derivative(t_out, 2)).max())
+    return max(T * v / max_speed, T * np.sqrt(a / max_acc))
+
+
 def _evaluate(traj, res, t_out, q0, qf, geo, centres, radii, settings) -> dict[str, Any]:
     """Dense checks and human-likeness figures of a planned trajectory."""
     q = traj.positions(t_out)
@@ -326,7 +351,8 @@ def _evaluate(traj, res, t_out, q0, qf, geo, centres, radii, settings) -> dict[s
     cleared = bool(np.all(d > radii))
     lim = settings.joint_limits
     within = bool(np.all((q >= lim[:, 0] - 1e-9) & (q <= lim[:, 1] + 1e-9)))
-    hl = human_likeness(t_out, traj.speeds(t_out), traj.jerk(t_out))
+    v = traj.speeds(t_out)
+    hl = human_likeness(t_out, v, traj.jerk(t_out))
     problems = []
     for i in np.flatnonzero(d <= radii):
         problems.append(f"obstacle {i + 1} not cleared (min distance {d[i]:.1f} mm <= radius {radii[i]:g} mm)")
@@ -360,6 +386,10 @@ def _evaluate(traj, res, t_out, q0, qf, geo, centres, radii, settings) -> dict[s
         "speed_peaks": hl.speed_peaks,
         "min_jerk_r2": [float(x) if math.isfinite(x) else float("nan") for x in hl.min_jerk_r2],
         "speed_min_jerk_r2": hl.speed_min_jerk_r2,
+        "start_speed_rad_s": float(np.abs(v[0]).max()),
+        "end_speed_rad_s": float(np.abs(v[-1]).max()),
+        "peak_speed_rad_s": float(np.abs(v).max()),
+        "min_duration_s": min_duration(traj, t_out, settings.max_joint_speed_rad_s, settings.max_joint_acc_rad_s2),
     }
 
 

@@ -81,11 +81,46 @@ def table4(df: pd.DataFrame, paper: dict, placement: str, variant: str) -> str:
     return "\n".join(lines)
 
 
+def variants_table(df: pd.DataFrame, placement: str) -> str:
+    """The two variants side by side per obstacle scenario: M, distances, start/goal error, runtime."""
+    variants = [v for v in ("penalty", "exact") if v in set(df.variant)]
+    head = "| scenario | " + " | ".join(f"{v}: M, min distance (mm), max start/goal error (rad), ms" for v in variants) + " |"
+    lines = [head, "|---|" + "---|" * len(variants)]
+    for t in TASKS:
+        for n in (1, 2):
+            cells = []
+            for v in variants:
+                r = _row(df, t, n, placement, v)
+                if r is None:
+                    cells.append("-")
+                    continue
+                err = max(r.start_error_rad, r.goal_error_rad)
+                mark = "" if r.status == "ok" else " x"
+                cells.append(f"{int(r.M)}, {_fmt_list(r.min_distance_mm)}, {err:.1e}, {1e3 * r.runtime_s:.1f}{mark}")
+            lines.append(f"| {t} / {n} obs | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def global_table(df: pd.DataFrame) -> str:
+    """Multistart search against the local solve (only rows where it ran)."""
+    g = df[np.isfinite(df.cost_global.to_numpy(float))]
+    if g.empty:
+        return ""
+    lines = ["| scenario | placement | variant | M | local cost | global cost | improvement | local ms | global ms |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for _, r in g.iterrows():
+        local = r.cost_by_M[int(r.M) - 1] if len(r.cost_by_M) >= int(r.M) > 0 else float("nan")
+        imp = (local - r.cost_global) / local if local > 0 else float("nan")
+        lines.append(f"| {r.task} / {r.n_obstacles} obs | {r.placement} | {r.variant} | {int(r.M)} | {local:.3e} | "
+                     f"{r.cost_global:.3e} | {100 * imp:.1f} % | {1e3 * r.runtime_s:.1f} | {1e3 * r.runtime_global_s:.1f} |")
+    return "\n".join(lines)
+
+
 def details_table(df: pd.DataFrame) -> str:
     """Every row: status, errors, runtime, cost reduction share and human-likeness figures."""
     cols = ["task", "n_obstacles", "placement", "variant", "status", "M", "start_error_rad", "goal_error_rad",
             "runtime_s", "first_component_share", "jerk_norm_rad", "log_dimensionless_jerk", "sparc",
-            "speed_peaks", "speed_min_jerk_r2", "message"]
+            "speed_peaks", "speed_min_jerk_r2", "end_speed_rad_s", "min_duration_s", "message"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for _, r in df.iterrows():
         cells = []
@@ -145,12 +180,17 @@ def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", fig
               "(see the details). Distances are from each obstacle centre to the nearest arm segment over the "
               "whole motion (mm); an obstacle is cleared when that distance exceeds its radius.", "",
               "## Summary", "", measured_summary(df, paper), ""]
+    for placement in sorted(set(df.placement)):
+        parts += [f"## Placement `{placement}`: the two variants side by side", "", variants_table(df, placement), ""]
     for (placement, variant), _ in df.groupby(["placement", "variant"], sort=True):
         parts += [f"## Placement `{placement}`, variant `{variant}`", "",
                   "### Table 3: functional principal components enrolled by Algorithm 1", "",
                   table3(df, paper, placement, variant), "",
                   "### Table 4: minimum distance (mm) between the arm and the obstacles", "",
                   table4(df, paper, placement, variant), ""]
+    gt = global_table(df)
+    if gt:
+        parts += ["## Global search (multistart) against the local solve", "", gt, ""]
     parts += ["## All rows", "", details_table(df), ""]
     if figures:
         parts += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]

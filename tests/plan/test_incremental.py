@@ -41,3 +41,26 @@ def test_literal_eq19_cannot_leave_a_penetrated_sphere(interp) -> None:
     res = plan_incremental(pb_lit, free, variant="exact", smax=3)
     d = min_distances(pb_lit.samples(res.x), pb.geometry, lit.centres_mm)
     assert d[0] < lit.radii_mm[0]
+
+
+def test_multistart_never_worsens_the_local_solution(interp) -> None:
+    from pipeline.plan.incremental import global_search
+
+    pb, free = _problem(interp)
+    res = plan_incremental(pb, free, variant="exact", smax=3)
+    local = res.cost_by_M[res.M - 1]
+    res = global_search(pb, res, variant="exact", n_starts=3, seed=1)
+    assert res.cost_global <= local and np.isfinite(res.runtime_global_s)
+    assert pb.cost(res.x, gradient=False)[0] == pytest.approx(res.cost_global)
+
+
+def test_min_duration_is_the_retiming_that_meets_the_speed_limit(interp) -> None:
+    from pipeline.plan.experiment import min_duration
+    from pipeline.plan.trajectory import Trajectory
+
+    pb, free = _problem(interp)
+    tr = Trajectory(interp, free.q_bar, free.alpha, 1.5)
+    t = np.linspace(0, 1.5, 400)
+    T = min_duration(tr, t, max_speed=2.0, max_acc=1e9)  # speed-bound
+    fast = Trajectory(interp, free.q_bar, free.alpha, T)
+    assert np.abs(fast.speeds(np.linspace(0, T, 400))).max() == pytest.approx(2.0, rel=1e-9)
