@@ -13,6 +13,9 @@ hydra:
   job:
     name: pipeline          # fixed job name (python -m gives none of its own)
     chdir: false            # stages resolve paths against the launch directory
+    config:
+      override_dirname:     # sweep job folders are named by the overrides, less these
+        exclude_keys: [paths.root, paths.raw, paths.processed, paths.shared, compute.n_jobs, compute.progress]
   run:
     dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

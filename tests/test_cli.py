@@ -63,6 +63,7 @@ def test_multirun_sweep_puts_each_job_in_a_folder_named_by_its_overrides(tmp_pat
     assert result.returncode == 0, result.stderr[-2000:]
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert any("dataset.name=a" in j for j in jobs) and any("dataset.name=b" in j for j in jobs)
+    assert len(jobs) == 2 and not any("paths." in j for j in jobs)  # machine paths stay out of the names
     assert (tmp_path / "raw" / "a" / "markers.parquet").exists()
     assert (tmp_path / "raw" / "b" / "markers.parquet").exists()
 
