@@ -101,3 +101,15 @@ def test_bad_options_fail_at_start_up(tmp_path, basis_dir, override, match) -> N
     cfg = compose_config(["+stage=plan", *_overrides(tmp_path, basis_dir, override)])
     with pytest.raises(ConfigError, match=match):
         runner.run(cfg, None)  # type: ignore[arg-type]
+
+
+def test_same_config_gives_identical_trajectories(tmp_path, basis_dir) -> None:
+    extra = ("plan.task=T2", "plan.obstacles=2", "plan.placement=on_free_path", "rerun.enabled=false",
+             "plan.figures=false")
+    outs = []
+    for name in ("a", "b"):
+        _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, *extra), tmp_path / name)
+        outs.append(ctx.run_dir / "plan")
+    assert (outs[0] / "trajectories.parquet").read_bytes() == (outs[1] / "trajectories.parquet").read_bytes()
+    a, b = (pd.read_parquet(o / "results.parquet").drop(columns=["runtime_s", "runtime_global_s"]) for o in outs)
+    pd.testing.assert_frame_equal(a, b)
