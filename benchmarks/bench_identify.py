@@ -21,6 +21,7 @@ Usage: python benchmarks/bench_identify.py [--raw DIR] [--subjects 1 2] [--trial
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import tempfile
@@ -201,6 +202,17 @@ def main() -> None:
                 total += dt
                 q_ours.append(q)
             ours_s.append(total)
+        # the paper's forward filter alone (identify.smoother=false)
+        forward = dataclasses.replace(settings, smoother=False)
+        fwd_s = []
+        for _ in range(args.repeats):
+            total = 0.0
+            q_fwd = []
+            for b in batches:
+                q, dt = ours_batch(b["stacked"], b["offsets"], b["chain"], forward, int(cfg.identify.initial_frames))
+                total += dt
+                q_fwd.append(q)
+            fwd_s.append(total)
         bio_s = 0.0
         bio_first_s = 0.0
         q_bio = []
@@ -214,6 +226,7 @@ def main() -> None:
             q_bio.append(np.concatenate(qs))
     os.sched_setaffinity(0, cpus)
     ours_1 = n_frames / min(ours_s)
+    fwd_1 = n_frames / min(fwd_s)
     bio_1 = n_frames / bio_s
     bio_1_steady = (n_frames - n_trials) / (bio_s - bio_first_s)  # without its first-frame initialisations
 
@@ -250,10 +263,12 @@ def main() -> None:
     offsets_all = np.array(offsets_all + [base])
     truth = np.concatenate([b["truth"] for b in batches])
     r_ours = rmse_deg(np.concatenate(q_ours), truth, offsets_all)
+    r_fwd = rmse_deg(np.concatenate(q_fwd), truth, offsets_all)
     r_bio = rmse_deg(np.concatenate(q_bio), truth, offsets_all)
 
     speed_rows = [
         {"filter": "this project (numba EKF + RTS)", "cores": 1, "frames_per_s": ours_1, "us_per_frame": 1e6 / ours_1},
+        {"filter": "this project, forward filter only", "cores": 1, "frames_per_s": fwd_1, "us_per_frame": 1e6 / fwd_1},
         {"filter": "biorbd KalmanReconsMarkers", "cores": 1, "frames_per_s": bio_1, "us_per_frame": 1e6 / bio_1},
         {"filter": "ratio (ours / biorbd)", "cores": 1, "frames_per_s": ours_1 / bio_1, "us_per_frame": float("nan")},
         {"filter": "biorbd, first frames left out", "cores": 1, "frames_per_s": bio_1_steady, "us_per_frame": 1e6 / bio_1_steady},
@@ -264,7 +279,7 @@ def main() -> None:
         {"filter": "ratio (ours / biorbd)", "cores": n_cores, "frames_per_s": ours_all / bio_all, "us_per_frame": float("nan")},
     ]
     acc_rows = []
-    for name, r in (("this project", r_ours), ("biorbd", r_bio)):
+    for name, r in (("this project", r_ours), ("this project, forward only", r_fwd), ("biorbd", r_bio)):
         acc_rows.append({"filter": name, "stat": "median", **{f"q{j + 1}": float(np.median(r[:, j])) for j in range(7)},
                          "all": float(np.sqrt(np.mean(r**2)))})
         acc_rows.append({"filter": name, "stat": "p95", **{f"q{j + 1}": float(np.percentile(r[:, j], 95)) for j in range(7)},
