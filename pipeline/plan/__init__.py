@@ -12,9 +12,18 @@ selected scenarios (paper Tables 1-2; ``plan.task``, ``plan.obstacles``,
   ``fig11_*.png``;
 * ``rerun/<task>_obs<n>_<placement>.rrd``, one recording per scenario.
 
+The basis is used over ``plan.basis_window`` of its time (``auto``: the
+full window for a point-to-point basis, the reach phase ``[0, b]`` for one
+learned from rest-to-rest trials; see :mod:`pipeline.plan.trajectory`). A
+sweep (``-m ... plan.task=T1,T2,T3,T4 plan.obstacles=0,1,2``) writes one job
+folder per scenario; ``python -m pipeline.plan.summary <sweep dir>`` gathers
+them into ``<sweep dir>/plan_summary/``.
+
 The math lives in the modules of this package: ``trajectory`` (eq. 10),
 ``free_motion`` (eq. 13-16), ``obstacles`` (eq. 18-19), ``optimize``
-(cost 17), ``incremental`` (Algorithm 1), ``humanlike``, ``baseline``
+(cost 17), ``incremental`` (Algorithm 1), ``kinematics`` (fused FK +
+Jacobians, numba), ``scenarios`` (Tables 1-2, placement), ``experiment``
+(one scenario end to end), ``humanlike``, ``baseline``
 (CHOMP-style comparison), ``report``, ``rrd``, ``summary`` (gathers a sweep).
 """
 
