@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 
 from ..core.arm import N_JOINTS, POINT_NAMES, ArmGeometry, FloatArray, forward_kinematics
 from ..core.schemas import JOINT_COLUMNS
-from .free_motion import FreeMotion, closed_form
+from .free_motion import closed_form
 from .humanlike import human_likeness
 from .incremental import IncrementalResult, global_search, plan_incremental
 from .obstacles import ObstacleField, min_distances
