@@ -35,7 +35,10 @@ Robustness, beyond the paper:
   frame's update (its contribution subtracted from the sums) and the update is
   redone. Gating the posterior rather than the prior residual accounts for the
   state uncertainty ``P`` for free: after a long gap the prior innovation of
-  the returning support is large but the update absorbs it;
+  the returning support is large but the update absorbs it. A support whose
+  three or more visible markers all fail the gate is kept: every marker of a
+  rigid support jumping at once is far less likely than a state that is off,
+  and gating it would lose that segment for good;
 * **joint limits** - every estimate is clamped to ``D_q``;
 * **Rauch-Tung-Striebel smoothing** - for a random walk (``F = I``) the
   smoother gain is ``C_k = P_{k|k} P_{k+1|k}^{-1} = I - Q P_{k+1|k}^{-1}``, so
@@ -431,6 +434,8 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     x = np.zeros(7)
     x_lin = np.zeros(7)
     seg_count = np.zeros(3, dtype=np.int64)
+    seg_out = np.zeros(3, dtype=np.int64)
+    candidate = np.zeros(m_count, dtype=np.bool_)
     for trial in range(offsets.shape[0] - 1):
         a, z = offsets[trial], offsets[trial + 1]
         for i in range(7):
@@ -493,7 +498,11 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
             # Innovation gate on the posterior residual r_m - J_m delta (linearised).
             n_gate = 0
             if solved:
+                for g in range(3):
+                    seg_count[g] = 0
+                    seg_out[g] = 0
                 for mk in range(m_count):
+                    candidate[mk] = False
                     if not active[mk]:
                         continue
                     nj = 3 + 2 * seg[mk]
@@ -503,7 +512,16 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                         for i in range(nj):
                             ec -= J[mk, c, i] * delta[i]
                         s += ec * ec
+                    seg_count[seg[mk]] += 1
                     if s > gate2:
+                        candidate[mk] = True
+                        seg_out[seg[mk]] += 1
+                for mk in range(m_count):
+                    # A whole support (three or more markers) outside the gate
+                    # means the state is off (e.g. after a long gap), not that
+                    # every marker jumped at once: keep it and let it pull.
+                    g = seg[mk]
+                    if candidate[mk] and not (seg_count[g] >= 3 and seg_out[g] == seg_count[g]):
                         active[mk] = False
                         _remove_marker(seg, mk, r, J, HtH, Htr)
                         n_gate += 1

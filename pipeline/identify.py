@@ -113,8 +113,9 @@ def validate(cfg: Any) -> None:
         raise ConfigError(f"identify.max_iterations must be >= 1, got {c.max_iterations}")
     if int(c.initial_frames) < 1:
         raise ConfigError(f"identify.initial_frames must be >= 1, got {c.initial_frames}")
-    if not 0.0 <= float(c.max_unobserved_fraction) <= 1.0:
-        raise ConfigError(f"identify.max_unobserved_fraction must be in [0, 1], got {c.max_unobserved_fraction}")
+    for name in ("max_unobserved_fraction", "max_gated_fraction"):
+        if not 0.0 <= float(getattr(c, name)) <= 1.0:
+            raise ConfigError(f"identify.{name} must be in [0, 1], got {getattr(c, name)}")
 
 
 def inputs(cfg: Any, ctx: RunContext) -> list[Path]:
@@ -135,6 +136,7 @@ class IdentifyJob:
     initial_frames: int
     max_unobserved_fraction: float
     max_residual_mm: float
+    max_gated_fraction: float
     chest_outlier_mm: float
     chest_smooth_frames: int
     log_keys: frozenset
@@ -204,6 +206,10 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
         elif no_marker[i] > job.max_unobserved_fraction * n_frames[i]:
             reason = (f"{no_marker[i]} of {n_frames[i]} frames have no usable marker "
                       f"(limit identify.max_unobserved_fraction={job.max_unobserved_fraction})")
+        elif gated[i] > job.max_gated_fraction * (n_frames[i] * model.n_markers - missing[i]):
+            reason = (f"the innovation gate rejected {gated[i]} of {n_frames[i] * model.n_markers - missing[i]} visible "
+                      f"marker samples (limit identify.max_gated_fraction={job.max_gated_fraction}): "
+                      "marker swaps or a lost track")
         elif not residual_rms[i] <= job.max_residual_mm:
             reason = (f"marker residual RMS {residual_rms[i]:.1f} mm after identification "
                       f"(limit identify.max_residual_mm={job.max_residual_mm}): the filter diverged or the data is bad")
@@ -287,6 +293,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             raw_dir=ctx.raw_dir, subject=s, tasks=tuple(selection.tasks), hand_length_mm=float(cfg.arm.hand_length_mm),
             params=calibration[s], settings=settings, initial_frames=int(c.initial_frames),
             max_unobserved_fraction=float(c.max_unobserved_fraction), max_residual_mm=float(c.max_residual_mm),
+            max_gated_fraction=float(c.max_gated_fraction),
             chest_outlier_mm=float(cfg.calibrate.chest.outlier_mm), chest_smooth_frames=int(cfg.calibrate.chest.smooth_frames),
             log_keys=frozenset(k for k in log_keys if k[0] == s),
         ),))

@@ -208,3 +208,20 @@ def test_initial_state_and_closed_form_pose(subject) -> None:
     f = chain.predict(np.repeat(trial.q_rad[2:3], 5, axis=0))[0]
     rms_truth = np.sqrt(np.nanmean(np.sum((trial.arm_chest_mm[:5] - f) ** 2, axis=-1)))
     assert rms[0] <= rms_truth + 1e-9
+
+
+def test_the_hand_is_found_again_when_the_state_is_far_off(model) -> None:
+    """A support that reappears far from the prediction pulls the state back (it is not gated away)."""
+    rng = np.random.default_rng(11)
+    params = subject_params(rng)
+    chain = MarkerChain.from_model(model, params)
+    trial = make_trial(rng, model, params, (1, 1, 1), n_frames=300, occlusion=0.0)
+    y = trial.arm_chest_mm.copy()
+    hand = model.support_slices["hand"]
+    y[:100, hand] = np.nan  # the hand is hidden at the start ...
+    x0 = trial.q_rad[:1].copy()
+    x0[0, 5:] += [0.5, -0.4]  # ... so a wrong initial wrist pose goes unnoticed (~40 mm off at the hand)
+    res = run_ekf(y, np.array([0, 300]), chain, settings(smoother=False), x0)
+    assert not res.n_gated[100:].any()
+    assert np.all(res.used[100:, hand])
+    assert np.all(rmse_deg(res.q_rad[110:], trial.q_rad[110:]) < 1.5)  # forward filter, unsmoothed chest frame

@@ -109,6 +109,25 @@ def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, t
     assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
 
 
+def test_trials_full_of_jumps_are_rejected(identified, tiny_dataset, tmp_path) -> None:
+    _, base = identified
+    raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
+    offset = np.array([40.0, 25.0, -30.0])
+    damage(raw, [
+        ((1, 1, 1), ["upper_arm_1", "forearm_1"], slice(None), offset),  # two ghosts for the whole trial
+        ((2, 6, 2), [n for n in MODEL.marker_names if n.endswith(("_1", "_2"))], slice(None), offset),  # a third of them
+    ])
+    overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
+    run_stage("calibrate", overrides, tmp_path / "run-c")
+    _, ctx = run_stage("identify", overrides + ["identify.max_gated_fraction=0.05"], tmp_path / "run-i")
+    rejected = {r["key"]: r["reason"] for r in read_table(ctx.processed_dir / REJECTED_FILE).to_pylist()}
+    assert sorted(rejected) == ["s01/t01/r1", "s02/t06/r2"]
+    assert "gate rejected" in rejected["s01/t01/r1"]
+    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
+    assert trials.loc[(1, 1, 1), "n_gated"] >= 0.9 * 2 * trials.loc[(1, 1, 1), "n_frames"]
+    assert trials["accepted"].sum() == 10
+
+
 def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tmp_path) -> None:
     _, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
@@ -156,6 +175,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
         ("identify.measurement_std_mm=0", "identify.measurement_std_mm"),
         ("identify.max_iterations=0", "identify.max_iterations"),
         ("identify.max_unobserved_fraction=2", "identify.max_unobserved_fraction"),
+        ("identify.max_gated_fraction=-0.1", "identify.max_gated_fraction"),
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:

@@ -23,3 +23,4 @@ class IdentifyConfig:
     relin_tol_rad: float = 0.02  # re-linearise when the update step exceeds this
     max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
     max_residual_mm: float = 10.0  # reject a trial whose RMS marker residual after identification exceeds this
+    max_gated_fraction: float = 0.2  # reject a trial whose gate rejected more than this fraction of its visible samples
