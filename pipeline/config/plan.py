@@ -29,6 +29,7 @@ class PlanConfig:
     penetration_weight: float = 10.0  # kappa of the quadratic penetration penalty (penetration form)
     softmin_mm: float = 2.0  # smooth-minimum temperature of m_i (0: hard minimum)
     weight_reg: float = 1.0e-4  # ridge lambda on the weights of components >= 2 (rad^2); 0 = the paper's cost
+    rest_weight: float = 0.0  # weight (dimensionless) of the squared goal speed ||dq/du(1)||^2: arrive at rest (beyond the paper)
     joint_limits: bool = True  # impose cfg.arm.joint_limits_rad as linear constraints (beyond the paper)
     min_delta: float = 0.01  # |S_k(1) - S_k(0)| below this counts as zero in the closed form
     # -- Algorithm 1 ------------------------------------------------------------------------

@@ -91,6 +91,7 @@ def validate(cfg: Any) -> None:
         (p.softmin_mm >= 0, "plan.softmin_mm must be >= 0"),
         (p.penetration_weight >= 0, "plan.penetration_weight must be >= 0"),
         (p.weight_reg >= 0, "plan.weight_reg must be >= 0"),
+        (p.rest_weight >= 0, "plan.rest_weight must be >= 0"),
         (p.min_delta > 0, "plan.min_delta must be positive"),
         (p.n_eval >= 10, "plan.n_eval must be >= 10"),
         (p.n_limit >= 2, "plan.n_limit must be >= 2"),

@@ -94,6 +94,7 @@ class PlanSettings:
     penetration_weight: float = 10.0
     softmin_mm: float = 2.0
     weight_reg: float = 1e-4
+    rest_weight: float = 0.0
     use_joint_limits: bool = True
     min_delta: float = 0.01
     smax: int = 4
@@ -128,7 +129,7 @@ class PlanSettings:
             joint_limits=np.asarray(cfg.arm.joint_limits_rad, dtype=float),
             duration_s=float(p.duration_s), rho=float(p.rho), potential=str(p.potential),
             penetration_weight=float(p.penetration_weight), softmin_mm=float(p.softmin_mm),
-            weight_reg=float(p.weight_reg), use_joint_limits=bool(p.joint_limits), min_delta=float(p.min_delta),
+            weight_reg=float(p.weight_reg), rest_weight=float(p.rest_weight), use_joint_limits=bool(p.joint_limits), min_delta=float(p.min_delta),
             smax=int(p.smax), R_tol=float(p.R_tol), clearance_mm=float(p.clearance_mm),
             endpoint_tol_rad=float(p.endpoint_tol_rad), method=str(p.method), max_iter=int(p.max_iter),
             tol=float(p.tol), n_eval=int(p.n_eval), n_limit=int(p.n_limit), limit_margin_rad=float(p.limit_margin_rad), n_output=int(p.n_output),
@@ -292,6 +293,7 @@ def _plan_scenario(
         clock = time.perf_counter()
         problem = PlanProblem(
             interp, settings.duration_s, q0, qf, field_, geo, rho=settings.rho, weight_reg=settings.weight_reg,
+            rest_weight=settings.rest_weight,
             joint_limits=settings.joint_limits if settings.use_joint_limits else None,
             n_eval=settings.n_eval, n_limit=settings.n_limit, n_check=settings.n_output, offset_alpha=offset,
         )

@@ -75,6 +75,10 @@ class PlanProblem:
         Obstacle weight of eq. (17) (rad^2 mm^2).
     weight_reg : float
         Ridge weight ``lambda`` on components 2.. (rad^2).
+    rest_weight : float
+        Weight of ``||dq/du (u = 1)||^2``, the squared goal speed in units of
+        normalised time (beyond the paper; 0 by default): makes the motion
+        arrive at rest, which a basis window ending mid-task does not give.
     joint_limits : array, shape (7, 2), or None
         ``D_q`` (rad); None: unconstrained.
     n_eval : int
@@ -96,6 +100,7 @@ class PlanProblem:
     geometry: ArmGeometry
     rho: float = 1.0
     weight_reg: float = 0.0
+    rest_weight: float = 0.0
     joint_limits: FloatArray | None = None
     n_eval: int = 60
     n_limit: int = 60
@@ -113,6 +118,8 @@ class PlanProblem:
     G_check: FloatArray = field(init=False)
     off_check: FloatArray = field(init=False)
     scale: float = field(init=False)
+    v1: FloatArray = field(init=False)  # (7, 1+s) basis u-derivatives at u = 1
+    voff1: FloatArray = field(init=False)  # (7,) offset u-derivative at u = 1
 
     def __post_init__(self) -> None:
         self.q0 = np.asarray(self.q0, dtype=float)
@@ -129,6 +136,9 @@ class PlanProblem:
         self.off_check = self._offset(self.G_check)
         off_ends = self._offset(ends)
         self.off0, self.off1 = off_ends[:, 0], off_ends[:, 1]
+        v_end = self.interpolant.evaluate(np.array([1.0]), 1)  # (7, 1+s, 1)
+        self.v1 = v_end[:, :, 0]
+        self.voff1 = self._offset(v_end)[:, 0]
         # Cost scale: the potential at contact, so the scaled cost is O(1).
         ref = self.rho * float(np.sum(1.0 / self.obstacles.radii_mm**2)) if self.obstacles.n else 0.0
         self.scale = ref if ref > 0 else 1.0
@@ -248,7 +258,9 @@ class PlanProblem:
         r0, r1 = self.endpoint_errors(x)
         E = float(r0 @ r0 + r1 @ r1) if endpoint_term else 0.0
         reg = self.weight_reg * float(np.sum(alpha[:, 1:] ** 2))
-        f = E + self.rho * P + reg
+        rv = self.end_speed_u(x) if self.rest_weight > 0 else None
+        rest = self.rest_weight * float(rv @ rv) if rv is not None else 0.0
+        f = E + self.rho * P + reg + rest
         if not gradient:
             return f, None
         g_qbar = self.rho * dPdQ.sum(axis=0)
@@ -258,7 +270,15 @@ class PlanProblem:
             g_alpha = g_alpha + 2.0 * (r0[None, :] * self.e0[:, 1 : 1 + M].T + r1[None, :] * self.e1[:, 1 : 1 + M].T)
         if M > 1:
             g_alpha[1:] += 2.0 * self.weight_reg * alpha[:, 1:].T
+        if rv is not None:
+            g_alpha += 2.0 * self.rest_weight * rv[None, :] * self.v1[:, 1 : 1 + M].T
         return f, np.concatenate([g_qbar, g_alpha.ravel()])
+
+    def end_speed_u(self, x: FloatArray) -> FloatArray:
+        """``dq/du`` at the goal (rad per unit normalised time; ``q'(t'_fin) t'_fin``), shape (7,)."""
+        _, alpha = self.unpack(x)
+        M = alpha.shape[1]
+        return self.voff1 + np.einsum("jk,jk->j", alpha, self.v1[:, 1 : 1 + M])
 
     def initial_x(self, free: FreeMotion, M: int) -> FloatArray:
         """The closed form as a decision vector for ``M`` components (fallback weights frozen)."""

@@ -26,7 +26,7 @@ def _problem(interp, task="T2", radius=50.0, limits=LIMITS, **kw):
 
 
 def test_cost_gradient_matches_finite_differences(interp, rng) -> None:
-    pb, free = _problem(interp)
+    pb, free = _problem(interp, weight_reg=1e-3, rest_weight=1e-3)
     x = extend(pb.initial_x(free, 1), 3) + rng.normal(size=28) * 0.05
     f, g = pb.cost(x)
     for _ in range(3):
@@ -59,3 +59,16 @@ def test_joint_limit_constraints_hold_on_the_samples(interp) -> None:
     unconstrained = _problem(interp, limits=None)[0]
     q_free = unconstrained.samples(solve(unconstrained, extend(pb.initial_x(free, 1), 2), variant="exact").x)
     assert np.any(q_free < tight[:, 0] - 1e-3) or np.any(q_free > tight[:, 1] + 1e-3)  # the limits did bind
+
+
+def test_rest_weight_brings_the_motion_to_rest_at_the_goal(interp) -> None:
+    from pipeline.plan.incremental import plan_incremental
+
+    ends = []
+    for w in (0.0, 1e-2):
+        pb, free = _problem(interp, rest_weight=w)
+        res = plan_incremental(pb, free, variant="exact", smax=4)
+        ends.append(np.abs(pb.end_speed_u(res.x)).max())
+        tr = Trajectory(interp, res.q_bar, res.alpha, 1.5)
+        assert_allclose(tr.speeds(np.array([1.5]))[0] * 1.5, pb.end_speed_u(res.x), atol=1e-9)
+    assert ends[1] < 0.2 * ends[0]
