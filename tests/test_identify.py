@@ -195,3 +195,14 @@ def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path)
     forward = pq.read_table(fctx.processed_dir / JOINTS_DIR)
     assert_array_equal(smooth["frame"].to_numpy(), forward["frame"].to_numpy())
     assert not np.array_equal(smooth["q1"].to_numpy(), forward["q1"].to_numpy())
+
+
+def test_reruns_write_identical_files(identified, tmp_path) -> None:
+    ctx, base = identified
+    overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
+    (tmp_path / "processed" / "tiny").mkdir(parents=True)
+    (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes((ctx.processed_dir / "calibration.parquet").read_bytes())
+    _, again = run_stage("identify", overrides, tmp_path / "run")
+    for name in ("subject-01.parquet", "subject-02.parquet"):
+        assert (again.processed_dir / JOINTS_DIR / name).read_bytes() == (ctx.processed_dir / JOINTS_DIR / name).read_bytes()
+    assert (again.processed_dir / TRIALS_FILE).read_bytes() == (ctx.processed_dir / TRIALS_FILE).read_bytes()
