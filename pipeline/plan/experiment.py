@@ -262,7 +262,8 @@ def _plan_scenario(
     if placement == "on_free_path":
         for i in range(spheres.shape[0]):
             try:
-                spheres[i, :3] = place_on_free_path(spheres[i, :3], spheres[i, 3], pts_free, pts_start, pts_goal)
+                spheres[i, :3] = place_on_free_path(spheres[i, :3], spheres[i, 3], pts_free, pts_start, pts_goal,
+                                                    placed=spheres[:i])
             except Exception as exc:  # DataError: no admissible point
                 return fail(f"obstacle {i + 1}: {exc}")
     outcome.spheres_mm = spheres

@@ -13,7 +13,8 @@ count (0, 1, 2: Table 2) and a placement of the obstacles:
   centre, so the free motion goes right through it. Only *admissible* points
   are used: a sphere there must not contain the arm at the start or goal pose
   nor the shoulder (fixed, so never avoidable), with ``margin_mm`` to spare;
-  otherwise no planner could clear it.
+  otherwise no planner could clear it. A second sphere must not overlap the
+  first (else both Table 2 centres of a task may land on the same point).
 """
 
 from __future__ import annotations
@@ -132,6 +133,7 @@ def place_on_free_path(
     goal_points_mm: FloatArray,
     *,
     margin_mm: float = 10.0,
+    placed: FloatArray | None = None,
 ) -> FloatArray:
     """The admissible point of the free-motion arm path nearest to ``centre_mm``.
 
@@ -147,6 +149,10 @@ def place_on_free_path(
     margin_mm : float
         A sphere at the chosen point keeps this much clear of the start and
         goal arm and of the shoulder.
+    placed : array, shape (k, 4), optional
+        Spheres already placed in this scenario: the new one must not overlap
+        them (two Table 2 centres near each other would otherwise land on the
+        same path point and make one sphere of two).
 
     Returns
     -------
@@ -165,6 +171,9 @@ def place_on_free_path(
     d_goal = segment_distances(goal_points_mm[None], cand).distance_mm.reshape(cand.shape[0], -1).min(axis=1)
     d_sh = np.linalg.norm(cand - start_points_mm[0], axis=1)
     ok = (d_start > need) & (d_goal > need) & (d_sh > need)
+    if placed is not None:
+        for other in np.asarray(placed, dtype=float).reshape(-1, 4):
+            ok &= np.linalg.norm(cand - other[:3], axis=1) >= other[3] + radius_mm
     if not ok.any():
         raise DataError(f"no point of the free-motion path can hold a sphere of radius {radius_mm:g} mm "
                         "clear of the start and goal poses")
