@@ -59,6 +59,7 @@ from .core.markers import SUPPORTS, MarkerModel, kabsch_frames
 FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
 FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
 FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
+FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds EkfSettings.uncertain_std_rad (poorly determined)
 
 _AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
 # Reassociation and fused multiply-add, but NaN/inf semantics kept (missing markers are NaN).
@@ -177,6 +178,8 @@ class EkfSettings:
         Run the Rauch-Tung-Striebel backward pass.
     lower_rad, upper_rad : array, shape (7,)
         Joint limits D_q.
+    uncertain_std_rad : float
+        Filtered standard deviation above which a frame gets :data:`FLAG_UNCERTAIN`.
     """
 
     process_std_rad: FloatArray
@@ -188,6 +191,7 @@ class EkfSettings:
     smoother: bool
     lower_rad: FloatArray
     upper_rad: FloatArray
+    uncertain_std_rad: float = 0.008
 
 
 @dataclass(frozen=True)
@@ -207,13 +211,16 @@ class EkfResult:
     innovation_ss_mm2 : array, shape (n_frames,)
         Sum over the used markers of the squared innovation ``|y - f(q_{k|k-1})|^2``.
     flags : array of uint8, shape (n_frames,)
-        :data:`FLAG_NO_MARKER` | :data:`FLAG_SUPPORT_MISSING` | :data:`FLAG_CLAMPED`.
+        :data:`FLAG_NO_MARKER` | :data:`FLAG_SUPPORT_MISSING` | :data:`FLAG_CLAMPED` | :data:`FLAG_UNCERTAIN`.
+    std_rad : array, shape (n_frames, 7)
+        Filtered standard deviation of each joint angle.
     used : array of bool, shape (n_frames, m)
         Which marker samples entered the update.
     """
 
     q_rad: FloatArray
     q_filtered_rad: FloatArray
+    std_rad: FloatArray
     n_used: np.ndarray
     n_gated: np.ndarray
     innovation_ss_mm2: FloatArray
@@ -402,7 +409,7 @@ def _solve_update(Y, HtH, Htr, x_lin, x_pred, inv_r2, Lam, L, dinv, b, delta):
 @njit(cache=True, fastmath=_FASTMATH)
 def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_tol,
                   seg, local, l_ua, l_fa, t, lo, hi,
-                  x_f, Y_p, n_used, n_gated, innov_ss, flags, used):
+                  x_f, Y_p, var_f, n_used, n_gated, innov_ss, flags, used):
     """Forward EKF over every trial of a batch.
 
     Parameters
@@ -411,7 +418,8 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     offsets : (T + 1,) frame offsets of the trials in ``y``
     x0 : (T, 7) initial states; p0_var, q_var : (7,) diagonal of P_0 and Q
     Outputs (filled): x_f (N, 7), Y_p (N, 7, 7) = inverse predicted covariances,
-    n_used, n_gated (N,), innov_ss (N,), flags (N,), used (N, m).
+    var_f (N, 7) = diagonal of P_{k|k}, n_used, n_gated (N,), innov_ss (N,),
+    flags (N,), used (N, m).
     """
     m_count = seg.shape[0]
     work = np.empty((8, 3, 3))
@@ -466,6 +474,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                     x_f[k, i] = x[i]
                     for j in range(7):
                         P[i, j] = Ppred[i, j]
+                    var_f[k, i] = P[i, i]
                 flags[k] = FLAG_NO_MARKER
                 n_used[k] = 0
                 n_gated[k] = 0
@@ -533,6 +542,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                     x_f[k, i] = x[i]
                     for j in range(7):
                         P[i, j] = Ppred[i, j]
+                    var_f[k, i] = P[i, i]
                 flags[k] = FLAG_NO_MARKER
                 n_used[k] = 0
                 n_gated[k] = n_gate
@@ -562,6 +572,8 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                 x_f[k, i] = v
             # P_{k|k} = Lambda^-1 (Lam was overwritten by the factor only in L).
             _chol_inverse(L, dinv, W, P)
+            for i in range(7):
+                var_f[k, i] = P[i, i]
             flags[k] = fl
             n_used[k] = n_act
             n_gated[k] = n_gate
@@ -832,6 +844,7 @@ def run_ekf(
     hi = np.ascontiguousarray(settings.upper_rad, dtype=float)
     x_f = np.empty((n, 7))
     Y_p = np.empty((n, 7, 7))
+    var_f = np.empty((n, 7))
     n_used = np.zeros(n, dtype=np.int16)
     n_gated = np.zeros(n, dtype=np.int16)
     innov = np.zeros(n)
@@ -841,13 +854,17 @@ def run_ekf(
     _filter_batch(y, offsets, np.ascontiguousarray(x0, dtype=float), p0_var, q_var,
                   1.0 / settings.measurement_std_mm**2, gate2, int(settings.max_iterations),
                   float(settings.relin_tol_rad), chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm,
-                  chain.shoulder_mm, lo, hi, x_f, Y_p, n_used, n_gated, innov, flags, used)
+                  chain.shoulder_mm, lo, hi, x_f, Y_p, var_f, n_used, n_gated, innov, flags, used)
+    # Poorly determined frames: a joint's filtered standard deviation beyond the
+    # threshold (a support missing for a while, no marker, or a singular pose
+    # such as q2 = +-90 deg where q1 and q3 turn about the same axis).
+    flags |= np.where(np.sqrt(var_f.max(axis=1)) > settings.uncertain_std_rad, FLAG_UNCERTAIN, 0).astype(np.uint8)
     if settings.smoother:
         x_s = np.empty_like(x_f)
         _rts_batch(x_f, Y_p, offsets, q_var, lo, hi, x_s, flags)
     else:
         x_s = x_f
-    return EkfResult(q_rad=x_s, q_filtered_rad=x_f, n_used=n_used, n_gated=n_gated,
+    return EkfResult(q_rad=x_s, q_filtered_rad=x_f, std_rad=np.sqrt(var_f), n_used=n_used, n_gated=n_gated,
                      innovation_ss_mm2=innov, flags=flags, used=used)
 
 

@@ -7,8 +7,9 @@ Reads the raw markers and ``calibration.parquet``; writes to
   :data:`JOINTS` (``subject, task, rep, frame, time_s, q1..q7`` in rad, plus
   ``n_markers`` used in the frame's update, ``quality_flags`` (bit 1: no usable
   marker, the angles are predicted/smoothed only; bit 2: a support had no
-  usable marker; bit 4: clamped to a joint limit) and ``ok`` (False where
-  bit 1 is set)), so ``pyarrow.parquet.read_table(joints_dir)`` reads them
+  usable marker; bit 4: clamped to a joint limit; bit 8: poorly determined,
+  some joint's filtered std above ``identify.uncertain_std_rad``, e.g. near
+  the q2 = +-90 deg singularity) and ``ok`` (False where bit 1 is set)), so ``pyarrow.parquet.read_table(joints_dir)`` reads them
   all. Angles are never NaN;
 * ``identify_trials.parquet``: per trial, innovation and residual RMS (mm),
   missing / gated marker samples, frames without markers, whether accepted;
@@ -40,7 +41,7 @@ from .core.io import atomic_path, read_table, write_table
 from .core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from .core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from .core.schemas import JOINT_COLUMNS
-from .ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_CLAMPED, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf
+from .ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf
 from .rejected import Rejected
 from .subject_markers import check_marker_names, load_subject
 from .subject_parallel import map_subjects
@@ -80,6 +81,7 @@ TRIALS = pa.schema(
         pa.field("n_no_marker_frames", pa.int32(), nullable=False),
         pa.field("n_support_missing_frames", pa.int32(), nullable=False),
         pa.field("n_clamped_frames", pa.int32(), nullable=False),
+        pa.field("n_uncertain_frames", pa.int32(), nullable=False),
         pa.field("n_chest_missing_frames", pa.int32(), nullable=False),
         pa.field("accepted", pa.bool_(), nullable=False),
     ]
@@ -94,7 +96,7 @@ def ekf_settings(cfg: Any) -> EkfSettings:
     return EkfSettings(
         process_std_rad=q_std, measurement_std_mm=float(c.measurement_std_mm), initial_std_rad=float(c.initial_std_rad),
         gate_mm=float(c.gate_mm), max_iterations=int(c.max_iterations), relin_tol_rad=float(c.relin_tol_rad),
-        smoother=bool(c.smoother), lower_rad=lower, upper_rad=upper,
+        smoother=bool(c.smoother), lower_rad=lower, upper_rad=upper, uncertain_std_rad=float(c.uncertain_std_rad),
     )
 
 
@@ -106,7 +108,7 @@ def validate(cfg: Any) -> None:
     q_std = np.asarray(c.process_std_rad, dtype=float)
     if q_std.shape != (7,) or not np.all(q_std > 0):
         raise ConfigError(f"identify.process_std_rad must be 7 positive values (q1..q7), got {list(c.process_std_rad)}")
-    for name in ("measurement_std_mm", "initial_std_rad", "gate_mm", "relin_tol_rad", "max_residual_mm"):
+    for name in ("measurement_std_mm", "initial_std_rad", "gate_mm", "relin_tol_rad", "max_residual_mm", "uncertain_std_rad"):
         if not float(getattr(c, name)) > 0:
             raise ConfigError(f"identify.{name} must be > 0, got {getattr(c, name)}")
     if int(c.max_iterations) < 1:
@@ -193,6 +195,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
     no_marker = _per_trial_sum((res.flags & FLAG_NO_MARKER).astype(bool).astype(np.int64), off)
     support_missing = _per_trial_sum((res.flags & FLAG_SUPPORT_MISSING).astype(bool).astype(np.int64), off)
     clamped = _per_trial_sum((res.flags & FLAG_CLAMPED).astype(bool).astype(np.int64), off)
+    uncertain = _per_trial_sum((res.flags & FLAG_UNCERTAIN).astype(bool).astype(np.int64), off)
     missing = _per_trial_sum((~visible).sum(axis=1), off)
     gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
     chest_missing = _per_trial_sum((~data.chest_ok).astype(np.int64), off)
@@ -222,7 +225,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
             "residual_rms_mm": float(residual_rms[i]) if used_count[i] else None,
             "init_rms_mm": float(init_rms[i]) if np.isfinite(init_rms[i]) else None,
             "n_missing": int(missing[i]), "n_gated": int(gated[i]), "n_no_marker_frames": int(no_marker[i]),
-            "n_support_missing_frames": int(support_missing[i]), "n_clamped_frames": int(clamped[i]),
+            "n_support_missing_frames": int(support_missing[i]), "n_clamped_frames": int(clamped[i]), "n_uncertain_frames": int(uncertain[i]),
             "n_chest_missing_frames": int(chest_missing[i]), "accepted": bool(accepted[i]),
         })
     keep = np.repeat(accepted, n_frames)

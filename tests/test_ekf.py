@@ -13,6 +13,7 @@ from pipeline.ekf import (
     FLAG_CLAMPED,
     FLAG_NO_MARKER,
     FLAG_SUPPORT_MISSING,
+    FLAG_UNCERTAIN,
     EkfSettings,
     MarkerChain,
     initial_states,
@@ -163,6 +164,9 @@ def test_a_support_missing_for_a_stretch(subject, model) -> None:
     y[50:110, model.support_slices["hand"]] = np.nan
     res = identify(chain, y, offsets, settings())
     assert np.all(res.flags[50:110] & FLAG_SUPPORT_MISSING)
+    assert np.all(res.flags[70:110] & FLAG_UNCERTAIN)  # the wrist's std grows while the hand is away
+    assert np.mean(res.flags[160:] & FLAG_UNCERTAIN > 0) < 0.05
+    assert np.all(res.std_rad[100, 5:] > 3 * res.std_rad[200, 5:])
     assert np.all(np.isfinite(res.q_rad))
     # the other supports still fix the shoulder and elbow
     assert np.all(rmse_deg(res.q_rad[50:110, :5], q[50:110, :5]) < 1.5)

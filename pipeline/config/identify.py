@@ -19,6 +19,7 @@ class IdentifyConfig:
     initial_frames: int = 5  # the initial state is a least-squares fit of this many first frames
     smoother: bool = True  # Rauch-Tung-Striebel backward pass (false: the paper's forward filter)
     gate_mm: float = 15.0  # a marker whose residual after the update exceeds this is rejected (jump / ghost)
+    uncertain_std_rad: float = 0.008  # flag frames where a joint's filtered std exceeds this (poorly determined)
     max_iterations: int = 3  # linearisations per update (1: plain EKF); extra ones only after big steps
     relin_tol_rad: float = 0.02  # re-linearise when the update step exceeds this
     max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
