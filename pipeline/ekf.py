@@ -769,13 +769,27 @@ def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatA
     return np.clip(q, lower, upper)
 
 
+@njit(cache=True)
+def _support_counts(y, seg, out):
+    """out[k, g] = visible markers of support g in frame k."""
+    for k in range(y.shape[0]):
+        for g in range(3):
+            out[k, g] = 0
+        for mk in range(y.shape[1]):
+            if np.isfinite(y[k, mk, 0]) and np.isfinite(y[k, mk, 1]) and np.isfinite(y[k, mk, 2]):
+                out[k, seg[mk]] += 1
+
+
+def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> np.ndarray:
+    """Visible markers of each support per frame, shape (n, 3) int."""
+    out = np.empty((len(markers_mm), 3), dtype=np.int64)
+    _support_counts(np.ascontiguousarray(markers_mm, dtype=float), chain.segment, out)
+    return out
+
+
 def _full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
     """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
-    visible = np.all(np.isfinite(markers_mm), axis=-1)
-    ok = np.ones(len(markers_mm), dtype=bool)
-    for g in range(3):
-        ok &= visible[:, chain.segment == g].sum(axis=1) >= min_per_support
-    return ok
+    return np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
 
 
 def initial_states(
@@ -796,8 +810,9 @@ def initial_states(
     n_trials = len(offsets) - 1
     x0 = np.empty((n_trials, 7))
     rms = np.full(n_trials, np.nan)
-    full = _full_support_frames(markers_mm, chain)
-    anyv = np.any(np.all(np.isfinite(markers_mm), axis=-1), axis=1)
+    counts = support_counts(markers_mm, chain)
+    full = np.all(counts >= 3, axis=1)
+    anyv = counts.sum(axis=1) > 0
     lo, hi = settings.lower_rad, settings.upper_rad
     chosen = []
     for i in range(n_trials):
