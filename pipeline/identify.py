@@ -41,7 +41,7 @@ from .core.io import atomic_path, read_table, write_table
 from .core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from .core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from .core.schemas import JOINT_COLUMNS
-from .ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf
+from .ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
 from .rejected import Rejected
 from .subject_markers import check_marker_names, load_subject
 from .subject_parallel import map_subjects
@@ -187,7 +187,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
         res = run_ekf(y, off, chain, job.settings, x0)
         resid = residual_ss(res.q_rad, y, res.used, chain)
     n_frames = np.diff(off)
-    visible = np.all(np.isfinite(y), axis=-1)
+    visible_count = support_counts(y, chain).sum(axis=1)
     used_count = _per_trial_sum(res.n_used.astype(np.int64), off)
     with np.errstate(invalid="ignore", divide="ignore"):
         innovation_rms = np.sqrt(_per_trial_sum(res.innovation_ss_mm2, off) / used_count)
@@ -196,7 +196,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
     support_missing = _per_trial_sum((res.flags & FLAG_SUPPORT_MISSING).astype(bool).astype(np.int64), off)
     clamped = _per_trial_sum((res.flags & FLAG_CLAMPED).astype(bool).astype(np.int64), off)
     uncertain = _per_trial_sum((res.flags & FLAG_UNCERTAIN).astype(bool).astype(np.int64), off)
-    missing = _per_trial_sum((~visible).sum(axis=1), off)
+    missing = _per_trial_sum(model.n_markers - visible_count, off)
     gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
     chest_missing = _per_trial_sum((~data.chest_ok).astype(np.int64), off)
     accepted = np.ones(data.n_trials, dtype=bool)
