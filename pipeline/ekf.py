@@ -62,6 +62,8 @@ FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
 FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds EkfSettings.uncertain_std_rad (poorly determined)
 
 _AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
+#: Centre of each joint's axis: 0 shoulder, 1 elbow, 2 wrist.
+_JOINT_ORIGIN = np.array([0, 0, 0, 1, 1, 2, 2], dtype=np.int64)
 # Reassociation and fused multiply-add, but NaN/inf semantics kept (missing markers are NaN).
 _FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
@@ -140,9 +142,10 @@ class MarkerChain:
         jac = np.zeros((n, m, 3, N_JOINTS))
         work = np.empty((N_JOINTS + 1, 3, 3))
         origins = np.empty((3, 3))
+        axes = np.empty((N_JOINTS, 3))
         for k in range(n):
             _fk_jac(q[k], self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
-                    work, origins, pos[k], jac[k], True)
+                    work, origins, axes, pos[k], jac[k], True)
         return pos, jac
 
     def joints_xyz(self, q_rad: FloatArray) -> FloatArray:
@@ -272,7 +275,7 @@ def _joint_origins(work, l_ua, l_fa, t, origins):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, pos, J, want_jac):
+def _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, a, pos, J, want_jac):
     """Markers (m, 3) and, if ``want_jac``, d markers / dq (m, 3, 7) at one pose.
 
     Joint j's column is ``a_j x (p - o_j)`` (axis times lever arm) for the
@@ -281,22 +284,31 @@ def _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, pos, J, want_jac):
     """
     _rotations(q, work)
     _joint_origins(work, l_ua, l_fa, t, origins)
+    # World axis of each joint (a, (7, 3) workspace): the rotation before it applied to its local axis.
+    for j in range(7):
+        ax = _AXIS[j]
+        a[j, 0] = work[j, 0, ax]
+        a[j, 1] = work[j, 1, ax]
+        a[j, 2] = work[j, 2, ax]
     for m in range(seg.shape[0]):
         g = seg[m]
-        Rg = work[3 + 2 * g]
-        for i in range(3):
-            pos[m, i] = origins[g, i] + Rg[i, 0] * local[m, 0] + Rg[i, 1] * local[m, 1] + Rg[i, 2] * local[m, 2]
+        f = 3 + 2 * g  # index of the segment's frame in `work`
+        l0, l1, l2 = local[m, 0], local[m, 1], local[m, 2]
+        p0 = origins[g, 0] + work[f, 0, 0] * l0 + work[f, 0, 1] * l1 + work[f, 0, 2] * l2
+        p1 = origins[g, 1] + work[f, 1, 0] * l0 + work[f, 1, 1] * l1 + work[f, 1, 2] * l2
+        p2 = origins[g, 2] + work[f, 2, 0] * l0 + work[f, 2, 1] * l1 + work[f, 2, 2] * l2
+        pos[m, 0] = p0
+        pos[m, 1] = p1
+        pos[m, 2] = p2
         if want_jac:
-            for j in range(3 + 2 * g):
-                ax = _AXIS[j]
-                a0, a1, a2 = work[j, 0, ax], work[j, 1, ax], work[j, 2, ax]
-                o = 0 if j < 3 else (1 if j < 5 else 2)
-                d0 = pos[m, 0] - origins[o, 0]
-                d1 = pos[m, 1] - origins[o, 1]
-                d2 = pos[m, 2] - origins[o, 2]
-                J[m, 0, j] = a1 * d2 - a2 * d1
-                J[m, 1, j] = a2 * d0 - a0 * d2
-                J[m, 2, j] = a0 * d1 - a1 * d0
+            for j in range(f):
+                o = _JOINT_ORIGIN[j]
+                d0 = p0 - origins[o, 0]
+                d1 = p1 - origins[o, 1]
+                d2 = p2 - origins[o, 2]
+                J[m, 0, j] = a[j, 1] * d2 - a[j, 2] * d1
+                J[m, 1, j] = a[j, 2] * d0 - a[j, 0] * d2
+                J[m, 2, j] = a[j, 0] * d1 - a[j, 1] * d0
 
 
 @njit(cache=True, fastmath=_FASTMATH)
@@ -359,7 +371,11 @@ def _chol_inverse(L, dinv, W, out):
 
 @njit(cache=True, fastmath=_FASTMATH)
 def _accumulate(seg, active, r, J, HtH, Htr):
-    """HtH = sum J_m^T J_m, Htr = sum J_m^T r_m over active markers (unscaled)."""
+    """HtH = sum J_m^T J_m, Htr = sum J_m^T r_m over active markers (unscaled).
+
+    Lower triangle first, over the upstream joints only; the three
+    coordinates are summed in the innermost expression (faster than a loop).
+    """
     for i in range(7):
         Htr[i] = 0.0
         for j in range(7):
@@ -368,13 +384,12 @@ def _accumulate(seg, active, r, J, HtH, Htr):
         if not active[m]:
             continue
         nj = 3 + 2 * seg[m]  # only the upstream joints' columns are non-zero
-        for c in range(3):
-            rc = r[m, c]
-            for i in range(nj):
-                Jci = J[m, c, i]
-                Htr[i] += Jci * rc
-                for j in range(i + 1):
-                    HtH[i, j] += Jci * J[m, c, j]
+        r0, r1, r2 = r[m, 0], r[m, 1], r[m, 2]
+        for i in range(nj):
+            j0, j1, j2 = J[m, 0, i], J[m, 1, i], J[m, 2, i]
+            Htr[i] += j0 * r0 + j1 * r1 + j2 * r2
+            for j in range(i + 1):
+                HtH[i, j] += j0 * J[m, 0, j] + j1 * J[m, 1, j] + j2 * J[m, 2, j]
     for i in range(7):
         for j in range(i):
             HtH[j, i] = HtH[i, j]
@@ -424,6 +439,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     m_count = seg.shape[0]
     work = np.empty((8, 3, 3))
     origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     r = np.empty((m_count, 3))
@@ -484,7 +500,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                 x_lin[i] = x[i]
             solved = False
             for it in range(max_iter):
-                _fk_jac(x_lin, seg, local, l_ua, l_fa, t, work, origins, pos, J, True)
+                _fk_jac(x_lin, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
                 for mk in range(m_count):
                     if active[mk]:
                         s = 0.0
@@ -615,6 +631,7 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
     m_count = seg.shape[0]
     work = np.empty((8, 3, 3))
     origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     r = np.empty((m_count, 3))
@@ -641,7 +658,7 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
             g[i] = 0.0
             for j in range(7):
                 A[i, j] = 0.0
-        _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, pos, J, True)
+        _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
         for f in range(frames.shape[0]):
             k = frames[f]
             for mk in range(m_count):
@@ -694,11 +711,12 @@ def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
     n, m_count = used.shape
     work = np.empty((8, 3, 3))
     origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     out = np.zeros(n)
     for k in range(n):
-        _fk_jac(q[k], seg, local, l_ua, l_fa, t, work, origins, pos, J, False)
+        _fk_jac(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, False)
         s = 0.0
         for mk in range(m_count):
             if used[k, mk]:
