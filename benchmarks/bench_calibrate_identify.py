@@ -9,7 +9,7 @@ and per-trial, per-joint RMSE of the identified angles (median <= 1 deg,
 95th percentile <= 3 deg).
 
 Usage: python benchmarks/bench_calibrate_identify.py [--raw-root DIR] [--name synthetic]
-       [--processed DIR] [--json PATH] [-- extra overrides]
+       [--processed DIR] [--json PATH] [--keep] [-- extra overrides]
 Without ``--raw-root`` the default dataset (33 x 30 x 3) is generated first
 into a temporary folder (not timed).
 """
@@ -17,6 +17,8 @@ into a temporary folder (not timed).
 from __future__ import annotations
 
 import argparse
+import atexit
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -51,6 +53,7 @@ def main() -> None:
     parser.add_argument("--name", default="synthetic", help="dataset.name")
     parser.add_argument("--processed", default=None, help="paths.processed for the outputs (default: a temp folder)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--keep", action="store_true", help="keep the temporary folder (generated data, outputs)")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for both stages")
     args = parser.parse_args()
 
@@ -59,6 +62,8 @@ def main() -> None:
     from pipeline.core.markers import PARAM_NAMES
 
     work = Path(tempfile.mkdtemp(prefix="bench-cal-id-"))
+    if not args.keep:
+        atexit.register(shutil.rmtree, work, True)  # generated data and outputs go with the run
     raw_root = Path(args.raw_root) if args.raw_root else work / "raw"
     processed = Path(args.processed) if args.processed else work / "processed"
     common = [f"paths.raw={raw_root}", f"paths.processed={processed}", f"dataset.name={args.name}",

@@ -15,12 +15,14 @@ filter and the RTS smoother (``identify.*`` defaults); for biorbd, its
 Reading the markers and the chest-frame transform, shared by both, are not.
 
 Usage: python benchmarks/bench_identify.py [--raw DIR] [--subjects 1 2] [--trials-per-subject 15]
-       [--repeats 3] [--json PATH]
+       [--repeats 3] [--json PATH] [--keep]
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
+import shutil
 import dataclasses
 import os
 import sys
@@ -132,6 +134,7 @@ def main() -> None:
     parser.add_argument("--trials-per-subject", type=int, default=15, help="trials per subject (spread over its tasks)")
     parser.add_argument("--repeats", type=int, default=3, help="timings repeated, best kept (ours)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--keep", action="store_true", help="keep the temporary folder (generated data, outputs)")
     args = parser.parse_args()
 
     import pyarrow.parquet as pq
@@ -147,6 +150,8 @@ def main() -> None:
     from pipeline.subject_markers import load_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
+    if not args.keep:
+        atexit.register(shutil.rmtree, work, True)  # generated data and outputs go with the run
     raw_dir = ensure_dataset(args.raw, work)
     manifest = read_manifest(raw_dir)
     cfg = compose_config([f"paths.root={REPO}"])
