@@ -7,10 +7,14 @@
 
 solved with :func:`scipy.optimize.least_squares` (trust-region reflective,
 which handles the box bounds ``D_q`` and ``D_p``) on the stacked unknowns
-``z = (p_G, q_1, ..., q_{N_p})``. The Jacobian is analytic and structured: a
-dense column block ``-df/dp`` (:meth:`MarkerModel.jacobian_params`) and a
-block-diagonal ``-df/dq_k`` (:meth:`MarkerModel.jacobian_q`); occluded
-markers drop out of the residual (their rows are removed, not zero-filled).
+``z = (p_G, q_1, ..., q_{N_p})``. The residual is coded as ``f - y`` (same
+cost), so its Jacobian is the model's own, analytic and structured: a dense
+column block ``df/dp`` (:meth:`MarkerModel.jacobian_params`) beside a
+block-diagonal ``df/dq_k`` (:meth:`MarkerModel.jacobian_q`), assembled as a
+dense matrix because it is small (``48 N_p`` rows, ``14 + 7 N_p`` columns:
+480 x 84 by default, where the exact trust-region solver is both faster and
+more accurate than an iterative sparse one). Occluded markers drop out of the
+residual (their rows are removed, not zero-filled).
 
 Choices the paper leaves open, made here:
 
@@ -23,9 +27,12 @@ Choices the paper leaves open, made here:
   (:func:`pipeline.ekf.pose_from_supports`) under ``p_0``;
 * an optional robust loss (``soft_l1``, scale ``f_scale_mm``) keeps a ghost
   marker in one of the frames from biasing the parameters;
-* if the fit ends above ``max_residual_mm`` it is restarted from perturbed
-  parameters (seeded), keeping the best; a subject still above it is reported
-  as not converged (the identify stage skips it).
+* the reported residual RMS is over the inlier samples (within
+  ``outlier_mm`` of the fit; outliers are counted), so a ghost that the robust
+  loss ignored does not fail the subject;
+* if the fit ends above ``max_residual_mm`` (or with over 10 % outliers) it
+  is restarted from perturbed parameters (seeded), keeping the best; a subject
+  still above it is reported as not converged (the identify stage skips it).
 """
 
 from __future__ import annotations
