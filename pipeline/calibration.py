@@ -12,8 +12,9 @@ cost), so its Jacobian is the model's own, analytic and structured: a dense
 column block ``df/dp`` (:meth:`MarkerModel.jacobian_params`) beside a
 block-diagonal ``df/dq_k`` (:meth:`MarkerModel.jacobian_q`), assembled as a
 dense matrix because it is small (``48 N_p`` rows, ``14 + 7 N_p`` columns:
-480 x 84 by default, where the exact trust-region solver is both faster and
-more accurate than an iterative sparse one). Occluded markers drop out of the
+480 x 84 by default, where the exact SVD-based trust-region step takes a
+few milliseconds; a sparse/iterative solver would pay off only for much larger
+``N_p``). Occluded markers drop out of the
 residual (their rows are removed, not zero-filled).
 
 Choices the paper leaves open, made here:
