@@ -147,6 +147,7 @@ def main() -> None:
     from pipeline.core.rawdata import read_manifest
     from pipeline.ekf import MarkerChain
     from pipeline import calibrate as calibrate_stage, identify as identify_stage
+    from pipeline.chest_frame import ChestFrameSettings
     from pipeline.subject_markers import load_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
@@ -168,7 +169,7 @@ def main() -> None:
     batches = []
     for s in args.subjects:
         data = load_subject(raw_dir, s, manifest["tasks"], model.marker_names,
-                            float(cfg.calibrate.chest.outlier_mm), int(cfg.calibrate.chest.smooth_frames))
+                            ChestFrameSettings.from_config(cfg.calibrate.chest))
         with threadpool_limits(1):
             cal = calibrate_subject(data.markers_mm, model, model.nominal_params, calibrate_stage.deviations(cfg),
                                     lower, upper, n_frames=int(cfg.calibrate.n_frames))

@@ -30,6 +30,7 @@ import pyarrow as pa
 from threadpoolctl import threadpool_limits
 
 from .calibration import calibrate_subject
+from .chest_frame import ChestFrameSettings
 from .core import rrlog
 from .core.arm import FloatArray
 from .core.context import RunContext, selection_from_config
@@ -100,6 +101,8 @@ def validate_chest(cfg: Any) -> None:
         raise ConfigError(f"calibrate.chest.outlier_mm must be > 0 (inf disables), got {chest.outlier_mm}")
     if int(chest.smooth_frames) < 1 or int(chest.smooth_frames) % 2 == 0:
         raise ConfigError(f"calibrate.chest.smooth_frames must be an odd count >= 1, got {chest.smooth_frames}")
+    if int(chest.max_gap_frames) < 0:
+        raise ConfigError(f"calibrate.chest.max_gap_frames must be >= 0, got {chest.max_gap_frames}")
 
 
 def validate(cfg: Any) -> None:
@@ -147,8 +150,7 @@ class SubjectJob:
     outlier_mm: float
     n_restarts: int
     seed: int
-    chest_outlier_mm: float
-    chest_smooth_frames: int
+    chest: ChestFrameSettings
 
 
 @dataclass(frozen=True)
@@ -169,7 +171,7 @@ def calibrate_one(job: SubjectJob) -> SubjectOutcome:
     model = RigidSupportMarkerModel(hand_length_mm=job.hand_length_mm)
     try:
         data = load_subject(job.raw_dir, job.subject, job.tasks, model.marker_names,
-                            job.chest_outlier_mm, job.chest_smooth_frames)
+                            job.chest)
     except PipelineError as exc:
         return SubjectOutcome(job.subject, 0, None, f"cannot read the subject's markers: {exc}")
     try:
@@ -231,7 +233,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             p0=initial_params(cfg, model), deviation=deviations(cfg), lower_q=lower, upper_q=upper,
             n_frames=int(c.n_frames), loss=str(c.loss), f_scale_mm=float(c.f_scale_mm), max_nfev=int(c.max_nfev),
             max_residual_mm=float(c.max_residual_mm), outlier_mm=float(c.outlier_mm), n_restarts=int(c.n_restarts), seed=int(cfg.seed),
-            chest_outlier_mm=float(c.chest.outlier_mm), chest_smooth_frames=int(c.chest.smooth_frames),
+            chest=ChestFrameSettings.from_config(c.chest),
         ),)
         for s in selection.subjects
     ]

@@ -8,16 +8,22 @@ not leak into the joint angles.
 
 A chest marker whose distance to the fitted layout exceeds ``outlier_mm``
 (a ghost or swap) is dropped and the frame refitted, provided three markers
-remain. A frame with fewer than three good chest markers has no reference
-frame: its arm markers become NaN (missing) and the frame is reported.
+remain. A frame with fewer than three good chest markers has no fit of its
+own; the trunk moves slowly, so runs of such frames up to ``max_gap_frames``
+long take a pose interpolated between the fits on either side (slerp of the
+rotation, linear origin; held at a trial's ends) and are reported as
+interpolated. Longer runs have no reference frame: their arm markers become
+NaN (missing) and the frames are reported.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
+from scipy.spatial.transform import Rotation, Slerp
 
 from .core.arm import FloatArray
 from .core.markers import CHEST_LAYOUT_MM, kabsch_frames
@@ -141,13 +147,29 @@ def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[F
 
 
 @dataclass(frozen=True)
+class ChestFrameSettings:
+    """How the chest-plate frame is fitted (``calibrate.chest`` in the config)."""
+
+    outlier_mm: float = 10.0
+    smooth_frames: int = 1
+    max_gap_frames: int = 0
+
+    @classmethod
+    def from_config(cls, chest_cfg: Any) -> "ChestFrameSettings":
+        return cls(float(chest_cfg.outlier_mm), int(chest_cfg.smooth_frames), int(chest_cfg.max_gap_frames))
+
+
+@dataclass(frozen=True)
 class ChestFit:
     """Quality of the per-frame chest-plate fit.
 
     Attributes
     ----------
     ok : array of bool, shape (n,)
-        The frame has a reference frame (at least three good chest markers).
+        The frame has a reference frame (a fit of at least three good chest
+        markers, or one interpolated across a short gap).
+    interpolated : array of bool, shape (n,)
+        The frame's pose was interpolated across a gap of the plate's markers.
     n_markers : array of int, shape (n,)
         Chest markers used.
     rms_mm : array, shape (n,)
@@ -157,6 +179,7 @@ class ChestFit:
     """
 
     ok: np.ndarray
+    interpolated: np.ndarray
     n_markers: np.ndarray
     rms_mm: FloatArray
     n_outliers: int
@@ -225,12 +248,57 @@ def moving_average(x: FloatArray, window: int) -> FloatArray:
     return np.where(finite, out, np.nan)  # keep gaps as gaps
 
 
+def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Fill runs of missing poses (NaN) up to ``max_gap_frames`` long.
+
+    Inside a trial the rotation is slerped and the origin interpolated
+    linearly between the poses on either side; a run at a trial's start or
+    end holds the nearest pose.
+
+    Parameters
+    ----------
+    R : array, shape (n, 3, 3)
+        Rotations, NaN where missing.
+    o_mm : array, shape (n, 3)
+    max_gap_frames : int
+        Longest run to fill (0: none).
+
+    Returns
+    -------
+    R, o_mm : arrays, the filled poses (copies)
+    filled : bool array, shape (n,)
+    """
+    R, o_mm = R.copy(), o_mm.copy()
+    missing = ~np.all(np.isfinite(R), axis=(1, 2))
+    filled = np.zeros(len(R), dtype=bool)
+    if max_gap_frames <= 0 or not missing.any() or missing.all():
+        return R, o_mm, filled
+    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    good = np.flatnonzero(~missing)
+    for a, b in zip(starts, stops):
+        if b - a > max_gap_frames:
+            continue
+        frames = np.arange(a, b)
+        if a == 0 or b == len(R):
+            nearest = good[0] if a == 0 else good[-1]
+            R[frames], o_mm[frames] = R[nearest], o_mm[nearest]
+        else:
+            ends = Rotation.from_matrix(R[[a - 1, b]])
+            R[frames] = Slerp([a - 1, b], ends)(frames).as_matrix()
+            w = ((frames - (a - 1)) / (b - (a - 1)))[:, None]
+            o_mm[frames] = (1 - w) * o_mm[a - 1] + w * o_mm[b]
+        filled[frames] = True
+    return R, o_mm, filled
+
+
 def arm_in_chest_frame(
     arm_lab_mm: FloatArray,
     chest_lab_mm: FloatArray,
     layout_mm: FloatArray = CHEST_LAYOUT_MM,
     outlier_mm: float = 10.0,
     smooth_frames: int = 1,
+    max_gap_frames: int = 0,
 ) -> tuple[FloatArray, ChestFit]:
     """Express lab-frame arm markers in each frame's chest-plate frame.
 
@@ -250,6 +318,9 @@ def arm_in_chest_frame(
         slowly, so this cuts the plate's pose noise, which otherwise reaches
         every joint angle (a 0.5 mm marker noise on an 80 mm plate tilts the
         frame by ~0.3 deg); it assumes no trunk motion faster than the window.
+    max_gap_frames : int
+        Frames without a fit in runs up to this long get an interpolated
+        pose (:func:`bridge_pose_gaps`); 0 leaves them without a frame.
 
     Returns
     -------
@@ -279,6 +350,7 @@ def arm_in_chest_frame(
             R[rows], o[rows] = R_re, o_re
     if smooth_frames > 1:
         R, o = fast_kabsch_frames(moving_average(chest, int(smooth_frames) | 1), layout_mm)
+    R, o, interpolated = bridge_pose_gaps(R, o, int(max_gap_frames))
     ok = np.all(np.isfinite(R), axis=(1, 2))
     n_used = np.all(np.isfinite(chest), axis=-1).sum(axis=1)
     with np.errstate(invalid="ignore"):
@@ -287,4 +359,4 @@ def arm_in_chest_frame(
         rms = np.sqrt(np.where(finite, dist**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
     rms = np.where(ok, rms, np.nan)
     arm = to_chest_frame(arm_lab_mm, R, o)  # NaN rows (no chest fit) stay NaN
-    return arm, ChestFit(ok=ok, n_markers=n_used, rms_mm=rms, n_outliers=n_outliers)
+    return arm, ChestFit(ok=ok, interpolated=interpolated, n_markers=n_used, rms_mm=rms, n_outliers=n_outliers)

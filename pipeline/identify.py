@@ -33,6 +33,7 @@ import pyarrow as pa
 from threadpoolctl import threadpool_limits
 
 from . import calibrate as calibrate_stage
+from .chest_frame import ChestFrameSettings
 from .core import rrlog
 from .core.arm import FloatArray
 from .core.context import RunContext, selection_from_config
@@ -83,6 +84,7 @@ TRIALS = pa.schema(
         pa.field("n_clamped_frames", pa.int32(), nullable=False),
         pa.field("n_uncertain_frames", pa.int32(), nullable=False),
         pa.field("n_chest_missing_frames", pa.int32(), nullable=False),
+        pa.field("n_chest_interpolated_frames", pa.int32(), nullable=False),  # chest pose bridged across a gap
         pa.field("accepted", pa.bool_(), nullable=False),
     ]
 )
@@ -139,8 +141,7 @@ class IdentifyJob:
     max_unobserved_fraction: float
     max_residual_mm: float
     max_gated_fraction: float
-    chest_outlier_mm: float
-    chest_smooth_frames: int
+    chest: ChestFrameSettings
     log_keys: frozenset
 
 
@@ -177,7 +178,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
     model = RigidSupportMarkerModel(hand_length_mm=job.hand_length_mm)
     try:
         data = load_subject(job.raw_dir, job.subject, job.tasks, model.marker_names,
-                            job.chest_outlier_mm, job.chest_smooth_frames)
+                            job.chest)
     except PipelineError as exc:
         return IdentifyOutcome(job.subject, 0, None, [], [], f"cannot read the subject's markers: {exc}", [])
     chain = MarkerChain.from_model(model, job.params)
@@ -199,6 +200,7 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
     missing = _per_trial_sum(model.n_markers - visible_count, off)
     gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
     chest_missing = _per_trial_sum((~data.chest_ok).astype(np.int64), off)
+    chest_bridged = _per_trial_sum(data.chest_interpolated.astype(np.int64), off)
     accepted = np.ones(data.n_trials, dtype=bool)
     rejected: list[tuple[int, int, str]] = []
     rows: list[dict] = []
@@ -226,7 +228,8 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
             "init_rms_mm": float(init_rms[i]) if np.isfinite(init_rms[i]) else None,
             "n_missing": int(missing[i]), "n_gated": int(gated[i]), "n_no_marker_frames": int(no_marker[i]),
             "n_support_missing_frames": int(support_missing[i]), "n_clamped_frames": int(clamped[i]), "n_uncertain_frames": int(uncertain[i]),
-            "n_chest_missing_frames": int(chest_missing[i]), "accepted": bool(accepted[i]),
+            "n_chest_missing_frames": int(chest_missing[i]),
+            "n_chest_interpolated_frames": int(chest_bridged[i]), "accepted": bool(accepted[i]),
         })
     keep = np.repeat(accepted, n_frames)
     joints = None
@@ -297,7 +300,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             params=calibration[s], settings=settings, initial_frames=int(c.initial_frames),
             max_unobserved_fraction=float(c.max_unobserved_fraction), max_residual_mm=float(c.max_residual_mm),
             max_gated_fraction=float(c.max_gated_fraction),
-            chest_outlier_mm=float(cfg.calibrate.chest.outlier_mm), chest_smooth_frames=int(cfg.calibrate.chest.smooth_frames),
+            chest=ChestFrameSettings.from_config(cfg.calibrate.chest),
             log_keys=frozenset(k for k in log_keys if k[0] == s),
         ),))
     trial_rows: list[dict] = []

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .chest_frame import arm_in_chest_frame
+from .chest_frame import ChestFrameSettings, arm_in_chest_frame
 from .core.arm import FloatArray
 from .core.errors import DataError
 from .core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, MarkerModel
@@ -32,7 +32,9 @@ class SubjectMarkers:
     offsets : array of int, shape (n_trials + 1,)
         Start of each trial in ``markers_mm``.
     chest_ok : array of bool, shape (n_frames,)
-        The frame has a chest-plate fit.
+        The frame has a chest-plate frame (fitted or interpolated).
+    chest_interpolated : array of bool, shape (n_frames,)
+        Its chest-plate pose was interpolated across a gap.
     chest_outliers : array of int, shape (n_trials,)
         Chest marker samples dropped as outliers, per trial.
     """
@@ -43,6 +45,7 @@ class SubjectMarkers:
     markers_mm: FloatArray
     offsets: np.ndarray
     chest_ok: np.ndarray
+    chest_interpolated: np.ndarray
     chest_outliers: np.ndarray
 
     @property
@@ -68,8 +71,7 @@ def load_subject(
     subject: int,
     tasks: tuple[int, ...] | list[int],
     arm_names: tuple[str, ...],
-    outlier_mm: float,
-    smooth_frames: int,
+    chest: ChestFrameSettings,
 ) -> SubjectMarkers:
     """Read one subject's trials and express the arm markers in the chest-plate frame.
 
@@ -81,14 +83,15 @@ def load_subject(
     trials = read_subject_trials(raw_dir, subject, list(tasks))
     if not trials:
         raise DataError(f"{raw_dir}: subject {subject} has no trial among tasks {list(tasks)}")
-    arms, oks, outliers = [], [], []
+    arms, oks, bridged, outliers = [], [], [], []
     for trial in trials:
         arm, fit = arm_in_chest_frame(
             trial.select(arm_names), trial.select(CHEST_MARKER_NAMES), CHEST_LAYOUT_MM,
-            outlier_mm=outlier_mm, smooth_frames=smooth_frames,
+            outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
         )
         arms.append(arm)
         oks.append(fit.ok)
+        bridged.append(fit.interpolated)
         outliers.append(fit.n_outliers)
     lengths = [len(a) for a in arms]
     return SubjectMarkers(
@@ -98,5 +101,6 @@ def load_subject(
         markers_mm=np.concatenate(arms),
         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
         chest_ok=np.concatenate(oks),
+        chest_interpolated=np.concatenate(bridged),
         chest_outliers=np.array(outliers, dtype=np.int64),
     )

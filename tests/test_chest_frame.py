@@ -61,3 +61,36 @@ def test_moving_average_keeps_gaps_and_edges() -> None:
     out = moving_average(x, 3)
     assert np.isnan(out[4, 0])
     assert_allclose(out[[0, 1, 3, 5, 9], 0], [0.5, 1.0, 2.5, 5.5, 8.5])
+
+
+def test_short_gaps_of_the_plate_are_bridged_long_ones_are_not() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.chest_frame import bridge_pose_gaps
+
+    n = 200
+    angles = np.linspace(0.0, 0.2, n)
+    R = Rotation.from_euler("z", angles[:, None]).as_matrix()
+    o = np.stack([np.linspace(0, 20, n), np.zeros(n), np.full(n, 1000.0)], axis=1)
+    R_gappy, o_gappy = R.copy(), o.copy()
+    for a, b in ((0, 5), (50, 80), (120, 190)):
+        R_gappy[a:b], o_gappy[a:b] = np.nan, np.nan
+    R_f, o_f, filled = bridge_pose_gaps(R_gappy, o_gappy, max_gap_frames=40)
+    assert filled[:5].all() and filled[50:80].all() and not filled[120:190].any()
+    np.testing.assert_allclose(R_f[50:80], R[50:80], atol=1e-12)  # slerp of a uniform turn is exact
+    np.testing.assert_allclose(o_f[50:80], o[50:80], atol=1e-9)
+    np.testing.assert_allclose(R_f[:5], np.broadcast_to(R[5], (5, 3, 3)))  # held at the trial's start
+    assert np.isnan(R_f[120:190]).all()
+    assert not bridge_pose_gaps(R_gappy, o_gappy, 0)[2].any()
+
+
+def test_arm_markers_stay_usable_while_the_plate_is_hidden_briefly(rng: np.random.Generator) -> None:
+    n = 120
+    chest = np.broadcast_to(CHEST_LAYOUT_MM + np.array([0.0, 0.0, 1200.0]), (n, 4, 3)).copy()
+    arm = np.broadcast_to(np.array([[300.0, 400.0, 900.0]]), (n, 1, 3)).copy()
+    chest[40:60, :2] = np.nan  # two of four plate markers hidden for 20 frames
+    bridged, fit = arm_in_chest_frame(arm, chest, max_gap_frames=30)
+    assert fit.ok.all() and fit.interpolated[40:60].all() and fit.interpolated.sum() == 20
+    np.testing.assert_allclose(bridged[40:60], bridged[:20])
+    unbridged, fit0 = arm_in_chest_frame(arm, chest, max_gap_frames=0)
+    assert np.isnan(unbridged[40:60]).all() and not fit0.ok[40:60].any()

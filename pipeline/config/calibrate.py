@@ -12,6 +12,7 @@ class ChestFrameConfig:
 
     outlier_mm: float = 10.0  # a chest marker this far from the fitted plate is dropped (ghost / swap)
     smooth_frames: int = 11  # average the chest markers over this many frames before the fit (1: off; odd)
+    max_gap_frames: int = 50  # frames without a plate fit in runs up to this long get an interpolated pose (0: off)
 
 
 @dataclass
