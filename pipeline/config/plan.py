@@ -45,7 +45,7 @@ class PlanConfig:
     limit_margin_rad: float = 0.005  # joint ranges shrunk by this in the optimisation (motion between samples)
     n_output: int = 200  # samples per trajectory in trajectories.parquet, figures, .rrd, and the dense checks
     # -- beyond the paper -------------------------------------------------------------------
-    global_search: str = "none"  # none | multistart: restarts around the local optimum at the enrolled M
+    global_search: str = "on_failure"  # none | multistart (always) | on_failure (only when the local solve leaves an obstacle hit): restarts around the local optimum at the enrolled M
     global_starts: int = 8  # restarts of the multistart search
     global_sigma: float = 0.5  # std of the perturbation of the weights of components >= 2
     max_joint_speed_rad_s: float = 3.0  # joint speed limit of the time-optimal retiming (results: min_duration_s)

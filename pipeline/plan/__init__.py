@@ -97,7 +97,8 @@ def validate(cfg: Any) -> None:
         (p.n_limit >= 2, "plan.n_limit must be >= 2"),
         (p.n_output >= 10, "plan.n_output must be >= 10"),
         (p.max_iter >= 1, "plan.max_iter must be >= 1"),
-        (p.global_search in ("none", "multistart"), "plan.global_search must be none or multistart"),
+        (p.global_search in ("none", "multistart", "on_failure"),
+         "plan.global_search must be none, multistart or on_failure"),
         (p.global_starts >= 1, "plan.global_starts must be >= 1"),
         (p.max_joint_speed_rad_s > 0 and p.max_joint_acc_rad_s2 > 0, "plan.max_joint_speed_rad_s and "
          "plan.max_joint_acc_rad_s2 must be positive"),

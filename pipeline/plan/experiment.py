@@ -27,7 +27,7 @@ from ..core.arm import N_JOINTS, POINT_NAMES, ArmGeometry, FloatArray, forward_k
 from ..core.schemas import JOINT_COLUMNS
 from .free_motion import closed_form
 from .humanlike import human_likeness
-from .incremental import IncrementalResult, global_search, plan_incremental
+from .incremental import IncrementalResult, global_search, is_satisfied, plan_incremental
 from .obstacles import ObstacleField, min_distances
 from .optimize import PlanProblem
 from .scenarios import ScenarioData, place_on_free_path
@@ -303,12 +303,17 @@ def _plan_scenario(
             endpoint_tol_rad=settings.endpoint_tol_rad, method=settings.method, max_iter=settings.max_iter,
             tol=settings.tol, limit_margin_rad=settings.limit_margin_rad,
         )
-        runtime = time.perf_counter() - clock + free_runtime
-        if settings.global_search == "multistart" and n_obs:
+        # `on_failure`: a local minimum that leaves an obstacle hit gets the multistart search.
+        failed = settings.global_search == "on_failure" and not is_satisfied(
+            problem, res.x, settings.clearance_mm, settings.endpoint_tol_rad)
+        if (settings.global_search == "multistart" or failed) and n_obs:
             res = global_search(problem, res, variant=v, n_starts=settings.global_starts,
                                 sigma=settings.global_sigma, seed=settings.seed, method=settings.method,
                                 max_iter=settings.max_iter, tol=settings.tol,
                                 limit_margin_rad=settings.limit_margin_rad)
+        runtime = time.perf_counter() - clock + free_runtime
+        if settings.global_search == "multistart" and np.isfinite(res.runtime_global_s):
+            runtime -= res.runtime_global_s  # reported apart, as runtime_global_s
         traj = _to_trajectory(interp, problem, res.x, settings.duration_s)
         rows[v].update(_evaluate(traj, res, t_out, q0, qf, geo, centres, radii, settings))
         rows[v]["runtime_s"] = runtime

@@ -113,3 +113,19 @@ def test_same_config_gives_identical_trajectories(tmp_path, basis_dir) -> None:
     assert (outs[0] / "trajectories.parquet").read_bytes() == (outs[1] / "trajectories.parquet").read_bytes()
     a, b = (pd.read_parquet(o / "results.parquet").drop(columns=["runtime_s", "runtime_global_s"]) for o in outs)
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_global_search_runs_on_failure_only(tmp_path, basis_dir) -> None:
+    """`on_failure` (the default) leaves a solved scenario alone and searches after a failed local solve."""
+    base = ("plan.task=T4", "plan.obstacles=1", "plan.placement=on_free_path", "plan.variant=exact", "rerun=off",
+            "plan.figures=false")
+    _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, *base), tmp_path / "ok")
+    solved = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").iloc[0]
+    assert solved.status == "ok" and np.isnan(solved.cost_global)
+    starved = (*base, "plan.max_iter=1", "plan.smax=2")
+    _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, *starved, "plan.global_search=none"), tmp_path / "none")
+    local = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").iloc[0]
+    _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, *starved), tmp_path / "fail")
+    searched = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").iloc[0]
+    assert local.status == "failed" and np.isnan(local.cost_global) and np.isfinite(searched.cost_global)
+    assert searched.cost_global <= local.cost_by_M[-1]
