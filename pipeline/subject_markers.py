@@ -60,6 +60,12 @@ def check_marker_names(manifest: dict[str, Any], model: MarkerModel, where: Path
     """The dataset's marker names must be the model's arm markers and the chest plate's."""
     arm = tuple(manifest.get("arm_markers", ()))
     chest = tuple(manifest.get("chest_markers", ()))
+    marker_set = manifest.get("marker_model", "rigid_support")
+    if marker_set != "rigid_support":
+        raise DataError(
+            f"{where}: the dataset's marker set is {marker_set!r}, for which no marker model is plugged in yet; "
+            "calibrate and identify support the Phase-Space rigid-support model (rigid_support)"
+        )
     if arm != tuple(model.marker_names):
         raise DataError(f"{where}: arm_markers {list(arm)} are not the marker model's {list(model.marker_names)}")
     if chest != CHEST_MARKER_NAMES:

@@ -61,3 +61,15 @@ def test_stage_imports_trials_in_the_raw_layout(tmp_path: Path) -> None:
     np.testing.assert_allclose(trials[2].select(ue_adl.ARM_MARKERS), direct.select(ue_adl.ARM_MARKERS), rtol=1e-6)
     assert (ctx.raw_dir / "static.parquet").exists()
     assert (ctx.run_dir / "synth.rrd").exists()
+
+
+def test_calibrate_refuses_the_cluster_marker_set_clearly(tmp_path: Path) -> None:
+    from pipeline.core.errors import DataError as Refused
+
+    overrides = data_overrides(tmp_path, name="rec") + [
+        "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[1]", "dataset.tasks=[12]", "dataset.reps=1",
+        "rerun=off",
+    ]
+    run_stage("synth", overrides, tmp_path / "run")
+    with pytest.raises(Refused, match="marker set is 'ue_adl_clusters'"):
+        run_stage("calibrate", overrides, tmp_path / "run-cal")
