@@ -278,15 +278,20 @@ def write_recorded_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
     return manifest
 
 
+def logged_trials(cfg: Any) -> list[tuple[int, int, int]]:
+    """The (subject, task, rep) keys the ``rerun`` config group selects from the dataset."""
+    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
+            for r in range(1, int(cfg.dataset.reps) + 1)]
+    return rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
+
+
 def log_recorded(cfg: Any, ctx: RunContext) -> Path | None:
     """Write ``synth.rrd`` for an imported recorded dataset: arm and trunk markers."""
     if not cfg.rerun.enabled:
         return None
     from ..core.rawdata import read_subject_trials
 
-    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
-            for r in range(1, int(cfg.dataset.reps) + 1)]
-    chosen = set(rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size))
+    chosen = set(logged_trials(cfg))
     n_arm = len(ue_adl.ARM_MARKERS)
     path = ctx.run_dir / "synth.rrd"
     with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
@@ -305,9 +310,7 @@ def log_recording(cfg: Any, ctx: RunContext) -> Path | None:
     """Write ``synth.rrd``: markers, skeleton and true joint angles of the sampled trials."""
     if not cfg.rerun.enabled:
         return None
-    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
-            for r in range(1, int(cfg.dataset.reps) + 1)]
-    chosen = rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
+    chosen = logged_trials(cfg)
     library, model = task_library(cfg), marker_model(cfg)
     by_subject: dict[int, list[tuple[int, int]]] = {}
     for s, t, r in chosen:
