@@ -21,9 +21,9 @@ key_poses:
   ear: [1.37, -0.31, -0.02, 2.41, -1.31, 0.60, 0.23]  # receiver at the right ear; hand at (-41, 80, 159) mm
   forehead: [1.21, -0.12, 0.09, 2.08, -1.43, 0.50, 0.35]  # military salute at the forehead; hand at (-100, 140, 229) mm
   head_top: [1.10, 0.18, 0.27, 1.99, -1.40, 0.47, 0.29]  # hat placed on the head; hand at (-120, 80, 280) mm
-  arm_up: [-1.79, -1.34, -0.26, -0.25, -0.08, -0.14, 0.30]  # arm extended up in the air; hand at (40, 80, 627) mm
+  arm_up: [0.11, -0.01, 1.47, 0.05, -0.80, -0.01, 0.30]  # arm extended up in the air; hand at (40, 80, 630) mm
   shelf: [-1.72, -0.70, -0.26, -0.30, -0.12, -0.41, 0.82]  # book / cap on an overhead shelf; hand at (120, 421, 431) mm
-  lateral_out: [0.01, -1.62, -0.01, 0.15, -0.50, 0.01, 0.33]  # arm lateral in the frontal plane, parallel to the floor; hand at (631, 40, -20) mm
+  lateral_out: [-1.66, -0.01, -1.49, 0.16, -0.50, 0.01, 0.32]  # arm lateral in the frontal plane, parallel to the floor; hand at (631, 40, -20) mm
   forward_out: [-0.01, -0.15, -0.03, 0.14, -1.00, 0.01, 0.34]  # arm straight ahead along the sagittal plane; hand at (30, 631, -40) mm
   wave: [1.49, -0.54, 0.72, 1.72, -1.16, 0.50, 0.25]  # open hand raised for a greeting; hand at (120, 300, 200) mm
   tray: [0.65, -0.68, -0.17, 0.70, -1.36, 0.88, 0.69]  # receiving a tray straight ahead; hand at (20, 520, -170) mm
