@@ -170,6 +170,11 @@ def marker_model(cfg: Any) -> RigidSupportMarkerModel:
     return RigidSupportMarkerModel(hand_length_mm=float(cfg.arm.hand_length_mm))
 
 
+def duration_summary(durations_s: np.ndarray) -> dict[str, float]:
+    """Shortest, median and longest trial duration (s), for the manifest."""
+    return {"min": float(durations_s.min()), "median": float(np.median(durations_s)), "max": float(durations_s.max())}
+
+
 def write_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
     """Generate every subject and write the dataset folder atomically; returns the manifest."""
     library = task_library(cfg)
@@ -218,8 +223,7 @@ def write_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
             "chest_markers": list(CHEST_MARKER_NAMES),
             "n_trials": stats["n_trials"],
             "n_frames": stats["n_frames"],
-            "duration_s": {"min": float(durations.min()), "median": float(np.median(durations)),
-                           "max": float(durations.max())},
+            "duration_s": duration_summary(durations),
             "settings": json_roundtrip(dataset_settings(cfg)),
         }
         write_json(manifest, tmp / MANIFEST)
@@ -270,8 +274,7 @@ def write_recorded_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
             "task_labels": {str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
             "n_trials": len(files),
             "n_frames": stats["n_frames"],
-            "duration_s": {"min": float(durations.min()), "median": float(np.median(durations)),
-                           "max": float(durations.max())},
+            "duration_s": duration_summary(durations),
             "settings": json_roundtrip(dataset_settings(cfg)),
         }
         write_json(manifest, tmp / MANIFEST)
