@@ -17,7 +17,8 @@ class PlanConfig:
     variant: str = "all"  # penalty (eq. 17 as printed) | exact (start/goal as equalities) | all
     # -- inputs -----------------------------------------------------------------------------
     basis: Optional[str] = None  # folder with basis.parquet/variance.parquet; default processed/fpca/<tag>
-    basis_window: str = "auto"  # full (paper: u in [0, 1]) | auto (reach phase [0, b] of rest-to-rest bases) | "a,b"
+    basis_window: str = "reach"  # full (paper: u in [0, 1]) | reach (motion onset to end of reach, trajectory.reach_window) | auto (previous default: [0, b]) | "a,b"
+    time_warp: str = "auto"  # auto (minjerk on a cropped window, linear on [0, 1]) | linear (paper) | minjerk (start/end at rest)
     # -- model ------------------------------------------------------------------------------
     duration_s: float = 1.5  # t'_fin of every planned motion (s)
     shoulder_mm: list[float] = field(default_factory=lambda: [180.0, -60.0, 110.0])  # shoulder in the chest-plate frame (nominal t of the marker model)
@@ -29,7 +30,7 @@ class PlanConfig:
     penetration_weight: float = 10.0  # kappa of the quadratic penetration penalty (penetration form)
     softmin_mm: float = 2.0  # smooth-minimum temperature of m_i (0: hard minimum)
     weight_reg: float = 1.0e-4  # ridge lambda on the weights of components >= 2 (rad^2); 0 = the paper's cost
-    rest_weight: float = 0.0  # weight (dimensionless) of the squared goal speed ||dq/du(1)||^2: arrive at rest (beyond the paper)
+    rest_weight: float = 0.0  # weight (dimensionless) of the squared goal speed ||dq/du(1)||^2: arrive at rest (beyond the paper; no effect with time_warp minjerk, which arrives at rest)
     joint_limits: bool = True  # impose cfg.arm.joint_limits_rad as linear constraints (beyond the paper)
     min_delta: float = 0.01  # |S_k(1) - S_k(0)| below this counts as zero in the closed form
     # -- Algorithm 1 ------------------------------------------------------------------------

@@ -12,9 +12,12 @@ selected scenarios (paper Tables 1-2; ``plan.task``, ``plan.obstacles``,
   ``fig11_*.png``;
 * ``rerun/<task>_obs<n>_<placement>.rrd``, one recording per scenario.
 
-The basis is used over ``plan.basis_window`` of its time (``auto``: the
-full window for a point-to-point basis, the reach phase ``[0, b]`` for one
-learned from rest-to-rest trials; see :mod:`pipeline.plan.trajectory`). A
+The basis is used over ``plan.basis_window`` of its time (``reach``, the
+default: the full window for a point-to-point basis, the reach phase from
+the motion onset to the first near-stationary point for one learned from
+rest-to-rest trials; ``auto``: ``[0, b]``), and a cropped window is entered
+through the minimum-jerk time scaling (``plan.time_warp=auto``) so the
+motion starts and ends at rest; see :mod:`pipeline.plan.trajectory`. A
 sweep (``-m ... plan.task=T1,T2,T3,T4 plan.obstacles=0,1,2``) writes one job
 folder per scenario; ``python -m pipeline.plan.summary <sweep dir>`` gathers
 them into ``<sweep dir>/plan_summary/``.
@@ -56,19 +59,28 @@ def scenarios_path(cfg: Any) -> Path:
     return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
 
 
-def resolve_window(value: Any, basis=None) -> tuple[float, float]:
-    """``plan.basis_window`` -> ``(a, b)``: ``full``, ``auto`` (needs the basis) or ``"a,b"``."""
-    from .trajectory import auto_window_end
+def resolve_window(value: Any, basis=None, warp: str = "auto") -> tuple[float, float]:
+    """``plan.basis_window`` -> ``(a, b)``: ``full``, ``auto``, ``reach`` (need the basis) or ``"a,b"``.
+
+    ``auto`` is ``[0, b]`` with :func:`~pipeline.plan.trajectory.auto_window_end`,
+    ``reach`` the reach phase of :func:`~pipeline.plan.trajectory.reach_window`
+    for the time map ``warp`` (``plan.time_warp``; ``auto`` means ``minjerk``
+    there, since the reach window is cropped); without a basis (the start-up
+    check) both give ``(0, 1)``.
+    """
+    from .trajectory import auto_window_end, reach_window
 
     text = str(value).strip().lower()
     if text == "full":
         return (0.0, 1.0)
     if text == "auto":
         return (0.0, 1.0) if basis is None else (0.0, auto_window_end(basis))
+    if text == "reach":
+        return (0.0, 1.0) if basis is None else reach_window(basis, warp="linear" if warp == "linear" else "minjerk")
     try:
         a, b = (float(v) for v in text.strip("[]()").split(","))
     except ValueError:
-        raise ConfigError(f"plan.basis_window={value!r}: use full, auto or 'a,b' with 0 <= a < b <= 1") from None
+        raise ConfigError(f"plan.basis_window={value!r}: use full, auto, reach or 'a,b' with 0 <= a < b <= 1") from None
     if not 0.0 <= a < b <= 1.0:
         raise ConfigError(f"plan.basis_window={value!r}: need 0 <= a < b <= 1")
     return (a, b)
@@ -81,6 +93,8 @@ def validate(cfg: Any) -> None:
     p = cfg.plan
     selected(p)
     resolve_window(p.basis_window)
+    if p.time_warp not in ("auto", "linear", "minjerk"):
+        raise ConfigError(f"plan.time_warp must be auto, linear or minjerk, got {p.time_warp!r}")
     checks = [
         (p.duration_s > 0, "plan.duration_s must be positive"),
         (p.rho >= 0, "plan.rho must be >= 0"),
@@ -129,13 +143,13 @@ def run(cfg: Any, ctx: RunContext) -> None:
     settings = PlanSettings.from_config(cfg)
     folder = basis_folder(cfg, ctx)
     basis = read_basis(folder)
-    window = resolve_window(cfg.plan.basis_window, basis)
-    interp = BasisInterpolant.from_basis(basis, window)
+    window = resolve_window(cfg.plan.basis_window, basis, str(cfg.plan.time_warp))
+    interp = BasisInterpolant.from_basis(basis, window, warp=str(cfg.plan.time_warp))
     data = load_scenarios(scenarios_path(cfg))
     tasks, counts, placements, variants = selected(cfg.plan)
     out = ctx.run_dir / "plan"
-    log.info("plan: basis %s (%d components, window [%.2f, %.2f] of its time), %d task(s) x %d obstacle "
-             "count(s) x %d placement(s) x %d variant(s)", folder, interp.n_components, *window, len(tasks),
+    log.info("plan: basis %s (%d components, window [%.3f, %.3f] of its time, %s time map), %d task(s) x %d "
+             "obstacle count(s) x %d placement(s) x %d variant(s)", folder, interp.n_components, *window, interp.warp, len(tasks),
              len(counts), len(placements), len(variants))
     outcomes = []
     for task in tasks:
@@ -155,7 +169,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
     write_table(traj_table, out / "trajectories.parquet")
     write_report(out, results_table(rows).to_pandas(), traj_table.to_pandas(), data.paper,
                  figures=bool(cfg.plan.figures),
-                 basis_label=f"{folder} (window [{window[0]:.2f}, {window[1]:.2f}] of the basis time)")
+                 basis_label=f"{folder} (window [{window[0]:.3f}, {window[1]:.3f}] of the basis time, {interp.warp} time map)")
     if cfg.rerun.enabled:
         from .rrd import write_scenario_recording
 

@@ -64,6 +64,7 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("closed_form_exact", pa.bool_()),
         pa.field("duration_s", pa.float64()),
         pa.field("basis_window", pa.list_(pa.float64())),  # [a, b] of the basis time the motion spans
+        pa.field("time_warp", pa.string()),  # linear | minjerk: how the motion's time maps onto the window
         pa.field("jerk_norm_rad", pa.float64()),  # paper-style, 1 ms time base (humanlike.py)
         pa.field("jerk_integral_rad2_s5", pa.float64()),
         pa.field("dimensionless_jerk", pa.float64()),
@@ -175,7 +176,7 @@ def _empty_row(task: str, n_obs: int, placement: str, variant: str, settings: Pl
         "within_joint_limits": False, "cost_by_M": [], "cost_M0": nan, "first_component_share": nan,
         "stop_reason": "", "runtime_s": nan, "n_evaluations": 0, "cost_global": nan,
         "runtime_global_s": nan, "fallback_joints": [], "closed_form_exact": False,
-        "duration_s": settings.duration_s, "basis_window": [], "jerk_norm_rad": nan, "jerk_integral_rad2_s5": nan,
+        "duration_s": settings.duration_s, "basis_window": [], "time_warp": "", "jerk_norm_rad": nan, "jerk_integral_rad2_s5": nan,
         "dimensionless_jerk": nan, "log_dimensionless_jerk": nan, "sparc": nan, "speed_peaks": [],
         "min_jerk_r2": [], "speed_min_jerk_r2": nan, "start_speed_rad_s": nan, "end_speed_rad_s": nan,
         "peak_speed_rad_s": nan, "min_duration_s": nan,
@@ -226,6 +227,7 @@ def _plan_scenario(
     rows = {v: _empty_row(task, n_obs, placement, v, settings) for v in variants}
     for r in rows.values():
         r["basis_window"] = list(interp.window)
+        r["time_warp"] = interp.warp
     outcome = ScenarioOutcome(task, n_obs, placement, np.zeros((0, 4)), None)
 
     def fail(message: str) -> ScenarioOutcome:

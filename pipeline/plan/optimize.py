@@ -78,7 +78,10 @@ class PlanProblem:
     rest_weight : float
         Weight of ``||dq/du (u = 1)||^2``, the squared goal speed in units of
         normalised time (beyond the paper; 0 by default): makes the motion
-        arrive at rest, which a basis window ending mid-task does not give.
+        arrive at rest, which a basis window ending mid-task does not give
+        with the linear time map. With the minimum-jerk time map
+        (``plan.time_warp``, the default on a cropped window) the goal speed
+        is zero by construction and this term vanishes.
     joint_limits : array, shape (7, 2), or None
         ``D_q`` (rad); None: unconstrained.
     n_eval : int

@@ -40,6 +40,7 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     traj = pd.read_parquet(out / "trajectories.parquet")
     assert set(traj.variant) == {"free", "penalty", "exact"}
     assert {"q1", "q7", "hand_x_mm", "elbow_z_mm", "time_s", "sample"} <= set(traj.columns)
+    assert (res.time_warp == "linear").all()  # a point-to-point basis keeps the paper's model
     report = (out / "report.md").read_text()
     assert "Table 3" in report and "Table 4" in report and "(2)" in report  # the paper's M beside ours
     assert list(out.glob("fig10_*.png")) and list(out.glob("fig11_*.png"))
@@ -55,6 +56,22 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     assert summary.main([str(tmp_path / "sweep"), "--scenarios", str(REPO / "conf/plan/paper.yaml"), "--no-figures"]) == 0
     gathered = pd.read_parquet(tmp_path / "sweep" / "plan_summary" / "results.parquet")
     assert len(gathered) == 4
+
+
+def test_rest_to_rest_basis_is_planned_over_its_reach_window_and_arrives_at_rest(tmp_path) -> None:
+    from pipeline.core.basis import write_basis
+    from tests.plan.test_trajectory import _reach_hold_return_basis
+
+    folder = tmp_path / "basis"
+    write_basis(_reach_hold_return_basis(), folder)
+    _, ctx = run_stage("plan", _overrides(tmp_path, folder, "plan.task=T1", "plan.obstacles=0", "plan.figures=false"),
+                       tmp_path / "run")
+    res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet")
+    assert (res.status == "ok").all() and (res.time_warp == "minjerk").all()
+    a, b = res.basis_window.iloc[0]
+    assert 0.1 < a < 0.25 and 0.36 <= b < 0.42  # after the idle phase, to the end of the reach
+    assert res.start_speed_rad_s.max() < 1e-9 and res.end_speed_rad_s.max() < 1e-9
+    assert res.goal_error_rad.max() < 1e-9
 
 
 def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_dir) -> None:
@@ -96,6 +113,8 @@ def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
     ("plan.obstacles=3", "plan.obstacles='3'"),
     ("plan.potential=cubic", "plan.potential"),
     ("plan.placement=random", "plan.placement"),
+    ("plan.time_warp=cubic", "plan.time_warp"),
+    ("plan.basis_window=start", "plan.basis_window"),
 ])
 def test_bad_options_fail_at_start_up(tmp_path, basis_dir, override, match) -> None:
     cfg = compose_config(["+stage=plan", *_overrides(tmp_path, basis_dir, override)])

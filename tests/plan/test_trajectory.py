@@ -57,7 +57,7 @@ def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
     basis = _rest_to_rest_basis()
     assert auto_window_end(basis) == pytest.approx(0.5)
     full = BasisInterpolant.from_basis(basis)
-    half = full.windowed((0.0, 0.5))
+    half = full.windowed((0.0, 0.5), warp="linear")
     u = np.linspace(0, 1, 11)
     assert_allclose(half.evaluate(u), full.evaluate(0.5 * u), atol=1e-12)
     assert_allclose(half.evaluate(u, 1), 0.5 * full.evaluate(0.5 * u, 1), atol=1e-9)
@@ -69,3 +69,106 @@ def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
     a, b = Trajectory(half, fm.q_bar, fm.alpha, 1.0).endpoints()
     assert_allclose(a, q0, atol=1e-9) and assert_allclose(b, qf, atol=1e-9)
     assert np.abs(fm.alpha).max() < 1.0  # |Delta| / sqrt(2): no blow-up
+
+
+# -- reach window and minimum-jerk time warp ---------------------------------------------------
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x**2)
+
+
+def _reach_hold_return_basis() -> FunctionalBasis:
+    """Like a daily-living trial: idle until u = 0.1, reach to 0.4, manipulate, return over [0.65, 0.95].
+
+    The manipulation (a wiggle of S_0 and S_1 over [0.36, 0.62], starting
+    before the reach has ended) means the basis never comes to rest between
+    reach and return; its first near-stationary point is near u = 0.4.
+    """
+    u = np.linspace(0.0, 1.0, 201)
+    reach = _smoothstep((u - 0.1) / 0.3) - _smoothstep((u - 0.65) / 0.3)  # 0 -> 1 -> 0
+    wiggle = np.where((u > 0.36) & (u < 0.62), np.sin(np.pi * (u - 0.36) / 0.13) ** 4, 0.0)
+    scale = np.linspace(0.6, 1.4, 7)[:, None]
+    mean = 0.3 * scale * (reach + 0.1 * wiggle)
+    c1 = scale * (reach + 0.2 * wiggle)
+    c2 = np.sqrt(2) * np.sin(2 * np.pi * u)[None, :] * np.ones((7, 1))
+    comps = np.stack([c1, c2], axis=1)  # (7, 2, n)
+    return FunctionalBasis(u, mean, comps, np.full((7, 2), 0.5))
+
+
+def test_minjerk_warp_keeps_the_window_ends_and_starts_and_ends_at_rest(basis, rng) -> None:
+    from pipeline.plan.trajectory import minimum_jerk_scaling
+
+    lin = BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="linear")
+    warped = BasisInterpolant.from_basis(basis, (0.2, 0.7))  # auto: cropped window -> minjerk
+    assert warped.warp == "minjerk" and BasisInterpolant.from_basis(basis).warp == "linear"
+    ends = np.array([0.0, 1.0])
+    assert_allclose(warped.evaluate(ends), lin.evaluate(ends), atol=1e-12)  # eq. (13)-(16) unchanged
+    for order in (1, 2):
+        assert_allclose(warped.evaluate(ends, order), 0.0, atol=1e-12)
+    # The same path, retimed: q_warped(u) = q_linear(h(u)).
+    u = np.linspace(0.0, 1.0, 23)
+    assert_allclose(warped.evaluate(u), lin.evaluate(minimum_jerk_scaling(u)), atol=1e-12)
+    # Derivatives (Faa di Bruno) against central differences of the order below.
+    tr = Trajectory(warped, rng.normal(size=7), rng.normal(size=(7, 2)), 1.3)
+    t = np.linspace(0.05, 1.25, 13)
+    h = 1e-5
+    for order in (1, 2, 3):
+        fd = (tr.derivative(t + h, order - 1) - tr.derivative(t - h, order - 1)) / (2 * h)
+        assert_allclose(tr.derivative(t, order), fd, rtol=1e-5, atol=1e-4 * 10**order)
+    with pytest.raises(ValueError, match="order 0-3"):
+        warped.evaluate(u, 4)
+    with pytest.raises(ValueError, match="time warp"):
+        BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="cubic")
+
+
+def test_reach_window_starts_after_the_idle_phase_and_ends_at_a_speed_minimum() -> None:
+    from pipeline.plan.trajectory import basis_speed_measure, reach_window
+
+    basis = _reach_hold_return_basis()
+    u = np.linspace(0.0, 1.0, 1001)
+    m = basis_speed_measure(basis, u)
+    for warp in ("linear", "minjerk"):
+        a, b = reach_window(basis, warp=warp)
+        ia, ib = int(round(a * 1000)), int(round(b * 1000))
+        assert 0.1 < a < 0.25  # after the idle phase, before the reach's speed peak (u = 0.25)
+        assert 0.36 <= b < 0.42  # the end of the reach, where the manipulation takes over
+        assert m[ib] <= m[ib - 5 : ib + 6].min() + 1e-12  # a local minimum of the speed measure
+        assert m[ib] < 0.5 * m.max()
+    a_lin, _ = reach_window(basis, warp="linear")
+    a_mj, b_mj = reach_window(basis, warp="minjerk")
+    assert a_lin < a_mj  # the linear map starts at the onset, the warp where the basis is as fast as at b
+    assert m[int(round(a_mj * 1000))] == pytest.approx(m[int(round(b_mj * 1000))], rel=0.05)
+    assert m[int(round(a_lin * 1000))] <= 0.06 * m[:400].max()
+
+
+def test_reach_window_keeps_the_full_window_of_a_point_to_point_basis(basis) -> None:
+    from pipeline.plan import resolve_window
+    from pipeline.plan.trajectory import reach_window
+
+    assert reach_window(basis) == (0.0, 1.0)  # the demo basis is point-to-point: the paper's model
+    assert resolve_window("reach", basis) == (0.0, 1.0)
+    assert resolve_window("reach") == (0.0, 1.0)  # start-up check without the basis
+
+
+def test_reach_window_free_motion_is_one_bell_per_joint_at_rest_at_both_ends() -> None:
+    from pipeline.plan import resolve_window
+    from pipeline.plan.free_motion import closed_form
+    from pipeline.plan.humanlike import human_likeness
+
+    basis = _reach_hold_return_basis()
+    q0, qf = np.zeros(7), np.linspace(-0.6, 0.9, 7)
+    t = np.linspace(0.0, 1.5, 301)
+    figures = {}
+    for name, window, warp in (("auto", (0.0, 0.6), "linear"), ("reach", resolve_window("reach", basis), "auto")):
+        interp = BasisInterpolant.from_basis(basis, window, warp=warp)
+        e = interp.evaluate(np.array([0.0, 1.0]))
+        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1])
+        tr = Trajectory(interp, fm.q_bar, fm.alpha, 1.5)
+        assert_allclose(tr.endpoints(), (q0, qf), atol=1e-12)
+        v = tr.speeds(t)
+        figures[name] = (human_likeness(t, v, tr.jerk(t)), np.abs(v[[0, -1]]).max())
+    hl, end_speed = figures["reach"]
+    assert hl.speed_peaks == [1] * 7 and end_speed < 1e-9
+    hl_old, end_old = figures["auto"]
+    assert max(hl_old.speed_peaks) > 1 and end_old > 0.1  # the cut inside the manipulation
