@@ -98,9 +98,10 @@ def main(argv: list[str] | None = None) -> int:
 
         basis = demo_basis()
         basis_label = "demo_basis() (stand-in, PCA of synthetic minimum-jerk curves)"
-    window = resolve_window(cfg.plan.basis_window, basis)  # as the stage: plan.basis_window (auto)
-    interp = BasisInterpolant.from_basis(basis, window)
-    basis_label += f", window [{window[0]:.2f}, {window[1]:.2f}]"
+    # As the stage: plan.basis_window and plan.time_warp.
+    window = resolve_window(cfg.plan.basis_window, basis, str(cfg.plan.time_warp))
+    interp = BasisInterpolant.from_basis(basis, window, warp=str(cfg.plan.time_warp))
+    basis_label += f", window [{window[0]:.3f}, {window[1]:.3f}], {interp.warp} time map"
     data = load_scenarios(ROOT / "conf/plan/paper.yaml")
 
     # Warm-up: numba compilation/cache load is not part of a plan's runtime.
