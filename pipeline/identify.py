@@ -41,7 +41,7 @@ from .core.errors import ConfigError, DataError, PipelineError, StageFailed
 from .core.io import atomic_path, read_table, write_table
 from .core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from .core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
-from .core.schemas import JOINT_COLUMNS
+from .core.schemas import JOINT_COLUMNS, TRIAL_FIELDS
 from .ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
 from .rejected import Rejected
 from .subject_markers import check_marker_names, load_subject
@@ -53,14 +53,9 @@ JOINTS_DIR = "joints"
 TRIALS_FILE = "identify_trials.parquet"
 REJECTED_FILE = "identify_rejected.parquet"
 
-_KEY_FIELDS = [
-    pa.field("subject", pa.int16(), nullable=False),
-    pa.field("task", pa.int8(), nullable=False),
-    pa.field("rep", pa.int8(), nullable=False),
-]
 #: Schema of every file in ``joints/``.
 JOINTS = pa.schema(
-    _KEY_FIELDS
+    TRIAL_FIELDS
     + [pa.field("frame", pa.int32(), nullable=False), pa.field("time_s", pa.float64(), nullable=False)]
     + [pa.field(q, pa.float64(), nullable=False) for q in JOINT_COLUMNS]
     + [
@@ -71,7 +66,7 @@ JOINTS = pa.schema(
 )
 #: Schema of ``identify_trials.parquet``.
 TRIALS = pa.schema(
-    _KEY_FIELDS
+    TRIAL_FIELDS
     + [
         pa.field("n_frames", pa.int32(), nullable=False),
         pa.field("innovation_rms_mm", pa.float64()),  # |y - f(q_k|k-1)| over the used samples

@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from .core.arm import FloatArray
-from .core.schemas import JOINT_COLUMNS, TRIAL_KEYS
+from .core.schemas import JOINT_COLUMNS, TRIAL_FIELDS, TRIAL_KEYS
 
 TrialKey = tuple[int, int, int]
 
@@ -23,10 +23,8 @@ TrialKey = tuple[int, int, int]
 GOOD_FLAG_PREFIXES = ("ok", "valid", "converged")
 
 REJECTION_SCHEMA = pa.schema(
-    [
-        pa.field("subject", pa.int16(), nullable=False),
-        pa.field("task", pa.int8(), nullable=False),
-        pa.field("rep", pa.int8(), nullable=False),
+    TRIAL_FIELDS
+    + [
         pa.field("reason", pa.string(), nullable=False),
         pa.field("detail", pa.string(), nullable=False),
     ]

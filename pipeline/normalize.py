@@ -30,7 +30,7 @@ import pyarrow as pa
 from .core.context import RunContext
 from .core.errors import ConfigError, DataError, StageFailed
 from .core.io import read_table, write_json, write_table
-from .core.schemas import JOINT_COLUMNS, TRIAL_KEYS
+from .core.schemas import JOINT_COLUMNS, TRIAL_FIELDS, TRIAL_KEYS
 from .joint_trials import Rejections, clean_trial, split_trials
 from .time_warping import NormalizedTrials, normalize_trials
 
@@ -42,10 +42,8 @@ METHODS = ("affine", "dtw", "elastic")
 REFERENCES = ("per_task", "global")
 
 NORMALIZED_SCHEMA = pa.schema(
-    [
-        pa.field("subject", pa.int16(), nullable=False),
-        pa.field("task", pa.int8(), nullable=False),
-        pa.field("rep", pa.int8(), nullable=False),
+    TRIAL_FIELDS
+    + [
         pa.field("sample", pa.int32(), nullable=False),
         pa.field("t_norm", pa.float64(), nullable=False),
     ]

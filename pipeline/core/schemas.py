@@ -17,7 +17,8 @@ from .markers import PARAM_NAMES
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
 TRIAL_KEYS = ("subject", "task", "rep")
 
-_TRIAL_FIELDS = [
+#: The (subject, task, rep) key columns every per-trial table starts with.
+TRIAL_FIELDS = [
     pa.field("subject", pa.int16(), nullable=False),
     pa.field("task", pa.int8(), nullable=False),
     pa.field("rep", pa.int8(), nullable=False),
@@ -25,7 +26,7 @@ _TRIAL_FIELDS = [
 
 #: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
 MARKERS = pa.schema(
-    _TRIAL_FIELDS
+    TRIAL_FIELDS
     + [
         pa.field("frame", pa.int32(), nullable=False),
         pa.field("time_s", pa.float64(), nullable=False),
@@ -39,7 +40,7 @@ MARKERS = pa.schema(
 
 #: True (synth) or identified joint angles, one row per (trial, frame).
 TRUTH_JOINTS = pa.schema(
-    _TRIAL_FIELDS
+    TRIAL_FIELDS
     + [pa.field("frame", pa.int32(), nullable=False), pa.field("time_s", pa.float64(), nullable=False)]
     + [pa.field(q, pa.float64()) for q in JOINT_COLUMNS]
 )
