@@ -46,7 +46,7 @@ from .optimize import METHODS
 log = logging.getLogger(__name__)
 
 
-def basis_folder(cfg: Any, ctx: RunContext) -> Path:
+def basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
     """Where the basis is read from: ``plan.basis`` or ``processed/fpca/<selection tag>``."""
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()
@@ -125,6 +125,11 @@ def validate(cfg: Any) -> None:
     path = scenarios_path(cfg)
     if not path.exists():
         raise ConfigError(f"plan.scenarios_file: {path} does not exist")
+    if p.basis:
+        # A basis named by hand is not made by an earlier stage: check it now, not after the run.
+        folder = basis_folder(cfg, None)
+        if not (folder / BASIS_FILE).exists():
+            raise ConfigError(f"plan.basis: no {BASIS_FILE} in {folder}")
 
 
 def inputs(cfg: Any, ctx: RunContext) -> list[Path]:

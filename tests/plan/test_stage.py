@@ -148,3 +148,9 @@ def test_global_search_runs_on_failure_only(tmp_path, basis_dir) -> None:
     searched = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").iloc[0]
     assert local.status == "failed" and np.isnan(local.cost_global) and np.isfinite(searched.cost_global)
     assert searched.cost_global <= local.cost_by_M[-1]
+
+
+def test_a_basis_named_by_hand_is_checked_at_start_up(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="plan.basis: no basis.parquet"):
+        run_stage("all", data_overrides(tmp_path) + [f"plan.basis={tmp_path / 'nowhere'}"], tmp_path / "run")
+    assert not (tmp_path / "raw").exists()  # nothing ran
