@@ -161,15 +161,19 @@ def select_trials(
 
 
 def recording_entities(path: str | Path) -> dict[str, int]:
-    """Entity paths in a ``.rrd`` file and their row counts (reads it back)."""
+    """Entity paths in a ``.rrd`` file and their time-indexed row counts (reads it back).
+
+    An entity logged only statically counts 0 rows; its name is still listed.
+    """
     from rerun.chunk import RrdReader
 
     summary = str(RrdReader(str(path)).store().summary())
     entities: dict[str, int] = {}
     for line in summary.splitlines():
-        match = re.match(r"^(\S+) rows=(\d+)", line.strip())
+        match = re.match(r"^(\S+) rows=(\d+) static=(\w+)", line.strip())
         if match:
-            entities[match.group(1)] = int(match.group(2))
+            rows = 0 if match.group(3) == "True" else int(match.group(2))
+            entities[match.group(1)] = entities.get(match.group(1), 0) + rows
     return entities
 
 

@@ -114,6 +114,10 @@ def test_rerun_recording_holds_markers_skeleton_and_joint_angles(tiny_dataset: T
     assert all(f"/{trial}/joints_true/q{i}" in entities for i in range(1, 8))
     sampled = {e.split("/markers")[0] for e in entities if e.endswith("/markers/arm")}
     assert len(sampled) == 4  # rerun.sample_size
+    n_frames = read_truth_joints(tiny_dataset.raw_dir).to_pandas().query("subject == 1 and task == 1 and rep == 1")
+    # One row per frame (send_columns), plus the clear when the trial ends.
+    assert entities[f"/{trial}/markers/arm"] == len(n_frames) + 1
+    assert entities[f"/{trial}/joints_true/q4"] == len(n_frames)
 
 
 def test_rerun_all_logs_every_trial(tmp_path: Path) -> None:
