@@ -168,8 +168,7 @@ def main() -> None:
     # Same trials, same chest-frame markers, same calibrated model for both filters.
     batches = []
     for s in args.subjects:
-        data = load_subject(raw_dir, s, manifest["tasks"], model.marker_names,
-                            ChestFrameSettings.from_config(cfg.calibrate.chest))
+        data = load_subject(raw_dir, s, manifest["tasks"], model, ChestFrameSettings.from_config(cfg.calibrate.chest))
         with threadpool_limits(1):
             cal = calibrate_subject(data.markers_mm, model, model.nominal_params, calibrate_stage.deviations(cfg),
                                     lower, upper, n_frames=int(cfg.calibrate.n_frames))

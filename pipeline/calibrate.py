@@ -39,7 +39,7 @@ from .core.io import write_table
 from .core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from .core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from .rejected import Rejected
-from .subject_markers import check_marker_names, load_subject
+from .subject_markers import check_marker_names, load_subject, marker_model_for
 from .subject_parallel import map_subjects
 
 log = logging.getLogger(__name__)
@@ -64,11 +64,6 @@ CALIBRATION = pa.schema(
 )
 
 
-def marker_model(cfg: Any) -> RigidSupportMarkerModel:
-    """The subject-independent marker model (its nominal parameters are the default p_0)."""
-    return RigidSupportMarkerModel(hand_length_mm=float(cfg.arm.hand_length_mm))
-
-
 def joint_limits(cfg: Any) -> tuple[FloatArray, FloatArray]:
     """``D_q`` as (lower, upper), shape (7,) each; ConfigError naming the key if malformed."""
     limits = np.asarray(cfg.arm.joint_limits_rad, dtype=float)
@@ -77,10 +72,10 @@ def joint_limits(cfg: Any) -> tuple[FloatArray, FloatArray]:
     return limits[:, 0].copy(), limits[:, 1].copy()
 
 
-def initial_params(cfg: Any, model: RigidSupportMarkerModel) -> FloatArray:
-    """p_0: ``calibrate.initial_params`` or the model's nominal values."""
+def initial_params(cfg: Any) -> FloatArray | None:
+    """p_0 from ``calibrate.initial_params``; None: each subject's model's nominal values."""
     if cfg.calibrate.initial_params is None:
-        return model.nominal_params.copy()
+        return None
     p0 = np.asarray(cfg.calibrate.initial_params, dtype=float)
     if p0.shape != (len(PARAM_NAMES),):
         raise ConfigError(f"calibrate.initial_params must list {len(PARAM_NAMES)} values {PARAM_NAMES}, got {p0.size}")
@@ -109,7 +104,7 @@ def validate(cfg: Any) -> None:
     """Check this stage's options (ConfigError naming the key)."""
     c = cfg.calibrate
     joint_limits(cfg)
-    initial_params(cfg, marker_model(cfg))
+    initial_params(cfg)
     validate_chest(cfg)
     if int(c.n_frames) < 2:
         raise ConfigError(f"calibrate.n_frames must be at least 2 (N_p), got {c.n_frames}")
@@ -138,7 +133,8 @@ class SubjectJob:
     subject: int
     tasks: tuple[int, ...]
     hand_length_mm: float
-    p0: FloatArray
+    manifest: dict
+    p0: FloatArray | None  # None: the subject's marker model's nominal values
     deviation: FloatArray
     lower_q: FloatArray
     upper_q: FloatArray
@@ -164,21 +160,22 @@ class SubjectOutcome:
     frames_mm: FloatArray | None = None  # (N_p, 16, 3) measured markers at the calibration frames
     q_rad: FloatArray | None = None  # (N_p, 7) their fitted poses
     params: FloatArray | None = None
+    model: RigidSupportMarkerModel | None = None  # the subject's marker model (cluster sets differ per subject)
 
 
 def calibrate_one(job: SubjectJob) -> SubjectOutcome:
     """Load, fit and summarise one subject (runs in a worker)."""
-    model = RigidSupportMarkerModel(hand_length_mm=job.hand_length_mm)
     try:
-        data = load_subject(job.raw_dir, job.subject, job.tasks, model.marker_names,
-                            job.chest)
+        model = marker_model_for(job.manifest, job.raw_dir, job.subject, job.hand_length_mm)
+        data = load_subject(job.raw_dir, job.subject, job.tasks, model, job.chest)
     except PipelineError as exc:
         return SubjectOutcome(job.subject, 0, None, f"cannot read the subject's markers: {exc}")
+    p0 = model.nominal_params.copy() if job.p0 is None else job.p0
     try:
         # One BLAS thread: the workers already use every core.
         with threadpool_limits(1):
             result = calibrate_subject(
-                data.markers_mm, model, job.p0, job.deviation, job.lower_q, job.upper_q,
+                data.markers_mm, model, p0, job.deviation, job.lower_q, job.upper_q,
                 n_frames=job.n_frames, loss=job.loss, f_scale_mm=job.f_scale_mm, max_nfev=job.max_nfev,
                 max_residual_mm=job.max_residual_mm, outlier_mm=job.outlier_mm, n_restarts=job.n_restarts, seed=job.seed * 1000 + job.subject,
             )
@@ -195,10 +192,10 @@ def calibrate_one(job: SubjectJob) -> SubjectOutcome:
            "n_residuals": result.n_residuals, "n_outliers": result.n_outliers, "nfev": result.nfev, "at_bounds": ",".join(result.at_bounds),
            "status": result.status}
     return SubjectOutcome(job.subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
-                          q_rad=result.q_rad, params=result.params)
+                          q_rad=result.q_rad, params=result.params, model=model)
 
 
-def _log_recording(path: Path, outcomes: list[SubjectOutcome], model: RigidSupportMarkerModel) -> None:
+def _log_recording(path: Path, outcomes: list[SubjectOutcome]) -> None:
     """Measured vs predicted markers and the skeleton at each logged subject's calibration frames.
 
     The calibration frames are laid one per second on the ``time`` timeline,
@@ -207,7 +204,7 @@ def _log_recording(path: Path, outcomes: list[SubjectOutcome], model: RigidSuppo
     with rrlog.recording(path, "pipeline/calibrate", blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for out in outcomes:
-            predicted, pose = model.predict_with_pose(out.q_rad, out.params)
+            predicted, pose = out.model.predict_with_pose(out.q_rad, out.params)
             residual = np.sqrt(np.nanmean(np.sum((out.frames_mm - predicted) ** 2, axis=-1), axis=1))
             t = np.arange(len(out.q_rad), dtype=float)
             offset = rrlog.log_trial(
@@ -222,15 +219,14 @@ def run(cfg: Any, ctx: RunContext) -> None:
     """Calibrate every selected subject; write the table, the rejections and the recording."""
     start = time.perf_counter()
     manifest = read_manifest(ctx.raw_dir)
-    model = marker_model(cfg)
-    check_marker_names(manifest, model, ctx.raw_dir / MANIFEST)
+    check_marker_names(manifest, ctx.raw_dir / MANIFEST)
     selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"])
     lower, upper = joint_limits(cfg)
     c = cfg.calibrate
     jobs = [
         (SubjectJob(
             raw_dir=ctx.raw_dir, subject=s, tasks=tuple(selection.tasks), hand_length_mm=float(cfg.arm.hand_length_mm),
-            p0=initial_params(cfg, model), deviation=deviations(cfg), lower_q=lower, upper_q=upper,
+            manifest=manifest, p0=initial_params(cfg), deviation=deviations(cfg), lower_q=lower, upper_q=upper,
             n_frames=int(c.n_frames), loss=str(c.loss), f_scale_mm=float(c.f_scale_mm), max_nfev=int(c.max_nfev),
             max_residual_mm=float(c.max_residual_mm), outlier_mm=float(c.outlier_mm), n_restarts=int(c.n_restarts), seed=int(cfg.seed),
             chest=ChestFrameSettings.from_config(c.chest),
@@ -264,5 +260,5 @@ def run(cfg: Any, ctx: RunContext) -> None:
         keys = [(s, t, r) for s in selection.subjects for t in selection.tasks for r in range(1, int(manifest["reps"]) + 1)]
         chosen = {s for s, _, _ in rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)}
         path = ctx.run_dir / "calibrate.rrd"
-        _log_recording(path, [o for o in outcomes if o.subject in chosen], model)
+        _log_recording(path, [o for o in outcomes if o.subject in chosen])
         log.info("calibrate: Rerun recording %s", path)

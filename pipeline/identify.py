@@ -39,12 +39,12 @@ from .core.arm import FloatArray
 from .core.context import RunContext, selection_from_config
 from .core.errors import ConfigError, DataError, PipelineError, StageFailed
 from .core.io import atomic_path, read_table, write_table
-from .core.markers import PARAM_NAMES, RigidSupportMarkerModel
+from .core.markers import PARAM_NAMES
 from .core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from .core.schemas import JOINT_COLUMNS, TRIAL_FIELDS
 from .ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
 from .rejected import Rejected
-from .subject_markers import check_marker_names, load_subject
+from .subject_markers import check_marker_names, load_subject, marker_model_for
 from .subject_parallel import map_subjects
 
 log = logging.getLogger(__name__)
@@ -130,6 +130,7 @@ class IdentifyJob:
     subject: int
     tasks: tuple[int, ...]
     hand_length_mm: float
+    manifest: dict
     params: FloatArray
     settings: EkfSettings
     initial_frames: int
@@ -149,6 +150,8 @@ class LoggedTrial:
     markers_mm: FloatArray
     q_rad: FloatArray
     innovation_mm: FloatArray
+    predicted_mm: FloatArray  # markers the fitted model predicts
+    skeleton_mm: FloatArray  # shoulder, elbow, wrist, hand centre
 
 
 @dataclass(frozen=True)
@@ -170,10 +173,9 @@ def _per_trial_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
     """Identify every selected trial of one subject (runs in a worker)."""
-    model = RigidSupportMarkerModel(hand_length_mm=job.hand_length_mm)
     try:
-        data = load_subject(job.raw_dir, job.subject, job.tasks, model.marker_names,
-                            job.chest)
+        model = marker_model_for(job.manifest, job.raw_dir, job.subject, job.hand_length_mm)
+        data = load_subject(job.raw_dir, job.subject, job.tasks, model, job.chest)
     except PipelineError as exc:
         return IdentifyOutcome(job.subject, 0, None, [], [], f"cannot read the subject's markers: {exc}", [])
     chain = MarkerChain.from_model(model, job.params)
@@ -246,7 +248,8 @@ def identify_subject(job: IdentifyJob) -> IdentifyOutcome:
             sl = data.trial(i)
             with np.errstate(invalid="ignore", divide="ignore"):
                 innov = np.sqrt(res.innovation_ss_mm2[sl] / res.n_used[sl])
-            logged.append(LoggedTrial(key, data.time_s[i], y[sl], res.q_rad[sl], innov))
+            predicted, pose = model.predict_with_pose(res.q_rad[sl], job.params)
+            logged.append(LoggedTrial(key, data.time_s[i], y[sl], res.q_rad[sl], innov, predicted, pose.points_mm))
     return IdentifyOutcome(job.subject, data.n_trials, joints, rows, rejected, None, logged, n_frames=int(keep.sum()))
 
 
@@ -259,15 +262,14 @@ def read_calibration(path: Path) -> dict[int, FloatArray]:
     return {int(s): params[i] for i, s in enumerate(table["subject"].to_numpy())}
 
 
-def _log_recording(path: Path, trials: list[tuple[LoggedTrial, FloatArray]], model: RigidSupportMarkerModel) -> None:
+def _log_recording(path: Path, trials: list[LoggedTrial]) -> None:
     with rrlog.recording(path, "pipeline/identify", blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
-        for trial, params in sorted(trials, key=lambda tp: tp[0].key):
-            predicted, pose = model.predict_with_pose(trial.q_rad, params)
+        for trial in sorted(trials, key=lambda t: t.key):
             offset = rrlog.log_trial(
                 rec, rrlog.trial_entity(*trial.key), offset, trial.time_s,
-                markers_mm={"arm": trial.markers_mm, "predicted": predicted},
-                skeleton_mm={"skeleton": pose.points_mm},
+                markers_mm={"arm": trial.markers_mm, "predicted": trial.predicted_mm},
+                skeleton_mm={"skeleton": trial.skeleton_mm},
                 series={"joints": (trial.q_rad, JOINT_COLUMNS), "innovation_mm": (trial.innovation_mm[:, None], ["rms"])},
             )
 
@@ -276,8 +278,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
     """Identify every selected trial; write joints/, the trial table, the rejections and the recording."""
     start = time.perf_counter()
     manifest = read_manifest(ctx.raw_dir)
-    model = calibrate_stage.marker_model(cfg)
-    check_marker_names(manifest, model, ctx.raw_dir / MANIFEST)
+    check_marker_names(manifest, ctx.raw_dir / MANIFEST)
     selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"])
     calibration = read_calibration(ctx.processed_dir / calibrate_stage.CALIBRATION_FILE)
     settings = ekf_settings(cfg)
@@ -292,14 +293,14 @@ def run(cfg: Any, ctx: RunContext) -> None:
             continue
         jobs.append((IdentifyJob(
             raw_dir=ctx.raw_dir, subject=s, tasks=tuple(selection.tasks), hand_length_mm=float(cfg.arm.hand_length_mm),
-            params=calibration[s], settings=settings, initial_frames=int(c.initial_frames),
+            manifest=manifest, params=calibration[s], settings=settings, initial_frames=int(c.initial_frames),
             max_unobserved_fraction=float(c.max_unobserved_fraction), max_residual_mm=float(c.max_residual_mm),
             max_gated_fraction=float(c.max_gated_fraction),
             chest=ChestFrameSettings.from_config(cfg.calibrate.chest),
             log_keys=frozenset(k for k in log_keys if k[0] == s),
         ),))
     trial_rows: list[dict] = []
-    logged: list[tuple[LoggedTrial, FloatArray]] = []
+    logged: list[LoggedTrial] = []
     n_frames = 0
     n_subjects_written = 0
     with atomic_path(ctx.processed_dir / JOINTS_DIR) as tmp:
@@ -311,7 +312,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             for task, rep, reason in out.rejected:
                 rejected.add(out.subject, reason, task, rep, logger=log)
             trial_rows.extend(out.trial_rows)
-            logged.extend((lt, calibration[out.subject]) for lt in out.logged)
+            logged.extend(out.logged)
             if out.joints is not None:
                 write_table(out.joints, tmp / f"subject-{out.subject:02d}.parquet")
                 n_frames += out.n_frames
@@ -332,5 +333,5 @@ def run(cfg: Any, ctx: RunContext) -> None:
     )
     if cfg.rerun.enabled:
         path = ctx.run_dir / "identify.rrd"
-        _log_recording(path, logged, model)
+        _log_recording(path, logged)
         log.info("identify: Rerun recording %s", path)

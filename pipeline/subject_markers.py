@@ -10,9 +10,11 @@ import numpy as np
 
 from .chest_frame import ChestFrameSettings, arm_in_chest_frame
 from .core.arm import FloatArray
+from .core.cluster_model import MARKER_SETS, cluster_model_from_static
 from .core.errors import DataError
-from .core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, MarkerModel
-from .core.rawdata import read_subject_trials
+from .core.io import read_table
+from .core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from .core.rawdata import MANIFEST, read_subject_trials, trials_from_table
 
 TrialKey = tuple[int, int, int]
 
@@ -56,30 +58,63 @@ class SubjectMarkers:
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
 
 
-def check_marker_names(manifest: dict[str, Any], model: MarkerModel, where: Path) -> None:
-    """The dataset's marker names must be the model's arm markers and the chest plate's."""
+STATIC_FILE = "static.parquet"
+
+
+def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float) -> RigidSupportMarkerModel:
+    """The marker model of one subject for the dataset's marker set.
+
+    ``rigid_support`` (Phase Space supports, synthetic data) is the same for
+    every subject; a cluster set (recorded data) is built from the subject's
+    static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`).
+    """
+    marker_set = manifest.get("marker_model", "rigid_support")
+    if marker_set == "rigid_support":
+        return RigidSupportMarkerModel(hand_length_mm=hand_length_mm)
+    if marker_set not in MARKER_SETS:
+        raise DataError(f"{raw_dir / MANIFEST}: no marker model for the marker set {marker_set!r}")
+    path = raw_dir / STATIC_FILE
+    table = read_table(path, filters=[("subject", "=", subject)], producer="synth")
+    trials = trials_from_table(table, tuple(manifest["static_markers"]), where=str(path))
+    if not trials:
+        raise DataError(f"{path}: no static trial for subject {subject}")
+    static = {n: np.nanmean(trials[0].markers_mm[:, i], axis=0) for i, n in enumerate(trials[0].marker_names)}
+    try:
+        return cluster_model_from_static(static, MARKER_SETS[marker_set], hand_length_mm=hand_length_mm)
+    except DataError as exc:
+        raise DataError(f"{path}, subject {subject}: {exc}") from exc
+
+
+def check_marker_names(manifest: dict[str, Any], where: Path) -> None:
+    """The dataset's marker set must have a marker model, and its markers must be there."""
+    marker_set = manifest.get("marker_model", "rigid_support")
     arm = tuple(manifest.get("arm_markers", ()))
     chest = tuple(manifest.get("chest_markers", ()))
-    marker_set = manifest.get("marker_model", "rigid_support")
-    if marker_set != "rigid_support":
+    if marker_set == "rigid_support":
+        expected_arm, expected_ref = RigidSupportMarkerModel().marker_names, CHEST_MARKER_NAMES
+    elif marker_set in MARKER_SETS:
+        expected_arm, expected_ref = MARKER_SETS[marker_set].arm_markers, MARKER_SETS[marker_set].trunk_markers
+    else:
         raise DataError(
-            f"{where}: the dataset's marker set is {marker_set!r}, for which no marker model is plugged in yet; "
-            "calibrate and identify support the Phase-Space rigid-support model (rigid_support)"
+            f"{where}: the dataset's marker set is {marker_set!r}, for which no marker model is plugged in; "
+            f"known sets: rigid_support, {', '.join(MARKER_SETS)}"
         )
-    if arm != tuple(model.marker_names):
-        raise DataError(f"{where}: arm_markers {list(arm)} are not the marker model's {list(model.marker_names)}")
-    if chest != CHEST_MARKER_NAMES:
-        raise DataError(f"{where}: chest_markers {list(chest)} are not the chest plate's {list(CHEST_MARKER_NAMES)}")
+    missing_arm = [n for n in expected_arm if n not in arm]
+    if missing_arm or (marker_set == "rigid_support" and arm != tuple(expected_arm)):
+        raise DataError(f"{where}: arm_markers {list(arm)} are not the marker model's {list(expected_arm)}")
+    if chest != tuple(expected_ref):
+        raise DataError(f"{where}: chest_markers {list(chest)} are not the trunk reference's {list(expected_ref)}")
 
 
 def load_subject(
     raw_dir: Path,
     subject: int,
     tasks: tuple[int, ...] | list[int],
-    arm_names: tuple[str, ...],
+    model: RigidSupportMarkerModel,
     chest: ChestFrameSettings,
 ) -> SubjectMarkers:
-    """Read one subject's trials and express the arm markers in the chest-plate frame.
+    """Read one subject's trials and express the model's arm markers in its trunk reference frame
+    (the chest plate, or the trunk markers of a cluster set).
 
     Raises
     ------
@@ -92,7 +127,7 @@ def load_subject(
     arms, oks, bridged, outliers = [], [], [], []
     for trial in trials:
         arm, fit = arm_in_chest_frame(
-            trial.select(arm_names), trial.select(CHEST_MARKER_NAMES), CHEST_LAYOUT_MM,
+            trial.select(model.marker_names), trial.select(model.reference_names), model.reference_layout_mm,
             outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
         )
         arms.append(arm)

@@ -1,9 +1,21 @@
+# @package _global_
 # Recorded Vicon data of two participants (shared/data/ue_adl), right arm:
 # forward reaching (-> task 9), drinking (12), combing hair (17), reaching
-# across (18); skin-marker clusters, no chest plate (see pipeline/synth/ue_adl.py).
-name: ue_adl
-source: ue_adl
-subjects: [1, 2]
-tasks: [9, 12, 17, 18]
-reps: 5
-seed: 0
+# across (18); skin-marker clusters, no chest plate (pipeline/synth/ue_adl.py,
+# marker model from each subject's static trial: pipeline/core/cluster_model.py).
+dataset:
+  name: ue_adl
+  source: ue_adl
+  subjects: [1, 2]
+  tasks: [9, 12, 17, 18]
+  reps: 5
+  seed: 0
+# Skin clusters slide on the arm and the shoulder girdle moves, which the
+# fixed-shoulder chain cannot follow: residuals of 6-9 mm, not the 1 mm of the
+# rigid supports. Accept them, and use more calibration frames.
+calibrate:
+  n_frames: 20          # N_p
+  max_residual_mm: 12.0 # inlier RMS above which a calibration is rejected
+  outlier_mm: 30.0      # marker samples further than this are outliers
+identify:
+  max_residual_mm: 30.0 # per-trial residual RMS above which a trial is rejected

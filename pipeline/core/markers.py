@@ -136,6 +136,13 @@ class RigidSupportMarkerModel(MarkerModel):
         Rigid marker layout of each support, support-local mm.
     nominal_params : array, shape (14,)
         First estimate of the parameters.
+    marker_names : tuple of str, optional
+        Names of the markers in layout order (default ``upper_arm_1`` ...).
+    reference_names, reference_layout_mm : tuple of str, array (k, 3)
+        The trunk markers that define the base frame and their layout in it
+        (default: the Phase Space chest plate).
+    marker_set : str
+        The marker set's name, as in the raw dataset's manifest.
     """
 
     param_names = PARAM_NAMES
@@ -145,6 +152,10 @@ class RigidSupportMarkerModel(MarkerModel):
         hand_length_mm: float = 80.0,
         layouts_mm: dict[str, FloatArray] | None = None,
         nominal_params: FloatArray | None = None,
+        marker_names: tuple[str, ...] | None = None,
+        reference_names: tuple[str, ...] = CHEST_MARKER_NAMES,
+        reference_layout_mm: FloatArray = CHEST_LAYOUT_MM,
+        marker_set: str = "rigid_support",
     ) -> None:
         self.hand_length_mm = float(hand_length_mm)
         self.layouts_mm = {
@@ -154,9 +165,15 @@ class RigidSupportMarkerModel(MarkerModel):
             **(layouts_mm or {}),
         }
         self.nominal_params = np.array(NOMINAL_PARAMS if nominal_params is None else nominal_params, dtype=float)
-        self.marker_names = tuple(
-            f"{s}_{i + 1}" for s in SUPPORTS for i in range(len(self.layouts_mm[s]))
-        )
+        generated = tuple(f"{s}_{i + 1}" for s in SUPPORTS for i in range(len(self.layouts_mm[s])))
+        if marker_names is not None and len(marker_names) != len(generated):
+            raise ValueError(f"{len(marker_names)} marker names for {len(generated)} layout markers")
+        self.marker_names = tuple(marker_names) if marker_names is not None else generated
+        #: The trunk reference: markers whose rigid fit to this layout gives the base frame.
+        self.reference_names = tuple(reference_names)
+        self.reference_layout_mm = np.asarray(reference_layout_mm, dtype=float)
+        #: Name of the marker set (the raw manifest's ``marker_model``).
+        self.marker_set = marker_set
         counts = [len(self.layouts_mm[s]) for s in SUPPORTS]
         bounds = np.cumsum([0, *counts])
         #: slice of each support's markers in the model's output.

@@ -63,13 +63,19 @@ def test_stage_imports_trials_in_the_raw_layout(tmp_path: Path) -> None:
     assert (ctx.run_dir / "synth.rrd").exists()
 
 
-def test_calibrate_refuses_the_cluster_marker_set_clearly(tmp_path: Path) -> None:
+def test_a_marker_set_without_a_model_is_refused_clearly(tmp_path: Path) -> None:
+    import json
+
     from pipeline.core.errors import DataError as Refused
 
     overrides = data_overrides(tmp_path, name="rec") + [
         "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[1]", "dataset.tasks=[12]", "dataset.reps=1",
         "rerun=off",
     ]
-    run_stage("synth", overrides, tmp_path / "run")
-    with pytest.raises(Refused, match="marker set is 'ue_adl_clusters'"):
+    _, ctx = run_stage("synth", overrides, tmp_path / "run")
+    manifest_path = ctx.raw_dir / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["marker_model"] = "skin_markers_v2"
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(Refused, match="marker set is 'skin_markers_v2', for which no marker model is plugged in"):
         run_stage("calibrate", overrides, tmp_path / "run-cal")

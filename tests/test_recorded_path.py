@@ -1,0 +1,78 @@
+"""The recorded path end to end: UE-ADL Vicon trials -> cluster marker model -> calibrate -> identify.
+
+The identified elbow flexion is checked against the elbow angle that the
+database's authors computed with their own model (shared/data/ue_adl
+``*angles.csv``, trimmed to the movement and low-pass filtered): after the best
+time lag, the two time courses must agree in shape.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.core.cluster_model import UE_ADL_RIGHT, cluster_model_from_static, static_pose
+from pipeline.core.arm import ArmGeometry, forward_kinematics
+from tests.pipeline_helpers import REPO, data_overrides, run_stage
+
+UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
+pytestmark = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
+LETTER = {9: "F", 12: "D"}
+
+
+def _best_lag_correlation(reference: np.ndarray, ours: np.ndarray) -> float:
+    n = len(reference)
+    return max(np.corrcoef(reference, ours[lag : lag + n])[0, 1] for lag in range(len(ours) - n + 1))
+
+
+def test_identified_elbow_follows_the_databases_elbow_angle(tmp_path: Path) -> None:
+    overrides = data_overrides(tmp_path, name="rec") + [
+        "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[2]", "dataset.tasks=[9,12]", "dataset.reps=2",
+        "rerun=off",
+    ]
+    for stage in ("synth", "calibrate", "identify"):
+        _, ctx = run_stage(stage, overrides, tmp_path / f"run-{stage}")
+    calibration = pd.read_parquet(ctx.processed_dir / "calibration.parquet")
+    assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
+    joints = pq.read_table(ctx.processed_dir / "joints").to_pandas()
+    assert len(joints.groupby(["task", "rep"])) == 4
+    for (task, rep), trial in joints.groupby(["task", "rep"]):
+        reference = pd.read_csv(UE_ADL / "ADL002" / f"ADL002{LETTER[task]}R{rep}angles.csv")
+        elbow = reference["elbow flexion-extension"].to_numpy()
+        ours = np.rad2deg(trial.sort_values("frame").q4.to_numpy())
+        assert _best_lag_correlation(elbow, ours) > 0.98, (task, rep)
+        assert abs(np.ptp(ours) - np.ptp(elbow)) < 0.2 * np.ptp(elbow), (task, rep)
+
+
+def test_static_pose_reproduces_the_landmark_frames(rng: np.random.Generator) -> None:
+    """q_s recovers a chain pose from its own joint centres and axes."""
+    q = np.array([0.4, -0.3, 0.5, 0.9, -0.6, 0.0, 0.0])
+    pose = forward_kinematics(q, ArmGeometry(290.0, 250.0, 80.0, (150.0, -30.0, 40.0)))
+    shoulder, elbow, wrist = pose.points_mm[0, :3]
+    elbow_axis = pose.frames[0, 0][:, 2]  # z of the upper arm
+    styloid_axis = pose.frames[0, 1][:, 2]  # z of the forearm
+    np.testing.assert_allclose(static_pose(shoulder, elbow, wrist, elbow_axis, styloid_axis), q, atol=1e-12)
+
+
+def test_cluster_model_reproduces_the_static_trial() -> None:
+    from pipeline.synth.ue_adl import read_vicon_trajectories
+
+    trial = read_vicon_trajectories(UE_ADL / "ADL001" / "ADL001_static.csv")
+    static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
+    model = cluster_model_from_static(static)
+    assert model.marker_names == UE_ADL_RIGHT.arm_markers and model.marker_set == "ue_adl_clusters"
+    assert 200 < model.nominal_params[0] < 360 and 180 < model.nominal_params[1] < 300  # bone lengths, mm
+    # At the static pose the nominal model puts every cluster marker where the static trial saw it.
+    from pipeline.core.cluster_model import trunk_frame
+
+    R, o = trunk_frame(static, UE_ADL_RIGHT)
+    seen = np.array([R.T @ (static[n] - o) for n in model.marker_names])
+    t = lambda n: R.T @ (static[n] - o)  # noqa: E731
+    shoulder = t("RGTH") - np.array([25.0, 0.0, 0.0])
+    q_s = static_pose(shoulder, 0.5 * (t("RLEP") + t("RMEP")), 0.5 * (t("RSPR") + t("RSPU")),
+                      t("RLEP") - t("RMEP"), t("RSPR") - t("RSPU"))
+    np.testing.assert_allclose(model.predict(q_s[None], model.nominal_params)[0], seen, atol=1e-9)
