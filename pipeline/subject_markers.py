@@ -14,7 +14,7 @@ from .core.cluster_model import MARKER_SETS, cluster_model_from_static
 from .core.errors import DataError
 from .core.io import read_table
 from .core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
-from .core.rawdata import MANIFEST, read_subject_trials, trials_from_table
+from .core.rawdata import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
 
 TrialKey = tuple[int, int, int]
 
@@ -56,9 +56,6 @@ class SubjectMarkers:
 
     def trial(self, i: int) -> slice:
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
-
-
-STATIC_FILE = "static.parquet"
 
 
 def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float) -> RigidSupportMarkerModel:

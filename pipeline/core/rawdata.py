@@ -28,6 +28,7 @@ from .io import read_json, read_table
 
 MANIFEST = "manifest.json"
 MARKERS_FILE = "markers.parquet"
+STATIC_FILE = "static.parquet"  # static calibration trials of a recorded dataset (task 0, rep 0)
 TRUTH_DIR = "truth"
 FORMAT = "pipeline-raw/1"
 

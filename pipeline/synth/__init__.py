@@ -34,7 +34,7 @@ from ..core.context import RunContext, subject_ids, task_ids
 from ..core.errors import ConfigError
 from ..core.io import atomic_path, write_json, write_table, write_tables
 from ..core.markers import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
-from ..core.rawdata import FORMAT, MANIFEST, MARKERS_FILE, TRUTH_DIR, read_json
+from ..core.rawdata import FORMAT, MANIFEST, MARKERS_FILE, STATIC_FILE, TRUTH_DIR, read_json
 from ..core.schemas import JOINT_COLUMNS, MARKERS, SUBJECT_PARAMS, TRUTH_JOINTS
 from .generate import SyntheticSubject, generate_subject, marker_table, truth_joint_table
 from . import ue_adl
@@ -255,7 +255,7 @@ def write_recorded_dataset(cfg: Any, raw_dir: Path) -> dict[str, Any]:
     with atomic_path(raw_dir) as tmp:
         tmp.mkdir(parents=True)
         write_tables(trial_tables(), tmp / MARKERS_FILE, MARKERS)
-        write_tables(static_tables(), tmp / "static.parquet", MARKERS)
+        write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
         if len(stats["rate_hz"]) != 1:
             raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
         durations = np.array(stats["durations_s"])

@@ -35,15 +35,14 @@ import pyarrow as pa
 
 from ..core.arm import FloatArray
 from ..core.errors import ConfigError, DataError
+from ..core.cluster_model import UE_ADL_RIGHT
 from ..core.schemas import MARKERS
 
-MARKER_MODEL = "ue_adl_clusters"
-ARM_MARKERS = (
-    *(f"RUAR{i}" for i in range(1, 5)), *(f"RLAR{i}" for i in range(1, 5)), *(f"RHAN{i}" for i in range(1, 5)),
-    "RFTP", "RFB", "RTHUM",
-)
-TRUNK_MARKERS = ("STRN", *(f"LSHO{i}" for i in range(1, 5)), *(f"RSHO{i}" for i in range(1, 5)))
-LANDMARKS = ("RGTH", "RLEP", "RMEP", "RSPR", "RSPU")
+# The marker set's names live with its marker model; the importer also keeps the finger markers.
+MARKER_MODEL = UE_ADL_RIGHT.name
+ARM_MARKERS = (*UE_ADL_RIGHT.arm_markers, "RFTP", "RFB", "RTHUM")
+TRUNK_MARKERS = UE_ADL_RIGHT.trunk_markers
+LANDMARKS = UE_ADL_RIGHT.landmarks
 #: Recorded task letter -> (paper task id, description).
 TASK_MAP = {
     "F": (9, "forward reaching (UE-ADL F)"),
