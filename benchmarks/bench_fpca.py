@@ -86,12 +86,13 @@ def main() -> None:
 
     import pyarrow.parquet as pq
 
-    from pipeline import fpca, normalize
+    from pipeline.stages.fpca import stage as fpca
+    from pipeline.stages.normalize import stage as normalize
     from pipeline.config import compose_config
     from pipeline.core.context import RunContext
-    from pipeline.functional_pca import fit_all_joints
-    from pipeline.joint_trials import Rejections, clean_trial, split_trials
-    from pipeline.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
+    from pipeline.stages.fpca.functional_pca import fit_all_joints
+    from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
+    from pipeline.stages.normalize.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
 
     joints = Path(args.joints) if args.joints else _default_joints(Path(args.raw), Path(args.processed))
     work = Path(tempfile.mkdtemp(prefix="bench-fpca-"))

@@ -84,7 +84,7 @@ def biorbd_trial(biomod: str, markers_mm: np.ndarray, rate_hz: float) -> tuple[n
 
 def ours_batch(markers_mm: np.ndarray, offsets: np.ndarray, chain, settings, initial_frames: int):
     """This project's identification of a batch of trials: (q (n, 7), seconds)."""
-    from pipeline.ekf import initial_states, run_ekf
+    from pipeline.stages.identify.ekf import initial_states, run_ekf
 
     start = timer()
     x0, _ = initial_states(markers_mm, offsets, chain, settings, initial_frames)
@@ -141,14 +141,15 @@ def main() -> None:
     from joblib import Parallel, delayed
     from threadpoolctl import threadpool_limits
 
-    from pipeline.calibration import calibrate_subject
+    from pipeline.stages.calibrate.calibration import calibrate_subject
     from pipeline.config import compose_config
     from pipeline.core.markers import RigidSupportMarkerModel
     from pipeline.core.rawdata import read_manifest
-    from pipeline.ekf import MarkerChain
-    from pipeline import calibrate as calibrate_stage, identify as identify_stage
-    from pipeline.chest_frame import ChestFrameSettings
-    from pipeline.subject_markers import load_subject
+    from pipeline.stages.identify.ekf import MarkerChain
+    from pipeline.stages.calibrate import stage as calibrate_stage
+    from pipeline.stages.identify import stage as identify_stage
+    from pipeline.core.chest_frame import ChestFrameSettings
+    from pipeline.core.subject_markers import load_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
     if not args.keep:

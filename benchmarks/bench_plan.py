@@ -5,7 +5,7 @@ Plans the eight obstacle scenarios (T1-T4 x 1, 2 obstacles, placement
 
 (a) this planner (closed form + Algorithm 1, variant ``exact`` by default and
     ``penalty``, the paper's eq. 17, side by side), and
-(b) the baseline of :mod:`pipeline.plan.baseline`: 100 waypoints x 7 joints,
+(b) the baseline of :mod:`benchmarks.chomp_baseline`: 100 waypoints x 7 joints,
     smoothness + the same obstacle cost, scipy L-BFGS-B, joint ranges as
     bounds, started from the same free motion;
 
@@ -20,7 +20,7 @@ the baseline at equal or better success.
     .venv/bin/python benchmarks/bench_plan.py [--basis FOLDER] [--json PATH]
 
 Without ``--basis`` it uses the stand-in basis of
-:func:`pipeline.plan.demo_basis.demo_basis`; pass an fPCA folder
+:func:`tests.plan.demo_basis.demo_basis`; pass an fPCA folder
 (``data/processed/<dataset>/fpca/all``) for the real one.
 """
 
@@ -40,14 +40,14 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline.config import Config  # noqa: E402
 from pipeline.core.basis import read_basis  # noqa: E402
-from pipeline.plan import resolve_window  # noqa: E402
-from pipeline.plan.baseline import chomp_baseline  # noqa: E402
-from pipeline.plan.experiment import PlanSettings, plan_scenario  # noqa: E402
-from pipeline.plan.free_motion import closed_form  # noqa: E402
-from pipeline.plan.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
-from pipeline.plan.obstacles import ObstacleField, min_distances  # noqa: E402
-from pipeline.plan.scenarios import load_scenarios  # noqa: E402
-from pipeline.plan.trajectory import BasisInterpolant  # noqa: E402
+from pipeline.stages.plan.stage import resolve_window  # noqa: E402
+from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
+from pipeline.stages.plan.experiment import PlanSettings, plan_scenario  # noqa: E402
+from pipeline.stages.plan.free_motion import closed_form  # noqa: E402
+from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
+from pipeline.stages.plan.obstacles import ObstacleField, min_distances  # noqa: E402
+from pipeline.stages.plan.scenarios import load_scenarios  # noqa: E402
+from pipeline.stages.plan.trajectory import BasisInterpolant  # noqa: E402
 
 N_WAYPOINTS = 100
 
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         basis = read_basis(Path(args.basis))
         basis_label = args.basis
     else:
-        from pipeline.plan.demo_basis import demo_basis
+        from tests.plan.demo_basis import demo_basis
 
         basis = demo_basis()
         basis_label = "demo_basis() (stand-in, PCA of synthetic minimum-jerk curves)"

@@ -9,9 +9,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from .config import register_configs
-from .core.context import RunContext
-from .core.errors import PipelineError
+from pipeline.config import register_configs
+from pipeline.core.context import RunContext
+from pipeline.core.errors import PipelineError
 
 register_configs()
 log = logging.getLogger("pipeline")
@@ -20,7 +20,7 @@ log = logging.getLogger("pipeline")
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
     """Thin Hydra entry point: build the run context and hand over to the runner."""
-    from . import runner
+    from pipeline import runner
 
     ctx = RunContext.from_config(cfg, HydraConfig.get().runtime.output_dir)
     try:

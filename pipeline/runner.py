@@ -12,41 +12,15 @@ A stage is a module with three functions:
 
 from __future__ import annotations
 
-import importlib
 import logging
 import time
-from dataclasses import dataclass
-from types import ModuleType
 from typing import Any
 
-from .core.context import RunContext
-from .core.errors import ConfigError, MissingInputError
+from pipeline.core.context import RunContext
+from pipeline.core.errors import ConfigError, MissingInputError
+from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class StageSpec:
-    """A stage of the pipeline: its name, what it does and where it lives."""
-
-    name: str
-    summary: str
-    module: str
-
-    def load(self) -> ModuleType:
-        return importlib.import_module(self.module)
-
-
-#: The stages, in the order ``+stage=all`` runs them.
-STAGES: tuple[StageSpec, ...] = (
-    StageSpec("synth", "generate the synthetic Phase-Space marker dataset (or import a recorded one)", "pipeline.synth"),
-    StageSpec("calibrate", "per-subject calibration of the 14 arm-model parameters (eq. 1-2)", "pipeline.calibrate"),
-    StageSpec("identify", "EKF joint-angle identification of every trial (eq. 3)", "pipeline.identify"),
-    StageSpec("normalize", "time normalisation onto a common grid (eq. 4)", "pipeline.normalize"),
-    StageSpec("fpca", "per-joint functional PCA with scikit-fda (eq. 5-8)", "pipeline.fpca"),
-    StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.plan"),
-)
-STAGE_NAMES = tuple(s.name for s in STAGES)
 
 
 def stages_to_run(name: str) -> list[StageSpec]:

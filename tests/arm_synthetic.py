@@ -82,7 +82,7 @@ def make_trial(
         mk = rng.integers(16)
         a = rng.integers(0, n_frames - gap_frames)
         arm_noisy[a:a + gap_frames, mk] = np.nan
-    from pipeline.chest_frame import arm_in_chest_frame
+    from pipeline.core.chest_frame import arm_in_chest_frame
 
     arm_chest, _ = arm_in_chest_frame(arm_noisy, chest_noisy, smooth_frames=smooth_frames)
     return SynthTrial(*key, t, q, arm_noisy, chest_noisy, arm_chest)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pipeline.calibrate import CALIBRATION_FILE, REJECTED_FILE
+from pipeline.stages.calibrate.stage import CALIBRATION_FILE, REJECTED_FILE
 from pipeline.core.errors import ConfigError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.markers import PARAM_NAMES, RigidSupportMarkerModel
@@ -91,7 +91,7 @@ def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
-    from pipeline import calibrate
+    from pipeline.stages.calibrate import stage as calibrate
 
     with pytest.raises(ConfigError, match=message):
         calibrate.validate(compose_config(["+stage=calibrate", override]))

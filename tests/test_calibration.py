@@ -1,4 +1,4 @@
-"""Eq. 1-2 calibration (pipeline.calibration) on synthetic subjects built from the core model."""
+"""Eq. 1-2 calibration (pipeline.stages.calibrate.calibration) on synthetic subjects built from the core model."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.calibration import calibrate_subject, choose_frames
+from pipeline.stages.calibrate.calibration import calibrate_subject, choose_frames
 from pipeline.core.markers import NOMINAL_PARAMS, RigidSupportMarkerModel
-from pipeline.ekf import MarkerChain
+from pipeline.stages.identify.ekf import MarkerChain
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 
 DEVIATION = np.array([60, 60, 50, 50, 50, 40, 0.6, 20, 40, 0.6, 20, 40, 0.6, 20], dtype=float)

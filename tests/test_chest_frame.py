@@ -1,11 +1,11 @@
-"""Arm markers in the chest-plate frame (pipeline.chest_frame)."""
+"""Arm markers in the chest-plate frame (pipeline.core.chest_frame)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.chest_frame import arm_in_chest_frame, fast_kabsch_frames, moving_average
+from pipeline.core.chest_frame import arm_in_chest_frame, fast_kabsch_frames, moving_average
 from pipeline.core.arm import axis_rotation
 from pipeline.core.markers import CHEST_LAYOUT_MM, kabsch_frames
 
@@ -66,7 +66,7 @@ def test_moving_average_keeps_gaps_and_edges() -> None:
 def test_short_gaps_of_the_plate_are_bridged_long_ones_are_not() -> None:
     from scipy.spatial.transform import Rotation
 
-    from pipeline.chest_frame import bridge_pose_gaps
+    from pipeline.core.chest_frame import bridge_pose_gaps
 
     n = 200
     angles = np.linspace(0.0, 0.2, n)

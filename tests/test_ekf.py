@@ -1,4 +1,4 @@
-"""The compiled EKF / RTS kernel of pipeline.ekf against references and synthetic truth."""
+"""The compiled EKF / RTS kernel of pipeline.stages.identify.ekf against references and synthetic truth."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.core.markers import RigidSupportMarkerModel
-from pipeline.ekf import (
+from pipeline.stages.identify.ekf import (
     FLAG_CLAMPED,
     FLAG_NO_MARKER,
     FLAG_SUPPORT_MISSING,

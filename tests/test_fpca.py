@@ -14,12 +14,13 @@ import skfda
 from numpy.testing import assert_allclose
 from skfda.preprocessing.dim_reduction import FPCA
 
-from pipeline import fpca, normalize
+from pipeline.stages.fpca import stage as fpca
+from pipeline.stages.normalize import stage as normalize
 from pipeline.core.basis import read_basis
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
-from pipeline.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
+from pipeline.stages.fpca.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,8 +13,8 @@ from pipeline.core.markers import RigidSupportMarkerModel
 from pipeline.core.rawdata import read_truth_joints
 from pipeline.core.rrlog import recording_entities
 from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
-from pipeline.identify import JOINTS, JOINTS_DIR, REJECTED_FILE, TRIALS_FILE
+from pipeline.stages.identify.ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
+from pipeline.stages.identify.stage import JOINTS, JOINTS_DIR, REJECTED_FILE, TRIALS_FILE
 from tests.identify_helpers import copy_raw, damage, overrides_with
 from tests.pipeline_helpers import compose_config, run_stage
 
@@ -152,7 +152,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
 
     from distributed import LocalCluster
 
-    caplog.set_level(logging.INFO, logger="pipeline.subject_parallel")
+    caplog.set_level(logging.INFO, logger="pipeline.core.parallel")
     ctx, base = identified
     with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False, dashboard_address=":0") as cluster:
         overrides = overrides_with(base, processed=tmp_path / "processed")
@@ -179,7 +179,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
-    from pipeline import identify
+    from pipeline.stages.identify import stage as identify
 
     with pytest.raises(ConfigError, match=message):
         identify.validate(compose_config(["+stage=identify", override]))

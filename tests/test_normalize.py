@@ -8,11 +8,11 @@ import pyarrow.parquet as pq
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline import normalize
+from pipeline.stages.normalize import stage as normalize
 from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
-from pipeline.joint_trials import Rejections, clean_trial, split_trials
+from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
 from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 
@@ -166,7 +166,7 @@ def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> 
     """The synth stage's ``truth/joints.parquet`` (same columns as identify's output) as a joints/ folder."""
     import shutil
 
-    from pipeline import fpca
+    from pipeline.stages.fpca import stage as fpca
     from pipeline.core.basis import read_basis
     from tests.pipeline_helpers import run_stage
 

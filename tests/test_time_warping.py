@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.joint_trials import JointTrial, Rejections
-from pipeline.time_warping import (
+from pipeline.stages.normalize.joint_trials import JointTrial, Rejections
+from pipeline.stages.normalize.time_warping import (
     FlatReferenceError,
     PaddedTrials,
     apply_affine_warps,

@@ -16,13 +16,13 @@ from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 
-from .calibrate import CalibrateConfig
-from .dataset import DatasetConfig
-from .fpca import FpcaConfig
-from .identify import IdentifyConfig
-from .normalize import NormalizeConfig
-from .plan import PlanConfig
-from .synth import SynthConfig
+from pipeline.config.calibrate import CalibrateConfig
+from pipeline.config.dataset import DatasetConfig
+from pipeline.config.fpca import FpcaConfig
+from pipeline.config.identify import IdentifyConfig
+from pipeline.config.normalize import NormalizeConfig
+from pipeline.config.plan import PlanConfig
+from pipeline.config.synth import SynthConfig
 
 
 @dataclass

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 class FpcaConfig:
     """How each joint's functional principal components are computed.
 
-    See :mod:`pipeline.functional_pca`.
+    See :mod:`pipeline.stages.fpca.functional_pca`.
     """
 
     n_components: int = 8  # s_max: components S_1..S_smax kept per joint

@@ -10,7 +10,7 @@ from typing import Optional
 class NormalizeConfig:
     """How every trial is brought onto the common normalised-time grid.
 
-    See :mod:`pipeline.time_warping` for the methods and how the reference
+    See :mod:`pipeline.stages.normalize.time_warping` for the methods and how the reference
     trajectory is chosen.
     """
 

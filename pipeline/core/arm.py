@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+
+from pipeline.core.types import FloatArray
 
 N_JOINTS = 7
 #: Names of the arm's points, in the order of :attr:`ArmPose.points_mm`.
@@ -31,9 +32,6 @@ SEGMENT_LAST_JOINT = {"upper_arm": 2, "forearm": 4, "hand": 6}
 
 # Local rotation axis of each joint (ARM_MODEL.md table): 0 = x, 1 = y, 2 = z.
 JOINT_AXIS = (1, 2, 0, 2, 1, 0, 2)
-
-FloatArray = NDArray[np.float64]
-
 
 def axis_rotation(axis: int, angle_rad: FloatArray) -> FloatArray:
     """Right-handed rotation matrices about a coordinate axis.

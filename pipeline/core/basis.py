@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from .arm import N_JOINTS, FloatArray
-from .errors import DataError
-from .io import read_table, write_table
+from pipeline.core.arm import N_JOINTS
+from pipeline.core.types import FloatArray
+from pipeline.core.errors import DataError
+from pipeline.core.io import read_table, write_table
 
 BASIS_FILE = "basis.parquet"
 VARIANCE_FILE = "variance.parquet"

@@ -38,9 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .arm import ArmGeometry, FloatArray, axis_rotation, forward_kinematics
-from .errors import DataError
-from .markers import SUPPORTS, RigidSupportMarkerModel
+from pipeline.core.arm import ArmGeometry, axis_rotation, forward_kinematics
+from pipeline.core.types import FloatArray
+from pipeline.core.errors import DataError
+from pipeline.core.markers import SUPPORTS, RigidSupportMarkerModel
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
-from .tasks import TASK_CLASSES, TASKS, tasks_of_class
+from pipeline.core.errors import ConfigError
+from pipeline.core.tasks import TASK_CLASSES, TASKS, tasks_of_class
 
 
 @dataclass(frozen=True)

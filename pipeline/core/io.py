@@ -19,7 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import DataError, MissingInputError
+from pipeline.core.errors import DataError, MissingInputError
 
 #: Options of every Parquet file the pipeline writes (deterministic output bytes).
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "write_statistics": True}

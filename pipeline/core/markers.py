@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arm import N_JOINTS, ArmGeometry, ArmPose, FloatArray, axis_rotation, forward_kinematics, point_jacobian
+from pipeline.core.arm import N_JOINTS, ArmGeometry, ArmPose, axis_rotation, forward_kinematics, point_jacobian
+from pipeline.core.types import FloatArray
 
 SUPPORTS = ("upper_arm", "forearm", "hand")
 SUPPORT_PARAM_KINDS = ("along_mm", "angle_rad", "radial_mm")

@@ -22,9 +22,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from .arm import FloatArray
-from .errors import DataError, MissingInputError
-from .io import read_json, read_table
+from pipeline.core.types import FloatArray
+from pipeline.core.errors import DataError, MissingInputError
+from pipeline.core.io import read_json, read_table
 
 MANIFEST = "manifest.json"
 MARKERS_FILE = "markers.parquet"

@@ -19,7 +19,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .arm import FloatArray
+from pipeline.core.types import FloatArray
 
 TIMELINE = "time"
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from .errors import DataError
-from .markers import PARAM_NAMES
+from pipeline.core.errors import DataError
+from pipeline.core.markers import PARAM_NAMES
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
 TRIAL_KEYS = ("subject", "task", "rep")

@@ -9,8 +9,8 @@ import pytest
 
 from pipeline.core.arm import ArmGeometry
 from pipeline.core.basis import write_basis
-from pipeline.plan.demo_basis import demo_basis
-from pipeline.plan.trajectory import BasisInterpolant
+from tests.plan.demo_basis import demo_basis
+from pipeline.stages.plan.trajectory import BasisInterpolant
 
 #: The dummy human of the planner (ARM_MODEL.md lengths, plan.shoulder_mm default).
 GEOMETRY = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))

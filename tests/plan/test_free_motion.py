@@ -7,10 +7,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pipeline.core.basis import FunctionalBasis
-from pipeline.plan.free_motion import closed_form
-from pipeline.plan.trajectory import BasisInterpolant, Trajectory
+from pipeline.stages.plan.free_motion import closed_form
+from pipeline.stages.plan.trajectory import BasisInterpolant, Trajectory
 
-from .conftest import POSES, poses
+from tests.plan.conftest import POSES, poses
 
 
 def _ends(interp):

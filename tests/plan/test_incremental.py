@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.plan.incremental import plan_incremental
-from pipeline.plan.obstacles import ObstacleField, min_distances
-from pipeline.plan.optimize import PlanProblem
+from pipeline.stages.plan.incremental import plan_incremental
+from pipeline.stages.plan.obstacles import ObstacleField, min_distances
+from pipeline.stages.plan.optimize import PlanProblem
 
-from .test_optimize import _problem
+from tests.plan.test_optimize import _problem
 
 
 @pytest.mark.parametrize("variant", ["exact", "penalty"])
@@ -44,7 +44,7 @@ def test_literal_eq19_cannot_leave_a_penetrated_sphere(interp) -> None:
 
 
 def test_multistart_never_worsens_the_local_solution(interp) -> None:
-    from pipeline.plan.incremental import global_search
+    from pipeline.stages.plan.incremental import global_search
 
     pb, free = _problem(interp)
     res = plan_incremental(pb, free, variant="exact", smax=3)
@@ -55,8 +55,8 @@ def test_multistart_never_worsens_the_local_solution(interp) -> None:
 
 
 def test_min_duration_is_the_retiming_that_meets_the_speed_limit(interp) -> None:
-    from pipeline.plan.experiment import min_duration
-    from pipeline.plan.trajectory import Trajectory
+    from pipeline.stages.plan.experiment import min_duration
+    from pipeline.stages.plan.trajectory import Trajectory
 
     pb, free = _problem(interp)
     tr = Trajectory(interp, free.q_bar, free.alpha, 1.5)

@@ -7,10 +7,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pipeline.core.arm import arm_points_jacobian, forward_kinematics
-from pipeline.plan.kinematics import points_and_jacobian
-from pipeline.plan.obstacles import ObstacleField, potential_terms, segment_distances
+from pipeline.stages.plan.kinematics import points_and_jacobian
+from pipeline.stages.plan.obstacles import ObstacleField, potential_terms, segment_distances
 
-from .conftest import GEOMETRY
+from tests.plan.conftest import GEOMETRY
 
 
 def test_fused_kinematics_match_the_core(rng) -> None:

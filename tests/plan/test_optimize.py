@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.testing import assert_allclose
 
-from pipeline.plan.free_motion import closed_form
-from pipeline.plan.obstacles import ObstacleField
-from pipeline.plan.optimize import PlanProblem, extend, solve
-from pipeline.plan.trajectory import Trajectory
+from pipeline.stages.plan.free_motion import closed_form
+from pipeline.stages.plan.obstacles import ObstacleField
+from pipeline.stages.plan.optimize import PlanProblem, extend, solve
+from pipeline.stages.plan.trajectory import Trajectory
 
-from .conftest import GEOMETRY, LIMITS, poses
+from tests.plan.conftest import GEOMETRY, LIMITS, poses
 
 
 def _problem(interp, task="T2", radius=50.0, limits=LIMITS, **kw):
@@ -62,7 +62,7 @@ def test_joint_limit_constraints_hold_on_the_samples(interp) -> None:
 
 
 def test_rest_weight_brings_the_motion_to_rest_at_the_goal(interp) -> None:
-    from pipeline.plan.incremental import plan_incremental
+    from pipeline.stages.plan.incremental import plan_incremental
 
     ends = []
     for w in (0.0, 1e-2):

@@ -7,11 +7,11 @@ import pytest
 
 from pipeline.core.arm import forward_kinematics
 from pipeline.core.errors import DataError
-from pipeline.plan.obstacles import min_distances
-from pipeline.plan.scenarios import load_scenarios, place_on_free_path
+from pipeline.stages.plan.obstacles import min_distances
+from pipeline.stages.plan.scenarios import load_scenarios, place_on_free_path
 from tests.pipeline_helpers import REPO
 
-from .conftest import GEOMETRY, poses
+from tests.plan.conftest import GEOMETRY, poses
 
 
 def test_paper_tables_load() -> None:

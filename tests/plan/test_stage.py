@@ -12,7 +12,7 @@ import yaml
 from pipeline import runner
 from pipeline.core.errors import ConfigError
 from pipeline.core.rrlog import recording_entities
-from pipeline.plan import summary
+from pipeline.stages.plan import summary
 from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_stage
 
 

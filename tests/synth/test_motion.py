@@ -1,4 +1,4 @@
-"""Synthetic movements look like the tasks and like human movement (pipeline.synth.motion)."""
+"""Synthetic movements look like the tasks and like human movement (pipeline.stages.synth.motion)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from numpy.testing import assert_allclose
 from pipeline.config import ArmConfig
 from pipeline.config.synth import MotionConfig
 from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.synth.motion import draw_style, evaluate_plan, minimum_jerk, plan_trial
-from pipeline.synth.scripts import load_task_library
+from pipeline.stages.synth.motion import draw_style, evaluate_plan, minimum_jerk, plan_trial
+from pipeline.stages.synth.scripts import load_task_library
 
 REPO = Path(__file__).resolve().parents[2]
 LIMITS = np.array(ArmConfig().joint_limits_rad)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.synth import generate_trials, task_library, marker_model
-from pipeline.synth.recorded_comparison import PAIRS, comparison_table, recorded_metrics, synthetic_metrics
+from pipeline.stages.synth.stage import generate_trials, task_library, marker_model
+from pipeline.stages.synth.recorded_comparison import PAIRS, comparison_table, recorded_metrics, synthetic_metrics
 from tests.pipeline_helpers import REPO, compose_config
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"

@@ -1,4 +1,4 @@
-"""Task scripts and key poses as data (pipeline.synth.scripts)."""
+"""Task scripts and key poses as data (pipeline.stages.synth.scripts)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from pipeline.config import ArmConfig
 from pipeline.core.errors import ConfigError
 from pipeline.core.tasks import TASKS
-from pipeline.synth.scripts import load_task_library
+from pipeline.stages.synth.scripts import load_task_library
 
 REPO = Path(__file__).resolve().parents[2]
 LIMITS = np.array(ArmConfig().joint_limits_rad)

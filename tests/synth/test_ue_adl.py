@@ -1,4 +1,4 @@
-"""Import of the recorded UE-ADL Vicon trials (pipeline.synth.ue_adl)."""
+"""Import of the recorded UE-ADL Vicon trials (pipeline.stages.synth.ue_adl)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.rawdata import read_manifest, read_subject_trials
-from pipeline.synth import ue_adl
+from pipeline.stages.synth import ue_adl
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"

@@ -1,0 +1,51 @@
+"""The pipeline's stages, in the order ``+stage=all`` runs them.
+
+Each stage is a package; its ``stage`` module holds only ``validate`` /
+``inputs`` / ``run`` (see :mod:`pipeline.runner`) and delegates to the pure
+math modules beside it, which do no I/O:
+
+========== =========================== ===========================================
+stage      paper                       math
+========== =========================== ===========================================
+synth      recordings (33 x 30 x 3)    ``synth/motion.py``, ``measurement.py``, ...
+calibrate  eq. 1-2                     ``calibrate/calibration.py``
+identify   eq. 3                       ``identify/ekf.py``
+normalize  eq. 4                       ``normalize/time_warping.py``
+fpca       eq. 5-8                     ``fpca/functional_pca.py``
+plan       eq. 10-19, Algorithm 1      ``plan/trajectory.py``, ``free_motion.py``,
+                                       ``obstacles.py``, ``optimize.py``,
+                                       ``incremental.py``, ``humanlike.py``
+========== =========================== ===========================================
+
+Stages share only the core (:mod:`pipeline.core`): they never import each other.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from types import ModuleType
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """A stage of the pipeline: its name, what it does and where its stage module lives."""
+
+    name: str
+    summary: str
+    module: str
+
+    def load(self) -> ModuleType:
+        return importlib.import_module(self.module)
+
+
+#: The stages, in the order ``+stage=all`` runs them.
+STAGES: tuple[StageSpec, ...] = (
+    StageSpec("synth", "generate the synthetic Phase-Space marker dataset (or import a recorded one)", "pipeline.stages.synth.stage"),
+    StageSpec("calibrate", "per-subject calibration of the 14 arm-model parameters (eq. 1-2)", "pipeline.stages.calibrate.stage"),
+    StageSpec("identify", "EKF joint-angle identification of every trial (eq. 3)", "pipeline.stages.identify.stage"),
+    StageSpec("normalize", "time normalisation onto a common grid (eq. 4)", "pipeline.stages.normalize.stage"),
+    StageSpec("fpca", "per-joint functional PCA with scikit-fda (eq. 5-8)", "pipeline.stages.fpca.stage"),
+    StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.stages.plan.stage"),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)

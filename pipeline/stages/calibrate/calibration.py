@@ -1,0 +1,252 @@
+"""Per-subject calibration of the marker model (paper eq. 1-2).
+
+.. math::
+
+    (q^*, p_G^*) = \\arg\\min_{q_k \\in D_q,\\; p_G \\in D_p}
+    \\frac12 \\sum_{k=1}^{N_p} r_k^T r_k, \\qquad r_k = y_k - f(q_k, p_G)
+
+solved with :func:`scipy.optimize.least_squares` (trust-region reflective,
+which handles the box bounds ``D_q`` and ``D_p``) on the stacked unknowns
+``z = (p_G, q_1, ..., q_{N_p})``. The residual is coded as ``f - y`` (same
+cost), so its Jacobian is the model's own, analytic and structured: a dense
+column block ``df/dp`` (:meth:`MarkerModel.jacobian_params`) beside a
+block-diagonal ``df/dq_k`` (:meth:`MarkerModel.jacobian_q`), assembled as a
+dense matrix because it is small (``48 N_p`` rows, ``14 + 7 N_p`` columns:
+480 x 84 by default, where the exact SVD-based trust-region step takes a
+few milliseconds; a sparse/iterative solver would pay off only for much larger
+``N_p``). Occluded markers drop out of the
+residual (their rows are removed, not zero-filled).
+
+Choices the paper leaves open, made here:
+
+* ``D_p`` is a box ``p_0 +- deviation`` around the first estimate ``p_0``
+  (per-parameter deviations are config keys);
+* the ``N_p`` frames are equally spaced over the subject's frames in which
+  every support shows at least three markers (a frame without one of the
+  supports says nothing about that support's parameters);
+* the start poses come from the closed-form support fit
+  (:func:`pipeline.stages.identify.ekf.pose_from_supports`) under ``p_0``;
+* an optional robust loss (``soft_l1``, scale ``f_scale_mm``) keeps a ghost
+  marker in one of the frames from biasing the parameters;
+* the reported residual RMS is over the inlier samples (within
+  ``outlier_mm`` of the fit; outliers are counted), so a ghost that the robust
+  loss ignored does not fail the subject;
+* if the fit ends above ``max_residual_mm`` (or with over 10 % outliers) it
+  is restarted from perturbed parameters (seeded), keeping the best; a subject
+  still above it is reported as not converged (the identify stage skips it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
+
+from pipeline.core.arm import N_JOINTS
+from pipeline.core.types import FloatArray
+from pipeline.core.markers import MarkerModel
+from pipeline.stages.identify.ekf import MarkerChain, _full_support_frames, pose_from_supports
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Outcome of one subject's calibration.
+
+    Attributes
+    ----------
+    params : array, shape (n_params,)
+        Calibrated ``p_G``.
+    q_rad : array, shape (N_p, 7)
+        Poses of the calibration frames.
+    frames : array of int, shape (N_p,)
+        Indices of the calibration frames in the stacked frames.
+    residual_rms_mm : float
+        RMS distance between measured and predicted markers over the inlier samples.
+    n_residuals : int
+        Marker samples in the fit.
+    n_outliers : int
+        Samples further than ``outlier_mm`` from the fit.
+    converged : bool
+        The optimiser stopped on a tolerance and the residual is below the threshold.
+    status : str
+        The optimiser's message (and the restart count).
+    at_bounds : tuple of str
+        Parameters that ended on a ``D_p`` bound (a sign the bound is too tight).
+    nfev : int
+    """
+
+    params: FloatArray
+    q_rad: FloatArray
+    frames: np.ndarray
+    residual_rms_mm: float
+    n_residuals: int
+    n_outliers: int
+    converged: bool
+    status: str
+    at_bounds: tuple[str, ...]
+    nfev: int
+
+
+def choose_frames(markers_mm: FloatArray, n_frames: int, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
+    """``n_frames`` frame indices equally spaced over the frames that see every support.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n, m, 3)
+        The subject's chest-frame markers (all trials stacked), NaN where missing.
+    n_frames : int
+    chain : MarkerChain
+        Gives each marker's segment.
+
+    Returns
+    -------
+    array of int, shape (<= n_frames,)
+        Fewer if the subject has fewer usable frames.
+    """
+    ok = np.flatnonzero(_full_support_frames(markers_mm, chain, min_per_support))
+    if len(ok) == 0:
+        return ok
+    pick = np.unique(np.linspace(0, len(ok) - 1, min(n_frames, len(ok))).round().astype(int))
+    return ok[pick]
+
+
+def _inlier_rms(residual: FloatArray, outlier_mm: float) -> tuple[float, int]:
+    """RMS marker distance over samples within ``outlier_mm``, and the outlier count.
+
+    ``residual`` holds the kept coordinates of every visible marker sample in
+    order, so consecutive triples are one sample's (x, y, z).
+    """
+    d = np.linalg.norm(residual.reshape(-1, 3), axis=1)
+    inlier = d <= outlier_mm
+    if not inlier.any():
+        return float("inf"), int(len(d))
+    return float(np.sqrt(np.mean(d[inlier] ** 2))), int((~inlier).sum())
+
+
+def parameter_bounds(model: MarkerModel, p0: FloatArray, deviation: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``D_p``: the box ``p0 +- deviation``, shape (n_params,) each."""
+    deviation = np.broadcast_to(np.asarray(deviation, dtype=float), p0.shape)
+    return p0 - deviation, p0 + deviation
+
+
+def calibrate_subject(
+    markers_mm: FloatArray,
+    model: MarkerModel,
+    p0: FloatArray,
+    deviation: FloatArray,
+    lower_q: FloatArray,
+    upper_q: FloatArray,
+    *,
+    n_frames: int = 10,
+    loss: str = "soft_l1",
+    f_scale_mm: float = 2.0,
+    max_nfev: int = 200,
+    max_residual_mm: float = 3.0,
+    outlier_mm: float = 15.0,
+    n_restarts: int = 3,
+    seed: int = 0,
+) -> CalibrationResult:
+    """Solve eq. 1 for one subject.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n, m, 3)
+        The subject's chest-frame arm markers, all selected trials stacked.
+    model : MarkerModel
+    p0 : array, shape (n_params,)
+        First estimate of the parameters (centre of ``D_p``).
+    deviation : array, shape (n_params,)
+        Half-widths of ``D_p``.
+    lower_q, upper_q : array, shape (7,)
+        ``D_q``.
+    n_frames : int
+        ``N_p``.
+    loss, f_scale_mm
+        Robust loss of :func:`scipy.optimize.least_squares` (``linear`` is eq. 1 as written).
+    max_nfev : int
+        Function evaluations per attempt.
+    max_residual_mm : float
+        Residual RMS above which the fit counts as not converged (and is restarted).
+    outlier_mm : float
+        Marker samples further than this from the fitted model are outliers
+        (ghosts, swaps): counted, and left out of the residual RMS, so one bad
+        sample does not fail a fit the robust loss already shrugged off.
+    n_restarts : int
+        Extra attempts from perturbed parameters.
+    seed : int
+        Seed of the perturbations.
+
+    Raises
+    ------
+    ValueError
+        If the subject has no frame that shows every support.
+    """
+    p0 = np.asarray(p0, dtype=float)
+    lo_p, hi_p = parameter_bounds(model, p0, deviation)
+    chain0 = MarkerChain.from_model(model, p0)
+    frames = choose_frames(markers_mm, n_frames, chain=chain0)
+    if len(frames) == 0:
+        raise ValueError("no frame shows at least three markers of every support")
+    y = markers_mm[frames]  # (N, m, 3)
+    visible = np.all(np.isfinite(y), axis=-1)  # (N, m)
+    rows = np.repeat(visible[..., None], 3, axis=-1).reshape(-1)  # residual rows kept
+    n_f, n_p = len(frames), model.n_params
+    y_flat = y.reshape(-1)[rows]
+
+    def unpack(z: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return z[:n_p], z[n_p:].reshape(n_f, N_JOINTS)
+
+    def residual(z: FloatArray) -> FloatArray:
+        p, q = unpack(z)
+        return model.predict(q, p).reshape(-1)[rows] - y_flat
+
+    def jacobian(z: FloatArray) -> FloatArray:
+        p, q = unpack(z)
+        Jp = model.jacobian_params(q, p)  # (N, m, 3, n_p)
+        Jq = model.jacobian_q(q, p)  # (N, m, 3, 7)
+        J = np.zeros((n_f, model.n_markers, 3, n_p + n_f * N_JOINTS))
+        J[..., :n_p] = Jp
+        for k in range(n_f):  # block-diagonal pose columns
+            J[k, ..., n_p + 7 * k: n_p + 7 * (k + 1)] = Jq[k]
+        return J.reshape(-1, J.shape[-1])[rows]
+
+    lo = np.concatenate([lo_p, np.tile(lower_q, n_f)])
+    hi = np.concatenate([hi_p, np.tile(upper_q, n_f)])
+    rng = np.random.default_rng(seed)
+    best = None
+    attempts = 0
+    total_nfev = 0
+    for attempt in range(1 + max(n_restarts, 0)):
+        attempts += 1
+        if attempt == 0:
+            p_start = p0
+        else:
+            p_start = np.clip(p0 + rng.uniform(-0.5, 0.5, n_p) * (hi_p - lo_p), lo_p, hi_p)
+        q_start = pose_from_supports(y, MarkerChain.from_model(model, p_start), lower_q, upper_q)
+        z0 = np.clip(np.concatenate([p_start, q_start.reshape(-1)]), lo, hi)
+        # One BLAS thread: the matrices are small (a few hundred rows), and
+        # threads only contend with the other subjects' workers.
+        with threadpool_limits(1):
+            sol = least_squares(residual, z0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
+                                f_scale=f_scale_mm, x_scale="jac", max_nfev=max_nfev)
+        total_nfev += sol.nfev
+        rms, n_out = _inlier_rms(sol.fun, outlier_mm)
+        if best is None or rms < best[1]:
+            best = (sol, rms, n_out)
+        if rms <= max_residual_mm and sol.status > 0 and n_out <= 0.1 * max(visible.sum(), 1):
+            break
+    sol, rms, n_out = best
+    p, q = unpack(sol.x)
+    span = hi_p - lo_p
+    at_bounds = tuple(
+        name for name, v, a, b, w in zip(model.param_names, p, lo_p, hi_p, span) if min(v - a, b - v) < 1e-6 * max(w, 1.0)
+    )
+    # Converged: a tolerance was met, the inliers fit, and outliers are few.
+    converged = bool(sol.status > 0 and rms <= max_residual_mm and n_out <= 0.1 * max(visible.sum(), 1))
+    status = f"{sol.message} (attempts: {attempts})"
+    return CalibrationResult(
+        params=p, q_rad=q, frames=frames, residual_rms_mm=rms, n_residuals=int(visible.sum()), n_outliers=n_out,
+        converged=converged, status=status, at_bounds=at_bounds, nfev=total_nfev,
+    )

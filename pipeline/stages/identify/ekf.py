@@ -1,0 +1,909 @@
+"""Extended Kalman filter and RTS smoother for joint-angle identification (paper eq. 3).
+
+The model is the paper's random walk
+
+.. math::
+
+    q_k = q_{k-1} + w_k, \\quad w_k \\sim N(0, Q), \\qquad
+    y_k = f(q_k) + v_k, \\quad v_k \\sim N(0, \\sigma^2 I),
+
+with ``f`` the marker model (markers in the chest-plate frame, mm) and the
+update linearised with the analytic Jacobian ``H_k = df/dq``.
+
+Why a hand-written kernel: the filter runs over ~1.5 million frames, and a
+general library filter (or a batched numpy one) spends its time inverting the
+48x48 innovation covariance ``S = H P H^T + R``. With an isotropic ``R`` the
+update has the equivalent *information form* (a 7x7 problem)
+
+.. math::
+
+    \\Lambda_k = P_{k|k-1}^{-1} + \\sigma^{-2} \\sum_{m\\,\\mathrm{visible}} J_m^T J_m,
+    \\qquad \\hat q_{k|k} = \\hat q_{k|k-1} + \\Lambda_k^{-1} \\sigma^{-2}
+    \\sum_m J_m^T \\tilde r_m, \\qquad P_{k|k} = \\Lambda_k^{-1},
+
+which is the same gain ``K_k = P H^T S^{-1}`` (matrix inversion lemma) and lets
+missing markers simply drop out of the sums (no zero filling). The kernel is
+compiled with numba and processes all trials of a batch in one call.
+
+Robustness, beyond the paper:
+
+* **iterated update** - when the update step exceeds ``relin_tol_rad`` (after a
+  gap, or at the start) the measurement is re-linearised at the new estimate
+  (Gauss-Newton on the MAP cost; the plain EKF is the first iteration);
+* **innovation gate** - a marker whose *posterior* residual still exceeds
+  ``gate_mm`` after the update is a swap or a ghost: it is removed from that
+  frame's update (its contribution subtracted from the sums) and the update is
+  redone. Gating the posterior rather than the prior residual accounts for the
+  state uncertainty ``P`` for free: after a long gap the prior innovation of
+  the returning support is large but the update absorbs it. A support whose
+  three or more visible markers all fail the gate is kept: every marker of a
+  rigid support jumping at once is far less likely than a state that is off,
+  and gating it would lose that segment for good;
+* **joint limits** - every estimate is clamped to ``D_q``;
+* **Rauch-Tung-Striebel smoothing** - for a random walk (``F = I``) the
+  smoother gain is ``C_k = P_{k|k} P_{k+1|k}^{-1} = I - Q P_{k+1|k}^{-1}``, so
+  the backward pass needs only the stored inverse predicted covariances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pipeline.core.arm import JOINT_AXIS, N_JOINTS
+from pipeline.core.types import FloatArray
+from pipeline.core.markers import SUPPORTS, MarkerModel, kabsch_frames
+
+#: Per-frame flag bits of the identified joints (column ``flags``).
+FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
+FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
+FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
+FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds EkfSettings.uncertain_std_rad (poorly determined)
+
+_AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
+#: Centre of each joint's axis: 0 shoulder, 1 elbow, 2 wrist.
+_JOINT_ORIGIN = np.array([0, 0, 0, 1, 1, 2, 2], dtype=np.int64)
+# Reassociation and fused multiply-add, but NaN/inf semantics kept (missing markers are NaN).
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+@dataclass(frozen=True)
+class MarkerChain:
+    """The marker model of one subject as the arrays the compiled kernel needs.
+
+    Every marker is rigidly attached to one segment; ``local_mm`` is its
+    position in that segment's frame relative to the segment's proximal joint
+    centre (shoulder, elbow or wrist).
+
+    Attributes
+    ----------
+    segment : array of int, shape (m,)
+        Segment of each marker: 0 upper arm, 1 forearm, 2 hand.
+    local_mm : array, shape (m, 3)
+    l_ua_mm, l_fa_mm : float
+        Bone lengths.
+    shoulder_mm : array, shape (3,)
+        Shoulder centre in the chest-plate frame.
+    """
+
+    segment: np.ndarray
+    local_mm: FloatArray
+    l_ua_mm: float
+    l_fa_mm: float
+    shoulder_mm: FloatArray
+
+    @classmethod
+    def from_model(cls, model: MarkerModel, params: FloatArray) -> "MarkerChain":
+        """Read the segment-local marker positions off the model at the zero pose.
+
+        At ``q = 0`` every segment frame is the identity, so a marker's local
+        position is its predicted position minus its segment's proximal joint.
+        This works for any marker model whose markers are rigid on the chain's
+        segments and which names each support's markers in ``support_slices``.
+        """
+        params = np.asarray(params, dtype=float)
+        geometry = model.geometry(params)
+        at_zero = model.predict(np.zeros((1, N_JOINTS)), params)[0]
+        segment = np.empty(model.n_markers, dtype=np.int64)
+        for g, support in enumerate(SUPPORTS):
+            segment[model.support_slices[support]] = g
+        shoulder = np.asarray(geometry.shoulder_mm, dtype=float)
+        origins = np.stack(
+            [shoulder, shoulder + [0.0, geometry.l_ua_mm, 0.0], shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0]]
+        )
+        return cls(
+            segment=segment,
+            local_mm=at_zero - origins[segment],
+            l_ua_mm=float(geometry.l_ua_mm),
+            l_fa_mm=float(geometry.l_fa_mm),
+            shoulder_mm=shoulder,
+        )
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.segment)
+
+    def predict(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Markers and their Jacobian with the compiled kernel (for tests and logging).
+
+        Parameters
+        ----------
+        q_rad : array, shape (n, 7)
+
+        Returns
+        -------
+        markers_mm : array, shape (n, m, 3)
+        jacobian : array, shape (n, m, 3, 7), mm/rad
+        """
+        q = np.ascontiguousarray(np.atleast_2d(q_rad), dtype=float)
+        n, m = len(q), self.n_markers
+        pos = np.empty((n, m, 3))
+        jac = np.zeros((n, m, 3, N_JOINTS))
+        work = np.empty((N_JOINTS + 1, 3, 3))
+        origins = np.empty((3, 3))
+        axes = np.empty((N_JOINTS, 3))
+        for k in range(n):
+            _fk_jac(q[k], self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
+                    work, origins, axes, pos[k], jac[k], True)
+        return pos, jac
+
+    def joints_xyz(self, q_rad: FloatArray) -> FloatArray:
+        """Shoulder, elbow, wrist positions, shape (n, 3, 3) mm (for the skeleton view)."""
+        q = np.ascontiguousarray(np.atleast_2d(q_rad), dtype=float)
+        out = np.empty((len(q), 3, 3))
+        work = np.empty((N_JOINTS + 1, 3, 3))
+        for k in range(len(q)):
+            _rotations(q[k], work)
+            _joint_origins(work, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm, out[k])
+        return out
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """Noise model and robustness options of the filter.
+
+    Attributes
+    ----------
+    process_std_rad : array, shape (7,)
+        Standard deviation of the random-walk increment ``w_k`` per frame (Q = diag(std^2)).
+    measurement_std_mm : float
+        Standard deviation of each marker coordinate (R = std^2 I).
+    initial_std_rad : float
+        Standard deviation of the initial state around its least-squares fit (P_0).
+    gate_mm : float
+        Posterior residual beyond which a marker sample is rejected (inf: no gate).
+    max_iterations : int
+        Linearisations per update (1 is the plain EKF).
+    relin_tol_rad : float
+        Re-linearise only when the update step exceeds this.
+    smoother : bool
+        Run the Rauch-Tung-Striebel backward pass.
+    lower_rad, upper_rad : array, shape (7,)
+        Joint limits D_q.
+    uncertain_std_rad : float
+        Filtered standard deviation above which a frame gets :data:`FLAG_UNCERTAIN`.
+    """
+
+    process_std_rad: FloatArray
+    measurement_std_mm: float
+    initial_std_rad: float
+    gate_mm: float
+    max_iterations: int
+    relin_tol_rad: float
+    smoother: bool
+    lower_rad: FloatArray
+    upper_rad: FloatArray
+    uncertain_std_rad: float = 0.008
+
+
+@dataclass(frozen=True)
+class EkfResult:
+    """Identified joint angles of a batch of trials (concatenated frames).
+
+    Attributes
+    ----------
+    q_rad : array, shape (n_frames, 7)
+        Smoothed (or filtered) joint angles, inside the joint limits, never NaN.
+    q_filtered_rad : array, shape (n_frames, 7)
+        Forward-filter estimates (the paper's filter).
+    n_used : array of int, shape (n_frames,)
+        Markers used in each frame's update.
+    n_gated : array of int, shape (n_frames,)
+        Visible markers rejected by the gate.
+    innovation_ss_mm2 : array, shape (n_frames,)
+        Sum over the used markers of the squared innovation ``|y - f(q_{k|k-1})|^2``.
+    flags : array of uint8, shape (n_frames,)
+        :data:`FLAG_NO_MARKER` | :data:`FLAG_SUPPORT_MISSING` | :data:`FLAG_CLAMPED` | :data:`FLAG_UNCERTAIN`.
+    std_rad : array, shape (n_frames, 7)
+        Filtered standard deviation of each joint angle.
+    used : array of bool, shape (n_frames, m)
+        Which marker samples entered the update.
+    """
+
+    q_rad: FloatArray
+    q_filtered_rad: FloatArray
+    std_rad: FloatArray
+    n_used: np.ndarray
+    n_gated: np.ndarray
+    innovation_ss_mm2: FloatArray
+    flags: np.ndarray
+    used: np.ndarray
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _rot_right(R, axis, angle, out):
+    """out = R @ Rot(axis, angle) (3x3), right-handed rotation about a local axis."""
+    c = np.cos(angle)
+    s = np.sin(angle)
+    for i in range(3):
+        r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+        if axis == 0:
+            out[i, 0] = r0
+            out[i, 1] = r1 * c + r2 * s
+            out[i, 2] = -r1 * s + r2 * c
+        elif axis == 1:
+            out[i, 0] = r0 * c - r2 * s
+            out[i, 1] = r1
+            out[i, 2] = r0 * s + r2 * c
+        else:
+            out[i, 0] = r0 * c + r1 * s
+            out[i, 1] = -r0 * s + r1 * c
+            out[i, 2] = r2
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _rotations(q, work):
+    """work[k] = rotation after the first k joints, shape (8, 3, 3)."""
+    for i in range(3):
+        for j in range(3):
+            work[0, i, j] = 1.0 if i == j else 0.0
+    for k in range(7):
+        _rot_right(work[k], _AXIS[k], q[k], work[k + 1])
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _joint_origins(work, l_ua, l_fa, t, origins):
+    """Shoulder, elbow and wrist centres (3, 3) from the cumulative rotations."""
+    for i in range(3):
+        origins[0, i] = t[i]
+        origins[1, i] = t[i] + l_ua * work[3, i, 1]
+        origins[2, i] = origins[1, i] + l_fa * work[5, i, 1]
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, a, pos, J, want_jac):
+    """Markers (m, 3) and, if ``want_jac``, d markers / dq (m, 3, 7) at one pose.
+
+    Joint j's column is ``a_j x (p - o_j)`` (axis times lever arm) for the
+    joints upstream of the marker's segment; the others stay untouched (the
+    caller keeps them zero).
+    """
+    _rotations(q, work)
+    _joint_origins(work, l_ua, l_fa, t, origins)
+    # World axis of each joint (a, (7, 3) workspace): the rotation before it applied to its local axis.
+    for j in range(7):
+        ax = _AXIS[j]
+        a[j, 0] = work[j, 0, ax]
+        a[j, 1] = work[j, 1, ax]
+        a[j, 2] = work[j, 2, ax]
+    for m in range(seg.shape[0]):
+        g = seg[m]
+        f = 3 + 2 * g  # index of the segment's frame in `work`
+        l0, l1, l2 = local[m, 0], local[m, 1], local[m, 2]
+        p0 = origins[g, 0] + work[f, 0, 0] * l0 + work[f, 0, 1] * l1 + work[f, 0, 2] * l2
+        p1 = origins[g, 1] + work[f, 1, 0] * l0 + work[f, 1, 1] * l1 + work[f, 1, 2] * l2
+        p2 = origins[g, 2] + work[f, 2, 0] * l0 + work[f, 2, 1] * l1 + work[f, 2, 2] * l2
+        pos[m, 0] = p0
+        pos[m, 1] = p1
+        pos[m, 2] = p2
+        if want_jac:
+            for j in range(f):
+                o = _JOINT_ORIGIN[j]
+                d0 = p0 - origins[o, 0]
+                d1 = p1 - origins[o, 1]
+                d2 = p2 - origins[o, 2]
+                J[m, 0, j] = a[j, 1] * d2 - a[j, 2] * d1
+                J[m, 1, j] = a[j, 2] * d0 - a[j, 0] * d2
+                J[m, 2, j] = a[j, 0] * d1 - a[j, 1] * d0
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _cholesky(A, L, dinv):
+    """Lower Cholesky factor of a 7x7 SPD matrix and 1 / its diagonal; False if not SPD.
+
+    Only the lower triangle of ``L`` is written (and read by the solvers).
+    """
+    for j in range(7):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        dinv[j] = inv
+        for i in range(j + 1, 7):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * inv
+    return True
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _chol_solve(L, dinv, b, x):
+    """Solve L L^T x = b (7x7)."""
+    for i in range(7):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s * dinv[i]
+    for i in range(6, -1, -1):
+        s = x[i]
+        for k in range(i + 1, 7):
+            s -= L[k, i] * x[k]
+        x[i] = s * dinv[i]
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _chol_inverse(L, dinv, W, out):
+    """out = (L L^T)^-1 = L^-T L^-1 via the triangular inverse W = L^-1 (7x7)."""
+    for j in range(7):
+        W[j, j] = dinv[j]
+        for i in range(j + 1, 7):
+            s = 0.0
+            for k in range(j, i):
+                s += L[i, k] * W[k, j]
+            W[i, j] = -s * dinv[i]
+    for i in range(7):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(i, 7):
+                s += W[k, i] * W[k, j]
+            out[i, j] = s
+            out[j, i] = s
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _accumulate(seg, active, r, J, HtH, Htr):
+    """HtH = sum J_m^T J_m, Htr = sum J_m^T r_m over active markers (unscaled).
+
+    Lower triangle first, over the upstream joints only; the three
+    coordinates are summed in the innermost expression (faster than a loop).
+    """
+    for i in range(7):
+        Htr[i] = 0.0
+        for j in range(7):
+            HtH[i, j] = 0.0
+    for m in range(seg.shape[0]):
+        if not active[m]:
+            continue
+        nj = 3 + 2 * seg[m]  # only the upstream joints' columns are non-zero
+        r0, r1, r2 = r[m, 0], r[m, 1], r[m, 2]
+        for i in range(nj):
+            j0, j1, j2 = J[m, 0, i], J[m, 1, i], J[m, 2, i]
+            Htr[i] += j0 * r0 + j1 * r1 + j2 * r2
+            for j in range(i + 1):
+                HtH[i, j] += j0 * J[m, 0, j] + j1 * J[m, 1, j] + j2 * J[m, 2, j]
+    for i in range(7):
+        for j in range(i):
+            HtH[j, i] = HtH[i, j]
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _remove_marker(seg, m, r, J, HtH, Htr):
+    """Subtract one marker's contribution from the normal equations."""
+    nj = 3 + 2 * seg[m]
+    for c in range(3):
+        for i in range(nj):
+            Htr[i] -= J[m, c, i] * r[m, c]
+            for j in range(nj):
+                HtH[i, j] -= J[m, c, i] * J[m, c, j]
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _solve_update(Y, HtH, Htr, x_lin, x_pred, inv_r2, Lam, L, dinv, b, delta):
+    """delta of the information-form (Gauss-Newton) update; False if singular."""
+    for i in range(7):
+        s = inv_r2 * Htr[i]
+        for j in range(7):
+            Lam[i, j] = Y[i, j] + inv_r2 * HtH[i, j]
+            s -= Y[i, j] * (x_lin[j] - x_pred[j])
+        b[i] = s
+    if not _cholesky(Lam, L, dinv):
+        return False
+    _chol_solve(L, dinv, b, delta)
+    return True
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_tol,
+                  seg, local, l_ua, l_fa, t, lo, hi,
+                  x_f, Y_p, var_f, n_used, n_gated, innov_ss, flags, used):
+    """Forward EKF over every trial of a batch.
+
+    Parameters
+    ----------
+    y : (N, m, 3) markers (chest frame, mm), NaN where missing
+    offsets : (T + 1,) frame offsets of the trials in ``y``
+    x0 : (T, 7) initial states; p0_var, q_var : (7,) diagonal of P_0 and Q
+    Outputs (filled): x_f (N, 7), Y_p (N, 7, 7) = inverse predicted covariances,
+    var_f (N, 7) = diagonal of P_{k|k}, n_used, n_gated (N,), innov_ss (N,),
+    flags (N,), used (N, m).
+    """
+    m_count = seg.shape[0]
+    work = np.empty((8, 3, 3))
+    origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
+    pos = np.empty((m_count, 3))
+    J = np.zeros((m_count, 3, 7))
+    r = np.empty((m_count, 3))
+    r0 = np.empty(m_count)
+    active = np.zeros(m_count, dtype=np.bool_)
+    P = np.zeros((7, 7))
+    Ppred = np.zeros((7, 7))
+    L = np.zeros((7, 7))
+    Lam = np.zeros((7, 7))
+    HtH = np.zeros((7, 7))
+    Htr = np.zeros(7)
+    b = np.zeros(7)
+    delta = np.zeros(7)
+    dinv = np.zeros(7)
+    W = np.zeros((7, 7))
+    x = np.zeros(7)
+    x_lin = np.zeros(7)
+    seg_count = np.zeros(3, dtype=np.int64)
+    seg_out = np.zeros(3, dtype=np.int64)
+    candidate = np.zeros(m_count, dtype=np.bool_)
+    for trial in range(offsets.shape[0] - 1):
+        a, z = offsets[trial], offsets[trial + 1]
+        for i in range(7):
+            x[i] = x0[trial, i]
+            for j in range(7):
+                P[i, j] = 0.0
+            P[i, i] = p0_var[i]
+        for k in range(a, z):
+            # Prediction: q_{k|k-1} = q_{k-1|k-1}, P_{k|k-1} = P_{k-1|k-1} + Q.
+            for i in range(7):
+                for j in range(7):
+                    Ppred[i, j] = P[i, j]
+                if k > a:
+                    Ppred[i, i] += q_var[i]
+            _cholesky(Ppred, L, dinv)
+            _chol_inverse(L, dinv, W, Y_p[k])
+            Y = Y_p[k]
+            n_act = 0
+            for mk in range(m_count):
+                ok = np.isfinite(y[k, mk, 0]) and np.isfinite(y[k, mk, 1]) and np.isfinite(y[k, mk, 2])
+                active[mk] = ok
+                if ok:
+                    n_act += 1
+            fl = 0
+            if n_act == 0:
+                # No usable marker: the state is only predicted.
+                for i in range(7):
+                    x_f[k, i] = x[i]
+                    for j in range(7):
+                        P[i, j] = Ppred[i, j]
+                    var_f[k, i] = P[i, i]
+                flags[k] = FLAG_NO_MARKER
+                n_used[k] = 0
+                n_gated[k] = 0
+                innov_ss[k] = 0.0
+                continue
+            for i in range(7):
+                x_lin[i] = x[i]
+            solved = False
+            for it in range(max_iter):
+                _fk_jac(x_lin, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
+                for mk in range(m_count):
+                    if active[mk]:
+                        s = 0.0
+                        for c in range(3):
+                            r[mk, c] = y[k, mk, c] - pos[mk, c]
+                            s += r[mk, c] * r[mk, c]
+                        if it == 0:
+                            r0[mk] = s  # prior innovation
+                _accumulate(seg, active, r, J, HtH, Htr)
+                solved = _solve_update(Y, HtH, Htr, x_lin, x, inv_r2, Lam, L, dinv, b, delta)
+                if not solved:
+                    break
+                big = 0.0
+                for i in range(7):
+                    big = max(big, abs(delta[i]))
+                if it == max_iter - 1 or big < relin_tol:
+                    break
+                for i in range(7):
+                    x_lin[i] = min(max(x_lin[i] + delta[i], lo[i]), hi[i])
+            # Innovation gate on the posterior residual r_m - J_m delta (linearised).
+            n_gate = 0
+            if solved:
+                for g in range(3):
+                    seg_count[g] = 0
+                    seg_out[g] = 0
+                for mk in range(m_count):
+                    candidate[mk] = False
+                    if not active[mk]:
+                        continue
+                    nj = 3 + 2 * seg[mk]
+                    s = 0.0
+                    for c in range(3):
+                        ec = r[mk, c]
+                        for i in range(nj):
+                            ec -= J[mk, c, i] * delta[i]
+                        s += ec * ec
+                    seg_count[seg[mk]] += 1
+                    if s > gate2:
+                        candidate[mk] = True
+                        seg_out[seg[mk]] += 1
+                for mk in range(m_count):
+                    # A whole support (three or more markers) outside the gate
+                    # means the state is off (e.g. after a long gap), not that
+                    # every marker jumped at once: keep it and let it pull.
+                    g = seg[mk]
+                    if candidate[mk] and not (seg_count[g] >= 3 and seg_out[g] == seg_count[g]):
+                        active[mk] = False
+                        _remove_marker(seg, mk, r, J, HtH, Htr)
+                        n_gate += 1
+                if n_gate > 0:
+                    solved = _solve_update(Y, HtH, Htr, x_lin, x, inv_r2, Lam, L, dinv, b, delta)
+            n_act -= n_gate
+            if not solved or n_act == 0:
+                for i in range(7):
+                    x_f[k, i] = x[i]
+                    for j in range(7):
+                        P[i, j] = Ppred[i, j]
+                    var_f[k, i] = P[i, i]
+                flags[k] = FLAG_NO_MARKER
+                n_used[k] = 0
+                n_gated[k] = n_gate
+                innov_ss[k] = 0.0
+                for mk in range(m_count):
+                    used[k, mk] = False
+                continue
+            ss = 0.0
+            seg_count[:] = 0
+            for mk in range(m_count):
+                used[k, mk] = active[mk]
+                if active[mk]:
+                    ss += r0[mk]
+                    seg_count[seg[mk]] += 1
+            for g in range(3):
+                if seg_count[g] == 0:
+                    fl |= FLAG_SUPPORT_MISSING
+            for i in range(7):
+                v = x_lin[i] + delta[i]
+                if v < lo[i]:
+                    v = lo[i]
+                    fl |= FLAG_CLAMPED
+                elif v > hi[i]:
+                    v = hi[i]
+                    fl |= FLAG_CLAMPED
+                x[i] = v
+                x_f[k, i] = v
+            # P_{k|k} = Lambda^-1 (Lam was overwritten by the factor only in L).
+            _chol_inverse(L, dinv, W, P)
+            for i in range(7):
+                var_f[k, i] = P[i, i]
+            flags[k] = fl
+            n_used[k] = n_act
+            n_gated[k] = n_gate
+            innov_ss[k] = ss
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _rts_batch(x_f, Y_p, offsets, q_var, lo, hi, x_s, flags):
+    """Backward RTS pass: x_s[k] = x_s[k+1] - Q P_{k+1|k}^{-1} (x_s[k+1] - x_f[k])."""
+    d = np.zeros(7)
+    for trial in range(offsets.shape[0] - 1):
+        a, z = offsets[trial], offsets[trial + 1]
+        for i in range(7):
+            x_s[z - 1, i] = x_f[z - 1, i]
+        for k in range(z - 2, a - 1, -1):
+            for i in range(7):
+                d[i] = x_s[k + 1, i] - x_f[k, i]
+            for i in range(7):
+                s = 0.0
+                for j in range(7):
+                    s += Y_p[k + 1, i, j] * d[j]
+                v = x_s[k + 1, i] - q_var[i] * s
+                if v < lo[i]:
+                    v = lo[i]
+                    flags[k] |= FLAG_CLAMPED
+                elif v > hi[i]:
+                    v = hi[i]
+                    flags[k] |= FLAG_CLAMPED
+                x_s[k, i] = v
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
+    """Bounded Levenberg-Marquardt fit of one static pose to several frames.
+
+    Parameters: y (N, m, 3) markers; frames (F,) frame indices; q0 (7,) start.
+    Missing markers drop out. Returns the final RMS marker distance (mm).
+    """
+    m_count = seg.shape[0]
+    work = np.empty((8, 3, 3))
+    origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
+    pos = np.empty((m_count, 3))
+    J = np.zeros((m_count, 3, 7))
+    r = np.empty((m_count, 3))
+    active = np.zeros(m_count, dtype=np.bool_)
+    A = np.zeros((7, 7))
+    g = np.zeros(7)
+    HtH = np.zeros((7, 7))
+    Htr = np.zeros(7)
+    L = np.zeros((7, 7))
+    dinv = np.zeros(7)
+    delta = np.zeros(7)
+    q = np.empty(7)
+    q_try = np.empty(7)
+    for i in range(7):
+        q[i] = min(max(q0[i], lo[i]), hi[i])
+    lam = 1e-3
+    cost = np.inf
+    count = 0
+    for it in range(n_iter + 1):
+        # cost, gradient and Gauss-Newton matrix at q
+        c_new = 0.0
+        count = 0
+        for i in range(7):
+            g[i] = 0.0
+            for j in range(7):
+                A[i, j] = 0.0
+        _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
+        for f in range(frames.shape[0]):
+            k = frames[f]
+            for mk in range(m_count):
+                ok = np.isfinite(y[k, mk, 0]) and np.isfinite(y[k, mk, 1]) and np.isfinite(y[k, mk, 2])
+                active[mk] = ok
+                if ok:
+                    count += 1
+                    for c in range(3):
+                        r[mk, c] = y[k, mk, c] - pos[mk, c]
+                        c_new += r[mk, c] * r[mk, c]
+            _accumulate(seg, active, r, J, HtH, Htr)
+            for i in range(7):
+                g[i] += Htr[i]
+                for j in range(7):
+                    A[i, j] += HtH[i, j]
+        if it > 0 and c_new > cost:
+            # rejected step: go back and damp more
+            for i in range(7):
+                q[i] = q_try[i]
+            lam *= 10.0
+            if lam > 1e8:
+                break
+            continue
+        cost = c_new
+        for i in range(7):
+            q_try[i] = q[i]  # last accepted point
+        # damped normal equations (A + lam diag(A) + eps I) delta = g
+        for i in range(7):
+            A[i, i] += lam * A[i, i] + 1e-9
+        if not _cholesky(A, L, dinv):
+            break
+        _chol_solve(L, dinv, g, delta)
+        step = 0.0
+        for i in range(7):
+            v = min(max(q[i] + delta[i], lo[i]), hi[i])
+            step = max(step, abs(v - q[i]))
+            q[i] = v
+        lam = max(lam * 0.3, 1e-9)
+        if step < 1e-7:
+            break
+    # q_try holds the best point seen
+    for i in range(7):
+        q_out[i] = q_try[i]
+    return np.sqrt(cost / max(count, 1))
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
+    """Per-frame sum of squared marker distances |y - f(q)|^2 over used markers (mm^2)."""
+    n, m_count = used.shape
+    work = np.empty((8, 3, 3))
+    origins = np.empty((3, 3))
+    axes = np.empty((7, 3))
+    pos = np.empty((m_count, 3))
+    J = np.zeros((m_count, 3, 7))
+    out = np.zeros(n)
+    for k in range(n):
+        _fk_jac(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, False)
+        s = 0.0
+        for mk in range(m_count):
+            if used[k, mk]:
+                for c in range(3):
+                    d = y[k, mk, c] - pos[mk, c]
+                    s += d * d
+        out[k] = s
+    return out
+
+
+# ----------------------------------------------------------------------------- numpy front end
+
+
+def _euler_from_supports(R_seg: FloatArray) -> FloatArray:
+    """Joint angles from the three segment rotations, shape (n, 3, 3, 3) -> (n, 7).
+
+    ``R_ua = Ry(q1) Rz(q2) Rx(q3)``, ``R_ua^T R_fa = Rz(q4) Ry(q5)``,
+    ``R_fa^T R_h = Rx(q6) Rz(q7)`` (ARM_MODEL.md); the two-angle factors are
+    read off by least squares on the matrix entries (``atan2`` of pairs), so a
+    noisy rotation still gives the nearest angles.
+    """
+    R_ua, R_fa, R_h = R_seg[:, 0], R_seg[:, 1], R_seg[:, 2]
+    q = np.empty((len(R_seg), 7))
+    q[:, 1] = np.arctan2(R_ua[:, 1, 0], np.hypot(R_ua[:, 0, 0], R_ua[:, 2, 0]))
+    q[:, 0] = np.arctan2(-R_ua[:, 2, 0], R_ua[:, 0, 0])
+    q[:, 2] = np.arctan2(-R_ua[:, 1, 2], R_ua[:, 1, 1])
+    M = np.einsum("nji,njk->nik", R_ua, R_fa)  # Rz(q4) Ry(q5)
+    q[:, 3] = np.arctan2(-M[:, 0, 1], M[:, 1, 1])
+    q[:, 4] = np.arctan2(-M[:, 2, 0], M[:, 2, 2])
+    M = np.einsum("nji,njk->nik", R_fa, R_h)  # Rx(q6) Rz(q7)
+    q[:, 6] = np.arctan2(-M[:, 0, 1], M[:, 0, 0])
+    q[:, 5] = np.arctan2(-M[:, 1, 2], M[:, 2, 2])
+    return q
+
+
+def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """Closed-form first guess of q from each support's rigid fit (Kabsch).
+
+    Each support alone fixes its segment's rotation; the joint angles follow
+    from the relative rotations. A segment whose support has fewer than three
+    visible markers takes its joints' mid-range values. Angles are wrapped by
+    2 pi into the joint limits where possible, then clipped.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n, m, 3)
+        Chest-frame markers, NaN where missing.
+    chain : MarkerChain
+    lower, upper : array, shape (7,)
+
+    Returns
+    -------
+    q_rad : array, shape (n, 7)
+    """
+    n = len(markers_mm)
+    R_seg = np.empty((n, 3, 3, 3))
+    for g in range(3):
+        idx = np.flatnonzero(chain.segment == g)
+        R, _ = kabsch_frames(markers_mm[:, idx], chain.local_mm[idx])
+        R_seg[:, g] = R
+    with np.errstate(invalid="ignore"):
+        q = _euler_from_supports(R_seg)
+    mid = 0.5 * (lower + upper)
+    q = np.where(np.isfinite(q), q, mid)
+    for shift in (2 * np.pi, -2 * np.pi):
+        moved = q + shift
+        q = np.where((q < lower) | (q > upper), np.where((moved >= lower) & (moved <= upper), moved, q), q)
+    return np.clip(q, lower, upper)
+
+
+@njit(cache=True)
+def _support_counts(y, seg, out):
+    """out[k, g] = visible markers of support g in frame k."""
+    for k in range(y.shape[0]):
+        for g in range(3):
+            out[k, g] = 0
+        for mk in range(y.shape[1]):
+            if np.isfinite(y[k, mk, 0]) and np.isfinite(y[k, mk, 1]) and np.isfinite(y[k, mk, 2]):
+                out[k, seg[mk]] += 1
+
+
+def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> np.ndarray:
+    """Visible markers of each support per frame, shape (n, 3) int."""
+    out = np.empty((len(markers_mm), 3), dtype=np.int64)
+    _support_counts(np.ascontiguousarray(markers_mm, dtype=float), chain.segment, out)
+    return out
+
+
+def _full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
+    """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
+    return np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+
+
+def initial_states(
+    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: EkfSettings, n_frames: int
+) -> tuple[FloatArray, FloatArray]:
+    """Per-trial initial state: a bounded least-squares fit of the first frames.
+
+    The first ``n_frames`` frames where every support is seen (or, failing
+    that, the first frames with any marker) are fitted with one static pose,
+    starting from the closed-form support estimate of the first of them.
+
+    Returns
+    -------
+    x0 : array, shape (n_trials, 7)
+    fit_rms_mm : array, shape (n_trials,)
+        RMS marker distance of the fit (NaN if the trial has no marker at all).
+    """
+    n_trials = len(offsets) - 1
+    x0 = np.empty((n_trials, 7))
+    rms = np.full(n_trials, np.nan)
+    counts = support_counts(markers_mm, chain)
+    full = np.all(counts >= 3, axis=1)
+    anyv = counts.sum(axis=1) > 0
+    lo, hi = settings.lower_rad, settings.upper_rad
+    chosen = []
+    for i in range(n_trials):
+        a, z = offsets[i], offsets[i + 1]
+        frames = a + np.flatnonzero(full[a:z])[:n_frames]
+        if len(frames) == 0:
+            frames = a + np.flatnonzero(anyv[a:z])[:n_frames]
+        chosen.append(frames.astype(np.int64))
+    firsts = np.array([f[0] if len(f) else 0 for f in chosen], dtype=np.int64)
+    # One vectorised closed-form guess for all trials, then a compiled refinement each.
+    guesses = pose_from_supports(markers_mm[firsts], chain, lo, hi) if n_trials else np.empty((0, 7))
+    for i, frames in enumerate(chosen):
+        if len(frames) == 0:
+            x0[i] = np.clip(np.zeros(7), lo, hi)
+            continue
+        rms[i] = _fit_pose(markers_mm, frames, guesses[i], chain.segment, chain.local_mm,
+                           chain.l_ua_mm, chain.l_fa_mm, chain.shoulder_mm, lo, hi, 30, x0[i])
+    return x0, rms
+
+
+def run_ekf(
+    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: EkfSettings, x0: FloatArray
+) -> EkfResult:
+    """Filter (and smooth) a batch of trials in one compiled pass.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n_frames, m, 3)
+        Chest-frame markers of the trials, concatenated; NaN where missing.
+    offsets : array of int, shape (n_trials + 1,)
+        Start of each trial in ``markers_mm`` (and its end, last entry).
+    chain : MarkerChain
+        The subject's calibrated model.
+    settings : EkfSettings
+    x0 : array, shape (n_trials, 7)
+        Initial states (see :func:`initial_states`).
+    """
+    y = np.ascontiguousarray(markers_mm, dtype=float)
+    n, m = y.shape[:2]
+    offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+    q_var = np.ascontiguousarray(np.broadcast_to(np.asarray(settings.process_std_rad, float) ** 2, (7,)))
+    p0_var = np.full(7, settings.initial_std_rad**2)
+    lo = np.ascontiguousarray(settings.lower_rad, dtype=float)
+    hi = np.ascontiguousarray(settings.upper_rad, dtype=float)
+    x_f = np.empty((n, 7))
+    Y_p = np.empty((n, 7, 7))
+    var_f = np.empty((n, 7))
+    n_used = np.zeros(n, dtype=np.int16)
+    n_gated = np.zeros(n, dtype=np.int16)
+    innov = np.zeros(n)
+    flags = np.zeros(n, dtype=np.uint8)
+    used = np.zeros((n, m), dtype=np.bool_)
+    gate2 = np.inf if not np.isfinite(settings.gate_mm) else float(settings.gate_mm) ** 2
+    _filter_batch(y, offsets, np.ascontiguousarray(x0, dtype=float), p0_var, q_var,
+                  1.0 / settings.measurement_std_mm**2, gate2, int(settings.max_iterations),
+                  float(settings.relin_tol_rad), chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm,
+                  chain.shoulder_mm, lo, hi, x_f, Y_p, var_f, n_used, n_gated, innov, flags, used)
+    # Poorly determined frames: a joint's filtered standard deviation beyond the
+    # threshold (a support missing for a while, no marker, or a singular pose
+    # such as q2 = +-90 deg where q1 and q3 turn about the same axis).
+    flags |= np.where(np.sqrt(var_f.max(axis=1)) > settings.uncertain_std_rad, FLAG_UNCERTAIN, 0).astype(np.uint8)
+    if settings.smoother:
+        x_s = np.empty_like(x_f)
+        _rts_batch(x_f, Y_p, offsets, q_var, lo, hi, x_s, flags)
+    else:
+        x_s = x_f
+    return EkfResult(q_rad=x_s, q_filtered_rad=x_f, std_rad=np.sqrt(var_f), n_used=n_used, n_gated=n_gated,
+                     innovation_ss_mm2=innov, flags=flags, used=used)
+
+
+def residual_ss(q_rad: FloatArray, markers_mm: FloatArray, used: np.ndarray, chain: MarkerChain) -> FloatArray:
+    """Per-frame sum of squared distances (mm^2) between used markers and the model at ``q_rad``."""
+    return _residual_ss(np.ascontiguousarray(q_rad, dtype=float), np.ascontiguousarray(markers_mm, dtype=float),
+                        np.ascontiguousarray(used), chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm,
+                        chain.shoulder_mm)

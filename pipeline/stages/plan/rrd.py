@@ -1,0 +1,67 @@
+"""Rerun recordings of the planning scenarios: one ``.rrd`` per scenario.
+
+Entities (mm, chest-plate frame, z up; ``time`` timeline in s):
+
+* ``world/obstacles``: the spheres (static ``Ellipsoids3D``, translucent red);
+* ``world/<variant>/arm``: the dummy-human arm (shoulder-elbow-wrist-hand line
+  strip) animated along each planned motion, ``world/<variant>/joints`` its
+  joint centres, ``world/<variant>/hand_path`` the swept hand path (static
+  line strip); ``<variant>`` is ``penalty``, ``exact`` and ``free`` (the free
+  motion without avoidance, in grey);
+* ``angles/<variant>/q1..q7`` (rad) and ``speeds/<variant>/q1..q7`` (rad/s).
+
+The default blueprint opens on the 3D view beside the angle and speed plots
+of the first planned variant.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from pipeline.core.arm import forward_kinematics
+from pipeline.core.rrlog import log_point_series, log_scalar_series, log_skeleton_series, recording
+from pipeline.core.schemas import JOINT_COLUMNS
+
+COLORS = {"penalty": (230, 160, 60), "exact": (60, 160, 230), "free": (150, 150, 150)}
+
+
+def blueprint(main_variant: str) -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="arm and obstacles"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin=f"angles/{main_variant}", name=f"joint angles ({main_variant}, rad)"),
+                rrb.TimeSeriesView(origin=f"speeds/{main_variant}", name=f"joint speeds ({main_variant}, rad/s)"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def write_scenario_recording(path: Path, outcome, settings) -> Path:
+    """Write the recording of one :class:`~pipeline.stages.plan.experiment.ScenarioOutcome`."""
+    planned = [(v.variant, v.trajectory) for v in outcome.variants if v.trajectory is not None]
+    trajs = planned + [("free", outcome.free)]
+    main = planned[0][0] if planned else "free"
+    t = np.linspace(0.0, settings.duration_s, settings.n_output)
+    with recording(path, "pipeline-plan", blueprint(main)) as rec:
+        if outcome.spheres_mm.shape[0]:
+            s = outcome.spheres_mm
+            rec.log("world/obstacles", rr.Ellipsoids3D(
+                centers=s[:, :3], half_sizes=np.repeat(s[:, 3:4], 3, axis=1), colors=[(220, 60, 60, 90)],
+                fill_mode="solid", labels=[f"obstacle {i + 1}" for i in range(s.shape[0])]), static=True)
+        for name, traj in trajs:
+            q = traj.positions(t)
+            pts = forward_kinematics(q, settings.geometry).points_mm
+            color = COLORS.get(name, (200, 200, 200))
+            log_skeleton_series(rec, f"world/{name}/arm", t, pts, radius_mm=6.0, color=color)
+            log_point_series(rec, f"world/{name}/joints", t, pts, radius_mm=10.0, color=color)
+            rec.log(f"world/{name}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]), static=True)
+            log_scalar_series(rec, f"angles/{name}", t, q, JOINT_COLUMNS)
+            log_scalar_series(rec, f"speeds/{name}", t, traj.speeds(t), JOINT_COLUMNS)
+    return path

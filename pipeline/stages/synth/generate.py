@@ -1,0 +1,143 @@
+"""Generate one synthetic subject: trajectories -> markers in the lab, as Arrow tables.
+
+Random streams are keyed by ``(seed, subject)`` and ``(seed, subject, task,
+rep)``, so a subject's data does not depend on which other subjects or tasks
+are generated, nor on the order or the process that generates them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.config.synth import SynthConfig
+from pipeline.core.types import FloatArray
+from pipeline.core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.schemas import JOINT_COLUMNS, MARKERS, TRUTH_JOINTS
+from pipeline.stages.synth.measurement import chest_trajectory, occlusion_mask, subject_placement, to_lab
+from pipeline.stages.synth.motion import draw_style, evaluate_plan, plan_trial
+from pipeline.stages.synth.scripts import TaskLibrary
+from pipeline.stages.synth.subjects import draw_subject_params
+
+# Stream ids that keep the subject-level draws apart from one another.
+_BODY, _STYLE, _PLACEMENT = 1, 2, 3
+
+
+@dataclass(frozen=True)
+class SyntheticTrial:
+    """One generated trial (arrays in the lab frame unless named otherwise).
+
+    Attributes
+    ----------
+    time_s : array, shape (n,)
+    q_rad : array, shape (n, 7)
+        True joint angles.
+    markers_mm : array, shape (n, 20, 3)
+        16 arm markers then 4 chest markers, lab frame, with noise and NaN gaps.
+    arm_points_lab_mm : array, shape (n, 4, 3)
+        True shoulder, elbow, wrist and hand centre in the lab (for logging).
+    """
+
+    subject: int
+    task: int
+    rep: int
+    time_s: FloatArray
+    q_rad: FloatArray
+    markers_mm: FloatArray
+    arm_points_lab_mm: FloatArray
+
+
+@dataclass(frozen=True)
+class SyntheticSubject:
+    subject: int
+    params: FloatArray
+    trials: list[SyntheticTrial]
+
+
+def generate_subject(
+    subject: int,
+    tasks: list[int],
+    reps: int,
+    seed: int,
+    library: TaskLibrary,
+    cfg: SynthConfig,
+    model: RigidSupportMarkerModel,
+    joint_limits_rad: FloatArray,
+) -> SyntheticSubject:
+    """Generate every trial of one subject."""
+    params = draw_subject_params(np.random.default_rng([seed, subject, _BODY]), cfg.subjects)
+    style = draw_style(np.random.default_rng([seed, subject, _STYLE]), library.key_poses, cfg.motion)
+    heading, origin = subject_placement(np.random.default_rng([seed, subject, _PLACEMENT]), cfg.trunk)
+    arm_rates = np.array(
+        [cfg.occlusion.hand_rate_per_s if name.startswith("hand") else cfg.occlusion.arm_rate_per_s
+         for name in model.marker_names]
+        + [cfg.occlusion.chest_rate_per_s] * len(CHEST_MARKER_NAMES)
+    )
+    supports = list(model.support_slices.values())
+    trials = []
+    for task in tasks:
+        for rep in range(1, reps + 1):
+            rng = np.random.default_rng([seed, subject, task, rep])
+            plan = plan_trial(library.scripts[task], library.key_poses, style, rng, cfg.motion, joint_limits_rad)
+            n = int(np.floor(plan.duration_s * cfg.rate_hz)) + 1
+            time_s = np.arange(n) / cfg.rate_hz
+            q = evaluate_plan(plan, time_s, joint_limits_rad)
+            arm_chest, pose = model.predict_with_pose(q, params)
+            R, o = chest_trajectory(time_s, heading, origin, rng, cfg.trunk)
+            chest = np.broadcast_to(CHEST_LAYOUT_MM, (n, *CHEST_LAYOUT_MM.shape))
+            markers = to_lab(np.concatenate([arm_chest, chest], axis=1), R, o)
+            markers = markers + rng.normal(0.0, cfg.noise_mm, markers.shape)
+            hidden = occlusion_mask(n, arm_rates, cfg.rate_hz, rng, cfg.occlusion, supports)
+            markers[hidden] = np.nan
+            trials.append(
+                SyntheticTrial(subject, task, rep, time_s, q, markers, to_lab(pose.points_mm, R, o))
+            )
+    return SyntheticSubject(subject=subject, params=params, trials=trials)
+
+
+def marker_table(trials: list[SyntheticTrial], marker_names: tuple[str, ...]) -> pa.Table:
+    """Long-format marker rows of some trials (schema :data:`MARKERS`)."""
+    m = len(marker_names)
+    frames = np.array([t.time_s.size for t in trials])
+    rows = frames * m
+
+    def per_row(values: list[int]) -> np.ndarray:
+        return np.repeat(np.asarray(values), rows)
+
+    frame_idx = np.concatenate([np.repeat(np.arange(n, dtype=np.int32), m) for n in frames])
+    time_s = np.concatenate([np.repeat(t.time_s, m) for t in trials])
+    xyz = np.concatenate([t.markers_mm.reshape(-1, 3) for t in trials]).astype(np.float32)
+    marker = pa.DictionaryArray.from_arrays(
+        pa.array(np.tile(np.arange(m, dtype=np.int8), int(frames.sum()))), pa.array(list(marker_names))
+    )
+    return pa.table(
+        {
+            "subject": per_row([t.subject for t in trials]).astype(np.int16),
+            "task": per_row([t.task for t in trials]).astype(np.int8),
+            "rep": per_row([t.rep for t in trials]).astype(np.int8),
+            "frame": frame_idx,
+            "time_s": time_s,
+            "marker": marker,
+            "x_mm": xyz[:, 0],
+            "y_mm": xyz[:, 1],
+            "z_mm": xyz[:, 2],
+        },
+        schema=MARKERS,
+    )
+
+
+def truth_joint_table(trials: list[SyntheticTrial]) -> pa.Table:
+    """True joint angles of some trials (schema :data:`TRUTH_JOINTS`)."""
+    frames = np.array([t.time_s.size for t in trials])
+    q = np.concatenate([t.q_rad for t in trials])
+    columns = {
+        "subject": np.repeat([t.subject for t in trials], frames).astype(np.int16),
+        "task": np.repeat([t.task for t in trials], frames).astype(np.int8),
+        "rep": np.repeat([t.rep for t in trials], frames).astype(np.int8),
+        "frame": np.concatenate([np.arange(n, dtype=np.int32) for n in frames]),
+        "time_s": np.concatenate([t.time_s for t in trials]),
+    }
+    columns.update({name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)})
+    return pa.table(columns, schema=TRUTH_JOINTS)

@@ -1,0 +1,50 @@
+"""Hashes of a run's outputs, to show that a change leaves them byte-identical.
+
+``python tools/output_hashes.py <run folder> [--data data] > hashes.txt``
+
+Every Parquet and JSON file under ``data/raw`` and ``data/processed`` is hashed
+by its bytes. The plan tables carry wall-clock columns (``runtime_*``), so they
+are hashed by content with those columns left out; the run's reports are
+hashed with their timing lines left out. ``.rrd`` files and PNGs are not
+hashed (recording ids and renderer metadata differ between runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import re
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+TIMING = re.compile(r"runtime|_ms$|seconds")
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def table_hash(path: Path) -> str:
+    table = pq.read_table(path)
+    keep = [c for c in table.column_names if not TIMING.search(c)]
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, table.select(keep).schema) as writer:
+        writer.write_table(table.select(keep))
+    return hashlib.sha256(sink.getvalue().to_pybytes()).hexdigest()[:16]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--data", type=Path, default=Path("data"))
+    args = parser.parse_args()
+    for path in sorted(p for p in args.data.rglob("*") if p.suffix in (".parquet", ".json") and p.is_file()):
+        print(f"{file_hash(path)}  {path}")
+    for path in sorted(args.run_dir.rglob("*.parquet")):
+        print(f"{table_hash(path)}  {path.relative_to(args.run_dir)} (content, timing columns left out)")
+
+
+if __name__ == "__main__":
+    main()
