@@ -116,7 +116,7 @@ def ensure_dataset(raw: str | None, work: Path) -> Path:
     if raw:
         return Path(raw)
     from pipeline import runner
-    from pipeline.config import compose_config
+    from pipeline.config import compose_config, resolve_config
     from pipeline.core.context import RunContext
 
     cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
@@ -142,13 +142,11 @@ def main() -> None:
     from threadpoolctl import threadpool_limits
 
     from pipeline.stages.calibrate.calibration import calibrate_subject
-    from pipeline.config import compose_config
+    from pipeline.config import compose_config, resolve_config
     from pipeline.core.markers import RigidSupportMarkerModel
     from pipeline.core.rawdata import read_manifest
     from pipeline.stages.identify.ekf import MarkerChain
-    from pipeline.stages.calibrate import stage as calibrate_stage
     from pipeline.stages.identify import stage as identify_stage
-    from pipeline.core.chest_frame import ChestFrameSettings
     from pipeline.core.subject_markers import load_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
@@ -156,9 +154,9 @@ def main() -> None:
         atexit.register(shutil.rmtree, work, True)  # generated data and outputs go with the run
     raw_dir = ensure_dataset(args.raw, work)
     manifest = read_manifest(raw_dir)
-    cfg = compose_config([f"paths.root={REPO}"])
+    cfg = resolve_config(compose_config([f"paths.root={REPO}"]))
     model = RigidSupportMarkerModel(hand_length_mm=float(cfg.arm.hand_length_mm))
-    lower, upper = calibrate_stage.joint_limits(cfg)
+    lower, upper = cfg.arm.limits_rad()
     settings = identify_stage.ekf_settings(cfg)
     rate = float(manifest["rate_hz"])
     truth_table = pq.read_table(raw_dir / "truth" / "joints.parquet",
@@ -169,9 +167,9 @@ def main() -> None:
     # Same trials, same chest-frame markers, same calibrated model for both filters.
     batches = []
     for s in args.subjects:
-        data = load_subject(raw_dir, s, manifest["tasks"], model, ChestFrameSettings.from_config(cfg.calibrate.chest))
+        data = load_subject(raw_dir, s, manifest["tasks"], model, cfg.chest)
         with threadpool_limits(1):
-            cal = calibrate_subject(data.markers_mm, model, model.nominal_params, calibrate_stage.deviations(cfg),
+            cal = calibrate_subject(data.markers_mm, model, model.nominal_params, np.asarray(cfg.calibrate.deviations()),
                                     lower, upper, n_frames=int(cfg.calibrate.n_frames))
         chain = MarkerChain.from_model(model, cal.params)
         pick = np.unique(np.linspace(0, data.n_trials - 1, min(args.trials_per_subject, data.n_trials)).round().astype(int))

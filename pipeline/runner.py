@@ -16,6 +16,7 @@ import logging
 import time
 from typing import Any
 
+from pipeline.config import Config, resolve_config
 from pipeline.core.context import RunContext
 from pipeline.core.errors import ConfigError, MissingInputError
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
@@ -40,7 +41,13 @@ def producer_of(stage: str) -> str:
 
 
 def run(cfg: Any, ctx: RunContext) -> None:
-    """Validate every selected stage, then run them in order."""
+    """Validate every selected stage, then run them in order.
+
+    ``cfg`` is the composed config (or its typed objects); the stages get the
+    typed objects of :func:`pipeline.config.resolve_config`, whose range
+    checks run here, before any stage starts.
+    """
+    cfg: Config = resolve_config(cfg)
     if cfg.stage is None:
         raise ConfigError(
             "no stage chosen: add +stage=<name> with <name> one of all, " + ", ".join(STAGE_NAMES)

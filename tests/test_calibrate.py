@@ -13,7 +13,7 @@ from pipeline.core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.rawdata import read_truth_subjects
 from pipeline.core.rrlog import recording_entities
 from tests.identify_helpers import copy_raw, damage, overrides_with
-from tests.pipeline_helpers import compose_config, run_stage
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
 
 
 @pytest.fixture(scope="module")
@@ -86,12 +86,11 @@ def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
         ("calibrate.loss=squares", "calibrate.loss"),
         ("calibrate.n_frames=1", "calibrate.n_frames"),
         ("calibrate.deviation_angle_rad=0", "calibrate.deviation_angle_rad"),
-        ("calibrate.chest.smooth_frames=4", "calibrate.chest.smooth_frames"),
+        ("chest.smooth_frames=4", "chest.smooth_frames"),
         ("calibrate.initial_params=[1,2,3]", "calibrate.initial_params"),
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
-    from pipeline.stages.calibrate import stage as calibrate
 
-    with pytest.raises(ConfigError, match=message):
-        calibrate.validate(compose_config(["+stage=calibrate", override]))
+    with pytest.raises(STARTUP_ERRORS, match=message):
+        check_start_up("calibrate", [override])

@@ -16,7 +16,7 @@ from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.stages.identify.ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
 from pipeline.stages.identify.stage import JOINTS, JOINTS_DIR, REJECTED_FILE, TRIALS_FILE
 from tests.identify_helpers import copy_raw, damage, overrides_with
-from tests.pipeline_helpers import compose_config, run_stage
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
 
 MODEL = RigidSupportMarkerModel()
 
@@ -179,10 +179,8 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
-    from pipeline.stages.identify import stage as identify
-
-    with pytest.raises(ConfigError, match=message):
-        identify.validate(compose_config(["+stage=identify", override]))
+    with pytest.raises(STARTUP_ERRORS, match=message):
+        check_start_up("identify", [override])
 
 
 def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path) -> None:

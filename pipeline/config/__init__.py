@@ -14,9 +14,11 @@ from typing import Optional
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
+from pipeline.config.chest import ChestFrameConfig
 from pipeline.config.dataset import DatasetConfig
 from pipeline.config.fpca import FpcaConfig
 from pipeline.config.identify import IdentifyConfig
@@ -61,25 +63,6 @@ class ComputeConfig:
 
 
 @dataclass
-class ArmConfig:
-    """The dummy-human arm shared by every stage (see shared/ARM_MODEL.md)."""
-
-    hand_length_mm: float = 80.0  # wrist to hand centre; fixed, not calibrated
-    # Joint ranges of motion D_q (rad), [low, high] for q1..q7.
-    joint_limits_rad: list[list[float]] = field(
-        default_factory=lambda: [
-            [-3.0, 1.5],  # q1 shoulder, about the forward axis
-            [-1.8, 1.6],  # q2 shoulder, horizontal swing
-            [-1.7, 1.7],  # q3 shoulder, elevation / depression
-            [-0.3, 2.7],  # q4 elbow flexion / extension
-            [-2.2, 1.2],  # q5 pronation / supination
-            [-1.3, 1.3],  # q6 wrist flexion / extension
-            [-0.7, 1.0],  # q7 radial / ulnar deviation
-        ]
-    )
-
-
-@dataclass
 class Config:
     """Root schema of the pipeline's configuration."""
 
@@ -88,6 +71,7 @@ class Config:
     paths: PathsConfig = field(default_factory=PathsConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     arm: ArmConfig = field(default_factory=ArmConfig)
+    chest: ChestFrameConfig = field(default_factory=ChestFrameConfig)
     rerun: RerunConfig = field(default_factory=RerunConfig)
     compute: ComputeConfig = field(default_factory=ComputeConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
@@ -107,6 +91,19 @@ def register_configs() -> None:
     cs.store(name="base_config", node=Config)
 
 
+def resolve_config(cfg: DictConfig | Config) -> Config:
+    """The typed config objects of a composed config, with every range checked.
+
+    ``OmegaConf.to_object`` builds the dataclasses, so each one's
+    ``__post_init__`` check runs here (at start-up): a value out of range
+    raises :class:`~pipeline.core.errors.ConfigError` naming its key. Stages
+    and the math receive these objects, never the raw config node.
+    """
+    if isinstance(cfg, Config):
+        return cfg
+    return OmegaConf.to_object(cfg)
+
+
 def compose_config(overrides: list[str] | None = None) -> DictConfig:
     """The composed, validated config for command-line style ``overrides``.
 
@@ -121,6 +118,7 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
 __all__ = [
     "ArmConfig",
     "CalibrateConfig",
+    "ChestFrameConfig",
     "ComputeConfig",
     "Config",
     "DatasetConfig",
@@ -134,5 +132,6 @@ __all__ = [
     "SynthConfig",
     "compose_config",
     "register_configs",
+    "resolve_config",
 ]
 

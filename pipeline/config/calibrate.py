@@ -1,18 +1,24 @@
-"""Options of the calibrate stage (paper eq. 1-2) and of the chest-plate reference frame."""
+"""Options of the calibrate stage (paper eq. 1-2)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from enum import StrEnum
 from typing import Optional
 
+from pipeline.config.checks import require
 
-@dataclass
-class ChestFrameConfig:
-    """The chest-plate reference frame (shared by calibrate and identify)."""
+N_PARAMS = 14  # the paper's p_G (pipeline.core.markers.PARAM_NAMES)
 
-    outlier_mm: float = 10.0  # a chest marker this far from the fitted plate is dropped (ghost / swap)
-    smooth_frames: int = 11  # average the chest markers over this many frames before the fit (1: off; odd)
-    max_gap_frames: int = 50  # frames without a plate fit in runs up to this long get an interpolated pose (0: off)
+
+class Loss(StrEnum):
+    """Loss of the calibration's least squares (scipy ``least_squares`` names)."""
+
+    linear = "linear"  # eq. 1 as written
+    soft_l1 = "soft_l1"
+    huber = "huber"
+    cauchy = "cauchy"
+    arctan = "arctan"
 
 
 @dataclass
@@ -27,10 +33,25 @@ class CalibrateConfig:
     deviation_along_mm: float = 40.0  # support position along its segment
     deviation_angle_rad: float = 0.6  # support rotation about its segment
     deviation_radial_mm: float = 20.0  # support distance from the segment axis
-    loss: str = "soft_l1"  # linear (eq. 1 as written) | soft_l1 | huber | cauchy | arctan (robust to ghosts)
+    loss: Loss = Loss.soft_l1  # linear (eq. 1 as written) | soft_l1 | huber | cauchy | arctan (robust to ghosts)
     f_scale_mm: float = 2.0  # residual scale of the robust loss
     max_nfev: int = 200  # residual evaluations per attempt
     max_residual_mm: float = 3.0  # RMS marker residual (inliers) above which a fit counts as not converged
     outlier_mm: float = 15.0  # marker samples this far from the fit are outliers: counted, left out of the RMS
     n_restarts: int = 3  # extra attempts from perturbed p_0 when a fit does not converge (seeded by `seed`)
-    chest: ChestFrameConfig = field(default_factory=ChestFrameConfig)
+
+    def __post_init__(self) -> None:
+        require(self.n_frames >= 2, "calibrate.n_frames", self.n_frames, "must be at least 2 (N_p)")
+        if self.initial_params is not None:
+            require(len(self.initial_params) == N_PARAMS, "calibrate.initial_params", self.initial_params,
+                    f"must list {N_PARAMS} values in PARAM_NAMES order")
+        for name in ("deviation_length_mm", "deviation_shoulder_mm", "deviation_along_mm", "deviation_angle_rad",
+                     "deviation_radial_mm", "f_scale_mm", "max_residual_mm", "outlier_mm"):
+            require(getattr(self, name) > 0, f"calibrate.{name}", getattr(self, name), "must be > 0")
+        require(self.max_nfev >= 1, "calibrate.max_nfev", self.max_nfev, "must be >= 1")
+        require(self.n_restarts >= 0, "calibrate.n_restarts", self.n_restarts, "must be >= 0")
+
+    def deviations(self) -> list[float]:
+        """D_p half-widths in PARAM_NAMES order (lengths, shoulder, then along/angle/radial per support)."""
+        kinds = [self.deviation_length_mm] * 2 + [self.deviation_shoulder_mm] * 3
+        return kinds + [self.deviation_along_mm, self.deviation_angle_rad, self.deviation_radial_mm] * 3

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pipeline.config.checks import require
+
 
 @dataclass
 class IdentifyConfig:
     """Random-walk EKF (+ RTS smoother) from chest-frame markers to the 7 joint angles.
 
-    The chest-plate frame options are ``calibrate.chest`` (both stages use the same frame).
+    The chest-plate frame options are ``chest`` (both stages use the same frame).
     """
 
     # Q = diag(std^2): std of the random-walk increment w_k per frame (at the dataset's rate), q1..q7.
@@ -25,3 +27,14 @@ class IdentifyConfig:
     max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
     max_residual_mm: float = 10.0  # reject a trial whose RMS marker residual after identification exceeds this
     max_gated_fraction: float = 0.2  # reject a trial whose gate rejected more than this fraction of its visible samples
+
+    def __post_init__(self) -> None:
+        require(len(self.process_std_rad) == 7 and all(v > 0 for v in self.process_std_rad),
+                "identify.process_std_rad", list(self.process_std_rad), "must be 7 positive values (q1..q7)")
+        for name in ("measurement_std_mm", "initial_std_rad", "gate_mm", "relin_tol_rad", "max_residual_mm",
+                     "uncertain_std_rad"):
+            require(getattr(self, name) > 0, f"identify.{name}", getattr(self, name), "must be > 0")
+        require(self.max_iterations >= 1, "identify.max_iterations", self.max_iterations, "must be >= 1")
+        require(self.initial_frames >= 1, "identify.initial_frames", self.initial_frames, "must be >= 1")
+        for name in ("max_unobserved_fraction", "max_gated_fraction"):
+            require(0.0 <= getattr(self, name) <= 1.0, f"identify.{name}", getattr(self, name), "must be in [0, 1]")

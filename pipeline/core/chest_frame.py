@@ -147,19 +147,6 @@ def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[F
 
 
 @dataclass(frozen=True)
-class ChestFrameSettings:
-    """How the chest-plate frame is fitted (``calibrate.chest`` in the config)."""
-
-    outlier_mm: float = 10.0
-    smooth_frames: int = 1
-    max_gap_frames: int = 0
-
-    @classmethod
-    def from_config(cls, chest_cfg: Any) -> "ChestFrameSettings":
-        return cls(float(chest_cfg.outlier_mm), int(chest_cfg.smooth_frames), int(chest_cfg.max_gap_frames))
-
-
-@dataclass(frozen=True)
 class ChestFit:
     """Quality of the per-frame chest-plate fit.
 

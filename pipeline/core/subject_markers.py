@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.core.chest_frame import ChestFrameSettings, arm_in_chest_frame
+from pipeline.config.chest import ChestFrameConfig
+from pipeline.core.chest_frame import arm_in_chest_frame
 from pipeline.core.types import FloatArray
 from pipeline.core.cluster_model import MARKER_SETS, cluster_model_from_static
 from pipeline.core.errors import DataError
@@ -108,7 +109,7 @@ def load_subject(
     subject: int,
     tasks: tuple[int, ...] | list[int],
     model: RigidSupportMarkerModel,
-    chest: ChestFrameSettings,
+    chest: ChestFrameConfig,
 ) -> SubjectMarkers:
     """Read one subject's trials and express the model's arm markers in its trunk reference frame
     (the chest plate, or the trunk markers of a cluster set).

@@ -30,7 +30,8 @@ import pyarrow as pa
 from threadpoolctl import threadpool_limits
 
 from pipeline.stages.calibrate.calibration import calibrate_subject
-from pipeline.core.chest_frame import ChestFrameSettings
+from pipeline.config import Config
+from pipeline.config.chest import ChestFrameConfig
 from pipeline.core import rrlog
 from pipeline.core.types import FloatArray
 from pipeline.core.context import RunContext, selection_from_config
@@ -46,7 +47,6 @@ log = logging.getLogger(__name__)
 
 CALIBRATION_FILE = "calibration.parquet"
 REJECTED_FILE = "calibrate_rejected.parquet"
-LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 
 #: Schema of ``calibration.parquet``.
 CALIBRATION = pa.schema(
@@ -64,14 +64,6 @@ CALIBRATION = pa.schema(
 )
 
 
-def joint_limits(cfg: Any) -> tuple[FloatArray, FloatArray]:
-    """``D_q`` as (lower, upper), shape (7,) each; ConfigError naming the key if malformed."""
-    limits = np.asarray(cfg.arm.joint_limits_rad, dtype=float)
-    if limits.shape != (7, 2) or not np.all(limits[:, 0] < limits[:, 1]):
-        raise ConfigError(f"arm.joint_limits_rad must be 7 [low, high] pairs with low < high, got {limits.tolist()}")
-    return limits[:, 0].copy(), limits[:, 1].copy()
-
-
 def initial_params(cfg: Any) -> FloatArray | None:
     """p_0 from ``calibrate.initial_params``; None: each subject's model's nominal values."""
     if cfg.calibrate.initial_params is None:
@@ -82,42 +74,8 @@ def initial_params(cfg: Any) -> FloatArray | None:
     return p0
 
 
-def deviations(cfg: Any) -> FloatArray:
-    """D_p half-widths in PARAM_NAMES order from the per-kind config keys."""
-    c = cfg.calibrate
-    kinds = [c.deviation_length_mm] * 2 + [c.deviation_shoulder_mm] * 3
-    kinds += [c.deviation_along_mm, c.deviation_angle_rad, c.deviation_radial_mm] * 3
-    return np.asarray(kinds, dtype=float)
-
-
-def validate_chest(cfg: Any) -> None:
-    chest = cfg.calibrate.chest
-    if not chest.outlier_mm > 0:
-        raise ConfigError(f"calibrate.chest.outlier_mm must be > 0 (inf disables), got {chest.outlier_mm}")
-    if int(chest.smooth_frames) < 1 or int(chest.smooth_frames) % 2 == 0:
-        raise ConfigError(f"calibrate.chest.smooth_frames must be an odd count >= 1, got {chest.smooth_frames}")
-    if int(chest.max_gap_frames) < 0:
-        raise ConfigError(f"calibrate.chest.max_gap_frames must be >= 0, got {chest.max_gap_frames}")
-
-
-def validate(cfg: Any) -> None:
-    """Check this stage's options (ConfigError naming the key)."""
-    c = cfg.calibrate
-    joint_limits(cfg)
-    initial_params(cfg)
-    validate_chest(cfg)
-    if int(c.n_frames) < 2:
-        raise ConfigError(f"calibrate.n_frames must be at least 2 (N_p), got {c.n_frames}")
-    for name in ("deviation_length_mm", "deviation_shoulder_mm", "deviation_along_mm", "deviation_angle_rad",
-                 "deviation_radial_mm", "f_scale_mm", "max_residual_mm", "outlier_mm"):
-        if not float(getattr(c, name)) > 0:
-            raise ConfigError(f"calibrate.{name} must be > 0, got {getattr(c, name)}")
-    if c.loss not in LOSSES:
-        raise ConfigError(f"calibrate.loss={c.loss!r} is not one of {LOSSES}")
-    if int(c.max_nfev) < 1:
-        raise ConfigError(f"calibrate.max_nfev must be >= 1, got {c.max_nfev}")
-    if int(c.n_restarts) < 0:
-        raise ConfigError(f"calibrate.n_restarts must be >= 0, got {c.n_restarts}")
+def validate(cfg: Config) -> None:
+    """Nothing beyond the typed config's own checks (:class:`pipeline.config.calibrate.CalibrateConfig`)."""
 
 
 def inputs(cfg: Any, ctx: RunContext) -> list[Path]:
@@ -146,7 +104,7 @@ class SubjectJob:
     outlier_mm: float
     n_restarts: int
     seed: int
-    chest: ChestFrameSettings
+    chest: ChestFrameConfig
 
 
 @dataclass(frozen=True)
@@ -221,15 +179,15 @@ def run(cfg: Any, ctx: RunContext) -> None:
     manifest = read_manifest(ctx.raw_dir)
     check_marker_names(manifest, ctx.raw_dir / MANIFEST)
     selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"])
-    lower, upper = joint_limits(cfg)
+    lower, upper = cfg.arm.limits_rad()
     c = cfg.calibrate
     jobs = [
         (SubjectJob(
             raw_dir=ctx.raw_dir, subject=s, tasks=tuple(selection.tasks), hand_length_mm=float(cfg.arm.hand_length_mm),
-            manifest=manifest, p0=initial_params(cfg), deviation=deviations(cfg), lower_q=lower, upper_q=upper,
+            manifest=manifest, p0=initial_params(cfg), deviation=np.asarray(c.deviations(), dtype=float), lower_q=lower, upper_q=upper,
             n_frames=int(c.n_frames), loss=str(c.loss), f_scale_mm=float(c.f_scale_mm), max_nfev=int(c.max_nfev),
             max_residual_mm=float(c.max_residual_mm), outlier_mm=float(c.outlier_mm), n_restarts=int(c.n_restarts), seed=int(cfg.seed),
-            chest=ChestFrameSettings.from_config(c.chest),
+            chest=cfg.chest,
         ),)
         for s in selection.subjects
     ]

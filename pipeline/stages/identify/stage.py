@@ -33,7 +33,8 @@ import pyarrow as pa
 from threadpoolctl import threadpool_limits
 
 from pipeline.stages.calibrate import stage as calibrate_stage
-from pipeline.core.chest_frame import ChestFrameSettings
+from pipeline.config import Config
+from pipeline.config.chest import ChestFrameConfig
 from pipeline.core import rrlog
 from pipeline.core.types import FloatArray
 from pipeline.core.context import RunContext, selection_from_config
@@ -88,7 +89,7 @@ TRIALS = pa.schema(
 def ekf_settings(cfg: Any) -> EkfSettings:
     """The filter's settings from ``identify.*`` and ``arm.joint_limits_rad``."""
     c = cfg.identify
-    lower, upper = calibrate_stage.joint_limits(cfg)
+    lower, upper = cfg.arm.limits_rad()
     q_std = np.asarray(c.process_std_rad, dtype=float)
     return EkfSettings(
         process_std_rad=q_std, measurement_std_mm=float(c.measurement_std_mm), initial_std_rad=float(c.initial_std_rad),
@@ -97,24 +98,8 @@ def ekf_settings(cfg: Any) -> EkfSettings:
     )
 
 
-def validate(cfg: Any) -> None:
-    """Check this stage's options (ConfigError naming the key)."""
-    c = cfg.identify
-    calibrate_stage.joint_limits(cfg)
-    calibrate_stage.validate_chest(cfg)
-    q_std = np.asarray(c.process_std_rad, dtype=float)
-    if q_std.shape != (7,) or not np.all(q_std > 0):
-        raise ConfigError(f"identify.process_std_rad must be 7 positive values (q1..q7), got {list(c.process_std_rad)}")
-    for name in ("measurement_std_mm", "initial_std_rad", "gate_mm", "relin_tol_rad", "max_residual_mm", "uncertain_std_rad"):
-        if not float(getattr(c, name)) > 0:
-            raise ConfigError(f"identify.{name} must be > 0, got {getattr(c, name)}")
-    if int(c.max_iterations) < 1:
-        raise ConfigError(f"identify.max_iterations must be >= 1, got {c.max_iterations}")
-    if int(c.initial_frames) < 1:
-        raise ConfigError(f"identify.initial_frames must be >= 1, got {c.initial_frames}")
-    for name in ("max_unobserved_fraction", "max_gated_fraction"):
-        if not 0.0 <= float(getattr(c, name)) <= 1.0:
-            raise ConfigError(f"identify.{name} must be in [0, 1], got {getattr(c, name)}")
+def validate(cfg: Config) -> None:
+    """Nothing beyond the typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`)."""
 
 
 def inputs(cfg: Any, ctx: RunContext) -> list[Path]:
@@ -137,7 +122,7 @@ class IdentifyJob:
     max_unobserved_fraction: float
     max_residual_mm: float
     max_gated_fraction: float
-    chest: ChestFrameSettings
+    chest: ChestFrameConfig
     log_keys: frozenset
 
 
@@ -296,7 +281,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
             manifest=manifest, params=calibration[s], settings=settings, initial_frames=int(c.initial_frames),
             max_unobserved_fraction=float(c.max_unobserved_fraction), max_residual_mm=float(c.max_residual_mm),
             max_gated_fraction=float(c.max_gated_fraction),
-            chest=ChestFrameSettings.from_config(cfg.calibrate.chest),
+            chest=cfg.chest,
             log_keys=frozenset(k for k in log_keys if k[0] == s),
         ),))
     trial_rows: list[dict] = []
