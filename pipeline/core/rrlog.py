@@ -19,6 +19,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from pipeline.core.trials import key_label
 from pipeline.core.types import FloatArray
 
 TIMELINE = "time"
@@ -26,7 +27,7 @@ TIMELINE = "time"
 
 def trial_entity(subject: int, task: int, rep: int) -> str:
     """Entity path prefix of one trial, e.g. ``s01/t05/r1``."""
-    return f"s{subject:02d}/t{task:02d}/r{rep}"
+    return key_label(subject, task, rep)
 
 
 @contextmanager

@@ -13,16 +13,9 @@ import pyarrow as pa
 
 from pipeline.core.errors import DataError
 from pipeline.core.markers import PARAM_NAMES
+from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS  # noqa: F401  (re-exported)
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
-TRIAL_KEYS = ("subject", "task", "rep")
-
-#: The (subject, task, rep) key columns every per-trial table starts with.
-TRIAL_FIELDS = [
-    pa.field("subject", pa.int16(), nullable=False),
-    pa.field("task", pa.int8(), nullable=False),
-    pa.field("rep", pa.int8(), nullable=False),
-]
 
 #: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
 MARKERS = pa.schema(

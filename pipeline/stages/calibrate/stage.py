@@ -39,7 +39,8 @@ from pipeline.core.errors import ConfigError, PipelineError, StageFailed
 from pipeline.core.io import write_table
 from pipeline.core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
-from pipeline.core.rejections import Rejected
+from pipeline.core.rejections import Rejections
+from pipeline.core.trials import TrialKey
 from pipeline.core.subject_markers import check_marker_names, load_subject, marker_model_for
 from pipeline.core.parallel import map_subjects
 
@@ -191,7 +192,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
         ),)
         for s in selection.subjects
     ]
-    rejected = Rejected("calibrate")
+    rejected = Rejections("calibrate")
     rows: list[dict] = []
     outcomes: list[SubjectOutcome] = []
     for out in map_subjects(calibrate_one, jobs, cfg.compute, desc="calibrate", count=lambda o: o.n_trials):
@@ -200,7 +201,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
         else:
             rows.append(out.row)
             outcomes.append(out)
-    rejected.write(ctx.processed_dir / REJECTED_FILE)
+    rejected.write(ctx.processed_dir)
     if not rows:
         raise StageFailed(
             f"calibrate: no subject of {ctx.raw_dir} could be calibrated; see {ctx.processed_dir / REJECTED_FILE}"

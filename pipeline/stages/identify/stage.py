@@ -44,7 +44,8 @@ from pipeline.core.markers import PARAM_NAMES
 from pipeline.core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_FIELDS
 from pipeline.stages.identify.ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
-from pipeline.core.rejections import Rejected
+from pipeline.core.rejections import Rejections
+from pipeline.core.trials import TrialKey
 from pipeline.core.subject_markers import check_marker_names, load_subject, marker_model_for
 from pipeline.core.parallel import map_subjects
 
@@ -270,7 +271,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
     c = cfg.identify
     all_keys = [(s, t, r) for s in selection.subjects for t in selection.tasks for r in range(1, int(manifest["reps"]) + 1)]
     log_keys = frozenset(rrlog.select_trials(all_keys, cfg.rerun.trials, cfg.rerun.sample_size)) if cfg.rerun.enabled else frozenset()
-    rejected = Rejected("identify")
+    rejected = Rejections("identify")
     jobs = []
     for s in selection.subjects:
         if s not in calibration:
@@ -295,14 +296,14 @@ def run(cfg: Any, ctx: RunContext) -> None:
                 rejected.add(out.subject, out.subject_reason, logger=log)
                 continue
             for task, rep, reason in out.rejected:
-                rejected.add(out.subject, reason, task, rep, logger=log)
+                rejected.add(TrialKey(out.subject, task, rep), reason, logger=log)
             trial_rows.extend(out.trial_rows)
             logged.extend(out.logged)
             if out.joints is not None:
                 write_table(out.joints, tmp / f"subject-{out.subject:02d}.parquet")
                 n_frames += out.n_frames
                 n_subjects_written += 1
-        rejected.write(ctx.processed_dir / REJECTED_FILE)
+        rejected.write(ctx.processed_dir)
         write_table(pa.Table.from_pylist(trial_rows, schema=TRIALS), ctx.processed_dir / TRIALS_FILE)
         if n_subjects_written == 0:
             # Leave any earlier joints/ in place: nothing new to replace it with.
