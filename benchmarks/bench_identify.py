@@ -144,7 +144,7 @@ def main() -> None:
     from pipeline.stages.calibrate.calibration import calibrate_subject
     from pipeline.config import compose_config, resolve_config
     from pipeline.core.markers import RigidSupportMarkerModel
-    from pipeline.core.rawdata import read_manifest
+    from pipeline.core.artifacts.raw import read_manifest
     from pipeline.stages.identify.ekf import MarkerChain
     from pipeline.stages.identify import stage as identify_stage
     from pipeline.core.subject_markers import load_subject

@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--keep", default=None, help="generate into this folder and keep it")
     args = parser.parse_args()
 
-    from pipeline.stages.synth.stage import write_dataset
+    from pipeline.stages.synth.writer import write_dataset
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench-synth-"))
     cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"compute.n_jobs={args.n_jobs}"])

@@ -10,7 +10,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.core.rawdata import MARKERS_FILE
+from pipeline.core.artifacts.calibration import calibration_path
+from pipeline.core.artifacts.manifest import manifest_path
+from pipeline.core.artifacts.raw import MARKERS_FILE
 
 
 def overrides_with(base: list[str], **paths: Path) -> list[str]:
@@ -24,6 +26,12 @@ def copy_raw(raw_dir: Path, root: Path, name: str = "tiny") -> Path:
     dest = root / "raw" / name
     shutil.copytree(raw_dir, dest)
     return dest
+
+
+def copy_calibration(processed_dir: Path, dest: Path) -> None:
+    """Copy a calibration (the table and its manifest) into another processed folder."""
+    for path in (calibration_path(processed_dir), manifest_path(calibration_path(processed_dir))):
+        shutil.copy(path, dest / path.name)
 
 
 def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], slice, np.ndarray | None]]) -> None:

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.core.io import write_table
-from pipeline.core.schemas import TRUTH_JOINTS
+from pipeline.core.artifacts.raw import TRUTH_JOINTS
 
 RATE_HZ = 100.0
 

@@ -6,14 +6,17 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pipeline.stages.calibrate.stage import CALIBRATION_FILE, REJECTED_FILE
+from pipeline.core.artifacts.calibration import CALIBRATION_FILE
+from pipeline.core.rejections import rejected_file
 from pipeline.core.errors import ConfigError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.markers import PARAM_NAMES, RigidSupportMarkerModel
-from pipeline.core.rawdata import read_truth_subjects
+from pipeline.core.artifacts.raw import read_truth_subjects
 from pipeline.core.rrlog import recording_entities
 from tests.identify_helpers import copy_raw, damage, overrides_with
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
+
+REJECTED_FILE = rejected_file("calibrate")
 
 
 @pytest.fixture(scope="module")

@@ -17,6 +17,8 @@ from skfda.preprocessing.dim_reduction import FPCA
 from pipeline.stages.fpca import stage as fpca
 from pipeline.stages.normalize import stage as normalize
 from pipeline.core.basis import read_basis
+from pipeline.config import resolve_config
+from tests.pipeline_helpers import STARTUP_ERRORS
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
@@ -170,9 +172,9 @@ def test_selection_with_too_few_trials_fails_clearly(tmp_path) -> None:
     ],
 )
 def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
-    cfg, _ = stage_context(tmp_path, extra=[override])
-    with pytest.raises(ConfigError, match=match):
-        fpca.validate(cfg)
+    with pytest.raises(STARTUP_ERRORS, match=match):
+        cfg, _ = stage_context(tmp_path, extra=[override])
+        fpca.validate(resolve_config(cfg))
 
 
 @pytest.mark.slow

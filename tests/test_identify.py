@@ -10,13 +10,16 @@ from numpy.testing import assert_array_equal
 from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.markers import RigidSupportMarkerModel
-from pipeline.core.rawdata import read_truth_joints
+from pipeline.core.artifacts.raw import read_truth_joints
 from pipeline.core.rrlog import recording_entities
 from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.stages.identify.ekf import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
-from pipeline.stages.identify.stage import JOINTS, JOINTS_DIR, REJECTED_FILE, TRIALS_FILE
-from tests.identify_helpers import copy_raw, damage, overrides_with
+from pipeline.core.artifacts.joints import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
+from pipeline.core.artifacts.joints import JOINTS, JOINTS_DIR, TRIALS_FILE
+from pipeline.core.rejections import rejected_file
+from tests.identify_helpers import copy_calibration, copy_raw, damage, overrides_with
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
+
+REJECTED_FILE = rejected_file("identify")
 
 MODEL = RigidSupportMarkerModel()
 
@@ -158,9 +161,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
         overrides = overrides_with(base, processed=tmp_path / "processed")
         overrides += ["rerun=off", f"compute.scheduler_address={cluster.scheduler_address}"]
         (tmp_path / "processed" / "tiny").mkdir(parents=True)
-        (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes(
-            (ctx.processed_dir / "calibration.parquet").read_bytes()
-        )
+        copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
         _, dctx = run_stage("identify", overrides, tmp_path / "run")
     assert f"running on the Dask cluster at {cluster.scheduler_address}" in caplog.text
     local = pq.read_table(ctx.processed_dir / JOINTS_DIR)
@@ -187,7 +188,7 @@ def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path)
     ctx, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off", "identify.smoother=false"]
     (tmp_path / "processed" / "tiny").mkdir(parents=True)
-    (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes((ctx.processed_dir / "calibration.parquet").read_bytes())
+    copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
     _, fctx = run_stage("identify", overrides, tmp_path / "run")
     smooth = pq.read_table(ctx.processed_dir / JOINTS_DIR)
     forward = pq.read_table(fctx.processed_dir / JOINTS_DIR)
@@ -199,7 +200,7 @@ def test_reruns_write_identical_files(identified, tmp_path) -> None:
     ctx, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
     (tmp_path / "processed" / "tiny").mkdir(parents=True)
-    (tmp_path / "processed" / "tiny" / "calibration.parquet").write_bytes((ctx.processed_dir / "calibration.parquet").read_bytes())
+    copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
     _, again = run_stage("identify", overrides, tmp_path / "run")
     for name in ("subject-01.parquet", "subject-02.parquet"):
         assert (again.processed_dir / JOINTS_DIR / name).read_bytes() == (ctx.processed_dir / JOINTS_DIR / name).read_bytes()

@@ -9,6 +9,7 @@ this module assembles them and registers the schema in Hydra's ConfigStore.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Optional
 
@@ -17,6 +18,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from pipeline.config.arm import ArmConfig
+from pipeline.config.checks import require
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.config.dataset import DatasetConfig
@@ -44,13 +46,23 @@ class PathsConfig:
     shared: str = "../shared"  # read-only shared material (paper, recorded data)
 
 
+class RerunTrials(StrEnum):
+    """Which trials the recordings show."""
+
+    sample = "sample"  # a few trials spread over subjects and tasks
+    all = "all"  # every trial
+
+
 @dataclass
 class RerunConfig:
     """Which trials every stage logs to its ``.rrd`` recording."""
 
     enabled: bool = True  # write a recording per stage
-    trials: str = "sample"  # sample | all
+    trials: RerunTrials = RerunTrials.sample  # sample | all
     sample_size: int = 4  # trials logged in `sample` mode (spread over subjects and tasks)
+
+    def __post_init__(self) -> None:
+        require(self.sample_size >= 1, "rerun.sample_size", self.sample_size, "must be >= 1")
 
 
 @dataclass
@@ -60,6 +72,9 @@ class ComputeConfig:
     n_jobs: int = -1  # joblib workers on this machine (-1: all cores)
     scheduler_address: Optional[str] = None  # e.g. tcp://10.0.0.5:8786 to run on a Dask cluster
     progress: bool = True  # progress bar on long runs
+
+    def __post_init__(self) -> None:
+        require(self.n_jobs >= 1 or self.n_jobs == -1, "compute.n_jobs", self.n_jobs, "must be >= 1, or -1 for all cores")
 
 
 @dataclass

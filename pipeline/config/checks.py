@@ -16,6 +16,6 @@ from pipeline.core.errors import ConfigError
 
 
 def require(ok: bool, key: str, value: Any, what: str) -> None:
-    """Raise :class:`ConfigError` ``"<key>=<value> <what>"`` unless ``ok``."""
+    """Raise :class:`ConfigError` ``"<key> <what>, got <value>"`` unless ``ok``."""
     if not ok:
-        raise ConfigError(f"{key}={value!r} {what}")
+        raise ConfigError(f"{key} {what}, got {value!r}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pipeline.config.checks import require
+
 
 @dataclass
 class MotionConfig:
@@ -20,6 +22,13 @@ class MotionConfig:
     phase_sd: float = 0.10  # log-sd of each phase's duration
     overlap_range: list[float] = field(default_factory=lambda: [0.0, 0.25])  # blending of consecutive movements (fraction)
     amplitude_sd: float = 0.15  # relative scatter of oscillation amplitudes
+
+    def __post_init__(self) -> None:
+        d, r = self.duration_range_s, self.rest_s
+        require(len(d) == 2 and 0 < d[0] < d[1], "synth.motion.duration_range_s", d, "must be [low, high] with 0 < low < high")
+        require(len(r) == 2 and 0 <= r[0] <= r[1], "synth.motion.rest_s", r, "must be [low, high] with 0 <= low <= high")
+        for name in ("pose_sd_subject_rad", "pose_sd_rep_rad", "speed_sd_subject", "speed_sd_rep", "phase_sd", "amplitude_sd"):
+            require(getattr(self, name) >= 0, f"synth.motion.{name}", getattr(self, name), "must be >= 0 (a standard deviation)")
 
 
 @dataclass
@@ -61,6 +70,12 @@ class OcclusionConfig:
     max_gap_s: float = 0.6  # longest gap
     support_gap_rate_per_s: float = 0.0  # whole-support dropouts (all markers of one support at once)
 
+    def __post_init__(self) -> None:
+        for name in ("arm_rate_per_s", "hand_rate_per_s", "chest_rate_per_s", "support_gap_rate_per_s"):
+            require(getattr(self, name) >= 0, f"synth.occlusion.{name}", getattr(self, name), "must be >= 0")
+        for name in ("mean_gap_s", "max_gap_s"):
+            require(getattr(self, name) > 0, f"synth.occlusion.{name}", getattr(self, name), "must be > 0")
+
 
 @dataclass
 class SynthConfig:
@@ -72,3 +87,7 @@ class SynthConfig:
     subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
     trunk: TrunkConfig = field(default_factory=TrunkConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
+
+    def __post_init__(self) -> None:
+        require(self.rate_hz > 0, "synth.rate_hz", self.rate_hz, "must be > 0")
+        require(self.noise_mm >= 0, "synth.noise_mm", self.noise_mm, "must be >= 0")

@@ -19,7 +19,6 @@ NaN (missing) and the frames are reported.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numba import njit

@@ -15,7 +15,7 @@ from pipeline.core.cluster_model import MARKER_SETS, cluster_model_from_static
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_table
 from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
-from pipeline.core.rawdata import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
+from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
 
 TrialKey = tuple[int, int, int]
 

@@ -46,21 +46,22 @@ def as_key(key: Sequence[int]) -> TrialKey:
     return TrialKey(int(subject), int(task), int(rep))
 
 
-def key_columns(keys: Sequence[Sequence[int]], *, repeat: int = 1, tile: int = 1) -> dict[str, np.ndarray]:
+def key_columns(keys: Sequence[Sequence[int]], *, repeat: int | np.ndarray = 1, tile: int = 1) -> dict[str, np.ndarray]:
     """The typed key columns of a table with ``repeat`` rows per key, the whole block ``tile`` times.
 
     Parameters
     ----------
     keys : sequence of (subject, task, rep), length n
-    repeat : int
-        Consecutive rows per key (e.g. the samples of a trial).
+    repeat : int or array of int, shape (n,)
+        Consecutive rows per key (e.g. the samples of a trial), the same for
+        every key or one count per key (e.g. each trial's frames).
     tile : int
         Times the block of ``n * repeat`` rows is repeated (e.g. once per joint).
 
     Returns
     -------
     dict
-        ``subject`` (int16), ``task`` (int8), ``rep`` (int8) arrays of length ``n * repeat * tile``.
+        ``subject`` (int16), ``task`` (int8), ``rep`` (int8) arrays of length ``sum(repeat) * tile``.
     """
     k = np.asarray(keys, dtype=np.int64).reshape(len(keys), 3)
     return {

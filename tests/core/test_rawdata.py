@@ -1,4 +1,4 @@
-"""The raw dataset reader (pipeline.core.rawdata)."""
+"""The raw dataset reader (pipeline.core.artifacts.raw)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pyarrow as pa
 import pytest
 
 from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.rawdata import read_manifest, read_subject_trials, trial_keys, trials_from_table
-from pipeline.core.schemas import MARKERS
+from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, trial_keys, trials_from_table
+from pipeline.core.artifacts.raw import MARKERS
 
 NAMES = ("a", "b")
 

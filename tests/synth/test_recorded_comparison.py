@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.stages.synth.stage import generate_trials, task_library, marker_model
+from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 from pipeline.stages.synth.recorded_comparison import PAIRS, comparison_table, recorded_metrics, synthetic_metrics
 from tests.pipeline_helpers import REPO, compose_config
 

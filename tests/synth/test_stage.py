@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
 from pipeline.core.markers import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel, kabsch_frames, to_body_frame
-from pipeline.core.rawdata import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
+from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
 from tests.conftest import TINY_SELECTION, TinyDataset
 from tests.pipeline_helpers import compose_config, data_overrides, run_stage
 

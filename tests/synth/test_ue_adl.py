@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.rawdata import read_manifest, read_subject_trials
+from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
 from pipeline.stages.synth import ue_adl
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 

@@ -26,7 +26,7 @@ from pipeline.core.basis import FunctionalBasis, write_basis
 from pipeline.core.context import Selection, RunContext, selection_from_config
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json, write_table
-from pipeline.core.rawdata import MANIFEST, read_manifest
+from pipeline.core.artifacts.raw import MANIFEST, read_manifest
 from pipeline.stages.fpca.functional_pca import REPRESENTATIONS, fit_all_joints
 from pipeline.stages.normalize.stage import NORMALIZED_FILE, read_normalized
 

@@ -15,7 +15,8 @@ import pyarrow as pa
 from pipeline.config.synth import SynthConfig
 from pipeline.core.types import FloatArray
 from pipeline.core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, RigidSupportMarkerModel
-from pipeline.core.schemas import JOINT_COLUMNS, MARKERS, TRUTH_JOINTS
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.artifacts.raw import MARKERS, TRUTH_JOINTS
 from pipeline.stages.synth.measurement import chest_trajectory, occlusion_mask, subject_placement, to_lab
 from pipeline.stages.synth.motion import draw_style, evaluate_plan, plan_trial
 from pipeline.stages.synth.scripts import TaskLibrary

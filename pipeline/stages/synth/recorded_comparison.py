@@ -147,7 +147,7 @@ def main() -> None:  # pragma: no cover - a report for people
     import argparse
 
     from pipeline.config import compose_config
-    from pipeline.stages.synth.stage import generate_trials, task_library, marker_model
+    from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subjects", type=int, default=33)

@@ -36,7 +36,7 @@ import pyarrow as pa
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.cluster_model import UE_ADL_RIGHT
-from pipeline.core.schemas import MARKERS
+from pipeline.core.artifacts.raw import MARKERS
 
 # The marker set's names live with its marker model; the importer also keeps the finger markers.
 MARKER_MODEL = UE_ADL_RIGHT.name

@@ -4,12 +4,17 @@ Layout, written by the synth stage (or the recorded-data importer):
 
 * ``manifest.json``: what the dataset holds (source, subjects, tasks, reps,
   rate, marker names, the settings that generated it);
-* ``markers.parquet``: long format, schema :data:`pipeline.core.schemas.MARKERS`,
+* ``markers.parquet``: long format, schema :data:`MARKERS`,
   lab frame, mm, NaN where occluded; every frame has one row per marker, rows
   ordered by subject, task, rep, frame and marker (manifest order), one or more
   row groups per subject;
+* ``static.parquet`` (recorded data): each subject's static calibration
+  trial (task 0, rep 0), same schema;
 * ``truth/joints.parquet`` and ``truth/subjects.parquet``: ground truth of a
   synthetic dataset. No stage reads ``truth/``; tests and evaluations do.
+
+The dataset's own ``manifest.json`` is its manifest (format :data:`FORMAT`,
+trial and frame counts, the settings that made it).
 """
 
 from __future__ import annotations
@@ -25,12 +30,44 @@ import pyarrow.compute as pc
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import DataError, MissingInputError
 from pipeline.core.io import read_json, read_table
+from pipeline.core.markers import PARAM_NAMES
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import TRIAL_FIELDS, TrialKey
 
 MANIFEST = "manifest.json"
 MARKERS_FILE = "markers.parquet"
 STATIC_FILE = "static.parquet"  # static calibration trials of a recorded dataset (task 0, rep 0)
 TRUTH_DIR = "truth"
 FORMAT = "pipeline-raw/1"
+PRODUCER = "synth"
+TRUTH_JOINTS_FILE = "joints.parquet"
+TRUTH_SUBJECTS_FILE = "subjects.parquet"
+
+#: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
+MARKERS = pa.schema(
+    TRIAL_FIELDS
+    + [
+        pa.field("frame", pa.int32(), nullable=False),
+        pa.field("time_s", pa.float64(), nullable=False),
+        pa.field("marker", pa.dictionary(pa.int8(), pa.string()), nullable=False),
+        # float32: resolution under 0.2 um at 2 m, far below any camera's noise.
+        pa.field("x_mm", pa.float32()),
+        pa.field("y_mm", pa.float32()),
+        pa.field("z_mm", pa.float32()),
+    ]
+)
+
+#: True (synth) or identified joint angles, one row per (trial, frame).
+TRUTH_JOINTS = pa.schema(
+    TRIAL_FIELDS
+    + [pa.field("frame", pa.int32(), nullable=False), pa.field("time_s", pa.float64(), nullable=False)]
+    + [pa.field(q, pa.float64()) for q in JOINT_COLUMNS]
+)
+
+#: One row per subject: the 14 model parameters (units in the names).
+SUBJECT_PARAMS = pa.schema(
+    [pa.field("subject", pa.int16(), nullable=False)] + [pa.field(p, pa.float64()) for p in PARAM_NAMES]
+)
 
 
 @dataclass(frozen=True)
@@ -57,8 +94,8 @@ class Trial:
     marker_names: tuple[str, ...]
 
     @property
-    def key(self) -> tuple[int, int, int]:
-        return (self.subject, self.task, self.rep)
+    def key(self) -> TrialKey:
+        return TrialKey(self.subject, self.task, self.rep)
 
     def select(self, names: tuple[str, ...] | list[str]) -> FloatArray:
         """Markers ``names`` only, shape (n_frames, len(names), 3)."""
@@ -165,12 +202,12 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
 
 def read_truth_joints(raw_dir: Path) -> pa.Table:
     """True joint angles of a synthetic dataset (for tests and evaluation only)."""
-    return read_table(raw_dir / TRUTH_DIR / "joints.parquet", producer="synth")
+    return read_table(raw_dir / TRUTH_DIR / TRUTH_JOINTS_FILE, producer="synth")
 
 
 def read_truth_subjects(raw_dir: Path) -> pa.Table:
     """True 14 model parameters per subject (for tests and evaluation only)."""
-    return read_table(raw_dir / TRUTH_DIR / "subjects.parquet", producer="synth")
+    return read_table(raw_dir / TRUTH_DIR / TRUTH_SUBJECTS_FILE, producer="synth")
 
 
 def trial_keys(table: pa.Table) -> list[tuple[int, int, int]]:

@@ -1,0 +1,112 @@
+"""The calibration (eq. 1-2): what the calibrate stage writes and identify reads.
+
+On disk, ``data/processed/<dataset>/calibration.parquet``, one row per
+calibrated subject (:class:`CalibrationRow`): ``subject``, the 14 parameters
+``p_G`` (:data:`pipeline.core.markers.PARAM_NAMES`, units in the names),
+``residual_rms_mm`` (inlier RMS marker distance of the fit), ``n_frames_used``
+(N_p actually used), ``n_residuals`` (marker samples), ``n_outliers`` (samples
+beyond ``calibrate.outlier_mm``, left out of the RMS), ``nfev``, ``at_bounds``
+(parameters that ended on a D_p bound, comma-separated) and ``status`` (the
+optimiser's message); its manifest beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
+from pipeline.core.errors import DataError
+from pipeline.core.io import read_table, write_table
+from pipeline.core.markers import PARAM_NAMES
+from pipeline.core.types import FloatArray
+
+ARTIFACT = "calibration"
+FORMAT_VERSION = 1
+PRODUCER = "calibrate"
+CALIBRATION_FILE = "calibration.parquet"
+
+#: Schema of ``calibration.parquet``.
+SCHEMA = pa.schema(
+    [pa.field("subject", pa.int16(), nullable=False)]
+    + [pa.field(p, pa.float64(), nullable=False) for p in PARAM_NAMES]
+    + [
+        pa.field("residual_rms_mm", pa.float64(), nullable=False),
+        pa.field("n_frames_used", pa.int32(), nullable=False),
+        pa.field("n_residuals", pa.int32(), nullable=False),
+        pa.field("n_outliers", pa.int32(), nullable=False),
+        pa.field("nfev", pa.int32(), nullable=False),
+        pa.field("at_bounds", pa.string(), nullable=False),
+        pa.field("status", pa.string(), nullable=False),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class CalibrationRow:
+    """One calibrated subject.
+
+    Attributes
+    ----------
+    subject : int
+    params : array, shape (14,)
+        ``p_G`` in :data:`~pipeline.core.markers.PARAM_NAMES` order (mm, rad).
+    residual_rms_mm : float
+    n_frames_used, n_residuals, n_outliers, nfev : int
+    at_bounds : tuple of str
+        Parameters that ended on a ``D_p`` bound.
+    status : str
+    """
+
+    subject: int
+    params: FloatArray
+    residual_rms_mm: float
+    n_frames_used: int
+    n_residuals: int
+    n_outliers: int
+    nfev: int
+    at_bounds: tuple[str, ...]
+    status: str
+
+    def record(self) -> dict:
+        """The row as the table stores it."""
+        row = asdict(self)
+        del row["params"]
+        return {"subject": self.subject, **dict(zip(PARAM_NAMES, np.asarray(self.params, dtype=float).tolist())),
+                **row, "at_bounds": ",".join(self.at_bounds)}
+
+
+def calibration_path(processed_dir: Path) -> Path:
+    """``<processed>/calibration.parquet``."""
+    return processed_dir / CALIBRATION_FILE
+
+
+def write_calibration(rows: list[CalibrationRow], processed_dir: Path) -> pa.Table:
+    """Write the table and its manifest (atomically); returns the table."""
+    table = pa.Table.from_pylist([r.record() for r in rows], schema=SCHEMA)
+    path = calibration_path(processed_dir)
+    write_table(table, path)
+    write_manifest(path, describe(ARTIFACT, FORMAT_VERSION, PRODUCER, table))
+    return table
+
+
+def read_calibration(processed_dir: Path) -> dict[int, FloatArray]:
+    """Calibrated ``p_G`` per subject, shape (14,) each; checked against the manifest.
+
+    Raises
+    ------
+    MissingInputError
+        If the table is absent (names the calibrate stage).
+    DataError
+        If it is incomplete, of another format version, or holds non-finite parameters.
+    """
+    path = calibration_path(processed_dir)
+    table = read_table(path, producer=PRODUCER, required=["subject", *PARAM_NAMES])
+    check_rows(path, read_manifest(path, ARTIFACT, FORMAT_VERSION, PRODUCER), table)
+    params = np.stack([table[p].to_numpy() for p in PARAM_NAMES], axis=1)
+    if not np.all(np.isfinite(params)):
+        raise DataError(f"{path}: non-finite calibrated parameters")
+    return {int(s): params[i] for i, s in enumerate(table["subject"].to_numpy())}

@@ -1,0 +1,180 @@
+"""Identified joint angles (eq. 3): what the identify stage writes and normalize reads.
+
+On disk, in ``data/processed/<dataset>/``:
+
+* ``joints/subject-NN.parquet``: one partition per subject, schema
+  :data:`JOINTS`: ``subject, task, rep, frame, time_s, q1..q7`` (rad, never
+  NaN), ``n_markers`` used in the frame's update, ``quality_flags`` (bits
+  :data:`FLAG_NO_MARKER`, :data:`FLAG_SUPPORT_MISSING`, :data:`FLAG_CLAMPED`,
+  :data:`FLAG_UNCERTAIN`) and ``ok`` (False where :data:`FLAG_NO_MARKER` is
+  set); ``pyarrow.parquet.read_table(".../joints")`` reads them all;
+* ``joints.manifest.json``: the partitions and their row counts;
+* ``identify_trials.parquet``: per trial, the identification's quality
+  (:class:`TrialQuality`, schema :data:`TRIALS`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import pyarrow as pa
+
+from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
+from pipeline.core.errors import DataError
+from pipeline.core.io import atomic_path, read_table, write_table
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS
+
+ARTIFACT = "joints"
+FORMAT_VERSION = 1
+PRODUCER = "identify"
+JOINTS_DIR = "joints"
+TRIALS_FILE = "identify_trials.parquet"
+
+#: Per-frame quality bits of ``quality_flags``.
+FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
+FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
+FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
+FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds identify.uncertain_std_rad (poorly determined)
+
+#: Schema of every partition of ``joints/``.
+JOINTS = pa.schema(
+    TRIAL_FIELDS
+    + [pa.field("frame", pa.int32(), nullable=False), pa.field("time_s", pa.float64(), nullable=False)]
+    + [pa.field(q, pa.float64(), nullable=False) for q in JOINT_COLUMNS]
+    + [
+        pa.field("n_markers", pa.int8(), nullable=False),
+        pa.field("quality_flags", pa.uint8(), nullable=False),
+        pa.field("ok", pa.bool_(), nullable=False),
+    ]
+)
+
+#: Schema of ``identify_trials.parquet``.
+TRIALS = pa.schema(
+    TRIAL_FIELDS
+    + [
+        pa.field("n_frames", pa.int32(), nullable=False),
+        pa.field("innovation_rms_mm", pa.float64()),  # |y - f(q_k|k-1)| over the used samples
+        pa.field("residual_rms_mm", pa.float64()),  # |y - f(q_k)| of the final angles over the used samples
+        pa.field("init_rms_mm", pa.float64()),  # residual of the initial least-squares fit
+        pa.field("n_missing", pa.int32(), nullable=False),  # marker samples missing (occluded or no chest fit)
+        pa.field("n_gated", pa.int32(), nullable=False),  # marker samples rejected by the innovation gate
+        pa.field("n_no_marker_frames", pa.int32(), nullable=False),
+        pa.field("n_support_missing_frames", pa.int32(), nullable=False),
+        pa.field("n_clamped_frames", pa.int32(), nullable=False),
+        pa.field("n_uncertain_frames", pa.int32(), nullable=False),
+        pa.field("n_chest_missing_frames", pa.int32(), nullable=False),
+        pa.field("n_chest_interpolated_frames", pa.int32(), nullable=False),  # chest pose bridged across a gap
+        pa.field("accepted", pa.bool_(), nullable=False),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class TrialQuality:
+    """One row of ``identify_trials.parquet`` (RMS values None where no marker was used)."""
+
+    subject: int
+    task: int
+    rep: int
+    n_frames: int
+    innovation_rms_mm: float | None
+    residual_rms_mm: float | None
+    init_rms_mm: float | None
+    n_missing: int
+    n_gated: int
+    n_no_marker_frames: int
+    n_support_missing_frames: int
+    n_clamped_frames: int
+    n_uncertain_frames: int
+    n_chest_missing_frames: int
+    n_chest_interpolated_frames: int
+    accepted: bool
+
+
+def joints_folder(processed_dir: Path) -> Path:
+    """``<processed>/joints``."""
+    return processed_dir / JOINTS_DIR
+
+
+def partition_name(subject: int) -> str:
+    """File name of one subject's partition."""
+    return f"subject-{subject:02d}.parquet"
+
+
+class JointsSink:
+    """Receives the per-subject partitions while the identify stage runs (see :func:`joints_writer`)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.partitions: dict[str, int] = {}
+        self.rows_per_subject: dict[str, int] = {}
+
+    def write(self, subject: int, table: pa.Table) -> None:
+        """Write one subject's joint angles (schema :data:`JOINTS`)."""
+        name = partition_name(subject)
+        write_table(table.cast(JOINTS), self.folder / name)
+        self.partitions[name] = table.num_rows
+        self.rows_per_subject[str(subject)] = table.num_rows
+
+
+@contextmanager
+def joints_writer(processed_dir: Path) -> Iterator[JointsSink]:
+    """Write ``joints/`` atomically: partitions go to a temporary folder renamed into place on success.
+
+    On an exception (or when no partition was written, which raises
+    :class:`DataError`) the previous ``joints/`` is left untouched.
+    """
+    folder = joints_folder(processed_dir)
+    with atomic_path(folder) as tmp:
+        tmp.mkdir(parents=True)
+        sink = JointsSink(tmp)
+        yield sink
+        if not sink.partitions:
+            raise DataError(f"{folder}: no subject's joint angles to write")
+    manifest = Manifest(ARTIFACT, FORMAT_VERSION, PRODUCER, rows=sum(sink.partitions.values()),
+                        rows_per_subject=dict(sorted(sink.rows_per_subject.items(), key=lambda kv: int(kv[0]))),
+                        partitions=dict(sorted(sink.partitions.items())))
+    write_manifest(folder, manifest)
+
+
+def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """Every partition of ``joints/`` as one table, each checked against the manifest.
+
+    Raises
+    ------
+    MissingInputError
+        If ``joints/`` is absent (names the identify stage).
+    DataError
+        If a partition listed in the manifest is missing or has other row
+        counts, a file is not listed, or the format version differs.
+    """
+    folder = joints_folder(processed_dir)
+    required = [*TRIAL_KEYS, "frame", "time_s", *JOINT_COLUMNS]
+    read_table(folder, producer=PRODUCER, columns=["subject"])  # absent folder: names the stage
+    manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
+    present = sorted(p.name for p in folder.glob("*.parquet"))
+    missing = sorted(set(manifest.partitions) - set(present))
+    if missing:
+        raise DataError(f"{folder}: partition(s) {missing} missing; rerun `python -m pipeline +stage={PRODUCER}`")
+    extra = sorted(set(present) - set(manifest.partitions))
+    if extra:
+        raise DataError(f"{folder}: file(s) {extra} not written by the last identify run; remove them or rerun identify")
+    tables = []
+    for name in present:
+        table = read_table(folder / name, producer=PRODUCER, columns=columns, required=[c for c in required if columns is None or c in columns])
+        check_rows(folder, manifest, table, partition=name)
+        tables.append(table)
+    return pa.concat_tables(tables)
+
+
+def write_trial_quality(rows: list[TrialQuality], processed_dir: Path) -> pa.Table:
+    """Write ``identify_trials.parquet`` and its manifest."""
+    table = pa.Table.from_pylist([asdict(r) for r in rows], schema=TRIALS)
+    path = processed_dir / TRIALS_FILE
+    write_table(table, path)
+    write_manifest(path, describe("identify_trials", FORMAT_VERSION, PRODUCER, table))
+    return table

@@ -1,0 +1,31 @@
+"""``calibrate.rrd``: measured vs predicted markers and the skeleton at each logged subject's calibration frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.core import rrlog
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import key_label
+from pipeline.stages.calibrate.subject import SubjectCalibration
+
+
+def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
+    """The calibration frames laid one per second on the ``time`` timeline, under ``calibration/sNN``.
+
+    The residual of each frame is a time series beside the fitted joint angles.
+    """
+    with rrlog.recording(path, "pipeline/calibrate", blueprint=rrlog.trial_blueprint()) as rec:
+        offset = 0.0
+        for out in outcomes:
+            predicted, pose = out.model.predict_with_pose(out.q_rad, out.row.params)
+            residual = np.sqrt(np.nanmean(np.sum((out.frames_mm - predicted) ** 2, axis=-1), axis=1))
+            t = np.arange(len(out.q_rad), dtype=float)
+            offset = rrlog.log_trial(
+                rec, f"calibration/{key_label(out.subject)}", offset, t,
+                markers_mm={"arm": out.frames_mm, "predicted": predicted},
+                skeleton_mm={"skeleton": pose.points_mm},
+                series={"residual_mm": (residual[:, None], ["rms"]), "joints": (out.q_rad, list(JOINT_COLUMNS))},
+            )

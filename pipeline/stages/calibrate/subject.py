@@ -1,0 +1,77 @@
+"""One subject's calibration from its chest-frame markers: the fit of eq. 1 and its verdict (no I/O)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from pipeline.config.arm import ArmConfig
+from pipeline.config.calibrate import CalibrateConfig
+from pipeline.core.artifacts.calibration import CalibrationRow
+from pipeline.core.markers import MarkerModel
+from pipeline.core.subject_markers import SubjectMarkers
+from pipeline.core.types import FloatArray
+from pipeline.stages.calibrate.calibration import calibrate_subject
+
+
+@dataclass(frozen=True)
+class SubjectCalibration:
+    """A calibrated subject (``row``), or why it is not (``reason``), and what its recording shows.
+
+    Attributes
+    ----------
+    subject, n_trials : int
+    row : CalibrationRow or None
+    reason : str or None
+    frames_mm : array, shape (N_p, m, 3), or None
+        Measured markers at the calibration frames.
+    q_rad : array, shape (N_p, 7), or None
+        Their fitted poses.
+    model : MarkerModel or None
+        The subject's marker model (cluster sets differ per subject).
+    """
+
+    subject: int
+    n_trials: int
+    row: CalibrationRow | None
+    reason: str | None
+    frames_mm: FloatArray | None = None
+    q_rad: FloatArray | None = None
+    model: MarkerModel | None = None
+
+
+def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, settings: CalibrateConfig,
+                      arm: ArmConfig, seed: int) -> SubjectCalibration:
+    """Fit ``p_G`` and the poses of N_p frames for one subject (runs in a worker).
+
+    The subject's random stream (restarts) is seeded by ``seed * 1000 + subject``,
+    so a subject's result does not depend on which others run.
+    """
+    p0 = model.nominal_params.copy() if settings.initial_params is None else np.asarray(settings.initial_params, dtype=float)
+    lower, upper = arm.limits_rad()
+    try:
+        # One BLAS thread: the workers already use every core.
+        with threadpool_limits(1):
+            result = calibrate_subject(
+                data.markers_mm, model, p0, np.asarray(settings.deviations(), dtype=float), lower, upper,
+                n_frames=int(settings.n_frames), loss=str(settings.loss), f_scale_mm=float(settings.f_scale_mm),
+                max_nfev=int(settings.max_nfev), max_residual_mm=float(settings.max_residual_mm),
+                outlier_mm=float(settings.outlier_mm), n_restarts=int(settings.n_restarts), seed=seed * 1000 + subject,
+            )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}")
+    if not result.converged:
+        return SubjectCalibration(
+            subject, data.n_trials, None,
+            f"calibration did not converge: residual RMS {result.residual_rms_mm:.2f} mm "
+            f"(limit calibrate.max_residual_mm={settings.max_residual_mm}); {result.status}",
+        )
+    row = CalibrationRow(
+        subject=subject, params=result.params, residual_rms_mm=result.residual_rms_mm, n_frames_used=len(result.frames),
+        n_residuals=result.n_residuals, n_outliers=result.n_outliers, nfev=result.nfev, at_bounds=tuple(result.at_bounds),
+        status=result.status,
+    )
+    return SubjectCalibration(subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
+                              q_rad=result.q_rad, model=model)

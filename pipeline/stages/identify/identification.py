@@ -1,0 +1,189 @@
+"""One subject's identification from its chest-frame markers: EKF, per-trial quality, verdict (no I/O).
+
+Runs the filter of :mod:`pipeline.stages.identify.ekf` over all the subject's
+trials in one call, measures each trial (innovation and residual RMS, missing
+and gated samples, flagged frames) and accepts or rejects it with a reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+from threadpoolctl import threadpool_limits
+
+from pipeline.config.identify import IdentifyConfig
+from pipeline.core.artifacts.joints import (
+    FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, JOINTS, TrialQuality,
+)
+from pipeline.core.markers import MarkerModel
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.subject_markers import SubjectMarkers
+from pipeline.core.trials import TrialKey, key_columns
+from pipeline.core.types import FloatArray
+from pipeline.stages.identify.ekf import EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
+
+
+@dataclass(frozen=True)
+class LoggedTrial:
+    """What the recording shows of one trial.
+
+    Attributes
+    ----------
+    key : TrialKey
+    time_s : array, shape (n,)
+    markers_mm, predicted_mm : array, shape (n, m, 3)
+        Measured markers and the ones the identified model predicts.
+    q_rad : array, shape (n, 7)
+    innovation_mm : array, shape (n,)
+        RMS innovation per frame.
+    skeleton_mm : array, shape (n, 4, 3)
+        Shoulder, elbow, wrist, hand centre.
+    """
+
+    key: TrialKey
+    time_s: FloatArray
+    markers_mm: FloatArray
+    q_rad: FloatArray
+    innovation_mm: FloatArray
+    predicted_mm: FloatArray
+    skeleton_mm: FloatArray
+
+
+@dataclass(frozen=True)
+class SubjectIdentification:
+    """A worker's answer for one subject.
+
+    Attributes
+    ----------
+    subject, n_trials : int
+    joints : pyarrow.Table or None
+        The accepted trials' joint angles (schema :data:`~pipeline.core.artifacts.joints.JOINTS`).
+    quality : list of TrialQuality
+        One row per trial, accepted or not.
+    rejected : list of (TrialKey, str)
+        Rejected trials and why.
+    logged : list of LoggedTrial
+    n_frames : int
+        Frames in ``joints``.
+    """
+
+    subject: int
+    n_trials: int
+    joints: pa.Table | None
+    quality: list[TrialQuality]
+    rejected: list[tuple[TrialKey, str]]
+    logged: list[LoggedTrial]
+    n_frames: int = 0
+
+
+def _per_trial_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Sum of ``values`` (n_frames, ...) over each trial's frames."""
+    return np.add.reduceat(values, offsets[:-1], axis=0) if len(values) else np.zeros(len(offsets) - 1)
+
+
+def _flag_frames(flags: np.ndarray, bit: int, offsets: np.ndarray) -> np.ndarray:
+    """Frames per trial with ``bit`` set."""
+    return _per_trial_sum((flags & bit).astype(bool).astype(np.int64), offsets)
+
+
+def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, gated: np.ndarray, visible: np.ndarray,
+             n_frames: np.ndarray, residual_rms: np.ndarray, settings: IdentifyConfig) -> str | None:
+    """Why trial ``i`` is rejected, or None."""
+    if used[i] == 0:
+        return "no usable marker in any frame"
+    if no_marker[i] > settings.max_unobserved_fraction * n_frames[i]:
+        return (f"{no_marker[i]} of {n_frames[i]} frames have no usable marker "
+                f"(limit identify.max_unobserved_fraction={settings.max_unobserved_fraction})")
+    if gated[i] > settings.max_gated_fraction * visible[i]:
+        return (f"the innovation gate rejected {gated[i]} of {visible[i]} visible "
+                f"marker samples (limit identify.max_gated_fraction={settings.max_gated_fraction}): "
+                "marker swaps or a lost track")
+    if not residual_rms[i] <= settings.max_residual_mm:
+        return (f"marker residual RMS {residual_rms[i]:.1f} mm after identification "
+                f"(limit identify.max_residual_mm={settings.max_residual_mm}): the filter diverged or the data is bad")
+    return None
+
+
+def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, params: FloatArray,
+                     ekf: EkfSettings, settings: IdentifyConfig, log_keys: frozenset[TrialKey]) -> SubjectIdentification:
+    """Identify every selected trial of one subject (runs in a worker).
+
+    Parameters
+    ----------
+    subject : int
+    model : MarkerModel
+    data : SubjectMarkers
+        The subject's chest-frame markers, trials stacked.
+    params : array, shape (14,)
+        Calibrated ``p_G``.
+    ekf : EkfSettings
+        The filter's noise model and limits.
+    settings : IdentifyConfig
+        Initial fit and the per-trial rejection limits.
+    log_keys : frozenset of TrialKey
+        Trials to return for the recording.
+    """
+    chain = MarkerChain.from_model(model, params)
+    y, off = data.markers_mm, data.offsets
+    with threadpool_limits(1):
+        x0, init_rms = initial_states(y, off, chain, ekf, int(settings.initial_frames))
+        res = run_ekf(y, off, chain, ekf, x0)
+        resid = residual_ss(res.q_rad, y, res.used, chain)
+    n_frames = np.diff(off)
+    visible_count = support_counts(y, chain).sum(axis=1)
+    used_count = _per_trial_sum(res.n_used.astype(np.int64), off)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        innovation_rms = np.sqrt(_per_trial_sum(res.innovation_ss_mm2, off) / used_count)
+        residual_rms = np.sqrt(_per_trial_sum(resid, off) / used_count)
+    no_marker = _flag_frames(res.flags, FLAG_NO_MARKER, off)
+    support_missing = _flag_frames(res.flags, FLAG_SUPPORT_MISSING, off)
+    clamped = _flag_frames(res.flags, FLAG_CLAMPED, off)
+    uncertain = _flag_frames(res.flags, FLAG_UNCERTAIN, off)
+    missing = _per_trial_sum(model.n_markers - visible_count, off)
+    visible = n_frames * model.n_markers - missing
+    gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
+    chest_missing = _per_trial_sum((~data.chest_ok).astype(np.int64), off)
+    chest_bridged = _per_trial_sum(data.chest_interpolated.astype(np.int64), off)
+    accepted = np.ones(data.n_trials, dtype=bool)
+    rejected: list[tuple[TrialKey, str]] = []
+    quality: list[TrialQuality] = []
+    for i, key in enumerate(data.keys):
+        reason = _verdict(i, used_count, no_marker, gated, visible, n_frames, residual_rms, settings)
+        if reason is not None:
+            accepted[i] = False
+            rejected.append((TrialKey(*key), reason))
+        quality.append(TrialQuality(
+            subject=key[0], task=key[1], rep=key[2], n_frames=int(n_frames[i]),
+            innovation_rms_mm=float(innovation_rms[i]) if used_count[i] else None,
+            residual_rms_mm=float(residual_rms[i]) if used_count[i] else None,
+            init_rms_mm=float(init_rms[i]) if np.isfinite(init_rms[i]) else None,
+            n_missing=int(missing[i]), n_gated=int(gated[i]), n_no_marker_frames=int(no_marker[i]),
+            n_support_missing_frames=int(support_missing[i]), n_clamped_frames=int(clamped[i]),
+            n_uncertain_frames=int(uncertain[i]), n_chest_missing_frames=int(chest_missing[i]),
+            n_chest_interpolated_frames=int(chest_bridged[i]), accepted=bool(accepted[i]),
+        ))
+    keep = np.repeat(accepted, n_frames)
+    joints = None
+    if keep.any():
+        kept_keys = [k for k, ok in zip(data.keys, accepted) if ok]
+        frame = np.concatenate([np.arange(n, dtype=np.int32) for n in n_frames])[keep]
+        q = res.q_rad[keep]
+        columns = {
+            **key_columns(kept_keys, repeat=n_frames[accepted]),
+            "frame": frame, "time_s": np.concatenate(data.time_s)[keep],
+            **{name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)},
+            "n_markers": res.n_used[keep].astype(np.int8), "quality_flags": res.flags[keep],
+            "ok": (res.flags[keep] & FLAG_NO_MARKER) == 0,
+        }
+        joints = pa.table(columns, schema=JOINTS)
+    logged = []
+    for i, key in enumerate(data.keys):
+        if key in log_keys and accepted[i]:
+            sl = data.trial(i)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                innov = np.sqrt(res.innovation_ss_mm2[sl] / res.n_used[sl])
+            predicted, pose = model.predict_with_pose(res.q_rad[sl], params)
+            logged.append(LoggedTrial(TrialKey(*key), data.time_s[i], y[sl], res.q_rad[sl], innov, predicted, pose.points_mm))
+    return SubjectIdentification(subject, data.n_trials, joints, quality, rejected, logged, n_frames=int(keep.sum()))

@@ -1,0 +1,22 @@
+"""``identify.rrd``: measured vs predicted markers, skeleton, joint angles and innovation of the logged trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.core import rrlog
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.stages.identify.identification import LoggedTrial
+
+
+def write_recording(path: Path, trials: list[LoggedTrial]) -> None:
+    """The trials laid end to end on the ``time`` timeline, one entity per trial."""
+    with rrlog.recording(path, "pipeline/identify", blueprint=rrlog.trial_blueprint()) as rec:
+        offset = 0.0
+        for trial in sorted(trials, key=lambda t: t.key):
+            offset = rrlog.log_trial(
+                rec, rrlog.trial_entity(*trial.key), offset, trial.time_s,
+                markers_mm={"arm": trial.markers_mm, "predicted": trial.predicted_mm},
+                skeleton_mm={"skeleton": trial.skeleton_mm},
+                series={"joints": (trial.q_rad, JOINT_COLUMNS), "innovation_mm": (trial.innovation_mm[:, None], ["rms"])},
+            )

@@ -1,0 +1,58 @@
+"""What a config selects for the synthetic dataset: task scripts, marker model, recorded folder; regenerating trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import Config
+from pipeline.core.context import RunContext, task_ids
+from pipeline.core.markers import RigidSupportMarkerModel
+from pipeline.stages.synth.generate import SyntheticSubject, generate_subject
+from pipeline.stages.synth.scripts import TaskLibrary, load_task_library
+
+
+def _root(cfg: Config) -> Path:
+    return Path(cfg.paths.root).expanduser().resolve()
+
+
+def task_library(cfg: Config) -> TaskLibrary:
+    root = _root(cfg)
+    motion = cfg.synth.motion
+    return load_task_library(
+        root / motion.scripts_file, root / motion.key_poses_file, np.asarray(cfg.arm.joint_limits_rad, dtype=float)
+    )
+
+
+def recorded_dir(cfg: Config) -> Path:
+    """Folder of the recorded UE-ADL data (``dataset.recorded_dir`` or under ``paths.shared``)."""
+    if cfg.dataset.recorded_dir:
+        path = Path(cfg.dataset.recorded_dir).expanduser()
+        return path if path.is_absolute() else _root(cfg) / path
+    return RunContext.from_config(cfg, ".").shared_dir / "data" / "ue_adl"
+
+
+def marker_model(cfg: Config) -> RigidSupportMarkerModel:
+    """The Phase-Space rigid-support marker model used to generate markers."""
+    return RigidSupportMarkerModel(hand_length_mm=float(cfg.arm.hand_length_mm))
+
+
+def _generate(cfg: Config, subject: int, library: TaskLibrary, model: RigidSupportMarkerModel) -> SyntheticSubject:
+    return generate_subject(
+        subject, task_ids(cfg.dataset.tasks), int(cfg.dataset.reps), int(cfg.dataset.seed), library,
+        cfg.synth, model, np.asarray(cfg.arm.joint_limits_rad, dtype=float),
+    )
+
+
+def generate_trials(cfg: Config, subject: int, pairs: list[tuple[int, int]], library: TaskLibrary,
+                     model: RigidSupportMarkerModel):
+    """Regenerate only some trials of a subject (deterministic: same bytes as the full run)."""
+    full = generate_subject(
+        subject, sorted({t for t, _ in pairs}), max(r for _, r in pairs), int(cfg.dataset.seed), library,
+        cfg.synth, model, np.asarray(cfg.arm.joint_limits_rad, dtype=float),
+    )
+    wanted = set(pairs)
+    return [t for t in full.trials if (t.task, t.rep) in wanted]
+
+

@@ -1,0 +1,66 @@
+"""``synth.rrd``: markers, skeleton and true joint angles of the logged trials (or the imported markers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import Config
+from pipeline.core import rrlog
+from pipeline.core.artifacts.raw import read_subject_trials
+from pipeline.core.context import RunContext, subject_ids, task_ids
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.stages.synth import ue_adl
+from pipeline.stages.synth.library import generate_trials, marker_model, task_library
+
+
+def logged_trials(cfg: Config) -> list[tuple[int, int, int]]:
+    """The (subject, task, rep) keys the ``rerun`` config group selects from the dataset."""
+    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
+            for r in range(1, int(cfg.dataset.reps) + 1)]
+    return rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
+
+
+def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
+    """Write ``synth.rrd`` for an imported recorded dataset: arm and trunk markers."""
+    if not cfg.rerun.enabled:
+        return None
+    chosen = set(logged_trials(cfg))
+    n_arm = len(ue_adl.ARM_MARKERS)
+    path = ctx.run_dir / "synth.rrd"
+    with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
+        offset = 0.0
+        for subject in sorted({k[0] for k in chosen}):
+            for trial in read_subject_trials(ctx.raw_dir, subject):
+                if trial.key in chosen:
+                    offset = rrlog.log_trial(
+                        rec, rrlog.trial_entity(*trial.key), offset, trial.time_s,
+                        markers_mm={"arm": trial.markers_mm[:, :n_arm], "chest": trial.markers_mm[:, n_arm:]},
+                    )
+    return path
+
+
+def log_recording(cfg: Config, ctx: RunContext) -> Path | None:
+    """Write ``synth.rrd``: markers, skeleton and true joint angles of the sampled trials."""
+    if not cfg.rerun.enabled:
+        return None
+    chosen = logged_trials(cfg)
+    library, model = task_library(cfg), marker_model(cfg)
+    by_subject: dict[int, list[tuple[int, int]]] = {}
+    for s, t, r in chosen:
+        by_subject.setdefault(s, []).append((t, r))
+    path = ctx.run_dir / "synth.rrd"
+    with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
+        offset = 0.0
+        for subject, pairs in sorted(by_subject.items()):
+            generated = generate_trials(cfg, subject, pairs, library, model)
+            for trial in generated:
+                offset = rrlog.log_trial(
+                    rec, rrlog.trial_entity(trial.subject, trial.task, trial.rep), offset, trial.time_s,
+                    markers_mm={"arm": trial.markers_mm[:, : model.n_markers],
+                                "chest": trial.markers_mm[:, model.n_markers:]},
+                    skeleton_mm={"skeleton": trial.arm_points_lab_mm},
+                    series={"joints_true": (trial.q_rad, JOINT_COLUMNS)},
+                )
+    return path
+
+

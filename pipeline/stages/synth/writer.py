@@ -1,0 +1,173 @@
+"""Writing the raw dataset (:mod:`pipeline.core.artifacts.raw`): generated, or imported from recordings."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from joblib import Parallel, delayed
+
+from pipeline.config import Config
+from pipeline.config.dataset import Source
+from pipeline.core.artifacts.raw import (
+    FORMAT, MANIFEST, MARKERS, MARKERS_FILE, STATIC_FILE, SUBJECT_PARAMS, TRUTH_DIR, TRUTH_JOINTS,
+    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE,
+)
+from pipeline.core.context import subject_ids, task_ids
+from pipeline.core.errors import ConfigError
+from pipeline.core.io import atomic_path, write_json, write_table, write_tables
+from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
+from pipeline.stages.synth import ue_adl
+from pipeline.stages.synth.generate import marker_table, truth_joint_table
+from pipeline.stages.synth.library import _generate, marker_model, recorded_dir, task_library
+
+log = logging.getLogger(__name__)
+
+
+def dataset_settings(cfg: Config) -> dict[str, Any]:
+    """Everything that determines the dataset's bytes (compared against the manifest)."""
+    if cfg.dataset.source == Source.ue_adl:
+        files = ue_adl.check_selection(recorded_dir(cfg), subject_ids(cfg.dataset.subjects),
+                                       task_ids(cfg.dataset.tasks), int(cfg.dataset.reps))
+        return {
+            "format": FORMAT,
+            "source": "ue_adl",
+            "subjects": subject_ids(cfg.dataset.subjects),
+            "tasks": task_ids(cfg.dataset.tasks),
+            "reps": int(cfg.dataset.reps),
+            "files": {p.name: p.stat().st_size for p in files.values()},
+        }
+    return {
+        "format": FORMAT,
+        "source": cfg.dataset.source,
+        "subjects": subject_ids(cfg.dataset.subjects),
+        "tasks": task_ids(cfg.dataset.tasks),
+        "reps": int(cfg.dataset.reps),
+        "seed": int(cfg.dataset.seed),
+        "synth": dataclasses.asdict(cfg.synth),
+        "hand_length_mm": float(cfg.arm.hand_length_mm),
+        "joint_limits_rad": [list(map(float, r)) for r in cfg.arm.joint_limits_rad],
+    }
+
+
+def json_roundtrip(obj: Any) -> Any:
+    """``obj`` as it reads back from JSON (tuples become lists, etc.)."""
+    return json.loads(json.dumps(obj, sort_keys=True, default=str))
+
+
+def duration_summary(durations_s: np.ndarray) -> dict[str, float]:
+    """Shortest, median and longest trial duration (s), for the manifest."""
+    return {"min": float(durations_s.min()), "median": float(np.median(durations_s)), "max": float(durations_s.max())}
+
+
+def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
+    """Generate every subject and write the dataset folder atomically; returns the manifest."""
+    library = task_library(cfg)
+    model = marker_model(cfg)
+    names = tuple(model.marker_names) + CHEST_MARKER_NAMES
+    subjects = subject_ids(cfg.dataset.subjects)
+    n_jobs = int(cfg.compute.n_jobs)
+    stats = {"n_trials": 0, "n_frames": 0, "durations_s": []}
+    params_rows: list[np.ndarray] = []
+    truth_tables: list[pa.Table] = []
+
+    def marker_tables():
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(
+            delayed(_generate)(cfg, s, library, model) for s in subjects
+        )
+        for result in results:
+            params_rows.append(result.params)
+            truth_tables.append(truth_joint_table(result.trials))
+            stats["n_trials"] += len(result.trials)
+            stats["n_frames"] += sum(t.time_s.size for t in result.trials)
+            stats["durations_s"].extend(float(t.time_s[-1]) for t in result.trials)
+            log.info("synth: subject %d generated (%d trials)", result.subject, len(result.trials))
+            yield marker_table(result.trials, names)
+
+    with atomic_path(raw_dir) as tmp:
+        tmp.mkdir(parents=True)
+        write_tables(marker_tables(), tmp / MARKERS_FILE, MARKERS)
+        write_tables(truth_tables, tmp / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS)
+        params = np.array(params_rows)
+        subject_table = pa.table(
+            {"subject": np.array(subjects, dtype=np.int16), **{p: params[:, i] for i, p in enumerate(PARAM_NAMES)}},
+            schema=SUBJECT_PARAMS,
+        )
+        write_table(subject_table, tmp / TRUTH_DIR / TRUTH_SUBJECTS_FILE)
+        durations = np.array(stats["durations_s"])
+        manifest = {
+            "format": FORMAT,
+            "name": cfg.dataset.name,
+            "source": "synthetic",
+            "subjects": subjects,
+            "tasks": task_ids(cfg.dataset.tasks),
+            "reps": int(cfg.dataset.reps),
+            "rate_hz": float(cfg.synth.rate_hz),
+            "marker_model": "rigid_support",
+            "arm_markers": list(model.marker_names),
+            "chest_markers": list(CHEST_MARKER_NAMES),
+            "n_trials": stats["n_trials"],
+            "n_frames": stats["n_frames"],
+            "duration_s": duration_summary(durations),
+            "settings": json_roundtrip(dataset_settings(cfg)),
+        }
+        write_json(manifest, tmp / MANIFEST)
+    return manifest
+
+
+def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
+    """Import the selected UE-ADL right-arm trials (and static trials) atomically; returns the manifest."""
+    folder = recorded_dir(cfg)
+    subjects, tasks = subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks)
+    files = ue_adl.check_selection(folder, subjects, tasks, int(cfg.dataset.reps))
+    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
+    static_names = names + ue_adl.LANDMARKS
+    stats = {"n_frames": 0, "durations_s": [], "rate_hz": set()}
+
+    def trial_tables():
+        for (s, t, r), path in files.items():
+            trial = ue_adl.read_vicon_trajectories(path)
+            stats["n_frames"] += trial.markers_mm.shape[0]
+            stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
+            stats["rate_hz"].add(trial.rate_hz)
+            yield ue_adl.trial_table(s, t, r, trial, names)
+
+    def static_tables():
+        for s in subjects:
+            trial = ue_adl.read_vicon_trajectories(ue_adl.static_file(folder, s))
+            yield ue_adl.trial_table(s, 0, 0, trial, static_names)
+
+    with atomic_path(raw_dir) as tmp:
+        tmp.mkdir(parents=True)
+        write_tables(trial_tables(), tmp / MARKERS_FILE, MARKERS)
+        write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
+        if len(stats["rate_hz"]) != 1:
+            raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
+        durations = np.array(stats["durations_s"])
+        manifest = {
+            "format": FORMAT,
+            "name": cfg.dataset.name,
+            "source": "ue_adl",
+            "subjects": subjects,
+            "tasks": tasks,
+            "reps": int(cfg.dataset.reps),
+            "rate_hz": stats["rate_hz"].pop(),
+            "marker_model": ue_adl.MARKER_MODEL,
+            "arm_markers": list(ue_adl.ARM_MARKERS),
+            "chest_markers": list(ue_adl.TRUNK_MARKERS),
+            "static_markers": list(static_names),
+            "task_labels": {str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
+            "n_trials": len(files),
+            "n_frames": stats["n_frames"],
+            "duration_s": duration_summary(durations),
+            "settings": json_roundtrip(dataset_settings(cfg)),
+        }
+        write_json(manifest, tmp / MANIFEST)
+    return manifest
+
+
