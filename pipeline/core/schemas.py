@@ -12,10 +12,17 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS  # noqa: F401  (re-exported until every importer uses core.trials)
+
 from pipeline.core.errors import DataError
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS  # noqa: F401  (re-exported)
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
+
+#: Per-frame quality bits of identified joint angles (``quality_flags``), set by the EKF.
+FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
+FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
+FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
+FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds identify.uncertain_std_rad (poorly determined)
 
 def check_columns(table: pa.Table, required: Sequence[str], where: str | Path) -> None:
     """Raise :class:`DataError` naming ``where`` if ``table`` lacks a column."""

@@ -1,8 +1,7 @@
-"""One subject's trials as stacked chest-frame marker arrays (shared by calibrate and identify)."""
+"""Reading one subject's trials as stacked chest-frame marker arrays (shared by calibrate and identify)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -10,54 +9,12 @@ import numpy as np
 
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.core.chest_frame import arm_in_chest_frame
-from pipeline.core.types import FloatArray
 from pipeline.core.cluster_model import MARKER_SETS, cluster_model_from_static
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_table
 from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.trials import SubjectMarkers
 from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
-
-TrialKey = tuple[int, int, int]
-
-
-@dataclass(frozen=True)
-class SubjectMarkers:
-    """All selected trials of one subject, frames stacked.
-
-    Attributes
-    ----------
-    subject : int
-    keys : list of (subject, task, rep)
-    time_s : list of arrays, shape (n_frames_i,)
-    markers_mm : array, shape (n_frames, m, 3)
-        Arm markers in the chest-plate frame, NaN where missing or where the
-        frame has no chest fit.
-    offsets : array of int, shape (n_trials + 1,)
-        Start of each trial in ``markers_mm``.
-    chest_ok : array of bool, shape (n_frames,)
-        The frame has a chest-plate frame (fitted or interpolated).
-    chest_interpolated : array of bool, shape (n_frames,)
-        Its chest-plate pose was interpolated across a gap.
-    chest_outliers : array of int, shape (n_trials,)
-        Chest marker samples dropped as outliers, per trial.
-    """
-
-    subject: int
-    keys: list[TrialKey]
-    time_s: list[FloatArray]
-    markers_mm: FloatArray
-    offsets: np.ndarray
-    chest_ok: np.ndarray
-    chest_interpolated: np.ndarray
-    chest_outliers: np.ndarray
-
-    @property
-    def n_trials(self) -> int:
-        return len(self.keys)
-
-    def trial(self, i: int) -> slice:
-        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
-
 
 def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float) -> RigidSupportMarkerModel:
     """The marker model of one subject for the dataset's marker set.

@@ -24,7 +24,8 @@ from pipeline.core.context import RunContext, Selection, selection_from_config
 from pipeline.core.errors import PipelineError
 from pipeline.core.markers import MarkerModel
 from pipeline.core.parallel import map_subjects
-from pipeline.core.subject_markers import SubjectMarkers, check_marker_names, load_subject, marker_model_for
+from pipeline.core.subject_markers import check_marker_names, load_subject, marker_model_for
+from pipeline.core.trials import SubjectMarkers
 from pipeline.core.trials import TrialKey
 
 

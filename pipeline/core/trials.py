@@ -7,10 +7,13 @@ log line, rejection and Rerun entity names a trial with :func:`key_label`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
+
+from pipeline.core.types import FloatArray
 
 #: Names of the key columns, in order.
 TRIAL_KEYS = ("subject", "task", "rep")
@@ -74,3 +77,42 @@ def keys_of_table(table: pa.Table) -> list[TrialKey]:
     """The key of every row of a table with the key columns."""
     cols = [table.column(c).to_numpy() for c in TRIAL_KEYS]
     return [TrialKey(int(s), int(t), int(r)) for s, t, r in zip(*cols)]
+
+
+@dataclass(frozen=True)
+class SubjectMarkers:
+    """All selected trials of one subject, frames stacked.
+
+    Attributes
+    ----------
+    subject : int
+    keys : list of (subject, task, rep)
+    time_s : list of arrays, shape (n_frames_i,)
+    markers_mm : array, shape (n_frames, m, 3)
+        Arm markers in the chest-plate frame, NaN where missing or where the
+        frame has no chest fit.
+    offsets : array of int, shape (n_trials + 1,)
+        Start of each trial in ``markers_mm``.
+    chest_ok : array of bool, shape (n_frames,)
+        The frame has a chest-plate frame (fitted or interpolated).
+    chest_interpolated : array of bool, shape (n_frames,)
+        Its chest-plate pose was interpolated across a gap.
+    chest_outliers : array of int, shape (n_trials,)
+        Chest marker samples dropped as outliers, per trial.
+    """
+
+    subject: int
+    keys: list[TrialKey]
+    time_s: list[FloatArray]
+    markers_mm: FloatArray
+    offsets: np.ndarray
+    chest_ok: np.ndarray
+    chest_interpolated: np.ndarray
+    chest_outliers: np.ndarray
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.keys)
+
+    def trial(self, i: int) -> slice:
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))

@@ -1,7 +1,7 @@
 """The calibration (eq. 1-2): what the calibrate stage writes and identify reads.
 
 On disk, ``data/processed/<dataset>/calibration.parquet``, one row per
-calibrated subject (:class:`CalibrationRow`): ``subject``, the 14 parameters
+calibrated subject: ``subject``, the 14 parameters
 ``p_G`` (:data:`pipeline.core.markers.PARAM_NAMES`, units in the names),
 ``residual_rms_mm`` (inlier RMS marker distance of the fit), ``n_frames_used``
 (N_p actually used), ``n_residuals`` (marker samples), ``n_outliers`` (samples
@@ -12,8 +12,9 @@ optimiser's message); its manifest beside it.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -45,38 +46,13 @@ SCHEMA = pa.schema(
 )
 
 
-@dataclass(frozen=True)
-class CalibrationRow:
-    """One calibrated subject.
-
-    Attributes
-    ----------
-    subject : int
-    params : array, shape (14,)
-        ``p_G`` in :data:`~pipeline.core.markers.PARAM_NAMES` order (mm, rad).
-    residual_rms_mm : float
-    n_frames_used, n_residuals, n_outliers, nfev : int
-    at_bounds : tuple of str
-        Parameters that ended on a ``D_p`` bound.
-    status : str
-    """
-
-    subject: int
-    params: FloatArray
-    residual_rms_mm: float
-    n_frames_used: int
-    n_residuals: int
-    n_outliers: int
-    nfev: int
-    at_bounds: tuple[str, ...]
-    status: str
-
-    def record(self) -> dict:
-        """The row as the table stores it."""
-        row = asdict(self)
-        del row["params"]
-        return {"subject": self.subject, **dict(zip(PARAM_NAMES, np.asarray(self.params, dtype=float).tolist())),
-                **row, "at_bounds": ",".join(self.at_bounds)}
+def _record(row: Any) -> dict:
+    """A calibrated subject (attributes ``subject``, ``params`` (14,), ``at_bounds`` and the other columns) as a table row."""
+    return {
+        "subject": int(row.subject), **dict(zip(PARAM_NAMES, np.asarray(row.params, dtype=float).tolist())),
+        **{name: getattr(row, name) for name in SCHEMA.names[1 + len(PARAM_NAMES):] if name != "at_bounds"},
+        "at_bounds": ",".join(row.at_bounds),
+    }
 
 
 def calibration_path(processed_dir: Path) -> Path:
@@ -84,9 +60,14 @@ def calibration_path(processed_dir: Path) -> Path:
     return processed_dir / CALIBRATION_FILE
 
 
-def write_calibration(rows: list[CalibrationRow], processed_dir: Path) -> pa.Table:
-    """Write the table and its manifest (atomically); returns the table."""
-    table = pa.Table.from_pylist([r.record() for r in rows], schema=SCHEMA)
+def write_calibration(rows: Sequence[Any], processed_dir: Path) -> pa.Table:
+    """Write the table and its manifest (atomically); returns the table.
+
+    ``rows`` are records with ``subject``, ``params`` (shape (14,), PARAM_NAMES
+    order), ``at_bounds`` (names) and the remaining columns of :data:`SCHEMA`
+    as attributes (:class:`pipeline.stages.calibrate.subject.CalibrationRow`).
+    """
+    table = pa.Table.from_pylist([_record(r) for r in rows], schema=SCHEMA)
     path = calibration_path(processed_dir)
     write_table(table, path)
     write_manifest(path, describe(ARTIFACT, FORMAT_VERSION, PRODUCER, table))

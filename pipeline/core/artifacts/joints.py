@@ -10,35 +10,34 @@ On disk, in ``data/processed/<dataset>/``:
   set); ``pyarrow.parquet.read_table(".../joints")`` reads them all;
 * ``joints.manifest.json``: the partitions and their row counts;
 * ``identify_trials.parquet``: per trial, the identification's quality
-  (:class:`TrialQuality`, schema :data:`TRIALS`).
+  (schema :data:`TRIALS`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.errors import DataError
 from pipeline.core.io import atomic_path, read_table, write_table
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS
+from pipeline.core.schemas import (  # noqa: F401  (the flag bits are part of this contract)
+    FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, JOINT_COLUMNS,
+)
+from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns
+from pipeline.core.types import FloatArray
 
 ARTIFACT = "joints"
 FORMAT_VERSION = 1
 PRODUCER = "identify"
 JOINTS_DIR = "joints"
 TRIALS_FILE = "identify_trials.parquet"
-
-#: Per-frame quality bits of ``quality_flags``.
-FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
-FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
-FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
-FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds identify.uncertain_std_rad (poorly determined)
 
 #: Schema of every partition of ``joints/``.
 JOINTS = pa.schema(
@@ -73,26 +72,32 @@ TRIALS = pa.schema(
 )
 
 
-@dataclass(frozen=True)
-class TrialQuality:
-    """One row of ``identify_trials.parquet`` (RMS values None where no marker was used)."""
+def joints_table(keys: Sequence[Sequence[int]], n_frames: np.ndarray, time_s: FloatArray, q_rad: FloatArray,
+                 n_markers: np.ndarray, flags: np.ndarray) -> pa.Table:
+    """The partition rows of some trials (schema :data:`JOINTS`).
 
-    subject: int
-    task: int
-    rep: int
-    n_frames: int
-    innovation_rms_mm: float | None
-    residual_rms_mm: float | None
-    init_rms_mm: float | None
-    n_missing: int
-    n_gated: int
-    n_no_marker_frames: int
-    n_support_missing_frames: int
-    n_clamped_frames: int
-    n_uncertain_frames: int
-    n_chest_missing_frames: int
-    n_chest_interpolated_frames: int
-    accepted: bool
+    Parameters
+    ----------
+    keys : sequence of (subject, task, rep), length n
+    n_frames : array of int, shape (n,)
+        Frames of each trial.
+    time_s : array, shape (N,)
+        Sample times, trials stacked (N = n_frames.sum()).
+    q_rad : array, shape (N, 7)
+    n_markers : array of int, shape (N,)
+        Markers used in each frame's update.
+    flags : array of uint8, shape (N,)
+        Quality bits; ``ok`` is derived from :data:`FLAG_NO_MARKER`.
+    """
+    frame = np.concatenate([np.arange(n, dtype=np.int32) for n in n_frames])
+    columns = {
+        **key_columns(keys, repeat=np.asarray(n_frames)),
+        "frame": frame, "time_s": time_s,
+        **{name: q_rad[:, j] for j, name in enumerate(JOINT_COLUMNS)},
+        "n_markers": n_markers.astype(np.int8), "quality_flags": flags,
+        "ok": (flags & FLAG_NO_MARKER) == 0,
+    }
+    return pa.table(columns, schema=JOINTS)
 
 
 def joints_folder(processed_dir: Path) -> Path:
@@ -171,9 +176,12 @@ def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa
     return pa.concat_tables(tables)
 
 
-def write_trial_quality(rows: list[TrialQuality], processed_dir: Path) -> pa.Table:
-    """Write ``identify_trials.parquet`` and its manifest."""
-    table = pa.Table.from_pylist([asdict(r) for r in rows], schema=TRIALS)
+def write_trial_quality(rows: Sequence[Any], processed_dir: Path) -> pa.Table:
+    """Write ``identify_trials.parquet`` and its manifest; ``rows`` are dataclasses with the :data:`TRIALS` fields."""
+    records = [asdict(r) for r in rows]
+    if records and set(records[0]) != set(TRIALS.names):
+        raise ValueError(f"trial quality rows have fields {sorted(records[0])}, the schema {TRIALS.names}")
+    table = pa.Table.from_pylist(records, schema=TRIALS)
     path = processed_dir / TRIALS_FILE
     write_table(table, path)
     write_manifest(path, describe("identify_trials", FORMAT_VERSION, PRODUCER, table))

@@ -19,6 +19,7 @@ trial and frame counts, the settings that made it).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ from pipeline.core.errors import DataError, MissingInputError
 from pipeline.core.io import read_json, read_table
 from pipeline.core.markers import PARAM_NAMES
 from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TRIAL_FIELDS, TrialKey
+from pipeline.core.trials import TRIAL_FIELDS, TrialKey, key_columns
 
 MANIFEST = "manifest.json"
 MARKERS_FILE = "markers.parquet"
@@ -104,6 +105,51 @@ class Trial:
         if missing:
             raise DataError(f"trial {self.key}: no marker(s) {missing}; it has {list(self.marker_names)}")
         return self.markers_mm[:, [index[n] for n in names]]
+
+
+def markers_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], markers_mm: Sequence[FloatArray],
+                  marker_names: Sequence[str]) -> pa.Table:
+    """Long-format marker rows of some trials (schema :data:`MARKERS`), frame by frame in ``marker_names`` order.
+
+    Parameters
+    ----------
+    keys : sequence of (subject, task, rep)
+    time_s : sequence of arrays, shape (n_i,)
+    markers_mm : sequence of arrays, shape (n_i, m, 3)
+        Lab frame, NaN where occluded; stored as float32 (under 0.2 um at 2 m).
+    marker_names : sequence of str, length m
+    """
+    m = len(marker_names)
+    frames = np.array([len(t) for t in time_s])
+    xyz = np.concatenate([np.asarray(x).reshape(-1, 3) for x in markers_mm]).astype(np.float32)
+    marker = pa.DictionaryArray.from_arrays(
+        pa.array(np.tile(np.arange(m, dtype=np.int8), int(frames.sum()))), pa.array(list(marker_names))
+    )
+    return pa.table(
+        {
+            **key_columns(keys, repeat=frames * m),
+            "frame": np.concatenate([np.repeat(np.arange(n, dtype=np.int32), m) for n in frames]),
+            "time_s": np.concatenate([np.repeat(t, m) for t in time_s]),
+            "marker": marker,
+            "x_mm": xyz[:, 0],
+            "y_mm": xyz[:, 1],
+            "z_mm": xyz[:, 2],
+        },
+        schema=MARKERS,
+    )
+
+
+def truth_joints_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], q_rad: Sequence[FloatArray]) -> pa.Table:
+    """True joint angles of some trials (schema :data:`TRUTH_JOINTS`); ``q_rad`` arrays of shape (n_i, 7)."""
+    frames = np.array([len(t) for t in time_s])
+    q = np.concatenate(q_rad)
+    columns = {
+        **key_columns(keys, repeat=frames),
+        "frame": np.concatenate([np.arange(n, dtype=np.int32) for n in frames]),
+        "time_s": np.concatenate(time_s),
+        **{name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)},
+    }
+    return pa.table(columns, schema=TRUTH_JOINTS)
 
 
 def read_manifest(raw_dir: Path) -> dict[str, Any]:

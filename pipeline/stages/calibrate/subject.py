@@ -9,11 +9,40 @@ from threadpoolctl import threadpool_limits
 
 from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
-from pipeline.core.artifacts.calibration import CalibrationRow
 from pipeline.core.markers import MarkerModel
-from pipeline.core.subject_markers import SubjectMarkers
+from pipeline.core.trials import SubjectMarkers
 from pipeline.core.types import FloatArray
 from pipeline.stages.calibrate.calibration import calibrate_subject
+
+
+@dataclass(frozen=True)
+class CalibrationRow:
+    """One calibrated subject (a row of ``calibration.parquet``).
+
+    Attributes
+    ----------
+    subject : int
+    params : array, shape (14,)
+        ``p_G`` in :data:`~pipeline.core.markers.PARAM_NAMES` order (mm, rad).
+    residual_rms_mm : float
+        Inlier RMS marker distance of the fit.
+    n_frames_used, n_residuals, n_outliers, nfev : int
+        N_p used, marker samples, samples beyond ``calibrate.outlier_mm``, residual evaluations.
+    at_bounds : tuple of str
+        Parameters that ended on a ``D_p`` bound.
+    status : str
+        The optimiser's message.
+    """
+
+    subject: int
+    params: FloatArray
+    residual_rms_mm: float
+    n_frames_used: int
+    n_residuals: int
+    n_outliers: int
+    nfev: int
+    at_bounds: tuple[str, ...]
+    status: str
 
 
 @dataclass(frozen=True)

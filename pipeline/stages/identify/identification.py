@@ -10,19 +10,61 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow as pa
 from threadpoolctl import threadpool_limits
 
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.artifacts.joints import (
-    FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, JOINTS, TrialQuality,
-)
 from pipeline.core.markers import MarkerModel
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.subject_markers import SubjectMarkers
-from pipeline.core.trials import TrialKey, key_columns
+from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
+from pipeline.core.trials import SubjectMarkers, TrialKey
 from pipeline.core.types import FloatArray
 from pipeline.stages.identify.ekf import EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
+
+
+@dataclass(frozen=True)
+class TrialQuality:
+    """One trial's identification quality (a row of ``identify_trials.parquet``; RMS None where no marker was used)."""
+
+    subject: int
+    task: int
+    rep: int
+    n_frames: int
+    innovation_rms_mm: float | None  # |y - f(q_k|k-1)| over the used samples
+    residual_rms_mm: float | None  # |y - f(q_k)| of the final angles over the used samples
+    init_rms_mm: float | None  # residual of the initial least-squares fit
+    n_missing: int  # marker samples missing (occluded or no chest fit)
+    n_gated: int  # marker samples rejected by the innovation gate
+    n_no_marker_frames: int
+    n_support_missing_frames: int
+    n_clamped_frames: int
+    n_uncertain_frames: int
+    n_chest_missing_frames: int
+    n_chest_interpolated_frames: int  # chest pose bridged across a gap
+    accepted: bool
+
+
+@dataclass(frozen=True)
+class AcceptedJoints:
+    """The accepted trials' joint angles, trials stacked.
+
+    Attributes
+    ----------
+    keys : list of TrialKey, length n
+    n_frames : array of int, shape (n,)
+    time_s : array, shape (N,)
+    q_rad : array, shape (N, 7)
+        Smoothed (or filtered) angles, inside ``D_q``, never NaN.
+    n_markers : array of int, shape (N,)
+        Markers used in each frame's update.
+    flags : array of uint8, shape (N,)
+        Quality bits (:mod:`pipeline.core.schemas`).
+    """
+
+    keys: list[TrialKey]
+    n_frames: np.ndarray
+    time_s: FloatArray
+    q_rad: FloatArray
+    n_markers: np.ndarray
+    flags: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -58,8 +100,8 @@ class SubjectIdentification:
     Attributes
     ----------
     subject, n_trials : int
-    joints : pyarrow.Table or None
-        The accepted trials' joint angles (schema :data:`~pipeline.core.artifacts.joints.JOINTS`).
+    joints : AcceptedJoints or None
+        The accepted trials' joint angles (None when every trial was rejected).
     quality : list of TrialQuality
         One row per trial, accepted or not.
     rejected : list of (TrialKey, str)
@@ -71,7 +113,7 @@ class SubjectIdentification:
 
     subject: int
     n_trials: int
-    joints: pa.Table | None
+    joints: AcceptedJoints | None
     quality: list[TrialQuality]
     rejected: list[tuple[TrialKey, str]]
     logged: list[LoggedTrial]
@@ -167,17 +209,11 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     keep = np.repeat(accepted, n_frames)
     joints = None
     if keep.any():
-        kept_keys = [k for k, ok in zip(data.keys, accepted) if ok]
-        frame = np.concatenate([np.arange(n, dtype=np.int32) for n in n_frames])[keep]
-        q = res.q_rad[keep]
-        columns = {
-            **key_columns(kept_keys, repeat=n_frames[accepted]),
-            "frame": frame, "time_s": np.concatenate(data.time_s)[keep],
-            **{name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)},
-            "n_markers": res.n_used[keep].astype(np.int8), "quality_flags": res.flags[keep],
-            "ok": (res.flags[keep] & FLAG_NO_MARKER) == 0,
-        }
-        joints = pa.table(columns, schema=JOINTS)
+        joints = AcceptedJoints(
+            keys=[TrialKey(*k) for k, ok in zip(data.keys, accepted) if ok], n_frames=n_frames[accepted],
+            time_s=np.concatenate(data.time_s)[keep], q_rad=res.q_rad[keep], n_markers=res.n_used[keep],
+            flags=res.flags[keep],
+        )
     logged = []
     for i, key in enumerate(data.keys):
         if key in log_keys and accepted[i]:

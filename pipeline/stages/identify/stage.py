@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.config import Config
 from pipeline.core.artifacts import calibration as calibration_artifact
-from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_writer, write_trial_quality
+from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_table, joints_writer, write_trial_quality
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
 from pipeline.core.context import RunContext
 from pipeline.core.errors import StageFailed
@@ -81,7 +81,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
             quality.extend(out.quality)
             logged.extend(out.logged)
             if out.joints is not None:
-                sink.write(out.subject, out.joints)
+                j = out.joints
+                sink.write(out.subject, joints_table(j.keys, j.n_frames, j.time_s, j.q_rad, j.n_markers, j.flags))
                 n_frames += out.n_frames
         rejected.write(ctx.processed_dir)
         write_trial_quality(quality, ctx.processed_dir)

@@ -10,13 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow as pa
 
 from pipeline.config.synth import SynthConfig
+from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
 from pipeline.core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, RigidSupportMarkerModel
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.artifacts.raw import MARKERS, TRUTH_JOINTS
 from pipeline.stages.synth.measurement import chest_trajectory, occlusion_mask, subject_placement, to_lab
 from pipeline.stages.synth.motion import draw_style, evaluate_plan, plan_trial
 from pipeline.stages.synth.scripts import TaskLibrary
@@ -48,6 +46,10 @@ class SyntheticTrial:
     q_rad: FloatArray
     markers_mm: FloatArray
     arm_points_lab_mm: FloatArray
+
+    @property
+    def key(self) -> TrialKey:
+        return TrialKey(self.subject, self.task, self.rep)
 
 
 @dataclass(frozen=True)
@@ -96,49 +98,3 @@ def generate_subject(
                 SyntheticTrial(subject, task, rep, time_s, q, markers, to_lab(pose.points_mm, R, o))
             )
     return SyntheticSubject(subject=subject, params=params, trials=trials)
-
-
-def marker_table(trials: list[SyntheticTrial], marker_names: tuple[str, ...]) -> pa.Table:
-    """Long-format marker rows of some trials (schema :data:`MARKERS`)."""
-    m = len(marker_names)
-    frames = np.array([t.time_s.size for t in trials])
-    rows = frames * m
-
-    def per_row(values: list[int]) -> np.ndarray:
-        return np.repeat(np.asarray(values), rows)
-
-    frame_idx = np.concatenate([np.repeat(np.arange(n, dtype=np.int32), m) for n in frames])
-    time_s = np.concatenate([np.repeat(t.time_s, m) for t in trials])
-    xyz = np.concatenate([t.markers_mm.reshape(-1, 3) for t in trials]).astype(np.float32)
-    marker = pa.DictionaryArray.from_arrays(
-        pa.array(np.tile(np.arange(m, dtype=np.int8), int(frames.sum()))), pa.array(list(marker_names))
-    )
-    return pa.table(
-        {
-            "subject": per_row([t.subject for t in trials]).astype(np.int16),
-            "task": per_row([t.task for t in trials]).astype(np.int8),
-            "rep": per_row([t.rep for t in trials]).astype(np.int8),
-            "frame": frame_idx,
-            "time_s": time_s,
-            "marker": marker,
-            "x_mm": xyz[:, 0],
-            "y_mm": xyz[:, 1],
-            "z_mm": xyz[:, 2],
-        },
-        schema=MARKERS,
-    )
-
-
-def truth_joint_table(trials: list[SyntheticTrial]) -> pa.Table:
-    """True joint angles of some trials (schema :data:`TRUTH_JOINTS`)."""
-    frames = np.array([t.time_s.size for t in trials])
-    q = np.concatenate([t.q_rad for t in trials])
-    columns = {
-        "subject": np.repeat([t.subject for t in trials], frames).astype(np.int16),
-        "task": np.repeat([t.task for t in trials], frames).astype(np.int8),
-        "rep": np.repeat([t.rep for t in trials], frames).astype(np.int8),
-        "frame": np.concatenate([np.arange(n, dtype=np.int32) for n in frames]),
-        "time_s": np.concatenate([t.time_s for t in trials]),
-    }
-    columns.update({name: q[:, j] for j, name in enumerate(JOINT_COLUMNS)})
-    return pa.table(columns, schema=TRUTH_JOINTS)

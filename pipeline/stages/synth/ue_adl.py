@@ -31,12 +31,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.cluster_model import UE_ADL_RIGHT
-from pipeline.core.artifacts.raw import MARKERS
 
 # The marker set's names live with its marker model; the importer also keeps the finger markers.
 MARKER_MODEL = UE_ADL_RIGHT.name
@@ -144,27 +142,6 @@ def check_selection(folder: Path, subjects: list[int], tasks: list[int], reps: i
         have = sorted({k[0] for k in files})
         raise ConfigError(f"{folder} lacks trial(s) {absent[:5]} (participants present: {have})")
     return {k: files[k] for k in wanted}
-
-
-def trial_table(subject: int, task: int, rep: int, trial: RecordedTrial, names: tuple[str, ...]) -> pa.Table:
-    """Long-format rows of one recorded trial (schema :data:`MARKERS`)."""
-    markers = trial.select(names)
-    n, m, _ = markers.shape
-    xyz = markers.reshape(-1, 3).astype(np.float32)
-    return pa.table(
-        {
-            "subject": np.full(n * m, subject, dtype=np.int16),
-            "task": np.full(n * m, task, dtype=np.int8),
-            "rep": np.full(n * m, rep, dtype=np.int8),
-            "frame": np.repeat(np.arange(n, dtype=np.int32), m),
-            "time_s": np.repeat(np.arange(n) / trial.rate_hz, m),
-            "marker": pa.DictionaryArray.from_arrays(
-                pa.array(np.tile(np.arange(m, dtype=np.int8), n)), pa.array(list(names))
-            ),
-            "x_mm": xyz[:, 0], "y_mm": xyz[:, 1], "z_mm": xyz[:, 2],
-        },
-        schema=MARKERS,
-    )
 
 
 def static_file(folder: Path, subject: int) -> Path:

@@ -16,14 +16,13 @@ from pipeline.config import Config
 from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import (
     FORMAT, MANIFEST, MARKERS, MARKERS_FILE, STATIC_FILE, SUBJECT_PARAMS, TRUTH_DIR, TRUTH_JOINTS,
-    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE,
+    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE, markers_table, truth_joints_table,
 )
 from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
 from pipeline.core.io import atomic_path, write_json, write_table, write_tables
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.stages.synth import ue_adl
-from pipeline.stages.synth.generate import marker_table, truth_joint_table
 from pipeline.stages.synth.library import _generate, marker_model, recorded_dir, task_library
 
 log = logging.getLogger(__name__)
@@ -82,12 +81,14 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
         )
         for result in results:
             params_rows.append(result.params)
-            truth_tables.append(truth_joint_table(result.trials))
+            truth_tables.append(truth_joints_table([t.key for t in result.trials], [t.time_s for t in result.trials],
+                                                   [t.q_rad for t in result.trials]))
             stats["n_trials"] += len(result.trials)
             stats["n_frames"] += sum(t.time_s.size for t in result.trials)
             stats["durations_s"].extend(float(t.time_s[-1]) for t in result.trials)
             log.info("synth: subject %d generated (%d trials)", result.subject, len(result.trials))
-            yield marker_table(result.trials, names)
+            yield markers_table([t.key for t in result.trials], [t.time_s for t in result.trials],
+                                [t.markers_mm for t in result.trials], names)
 
     with atomic_path(raw_dir) as tmp:
         tmp.mkdir(parents=True)
@@ -120,6 +121,12 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     return manifest
 
 
+def _recorded_table(key: tuple[int, int, int], trial: ue_adl.RecordedTrial, names: tuple[str, ...]) -> pa.Table:
+    """One recorded trial's markers ``names`` as long-format rows (frames at the trial's rate from t = 0)."""
+    markers = trial.select(names)
+    return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
+
+
 def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     """Import the selected UE-ADL right-arm trials (and static trials) atomically; returns the manifest."""
     folder = recorded_dir(cfg)
@@ -135,12 +142,12 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
             stats["n_frames"] += trial.markers_mm.shape[0]
             stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
             stats["rate_hz"].add(trial.rate_hz)
-            yield ue_adl.trial_table(s, t, r, trial, names)
+            yield _recorded_table((s, t, r), trial, names)
 
     def static_tables():
         for s in subjects:
             trial = ue_adl.read_vicon_trajectories(ue_adl.static_file(folder, s))
-            yield ue_adl.trial_table(s, 0, 0, trial, static_names)
+            yield _recorded_table((s, 0, 0), trial, static_names)
 
     with atomic_path(raw_dir) as tmp:
         tmp.mkdir(parents=True)
