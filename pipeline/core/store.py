@@ -1,0 +1,184 @@
+"""Stage outputs addressed by what made them: keys, keyed folders, aliases and temporaries.
+
+Every stage output lives in ``<root>/<stage>/<key>/``, where the key is a hash
+of the stage's own resolved settings, the keys of the outputs it read and the
+format version of what it writes (:func:`output_key`). Different settings give
+different keys, so both outputs are kept; the same settings give the same key,
+so a complete output is found and reused (the stage cache).
+
+A folder is complete when its ``output.json`` exists: it is written last,
+inside a temporary folder (``.tmp-<host>-<pid>-<random>-<key>``) that is
+renamed into place in one step, so a reader never sees half an output and two
+runs with the same key can race safely (the contents are identical; the
+first rename wins, the second run discards its copy). Readable aliases
+(``<stage>/<alias>``, e.g. the selection tag ``all``) are symbolic links to the
+newest key, replaced atomically.
+
+Temporaries carry their host and process id: :func:`clean_stale_temporaries`
+removes those of processes that no longer run on this host and never touches
+a live run's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import socket
+import uuid
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline.core.errors import DataError
+from pipeline.core.io import read_json, write_json
+
+OUTPUT_FILE = "output.json"  # written last: marks a complete output folder
+KEY_LENGTH = 12  # hex digits of the key (48 bits: collisions negligible per dataset and stage)
+TMP_PREFIX = ".tmp-"
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys and no whitespace: equal settings give equal text (and keys)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def output_key(stage: str, format_version: int, settings: Mapping[str, Any], inputs: Mapping[str, str]) -> str:
+    """The key of a stage output.
+
+    Parameters
+    ----------
+    stage : str
+    format_version : int
+        Version of the stage's output format; bumping it invalidates every cached output.
+    settings : mapping
+        The stage's own resolved settings (only what changes its output).
+    inputs : mapping of str to str
+        Key of each output the stage reads, by stage name.
+    """
+    text = canonical_json({"stage": stage, "format": format_version, "settings": settings, "inputs": dict(inputs)})
+    return hashlib.sha256(text.encode()).hexdigest()[:KEY_LENGTH]
+
+
+def temporary_name(name: str) -> str:
+    """``.tmp-<host>-<pid>-<random>-<name>``: whose it is, so stale ones can be told from live ones."""
+    host = socket.gethostname().replace("-", "_")
+    return f"{TMP_PREFIX}{host}-{os.getpid()}-{uuid.uuid4().hex[:8]}-{name}"
+
+
+def _owner(tmp_name: str) -> tuple[str, int] | None:
+    """(host, pid) of a temporary made by :func:`temporary_name`, or None for another name."""
+    parts = tmp_name[len(TMP_PREFIX):].split("-", 3)
+    if not tmp_name.startswith(TMP_PREFIX) or len(parts) < 4 or not parts[1].isdigit():
+        return None
+    return parts[0], int(parts[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_temporaries(root: Path) -> list[Path]:
+    """Remove the temporaries under ``root`` whose process on this host is gone; returns what was removed."""
+    if not root.exists():
+        return []
+    host = socket.gethostname().replace("-", "_")
+    removed = []
+    for path in sorted(root.rglob(f"{TMP_PREFIX}*")):
+        owner = _owner(path.name)
+        if owner is None or owner[0] != host or _alive(owner[1]) or not path.exists():
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
+
+
+@dataclass(frozen=True)
+class StageOutput:
+    """One stage output folder, ``<root>/<stage>/<key>``.
+
+    Attributes
+    ----------
+    root : Path
+        ``data/processed/<dataset>`` (or the raw root for the synth stage).
+    stage : str
+    key : str
+    description : dict
+        What made it: settings, input keys, format version (written to ``output.json``).
+    """
+
+    root: Path
+    stage: str
+    key: str
+    description: dict
+
+    @property
+    def folder(self) -> Path:
+        return self.root / self.stage / self.key
+
+    def is_complete(self) -> bool:
+        """The folder exists and holds ``output.json`` (it was renamed into place whole)."""
+        return (self.folder / OUTPUT_FILE).is_file()
+
+    @contextmanager
+    def writing(self) -> Iterator[Path]:
+        """Yield a temporary folder to write the output into; on success it becomes :attr:`folder`.
+
+        ``output.json`` is written last, then the folder is renamed into place.
+        If another run completed the same key meanwhile, its folder is kept and
+        this one's copy removed (same key, same content). On an exception the
+        temporary is removed and nothing at :attr:`folder` changes.
+        """
+        parent = self.folder.parent
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = parent / temporary_name(self.key)
+        tmp.mkdir()
+        try:
+            yield tmp
+            write_json({**self.description, "key": self.key, "stage": self.stage}, tmp / OUTPUT_FILE)
+            try:
+                tmp.rename(self.folder)
+            except OSError:
+                if not self.is_complete():
+                    # An incomplete folder of this key (e.g. from a crash of an older version): replace it.
+                    shutil.rmtree(self.folder, ignore_errors=True)
+                    tmp.rename(self.folder)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+
+    def read_description(self) -> dict:
+        """``output.json`` of a complete output."""
+        path = self.folder / OUTPUT_FILE
+        if not path.exists():
+            raise DataError(f"{self.folder}: not a complete {self.stage} output (no {OUTPUT_FILE})")
+        return read_json(path)
+
+
+def point_alias(output: StageOutput, alias: str) -> Path:
+    """Make ``<root>/<stage>/<alias>`` a symbolic link to the output's key folder (atomically)."""
+    link = output.folder.parent / alias
+    if link.exists() and not link.is_symlink():
+        raise DataError(f"{link} is a folder, not an alias of {output.stage} outputs; move it away")
+    tmp = link.with_name(temporary_name(alias))
+    os.symlink(output.key, tmp)
+    os.replace(tmp, link)
+    return link
+
+
+def resolve_alias(root: Path, stage: str, alias: str) -> str | None:
+    """The key an alias points at, or None if there is no such alias."""
+    link = root / stage / alias
+    return os.readlink(link) if link.is_symlink() else None

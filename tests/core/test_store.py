@@ -1,0 +1,107 @@
+"""Keyed stage outputs: keys, atomic completion, same-key races, aliases, stale temporaries."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline.core.errors import DataError
+from pipeline.core.store import (
+    OUTPUT_FILE, StageOutput, clean_stale_temporaries, output_key, point_alias, resolve_alias, temporary_name,
+)
+
+
+def test_key_depends_on_settings_inputs_and_format_not_on_order() -> None:
+    base = output_key("fpca", 1, {"n_components": 8, "smoothing": 0.0}, {"normalize": "abc"})
+    assert base == output_key("fpca", 1, {"smoothing": 0.0, "n_components": 8}, {"normalize": "abc"})
+    assert base != output_key("fpca", 1, {"n_components": 3, "smoothing": 0.0}, {"normalize": "abc"})
+    assert base != output_key("fpca", 1, {"n_components": 8, "smoothing": 0.0}, {"normalize": "abd"})
+    assert base != output_key("fpca", 2, {"n_components": 8, "smoothing": 0.0}, {"normalize": "abc"})
+    assert base != output_key("plan", 1, {"n_components": 8, "smoothing": 0.0}, {"normalize": "abc"})
+    assert len(base) == 12 and int(base, 16) >= 0
+
+
+def _output(root: Path, key: str = "k1") -> StageOutput:
+    return StageOutput(root, "fpca", key, {"settings": {"n": 1}})
+
+
+def test_an_output_is_complete_only_after_its_block_ends(tmp_path: Path) -> None:
+    out = _output(tmp_path)
+    with out.writing() as tmp:
+        (tmp / "basis.parquet").write_text("x")
+        assert not out.is_complete() and not out.folder.exists()
+    assert out.is_complete() and (out.folder / "basis.parquet").read_text() == "x"
+    assert out.read_description()["key"] == "k1"
+    assert [p.name for p in (tmp_path / "fpca").iterdir()] == ["k1"]
+
+
+def test_a_failed_write_leaves_nothing_and_keeps_the_previous_output(tmp_path: Path) -> None:
+    out = _output(tmp_path)
+    with out.writing() as tmp:
+        (tmp / "a").write_text("first")
+    with pytest.raises(RuntimeError), out.writing() as tmp:
+        (tmp / "a").write_text("second")
+        raise RuntimeError("crash")
+    assert (out.folder / "a").read_text() == "first"
+    assert sorted(p.name for p in (tmp_path / "fpca").iterdir()) == ["k1"]
+
+
+def test_a_second_run_of_the_same_key_keeps_the_first_copy(tmp_path: Path) -> None:
+    first, second = _output(tmp_path), _output(tmp_path)
+    with second.writing() as tmp2:
+        (tmp2 / "a").write_text("same")
+        with first.writing() as tmp1:
+            (tmp1 / "a").write_text("same")
+    assert (first.folder / "a").read_text() == "same"
+    assert sorted(p.name for p in (tmp_path / "fpca").iterdir()) == ["k1"]
+
+
+def test_an_incomplete_folder_of_the_key_is_replaced(tmp_path: Path) -> None:
+    out = _output(tmp_path)
+    out.folder.mkdir(parents=True)
+    (out.folder / "half").write_text("")
+    with out.writing() as tmp:
+        (tmp / "whole").write_text("")
+    assert sorted(p.name for p in out.folder.iterdir()) == [OUTPUT_FILE, "whole"]
+
+
+def test_alias_points_at_the_newest_key(tmp_path: Path) -> None:
+    for key in ("k1", "k2"):
+        out = _output(tmp_path, key)
+        with out.writing():
+            pass
+        point_alias(out, "all")
+        assert resolve_alias(tmp_path, "fpca", "all") == key
+    assert (tmp_path / "fpca" / "all" / OUTPUT_FILE).exists()
+    assert resolve_alias(tmp_path, "fpca", "class-transitive") is None
+
+
+def test_alias_never_replaces_a_real_folder(tmp_path: Path) -> None:
+    (tmp_path / "fpca" / "all").mkdir(parents=True)
+    out = _output(tmp_path)
+    with out.writing():
+        pass
+    with pytest.raises(DataError, match="is a folder, not an alias"):
+        point_alias(out, "all")
+
+
+def test_stale_temporaries_of_dead_processes_are_removed_live_ones_kept(tmp_path: Path) -> None:
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid = int(dead.stdout)
+    host = socket.gethostname().replace("-", "_")
+    stale = tmp_path / "fpca" / f".tmp-{host}-{dead_pid}-deadbeef-k1"
+    stale.mkdir(parents=True)
+    (stale / "basis.parquet").write_text("half")
+    live = tmp_path / "fpca" / temporary_name("k2")
+    live.mkdir()
+    other_host = tmp_path / "fpca" / f".tmp-elsewhere-{dead_pid}-deadbeef-k3"
+    other_host.mkdir()
+    assert f"-{os.getpid()}-" in live.name
+    removed = clean_stale_temporaries(tmp_path)
+    assert removed == [stale]
+    assert not stale.exists() and live.exists() and other_host.exists()
