@@ -1,0 +1,224 @@
+"""The plan results: what the plan stage writes and its sweep summary gathers.
+
+On disk, in ``<run dir>/plan/`` (and ``<sweep dir>/plan_summary/``), each with
+its ``.manifest.json``:
+
+* ``results.parquet``: one row per scenario and variant
+  (:data:`RESULTS_SCHEMA`; a row is a :class:`PlanResult`);
+* ``trajectories.parquet``: the sampled free (variant ``free``) and planned
+  motions, joint angles (rad) and arm points (mm, chest-plate frame) per
+  sample (:data:`TRAJECTORIES_SCHEMA`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+
+from pipeline.core.arm import POINT_NAMES
+from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
+from pipeline.core.io import read_table, write_table
+from pipeline.core.schemas import JOINT_COLUMNS
+
+PLAN_FOLDER = "plan"
+RESULTS_FILE = "results.parquet"
+TRAJECTORIES_FILE = "trajectories.parquet"
+FORMAT_VERSION = 1
+PRODUCER = "plan"
+
+#: Columns that name a scenario and variant: one results row each.
+RESULT_KEYS = ("task", "n_obstacles", "placement", "variant")
+
+RESULTS_SCHEMA = pa.schema(
+    [
+        pa.field("task", pa.string()),
+        pa.field("n_obstacles", pa.int8()),
+        pa.field("placement", pa.string()),
+        pa.field("variant", pa.string()),
+        pa.field("status", pa.string()),  # ok | failed
+        pa.field("message", pa.string()),
+        pa.field("success", pa.bool_()),  # cleared, start/goal within tolerance, within D_q
+        pa.field("M", pa.int8()),  # components enrolled (0 when not planned)
+        pa.field("start_error_rad", pa.float64()),  # max |q(0) - q0| over joints
+        pa.field("goal_error_rad", pa.float64()),  # max |q(T) - q_fin| over joints
+        pa.field("obstacles", pa.list_(pa.list_(pa.float64()))),  # [x_mm, y_mm, z_mm, radius_mm] as planned
+        pa.field("obstacles_table", pa.list_(pa.list_(pa.float64()))),  # Table 2 spheres before placement
+        pa.field("min_distance_mm", pa.list_(pa.float64())),  # per obstacle, with avoidance
+        pa.field("min_distance_free_mm", pa.list_(pa.float64())),  # per obstacle, free motion (no avoidance)
+        pa.field("cleared", pa.bool_()),  # every min_distance_mm > radius
+        pa.field("free_hits", pa.bool_()),  # some min_distance_free_mm < radius
+        pa.field("within_joint_limits", pa.bool_()),
+        pa.field("cost_by_M", pa.list_(pa.float64())),  # cost (17) after M = 1, 2, ... (rad^2)
+        pa.field("cost_M0", pa.float64()),  # cost of the q_bar-only trajectory
+        pa.field("first_component_share", pa.float64()),  # (r0 - r1) / (r0 - r_final)
+        pa.field("stop_reason", pa.string()),
+        pa.field("runtime_s", pa.float64()),  # closed form + Algorithm 1
+        pa.field("n_evaluations", pa.int32()),  # cost/gradient evaluations
+        pa.field("cost_global", pa.float64()),  # multistart search (NaN when off)
+        pa.field("runtime_global_s", pa.float64()),
+        pa.field("fallback_joints", pa.list_(pa.int8())),  # joints whose S_1(1) - S_1(0) was ~0
+        pa.field("closed_form_exact", pa.bool_()),
+        pa.field("duration_s", pa.float64()),
+        pa.field("basis_window", pa.list_(pa.float64())),  # [a, b] of the basis time the motion spans
+        pa.field("time_warp", pa.string()),  # linear | minjerk: how the motion's time maps onto the window
+        pa.field("jerk_norm_rad", pa.float64()),  # paper-style, 1 ms time base (humanlike.py)
+        pa.field("jerk_integral_rad2_s5", pa.float64()),
+        pa.field("dimensionless_jerk", pa.float64()),
+        pa.field("log_dimensionless_jerk", pa.float64()),
+        pa.field("sparc", pa.float64()),
+        pa.field("speed_peaks", pa.list_(pa.int8())),  # per joint
+        pa.field("min_jerk_r2", pa.list_(pa.float64())),  # per joint
+        pa.field("speed_min_jerk_r2", pa.float64()),
+        pa.field("start_speed_rad_s", pa.float64()),  # max |q'| over joints at t = 0
+        pa.field("end_speed_rad_s", pa.float64()),  # ... at t = t'_fin
+        pa.field("peak_speed_rad_s", pa.float64()),  # max |q'| over joints and time
+        pa.field("min_duration_s", pa.float64()),  # shortest t'_fin of the same path within the speed/acc limits
+    ]
+)
+
+#: Arm point columns of ``trajectories.parquet``: ``<point>_<x|y|z>_mm`` for shoulder, elbow, wrist, hand.
+POSITION_COLUMNS = tuple(f"{p}_{c}_mm" for p in POINT_NAMES for c in "xyz")
+
+TRAJECTORIES_SCHEMA = pa.schema(
+    [pa.field("task", pa.string()), pa.field("n_obstacles", pa.int8()), pa.field("placement", pa.string()),
+     pa.field("variant", pa.string()), pa.field("sample", pa.int32()), pa.field("time_s", pa.float64())]
+    + [pa.field(q, pa.float64()) for q in JOINT_COLUMNS]
+    + [pa.field(c, pa.float64()) for c in POSITION_COLUMNS]
+)
+
+_NAN = float("nan")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanResult:
+    """One row of ``results.parquet``: a scenario and variant (units and meaning in :data:`RESULTS_SCHEMA`).
+
+    The figures of a motion that was not planned (a row that failed before
+    or during planning) keep their defaults: NaN, empty lists, ``False``, 0.
+    """
+
+    task: str
+    n_obstacles: int
+    placement: str
+    variant: str
+    status: str
+    message: str
+    success: bool = False
+    M: int = 0
+    start_error_rad: float = _NAN
+    goal_error_rad: float = _NAN
+    obstacles: list[list[float]] = field(default_factory=list)
+    obstacles_table: list[list[float]] = field(default_factory=list)
+    min_distance_mm: list[float] = field(default_factory=list)
+    min_distance_free_mm: list[float] = field(default_factory=list)
+    cleared: bool = False
+    free_hits: bool = False
+    within_joint_limits: bool = False
+    cost_by_M: list[float] = field(default_factory=list)
+    cost_M0: float = _NAN
+    first_component_share: float = _NAN
+    stop_reason: str = ""
+    runtime_s: float = _NAN
+    n_evaluations: int = 0
+    cost_global: float = _NAN
+    runtime_global_s: float = _NAN
+    fallback_joints: list[int] = field(default_factory=list)
+    closed_form_exact: bool = False
+    duration_s: float
+    basis_window: list[float]
+    time_warp: str
+    jerk_norm_rad: float = _NAN
+    jerk_integral_rad2_s5: float = _NAN
+    dimensionless_jerk: float = _NAN
+    log_dimensionless_jerk: float = _NAN
+    sparc: float = _NAN
+    speed_peaks: list[int] = field(default_factory=list)
+    min_jerk_r2: list[float] = field(default_factory=list)
+    speed_min_jerk_r2: float = _NAN
+    start_speed_rad_s: float = _NAN
+    end_speed_rad_s: float = _NAN
+    peak_speed_rad_s: float = _NAN
+    min_duration_s: float = _NAN
+
+    @property
+    def key(self) -> tuple[str, int, str, str]:
+        """``(task, n_obstacles, placement, variant)``."""
+        return (self.task, self.n_obstacles, self.placement, self.variant)
+
+
+# The record is the schema's row: keep the two in step.
+if tuple(f.name for f in fields(PlanResult)) != tuple(RESULTS_SCHEMA.names):
+    raise ImportError("PlanResult's fields are not RESULTS_SCHEMA's columns")
+
+
+def plan_folder(run_dir: Path) -> Path:
+    """``<run dir>/plan``: where a run's plan artifacts live."""
+    return Path(run_dir) / PLAN_FOLDER
+
+
+def results_path(folder: Path) -> Path:
+    return Path(folder) / RESULTS_FILE
+
+
+def trajectories_path(folder: Path) -> Path:
+    return Path(folder) / TRAJECTORIES_FILE
+
+
+def results_table(records: Sequence[PlanResult]) -> pa.Table:
+    """Result records as an Arrow table with :data:`RESULTS_SCHEMA`."""
+    return pa.Table.from_pylist([asdict(r) for r in records], schema=RESULTS_SCHEMA)
+
+
+def trajectories_table(frames: Sequence[pd.DataFrame]) -> pa.Table:
+    """Sampled trajectories (frames with the columns of :data:`TRAJECTORIES_SCHEMA`) as one Arrow table."""
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return TRAJECTORIES_SCHEMA.empty_table()
+    return pa.Table.from_pandas(pd.concat(frames, ignore_index=True), schema=TRAJECTORIES_SCHEMA, preserve_index=False)
+
+
+def _write(table: pa.Table, path: Path, artifact: str) -> Path:
+    write_table(table, path)
+    write_manifest(path, describe(artifact, FORMAT_VERSION, PRODUCER, table))
+    return path
+
+
+def write_results(records: Sequence[PlanResult], folder: Path) -> pa.Table:
+    """Write ``results.parquet`` (and its manifest) into ``folder`` atomically; returns the table written."""
+    table = results_table(records)
+    _write(table, results_path(folder), "plan_results")
+    return table
+
+
+def write_trajectories(table: pa.Table, folder: Path) -> Path:
+    """Write a :func:`trajectories_table` as ``trajectories.parquet`` (and its manifest) into ``folder``."""
+    return _write(table, trajectories_path(folder), "plan_trajectories")
+
+
+def _read(path: Path, schema: pa.Schema, artifact: str) -> pa.Table:
+    table = read_table(path, producer=PRODUCER, required=schema.names)
+    check_rows(path, read_manifest(path, artifact, FORMAT_VERSION, PRODUCER), table)
+    return table
+
+
+def read_results(folder: Path) -> list[PlanResult]:
+    """The records of ``<folder>/results.parquet``, checked against its manifest."""
+    table = _read(results_path(folder), RESULTS_SCHEMA, "plan_results")
+    return [PlanResult(**row) for row in table.select(RESULTS_SCHEMA.names).to_pylist()]
+
+
+def read_trajectories(folder: Path) -> pd.DataFrame:
+    """``<folder>/trajectories.parquet``, checked against its manifest.
+
+    Returns
+    -------
+    DataFrame
+        One row per sample: ``task``, ``n_obstacles``, ``placement``,
+        ``variant`` (``free`` or a planned variant), ``sample``, ``time_s`` (s),
+        ``q1..q7`` (rad) and :data:`POSITION_COLUMNS` (mm).
+    """
+    return _read(trajectories_path(folder), TRAJECTORIES_SCHEMA, "plan_trajectories").to_pandas()
