@@ -33,21 +33,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.config import Config  # noqa: E402
+from pipeline.core.arm import ArmGeometry  # noqa: E402
 from pipeline.core.basis import read_basis  # noqa: E402
-from pipeline.stages.plan.stage import resolve_window  # noqa: E402
 from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
-from pipeline.stages.plan.experiment import PlanSettings, plan_scenario  # noqa: E402
+from pipeline.stages.plan.experiment import plan_scenario  # noqa: E402
 from pipeline.stages.plan.free_motion import closed_form  # noqa: E402
 from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances  # noqa: E402
 from pipeline.stages.plan.scenarios import load_scenarios  # noqa: E402
-from pipeline.stages.plan.trajectory import BasisInterpolant  # noqa: E402
+from pipeline.stages.plan.trajectory import BasisInterpolant, resolve_window  # noqa: E402
 
 N_WAYPOINTS = 100
 
@@ -64,13 +63,13 @@ def jerk_figures(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     return hl.log_dimensionless_jerk, hl.jerk_norm_rad
 
 
-def check(q_dense, q0, qf, settings, centres, radii) -> tuple[bool, float]:
-    """Success (cleared, endpoints, ranges) and the smallest clearance (mm) of a dense trajectory."""
-    d = min_distances(q_dense, settings.geometry, centres)
-    lim = settings.joint_limits
+def check(q_dense, q0, qf, geometry: ArmGeometry, lim: np.ndarray, endpoint_tol_rad: float, centres,
+          radii) -> tuple[bool, float]:
+    """Success (cleared, endpoints, ranges ``lim`` (7, 2) rad) and the smallest clearance (mm) of a dense trajectory."""
+    d = min_distances(q_dense, geometry, centres)
     within = bool(np.all((q_dense >= lim[:, 0] - 1e-9) & (q_dense <= lim[:, 1] + 1e-9)))
     err = max(np.abs(q_dense[0] - q0).max(), np.abs(q_dense[-1] - qf).max())
-    ok = bool(np.all(d > radii)) and err <= settings.endpoint_tol_rad and within
+    ok = bool(np.all(d > radii)) and err <= endpoint_tol_rad and within
     return ok, float(np.min(d - radii))
 
 
@@ -88,8 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--calls", type=int, default=20000, help="closed-form calls timed")
     args = parser.parse_args(argv)
 
-    cfg = OmegaConf.structured(Config)
-    settings = PlanSettings.from_config(cfg)
+    cfg = Config()  # the default options, as a default run has them
+    settings = cfg.plan
+    geometry = settings.geometry(cfg.arm)
+    limits = np.asarray(cfg.arm.joint_limits_rad, dtype=float)
     if args.basis:
         basis = read_basis(Path(args.basis))
         basis_label = args.basis
@@ -99,13 +100,13 @@ def main(argv: list[str] | None = None) -> int:
         basis = demo_basis()
         basis_label = "demo_basis() (stand-in, PCA of synthetic minimum-jerk curves)"
     # As the stage: plan.basis_window and plan.time_warp.
-    window = resolve_window(cfg.plan.basis_window, basis, str(cfg.plan.time_warp))
-    interp = BasisInterpolant.from_basis(basis, window, warp=str(cfg.plan.time_warp))
+    window = resolve_window(settings.window(), basis, settings.time_warp)
+    interp = BasisInterpolant.from_basis(basis, window, warp=settings.time_warp)
     basis_label += f", window [{window[0]:.3f}, {window[1]:.3f}], {interp.warp} time map"
     data = load_scenarios(ROOT / "conf/plan/paper.yaml")
 
     # Warm-up: numba compilation/cache load is not part of a plan's runtime.
-    plan_scenario(settings, interp, data, "T1", 1, "on_free_path", ["exact"])
+    plan_scenario(settings, geometry, limits, cfg.seed, interp, data, "T1", 1, "on_free_path", ["exact"])
 
     rows = []
     t_grid = np.linspace(0.0, settings.duration_s, N_WAYPOINTS)
@@ -114,26 +115,26 @@ def main(argv: list[str] | None = None) -> int:
             times = {"exact": [], "penalty": []}
             outcome = None
             for _ in range(args.repeat):
-                outcome = plan_scenario(settings, interp, data, task, n_obs, "on_free_path", ["exact", "penalty"])
+                outcome = plan_scenario(settings, geometry, limits, cfg.seed, interp, data, task, n_obs, "on_free_path",
+                                        ["exact", "penalty"])
                 for v in outcome.variants:
-                    times[v.variant].append(v.row["runtime_s"])
+                    times[v.variant].append(v.row.runtime_s)
             q0, qf = data.poses[task]
             centres, radii = outcome.spheres_mm[:, :3], outcome.spheres_mm[:, 3]
             entry = {"scenario": f"{task}/{n_obs} obs"}
             for v in outcome.variants:
                 q = v.trajectory.positions(t_grid)
                 ok, margin = check(v.trajectory.positions(np.linspace(0, settings.duration_s, 500)), q0, qf,
-                                   settings, centres, radii)
+                                   geometry, limits, settings.endpoint_tol_rad, centres, radii)
                 ldlj, jn = jerk_figures(t_grid, q)
                 entry[v.variant] = {"runtime_s": float(np.median(times[v.variant])), "success": ok,
                                     "min_clearance_mm": margin, "ldlj": ldlj, "jerk_norm_rad": jn,
-                                    "M": int(v.row["M"])}
-            field = ObstacleField(centres, radii, form=settings.potential, kappa=settings.penetration_weight,
-                                  softmin_mm=settings.softmin_mm)
-            base = chomp_baseline(outcome.free.positions(t_grid), field, settings.geometry,
-                                  duration_s=settings.duration_s, rho=settings.rho,
-                                  joint_limits=settings.joint_limits)
-            ok, margin = check(upsample(base.time_s, base.q), q0, qf, settings, centres, radii)
+                                    "M": int(v.row.M)}
+            field = ObstacleField.from_config(centres, radii, settings)
+            base = chomp_baseline(outcome.free.positions(t_grid), field, geometry,
+                                  duration_s=settings.duration_s, rho=settings.rho, joint_limits=limits)
+            ok, margin = check(upsample(base.time_s, base.q), q0, qf, geometry, limits, settings.endpoint_tol_rad,
+                               centres, radii)
             ldlj, jn = jerk_figures(base.time_s, base.q)
             entry["baseline"] = {"runtime_s": base.runtime_s, "success": ok, "min_clearance_mm": margin,
                                  "ldlj": ldlj, "jerk_norm_rad": jn, "iterations": base.n_iterations}
@@ -143,10 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     e = interp.evaluate(np.array([0.0, 1.0]))
     e0, e1 = e[:, :, 0], e[:, :, 1]
     q0, qf = data.poses["T1"]
-    closed_form(q0, qf, e0, e1)
+    closed_form(q0, qf, e0, e1, min_delta=settings.min_delta)
     start = time.perf_counter()
     for _ in range(args.calls):
-        closed_form(q0, qf, e0, e1)
+        closed_form(q0, qf, e0, e1, min_delta=settings.min_delta)
     cf_us = (time.perf_counter() - start) / args.calls * 1e6
 
     methods = ("exact", "penalty", "baseline")

@@ -1,9 +1,121 @@
-"""Options of the plan stage (pipeline/plan/): scenarios, cost (17), Algorithm 1."""
+"""Options of the plan stage (pipeline/stages/plan/): scenarios, cost (17), Algorithm 1.
+
+Every default and every valid value of the planner lives here. Named
+choices are :class:`enum.StrEnum` fields (OmegaConf rejects other values
+while composing, naming the key). ``task`` and ``obstacles`` select one value
+or ``all`` and are checked in ``__post_init__`` (the error shows the key and
+the value given, e.g. ``plan.task='T9'``), and so is ``basis_window``, which is
+a named choice or an ``"a,b"`` pair that an enum cannot express.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Optional
+
+from pipeline.config.arm import ArmConfig
+from pipeline.config.checks import require
+from pipeline.core.arm import ArmGeometry
+
+
+class Task(StrEnum):
+    """The paper's tasks (Table 1)."""
+
+    T1 = "T1"
+    T2 = "T2"
+    T3 = "T3"
+    T4 = "T4"
+
+
+#: Obstacle counts of the paper's scenarios (Table 2).
+OBSTACLE_COUNTS = (0, 1, 2)
+
+#: What ``plan.task`` and ``plan.obstacles`` take besides one value: every value, in order.
+ALL = "all"
+
+
+class Placement(StrEnum):
+    """Where the obstacles are put (see :mod:`pipeline.stages.plan.scenarios`)."""
+
+    paper = "paper"  # Table 2's centres as given
+    on_free_path = "on_free_path"  # moved onto the free-motion arm path (the paper's protocol)
+    all = "all"  # both, in this order
+
+
+class Variant(StrEnum):
+    """How start and goal enter cost (17) (see :mod:`pipeline.stages.plan.optimize`)."""
+
+    penalty = "penalty"  # eq. (17) as printed: start and goal are soft
+    exact = "exact"  # start and goal as equality constraints
+    all = "all"  # both, in this order
+
+
+class BasisWindow(StrEnum):
+    """Named windows of the basis time (``plan.basis_window`` also takes ``"a,b"``)."""
+
+    full = "full"  # the paper: u in [0, 1]
+    reach = "reach"  # motion onset to the end of the reach (trajectory.reach_window)
+    auto = "auto"  # the previous default: [0, b] (trajectory.auto_window_end)
+
+
+class TimeWarp(StrEnum):
+    """How the motion's time maps onto its basis window (see :mod:`pipeline.stages.plan.trajectory`)."""
+
+    auto = "auto"  # minjerk on a cropped window, linear on [0, 1]
+    linear = "linear"  # the paper
+    minjerk = "minjerk"  # minimum-jerk time scaling: start and end at rest
+
+
+class Potential(StrEnum):
+    """Form of the obstacle potential (see :mod:`pipeline.stages.plan.obstacles`)."""
+
+    penetration = "penetration"  # pushes out of a penetrated sphere
+    literal = "literal"  # eq. (19) as printed
+
+
+#: The local optimiser (scipy names; ``trust-constr`` is not an identifier, hence the functional form).
+Method = StrEnum("Method", [("slsqp", "slsqp"), ("trust-constr", "trust-constr")])
+Method.__doc__ = "The local optimiser: ``slsqp`` or ``trust-constr`` (scipy's interior-point-like trust-region SQP)."
+
+
+class GlobalSearch(StrEnum):
+    """Restarts around the local optimum at the enrolled M (beyond the paper)."""
+
+    none = "none"
+    multistart = "multistart"  # always
+    on_failure = "on_failure"  # only when the local solve leaves an obstacle hit
+
+
+def parse_basis_window(value: str) -> BasisWindow | tuple[float, float] | None:
+    """``plan.basis_window`` as a named window or ``(a, b)``; None when it is neither.
+
+    ``"a,b"`` (brackets allowed) needs ``0 <= a < b <= 1``; names are matched
+    without regard to case or surrounding blanks.
+    """
+    text = str(value).strip().lower()
+    if text in BasisWindow.__members__:
+        return BasisWindow(text)
+    try:
+        a, b = (float(v) for v in text.strip("[]()").split(","))
+    except ValueError:
+        return None
+    return (a, b) if 0.0 <= a < b <= 1.0 else None
+
+
+def _selected_task(value: str) -> Task | None:
+    try:
+        return Task(str(value).upper().replace(".", ""))
+    except ValueError:
+        return None
+
+
+def _selected_count(value: str) -> int | None:
+    try:
+        n = int(value)
+    except (TypeError, ValueError):
+        return None
+    return n if n in OBSTACLE_COUNTS else None
 
 
 @dataclass
@@ -11,14 +123,14 @@ class PlanConfig:
     """Options of the plan stage; the scenario data (paper Tables 1-2) come from conf/plan/."""
 
     # -- which scenarios ------------------------------------------------------------------
-    task: str = "all"  # T1 | T2 | T3 | T4 | all (comma-free: sweep with -m plan.task=T1,T2)
-    obstacles: str = "all"  # 0 | 1 | 2 | all: obstacle count (paper Table 2)
-    placement: str = "all"  # paper | on_free_path | all (obstacle centres; see pipeline/plan/scenarios.py)
-    variant: str = "all"  # penalty (eq. 17 as printed) | exact (start/goal as equalities) | all
+    task: str = ALL  # T1 | T2 | T3 | T4 | all (comma-free: sweep with -m plan.task=T1,T2)
+    obstacles: str = ALL  # 0 | 1 | 2 | all: obstacle count (paper Table 2)
+    placement: Placement = Placement.all  # paper | on_free_path | all (obstacle centres; see pipeline/stages/plan/scenarios.py)
+    variant: Variant = Variant.all  # penalty (eq. 17 as printed) | exact (start/goal as equalities) | all
     # -- inputs -----------------------------------------------------------------------------
     basis: Optional[str] = None  # folder with basis.parquet/variance.parquet; default processed/fpca/<tag>
     basis_window: str = "reach"  # full (paper: u in [0, 1]) | reach (motion onset to end of reach, trajectory.reach_window) | auto (previous default: [0, b]) | "a,b"
-    time_warp: str = "auto"  # auto (minjerk on a cropped window, linear on [0, 1]) | linear (paper) | minjerk (start/end at rest)
+    time_warp: TimeWarp = TimeWarp.auto  # auto (minjerk on a cropped window, linear on [0, 1]) | linear (paper) | minjerk (start/end at rest)
     # -- model ------------------------------------------------------------------------------
     duration_s: float = 1.5  # t'_fin of every planned motion (s)
     shoulder_mm: list[float] = field(default_factory=lambda: [180.0, -60.0, 110.0])  # shoulder in the chest-plate frame (nominal t of the marker model)
@@ -26,7 +138,7 @@ class PlanConfig:
     forearm_mm: float = 260.0  # l_fa of the dummy human
     # -- cost (17) and potential (18-19) ----------------------------------------------------
     rho: float = 0.1  # obstacle weight rho (rad^2 mm^2): cost = endpoint error (rad^2) + rho * sum 1/m_i^2
-    potential: str = "penetration"  # penetration (pushes out of a penetrated sphere) | literal (eq. 19 as printed)
+    potential: Potential = Potential.penetration  # penetration (pushes out of a penetrated sphere) | literal (eq. 19 as printed)
     penetration_weight: float = 10.0  # kappa of the quadratic penetration penalty (penetration form)
     softmin_mm: float = 2.0  # smooth-minimum temperature of m_i (0: hard minimum)
     weight_reg: float = 1.0e-4  # ridge lambda on the weights of components >= 2 (rad^2); 0 = the paper's cost
@@ -38,7 +150,7 @@ class PlanConfig:
     R_tol: float = 0.05  # stop when a new component lowers the cost by less than R_tol (relative)
     clearance_mm: float = 5.0  # a solution is "sufficiently far" when every m_i > R_i + clearance
     endpoint_tol_rad: float = 1.0e-3  # ... and start/goal errors are below this
-    method: str = "slsqp"  # slsqp | trust-constr (scipy interior-point-like trust-region SQP)
+    method: Method = Method.slsqp  # slsqp | trust-constr (scipy interior-point-like trust-region SQP)
     max_iter: int = 200  # iterations per local solve
     tol: float = 1.0e-9  # optimiser tolerance on the scaled cost
     n_eval: int = 100  # trajectory samples on which the potential is evaluated during optimisation
@@ -46,7 +158,7 @@ class PlanConfig:
     limit_margin_rad: float = 0.005  # joint ranges shrunk by this in the optimisation (motion between samples)
     n_output: int = 200  # samples per trajectory in trajectories.parquet, figures, .rrd, and the dense checks
     # -- beyond the paper -------------------------------------------------------------------
-    global_search: str = "on_failure"  # none | multistart (always) | on_failure (only when the local solve leaves an obstacle hit): restarts around the local optimum at the enrolled M
+    global_search: GlobalSearch = GlobalSearch.on_failure  # none | multistart (always) | on_failure (only when the local solve leaves an obstacle hit): restarts around the local optimum at the enrolled M
     global_starts: int = 8  # restarts of the multistart search
     global_sigma: float = 0.5  # std of the perturbation of the weights of components >= 2
     max_joint_speed_rad_s: float = 3.0  # joint speed limit of the time-optimal retiming (results: min_duration_s)
@@ -55,3 +167,52 @@ class PlanConfig:
     figures: bool = True  # Fig. 10/11-like PNGs
     # -- scenario data ----------------------------------------------------------------------
     scenarios_file: str = "conf/plan/paper.yaml"  # paper Tables 1 (poses) and 2 (obstacles), relative to paths.root
+
+    def __post_init__(self) -> None:
+        choices = f"is not one of {[str(t) for t in Task]} (or all)"
+        require(self.task == ALL or _selected_task(self.task) is not None, "plan.task", self.task, choices)
+        require(self.obstacles == ALL or _selected_count(self.obstacles) is not None, "plan.obstacles",
+                self.obstacles, f"is not one of {list(OBSTACLE_COUNTS)} (or all)")
+        require(parse_basis_window(self.basis_window) is not None, "plan.basis_window", self.basis_window,
+                "is not full, auto, reach or 'a,b' with 0 <= a < b <= 1")
+        for name in ("duration_s", "min_delta", "endpoint_tol_rad", "tol", "max_joint_speed_rad_s",
+                     "max_joint_acc_rad_s2", "upper_arm_mm", "forearm_mm"):
+            require(getattr(self, name) > 0, f"plan.{name}", getattr(self, name), "must be > 0")
+        for name in ("rho", "R_tol", "softmin_mm", "penetration_weight", "weight_reg", "rest_weight", "clearance_mm",
+                     "limit_margin_rad", "global_sigma"):
+            require(getattr(self, name) >= 0, f"plan.{name}", getattr(self, name), "must be >= 0")
+        for name, least in (("smax", 1), ("max_iter", 1), ("global_starts", 1), ("n_eval", 10), ("n_limit", 2),
+                            ("n_output", 10)):
+            require(getattr(self, name) >= least, f"plan.{name}", getattr(self, name), f"must be >= {least}")
+        require(len(self.shoulder_mm) == 3, "plan.shoulder_mm", self.shoulder_mm, "must hold 3 coordinates (mm)")
+
+    # -- the selection ----------------------------------------------------------------------
+    def tasks(self) -> list[Task]:
+        """The tasks selected by ``plan.task``, in Table 1's order."""
+        return list(Task) if self.task == ALL else [_selected_task(self.task)]
+
+    def obstacle_counts(self) -> list[int]:
+        """The obstacle counts selected by ``plan.obstacles``."""
+        return list(OBSTACLE_COUNTS) if self.obstacles == ALL else [_selected_count(self.obstacles)]
+
+    def placements(self) -> list[Placement]:
+        """The placements selected by ``plan.placement`` (``all``: paper, then on_free_path)."""
+        return [p for p in Placement if p != Placement.all] if self.placement == Placement.all else [self.placement]
+
+    def variants(self) -> list[Variant]:
+        """The variants selected by ``plan.variant`` (``all``: penalty, then exact)."""
+        return [v for v in Variant if v != Variant.all] if self.variant == Variant.all else [self.variant]
+
+    def window(self) -> BasisWindow | tuple[float, float]:
+        """``plan.basis_window`` as a named window or ``(a, b)`` (checked at start-up)."""
+        return parse_basis_window(self.basis_window)
+
+    # -- the dummy human --------------------------------------------------------------------
+    def geometry(self, arm: ArmConfig) -> ArmGeometry:
+        """The planner's arm: ``plan.upper_arm_mm``, ``plan.forearm_mm``, ``plan.shoulder_mm`` and ``arm.hand_length_mm``."""
+        return ArmGeometry(
+            l_ua_mm=float(self.upper_arm_mm),
+            l_fa_mm=float(self.forearm_mm),
+            l_hand_mm=float(arm.hand_length_mm),
+            shoulder_mm=tuple(float(v) for v in self.shoulder_mm),
+        )

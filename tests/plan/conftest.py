@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pipeline.config.plan import PlanConfig
 from pipeline.core.arm import ArmGeometry
 from pipeline.core.basis import write_basis
 from tests.plan.demo_basis import demo_basis
@@ -14,6 +16,8 @@ from pipeline.stages.plan.trajectory import BasisInterpolant
 
 #: The dummy human of the planner (ARM_MODEL.md lengths, plan.shoulder_mm default).
 GEOMETRY = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
+#: The planner's options for the math tests: the defaults, joint ranges not shrunk.
+SETTINGS = replace(PlanConfig(), limit_margin_rad=0.0)
 LIMITS = np.array([[-3.0, 1.5], [-1.8, 1.6], [-1.7, 1.7], [-0.3, 2.7], [-2.2, 1.2], [-1.3, 1.3], [-0.7, 1.0]])
 #: Paper Table 1.
 POSES = {
@@ -31,7 +35,7 @@ def basis():
 
 @pytest.fixture(scope="session")
 def interp(basis) -> BasisInterpolant:
-    return BasisInterpolant.from_basis(basis)
+    return BasisInterpolant.from_basis(basis, warp="auto")
 
 
 @pytest.fixture(scope="session")

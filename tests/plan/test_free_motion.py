@@ -22,7 +22,7 @@ def _ends(interp):
 def test_start_and_goal_to_1e9(interp, task) -> None:
     q0, qf = poses(task)
     e0, e1 = _ends(interp)
-    fm = closed_form(q0, qf, e0, e1)
+    fm = closed_form(q0, qf, e0, e1, min_delta=0.01)
     assert not fm.fallback.any() and fm.alpha.shape == (7, 1)
     a, b = Trajectory(interp, fm.q_bar, fm.alpha, 1.7).endpoints()
     assert np.abs(a - q0).max() < 1e-9 and np.abs(b - qf).max() < 1e-9
@@ -44,10 +44,10 @@ def _degenerate(basis, joint, all_components=False):
 
 
 def test_near_zero_denominator_falls_back_to_another_component(basis) -> None:
-    interp = BasisInterpolant.from_basis(_degenerate(basis, joint=3))
+    interp = BasisInterpolant.from_basis(_degenerate(basis, joint=3), warp="auto")
     q0, qf = poses("T4")
     e0, e1 = _ends(interp)
-    fm = closed_form(q0, qf, e0, e1)
+    fm = closed_form(q0, qf, e0, e1, min_delta=0.01)
     assert fm.fallback_joints == [4]
     assert fm.component[3] > 1 and fm.exact.all()
     assert np.all(np.isfinite(fm.alpha)) and np.all(np.isfinite(fm.q_bar))
@@ -56,7 +56,7 @@ def test_near_zero_denominator_falls_back_to_another_component(basis) -> None:
 
 
 def test_no_usable_component_gives_a_bounded_inexact_solution(basis) -> None:
-    interp = BasisInterpolant.from_basis(_degenerate(basis, joint=0, all_components=True))
+    interp = BasisInterpolant.from_basis(_degenerate(basis, joint=0, all_components=True), warp="auto")
     q0, qf = poses("T3")
     e0, e1 = _ends(interp)
     fm = closed_form(q0, qf, e0, e1, min_delta=0.01)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from pipeline.stages.plan.incremental import plan_incremental
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances
-from pipeline.stages.plan.optimize import PlanProblem
-
+from tests.plan.conftest import SETTINGS
 from tests.plan.test_optimize import _problem
 
 
@@ -16,7 +17,7 @@ from tests.plan.test_optimize import _problem
 def test_blocked_free_motion_enrols_a_second_component_and_clears(interp, variant) -> None:
     pb, free = _problem(interp)
     assert min_distances(pb.samples(pb.initial_x(free, 1)), pb.geometry, pb.obstacles.centres_mm)[0] < 10.0  # hit
-    res = plan_incremental(pb, free, variant=variant, smax=4)
+    res = plan_incremental(pb, free, variant, SETTINGS)
     assert res.M >= 2
     d = min_distances(pb.samples(res.x), pb.geometry, pb.obstacles.centres_mm)
     assert d[0] > pb.obstacles.radii_mm[0]
@@ -28,17 +29,18 @@ def test_blocked_free_motion_enrols_a_second_component_and_clears(interp, varian
 
 def test_no_obstacle_is_the_closed_form_with_one_component(interp) -> None:
     pb, free = _problem(interp)
-    empty = PlanProblem(interp, 1.5, pb.q0, pb.q_fin, ObstacleField(np.zeros((0, 3)), np.zeros(0)), pb.geometry)
-    res = plan_incremental(empty, free, variant="penalty")
+    none = ObstacleField(np.zeros((0, 3)), np.zeros(0), form="penetration", kappa=10.0, softmin_mm=2.0)
+    empty = replace(pb, obstacles=none, rho=1.0, joint_limits=None)
+    res = plan_incremental(empty, free, "penalty", SETTINGS)
     assert res.M == 1 and res.cost_by_M[0] < 1e-20 and "closed form" in res.stop_reason
 
 
 def test_literal_eq19_cannot_leave_a_penetrated_sphere(interp) -> None:
     """The documented flaw of eq. (19) as printed: no gradient inside, so nothing moves."""
     pb, free = _problem(interp)
-    lit = ObstacleField(pb.obstacles.centres_mm, pb.obstacles.radii_mm, form="literal", softmin_mm=0.0)
-    pb_lit = PlanProblem(interp, 1.5, pb.q0, pb.q_fin, lit, pb.geometry, rho=pb.rho, joint_limits=pb.joint_limits)
-    res = plan_incremental(pb_lit, free, variant="exact", smax=3)
+    lit = ObstacleField(pb.obstacles.centres_mm, pb.obstacles.radii_mm, form="literal", kappa=10.0, softmin_mm=0.0)
+    pb_lit = replace(pb, obstacles=lit)
+    res = plan_incremental(pb_lit, free, "exact", replace(SETTINGS, smax=3))
     d = min_distances(pb_lit.samples(res.x), pb.geometry, lit.centres_mm)
     assert d[0] < lit.radii_mm[0]
 
@@ -47,9 +49,9 @@ def test_multistart_never_worsens_the_local_solution(interp) -> None:
     from pipeline.stages.plan.incremental import global_search
 
     pb, free = _problem(interp)
-    res = plan_incremental(pb, free, variant="exact", smax=3)
+    res = plan_incremental(pb, free, "exact", replace(SETTINGS, smax=3))
     local = res.cost_by_M[res.M - 1]
-    res = global_search(pb, res, variant="exact", n_starts=3, seed=1)
+    res = global_search(pb, res, "exact", replace(SETTINGS, global_starts=3), seed=1)
     assert res.cost_global <= local and np.isfinite(res.runtime_global_s)
     assert pb.cost(res.x, gradient=False)[0] == pytest.approx(res.cost_global)
 

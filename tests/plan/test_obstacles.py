@@ -41,7 +41,7 @@ def test_potential_gradient_matches_finite_differences(rng, form, tau) -> None:
     q = np.linspace([-0.3, -0.6, -0.8, 0.5, -1.2, 0.2, 0.6], [-0.3, 0.3, -0.4, 0.4, -0.7, 0.4, 0.2], 30)
     pts = forward_kinematics(q, GEOMETRY).points_mm
     centres = np.array([pts[15, 2] + [10.0, 0, 0], pts[5, 1] + [0, 0, 150.0]])
-    field = ObstacleField(centres, np.array([50.0, 60.0]), form=form, softmin_mm=tau)
+    field = ObstacleField(centres, np.array([50.0, 60.0]), form=form, kappa=10.0, softmin_mm=tau)
     P, g, m = field.potential(q, GEOMETRY)
     assert np.isfinite(P) and m.shape == (2,)
     for _ in range(3):

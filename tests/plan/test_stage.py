@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline import runner
+from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.errors import ConfigError
 from pipeline.core.rrlog import recording_entities
 from pipeline.stages.plan import summary
-from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_stage
+from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, data_overrides, run_stage
 
 
 def _overrides(tmp: Path, basis_dir: Path, *extra: str) -> list[str]:
@@ -51,7 +51,8 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     job2 = tmp_path / "sweep" / "job2" / "plan"
     job2.mkdir(parents=True)
     for name in ("results.parquet", "trajectories.parquet"):
-        (job2 / name).write_bytes((out / name).read_bytes())
+        for f in (out / name, manifest_path(out / name)):  # a job's artifact: the table and its manifest
+            (job2 / f.name).write_bytes(f.read_bytes())
     (tmp_path / "sweep" / "job1").symlink_to(ctx.run_dir)
     assert summary.main([str(tmp_path / "sweep"), "--scenarios", str(REPO / "conf/plan/paper.yaml"), "--no-figures"]) == 0
     gathered = pd.read_parquet(tmp_path / "sweep" / "plan_summary" / "results.parquet")
@@ -117,9 +118,8 @@ def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
     ("plan.basis_window=start", "plan.basis_window"),
 ])
 def test_bad_options_fail_at_start_up(tmp_path, basis_dir, override, match) -> None:
-    cfg = compose_config(["+stage=plan", *_overrides(tmp_path, basis_dir, override)])
-    with pytest.raises(ConfigError, match=match):
-        runner.run(cfg, None)  # type: ignore[arg-type]
+    with pytest.raises(STARTUP_ERRORS, match=match):
+        check_start_up("plan", _overrides(tmp_path, basis_dir, override))
 
 
 def test_same_config_gives_identical_trajectories(tmp_path, basis_dir) -> None:

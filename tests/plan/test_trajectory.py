@@ -40,7 +40,7 @@ def test_trajectory_is_eq10_and_scales_with_duration(basis, interp, rng) -> None
 def test_bad_grid_is_a_clear_error(basis) -> None:
     shifted = FunctionalBasis(basis.t_norm * 0.5, basis.mean_rad, basis.components, basis.explained_variance_ratio)
     with pytest.raises(DataError, match=r"span \[0, 1\]"):
-        BasisInterpolant.from_basis(shifted)
+        BasisInterpolant.from_basis(shifted, warp="auto")
 
 
 def _rest_to_rest_basis() -> FunctionalBasis:
@@ -56,7 +56,7 @@ def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
 
     basis = _rest_to_rest_basis()
     assert auto_window_end(basis) == pytest.approx(0.5)
-    full = BasisInterpolant.from_basis(basis)
+    full = BasisInterpolant.from_basis(basis, warp="auto")
     half = full.windowed((0.0, 0.5), warp="linear")
     u = np.linspace(0, 1, 11)
     assert_allclose(half.evaluate(u), full.evaluate(0.5 * u), atol=1e-12)
@@ -64,7 +64,7 @@ def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
     q0, qf = np.zeros(7), np.linspace(-0.5, 0.8, 7)
     for interp, falls_back in ((full, True), (half, False)):
         e = interp.evaluate(np.array([0.0, 1.0]))
-        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1])
+        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1], min_delta=0.01)
         assert fm.fallback.all() == falls_back and np.all(np.isfinite(fm.alpha))
     a, b = Trajectory(half, fm.q_bar, fm.alpha, 1.0).endpoints()
     assert_allclose(a, q0, atol=1e-9) and assert_allclose(b, qf, atol=1e-9)
@@ -100,8 +100,8 @@ def test_minjerk_warp_keeps_the_window_ends_and_starts_and_ends_at_rest(basis, r
     from pipeline.stages.plan.trajectory import minimum_jerk_scaling
 
     lin = BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="linear")
-    warped = BasisInterpolant.from_basis(basis, (0.2, 0.7))  # auto: cropped window -> minjerk
-    assert warped.warp == "minjerk" and BasisInterpolant.from_basis(basis).warp == "linear"
+    warped = BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="auto")  # auto: cropped window -> minjerk
+    assert warped.warp == "minjerk" and BasisInterpolant.from_basis(basis, warp="auto").warp == "linear"
     ends = np.array([0.0, 1.0])
     assert_allclose(warped.evaluate(ends), lin.evaluate(ends), atol=1e-12)  # eq. (13)-(16) unchanged
     for order in (1, 2):
@@ -143,16 +143,15 @@ def test_reach_window_starts_after_the_idle_phase_and_ends_at_a_speed_minimum() 
 
 
 def test_reach_window_keeps_the_full_window_of_a_point_to_point_basis(basis) -> None:
-    from pipeline.stages.plan.stage import resolve_window
-    from pipeline.stages.plan.trajectory import reach_window
+    from pipeline.stages.plan.trajectory import reach_window, resolve_window
 
     assert reach_window(basis) == (0.0, 1.0)  # the demo basis is point-to-point: the paper's model
-    assert resolve_window("reach", basis) == (0.0, 1.0)
-    assert resolve_window("reach") == (0.0, 1.0)  # start-up check without the basis
+    assert resolve_window("reach", basis, "auto") == (0.0, 1.0)
+    assert resolve_window("reach", None, "auto") == (0.0, 1.0)  # start-up check without the basis
 
 
 def test_reach_window_free_motion_is_one_bell_per_joint_at_rest_at_both_ends() -> None:
-    from pipeline.stages.plan.stage import resolve_window
+    from pipeline.stages.plan.trajectory import resolve_window
     from pipeline.stages.plan.free_motion import closed_form
     from pipeline.stages.plan.humanlike import human_likeness
 
@@ -160,10 +159,10 @@ def test_reach_window_free_motion_is_one_bell_per_joint_at_rest_at_both_ends() -
     q0, qf = np.zeros(7), np.linspace(-0.6, 0.9, 7)
     t = np.linspace(0.0, 1.5, 301)
     figures = {}
-    for name, window, warp in (("auto", (0.0, 0.6), "linear"), ("reach", resolve_window("reach", basis), "auto")):
+    for name, window, warp in (("auto", (0.0, 0.6), "linear"), ("reach", resolve_window("reach", basis, "auto"), "auto")):
         interp = BasisInterpolant.from_basis(basis, window, warp=warp)
         e = interp.evaluate(np.array([0.0, 1.0]))
-        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1])
+        fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1], min_delta=0.01)
         tr = Trajectory(interp, fm.q_bar, fm.alpha, 1.5)
         assert_allclose(tr.endpoints(), (q0, qf), atol=1e-12)
         v = tr.speeds(t)

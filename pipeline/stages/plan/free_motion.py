@@ -36,11 +36,6 @@ import numpy as np
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 
-#: Default threshold on ``|S_k(1) - S_k(0)|`` (components have unit L2 norm,
-#: so their endpoint differences are of order 1).
-MIN_DELTA = 1e-2
-
-
 @dataclass(frozen=True)
 class FreeMotion:
     """Closed-form free motion.
@@ -83,7 +78,7 @@ def closed_form(
     e0: FloatArray,
     e1: FloatArray,
     *,
-    min_delta: float = MIN_DELTA,
+    min_delta: float,
 ) -> FreeMotion:
     """Solve eq. (13) for ``(q_bar, alpha_1)``, with the fallback of the module docstring.
 
@@ -94,7 +89,9 @@ def closed_form(
     e0, e1 : array, shape (7, 1 + s_max)
         Basis values ``S_0..S_smax`` at u = 0 and u = 1.
     min_delta : float
-        Threshold below which ``|S_k(1) - S_k(0)|`` counts as zero.
+        Threshold below which ``|S_k(1) - S_k(0)|`` counts as zero
+        (``plan.min_delta``; components have unit L2 norm, so their endpoint
+        differences are of order 1).
 
     Returns
     -------

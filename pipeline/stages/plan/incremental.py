@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pipeline.config.plan import PlanConfig
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion
@@ -90,23 +91,16 @@ def is_satisfied(problem: PlanProblem, x: FloatArray, clearance_mm: float, endpo
     return bool(np.all(m > problem.obstacles.radii_mm + clearance_mm))
 
 
-def plan_incremental(
-    problem: PlanProblem,
-    free: FreeMotion,
-    *,
-    variant: str = "penalty",
-    smax: int = 4,
-    R_tol: float = 0.05,
-    clearance_mm: float = 5.0,
-    endpoint_tol_rad: float = 1e-3,
-    method: str = "slsqp",
-    max_iter: int = 200,
-    tol: float = 1e-9,
-    limit_margin_rad: float = 0.0,
-) -> IncrementalResult:
-    """Algorithm 1 (module docstring) from the closed-form free motion ``free``."""
+def plan_incremental(problem: PlanProblem, free: FreeMotion, variant: str, settings: PlanConfig) -> IncrementalResult:
+    """Algorithm 1 (module docstring) from the closed-form free motion ``free``.
+
+    ``settings`` gives ``smax``, ``R_tol``, ``clearance_mm`` and
+    ``endpoint_tol_rad`` (the stopping tests) and the options of each local
+    :func:`~pipeline.stages.plan.optimize.solve`.
+    """
     start = time.perf_counter()
-    smax = min(smax, problem.s_max)
+    R_tol, clearance_mm, endpoint_tol_rad = settings.R_tol, settings.clearance_mm, settings.endpoint_tol_rad
+    smax = min(settings.smax, problem.s_max)
     x = problem.initial_x(free, 1)
     cost_M0 = zero_component_cost(problem)
     costs: list[float] = []
@@ -122,8 +116,7 @@ def plan_incremental(
             kept = x_init
             reason = "closed form already clears every obstacle (within the joint ranges)"
             break
-        res = solve(problem, x_init, variant=variant, method=method, max_iter=max_iter, tol=tol,
-                    limit_margin_rad=limit_margin_rad)
+        res = solve(problem, x_init, variant, settings)
         solves.append(res)
         n_ev += res.n_evaluations
         costs.append(res.cost)
@@ -153,34 +146,25 @@ def plan_incremental(
 
 
 def global_search(
-    problem: PlanProblem,
-    result: IncrementalResult,
-    *,
-    variant: str,
-    n_starts: int = 8,
-    sigma: float = 0.5,
-    seed: int = 0,
-    method: str = "slsqp",
-    max_iter: int = 200,
-    tol: float = 1e-9,
-    limit_margin_rad: float = 0.0,
+    problem: PlanProblem, result: IncrementalResult, variant: str, settings: PlanConfig, seed: int
 ) -> IncrementalResult:
     """Multi-start around the local optimum at the enrolled ``M`` (beyond the paper).
 
-    Starts perturb the weights of components ``2..M`` (the ones avoidance
-    uses) by ``N(0, sigma^2)``; each is solved locally and the best solution
-    replaces the local one only if its cost is lower. Fills ``cost_global``
-    and ``runtime_global_s``; returns the (possibly improved) result.
+    ``settings.global_starts`` starts perturb the weights of components
+    ``2..M`` (the ones avoidance uses) by ``N(0, global_sigma^2)``, drawn
+    from a generator seeded with ``seed``; each is solved locally and the
+    best solution replaces the local one only if its cost is lower. Fills
+    ``cost_global`` and ``runtime_global_s``; returns the (possibly improved)
+    result.
     """
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     best_x, best_f = result.x, result.cost_by_M[result.M - 1]
     if result.M >= 2 and problem.obstacles.n:
-        for _ in range(n_starts):
+        for _ in range(settings.global_starts):
             x0 = result.x.copy()
-            x0[2 * N_JOINTS :] += rng.normal(0.0, sigma, x0.size - 2 * N_JOINTS)
-            res = solve(problem, x0, variant=variant, method=method, max_iter=max_iter, tol=tol,
-                        limit_margin_rad=limit_margin_rad)
+            x0[2 * N_JOINTS :] += rng.normal(0.0, settings.global_sigma, x0.size - 2 * N_JOINTS)
+            res = solve(problem, x0, variant, settings)
             if res.cost < best_f and np.all(np.isfinite(res.x)):
                 best_x, best_f = res.x, res.cost
     result.cost_global = float(best_f)

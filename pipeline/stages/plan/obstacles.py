@@ -34,11 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.config.plan import PlanConfig, Potential
 from pipeline.core.arm import ArmGeometry
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.kinematics import points_and_jacobian
 
-POTENTIALS = ("penetration", "literal")
 #: Segments as (start point, end point) indices into ArmPose.points_mm.
 SEGMENTS = ((0, 1), (1, 2), (2, 3))
 SEGMENT_NAMES = ("upper_arm", "forearm", "hand")
@@ -106,11 +106,11 @@ def potential_terms(m_mm: FloatArray, radius_mm: FloatArray, form: str, kappa: f
     """Per-obstacle potential ``P_i(m_i)`` and ``dP_i/dm_i`` (1/mm^2, 1/mm^3)."""
     m = np.asarray(m_mm, dtype=float)
     R = np.asarray(radius_mm, dtype=float)
-    if form == "literal":
+    if form == Potential.literal:
         mc = np.maximum(m, R)
         return 1.0 / mc**2, np.where(m > R, -2.0 / mc**3, 0.0)
-    if form != "penetration":
-        raise ValueError(f"potential must be one of {POTENTIALS}, got {form!r}")
+    if form != Potential.penetration:
+        raise ValueError(f"potential must be one of {[str(p) for p in Potential]}, got {form!r}")
     inside = m < R
     ms = np.where(inside, R, m)
     pen = np.where(inside, (R - m) / R, 0.0)
@@ -128,19 +128,26 @@ class ObstacleField:
     centres_mm : array, shape (N, 3)
         Sphere centres in the chest-plate frame.
     radii_mm : array, shape (N,)
-    form : str
-        ``penetration`` or ``literal`` (module docstring).
+    form : Potential
+        ``penetration`` or ``literal`` (module docstring; ``plan.potential``).
     kappa : float
-        Weight of the quadratic penetration penalty (``penetration`` form).
+        Weight of the quadratic penetration penalty (``penetration`` form;
+        ``plan.penetration_weight``).
     softmin_mm : float
-        Smooth-minimum temperature ``tau`` (0: hard minimum).
+        Smooth-minimum temperature ``tau`` (0: hard minimum; ``plan.softmin_mm``).
     """
 
     centres_mm: FloatArray
     radii_mm: FloatArray
-    form: str = "penetration"
-    kappa: float = 10.0
-    softmin_mm: float = 2.0
+    form: Potential
+    kappa: float
+    softmin_mm: float
+
+    @classmethod
+    def from_config(cls, centres_mm: FloatArray, radii_mm: FloatArray, settings: PlanConfig) -> "ObstacleField":
+        """Spheres (centres (N, 3), radii (N,), mm) with the potential options of ``settings``."""
+        return cls(centres_mm, radii_mm, form=settings.potential, kappa=settings.penetration_weight,
+                   softmin_mm=settings.softmin_mm)
 
     @property
     def n(self) -> int:

@@ -49,14 +49,15 @@ import numpy as np
 from scipy.linalg import null_space
 from scipy.optimize import BFGS, NonlinearConstraint, minimize
 
+from pipeline.config.plan import Method, PlanConfig, Variant
 from pipeline.core.arm import N_JOINTS, ArmGeometry
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion
 from pipeline.stages.plan.obstacles import ObstacleField
 from pipeline.stages.plan.trajectory import BasisInterpolant
 
-METHODS = ("slsqp", "trust-constr")
-VARIANTS = ("penalty", "exact")
+#: The variants a solve runs (``plan.variant=all`` selects both).
+VARIANTS = tuple(v for v in Variant if v != Variant.all)
 
 
 @dataclass
@@ -78,7 +79,7 @@ class PlanProblem:
         Ridge weight ``lambda`` on components 2.. (rad^2).
     rest_weight : float
         Weight of ``||dq/du (u = 1)||^2``, the squared goal speed in units of
-        normalised time (beyond the paper; 0 by default): makes the motion
+        normalised time (beyond the paper; 0 turns it off): makes the motion
         arrive at rest, which a basis window ending mid-task does not give
         with the linear time map. With the minimum-jerk time map
         (``plan.time_warp``, the default on a cropped window) the goal speed
@@ -92,8 +93,10 @@ class PlanProblem:
     n_check : int
         Samples of the dense check that decides whether a solution is good
         enough (Algorithm 1's stopping test).
-    frozen : FreeMotion, optional
-        Closed form whose fallback joints' weights are kept as a fixed offset.
+    offset_alpha : array, shape (7, K), or None
+        Weights of the closed form's fallback joints, kept as a fixed offset.
+
+    :meth:`from_config` takes the numbers from the ``plan`` options.
     """
 
     interpolant: BasisInterpolant
@@ -102,13 +105,13 @@ class PlanProblem:
     q_fin: FloatArray
     obstacles: ObstacleField
     geometry: ArmGeometry
-    rho: float = 1.0
-    weight_reg: float = 0.0
-    rest_weight: float = 0.0
-    joint_limits: FloatArray | None = None
-    n_eval: int = 60
-    n_limit: int = 60
-    n_check: int = 200
+    rho: float
+    weight_reg: float
+    rest_weight: float
+    joint_limits: FloatArray | None
+    n_eval: int
+    n_limit: int
+    n_check: int
     offset_alpha: FloatArray | None = None  # (7, K) frozen fallback weights, or None
     u_eval: FloatArray = field(init=False)
     G: FloatArray = field(init=False)  # (7, 1+s, m) basis at u_eval
@@ -146,6 +149,27 @@ class PlanProblem:
         # Cost scale: the potential at contact, so the scaled cost is O(1).
         ref = self.rho * float(np.sum(1.0 / self.obstacles.radii_mm**2)) if self.obstacles.n else 0.0
         self.scale = ref if ref > 0 else 1.0
+
+    @classmethod
+    def from_config(
+        cls,
+        settings: PlanConfig,
+        interpolant: BasisInterpolant,
+        q0: FloatArray,
+        q_fin: FloatArray,
+        obstacles: ObstacleField,
+        geometry: ArmGeometry,
+        joint_limits: FloatArray,
+        offset_alpha: FloatArray | None = None,
+    ) -> "PlanProblem":
+        """The problem with ``plan.duration_s``, ``rho``, ``weight_reg``, ``rest_weight``, ``n_eval``,
+        ``n_limit``, ``n_output`` (the dense check) and ``joint_limits`` (on: ``joint_limits`` (7, 2) rad)."""
+        return cls(
+            interpolant, settings.duration_s, q0, q_fin, obstacles, geometry, rho=settings.rho,
+            weight_reg=settings.weight_reg, rest_weight=settings.rest_weight,
+            joint_limits=joint_limits if settings.joint_limits else None,
+            n_eval=settings.n_eval, n_limit=settings.n_limit, n_check=settings.n_output, offset_alpha=offset_alpha,
+        )
 
     def _offset(self, G: FloatArray) -> FloatArray:
         off = G[:, 0].copy()
@@ -207,7 +231,7 @@ class PlanProblem:
         hi = self.joint_limits[:, 1][None, :] - self.off_lim.T
         return D.reshape(m * N_JOINTS, -1), lo.ravel(), hi.ravel()
 
-    def limit_constraint(self, M: int, *, tau: float = 0.005, margin: float = 0.0):
+    def limit_constraint(self, M: int, *, margin: float, tau: float = 0.005):
         """Joint limits as 14 smooth inequalities ``c(x) >= 0`` (2 per joint), or None.
 
         ``c_j = -smax_k(q_j(t_k) - hi_j)`` and ``-smax_k(lo_j - q_j(t_k))``,
@@ -314,16 +338,7 @@ def extend(x: FloatArray, M_new: int) -> FloatArray:
     return np.concatenate([x, np.zeros(n_new - x.size)])
 
 
-def solve(
-    problem: PlanProblem,
-    x_init: FloatArray,
-    *,
-    variant: str = "penalty",
-    method: str = "slsqp",
-    max_iter: int = 200,
-    tol: float = 1e-9,
-    limit_margin_rad: float = 0.0,
-) -> SolveResult:
+def solve(problem: PlanProblem, x_init: FloatArray, variant: str, settings: PlanConfig) -> SolveResult:
     """Minimise cost (17) for ``M = x_init.size / 7 - 1`` components from ``x_init``.
 
     Parameters
@@ -331,29 +346,28 @@ def solve(
     problem : PlanProblem
     x_init : array, shape (7 (M + 1),)
         Warm start.
-    variant : str
+    variant : Variant
         ``penalty`` (eq. 17 as printed) or ``exact`` (start/goal as equality
         constraints, search in their null space).
-    method : str
-        ``slsqp`` or ``trust-constr``.
-    max_iter : int
-    tol : float
-        Tolerance on the scaled cost (SLSQP ``ftol``; trust-constr ``gtol``/``xtol``).
-    limit_margin_rad : float
-        Shrink the joint ranges by this much in the optimisation (the ranges
-        are imposed on samples; the margin covers the motion between them).
+    settings : PlanConfig
+        The optimiser's options: ``method`` (``slsqp`` or ``trust-constr``),
+        ``max_iter``, ``tol`` (on the scaled cost: SLSQP ``ftol``;
+        trust-constr ``gtol``/``xtol``) and ``limit_margin_rad`` (the joint
+        ranges shrunk by this much in the optimisation: they are imposed on
+        samples, the margin covers the motion between them).
     """
+    method, max_iter, tol = settings.method, settings.max_iter, settings.tol
     if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        raise ValueError(f"variant must be one of {[str(v) for v in VARIANTS]}, got {variant!r}")
+    if method not in tuple(Method):
+        raise ValueError(f"method must be one of {[str(m) for m in Method]}, got {method!r}")
     start = time.perf_counter()
     M = x_init.size // N_JOINTS - 1
     x_init = np.asarray(x_init, dtype=float)
     scale = problem.scale
-    lim = problem.limit_constraint(M, margin=limit_margin_rad)
+    lim = problem.limit_constraint(M, margin=settings.limit_margin_rad)
     n_eval = [0]
-    if variant == "exact":
+    if variant == Variant.exact:
         A, b = problem.endpoint_matrix(M)
         x_p = x_init + np.linalg.lstsq(A, b - A @ x_init, rcond=1e-10)[0]
         N = null_space(A, rcond=1e-10)
@@ -403,7 +417,7 @@ def _minimize(fun, x0, lim, method, max_iter, tol):
     """Run scipy's optimiser with the smooth inequality constraints ``lim = (c, dc/dx)``, ``c >= 0``."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if method == "slsqp":
+        if method == Method.slsqp:
             cons = [] if lim is None else [{"type": "ineq", "fun": lim[0], "jac": lim[1]}]
             res = minimize(fun, x0, jac=True, method="SLSQP", constraints=cons,
                            options={"maxiter": max_iter, "ftol": tol})

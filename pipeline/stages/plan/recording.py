@@ -22,9 +22,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.arm import forward_kinematics
+from pipeline.core.arm import ArmGeometry, forward_kinematics
 from pipeline.core.rrlog import log_point_series, log_scalar_series, log_skeleton_series, recording
 from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.types import FloatArray
+from pipeline.stages.plan.experiment import ScenarioOutcome
 
 COLORS = {"penalty": (230, 160, 60), "exact": (60, 160, 230), "free": (150, 150, 150)}
 
@@ -43,12 +45,11 @@ def blueprint(main_variant: str) -> rrb.Blueprint:
     )
 
 
-def write_scenario_recording(path: Path, outcome, settings) -> Path:
-    """Write the recording of one :class:`~pipeline.stages.plan.experiment.ScenarioOutcome`."""
+def write_scenario_recording(path: Path, outcome: ScenarioOutcome, geometry: ArmGeometry, t: FloatArray) -> Path:
+    """Write the recording of one scenario, its motions sampled at times ``t`` (s, shape (n,))."""
     planned = [(v.variant, v.trajectory) for v in outcome.variants if v.trajectory is not None]
     trajs = planned + [("free", outcome.free)]
     main = planned[0][0] if planned else "free"
-    t = np.linspace(0.0, settings.duration_s, settings.n_output)
     with recording(path, "pipeline-plan", blueprint(main)) as rec:
         if outcome.spheres_mm.shape[0]:
             s = outcome.spheres_mm
@@ -57,7 +58,7 @@ def write_scenario_recording(path: Path, outcome, settings) -> Path:
                 fill_mode="solid", labels=[f"obstacle {i + 1}" for i in range(s.shape[0])]), static=True)
         for name, traj in trajs:
             q = traj.positions(t)
-            pts = forward_kinematics(q, settings.geometry).points_mm
+            pts = forward_kinematics(q, geometry).points_mm
             color = COLORS.get(name, (200, 200, 200))
             log_skeleton_series(rec, f"world/{name}/arm", t, pts, radius_mm=6.0, color=color)
             log_point_series(rec, f"world/{name}/joints", t, pts, radius_mm=10.0, color=color)

@@ -1,23 +1,23 @@
 """The plan report: the paper's Tables 3 and 4 from ``results.parquet``, beside the paper's values.
 
-Also Fig. 10/11-like PNGs (joint angles and speeds per DoF) from
-``trajectories.parquet`` (speeds by central differences of the sampled
-positions; matplotlib's Agg backend, no display needed). Used by the stage
-and by :mod:`pipeline.stages.plan.summary` for the job folders of a sweep.
+Writes ``report.md`` (the figures of :mod:`pipeline.stages.plan.figures` are
+linked from it). Used by the stage and by :mod:`pipeline.stages.plan.summary`
+for the job folders of a sweep.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from pipeline.config.plan import Task
 from pipeline.core.io import atomic_path
-from pipeline.core.schemas import JOINT_COLUMNS
 
-TASKS = ("T1", "T2", "T3", "T4")
+TASKS = tuple(str(t) for t in Task)
 
 
 def _paper(paper: dict, *keys, default=None):
@@ -197,105 +197,17 @@ def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", fig
     return "\n".join(parts)
 
 
-def _speeds(time_s: np.ndarray, q: np.ndarray) -> np.ndarray:
-    return np.gradient(q, time_s, axis=0)
-
-
-def plot_task(traj: pd.DataFrame, task: str, placement: str, variant: str, path: Path) -> bool:
-    """Fig. 10-like: angles (top) and speeds (bottom) per DoF, one line per obstacle count."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sel = traj[(traj.task == task) & (traj.placement == placement) & (traj.variant == variant)]
-    if sel.empty:
-        return False
-    fig, axes = plt.subplots(2, 7, figsize=(18, 5), sharex=True)
-    for n, g in sel.groupby("n_obstacles"):
-        g = g.sort_values("sample")
-        t = g.time_s.to_numpy()
-        q = g[list(JOINT_COLUMNS)].to_numpy()
-        v = _speeds(t, q)
-        for j in range(7):
-            axes[0, j].plot(t, q[:, j], label=f"{n} obs")
-            axes[1, j].plot(t, v[:, j])
-    for j in range(7):
-        axes[0, j].set_title(f"dof {j + 1}")
-        axes[1, j].set_xlabel("time (s)")
-    axes[0, 0].set_ylabel("angle (rad)")
-    axes[1, 0].set_ylabel("speed (rad/s)")
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{task}: joint angles and speeds ({placement}, {variant})")
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return True
-
-
-def plot_overview(traj: pd.DataFrame, placement: str, variant: str, path: Path) -> bool:
-    """Fig. 11-like: every task's obstacle scenarios, angles (top) and speeds (bottom) per DoF."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sel = traj[(traj.placement == placement) & (traj.variant == variant) & (traj.n_obstacles > 0)]
-    if sel.empty:
-        return False
-    fig, axes = plt.subplots(2, 7, figsize=(18, 5), sharex=True)
-    for (task, n), g in sel.groupby(["task", "n_obstacles"]):
-        g = g.sort_values("sample")
-        t = g.time_s.to_numpy()
-        q = g[list(JOINT_COLUMNS)].to_numpy()
-        v = _speeds(t, q)
-        for j in range(7):
-            axes[0, j].plot(t, q[:, j], lw=1, label=f"{task} {n} obs")
-            axes[1, j].plot(t, v[:, j], lw=1)
-    for j in range(7):
-        axes[0, j].set_title(f"dof {j + 1}")
-        axes[1, j].set_xlabel("time (s)")
-    axes[0, 0].set_ylabel("A: angle (rad)")
-    axes[1, 0].set_ylabel("B: speed (rad/s)")
-    axes[0, 6].legend(fontsize=6)
-    fig.suptitle(f"Obstacle scenarios: joint angles (A) and speeds (B) ({placement}, {variant})")
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return True
-
-
-def _save(fig, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-
-
 def write_report(
     out: Path,
     results: pd.DataFrame,
-    trajectories: pd.DataFrame | None,
     paper: dict,
     *,
-    figures: bool = True,
+    figures: Sequence[str] = (),
     basis_label: str = "",
 ) -> Path:
-    """Write ``report.md`` (and the PNGs) into ``out``; returns the report's path."""
-    out = Path(out)
-    names: list[str] = []
-    if figures and trajectories is not None and len(trajectories):
-        main_variant = "penalty" if "penalty" in set(trajectories.variant) else None
-        for placement in sorted(set(trajectories.placement)):
-            for variant in sorted(set(trajectories.variant) - {"free"}):
-                if plot_overview(trajectories, placement, variant, out / f"fig11_{placement}_{variant}.png"):
-                    names.append(f"fig11_{placement}_{variant}.png")
-                if variant != (main_variant or variant):
-                    continue
-                for task in TASKS:
-                    name = f"fig10_{task}_{placement}_{variant}.png"
-                    if plot_task(trajectories, task, placement, variant, out / name):
-                        names.append(name)
-    text = render_markdown(results, paper, basis_label=basis_label, figures=names)
-    path = out / "report.md"
+    """Write ``report.md`` into ``out`` (linking the PNGs named in ``figures``); returns its path."""
+    text = render_markdown(results, paper, basis_label=basis_label, figures=list(figures))
+    path = Path(out) / "report.md"
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return path

@@ -1,7 +1,8 @@
 """Planning scenarios: the paper's Tables 1-2 as data, selection and obstacle placement.
 
 A scenario is a task (T1..T4: start and goal poses, Table 1), an obstacle
-count (0, 1, 2: Table 2) and a placement of the obstacles:
+count (0, 1, 2: Table 2) and a placement of the obstacles (the valid values,
+and which of them ``plan.*`` selects, are in :mod:`pipeline.config.plan`):
 
 * ``paper``: Table 2's centres as given, in the chest-plate frame. The
   paper's kinematics (its shoulder offset) are unpublished, so these spheres
@@ -29,12 +30,6 @@ import yaml
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
-
-TASK_NAMES = ("T1", "T2", "T3", "T4")
-OBSTACLE_COUNTS = (0, 1, 2)
-PLACEMENTS = ("paper", "on_free_path")
-VARIANTS = ("penalty", "exact")
-
 
 @dataclass(frozen=True)
 class ScenarioData:
@@ -90,33 +85,6 @@ def load_scenarios(path: str | Path) -> ScenarioData:
                 raise DataError(f"{path}: obstacles.{task}.{n} has a non-positive radius")
             obstacles[str(task)][int(n)] = arr
     return ScenarioData(poses=poses, obstacles=obstacles, texts=texts, paper=raw.get("paper", {}) or {})
-
-
-def _choices(value: Any, allowed: tuple, key: str, cast=str) -> list:
-    """Parse ``all``, a single value or a list into a sub-list of ``allowed``."""
-    if isinstance(value, str) and value == "all":
-        return list(allowed)
-    values = value if isinstance(value, (list, tuple)) or hasattr(value, "__iter__") and not isinstance(value, str) else [value]
-    out = []
-    for v in values:
-        try:
-            c = cast(v)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{key}={v!r} is not one of {list(allowed)} (or all)") from None
-        if c not in allowed:
-            raise ConfigError(f"{key}={v!r} is not one of {list(allowed)} (or all)")
-        out.append(c)
-    return out
-
-
-def selected(cfg_plan: Any) -> tuple[list[str], list[int], list[str], list[str]]:
-    """Tasks, obstacle counts, placements and variants selected by ``plan.*`` (ConfigError on a bad value)."""
-    tasks = _choices(cfg_plan.task, TASK_NAMES, "plan.task", lambda v: str(v).upper().replace(".", ""))
-    counts = _choices(cfg_plan.obstacles if cfg_plan.obstacles == "all" else str(cfg_plan.obstacles),
-                      OBSTACLE_COUNTS, "plan.obstacles", int)
-    placements = _choices(cfg_plan.placement, PLACEMENTS, "plan.placement")
-    variants = _choices(cfg_plan.variant, VARIANTS, "plan.variant")
-    return tasks, counts, placements, variants
 
 
 def swept_points(points_mm: FloatArray, per_segment: int = 16) -> FloatArray:

@@ -2,11 +2,12 @@
 
 ``python -m pipeline -m +stage=plan plan.task=T1,T2,T3,T4 plan.obstacles=0,1,2``
 runs twelve jobs (joblib launcher), each writing ``<job>/plan/results.parquet``
-and ``trajectories.parquet``. This command concatenates every job's tables
-into ``<multirun dir>/plan_summary/`` (``results.parquet``,
-``trajectories.parquet``, ``report.md`` with Tables 3 and 4, PNGs) and prints
-Table 3. Without an argument it takes the newest folder under
-``outputs/multirun/``.
+and ``trajectories.parquet`` (the contract :mod:`pipeline.core.artifacts.plan`).
+This command concatenates every job's tables into ``<multirun dir>/plan_summary/``
+(``results.parquet``, ``trajectories.parquet``, ``report.md`` with Tables 3
+and 4, PNGs) and prints Table 3; a scenario and variant planned by more than
+one job keeps the last job's row. Without an argument it takes the newest
+folder under ``outputs/multirun/``.
 """
 
 from __future__ import annotations
@@ -16,29 +17,39 @@ import sys
 from pathlib import Path
 
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from pipeline.core.io import write_table
-from pipeline.stages.plan.experiment import RESULTS_SCHEMA, TRAJECTORIES_SCHEMA
+from pipeline.core.artifacts.plan import (
+    PLAN_FOLDER,
+    RESULTS_FILE,
+    TRAJECTORIES_SCHEMA,
+    PlanResult,
+    read_results,
+    read_trajectories,
+    trajectories_path,
+    trajectories_table,
+    write_results,
+    write_trajectories,
+)
+from pipeline.stages.plan.figures import write_figures
 from pipeline.stages.plan.report import table3, write_report
 from pipeline.stages.plan.scenarios import load_scenarios
 
 
-def gather(sweep_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, list[Path]]:
-    """Concatenate the results and trajectories of every job under ``sweep_dir``."""
-    files = sorted(p for p in sweep_dir.rglob("plan/results.parquet") if "plan_summary" not in p.parts)
-    results, trajs = [], []
-    for f in files:
-        results.append(pq.read_table(f).to_pandas())
-        t = f.with_name("trajectories.parquet")
-        if t.exists():
-            trajs.append(pq.read_table(t).to_pandas())
-    res = pd.concat(results, ignore_index=True) if results else pd.DataFrame(columns=RESULTS_SCHEMA.names)
+def gather(sweep_dir: Path) -> tuple[list[PlanResult], pd.DataFrame, list[Path]]:
+    """The results (one per scenario and variant, sorted) and trajectories of every job under ``sweep_dir``.
+
+    Returns the records, the concatenated trajectories and the job folders read.
+    """
+    folders = sorted(p.parent for p in sweep_dir.rglob(f"{PLAN_FOLDER}/{RESULTS_FILE}") if "plan_summary" not in p.parts)
+    by_key: dict[tuple, PlanResult] = {}
+    trajs = []
+    for folder in folders:
+        for r in read_results(folder):
+            by_key[r.key] = r  # the last job's row wins
+        if trajectories_path(folder).exists():
+            trajs.append(read_trajectories(folder))
     tr = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame(columns=TRAJECTORIES_SCHEMA.names)
-    keys = ["task", "n_obstacles", "placement", "variant"]
-    res = res.drop_duplicates(subset=keys, keep="last").sort_values(keys).reset_index(drop=True)
-    return res, tr, files
+    return [by_key[k] for k in sorted(by_key)], tr, folders
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,16 +66,17 @@ def main(argv: list[str] | None = None) -> int:
             print("no sweep folder under outputs/multirun; pass one", file=sys.stderr)
             return 2
         sweep = runs[-1]
-    res, tr, files = gather(sweep)
+    records, tr, files = gather(sweep)
     if not files:
-        print(f"no plan/results.parquet under {sweep}", file=sys.stderr)
+        print(f"no {PLAN_FOLDER}/{RESULTS_FILE} under {sweep}", file=sys.stderr)
         return 2
     out = sweep / "plan_summary"
-    write_table(pa.Table.from_pandas(res, schema=RESULTS_SCHEMA, preserve_index=False), out / "results.parquet")
+    res = write_results(records, out).to_pandas()
     if len(tr):
-        write_table(pa.Table.from_pandas(tr, schema=TRAJECTORIES_SCHEMA, preserve_index=False), out / "trajectories.parquet")
+        write_trajectories(trajectories_table([tr]), out)
     paper = load_scenarios(args.scenarios).paper
-    report = write_report(out, res, tr, paper, figures=not args.no_figures, basis_label=f"sweep {sweep}")
+    figures = [] if args.no_figures else write_figures(out, tr)
+    report = write_report(out, res, paper, figures=figures, basis_label=f"sweep {sweep}")
     print(f"{len(files)} job(s), {len(res)} row(s) -> {report}")
     for (placement, variant), _ in res.groupby(["placement", "variant"]):
         print(f"\nTable 3 ({placement}, {variant}): ours (paper)\n" + table3(res, paper, placement, variant))

@@ -77,6 +77,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 from scipy.signal import find_peaks
 
+from pipeline.config.plan import BasisWindow, TimeWarp, parse_basis_window
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.basis import FunctionalBasis
@@ -85,8 +86,8 @@ from pipeline.core.errors import DataError
 #: Degree of the interpolant of the grid basis (see the module docstring).
 SPLINE_DEGREE = 5
 
-#: Time maps of the motion onto its basis window (see the module docstring).
-WARPS = ("linear", "minjerk")
+#: Time maps of the motion onto its basis window (see the module docstring); ``auto`` chooses one.
+WARPS = (TimeWarp.linear, TimeWarp.minjerk)
 
 
 def _check_window(window: tuple[float, float]) -> tuple[float, float]:
@@ -96,13 +97,13 @@ def _check_window(window: tuple[float, float]) -> tuple[float, float]:
     return a, b
 
 
-def resolve_warp(warp: str, window: tuple[float, float]) -> str:
+def resolve_warp(warp: str, window: tuple[float, float]) -> TimeWarp:
     """``auto`` -> ``minjerk`` for a cropped window, ``linear`` for the full one ``[0, 1]``."""
-    if warp == "auto":
-        return "linear" if (window[0] <= 0.0 and window[1] >= 1.0) else "minjerk"
+    if warp == TimeWarp.auto:
+        return TimeWarp.linear if (window[0] <= 0.0 and window[1] >= 1.0) else TimeWarp.minjerk
     if warp not in WARPS:
-        raise ValueError(f"time warp must be auto or one of {WARPS}, got {warp!r}")
-    return warp
+        raise ValueError(f"time warp must be auto or one of {[str(w) for w in WARPS]}, got {warp!r}")
+    return TimeWarp(warp)
 
 
 def minimum_jerk_scaling(u: FloatArray, derivative: int = 0) -> FloatArray:
@@ -134,14 +135,15 @@ class BasisInterpolant:
     basis: FunctionalBasis
     spline: BSpline = field(repr=False)
     window: tuple[float, float] = (0.0, 1.0)
-    warp: str = "linear"  # linear | minjerk (module docstring)
+    warp: TimeWarp = TimeWarp.linear  # linear | minjerk (module docstring)
 
     @classmethod
-    def from_basis(cls, basis: FunctionalBasis, window: tuple[float, float] = (0.0, 1.0),
-                   warp: str = "auto") -> "BasisInterpolant":
+    def from_basis(cls, basis: FunctionalBasis, window: tuple[float, float] = (0.0, 1.0), *,
+                   warp: str) -> "BasisInterpolant":
         """Interpolate ``basis``; the motion spans ``window`` of its time through ``warp``.
 
-        ``warp="auto"``: the minimum-jerk time scaling on a cropped window, the
+        ``warp`` is a :class:`~pipeline.config.plan.TimeWarp` (``plan.time_warp``);
+        ``auto``: the minimum-jerk time scaling on a cropped window, the
         linear map (the paper's) on the full one.
         """
         t = np.asarray(basis.t_norm, dtype=float)
@@ -156,7 +158,7 @@ class BasisInterpolant:
         a, b = _check_window(window)
         return cls(basis=basis, spline=spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
 
-    def windowed(self, window: tuple[float, float], warp: str = "auto") -> "BasisInterpolant":
+    def windowed(self, window: tuple[float, float], *, warp: str) -> "BasisInterpolant":
         """The same basis with the motion mapped onto ``[window[0], window[1]]`` of its time."""
         a, b = _check_window(window)
         return BasisInterpolant(basis=self.basis, spline=self.spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
@@ -184,7 +186,7 @@ class BasisInterpolant:
         u = np.asarray(u, dtype=float)
         a, b = self.window
         span = b - a
-        if self.warp == "linear":
+        if self.warp == TimeWarp.linear:
             uu = a + span * u  # the motion's u in [0, 1] runs over the window of the basis time
             vals = self.spline(uu, nu=derivative) * span**derivative if derivative else self.spline(uu)
         else:  # minimum-jerk time scaling phi(u) = a + span h(u); chain rule (Faa di Bruno) up to order 3
@@ -231,7 +233,7 @@ def basis_speed_measure(basis: FunctionalBasis, u: FloatArray) -> FloatArray:
     small where both the mean motion and the first mode (the two terms of
     the free motion, eq. 14) are near-stationary.
     """
-    d = BasisInterpolant.from_basis(basis, warp="linear").evaluate(np.asarray(u, dtype=float), 1)
+    d = BasisInterpolant.from_basis(basis, warp=TimeWarp.linear).evaluate(np.asarray(u, dtype=float), 1)
     s0 = np.linalg.norm(d[:, 0], axis=0)
     s1 = np.linalg.norm(d[:, 1], axis=0)
     return s0 / max(float(s0.max()), 1e-300) + s1 / max(float(s1.max()), 1e-300)
@@ -240,7 +242,7 @@ def basis_speed_measure(basis: FunctionalBasis, u: FloatArray) -> FloatArray:
 def reach_window(
     basis: FunctionalBasis,
     *,
-    warp: str = "minjerk",
+    warp: str = TimeWarp.minjerk,
     onset_frac: float = 0.05,
     min_disp_frac: float = 0.5,
     n_grid: int = 1001,
@@ -285,7 +287,7 @@ def reach_window(
         when ``m`` has no prominent peak or no admissible minimum.
     """
     if warp not in WARPS:
-        raise ValueError(f"warp must be one of {WARPS}, got {warp!r}")
+        raise ValueError(f"warp must be one of {[str(w) for w in WARPS]}, got {warp!r}")
     if auto_window_end(basis) >= 1.0:
         return (0.0, 1.0)
     u = np.linspace(0.0, 1.0, n_grid)
@@ -294,7 +296,7 @@ def reach_window(
     if peaks.size == 0:
         return (0.0, auto_window_end(basis))
     first = int(peaks[0])
-    c1 = BasisInterpolant.from_basis(basis, warp="linear").evaluate(u)[:, 1]  # (7, n)
+    c1 = BasisInterpolant.from_basis(basis, warp=TimeWarp.linear).evaluate(u)[:, 1]  # (7, n)
     disp = np.abs(c1 - c1[:, :1]).min(axis=0)  # worst joint's net displacement from the rest pose
     minima, _ = find_peaks(-m)
     ok = minima[(minima > first) & (disp[minima] >= min_disp_frac * float(disp.max()))]
@@ -302,9 +304,31 @@ def reach_window(
         return (0.0, auto_window_end(basis))
     ib = int(ok[0])
     onset = onset_frac * float(m[first])
-    level = onset if warp == "linear" else min(max(float(m[ib]), onset), float(m[first]))  # never before the onset
+    level = onset if warp == TimeWarp.linear else min(max(float(m[ib]), onset), float(m[first]))  # never before the onset
     ia = int(np.flatnonzero(m[: first + 1] >= level)[0])
     return (float(u[ia]), float(u[ib]))
+
+
+def resolve_window(
+    value: str | BasisWindow | tuple[float, float], basis: FunctionalBasis | None, warp: str
+) -> tuple[float, float]:
+    """``plan.basis_window`` -> ``(a, b)``: ``full``, ``auto``, ``reach`` (need the basis) or ``"a,b"``.
+
+    ``auto`` is ``[0, b]`` with :func:`auto_window_end`, ``reach`` the reach
+    phase of :func:`reach_window` for the time map ``warp`` (``plan.time_warp``;
+    ``auto`` means ``minjerk`` there, since the reach window is cropped);
+    without a basis both give ``(0, 1)``.
+    """
+    choice = value if isinstance(value, tuple) else parse_basis_window(value)
+    if choice is None:
+        raise ValueError(f"basis window {value!r}: use full, auto, reach or 'a,b' with 0 <= a < b <= 1")
+    if isinstance(choice, tuple):
+        return (float(choice[0]), float(choice[1]))
+    if choice == BasisWindow.full or basis is None:
+        return (0.0, 1.0)
+    if choice == BasisWindow.auto:
+        return (0.0, auto_window_end(basis))
+    return reach_window(basis, warp=TimeWarp.linear if warp == TimeWarp.linear else TimeWarp.minjerk)
 
 
 def evaluate_trajectory(design: FloatArray, q_bar: FloatArray, alpha: FloatArray, *, offset: bool = True) -> FloatArray:
