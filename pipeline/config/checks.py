@@ -16,6 +16,6 @@ from pipeline.core.errors import ConfigError
 
 
 def require(ok: bool, key: str, value: Any, what: str) -> None:
-    """Raise :class:`ConfigError` ``"<key> <what>, got <value>"`` unless ``ok``."""
+    """Raise :class:`ConfigError` ``"<key> <what>, got <key>=<value>"`` unless ``ok``."""
     if not ok:
-        raise ConfigError(f"{key} {what}, got {value!r}")
+        raise ConfigError(f"{key} {what}, got {key}={value!r}")
