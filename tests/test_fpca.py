@@ -17,11 +17,12 @@ from skfda.preprocessing.dim_reduction import FPCA
 from pipeline.stages.fpca import stage as fpca
 from pipeline.stages.normalize import stage as normalize
 from pipeline.core.basis import read_basis
-from pipeline.core.errors import ConfigError, DataError
+from pipeline.core.errors import DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
 from pipeline.stages.fpca.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -169,10 +170,9 @@ def test_selection_with_too_few_trials_fails_clearly(tmp_path) -> None:
         ("dataset.task_class=gestures", "dataset.task_class"),
     ],
 )
-def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
-    cfg, _ = stage_context(tmp_path, extra=[override])
-    with pytest.raises(ConfigError, match=match):
-        fpca.validate(cfg)
+def test_bad_config_fails_at_start_up(override, match) -> None:
+    with pytest.raises(STARTUP_ERRORS, match=match):
+        check_start_up("fpca", [override])
 
 
 @pytest.mark.slow

@@ -9,12 +9,13 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pipeline.stages.normalize import stage as normalize
-from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
+from pipeline.core.errors import MissingInputError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
 from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
 from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
 
 
 def _with_bad_trials(table: pa.Table) -> pa.Table:
@@ -130,10 +131,9 @@ def test_missing_input_names_the_identify_stage(tmp_path) -> None:
         ("normalize.dtw_window_fraction=0", "normalize.dtw_window_fraction"),
     ],
 )
-def test_bad_config_fails_at_start_up(tmp_path, override, match) -> None:
-    cfg, _ = stage_context(tmp_path, extra=[override])
-    with pytest.raises(ConfigError, match=match):
-        normalize.validate(cfg)
+def test_bad_config_fails_at_start_up(override, match) -> None:
+    with pytest.raises(STARTUP_ERRORS, match=match):
+        check_start_up("normalize", [override])
 
 
 @pytest.mark.parametrize(

@@ -53,9 +53,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.integrate
 
+from pipeline.config.fpca import Representation
 from pipeline.core.types import FloatArray
 
-REPRESENTATIONS = ("grid", "bspline")
+REPRESENTATIONS = tuple(Representation)
 
 
 def quadrature_weights(t: FloatArray) -> FloatArray:

@@ -22,12 +22,13 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from pipeline.config.fpca import Representation
 from pipeline.core.basis import FunctionalBasis, write_basis
 from pipeline.core.context import Selection, RunContext, selection_from_config
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json, write_table
 from pipeline.core.rawdata import MANIFEST, read_manifest
-from pipeline.stages.fpca.functional_pca import REPRESENTATIONS, fit_all_joints
+from pipeline.stages.fpca.functional_pca import fit_all_joints
 from pipeline.stages.normalize.stage import NORMALIZED_FILE, read_normalized
 
 log = logging.getLogger(__name__)
@@ -50,25 +51,15 @@ def scores_schema(s_max: int) -> pa.Schema:
 
 
 def validate(cfg: Any) -> None:
-    """Check ``fpca.*`` and the selection keys (raises ConfigError naming the key)."""
-    c = cfg.fpca
-    if c.representation not in REPRESENTATIONS:
-        raise ConfigError(f"fpca.representation={c.representation!r} is not one of {REPRESENTATIONS}")
-    if c.n_components < 1:
-        raise ConfigError(f"fpca.n_components={c.n_components} must be at least 1")
-    if c.n_components >= cfg.normalize.n_samples:
-        raise ConfigError(
-            f"fpca.n_components={c.n_components} must be smaller than normalize.n_samples={cfg.normalize.n_samples}"
-        )
-    if c.representation == "bspline" and not (c.n_components < c.n_basis <= cfg.normalize.n_samples):
-        raise ConfigError(
-            f"fpca.n_basis={c.n_basis} must exceed fpca.n_components={c.n_components} and not exceed "
-            f"normalize.n_samples={cfg.normalize.n_samples}"
-        )
-    if c.smoothing < 0:
-        raise ConfigError(f"fpca.smoothing={c.smoothing} must be >= 0")
-    if c.figure_components < 0:
-        raise ConfigError(f"fpca.figure_components={c.figure_components} must be >= 0")
+    """Check what spans sections: the components against the normalised grid, and the selection keys.
+
+    The ranges of ``fpca.*`` are checked by :class:`pipeline.config.fpca.FpcaConfig`.
+    """
+    c, n_samples = cfg.fpca, cfg.normalize.n_samples
+    if c.n_components >= n_samples:
+        raise ConfigError(f"fpca.n_components={c.n_components} must be smaller than normalize.n_samples={n_samples}")
+    if c.representation == Representation.bspline and c.n_basis > n_samples:
+        raise ConfigError(f"fpca.n_basis={c.n_basis} must not exceed normalize.n_samples={n_samples}")
     selection_from_config(cfg.dataset)  # task_class / exclude_subjects errors at start-up
 
 

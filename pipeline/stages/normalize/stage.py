@@ -28,7 +28,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.core.context import RunContext
-from pipeline.core.errors import ConfigError, DataError, StageFailed
+from pipeline.core.errors import DataError, StageFailed
 from pipeline.core.io import read_table, write_json, write_table
 from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_FIELDS, TRIAL_KEYS
 from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
@@ -38,8 +38,6 @@ log = logging.getLogger(__name__)
 
 NORMALIZED_FILE = "normalized.parquet"
 REJECTED_FILE = "normalize_rejected.parquet"
-METHODS = ("affine", "dtw", "elastic")
-REFERENCES = ("per_task", "global")
 
 NORMALIZED_SCHEMA = pa.schema(
     TRIAL_FIELDS
@@ -58,29 +56,7 @@ NORMALIZED_SCHEMA = pa.schema(
 
 
 def validate(cfg: Any) -> None:
-    """Check ``normalize.*`` (raises ConfigError naming the key)."""
-    c = cfg.normalize
-    if c.method not in METHODS:
-        raise ConfigError(f"normalize.method={c.method!r} is not one of {METHODS}")
-    if c.reference not in REFERENCES:
-        raise ConfigError(f"normalize.reference={c.reference!r} is not one of {REFERENCES}")
-    checks = [
-        ("n_samples", c.n_samples >= 5, "must be at least 5"),
-        ("reference_iterations", c.reference_iterations >= 0, "must be >= 0"),
-        ("n_fit", c.n_fit >= 10, "must be at least 10"),
-        ("max_stretch_ratio", c.max_stretch_ratio > 1.0, "must be > 1"),
-        ("max_extrapolated_fraction", 0.0 <= c.max_extrapolated_fraction < 1.0, "must be in [0, 1)"),
-        ("min_coverage", 0.0 <= c.min_coverage <= 1.0, "must be in [0, 1]"),
-        ("min_frames", c.min_frames >= 3, "must be at least 3"),
-        ("max_gap_frames", c.max_gap_frames >= 0, "must be >= 0"),
-        ("flat_tol_rad", c.flat_tol_rad > 0.0, "must be > 0"),
-        ("elastic_penalty", c.elastic_penalty >= 0.0, "must be >= 0"),
-    ]
-    if c.dtw_window_fraction is not None:
-        checks.append(("dtw_window_fraction", 0.0 < c.dtw_window_fraction <= 1.0, "must be in (0, 1]"))
-    for key, ok, what in checks:
-        if not ok:
-            raise ConfigError(f"normalize.{key}={getattr(c, key)!r} {what}")
+    """Nothing beyond the typed config's own checks (:class:`pipeline.config.normalize.NormalizeConfig`)."""
 
 
 def inputs(cfg: Any, ctx: RunContext) -> list[Path]:
