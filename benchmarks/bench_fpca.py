@@ -86,12 +86,13 @@ def main() -> None:
 
     import pyarrow.parquet as pq
 
-    from pipeline.stages.fpca import stage as fpca
-    from pipeline.stages.normalize import stage as normalize
-    from pipeline.config import compose_config
+    from pipeline.config import compose_config, resolve_config
     from pipeline.core.context import RunContext
+    from pipeline.core.rejections import Rejections
+    from pipeline.stages.fpca import stage as fpca
     from pipeline.stages.fpca.functional_pca import fit_all_joints
-    from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
+    from pipeline.stages.normalize import stage as normalize
+    from pipeline.stages.normalize.joint_trials import JointTrial, clean_trial, split_trials
     from pipeline.stages.normalize.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
 
     joints = Path(args.joints) if args.joints else _default_joints(Path(args.raw), Path(args.processed))
@@ -105,25 +106,30 @@ def main() -> None:
         else:
             for f in sorted(joints.glob("*.parquet")):
                 (processed / "synthetic" / "joints" / f.name).symlink_to(f.resolve())
-        cfg = compose_config(
+        cfg = resolve_config(compose_config(
             [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=normalize"]
-        )
+        ))
         opts = cfg.normalize
 
         start = timer()
         table = pq.read_table(processed / "synthetic" / "joints")
         raw = split_trials(table)
-        rej = Rejections()
-        trials = [
-            tr for key, time_s, q in raw
-            if (tr := clean_trial(key, time_s, q, min_frames=opts.min_frames, max_gap_frames=opts.max_gap_frames,
-                                  flat_tol_rad=opts.flat_tol_rad, rejections=rej)) is not None
-        ]
+        rej = Rejections("normalize")
+        trials = []
+        for key, time_s, q in raw:
+            tr = clean_trial(key, time_s, q, min_frames=opts.min_frames, max_gap_frames=opts.max_gap_frames,
+                             flat_tol_rad=opts.flat_tol_rad)
+            if isinstance(tr, JointTrial):
+                trials.append(tr)
+            else:
+                rej.add(*tr)
         t_read = timer() - start
 
         start = timer()
-        result = normalize_trials(trials, opts, rej)
+        result = normalize_trials(trials, opts)
         t_affine = timer() - start
+        for r in result.rejected:
+            rej.add(*r)
 
         # The same curves, duration-normalised only (S = d_i / d_ref... here d_i / 1: onto [0, 1]).
         by_key = {tr.key: tr for tr in trials}
@@ -136,15 +142,15 @@ def main() -> None:
         t_shift = timer() - start
 
         start = timer()
-        fits = fit_all_joints(result.t_norm, result.curves, int(cfg.fpca.n_components))
+        fits = fit_all_joints(result.t_norm, result.curves, cfg.fpca)
         t_fpca = timer() - start
         evr = np.stack([f.explained_variance_ratio for f in fits])
 
         # Whole stages, as the command line runs them (default config, rerun sample).
         ctx = RunContext.from_config(cfg, work / "run")
-        fpca_cfg = compose_config(
+        fpca_cfg = resolve_config(compose_config(
             [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=fpca"]
-        )
+        ))
         with PeakMemory() as memory:
             start = timer()
             normalize.run(cfg, ctx)

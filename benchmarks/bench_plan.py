@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.config import Config  # noqa: E402
-from pipeline.core.basis import read_basis  # noqa: E402
+from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
 from pipeline.stages.plan.stage import resolve_window  # noqa: E402
 from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
 from pipeline.stages.plan.experiment import PlanSettings, plan_scenario  # noqa: E402

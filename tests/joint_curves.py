@@ -123,7 +123,8 @@ def compose_config(overrides: list[str]):
 
 
 def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = None):
-    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/)."""
+    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/); ``cfg`` typed, as the stages get it."""
+    from pipeline.config import resolve_config
     from pipeline.core.context import RunContext
 
     overrides = [
@@ -133,5 +134,5 @@ def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = Non
         f"paths.processed={tmp_path / 'processed'}",
         *(extra or []),
     ]
-    cfg = compose_config(overrides)
+    cfg = resolve_config(compose_config(overrides))
     return cfg, RunContext.from_config(cfg, tmp_path / "run")

@@ -14,13 +14,15 @@ import skfda
 from numpy.testing import assert_allclose
 from skfda.preprocessing.dim_reduction import FPCA
 
-from pipeline.stages.fpca import stage as fpca
-from pipeline.stages.normalize import stage as normalize
-from pipeline.core.basis import read_basis
+from pipeline.config import FpcaConfig
+from pipeline.core.artifacts.fpca import SCORES_FILE, read_basis
+from pipeline.core.artifacts.normalized import read_normalized
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
+from pipeline.stages.fpca import stage as fpca
 from pipeline.stages.fpca.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
+from pipeline.stages.normalize import stage as normalize
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
 
@@ -51,7 +53,7 @@ def test_scikit_fda_grid_components_are_orthonormal_with_simpson_weights(curves)
 def test_components_unit_norm_orthogonal_and_ratios_match_scikit_fda(curves) -> None:
     t, x = curves
     w = quadrature_weights(t)
-    fit = fit_joint_fpca(t, x, 6)
+    fit = fit_joint_fpca(t, x, FpcaConfig(n_components=6))
     assert_allclose((fit.components * w) @ fit.components.T, np.eye(6), atol=1e-10)
     assert_allclose(fit.q_bar, time_average(x, w))
     assert_allclose(fit.mean @ w, 0.0, atol=1e-12)  # S_0 of curves centred by their time average
@@ -63,7 +65,7 @@ def test_components_unit_norm_orthogonal_and_ratios_match_scikit_fda(curves) -> 
 
 def test_reconstruction_error_falls_to_rounding_with_all_components(curves) -> None:
     t, x = curves
-    fit = fit_joint_fpca(t, x, x.shape[0] - 1)  # the centred curves span n - 1 directions
+    fit = fit_joint_fpca(t, x, FpcaConfig(n_components=x.shape[0] - 1))  # the centred curves span n - 1 directions
     errors = [np.max(np.abs(reconstruct(fit, k) - x)) for k in (0, 1, 3, 10, x.shape[0] - 1)]
     assert all(a >= b for a, b in zip(errors, errors[1:]))
     assert errors[2] < 0.05 < errors[0]
@@ -74,7 +76,7 @@ def test_reconstruction_error_falls_to_rounding_with_all_components(curves) -> N
 def test_penalised_and_bspline_components_are_orthonormal_on_the_grid(curves, representation, smoothing) -> None:
     t, x = curves
     w = quadrature_weights(t)
-    fit = fit_joint_fpca(t, x, 4, representation=representation, n_basis=15, smoothing=smoothing)
+    fit = fit_joint_fpca(t, x, FpcaConfig(n_components=4, representation=representation, n_basis=15, smoothing=smoothing))
     assert_allclose((fit.components * w) @ fit.components.T, np.eye(4), atol=1e-10)
     assert np.all(fit.explained_variance_ratio >= 0) and fit.explained_variance_ratio.sum() <= 1 + 1e-12
     assert fit.explained_variance_ratio[:3].sum() > 0.98
@@ -82,8 +84,8 @@ def test_penalised_and_bspline_components_are_orthonormal_on_the_grid(curves, re
 
 def test_roughness_penalty_smooths_components(curves) -> None:
     t, x = curves
-    rough = fit_joint_fpca(t, x, 4).components[3]
-    smooth = fit_joint_fpca(t, x, 4, smoothing=1e-3).components[3]
+    rough = fit_joint_fpca(t, x, FpcaConfig(n_components=4)).components[3]
+    smooth = fit_joint_fpca(t, x, FpcaConfig(n_components=4, smoothing=1e-3)).components[3]
     curvature = lambda c: np.sum(np.diff(c, 2) ** 2)  # noqa: E731
     assert curvature(smooth) < 0.5 * curvature(rough)
 
@@ -91,14 +93,14 @@ def test_roughness_penalty_smooths_components(curves) -> None:
 def test_fewer_trials_than_components_is_refused(curves) -> None:
     t, x = curves
     with pytest.raises(ValueError, match="need more trials than components"):
-        fit_joint_fpca(t, x[:8], 8)
+        fit_joint_fpca(t, x[:8], FpcaConfig(n_components=8))
     bad = x.copy()
     bad[3, 10] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
-        fit_joint_fpca(t, bad, 3)
+        fit_joint_fpca(t, bad, FpcaConfig(n_components=3))
     still = np.repeat(x[:, :1], 7, axis=1)[:, :, None] * np.ones((1, 1, 100))  # (40, 7, 100): constant in time
     with pytest.raises(ValueError, match="joint q1: .*zero variance"):
-        fit_all_joints(t, np.moveaxis(still, 1, 2), 3)
+        fit_all_joints(t, np.moveaxis(still, 1, 2), FpcaConfig(n_components=3))
 
 
 def _prepare(tmp_path, extra=(), tasks=(1, 12, 22), subjects=3):
@@ -119,11 +121,12 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     w = quadrature_weights(basis.t_norm)
     for j in range(7):
         assert_allclose((basis.components[j] * w) @ basis.components[j].T, np.eye(5), atol=1e-10)
-    scores = read_table(out / fpca.SCORES_FILE).to_pandas()
+    scores = read_table(out / SCORES_FILE).to_pandas()
     assert list(scores.columns) == ["subject", "task", "rep", "joint", "q_bar"] + [f"alpha_{i}" for i in range(1, 6)]
     assert len(scores) == 18 * 7
     # Rebuild a trial from the written files (eq. 5) and compare with the normalised one.
-    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    normalized = read_normalized(ctx.processed_dir)
+    keys, t_norm, curves = normalized.keys, normalized.t_norm, normalized.curves
     row = scores[(scores.subject == keys[4][0]) & (scores.task == keys[4][1]) & (scores.rep == keys[4][2])].sort_values("joint")
     alpha = row[[f"alpha_{i}" for i in range(1, 6)]].to_numpy()
     rebuilt = row["q_bar"].to_numpy()[:, None] + basis.mean_rad + np.einsum("ji,jin->jn", alpha, basis.components)
@@ -132,9 +135,9 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     assert (ctx.run_dir / "fig5_components.png").stat().st_size > 10_000
     summary = json.loads((ctx.run_dir / "fpca_summary.json").read_text())
     assert_allclose(summary["explained_variance_ratio"]["mean"], basis.explained_variance_ratio.mean(axis=0))
-    first = (out / "basis.parquet").read_bytes(), (out / fpca.SCORES_FILE).read_bytes()
+    first = (out / "basis.parquet").read_bytes(), (out / SCORES_FILE).read_bytes()
     fpca.run(cfg, ctx)  # same input, same bytes
-    assert ((out / "basis.parquet").read_bytes(), (out / fpca.SCORES_FILE).read_bytes()) == first
+    assert ((out / "basis.parquet").read_bytes(), (out / SCORES_FILE).read_bytes()) == first
     ents = recording_entities(ctx.run_dir / "fpca.rrd")
     assert "/fpca/all/variance/mean" in ents and "/fpca/all/basis/q1/S1" in ents
     assert "/fpca/all/contribution/q7/S5" in ents and any(e.startswith("/fpca/all/trials/s") for e in ents)
@@ -143,14 +146,14 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
 def test_selections_go_to_their_own_folders(tmp_path) -> None:
     cfg, ctx = _prepare(tmp_path, extra=["fpca.n_components=3", "dataset.task_class=transitive"])
     fpca.run(cfg, ctx)
-    scores = read_table(ctx.processed_dir / "fpca" / "class-transitive" / fpca.SCORES_FILE).to_pandas()
+    scores = read_table(ctx.processed_dir / "fpca" / "class-transitive" / SCORES_FILE).to_pandas()
     assert set(scores.task) == {12}
     assert not (ctx.processed_dir / "fpca" / "all").exists()
     loso, _ = stage_context(
         tmp_path, extra=["dataset.subjects=3", "dataset.tasks=[1,12,22]", "fpca.n_components=3", "dataset.exclude_subjects=[2]", "rerun=off"]
     )
     fpca.run(loso, ctx)
-    scores = read_table(ctx.processed_dir / "fpca" / "excl-s02" / fpca.SCORES_FILE).to_pandas()
+    scores = read_table(ctx.processed_dir / "fpca" / "excl-s02" / SCORES_FILE).to_pandas()
     assert set(scores.subject) == {1, 3} and len(scores) == 12 * 7
 
 
@@ -193,7 +196,7 @@ def test_a_multirun_sweep_gives_one_basis_per_class(tmp_path) -> None:
     folders = {p.name for p in (tmp_path / "processed" / "t" / "fpca").iterdir()}
     assert folders == {"class-intransitive", "class-transitive"}
     tasks_in = {
-        name: set(read_table(tmp_path / "processed" / "t" / "fpca" / name / fpca.SCORES_FILE).column("task").to_pylist())
+        name: set(read_table(tmp_path / "processed" / "t" / "fpca" / name / SCORES_FILE).column("task").to_pylist())
         for name in folders
     }
     assert tasks_in == {"class-intransitive": {1, 2}, "class-transitive": {12, 13}}

@@ -8,14 +8,24 @@ import pyarrow.parquet as pq
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.stages.normalize import stage as normalize
+from pipeline.core.artifacts.normalized import NORMALIZED_SCHEMA, normalized_path, read_normalized
 from pipeline.core.errors import MissingInputError, StageFailed
 from pipeline.core.io import read_table
+from pipeline.core.rejections import rejected_file
 from pipeline.core.rrlog import recording_entities
-from pipeline.stages.normalize.joint_trials import Rejections, clean_trial, split_trials
+from pipeline.stages.normalize import stage as normalize
+from pipeline.stages.normalize.joint_trials import Rejected, clean_trial, split_trials
 from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
+
+REJECTED_FILE = rejected_file("normalize")
+
+
+def _read(processed_dir):
+    """(keys, t_norm, curves) of the normalize stage's output."""
+    n = read_normalized(processed_dir)
+    return n.keys, n.t_norm, n.curves
 
 
 def _with_bad_trials(table: pa.Table) -> pa.Table:
@@ -45,9 +55,9 @@ def dataset(tmp_path):
 def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     cfg, ctx = dataset
     run_stages(cfg, ctx)
-    out = read_table(ctx.processed_dir / normalize.NORMALIZED_FILE)
-    assert out.schema.equals(normalize.NORMALIZED_SCHEMA)
-    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    out = read_table(normalized_path(ctx.processed_dir))
+    assert out.schema.equals(NORMALIZED_SCHEMA)
+    keys, t_norm, curves = _read(ctx.processed_dir)
     assert len(keys) == 3 * 2 * 2 - 1  # the NaN trial is out
     assert (2, 12, 1) not in keys and (9, 1, 1) not in keys
     assert_allclose(t_norm, np.linspace(0, 1, 100))
@@ -56,7 +66,7 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     per_trial = df.groupby(["subject", "task", "rep"])[["stretch", "shift_s"]].nunique()
     assert (per_trial == 1).all().all()  # one warp per trial
     assert (df["stretch"] > 0).all()
-    rej = read_table(ctx.processed_dir / normalize.REJECTED_FILE).to_pandas()
+    rej = read_table(ctx.processed_dir / REJECTED_FILE).to_pandas()
     reasons = {(r.subject, r.task, r.rep): r.reason for r in rej.itertuples()}
     assert reasons == {(2, 12, 1): "nan_samples", (9, 1, 1): "too_short", (9, 12, 1): "flat"}
     assert rej.loc[rej.reason == "nan_samples", "detail"].iloc[0].startswith("trial s02 t12 r1")
@@ -73,9 +83,9 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
 def test_same_input_gives_identical_bytes(dataset, tmp_path) -> None:
     cfg, ctx = dataset
     run_stages(cfg, ctx)
-    first = (ctx.processed_dir / normalize.NORMALIZED_FILE).read_bytes()
+    first = (normalized_path(ctx.processed_dir)).read_bytes()
     run_stages(cfg, ctx)
-    assert (ctx.processed_dir / normalize.NORMALIZED_FILE).read_bytes() == first
+    assert (normalized_path(ctx.processed_dir)).read_bytes() == first
 
 
 def test_short_gaps_are_filled_and_long_ones_rejected() -> None:
@@ -83,13 +93,13 @@ def test_short_gaps_are_filled_and_long_ones_rejected() -> None:
     q = np.tile(np.sin(np.pi * t)[:, None], (1, 7))
     q[40:43] = np.nan  # 3 frames: filled
     q[:2] = np.nan  # leading: trimmed
-    rej = Rejections()
-    tr = clean_trial((1, 1, 1), t, q.copy(), min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3, rejections=rej)
-    assert tr is not None and tr.q_rad.shape == (98, 7) and np.all(np.isfinite(tr.q_rad))
+    tr = clean_trial((1, 1, 1), t, q.copy(), min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3)
+    assert not isinstance(tr, Rejected) and tr.q_rad.shape == (98, 7) and np.all(np.isfinite(tr.q_rad))
     assert_allclose(tr.q_rad[38:41, 0], np.sin(np.pi * t[40:43]), atol=2e-3)
     q[60:70] = np.nan
-    assert clean_trial((1, 1, 2), t, q, min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3, rejections=rej) is None
-    assert rej.rows[0][1] == "nan_samples" and "a run of 10 frames" in rej.rows[0][2]
+    rej = clean_trial((1, 1, 2), t, q, min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3)
+    assert isinstance(rej, Rejected)
+    assert rej.reason == "nan_samples" and "a run of 10 frames" in rej.detail
 
 
 def test_flag_columns_mark_samples_bad() -> None:
@@ -111,8 +121,8 @@ def test_every_trial_rejected_fails_clearly(tmp_path) -> None:
     write_joints_folder(table, ctx.processed_dir)
     with pytest.raises(StageFailed, match="every trial .* was rejected"):
         normalize.run(cfg, ctx)
-    assert pq.read_table(ctx.processed_dir / normalize.REJECTED_FILE).num_rows == 2
-    assert not (ctx.processed_dir / normalize.NORMALIZED_FILE).exists()
+    assert pq.read_table(ctx.processed_dir / REJECTED_FILE).num_rows == 2
+    assert not (normalized_path(ctx.processed_dir)).exists()
 
 
 def test_missing_input_names_the_identify_stage(tmp_path) -> None:
@@ -148,8 +158,8 @@ def test_alternative_options_run_the_stage(tmp_path, options) -> None:
     cfg, ctx = stage_context(tmp_path, extra=[*options, "rerun=off", "normalize.n_samples=50"])
     write_joints_folder(make_dataset(subjects=2, tasks=(1, 12), reps=2), ctx.processed_dir)
     normalize.run(cfg, ctx)
-    keys, t_norm, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
-    rejected = read_table(ctx.processed_dir / normalize.REJECTED_FILE).num_rows
+    keys, t_norm, curves = _read(ctx.processed_dir)
+    rejected = read_table(ctx.processed_dir / REJECTED_FILE).num_rows
     assert np.all(np.isfinite(curves)) and curves.shape[1:] == (50, 7)
     assert len(keys) + rejected == 8  # every trial is kept or recorded
     refs = __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())["references"]
@@ -167,7 +177,7 @@ def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> 
     import shutil
 
     from pipeline.stages.fpca import stage as fpca
-    from pipeline.core.basis import read_basis
+    from pipeline.core.artifacts.fpca import read_basis
     from tests.pipeline_helpers import run_stage
 
     overrides = [o for o in tiny_dataset.overrides if not o.startswith("paths.processed=")]
@@ -176,7 +186,7 @@ def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> 
     joints.mkdir(parents=True)
     shutil.copy(tiny_dataset.raw_dir / "truth" / "joints.parquet", joints / "truth.parquet")
     _, ctx = run_stage("normalize", overrides, tmp_path / "run")
-    keys, _, curves = normalize.read_normalized(ctx.processed_dir / normalize.NORMALIZED_FILE)
+    keys, _, curves = _read(ctx.processed_dir)
     assert len(keys) == 12 and np.all(np.isfinite(curves))
     run_stage("fpca", overrides, tmp_path / "run")
     basis = read_basis(ctx.processed_dir / "fpca" / "all")

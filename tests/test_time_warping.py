@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.stages.normalize.joint_trials import JointTrial, Rejections
+from pipeline.config import NormalizeConfig, resolve_config
+from pipeline.stages.normalize.joint_trials import JointTrial
 from pipeline.stages.normalize.time_warping import (
     FlatReferenceError,
     PaddedTrials,
@@ -20,6 +23,7 @@ from pipeline.stages.normalize.time_warping import (
 from tests.joint_curves import RATE_HZ, TaskProfile, compose_config, warped_trial
 
 DT = 1.0 / RATE_HZ
+DEFAULTS = NormalizeConfig()  # the normalize section's defaults
 
 
 @pytest.fixture
@@ -47,7 +51,7 @@ def test_known_stretch_and_shift_recovered_within_2_percent(profile: TaskProfile
     stretch = rng.uniform(0.7, 1.5, 40)
     shift = rng.uniform(-0.6, -0.1, 40)  # T < 0: the trial starts with extra rest
     curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
-    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(40, DT)))
+    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(40, DT)), DEFAULTS)
     assert_allclose(warps.stretch, stretch, rtol=0.02)
     assert_allclose(warps.shift_s, shift, rtol=0.02)
     assert np.all(warps.stretch > 0)
@@ -60,7 +64,7 @@ def test_positive_shift_and_noise(profile: TaskProfile) -> None:
     stretch, shift = np.array([0.9, 1.2, 1.05]), np.array([0.2, 0.3, -0.2])
     curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
     curves = [c + rng.normal(0, 0.003, c.shape) for c in curves]
-    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(3, DT)))
+    warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(3, DT)), DEFAULTS)
     assert_allclose(warps.stretch, stretch, rtol=0.02)
     assert_allclose(warps.shift_s, shift, rtol=0.02)
 
@@ -69,7 +73,7 @@ def test_warped_curves_match_the_reference(profile: TaskProfile) -> None:
     ref = _reference(profile)
     curves = [warped_trial(profile, s, t)[1] for s, t in ((0.8, -0.2), (1.3, -0.4))]
     pt = PaddedTrials.from_list(curves, np.full(2, DT))
-    w = fit_affine_warps(ref, DT, pt)
+    w = fit_affine_warps(ref, DT, pt, DEFAULTS)
     t_norm = np.linspace(0, 1, 100)
     out = apply_affine_warps(pt, w.stretch, w.shift_s, profile.duration_s, t_norm)
     assert_allclose(out, np.broadcast_to(profile(t_norm * profile.duration_s), out.shape), atol=2e-3)
@@ -79,7 +83,7 @@ def test_flat_reference_is_refused(profile: TaskProfile) -> None:
     flat = np.zeros((300, 7)) + 0.2
     pt = PaddedTrials.from_list([_reference(profile)], np.array([DT]))
     with pytest.raises(FlatReferenceError, match="flat reference"):
-        fit_affine_warps(flat, DT, pt)
+        fit_affine_warps(flat, DT, pt, DEFAULTS)
 
 
 def test_choose_reference_takes_the_median_duration() -> None:
@@ -95,13 +99,12 @@ def test_group_normalisation_is_relative_to_the_median_trial(profile: TaskProfil
     stretch = rng.uniform(0.75, 1.3, 9)
     shift = rng.uniform(-0.5, -0.1, 9)
     trials = [JointTrial((s + 1, 1, 1), warped_trial(profile, a, b)[1], DT) for s, (a, b) in enumerate(zip(stretch, shift))]
-    opts = compose_config(["normalize.reference_iterations=0"]).normalize
-    rej = Rejections()
-    res = normalize_trials(trials, opts, rej)
+    opts = resolve_config(compose_config(["normalize.reference_iterations=0"])).normalize
+    res = normalize_trials(trials, opts)
     ref = [i for i, t in enumerate(trials) if t.key == res.references["task-01"]][0]
     s_rel = stretch / stretch[ref]
     t_rel = shift - s_rel * shift[ref]
-    assert len(rej) == 0 and len(res.keys) == 9
+    assert len(res.rejected) == 0 and len(res.keys) == 9
     assert_allclose(res.stretch, s_rel, rtol=0.02)
     assert_allclose(res.shift_s, t_rel, rtol=0.02, atol=0.02 * profile.duration_s)
     assert res.curves.shape == (9, 100, 7) and np.all(np.isfinite(res.curves))
@@ -111,12 +114,11 @@ def test_warp_out_of_range_is_rejected(profile: TaskProfile) -> None:
     """A trial holding only half of the motion cannot be aligned: recorded, not kept."""
     good = [JointTrial((s, 1, 1), warped_trial(profile, 1.0 + 0.05 * s, -0.2)[1], DT) for s in range(1, 6)]
     half = warped_trial(profile, 1.0, -0.2)[1][:120]
-    opts = compose_config(["normalize.reference_iterations=0"]).normalize
-    rej = Rejections()
-    res = normalize_trials(good + [JointTrial((9, 1, 1), half, DT)], opts, rej)
+    opts = resolve_config(compose_config(["normalize.reference_iterations=0"])).normalize
+    res = normalize_trials(good + [JointTrial((9, 1, 1), half, DT)], opts)
     assert (9, 1, 1) not in res.keys
-    assert rej.counts() == {"warp_out_of_range": 1}
-    assert "outside the trial" in rej.rows[0][2]
+    assert Counter(r.reason for r in res.rejected) == {"warp_out_of_range": 1}
+    assert "outside the trial" in res.rejected[0].detail
 
 
 def test_dtw_aligns_and_summarises_the_warp(profile: TaskProfile) -> None:
@@ -124,7 +126,7 @@ def test_dtw_aligns_and_summarises_the_warp(profile: TaskProfile) -> None:
     stretch, shift = np.array([0.8, 1.25]), np.array([-0.3, -0.1])
     curves = [warped_trial(profile, s, t, pad_end_s=0.0)[1] for s, t in zip(stretch, shift)]
     t_norm = np.linspace(0, 1, 100)
-    res = dtw_normalize(ref, DT, curves, np.full(2, DT), t_norm)
+    res = dtw_normalize(ref, DT, curves, np.full(2, DT), t_norm, DEFAULTS)
     target = profile(t_norm * profile.duration_s)
     assert np.max(np.abs(res.curves - target[None])) < 0.05
     # The affine summary of a DTW path is close to, not exactly, eq. 4's.
@@ -135,7 +137,7 @@ def test_elastic_registration_aligns(profile: TaskProfile) -> None:
     ref = _reference(profile)
     curves = [warped_trial(profile, s, t)[1] for s, t in ((0.85, -0.2), (1.2, -0.3), (1.0, -0.1))]
     t_norm = np.linspace(0, 1, 60)
-    res = elastic_normalize(ref, DT, curves, np.full(3, DT), t_norm)
+    res = elastic_normalize(ref, DT, curves, np.full(3, DT), t_norm, DEFAULTS)
     target = profile(t_norm * profile.duration_s)
     lin = [np.abs(res.extra["gamma"][i] - t_norm).max() for i in range(3)]
     err = np.abs(res.curves - target[None]).max(axis=(1, 2))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.core.arm import ArmGeometry
-from pipeline.core.basis import write_basis
+from pipeline.core.artifacts.fpca import write_basis
 from tests.plan.demo_basis import demo_basis
 from pipeline.stages.plan.trajectory import BasisInterpolant
 

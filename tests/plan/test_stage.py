@@ -59,7 +59,7 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
 
 
 def test_rest_to_rest_basis_is_planned_over_its_reach_window_and_arrives_at_rest(tmp_path) -> None:
-    from pipeline.core.basis import write_basis
+    from pipeline.core.artifacts.fpca import write_basis
     from tests.plan.test_trajectory import _reach_hold_return_basis
 
     folder = tmp_path / "basis"
@@ -94,7 +94,7 @@ def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_
 
 
 def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
-    from pipeline.core.basis import FunctionalBasis, write_basis
+    from pipeline.core.artifacts.fpca import FunctionalBasis, write_basis
 
     small = FunctionalBasis(basis.t_norm, basis.mean_rad, basis.components[:, :2], basis.explained_variance_ratio[:, :2])
     write_basis(small, tmp_path / "small")

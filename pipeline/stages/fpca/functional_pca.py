@@ -53,10 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.integrate
 
-from pipeline.config.fpca import Representation
+from pipeline.config.fpca import FpcaConfig, Representation
 from pipeline.core.types import FloatArray
-
-REPRESENTATIONS = tuple(Representation)
 
 
 def quadrature_weights(t: FloatArray) -> FloatArray:
@@ -116,15 +114,7 @@ def fix_signs(components: FloatArray) -> FloatArray:
     return components * np.where(peak < 0, -1.0, 1.0)[:, None]
 
 
-def fit_joint_fpca(
-    t_norm: FloatArray,
-    curves: FloatArray,
-    n_components: int,
-    *,
-    representation: str = "grid",
-    n_basis: int = 20,
-    smoothing: float = 0.0,
-) -> JointFpca:
+def fit_joint_fpca(t_norm: FloatArray, curves: FloatArray, settings: FpcaConfig) -> JointFpca:
     """Eq. 5-8 for one joint with scikit-fda's FPCA.
 
     Parameters
@@ -133,14 +123,12 @@ def fit_joint_fpca(
         Normalised time grid on [0, 1].
     curves : array, shape (n_trials, n_samples)
         Normalised trajectories of one joint (rad).
-    n_components : int
-        :math:`s_{max}`; must be smaller than the number of trials (the
-        centred curves span at most ``n_trials - 1`` directions).
-    representation : {"grid", "bspline"}
-    n_basis : int
-        B-spline basis size (``bspline`` only).
-    smoothing : float
-        Roughness penalty weight (0: none).
+    settings : FpcaConfig
+        ``n_components`` (:math:`s_{max}`; must be smaller than the number of
+        trials: the centred curves span at most ``n_trials - 1``
+        directions), ``representation``, ``n_basis`` (B-spline basis size,
+        ``bspline`` only) and ``smoothing`` (roughness penalty weight, 0:
+        none).
 
     Raises
     ------
@@ -153,6 +141,12 @@ def fit_joint_fpca(
     from skfda.preprocessing.dim_reduction import FPCA
     from skfda.representation.basis import BSplineBasis
 
+    n_components, n_basis, smoothing = settings.n_components, settings.n_basis, settings.smoothing
+    try:
+        representation = Representation(settings.representation)
+    except ValueError:
+        raise ValueError(f"representation must be one of {[r.value for r in Representation]}, "
+                         f"got {settings.representation!r}") from None
     curves = np.asarray(curves, dtype=float)
     n_trials, n_samples = curves.shape
     if not np.all(np.isfinite(curves)):
@@ -163,11 +157,9 @@ def fit_joint_fpca(
         raise ValueError(
             f"{n_trials} trials cannot give {n_components} components: need more trials than components"
         )
-    limit = n_samples - 1 if representation == "grid" else min(n_basis, n_samples) - 1
+    limit = n_samples - 1 if representation == Representation.grid else min(n_basis, n_samples) - 1
     if n_components > limit:
         raise ValueError(f"{n_components} components exceed what a {representation} of this size holds ({limit})")
-    if representation not in REPRESENTATIONS:
-        raise ValueError(f"representation must be one of {REPRESENTATIONS}, got {representation!r}")
 
     w = quadrature_weights(t_norm)
     q_bar = time_average(curves, w)
@@ -180,7 +172,7 @@ def fit_joint_fpca(
         L2Regularization(LinearDifferentialOperator(2), regularization_parameter=smoothing) if smoothing > 0 else None
     )
     fpca = FPCA(n_components=n_components, regularization=regularization)
-    if representation == "grid":
+    if representation == Representation.grid:
         fpca.fit(fd)
         mean = fpca.mean_.data_matrix[0, :, 0]
         comps = fpca.components_.data_matrix[..., 0]
@@ -213,12 +205,7 @@ def reconstruct(fit: JointFpca, n_use: int | None = None) -> FloatArray:
     return fit.q_bar[:, None] + fit.mean[None, :] + fit.scores[:, :k] @ fit.components[:k]
 
 
-def fit_all_joints(
-    t_norm: FloatArray,
-    curves: FloatArray,
-    n_components: int,
-    **kwargs,
-) -> list[JointFpca]:
+def fit_all_joints(t_norm: FloatArray, curves: FloatArray, settings: FpcaConfig) -> list[JointFpca]:
     """:func:`fit_joint_fpca` for each joint of ``curves`` (n_trials, n_samples, 7).
 
     Raises
@@ -229,7 +216,51 @@ def fit_all_joints(
     fits = []
     for j in range(curves.shape[2]):
         try:
-            fits.append(fit_joint_fpca(t_norm, curves[:, :, j], n_components, **kwargs))
+            fits.append(fit_joint_fpca(t_norm, curves[:, :, j], settings))
         except ValueError as exc:
             raise ValueError(f"joint q{j + 1}: {exc}") from exc
     return fits
+
+
+def variance_summary(evr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean and spread over joints of each component's explained-variance ratio.
+
+    Parameters
+    ----------
+    evr : array, shape (7, s_max)
+
+    Returns
+    -------
+    mean, std, cumulative : arrays, shape (s_max,)
+        Mean and standard deviation over joints, and the cumulative sum of
+        the means (the paper's Fig. 4 line).
+    """
+    mean = evr.mean(axis=0)
+    return mean, evr.std(axis=0), np.cumsum(mean)
+
+
+def component_contributions(
+    mean_rad: FloatArray, components: FloatArray, score_sd: FloatArray, q_bar_mean: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Mean trajectory and each component's signed contribution (Fig. 5).
+
+    Parameters
+    ----------
+    mean_rad : array, shape (7, n_samples)
+        ``S_0`` per joint (rad).
+    components : array, shape (7, s_max, n_samples)
+        ``S_1..S_smax`` per joint.
+    score_sd : array, shape (7, s_max)
+        Standard deviation of each component's scores (rad sqrt(t)).
+    q_bar_mean : array, shape (7,)
+        Mean over trials of the time-averaged posture (rad).
+
+    Returns
+    -------
+    mean_traj : array, shape (7, n_samples)
+        ``mean(q_bar) + S_0`` (rad).
+    contribution : array, shape (7, s_max, n_samples)
+        ``sd(alpha_i) * S_i`` (rad): one standard deviation of the component.
+    """
+    mean_traj = q_bar_mean[:, None] + mean_rad
+    return mean_traj, score_sd[:, :, None] * components

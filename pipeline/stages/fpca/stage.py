@@ -1,15 +1,18 @@
 """The fpca stage: per-joint functional principal components (eq. 5-8).
 
-Reads ``<processed>/normalized.parquet`` (normalize stage), keeps the trials
-of the selection (``dataset.subjects``, ``tasks``, ``task_class``,
-``exclude_subjects``), and writes into ``<processed>/fpca/<selection tag>/``
+Reads ``<processed>/normalized.parquet`` (:mod:`pipeline.core.artifacts.normalized`),
+keeps the trials of the selection (``dataset.subjects``, ``tasks``,
+``task_class``, ``exclude_subjects``), and writes into
+``<processed>/fpca/<selection tag>/`` (:mod:`pipeline.core.artifacts.fpca`)
 
-* ``basis.parquet`` and ``variance.parquet`` (:func:`pipeline.core.basis.write_basis`);
+* ``basis.parquet`` and ``variance.parquet``: ``S_0..S_smax`` per joint and
+  their explained-variance ratios;
 * ``scores.parquet``: ``subject, task, rep, joint, q_bar, alpha_1..alpha_smax``;
 
 and into the run folder the Fig. 4 / Fig. 5 PNGs, ``fpca_summary.json`` and
 ``fpca.rrd``. Each selection has its own folder, so the jobs of a
 ``-m dataset.task_class=...`` or leave-one-subject-out sweep never collide.
+The math is in :mod:`pipeline.stages.fpca.functional_pca`.
 """
 
 from __future__ import annotations
@@ -17,40 +20,24 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import pyarrow as pa
 
+from pipeline.config import Config
 from pipeline.config.fpca import Representation
-from pipeline.core.basis import FunctionalBasis, write_basis
-from pipeline.core.context import Selection, RunContext, selection_from_config
+from pipeline.core.artifacts.fpca import FunctionalBasis, TrialScores, fpca_folder, write_basis, write_scores
+from pipeline.core.artifacts.normalized import normalized_path, read_normalized
+from pipeline.core.context import RunContext, Selection, selection_from_config
 from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.io import write_json, write_table
+from pipeline.core.io import write_json
 from pipeline.core.rawdata import MANIFEST, read_manifest
-from pipeline.stages.fpca.functional_pca import fit_all_joints
-from pipeline.stages.normalize.stage import NORMALIZED_FILE, read_normalized
+from pipeline.core.trials import TrialKey
+from pipeline.stages.fpca.functional_pca import component_contributions, fit_all_joints, variance_summary
 
 log = logging.getLogger(__name__)
 
-SCORES_FILE = "scores.parquet"
 
-
-def scores_schema(s_max: int) -> pa.Schema:
-    """Schema of ``scores.parquet`` for ``s_max`` components."""
-    return pa.schema(
-        [
-            pa.field("subject", pa.int16(), nullable=False),
-            pa.field("task", pa.int8(), nullable=False),
-            pa.field("rep", pa.int8(), nullable=False),
-            pa.field("joint", pa.int8(), nullable=False),
-            pa.field("q_bar", pa.float64(), nullable=False),
-        ]
-        + [pa.field(f"alpha_{i}", pa.float64(), nullable=False) for i in range(1, s_max + 1)]
-    )
-
-
-def validate(cfg: Any) -> None:
+def validate(cfg: Config) -> None:
     """Check what spans sections: the components against the normalised grid, and the selection keys.
 
     The ranges of ``fpca.*`` are checked by :class:`pipeline.config.fpca.FpcaConfig`.
@@ -63,56 +50,34 @@ def validate(cfg: Any) -> None:
     selection_from_config(cfg.dataset)  # task_class / exclude_subjects errors at start-up
 
 
-def inputs(cfg: Any, ctx: RunContext) -> list[Path]:
+def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The normalize stage's table."""
-    return [ctx.processed_dir / NORMALIZED_FILE]
+    return [normalized_path(ctx.processed_dir)]
 
 
-def output_dir(ctx: RunContext, selection: Selection) -> Path:
-    """``<processed>/fpca/<selection tag>``."""
-    return ctx.processed_dir / "fpca" / selection.tag
-
-
-def resolve_selection(cfg: Any, ctx: RunContext, keys: list[tuple[int, int, int]]) -> Selection:
+def _selection(cfg: Config, ctx: RunContext, keys: list[TrialKey]) -> Selection:
     """The selection, checked against the dataset's manifest (or, without one, the trials present)."""
     if (ctx.raw_dir / MANIFEST).exists():
         manifest = read_manifest(ctx.raw_dir)
         subjects = [int(s) for s in manifest["subjects"]]
         tasks = [int(t) for t in manifest["tasks"]]
     else:
-        subjects = sorted({k[0] for k in keys})
-        tasks = sorted({k[1] for k in keys})
+        subjects = sorted({k.subject for k in keys})
+        tasks = sorted({k.task for k in keys})
     return selection_from_config(cfg.dataset, subjects, tasks)
 
 
-def scores_table(keys: list[tuple[int, int, int]], fits: list, s_max: int) -> pa.Table:
-    """One row per (trial, joint): q_bar and the scores."""
-    n = len(keys)
-    k = np.array(keys, dtype=np.int64).reshape(n, 3)
-    cols: dict[str, Any] = {
-        "subject": np.tile(k[:, 0], 7).astype(np.int16),
-        "task": np.tile(k[:, 1], 7).astype(np.int8),
-        "rep": np.tile(k[:, 2], 7).astype(np.int8),
-        "joint": np.repeat(np.arange(1, 8), n).astype(np.int8),
-        "q_bar": np.concatenate([f.q_bar for f in fits]),
-    }
-    for i in range(s_max):
-        cols[f"alpha_{i + 1}"] = np.concatenate([f.scores[:, i] for f in fits])
-    table = pa.table(cols, schema=scores_schema(s_max))
-    return table.sort_by([("subject", "ascending"), ("task", "ascending"), ("rep", "ascending"), ("joint", "ascending")])
-
-
-def run(cfg: Any, ctx: RunContext) -> None:
+def run(cfg: Config, ctx: RunContext) -> None:
     """Fit the selection's per-joint basis and write it."""
     c = cfg.fpca
     start = time.perf_counter()
-    path = ctx.processed_dir / NORMALIZED_FILE
-    keys, t_norm, curves = read_normalized(path)
-    selection = resolve_selection(cfg, ctx, keys)
-    chosen = np.array([k[0] in selection.subjects and k[1] in selection.tasks for k in keys], dtype=bool)
-    keys = [k for k, ok in zip(keys, chosen) if ok]
-    curves = curves[chosen]
-    s_max = int(c.n_components)
+    path = normalized_path(ctx.processed_dir)
+    normalized = read_normalized(ctx.processed_dir)
+    selection = _selection(cfg, ctx, normalized.keys)
+    chosen = np.array([k.subject in selection.subjects and k.task in selection.tasks for k in normalized.keys], dtype=bool)
+    keys = [k for k, ok in zip(normalized.keys, chosen) if ok]
+    t_norm, curves = normalized.t_norm, normalized.curves[chosen]
+    s_max = c.n_components
     if len(keys) <= s_max:
         raise DataError(
             f"fpca selection {selection.tag!r} holds {len(keys)} normalised trial(s) in {path}: "
@@ -120,11 +85,9 @@ def run(cfg: Any, ctx: RunContext) -> None:
         )
     # scikit-learn's PCA may pick its randomized solver on large inputs; a
     # fixed global seed keeps even that case bit-reproducible.
-    np.random.seed(int(cfg.seed))
+    np.random.seed(cfg.seed)
     try:
-        fits = fit_all_joints(
-            t_norm, curves, s_max, representation=c.representation, n_basis=int(c.n_basis), smoothing=float(c.smoothing)
-        )
+        fits = fit_all_joints(t_norm, curves, c)
     except ValueError as exc:
         raise DataError(f"fpca selection {selection.tag!r} ({path}): {exc}") from exc
     basis = FunctionalBasis(
@@ -133,21 +96,24 @@ def run(cfg: Any, ctx: RunContext) -> None:
         components=np.stack([f.components for f in fits]),
         explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
     )
-    out = output_dir(ctx, selection)
+    out = fpca_folder(ctx.processed_dir, selection.tag)
     write_basis(basis, out)
-    write_table(scores_table(keys, fits, s_max), out / SCORES_FILE)
+    write_scores(
+        TrialScores(keys=keys, q_bar=np.stack([f.q_bar for f in fits], axis=1), alpha=np.stack([f.scores for f in fits], axis=1)),
+        out,
+    )
     t_fit = time.perf_counter() - start
 
-    from pipeline.stages.fpca.figures import FIG4_FILE, FIG5_FILE, component_contributions, plot_fig4, plot_fig5, variance_summary
+    from pipeline.stages.fpca.figures import FIG4_FILE, FIG5_FILE, plot_fig4, plot_fig5
 
     mean, std, cum = variance_summary(basis.explained_variance_ratio)
     score_sd = np.stack([np.sqrt(f.explained_variance) for f in fits])
     q_bar_mean = np.array([f.q_bar.mean() for f in fits])
-    mean_traj, contribution = component_contributions(basis, score_sd, q_bar_mean)
+    mean_traj, contribution = component_contributions(basis.mean_rad, basis.components, score_sd, q_bar_mean)
     label = f"{cfg.dataset.name} / {selection.tag} ({len(keys)} trials)"
     ctx.run_dir.mkdir(parents=True, exist_ok=True)
     plot_fig4(basis.explained_variance_ratio, ctx.run_dir / FIG4_FILE, title=f"Explained variance per fPC: {label}")
-    plot_fig5(t_norm, mean_traj, contribution, ctx.run_dir / FIG5_FILE, n_show=int(c.figure_components), title=f"Mean and fPC contributions: {label}")
+    plot_fig5(t_norm, mean_traj, contribution, ctx.run_dir / FIG5_FILE, n_show=c.figure_components, title=f"Mean and fPC contributions: {label}")
     summary = {
         "selection": selection.tag,
         "subjects": list(selection.subjects),
@@ -170,9 +136,9 @@ def run(cfg: Any, ctx: RunContext) -> None:
         selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]), out,
     )
     if cfg.rerun.enabled:
-        from pipeline.stages.fpca.figures import log_fpca_recording
+        from pipeline.stages.fpca.recording import log_fpca_recording
 
         log_fpca_recording(
             ctx.run_dir / "fpca.rrd", selection.tag, basis, mean_traj, contribution, keys, curves,
-            cfg.rerun.trials, int(cfg.rerun.sample_size),
+            cfg.rerun.trials, cfg.rerun.sample_size,
         )

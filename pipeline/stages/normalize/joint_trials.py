@@ -7,63 +7,27 @@ records a rejection instead of carrying NaN into the basis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
+from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_KEYS
+from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
-from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_FIELDS, TRIAL_KEYS
-
-TrialKey = tuple[int, int, int]
 
 #: Boolean columns whose *True* means the sample is good; any other boolean
 #: column of the joints table is read as "flagged bad when True".
 GOOD_FLAG_PREFIXES = ("ok", "valid", "converged")
 
-REJECTION_SCHEMA = pa.schema(
-    TRIAL_FIELDS
-    + [
-        pa.field("reason", pa.string(), nullable=False),
-        pa.field("detail", pa.string(), nullable=False),
-    ]
-)
 
+class Rejected(NamedTuple):
+    """A trial left out: its key, a short reason code (``too_short``, ...) and a sentence about the case."""
 
-@dataclass
-class Rejections:
-    """Trials left out, each with a reason code and a human-readable detail."""
-
-    rows: list[tuple[TrialKey, str, str]] = field(default_factory=list)
-
-    def add(self, key: TrialKey, reason: str, detail: str) -> None:
-        self.rows.append((key, reason, detail))
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    def keys(self) -> set[TrialKey]:
-        return {k for k, _, _ in self.rows}
-
-    def counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for _, reason, _ in self.rows:
-            out[reason] = out.get(reason, 0) + 1
-        return out
-
-    def to_table(self) -> pa.Table:
-        rows = sorted(self.rows)
-        return pa.table(
-            {
-                "subject": np.array([k[0] for k, _, _ in rows], dtype=np.int16),
-                "task": np.array([k[1] for k, _, _ in rows], dtype=np.int8),
-                "rep": np.array([k[2] for k, _, _ in rows], dtype=np.int8),
-                "reason": [r for _, r, _ in rows],
-                "detail": [d for _, _, d in rows],
-            },
-            schema=REJECTION_SCHEMA,
-        )
+    key: TrialKey
+    reason: str
+    detail: str
 
 
 @dataclass(frozen=True)
@@ -72,7 +36,7 @@ class JointTrial:
 
     Attributes
     ----------
-    key : (subject, task, rep)
+    key : TrialKey
     q_rad : array, shape (n_frames, 7)
     dt_s : float
         Sample period (s).
@@ -93,10 +57,10 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
     Boolean flag columns mark samples as bad (set to NaN, see
     :data:`GOOD_FLAG_PREFIXES`), so they go through the same NaN policy.
     """
-    def key_columns(tab: pa.Table) -> np.ndarray:
+    def sort_columns(tab: pa.Table) -> np.ndarray:
         return np.stack([tab.column(k).to_numpy().astype(np.int64) for k in (*TRIAL_KEYS, "frame")])  # (4, n)
 
-    keys = key_columns(table)
+    keys = sort_columns(table)
     # Sort only if needed (the identify stage writes trials in order already):
     # rows are ordered if each step increases the first key that changes.
     if keys.shape[1] > 1:
@@ -105,7 +69,7 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
         first = np.argmax(nz, axis=0)
         if not np.all(nz.any(axis=0) & (step[first, np.arange(step.shape[1])] > 0)):
             table = table.sort_by([(k, "ascending") for k in (*TRIAL_KEYS, "frame")])
-            keys = key_columns(table)
+            keys = sort_columns(table)
     keys = keys[:3]
     time_s = table.column("time_s").to_numpy().astype(float)
     # Joint-major (7, n): stacking columns is a cheap concatenation; each
@@ -123,7 +87,12 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
     change = np.flatnonzero(np.any(np.diff(keys, axis=1) != 0, axis=0)) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [keys.shape[1]]])
-    return [(tuple(int(v) for v in keys[:, a]), time_s[a:b], q[:, a:b].T) for a, b in zip(starts, ends)]
+    return [(TrialKey(*(int(v) for v in keys[:, a])), time_s[a:b], q[:, a:b].T) for a, b in zip(starts, ends)]
+
+
+def trial_label(key: TrialKey) -> str:
+    """``trial s02 t12 r1``: how a rejection's detail names its trial."""
+    return f"trial s{key[0]:02d} t{key[1]:02d} r{key[2]}"
 
 
 def _nan_runs(bad: np.ndarray) -> list[tuple[int, int]]:
@@ -140,9 +109,8 @@ def clean_trial(
     min_frames: int,
     max_gap_frames: int,
     flat_tol_rad: float,
-    rejections: Rejections,
-) -> JointTrial | None:
-    """Check one trial and bring it to a uniform grid; None if rejected.
+) -> JointTrial | Rejected:
+    """Check one trial and bring it to a uniform grid, or say why it is unusable.
 
     * NaN runs (a sample is bad if any joint is NaN) of at most
       ``max_gap_frames`` are interpolated linearly inside the trial and
@@ -151,15 +119,14 @@ def clean_trial(
     * Every joint's range below ``flat_tol_rad``: ``flat`` (nothing to align).
     * Non-uniform sampling is resampled linearly at the median period.
     """
-    label = f"trial s{key[0]:02d} t{key[1]:02d} r{key[2]}"
+    label = trial_label(key)
     ok_time = np.isfinite(time_s)
     bad = ~np.all(np.isfinite(q), axis=1) | ~ok_time
     if bad.any():
         runs = _nan_runs(bad)
         longest = max(b - a for a, b in runs)
         if longest > max_gap_frames:
-            rejections.add(key, "nan_samples", f"{label}: {int(bad.sum())} NaN/flagged samples, a run of {longest} frames > normalize.max_gap_frames={max_gap_frames}")
-            return None
+            return Rejected(key, "nan_samples", f"{label}: {int(bad.sum())} NaN/flagged samples, a run of {longest} frames > normalize.max_gap_frames={max_gap_frames}")
         keep = np.ones(bad.size, dtype=bool)
         for a, b in runs:
             if a == 0 or b == bad.size:
@@ -171,33 +138,17 @@ def clean_trial(
                 q[bad, j] = np.interp(time_s[bad], time_s[good], q[good, j])
     n = q.shape[0]
     if n < min_frames:
-        rejections.add(key, "too_short", f"{label}: {n} usable frames < normalize.min_frames={min_frames}")
-        return None
+        return Rejected(key, "too_short", f"{label}: {n} usable frames < normalize.min_frames={min_frames}")
     dt = np.diff(time_s)
     dt_med = float(np.median(dt))
     if not dt_med > 0:
-        rejections.add(key, "bad_time", f"{label}: time_s is not increasing")
-        return None
+        return Rejected(key, "bad_time", f"{label}: time_s is not increasing")
     if np.any(dt <= 0) or np.max(np.abs(dt - dt_med)) > 1e-6 * dt_med:
         if np.any(dt <= 0):
-            rejections.add(key, "bad_time", f"{label}: time_s is not strictly increasing")
-            return None
+            return Rejected(key, "bad_time", f"{label}: time_s is not strictly increasing")
         grid = time_s[0] + np.arange(int(np.floor((time_s[-1] - time_s[0]) / dt_med)) + 1) * dt_med
         q = np.stack([np.interp(grid, time_s, q[:, j]) for j in range(q.shape[1])], axis=1)
     span = np.ptp(q, axis=0)
     if np.all(span < flat_tol_rad):
-        rejections.add(key, "flat", f"{label}: every joint moves less than normalize.flat_tol_rad={flat_tol_rad} rad")
-        return None
+        return Rejected(key, "flat", f"{label}: every joint moves less than normalize.flat_tol_rad={flat_tol_rad} rad")
     return JointTrial(key=key, q_rad=np.ascontiguousarray(q), dt_s=dt_med)
-
-
-def is_flat(q: FloatArray, flat_tol_rad: float) -> bool:
-    """True if no joint of ``q`` (n, 7) spans ``flat_tol_rad`` or more."""
-    return bool(np.all(np.ptp(q, axis=0) < flat_tol_rad))
-
-
-def table_subjects_tasks(table: pa.Table) -> tuple[list[int], list[int]]:
-    """Distinct subject and task ids of a table with trial keys."""
-    subjects = sorted(int(s) for s in pc.unique(table.column("subject")).to_pylist())
-    tasks = sorted(int(t) for t in pc.unique(table.column("task")).to_pylist())
-    return subjects, tasks

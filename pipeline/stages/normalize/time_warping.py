@@ -61,9 +61,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pipeline.config.normalize import Method, NormalizeConfig, Reference
+from pipeline.core.arm import N_JOINTS
+from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
-
-N_JOINTS = 7
+from pipeline.stages.normalize.joint_trials import JointTrial, Rejected, trial_label
 
 
 @dataclass(frozen=True)
@@ -256,16 +258,13 @@ def fit_affine_warps(
     reference: FloatArray | list[FloatArray],
     ref_dt_s: float | list[float],
     trials: PaddedTrials,
+    settings: NormalizeConfig,
     *,
     ref_index: np.ndarray | None = None,
-    n_fit: int = 100,
-    max_stretch_ratio: float = 2.0,
     n_iter: int = 30,
     tol: float = 1e-4,
     grid_stretch: int = 7,
     grid_shift: int = 9,
-    flat_tol_rad: float = 1e-3,
-    remove_offset: bool = True,
 ) -> AffineWarps:
     """Solve eq. 4 for many trials at once (all groups in one batch).
 
@@ -286,31 +285,30 @@ def fit_affine_warps(
         Reference sample period(s) (s).
     trials : PaddedTrials
         The trials to align.
+    settings : NormalizeConfig
+        Uses ``n_fit`` (reference times at which eq. 4's norm is evaluated),
+        ``max_stretch_ratio`` (``S`` stays within ``[r0 / ratio, r0 * ratio]``
+        with ``r0`` the ratio of the trial's duration to the reference's),
+        ``flat_tol_rad`` (a reference in which no joint moves this much is
+        refused, eq. 4 being then indifferent to ``S, T``:
+        :class:`FlatReferenceError`) and ``remove_offset`` (compare shapes,
+        not postures: a free constant offset per joint is eliminated from
+        eq. 4's residual (variable projection), so a subject's own mean
+        posture does not bias the timing; see the module docstring).
     ref_index : array of int, shape (n_trials,), optional
         Which reference each trial is aligned to (all to the first if None).
-    n_fit : int
-        Reference times at which eq. 4's norm is evaluated.
-    max_stretch_ratio : float
-        ``S`` stays within ``[r0 / ratio, r0 * ratio]`` with ``r0`` the ratio
-        of the trial's duration to the reference's.
     n_iter, tol : int, float
         Levenberg-Marquardt iterations and step tolerance (log S; T relative
         to the reference duration).
     grid_stretch, grid_shift : int
         Size of the initial grid search.
-    flat_tol_rad : float
-        A reference in which no joint moves this much is refused (eq. 4 is
-        then indifferent to ``S, T``): :class:`FlatReferenceError`.
-    remove_offset : bool
-        Compare shapes, not postures: a free constant offset per joint is
-        eliminated from eq. 4's residual (variable projection), so a
-        subject's own mean posture does not bias the timing (see the module
-        docstring).
 
     Returns
     -------
     AffineWarps
     """
+    n_fit, max_stretch_ratio = settings.n_fit, settings.max_stretch_ratio
+    flat_tol_rad, remove_offset = settings.flat_tol_rad, settings.remove_offset
     refs = [np.asarray(reference, dtype=float)] if not isinstance(reference, list) else [np.asarray(r, float) for r in reference]
     dts = np.atleast_1d(np.asarray(ref_dt_s, dtype=float))
     if dts.size == 1 and len(refs) > 1:
@@ -415,7 +413,7 @@ def apply_affine_warps(
     return trials.evaluate(s)[0]
 
 
-def choose_reference(durations_s: FloatArray, keys: list[tuple[int, int, int]], eligible: np.ndarray) -> int:
+def choose_reference(durations_s: FloatArray, keys: list[TrialKey], eligible: np.ndarray) -> int:
     """Index of the reference trial: median duration among ``eligible`` trials.
 
     With an even count the lower median is taken; ties go to the lowest key.
@@ -460,8 +458,7 @@ def dtw_normalize(
     curves: list[FloatArray],
     dt_s: FloatArray,
     t_norm: FloatArray,
-    *,
-    window_fraction: float | None = None,
+    settings: NormalizeConfig,
 ) -> NonlinearWarps:
     """Full multivariate dynamic time warping (dtaidistance, C implementation).
 
@@ -473,11 +470,13 @@ def dtw_normalize(
 
     Parameters
     ----------
-    window_fraction : float, optional
-        Sakoe-Chiba band as a fraction of the longer series (None: no band).
+    settings : NormalizeConfig
+        Uses ``dtw_window_fraction``: the Sakoe-Chiba band as a fraction of
+        the longer series (None: no band).
     """
     from dtaidistance import dtw_ndim
 
+    window_fraction = settings.dtw_window_fraction
     reference = np.ascontiguousarray(reference, dtype=np.double)
     n_ref = reference.shape[0]
     t_ref = np.arange(n_ref) * ref_dt_s
@@ -507,8 +506,7 @@ def elastic_normalize(
     curves: list[FloatArray],
     dt_s: FloatArray,
     t_norm: FloatArray,
-    *,
-    penalty: float = 0.0,
+    settings: NormalizeConfig,
 ) -> NonlinearWarps:
     """Fisher-Rao elastic registration (scikit-fda) of every trial to the reference.
 
@@ -518,7 +516,8 @@ def elastic_normalize(
     projected on the reference's dominant direction of joint motion (first
     principal direction of its postures). The same warp is applied to all
     seven joints. Trials are first mapped linearly onto the reference's
-    duration (``S = d_i / d_ref``, ``T = 0``).
+    duration (``S = d_i / d_ref``, ``T = 0``). ``settings.elastic_penalty``
+    is scikit-fda's warping penalty.
     """
     import skfda
     from skfda.preprocessing.registration import FisherRaoElasticRegistration
@@ -535,7 +534,7 @@ def elastic_normalize(
     direction = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
     driver = linear @ direction  # (n, k)
     template = skfda.FDataGrid((ref_grid @ direction)[None, :], t_norm)
-    reg = FisherRaoElasticRegistration(template=template, penalty=penalty)
+    reg = FisherRaoElasticRegistration(template=template, penalty=settings.elastic_penalty)
     reg.fit_transform(skfda.FDataGrid(driver, t_norm))
     gamma = reg.warping_.data_matrix[..., 0]  # (n, k): registered(t) = linear(gamma(t))
     out = np.empty_like(linear)
@@ -556,7 +555,8 @@ class NormalizedTrials:
 
     Attributes
     ----------
-    keys : list of (subject, task, rep)
+    keys : list of TrialKey
+        In key order.
     t_norm : array, shape (n_samples,)
         Normalised time in [0, 1].
     curves : array, shape (n_trials, n_samples, 7)
@@ -568,16 +568,20 @@ class NormalizedTrials:
         Duration of the reference the trial was aligned to (s).
     references : dict
         Group name (``task-05`` or ``all``) -> key of the reference trial.
+    rejected : list of Rejected
+        The trials whose warp is unusable (``warp_out_of_range``,
+        ``flat_reference``, ``non_finite``).
     """
 
-    keys: list[tuple[int, int, int]]
+    keys: list[TrialKey]
     t_norm: FloatArray
     curves: FloatArray
     stretch: FloatArray
     shift_s: FloatArray
     rms_rad: FloatArray
     reference_duration_s: FloatArray
-    references: dict
+    references: dict[str, TrialKey]
+    rejected: list[Rejected]
 
 
 def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) -> FloatArray:
@@ -586,7 +590,7 @@ def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) ->
     return np.stack([np.interp(t, t_norm, curve[:, j]) for j in range(N_JOINTS)], axis=1)
 
 
-def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
+def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
     """Normalise cleaned trials (:class:`pipeline.stages.normalize.joint_trials.JointTrial`).
 
     Trials are grouped (one group per task, or one for all), each group's
@@ -601,16 +605,21 @@ def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
     ----------
     trials : list of JointTrial
         Trials that passed :func:`pipeline.stages.normalize.joint_trials.clean_trial`.
-    opts
-        The ``normalize`` config node (see :class:`pipeline.config.normalize.NormalizeConfig`).
-    rejections : pipeline.stages.normalize.joint_trials.Rejections
-        Receives the trials whose warp is unusable (``warp_out_of_range``,
-        ``flat_reference``, ``non_finite``).
+    settings : NormalizeConfig
+        The ``normalize`` section of the config.
+
+    Returns
+    -------
+    NormalizedTrials
+        The accepted trials, and in ``rejected`` those whose warp is unusable
+        (``warp_out_of_range``, ``flat_reference``, ``non_finite``).
     """
-    t_norm = np.linspace(0.0, 1.0, int(opts.n_samples))
-    by_group: dict[str, list] = {}
+    c = settings
+    rejected: list[Rejected] = []
+    t_norm = np.linspace(0.0, 1.0, c.n_samples)
+    by_group: dict[str, list[JointTrial]] = {}
     for tr in sorted(trials, key=lambda tr: tr.key):
-        by_group.setdefault(f"task-{tr.key[1]:02d}" if opts.reference == "per_task" else "all", []).append(tr)
+        by_group.setdefault(f"task-{tr.key[1]:02d}" if c.reference == Reference.per_task else "all", []).append(tr)
     names, members, references, ref_trials = [], [], {}, []
     for name in sorted(by_group):
         group = by_group[name]
@@ -618,10 +627,10 @@ def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
         ref = group[choose_reference(durations, [tr.key for tr in group], np.ones(len(group), dtype=bool))]
         references[name] = ref.key
         try:
-            check_reference(ref.q_rad, ref.dt_s, float(opts.flat_tol_rad))
+            check_reference(ref.q_rad, ref.dt_s, c.flat_tol_rad)
         except ValueError as exc:
-            for tr in group:
-                rejections.add(tr.key, "flat_reference", f"group {name}: reference trial {ref.key}: {exc}")
+            # tuple(): the key as "(1, 2, 3)", as this detail has always read.
+            rejected += [Rejected(tr.key, "flat_reference", f"group {name}: reference trial {tuple(ref.key)}: {exc}") for tr in group]
             continue
         names.append(name)
         members.append(group)
@@ -637,40 +646,31 @@ def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
     keep = np.ones(n, dtype=bool)
     out = np.empty((n, t_norm.size, N_JOINTS))
     stretch, shift, rms = np.empty(n), np.empty(n), np.full(n, np.nan)
-    padded = PaddedTrials.from_list(curves_list, dts) if opts.method == "affine" and n else None
+    padded = PaddedTrials.from_list(curves_list, dts) if c.method == Method.affine and n else None
     warps = None
-    for it in range(int(opts.reference_iterations) + 1):
+    for it in range(c.reference_iterations + 1):
         if n == 0:
             break
-        if opts.method == "affine":
-            warps = fit_affine_warps(
-                ref_curves,
-                ref_dts,
-                padded,
-                ref_index=group_index,
-                n_fit=int(opts.n_fit),
-                max_stretch_ratio=float(opts.max_stretch_ratio),
-                flat_tol_rad=float(opts.flat_tol_rad),
-                remove_offset=bool(opts.remove_offset),
-            )
+        if c.method == Method.affine:
+            warps = fit_affine_warps(ref_curves, ref_dts, padded, c, ref_index=group_index)
             out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_durations[group_index], t_norm)
             stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
             keep = (
-                (warps.extrapolated_fraction <= opts.max_extrapolated_fraction)
-                & (warps.coverage >= opts.min_coverage)
+                (warps.extrapolated_fraction <= c.max_extrapolated_fraction)
+                & (warps.coverage >= c.min_coverage)
                 & ~warps.at_bound
             )
         else:
             for g in range(len(members)):
                 idx = np.flatnonzero(group_index == g)
-                if opts.method == "dtw":
-                    res = dtw_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, window_fraction=opts.dtw_window_fraction)
-                elif opts.method == "elastic":
-                    res = elastic_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, penalty=float(opts.elastic_penalty))
-                else:  # validate() rejects this at start-up
-                    raise ValueError(f"unknown normalize.method {opts.method!r}")
+                if c.method == Method.dtw:
+                    res = dtw_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
+                elif c.method == Method.elastic:
+                    res = elastic_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
+                else:  # the config's Method enum rejects this at start-up
+                    raise ValueError(f"unknown normalize.method {c.method!r}")
                 out[idx], stretch[idx], shift[idx] = res.curves, res.stretch, res.shift_s
-        if it < int(opts.reference_iterations):
+        if it < c.reference_iterations:
             # Procrustes-style refinement: each reference becomes the mean of
             # its group's aligned trials, sampled back at its own frames.
             for g in range(len(members)):
@@ -680,19 +680,19 @@ def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
     if warps is not None:
         for i in np.flatnonzero(~keep):
             k = flat_trials[i].key
-            rejections.add(
+            rejected.append(Rejected(
                 k,
                 "warp_out_of_range",
-                f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
+                f"{trial_label(k)}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
                 f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
                 f"{warps.coverage[i]:.0%} of it{', S on its normalize.max_stretch_ratio bound' if warps.at_bound[i] else ''} "
-                f"(limits normalize.max_extrapolated_fraction={opts.max_extrapolated_fraction}, "
-                f"normalize.min_coverage={opts.min_coverage}, normalize.max_stretch_ratio={opts.max_stretch_ratio})",
-            )
+                f"(limits normalize.max_extrapolated_fraction={c.max_extrapolated_fraction}, "
+                f"normalize.min_coverage={c.min_coverage}, normalize.max_stretch_ratio={c.max_stretch_ratio})",
+            ))
     finite = np.all(np.isfinite(out), axis=(1, 2))
     for i in np.flatnonzero(keep & ~finite):
         k = flat_trials[i].key
-        rejections.add(k, "non_finite", f"trial s{k[0]:02d} t{k[1]:02d} r{k[2]}: normalised curve is not finite")
+        rejected.append(Rejected(k, "non_finite", f"{trial_label(k)}: normalised curve is not finite"))
     keep &= finite
     sel = np.flatnonzero(keep)
     order = np.array(sorted(sel, key=lambda i: flat_trials[i].key), dtype=np.int64)
@@ -705,4 +705,5 @@ def normalize_trials(trials: list, opts, rejections) -> NormalizedTrials:
         rms_rad=rms[order],
         reference_duration_s=ref_durations[group_index[order]] if order.size else np.empty(0),
         references=references,
+        rejected=rejected,
     )

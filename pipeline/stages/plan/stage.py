@@ -36,7 +36,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from pipeline.core.basis import BASIS_FILE, VARIANCE_FILE, read_basis
+from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, fpca_folder, read_basis
 from pipeline.core.context import RunContext, selection_from_config
 from pipeline.core.errors import ConfigError
 from pipeline.core.io import write_table
@@ -51,7 +51,7 @@ def basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()
         return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
-    return ctx.processed_dir / "fpca" / selection_from_config(cfg.dataset).tag
+    return fpca_folder(ctx.processed_dir, selection_from_config(cfg.dataset).tag)
 
 
 def scenarios_path(cfg: Any) -> Path:

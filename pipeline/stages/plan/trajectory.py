@@ -79,7 +79,7 @@ from scipy.signal import find_peaks
 
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
-from pipeline.core.basis import FunctionalBasis
+from pipeline.core.artifacts.fpca import FunctionalBasis
 from pipeline.core.errors import DataError
 
 #: Degree of the interpolant of the grid basis (see the module docstring).
