@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline.config import Config  # noqa: E402
 from pipeline.core.arm import ArmGeometry  # noqa: E402
-from pipeline.core.basis import read_basis  # noqa: E402
+from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
 from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
 from pipeline.stages.plan.experiment import plan_scenario  # noqa: E402
 from pipeline.stages.plan.free_motion import closed_form  # noqa: E402

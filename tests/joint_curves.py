@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.io import write_table
 from pipeline.core.artifacts.raw import TRUTH_JOINTS
 
 RATE_HZ = 100.0
@@ -100,14 +99,10 @@ def make_dataset(
 
 
 def write_joints_folder(table: pa.Table, processed_dir: Path) -> Path:
-    """Write ``table`` as ``processed_dir/joints/`` (one file per subject)."""
-    folder = processed_dir / "joints"
-    folder.mkdir(parents=True, exist_ok=True)
-    subjects = np.unique(table.column("subject").to_numpy())
-    for s in subjects:
-        part = table.filter(pa.compute.equal(table.column("subject"), s))
-        write_table(part, folder / f"subject-{int(s):02d}.parquet")
-    return folder
+    """Write ``table`` as ``processed_dir/joints/`` (one file per subject, with its manifest)."""
+    from pipeline.core.artifacts.joints import write_joints_table
+
+    return write_joints_table(processed_dir, table)
 
 
 def compose_config(overrides: list[str]):
@@ -123,7 +118,8 @@ def compose_config(overrides: list[str]):
 
 
 def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = None):
-    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/)."""
+    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/); ``cfg`` typed, as the stages get it."""
+    from pipeline.config import resolve_config
     from pipeline.core.context import RunContext
 
     overrides = [
@@ -133,5 +129,5 @@ def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = Non
         f"paths.processed={tmp_path / 'processed'}",
         *(extra or []),
     ]
-    cfg = compose_config(overrides)
+    cfg = resolve_config(compose_config(overrides))
     return cfg, RunContext.from_config(cfg, tmp_path / "run")

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.config.plan import PlanConfig
 from pipeline.core.arm import ArmGeometry
-from pipeline.core.basis import write_basis
+from pipeline.core.artifacts.fpca import write_basis
 from tests.plan.demo_basis import demo_basis
 from pipeline.stages.plan.trajectory import BasisInterpolant
 

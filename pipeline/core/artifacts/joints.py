@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.errors import DataError
@@ -50,6 +51,9 @@ JOINTS = pa.schema(
         pa.field("ok", pa.bool_(), nullable=False),
     ]
 )
+
+#: Columns every partition must have.
+REQUIRED_COLUMNS = (*TRIAL_KEYS, "frame", "time_s", *JOINT_COLUMNS)
 
 #: Schema of ``identify_trials.parquet``.
 TRIALS = pa.schema(
@@ -100,6 +104,15 @@ def joints_table(keys: Sequence[Sequence[int]], n_frames: np.ndarray, time_s: Fl
     return pa.table(columns, schema=JOINTS)
 
 
+def write_joints_table(processed_dir: Path, table: pa.Table) -> Path:
+    """Write a whole joint-angle table as ``joints/`` (one partition per subject) with its manifest."""
+    subjects = np.unique(table.column("subject").to_numpy())
+    with joints_writer(processed_dir) as sink:
+        for s in subjects:
+            sink.write(int(s), table.filter(pc.equal(table.column("subject"), s)))
+    return joints_folder(processed_dir)
+
+
 def joints_folder(processed_dir: Path) -> Path:
     """``<processed>/joints``."""
     return processed_dir / JOINTS_DIR
@@ -119,9 +132,17 @@ class JointsSink:
         self.rows_per_subject: dict[str, int] = {}
 
     def write(self, subject: int, table: pa.Table) -> None:
-        """Write one subject's joint angles (schema :data:`JOINTS`)."""
+        """Write one subject's joint angles.
+
+        Identified angles have the schema :data:`JOINTS`; joint angles from
+        elsewhere (a synthetic dataset's truth, another lab's own angles) need
+        at least :data:`REQUIRED_COLUMNS`.
+        """
         name = partition_name(subject)
-        write_table(table.cast(JOINTS), self.folder / name)
+        missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+        if missing:
+            raise DataError(f"{self.folder / name}: joint angles lack column(s) {missing}")
+        write_table(table.cast(JOINTS) if table.column_names == JOINTS.names else table, self.folder / name)
         self.partitions[name] = table.num_rows
         self.rows_per_subject[str(subject)] = table.num_rows
 
@@ -158,7 +179,7 @@ def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa
         counts, a file is not listed, or the format version differs.
     """
     folder = joints_folder(processed_dir)
-    required = [*TRIAL_KEYS, "frame", "time_s", *JOINT_COLUMNS]
+    required = list(REQUIRED_COLUMNS)
     read_table(folder, producer=PRODUCER, columns=["subject"])  # absent folder: names the stage
     manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
     present = sorted(p.name for p in folder.glob("*.parquet"))

@@ -41,7 +41,7 @@ import numpy as np
 
 from pipeline.config import Config
 from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
-from pipeline.core.basis import BASIS_FILE, VARIANCE_FILE, read_basis
+from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, fpca_folder, read_basis
 from pipeline.core.context import RunContext, selection_from_config
 from pipeline.core.errors import ConfigError
 
@@ -53,7 +53,7 @@ def basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()
         return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
-    return ctx.processed_dir / "fpca" / selection_from_config(cfg.dataset).tag
+    return fpca_folder(ctx.processed_dir, selection_from_config(cfg.dataset).tag)
 
 
 def _scenarios_path(cfg: Config) -> Path:
