@@ -17,6 +17,8 @@ from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS  # noqa: F401  (re-exp
 from pipeline.core.errors import DataError
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
+#: Arm point coordinates (mm): shoulder, elbow, wrist, hand centre (pipeline.core.arm.POINT_NAMES).
+POSITION_COLUMNS = tuple(f"{p}_{c}_mm" for p in ("shoulder", "elbow", "wrist", "hand") for c in "xyz")
 
 #: Per-frame quality bits of identified joint angles (``quality_flags``), set by the EKF.
 FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.core.arm import N_JOINTS
-from pipeline.core.artifacts.fpca import FunctionalBasis
+from pipeline.core.records import FunctionalBasis
 
 
 def minimum_jerk(u: np.ndarray) -> np.ndarray:

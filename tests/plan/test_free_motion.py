@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.artifacts.fpca import FunctionalBasis
+from pipeline.core.records import FunctionalBasis
 from pipeline.stages.plan.free_motion import closed_form
 from pipeline.stages.plan.trajectory import BasisInterpolant, Trajectory
 

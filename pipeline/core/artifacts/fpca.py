@@ -16,7 +16,6 @@ Each file has its manifest beside it (``<file>.manifest.json``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +25,8 @@ from pipeline.core.arm import N_JOINTS
 from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_table, write_table
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS, TrialKey, key_columns, keys_of_table
-from pipeline.core.types import FloatArray
+from pipeline.core.records import FunctionalBasis, TrialScores
+from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns, keys_of_table
 
 FPCA_DIR = "fpca"
 BASIS_FILE = "basis.parquet"
@@ -69,68 +68,6 @@ def scores_schema(s_max: int) -> pa.Schema:
 def fpca_folder(processed_dir: Path, tag: str) -> Path:
     """``<processed>/fpca/<selection tag>``: where one selection's basis and scores live."""
     return processed_dir / FPCA_DIR / tag
-
-
-@dataclass(frozen=True)
-class FunctionalBasis:
-    """Per-joint mean trajectory and functional principal components on a grid.
-
-    Attributes
-    ----------
-    t_norm : array, shape (n_samples,)
-        Normalised time grid on [0, 1].
-    mean_rad : array, shape (7, n_samples)
-        ``S_0``: the mean of the centred trajectories, per joint.
-    components : array, shape (7, s_max, n_samples)
-        ``S_1..S_smax`` per joint, unit L2 norm on [0, 1], mutually orthogonal.
-    explained_variance_ratio : array, shape (7, s_max)
-    """
-
-    t_norm: FloatArray
-    mean_rad: FloatArray
-    components: FloatArray
-    explained_variance_ratio: FloatArray
-
-    def __post_init__(self) -> None:
-        n = self.t_norm.shape[0]
-        if self.mean_rad.shape != (N_JOINTS, n):
-            raise ValueError(f"mean_rad must have shape (7, {n}), got {self.mean_rad.shape}")
-        if self.components.ndim != 3 or self.components.shape[0] != N_JOINTS or self.components.shape[2] != n:
-            raise ValueError(f"components must have shape (7, s_max, {n}), got {self.components.shape}")
-        if self.explained_variance_ratio.shape != self.components.shape[:2]:
-            raise ValueError("explained_variance_ratio must have shape (7, s_max)")
-        for name in ("t_norm", "mean_rad", "components", "explained_variance_ratio"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ValueError(f"basis {name} has non-finite values")
-
-    @property
-    def n_components(self) -> int:
-        return self.components.shape[1]
-
-
-@dataclass(frozen=True)
-class TrialScores:
-    """Eq. 5-6 of every trial of a selection, per joint.
-
-    Attributes
-    ----------
-    keys : list of TrialKey, length n_trials
-    q_bar : array, shape (n_trials, 7)
-        Eq. 6: each trial's time-averaged posture (rad).
-    alpha : array, shape (n_trials, 7, s_max)
-        Eq. 5's weights of ``S_1..S_smax`` (rad sqrt(normalised time)).
-    """
-
-    keys: list[TrialKey]
-    q_bar: FloatArray
-    alpha: FloatArray
-
-    def __post_init__(self) -> None:
-        n = len(self.keys)
-        if self.q_bar.shape != (n, N_JOINTS):
-            raise ValueError(f"q_bar must have shape ({n}, 7), got {self.q_bar.shape}")
-        if self.alpha.ndim != 3 or self.alpha.shape[:2] != (n, N_JOINTS):
-            raise ValueError(f"alpha must have shape ({n}, 7, s_max), got {self.alpha.shape}")
 
 
 def _write(table: pa.Table, path: Path, artifact: str) -> None:

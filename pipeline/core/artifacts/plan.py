@@ -13,16 +13,16 @@ its ``.manifest.json``:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
 
-from pipeline.core.arm import POINT_NAMES
 from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io import read_table, write_table
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.records import PlanResult
+from pipeline.core.schemas import JOINT_COLUMNS, POSITION_COLUMNS
 
 PLAN_FOLDER = "plan"
 RESULTS_FILE = "results.parquet"
@@ -81,7 +81,6 @@ RESULTS_SCHEMA = pa.schema(
 )
 
 #: Arm point columns of ``trajectories.parquet``: ``<point>_<x|y|z>_mm`` for shoulder, elbow, wrist, hand.
-POSITION_COLUMNS = tuple(f"{p}_{c}_mm" for p in POINT_NAMES for c in "xyz")
 
 TRAJECTORIES_SCHEMA = pa.schema(
     [pa.field("task", pa.string()), pa.field("n_obstacles", pa.int8()), pa.field("placement", pa.string()),
@@ -90,64 +89,6 @@ TRAJECTORIES_SCHEMA = pa.schema(
     + [pa.field(c, pa.float64()) for c in POSITION_COLUMNS]
 )
 
-_NAN = float("nan")
-
-
-@dataclass(frozen=True, kw_only=True)
-class PlanResult:
-    """One row of ``results.parquet``: a scenario and variant (units and meaning in :data:`RESULTS_SCHEMA`).
-
-    The figures of a motion that was not planned (a row that failed before
-    or during planning) keep their defaults: NaN, empty lists, ``False``, 0.
-    """
-
-    task: str
-    n_obstacles: int
-    placement: str
-    variant: str
-    status: str
-    message: str
-    success: bool = False
-    M: int = 0
-    start_error_rad: float = _NAN
-    goal_error_rad: float = _NAN
-    obstacles: list[list[float]] = field(default_factory=list)
-    obstacles_table: list[list[float]] = field(default_factory=list)
-    min_distance_mm: list[float] = field(default_factory=list)
-    min_distance_free_mm: list[float] = field(default_factory=list)
-    cleared: bool = False
-    free_hits: bool = False
-    within_joint_limits: bool = False
-    cost_by_M: list[float] = field(default_factory=list)
-    cost_M0: float = _NAN
-    first_component_share: float = _NAN
-    stop_reason: str = ""
-    runtime_s: float = _NAN
-    n_evaluations: int = 0
-    cost_global: float = _NAN
-    runtime_global_s: float = _NAN
-    fallback_joints: list[int] = field(default_factory=list)
-    closed_form_exact: bool = False
-    duration_s: float
-    basis_window: list[float]
-    time_warp: str
-    jerk_norm_rad: float = _NAN
-    jerk_integral_rad2_s5: float = _NAN
-    dimensionless_jerk: float = _NAN
-    log_dimensionless_jerk: float = _NAN
-    sparc: float = _NAN
-    speed_peaks: list[int] = field(default_factory=list)
-    min_jerk_r2: list[float] = field(default_factory=list)
-    speed_min_jerk_r2: float = _NAN
-    start_speed_rad_s: float = _NAN
-    end_speed_rad_s: float = _NAN
-    peak_speed_rad_s: float = _NAN
-    min_duration_s: float = _NAN
-
-    @property
-    def key(self) -> tuple[str, int, str, str]:
-        """``(task, n_obstacles, placement, variant)``."""
-        return (self.task, self.n_obstacles, self.placement, self.variant)
 
 
 # The record is the schema's row: keep the two in step.

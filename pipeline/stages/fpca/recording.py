@@ -13,7 +13,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.artifacts.fpca import FunctionalBasis
+from pipeline.core.records import FunctionalBasis
 from pipeline.core.rrlog import log_scalar_series, recording, select_trials, trial_entity
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.trials import TrialKey

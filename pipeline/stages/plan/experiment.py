@@ -26,7 +26,8 @@ from threadpoolctl import threadpool_limits
 
 from pipeline.config.plan import GlobalSearch, PlanConfig
 from pipeline.core.arm import N_JOINTS, ArmGeometry, forward_kinematics
-from pipeline.core.artifacts.plan import POSITION_COLUMNS, PlanResult
+from pipeline.core.records import PlanResult
+from pipeline.core.schemas import POSITION_COLUMNS
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion, closed_form, endpoint_values

@@ -48,7 +48,7 @@ from pipeline.core.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
-def basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
+def _basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
     """Where the basis is read from: ``plan.basis`` or ``processed/fpca/<selection tag>``."""
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()
@@ -68,14 +68,14 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"plan.scenarios_file: {path} does not exist")
     if cfg.plan.basis:
         # A basis named by hand is not made by an earlier stage: check it now, not after the run.
-        folder = basis_folder(cfg, None)
+        folder = _basis_folder(cfg, None)
         if not (folder / BASIS_FILE).exists():
             raise ConfigError(f"plan.basis: no {BASIS_FILE} in {folder}")
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The fPCA basis files."""
-    folder = basis_folder(cfg, ctx)
+    folder = _basis_folder(cfg, ctx)
     return [folder / BASIS_FILE, folder / VARIANCE_FILE]
 
 
@@ -88,7 +88,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     from pipeline.stages.plan.trajectory import BasisInterpolant, resolve_window
 
     p = cfg.plan
-    folder = basis_folder(cfg, ctx)
+    folder = _basis_folder(cfg, ctx)
     basis = read_basis(folder)
     window = resolve_window(p.window(), basis, p.time_warp)
     interp = BasisInterpolant.from_basis(basis, window, warp=p.time_warp)

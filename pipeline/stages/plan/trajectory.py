@@ -80,7 +80,7 @@ from scipy.signal import find_peaks
 from pipeline.config.plan import BasisWindow, TimeWarp, parse_basis_window
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
-from pipeline.core.artifacts.fpca import FunctionalBasis
+from pipeline.core.records import FunctionalBasis
 from pipeline.core.errors import DataError
 
 #: Degree of the interpolant of the grid basis (see the module docstring).
