@@ -64,6 +64,20 @@ def duration_summary(durations_s: np.ndarray) -> dict[str, float]:
     return {"min": float(durations_s.min()), "median": float(np.median(durations_s)), "max": float(durations_s.max())}
 
 
+def dataset_manifest(cfg: Config, *, source: str, rate_hz: float, marker_model: str, arm_markers: list[str],
+                     chest_markers: list[str], n_trials: int, n_frames: int, durations_s: list[float],
+                     **extra: Any) -> dict[str, Any]:
+    """The raw dataset's ``manifest.json``: what it holds and the settings that made it."""
+    return {
+        "format": FORMAT, "name": cfg.dataset.name, "source": source,
+        "subjects": subject_ids(cfg.dataset.subjects), "tasks": task_ids(cfg.dataset.tasks),
+        "reps": int(cfg.dataset.reps), "rate_hz": rate_hz, "marker_model": marker_model,
+        "arm_markers": arm_markers, "chest_markers": chest_markers, "n_trials": n_trials, "n_frames": n_frames,
+        "duration_s": duration_summary(np.array(durations_s)), "settings": json_roundtrip(dataset_settings(cfg)),
+        **extra,
+    }
+
+
 def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     """Generate every subject and write the dataset folder atomically; returns the manifest."""
     library = task_library(cfg)
@@ -100,23 +114,11 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
             schema=SUBJECT_PARAMS,
         )
         write_table(subject_table, tmp / TRUTH_DIR / TRUTH_SUBJECTS_FILE)
-        durations = np.array(stats["durations_s"])
-        manifest = {
-            "format": FORMAT,
-            "name": cfg.dataset.name,
-            "source": "synthetic",
-            "subjects": subjects,
-            "tasks": task_ids(cfg.dataset.tasks),
-            "reps": int(cfg.dataset.reps),
-            "rate_hz": float(cfg.synth.rate_hz),
-            "marker_model": "rigid_support",
-            "arm_markers": list(model.marker_names),
-            "chest_markers": list(CHEST_MARKER_NAMES),
-            "n_trials": stats["n_trials"],
-            "n_frames": stats["n_frames"],
-            "duration_s": duration_summary(durations),
-            "settings": json_roundtrip(dataset_settings(cfg)),
-        }
+        manifest = dataset_manifest(
+            cfg, source="synthetic", rate_hz=float(cfg.synth.rate_hz), marker_model="rigid_support",
+            arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=stats["n_trials"],
+            n_frames=stats["n_frames"], durations_s=stats["durations_s"],
+        )
         write_json(manifest, tmp / MANIFEST)
     return manifest
 
@@ -155,25 +157,12 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
         write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
         if len(stats["rate_hz"]) != 1:
             raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
-        durations = np.array(stats["durations_s"])
-        manifest = {
-            "format": FORMAT,
-            "name": cfg.dataset.name,
-            "source": "ue_adl",
-            "subjects": subjects,
-            "tasks": tasks,
-            "reps": int(cfg.dataset.reps),
-            "rate_hz": stats["rate_hz"].pop(),
-            "marker_model": ue_adl.MARKER_MODEL,
-            "arm_markers": list(ue_adl.ARM_MARKERS),
-            "chest_markers": list(ue_adl.TRUNK_MARKERS),
-            "static_markers": list(static_names),
-            "task_labels": {str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
-            "n_trials": len(files),
-            "n_frames": stats["n_frames"],
-            "duration_s": duration_summary(durations),
-            "settings": json_roundtrip(dataset_settings(cfg)),
-        }
+        manifest = dataset_manifest(
+            cfg, source="ue_adl", rate_hz=stats["rate_hz"].pop(), marker_model=ue_adl.MARKER_MODEL,
+            arm_markers=list(ue_adl.ARM_MARKERS), chest_markers=list(ue_adl.TRUNK_MARKERS), n_trials=len(files),
+            n_frames=stats["n_frames"], durations_s=stats["durations_s"], static_markers=list(static_names),
+            task_labels={str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
+        )
         write_json(manifest, tmp / MANIFEST)
     return manifest
 
