@@ -12,6 +12,11 @@ forearm's local y, hand centre ``l_hand`` further along the hand's local y.
 
 Every function is vectorised over a leading batch of poses. Lengths are in mm
 and angles in rad throughout; array shapes are given in the docstrings.
+
+The numbers come from the compiled kernel :mod:`pipeline.core.kinematics`
+(its :data:`~pipeline.core.kinematics.FMA` flavour, which rounds the rotation
+chain as numpy's ``R @ axis_rotation(...)`` does); this module is its numpy
+face: argument checks, allocation and the :class:`ArmPose` container.
 """
 
 from __future__ import annotations
@@ -20,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.core.kinematics import FMA, JOINT_AXIS, JOINT_CENTRE, N_JOINTS, as_joint_array
 from pipeline.core.types import FloatArray
 
-N_JOINTS = 7
 #: Names of the arm's points, in the order of :attr:`ArmPose.points_mm`.
 POINT_NAMES = ("shoulder", "elbow", "wrist", "hand")
 #: Segment frames, in the order of :attr:`ArmPose.frames`.
@@ -30,8 +35,20 @@ SEGMENT_NAMES = ("upper_arm", "forearm", "hand")
 #: Index of the last joint that moves each segment (joint i is q[i]).
 SEGMENT_LAST_JOINT = {"upper_arm": 2, "forearm": 4, "hand": 6}
 
-# Local rotation axis of each joint (ARM_MODEL.md table): 0 = x, 1 = y, 2 = z.
-JOINT_AXIS = (1, 2, 0, 2, 1, 0, 2)
+__all__ = [
+    "JOINT_AXIS",
+    "N_JOINTS",
+    "POINT_NAMES",
+    "SEGMENT_LAST_JOINT",
+    "SEGMENT_NAMES",
+    "ArmGeometry",
+    "ArmPose",
+    "arm_points_jacobian",
+    "axis_rotation",
+    "forward_kinematics",
+    "point_jacobian",
+]
+
 
 def axis_rotation(axis: int, angle_rad: FloatArray) -> FloatArray:
     """Right-handed rotation matrices about a coordinate axis.
@@ -131,28 +148,15 @@ def forward_kinematics(q_rad: FloatArray, geometry: ArmGeometry) -> ArmPose:
     ArmPose
         Points, segment frames and joint axes, each with a leading axis of n.
     """
-    q = np.atleast_2d(np.asarray(q_rad, dtype=float))
-    if q.shape[-1] != N_JOINTS:
-        raise ValueError(f"q_rad must have 7 columns, got shape {q.shape}")
+    q = as_joint_array(q_rad)
     n = q.shape[0]
-    # Cumulative rotation after each joint: R_k = R_{k-1} @ Rot(axis_k, q_k).
-    local = np.stack([axis_rotation(JOINT_AXIS[k], q[:, k]) for k in range(N_JOINTS)], axis=1)
-    cumulative = np.empty((n, N_JOINTS, 3, 3))
-    R = np.broadcast_to(np.eye(3), (n, 3, 3))
+    points = np.empty((n, 4, 3))
+    frames = np.empty((n, 3, 3, 3))
     axes = np.empty((n, N_JOINTS, 3))
-    for k in range(N_JOINTS):
-        # Axis of joint k in the world = its local axis mapped by the rotation before it.
-        axes[:, k] = R[:, :, JOINT_AXIS[k]]
-        R = R @ local[:, k]
-        cumulative[:, k] = R
-    R_ua, R_fa, R_h = cumulative[:, 2], cumulative[:, 4], cumulative[:, 6]
-    shoulder = np.broadcast_to(np.asarray(geometry.shoulder_mm, dtype=float), (n, 3))
-    elbow = shoulder + geometry.l_ua_mm * R_ua[:, :, 1]
-    wrist = elbow + geometry.l_fa_mm * R_fa[:, :, 1]
-    hand = wrist + geometry.l_hand_mm * R_h[:, :, 1]
-    points = np.stack([shoulder, elbow, wrist, hand], axis=1)
-    origins = np.stack([shoulder] * 3 + [elbow] * 2 + [wrist] * 2, axis=1)
-    frames = np.stack([R_ua, R_fa, R_h], axis=1)
+    FMA.pose_batch(q, float(geometry.l_ua_mm), float(geometry.l_fa_mm), float(geometry.l_hand_mm),
+                   np.asarray(geometry.shoulder_mm, dtype=np.float64), points, frames, axes)
+    # Joint j's axis passes through the shoulder, elbow or wrist centre (points 0, 1, 2).
+    origins = points[:, list(JOINT_CENTRE)]
     return ArmPose(points_mm=points, frames=frames, joint_axes=axes, joint_origins_mm=origins)
 
 
@@ -176,12 +180,21 @@ def point_jacobian(pose: ArmPose, points_mm: FloatArray, last_joint: int) -> Flo
     -------
     J : array, shape (n, m, 3, 7)
         ``J[k, j, :, i] = d points[k, j] / d q_i`` in mm/rad.
+
+    Raises
+    ------
+    ValueError
+        If the points are not one row per pose, or ``last_joint`` is not a joint.
     """
     n, m, _ = points_mm.shape
+    # The compiled loop does not check bounds: check the shapes here.
+    if pose.joint_axes.shape[0] != n or not 0 <= last_joint < N_JOINTS:
+        raise ValueError(f"points of shape {points_mm.shape} and last_joint {last_joint} do not fit "
+                         f"{pose.joint_axes.shape[0]} poses of a {N_JOINTS}-joint chain")
     J = np.zeros((n, m, 3, N_JOINTS))
-    lever = points_mm[:, None, :, :] - pose.joint_origins_mm[:, : last_joint + 1, None, :]
-    axes = np.broadcast_to(pose.joint_axes[:, : last_joint + 1, None, :], lever.shape)
-    J[..., : last_joint + 1] = np.cross(axes, lever).transpose(0, 2, 3, 1)
+    FMA.lever_jacobian_batch(np.ascontiguousarray(pose.joint_axes, dtype=np.float64),
+                             np.ascontiguousarray(pose.joint_origins_mm, dtype=np.float64),
+                             np.ascontiguousarray(points_mm, dtype=np.float64), int(last_joint) + 1, J)
     return J
 
 

@@ -1,12 +1,15 @@
-"""Forward kinematics and joint Jacobians of the 7-DoF arm (pipeline.core.arm)."""
+"""Forward kinematics and joint Jacobians of the 7-DoF arm: the numpy API (pipeline.core.arm) and its compiled kernel."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.core.arm import ArmGeometry, arm_points_jacobian, axis_rotation, forward_kinematics
+from pipeline.core.arm import JOINT_AXIS, ArmGeometry, arm_points_jacobian, axis_rotation, forward_kinematics, point_jacobian
+from pipeline.core.kinematics import EXACT, FAST, FMA, Kernel, points_and_jacobian, workspace
+
+FLAVOURS = {"fast": FAST, "exact": EXACT, "fma": FMA}
 
 # Paper Table 1 (rad) and the hand positions ARM_MODEL.md gives for them (mm).
 TABLE1 = {
@@ -91,3 +94,123 @@ def test_matches_pinocchio_on_random_poses(rng: np.random.Generator) -> None:
         assert_allclose(data.oMi[ids[2]].rotation, ours.frames[k, 0], atol=1e-12)
         assert_allclose(data.oMi[ids[4]].rotation, ours.frames[k, 1], atol=1e-12)
         assert_allclose(data.oMi[ids[6]].rotation, ours.frames[k, 2], atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- the compiled kernel
+
+
+def _pose_batch(kernel: Kernel, q: np.ndarray, geometry: ArmGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = len(q)
+    points, frames, axes = np.empty((n, 4, 3)), np.empty((n, 3, 3, 3)), np.empty((n, 7, 3))
+    kernel.pose_batch(q, geometry.l_ua_mm, geometry.l_fa_mm, geometry.l_hand_mm, np.asarray(geometry.shoulder_mm),
+                      points, frames, axes)
+    return points, frames, axes
+
+
+def _markers(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Segment index (m,) and segment-local positions (m, 3) of a few markers."""
+    return np.repeat(np.arange(3), [6, 6, 4]).astype(np.int64), rng.normal(0.0, 60.0, (16, 3))
+
+
+def test_fused_kinematics_match_the_core(rng) -> None:
+    geometry = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
+    q = rng.uniform(-1.5, 1.5, size=(40, 7))
+    pts, J = points_and_jacobian(q, geometry)
+    pose = forward_kinematics(q, geometry)
+    assert_allclose(pts, pose.points_mm, atol=1e-9)
+    assert_allclose(J, arm_points_jacobian(pose), atol=1e-9)
+
+
+@pytest.mark.parametrize("flavour", sorted(FLAVOURS))
+def test_every_flavour_matches_the_numpy_api(flavour: str, rng: np.random.Generator) -> None:
+    kernel = FLAVOURS[flavour]
+    geometry = ArmGeometry(305.0, 255.0, 82.0, (175.0, -58.0, 108.0))
+    q = rng.uniform(-np.pi, np.pi, size=(60, 7))
+    pose = forward_kinematics(q, geometry)
+    points, frames, axes = _pose_batch(kernel, q, geometry)
+    assert_allclose(points, pose.points_mm, atol=1e-9)
+    assert_allclose(frames, pose.frames, atol=1e-12)
+    assert_allclose(axes, pose.joint_axes, atol=1e-12)
+    points, J = np.empty((60, 4, 3)), np.zeros((60, 4, 3, 7))
+    kernel.arm_points_jacobian_batch(q, geometry.l_ua_mm, geometry.l_fa_mm, geometry.l_hand_mm,
+                                     np.asarray(geometry.shoulder_mm), points, J)
+    assert_allclose(points, pose.points_mm, atol=1e-9)
+    assert_allclose(J, arm_points_jacobian(pose), atol=1e-9)
+
+
+def test_kernel_rotations_are_the_product_of_the_joint_rotations(rng: np.random.Generator) -> None:
+    q = rng.uniform(-np.pi, np.pi, size=7)
+    work = np.empty((8, 3, 3))
+    FMA.rotations(q, work)
+    R = np.eye(3)
+    for k in range(7):
+        assert_allclose(work[k], R, atol=1e-14)
+        R = R @ axis_rotation(JOINT_AXIS[k], q[k])
+    assert_allclose(work[7], R, atol=1e-14)
+
+
+@pytest.mark.parametrize("flavour", sorted(FLAVOURS))
+def test_kernel_batch_equals_one_pose_at_a_time(flavour: str, rng: np.random.Generator) -> None:
+    kernel = FLAVOURS[flavour]
+    seg, local = _markers(rng)
+    t = np.array([170.0, -50.0, 100.0])
+    q = rng.uniform(-np.pi, np.pi, size=(25, 7))
+    pos, J = np.empty((25, 16, 3)), np.zeros((25, 16, 3, 7))
+    kernel.attached_points_batch(q, seg, local, 290.0, 270.0, t, pos, J)
+    work, origins, axes = workspace()
+    rotations, centres = np.empty((8, 3, 3)), np.empty((3, 3))
+    for k in range(len(q)):
+        pos_k, J_k = np.empty((16, 3)), np.zeros((16, 3, 7))
+        kernel.attached_points(q[k], seg, local, 290.0, 270.0, t, work, origins, axes, pos_k, J_k, True)
+        assert_array_equal(pos[k], pos_k)
+        assert_array_equal(J[k], J_k)
+        # The workspaces hold this pose's rotations and joint centres afterwards.
+        kernel.rotations(q[k], rotations)
+        assert_array_equal(work, rotations)
+        kernel.joint_origins(rotations, 290.0, 270.0, t, centres)
+        assert_array_equal(origins, centres)
+    # A point at (0, l, 0) on a segment is its distal joint centre (the hand centre for the hand):
+    # the arm's points are the special case of attached points.
+    points, _, _ = _pose_batch(kernel, q, ArmGeometry(290.0, 270.0, 80.0, tuple(t)))
+    on_axis = np.zeros((3, 3))
+    on_axis[:, 1] = (290.0, 270.0, 80.0)
+    ends = np.empty((25, 3, 3))
+    kernel.attached_points_batch(q, np.arange(3, dtype=np.int64), on_axis, 290.0, 270.0, t, ends, np.zeros((25, 3, 3, 7)))
+    assert_allclose(ends, points[:, 1:], atol=1e-9)
+
+
+def test_the_flavours_are_compiled_apart(rng: np.random.Generator) -> None:
+    """fastmath, strict IEEE and matmul-order FMA round differently: none is another's cached code."""
+    q = rng.uniform(-np.pi, np.pi, size=(500, 7))
+    geometry = ArmGeometry()
+    frames = {name: _pose_batch(kernel, q, geometry)[1] for name, kernel in FLAVOURS.items()}
+    for a, b in (("fast", "exact"), ("fast", "fma"), ("exact", "fma")):
+        assert np.any(frames[a] != frames[b]), (a, b)
+        assert_allclose(frames[a], frames[b], atol=1e-14)
+
+
+def test_point_jacobian_of_markers_matches_central_differences(rng: np.random.Generator) -> None:
+    seg, local = _markers(rng)
+    t = np.array([170.0, -50.0, 100.0])
+    q = rng.uniform(-1.5, 1.5, size=(10, 7))
+    pos, J = np.empty((10, 16, 3)), np.zeros((10, 16, 3, 7))
+    EXACT.attached_points_batch(q, seg, local, 290.0, 270.0, t, pos, J)
+    h = 1e-6
+    fd = np.empty_like(J)
+    for i, e in enumerate(np.eye(7)):
+        plus, minus = np.empty_like(pos), np.empty_like(pos)
+        EXACT.attached_points_batch(q + h * e, seg, local, 290.0, 270.0, t, plus, np.zeros_like(J))
+        EXACT.attached_points_batch(q - h * e, seg, local, 290.0, 270.0, t, minus, np.zeros_like(J))
+        fd[..., i] = (plus - minus) / (2 * h)
+    assert np.max(np.abs(J - fd)) <= 1e-6 * np.max(np.abs(fd))
+    # Joints downstream of a marker's segment do not move it.
+    for g, n_joints in enumerate((3, 5, 7)):
+        assert np.all(J[:, seg == g, :, n_joints:] == 0.0)
+
+
+def test_point_jacobian_rejects_points_that_do_not_fit_the_poses() -> None:
+    pose = forward_kinematics(np.zeros((2, 7)), ArmGeometry())
+    with pytest.raises(ValueError, match="do not fit"):
+        point_jacobian(pose, np.zeros((3, 1, 3)), 2)
+    with pytest.raises(ValueError, match="do not fit"):
+        point_jacobian(pose, np.zeros((2, 1, 3)), 7)

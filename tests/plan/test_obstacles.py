@@ -1,4 +1,4 @@
-"""Eq. (18-19): segment distances, the two potential forms, analytic gradients, fused FK."""
+"""Eq. (18-19): segment distances, the two potential forms, analytic gradients (the fused FK is tested in tests/core/test_arm.py)."""
 
 from __future__ import annotations
 
@@ -6,19 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.arm import arm_points_jacobian, forward_kinematics
-from pipeline.stages.plan.kinematics import points_and_jacobian
+from pipeline.core.arm import forward_kinematics
 from pipeline.stages.plan.obstacles import ObstacleField, potential_terms, segment_distances
 
 from tests.plan.conftest import GEOMETRY
-
-
-def test_fused_kinematics_match_the_core(rng) -> None:
-    q = rng.uniform(-1.5, 1.5, size=(40, 7))
-    pts, J = points_and_jacobian(q, GEOMETRY)
-    pose = forward_kinematics(q, GEOMETRY)
-    assert_allclose(pts, pose.points_mm, atol=1e-9)
-    assert_allclose(J, arm_points_jacobian(pose), atol=1e-9)
 
 
 def test_segment_distance_is_the_distance_to_the_segment_not_the_joints(rng) -> None:

@@ -25,7 +25,7 @@ smooth minimum ``-tau log sum exp(-d / tau)`` (never above the true minimum,
 so it errs on the safe side), with ``tau = 0`` the hard minimum and its
 (sub)gradient. Gradients are analytic: ``d d / d q = n . ((1 - u) J_a + u J_b)``
 (envelope theorem on the closest point, ``n`` the unit vector from the
-centre to it, ``J`` the point Jacobians, :mod:`pipeline.stages.plan.kinematics`).
+centre to it, ``J`` the point Jacobians, :func:`pipeline.core.kinematics.points_and_jacobian`).
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.arm import ArmGeometry
+from pipeline.core.kinematics import points_and_jacobian
 from pipeline.core.types import FloatArray
-from pipeline.stages.plan.kinematics import points_and_jacobian
 
 POTENTIALS = ("penetration", "literal")
 #: Segments as (start point, end point) indices into ArmPose.points_mm.
