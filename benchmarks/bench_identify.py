@@ -145,7 +145,7 @@ def main() -> None:
     from pipeline.config import compose_config
     from pipeline.core.markers import RigidSupportMarkerModel
     from pipeline.core.rawdata import read_manifest
-    from pipeline.stages.identify.ekf import MarkerChain
+    from pipeline.core.marker_chain import MarkerChain
     from pipeline.stages.calibrate import stage as calibrate_stage
     from pipeline.stages.identify import stage as identify_stage
     from pipeline.core.chest_frame import ChestFrameSettings

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.stages.calibrate.calibration import calibrate_subject, choose_frames
+from pipeline.core.marker_chain import MarkerChain
 from pipeline.core.markers import NOMINAL_PARAMS, RigidSupportMarkerModel
-from pipeline.stages.identify.ekf import MarkerChain
+from pipeline.stages.calibrate.calibration import calibrate_subject, choose_frames
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 
 DEVIATION = np.array([60, 60, 50, 50, 50, 40, 0.6, 20, 40, 0.6, 20, 40, 0.6, 20], dtype=float)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from pipeline.core.marker_chain import MarkerChain, pose_from_supports
 from pipeline.core.markers import RigidSupportMarkerModel
 from pipeline.stages.identify.ekf import (
     FLAG_CLAMPED,
@@ -15,9 +16,7 @@ from pipeline.stages.identify.ekf import (
     FLAG_SUPPORT_MISSING,
     FLAG_UNCERTAIN,
     EkfSettings,
-    MarkerChain,
     initial_states,
-    pose_from_supports,
     run_ekf,
 )
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
@@ -58,17 +57,6 @@ def identify(chain: MarkerChain, y, offsets, s: EkfSettings):
 
 def rmse_deg(a, b) -> np.ndarray:
     return np.degrees(np.sqrt(np.mean((a - b) ** 2, axis=0)))
-
-
-def test_compiled_model_matches_the_core_marker_model(model, rng) -> None:
-    params = subject_params(rng)
-    chain = MarkerChain.from_model(model, params)
-    q = rng.uniform(LIMITS[:, 0], LIMITS[:, 1], (40, 7))
-    markers, jac = chain.predict(q)
-    assert_allclose(markers, model.predict(q, params), atol=1e-9)
-    assert_allclose(jac, model.jacobian_q(q, params), atol=1e-9)
-    pose = model.predict_with_pose(q, params)[1]
-    assert_allclose(chain.joints_xyz(q), pose.points_mm[:, :3], atol=1e-9)
 
 
 def test_one_update_equals_the_covariance_form_ekf(subject) -> None:

@@ -8,6 +8,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.core.arm import JOINT_AXIS, ArmGeometry, arm_points_jacobian, axis_rotation, forward_kinematics, point_jacobian
 from pipeline.core.kinematics import EXACT, FAST, FMA, Kernel, points_and_jacobian, workspace
+from pipeline.core.marker_chain import MarkerChain
+from pipeline.core.markers import RigidSupportMarkerModel
+from tests.arm_synthetic import LIMITS, subject_params
 
 FLAVOURS = {"fast": FAST, "exact": EXACT, "fma": FMA}
 
@@ -214,3 +217,15 @@ def test_point_jacobian_rejects_points_that_do_not_fit_the_poses() -> None:
         point_jacobian(pose, np.zeros((3, 1, 3)), 2)
     with pytest.raises(ValueError, match="do not fit"):
         point_jacobian(pose, np.zeros((2, 1, 3)), 7)
+
+
+def test_compiled_model_matches_the_core_marker_model(rng) -> None:
+    model = RigidSupportMarkerModel()
+    params = subject_params(rng)
+    chain = MarkerChain.from_model(model, params)
+    q = rng.uniform(LIMITS[:, 0], LIMITS[:, 1], (40, 7))
+    markers, jac = chain.predict(q)
+    assert_allclose(markers, model.predict(q, params), atol=1e-9)
+    assert_allclose(jac, model.jacobian_q(q, params), atol=1e-9)
+    pose = model.predict_with_pose(q, params)[1]
+    assert_allclose(chain.joints_xyz(q), pose.points_mm[:, :3], atol=1e-9)

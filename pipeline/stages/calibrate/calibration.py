@@ -25,7 +25,7 @@ Choices the paper leaves open, made here:
   every support shows at least three markers (a frame without one of the
   supports says nothing about that support's parameters);
 * the start poses come from the closed-form support fit
-  (:func:`pipeline.stages.identify.ekf.pose_from_supports`) under ``p_0``;
+  (:func:`pipeline.core.marker_chain.pose_from_supports`) under ``p_0``;
 * an optional robust loss (``soft_l1``, scale ``f_scale_mm``) keeps a ghost
   marker in one of the frames from biasing the parameters;
 * the reported residual RMS is over the inlier samples (within
@@ -45,9 +45,9 @@ from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
 from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
+from pipeline.core.marker_chain import MarkerChain, full_support_frames, pose_from_supports
 from pipeline.core.markers import MarkerModel
-from pipeline.stages.identify.ekf import MarkerChain, _full_support_frames, pose_from_supports
+from pipeline.core.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ def choose_frames(markers_mm: FloatArray, n_frames: int, chain: MarkerChain, min
     array of int, shape (<= n_frames,)
         Fewer if the subject has fewer usable frames.
     """
-    ok = np.flatnonzero(_full_support_frames(markers_mm, chain, min_per_support))
+    ok = np.flatnonzero(full_support_frames(markers_mm, chain, min_per_support))
     if len(ok) == 0:
         return ok
     pick = np.unique(np.linspace(0, len(ok) - 1, min(n_frames, len(ok))).round().astype(int))

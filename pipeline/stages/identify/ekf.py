@@ -23,7 +23,9 @@ update has the equivalent *information form* (a 7x7 problem)
 
 which is the same gain ``K_k = P H^T S^{-1}`` (matrix inversion lemma) and lets
 missing markers simply drop out of the sums (no zero filling). The kernel is
-compiled with numba and processes all trials of a batch in one call.
+compiled with numba and processes all trials of a batch in one call; the
+marker positions and Jacobians ``J_m`` come from the core's kinematics kernel
+(:data:`pipeline.core.kinematics.FAST`, compiled with the same fastmath flags).
 
 Robustness, beyond the paper:
 
@@ -52,9 +54,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pipeline.core.arm import JOINT_AXIS, N_JOINTS
+from pipeline.core.kinematics import FAST, FASTMATH_FLAGS, workspace
+from pipeline.core.marker_chain import MarkerChain, pose_from_supports, support_counts
 from pipeline.core.types import FloatArray
-from pipeline.core.markers import SUPPORTS, MarkerModel, kabsch_frames
 
 #: Per-frame flag bits of the identified joints (column ``flags``).
 FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
@@ -62,102 +64,11 @@ FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints
 FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
 FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds EkfSettings.uncertain_std_rad (poorly determined)
 
-_AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
-#: Centre of each joint's axis: 0 shoulder, 1 elbow, 2 wrist.
-_JOINT_ORIGIN = np.array([0, 0, 0, 1, 1, 2, 2], dtype=np.int64)
-# Reassociation and fused multiply-add, but NaN/inf semantics kept (missing markers are NaN).
-_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
-
-
-@dataclass(frozen=True)
-class MarkerChain:
-    """The marker model of one subject as the arrays the compiled kernel needs.
-
-    Every marker is rigidly attached to one segment; ``local_mm`` is its
-    position in that segment's frame relative to the segment's proximal joint
-    centre (shoulder, elbow or wrist).
-
-    Attributes
-    ----------
-    segment : array of int, shape (m,)
-        Segment of each marker: 0 upper arm, 1 forearm, 2 hand.
-    local_mm : array, shape (m, 3)
-    l_ua_mm, l_fa_mm : float
-        Bone lengths.
-    shoulder_mm : array, shape (3,)
-        Shoulder centre in the chest-plate frame.
-    """
-
-    segment: np.ndarray
-    local_mm: FloatArray
-    l_ua_mm: float
-    l_fa_mm: float
-    shoulder_mm: FloatArray
-
-    @classmethod
-    def from_model(cls, model: MarkerModel, params: FloatArray) -> "MarkerChain":
-        """Read the segment-local marker positions off the model at the zero pose.
-
-        At ``q = 0`` every segment frame is the identity, so a marker's local
-        position is its predicted position minus its segment's proximal joint.
-        This works for any marker model whose markers are rigid on the chain's
-        segments and which names each support's markers in ``support_slices``.
-        """
-        params = np.asarray(params, dtype=float)
-        geometry = model.geometry(params)
-        at_zero = model.predict(np.zeros((1, N_JOINTS)), params)[0]
-        segment = np.empty(model.n_markers, dtype=np.int64)
-        for g, support in enumerate(SUPPORTS):
-            segment[model.support_slices[support]] = g
-        shoulder = np.asarray(geometry.shoulder_mm, dtype=float)
-        origins = np.stack(
-            [shoulder, shoulder + [0.0, geometry.l_ua_mm, 0.0], shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0]]
-        )
-        return cls(
-            segment=segment,
-            local_mm=at_zero - origins[segment],
-            l_ua_mm=float(geometry.l_ua_mm),
-            l_fa_mm=float(geometry.l_fa_mm),
-            shoulder_mm=shoulder,
-        )
-
-    @property
-    def n_markers(self) -> int:
-        return len(self.segment)
-
-    def predict(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Markers and their Jacobian with the compiled kernel (for tests and logging).
-
-        Parameters
-        ----------
-        q_rad : array, shape (n, 7)
-
-        Returns
-        -------
-        markers_mm : array, shape (n, m, 3)
-        jacobian : array, shape (n, m, 3, 7), mm/rad
-        """
-        q = np.ascontiguousarray(np.atleast_2d(q_rad), dtype=float)
-        n, m = len(q), self.n_markers
-        pos = np.empty((n, m, 3))
-        jac = np.zeros((n, m, 3, N_JOINTS))
-        work = np.empty((N_JOINTS + 1, 3, 3))
-        origins = np.empty((3, 3))
-        axes = np.empty((N_JOINTS, 3))
-        for k in range(n):
-            _fk_jac(q[k], self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
-                    work, origins, axes, pos[k], jac[k], True)
-        return pos, jac
-
-    def joints_xyz(self, q_rad: FloatArray) -> FloatArray:
-        """Shoulder, elbow, wrist positions, shape (n, 3, 3) mm (for the skeleton view)."""
-        q = np.ascontiguousarray(np.atleast_2d(q_rad), dtype=float)
-        out = np.empty((len(q), 3, 3))
-        work = np.empty((N_JOINTS + 1, 3, 3))
-        for k in range(len(q)):
-            _rotations(q[k], work)
-            _joint_origins(work, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm, out[k])
-        return out
+# The filter's own loops are compiled with the kinematics kernel's fastmath flags (its FAST flavour).
+_FASTMATH = FASTMATH_FLAGS
+#: Markers (m, 3) and their Jacobian (m, 3, 7) at one pose: the kernel's FAST flavour (a module
+#: global, so that the compiled loops below can call it).
+_markers_at = FAST.attached_points
 
 
 @dataclass(frozen=True)
@@ -233,83 +144,6 @@ class EkfResult:
 
 
 # ----------------------------------------------------------------------------- compiled kernels
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _rot_right(R, axis, angle, out):
-    """out = R @ Rot(axis, angle) (3x3), right-handed rotation about a local axis."""
-    c = np.cos(angle)
-    s = np.sin(angle)
-    for i in range(3):
-        r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
-        if axis == 0:
-            out[i, 0] = r0
-            out[i, 1] = r1 * c + r2 * s
-            out[i, 2] = -r1 * s + r2 * c
-        elif axis == 1:
-            out[i, 0] = r0 * c - r2 * s
-            out[i, 1] = r1
-            out[i, 2] = r0 * s + r2 * c
-        else:
-            out[i, 0] = r0 * c + r1 * s
-            out[i, 1] = -r0 * s + r1 * c
-            out[i, 2] = r2
-
-
-@njit(cache=True, fastmath=_FASTMATH)
-def _rotations(q, work):
-    """work[k] = rotation after the first k joints, shape (8, 3, 3)."""
-    for i in range(3):
-        for j in range(3):
-            work[0, i, j] = 1.0 if i == j else 0.0
-    for k in range(7):
-        _rot_right(work[k], _AXIS[k], q[k], work[k + 1])
-
-
-@njit(cache=True, fastmath=_FASTMATH)
-def _joint_origins(work, l_ua, l_fa, t, origins):
-    """Shoulder, elbow and wrist centres (3, 3) from the cumulative rotations."""
-    for i in range(3):
-        origins[0, i] = t[i]
-        origins[1, i] = t[i] + l_ua * work[3, i, 1]
-        origins[2, i] = origins[1, i] + l_fa * work[5, i, 1]
-
-
-@njit(cache=True, fastmath=_FASTMATH)
-def _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, a, pos, J, want_jac):
-    """Markers (m, 3) and, if ``want_jac``, d markers / dq (m, 3, 7) at one pose.
-
-    Joint j's column is ``a_j x (p - o_j)`` (axis times lever arm) for the
-    joints upstream of the marker's segment; the others stay untouched (the
-    caller keeps them zero).
-    """
-    _rotations(q, work)
-    _joint_origins(work, l_ua, l_fa, t, origins)
-    # World axis of each joint (a, (7, 3) workspace): the rotation before it applied to its local axis.
-    for j in range(7):
-        ax = _AXIS[j]
-        a[j, 0] = work[j, 0, ax]
-        a[j, 1] = work[j, 1, ax]
-        a[j, 2] = work[j, 2, ax]
-    for m in range(seg.shape[0]):
-        g = seg[m]
-        f = 3 + 2 * g  # index of the segment's frame in `work`
-        l0, l1, l2 = local[m, 0], local[m, 1], local[m, 2]
-        p0 = origins[g, 0] + work[f, 0, 0] * l0 + work[f, 0, 1] * l1 + work[f, 0, 2] * l2
-        p1 = origins[g, 1] + work[f, 1, 0] * l0 + work[f, 1, 1] * l1 + work[f, 1, 2] * l2
-        p2 = origins[g, 2] + work[f, 2, 0] * l0 + work[f, 2, 1] * l1 + work[f, 2, 2] * l2
-        pos[m, 0] = p0
-        pos[m, 1] = p1
-        pos[m, 2] = p2
-        if want_jac:
-            for j in range(f):
-                o = _JOINT_ORIGIN[j]
-                d0 = p0 - origins[o, 0]
-                d1 = p1 - origins[o, 1]
-                d2 = p2 - origins[o, 2]
-                J[m, 0, j] = a[j, 1] * d2 - a[j, 2] * d1
-                J[m, 1, j] = a[j, 2] * d0 - a[j, 0] * d2
-                J[m, 2, j] = a[j, 0] * d1 - a[j, 1] * d0
 
 
 @njit(cache=True, fastmath=_FASTMATH)
@@ -438,9 +272,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     flags (N,), used (N, m).
     """
     m_count = seg.shape[0]
-    work = np.empty((8, 3, 3))
-    origins = np.empty((3, 3))
-    axes = np.empty((7, 3))
+    work, origins, axes = workspace()
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     r = np.empty((m_count, 3))
@@ -501,7 +333,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                 x_lin[i] = x[i]
             solved = False
             for it in range(max_iter):
-                _fk_jac(x_lin, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
+                _markers_at(x_lin, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
                 for mk in range(m_count):
                     if active[mk]:
                         s = 0.0
@@ -630,9 +462,7 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
     Missing markers drop out. Returns the final RMS marker distance (mm).
     """
     m_count = seg.shape[0]
-    work = np.empty((8, 3, 3))
-    origins = np.empty((3, 3))
-    axes = np.empty((7, 3))
+    work, origins, axes = workspace()
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     r = np.empty((m_count, 3))
@@ -659,7 +489,7 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
             g[i] = 0.0
             for j in range(7):
                 A[i, j] = 0.0
-        _fk_jac(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
+        _markers_at(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, True)
         for f in range(frames.shape[0]):
             k = frames[f]
             for mk in range(m_count):
@@ -710,14 +540,12 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
 def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
     """Per-frame sum of squared marker distances |y - f(q)|^2 over used markers (mm^2)."""
     n, m_count = used.shape
-    work = np.empty((8, 3, 3))
-    origins = np.empty((3, 3))
-    axes = np.empty((7, 3))
+    work, origins, axes = workspace()
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
     out = np.zeros(n)
     for k in range(n):
-        _fk_jac(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, False)
+        _markers_at(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, False)
         s = 0.0
         for mk in range(m_count):
             if used[k, mk]:
@@ -729,86 +557,6 @@ def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
 
 
 # ----------------------------------------------------------------------------- numpy front end
-
-
-def _euler_from_supports(R_seg: FloatArray) -> FloatArray:
-    """Joint angles from the three segment rotations, shape (n, 3, 3, 3) -> (n, 7).
-
-    ``R_ua = Ry(q1) Rz(q2) Rx(q3)``, ``R_ua^T R_fa = Rz(q4) Ry(q5)``,
-    ``R_fa^T R_h = Rx(q6) Rz(q7)`` (ARM_MODEL.md); the two-angle factors are
-    read off by least squares on the matrix entries (``atan2`` of pairs), so a
-    noisy rotation still gives the nearest angles.
-    """
-    R_ua, R_fa, R_h = R_seg[:, 0], R_seg[:, 1], R_seg[:, 2]
-    q = np.empty((len(R_seg), 7))
-    q[:, 1] = np.arctan2(R_ua[:, 1, 0], np.hypot(R_ua[:, 0, 0], R_ua[:, 2, 0]))
-    q[:, 0] = np.arctan2(-R_ua[:, 2, 0], R_ua[:, 0, 0])
-    q[:, 2] = np.arctan2(-R_ua[:, 1, 2], R_ua[:, 1, 1])
-    M = np.einsum("nji,njk->nik", R_ua, R_fa)  # Rz(q4) Ry(q5)
-    q[:, 3] = np.arctan2(-M[:, 0, 1], M[:, 1, 1])
-    q[:, 4] = np.arctan2(-M[:, 2, 0], M[:, 2, 2])
-    M = np.einsum("nji,njk->nik", R_fa, R_h)  # Rx(q6) Rz(q7)
-    q[:, 6] = np.arctan2(-M[:, 0, 1], M[:, 0, 0])
-    q[:, 5] = np.arctan2(-M[:, 1, 2], M[:, 2, 2])
-    return q
-
-
-def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatArray, upper: FloatArray) -> FloatArray:
-    """Closed-form first guess of q from each support's rigid fit (Kabsch).
-
-    Each support alone fixes its segment's rotation; the joint angles follow
-    from the relative rotations. A segment whose support has fewer than three
-    visible markers takes its joints' mid-range values. Angles are wrapped by
-    2 pi into the joint limits where possible, then clipped.
-
-    Parameters
-    ----------
-    markers_mm : array, shape (n, m, 3)
-        Chest-frame markers, NaN where missing.
-    chain : MarkerChain
-    lower, upper : array, shape (7,)
-
-    Returns
-    -------
-    q_rad : array, shape (n, 7)
-    """
-    n = len(markers_mm)
-    R_seg = np.empty((n, 3, 3, 3))
-    for g in range(3):
-        idx = np.flatnonzero(chain.segment == g)
-        R, _ = kabsch_frames(markers_mm[:, idx], chain.local_mm[idx])
-        R_seg[:, g] = R
-    with np.errstate(invalid="ignore"):
-        q = _euler_from_supports(R_seg)
-    mid = 0.5 * (lower + upper)
-    q = np.where(np.isfinite(q), q, mid)
-    for shift in (2 * np.pi, -2 * np.pi):
-        moved = q + shift
-        q = np.where((q < lower) | (q > upper), np.where((moved >= lower) & (moved <= upper), moved, q), q)
-    return np.clip(q, lower, upper)
-
-
-@njit(cache=True)
-def _support_counts(y, seg, out):
-    """out[k, g] = visible markers of support g in frame k."""
-    for k in range(y.shape[0]):
-        for g in range(3):
-            out[k, g] = 0
-        for mk in range(y.shape[1]):
-            if np.isfinite(y[k, mk, 0]) and np.isfinite(y[k, mk, 1]) and np.isfinite(y[k, mk, 2]):
-                out[k, seg[mk]] += 1
-
-
-def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> np.ndarray:
-    """Visible markers of each support per frame, shape (n, 3) int."""
-    out = np.empty((len(markers_mm), 3), dtype=np.int64)
-    _support_counts(np.ascontiguousarray(markers_mm, dtype=float), chain.segment, out)
-    return out
-
-
-def _full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
-    """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
-    return np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
 
 
 def initial_states(

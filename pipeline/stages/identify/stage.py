@@ -39,10 +39,11 @@ from pipeline.core.types import FloatArray
 from pipeline.core.context import RunContext, selection_from_config
 from pipeline.core.errors import ConfigError, DataError, PipelineError, StageFailed
 from pipeline.core.io import atomic_path, read_table, write_table
+from pipeline.core.marker_chain import MarkerChain, support_counts
 from pipeline.core.markers import PARAM_NAMES
 from pipeline.core.rawdata import MANIFEST, MARKERS_FILE, read_manifest
 from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_FIELDS
-from pipeline.stages.identify.ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
+from pipeline.stages.identify.ekf import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, EkfSettings, initial_states, residual_ss, run_ekf
 from pipeline.core.rejections import Rejected
 from pipeline.core.subject_markers import check_marker_names, load_subject, marker_model_for
 from pipeline.core.parallel import map_subjects
