@@ -17,7 +17,8 @@ from pipeline.core.markers import MarkerModel
 from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.core.trials import SubjectMarkers, TrialKey
 from pipeline.core.types import FloatArray
-from pipeline.stages.identify.ekf import EkfSettings, MarkerChain, initial_states, residual_ss, run_ekf, support_counts
+from pipeline.core.marker_chain import MarkerChain, support_counts
+from pipeline.stages.identify.ekf import EkfSettings, initial_states, residual_ss, run_ekf
 
 
 @dataclass(frozen=True)
