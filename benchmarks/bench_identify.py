@@ -83,12 +83,16 @@ def biorbd_trial(biomod: str, markers_mm: np.ndarray, rate_hz: float) -> tuple[n
 
 
 def ours_batch(markers_mm: np.ndarray, offsets: np.ndarray, chain, settings, initial_frames: int):
-    """This project's identification of a batch of trials: (q (n, 7), seconds)."""
+    """This project's identification of a batch of trials: (q (n, 7), seconds).
+
+    ``settings`` is ``(IdentifyConfig, (lower, upper))``: the filter's options and D_q.
+    """
     from pipeline.stages.identify.ekf import initial_states, run_ekf
 
     start = timer()
-    x0, _ = initial_states(markers_mm, offsets, chain, settings, initial_frames)
-    q = run_ekf(markers_mm, offsets, chain, settings, x0).q_rad
+    options, limits = settings
+    x0, _ = initial_states(markers_mm, offsets, chain, limits, initial_frames)
+    q = run_ekf(markers_mm, offsets, chain, options, limits, x0).q_rad
     return q, timer() - start
 
 
@@ -116,7 +120,7 @@ def ensure_dataset(raw: str | None, work: Path) -> Path:
     if raw:
         return Path(raw)
     from pipeline import runner
-    from pipeline.config import compose_config, resolve_config
+    from pipeline.config import compose_config
     from pipeline.core.context import RunContext
 
     cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
@@ -146,7 +150,6 @@ def main() -> None:
     from pipeline.core.markers import RigidSupportMarkerModel
     from pipeline.core.artifacts.raw import read_manifest
     from pipeline.core.marker_chain import MarkerChain
-    from pipeline.stages.identify import stage as identify_stage
     from pipeline.core.subject_markers import load_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
@@ -157,7 +160,7 @@ def main() -> None:
     cfg = resolve_config(compose_config([f"paths.root={REPO}"]))
     model = RigidSupportMarkerModel(hand_length_mm=float(cfg.arm.hand_length_mm))
     lower, upper = cfg.arm.limits_rad()
-    settings = identify_stage.ekf_settings(cfg)
+    settings = (cfg.identify, (lower, upper))
     rate = float(manifest["rate_hz"])
     truth_table = pq.read_table(raw_dir / "truth" / "joints.parquet",
                                 filters=[("subject", "in", list(args.subjects))]).to_pandas()
@@ -207,7 +210,7 @@ def main() -> None:
                 q_ours.append(q)
             ours_s.append(total)
         # the paper's forward filter alone (identify.smoother=false)
-        forward = dataclasses.replace(settings, smoother=False)
+        forward = (dataclasses.replace(cfg.identify, smoother=False), (lower, upper))
         fwd_s = []
         for _ in range(args.repeats):
             total = 0.0

@@ -10,15 +10,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.core.marker_chain import MarkerChain, pose_from_supports
 from pipeline.core.markers import RigidSupportMarkerModel
-from pipeline.stages.identify.ekf import (
-    FLAG_CLAMPED,
-    FLAG_NO_MARKER,
-    FLAG_SUPPORT_MISSING,
-    FLAG_UNCERTAIN,
-    EkfSettings,
-    initial_states,
-    run_ekf,
-)
+from pipeline.config.identify import IdentifyConfig
+from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
+from pipeline.stages.identify.ekf import initial_states, run_ekf
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 
 
@@ -35,12 +29,19 @@ def subject(model: RigidSupportMarkerModel):
     return params, MarkerChain.from_model(model, params), trials
 
 
-def settings(**kw) -> EkfSettings:
-    base = EkfSettings(
-        process_std_rad=np.full(7, 0.003), measurement_std_mm=0.5, initial_std_rad=0.05, gate_mm=15.0,
-        max_iterations=3, relin_tol_rad=0.02, smoother=True, lower_rad=LIMITS[:, 0].copy(), upper_rad=LIMITS[:, 1].copy(),
-    )
-    return dataclasses.replace(base, **kw)
+@dataclasses.dataclass(frozen=True)
+class FilterSettings:
+    """What the filter takes: the identify options and the joint limits D_q."""
+
+    options: IdentifyConfig
+    limits: tuple[np.ndarray, np.ndarray]
+
+
+def settings(lower_rad=None, upper_rad=None, **kw) -> FilterSettings:
+    base = dict(process_std_rad=[0.003] * 7, measurement_std_mm=0.5, initial_std_rad=0.05, gate_mm=15.0,
+                max_iterations=3, relin_tol_rad=0.02, smoother=True)
+    limits = (LIMITS[:, 0].copy() if lower_rad is None else lower_rad, LIMITS[:, 1].copy() if upper_rad is None else upper_rad)
+    return FilterSettings(IdentifyConfig(**{**base, **kw}), limits)
 
 
 def stacked(trials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -50,9 +51,9 @@ def stacked(trials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return y, q, offsets
 
 
-def identify(chain: MarkerChain, y, offsets, s: EkfSettings):
-    x0, _ = initial_states(y, offsets, chain, s, 5)
-    return run_ekf(y, offsets, chain, s, x0)
+def identify(chain: MarkerChain, y, offsets, s: FilterSettings):
+    x0, _ = initial_states(y, offsets, chain, s.limits, 5)
+    return run_ekf(y, offsets, chain, s.options, s.limits, x0)
 
 
 def rmse_deg(a, b) -> np.ndarray:
@@ -66,10 +67,10 @@ def test_one_update_equals_the_covariance_form_ekf(subject) -> None:
     y[1, 3] = np.nan  # a missing marker drops out of the update
     s = settings(max_iterations=1, gate_mm=np.inf, smoother=False, initial_std_rad=0.1)
     x0 = trials[0].q_rad[:1] + 0.01
-    res = run_ekf(y, np.array([0, 2]), chain, s, x0)
+    res = run_ekf(y, np.array([0, 2]), chain, s.options, s.limits, x0)
     # numpy reference
     q, P = x0[0].copy(), np.eye(7) * 0.1**2
-    Q, sigma2 = np.diag(s.process_std_rad**2), s.measurement_std_mm**2
+    Q, sigma2 = np.diag(np.asarray(s.options.process_std_rad) ** 2), s.options.measurement_std_mm**2
     for k in range(2):
         if k:
             P = P + Q
@@ -90,10 +91,10 @@ def test_rts_smoother_matches_a_reference_pass(subject) -> None:
     y, offsets = trials[1].arm_chest_mm[:60], np.array([0, 60])
     s = settings(max_iterations=1, gate_mm=np.inf)
     x0 = trials[1].q_rad[:1]
-    smooth = run_ekf(y, offsets, chain, s, x0).q_rad
+    smooth = run_ekf(y, offsets, chain, s.options, s.limits, x0).q_rad
     # Reference: forward EKF keeping P_{k|k}, then the textbook RTS recursion.
-    q, P = x0[0].copy(), np.eye(7) * s.initial_std_rad**2
-    Q, sigma2 = np.diag(s.process_std_rad**2), s.measurement_std_mm**2
+    q, P = x0[0].copy(), np.eye(7) * s.options.initial_std_rad**2
+    Q, sigma2 = np.diag(np.asarray(s.options.process_std_rad) ** 2), s.options.measurement_std_mm**2
     xf, Pf = [], []
     for k in range(60):
         if k:
@@ -194,7 +195,7 @@ def test_initial_state_and_closed_form_pose(subject) -> None:
     trial = trials[3]
     guess = pose_from_supports(trial.arm_chest_mm[:5], chain, LIMITS[:, 0], LIMITS[:, 1])
     assert np.all(rmse_deg(guess, trial.q_rad[:5]) < 3.0)
-    x0, rms = initial_states(trial.arm_chest_mm, np.array([0, len(trial.q_rad)]), chain, settings(), 5)
+    x0, rms = initial_states(trial.arm_chest_mm, np.array([0, len(trial.q_rad)]), chain, settings().limits, 5)
     assert np.all(np.abs(np.degrees(x0[0] - trial.q_rad[2])) < 1.0)
     # a least-squares optimum fits the static start at least as well as the true pose does
     f = chain.predict(np.repeat(trial.q_rad[2:3], 5, axis=0))[0]
@@ -213,7 +214,7 @@ def test_the_hand_is_found_again_when_the_state_is_far_off(model) -> None:
     y[:100, hand] = np.nan  # the hand is hidden at the start ...
     x0 = trial.q_rad[:1].copy()
     x0[0, 5:] += [0.5, -0.4]  # ... so a wrong initial wrist pose goes unnoticed (~40 mm off at the hand)
-    res = run_ekf(y, np.array([0, 300]), chain, settings(smoother=False), x0)
+    res = run_ekf(y, np.array([0, 300]), chain, settings(smoother=False).options, settings().limits, x0)
     assert not res.n_gated[100:].any()
     assert np.all(res.used[100:, hand])
     assert np.all(rmse_deg(res.q_rad[110:], trial.q_rad[110:]) < 1.5)  # forward filter, unsmoothed chest frame

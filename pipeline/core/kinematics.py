@@ -22,20 +22,17 @@ batches of poses:
 
 Lengths are in mm and angles in rad throughout.
 
-Flavours: one source, compiled three times
-------------------------------------------
+Flavours: one source, compiled twice
+------------------------------------
 The kernel's functions are written once, below, as plain Python, and
-:func:`_compile` compiles them into three flavours (:data:`FAST`,
-:data:`EXACT`, :data:`FMA`) that differ only in floating-point rounding.
-Each flavour gives its callers, to the bit, what they computed before the
-kernel was shared (the pipeline's output files are byte-identical):
+:func:`_compile` compiles them into two flavours (:data:`EXACT`,
+:data:`FMA`) that differ only in floating-point rounding, both strict IEEE
+(no ``fastmath``: its contraction and reassociation made results depend on
+whether numba had just compiled the code or loaded it from its cache):
 
-* :data:`FAST` - numba ``fastmath`` (:data:`FASTMATH_FLAGS`: FMA contraction
-  and reassociation, NaN/inf semantics kept because missing markers are NaN).
-  The EKF's hot path (~500k frames/s) is compiled this way, and the EKF's own
-  loops with the same flags; fastmath is what lets LLVM fuse and vectorise it.
-* :data:`EXACT` - strict IEEE, every product and sum rounded on its own: the
-  planner's potential and gradient (:func:`points_and_jacobian`).
+* :data:`EXACT` - every product and sum rounded on its own: the EKF's hot
+  path (:mod:`pipeline.stages.identify.ekf`, ~530k frames/s on one core) and
+  the planner's potential and gradient (:func:`points_and_jacobian`).
 * :data:`FMA` - strict IEEE, except that the rotation composition
   ``R Rot(axis, q)`` is :func:`_rot_right_matmul`: the full 3x3 product
   summed over ``k = 0, 1, 2`` with fused multiply-adds, which is how numpy's
@@ -48,15 +45,15 @@ kernel was shared (the pipeline's output files are byte-identical):
 The flavours agree to ~1e-13 mm (tests check 1e-9 mm). IEEE ``+`` and ``*``
 are commutative, so operand order inside an expression does not change
 :data:`EXACT` or :data:`FMA`; what changes results in the last bits is where
-products are fused (FMA) and fastmath's contraction and reassociation. The
+products are fused (FMA). The
 points, lever arms and cross products are the same source in every flavour;
 only the rotation step has a second (matmul-order) source.
 
 How a flavour is compiled: every kernel function is cloned with its own
 globals, in which the names of the other kernel functions refer to the same
 flavour's compiled versions, and its own ``__qualname__`` (so that numba's
-on-disk cache keeps the flavours apart), then ``njit``-ed with the
-flavour's fastmath flags. Compilation is lazy: a flavour's function is
+on-disk cache keeps the flavours apart; its cache key would not tell them
+apart otherwise), then ``njit``-ed. Compilation is lazy: a flavour's function is
 compiled (or loaded from the cache) on its first call.
 """
 
@@ -81,8 +78,6 @@ N_JOINTS = 7
 JOINT_AXIS = (1, 2, 0, 2, 1, 0, 2)
 #: Centre of each joint's axis: 0 shoulder, 1 elbow, 2 wrist.
 JOINT_CENTRE = (0, 0, 0, 1, 1, 2, 2)
-#: Reassociation and fused multiply-add, but NaN/inf semantics kept (missing markers are NaN).
-FASTMATH_FLAGS = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 _AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
 _JOINT_ORIGIN = np.asarray(JOINT_CENTRE, dtype=np.int64)
@@ -107,7 +102,7 @@ def _fma(typingctx, a, b, c):  # pragma: no cover - compiled
 def _rot_right(R, axis, angle, out):  # pragma: no cover - compiled
     """out = R @ Rot(axis, angle) (3x3), right-handed rotation about a local axis.
 
-    Two products per mixed entry, each rounded (EXACT) or contracted as fastmath decides (FAST).
+    Two products per mixed entry, each rounded on its own (EXACT).
     """
     c = np.cos(angle)
     s = np.sin(angle)
@@ -344,7 +339,7 @@ def _clone(func: Callable[..., Any], namespace: dict[str, Any], flavour: str) ->
     return clone
 
 
-def _compile(name: str, fastmath: bool | set[str], matmul: bool) -> Kernel:
+def _compile(name: str, matmul: bool) -> Kernel:
     """Compile every function of :data:`_KERNEL_SOURCE` in one flavour (lazily, cached on disk).
 
     ``matmul`` binds ``_rot_right`` to :func:`_rot_right_matmul` (the FMA flavour).
@@ -353,18 +348,16 @@ def _compile(name: str, fastmath: bool | set[str], matmul: bool) -> Kernel:
     compiled = {}
     for func, options in _KERNEL_SOURCE:
         source = _rot_right_matmul if (matmul and func is _rot_right) else func
-        dispatcher = njit(cache=True, fastmath=fastmath, **options)(_clone(source, namespace, name))
+        dispatcher = njit(cache=True, **options)(_clone(source, namespace, name))
         namespace[func.__name__] = dispatcher  # calls inside the flavour resolve to the flavour
         compiled[func.__name__.lstrip("_")] = dispatcher
     return Kernel(name=name, **{f: compiled[f] for f in Kernel.__dataclass_fields__ if f != "name"})
 
 
-#: The EKF's flavour (fastmath); the EKF's own kernels use :data:`FASTMATH_FLAGS` as well.
-FAST = _compile("fast", FASTMATH_FLAGS, matmul=False)
-#: Strict IEEE, every operation rounded: the planner's.
-EXACT = _compile("exact", False, matmul=False)
+#: Strict IEEE, every operation rounded: the EKF's and the planner's.
+EXACT = _compile("exact", matmul=False)
 #: Strict IEEE with numpy/BLAS's fused rotation composition: the numpy API's.
-FMA = _compile("fma", False, matmul=True)
+FMA = _compile("fma", matmul=True)
 
 
 def as_joint_array(q_rad: FloatArray) -> FloatArray:
@@ -406,8 +399,6 @@ def points_and_jacobian(q_rad: FloatArray, geometry: ArmGeometry) -> tuple[Float
 
 __all__ = [
     "EXACT",
-    "FAST",
-    "FASTMATH_FLAGS",
     "FMA",
     "JOINT_AXIS",
     "JOINT_CENTRE",

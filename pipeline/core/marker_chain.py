@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pipeline.core.kinematics import FAST, N_JOINTS, as_joint_array
+from pipeline.core.kinematics import EXACT, N_JOINTS, as_joint_array
 from pipeline.core.markers import SUPPORTS, MarkerModel, kabsch_frames
 from pipeline.core.types import BoolArray, FloatArray, IntArray
 
@@ -78,7 +78,7 @@ class MarkerChain:
         return len(self.segment)
 
     def predict(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Markers and their Jacobian with the EKF's kernel (:data:`~pipeline.core.kinematics.FAST`).
+        """Markers and their Jacobian with the EKF's kernel (:data:`~pipeline.core.kinematics.EXACT`).
 
         Parameters
         ----------
@@ -92,7 +92,7 @@ class MarkerChain:
         q = as_joint_array(q_rad)
         pos = np.empty((len(q), self.n_markers, 3))
         jac = np.zeros((len(q), self.n_markers, 3, N_JOINTS))
-        FAST.attached_points_batch(q, self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
+        EXACT.attached_points_batch(q, self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
                                    pos, jac)
         return pos, jac
 
@@ -100,7 +100,7 @@ class MarkerChain:
         """Shoulder, elbow, wrist positions, shape (n, 3, 3) mm (for the skeleton view)."""
         q = as_joint_array(q_rad)
         points = np.empty((len(q), 4, 3))
-        FAST.pose_batch(q, self.l_ua_mm, self.l_fa_mm, 0.0, self.shoulder_mm, points, np.empty((len(q), 3, 3, 3)),
+        EXACT.pose_batch(q, self.l_ua_mm, self.l_fa_mm, 0.0, self.shoulder_mm, points, np.empty((len(q), 3, 3, 3)),
                         np.empty((len(q), N_JOINTS, 3)))
         return points[:, :3]
 

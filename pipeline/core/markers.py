@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm import N_JOINTS, ArmGeometry, ArmPose, axis_rotation, forward_kinematics, point_jacobian
+from pipeline.core.arm import ArmGeometry, ArmPose, axis_rotation, forward_kinematics, point_jacobian
 from pipeline.core.types import FloatArray
 
 SUPPORTS = ("upper_arm", "forearm", "hand")

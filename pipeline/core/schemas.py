@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS  # noqa: F401  (re-exported until every importer uses core.trials)
 
 from pipeline.core.errors import DataError
 

@@ -7,12 +7,12 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.core.arm import JOINT_AXIS, ArmGeometry, arm_points_jacobian, axis_rotation, forward_kinematics, point_jacobian
-from pipeline.core.kinematics import EXACT, FAST, FMA, Kernel, points_and_jacobian, workspace
+from pipeline.core.kinematics import EXACT, FMA, Kernel, points_and_jacobian, workspace
 from pipeline.core.marker_chain import MarkerChain
 from pipeline.core.markers import RigidSupportMarkerModel
 from tests.arm_synthetic import LIMITS, subject_params
 
-FLAVOURS = {"fast": FAST, "exact": EXACT, "fma": FMA}
+FLAVOURS = {"exact": EXACT, "fma": FMA}
 
 # Paper Table 1 (rad) and the hand positions ARM_MODEL.md gives for them (mm).
 TABLE1 = {
@@ -183,11 +183,11 @@ def test_kernel_batch_equals_one_pose_at_a_time(flavour: str, rng: np.random.Gen
 
 
 def test_the_flavours_are_compiled_apart(rng: np.random.Generator) -> None:
-    """fastmath, strict IEEE and matmul-order FMA round differently: none is another's cached code."""
+    """Strict IEEE and matmul-order FMA round differently: neither is the other's cached code."""
     q = rng.uniform(-np.pi, np.pi, size=(500, 7))
     geometry = ArmGeometry()
     frames = {name: _pose_batch(kernel, q, geometry)[1] for name, kernel in FLAVOURS.items()}
-    for a, b in (("fast", "exact"), ("fast", "fma"), ("exact", "fma")):
+    for a, b in (("exact", "fma"),):
         assert np.any(frames[a] != frames[b]), (a, b)
         assert_allclose(frames[a], frames[b], atol=1e-14)
 

@@ -25,7 +25,15 @@ which is the same gain ``K_k = P H^T S^{-1}`` (matrix inversion lemma) and lets
 missing markers simply drop out of the sums (no zero filling). The kernel is
 compiled with numba and processes all trials of a batch in one call; the
 marker positions and Jacobians ``J_m`` come from the core's kinematics kernel
-(:data:`pipeline.core.kinematics.FAST`, compiled with the same fastmath flags).
+(:data:`pipeline.core.kinematics.EXACT`).
+
+Strict IEEE arithmetic, no ``fastmath``: with numba's fastmath flags (FMA
+contraction, reassociation) the filter's output depended, in the last bits,
+on whether its code had just been compiled or was loaded from numba's on-disk
+cache (LLVM fuses differently across the inlined calls), so a first and a
+second run of the same settings differed by ~1e-15 rad. Without them the
+output is the same every time, and the filter is no slower here (about 530k
+frames/s on one core either way).
 
 Robustness, beyond the paper:
 
@@ -54,59 +62,15 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pipeline.core.kinematics import FAST, FASTMATH_FLAGS, workspace
+from pipeline.config.identify import IdentifyConfig
+from pipeline.core.kinematics import EXACT, workspace
 from pipeline.core.marker_chain import MarkerChain, pose_from_supports, support_counts
+from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.core.types import FloatArray
 
-#: Per-frame flag bits of the identified joints (column ``flags``).
-FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoothed only
-FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
-FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
-FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds EkfSettings.uncertain_std_rad (poorly determined)
-
-# The filter's own loops are compiled with the kinematics kernel's fastmath flags (its FAST flavour).
-_FASTMATH = FASTMATH_FLAGS
-#: Markers (m, 3) and their Jacobian (m, 3, 7) at one pose: the kernel's FAST flavour (a module
-#: global, so that the compiled loops below can call it).
-_markers_at = FAST.attached_points
-
-
-@dataclass(frozen=True)
-class EkfSettings:
-    """Noise model and robustness options of the filter.
-
-    Attributes
-    ----------
-    process_std_rad : array, shape (7,)
-        Standard deviation of the random-walk increment ``w_k`` per frame (Q = diag(std^2)).
-    measurement_std_mm : float
-        Standard deviation of each marker coordinate (R = std^2 I).
-    initial_std_rad : float
-        Standard deviation of the initial state around its least-squares fit (P_0).
-    gate_mm : float
-        Posterior residual beyond which a marker sample is rejected (inf: no gate).
-    max_iterations : int
-        Linearisations per update (1 is the plain EKF).
-    relin_tol_rad : float
-        Re-linearise only when the update step exceeds this.
-    smoother : bool
-        Run the Rauch-Tung-Striebel backward pass.
-    lower_rad, upper_rad : array, shape (7,)
-        Joint limits D_q.
-    uncertain_std_rad : float
-        Filtered standard deviation above which a frame gets :data:`FLAG_UNCERTAIN`.
-    """
-
-    process_std_rad: FloatArray
-    measurement_std_mm: float
-    initial_std_rad: float
-    gate_mm: float
-    max_iterations: int
-    relin_tol_rad: float
-    smoother: bool
-    lower_rad: FloatArray
-    upper_rad: FloatArray
-    uncertain_std_rad: float = 0.008
+#: Markers (m, 3) and their Jacobian (m, 3, 7) at one pose: the kernel's strict-IEEE flavour (a
+#: module global, so that the compiled loops below can call it).
+_markers_at = EXACT.attached_points
 
 
 @dataclass(frozen=True)
@@ -146,7 +110,7 @@ class EkfResult:
 # ----------------------------------------------------------------------------- compiled kernels
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _cholesky(A, L, dinv):
     """Lower Cholesky factor of a 7x7 SPD matrix and 1 / its diagonal; False if not SPD.
 
@@ -170,7 +134,7 @@ def _cholesky(A, L, dinv):
     return True
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _chol_solve(L, dinv, b, x):
     """Solve L L^T x = b (7x7)."""
     for i in range(7):
@@ -185,7 +149,7 @@ def _chol_solve(L, dinv, b, x):
         x[i] = s * dinv[i]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _chol_inverse(L, dinv, W, out):
     """out = (L L^T)^-1 = L^-T L^-1 via the triangular inverse W = L^-1 (7x7)."""
     for j in range(7):
@@ -204,7 +168,7 @@ def _chol_inverse(L, dinv, W, out):
             out[j, i] = s
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _accumulate(seg, active, r, J, HtH, Htr):
     """HtH = sum J_m^T J_m, Htr = sum J_m^T r_m over active markers (unscaled).
 
@@ -230,7 +194,7 @@ def _accumulate(seg, active, r, J, HtH, Htr):
             HtH[j, i] = HtH[i, j]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _remove_marker(seg, m, r, J, HtH, Htr):
     """Subtract one marker's contribution from the normal equations."""
     nj = 3 + 2 * seg[m]
@@ -241,7 +205,7 @@ def _remove_marker(seg, m, r, J, HtH, Htr):
                 HtH[i, j] -= J[m, c, i] * J[m, c, j]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _solve_update(Y, HtH, Htr, x_lin, x_pred, inv_r2, Lam, L, dinv, b, delta):
     """delta of the information-form (Gauss-Newton) update; False if singular."""
     for i in range(7):
@@ -256,7 +220,7 @@ def _solve_update(Y, HtH, Htr, x_lin, x_pred, inv_r2, Lam, L, dinv, b, delta):
     return True
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_tol,
                   seg, local, l_ua, l_fa, t, lo, hi,
                   x_f, Y_p, var_f, n_used, n_gated, innov_ss, flags, used):
@@ -429,7 +393,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
             innov_ss[k] = ss
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _rts_batch(x_f, Y_p, offsets, q_var, lo, hi, x_s, flags):
     """Backward RTS pass: x_s[k] = x_s[k+1] - Q P_{k+1|k}^{-1} (x_s[k+1] - x_f[k])."""
     d = np.zeros(7)
@@ -454,7 +418,7 @@ def _rts_batch(x_f, Y_p, offsets, q_var, lo, hi, x_s, flags):
                 x_s[k, i] = v
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
     """Bounded Levenberg-Marquardt fit of one static pose to several frames.
 
@@ -536,7 +500,7 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
     return np.sqrt(cost / max(count, 1))
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True)
 def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
     """Per-frame sum of squared marker distances |y - f(q)|^2 over used markers (mm^2)."""
     n, m_count = used.shape
@@ -560,13 +524,24 @@ def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
 
 
 def initial_states(
-    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: EkfSettings, n_frames: int
+    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, limits_rad: tuple[FloatArray, FloatArray],
+    n_frames: int,
 ) -> tuple[FloatArray, FloatArray]:
     """Per-trial initial state: a bounded least-squares fit of the first frames.
 
     The first ``n_frames`` frames where every support is seen (or, failing
     that, the first frames with any marker) are fitted with one static pose,
     starting from the closed-form support estimate of the first of them.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n_frames, m, 3)
+    offsets : array of int, shape (n_trials + 1,)
+    chain : MarkerChain
+    limits_rad : (lower, upper), arrays of shape (7,)
+        ``D_q``.
+    n_frames : int
+        Frames fitted (``identify.initial_frames``).
 
     Returns
     -------
@@ -580,7 +555,7 @@ def initial_states(
     counts = support_counts(markers_mm, chain)
     full = np.all(counts >= 3, axis=1)
     anyv = counts.sum(axis=1) > 0
-    lo, hi = settings.lower_rad, settings.upper_rad
+    lo, hi = limits_rad
     chosen = []
     for i in range(n_trials):
         a, z = offsets[i], offsets[i + 1]
@@ -601,7 +576,8 @@ def initial_states(
 
 
 def run_ekf(
-    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: EkfSettings, x0: FloatArray
+    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: IdentifyConfig,
+    limits_rad: tuple[FloatArray, FloatArray], x0: FloatArray,
 ) -> EkfResult:
     """Filter (and smooth) a batch of trials in one compiled pass.
 
@@ -613,7 +589,11 @@ def run_ekf(
         Start of each trial in ``markers_mm`` (and its end, last entry).
     chain : MarkerChain
         The subject's calibrated model.
-    settings : EkfSettings
+    settings : IdentifyConfig
+        Noise model (``process_std_rad`` per frame, ``measurement_std_mm``, ``initial_std_rad``), gate,
+        linearisations, smoother and the ``uncertain_std_rad`` flag threshold.
+    limits_rad : (lower, upper), arrays of shape (7,)
+        ``D_q``; every estimate is clamped to it.
     x0 : array, shape (n_trials, 7)
         Initial states (see :func:`initial_states`).
     """
@@ -622,8 +602,8 @@ def run_ekf(
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     q_var = np.ascontiguousarray(np.broadcast_to(np.asarray(settings.process_std_rad, float) ** 2, (7,)))
     p0_var = np.full(7, settings.initial_std_rad**2)
-    lo = np.ascontiguousarray(settings.lower_rad, dtype=float)
-    hi = np.ascontiguousarray(settings.upper_rad, dtype=float)
+    lo = np.ascontiguousarray(limits_rad[0], dtype=float)
+    hi = np.ascontiguousarray(limits_rad[1], dtype=float)
     x_f = np.empty((n, 7))
     Y_p = np.empty((n, 7, 7))
     var_f = np.empty((n, 7))

@@ -18,7 +18,7 @@ from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MIS
 from pipeline.core.trials import SubjectMarkers, TrialKey
 from pipeline.core.types import FloatArray
 from pipeline.core.marker_chain import MarkerChain, support_counts
-from pipeline.stages.identify.ekf import EkfSettings, initial_states, residual_ss, run_ekf
+from pipeline.stages.identify.ekf import initial_states, residual_ss, run_ekf
 
 
 @dataclass(frozen=True)
@@ -150,7 +150,8 @@ def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, gated: np.ndarray,
 
 
 def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, params: FloatArray,
-                     ekf: EkfSettings, settings: IdentifyConfig, log_keys: frozenset[TrialKey]) -> SubjectIdentification:
+                     settings: IdentifyConfig, limits_rad: tuple[FloatArray, FloatArray],
+                     log_keys: frozenset[TrialKey]) -> SubjectIdentification:
     """Identify every selected trial of one subject (runs in a worker).
 
     Parameters
@@ -161,18 +162,18 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
         The subject's chest-frame markers, trials stacked.
     params : array, shape (14,)
         Calibrated ``p_G``.
-    ekf : EkfSettings
-        The filter's noise model and limits.
     settings : IdentifyConfig
-        Initial fit and the per-trial rejection limits.
+        The filter's noise model, the initial fit and the per-trial rejection limits.
+    limits_rad : (lower, upper), arrays of shape (7,)
+        ``D_q``.
     log_keys : frozenset of TrialKey
         Trials to return for the recording.
     """
     chain = MarkerChain.from_model(model, params)
     y, off = data.markers_mm, data.offsets
     with threadpool_limits(1):
-        x0, init_rms = initial_states(y, off, chain, ekf, int(settings.initial_frames))
-        res = run_ekf(y, off, chain, ekf, x0)
+        x0, init_rms = initial_states(y, off, chain, limits_rad, int(settings.initial_frames))
+        res = run_ekf(y, off, chain, settings, limits_rad, x0)
         resid = residual_ss(res.q_rad, y, res.used, chain)
     n_frames = np.diff(off)
     visible_count = support_counts(y, chain).sum(axis=1)

@@ -25,23 +25,10 @@ from pipeline.core.context import RunContext
 from pipeline.core.errors import StageFailed
 from pipeline.core.rejections import Rejections, rejected_file
 from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
-from pipeline.stages.identify.ekf import EkfSettings
 from pipeline.stages.identify.identification import LoggedTrial, identify_markers
 from pipeline.stages.identify.recording import write_recording
 
 log = logging.getLogger(__name__)
-
-
-def ekf_settings(cfg: Config) -> EkfSettings:
-    """The filter's settings from ``identify.*`` and ``arm.joint_limits_rad``."""
-    c = cfg.identify
-    lower, upper = cfg.arm.limits_rad()
-    q_std = np.asarray(c.process_std_rad, dtype=float)
-    return EkfSettings(
-        process_std_rad=q_std, measurement_std_mm=float(c.measurement_std_mm), initial_std_rad=float(c.initial_std_rad),
-        gate_mm=float(c.gate_mm), max_iterations=int(c.max_iterations), relin_tol_rad=float(c.relin_tol_rad),
-        smoother=bool(c.smoother), lower_rad=lower, upper_rad=upper, uncertain_std_rad=float(c.uncertain_std_rad),
-    )
 
 
 def validate(cfg: Config) -> None:
@@ -58,7 +45,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     start = time.perf_counter()
     plan = plan_subjects(cfg, ctx)
     calibration = calibration_artifact.read_calibration(ctx.processed_dir)
-    ekf = ekf_settings(cfg)
+    limits = cfg.arm.limits_rad()
     rejected = Rejections(PRODUCER)
     jobs = []
     for inp in plan.inputs:
@@ -67,7 +54,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
                          f"(see {rejected_file(calibration_artifact.PRODUCER)})", logger=log)
             continue
         log_keys = frozenset(k for k in plan.logged_keys if k.subject == inp.subject)
-        jobs.append((inp, (calibration[inp.subject], ekf, cfg.identify, log_keys)))
+        jobs.append((inp, (calibration[inp.subject], cfg.identify, limits, log_keys)))
     quality = []
     logged: list[LoggedTrial] = []
     n_frames = 0

@@ -13,7 +13,8 @@ from typing import NamedTuple
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.schemas import JOINT_COLUMNS, TRIAL_KEYS
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import TRIAL_KEYS
 from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
 
