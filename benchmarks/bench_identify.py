@@ -173,7 +173,7 @@ def main() -> None:
         data = load_subject(raw_dir, s, manifest["tasks"], model, cfg.chest)
         with threadpool_limits(1):
             cal = calibrate_subject(data.markers_mm, model, model.nominal_params, np.asarray(cfg.calibrate.deviations()),
-                                    lower, upper, n_frames=int(cfg.calibrate.n_frames))
+                                    lower, upper, cfg.calibrate, seed=int(cfg.seed) * 1000 + s)
         chain = MarkerChain.from_model(model, cal.params)
         pick = np.unique(np.linspace(0, data.n_trials - 1, min(args.trials_per_subject, data.n_trials)).round().astype(int))
         markers = [data.markers_mm[data.trial(i)] for i in pick]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from pipeline.config.calibrate import CalibrateConfig
 from numpy.testing import assert_allclose
 
 from pipeline.core.marker_chain import MarkerChain
@@ -28,7 +30,7 @@ def subject_markers(model, seed: int, noise_mm: float, n_trials: int = 12, smoot
 
 
 def calibrate(model, y, **kw):
-    return calibrate_subject(y, model, NOMINAL_PARAMS, DEVIATION, LIMITS[:, 0], LIMITS[:, 1], **kw)
+    return calibrate_subject(y, model, NOMINAL_PARAMS, DEVIATION, LIMITS[:, 0], LIMITS[:, 1], CalibrateConfig(**kw), seed=0)
 
 
 def test_noiseless_data_gives_the_true_parameters(model) -> None:
@@ -53,7 +55,7 @@ def test_parameters_stay_inside_their_bounds(model) -> None:
     params, y = subject_markers(model, 5, noise_mm=0.5)
     tight = DEVIATION.copy()
     tight[0] = 1.0  # l_ua may move only 1 mm from the nominal 300 mm
-    result = calibrate_subject(y, model, NOMINAL_PARAMS, tight, LIMITS[:, 0], LIMITS[:, 1])
+    result = calibrate_subject(y, model, NOMINAL_PARAMS, tight, LIMITS[:, 0], LIMITS[:, 1], CalibrateConfig(), seed=0)
     assert abs(result.params[0] - NOMINAL_PARAMS[0]) <= 1.0 + 1e-9
     if abs(params[0] - NOMINAL_PARAMS[0]) > 2.0:
         assert "l_ua_mm" in result.at_bounds

@@ -47,6 +47,7 @@ from threadpoolctl import threadpool_limits
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.marker_chain import MarkerChain, full_support_frames, pose_from_supports
 from pipeline.core.markers import MarkerModel
+from pipeline.config.calibrate import CalibrateConfig
 from pipeline.core.types import FloatArray
 
 
@@ -138,15 +139,9 @@ def calibrate_subject(
     deviation: FloatArray,
     lower_q: FloatArray,
     upper_q: FloatArray,
+    settings: CalibrateConfig,
     *,
-    n_frames: int = 10,
-    loss: str = "soft_l1",
-    f_scale_mm: float = 2.0,
-    max_nfev: int = 200,
-    max_residual_mm: float = 3.0,
-    outlier_mm: float = 15.0,
-    n_restarts: int = 3,
-    seed: int = 0,
+    seed: int,
 ) -> CalibrationResult:
     """Solve eq. 1 for one subject.
 
@@ -161,20 +156,15 @@ def calibrate_subject(
         Half-widths of ``D_p``.
     lower_q, upper_q : array, shape (7,)
         ``D_q``.
-    n_frames : int
-        ``N_p``.
-    loss, f_scale_mm
-        Robust loss of :func:`scipy.optimize.least_squares` (``linear`` is eq. 1 as written).
-    max_nfev : int
-        Function evaluations per attempt.
-    max_residual_mm : float
-        Residual RMS above which the fit counts as not converged (and is restarted).
-    outlier_mm : float
-        Marker samples further than this from the fitted model are outliers
-        (ghosts, swaps): counted, and left out of the residual RMS, so one bad
-        sample does not fail a fit the robust loss already shrugged off.
-    n_restarts : int
-        Extra attempts from perturbed parameters.
+    settings : CalibrateConfig
+        ``n_frames`` (``N_p``); ``loss``, ``f_scale_mm`` (robust loss of
+        :func:`scipy.optimize.least_squares`; ``linear`` is eq. 1 as written);
+        ``max_nfev`` (evaluations per attempt); ``max_residual_mm`` (residual RMS
+        above which the fit counts as not converged and is restarted);
+        ``outlier_mm`` (marker samples further than this from the fit are
+        outliers: ghosts, swaps; counted and left out of the residual RMS, so one
+        bad sample does not fail a fit the robust loss already shrugged off);
+        ``n_restarts`` (extra attempts from perturbed parameters).
     seed : int
         Seed of the perturbations.
 
@@ -183,6 +173,9 @@ def calibrate_subject(
     ValueError
         If the subject has no frame that shows every support.
     """
+    n_frames, loss, f_scale_mm = int(settings.n_frames), str(settings.loss), float(settings.f_scale_mm)
+    max_nfev, max_residual_mm = int(settings.max_nfev), float(settings.max_residual_mm)
+    outlier_mm, n_restarts = float(settings.outlier_mm), int(settings.n_restarts)
     p0 = np.asarray(p0, dtype=float)
     lo_p, hi_p = parameter_bounds(model, p0, deviation)
     chain0 = MarkerChain.from_model(model, p0)

@@ -83,12 +83,8 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
     try:
         # One BLAS thread: the workers already use every core.
         with threadpool_limits(1):
-            result = calibrate_subject(
-                data.markers_mm, model, p0, np.asarray(settings.deviations(), dtype=float), lower, upper,
-                n_frames=int(settings.n_frames), loss=str(settings.loss), f_scale_mm=float(settings.f_scale_mm),
-                max_nfev=int(settings.max_nfev), max_residual_mm=float(settings.max_residual_mm),
-                outlier_mm=float(settings.outlier_mm), n_restarts=int(settings.n_restarts), seed=seed * 1000 + subject,
-            )
+            result = calibrate_subject(data.markers_mm, model, p0, np.asarray(settings.deviations(), dtype=float),
+                                       lower, upper, settings, seed=seed * 1000 + subject)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}")
     if not result.converged:
