@@ -15,11 +15,13 @@ from typing import Any
 
 from joblib import Parallel, delayed, parallel_config
 
+from pipeline.config import ComputeConfig
+
 log = logging.getLogger(__name__)
 
 
 @contextlib.contextmanager
-def _backend(compute_cfg: Any) -> Iterator[int]:
+def _backend(compute_cfg: ComputeConfig) -> Iterator[int]:
     address = compute_cfg.scheduler_address
     if address:
         from distributed import Client
@@ -34,7 +36,7 @@ def _backend(compute_cfg: Any) -> Iterator[int]:
 def map_subjects(
     fn: Callable[..., Any],
     jobs: Sequence[tuple],
-    compute_cfg: Any,
+    compute_cfg: ComputeConfig,
     *,
     desc: str,
     count: Callable[[Any], int] | None = None,

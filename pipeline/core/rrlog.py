@@ -19,7 +19,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.trials import key_label
+from pipeline.core.trials import TrialKey, key_label
 from pipeline.core.types import FloatArray
 
 TIMELINE = "time"
@@ -142,8 +142,8 @@ def log_scalar_series(
 
 
 def select_trials(
-    trials: Sequence[tuple[int, int, int]], mode: str, sample_size: int
-) -> list[tuple[int, int, int]]:
+    trials: Sequence[TrialKey], mode: str, sample_size: int
+) -> list[TrialKey]:
     """Trials to log: all of them, or a deterministic spread-out sample.
 
     The sample takes ``sample_size`` trials spaced evenly through the sorted

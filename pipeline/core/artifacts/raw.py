@@ -256,7 +256,7 @@ def read_truth_subjects(raw_dir: Path) -> pa.Table:
     return read_table(raw_dir / TRUTH_DIR / TRUTH_SUBJECTS_FILE, producer="synth")
 
 
-def trial_keys(table: pa.Table) -> list[tuple[int, int, int]]:
+def trial_keys(table: pa.Table) -> list[TrialKey]:
     """Distinct (subject, task, rep) keys of a table, sorted."""
     keys = pc.unique(
         pc.add(
@@ -264,4 +264,4 @@ def trial_keys(table: pa.Table) -> list[tuple[int, int, int]]:
             pc.cast(table["rep"], pa.int64()),
         )
     ).to_numpy()
-    return sorted((int(k // 1_000_000), int(k // 1_000 % 1_000), int(k % 1_000)) for k in keys)
+    return sorted(TrialKey(int(k // 1_000_000), int(k // 1_000 % 1_000), int(k % 1_000)) for k in keys)

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -48,7 +47,7 @@ from pipeline.core.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
-def _basis_folder(cfg: Any, ctx: RunContext | None) -> Path:
+def _basis_folder(cfg: Config, ctx: RunContext | None) -> Path:
     """Where the basis is read from: ``plan.basis`` or ``processed/fpca/<selection tag>``."""
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()

@@ -9,13 +9,14 @@ from pipeline.core import rrlog
 from pipeline.core.artifacts.raw import read_subject_trials
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import ue_adl
 from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
 
-def logged_trials(cfg: Config) -> list[tuple[int, int, int]]:
+def logged_trials(cfg: Config) -> list[TrialKey]:
     """The (subject, task, rep) keys the ``rerun`` config group selects from the dataset."""
-    keys = [(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
+    keys = [TrialKey(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
             for r in range(1, int(cfg.dataset.reps) + 1)]
     return rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
 

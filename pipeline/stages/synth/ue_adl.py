@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.cluster_model import UE_ADL_RIGHT
@@ -113,17 +114,17 @@ def read_vicon_trajectories(path: Path) -> RecordedTrial:
 TRIAL_FILE = re.compile(r"^ADL(\d{3})([ACDF])([LR])(\d)\.csv$")
 
 
-def trial_files(folder: Path) -> dict[tuple[int, int, int], Path]:
+def trial_files(folder: Path) -> dict[TrialKey, Path]:
     """Right-arm trial files keyed by (subject, paper task, rep)."""
     out = {}
     for path in sorted(folder.glob("ADL*/ADL*.csv")):
         m = TRIAL_FILE.match(path.name)
         if m and m.group(3) == SIDE:
-            out[(int(m.group(1)), TASK_MAP[m.group(2)][0], int(m.group(4)))] = path
+            out[TrialKey(int(m.group(1)), TASK_MAP[m.group(2)][0], int(m.group(4)))] = path
     return out
 
 
-def check_selection(folder: Path, subjects: list[int], tasks: list[int], reps: int) -> dict[tuple[int, int, int], Path]:
+def check_selection(folder: Path, subjects: list[int], tasks: list[int], reps: int) -> dict[TrialKey, Path]:
     """The files of the selection; ConfigError naming what the folder lacks."""
     if not folder.is_dir():
         raise ConfigError(f"dataset.source=ue_adl: no recorded data folder {folder} (paths.shared)")

@@ -22,6 +22,7 @@ from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
 from pipeline.core.io import atomic_path, write_json, write_table, write_tables
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
+from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import ue_adl
 from pipeline.stages.synth.library import _generate, marker_model, recorded_dir, task_library
 
@@ -123,7 +124,7 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     return manifest
 
 
-def _recorded_table(key: tuple[int, int, int], trial: ue_adl.RecordedTrial, names: tuple[str, ...]) -> pa.Table:
+def _recorded_table(key: TrialKey, trial: ue_adl.RecordedTrial, names: tuple[str, ...]) -> pa.Table:
     """One recorded trial's markers ``names`` as long-format rows (frames at the trial's rate from t = 0)."""
     markers = trial.select(names)
     return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
