@@ -221,6 +221,16 @@ def _solve_update(Y, HtH, Htr, x_lin, x_pred, inv_r2, Lam, L, dinv, b, delta):
 
 
 @njit(cache=True)
+def _keep_prediction(k, x, Ppred, P, x_f, var_f):
+    """Frame ``k`` has no usable update: its estimate and covariance are the prediction's."""
+    for i in range(7):
+        x_f[k, i] = x[i]
+        for j in range(7):
+            P[i, j] = Ppred[i, j]
+        var_f[k, i] = P[i, i]
+
+
+@njit(cache=True)
 def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_tol,
                   seg, local, l_ua, l_fa, t, lo, hi,
                   x_f, Y_p, var_f, n_used, n_gated, innov_ss, flags, used):
@@ -283,11 +293,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
             fl = 0
             if n_act == 0:
                 # No usable marker: the state is only predicted.
-                for i in range(7):
-                    x_f[k, i] = x[i]
-                    for j in range(7):
-                        P[i, j] = Ppred[i, j]
-                    var_f[k, i] = P[i, i]
+                _keep_prediction(k, x, Ppred, P, x_f, var_f)
                 flags[k] = FLAG_NO_MARKER
                 n_used[k] = 0
                 n_gated[k] = 0
@@ -351,11 +357,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                     solved = _solve_update(Y, HtH, Htr, x_lin, x, inv_r2, Lam, L, dinv, b, delta)
             n_act -= n_gate
             if not solved or n_act == 0:
-                for i in range(7):
-                    x_f[k, i] = x[i]
-                    for j in range(7):
-                        P[i, j] = Ppred[i, j]
-                    var_f[k, i] = P[i, i]
+                _keep_prediction(k, x, Ppred, P, x_f, var_f)
                 flags[k] = FLAG_NO_MARKER
                 n_used[k] = 0
                 n_gated[k] = n_gate
