@@ -19,6 +19,7 @@ from typing import Any
 from pipeline.config import Config, resolve_config
 from pipeline.core.context import RunContext
 from pipeline.core.errors import ConfigError, MissingInputError
+from pipeline.core.io import clean_stale_temporaries
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,13 @@ def producer_of(stage: str) -> str:
     return STAGE_NAMES[i - 1] if i > 0 else stage
 
 
+def _clean_stale_temporaries(ctx: RunContext) -> None:
+    """Remove what killed runs left half-written under the raw and processed roots (never a live run's)."""
+    for root in (ctx.raw_dir.parent, ctx.processed_dir.parent):
+        for path in clean_stale_temporaries(root):
+            log.info("removed %s, left by a run that is no longer running", path)
+
+
 def run(cfg: Any, ctx: RunContext) -> None:
     """Validate every selected stage, then run them in order.
 
@@ -56,6 +64,7 @@ def run(cfg: Any, ctx: RunContext) -> None:
     modules = [(spec, spec.load()) for spec in specs]
     for _, module in modules:
         module.validate(cfg)
+    _clean_stale_temporaries(ctx)
     for i, (spec, module) in enumerate(modules):
         # In `all`, a stage's inputs come from the stages run before it.
         missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]

@@ -77,3 +77,29 @@ def test_default_run_folder_is_under_outputs() -> None:
     assert str(conf.hydra.run.dir).startswith("outputs/")
     assert str(conf.hydra.sweep.dir).startswith("outputs/multirun")
     assert cfg.stage is None
+
+
+def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_path) -> None:
+    """A killed run's half-written folders (its pid is gone) are removed at the next start; a live run's stay."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from pipeline.core.io import temporary_name
+    from tests.pipeline_helpers import run_stage
+
+    dead_pid = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                                  capture_output=True, text=True).stdout)
+    host = socket.gethostname().replace("-", "_")
+    processed = tmp_path / "processed"
+    stale = processed / "tiny" / f".tmp-{host}-{dead_pid}-0badf00d-joints"
+    stale.mkdir(parents=True)
+    (stale / "subject-01.parquet").write_bytes(b"half")
+    live = processed / "tiny" / temporary_name("calibration.parquet")
+    live.write_bytes(b"being written")
+    overrides = [o for o in tiny_dataset.overrides if not o.startswith("paths.processed=")]
+    run_stage("calibrate", overrides + [f"paths.processed={processed}", "rerun=off"], tmp_path / "run")
+    assert not stale.exists()
+    assert live.exists() and f"-{os.getpid()}-" in live.name
+    assert not [p for p in tiny_dataset.raw_dir.parent.rglob(".tmp-*")]

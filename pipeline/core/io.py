@@ -2,7 +2,10 @@
 
 Every file is written under a temporary name in the destination folder and
 renamed into place once complete, so an interrupted run never leaves a
-half-written file where a later stage would read it.
+half-written file where a later stage would read it. Temporary names carry
+their host and process id (:func:`temporary_name`), so the temporaries of a
+run that was killed can be told from a live run's and removed
+(:func:`clean_stale_temporaries`).
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
 import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -25,8 +29,53 @@ from pipeline.core.errors import DataError, MissingInputError
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "write_statistics": True}
 
 
+TMP_PREFIX = ".tmp-"
+
+
+def temporary_name(name: str) -> str:
+    """``.tmp-<host>-<pid>-<random>-<name>``: whose it is, so stale ones can be told from live ones."""
+    host = socket.gethostname().replace("-", "_")
+    return f"{TMP_PREFIX}{host}-{os.getpid()}-{uuid.uuid4().hex[:8]}-{name}"
+
+
+def _owner(tmp_name: str) -> tuple[str, int] | None:
+    """(host, pid) of a temporary made by :func:`temporary_name`, or None for another name."""
+    parts = tmp_name[len(TMP_PREFIX):].split("-", 3)
+    if not tmp_name.startswith(TMP_PREFIX) or len(parts) < 4 or not parts[1].isdigit():
+        return None
+    return parts[0], int(parts[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_temporaries(root: Path) -> list[Path]:
+    """Remove the temporaries under ``root`` whose process on this host is gone; returns what was removed."""
+    if not root.exists():
+        return []
+    host = socket.gethostname().replace("-", "_")
+    removed = []
+    for path in sorted(root.rglob(f"{TMP_PREFIX}*")):
+        owner = _owner(path.name)
+        if owner is None or owner[0] != host or _alive(owner[1]) or not path.exists():
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
+
+
 def _temporary_sibling(path: Path) -> Path:
-    return path.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{path.name}")
+    return path.with_name(temporary_name(path.name))
 
 
 @contextmanager

@@ -19,6 +19,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from pipeline.core.io import temporary_name
 from pipeline.core.trials import TrialKey, key_label
 from pipeline.core.types import FloatArray
 
@@ -49,7 +50,7 @@ def recording(path: str | Path, application_id: str, blueprint: rrb.Blueprint | 
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{path.name}")
+    tmp = path.with_name(temporary_name(path.name))
     rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
     rec.save(tmp, default_blueprint=blueprint)
     try:

@@ -14,9 +14,10 @@ first rename wins, the second run discards its copy). Readable aliases
 (``<stage>/<alias>``, e.g. the selection tag ``all``) are symbolic links to the
 newest key, replaced atomically.
 
-Temporaries carry their host and process id: :func:`clean_stale_temporaries`
-removes those of processes that no longer run on this host and never touches
-a live run's.
+Temporaries carry their host and process id
+(:func:`pipeline.core.io.temporary_name`), so
+:func:`pipeline.core.io.clean_stale_temporaries` can remove those of killed
+runs and never touches a live run's.
 """
 
 from __future__ import annotations
@@ -25,8 +26,6 @@ import hashlib
 import json
 import os
 import shutil
-import socket
-import uuid
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -34,11 +33,10 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.core.errors import DataError
-from pipeline.core.io import read_json, write_json
+from pipeline.core.io import read_json, temporary_name, write_json
 
 OUTPUT_FILE = "output.json"  # written last: marks a complete output folder
 KEY_LENGTH = 12  # hex digits of the key (48 bits: collisions negligible per dataset and stage)
-TMP_PREFIX = ".tmp-"
 
 
 def canonical_json(obj: Any) -> str:
@@ -61,48 +59,6 @@ def output_key(stage: str, format_version: int, settings: Mapping[str, Any], inp
     """
     text = canonical_json({"stage": stage, "format": format_version, "settings": settings, "inputs": dict(inputs)})
     return hashlib.sha256(text.encode()).hexdigest()[:KEY_LENGTH]
-
-
-def temporary_name(name: str) -> str:
-    """``.tmp-<host>-<pid>-<random>-<name>``: whose it is, so stale ones can be told from live ones."""
-    host = socket.gethostname().replace("-", "_")
-    return f"{TMP_PREFIX}{host}-{os.getpid()}-{uuid.uuid4().hex[:8]}-{name}"
-
-
-def _owner(tmp_name: str) -> tuple[str, int] | None:
-    """(host, pid) of a temporary made by :func:`temporary_name`, or None for another name."""
-    parts = tmp_name[len(TMP_PREFIX):].split("-", 3)
-    if not tmp_name.startswith(TMP_PREFIX) or len(parts) < 4 or not parts[1].isdigit():
-        return None
-    return parts[0], int(parts[1])
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def clean_stale_temporaries(root: Path) -> list[Path]:
-    """Remove the temporaries under ``root`` whose process on this host is gone; returns what was removed."""
-    if not root.exists():
-        return []
-    host = socket.gethostname().replace("-", "_")
-    removed = []
-    for path in sorted(root.rglob(f"{TMP_PREFIX}*")):
-        owner = _owner(path.name)
-        if owner is None or owner[0] != host or _alive(owner[1]) or not path.exists():
-            continue
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
-        removed.append(path)
-    return removed
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.core.errors import DataError
-from pipeline.core.store import (
-    OUTPUT_FILE, StageOutput, clean_stale_temporaries, output_key, point_alias, resolve_alias, temporary_name,
-)
+from pipeline.core.io import clean_stale_temporaries, temporary_name
+from pipeline.core.store import OUTPUT_FILE, StageOutput, output_key, point_alias, resolve_alias
 
 
 def test_key_depends_on_settings_inputs_and_format_not_on_order() -> None:
