@@ -1,25 +1,52 @@
-"""Stage runner: which stages exist, in which order, and what each needs first.
+"""Stage runner: which stages run, in which order, what each needs first, and the stage cache.
 
-A stage is a module with three functions:
+A stage is a module with these functions:
 
-* ``validate(cfg) -> None``: check the stage's options; raise
-  :class:`~pipeline.core.errors.ConfigError` naming the key. Called for every
-  stage of the run at start-up, before any work.
-* ``inputs(cfg, ctx) -> list[Path]``: the files it reads that an earlier stage
-  writes; a missing one stops the run at once, naming the stage to run first.
-* ``run(cfg, ctx) -> None``: do the work.
+* ``validate(cfg) -> None``: check what the typed config cannot check alone;
+  raise :class:`~pipeline.core.errors.ConfigError` naming the key. Called for
+  every stage of the run at start-up, before any work.
+* ``settings(cfg) -> dict``: the stage's own resolved settings, everything
+  that changes its output (the output key is computed from it).
+* ``inputs(cfg, ctx) -> list[Path]``: the files it reads; checked before it
+  runs when no stage of this run produces them.
+* ``run(cfg, ctx) -> None``: do the work, reading earlier outputs from
+  ``ctx.stage_dir(<stage>)`` and writing into ``ctx.out_dir`` (and run files
+  into ``ctx.run_dir``).
+* optionally ``upstream(cfg) -> tuple``: the stages it reads, when that
+  depends on the config (default :attr:`~pipeline.stages.StageSpec.reads`).
+
+Every stage after synth writes into ``<processed>/<stage>/<key>/``
+(:mod:`pipeline.core.store`), where the key hashes the stage's settings, the
+keys of the outputs it reads, the stage's format version and the code that
+computes it. A stage whose output for the key is already there and whole (its
+manifests check out) is not recomputed: the log says so and names the key,
+and its run files (recordings, figures, summaries, plan reports) are copied
+into this run's folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
+recompute on demand. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
+``all``) is an alias of the newest key, and the run's ``outputs.json`` lists
+the key and folder of every stage it ran or reused.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import shutil
 import time
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from pipeline.config import Config, resolve_config
-from pipeline.core.context import RunContext
-from pipeline.core.errors import ConfigError, MissingInputError
-from pipeline.core.io import clean_stale_temporaries
+from pipeline.core.artifacts.manifest import verify_folder
+from pipeline.core.artifacts.raw import MANIFEST, read_manifest
+from pipeline.core.context import RUN_FILES, RunContext, selection_from_config
+from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
+from pipeline.core.io import clean_stale_temporaries, write_json
+from pipeline.core.rejections import rejected_file
+from pipeline.core.store import StageOutput, output_key, point_alias
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
 
 log = logging.getLogger(__name__)
@@ -48,32 +75,154 @@ def _clean_stale_temporaries(ctx: RunContext) -> None:
             log.info("removed %s, left by a run that is no longer running", path)
 
 
-def run(cfg: Any, ctx: RunContext) -> None:
-    """Validate every selected stage, then run them in order.
+PACKAGE = Path(__file__).resolve().parent
+
+
+@lru_cache(maxsize=None)
+def code_version(stage: str) -> str:
+    """Hash of the code a stage's output depends on: its package, the core and the config schema.
+
+    Part of every output key, so an output computed by other code is never
+    reused as if these settings had made it.
+    """
+    digest = hashlib.sha256()
+    for folder in (PACKAGE / "stages" / stage, PACKAGE / "core", PACKAGE / "config"):
+        for path in sorted(folder.rglob("*.py")):
+            digest.update(path.relative_to(PACKAGE).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _upstream(spec: StageSpec, module: ModuleType, cfg: Config) -> tuple[str, ...]:
+    return tuple(module.upstream(cfg)) if hasattr(module, "upstream") else spec.reads
+
+
+def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, StageOutput]:
+    """The output (key and folder) of each named stage and of every stage it reads, for these settings."""
+    specs = {spec.name: spec for spec in STAGES}
+    outputs: dict[str, StageOutput] = {}
+
+    def resolve(name: str) -> StageOutput:
+        if name not in outputs:
+            spec = specs[name]
+            module = spec.load()
+            inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
+            settings = module.settings(cfg)
+            key = output_key(name, spec.format_version, {"settings": settings, "code": code_version(name)}, inputs)
+            root = ctx.raw_dir.parent if name == "synth" else ctx.processed_dir
+            description = {"format_version": spec.format_version, "code": code_version(name), "settings": settings,
+                           "inputs": inputs}
+            outputs[name] = StageOutput(root, name, key, description)
+        return outputs[name]
+
+    for name in names:
+        resolve(name)
+    return outputs
+
+
+def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
+    """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...)."""
+    if (ctx.raw_dir / MANIFEST).exists():
+        manifest = read_manifest(ctx.raw_dir)
+        return selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"], analysis=spec.analysis).tag
+    return selection_from_config(cfg.dataset, analysis=spec.analysis).tag
+
+
+def _copy_run_files(folder: Path, run_dir: Path) -> None:
+    """A stage output's run files (recordings, figures, summaries) into the run's folder."""
+    if (folder / RUN_FILES).is_dir():
+        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True)
+
+
+def _forced(cfg: Config, name: str) -> bool:
+    return not cfg.cache.enabled or name in cfg.cache.force or "all" in cfg.cache.force
+
+
+def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext, out: StageOutput) -> str:
+    """Reuse the stage's output for its key, or compute it into the keyed folder; returns what happened."""
+    if out.is_complete() and not _forced(cfg, spec.name):
+        problems = verify_folder(out.folder)
+        if not problems:
+            log.info("stage %s: cached, key %s (%s); not recomputed", spec.name, out.key, out.folder)
+            return "cached"
+        log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
+                    spec.name, out.folder, "; ".join(problems[:3]))
+        shutil.rmtree(out.folder)
+    elif out.folder.exists() and not out.is_complete():
+        shutil.rmtree(out.folder)  # an incomplete folder (from an older version): nothing in it is trusted
+    start = time.perf_counter()
+    try:
+        with out.writing() as tmp:
+            try:
+                module.run(cfg, ctx.writing_to(tmp))
+            except PipelineError:
+                # What the stage rejected explains the failure: keep it in the run's folder.
+                for table in tmp.glob(rejected_file(spec.name)):
+                    ctx.run_dir.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(table, ctx.run_dir / table.name)
+                raise
+    finally:
+        log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
+    return "computed"
+
+
+def run(cfg: Any, ctx: RunContext) -> RunContext:
+    """Validate every selected stage, then run (or reuse) them in order.
 
     ``cfg`` is the composed config (or its typed objects); the stages get the
     typed objects of :func:`pipeline.config.resolve_config`, whose range
     checks run here, before any stage starts.
+
+    Returns
+    -------
+    RunContext
+        ``ctx`` with every stage's output folder filled in (:meth:`RunContext.stage_dir`).
     """
     cfg: Config = resolve_config(cfg)
     if cfg.stage is None:
         raise ConfigError(
             "no stage chosen: add +stage=<name> with <name> one of all, " + ", ".join(STAGE_NAMES)
         )
+    unknown = [s for s in cfg.cache.force if s != "all" and s not in STAGE_NAMES]
+    if unknown:
+        raise ConfigError(f"cache.force names unknown stage(s) {unknown}; choose from all, {', '.join(STAGE_NAMES)}")
     specs = stages_to_run(cfg.stage.name)
     modules = [(spec, spec.load()) for spec in specs]
     for _, module in modules:
         module.validate(cfg)
+    outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
+    ctx = replace(ctx, outputs={name: (ctx.raw_dir if name == "synth" else out.folder) for name, out in outputs.items()})
     _clean_stale_temporaries(ctx)
-    for i, (spec, module) in enumerate(modules):
-        # In `all`, a stage's inputs come from the stages run before it.
-        missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
-        if missing:
+    in_this_run = {spec.name for spec in specs}
+    record: dict[str, dict[str, str]] = {}
+    for spec, module in modules:
+        ups = _upstream(spec, module, cfg)
+        absent = [up for up in ups if up not in in_this_run and up != "synth" and not outputs[up].is_complete()]
+        if absent:
             raise MissingInputError(
-                f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
-                f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
+                f"stage {spec.name!r} needs the {absent[0]} output for these settings "
+                f"({outputs[absent[0]].folder} is missing); run `python -m pipeline +stage={absent[0]}` "
+                "with the same settings first (or +stage=all)"
             )
+        if not any(up in in_this_run for up in ups):
+            missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
+            if missing:
+                raise MissingInputError(
+                    f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
+                    f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
+                )
         log.info("stage %s: %s", spec.name, spec.summary)
-        start = time.perf_counter()
-        module.run(cfg, ctx)
-        log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
+        out = outputs[spec.name]
+        if spec.name == "synth":
+            # The raw dataset keeps its own folder and up-to-date check (its manifest's settings).
+            start = time.perf_counter()
+            module.run(cfg, ctx)
+            log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
+            record[spec.name] = {"key": out.key, "folder": str(ctx.raw_dir), "status": "computed"}
+            continue
+        status = _run_keyed(spec, module, cfg, ctx, out)
+        _copy_run_files(out.folder, ctx.run_dir)
+        alias = point_alias(out, _alias(cfg, ctx, spec))
+        record[spec.name] = {"key": out.key, "folder": str(out.folder), "alias": str(alias), "status": status}
+        write_json(record, ctx.run_dir / "outputs.json")
+    return ctx

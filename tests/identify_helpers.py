@@ -10,8 +10,6 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.core.artifacts.calibration import calibration_path
-from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.artifacts.raw import MARKERS_FILE
 
 
@@ -28,10 +26,10 @@ def copy_raw(raw_dir: Path, root: Path, name: str = "tiny") -> Path:
     return dest
 
 
-def copy_calibration(processed_dir: Path, dest: Path) -> None:
-    """Copy a calibration (the table and its manifest) into another processed folder."""
-    for path in (calibration_path(processed_dir), manifest_path(calibration_path(processed_dir))):
-        shutil.copy(path, dest / path.name)
+def copy_calibration(ctx, dest: Path) -> None:
+    """Copy a run's calibrate output (its keyed folder) into another processed folder ``dest``."""
+    folder = ctx.stage_dir("calibrate")
+    shutil.copytree(folder, dest / "calibrate" / folder.name)
 
 
 def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], slice, np.ndarray | None]]) -> None:

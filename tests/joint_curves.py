@@ -98,11 +98,12 @@ def make_dataset(
     return pa.table({k: np.concatenate(v) for k, v in cols.items()}, schema=TRUTH_JOINTS)
 
 
-def write_joints_folder(table: pa.Table, processed_dir: Path) -> Path:
-    """Write ``table`` as ``processed_dir/joints/`` (one file per subject, with its manifest)."""
-    from pipeline.core.artifacts.joints import write_joints_table
+def write_joints_folder(table: pa.Table, ctx) -> Path:
+    """Make ``table`` the identify stage's output for ``ctx``'s settings (``joints/``, one file per subject)."""
+    from pipeline.core.artifacts.joints import joints_folder, write_joints_table
+    from tests.pipeline_helpers import write_stage_output
 
-    return write_joints_table(processed_dir, table)
+    return joints_folder(write_stage_output(ctx, "identify", lambda folder: write_joints_table(folder, table)))
 
 
 def compose_config(overrides: list[str]):
@@ -120,7 +121,7 @@ def compose_config(overrides: list[str]):
 def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = None):
     """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/); ``cfg`` typed, as the stages get it."""
     from pipeline.config import resolve_config
-    from pipeline.core.context import RunContext
+    from tests.pipeline_helpers import context_for
 
     overrides = [
         "+stage=normalize",
@@ -130,4 +131,4 @@ def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = Non
         *(extra or []),
     ]
     cfg = resolve_config(compose_config(overrides))
-    return cfg, RunContext.from_config(cfg, tmp_path / "run")
+    return cfg, context_for(cfg, tmp_path / "run")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -10,8 +11,9 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig
 
 from pipeline import runner
-from pipeline.config import CONF_DIR, compose_config, resolve_config
+from pipeline.config import CONF_DIR, CacheConfig, StageConfig, compose_config, resolve_config
 from pipeline.core.context import RunContext
+from pipeline.core.store import StageOutput
 from pipeline.core.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,12 +43,37 @@ def check_start_up(stage: str, overrides: list[str]) -> None:
         spec.load().validate(cfg)
 
 
+def context_for(cfg, run_dir: Path) -> RunContext:
+    """The run context of ``cfg`` with every stage's output folder filled in, as the runner does."""
+    cfg = resolve_config(cfg)
+    ctx = RunContext.from_config(cfg, run_dir)
+    outputs = runner.stage_outputs(cfg, ctx, [spec.name for spec in runner.STAGES])
+    return replace(ctx, outputs={n: (ctx.raw_dir if n == "synth" else o.folder) for n, o in outputs.items()})
+
+
+def run_as(cfg, ctx: RunContext, stage: str, *, force: bool = False) -> RunContext:
+    """Run ``+stage=<stage>`` through the runner with an already composed config (``force``: recompute it)."""
+    cfg = resolve_config(cfg)
+    cache = CacheConfig(force=[stage]) if force else cfg.cache
+    return runner.run(replace(cfg, stage=StageConfig(name=stage), cache=cache), ctx)
+
+
+def write_stage_output(ctx: RunContext, stage: str, write) -> Path:
+    """Make ``write(folder)`` the complete output of ``stage`` for ``ctx``'s settings (e.g. hand-made joint angles)."""
+    folder = ctx.stage_dir(stage)
+    out = StageOutput(folder.parents[1], stage, folder.name, {"made_by": "a test"})
+    with out.writing() as tmp:
+        write(tmp)
+    return out.folder
+
+
 def run_stage(stage: str, overrides: list[str], run_dir: Path) -> tuple[DictConfig, RunContext]:
-    """Run ``+stage=<stage>`` in this process; returns the config and run context."""
+    """Run ``+stage=<stage>`` in this process; returns the config and the run context
+    (``ctx.stage_dir(<stage>)`` is where each stage's output for these settings is)."""
     cfg = compose_config([f"+stage={stage}", *overrides])
     ctx = RunContext.from_config(cfg, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    runner.run(cfg, ctx)
+    ctx = runner.run(cfg, ctx)
     return cfg, ctx
 
 

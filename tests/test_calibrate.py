@@ -29,7 +29,7 @@ def calibrated(tiny_dataset, tmp_path_factory):
 
 def test_one_row_per_subject_close_to_the_truth(calibrated, tiny_dataset) -> None:
     ctx, _ = calibrated
-    table = read_table(ctx.processed_dir / CALIBRATION_FILE)
+    table = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
     assert table["subject"].to_pylist() == [1, 2]
     for column in ("subject", *PARAM_NAMES, "residual_rms_mm", "n_frames_used"):
         assert column in table.column_names
@@ -40,7 +40,7 @@ def test_one_row_per_subject_close_to_the_truth(calibrated, tiny_dataset) -> Non
     true = np.stack([truth[p].to_numpy() for p in PARAM_NAMES], axis=1)
     assert np.all(np.abs(est[:, :2] - true[:, :2]) < 2.0)  # bone lengths
     assert np.all(np.linalg.norm(est[:, 2:5] - true[:, 2:5], axis=1) < 5.0)  # shoulder offset
-    assert read_table(ctx.processed_dir / REJECTED_FILE).num_rows == 0
+    assert read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).num_rows == 0
 
 
 def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
@@ -53,8 +53,8 @@ def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
 def test_same_seed_same_table(calibrated, tmp_path) -> None:
     ctx, overrides = calibrated
     _, again = run_stage("calibrate", overrides_with(overrides, processed=tmp_path / "p") + ["rerun=off"], tmp_path / "run")
-    a = read_table(ctx.processed_dir / CALIBRATION_FILE)
-    b = read_table(again.processed_dir / CALIBRATION_FILE)
+    a = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
+    b = read_table(again.stage_dir("calibrate") / CALIBRATION_FILE)
     for p in PARAM_NAMES:
         assert_array_equal(a[p].to_numpy(), b[p].to_numpy())
 
@@ -66,8 +66,8 @@ def test_a_subject_that_cannot_be_calibrated_is_rejected_and_the_rest_processed(
     damage(raw, [(k, hand, slice(None), None) for k in keys])  # subject 2 never shows the hand
     overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
     _, ctx = run_stage("calibrate", overrides, tmp_path / "run")
-    assert read_table(ctx.processed_dir / CALIBRATION_FILE)["subject"].to_pylist() == [1]
-    rejected = read_table(ctx.processed_dir / REJECTED_FILE).to_pylist()
+    assert read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)["subject"].to_pylist() == [1]
+    rejected = read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).to_pylist()
     assert [(r["key"], r["stage"]) for r in rejected] == [("s02", "calibrate")]
     assert "every support" in rejected[0]["reason"]
 
@@ -77,10 +77,11 @@ def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
     overrides += ["rerun=off", "calibrate.max_residual_mm=0.01", "calibrate.n_restarts=0"]
     with pytest.raises(StageFailed, match="no subject"):
         run_stage("calibrate", overrides, tmp_path / "run")
-    rejected = read_table(tmp_path / "processed" / "tiny" / REJECTED_FILE).to_pylist()
+    # Nothing is cached for a failed stage; what it rejected is kept in the run's folder.
+    rejected = read_table(tmp_path / "run" / REJECTED_FILE).to_pylist()
     assert [r["key"] for r in rejected] == ["s01", "s02"]
     assert all("did not converge" in r["reason"] for r in rejected)
-    assert not (tmp_path / "processed" / "tiny" / CALIBRATION_FILE).exists()
+    assert not list((tmp_path / "processed" / "tiny").rglob(CALIBRATION_FILE))
 
 
 @pytest.mark.parametrize(

@@ -20,11 +20,9 @@ from pipeline.core.artifacts.normalized import read_normalized
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_table
 from pipeline.core.rrlog import recording_entities
-from pipeline.stages.fpca import stage as fpca
 from pipeline.stages.fpca.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
-from pipeline.stages.normalize import stage as normalize
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
-from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_as
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,15 +105,14 @@ def _prepare(tmp_path, extra=(), tasks=(1, 12, 22), subjects=3):
     cfg, ctx = stage_context(
         tmp_path, extra=[f"dataset.subjects={subjects}", f"dataset.tasks=[{','.join(map(str, tasks))}]", *extra]
     )
-    write_joints_folder(make_dataset(subjects=subjects, tasks=tasks, reps=2), ctx.processed_dir)
-    normalize.run(cfg, ctx)
-    return cfg, ctx
+    write_joints_folder(make_dataset(subjects=subjects, tasks=tasks, reps=2), ctx)
+    return cfg, run_as(cfg, ctx, "normalize")
 
 
 def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     cfg, ctx = _prepare(tmp_path, extra=["fpca.n_components=5"])
-    fpca.run(cfg, ctx)
-    out = ctx.processed_dir / "fpca" / "all"
+    ctx = run_as(cfg, ctx, "fpca")
+    out = ctx.processed_dir / "fpca" / "all"  # the alias of the newest basis of this selection
     basis = read_basis(out)
     assert basis.components.shape == (7, 5, 100)
     w = quadrature_weights(basis.t_norm)
@@ -125,7 +122,7 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     assert list(scores.columns) == ["subject", "task", "rep", "joint", "q_bar"] + [f"alpha_{i}" for i in range(1, 6)]
     assert len(scores) == 18 * 7
     # Rebuild a trial from the written files (eq. 5) and compare with the normalised one.
-    normalized = read_normalized(ctx.processed_dir)
+    normalized = read_normalized(ctx.stage_dir("normalize"))
     keys, t_norm, curves = normalized.keys, normalized.t_norm, normalized.curves
     row = scores[(scores.subject == keys[4][0]) & (scores.task == keys[4][1]) & (scores.rep == keys[4][2])].sort_values("joint")
     alpha = row[[f"alpha_{i}" for i in range(1, 6)]].to_numpy()
@@ -136,7 +133,7 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     summary = json.loads((ctx.run_dir / "fpca_summary.json").read_text())
     assert_allclose(summary["explained_variance_ratio"]["mean"], basis.explained_variance_ratio.mean(axis=0))
     first = (out / "basis.parquet").read_bytes(), (out / SCORES_FILE).read_bytes()
-    fpca.run(cfg, ctx)  # same input, same bytes
+    run_as(cfg, ctx, "fpca", force=True)  # recomputed from the same input: same bytes
     assert ((out / "basis.parquet").read_bytes(), (out / SCORES_FILE).read_bytes()) == first
     ents = recording_entities(ctx.run_dir / "fpca.rrd")
     assert "/fpca/all/variance/mean" in ents and "/fpca/all/basis/q1/S1" in ents
@@ -145,14 +142,14 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
 
 def test_selections_go_to_their_own_folders(tmp_path) -> None:
     cfg, ctx = _prepare(tmp_path, extra=["fpca.n_components=3", "dataset.task_class=transitive"])
-    fpca.run(cfg, ctx)
+    run_as(cfg, ctx, "fpca")
     scores = read_table(ctx.processed_dir / "fpca" / "class-transitive" / SCORES_FILE).to_pandas()
     assert set(scores.task) == {12}
     assert not (ctx.processed_dir / "fpca" / "all").exists()
     loso, _ = stage_context(
         tmp_path, extra=["dataset.subjects=3", "dataset.tasks=[1,12,22]", "fpca.n_components=3", "dataset.exclude_subjects=[2]", "rerun=off"]
     )
-    fpca.run(loso, ctx)
+    run_as(loso, ctx, "fpca")
     scores = read_table(ctx.processed_dir / "fpca" / "excl-s02" / SCORES_FILE).to_pandas()
     assert set(scores.subject) == {1, 3} and len(scores) == 12 * 7
 
@@ -160,7 +157,7 @@ def test_selections_go_to_their_own_folders(tmp_path) -> None:
 def test_selection_with_too_few_trials_fails_clearly(tmp_path) -> None:
     cfg, ctx = _prepare(tmp_path, extra=["dataset.task_class=transitive"])  # 6 trials, 8 components
     with pytest.raises(DataError, match="class-transitive.*6 normalised trial.*more trials than components"):
-        fpca.run(cfg, ctx)
+        run_as(cfg, ctx, "fpca")
 
 
 @pytest.mark.parametrize(
@@ -193,7 +190,7 @@ def test_a_multirun_sweep_gives_one_basis_per_class(tmp_path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    folders = {p.name for p in (tmp_path / "processed" / "t" / "fpca").iterdir()}
+    folders = {p.name for p in (tmp_path / "processed" / "t" / "fpca").iterdir() if p.is_symlink()}  # the aliases
     assert folders == {"class-intransitive", "class-transitive"}
     tasks_in = {
         name: set(read_table(tmp_path / "processed" / "t" / "fpca" / name / SCORES_FILE).column("task").to_pylist())

@@ -45,7 +45,7 @@ def per_trial_rmse_deg(joints_dir, raw_dir) -> np.ndarray:
 
 def test_joints_folder_reads_as_one_table(identified, tiny_dataset) -> None:
     ctx, _ = identified
-    folder = ctx.processed_dir / JOINTS_DIR
+    folder = ctx.stage_dir("identify") / JOINTS_DIR
     assert sorted(p.name for p in folder.iterdir()) == ["subject-01.parquet", "subject-02.parquet"]
     table = pq.read_table(folder)
     for name in JOINTS.names:
@@ -60,7 +60,7 @@ def test_joints_folder_reads_as_one_table(identified, tiny_dataset) -> None:
 
 def test_accuracy_against_the_truth(identified, tiny_dataset) -> None:
     ctx, _ = identified
-    rmse = per_trial_rmse_deg(ctx.processed_dir / JOINTS_DIR, tiny_dataset.raw_dir)
+    rmse = per_trial_rmse_deg(ctx.stage_dir("identify") / JOINTS_DIR, tiny_dataset.raw_dir)
     assert rmse.shape == (12, 7)
     assert np.all(np.median(rmse, axis=0) <= 1.0)
     assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
@@ -68,12 +68,12 @@ def test_accuracy_against_the_truth(identified, tiny_dataset) -> None:
 
 def test_trial_table_reports_innovation_and_counts(identified) -> None:
     ctx, _ = identified
-    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas()
+    trials = read_table(ctx.stage_dir("identify") / TRIALS_FILE).to_pandas()
     assert len(trials) == 12 and trials["accepted"].all()
     assert trials["residual_rms_mm"].between(0.3, 2.0).all()
     assert (trials["innovation_rms_mm"] >= trials["residual_rms_mm"]).all()
     assert (trials["n_missing"] > 0).any()  # the synthetic occlusion gaps are counted
-    assert read_table(ctx.processed_dir / REJECTED_FILE).num_rows == 0
+    assert read_table(ctx.stage_dir("identify") / REJECTED_FILE).num_rows == 0
 
 
 def test_recording_has_markers_skeleton_and_angles(identified) -> None:
@@ -95,20 +95,20 @@ def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, t
     overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
     run_stage("calibrate", overrides, tmp_path / "run-c")
     _, ctx = run_stage("identify", overrides, tmp_path / "run-i")
-    rejected = read_table(ctx.processed_dir / REJECTED_FILE).to_pylist()
+    rejected = read_table(ctx.stage_dir("identify") / REJECTED_FILE).to_pylist()
     assert [r["key"] for r in rejected] == ["s02/t01/r2"]
     assert "no usable marker" in rejected[0]["reason"]
-    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
+    trials = read_table(ctx.stage_dir("identify") / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
     assert not trials.loc[(2, 1, 2), "accepted"] and trials["accepted"].sum() == 11
     assert trials.loc[(1, 12, 2), "n_gated"] >= 40
     assert trials.loc[(1, 6, 1), "n_support_missing_frames"] >= 80
-    joints = pq.read_table(ctx.processed_dir / JOINTS_DIR).to_pandas()
+    joints = pq.read_table(ctx.stage_dir("identify") / JOINTS_DIR).to_pandas()
     assert not ((joints.subject == 2) & (joints.task == 1) & (joints.rep == 2)).any()
     gap = joints[(joints.subject == 1) & (joints.task == 6) & (joints.rep == 1) & joints.frame.between(60, 139)]
     assert (gap["quality_flags"] & FLAG_SUPPORT_MISSING).all() and np.isfinite(gap[list(JOINT_COLUMNS)]).all().all()
     assert ((joints["quality_flags"] & FLAG_NO_MARKER) == 0).eq(joints["ok"]).all()
     # accuracy of the damaged-but-kept trials stays within the goal
-    rmse = per_trial_rmse_deg(ctx.processed_dir / JOINTS_DIR, tiny_dataset.raw_dir)
+    rmse = per_trial_rmse_deg(ctx.stage_dir("identify") / JOINTS_DIR, tiny_dataset.raw_dir)
     assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
 
 
@@ -123,10 +123,10 @@ def test_trials_full_of_jumps_are_rejected(identified, tiny_dataset, tmp_path) -
     overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
     run_stage("calibrate", overrides, tmp_path / "run-c")
     _, ctx = run_stage("identify", overrides + ["identify.max_gated_fraction=0.05"], tmp_path / "run-i")
-    rejected = {r["key"]: r["reason"] for r in read_table(ctx.processed_dir / REJECTED_FILE).to_pylist()}
+    rejected = {r["key"]: r["reason"] for r in read_table(ctx.stage_dir("identify") / REJECTED_FILE).to_pylist()}
     assert sorted(rejected) == ["s01/t01/r1", "s02/t06/r2"]
     assert "gate rejected" in rejected["s01/t01/r1"]
-    trials = read_table(ctx.processed_dir / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
+    trials = read_table(ctx.stage_dir("identify") / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
     assert trials.loc[(1, 1, 1), "n_gated"] >= 0.9 * 2 * trials.loc[(1, 1, 1), "n_frames"]
     assert trials["accepted"].sum() == 10
 
@@ -135,13 +135,15 @@ def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tm
     _, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
     run_stage("calibrate", overrides, tmp_path / "run-c")
-    run_stage("identify", overrides, tmp_path / "run-i")
-    before = pq.read_table(tmp_path / "processed" / "tiny" / JOINTS_DIR)
+    _, ictx = run_stage("identify", overrides, tmp_path / "run-i")
+    before = pq.read_table(ictx.stage_dir("identify") / JOINTS_DIR)
     with pytest.raises(StageFailed, match="no trial"):
         run_stage("identify", overrides + ["identify.max_residual_mm=0.001"], tmp_path / "run-j")
-    rejected = read_table(tmp_path / "processed" / "tiny" / REJECTED_FILE)
+    # The failed settings cache nothing; what they rejected is kept in the run's folder.
+    rejected = read_table(tmp_path / "run-j" / REJECTED_FILE)
     assert rejected.num_rows == 12
-    assert pq.read_table(tmp_path / "processed" / "tiny" / JOINTS_DIR).equals(before)
+    assert pq.read_table(ictx.stage_dir("identify") / JOINTS_DIR).equals(before)
+    assert len([p for p in (tmp_path / "processed" / "tiny" / "identify").iterdir() if not p.is_symlink()]) == 1
 
 
 def test_needs_the_calibration(tiny_dataset, tmp_path) -> None:
@@ -160,12 +162,11 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
     with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False, dashboard_address=":0") as cluster:
         overrides = overrides_with(base, processed=tmp_path / "processed")
         overrides += ["rerun=off", f"compute.scheduler_address={cluster.scheduler_address}"]
-        (tmp_path / "processed" / "tiny").mkdir(parents=True)
-        copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
+        copy_calibration(ctx, tmp_path / "processed" / "tiny")
         _, dctx = run_stage("identify", overrides, tmp_path / "run")
     assert f"running on the Dask cluster at {cluster.scheduler_address}" in caplog.text
-    local = pq.read_table(ctx.processed_dir / JOINTS_DIR)
-    remote = pq.read_table(dctx.processed_dir / JOINTS_DIR)
+    local = pq.read_table(ctx.stage_dir("identify") / JOINTS_DIR)
+    remote = pq.read_table(dctx.stage_dir("identify") / JOINTS_DIR)
     assert remote.equals(local)
 
 
@@ -187,11 +188,10 @@ def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
 def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path) -> None:
     ctx, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off", "identify.smoother=false"]
-    (tmp_path / "processed" / "tiny").mkdir(parents=True)
-    copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
+    copy_calibration(ctx, tmp_path / "processed" / "tiny")
     _, fctx = run_stage("identify", overrides, tmp_path / "run")
-    smooth = pq.read_table(ctx.processed_dir / JOINTS_DIR)
-    forward = pq.read_table(fctx.processed_dir / JOINTS_DIR)
+    smooth = pq.read_table(ctx.stage_dir("identify") / JOINTS_DIR)
+    forward = pq.read_table(fctx.stage_dir("identify") / JOINTS_DIR)
     assert_array_equal(smooth["frame"].to_numpy(), forward["frame"].to_numpy())
     assert not np.array_equal(smooth["q1"].to_numpy(), forward["q1"].to_numpy())
 
@@ -199,9 +199,8 @@ def test_filter_only_option_runs_the_papers_forward_filter(identified, tmp_path)
 def test_reruns_write_identical_files(identified, tmp_path) -> None:
     ctx, base = identified
     overrides = overrides_with(base, processed=tmp_path / "processed") + ["rerun=off"]
-    (tmp_path / "processed" / "tiny").mkdir(parents=True)
-    copy_calibration(ctx.processed_dir, tmp_path / "processed" / "tiny")
+    copy_calibration(ctx, tmp_path / "processed" / "tiny")
     _, again = run_stage("identify", overrides, tmp_path / "run")
     for name in ("subject-01.parquet", "subject-02.parquet"):
-        assert (again.processed_dir / JOINTS_DIR / name).read_bytes() == (ctx.processed_dir / JOINTS_DIR / name).read_bytes()
-    assert (again.processed_dir / TRIALS_FILE).read_bytes() == (ctx.processed_dir / TRIALS_FILE).read_bytes()
+        assert (again.stage_dir("identify") / JOINTS_DIR / name).read_bytes() == (ctx.stage_dir("identify") / JOINTS_DIR / name).read_bytes()
+    assert (again.stage_dir("identify") / TRIALS_FILE).read_bytes() == (ctx.stage_dir("identify") / TRIALS_FILE).read_bytes()

@@ -17,7 +17,7 @@ from pipeline.stages.normalize import stage as normalize
 from pipeline.stages.normalize.joint_trials import Rejected, clean_trial, split_trials
 from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
-from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up
+from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_as
 
 REJECTED_FILE = rejected_file("normalize")
 
@@ -48,16 +48,16 @@ def _with_bad_trials(table: pa.Table) -> pa.Table:
 def dataset(tmp_path):
     cfg, ctx = stage_context(tmp_path)
     table = _with_bad_trials(make_dataset(subjects=3, tasks=(1, 12), reps=2, nan_trials=((2, 12, 1),)))
-    write_joints_folder(table, ctx.processed_dir)
+    write_joints_folder(table, ctx)
     return cfg, ctx
 
 
 def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     cfg, ctx = dataset
-    run_stages(cfg, ctx)
-    out = read_table(normalized_path(ctx.processed_dir))
+    ctx = run_stages(cfg, ctx)
+    out = read_table(normalized_path(ctx.stage_dir("normalize")))
     assert out.schema.equals(NORMALIZED_SCHEMA)
-    keys, t_norm, curves = _read(ctx.processed_dir)
+    keys, t_norm, curves = _read(ctx.stage_dir("normalize"))
     assert len(keys) == 3 * 2 * 2 - 1  # the NaN trial is out
     assert (2, 12, 1) not in keys and (9, 1, 1) not in keys
     assert_allclose(t_norm, np.linspace(0, 1, 100))
@@ -66,7 +66,7 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     per_trial = df.groupby(["subject", "task", "rep"])[["stretch", "shift_s"]].nunique()
     assert (per_trial == 1).all().all()  # one warp per trial
     assert (df["stretch"] > 0).all()
-    rej = read_table(ctx.processed_dir / REJECTED_FILE).to_pandas()
+    rej = read_table(ctx.stage_dir("normalize") / REJECTED_FILE).to_pandas()
     reasons = {(r.subject, r.task, r.rep): r.reason for r in rej.itertuples()}
     assert reasons == {(2, 12, 1): "nan_samples", (9, 1, 1): "too_short", (9, 12, 1): "flat"}
     assert rej.loc[rej.reason == "nan_samples", "detail"].iloc[0].startswith("trial s02 t12 r1")
@@ -82,10 +82,10 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
 
 def test_same_input_gives_identical_bytes(dataset, tmp_path) -> None:
     cfg, ctx = dataset
-    run_stages(cfg, ctx)
-    first = (normalized_path(ctx.processed_dir)).read_bytes()
-    run_stages(cfg, ctx)
-    assert (normalized_path(ctx.processed_dir)).read_bytes() == first
+    ctx = run_stages(cfg, ctx)
+    first = (normalized_path(ctx.stage_dir("normalize"))).read_bytes()
+    run_as(cfg, ctx, "normalize", force=True)  # recomputed, not read from the cache
+    assert (normalized_path(ctx.stage_dir("normalize"))).read_bytes() == first
 
 
 def test_short_gaps_are_filled_and_long_ones_rejected() -> None:
@@ -118,11 +118,11 @@ def test_flag_columns_mark_samples_bad() -> None:
 def test_every_trial_rejected_fails_clearly(tmp_path) -> None:
     cfg, ctx = stage_context(tmp_path)
     table = make_dataset(subjects=1, tasks=(1,), reps=2, nan_trials=((1, 1, 1), (1, 1, 2)))
-    write_joints_folder(table, ctx.processed_dir)
+    write_joints_folder(table, ctx)
     with pytest.raises(StageFailed, match="every trial .* was rejected"):
-        normalize.run(cfg, ctx)
-    assert pq.read_table(ctx.processed_dir / REJECTED_FILE).num_rows == 2
-    assert not (normalized_path(ctx.processed_dir)).exists()
+        run_as(cfg, ctx, "normalize")
+    assert pq.read_table(ctx.run_dir / REJECTED_FILE).num_rows == 2
+    assert not (normalized_path(ctx.stage_dir("normalize"))).exists()
 
 
 def test_missing_input_names_the_identify_stage(tmp_path) -> None:
@@ -156,10 +156,10 @@ def test_bad_config_fails_at_start_up(override, match) -> None:
 )
 def test_alternative_options_run_the_stage(tmp_path, options) -> None:
     cfg, ctx = stage_context(tmp_path, extra=[*options, "rerun=off", "normalize.n_samples=50"])
-    write_joints_folder(make_dataset(subjects=2, tasks=(1, 12), reps=2), ctx.processed_dir)
-    normalize.run(cfg, ctx)
-    keys, t_norm, curves = _read(ctx.processed_dir)
-    rejected = read_table(ctx.processed_dir / REJECTED_FILE).num_rows
+    write_joints_folder(make_dataset(subjects=2, tasks=(1, 12), reps=2), ctx)
+    ctx = run_as(cfg, ctx, "normalize")
+    keys, t_norm, curves = _read(ctx.stage_dir("normalize"))
+    rejected = read_table(ctx.stage_dir("normalize") / REJECTED_FILE).num_rows
     assert np.all(np.isfinite(curves)) and curves.shape[1:] == (50, 7)
     assert len(keys) + rejected == 8  # every trial is kept or recorded
     refs = __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())["references"]
@@ -174,17 +174,18 @@ def test_alternative_options_run_the_stage(tmp_path, options) -> None:
 
 def test_normalize_and_fpca_on_the_synth_stage_truth(tiny_dataset, tmp_path) -> None:
     """The synth stage's ``truth/joints.parquet`` (same columns as identify's output) as a joints/ folder."""
-    from pipeline.stages.fpca import stage as fpca
     from pipeline.core.artifacts.fpca import read_basis
-    from tests.pipeline_helpers import run_stage
+    from tests.pipeline_helpers import compose_config, context_for, run_stage
 
     overrides = [o for o in tiny_dataset.overrides if not o.startswith("paths.processed=")]
     overrides += [f"paths.processed={tmp_path / 'processed'}", "fpca.n_components=3", "rerun=off"]
-    write_joints_folder(read_table(tiny_dataset.raw_dir / "truth" / "joints.parquet"), tmp_path / "processed" / "tiny")
+    truth = read_table(tiny_dataset.raw_dir / "truth" / "joints.parquet")
+    write_joints_folder(truth, context_for(compose_config(["+stage=normalize", *overrides]), tmp_path / "run"))
     _, ctx = run_stage("normalize", overrides, tmp_path / "run")
-    keys, _, curves = _read(ctx.processed_dir)
+    keys, _, curves = _read(ctx.stage_dir("normalize"))
     assert len(keys) == 12 and np.all(np.isfinite(curves))
-    run_stage("fpca", overrides, tmp_path / "run")
-    basis = read_basis(ctx.processed_dir / "fpca" / "all")
+    _, ctx = run_stage("fpca", overrides, tmp_path / "run")
+    basis = read_basis(ctx.stage_dir("fpca"))
+    assert (ctx.processed_dir / "fpca" / "all").resolve() == ctx.stage_dir("fpca")  # the readable alias
     assert basis.components.shape == (7, 3, 100)
     assert np.all(np.diff(basis.explained_variance_ratio, axis=1) <= 1e-12)

@@ -36,9 +36,9 @@ def test_identified_elbow_follows_the_databases_elbow_angle(tmp_path: Path) -> N
     ]
     for stage in ("synth", "calibrate", "identify"):
         _, ctx = run_stage(stage, overrides, tmp_path / f"run-{stage}")
-    calibration = pd.read_parquet(ctx.processed_dir / "calibration.parquet")
+    calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
-    joints = pq.read_table(ctx.processed_dir / "joints").to_pandas()
+    joints = pq.read_table(ctx.stage_dir("identify") / "joints").to_pandas()
     assert len(joints.groupby(["task", "rep"])) == 4
     for (task, rep), trial in joints.groupby(["task", "rep"]):
         reference = pd.read_csv(UE_ADL / "ADL002" / f"ADL002{LETTER[task]}R{rep}angles.csv")

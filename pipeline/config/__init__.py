@@ -78,6 +78,14 @@ class ComputeConfig:
 
 
 @dataclass
+class CacheConfig:
+    """The stage cache: a stage whose output for these settings exists, whole, is not recomputed."""
+
+    enabled: bool = True  # false: recompute every stage (the outputs still go to their keyed folders)
+    force: list[str] = field(default_factory=list)  # stages to recompute anyway, e.g. [fpca] or [all]
+
+
+@dataclass
 class Config:
     """Root schema of the pipeline's configuration."""
 
@@ -89,6 +97,7 @@ class Config:
     chest: ChestFrameConfig = field(default_factory=ChestFrameConfig)
     rerun: RerunConfig = field(default_factory=RerunConfig)
     compute: ComputeConfig = field(default_factory=ComputeConfig)
+    cache: CacheConfig = field(default_factory=CacheConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
     calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
@@ -132,6 +141,7 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
 
 __all__ = [
     "ArmConfig",
+    "CacheConfig",
     "CalibrateConfig",
     "ChestFrameConfig",
     "ComputeConfig",

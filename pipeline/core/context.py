@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from pipeline.core.errors import ConfigError
 from pipeline.core.tasks import TASK_CLASSES, TASKS, tasks_of_class
+
+
+#: Sub-folder of a stage output holding what goes into the run's folder (recordings, figures, summaries).
+RUN_FILES = "run"
 
 
 @dataclass(frozen=True)
@@ -17,19 +21,28 @@ class RunContext:
     Attributes
     ----------
     run_dir : Path
-        This run's folder under ``outputs/`` (logs, ``.rrd`` recordings, figures).
+        This run's folder under ``outputs/`` (logs, ``.rrd`` recordings, figures). While a
+        stage computes, the folder it writes those into (copied to the run's folder after).
     raw_dir : Path
         ``data/raw/<dataset name>``: the marker dataset.
     processed_dir : Path
-        ``data/processed/<dataset name>``: every later stage's outputs.
+        ``data/processed/<dataset name>``: every later stage's outputs, each in
+        ``<stage>/<key>/`` (:mod:`pipeline.core.store`).
     shared_dir : Path
         Read-only shared material (the paper, recorded data).
+    outputs : dict of str to Path
+        The output folder of every stage for this run's settings (``<processed>/<stage>/<key>``),
+        filled by the runner: where a stage reads what an earlier one wrote.
+    out_dir : Path or None
+        While a stage computes: the (temporary) folder it writes its output into.
     """
 
     run_dir: Path
     raw_dir: Path
     processed_dir: Path
     shared_dir: Path
+    outputs: dict[str, Path] = field(default_factory=dict)
+    out_dir: Path | None = None
 
     @classmethod
     def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
@@ -45,6 +58,17 @@ class RunContext:
             processed_dir=under_root(cfg.paths.processed) / cfg.dataset.name,
             shared_dir=under_root(cfg.paths.shared),
         )
+
+    def stage_dir(self, stage: str) -> Path:
+        """The output folder of ``stage`` for this run's settings (to read what it wrote)."""
+        try:
+            return self.outputs[stage]
+        except KeyError:
+            raise KeyError(f"no output folder of stage {stage!r} in this run context") from None
+
+    def writing_to(self, out_dir: Path) -> "RunContext":
+        """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
+        return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES)
 
 
 def subject_ids(subjects: Any) -> list[int]:
@@ -99,6 +123,8 @@ def selection_from_config(
     dataset_cfg: Any,
     available_subjects: list[int] | None = None,
     available_tasks: list[int] | None = None,
+    *,
+    analysis: bool = True,
 ) -> Selection:
     """Resolve ``dataset.subjects/tasks/task_class/exclude_subjects`` into a selection.
 
@@ -114,6 +140,11 @@ def selection_from_config(
         What the dataset on disk holds (its manifest). A selection that is a
         strict subset of it gets the subset in its tag; one that asks for ids
         the dataset lacks is an error.
+    analysis : bool
+        Apply the analysis selection (``task_class``, ``exclude_subjects``), as
+        the fpca stage and later do. False: only ``subjects`` and ``tasks``, what
+        calibrate, identify and normalize process, so that one identification
+        serves every class and leave-one-subject-out job of a sweep.
     """
     subjects = subject_ids(dataset_cfg.subjects)
     tasks = task_ids(dataset_cfg.tasks)
@@ -129,6 +160,8 @@ def selection_from_config(
             )
         if set(chosen) != set(available):
             parts.append(_id_list("subj-" if label == "subjects" else "tasks-", chosen))
+    if not analysis:
+        return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
     if dataset_cfg.task_class is not None:
         if dataset_cfg.task_class not in TASK_CLASSES:
             raise ConfigError(
@@ -148,3 +181,9 @@ def selection_from_config(
     if not tasks:
         raise ConfigError("the selection leaves no task (dataset.tasks within dataset.task_class)")
     return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
+
+
+def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, list[int]]:
+    """The selected subject and task ids, as a stage's key sees them (what the stage processes)."""
+    selection = selection_from_config(dataset_cfg, analysis=analysis)
+    return {"subjects": list(selection.subjects), "tasks": list(selection.tasks)}

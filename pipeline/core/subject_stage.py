@@ -85,7 +85,7 @@ def plan_subjects(cfg: Config, ctx: RunContext) -> SubjectPlan:
     """Read the dataset's manifest, check its marker set, resolve the selection and the logged trials."""
     manifest = read_manifest(ctx.raw_dir)
     check_marker_names(manifest, ctx.raw_dir / MANIFEST)
-    selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"])
+    selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"], analysis=False)
     reps = range(1, int(manifest["reps"]) + 1)
     keys = [TrialKey(s, t, r) for s in selection.subjects for t in selection.tasks for r in reps]
     logged = frozenset(TrialKey(*k) for k in rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)) \

@@ -29,11 +29,28 @@ from types import ModuleType
 
 @dataclass(frozen=True)
 class StageSpec:
-    """A stage of the pipeline: its name, what it does and where its stage module lives."""
+    """A stage of the pipeline.
+
+    Attributes
+    ----------
+    name, summary : str
+    module : str
+        Its stage module (``validate`` / ``settings`` / ``inputs`` / ``run``).
+    reads : tuple of str
+        The stages whose outputs it reads (their keys enter its own).
+    format_version : int
+        Version of its output format: bumping it makes every cached output of the stage stale.
+    analysis : bool
+        It applies the analysis selection (``dataset.task_class``, ``exclude_subjects``); the
+        stages before it process every selected subject and task, once for all such selections.
+    """
 
     name: str
     summary: str
     module: str
+    reads: tuple[str, ...] = ()
+    format_version: int = 1
+    analysis: bool = False
 
     def load(self) -> ModuleType:
         return importlib.import_module(self.module)
@@ -42,10 +59,15 @@ class StageSpec:
 #: The stages, in the order ``+stage=all`` runs them.
 STAGES: tuple[StageSpec, ...] = (
     StageSpec("synth", "generate the synthetic Phase-Space marker dataset (or import a recorded one)", "pipeline.stages.synth.stage"),
-    StageSpec("calibrate", "per-subject calibration of the 14 arm-model parameters (eq. 1-2)", "pipeline.stages.calibrate.stage"),
-    StageSpec("identify", "EKF joint-angle identification of every trial (eq. 3)", "pipeline.stages.identify.stage"),
-    StageSpec("normalize", "time normalisation onto a common grid (eq. 4)", "pipeline.stages.normalize.stage"),
-    StageSpec("fpca", "per-joint functional PCA with scikit-fda (eq. 5-8)", "pipeline.stages.fpca.stage"),
-    StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.stages.plan.stage"),
+    StageSpec("calibrate", "per-subject calibration of the 14 arm-model parameters (eq. 1-2)", "pipeline.stages.calibrate.stage",
+              reads=("synth",)),
+    StageSpec("identify", "EKF joint-angle identification of every trial (eq. 3)", "pipeline.stages.identify.stage",
+              reads=("synth", "calibrate")),
+    StageSpec("normalize", "time normalisation onto a common grid (eq. 4)", "pipeline.stages.normalize.stage",
+              reads=("identify",)),
+    StageSpec("fpca", "per-joint functional PCA with scikit-fda (eq. 5-8)", "pipeline.stages.fpca.stage",
+              reads=("normalize",), analysis=True),
+    StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.stages.plan.stage",
+              reads=("fpca",), analysis=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)

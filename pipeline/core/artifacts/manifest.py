@@ -112,3 +112,36 @@ def check_rows(artifact_path: Path, manifest: Manifest, table: pa.Table, *, part
             f"{where}: {table.num_rows} rows, its manifest says {expected}; "
             f"rerun `python -m pipeline +stage={manifest.producer}`"
         )
+
+
+def verify_folder(folder: Path) -> list[str]:
+    """What is wrong with the artifacts in ``folder`` against their manifests (empty: all whole).
+
+    Every ``*.manifest.json`` under ``folder`` is checked: its artifact exists,
+    and each Parquet file (or partition of a folder artifact) opens and holds
+    the rows the manifest promises. Reads only the Parquet footers.
+    """
+    import pyarrow.parquet as pq
+
+    problems: list[str] = []
+    for path in sorted(folder.rglob("*.manifest.json")):
+        artifact = path.with_name(path.name[: -len(".manifest.json")])
+        try:
+            manifest = Manifest(**read_json(path))
+        except (DataError, TypeError) as exc:
+            problems.append(f"{path}: unreadable manifest ({exc})")
+            continue
+        if not artifact.exists():
+            problems.append(f"{artifact}: missing")
+            continue
+        files = {artifact.name: artifact} if artifact.is_file() else {name: artifact / name for name in manifest.partitions}
+        expected = {artifact.name: manifest.rows} if artifact.is_file() else dict(manifest.partitions)
+        for name, file in files.items():
+            try:
+                rows = pq.ParquetFile(file).metadata.num_rows
+            except (OSError, pa.ArrowException) as exc:
+                problems.append(f"{file}: cannot be read ({exc})")
+                continue
+            if rows != expected[name]:
+                problems.append(f"{file}: {rows} rows, its manifest says {expected[name]}")
+    return problems

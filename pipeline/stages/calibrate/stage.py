@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pipeline.config import Config
 from pipeline.core.artifacts.calibration import PRODUCER, calibration_path, write_calibration
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
-from pipeline.core.context import RunContext
+from pipeline.core.context import RunContext, selection_settings
 from pipeline.core.errors import StageFailed
 from pipeline.core.rejections import Rejections, rejected_file
 from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
@@ -27,6 +29,12 @@ from pipeline.stages.calibrate.recording import write_recording
 from pipeline.stages.calibrate.subject import SubjectCalibration, calibrate_markers
 
 log = logging.getLogger(__name__)
+
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the calibration depends on (its output key): the selection, calibrate.*, arm.*, chest.*, seed."""
+    return {"selection": selection_settings(cfg.dataset, analysis=False), "calibrate": asdict(cfg.calibrate), "arm": asdict(cfg.arm),
+            "chest": asdict(cfg.chest), "seed": int(cfg.seed)}
 
 
 def validate(cfg: Config) -> None:
@@ -50,17 +58,16 @@ def run(cfg: Config, ctx: RunContext) -> None:
             rejected.add(out.subject, out.reason or "unknown", logger=log)
         else:
             calibrated.append(out)
-    rejected.write(ctx.processed_dir)
+    rejected.write(ctx.out_dir)
     if not calibrated:
         raise StageFailed(
-            f"calibrate: no subject of {ctx.raw_dir} could be calibrated; "
-            f"see {ctx.processed_dir / rejected_file(PRODUCER)}"
+            f"calibrate: no subject of {ctx.raw_dir} could be calibrated; see {rejected_file(PRODUCER)} in the run folder"
         )
-    table = write_calibration([o.row for o in calibrated], ctx.processed_dir)
+    table = write_calibration([o.row for o in calibrated], ctx.out_dir)
     rms = table["residual_rms_mm"].to_numpy()
     log.info(
         "calibrate: %d subject(s) calibrated, %d rejected; residual RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
-        len(calibrated), len(rejected), float(np.median(rms)), float(rms.max()), calibration_path(ctx.processed_dir),
+        len(calibrated), len(rejected), float(np.median(rms)), float(rms.max()), calibration_path(ctx.out_dir),
         time.perf_counter() - start,
     )
     if plan.logged_keys:

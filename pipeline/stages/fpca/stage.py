@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +29,7 @@ from pipeline.config import Config
 from pipeline.config.fpca import Representation
 from pipeline.core.artifacts.fpca import FunctionalBasis, TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
-from pipeline.core.context import RunContext, Selection, selection_from_config
+from pipeline.core.context import RunContext, Selection, selection_from_config, selection_settings
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json
 from pipeline.core.artifacts.raw import MANIFEST, read_manifest
@@ -35,6 +37,11 @@ from pipeline.core.trials import TrialKey
 from pipeline.stages.fpca.functional_pca import component_contributions, fit_all_joints, variance_summary
 
 log = logging.getLogger(__name__)
+
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the basis depends on (its output key): the selection (classes, exclusions), fpca.*, seed."""
+    return {"selection": selection_settings(cfg.dataset), "fpca": asdict(cfg.fpca), "seed": int(cfg.seed)}
 
 
 def validate(cfg: Config) -> None:
@@ -52,7 +59,7 @@ def validate(cfg: Config) -> None:
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The normalize stage's table."""
-    return [normalized_path(ctx.processed_dir)]
+    return [normalized_path(ctx.stage_dir("normalize"))]
 
 
 def _selection(cfg: Config, ctx: RunContext, keys: list[TrialKey]) -> Selection:
@@ -71,8 +78,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     """Fit the selection's per-joint basis and write it."""
     c = cfg.fpca
     start = time.perf_counter()
-    path = normalized_path(ctx.processed_dir)
-    normalized = read_normalized(ctx.processed_dir)
+    path = normalized_path(ctx.stage_dir("normalize"))
+    normalized = read_normalized(ctx.stage_dir("normalize"))
     selection = _selection(cfg, ctx, normalized.keys)
     chosen = np.array([k.subject in selection.subjects and k.task in selection.tasks for k in normalized.keys], dtype=bool)
     keys = [k for k, ok in zip(normalized.keys, chosen) if ok]
@@ -96,13 +103,13 @@ def run(cfg: Config, ctx: RunContext) -> None:
         components=np.stack([f.components for f in fits]),
         explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
     )
-    out = fpca_folder(ctx.processed_dir, selection.tag)
+    out = ctx.out_dir
     write_basis(basis, out)
     write_scores(
         TrialScores(keys=keys, q_bar=np.stack([f.q_bar for f in fits], axis=1), alpha=np.stack([f.scores for f in fits], axis=1)),
         out,
     )
-    t_fit = time.perf_counter() - start
+    log.info("fpca %s: basis fitted in %.1f s", selection.tag, time.perf_counter() - start)
 
     from pipeline.stages.fpca.figures import FIG4_FILE, FIG5_FILE, plot_fig4, plot_fig5
 
@@ -127,13 +134,12 @@ def run(cfg: Config, ctx: RunContext) -> None:
             "sd": std.tolist(),
             "cumulative_mean": cum.tolist(),
         },
-        "output": str(out),
-        "seconds_fit": t_fit,
+        "output": str(fpca_folder(ctx.processed_dir, selection.tag)),
     }
     write_json(summary, ctx.run_dir / "fpca_summary.json")
     log.info(
         "fpca %s: %d trials, cumulative mean explained variance %s -> %s",
-        selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]), out,
+        selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]), fpca_folder(ctx.processed_dir, selection.tag),
     )
     if cfg.rerun.enabled:
         from pipeline.stages.fpca.recording import log_fpca_recording

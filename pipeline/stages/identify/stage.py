@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +23,7 @@ from pipeline.config import Config
 from pipeline.core.artifacts import calibration as calibration_artifact
 from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_table, joints_writer, write_trial_quality
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
-from pipeline.core.context import RunContext
+from pipeline.core.context import RunContext, selection_settings
 from pipeline.core.errors import StageFailed
 from pipeline.core.rejections import Rejections, rejected_file
 from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
@@ -31,20 +33,26 @@ from pipeline.stages.identify.recording import write_recording
 log = logging.getLogger(__name__)
 
 
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the identification depends on (its output key): the selection, identify.*, arm.*, chest.*."""
+    return {"selection": selection_settings(cfg.dataset, analysis=False), "identify": asdict(cfg.identify), "arm": asdict(cfg.arm),
+            "chest": asdict(cfg.chest)}
+
+
 def validate(cfg: Config) -> None:
     """Nothing beyond the typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`)."""
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The raw dataset and the calibrate stage's table."""
-    return [ctx.raw_dir / MANIFEST, ctx.raw_dir / MARKERS_FILE, calibration_artifact.calibration_path(ctx.processed_dir)]
+    return [ctx.raw_dir / MANIFEST, ctx.raw_dir / MARKERS_FILE, calibration_artifact.calibration_path(ctx.stage_dir("calibrate"))]
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
     """Identify every selected trial; write joints/, the trial table, the rejections and the recording."""
     start = time.perf_counter()
     plan = plan_subjects(cfg, ctx)
-    calibration = calibration_artifact.read_calibration(ctx.processed_dir)
+    calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
     limits = cfg.arm.limits_rad()
     rejected = Rejections(PRODUCER)
     jobs = []
@@ -58,7 +66,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     quality = []
     logged: list[LoggedTrial] = []
     n_frames = 0
-    with joints_writer(ctx.processed_dir) as sink:
+    with joints_writer(ctx.out_dir) as sink:
         for out in run_subjects(identify_markers, jobs, cfg, desc="identify"):
             if isinstance(out, SubjectFailure):
                 rejected.add(out.subject, out.reason, logger=log)
@@ -71,19 +79,19 @@ def run(cfg: Config, ctx: RunContext) -> None:
                 j = out.joints
                 sink.write(out.subject, joints_table(j.keys, j.n_frames, j.time_s, j.q_rad, j.n_markers, j.flags))
                 n_frames += out.n_frames
-        rejected.write(ctx.processed_dir)
-        write_trial_quality(quality, ctx.processed_dir)
+        rejected.write(ctx.out_dir)
+        write_trial_quality(quality, ctx.out_dir)
         if not sink.partitions:
             # Leave any earlier joints/ in place: nothing new to replace it with.
             raise StageFailed(
-                f"identify: no trial of {ctx.raw_dir} could be identified; see {ctx.processed_dir / rejected_file(PRODUCER)}"
+                f"identify: no trial of {ctx.raw_dir} could be identified; see {rejected_file(PRODUCER)} in the run folder"
             )
     accepted = [r for r in quality if r.accepted]
     innov = np.array([r.innovation_rms_mm for r in accepted], dtype=float)
     log.info(
         "identify: %d trial(s), %d frames identified, %d rejected; innovation RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
         len(accepted), n_frames, len(rejected), float(np.median(innov)), float(np.max(innov)),
-        joints_folder(ctx.processed_dir), time.perf_counter() - start,
+        joints_folder(ctx.out_dir), time.perf_counter() - start,
     )
     if plan.logged_keys:
         path = ctx.run_dir / "identify.rrd"

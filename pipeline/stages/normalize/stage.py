@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,21 +41,27 @@ from pipeline.stages.normalize.time_warping import normalize_trials
 
 log = logging.getLogger(__name__)
 
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the normalisation depends on (its output key): normalize.*."""
+    return {"normalize": asdict(cfg.normalize)}
+
+
 def validate(cfg: Config) -> None:
     """Nothing beyond the typed config's own checks (:class:`pipeline.config.normalize.NormalizeConfig`)."""
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The identify stage's joint-angle tables."""
-    return [joints_folder(ctx.processed_dir)]
+    return [joints_folder(ctx.stage_dir("identify"))]
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
     """Read the joint tables, normalise every trial, write the outputs."""
     c = cfg.normalize
-    folder = joints_folder(ctx.processed_dir)
+    folder = joints_folder(ctx.stage_dir("identify"))
     start = time.perf_counter()
-    raw = split_trials(read_joints(ctx.processed_dir))
+    raw = split_trials(read_joints(ctx.stage_dir("identify")))
     if not raw:
         raise DataError(f"{folder}: no trials")
     rejections = Rejections("normalize")
@@ -69,15 +77,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     t_warp = time.perf_counter() - start - t_read
     for r in result.rejected:
         rejections.add(r.key, r.reason, r.detail)
-    rejected_path = rejections.write(ctx.processed_dir)
+    rejected_path = rejections.write(ctx.out_dir)
     if rejections:
         log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), len(raw), rejections.counts(), rejected_path)
     if not result.keys:
-        raise StageFailed(f"normalize: every trial of {folder} was rejected; see {rejected_path}")
+        raise StageFailed(f"normalize: every trial of {folder} was rejected; see {rejected_path.name} in the run folder")
     write_normalized(
         NormalizedCurves(keys=result.keys, t_norm=result.t_norm, curves=result.curves, stretch=result.stretch,
                          shift_s=result.shift_s, reference_duration_s=result.reference_duration_s, rms_rad=result.rms_rad),
-        ctx.processed_dir,
+        ctx.out_dir,
     )
     summary = {
         "method": c.method,
@@ -89,7 +97,6 @@ def run(cfg: Config, ctx: RunContext) -> None:
         "stretch": {"min": float(result.stretch.min()), "median": float(np.median(result.stretch)), "max": float(result.stretch.max())},
         "shift_s": {"min": float(result.shift_s.min()), "median": float(np.median(result.shift_s)), "max": float(result.shift_s.max())},
         "rms_rad_median": float(np.nanmedian(result.rms_rad)) if np.isfinite(result.rms_rad).any() else None,
-        "seconds": {"read": t_read, "normalize": t_warp},
     }
     write_json(summary, ctx.run_dir / "normalize_summary.json")
     log.info(

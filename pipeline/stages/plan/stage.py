@@ -25,34 +25,51 @@ them into ``<sweep dir>/plan_summary/``.
 The options are :class:`pipeline.config.plan.PlanConfig`. The math lives in
 the modules of this package: ``trajectory`` (eq. 10), ``free_motion``
 (eq. 13-16), ``obstacles`` (eq. 18-19), ``optimize`` (cost 17),
-``incremental`` (Algorithm 1), ``kinematics`` (fused FK + Jacobians, numba),
-``scenarios`` (Tables 1-2, placement), ``experiment`` (the scenarios end to
+``incremental`` (Algorithm 1), ``scenarios`` (Tables 1-2, placement), ``experiment`` (the scenarios end to
 end), ``humanlike``; the outputs are written by ``report``, ``figures`` and
 ``recording``, and ``summary`` gathers a sweep.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
+from dataclasses import asdict
+from typing import Any
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.config import Config
 from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
-from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, fpca_folder, read_basis
-from pipeline.core.context import RunContext, selection_from_config
+from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, read_basis
+from pipeline.core.context import RunContext
 from pipeline.core.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
 
 def _basis_folder(cfg: Config, ctx: RunContext | None) -> Path:
-    """Where the basis is read from: ``plan.basis`` or ``processed/fpca/<selection tag>``."""
+    """Where the basis is read from: ``plan.basis``, or the fpca stage's output for this run's settings."""
     if cfg.plan.basis:
         p = Path(cfg.plan.basis).expanduser()
         return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
-    return fpca_folder(ctx.processed_dir, selection_from_config(cfg.dataset).tag)
+    return ctx.stage_dir("fpca")
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs plan reads: the fpca stage's, unless ``plan.basis`` names a basis by hand."""
+    return () if cfg.plan.basis else ("fpca",)
+
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the plan depends on (its output key): plan.*, arm.*, seed; a hand-named basis by its content."""
+    out: dict[str, Any] = {"plan": asdict(cfg.plan), "arm": asdict(cfg.arm), "seed": int(cfg.seed)}
+    if cfg.plan.basis:
+        folder = _basis_folder(cfg, None)
+        out["basis_sha256"] = {name: hashlib.sha256((folder / name).read_bytes()).hexdigest()
+                               for name in (BASIS_FILE, VARIANCE_FILE) if (folder / name).exists()}
+    return out
 
 
 def _scenarios_path(cfg: Config) -> Path:
@@ -93,7 +110,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     interp = BasisInterpolant.from_basis(basis, window, warp=p.time_warp)
     data = load_scenarios(_scenarios_path(cfg))
     geometry = p.geometry(cfg.arm)
-    out = plan_folder(ctx.run_dir)
+    out = plan_folder(ctx.run_dir)  # the run's folder: plan's outputs are what a run shows
     log.info("plan: basis %s (%d components, window [%.3f, %.3f] of its time, %s time map), %d task(s) x %d "
              "obstacle count(s) x %d placement(s) x %d variant(s)", folder, interp.n_components, *window, interp.warp,
              len(p.tasks()), len(p.obstacle_counts()), len(p.placements()), len(p.variants()))

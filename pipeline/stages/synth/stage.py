@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 from pipeline.config import Config
 from pipeline.config.dataset import Source
@@ -59,6 +60,12 @@ def validate(cfg: Config) -> None:
             )
     elif raw_dir.exists() and any(raw_dir.iterdir()) and not manifest.exists() and not cfg.dataset.overwrite:
         raise ConfigError(f"{raw_dir} exists but holds no dataset manifest; remove it or set dataset.overwrite=true")
+
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the dataset depends on (the key of everything computed from it): the generator's settings
+    or, for recorded data, the selected files and their sizes."""
+    return json_roundtrip(dataset_settings(cfg))
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
