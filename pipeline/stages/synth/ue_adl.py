@@ -1,10 +1,11 @@
 """Import recorded UE-ADL Vicon trials into the raw dataset layout.
 
 ``shared/data/ue_adl`` (see its README) holds Vicon Nexus "Trajectories" CSV
-exports: line 1 ``Trajectories``, line 2 the frame rate, line 3
-``Subject:Marker`` names (one every third column from the third), line 4
-``Frame,Sub Frame,X,Y,Z,...``, line 5 units, data from line 6, an empty cell
-for an occluded sample. This module turns the right-arm trials into
+exports, ``ADL<participant><task><side><trial>.csv`` and
+``ADL<participant>_static.csv``. A ``.c3d`` file (or a wide CSV) under the same
+name may stand in for any of them: :func:`~pipeline.stages.synth.recordings.read_recording`
+tells the format from the content, and a trial present both as ``.csv`` and as
+``.c3d`` is an error naming both. This module turns the right-arm trials into
 ``data/raw/<name>/markers.parquet`` (the same long format as the synthetic
 data, lab frame, mm, NaN where occluded) and the static calibration trials
 into ``static.parquet``.
@@ -26,16 +27,15 @@ head). Trials 1-5 are the repetitions.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
-
 from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.cluster_model import UE_ADL_RIGHT
+from pipeline.stages.synth.recordings import RecordedTrial, read_recording, read_vicon_trajectories
+
+__all__ = ["RecordedTrial", "read_recording", "read_vicon_trajectories", "trial_files", "check_selection",
+           "static_file"]
 
 # The marker set's names live with its marker model; the importer also keeps the finger markers.
 MARKER_MODEL = UE_ADL_RIGHT.name
@@ -54,74 +54,27 @@ SIDE = "R"
 MAX_REPS = 5
 
 
-@dataclass(frozen=True)
-class RecordedTrial:
-    """Markers of one recorded trial, lab frame, mm.
-
-    Attributes
-    ----------
-    rate_hz : float
-    markers_mm : array, shape (n_frames, n_markers, 3)
-        NaN where occluded.
-    marker_names : tuple of str
-    """
-
-    path: Path
-    rate_hz: float
-    markers_mm: FloatArray
-    marker_names: tuple[str, ...]
-
-    def select(self, names: tuple[str, ...]) -> FloatArray:
-        index = {n: i for i, n in enumerate(self.marker_names)}
-        missing = [n for n in names if n not in index]
-        if missing:
-            raise DataError(f"{self.path}: no marker(s) {missing}")
-        return self.markers_mm[:, [index[n] for n in names]]
+TRIAL_FILE = re.compile(r"^ADL(\d{3})([ACDF])([LR])(\d)\.(csv|c3d)$")
+#: File extensions a recording may have, in the order they are named in errors.
+EXTENSIONS = (".csv", ".c3d")
 
 
-def read_vicon_trajectories(path: Path) -> RecordedTrial:
-    """Read a Vicon Nexus "Trajectories" CSV export (see the module docstring)."""
-    try:
-        with open(path, encoding="utf-8-sig") as f:
-            head = [f.readline().rstrip("\r\n") for _ in range(5)]
-    except OSError as exc:
-        raise DataError(f"cannot read {path}: {exc}") from exc
-    if head[0].split(",")[0].strip() != "Trajectories":
-        raise DataError(f"{path}: line 1 should read 'Trajectories', got {head[0][:40]!r}")
-    try:
-        rate = float(head[1].split(",")[0])
-    except ValueError:
-        raise DataError(f"{path}: line 2 should hold the frame rate, got {head[1][:40]!r}") from None
-    cells = head[2].split(",")
-    names = [c.split(":")[-1] for c in cells[2::3] if c]
-    if not names or any(cells[2 + 3 * i] == "" for i in range(len(names))):
-        raise DataError(f"{path}: line 3 should name a marker every third column from the third")
-    data = pd.read_csv(path, skiprows=5, header=None, encoding="utf-8-sig")
-    expected = 2 + 3 * len(names)
-    if data.shape[1] < expected:
-        raise DataError(f"{path}: {data.shape[1]} columns, expected {expected} for {len(names)} markers")
-    try:
-        xyz = data.iloc[:, 2:expected].to_numpy(dtype=float)
-    except ValueError as exc:
-        raise DataError(f"{path}: non-numeric marker coordinates ({exc})") from exc
-    frames = data.iloc[:, 0].to_numpy()
-    if not np.array_equal(frames, np.arange(frames[0], frames[0] + len(frames))):
-        raise DataError(f"{path}: frame numbers are not consecutive")
-    return RecordedTrial(path=path, rate_hz=rate, markers_mm=xyz.reshape(len(data), len(names), 3),
-                         marker_names=tuple(names))
-
-
-TRIAL_FILE = re.compile(r"^ADL(\d{3})([ACDF])([LR])(\d)\.csv$")
+def _one_of(paths: list[Path]) -> Path:
+    """The one existing file among the same name's ``.csv`` / ``.c3d``; DataError naming both if both exist."""
+    paths = sorted(paths, key=lambda p: EXTENSIONS.index(p.suffix))
+    if len(paths) > 1:
+        raise DataError(f"both {paths[0]} and {paths[1]} exist for one trial: keep one")
+    return paths[0]
 
 
 def trial_files(folder: Path) -> dict[TrialKey, Path]:
-    """Right-arm trial files keyed by (subject, paper task, rep)."""
-    out = {}
-    for path in sorted(folder.glob("ADL*/ADL*.csv")):
+    """Right-arm trial files (``.csv`` or ``.c3d``) keyed by (subject, paper task, rep)."""
+    found: dict[TrialKey, list[Path]] = {}
+    for path in sorted(folder.glob("ADL*/ADL*.*")):
         m = TRIAL_FILE.match(path.name)
         if m and m.group(3) == SIDE:
-            out[TrialKey(int(m.group(1)), TASK_MAP[m.group(2)][0], int(m.group(4)))] = path
-    return out
+            found.setdefault(TrialKey(int(m.group(1)), TASK_MAP[m.group(2)][0], int(m.group(4))), []).append(path)
+    return {key: _one_of(paths) for key, paths in found.items()}
 
 
 def check_selection(folder: Path, subjects: list[int], tasks: list[int], reps: int) -> dict[TrialKey, Path]:
@@ -142,8 +95,13 @@ def check_selection(folder: Path, subjects: list[int], tasks: list[int], reps: i
     if absent:
         have = sorted({k[0] for k in files})
         raise ConfigError(f"{folder} lacks trial(s) {absent[:5]} (participants present: {have})")
+    for s in subjects:
+        static_file(folder, s)  # a static trial both as .csv and .c3d stops here, before any work
     return {k: files[k] for k in wanted}
 
 
 def static_file(folder: Path, subject: int) -> Path:
-    return folder / f"ADL{subject:03d}" / f"ADL{subject:03d}_static.csv"
+    """The subject's static trial, ``ADLnnn_static.csv`` or ``.c3d`` (the ``.csv`` name if neither exists)."""
+    stem = folder / f"ADL{subject:03d}" / f"ADL{subject:03d}_static"
+    present = [stem.with_suffix(ext) for ext in EXTENSIONS if stem.with_suffix(ext).exists()]
+    return _one_of(present) if present else stem.with_suffix(".csv")

@@ -24,6 +24,7 @@ from pipeline.core.io import atomic_path, write_json, write_table, write_tables
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import ue_adl
+from pipeline.stages.synth.recordings import RecordedTrial, read_recording
 from pipeline.stages.synth.library import _generate, marker_model, recorded_dir, task_library
 
 log = logging.getLogger(__name__)
@@ -124,7 +125,7 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     return manifest
 
 
-def _recorded_table(key: TrialKey, trial: ue_adl.RecordedTrial, names: tuple[str, ...]) -> pa.Table:
+def _recorded_table(key: TrialKey, trial: RecordedTrial, names: tuple[str, ...]) -> pa.Table:
     """One recorded trial's markers ``names`` as long-format rows (frames at the trial's rate from t = 0)."""
     markers = trial.select(names)
     return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
@@ -141,7 +142,7 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
 
     def trial_tables():
         for (s, t, r), path in files.items():
-            trial = ue_adl.read_vicon_trajectories(path)
+            trial = read_recording(path)
             stats["n_frames"] += trial.markers_mm.shape[0]
             stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
             stats["rate_hz"].add(trial.rate_hz)
@@ -149,7 +150,7 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
 
     def static_tables():
         for s in subjects:
-            trial = ue_adl.read_vicon_trajectories(ue_adl.static_file(folder, s))
+            trial = read_recording(ue_adl.static_file(folder, s))
             yield _recorded_table((s, 0, 0), trial, static_names)
 
     with atomic_path(raw_dir) as tmp:

@@ -1,0 +1,355 @@
+"""Read one recorded trial's marker trajectories, whatever the lab's file format.
+
+:func:`read_recording` tells the format from the file's content, not its name,
+and returns a :class:`RecordedTrial` (lab frame, mm, NaN where a marker is
+missing). Three formats:
+
+**C3D** (bytes 1-2: the parameter block pointer, then ``0x50``), read with
+``ezc3d``. Points ``['data']['points']`` (4, n_points, n_frames); rate
+``POINT:RATE``; labels ``POINT:LABELS`` continued by ``LABELS2``, ``LABELS3``...
+beyond 255 points, a ``Subject:`` prefix stripped; units ``POINT:UNITS`` (``m``,
+``cm`` or ``mm``; absent means mm) converted to mm. A sample is missing (NaN)
+if its residual is negative (the C3D rule for an invalid point) or if its three
+coordinates are exactly 0 (what many exporters write for an occluded marker).
+Analog data, force plates and the other groups are ignored.
+
+**Vicon Nexus "Trajectories" CSV**: line 1 ``Trajectories``, line 2 the frame
+rate, line 3 ``Subject:Marker`` names (one every third column from the third),
+line 4 ``Frame,Sub Frame,X,Y,Z,...``, line 5 units, data from line 6, an empty
+cell for an occluded sample. The data end at the first empty line (a Vicon
+export may hold further sections after it).
+
+**Wide CSV** (this project's plain format), one header line then one line per
+frame, no quoting::
+
+    frame,time_s,RSHO1_x_mm,RSHO1_y_mm,RSHO1_z_mm,RUAR1_x_mm,...
+    0,0.000000,127.093,-276.935,354.728,,,,...
+    1,0.010000,127.102,-276.941,354.731,131.2,-150.8,301.7,...
+
+``frame`` consecutive integers, ``time_s`` in seconds, uniformly spaced (every
+step within 1 % of the mean step; the rate is ``1 / mean step``, rounded to
+0.001 Hz), then three columns ``<marker>_x_mm, <marker>_y_mm, <marker>_z_mm``
+per marker in that order, lab frame, mm; an empty cell or ``NaN`` is a
+missing sample.
+
+Bad input is a :class:`~pipeline.core.errors.DataError` naming the file (and
+the line or frame):
+
+- a CSV line with fewer or more cells than its header announces (a short row);
+- a CSV whose last line has no line break: the file was cut in the middle of a
+  line (a cut exactly at a line break cannot be told from a shorter recording);
+- a C3D with no points (or no frames), an unknown unit, a rate that is not
+  positive;
+- duplicate marker labels (listed), empty labels, and, in
+  :meth:`RecordedTrial.select`, the labels a caller asks for that the file
+  lacks (listed);
+- an implausible scale: over the whole trial, the visible samples of all
+  markers must span (largest extent along x, y or z) between
+  ``MIN_EXTENT_MM`` = 20 mm and ``MAX_EXTENT_MM`` = 20 m. A human marker set
+  spans hundreds of mm; positions in metres labelled mm span under ~3 "mm",
+  positions in mm labelled m over 100 m. A trial with no visible sample at
+  all is refused too.
+"""
+
+from __future__ import annotations
+
+import io
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline.core.errors import DataError
+from pipeline.core.types import FloatArray
+
+#: Plausible extent (mm) of a trial's visible marker positions (see the module docstring).
+MIN_EXTENT_MM = 20.0
+MAX_EXTENT_MM = 20_000.0
+#: C3D ``POINT:UNITS`` -> mm per unit.
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+C3D_MAGIC = 0x50
+WIDE_HEADER = ("frame", "time_s")
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class RecordedTrial:
+    """Markers of one recorded trial, lab frame, mm.
+
+    Attributes
+    ----------
+    path : Path
+        The file it was read from (named in errors).
+    rate_hz : float
+        Frame rate, Hz.
+    markers_mm : array, shape (n_frames, n_markers, 3)
+        Positions in mm, NaN where missing.
+    marker_names : tuple of str
+        ``n_markers`` distinct names, in the file's order.
+    """
+
+    path: Path
+    rate_hz: float
+    markers_mm: FloatArray
+    marker_names: tuple[str, ...]
+
+    def select(self, names: tuple[str, ...]) -> FloatArray:
+        """The markers ``names`` in that order, shape (n_frames, len(names), 3), mm.
+
+        Raises
+        ------
+        DataError
+            Listing every name the file lacks.
+        """
+        index = {n: i for i, n in enumerate(self.marker_names)}
+        missing = [n for n in names if n not in index]
+        if missing:
+            raise DataError(f"{self.path}: no marker(s) {missing}")
+        return self.markers_mm[:, [index[n] for n in names]]
+
+
+def detect_format(path: Path) -> str:
+    """``"c3d"``, ``"vicon_csv"`` or ``"wide_csv"``, from the first bytes of ``path``."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(512)
+    except OSError as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+    if len(head) >= 2 and head[1] == C3D_MAGIC and head[0] >= 2:
+        return "c3d"
+    first = head.decode("utf-8-sig", errors="replace").split("\n", 1)[0].strip().split(",")
+    if first[0].strip() == "Trajectories":
+        return "vicon_csv"
+    if tuple(c.strip() for c in first[:2]) == WIDE_HEADER:
+        return "wide_csv"
+    raise DataError(
+        f"{path}: not a recording this pipeline reads (a C3D file, a Vicon 'Trajectories' CSV or a wide CSV "
+        f"with header 'frame,time_s,<marker>_x_mm,...'); line 1 reads {first[0][:40]!r}"
+    )
+
+
+def read_recording(path: Path) -> RecordedTrial:
+    """Read a C3D, Vicon Trajectories CSV or wide CSV trial (format from the content; module docstring)."""
+    path = Path(path)
+    return READERS[detect_format(path)](path)
+
+
+def _check_names(path: Path, names: list[str]) -> tuple[str, ...]:
+    if any(not n for n in names):
+        raise DataError(f"{path}: empty marker label(s) at position(s) {[i for i, n in enumerate(names) if not n]}")
+    duplicates = sorted(n for n, c in Counter(names).items() if c > 1)
+    if duplicates:
+        raise DataError(f"{path}: duplicate marker label(s) {duplicates}")
+    return tuple(names)
+
+
+def _check_scale(path: Path, markers_mm: FloatArray, units: str) -> None:
+    """Refuse a trial whose visible positions span an implausible extent (module docstring)."""
+    flat = markers_mm.reshape(-1, 3)
+    seen = flat[~np.isnan(flat).any(axis=1)]
+    if seen.size == 0:
+        raise DataError(f"{path}: no visible marker sample in any frame")
+    extent = float((seen.max(axis=0) - seen.min(axis=0)).max())
+    if extent < MIN_EXTENT_MM:
+        raise DataError(f"{path}: the markers span only {extent:.3g} mm over the trial (units {units!r}): "
+                        f"positions in metres labelled as mm? (plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm)")
+    if extent > MAX_EXTENT_MM:
+        raise DataError(f"{path}: the markers span {extent:.3g} mm over the trial (units {units!r}): "
+                        f"positions in mm labelled as metres? (plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm)")
+
+
+def _read_text(path: Path) -> str:
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            return f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+
+
+def _data_block(path: Path, lines: list[str], first: int, n_cells: int) -> int:
+    """Check the data lines from index ``first``; return the index after the last (the first empty line).
+
+    Every data line must have ``n_cells`` cells; the last must end with a line break.
+    """
+    end = first
+    n_commas = n_cells - 1
+    for end in range(first, len(lines)):
+        line = lines[end]
+        if not line.strip():
+            break
+        if line.count(",") != n_commas:
+            raise DataError(f"{path}: line {end + 1} has {line.count(',') + 1} cells, expected {n_cells}"
+                            + (" (the file ends in the middle of this line: truncated?)" if end == len(lines) - 1 else ""))
+    else:
+        end = len(lines)
+    if end == len(lines) and not lines[-1].endswith("\n"):
+        raise DataError(f"{path}: line {end} has no line break: the file ends in the middle of a line (truncated?)")
+    for k in range(end, len(lines)):  # after the block: nothing, or another section (not more frames)
+        cell = lines[k].split(",", 1)[0].strip()
+        if cell:
+            try:
+                float(cell)
+            except ValueError:
+                break
+            raise DataError(f"{path}: empty line {end + 1} inside the data (frames follow on line {k + 1})")
+    return end
+
+
+def _parse_block(path: Path, lines: list[str], first: int, end: int, what: str) -> np.ndarray:
+    if end == first:
+        raise DataError(f"{path}: no data line (from line {first + 1})")
+    try:
+        data = pd.read_csv(io.StringIO("".join(lines[first:end])), header=None)
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise DataError(f"{path}: unreadable data from line {first + 1} ({exc})") from exc
+    try:
+        return data.to_numpy(dtype=float)
+    except ValueError as exc:
+        raise DataError(f"{path}: non-numeric {what} ({exc})") from exc
+
+
+def _check_frames(path: Path, frames: np.ndarray, first_line: int) -> None:
+    steps = np.diff(frames)
+    bad = np.flatnonzero(steps != 1)
+    if bad.size or np.isnan(frames[0]):
+        at = int(bad[0]) + 1 if bad.size else 0
+        raise DataError(f"{path}: frame numbers are not consecutive (line {first_line + 1 + at})")
+
+
+def read_vicon_trajectories(path: Path) -> RecordedTrial:
+    """Read a Vicon Nexus "Trajectories" CSV export (see the module docstring)."""
+    path = Path(path)
+    lines = _read_text(path).splitlines(keepends=True)
+    head = [(lines[i] if i < len(lines) else "").rstrip("\r\n") for i in range(5)]
+    if head[0].split(",")[0].strip() != "Trajectories":
+        raise DataError(f"{path}: line 1 should read 'Trajectories', got {head[0][:40]!r}")
+    try:
+        rate = float(head[1].split(",")[0])
+    except ValueError:
+        raise DataError(f"{path}: line 2 should hold the frame rate, got {head[1][:40]!r}") from None
+    cells = head[2].split(",")
+    names = [c.split(":")[-1] for c in cells[2::3] if c]
+    if not names or any(cells[2 + 3 * i] == "" for i in range(len(names))):
+        raise DataError(f"{path}: line 3 should name a marker every third column from the third")
+    names = _check_names(path, names)
+    if not rate > 0:
+        raise DataError(f"{path}: line 2: frame rate {rate} is not positive")
+    expected = 2 + 3 * len(names)
+    n_cells = head[3].count(",") + 1 if head[3] else expected
+    if n_cells < expected:
+        raise DataError(f"{path}: {n_cells} columns, expected {expected} for {len(names)} markers")
+    end = _data_block(path, lines, 5, n_cells)
+    data = _parse_block(path, lines, 5, end, "marker coordinates")
+    xyz = data[:, 2:expected]
+    _check_frames(path, data[:, 0], 5)
+    markers = xyz.reshape(len(data), len(names), 3)
+    _check_scale(path, markers, "mm")
+    return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names)
+
+
+def read_wide_csv(path: Path) -> RecordedTrial:
+    """Read a wide CSV ``frame, time_s, <marker>_x_mm, <marker>_y_mm, <marker>_z_mm, ...`` (module docstring)."""
+    path = Path(path)
+    lines = _read_text(path).splitlines(keepends=True)
+    header = [c.strip() for c in (lines[0].rstrip("\r\n") if lines else "").split(",")]
+    if tuple(header[:2]) != WIDE_HEADER:
+        raise DataError(f"{path}: line 1 should start with 'frame,time_s', got {','.join(header[:2])[:40]!r}")
+    columns = header[2:]
+    if not columns or len(columns) % 3:
+        raise DataError(f"{path}: line 1: {len(columns)} marker columns, expected three per marker")
+    names = []
+    for i in range(0, len(columns), 3):
+        stem = columns[i].removesuffix("_x_mm")
+        want = [f"{stem}_{a}_mm" for a in AXES]
+        if columns[i : i + 3] != want:
+            raise DataError(f"{path}: line 1, columns {i + 3}-{i + 5} should read {','.join(want)}, "
+                            f"got {','.join(columns[i:i + 3])}")
+        names.append(stem)
+    names_t = _check_names(path, names)
+    end = _data_block(path, lines, 1, len(header))
+    data = _parse_block(path, lines, 1, end, "frame, time or coordinates")
+    _check_frames(path, data[:, 0], 1)
+    time_s = data[:, 1]
+    if len(time_s) < 2:
+        raise DataError(f"{path}: {len(time_s)} frame(s); the rate needs at least 2")
+    steps = np.diff(time_s)
+    step = (time_s[-1] - time_s[0]) / (len(time_s) - 1)
+    off = np.flatnonzero(~(np.abs(steps - step) <= 0.01 * step))
+    if not step > 0 or off.size:
+        at = int(off[0]) if off.size else 0
+        raise DataError(f"{path}: time_s is not uniformly increasing (line {at + 3}, frame {int(data[at + 1, 0])}: "
+                        f"step {steps[at]:.6g} s, mean step {step:.6g} s)")
+    markers = data[:, 2:].reshape(len(data), len(names_t), 3)
+    _check_scale(path, markers, "mm")
+    return RecordedTrial(path=path, rate_hz=round(1.0 / step, 3), markers_mm=markers, marker_names=names_t)
+
+
+def _c3d_labels(path: Path, point: dict, n_points: int) -> list[str]:
+    labels: list[str] = []
+    for key in ["LABELS"] + [f"LABELS{k}" for k in range(2, 100)]:
+        if len(labels) >= n_points or key not in point:
+            break
+        labels.extend(str(v) for v in point[key]["value"])
+    if len(labels) < n_points:
+        raise DataError(f"{path}: POINT:LABELS names {len(labels)} of the {n_points} points")
+    return [label.strip().split(":")[-1].strip() for label in labels[:n_points]]
+
+
+def read_c3d(path: Path) -> RecordedTrial:
+    """Read the 3D points of a C3D file with ezc3d (module docstring); analog data ignored."""
+    import ezc3d
+
+    path = Path(path)
+    try:
+        c3d = ezc3d.c3d(str(path))
+    except Exception as exc:  # ezc3d raises RuntimeError, IOError, ... for a bad file
+        raise DataError(f"{path}: not a readable C3D file ({type(exc).__name__}: {exc})") from exc
+    points = c3d["data"]["points"]
+    point = c3d["parameters"]["POINT"]
+    if points.ndim != 3 or points.shape[1] == 0 or points.shape[2] == 0:
+        raise DataError(f"{path}: no 3D points ({points.shape[1] if points.ndim == 3 else 0} points, "
+                        f"{points.shape[-1] if points.ndim == 3 else 0} frames)")
+    n_points = points.shape[1]
+    names = _check_names(path, _c3d_labels(path, point, n_points))
+    units = str(point["UNITS"]["value"][0]).strip().lower() if "UNITS" in point and len(point["UNITS"]["value"]) else "mm"
+    if units not in UNITS_MM:
+        raise DataError(f"{path}: POINT:UNITS {units!r} is not one of {sorted(UNITS_MM)}")
+    rate = float(point["RATE"]["value"][0]) if "RATE" in point and len(point["RATE"]["value"]) else float("nan")
+    if not rate > 0:
+        raise DataError(f"{path}: POINT:RATE {rate} is not a positive frame rate")
+    markers = np.ascontiguousarray(points[:3].transpose(2, 1, 0)) * UNITS_MM[units]  # (n_frames, n_points, 3)
+    residuals = c3d["data"]["meta_points"]["residuals"][0].T  # (n_frames, n_points)
+    invalid = (residuals < 0) | (markers == 0.0).all(axis=2)
+    markers[invalid] = np.nan
+    _check_scale(path, markers, units)
+    return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names)
+
+
+def write_c3d(path: Path, rate_hz: float, marker_names: tuple[str, ...], markers_mm: FloatArray,
+              units: str = "mm") -> None:
+    """Write markers as a C3D file with ezc3d (tests, benchmarks; NaN samples written as invalid).
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n_frames, n_markers, 3)
+        Positions in mm (NaN where missing); stored in ``units`` (``m``, ``cm`` or ``mm``).
+    """
+    import ezc3d
+
+    c3d = ezc3d.c3d()
+    n_frames, n_markers, _ = markers_mm.shape
+    points = np.ones((4, n_markers, n_frames))
+    points[:3] = np.transpose(markers_mm, (2, 1, 0)) / UNITS_MM[units]
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [float(rate_hz)]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = tuple(marker_names)
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = [units]
+    c3d["data"]["points"] = points
+    residuals = np.zeros((1, n_markers, n_frames))
+    residuals[0][np.isnan(points[:3]).any(axis=0)] = -1.0
+    c3d["data"]["meta_points"]["residuals"] = residuals
+    c3d.write(str(path))
+
+
+READERS = {"c3d": read_c3d, "vicon_csv": read_vicon_trajectories, "wide_csv": read_wide_csv}
