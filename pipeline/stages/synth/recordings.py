@@ -331,6 +331,8 @@ def write_c3d(path: Path, rate_hz: float, marker_names: tuple[str, ...], markers
               units: str = "mm") -> None:
     """Write markers as a C3D file with ezc3d (tests, benchmarks; NaN samples written as invalid).
 
+    ezc3d appends ``.c3d`` to a ``path`` that does not end with it.
+
     Parameters
     ----------
     markers_mm : array, shape (n_frames, n_markers, 3)

@@ -1,0 +1,270 @@
+"""Reading recorded trials in any of the three formats (pipeline.stages.synth.recordings)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import ezc3d
+import numpy as np
+import pytest
+
+from pipeline.core.artifacts.raw import read_subject_trials
+from pipeline.core.errors import DataError
+from pipeline.stages.synth import ue_adl
+from pipeline.stages.synth.recordings import detect_format, read_recording, write_c3d
+from tests.pipeline_helpers import REPO, data_overrides, run_stage
+
+UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
+needs_ue_adl = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
+NAMES = ("RSHO1", "RUAR1", "RHAN1")
+
+
+def _markers(rng: np.random.Generator, n_frames: int = 40) -> np.ndarray:
+    """(n_frames, 3, 3) positions, mm, spread over a few hundred mm."""
+    base = np.array([[150.0, -280.0, 1350.0], [180.0, -150.0, 1100.0], [300.0, 200.0, 900.0]])
+    return base + rng.normal(0.0, 30.0, (n_frames, len(NAMES), 3))
+
+
+def _write_wide(path: Path, markers: np.ndarray, rate_hz: float = 100.0, names: tuple[str, ...] = NAMES) -> None:
+    header = ["frame", "time_s"] + [f"{n}_{a}_mm" for n in names for a in "xyz"]
+    lines = [",".join(header)]
+    for i, frame in enumerate(markers):
+        cells = ["" if np.isnan(v) else f"{v:.6f}" for v in frame.ravel()]
+        lines.append(",".join([str(i), f"{i / rate_hz:.6f}", *cells]))
+    path.write_text("\n".join(lines) + "\n")
+
+
+# --- C3D ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("units", ["mm", "cm", "m"])
+def test_c3d_round_trip_in_any_unit_gives_mm(tmp_path: Path, rng: np.random.Generator, units: str) -> None:
+    markers = _markers(rng)
+    path = tmp_path / "trial.c3d"
+    write_c3d(path, 100.0, NAMES, markers, units=units)
+    assert ezc3d.c3d(str(path))["parameters"]["POINT"]["UNITS"]["value"] == [units]
+    trial = read_recording(path)
+    assert detect_format(path) == "c3d"
+    assert trial.rate_hz == 100.0 and trial.marker_names == NAMES
+    np.testing.assert_allclose(trial.markers_mm, markers, rtol=2e-7, atol=0)  # stored as float32
+
+
+def test_c3d_invalid_residuals_and_zero_samples_are_nan(tmp_path: Path, rng: np.random.Generator) -> None:
+    markers = _markers(rng, 10)
+    c3d = ezc3d.c3d()
+    points = np.ones((4, 3, 10))
+    points[:3] = markers.transpose(2, 1, 0)
+    points[:3, 1, 4] = 0.0  # an exporter's "occluded"
+    residuals = np.zeros((1, 3, 10))
+    residuals[0, 2, 7] = -1.0  # invalid, coordinates present
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [120.0]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = ("P01:RSHO1", "P01:RUAR1", "RHAN1")
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"]["residuals"] = residuals
+    c3d["parameters"]["ANALOG"]["RATE"]["value"] = [1200.0]  # analog data: ignored
+    c3d["parameters"]["ANALOG"]["LABELS"]["value"] = ("EMG1",)
+    c3d["data"]["analogs"] = np.ones((1, 1, 100))
+    c3d.write(str(tmp_path / "t.c3d"))
+    trial = read_recording(tmp_path / "t.c3d")
+    assert trial.marker_names == NAMES and trial.rate_hz == 120.0  # Subject: prefix stripped
+    missing = np.isnan(trial.markers_mm).all(axis=2)
+    assert missing.sum() == 2 and missing[4, 1] and missing[7, 2]
+    assert not np.isnan(trial.markers_mm).any(axis=2)[~missing].any()
+
+
+def test_c3d_with_more_than_255_points_reads_labels2(tmp_path: Path, rng: np.random.Generator) -> None:
+    names = tuple(f"M{i:03d}" for i in range(300))
+    markers = rng.uniform(-500.0, 500.0, (3, 300, 3))
+    write_c3d(tmp_path / "big.c3d", 100.0, names, markers)
+    assert "LABELS2" in ezc3d.c3d(str(tmp_path / "big.c3d"))["parameters"]["POINT"]
+    assert read_recording(tmp_path / "big.c3d").marker_names == names
+
+
+def test_c3d_without_points_is_refused(tmp_path: Path) -> None:
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    c3d["data"]["points"] = np.ones((4, 0, 10))
+    c3d.write(str(tmp_path / "empty.c3d"))
+    with pytest.raises(DataError, match=r"empty\.c3d: no 3D points"):
+        read_recording(tmp_path / "empty.c3d")
+
+
+def test_c3d_in_metres_labelled_mm_is_refused(tmp_path: Path, rng: np.random.Generator) -> None:
+    metres = _markers(rng) / 1000.0
+    write_c3d(tmp_path / "m.c3d", 100.0, NAMES, metres)  # values in m, UNITS 'mm'
+    with pytest.raises(DataError, match=r"m\.c3d: the markers span only .* mm .*'mm'.*metres labelled as mm"):
+        read_recording(tmp_path / "m.c3d")
+    write_c3d(tmp_path / "mm.c3d", 100.0, NAMES, _markers(rng) * 1000.0, units="m")  # mm values, UNITS 'm'
+    with pytest.raises(DataError, match="mm labelled as metres"):
+        read_recording(tmp_path / "mm.c3d")
+
+
+def test_c3d_duplicate_labels_are_listed(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "d.c3d", 100.0, ("RSHO1", "S:RUAR1", "RUAR1"), _markers(rng))
+    with pytest.raises(DataError, match=r"d\.c3d: duplicate marker label\(s\) \['RUAR1'\]"):
+        read_recording(tmp_path / "d.c3d")
+
+
+def test_unreadable_c3d_is_named(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng, 400))
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes((tmp_path / "t.c3d").read_bytes()[:1000])
+    with pytest.raises(DataError, match=r"cut\.c3d"):
+        read_recording(cut)
+
+
+# --- wide CSV ------------------------------------------------------------------------------------------------
+
+
+def test_wide_csv_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
+    markers = _markers(rng)
+    markers[3, 1] = np.nan
+    path = tmp_path / "wide.csv"
+    _write_wide(path, markers, rate_hz=150.0)
+    path.write_text(path.read_text().replace(",,,,", ",NaN,,NaN,", 1))  # "NaN" or empty: missing
+    trial = read_recording(path)
+    assert detect_format(path) == "wide_csv"
+    assert trial.rate_hz == 150.0 and trial.marker_names == NAMES
+    np.testing.assert_allclose(trial.markers_mm, markers, atol=5e-7)
+    assert np.isnan(trial.markers_mm).any(axis=2).sum() == 1
+
+
+def test_wide_csv_needs_uniform_time_and_a_proper_header(tmp_path: Path, rng: np.random.Generator) -> None:
+    path = tmp_path / "w.csv"
+    _write_wide(path, _markers(rng))
+    lines = path.read_text().splitlines()
+    lines[6] = lines[6].replace("0.050000", "0.060000", 1)  # frame 5
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"w\.csv: time_s is not uniformly increasing \(line 7, frame 5"):
+        read_recording(path)
+    lines = path.read_text().splitlines()
+    lines[0] = lines[0].replace("RUAR1_y_mm", "RUAR1_y_m")
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"w\.csv: line 1, columns 6-8 should read RUAR1_x_mm,RUAR1_y_mm,RUAR1_z_mm"):
+        read_recording(path)
+
+
+def test_wide_csv_duplicate_labels_are_listed(tmp_path: Path, rng: np.random.Generator) -> None:
+    _write_wide(tmp_path / "w.csv", _markers(rng), names=("A", "B", "A"))
+    with pytest.raises(DataError, match=r"duplicate marker label\(s\) \['A'\]"):
+        read_recording(tmp_path / "w.csv")
+
+
+def _truncate_mid_line(path: Path) -> None:
+    text = path.read_text(encoding="utf-8-sig").rstrip("\n")
+    path.write_text(text[: text.rindex("\n") + 1 + 30])  # 30 characters into the last line
+
+
+@needs_ue_adl
+def test_csv_cut_in_the_middle_of_a_line_is_an_error(tmp_path: Path, rng: np.random.Generator) -> None:
+    vicon = tmp_path / "ADL001DR1.csv"
+    shutil.copy(UE_ADL / "ADL001" / "ADL001DR1.csv", vicon)
+    _truncate_mid_line(vicon)
+    with pytest.raises(DataError, match=r"ADL001DR1\.csv: line 775 has .* cells, expected 149 \(the file ends"):
+        read_recording(vicon)
+    wide = tmp_path / "w.csv"
+    _write_wide(wide, _markers(rng))
+    _truncate_mid_line(wide)
+    with pytest.raises(DataError, match=r"w\.csv: line 41 has .* cells, expected 11 \(the file ends"):
+        read_recording(wide)
+    # Cut inside the last cell: the cell count is right, the line break is missing.
+    wide.write_text(wide.read_text().rsplit("\n", 1)[0] + "\n" + "39,0.390000,1,2,3,4,5,6,7,8,9.5")
+    with pytest.raises(DataError, match=r"w\.csv: line 41 has no line break: .*\(truncated\?\)"):
+        read_recording(wide)
+
+
+@needs_ue_adl
+def test_csv_short_row_is_an_error_naming_the_line(tmp_path: Path, rng: np.random.Generator) -> None:
+    vicon = tmp_path / "ADL001DR1.csv"
+    lines = (UE_ADL / "ADL001" / "ADL001DR1.csv").read_text(encoding="utf-8-sig").splitlines()
+    lines[99] = lines[99].rsplit(",", 3)[0]
+    vicon.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"ADL001DR1\.csv: line 100 has 146 cells, expected 149"):
+        read_recording(vicon)
+    wide = tmp_path / "w.csv"
+    _write_wide(wide, _markers(rng))
+    lines = wide.read_text().splitlines()
+    lines[10] += ",1.0"
+    wide.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"w\.csv: line 11 has 12 cells, expected 11"):
+        read_recording(wide)
+
+
+@needs_ue_adl
+def test_blank_line_inside_the_data_is_an_error(tmp_path: Path) -> None:
+    vicon = tmp_path / "ADL001DR1.csv"
+    lines = (UE_ADL / "ADL001" / "ADL001DR1.csv").read_text(encoding="utf-8-sig").splitlines()
+    lines.insert(200, "")
+    vicon.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"ADL001DR1\.csv: empty line 201 inside the data"):
+        read_recording(vicon)
+
+
+# --- format detection, labels ------------------------------------------------------------------------------
+
+
+@needs_ue_adl
+def test_the_format_comes_from_the_content_not_the_name(tmp_path: Path, rng: np.random.Generator) -> None:
+    assert detect_format(UE_ADL / "ADL001" / "ADL001DR1.csv") == "vicon_csv"
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng))
+    (tmp_path / "t.c3d").rename(tmp_path / "looks_like.csv")
+    assert detect_format(tmp_path / "looks_like.csv") == "c3d"
+    _write_wide(tmp_path / "wide.c3d", _markers(rng))
+    assert read_recording(tmp_path / "wide.c3d").marker_names == NAMES
+    (tmp_path / "other.csv").write_text("a,b,c\n1,2,3\n")
+    with pytest.raises(DataError, match=r"other\.csv: not a recording this pipeline reads"):
+        read_recording(tmp_path / "other.csv")
+
+
+def test_missing_labels_are_listed(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng))
+    trial = read_recording(tmp_path / "t.c3d")
+    with pytest.raises(DataError, match=r"t\.c3d: no marker\(s\) \['RLAR1', 'STRN'\]"):
+        trial.select(("RSHO1", "RLAR1", "STRN"))
+
+
+# --- the UE-ADL layout ----------------------------------------------------------------------------------------
+
+
+@needs_ue_adl
+def test_ue_adl_layout_accepts_c3d_under_the_same_names(tmp_path: Path) -> None:
+    folder = tmp_path / "ue_adl"
+    (folder / "ADL002").mkdir(parents=True)
+    for name in ("ADL002DR1.csv", "ADL002DR2.csv", "ADL002_static.csv"):
+        shutil.copy(UE_ADL / "ADL002" / name, folder / "ADL002" / name)
+    for stem in ("ADL002DR1", "ADL002_static"):
+        csv = folder / "ADL002" / f"{stem}.csv"
+        trial = read_recording(csv)
+        write_c3d(csv.with_suffix(".c3d"), trial.rate_hz, trial.marker_names, trial.markers_mm)
+        with pytest.raises(DataError, match=f"both {csv} and {csv.with_suffix('.c3d')} exist"):
+            ue_adl.check_selection(folder, [2], [12], 2)
+        csv.unlink()
+    files = ue_adl.check_selection(folder, [2], [12], 2)
+    assert [p.name for p in files.values()] == ["ADL002DR1.c3d", "ADL002DR2.csv"]
+    assert ue_adl.static_file(folder, 2).name == "ADL002_static.c3d"
+    for stem in ("ADL002DR1", "ADL002_static"):
+        from_c3d = read_recording(folder / "ADL002" / f"{stem}.c3d")
+        from_csv = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
+        assert from_c3d.marker_names == from_csv.marker_names and from_c3d.rate_hz == from_csv.rate_hz
+        np.testing.assert_array_equal(from_c3d.markers_mm, from_csv.markers_mm.astype(np.float32))
+
+
+@needs_ue_adl
+def test_stage_imports_c3d_trials_like_their_csv(tmp_path: Path) -> None:
+    folder = tmp_path / "ue_adl"
+    (folder / "ADL002").mkdir(parents=True)
+    for name in ("ADL002DR1.csv", "ADL002_static.csv"):
+        shutil.copy(UE_ADL / "ADL002" / name, folder / "ADL002" / name)
+    csv = folder / "ADL002" / "ADL002DR1.csv"
+    trial = read_recording(csv)
+    write_c3d(csv.with_suffix(".c3d"), trial.rate_hz, trial.marker_names, trial.markers_mm)
+    csv.unlink()
+    overrides = data_overrides(tmp_path, name="rec") + [
+        "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[2]", "dataset.tasks=[12]", "dataset.reps=1",
+        f"dataset.recorded_dir={folder}", "rerun=off",
+    ]
+    _, ctx = run_stage("synth", overrides, tmp_path / "run")
+    (imported,) = read_subject_trials(ctx.raw_dir, 2)
+    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
+    np.testing.assert_array_equal(imported.select(names), trial.select(names).astype(np.float32))
