@@ -147,11 +147,11 @@ def _check_names(path: Path, names: list[str]) -> tuple[str, ...]:
 
 def _check_scale(path: Path, markers_mm: FloatArray, units: str) -> None:
     """Refuse a trial whose visible positions span an implausible extent (module docstring)."""
-    flat = markers_mm.reshape(-1, 3)
-    seen = flat[~np.isnan(flat).any(axis=1)]
-    if seen.size == 0:
+    by_axis = np.ascontiguousarray(markers_mm.reshape(-1, 3).T)  # (3, n_samples): fast contiguous reductions
+    high, low = np.fmax.reduce(by_axis, axis=1), np.fmin.reduce(by_axis, axis=1)  # NaN ignored
+    if np.isnan(high).any():
         raise DataError(f"{path}: no visible marker sample in any frame")
-    extent = float((seen.max(axis=0) - seen.min(axis=0)).max())
+    extent = float((high - low).max())
     if extent < MIN_EXTENT_MM:
         raise DataError(f"{path}: the markers span only {extent:.3g} mm over the trial (units {units!r}): "
                         f"positions in metres labelled as mm? (plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm)")
@@ -321,7 +321,8 @@ def read_c3d(path: Path) -> RecordedTrial:
         raise DataError(f"{path}: POINT:RATE {rate} is not a positive frame rate")
     markers = np.ascontiguousarray(points[:3].transpose(2, 1, 0)) * UNITS_MM[units]  # (n_frames, n_points, 3)
     residuals = c3d["data"]["meta_points"]["residuals"][0].T  # (n_frames, n_points)
-    invalid = (residuals < 0) | (markers == 0.0).all(axis=2)
+    zero = markers == 0.0
+    invalid = (residuals < 0) | (zero[..., 0] & zero[..., 1] & zero[..., 2])
     markers[invalid] = np.nan
     _check_scale(path, markers, units)
     return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names)

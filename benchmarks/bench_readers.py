@@ -1,0 +1,67 @@
+"""Benchmark: import one recorded trial from its Vicon CSV and from the same trial as C3D.
+
+Converts one shipped UE-ADL trial (default ``ADL001/ADL001DR1.csv``) to C3D
+with ezc3d, then times :func:`pipeline.stages.synth.recordings.read_recording`
+on both files (the best and the median of ``--repeat`` reads each, after one
+warm-up read) and prints them side by side, next to issue 10's target (C3D
+import no slower than the CSV import).
+
+Usage: python benchmarks/bench_readers.py [--trial ADL001/ADL001DR1.csv] [--repeat 30] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import print_table, timer, write_json  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
+
+
+def _times_ms(read, path: Path, repeat: int) -> list[float]:
+    read(path)  # warm-up: imports, page cache
+    out = []
+    for _ in range(repeat):
+        start = timer()
+        read(path)
+        out.append((timer() - start) * 1e3)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--trial", default="ADL001/ADL001DR1.csv", help="a trial under shared/data/ue_adl")
+    parser.add_argument("--repeat", type=int, default=30)
+    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = parser.parse_args()
+
+    from pipeline.stages.synth.recordings import read_recording, write_c3d
+
+    csv = UE_ADL / args.trial
+    trial = read_recording(csv)
+    with tempfile.TemporaryDirectory(prefix="bench-readers-") as tmp:
+        c3d = Path(tmp) / (csv.stem + ".c3d")
+        write_c3d(c3d, trial.rate_hz, trial.marker_names, trial.markers_mm)
+        sizes = {"csv": csv.stat().st_size, "c3d": c3d.stat().st_size}
+        times = {"csv": _times_ms(read_recording, csv, args.repeat), "c3d": _times_ms(read_recording, c3d, args.repeat)}
+    n_frames, n_markers, _ = trial.markers_mm.shape
+    rows = [
+        {"format": fmt, "best (ms)": min(t), "median (ms)": statistics.median(t), "file (KiB)": sizes[fmt] / 1024}
+        for fmt, t in times.items()
+    ]
+    ratio = statistics.median(times["c3d"]) / statistics.median(times["csv"])
+    print_table(f"read_recording, {csv.name}: {n_frames} frames x {n_markers} markers, {args.repeat} reads", rows)
+    print(f"C3D / CSV median time: {ratio:.2f} (target <= 1: {'met' if ratio <= 1.0 else 'NOT met'})")
+    write_json(args.json, {"trial": args.trial, "n_frames": n_frames, "n_markers": n_markers, "times_ms": times,
+                           "sizes_bytes": sizes, "ratio_c3d_csv": ratio})
+
+
+if __name__ == "__main__":
+    main()
