@@ -1,0 +1,398 @@
+"""Motion generators compared by the evaluation: start pose, goal pose, duration -> joint motion.
+
+Every method answers the same question: given a start pose ``q0`` (7,) rad,
+a goal pose ``q1`` (7,) rad, a duration ``T`` (s) and sample times
+``time_s`` (m,) s, return the joint motion ``q(time_s)`` (m, 7) rad. Times
+outside ``[0, T]`` are clipped (the motion holds its start and goal). Each
+method has a stable name (:data:`METHOD_NAMES`); ``u = t / T`` is normalised
+time.
+
+* ``min_jerk``: per joint, ``q(u) = q0 + (q1 - q0) h(u)``,
+  ``h(u) = 10 u^3 - 15 u^4 + 6 u^5`` (Flash and Hogan 1985): the quintic with
+  zero speed and acceleration at both ends that minimises the integrated
+  squared jerk.
+* ``linear``: per joint, ``q(u) = q0 + (q1 - q0) u``.
+* ``fpca_map`` (beyond the paper): the most probable motion of eq. (5)/(10),
+  ``q_j(u) = qbar_j + S_0j(u) + sum_i alpha_ji S_ij(u)``, under a Gaussian
+  prior over the vector ``z`` of each trial's ``(qbar_j, alpha_j1..alpha_js)``
+  of all 7 joints (``d = 7 (1 + s)`` numbers, joint-major: ``z.reshape(7, 1 + s)``),
+  mean ``mu`` and full covariance ``Sigma`` (across joints and components)
+  estimated from the training scores with Ledoit-Wolf shrinkage. The two
+  endpoint conditions are linear in ``z``:
+
+  .. math::
+
+      A z = y, \\qquad A = \\begin{bmatrix} E(u_0) \\\\ E(u_1) \\end{bmatrix}, \\quad
+      y = \\begin{bmatrix} q_0 - S_0(u_0) \\\\ q_1 - S_0(u_1) \\end{bmatrix},
+
+  with ``E(u)`` (7, d) the block-diagonal rows ``[1, S_1j(u), ..., S_sj(u)]``
+  and ``u_0 = a``, ``u_1 = b`` the ends of the basis window (``[0, 1]``: the
+  paper's eq. 13). The Gaussian conditioned exactly on ``A z = y`` has mean
+
+  .. math::
+
+      z^* = \\mu + \\Sigma A^T (A \\Sigma A^T)^{-1} (y - A \\mu),
+
+  the most probable ``z`` meeting both poses (it minimises the Mahalanobis
+  distance ``(z - mu)^T Sigma^-1 (z - mu)`` subject to ``A z = y``). With one
+  component (``s = 1``) ``A`` is square, ``z^*`` does not depend on the
+  prior and it is the paper's closed form (eq. 15-16, with the ``S_0(0)``
+  term eq. 13 implies). ``K = Sigma A^T (A Sigma A^T)^-1`` (d, 14) and
+  ``mu - K A mu`` are computed once, so a motion costs a (d, 14) product and
+  one evaluation of the basis at the sample times (cached for repeated
+  sample grids); one step of iterative refinement keeps ``A z^* = y`` to
+  rounding.
+* ``promp``: a probabilistic movement primitive
+  (:class:`movement_primitives.promp.ProMP`, Paraschos et al. 2013), one
+  weight vector per training segment by the library's ridge regression
+  (:meth:`ProMP.weights`) on segments resampled to a common length on
+  normalised time, a Gaussian over the weights (sample mean and covariance,
+  plus ``weight_ridge`` I), conditioned on ``q(0) = q0`` then ``q(1) = q1``
+  with :meth:`ProMP.condition_position` and observation covariance
+  ``noise_std_rad^2 I`` (its own noise setting: the endpoints are met to
+  about that accuracy, not exactly); the motion is the conditioned mean.
+
+The basis itself is not interpolated here: ``fpca_map`` takes a callable
+that evaluates ``S_0..S_smax`` on basis time (the plan stage's
+``BasisInterpolant.evaluate`` is such a callable; the stage wiring will pass
+the core's once that interpolant moves to :mod:`pipeline.core`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import scipy.linalg
+from movement_primitives.promp import ProMP
+from sklearn.covariance import LedoitWolf
+
+from pipeline.core.arm import N_JOINTS
+from pipeline.core.types import FloatArray
+
+#: The methods' stable names.
+METHOD_NAMES = ("min_jerk", "linear", "fpca_map", "promp")
+
+#: Evaluates the basis on basis time: ``u`` (m,) in [0, 1] -> ``S_0..S_smax`` (7, 1 + s_max, m), rad.
+BasisValues = Callable[[FloatArray], FloatArray]
+
+
+def check_method_name(name: str) -> str:
+    """``name`` if it is one of :data:`METHOD_NAMES`, else :class:`ValueError`."""
+    if name not in METHOD_NAMES:
+        raise ValueError(f"unknown motion method {name!r}; the methods are {', '.join(METHOD_NAMES)}")
+    return name
+
+
+class MotionMethod(Protocol):
+    """What every method offers: a stable ``name`` and :meth:`generate`."""
+
+    name: str
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """Motion from ``q0`` (7,) to ``q1`` (7,) rad over ``duration_s`` s at ``time_s`` (m,) s -> (m, 7) rad."""
+        ...
+
+
+def _normalised_time(duration_s: float, time_s: FloatArray) -> FloatArray:
+    if not duration_s > 0:
+        raise ValueError(f"duration must be positive, got {duration_s}")
+    return np.clip(np.asarray(time_s, dtype=float) / duration_s, 0.0, 1.0)
+
+
+def _poses(q0: FloatArray, q1: FloatArray) -> tuple[FloatArray, FloatArray]:
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    if q0.shape != (N_JOINTS,) or q1.shape != (N_JOINTS,):
+        raise ValueError(f"start and goal must have shape (7,), got {q0.shape} and {q1.shape}")
+    return q0, q1
+
+
+@dataclass(frozen=True)
+class MinimumJerk:
+    """Per-joint quintic minimum-jerk motion (Flash and Hogan 1985; module docstring)."""
+
+    name: str = field(default="min_jerk", init=False)
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """``q0 + (q1 - q0) (10 u^3 - 15 u^4 + 6 u^5)``, shape (m, 7), rad."""
+        q0, q1 = _poses(q0, q1)
+        u = _normalised_time(duration_s, time_s)
+        h = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+        return q0 + np.outer(h, q1 - q0)
+
+
+@dataclass(frozen=True)
+class Linear:
+    """Per-joint linear motion in normalised time (module docstring)."""
+
+    name: str = field(default="linear", init=False)
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """``q0 + (q1 - q0) u``, shape (m, 7), rad."""
+        q0, q1 = _poses(q0, q1)
+        return q0 + np.outer(_normalised_time(duration_s, time_s), q1 - q0)
+
+
+# --------------------------------------------------------------------------- fpca_map
+
+
+@dataclass(frozen=True)
+class ScorePrior:
+    """Gaussian over the per-trial score vector ``z`` (joint-major, ``z.reshape(7, 1 + s)``).
+
+    Attributes
+    ----------
+    mean : array, shape (d,), d = 7 (1 + s)
+        ``mu``: ``qbar_j`` in rad, ``alpha_ji`` in rad sqrt(normalised time).
+    cov : array, shape (d, d)
+        ``Sigma``: Ledoit-Wolf shrunk covariance (plus ``ridge`` I if it was singular).
+    n_components : int
+        ``s``: components per joint.
+    shrinkage : float
+        Ledoit-Wolf shrinkage coefficient (0 = sample covariance, 1 = scaled identity).
+    ridge : float
+        What was added to the diagonal because the shrunk covariance was
+        singular (0 if it was not).
+    n_trials : int
+        Training trials.
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    n_components: int
+    shrinkage: float
+    ridge: float
+    n_trials: int
+
+    @property
+    def regularised(self) -> bool:
+        return self.ridge > 0
+
+
+def score_vectors(q_bar: FloatArray, alpha: FloatArray, n_components: int | None = None) -> FloatArray:
+    """Stack eq. (5)-(6) scores into joint-major vectors ``z`` (n, 7 (1 + s)).
+
+    Parameters
+    ----------
+    q_bar : array, shape (n, 7)
+        Time-averaged postures (rad).
+    alpha : array, shape (n, 7, s_max)
+        Component weights.
+    n_components : int, optional
+        ``s <= s_max`` components kept (all by default).
+    """
+    q_bar = np.asarray(q_bar, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
+    s = alpha.shape[2] if n_components is None else int(n_components)
+    if not 1 <= s <= alpha.shape[2]:
+        raise ValueError(f"n_components must lie in 1..{alpha.shape[2]}, got {s}")
+    if q_bar.shape != alpha.shape[:2] or q_bar.shape[1] != N_JOINTS:
+        raise ValueError(f"q_bar (n, 7) and alpha (n, 7, s_max) disagree: {q_bar.shape}, {alpha.shape}")
+    return np.concatenate([q_bar[:, :, None], alpha[:, :, :s]], axis=2).reshape(q_bar.shape[0], -1)
+
+
+def fit_score_prior(
+    q_bar: FloatArray, alpha: FloatArray, n_components: int | None = None, *, min_eig_rel: float = 1e-10
+) -> ScorePrior:
+    """Ledoit-Wolf Gaussian prior over the training scores (module docstring).
+
+    Parameters
+    ----------
+    q_bar : array, shape (n, 7)
+    alpha : array, shape (n, 7, s_max)
+        Training trials' scores (``TrialScores.q_bar``, ``TrialScores.alpha``).
+    n_components : int, optional
+        Components per joint (all by default).
+    min_eig_rel : float
+        The shrunk covariance counts as singular when its smallest eigenvalue
+        is below ``min_eig_rel`` times its largest; it then gets
+        ``ridge = min_eig_rel * max eigenvalue`` on the diagonal (reported in
+        :attr:`ScorePrior.ridge`). Shrinkage makes this rare: it happens when
+        the shrinkage estimate is 0 and the sample covariance is singular.
+    """
+    z = score_vectors(q_bar, alpha, n_components)
+    if z.shape[0] < 2:
+        raise ValueError(f"a score prior needs at least two training trials, got {z.shape[0]}")
+    if not np.all(np.isfinite(z)):
+        raise ValueError("training scores have non-finite values")
+    lw = LedoitWolf(assume_centered=False).fit(z)
+    cov = np.array(lw.covariance_, dtype=float)
+    eig = np.linalg.eigvalsh(cov)
+    ridge = 0.0
+    top = max(float(eig[-1]), 1e-300)
+    if eig[0] < min_eig_rel * top:
+        ridge = min_eig_rel * top - min(float(eig[0]), 0.0)
+        cov = cov + ridge * np.eye(cov.shape[0])
+    return ScorePrior(mean=np.array(lw.location_, dtype=float), cov=cov, n_components=z.shape[1] // N_JOINTS - 1,
+                      shrinkage=float(lw.shrinkage_), ridge=ridge, n_trials=z.shape[0])
+
+
+def endpoint_rows(e: FloatArray) -> FloatArray:
+    """``E(u)`` (7, 7 (1 + s)) from basis values at one time ``e`` (7, 1 + s): ``q(u) - S_0(u) = E(u) z``."""
+    n_j, k = e.shape
+    rows = np.zeros((n_j, n_j * k))
+    for j in range(n_j):
+        rows[j, j * k] = 1.0
+        rows[j, j * k + 1 : (j + 1) * k] = e[j, 1:]
+    return rows
+
+
+@dataclass
+class FpcaMap:
+    """``fpca_map``: the prior's most probable motion through start and goal (module docstring).
+
+    Parameters
+    ----------
+    prior : ScorePrior
+    basis_values : callable
+        ``u`` (m,) basis time in [0, 1] -> ``S_0..S_smax`` (7, 1 + s_max, m) rad,
+        with ``s_max >= prior.n_components``.
+    window : (a, b)
+        The motion's normalised time ``[0, 1]`` runs linearly over ``[a, b]``
+        of the basis time (``0 <= a < b <= 1``; ``(0, 1)`` is the paper's model).
+        To use another time map, pass a ``basis_values`` that applies it and
+        keep ``window=(0, 1)``.
+    min_delta : float
+        A joint whose components all satisfy ``|S_ij(b) - S_ij(a)| < min_delta``
+        cannot move between different start and goal: :class:`ValueError`.
+    """
+
+    prior: ScorePrior
+    basis_values: BasisValues
+    window: tuple[float, float] = (0.0, 1.0)
+    min_delta: float = 1e-6
+    name: str = field(default="fpca_map", init=False)
+
+    def __post_init__(self) -> None:
+        a, b = float(self.window[0]), float(self.window[1])
+        if not 0.0 <= a < b <= 1.0:
+            raise ValueError(f"basis window must satisfy 0 <= a < b <= 1, got {self.window}")
+        self.window = (a, b)
+        s = self.prior.n_components
+        ends = np.asarray(self.basis_values(np.array([a, b])), dtype=float)
+        if ends.ndim != 3 or ends.shape[0] != N_JOINTS or ends.shape[1] < 1 + s or ends.shape[2] != 2:
+            raise ValueError(f"basis_values must return (7, 1 + s_max >= {1 + s}, m), got {ends.shape}")
+        ends = ends[:, : 1 + s]
+        delta = np.abs(ends[:, 1:, 1] - ends[:, 1:, 0]).max(axis=1)
+        stuck = [int(j) + 1 for j in np.flatnonzero(delta < self.min_delta)]
+        if stuck:
+            raise ValueError(f"joints {stuck}: no component moves between basis times {a:g} and {b:g}; "
+                             "start and goal cannot both be met (choose another window)")
+        A = np.vstack([endpoint_rows(ends[:, :, 0]), endpoint_rows(ends[:, :, 1])])  # (14, d), eq. 13
+        sigma_at = self.prior.cov @ A.T  # (d, 14)
+        chol = scipy.linalg.cho_factor(A @ sigma_at)
+        self._A = A
+        self._K = scipy.linalg.cho_solve(chol, sigma_at.T).T  # Sigma A^T (A Sigma A^T)^-1, (d, 14)
+        self._z0 = self.prior.mean - self._K @ (A @ self.prior.mean)
+        self._s0_ends = np.concatenate([ends[:, 0, 0], ends[:, 0, 1]])  # S_0(a), S_0(b), (14,)
+        self._cache_key: bytes | None = None
+        self._cache_design: FloatArray | None = None
+
+    def scores(self, q0: FloatArray, q1: FloatArray) -> FloatArray:
+        """Conditional mean ``z^*`` reshaped (7, 1 + s): column 0 ``qbar`` (rad), then ``alpha_1..alpha_s``."""
+        q0, q1 = _poses(q0, q1)
+        y = np.concatenate([q0, q1]) - self._s0_ends
+        z = self._z0 + self._K @ y
+        z = z + self._K @ (y - self._A @ z)  # one refinement step: A z = y to rounding
+        return z.reshape(N_JOINTS, 1 + self.prior.n_components)
+
+    def _design(self, u: FloatArray) -> FloatArray:
+        key = u.tobytes()
+        if key != self._cache_key:
+            a, b = self.window
+            g = np.asarray(self.basis_values(a + (b - a) * u), dtype=float)[:, : 1 + self.prior.n_components]
+            self._cache_key, self._cache_design = key, g
+        return self._cache_design  # type: ignore[return-value]
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """Eq. (10) with the conditional-mean scores at ``time_s`` (m,) s -> (m, 7) rad."""
+        z = self.scores(q0, q1)
+        g = self._design(_normalised_time(duration_s, time_s))  # (7, 1 + s, m)
+        q = g[:, 0] + z[:, :1] + np.einsum("jk,jkm->jm", z[:, 1:], g[:, 1:])
+        return q.T
+
+
+# --------------------------------------------------------------------------- promp
+
+
+def resample_segment(time_s: FloatArray, q: FloatArray, n_steps: int) -> FloatArray:
+    """A segment (n,) s, (n, 7) rad linearly resampled at ``n_steps`` points of normalised time -> (n_steps, 7)."""
+    t = np.asarray(time_s, dtype=float)
+    q = np.asarray(q, dtype=float)
+    u = (t - t[0]) / (t[-1] - t[0])
+    grid = np.linspace(0.0, 1.0, n_steps)
+    return np.stack([np.interp(grid, u, q[:, j]) for j in range(q.shape[1])], axis=1)
+
+
+@dataclass
+class ProMPMethod:
+    """``promp``: a ProMP learned from training segments, conditioned on start and goal.
+
+    Parameters
+    ----------
+    segments : sequence of (time_s (n,), q (n, 7))
+        Training point-to-point segments (s, rad); at least two.
+    n_weights_per_dim : int
+        Radial basis functions per joint.
+    n_steps : int
+        Common length the segments are resampled to.
+    noise_std_rad : float
+        Standard deviation of the conditioning observation (rad): the
+        endpoints are met to about this accuracy.
+    weight_ridge : float
+        Added to the diagonal of the weight covariance (few segments give a
+        singular sample covariance).
+    regression_ridge : float
+        ``lmbda`` of :meth:`ProMP.weights`.
+    """
+
+    segments: Sequence[tuple[FloatArray, FloatArray]]
+    n_weights_per_dim: int = 10
+    n_steps: int = 100
+    noise_std_rad: float = 1e-4
+    weight_ridge: float = 1e-8
+    regression_ridge: float = 1e-8
+    name: str = field(default="promp", init=False)
+
+    def __post_init__(self) -> None:
+        if len(self.segments) < 2:
+            raise ValueError(f"a ProMP needs at least two training segments, got {len(self.segments)}")
+        if not self.noise_std_rad > 0:
+            raise ValueError(f"noise_std_rad must be positive, got {self.noise_std_rad}")
+        promp = ProMP(n_dims=N_JOINTS, n_weights_per_dim=self.n_weights_per_dim)
+        grid = np.linspace(0.0, 1.0, self.n_steps)
+        # The library normalises its time arrays in place (T /= max T): always hand it a copy.
+        w = np.stack([promp.weights(grid.copy(), resample_segment(t, q, self.n_steps), lmbda=self.regression_ridge)
+                      for t, q in self.segments])
+        cov = np.cov(w, rowvar=False) + self.weight_ridge * np.eye(w.shape[1])
+        self.promp = promp.from_weight_distribution(w.mean(axis=0), cov)
+        self._y_cov = self.noise_std_rad**2 * np.eye(N_JOINTS)
+
+    def condition(self, q0: FloatArray, q1: FloatArray) -> ProMP:
+        """The ProMP conditioned on ``q(0) = q0`` then ``q(1) = q1`` (normalised time, ``t_max = 1``)."""
+        q0, q1 = _poses(q0, q1)
+        cond = self.promp.condition_position(q0, y_cov=self._y_cov, t=0.0, t_max=1.0)
+        return cond.condition_position(q1, y_cov=self._y_cov, t=1.0, t_max=1.0)
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """The conditioned mean at ``time_s`` (m,) s -> (m, 7) rad."""
+        u = _normalised_time(duration_s, time_s)
+        # mean_trajectory rescales its times so that their maximum is 1: append u = 1 and drop it.
+        q = self.condition(q0, q1).mean_trajectory(np.append(u, 1.0))
+        return q[:-1]
+
+
+def build_method(name: str, **kwargs) -> MotionMethod:
+    """The method called ``name``: ``min_jerk`` and ``linear`` take no arguments, ``fpca_map`` those of
+    :class:`FpcaMap`, ``promp`` those of :class:`ProMPMethod`; an unknown name is a :class:`ValueError`."""
+    check_method_name(name)
+    if name == "min_jerk":
+        return MinimumJerk(**kwargs)
+    if name == "linear":
+        return Linear(**kwargs)
+    if name == "fpca_map":
+        return FpcaMap(**kwargs)
+    return ProMPMethod(**kwargs)
