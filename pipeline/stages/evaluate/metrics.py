@@ -1,0 +1,138 @@
+"""How close a generated motion is to the human's: per trial and method.
+
+A method's motion ``q`` and the human segment ``q_h`` are sampled at the same
+times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
+(n, 7) rad. Figures:
+
+* ``joint_rmse_deg``: ``sqrt(mean_{k, j} (q_kj - q_h,kj)^2)`` over the n
+  samples and 7 joints, in degrees;
+* ``joint_rmse_per_joint_deg`` (7,): the same per joint;
+* ``speed_correlation``: Pearson correlation of the joint-speed-norm profiles
+  ``||q'(t)||`` and ``||q_h'(t)||`` (central differences for both,
+  :func:`~pipeline.stages.evaluate.segments.joint_speed_norm`, so both are
+  differentiated alike); NaN if either profile is constant;
+* ``start_error_rad``, ``goal_error_rad``: ``max_j |q_j(t_0) - q_h,j(t_0)|``
+  and the same at the last sample (the plan stage's definition);
+* ``hand_rmse_mm``: ``sqrt(mean_k ||p(q_k) - p(q_h,k)||^2)``, ``p`` the hand
+  centre by forward kinematics (:func:`hand_path`, with the subject's
+  :class:`~pipeline.core.arm.ArmGeometry`);
+* smoothness (jerk norm, SPARC, speed peaks): the plan stage computes these
+  (``plan/humanlike.py``: ``finite_difference_derivatives`` then
+  ``human_likeness``) with the same definitions the evaluation needs; they are
+  not repeated here. :func:`trial_metrics` takes them as a ``smoothness``
+  callable, to be the core's function once it moves there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.core.arm import ArmGeometry, N_JOINTS, forward_kinematics
+from pipeline.core.types import FloatArray
+from pipeline.stages.evaluate.segments import joint_speed_norm
+
+#: Hand-centre positions of a batch of poses: q (n, 7) rad -> (n, 3) mm.
+HandPath = Callable[[FloatArray], FloatArray]
+#: Smoothness figures of one sampled motion: (time_s (n,) s, q (n, 7) rad) -> {name: value}.
+Smoothness = Callable[[FloatArray, FloatArray], Mapping[str, object]]
+
+
+def _pair(q: FloatArray, q_human: FloatArray) -> tuple[FloatArray, FloatArray]:
+    q = np.asarray(q, dtype=float)
+    q_human = np.asarray(q_human, dtype=float)
+    if q.shape != q_human.shape or q.ndim != 2 or q.shape[1] != N_JOINTS:
+        raise ValueError(f"motion and human segment must both have shape (n, 7), got {q.shape} and {q_human.shape}")
+    return q, q_human
+
+
+def joint_rmse_per_joint_deg(q: FloatArray, q_human: FloatArray) -> FloatArray:
+    """RMS over samples of ``q_j - q_h,j`` per joint, shape (7,), deg."""
+    q, q_human = _pair(q, q_human)
+    return np.degrees(np.sqrt(np.mean((q - q_human) ** 2, axis=0)))
+
+
+def joint_rmse_deg(q: FloatArray, q_human: FloatArray) -> float:
+    """RMS over samples and the 7 joints of ``q - q_h``, deg."""
+    q, q_human = _pair(q, q_human)
+    return float(np.degrees(np.sqrt(np.mean((q - q_human) ** 2))))
+
+
+def speed_correlation(time_s: FloatArray, q: FloatArray, q_human: FloatArray) -> float:
+    """Pearson correlation of the two joint-speed-norm profiles (dimensionless; NaN if one is constant)."""
+    q, q_human = _pair(q, q_human)
+    a = joint_speed_norm(time_s, q)
+    b = joint_speed_norm(time_s, q_human)
+    a, b = a - a.mean(), b - b.mean()
+    den = float(np.sqrt((a @ a) * (b @ b)))
+    return float(a @ b / den) if den > 0 else float("nan")
+
+
+def endpoint_errors_rad(q: FloatArray, q_human: FloatArray) -> tuple[float, float]:
+    """``(max_j |q_j - q_h,j|`` at the first sample, the same at the last), rad."""
+    q, q_human = _pair(q, q_human)
+    return float(np.abs(q[0] - q_human[0]).max()), float(np.abs(q[-1] - q_human[-1]).max())
+
+
+def hand_path(geometry: ArmGeometry) -> HandPath:
+    """Hand-centre positions by :func:`pipeline.core.arm.forward_kinematics`: q (n, 7) rad -> (n, 3) mm."""
+    return lambda q: forward_kinematics(q, geometry).hand_mm
+
+
+def hand_rmse_mm(q: FloatArray, q_human: FloatArray, hand: HandPath) -> float:
+    """RMS over samples of the hand-centre distance ``||p(q_k) - p(q_h,k)||``, mm."""
+    q, q_human = _pair(q, q_human)
+    d = np.asarray(hand(q), dtype=float) - np.asarray(hand(q_human), dtype=float)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+@dataclass(frozen=True)
+class TrialMetrics:
+    """One trial and method (units in the module docstring); ``smoothness`` holds the motion's figures."""
+
+    joint_rmse_deg: float
+    joint_rmse_per_joint_deg: list[float]
+    speed_correlation: float
+    start_error_rad: float
+    goal_error_rad: float
+    hand_rmse_mm: float = float("nan")
+    smoothness: dict[str, object] = field(default_factory=dict)
+
+
+def trial_metrics(
+    time_s: FloatArray,
+    q: FloatArray,
+    q_human: FloatArray,
+    *,
+    hand: HandPath | None = None,
+    smoothness: Smoothness | None = None,
+) -> TrialMetrics:
+    """Every figure of the module docstring for one motion against its human segment.
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        Common sample times (s), strictly increasing.
+    q, q_human : array, shape (n, 7)
+        The method's motion and the human segment (rad).
+    hand : callable, optional
+        Hand-centre positions (:func:`hand_path`); without it ``hand_rmse_mm`` is NaN.
+    smoothness : callable, optional
+        Smoothness figures of the method's motion (jerk norm, SPARC, speed peaks).
+    """
+    t = np.asarray(time_s, dtype=float)
+    q, q_human = _pair(q, q_human)
+    if t.shape != (q.shape[0],):
+        raise ValueError(f"time_s must have shape ({q.shape[0]},), got {t.shape}")
+    start, goal = endpoint_errors_rad(q, q_human)
+    return TrialMetrics(
+        joint_rmse_deg=joint_rmse_deg(q, q_human),
+        joint_rmse_per_joint_deg=joint_rmse_per_joint_deg(q, q_human).tolist(),
+        speed_correlation=speed_correlation(t, q, q_human),
+        start_error_rad=start,
+        goal_error_rad=goal,
+        hand_rmse_mm=hand_rmse_mm(q, q_human, hand) if hand is not None else float("nan"),
+        smoothness=dict(smoothness(t, q)) if smoothness is not None else {},
+    )

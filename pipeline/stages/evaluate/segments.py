@@ -1,0 +1,187 @@
+"""Point-to-point segments of a human joint trajectory (the targets of the evaluation).
+
+A planner generates a motion between two poses; to ask "is it human-like?" it
+is compared with a human movement between the same two poses. A daily-living
+trial holds several movements (reach, hold, manipulate, return), so the
+evaluation cuts out the first point-to-point movement: from the motion onset
+to the first stop.
+
+**The rule** (``mode="first_stop"``). With ``v(t) = ||q'(t)||_2`` the
+joint-speed norm (rad/s; ``q'`` by central differences, :func:`numpy.gradient`)
+and ``v_peak = max_t v``:
+
+* **onset** ``i0``: the first frame with ``v > onset_frac * v_peak``;
+* **stop**: the earliest, after the onset, of
+
+  (a) a *hold*: the first frame ``i`` (after the speed has risen above the stop
+      level as well) from which ``v < stop_frac * v_peak``
+      for at least ``min_hold_s`` (a hold cut short by the end of the recording
+      also counts); the segment ends at that frame, the first at rest;
+  (b) a *dip*: the first local minimum of ``v`` after its first prominent
+      peak whose prominence (the depth of the valley below the lower of its two
+      neighbouring peaks) is at least ``dip_prominence * v_peak``: two
+      sub-movements that blend without a stop (reach straight into transport),
+      or a pause shorter than ``min_hold_s``; the segment ends at the bottom
+      of the valley (the first frame of a flat one);
+
+* if neither exists (the arm never comes to rest and never dips) the trial has
+  no point-to-point segment: :class:`ValueError`.
+
+``mode="whole"`` takes the whole trial (first to last frame). Either way a
+segment shorter than ``min_duration_s`` is a :class:`ValueError` that names
+the reason. The prominence thresholds make the rule robust to the small
+speed ripple of identified (noisy) joint angles; the defaults are the usual
+kinematic ones (5 % onset and stop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from pipeline.core.types import FloatArray
+
+#: Segment modes: the first point-to-point movement, or the whole trial.
+SEGMENT_MODES = ("first_stop", "whole")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Frames ``first..last`` (inclusive) of a trial.
+
+    Attributes
+    ----------
+    first, last : int
+        First and last frame of the segment (indices into the trial's samples).
+    start_s, end_s : float
+        Their times (s).
+    end_rule : str
+        How the end was found: ``hold``, ``dip`` or ``whole``.
+    """
+
+    first: int
+    last: int
+    start_s: float
+    end_s: float
+    end_rule: str
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def frames(self) -> slice:
+        """The segment's samples, ``q[segment.frames]``."""
+        return slice(self.first, self.last + 1)
+
+
+def joint_speed_norm(time_s: FloatArray, q: FloatArray) -> FloatArray:
+    """``||q'(t)||_2`` over the 7 joints by central differences, shape (n,), rad/s.
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        Sample times (s), strictly increasing.
+    q : array, shape (n, 7)
+        Joint angles (rad).
+    """
+    return np.linalg.norm(np.gradient(np.asarray(q, dtype=float), np.asarray(time_s, dtype=float), axis=0), axis=1)
+
+
+def _first_hold(below: np.ndarray, time_s: FloatArray, start: int, min_hold_s: float) -> int | None:
+    """First frame ``i >= start`` opening a run of ``below`` lasting ``min_hold_s`` (or reaching the end)."""
+    n = below.size
+    i = start
+    while i < n:
+        if not below[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and below[j + 1]:
+            j += 1
+        if j == n - 1 or time_s[j + 1] - time_s[i] >= min_hold_s:  # the run spans [t_i, t_{j+1})
+            return i
+        i = j + 1
+    return None
+
+
+def find_segment(
+    time_s: FloatArray,
+    q: FloatArray,
+    *,
+    mode: str = "first_stop",
+    onset_frac: float = 0.05,
+    stop_frac: float = 0.05,
+    min_hold_s: float = 0.1,
+    dip_prominence: float = 0.2,
+    min_duration_s: float = 0.2,
+) -> Segment:
+    """The first point-to-point movement of a trial, or the whole trial (module docstring).
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        Sample times (s), strictly increasing.
+    q : array, shape (n, 7)
+        Joint angles (rad).
+    mode : str
+        ``first_stop`` or ``whole``.
+    onset_frac, stop_frac : float
+        Onset and stop thresholds, fractions of the peak joint-speed norm.
+    min_hold_s : float
+        How long the speed must stay below the stop threshold (s).
+    dip_prominence : float
+        Prominence of a speed valley that ends the movement, fraction of the peak speed.
+    min_duration_s : float
+        Shortest admissible segment (s).
+
+    Returns
+    -------
+    Segment
+
+    Raises
+    ------
+    ValueError
+        Bad input, no motion, no stop, or a segment shorter than ``min_duration_s``.
+    """
+    t = np.asarray(time_s, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if mode not in SEGMENT_MODES:
+        raise ValueError(f"segment mode must be one of {SEGMENT_MODES}, got {mode!r}")
+    if t.ndim != 1 or q.shape != (t.size, 7):
+        raise ValueError(f"expected time_s (n,) and q (n, 7), got {t.shape} and {q.shape}")
+    if t.size < 3 or np.any(np.diff(t) <= 0) or not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+        raise ValueError("time_s must be finite and strictly increasing with at least 3 samples, q finite")
+    if not (0 < onset_frac < 1 and 0 < stop_frac < 1):
+        raise ValueError(f"onset_frac and stop_frac must lie in (0, 1), got {onset_frac}, {stop_frac}")
+    if mode == "whole":
+        seg = Segment(0, t.size - 1, float(t[0]), float(t[-1]), "whole")
+    else:
+        v = joint_speed_norm(t, q)
+        v_peak = float(v.max())
+        if not v_peak > 0:
+            raise ValueError("no motion: the joint-speed norm is zero throughout")
+        i0 = int(np.flatnonzero(v > onset_frac * v_peak)[0])
+        ends: list[tuple[int, str]] = []
+        # The stop is searched once the speed has risen above the stop level too (stop_frac may exceed onset_frac).
+        i_up = int(np.flatnonzero(v >= max(onset_frac, stop_frac) * v_peak)[0])
+        hold = _first_hold(v < stop_frac * v_peak, t, i_up + 1, min_hold_s)
+        if hold is not None:
+            ends.append((hold, "hold"))
+        peaks, _ = find_peaks(v, prominence=dip_prominence * v_peak)
+        peaks = peaks[peaks > i0]
+        if peaks.size:
+            valleys, props = find_peaks(-v, prominence=dip_prominence * v_peak, plateau_size=1)
+            first_frames = props["left_edges"][valleys > peaks[0]]  # a flat valley (a pause) ends at its first frame
+            if first_frames.size:
+                ends.append((int(first_frames[0]), "dip"))
+        if not ends:
+            raise ValueError("no stop: the speed never falls below the stop threshold and never dips")
+        i1, rule = min(ends)
+        seg = Segment(i0, i1, float(t[i0]), float(t[i1]), rule)
+    if seg.duration_s < min_duration_s:
+        raise ValueError(f"segment too short: {seg.duration_s:.3f} s < {min_duration_s} s "
+                         f"(frames {seg.first}-{seg.last}, end by {seg.end_rule})")
+    return seg

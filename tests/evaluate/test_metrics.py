@@ -1,0 +1,80 @@
+"""Each metric recomputed by hand on small examples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.stages.evaluate.metrics import (
+    endpoint_errors_rad, hand_path, hand_rmse_mm, joint_rmse_deg, joint_rmse_per_joint_deg, speed_correlation,
+    trial_metrics,
+)
+from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness
+
+T3 = np.array([0.0, 1.0, 2.0])
+
+
+def test_joint_rmse_by_hand() -> None:
+    qh = np.zeros((3, 7))
+    q = qh.copy()
+    q[:, 0] = [0.1, -0.1, 0.1]  # joint 1 off by 0.1 rad everywhere
+    q[2, 1] = 0.3  # joint 2 off by 0.3 rad at one sample
+    per = joint_rmse_per_joint_deg(q, qh)
+    np.testing.assert_allclose(per, np.degrees([0.1, np.sqrt(0.09 / 3), 0, 0, 0, 0, 0]), rtol=1e-12)
+    assert joint_rmse_deg(q, qh) == pytest.approx(np.degrees(np.sqrt((3 * 0.01 + 0.09) / 21)), rel=1e-12)
+
+
+def test_speed_correlation_by_hand() -> None:
+    qh, q = np.zeros((3, 7)), np.zeros((3, 7))
+    qh[:, 0] = [0.0, 1.0, 3.0]  # np.gradient: speeds 1, 1.5, 2
+    q[:, 0] = [0.0, 2.0, 2.0]  # speeds 2, 1, 0
+    assert speed_correlation(T3, q, qh) == pytest.approx(-1.0, abs=1e-12)
+    assert speed_correlation(T3, 2 * qh, qh) == pytest.approx(1.0, abs=1e-12)
+    assert np.isnan(speed_correlation(T3, np.ones((3, 7)), qh))  # a motionless profile
+
+
+def test_endpoint_errors_by_hand() -> None:
+    qh = np.zeros((3, 7))
+    q = qh.copy()
+    q[0, 3], q[0, 5] = 0.02, -0.05
+    q[-1, 6] = 1e-3
+    assert endpoint_errors_rad(q, qh) == pytest.approx((0.05, 1e-3), abs=1e-15)
+
+
+def test_hand_rmse_by_hand_and_with_the_arm() -> None:
+    qh = np.zeros((3, 7))
+    q = qh.copy()
+    q[:, 0] = [1.0, 2.0, 3.0]
+    fake = lambda qq: np.column_stack([qq[:, 0] * 10.0, np.zeros(len(qq)), np.zeros(len(qq))])  # noqa: E731
+    assert hand_rmse_mm(q, qh, fake) == pytest.approx(np.sqrt((100 + 400 + 900) / 3), rel=1e-12)
+    geom = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
+    rng = np.random.default_rng(0)
+    qh = rng.uniform(-0.5, 0.5, (4, 7))
+    q = qh + rng.normal(0, 0.05, (4, 7))
+    d = forward_kinematics(q, geom).hand_mm - forward_kinematics(qh, geom).hand_mm
+    expected = np.sqrt(np.mean(np.sum(d**2, axis=1)))
+    assert hand_rmse_mm(q, qh, hand_path(geom)) == pytest.approx(expected, rel=1e-12)
+    assert hand_rmse_mm(qh, qh, hand_path(geom)) == 0.0
+
+
+def test_trial_metrics_gathers_everything() -> None:
+    t = np.linspace(0.0, 1.0, 101)
+    h = t**3 * (10 - 15 * t + 6 * t**2)
+    qh = np.outer(h, np.linspace(0.1, 0.7, 7))
+    q = np.outer(t, np.linspace(0.1, 0.7, 7))
+
+    def smooth(tt, qq):
+        v, j = finite_difference_derivatives(tt, qq)
+        hl = human_likeness(tt, v, j)
+        return {"jerk_norm_rad": hl.jerk_norm_rad, "sparc": hl.sparc, "speed_peaks": hl.speed_peaks}
+
+    m = trial_metrics(t, q, qh, hand=hand_path(ArmGeometry()), smoothness=smooth)
+    assert m.joint_rmse_deg == pytest.approx(joint_rmse_deg(q, qh))
+    assert m.joint_rmse_per_joint_deg == pytest.approx(joint_rmse_per_joint_deg(q, qh).tolist())
+    assert m.start_error_rad == pytest.approx(0.0, abs=1e-15) and m.goal_error_rad == pytest.approx(0.0, abs=1e-15)
+    assert m.hand_rmse_mm > 0 and -1 <= m.speed_correlation < 0.5  # flat vs bell-shaped speed
+    assert set(m.smoothness) == {"jerk_norm_rad", "sparc", "speed_peaks"}
+    assert np.isnan(trial_metrics(t, q, qh).hand_rmse_mm) and trial_metrics(t, q, qh).smoothness == {}
+    with pytest.raises(ValueError, match="shape"):
+        trial_metrics(t, q[:, :6], qh[:, :6])
