@@ -1,0 +1,131 @@
+"""Benchmark: time per motion of the evaluation's learned methods, fpca_map beside promp.
+
+Builds once (outside the per-motion timings) the ``fpca_map`` Gaussian prior
+(Ledoit-Wolf over the training scores) and the conditioning matrices, and a
+ProMP from training segments; then generates motions between random start
+and goal poses at ``--samples`` sample times and prints, per motion (median
+and 95th percentile over ``--motions`` motions): ``fpca_map`` on a repeated
+sample grid (the basis design cached, the evaluation's case: one grid per
+trial and several poses), ``fpca_map`` on a new grid each call (the basis
+re-evaluated), ``promp`` conditioning alone (two ``condition_position``
+calls) and ``promp`` conditioning plus its mean trajectory. Target:
+``fpca_map`` < 1 ms per motion once the prior is built.
+
+    .venv/bin/python benchmarks/bench_evaluate.py [--basis FOLDER] [--json PATH]
+
+Without ``--basis`` it uses the stand-in basis of
+:func:`tests.plan.demo_basis.demo_basis` (8 components) with random
+correlated scores; ``--basis data/processed/<dataset>/fpca/all`` reads a real
+basis and its ``scores.parquet``. The ProMP is learned from minimum-jerk
+segments between random poses (what it learns from does not change its
+conditioning time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._common import print_table, timer, write_json  # noqa: E402
+from pipeline.stages.evaluate.methods import FpcaMap, ProMPMethod, fit_score_prior  # noqa: E402
+from pipeline.stages.plan.trajectory import BasisInterpolant  # noqa: E402
+from tests.plan.demo_basis import demo_basis  # noqa: E402
+
+Q0 = np.array([-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65])
+Q1 = np.array([-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15])
+
+
+def _stats(times_s: list[float]) -> tuple[float, float]:
+    a = 1e6 * np.asarray(times_s)
+    return float(np.median(a)), float(np.percentile(a, 95))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--basis", default=None, help="an fPCA folder (basis.parquet, scores.parquet)")
+    parser.add_argument("--motions", type=int, default=500)
+    parser.add_argument("--samples", type=int, default=150)
+    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+
+    if args.basis:
+        from pipeline.core.artifacts.fpca import read_basis, read_scores
+
+        basis = read_basis(Path(args.basis))
+        sc = read_scores(Path(args.basis))
+        q_bar, alpha = sc.q_bar, sc.alpha
+    else:
+        basis = demo_basis(s_max=8)
+        n, d = 600, 7 * (1 + basis.n_components)
+        mix = rng.normal(size=(d, d)) * 0.05 + np.diag(rng.uniform(0.1, 0.4, d))
+        z = (rng.normal(size=(n, d)) @ mix.T).reshape(n, 7, -1)
+        q_bar, alpha = z[:, :, 0], z[:, :, 1:]
+    values = BasisInterpolant.from_basis(basis, warp="linear").evaluate
+
+    start = timer()
+    prior = fit_score_prior(q_bar, alpha)
+    fpca = FpcaMap(prior, values)
+    t_build_fpca = timer() - start
+
+    segs = []
+    for _ in range(60):
+        t = np.linspace(0.0, 1.0, 100)
+        h = t**3 * (10 - 15 * t + 6 * t**2)
+        a, b = Q0 + rng.normal(0, 0.1, 7), Q1 + rng.normal(0, 0.1, 7)
+        segs.append((t, a + np.outer(h, b - a) + np.outer(np.sin(np.pi * t), rng.normal(0, 0.05, 7))))
+    start = timer()
+    promp = ProMPMethod(segs)
+    t_build_promp = timer() - start
+
+    poses = [(Q0 + rng.normal(0, 0.2, 7), Q1 + rng.normal(0, 0.2, 7)) for _ in range(args.motions)]
+    grid = np.linspace(0.0, 1.2, args.samples)
+    timings: dict[str, list[float]] = {k: [] for k in ("fpca_map", "fpca_map_new_grid", "promp_condition", "promp")}
+    worst = {"fpca_map": 0.0, "promp": 0.0}
+    fresh = FpcaMap(prior, values)  # its own instance, so it does not evict the other's cached design
+    fpca.generate(Q0, Q1, 1.2, grid)  # warm the design cache and the BLAS
+    for i, (q0, q1) in enumerate(poses):
+        s = timer()
+        q = fpca.generate(q0, q1, 1.2, grid)
+        timings["fpca_map"].append(timer() - s)
+        worst["fpca_map"] = max(worst["fpca_map"], np.abs(q[0] - q0).max(), np.abs(q[-1] - q1).max())
+        new = grid.copy()  # same length and ends, other interior times: the basis is re-evaluated
+        new[1:-1] += rng.uniform(-0.1, 0.1, grid.size - 2) * (grid[1] - grid[0])
+        s = timer()
+        fresh.generate(q0, q1, 1.2, new)
+        timings["fpca_map_new_grid"].append(timer() - s)
+        s = timer()
+        promp.condition(q0, q1)
+        timings["promp_condition"].append(timer() - s)
+        s = timer()
+        q = promp.generate(q0, q1, 1.2, grid)
+        timings["promp"].append(timer() - s)
+        worst["promp"] = max(worst["promp"], np.abs(q[0] - q0).max(), np.abs(q[-1] - q1).max())
+
+    rows = []
+    for name, label, build, err in (
+        ("fpca_map", "fpca_map (grid cached)", t_build_fpca, worst["fpca_map"]),
+        ("fpca_map_new_grid", "fpca_map (new grid)", t_build_fpca, worst["fpca_map"]),
+        ("promp_condition", "promp condition only", t_build_promp, float("nan")),
+        ("promp", "promp condition + mean", t_build_promp, worst["promp"]),
+    ):
+        med, p95 = _stats(timings[name])
+        rows.append({"method": label, "median_us": med, "p95_us": p95, "build_ms": 1e3 * build,
+                     "max_endpoint_err_rad": err})
+    dim = 7 * (1 + prior.n_components)
+    print_table(f"per motion: {args.motions} motions x {args.samples} samples; prior d = {dim}, "
+                f"{prior.n_trials} trials, shrinkage {prior.shrinkage:.3g}; ProMP 7 x {promp.n_weights_per_dim} "
+                f"weights, {len(segs)} segments, noise {promp.noise_std_rad:g} rad", rows)
+    target_ok = rows[0]["median_us"] < 1000.0 and rows[1]["median_us"] < 1000.0
+    print(f"\ntarget fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}")
+    write_json(args.json, {"rows": rows, "target_met": target_ok, "dim": dim, "samples": args.samples})
+
+
+if __name__ == "__main__":
+    main()
