@@ -15,7 +15,8 @@ hydra:
     chdir: false            # stages resolve paths against the launch directory
     config:
       override_dirname:     # sweep job folders are named by the overrides, less these
-        exclude_keys: [paths.root, paths.raw, paths.processed, paths.shared, compute.n_jobs, compute.progress]
+        exclude_keys: [paths.root, paths.raw, paths.processed, paths.shared, compute.n_jobs, compute.progress,
+                       compute.scheduler_address, compute.connect_timeout_s, compute.worker_timeout_s]
   run:
     dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -8,6 +8,7 @@ this module assembles them and registers the schema in Hydra's ConfigStore.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -65,16 +66,42 @@ class RerunConfig:
         require(self.sample_size >= 1, "rerun.sample_size", self.sample_size, "must be >= 1")
 
 
+#: A Dask scheduler address: ``tcp://host:port`` or ``host:port`` (host a name, an IPv4 or a [bracketed] IPv6).
+_SCHEDULER_ADDRESS = re.compile(
+    r"^(?:tcp://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):(?P<port>[0-9]{1,5})$"
+)
+
+
+def scheduler_address_ok(address: str) -> bool:
+    """Whether ``address`` reads as ``tcp://host:port`` or ``host:port`` with a port in 1-65535."""
+    match = _SCHEDULER_ADDRESS.match(address)
+    return match is not None and 1 <= int(match["port"]) <= 65535
+
+
 @dataclass
 class ComputeConfig:
-    """Parallelism: joblib on one machine, or a Dask cluster."""
+    """Parallelism: joblib on one machine, or a Dask cluster.
+
+    With ``scheduler_address`` set, the calibrate and identify stages send
+    their subjects to the cluster's workers (which must see the same
+    ``data/`` folders); the synth stage always runs on this machine. The
+    address is checked at start-up: it must parse, and the scheduler must
+    answer within ``connect_timeout_s``.
+    """
 
     n_jobs: int = -1  # joblib workers on this machine (-1: all cores)
     scheduler_address: Optional[str] = None  # e.g. tcp://10.0.0.5:8786 to run on a Dask cluster
+    connect_timeout_s: float = 5.0  # how long start-up waits for the scheduler to answer
+    worker_timeout_s: float = 60.0  # how long a run waits while the cluster has no worker before it stops
     progress: bool = True  # progress bar on long runs
 
     def __post_init__(self) -> None:
         require(self.n_jobs >= 1 or self.n_jobs == -1, "compute.n_jobs", self.n_jobs, "must be >= 1, or -1 for all cores")
+        if self.scheduler_address is not None:
+            require(scheduler_address_ok(self.scheduler_address), "compute.scheduler_address", self.scheduler_address,
+                    "must be tcp://host:port or host:port (or null to run on this machine)")
+        require(self.connect_timeout_s > 0, "compute.connect_timeout_s", self.connect_timeout_s, "must be > 0")
+        require(self.worker_timeout_s > 0, "compute.worker_timeout_s", self.worker_timeout_s, "must be > 0")
 
 
 @dataclass
@@ -148,5 +175,6 @@ __all__ = [
     "compose_config",
     "register_configs",
     "resolve_config",
+    "scheduler_address_ok",
 ]
 

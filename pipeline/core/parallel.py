@@ -1,36 +1,96 @@
 """Run a per-subject function in parallel: joblib on this machine, or a Dask cluster.
 
-``compute.scheduler_address`` set: the jobs go to that Dask scheduler through
-joblib's ``dask`` backend (workers must see the same ``data/`` folders).
+``compute.scheduler_address`` set: every job is submitted to that Dask
+scheduler (``Client.submit``) and runs on one of its workers, whatever their
+thread count (workers must see the same ``data/`` folders and import this
+package). A worker lost mid-run has its jobs rescheduled on the others by the
+scheduler; while the cluster has no worker at all for ``compute.worker_timeout_s``
+the run stops with a :class:`ClusterError`, it never waits for ever.
 Otherwise joblib's process pool with ``compute.n_jobs`` workers. Results come
 back in submission order either way, so outputs do not depend on the backend.
+
+:func:`check_scheduler` is the start-up check of the address (the stages
+that use the cluster call it from their ``validate``).
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
+import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from joblib import Parallel, delayed, parallel_config
+from joblib import Parallel, delayed
 
 from pipeline.config import ComputeConfig
+from pipeline.core.errors import ConfigError, PipelineError
 
 log = logging.getLogger(__name__)
 
+#: How often (s) a run on a cluster looks at the cluster while it waits for a result.
+POLL_S = 0.5
 
-@contextlib.contextmanager
-def _backend(compute_cfg: ComputeConfig) -> Iterator[int]:
+
+class ClusterError(PipelineError):
+    """The Dask cluster cannot run the work: no worker left, the scheduler lost, a job killing workers."""
+
+
+def _client(compute_cfg: ComputeConfig):
+    """A client of ``compute.scheduler_address`` (connecting within ``compute.connect_timeout_s``)."""
+    from distributed import Client
+
+    return Client(compute_cfg.scheduler_address, timeout=compute_cfg.connect_timeout_s, set_as_default=False)
+
+
+def check_scheduler(compute_cfg: ComputeConfig) -> None:
+    """Start-up check: a Dask scheduler answers at ``compute.scheduler_address`` (nothing to do without one).
+
+    It connects and asks the scheduler who it is, all within
+    ``compute.connect_timeout_s`` (a port that accepts connections but speaks
+    another protocol times out too, it does not hang).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``compute.scheduler_address`` when no scheduler answers in time.
+    """
     address = compute_cfg.scheduler_address
-    if address:
-        from distributed import Client
+    if not address:
+        return
+    timeout = compute_cfg.connect_timeout_s
+    # In a thread of its own: asyncio.run needs a thread with no running event loop (e.g. not a notebook's).
+    with ThreadPoolExecutor(1) as pool:
+        try:
+            reply = pool.submit(asyncio.run, asyncio.wait_for(_identity(address, timeout), timeout)).result()
+        except (OSError, TimeoutError) as exc:
+            detail = f": {_first_line(exc)}" if str(exc).strip() else ""
+            raise ConfigError(
+                f"compute.scheduler_address={address!r}: no Dask scheduler answers there within {timeout:g} s "
+                f"(compute.connect_timeout_s){detail}"
+            ) from None
+    if not (isinstance(reply, dict) and "n_workers" in reply):
+        what = f"a Dask {reply['type']}" if isinstance(reply, dict) and "type" in reply else "something else"
+        raise ConfigError(f"compute.scheduler_address={address!r} answers, but it is {what}, not a Dask scheduler")
 
-        with Client(address) as client, parallel_config(backend="dask"):
-            log.info("running on the Dask cluster at %s (%d workers)", address, len(client.scheduler_info()["workers"]))
-            yield -1
-    else:
-        yield int(compute_cfg.n_jobs)
+
+async def _identity(address: str, timeout: float) -> Any:
+    """What the Dask server at ``address`` says it is."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def map_subjects(
@@ -51,27 +111,160 @@ def map_subjects(
     jobs : sequence of tuple
         Arguments of each call (one per subject).
     compute_cfg
-        The ``compute`` config node (``n_jobs``, ``scheduler_address``, ``progress``).
+        The ``compute`` config node (``n_jobs``, ``scheduler_address``,
+        ``worker_timeout_s``, ``progress``).
     desc : str
         Progress bar label.
     count : callable, optional
         Maps a result to a number of trials, shown beside the subjects done.
+
+    Raises
+    ------
+    ClusterError
+        On a cluster: no worker for ``compute.worker_timeout_s``, the
+        scheduler lost, or a job whose runs killed the scheduler's allowed
+        number of workers.
     """
     from tqdm.auto import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
 
-    with _backend(compute_cfg) as n_jobs:
-        if n_jobs == 1 or (len(jobs) == 1 and not compute_cfg.scheduler_address):
-            results: Iterator[Any] = (fn(*job) for job in jobs)
-        else:
-            results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(fn)(*job) for job in jobs)
-        bar = tqdm(total=len(jobs), desc=desc, unit="subject", disable=not compute_cfg.progress)
-        done = 0
-        try:
+    bar = tqdm(total=len(jobs), desc=desc, unit="subject", disable=not compute_cfg.progress)
+    # Log lines go through tqdm while the bar is shown, so neither breaks the other.
+    redirect = logging_redirect_tqdm() if compute_cfg.progress else contextlib.nullcontext()
+    done = 0
+    try:
+        with redirect:
+            if compute_cfg.scheduler_address:
+                results = _on_cluster(fn, jobs, compute_cfg, desc, bar)
+            else:
+                results = _on_this_machine(fn, jobs, int(compute_cfg.n_jobs), bar)
             for result in results:
                 if count is not None:
                     done += count(result)
                     bar.set_postfix_str(f"{done} {unit_count}")
-                bar.update(1)
+                yield result
+    finally:
+        bar.close()
+
+
+def _on_this_machine(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int, bar: Any) -> Iterator[Any]:
+    if n_jobs == 1 or len(jobs) == 1:
+        results: Iterator[Any] = (fn(*job) for job in jobs)
+    else:
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(fn)(*job) for job in jobs)
+    for result in results:
+        bar.update(1)
+        yield result
+
+
+def _on_cluster(
+    fn: Callable[..., Any], jobs: Sequence[tuple], compute_cfg: ComputeConfig, desc: str, bar: Any
+) -> Iterator[Any]:
+    """Submit every job to the cluster, then yield the results in submission order."""
+    from distributed import CancelledError
+    from distributed.scheduler import KilledWorker
+
+    address = compute_cfg.scheduler_address
+    try:
+        client = _client(compute_cfg)
+    except (OSError, TimeoutError) as exc:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address}: {_first_line(exc)}") from None
+    with _without_tracebacks("distributed.client"), client:
+        watch = _Watch(client, address, compute_cfg.worker_timeout_s, desc)
+        workers = watch.workers()
+        log.info(
+            "running on the Dask cluster at %s: %d worker(s), %d thread(s)", address, len(workers), sum(workers.values())
+        )
+        if not workers:
+            watch.no_worker("yet")
+        # pure=False: every job is a task of its own, never merged with an equal-looking one.
+        futures: list[Any] = [client.submit(fn, *job, pure=False) for job in jobs]
+        counted = 0  # jobs shown done on the bar
+
+        def advance(finished: int) -> None:
+            nonlocal counted
+            if finished > counted:
+                bar.update(finished - counted)
+                counted = finished
+
+        try:
+            for i, future in enumerate(futures):
+                while True:
+                    try:
+                        result = future.result(timeout=POLL_S)
+                        break
+                    except TimeoutError:
+                        advance(i + sum(f.done() for f in futures[i:]))
+                        watch.check(len(futures) - i)
+                    except KilledWorker as exc:
+                        raise ClusterError(
+                            f"a {desc} job killed {exc.allowed_failures + 1} worker(s) of the Dask cluster at "
+                            f"{address} (out of memory?); the scheduler gave it up"
+                        ) from None
+                    except CancelledError:
+                        raise ClusterError(f"lost the Dask scheduler at {address} during {desc}") from None
+                futures[i] = None  # its result may leave the worker's memory now
+                advance(i + 1)
                 yield result
         finally:
-            bar.close()
+            for future in futures:
+                if future is not None:
+                    future.cancel()
+
+
+class _NoTraceback(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.exc_info is None
+
+
+@contextlib.contextmanager
+def _without_tracebacks(name: str) -> Iterator[None]:
+    """Drop the logger's records that carry a traceback (a lost scheduler: the :class:`ClusterError` says it)."""
+    logger = logging.getLogger(name)
+    quiet = _NoTraceback()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
+
+
+class _Watch:
+    """Notices a cluster left with no worker, and for how long."""
+
+    def __init__(self, client: Any, address: str, timeout_s: float, desc: str) -> None:
+        self.client = client
+        self.address = address
+        self.timeout_s = timeout_s
+        self.desc = desc
+        self.since: float | None = None
+
+    def workers(self) -> dict[str, int]:
+        """Threads of each worker the scheduler has now."""
+        from distributed import CancelledError
+
+        try:
+            return dict(self.client.nthreads(callback_timeout=max(self.timeout_s, 10.0)))
+        except (OSError, TimeoutError, CancelledError) as exc:
+            raise ClusterError(f"lost the Dask scheduler at {self.address}: {_first_line(exc)}") from None
+
+    def no_worker(self, when: str) -> None:
+        """Start the clock: the cluster has no worker ``yet`` or ``left``."""
+        self.since = time.monotonic()
+        log.warning(
+            "the Dask cluster at %s has no worker %s: waiting up to %g s (compute.worker_timeout_s)",
+            self.address, when, self.timeout_s,
+        )
+
+    def check(self, remaining: int) -> None:
+        """Raise :class:`ClusterError` once the cluster has had no worker for ``timeout_s``."""
+        if self.workers():
+            self.since = None
+        elif self.since is None:
+            self.no_worker("left")
+        elif time.monotonic() - self.since >= self.timeout_s:
+            raise ClusterError(
+                f"the Dask cluster at {self.address} has had no worker for {self.timeout_s:g} s "
+                f"(compute.worker_timeout_s): {remaining} {self.desc} job(s) cannot run; "
+                "start workers, or unset compute.scheduler_address to run on this machine"
+            )

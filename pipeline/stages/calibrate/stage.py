@@ -21,6 +21,7 @@ from pipeline.core.artifacts.calibration import PRODUCER, calibration_path, writ
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
 from pipeline.core.context import RunContext
 from pipeline.core.errors import StageFailed
+from pipeline.core.parallel import check_scheduler
 from pipeline.core.rejections import Rejections, rejected_file
 from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
 from pipeline.stages.calibrate.recording import write_recording
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 
 def validate(cfg: Config) -> None:
-    """Nothing beyond the typed config's own checks (:class:`pipeline.config.calibrate.CalibrateConfig`)."""
+    """The typed config's own checks (:class:`pipeline.config.calibrate.CalibrateConfig`); a Dask scheduler, if set, answers."""
+    check_scheduler(cfg.compute)
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:

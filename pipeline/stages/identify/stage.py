@@ -23,6 +23,7 @@ from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_table
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
 from pipeline.core.context import RunContext
 from pipeline.core.errors import StageFailed
+from pipeline.core.parallel import check_scheduler
 from pipeline.core.rejections import Rejections, rejected_file
 from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
 from pipeline.stages.identify.identification import LoggedTrial, identify_markers
@@ -32,7 +33,8 @@ log = logging.getLogger(__name__)
 
 
 def validate(cfg: Config) -> None:
-    """Nothing beyond the typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`)."""
+    """The typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`); a Dask scheduler, if set, answers."""
+    check_scheduler(cfg.compute)
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
