@@ -17,10 +17,10 @@ hydra:
       override_dirname:     # sweep job folders are named by the overrides, less these
         exclude_keys: [paths.root, paths.raw, paths.processed, paths.shared, compute.n_jobs, compute.progress,
                        compute.scheduler_address, compute.connect_timeout_s, compute.worker_timeout_s]
-  run:
-    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  run:                      # <time>-<process id>: runs started in the same second get their own folders
+    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${pipeline.run_id:}
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}-${pipeline.run_id:}
     subdir: ${hydra.job.override_dirname}   # one folder per job, named by its overrides
   launcher:
     n_jobs: 2               # parallel sweep jobs (this project's machines have 2 cores)

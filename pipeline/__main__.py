@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import shutil
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -16,17 +18,57 @@ from pipeline.core.errors import PipelineError
 register_configs()
 log = logging.getLogger("pipeline")
 
+#: Folders under the launch directory that hold run folders (kept even when a failed start empties them).
+RUN_ROOTS = ("outputs/runs", "outputs/multirun")
+
+
+def remove_failed_start(run_dir: Path, hydra_subdir: str | None, launch_dir: Path) -> None:
+    """Remove what Hydra put in ``run_dir`` for a run that failed before any stage started work.
+
+    Hydra creates the run folder, its ``.hydra/`` (``hydra_subdir``) and the
+    log before :func:`main` runs; only those go (the log's file handlers are
+    closed first), then the folder and its date folder if nothing else is in
+    them (never ``outputs/runs`` itself nor anything outside it), so a folder
+    chosen with ``hydra.run.dir`` that holds other files stays as it was.
+    """
+    run_dir = run_dir.resolve()
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        filename = getattr(handler, "baseFilename", None)
+        if filename and Path(filename).resolve().parent == run_dir:
+            root.removeHandler(handler)
+            handler.close()
+            Path(filename).unlink(missing_ok=True)
+    if hydra_subdir:
+        shutil.rmtree(run_dir / hydra_subdir, ignore_errors=True)
+    stops = [(launch_dir / r).resolve() for r in RUN_ROOTS]
+    folder = run_dir
+    while folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+        folder = folder.parent
+        if not any(stop in folder.parents for stop in stops):
+            break
+
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
-    """Thin Hydra entry point: build the run context and hand over to the runner."""
+    """Thin Hydra entry point: build the run context and hand over to the runner.
+
+    A :class:`PipelineError` prints one line and exits 2; when it comes before
+    any stage started work (a bad value, a missing input), the run folder
+    Hydra made for it is removed.
+    """
     from pipeline import runner
 
-    ctx = RunContext.from_config(cfg, HydraConfig.get().runtime.output_dir)
+    hydra_cfg = HydraConfig.get()
+    ctx = RunContext.from_config(cfg, hydra_cfg.runtime.output_dir)
+    started: list[str] = []
     try:
-        runner.run(cfg, ctx)
+        runner.run(cfg, ctx, on_start=started.append)
     except PipelineError as exc:
         log.error("%s", exc)
+        if not started:
+            remove_failed_start(ctx.run_dir, hydra_cfg.output_subdir, Path(hydra_cfg.runtime.cwd))
         sys.exit(2)
 
 

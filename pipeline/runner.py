@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 from pipeline.config import Config, resolve_config
@@ -40,12 +41,13 @@ def producer_of(stage: str) -> str:
     return STAGE_NAMES[i - 1] if i > 0 else stage
 
 
-def run(cfg: Any, ctx: RunContext) -> None:
+def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None) -> None:
     """Validate every selected stage, then run them in order.
 
     ``cfg`` is the composed config (or its typed objects); the stages get the
     typed objects of :func:`pipeline.config.resolve_config`, whose range
-    checks run here, before any stage starts.
+    checks run here, before any stage starts. ``on_start(name)`` is called as
+    each stage starts work (an error before the first call is a failed start).
     """
     cfg: Config = resolve_config(cfg)
     if cfg.stage is None:
@@ -65,6 +67,8 @@ def run(cfg: Any, ctx: RunContext) -> None:
                 f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
             )
         log.info("stage %s: %s", spec.name, spec.summary)
+        if on_start is not None:
+            on_start(spec.name)
         start = time.perf_counter()
         module.run(cfg, ctx)
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)

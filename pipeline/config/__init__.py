@@ -8,6 +8,7 @@ this module assembles them and registers the schema in Hydra's ConfigStore.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -127,10 +128,20 @@ class Config:
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
+def run_id() -> str:
+    """What tells apart run folders started in the same second: this process's id.
+
+    ``conf/config.yaml`` names run folders ``<date>/<time>-${pipeline.run_id:}``;
+    two runs on one machine never have the same process id at the same time.
+    """
+    return str(os.getpid())
+
+
 def register_configs() -> None:
-    """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``."""
+    """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``; register the ``pipeline.run_id`` resolver."""
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
+    OmegaConf.register_new_resolver("pipeline.run_id", run_id, use_cache=True, replace=True)
 
 
 def resolve_config(cfg: DictConfig | Config) -> Config:
@@ -175,6 +186,7 @@ __all__ = [
     "compose_config",
     "register_configs",
     "resolve_config",
+    "run_id",
     "scheduler_address_ok",
 ]
 

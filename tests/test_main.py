@@ -1,0 +1,116 @@
+"""The command line (pipeline.__main__): run folders unique within a second, none left by a failed start."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline import runner
+from pipeline.__main__ import remove_failed_start
+from pipeline.core.context import RunContext
+from pipeline.core.errors import MissingInputError
+from tests.pipeline_helpers import REPO, compose_config, data_overrides
+
+TINY = ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
+
+
+def start_cli(args: list[str], cwd: Path) -> subprocess.Popen:
+    """``python -m pipeline ARGS`` from ``cwd`` (this checkout on the path), not waited for."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen([sys.executable, "-m", "pipeline", *args], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def run_folders(launch_dir: Path) -> list[Path]:
+    """Every folder under ``outputs/runs/<date>/`` of a launch directory."""
+    return sorted(p for p in (launch_dir / "outputs" / "runs").glob("*/*"))
+
+
+def test_runs_started_together_get_their_own_folders(tmp_path) -> None:
+    procs = [
+        start_cli(["+stage=synth", *data_overrides(tmp_path, name), *TINY], tmp_path)
+        for name in ("a", "b")
+    ]
+    for proc in procs:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-2000:]
+    # Started together, the two usually share the second of their folder names; the process id sets them apart.
+    names = {str(proc.pid): name for proc, name in zip(procs, ("a", "b"))}
+    folders = run_folders(tmp_path)
+    assert sorted(f.name.rsplit("-", 1)[1] for f in folders) == sorted(names)
+    for folder in folders:
+        name = names[folder.name.rsplit("-", 1)[1]]
+        other = "b" if name == "a" else "a"
+        log = (folder / "pipeline.log").read_text()
+        assert "stage synth done" in log and f"/raw/{name}" in log  # each run logs into its own folder only
+        assert f"/raw/{other}" not in log
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["+stage=calibrate", "compute.n_jobs=0"], "compute.n_jobs must be >= 1, or -1 for all cores"),
+        (["+stage=calibrate", "compute.scheduler_address=localhost"], "compute.scheduler_address must be"),
+        (["+stage=identify", f"compute.scheduler_address=127.0.0.1:{closed_port()}", "compute.connect_timeout_s=1"],
+         "no Dask scheduler answers there within 1 s"),
+        (["+stage=calibrate"], "run `python -m pipeline +stage=synth` first"),
+    ],
+    ids=["n_jobs=0", "malformed-address", "unreachable-address", "missing-input"],
+)
+def test_a_failed_start_is_one_line_and_leaves_no_run_folder(tmp_path, args, message) -> None:
+    proc = start_cli([*data_overrides(tmp_path), *args], tmp_path)  # args last: they win
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2
+    assert message in out + err and "Traceback" not in out + err
+    assert run_folders(tmp_path) == [] and not list((tmp_path / "outputs" / "runs").glob("*"))
+
+
+def test_a_config_that_does_not_compose_leaves_no_run_folder(tmp_path) -> None:
+    proc = start_cli(["+stage=synth", "datset.name=x", *data_overrides(tmp_path)], tmp_path)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1 and "datset" in err
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_the_runner_says_when_a_stage_starts_work(tiny_dataset, tmp_path) -> None:
+    started: list[str] = []
+    cfg = compose_config(["+stage=identify", *data_overrides(tmp_path)])
+    with pytest.raises(MissingInputError):
+        runner.run(cfg, RunContext.from_config(cfg, tmp_path / "run"), on_start=started.append)
+    assert started == []
+    cfg = compose_config(["+stage=synth", *tiny_dataset.overrides])  # the dataset is there: synth keeps it
+    runner.run(cfg, RunContext.from_config(cfg, tmp_path / "run"), on_start=started.append)
+    assert started == ["synth"]
+
+
+def test_only_what_hydra_made_is_removed(tmp_path) -> None:
+    runs = tmp_path / "outputs" / "runs"
+    lone = runs / "2026-01-01" / "10-00-00-1"
+    shared = runs / "2026-01-01" / "10-00-00-2"
+    for folder in (lone, shared):
+        (folder / ".hydra").mkdir(parents=True)
+        (folder / ".hydra" / "config.yaml").write_text("x")
+        (folder / "pipeline.log").write_text("log")
+    (shared / "notes.txt").write_text("mine")
+    remove_failed_start(shared, ".hydra", tmp_path)
+    assert sorted(p.name for p in shared.iterdir()) == ["notes.txt", "pipeline.log"]  # not its log handler's file
+    remove_failed_start(lone, ".hydra", tmp_path)  # its log is no handler's file either: kept, so is the folder
+    assert (lone / "pipeline.log").exists()
+    (lone / "pipeline.log").unlink()
+    (shared / "notes.txt").unlink()
+    (shared / "pipeline.log").unlink()
+    remove_failed_start(lone, ".hydra", tmp_path)
+    assert not lone.exists() and (runs / "2026-01-01").exists()  # the date folder still holds `shared`
+    remove_failed_start(shared, None, tmp_path)
+    assert not (runs / "2026-01-01").exists() and runs.is_dir()  # outputs/runs itself stays
