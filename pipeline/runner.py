@@ -33,6 +33,7 @@ import hashlib
 import logging
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
@@ -166,12 +167,13 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     return "computed"
 
 
-def run(cfg: Any, ctx: RunContext) -> RunContext:
+def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None) -> RunContext:
     """Validate every selected stage, then run (or reuse) them in order.
 
     ``cfg`` is the composed config (or its typed objects); the stages get the
     typed objects of :func:`pipeline.config.resolve_config`, whose range
-    checks run here, before any stage starts.
+    checks run here, before any stage starts. ``on_start(name)`` is called as
+    each stage starts work (an error before the first call is a failed start).
 
     Returns
     -------
@@ -213,6 +215,8 @@ def run(cfg: Any, ctx: RunContext) -> RunContext:
                 )
         log.info("stage %s: %s", spec.name, spec.summary)
         out = outputs[spec.name]
+        if on_start is not None:
+            on_start(spec.name)
         if spec.name == "synth":
             # The raw dataset keeps its own folder and up-to-date check (its manifest's settings).
             start = time.perf_counter()
