@@ -29,6 +29,7 @@ from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core.errors import ConfigError
+from pipeline.core.io import exclusive_lock
 from pipeline.stages.synth import ue_adl
 from pipeline.stages.synth.library import recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
@@ -48,7 +49,11 @@ def validate(cfg: Config) -> None:
         unscripted = [t for t in tasks if t not in library.scripts]
         if unscripted:
             raise ConfigError(f"{cfg.synth.motion.scripts_file} has no script for task(s) {unscripted}")
-    raw_dir = RunContext.from_config(cfg, ".").raw_dir
+    _check_existing(cfg, RunContext.from_config(cfg, ".").raw_dir)
+
+
+def _check_existing(cfg: Config, raw_dir: Path) -> None:
+    """A dataset of the same name but other settings is never silently replaced."""
     manifest = raw_dir / MANIFEST
     if manifest.exists() and not cfg.dataset.overwrite:
         existing = read_json(manifest).get("settings")
@@ -74,19 +79,27 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
-    """Generate (or find up to date) the dataset, then log the sampled trials to Rerun."""
+    """Generate (or find up to date) the dataset, then log the sampled trials to Rerun.
+
+    Runs that write the same dataset name take turns (a lock file beside it):
+    one started while another generates waits, then finds the dataset up to
+    date, or, if the other wrote different settings, stops with the same
+    error as at start-up instead of replacing it.
+    """
     manifest_path = ctx.raw_dir / MANIFEST
     settings = json_roundtrip(dataset_settings(cfg))
-    if manifest_path.exists() and read_json(manifest_path).get("settings") == settings:
-        log.info("synth: %s is up to date (same settings); not regenerated", ctx.raw_dir)
-    else:
-        start = time.perf_counter()
-        writer = write_recorded_dataset if cfg.dataset.source == Source.ue_adl else write_dataset
-        manifest = writer(cfg, ctx.raw_dir)
-        log.info(
-            "synth: wrote %d trials, %d frames to %s in %.1f s",
-            manifest["n_trials"], manifest["n_frames"], ctx.raw_dir, time.perf_counter() - start,
-        )
+    with exclusive_lock(ctx.raw_dir.parent / f".{ctx.raw_dir.name}.lock"):
+        _check_existing(cfg, ctx.raw_dir)
+        if manifest_path.exists() and read_json(manifest_path).get("settings") == settings:
+            log.info("synth: %s is up to date (same settings); not regenerated", ctx.raw_dir)
+        else:
+            start = time.perf_counter()
+            writer = write_recorded_dataset if cfg.dataset.source == Source.ue_adl else write_dataset
+            manifest = writer(cfg, ctx.raw_dir)
+            log.info(
+                "synth: wrote %d trials, %d frames to %s in %.1f s",
+                manifest["n_trials"], manifest["n_frames"], ctx.raw_dir, time.perf_counter() - start,
+            )
     path = log_recorded(cfg, ctx) if cfg.dataset.source == Source.ue_adl else log_recording(cfg, ctx)
     if path is not None:
         log.info("synth: Rerun recording %s", path)

@@ -1,0 +1,99 @@
+"""Runs addressed by their settings: the stage cache, aliases, damaged outputs, concurrent runs."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.core.artifacts.joints import JOINTS_DIR
+from pipeline.core.artifacts.normalized import NORMALIZED_FILE
+from pipeline.core.errors import DataError
+from pipeline.core.io import read_json
+from pipeline.core.store import OUTPUT_FILE
+from tests.identify_helpers import overrides_with
+from tests.pipeline_helpers import REPO, data_overrides, run_stage
+
+PLAN_QUICK = ["plan.task=T1", "plan.obstacles=0", "plan.placement=on_free_path", "plan.variant=exact", "plan.figures=false"]
+
+
+@pytest.fixture(scope="module")
+def computed(tiny_dataset, tmp_path_factory):
+    """calibrate..fpca on the tiny dataset in one processed folder; returns (overrides, run context)."""
+    root = tmp_path_factory.mktemp("runs")
+    overrides = overrides_with(tiny_dataset.overrides, processed=root / "processed") + ["rerun=off", "fpca.n_components=3"]
+    for stage in ("calibrate", "identify", "normalize", "fpca"):
+        _, ctx = run_stage(stage, overrides, root / f"run-{stage}")
+    return overrides, ctx, root
+
+
+def test_an_unchanged_rerun_reuses_every_output(computed, caplog) -> None:
+    overrides, ctx, root = computed
+    caplog.set_level(logging.INFO, logger="pipeline.runner")
+    before = {s: ctx.stage_dir(s) for s in ("calibrate", "identify", "normalize", "fpca")}
+    for stage in ("calibrate", "identify", "normalize", "fpca"):
+        _, again = run_stage(stage, overrides, root / f"again-{stage}")
+        assert again.stage_dir(stage) == before[stage]
+        record = json.loads((root / f"again-{stage}" / "outputs.json").read_text())
+        assert record[stage]["status"] == "cached" and record[stage]["key"] == before[stage].name
+    assert f"stage fpca: cached, key {before['fpca'].name}" in caplog.text
+
+
+def test_other_fpca_settings_keep_both_bases_and_plan_reads_its_own(computed) -> None:
+    overrides, ctx, root = computed
+    _, four = run_stage("fpca", [*overrides, "fpca.n_components=4"], root / "run-fpca4")
+    three_dir, four_dir = ctx.stage_dir("fpca"), four.stage_dir("fpca")
+    assert three_dir != four_dir and (three_dir / OUTPUT_FILE).exists() and (four_dir / OUTPUT_FILE).exists()
+    assert (ctx.processed_dir / "fpca" / "all").resolve() == four_dir  # the alias: the newest basis
+    for n, folder in ((3, three_dir), (4, four_dir)):
+        _, planned = run_stage("plan", [*overrides, f"fpca.n_components={n}", *PLAN_QUICK], root / f"run-plan{n}")
+        made_by = read_json(planned.stage_dir("plan") / OUTPUT_FILE)
+        assert made_by["inputs"] == {"fpca": folder.name}
+
+
+def test_a_truncated_cached_file_is_recomputed(computed, caplog) -> None:
+    overrides, ctx, root = computed
+    path = ctx.stage_dir("normalize") / NORMALIZED_FILE
+    original = path.read_bytes()
+    path.write_bytes(original[: len(original) // 2])
+    caplog.set_level(logging.WARNING, logger="pipeline.runner")
+    run_stage("normalize", overrides, root / "run-repair")
+    assert "is damaged" in caplog.text and NORMALIZED_FILE in caplog.text
+    assert path.read_bytes() == original
+
+
+def test_a_deleted_partition_is_a_clear_error_naming_it(computed, tmp_path) -> None:
+    overrides, ctx, root = computed
+    import shutil
+
+    processed = tmp_path / "processed"
+    shutil.copytree(ctx.processed_dir, processed / ctx.processed_dir.name, symlinks=True)
+    local = overrides_with(overrides, processed=processed)
+    identify_dir = processed / ctx.processed_dir.name / "identify" / ctx.stage_dir("identify").name
+    (identify_dir / JOINTS_DIR / "subject-02.parquet").unlink()
+    with pytest.raises(DataError, match=r"subject-02\.parquet.*missing.*\+stage=identify"):
+        run_stage("normalize", [*local, "cache.force=[normalize]"], tmp_path / "run")
+
+
+def test_two_synth_runs_with_different_settings_under_one_name(tmp_path: Path) -> None:
+    """Started together: one writes the dataset, the other stops with a clear error; nothing is replaced."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    base = [sys.executable, "-m", "pipeline", "+stage=synth", *data_overrides(tmp_path, name="shared"),
+            "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
+    procs = [subprocess.Popen([*base, f"dataset.subjects={n}", f"hydra.run.dir={tmp_path / f'run{n}'}"], cwd=REPO,
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for n in (1, 2)]
+    results = [(p.wait(), p.stderr.read() + p.stdout.read()) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes == [0, 2], results
+    loser = next(text for code, text in results if code == 2)
+    assert "already holds a different dataset named 'shared'" in loser
+    winner = 1 + [code for code, _ in results].index(0)
+    manifest = read_json(tmp_path / "raw" / "shared" / "manifest.json")
+    assert manifest["subjects"] == list(range(1, winner + 1))
+    assert pq.read_table(tmp_path / "raw" / "shared" / "markers.parquet").num_rows > 0
