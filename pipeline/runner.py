@@ -77,6 +77,8 @@ def _clean_stale_temporaries(ctx: RunContext) -> None:
 
 
 PACKAGE = Path(__file__).resolve().parent
+#: Per-key folder of an unfinished output's per-subject results (calibrate, identify): a rerun resumes from it.
+RESUME_PREFIX = ".partial-"
 
 
 @lru_cache(maxsize=None)
@@ -152,10 +154,12 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     elif out.folder.exists() and not out.is_complete():
         shutil.rmtree(out.folder)  # an incomplete folder (from an older version): nothing in it is trusted
     start = time.perf_counter()
+    resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"
+    resume.mkdir(parents=True, exist_ok=True)
     try:
         with out.writing() as tmp:
             try:
-                module.run(cfg, ctx.writing_to(tmp))
+                module.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:
                 # What the stage rejected explains the failure: keep it in the run's folder.
                 for table in tmp.glob(rejected_file(spec.name)):
@@ -164,6 +168,7 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
                 raise
     finally:
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
+    shutil.rmtree(resume, ignore_errors=True)  # the output is whole: nothing left to resume
     return "computed"
 
 

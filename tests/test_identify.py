@@ -143,7 +143,7 @@ def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tm
     rejected = read_table(tmp_path / "run-j" / REJECTED_FILE)
     assert rejected.num_rows == 12
     assert pq.read_table(ictx.stage_dir("identify") / JOINTS_DIR).equals(before)
-    assert len([p for p in (tmp_path / "processed" / "tiny" / "identify").iterdir() if not p.is_symlink()]) == 1
+    assert len([p for p in (tmp_path / "processed" / "tiny" / "identify").iterdir() if not p.is_symlink() and not p.name.startswith(".")]) == 1
 
 
 def test_needs_the_calibration(tiny_dataset, tmp_path) -> None:

@@ -35,6 +35,9 @@ class RunContext:
         filled by the runner: where a stage reads what an earlier one wrote.
     out_dir : Path or None
         While a stage computes: the (temporary) folder it writes its output into.
+    resume_dir : Path or None
+        While a stage computes: where it may keep per-subject results that survive a
+        crash, so a rerun with the same settings resumes (removed once the output is whole).
     """
 
     run_dir: Path
@@ -43,6 +46,7 @@ class RunContext:
     shared_dir: Path
     outputs: dict[str, Path] = field(default_factory=dict)
     out_dir: Path | None = None
+    resume_dir: Path | None = None
 
     @classmethod
     def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
@@ -66,9 +70,9 @@ class RunContext:
         except KeyError:
             raise KeyError(f"no output folder of stage {stage!r} in this run context") from None
 
-    def writing_to(self, out_dir: Path) -> "RunContext":
+    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> "RunContext":
         """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
-        return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES)
+        return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
 
 
 def subject_ids(subjects: Any) -> list[int]:

@@ -11,6 +11,8 @@ differs: their math and what they write.
 
 from __future__ import annotations
 
+import logging
+import pickle
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,11 +24,14 @@ from pipeline.core import rrlog
 from pipeline.core.artifacts.raw import MANIFEST, read_manifest
 from pipeline.core.context import RunContext, Selection, selection_from_config
 from pipeline.core.errors import PipelineError
+from pipeline.core.io import atomic_path
 from pipeline.core.markers import MarkerModel
 from pipeline.core.parallel import map_subjects
 from pipeline.core.subject_markers import check_marker_names, load_subject, marker_model_for
 from pipeline.core.trials import SubjectMarkers
 from pipeline.core.trials import TrialKey
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -115,18 +120,49 @@ def _load_and_run(inp: SubjectInput, fn: Callable[..., Any], args: tuple) -> Any
     return fn(inp.subject, model, markers, *args)
 
 
+def _checkpoint(folder: Path, subject: int) -> Path:
+    return folder / f"subject-{subject:02d}.pickle"
+
+
 def run_subjects(
     fn: Callable[..., Any],
     jobs: list[tuple[SubjectInput, tuple]],
     cfg: Config,
     *,
     desc: str,
+    resume_dir: Path | None = None,
 ) -> Iterator[Any]:
     """Yield, in subject order, ``fn(subject, model, markers, *args)`` for each ``(input, args)`` job.
 
     ``fn`` is the stage's pure math (module level, so workers can pickle it); a
     subject whose markers cannot be read yields a :class:`SubjectFailure`
     instead. Outcomes expose ``n_trials`` for the progress bar.
+
+    With ``resume_dir`` (the runner's per-key folder for an unfinished stage
+    output) each subject's outcome is saved there as soon as it arrives
+    (atomically), and a subject already saved by an earlier, interrupted run
+    with the same settings is read back instead of recomputed. The outcomes
+    are the stage's own picklable records; the folder is removed when the
+    stage's output is complete.
     """
-    work = [(inp, fn, args) for inp, args in jobs]
-    yield from map_subjects(_load_and_run, work, cfg.compute, desc=desc, count=lambda o: o.n_trials)
+    done: dict[int, Any] = {}
+    if resume_dir is not None:
+        for inp, _ in jobs:
+            path = _checkpoint(resume_dir, inp.subject)
+            if path.exists():
+                with open(path, "rb") as handle:
+                    done[inp.subject] = pickle.load(handle)
+        if done:
+            log.info("%s: resuming, %d of %d subject(s) already done by an interrupted run", desc, len(done), len(jobs))
+    todo = [(inp, fn, args) for inp, args in jobs if inp.subject not in done]
+    computed = map_subjects(_load_and_run, todo, cfg.compute, desc=desc, count=lambda o: o.n_trials)
+    for inp, _ in jobs:
+        if inp.subject in done:
+            yield done[inp.subject]
+            continue
+        outcome = next(computed)
+        if resume_dir is not None:
+            with atomic_path(_checkpoint(resume_dir, inp.subject)) as tmp:
+                with open(tmp, "wb") as handle:
+                    pickle.dump(outcome, handle, protocol=pickle.HIGHEST_PROTOCOL)
+        yield outcome

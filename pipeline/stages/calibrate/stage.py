@@ -55,7 +55,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     jobs = [(inp, (cfg.calibrate, cfg.arm, int(cfg.seed))) for inp in plan.inputs]
     rejected = Rejections(PRODUCER)
     calibrated: list[SubjectCalibration] = []
-    for out in run_subjects(calibrate_markers, jobs, cfg, desc="calibrate"):
+    for out in run_subjects(calibrate_markers, jobs, cfg, desc="calibrate", resume_dir=ctx.resume_dir):
         if isinstance(out, SubjectFailure) or out.row is None:
             rejected.add(out.subject, out.reason or "unknown", logger=log)
         else:

@@ -69,7 +69,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     logged: list[LoggedTrial] = []
     n_frames = 0
     with joints_writer(ctx.out_dir) as sink:
-        for out in run_subjects(identify_markers, jobs, cfg, desc="identify"):
+        for out in run_subjects(identify_markers, jobs, cfg, desc="identify", resume_dir=ctx.resume_dir):
             if isinstance(out, SubjectFailure):
                 rejected.add(out.subject, out.reason, logger=log)
                 continue
