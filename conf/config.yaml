@@ -24,3 +24,6 @@ hydra:
     subdir: ${hydra.job.override_dirname}   # one folder per job, named by its overrides
   launcher:
     n_jobs: 2               # parallel sweep jobs (this project's machines have 2 cores)
+  callbacks:
+    failed_jobs:            # a failed sweep job is marked FAILED, the others go on; the sweep exits 2
+      _target_: pipeline.sweep.FailedJobs

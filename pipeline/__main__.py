@@ -9,11 +9,13 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from pipeline.config import register_configs
 from pipeline.core.context import RunContext
 from pipeline.core.errors import PipelineError
+from pipeline.sweep import mark_failed
 
 register_configs()
 log = logging.getLogger("pipeline")
@@ -56,7 +58,8 @@ def main(cfg: DictConfig) -> None:
 
     A :class:`PipelineError` prints one line and exits 2; when it comes before
     any stage started work (a bad value, a missing input), the run folder
-    Hydra made for it is removed.
+    Hydra made for it is removed. In a sweep (``-m``) the failed job is marked
+    instead (:mod:`pipeline.sweep`) and the other jobs go on.
     """
     from pipeline import runner
 
@@ -67,6 +70,9 @@ def main(cfg: DictConfig) -> None:
         runner.run(cfg, ctx, on_start=started.append)
     except PipelineError as exc:
         log.error("%s", exc)
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            mark_failed(ctx.run_dir, str(exc))
+            return
         if not started:
             remove_failed_start(ctx.run_dir, hydra_cfg.output_subdir, Path(hydra_cfg.runtime.cwd))
         sys.exit(2)

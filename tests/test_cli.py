@@ -103,3 +103,24 @@ def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_pat
     assert not stale.exists()
     assert live.exists() and f"-{os.getpid()}-" in live.name
     assert not [p for p in tiny_dataset.raw_dir.parent.rglob(".tmp-*")]
+
+
+def test_a_failed_sweep_job_is_marked_and_does_not_cut_off_the_others(tmp_path) -> None:
+    """-m over dataset.subjects=1,0: job 0 fails at start-up, job 1 writes its dataset; the sweep exits 2."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.pipeline_helpers import REPO, data_overrides
+
+    cmd = [sys.executable, "-m", "pipeline", "-m", "+stage=synth", *data_overrides(tmp_path, name="sweep"),
+           "dataset.subjects=1,0", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off",
+           f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    proc = subprocess.run(cmd, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    failed = sorted(p.parent for p in (tmp_path / "sweep").rglob("FAILED"))
+    assert len(failed) == 1 and "dataset.subjects=0" in failed[0].name
+    assert "dataset.subjects must be at least 1" in (failed[0] / "FAILED").read_text()
+    assert (tmp_path / "raw" / "sweep" / "manifest.json").exists()  # the other job completed
+    assert "1 sweep job(s) failed" in proc.stderr + proc.stdout
