@@ -37,7 +37,7 @@ TARGET_STAGE_S = 15.0
 
 
 def _default_joints(raw_root: Path, processed_root: Path) -> Path:
-    for candidate in (processed_root / "synthetic" / "joints", raw_root / "synthetic" / "truth" / "joints.parquet"):
+    for candidate in (processed_root / "synthetic" / "identify" / "all" / "joints", raw_root / "synthetic" / "truth" / "joints.parquet"):
         if candidate.exists():
             return candidate
     raise SystemExit(
@@ -89,9 +89,8 @@ def main() -> None:
     from pipeline.config import compose_config, resolve_config
     from pipeline.core.context import RunContext
     from pipeline.core.rejections import Rejections
-    from pipeline.stages.fpca import stage as fpca
     from pipeline.stages.fpca.functional_pca import fit_all_joints
-    from pipeline.stages.normalize import stage as normalize
+    from pipeline import runner
     from pipeline.core.artifacts.joints import write_joints_table
     from pipeline.stages.normalize.joint_trials import JointTrial, clean_trial, split_trials
     from pipeline.stages.normalize.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
@@ -100,15 +99,19 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="bench-fpca-"))
     try:
         processed = work / "processed"
-        # A joints/ folder with its manifest, as the identify stage writes it (copied outside the timings).
-        write_joints_table(processed / "synthetic", pq.read_table(joints))
         cfg = resolve_config(compose_config(
-            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=normalize"]
+            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=normalize",
+             "cache.enabled=false"]
         ))
+        ctx = RunContext.from_config(cfg, work / "run")
+        # The joint angles as the identify stage's output for these settings (copied outside the timings).
+        identify = runner.stage_outputs(cfg, ctx, ["normalize"])["identify"]
+        with identify.writing() as tmp:
+            write_joints_table(tmp, pq.read_table(joints))
         opts = cfg.normalize
 
         start = timer()
-        table = pq.read_table(processed / "synthetic" / "joints")
+        table = pq.read_table(identify.folder / "joints")
         raw = split_trials(table)
         rej = Rejections("normalize")
         trials = []
@@ -142,17 +145,17 @@ def main() -> None:
         t_fpca = timer() - start
         evr = np.stack([f.explained_variance_ratio for f in fits])
 
-        # Whole stages, as the command line runs them (default config, rerun sample).
-        ctx = RunContext.from_config(cfg, work / "run")
+        # Whole stages, as the command line runs them (default config, rerun sample, not from the cache).
         fpca_cfg = resolve_config(compose_config(
-            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=fpca"]
+            [f"paths.root={REPO}", f"paths.raw={args.raw}", f"paths.processed={processed}", "+stage=fpca",
+             "cache.enabled=false"]
         ))
         with PeakMemory() as memory:
             start = timer()
-            normalize.run(cfg, ctx)
+            runner.run(cfg, ctx)
             t_norm_stage = timer() - start
             start = timer()
-            fpca.run(fpca_cfg, ctx)
+            runner.run(fpca_cfg, ctx)
             t_fpca_stage = timer() - start
     finally:
         shutil.rmtree(work, ignore_errors=True)

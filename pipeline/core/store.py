@@ -23,6 +23,7 @@ runs and never touches a live run's.
 from __future__ import annotations
 
 import hashlib
+import logging
 import json
 import os
 import shutil
@@ -34,6 +35,8 @@ from typing import Any
 
 from pipeline.core.errors import DataError
 from pipeline.core.io import read_json, temporary_name, write_json
+
+log = logging.getLogger(__name__)
 
 OUTPUT_FILE = "output.json"  # written last: marks a complete output folder
 KEY_LENGTH = 12  # hex digits of the key (48 bits: collisions negligible per dataset and stage)
@@ -124,10 +127,20 @@ class StageOutput:
 
 
 def point_alias(output: StageOutput, alias: str) -> Path:
-    """Make ``<root>/<stage>/<alias>`` a symbolic link to the output's key folder (atomically)."""
+    """Make ``<root>/<stage>/<alias>`` a symbolic link to the output's key folder (atomically).
+
+    A real folder in the alias's place (an output of the layout before keyed
+    folders) is moved aside to ``<alias>.unkeyed`` (or ``.unkeyed-2``, ...), never
+    deleted, and a warning names both.
+    """
     link = output.folder.parent / alias
     if link.exists() and not link.is_symlink():
-        raise DataError(f"{link} is a folder, not an alias of {output.stage} outputs; move it away")
+        aside = link.with_name(f"{alias}.unkeyed")
+        n = 2
+        while aside.exists():
+            aside, n = link.with_name(f"{alias}.unkeyed-{n}"), n + 1
+        link.rename(aside)
+        log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s", link, output.stage, aside)
     tmp = link.with_name(temporary_name(alias))
     os.symlink(output.key, tmp)
     os.replace(tmp, link)

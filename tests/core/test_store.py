@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.core.errors import DataError
 from pipeline.core.io import clean_stale_temporaries, temporary_name
 from pipeline.core.store import OUTPUT_FILE, StageOutput, output_key, point_alias, resolve_alias
 
@@ -80,13 +79,15 @@ def test_alias_points_at_the_newest_key(tmp_path: Path) -> None:
     assert resolve_alias(tmp_path, "fpca", "class-transitive") is None
 
 
-def test_alias_never_replaces_a_real_folder(tmp_path: Path) -> None:
+def test_alias_moves_a_real_folder_aside_never_deletes_it(tmp_path: Path) -> None:
     (tmp_path / "fpca" / "all").mkdir(parents=True)
+    (tmp_path / "fpca" / "all" / "basis.parquet").write_text("old layout")
     out = _output(tmp_path)
     with out.writing():
         pass
-    with pytest.raises(DataError, match="is a folder, not an alias"):
-        point_alias(out, "all")
+    point_alias(out, "all")
+    assert resolve_alias(tmp_path, "fpca", "all") == "k1"
+    assert (tmp_path / "fpca" / "all.unkeyed" / "basis.parquet").read_text() == "old layout"
 
 
 def test_stale_temporaries_of_dead_processes_are_removed_live_ones_kept(tmp_path: Path) -> None:
