@@ -169,6 +169,7 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     finally:
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
     shutil.rmtree(resume, ignore_errors=True)  # the output is whole: nothing left to resume
+    log.info("stage %s: output key %s in %s", spec.name, out.key, out.folder)
     return "computed"
 
 

@@ -69,7 +69,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     rms = table["residual_rms_mm"].to_numpy()
     log.info(
         "calibrate: %d subject(s) calibrated, %d rejected; residual RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
-        len(calibrated), len(rejected), float(np.median(rms)), float(rms.max()), calibration_path(ctx.out_dir),
+        len(calibrated), len(rejected), float(np.median(rms)), float(rms.max()), calibration_path(ctx.out_dir).name,
         time.perf_counter() - start,
     )
     if plan.logged_keys:
@@ -77,4 +77,4 @@ def run(cfg: Config, ctx: RunContext) -> None:
         chosen = {k.subject for k in plan.logged_keys}
         path = ctx.run_dir / "calibrate.rrd"
         write_recording(path, [o for o in calibrated if o.subject in chosen])
-        log.info("calibrate: Rerun recording %s", path)
+        log.info("calibrate: Rerun recording %s (in the run folder)", path.name)

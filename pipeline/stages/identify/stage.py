@@ -93,9 +93,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
     log.info(
         "identify: %d trial(s), %d frames identified, %d rejected; innovation RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
         len(accepted), n_frames, len(rejected), float(np.median(innov)), float(np.max(innov)),
-        joints_folder(ctx.out_dir), time.perf_counter() - start,
+        joints_folder(ctx.out_dir).name + "/", time.perf_counter() - start,
     )
     if plan.logged_keys:
         path = ctx.run_dir / "identify.rrd"
         write_recording(path, logged)
-        log.info("identify: Rerun recording %s", path)
+        log.info("identify: Rerun recording %s (in the run folder)", path.name)

@@ -129,4 +129,4 @@ def run(cfg: Config, ctx: RunContext) -> None:
             if o.free is not None:
                 write_scenario_recording(out / "rerun" / f"{o.key}.rrd", o, geometry, output_times(p))
     n_ok = sum(r.status == "ok" for r in rows)
-    log.info("plan: %d/%d rows ok; outputs in %s", n_ok, len(rows), out)
+    log.info("plan: %d/%d rows ok; outputs in plan/ of the run folder", n_ok, len(rows))
