@@ -59,17 +59,24 @@ def main(cfg: DictConfig) -> None:
     Hydra made for it is removed.
     """
     from pipeline import runner
+    from pipeline.core.tracking import RunTracker
 
     hydra_cfg = HydraConfig.get()
     ctx = RunContext.from_config(cfg, hydra_cfg.runtime.output_dir)
     started: list[str] = []
+    tracker = RunTracker(cfg, ctx.run_dir, list(hydra_cfg.overrides.task))  # opens its store before the first stage
     try:
-        runner.run(cfg, ctx, on_start=started.append)
+        runner.run(cfg, ctx, on_start=tracker.on_start(started.append))
     except PipelineError as exc:
         log.error("%s", exc)
+        tracker.close("FAILED")
         if not started:
             remove_failed_start(ctx.run_dir, hydra_cfg.output_subdir, Path(hydra_cfg.runtime.cwd))
         sys.exit(2)
+    except BaseException as exc:  # a crash or an interrupt: the MLflow run is ended, not left running
+        tracker.close("FAILED" if isinstance(exc, Exception) else "KILLED")
+        raise
+    tracker.close("FINISHED")
 
 
 if __name__ == "__main__":

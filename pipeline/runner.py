@@ -41,6 +41,7 @@ from types import ModuleType
 from typing import Any
 
 from pipeline.config import Config, resolve_config
+from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
 from pipeline.core.artifacts.raw import MANIFEST, read_manifest
 from pipeline.core.context import RUN_FILES, RunContext, selection_from_config
@@ -195,6 +196,7 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
     ctx = replace(ctx, outputs={name: (ctx.raw_dir if name == "synth" else out.folder) for name, out in outputs.items()})
     _clean_stale_temporaries(ctx)
+    rrlog.set_run(ctx.run_dir)  # every stage's .rrd of this run: one recording id
     in_this_run = {spec.name for spec in specs}
     record: dict[str, dict[str, str]] = {}
     for spec, module in modules:

@@ -33,6 +33,7 @@ def data_overrides(root: Path, name: str = "tiny") -> list[str]:
         f"dataset.name={name}",
         "compute.n_jobs=1",
         "compute.progress=false",
+        "tracking.enabled=false",  # MLflow only in the tracking tests (tests/core/test_tracking.py)
     ]
 
 

@@ -29,6 +29,7 @@ from pipeline.config.identify import IdentifyConfig
 from pipeline.config.normalize import NormalizeConfig
 from pipeline.config.plan import PlanConfig
 from pipeline.config.synth import SynthConfig
+from pipeline.config.tracking import TrackingConfig
 
 
 @dataclass
@@ -126,6 +127,7 @@ class Config:
     rerun: RerunConfig = field(default_factory=RerunConfig)
     compute: ComputeConfig = field(default_factory=ComputeConfig)
     cache: CacheConfig = field(default_factory=CacheConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
     calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
@@ -193,6 +195,7 @@ __all__ = [
     "RerunConfig",
     "StageConfig",
     "SynthConfig",
+    "TrackingConfig",
     "compose_config",
     "register_configs",
     "resolve_config",

@@ -21,3 +21,7 @@ class DataError(PipelineError):
 
 class StageFailed(PipelineError):
     """A stage could process nothing at all (its rejected table says why)."""
+
+
+class TrackingError(PipelineError):
+    """The experiment-tracking store cannot be opened or a tracked run cannot be read."""

@@ -25,6 +25,27 @@ from pipeline.core.types import FloatArray
 
 TIMELINE = "time"
 
+#: The one Rerun application id of every stage's recordings (no ``/``: Rerun would migrate it, with a warning).
+APPLICATION_ID = "pipeline"
+
+_run_recording_id: str | None = None
+
+
+def run_recording_id(run_dir: str | Path) -> str:
+    """The recording id of every ``.rrd`` a run writes: derived from its run folder (one per run)."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, str(Path(run_dir).resolve())))
+
+
+def set_run(run_dir: str | Path | None) -> str | None:
+    """Make every recording opened from now on part of the run of ``run_dir`` (None: one id per file name).
+
+    The runner calls it once per run, so all stages' files open in the viewer
+    as one recording. Returns the recording id.
+    """
+    global _run_recording_id
+    _run_recording_id = None if run_dir is None else run_recording_id(run_dir)
+    return _run_recording_id
+
 
 def trial_entity(subject: int, task: int, rep: int) -> str:
     """Entity path prefix of one trial, e.g. ``s01/t05/r1``."""
@@ -32,26 +53,28 @@ def trial_entity(subject: int, task: int, rep: int) -> str:
 
 
 @contextmanager
-def recording(path: str | Path, application_id: str, blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
+def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
     """Open a recording that is saved to ``path`` when the block ends.
 
     The file is written under a temporary name and renamed when complete, so
-    a crash never leaves a truncated ``.rrd`` behind. A fixed recording id
-    (derived from the file name) keeps reruns comparable.
+    a crash never leaves a truncated ``.rrd`` behind. The recording id is the
+    run's (:func:`set_run`), so a run's files open as one recording; outside a
+    run it is derived from the file name.
 
     Parameters
     ----------
     path : path
         Destination ``.rrd`` file.
     application_id : str
-        Rerun application id (groups recordings in the viewer).
+        Rerun application id (groups recordings in the viewer); every stage uses
+        :data:`APPLICATION_ID`.
     blueprint : rerun.blueprint.Blueprint, optional
         Default layout the viewer opens on.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(temporary_name(path.name))
-    rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
+    rec = rr.RecordingStream(application_id, recording_id=_run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
     rec.save(tmp, default_blueprint=blueprint)
     try:
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

@@ -17,7 +17,7 @@ def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
 
     The residual of each frame is a time series beside the fitted joint angles.
     """
-    with rrlog.recording(path, "pipeline/calibrate", blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for out in outcomes:
             predicted, pose = out.model.predict_with_pose(out.q_rad, out.row.params)

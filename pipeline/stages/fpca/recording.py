@@ -14,7 +14,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from pipeline.core.records import FunctionalBasis
-from pipeline.core.rrlog import log_scalar_series, recording, select_trials, trial_entity
+from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, select_trials, trial_entity
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
@@ -52,7 +52,7 @@ def log_fpca_recording(
             rrb.Grid(*[rrb.TimeSeriesView(origin=f"{root}/contribution/q{j + 1}", name=f"DoF {j + 1}") for j in range(7)]),
         )
     )
-    with recording(path, "pipeline-fpca", blueprint) as rec:
+    with recording(path, APPLICATION_ID, blueprint) as rec:
         for j in range(7):
             rec.log(f"{root}/variance/q{j + 1}", rr.BarChart(basis.explained_variance_ratio[j]), static=True)
         rec.log(f"{root}/variance/mean", rr.BarChart(mean), static=True)

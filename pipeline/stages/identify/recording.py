@@ -11,7 +11,7 @@ from pipeline.stages.identify.identification import LoggedTrial
 
 def write_recording(path: Path, trials: list[LoggedTrial]) -> None:
     """The trials laid end to end on the ``time`` timeline, one entity per trial."""
-    with rrlog.recording(path, "pipeline/identify", blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for trial in sorted(trials, key=lambda t: t.key):
             offset = rrlog.log_trial(

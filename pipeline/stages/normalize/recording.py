@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import rerun.blueprint as rrb
 
-from pipeline.core.rrlog import log_scalar_series, recording, select_trials, trial_entity
+from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, select_trials, trial_entity
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.stages.normalize.joint_trials import JointTrial
 from pipeline.stages.normalize.time_warping import NormalizedTrials
@@ -32,7 +32,7 @@ def log_normalize_recording(path: Path, trials: list[JointTrial], result: Normal
         views.append(rrb.TimeSeriesView(origin=f"raw/{e}", name=f"{e} raw"))
         views.append(rrb.TimeSeriesView(origin=f"normalized/{e}", name=f"{e} normalised"))
     blueprint = rrb.Blueprint(rrb.Grid(*views)) if views else None
-    with recording(path, "pipeline-normalize", blueprint) as rec:
+    with recording(path, APPLICATION_ID, blueprint) as rec:
         for k in chosen:
             tr = by_key[k]
             e = trial_entity(*k)

@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.rrlog import log_point_series, log_scalar_series, log_skeleton_series, recording
+from pipeline.core.rrlog import APPLICATION_ID, log_point_series, log_scalar_series, log_skeleton_series, recording
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.experiment import ScenarioOutcome
@@ -50,7 +50,7 @@ def write_scenario_recording(path: Path, outcome: ScenarioOutcome, geometry: Arm
     planned = [(v.variant, v.trajectory) for v in outcome.variants if v.trajectory is not None]
     trajs = planned + [("free", outcome.free)]
     main = planned[0][0] if planned else "free"
-    with recording(path, "pipeline-plan", blueprint(main)) as rec:
+    with recording(path, APPLICATION_ID, blueprint(main)) as rec:
         if outcome.spheres_mm.shape[0]:
             s = outcome.spheres_mm
             rec.log("world/obstacles", rr.Ellipsoids3D(

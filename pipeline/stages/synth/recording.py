@@ -28,7 +28,7 @@ def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
     chosen = set(logged_trials(cfg))
     n_arm = len(ue_adl.ARM_MARKERS)
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for subject in sorted({k[0] for k in chosen}):
             for trial in read_subject_trials(ctx.raw_dir, subject):
@@ -50,7 +50,7 @@ def log_recording(cfg: Config, ctx: RunContext) -> Path | None:
     for s, t, r in chosen:
         by_subject.setdefault(s, []).append((t, r))
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, "pipeline/synth", blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for subject, pairs in sorted(by_subject.items()):
             generated = generate_trials(cfg, subject, pairs, library, model)

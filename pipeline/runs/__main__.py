@@ -1,0 +1,56 @@
+"""Compare runs: ``python -m pipeline.runs compare <multirun folder | run folder | experiment> [--json PATH]``.
+
+Prints the jobs side by side as Markdown (the overrides that differ, then each
+stage's headline metrics) and with ``--json PATH`` writes one row per job:
+``{"job", "overrides", "outputs" (stage -> key), "metrics"}``. A folder is read
+from its jobs' ``outputs.json`` and ``.hydra/overrides.yaml`` (metrics
+recomputed from the outputs; no MLflow needed); any other name is an MLflow
+experiment in ``--uri`` (default: the store under ``outputs/``). An unknown run
+prints one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pipeline.core.errors import PipelineError
+from pipeline.core.tracking import default_uri
+from pipeline.runs import job_folders, markdown, rows_from_experiment, rows_from_folder
+
+
+def compare(target: str, uri: str | None) -> list[dict]:
+    """The rows of ``target``: a folder if it is one (or looks like a path), else an experiment name."""
+    path = Path(target)
+    looks_like_path = "/" in target or target.startswith(".")
+    if path.is_dir() and (looks_like_path or job_folders(path)):
+        return rows_from_folder(path)
+    if looks_like_path:
+        raise PipelineError(f"unknown run {target!r}: no such folder")
+    return rows_from_experiment(uri or default_uri("."), target)  # a bare name: an experiment (even beside a folder of that name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.runs", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    cmp = sub.add_parser("compare", help="the jobs of a sweep (or the runs of an experiment) side by side")
+    cmp.add_argument("target", help="multirun folder, run folder, or MLflow experiment name")
+    cmp.add_argument("--json", dest="json_path", help="write the rows (overrides, outputs, metrics) to this file")
+    cmp.add_argument("--uri", help="MLflow tracking URI for an experiment (default: sqlite:///<cwd>/outputs/mlflow.db)")
+    args = parser.parse_args(argv)
+    try:
+        rows = compare(args.target, args.uri)
+    except PipelineError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown(rows))
+    if args.json_path:
+        Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json_path).write_text(json.dumps(rows, indent=2, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
