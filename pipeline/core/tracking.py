@@ -23,13 +23,16 @@ serve ``python -m pipeline.runs compare`` as well.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import math
 import os
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import pyarrow.parquet as pq
 
@@ -159,8 +162,34 @@ def param_name(override: str) -> tuple[str, str]:
 # ---------------------------------------------------------------- the tracked run
 
 
+@contextmanager
+def _store_lock(uri: str) -> Iterator[None]:
+    """Serialise opening a SQLite store: parallel sweep jobs would otherwise race to create its tables."""
+    if not uri.startswith("sqlite:///"):
+        yield
+        return
+    lock = Path(uri[len("sqlite:///"):]).with_suffix(".lock")
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(lock, "a")
+    except OSError:
+        yield  # the store's folder is unusable: opening it reports that
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def open_client(uri: str, experiment: str):
     """An MLflow client on ``uri`` and the id of ``experiment`` (created if new); TrackingError if it fails."""
+    with _store_lock(uri):
+        return _open_client(uri, experiment)
+
+
+def _open_client(uri: str, experiment: str):
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # an unreachable server fails at once
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     logging.getLogger("alembic").setLevel(logging.WARNING)

@@ -42,3 +42,18 @@ def test_a_crash_leaves_no_recording(tmp_path: Path) -> None:
             rec.log("p", rrlog.rr.Points3D([[0, 0, 0]]))
             raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_s_recordings_share_one_recording_and_application_id(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    try:
+        rid = rrlog.set_run(tmp_path / "run")
+        for name in ("a.rrd", "b.rrd"):
+            with rrlog.recording(tmp_path / name) as rec:
+                rec.log("p", rrlog.rr.Points3D([[0, 0, 0]]))
+    finally:
+        rrlog.set_run(None)
+    stores = [RrdReader(str(tmp_path / n)).recordings()[0] for n in ("a.rrd", "b.rrd")]
+    assert {(s.application_id, s.recording_id) for s in stores} == {(rrlog.APPLICATION_ID, rid)}
+    assert rid == rrlog.run_recording_id(tmp_path / "run")
