@@ -7,7 +7,8 @@ This command concatenates every job's tables into ``<multirun dir>/plan_summary/
 (``results.parquet``, ``trajectories.parquet``, ``report.md`` with Tables 3
 and 4, PNGs) and prints Table 3; a scenario and variant planned by more than
 one job keeps the last job's row. Without an argument it takes the newest
-folder under ``outputs/multirun/``.
+folder under ``outputs/multirun/``. For every stage's metrics against the jobs'
+overrides (not only plan's), use ``python -m pipeline.runs compare <multirun dir>``.
 """
 
 from __future__ import annotations
