@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from pipeline.core import mlflow_sidecar
+
+# MLflow's ~2 s import starts now in a helper process, beside everything below (stopped if tracking is off).
+mlflow_sidecar.prefetch()
+
 import logging
 import shutil
 import sys

@@ -14,23 +14,23 @@ What a run logs (:class:`RunTracker`):
 * artifacts: the run folder's small files (reports, figures, ``outputs.json``,
   the Hydra config).
 
-The store is opened (and the experiment created) by :meth:`RunTracker.open`
-before the first stage starts work. MLflow is imported only then, so a run
-with ``tracking.enabled=false`` never pays for it. The metric functions only
+MLflow runs in a helper process started with the run (its import takes about
+2 s, which then overlaps the run's own start-up on the other core); the store
+must be open (and the experiment created) by the time the first stage starts
+work (:meth:`RunTracker.open`), or the run stops (``tracking.required``). A run
+with ``tracking.enabled=false`` never starts it. The metric functions only
 read Parquet files named by the artifact contracts; they need no MLflow and
 serve ``python -m pipeline.runs compare`` as well.
 """
 
 from __future__ import annotations
 
-import fcntl
 import json
 import logging
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,9 @@ from pipeline.core.artifacts.fpca import VARIANCE_FILE
 from pipeline.core.artifacts.joints import TRIALS_FILE
 from pipeline.core.artifacts.plan import PLAN_FOLDER, RESULTS_FILE
 from pipeline.core.context import RUN_FILES
+from pipeline.core import mlflow_sidecar
 from pipeline.core.errors import TrackingError
+from pipeline.core.mlflow_sidecar import open_client  # noqa: F401  (part of this module's API)
 from pipeline.core.rejections import rejected_file
 from pipeline.core.rrlog import run_recording_id
 
@@ -58,6 +60,8 @@ STAGE_ORDER = ("synth", "calibrate", "identify", "normalize", "fpca", "plan", "r
 #: Run-folder files logged as artifacts (small ones only).
 ARTIFACT_SUFFIXES = (".md", ".png", ".json", ".yaml")
 ARTIFACT_MAX_BYTES = 5_000_000
+OPEN_TIMEOUT_S = 120.0  # the helper process must have opened the store by the first stage
+CLOSE_TIMEOUT_S = 120.0
 
 
 def default_uri(root: str | Path) -> str:
@@ -162,64 +166,34 @@ def param_name(override: str) -> tuple[str, str]:
 # ---------------------------------------------------------------- the tracked run
 
 
-@contextmanager
-def _store_lock(uri: str) -> Iterator[None]:
-    """Serialise opening a SQLite store: parallel sweep jobs would otherwise race to create its tables."""
+def check_store(uri: str) -> str | None:
+    """What keeps the store at ``uri`` from opening, checked without MLflow (None: no problem seen).
+
+    A SQLite store's folder must be creatable and an existing file must be a
+    SQLite database; other URIs are checked by the helper process.
+    """
     if not uri.startswith("sqlite:///"):
-        yield
-        return
-    lock = Path(uri[len("sqlite:///"):]).with_suffix(".lock")
+        return None
+    path = Path(uri[len("sqlite:///"):])
     try:
-        lock.parent.mkdir(parents=True, exist_ok=True)
-        handle = open(lock, "a")
-    except OSError:
-        yield  # the store's folder is unusable: opening it reports that
-        return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists():
+            import sqlite3
 
-
-def open_client(uri: str, experiment: str):
-    """An MLflow client on ``uri`` and the id of ``experiment`` (created if new); TrackingError if it fails."""
-    with _store_lock(uri):
-        return _open_client(uri, experiment)
-
-
-def _open_client(uri: str, experiment: str):
-    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # an unreachable server fails at once
-    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
-    logging.getLogger("alembic").setLevel(logging.WARNING)
-    try:
-        from mlflow.exceptions import MlflowException
-        from mlflow.tracking import MlflowClient
-
-        client = MlflowClient(tracking_uri=uri)
-        exp = client.get_experiment_by_name(experiment)
-        if exp is not None:
-            return client, exp.experiment_id
-        location = None
-        if uri.startswith("sqlite:///"):
-            location = (Path(uri[len("sqlite:///"):]).parent / "mlartifacts" / experiment).resolve().as_uri()
-        try:
-            return client, client.create_experiment(experiment, artifact_location=location)
-        except MlflowException:  # another sweep job created it meanwhile
-            exp = client.get_experiment_by_name(experiment)
-            if exp is None:
-                raise
-            return client, exp.experiment_id
-    except Exception as exc:  # noqa: BLE001 - any failure to open the store is reported in one line
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
-        raise TrackingError(f"tracking.uri={uri}: cannot open the MLflow store ({type(exc).__name__}: {first}); "
-                            "fix the URI, or set tracking.enabled=false (or tracking.required=false to run "
-                            "untracked when it fails)") from None
+            with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+                db.execute("PRAGMA schema_version").fetchone()
+        elif not os.access(path.parent, os.W_OK):
+            return f"tracking.uri={uri}: cannot create the MLflow store in {path.parent} (not writable)"
+    except Exception as exc:  # noqa: BLE001 - any failure is the one-line reason
+        return f"tracking.uri={uri}: cannot open the MLflow store ({type(exc).__name__}: {exc})"
+    return None
 
 
 class RunTracker:
     """The MLflow run of one pipeline run (or sweep job).
+
+    MLflow runs in a helper process (:class:`_Sidecar`) started here, so its
+    import overlaps the run's start instead of adding to it.
 
     Parameters
     ----------
@@ -239,33 +213,61 @@ class RunTracker:
         self.run_dir = Path(run_dir)
         self.overrides = list(overrides)
         self.settings = {k: _select(cfg, k) for k in KEY_SETTINGS}
-        self.client = None
         self.run_id: str | None = None
         self._starts: dict[str, float] = {}
         self._t0 = time.perf_counter()
+        self._requested = False
+        if self.enabled:
+            self._sidecar = mlflow_sidecar.take()
+            self._sidecar.open(self.uri, self.experiment)
+        else:
+            mlflow_sidecar.discard()
+            self._sidecar = None
+
+    def _fail(self, message: str) -> None:
+        if self._sidecar is not None:
+            self._sidecar.stop()
+        self._sidecar, self.enabled = None, False
+        error = TrackingError(message)
+        if self.required:
+            raise error
+        log.warning("%s; the run goes on untracked (tracking.required=false)", error)
 
     def open(self) -> None:
-        """Open the store and start the MLflow run (params logged); TrackingError when it cannot, if required."""
-        if not self.enabled or self.client is not None:
-            return
-        try:
-            client, experiment_id = open_client(self.uri, self.experiment)
-        except TrackingError as exc:
-            if self.required:
-                raise
-            log.warning("%s; the run goes on untracked (tracking.required=false)", exc)
-            self.enabled = False
-            return
-        from mlflow.entities import Param
+        """Check the store opens and ask the helper to start the MLflow run (params logged).
 
+        A SQLite store is checked here, at once (TrackingError if required); the
+        helper starts the run while the stages work, and its answer is read at
+        :meth:`close`, so MLflow's import never holds up the run.
+        """
+        if not self.enabled or self._requested or self._sidecar is None:
+            return
+        problem = check_store(self.uri)
+        if problem:
+            return self._fail(problem)
         params = dict(param_name(o) for o in self.overrides)
         params.update({f"setting.{k}": v for k, v in self.settings.items()})
-        run = client.create_run(experiment_id, run_name=self.run_dir.name, tags={
-            "run_dir": str(self.run_dir), "overrides": json.dumps(self.overrides),
-            "rerun.recording_id": run_recording_id(self.run_dir)})
-        client.log_batch(run.info.run_id, params=[Param(k, str(v)[:6000]) for k, v in params.items()])
-        self.client, self.run_id = client, run.info.run_id
-        log.info("tracking: MLflow run %s in experiment %r (%s)", self.run_id, self.experiment, self.uri)
+        tags = {"run_dir": str(self.run_dir), "overrides": json.dumps(self.overrides),
+                "rerun.recording_id": run_recording_id(self.run_dir)}
+        self._sidecar.send({"cmd": "start", "run_name": self.run_dir.name, "tags": tags,
+                            "params": {k: str(v) for k, v in params.items()}})
+        self._requested = True
+        log.info("tracking: MLflow run in experiment %r (%s)", self.experiment, self.uri)
+
+    def _started(self) -> bool:
+        """Read the helper's answers to opening the store and starting the run (at the end of the run)."""
+        if self.run_id is not None:
+            return True
+        ready = self._sidecar.answer(OPEN_TIMEOUT_S)
+        started = self._sidecar.answer(OPEN_TIMEOUT_S) if ready.get("ok") else ready
+        if not started.get("ok"):
+            message = started.get("error") or f"tracking.uri={self.uri}: cannot open the MLflow store"
+            log.error("tracking: %s", message)
+            if self.required:
+                raise TrackingError(message)
+            return False
+        self.run_id = started["run_id"]
+        return True
 
     def stage_started(self, name: str) -> None:
         """Note when a stage starts (its wall time is logged at the end)."""
@@ -281,11 +283,15 @@ class RunTracker:
 
     def close(self, status: str = "FINISHED") -> None:
         """Log metrics, tags and artifacts from the run folder and end the MLflow run (FINISHED | FAILED | KILLED)."""
-        if self.client is None or self.run_id is None:
+        if self._sidecar is None:
             return
-        from mlflow.entities import Metric, RunTag
-
+        if not self._requested:
+            self._sidecar.stop()  # the run failed before any stage started: nothing to log
+            self._sidecar = None
+            return
         try:
+            if not self._started():
+                return
             now = time.perf_counter()
             record = read_record(self.run_dir)
             metrics = record_metrics(record)
@@ -294,25 +300,28 @@ class RunTracker:
                 end = self._starts[names[i + 1]] if i + 1 < len(names) else now
                 metrics[f"{name}.runtime_s"] = end - self._starts[name]
             metrics["run.runtime_s"] = now - self._t0
-            stamp = int(time.time() * 1000)
             tags = {f"output.{s}": e["key"] for s, e in record.items()}
             tags.update({f"status.{s}": e["status"] for s, e in record.items()})
             rrds = sorted(str(p) for p in self.run_dir.rglob("*.rrd"))
             tags["rerun.files"] = "\n".join(rrds)[:7000]
-            self.client.log_batch(self.run_id, metrics=[Metric(k, v, stamp, 0) for k, v in metrics.items()],
-                                  tags=[RunTag(k, v) for k, v in tags.items()])
+            artifacts = []
             for path in sorted(self.run_dir.rglob("*")):
-                if (path.is_file() and path.suffix in ARTIFACT_SUFFIXES and path.stat().st_size <= ARTIFACT_MAX_BYTES):
+                if path.is_file() and path.suffix in ARTIFACT_SUFFIXES and path.stat().st_size <= ARTIFACT_MAX_BYTES:
                     sub = path.parent.relative_to(self.run_dir).as_posix()
-                    self.client.log_artifact(self.run_id, str(path), None if sub == "." else sub)
+                    artifacts.append((str(path), None if sub == "." else sub))
+            answer = self._sidecar.ask({"cmd": "end", "status": status, "stamp": int(time.time() * 1000),
+                                        "metrics": {k: float(v) for k, v in metrics.items()}, "tags": tags,
+                                        "artifacts": artifacts}, CLOSE_TIMEOUT_S)
+            if not answer.get("ok"):
+                log.warning("tracking: logging the run's results to %s failed (%s)", self.uri, answer.get("error"))
+            log.info("tracking: MLflow run %s %s", self.run_id, status.lower())
+        except TrackingError:
+            raise
         except Exception as exc:  # noqa: BLE001 - the run's work is done; tracking trouble must not undo it
             log.warning("tracking: logging the run's results to %s failed (%s)", self.uri, exc)
         finally:
-            try:
-                self.client.set_terminated(self.run_id, status)
-            except Exception as exc:  # noqa: BLE001
-                log.warning("tracking: could not end MLflow run %s (%s)", self.run_id, exc)
-            self.client = None
+            self._sidecar.stop()
+            self._sidecar, self.run_id = None, None
 
 
 def _select(cfg: Any, key: str) -> Any:
@@ -325,3 +334,4 @@ def _select(cfg: Any, key: str) -> Any:
         except TypeError:
             node = str(node)
     return node
+
