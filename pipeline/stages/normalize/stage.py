@@ -79,7 +79,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         rejections.add(r.key, r.reason, r.detail)
     rejected_path = rejections.write(ctx.out_dir)
     if rejections:
-        log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), len(raw), rejections.counts(), rejected_path)
+        log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), len(raw), rejections.counts(), rejected_path.name)
     if not result.keys:
         raise StageFailed(f"normalize: every trial of {folder} was rejected; see {rejected_path.name} in the run folder")
     write_normalized(
