@@ -87,7 +87,11 @@ def main(cfg: DictConfig) -> None:
     except BaseException as exc:  # a crash or an interrupt: the MLflow run is ended, not left running
         tracker.close("FAILED" if isinstance(exc, Exception) else "KILLED")
         raise
-    tracker.close("FINISHED")
+    try:
+        tracker.close("FINISHED")
+    except PipelineError as exc:  # the run's work is done and kept; only its tracking failed
+        log.error("%s", exc)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -13,9 +13,10 @@ import fcntl
 import json
 import logging
 import os
-import select
+import queue
 import subprocess
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -117,17 +118,30 @@ class Sidecar:
             [sys.executable, "-m", "pipeline.core.mlflow_sidecar"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )
+        # A reader thread turns the answers into a queue: a buffered readline behind select()
+        # would miss a second answer already read into the buffer.
+        self._answers: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self._answers.put(line)
+        self._answers.put("")  # the process ended
 
     def open(self, uri: str, experiment: str) -> None:
         """Tell the process which store to open (it answers ``ready`` once it has)."""
         self.send({"uri": uri, "experiment": experiment})
 
     def answer(self, timeout_s: float) -> dict:
-        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
-        line = self.proc.stdout.readline() if ready else ""
+        """The next answer (JSON line), or an error when none comes within ``timeout_s``."""
+        try:
+            line = self._answers.get(timeout=timeout_s)
+        except queue.Empty:
+            line = None
         if not line:
             self.stop()
-            return {"ok": False, "error": f"the MLflow helper process gave no answer within {timeout_s:.0f} s"}
+            why = "ended without answering" if line == "" else f"gave no answer within {timeout_s:.0f} s"
+            return {"ok": False, "error": f"the MLflow helper process {why}"}
         return json.loads(line)
 
     def send(self, message: dict) -> bool:

@@ -102,3 +102,25 @@ def test_bad_tracking_values_fail_at_start_up() -> None:
         TrackingConfig(experiment=" ")
     with pytest.raises(ConfigError, match="tracking.uri"):
         TrackingConfig(uri="")
+
+
+def test_answers_that_arrive_together_are_all_read() -> None:
+    """Two JSON lines in the pipe at once (a slow run): the second answer is not lost behind the first."""
+    import time
+
+    from pipeline.core.mlflow_sidecar import Sidecar
+
+    sidecar = Sidecar.__new__(Sidecar)
+    import queue
+    import subprocess
+    import sys
+    import threading
+
+    sidecar.proc = subprocess.Popen([sys.executable, "-c", "print('{\"ok\": true}'); print('{\"ok\": true, \"run_id\": \"r\"}')"],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    sidecar._answers = queue.Queue()
+    threading.Thread(target=sidecar._read, daemon=True).start()
+    time.sleep(0.5)  # both lines are in the pipe before the first is read
+    assert sidecar.answer(5) == {"ok": True}
+    assert sidecar.answer(5) == {"ok": True, "run_id": "r"}
+    assert sidecar.answer(5)["ok"] is False  # the process ended
