@@ -16,7 +16,8 @@ import pytest
 from tests.pipeline_helpers import REPO
 
 SMALL = ["dataset.name=small", "dataset.subjects=2", "dataset.tasks=[1,6,12]", "dataset.reps=2", "rerun=off",
-         "plan.task=T1", "plan.placement=on_free_path", "plan.variant=exact", "compute.progress=false"]
+         "plan.task=T1", "plan.placement=on_free_path", "plan.variant=exact", "compute.progress=false",
+         "tracking.enabled=false"]
 
 
 def _command(root: Path) -> list[str]:
