@@ -43,8 +43,7 @@ from typing import Any
 from pipeline.config import Config, resolve_config
 from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
-from pipeline.core.artifacts.raw import MANIFEST, read_manifest
-from pipeline.core.context import RUN_FILES, RunContext, selection_from_config
+from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
 from pipeline.core.io import clean_stale_temporaries, write_json
 from pipeline.core.rejections import rejected_file
@@ -111,12 +110,10 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
             spec = specs[name]
             module = spec.load()
             inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
-            settings = module.settings(cfg)
-            key = output_key(name, spec.format_version, {"settings": settings, "code": code_version(name)}, inputs)
-            root = ctx.raw_dir.parent if name == "synth" else ctx.processed_dir
-            description = {"format_version": spec.format_version, "code": code_version(name), "settings": settings,
-                           "inputs": inputs}
-            outputs[name] = StageOutput(root, name, key, description)
+            settings, code = module.settings(cfg), code_version(name)
+            key = output_key(name, spec.format_version, {"settings": settings, "code": code}, inputs)
+            description = {"format_version": spec.format_version, "code": code, "settings": settings, "inputs": inputs}
+            outputs[name] = StageOutput(ctx.processed_dir, name, key, description)
         return outputs[name]
 
     for name in names:
@@ -124,12 +121,14 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
     return outputs
 
 
+def with_outputs(ctx: RunContext, outputs: dict[str, StageOutput]) -> RunContext:
+    """``ctx`` with each stage's output folder (:meth:`RunContext.stage_dir`); synth's is the raw dataset."""
+    return replace(ctx, outputs={name: (ctx.raw_dir if name == "synth" else out.folder) for name, out in outputs.items()})
+
+
 def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
     """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...)."""
-    if (ctx.raw_dir / MANIFEST).exists():
-        manifest = read_manifest(ctx.raw_dir)
-        return selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"], analysis=spec.analysis).tag
-    return selection_from_config(cfg.dataset, analysis=spec.analysis).tag
+    return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
@@ -152,8 +151,7 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
         log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
                     spec.name, out.folder, "; ".join(problems[:3]))
         shutil.rmtree(out.folder)
-    elif out.folder.exists() and not out.is_complete():
-        shutil.rmtree(out.folder)  # an incomplete folder (from an older version): nothing in it is trusted
+    # An incomplete folder of the key (from an older version) is replaced when the new output is renamed in.
     start = time.perf_counter()
     resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"
     resume.mkdir(parents=True, exist_ok=True)
@@ -200,7 +198,7 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     for _, module in modules:
         module.validate(cfg)
     outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
-    ctx = replace(ctx, outputs={name: (ctx.raw_dir if name == "synth" else out.folder) for name, out in outputs.items()})
+    ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
     rrlog.set_run(ctx.run_dir)  # every stage's .rrd of this run: one recording id
     in_this_run = {spec.name for spec in specs}

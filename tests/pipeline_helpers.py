@@ -48,8 +48,7 @@ def context_for(cfg, run_dir: Path) -> RunContext:
     """The run context of ``cfg`` with every stage's output folder filled in, as the runner does."""
     cfg = resolve_config(cfg)
     ctx = RunContext.from_config(cfg, run_dir)
-    outputs = runner.stage_outputs(cfg, ctx, [spec.name for spec in runner.STAGES])
-    return replace(ctx, outputs={n: (ctx.raw_dir if n == "synth" else o.folder) for n, o in outputs.items()})
+    return runner.with_outputs(ctx, runner.stage_outputs(cfg, ctx, [spec.name for spec in runner.STAGES]))
 
 
 def run_as(cfg, ctx: RunContext, stage: str, *, force: bool = False) -> RunContext:

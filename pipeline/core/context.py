@@ -6,6 +6,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from pipeline.core.artifacts.raw import MANIFEST, read_manifest
 from pipeline.core.errors import ConfigError
 from pipeline.core.tasks import TASK_CLASSES, TASKS, tasks_of_class
 
@@ -191,3 +192,16 @@ def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, 
     """The selected subject and task ids, as a stage's key sees them (what the stage processes)."""
     selection = selection_from_config(dataset_cfg, analysis=analysis)
     return {"subjects": list(selection.subjects), "tasks": list(selection.tasks)}
+
+
+def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
+                      keys: list[tuple[int, int, int]] | None = None) -> Selection:
+    """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given."""
+    if (raw_dir / MANIFEST).exists():
+        manifest = read_manifest(raw_dir)
+        subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]
+    elif keys is not None:
+        subjects, tasks = sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
+    else:
+        subjects = tasks = None
+    return selection_from_config(dataset_cfg, subjects, tasks, analysis=analysis)

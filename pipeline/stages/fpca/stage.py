@@ -29,11 +29,9 @@ from pipeline.config import Config
 from pipeline.config.fpca import Representation
 from pipeline.core.artifacts.fpca import FunctionalBasis, TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
-from pipeline.core.context import RunContext, Selection, selection_from_config, selection_settings
+from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json
-from pipeline.core.artifacts.raw import MANIFEST, read_manifest
-from pipeline.core.trials import TrialKey
 from pipeline.stages.fpca.functional_pca import component_contributions, fit_all_joints, variance_summary
 
 log = logging.getLogger(__name__)
@@ -62,25 +60,13 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     return [normalized_path(ctx.stage_dir("normalize"))]
 
 
-def _selection(cfg: Config, ctx: RunContext, keys: list[TrialKey]) -> Selection:
-    """The selection, checked against the dataset's manifest (or, without one, the trials present)."""
-    if (ctx.raw_dir / MANIFEST).exists():
-        manifest = read_manifest(ctx.raw_dir)
-        subjects = [int(s) for s in manifest["subjects"]]
-        tasks = [int(t) for t in manifest["tasks"]]
-    else:
-        subjects = sorted({k.subject for k in keys})
-        tasks = sorted({k.task for k in keys})
-    return selection_from_config(cfg.dataset, subjects, tasks)
-
-
 def run(cfg: Config, ctx: RunContext) -> None:
     """Fit the selection's per-joint basis and write it."""
     c = cfg.fpca
     start = time.perf_counter()
     path = normalized_path(ctx.stage_dir("normalize"))
     normalized = read_normalized(ctx.stage_dir("normalize"))
-    selection = _selection(cfg, ctx, normalized.keys)
+    selection = dataset_selection(cfg.dataset, ctx.raw_dir, keys=normalized.keys)
     chosen = np.array([k.subject in selection.subjects and k.task in selection.tasks for k in normalized.keys], dtype=bool)
     keys = [k for k, ok in zip(normalized.keys, chosen) if ok]
     t_norm, curves = normalized.t_norm, normalized.curves[chosen]
