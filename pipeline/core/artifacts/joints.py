@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
-from pipeline.core.errors import DataError
+from pipeline.core.errors import DataError, MissingInputError
 from pipeline.core.io import atomic_path, read_table, write_table
 from pipeline.core.schemas import (  # noqa: F401  (the flag bits are part of this contract)
     FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, JOINT_COLUMNS,
@@ -180,7 +180,8 @@ def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa
     """
     folder = joints_folder(processed_dir)
     required = list(REQUIRED_COLUMNS)
-    read_table(folder, producer=PRODUCER, columns=["subject"])  # absent folder: names the stage
+    if not folder.exists():
+        raise MissingInputError(f"missing input {folder}; run `python -m pipeline +stage={PRODUCER}` first")
     manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
     present = sorted(p.name for p in folder.glob("*.parquet"))
     missing = sorted(set(manifest.partitions) - set(present))
