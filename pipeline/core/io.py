@@ -104,26 +104,6 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-@contextmanager
-def exclusive_lock(path: str | Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``path`` (a lock file, created if needed) for the block.
-
-    Serialises processes that would write the same thing (e.g. two runs
-    generating one dataset): the second waits, then finds what the first wrote.
-    The lock goes with the process, so a killed run never leaves it held.
-    """
-    import fcntl
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
 def write_table(table: pa.Table, path: str | Path, *, row_group_size: int | None = None) -> Path:
     """Write a table to Parquet atomically; returns the final path."""
     path = Path(path)

@@ -9,7 +9,6 @@ module imports nothing of the pipeline, so the process starts light.
 
 from __future__ import annotations
 
-import fcntl
 import json
 import logging
 import os
@@ -22,6 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from pipeline.core.errors import TrackingError
+from pipeline.core.locks import exclusive_lock
 
 _PREFETCHED: "Sidecar | None" = None
 
@@ -57,16 +57,12 @@ def _store_lock(uri: str) -> Iterator[None]:
     lock = Path(uri[len("sqlite:///"):]).with_suffix(".lock")
     try:
         lock.parent.mkdir(parents=True, exist_ok=True)
-        handle = open(lock, "a")
+        lock.touch(exist_ok=True)
     except OSError:
         yield  # the store's folder is unusable: opening it reports that
         return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    with exclusive_lock(lock):
+        yield
 
 
 def open_client(uri: str, experiment: str):

@@ -29,7 +29,7 @@ from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import exclusive_lock
+from pipeline.core.locks import exclusive_lock
 from pipeline.stages.synth import ue_adl
 from pipeline.stages.synth.library import recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
