@@ -25,3 +25,7 @@ class StageFailed(PipelineError):
 
 class TrackingError(PipelineError):
     """The experiment-tracking store cannot be opened or a tracked run cannot be read."""
+
+
+class ClusterError(PipelineError):
+    """The Dask cluster cannot run the work: no worker left, the scheduler lost, a job killing workers."""

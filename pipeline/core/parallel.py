@@ -26,16 +26,12 @@ from typing import Any
 from joblib import Parallel, delayed
 
 from pipeline.config import ComputeConfig
-from pipeline.core.errors import ConfigError, PipelineError
+from pipeline.core.errors import ClusterError, ConfigError
 
 log = logging.getLogger(__name__)
 
 #: How often (s) a run on a cluster looks at the cluster while it waits for a result.
 POLL_S = 0.5
-
-
-class ClusterError(PipelineError):
-    """The Dask cluster cannot run the work: no worker left, the scheduler lost, a job killing workers."""
 
 
 def _client(compute_cfg: ComputeConfig):

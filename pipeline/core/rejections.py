@@ -61,10 +61,6 @@ class Rejections:
     def __len__(self) -> int:
         return len(self.rows)
 
-    def trial_keys(self) -> set[TrialKey]:
-        """The rejected trials (whole-subject rows left out)."""
-        return {TrialKey(r["subject"], r["task"], r["rep"]) for r in self.rows if r["task"] is not None}
-
     def counts(self) -> dict[str, int]:
         """Rejections per reason."""
         return dict(Counter(r["reason"] for r in self.rows))

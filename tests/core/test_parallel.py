@@ -26,7 +26,8 @@ import pytest
 
 from pipeline.config import ComputeConfig
 from pipeline.core.errors import ConfigError
-from pipeline.core.parallel import ClusterError, map_subjects
+from pipeline.core.errors import ClusterError
+from pipeline.core.parallel import map_subjects
 from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up
 
 #: A hang guard for runs that must stop on their own (far above their timeouts; not a speed check).
