@@ -89,7 +89,7 @@ def main() -> None:
     from pipeline.config import compose_config, resolve_config
     from pipeline.core.context import RunContext
     from pipeline.core.rejections import Rejections
-    from pipeline.stages.fpca.functional_pca import fit_all_joints
+    from pipeline.core.functional_pca import fit_all_joints
     from pipeline import runner
     from pipeline.core.artifacts.joints import write_joints_table
     from pipeline.stages.normalize.joint_trials import JointTrial, clean_trial, split_trials

@@ -43,10 +43,10 @@ from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
 from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
 from pipeline.stages.plan.experiment import plan_scenario  # noqa: E402
 from pipeline.stages.plan.free_motion import closed_form  # noqa: E402
-from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
+from pipeline.core.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances  # noqa: E402
 from pipeline.stages.plan.scenarios import load_scenarios  # noqa: E402
-from pipeline.stages.plan.trajectory import BasisInterpolant, resolve_window  # noqa: E402
+from pipeline.core.trajectory import BasisInterpolant, resolve_window  # noqa: E402
 
 N_WAYPOINTS = 100
 

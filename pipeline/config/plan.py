@@ -60,7 +60,7 @@ class BasisWindow(StrEnum):
 
 
 class TimeWarp(StrEnum):
-    """How the motion's time maps onto its basis window (see :mod:`pipeline.stages.plan.trajectory`)."""
+    """How the motion's time maps onto its basis window (see :mod:`pipeline.core.trajectory`)."""
 
     auto = "auto"  # minjerk on a cropped window, linear on [0, 1]
     linear = "linear"  # the paper

@@ -10,7 +10,7 @@ from pipeline.stages.evaluate.methods import (
     score_vectors,
 )
 from pipeline.stages.plan.free_motion import closed_form
-from pipeline.stages.plan.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.trajectory import BasisInterpolant, Trajectory
 from tests.evaluate.conftest import Q0, Q1
 
 T = np.linspace(0.0, 1.3, 131)

@@ -10,7 +10,7 @@ from pipeline.stages.evaluate.metrics import (
     endpoint_errors_rad, hand_path, hand_rmse_mm, joint_rmse_deg, joint_rmse_per_joint_deg, speed_correlation,
     trial_metrics,
 )
-from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness
+from pipeline.core.humanlike import finite_difference_derivatives, human_likeness
 
 T3 = np.array([0.0, 1.0, 2.0])
 

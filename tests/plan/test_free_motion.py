@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 
 from pipeline.core.records import FunctionalBasis
 from pipeline.stages.plan.free_motion import closed_form
-from pipeline.stages.plan.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.trajectory import BasisInterpolant, Trajectory
 
 from tests.plan.conftest import POSES, poses
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tests.plan.demo_basis import minimum_jerk
-from pipeline.stages.plan.humanlike import finite_difference_derivatives, human_likeness, sparc, speed_peak_counts
+from pipeline.core.humanlike import finite_difference_derivatives, human_likeness, sparc, speed_peak_counts
 
 
 def _minjerk(T=1.5, n=400, amplitude=1.0):

@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 from pipeline.stages.plan.free_motion import closed_form
 from pipeline.stages.plan.obstacles import ObstacleField
 from pipeline.stages.plan.optimize import PlanProblem, extend, solve
-from pipeline.stages.plan.trajectory import Trajectory
+from pipeline.core.trajectory import Trajectory
 
 from tests.plan.conftest import GEOMETRY, LIMITS, SETTINGS, poses
 

@@ -17,7 +17,7 @@ times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
   centre by forward kinematics (:func:`hand_path`, with the subject's
   :class:`~pipeline.core.arm.ArmGeometry`);
 * smoothness (jerk norm, SPARC, speed peaks): the plan stage computes these
-  (``plan/humanlike.py``: ``finite_difference_derivatives`` then
+  (``core/humanlike.py``: ``finite_difference_derivatives`` then
   ``human_likeness``) with the same definitions the evaluation needs; they are
   not repeated here. :func:`trial_metrics` takes them as a ``smoothness``
   callable, to be the core's function once it moves there.

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.core.types import FloatArray
-from pipeline.stages.fpca.functional_pca import variance_summary
+from pipeline.core.functional_pca import variance_summary
 
 FIG4_FILE = "fig4_explained_variance.png"
 FIG5_FILE = "fig5_components.png"

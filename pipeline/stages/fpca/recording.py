@@ -18,7 +18,7 @@ from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, se
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
-from pipeline.stages.fpca.functional_pca import variance_summary
+from pipeline.core.functional_pca import variance_summary
 
 
 def log_fpca_recording(

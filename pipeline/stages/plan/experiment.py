@@ -31,12 +31,12 @@ from pipeline.core.schemas import POSITION_COLUMNS
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion, closed_form, endpoint_values
-from pipeline.stages.plan.humanlike import human_likeness
+from pipeline.core.humanlike import human_likeness
 from pipeline.stages.plan.incremental import IncrementalResult, global_search, is_satisfied, plan_incremental
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances
 from pipeline.stages.plan.optimize import PlanProblem
 from pipeline.stages.plan.scenarios import ScenarioData, place_on_free_path
-from pipeline.stages.plan.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.trajectory import BasisInterpolant, Trajectory
 
 log = logging.getLogger(__name__)
 

@@ -54,7 +54,7 @@ from pipeline.core.arm import N_JOINTS, ArmGeometry
 from pipeline.core.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion
 from pipeline.stages.plan.obstacles import ObstacleField
-from pipeline.stages.plan.trajectory import BasisInterpolant
+from pipeline.core.trajectory import BasisInterpolant
 
 #: The variants a solve runs (``plan.variant=all`` selects both).
 VARIANTS = tuple(v for v in Variant if v != Variant.all)

@@ -17,7 +17,7 @@ default: the full window for a point-to-point basis, the reach phase from
 the motion onset to the first near-stationary point for one learned from
 rest-to-rest trials; ``auto``: ``[0, b]``), and a cropped window is entered
 through the minimum-jerk time scaling (``plan.time_warp=auto``) so the
-motion starts and ends at rest; see :mod:`pipeline.stages.plan.trajectory`. A
+motion starts and ends at rest; see :mod:`pipeline.core.trajectory`. A
 sweep (``-m ... plan.task=T1,T2,T3,T4 plan.obstacles=0,1,2``) writes one job
 folder per scenario; ``python -m pipeline.stages.plan.summary <sweep dir>`` gathers
 them into ``<sweep dir>/plan_summary/``.
@@ -101,7 +101,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     from pipeline.stages.plan.figures import write_figures
     from pipeline.stages.plan.report import write_report
     from pipeline.stages.plan.scenarios import load_scenarios
-    from pipeline.stages.plan.trajectory import BasisInterpolant, resolve_window
+    from pipeline.core.trajectory import BasisInterpolant, resolve_window
 
     p = cfg.plan
     folder = _basis_folder(cfg, ctx)

@@ -57,7 +57,7 @@ follows), so the planned motion arrives with nonzero speed. Hence
 
   Note: the speed profile is ``S'(phi(u)) (b - a) h'(u)`` and
   ``h'(u) = 30 u^2 (1 - u)^2`` *is* the minimum-jerk speed shape, so the
-  minimum-jerk R^2 of :mod:`pipeline.stages.plan.humanlike` improves partly by
+  minimum-jerk R^2 of :mod:`pipeline.core.humanlike` improves partly by
   construction; the number of speed peaks and the jerk come from the basis.
   The warp is applied to cropped windows only (``warp="auto"``): the full
   window of a point-to-point basis already starts and ends at rest (the
