@@ -81,7 +81,7 @@ def main() -> None:
         a, b = Q0 + rng.normal(0, 0.1, 7), Q1 + rng.normal(0, 0.1, 7)
         segs.append((t, a + np.outer(h, b - a) + np.outer(np.sin(np.pi * t), rng.normal(0, 0.05, 7))))
     start = timer()
-    promp = ProMPMethod(segs)
+    promp = ProMPMethod.from_segments(segs)
     t_build_promp = timer() - start
 
     poses = [(Q0 + rng.normal(0, 0.2, 7), Q1 + rng.normal(0, 0.2, 7)) for _ in range(args.motions)]

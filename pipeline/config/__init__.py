@@ -24,6 +24,7 @@ from pipeline.config.checks import require
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.config.dataset import DatasetConfig
+from pipeline.config.evaluate import EvaluateConfig
 from pipeline.config.fpca import FpcaConfig
 from pipeline.config.identify import IdentifyConfig
 from pipeline.config.normalize import NormalizeConfig
@@ -134,6 +135,7 @@ class Config:
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
     fpca: FpcaConfig = field(default_factory=FpcaConfig)
     plan: PlanConfig = field(default_factory=PlanConfig)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
 
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -187,6 +189,7 @@ __all__ = [
     "ComputeConfig",
     "Config",
     "DatasetConfig",
+    "EvaluateConfig",
     "FpcaConfig",
     "IdentifyConfig",
     "NormalizeConfig",

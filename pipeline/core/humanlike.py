@@ -115,6 +115,28 @@ def speed_peak_counts(v: FloatArray, *, prominence: float = 0.1) -> list[int]:
     return counts
 
 
+def jerk_figures(time_s: FloatArray, speed: FloatArray, jerk: FloatArray) -> tuple[float, float, float, float]:
+    """``(jerk_norm_rad, jerk_integral_rad2_s5, dimensionless_jerk, log_dimensionless_jerk)`` (module docstring).
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        Sample times on [0, T] (s).
+    speed : array, shape (n,)
+        Joint-speed norm ``||q'||`` (rad/s).
+    jerk : array, shape (n, 7)
+        Joint jerk (rad/s^3).
+    """
+    t = np.asarray(time_s, dtype=float)
+    T = float(t[-1] - t[0])
+    jn = np.linalg.norm(jerk, axis=1)
+    integral = _trapezoid(jn**2, t)
+    v_peak = float(np.max(speed))
+    dj = T**3 / v_peak**2 * integral if v_peak > 0 else float("nan")
+    ldlj = float(-np.log(dj)) if dj > 0 else float("nan")
+    return _trapezoid(jn, t) / T * JERK_TIME_BASE_S**3, integral, float(dj), ldlj
+
+
 def human_likeness(time_s: FloatArray, v: FloatArray, jerk: FloatArray) -> HumanLikeness:
     """Every figure of the module docstring for one sampled trajectory.
 
@@ -129,18 +151,15 @@ def human_likeness(time_s: FloatArray, v: FloatArray, jerk: FloatArray) -> Human
     """
     t = np.asarray(time_s, dtype=float)
     T = float(t[-1] - t[0])
-    jn = np.linalg.norm(jerk, axis=1)
     speed = np.linalg.norm(v, axis=1)
-    integral = _trapezoid(jn**2, t)
-    v_peak = float(speed.max())
-    dj = T**3 / v_peak**2 * integral if v_peak > 0 else float("nan")
+    jerk_norm, integral, dj, ldlj = jerk_figures(t, speed, jerk)
     u = (t - t[0]) / T
     bell = minimum_jerk_speed(u)
     return HumanLikeness(
-        jerk_norm_rad=_trapezoid(jn, t) / T * JERK_TIME_BASE_S**3,
+        jerk_norm_rad=jerk_norm,
         jerk_integral_rad2_s5=integral,
-        dimensionless_jerk=float(dj),
-        log_dimensionless_jerk=float(-np.log(dj)) if dj > 0 else float("nan"),
+        dimensionless_jerk=dj,
+        log_dimensionless_jerk=ldlj,
         sparc=sparc(speed, (t.size - 1) / T),
         speed_peaks=speed_peak_counts(v),
         min_jerk_r2=[_r2_scaled(col, bell) for col in np.asarray(v).T],

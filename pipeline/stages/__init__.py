@@ -75,5 +75,7 @@ STAGES: tuple[StageSpec, ...] = (
               reads=("normalize",), analysis=True),
     StageSpec("plan", "planning experiments: free motion, obstacle avoidance, Tables 3-4 (eq. 10-19)", "pipeline.stages.plan.stage",
               reads=("fpca",), analysis=True),
+    StageSpec("evaluate", "planned motions against held-out human motion: fPC methods and baselines by subject folds",
+              "pipeline.stages.evaluate.stage", reads=("identify", "calibrate"), analysis=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)

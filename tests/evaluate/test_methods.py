@@ -142,14 +142,14 @@ def test_fpca_map_errors(basis_values, scores) -> None:
 
 
 def test_promp_meets_its_endpoints_within_its_noise(segments) -> None:
-    method = ProMPMethod(segments, noise_std_rad=1e-4)
+    method = ProMPMethod.from_segments(segments, noise_std_rad=1e-4)
     assert method.name == "promp"
     t = T.copy()
     q = method.generate(Q0, Q1, 1.3, t)
     np.testing.assert_array_equal(t, T)  # the library normalises its time arrays in place: not ours
     assert q.shape == (T.size, 7)
     assert np.abs(q[0] - Q0).max() < 1e-4 and np.abs(q[-1] - Q1).max() < 1e-4
-    loose = ProMPMethod(segments, noise_std_rad=0.05).generate(Q0 + 0.2, Q1 - 0.2, 1.3, T)
+    loose = ProMPMethod.from_segments(segments, noise_std_rad=0.05).generate(Q0 + 0.2, Q1 - 0.2, 1.3, T)
     assert np.abs(loose[0] - Q0 - 0.2).max() > 1e-4  # a looser setting leaves a visible error
     with pytest.raises(ValueError, match="at least two"):
-        ProMPMethod(segments[:1])
+        ProMPMethod.from_segments(segments[:1])

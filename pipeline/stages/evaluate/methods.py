@@ -17,7 +17,13 @@ time.
   prior over the vector ``z`` of each trial's ``(qbar_j, alpha_j1..alpha_js)``
   of all 7 joints (``d = 7 (1 + s)`` numbers, joint-major: ``z.reshape(7, 1 + s)``),
   mean ``mu`` and full covariance ``Sigma`` (across joints and components)
-  estimated from the training scores with Ledoit-Wolf shrinkage. The two
+  estimated from the training scores with Ledoit-Wolf shrinkage of their
+  *correlation* (:func:`shrunk_covariance`: each of the ``d`` numbers
+  standardised first, so the shrinkage target is the diagonal of the sample
+  variances, not one common variance: ``qbar`` in rad^2 and the small
+  higher-order ``alpha`` would otherwise be pulled to the same scale, and a
+  few training trials would give the high components a variance they do not
+  have). The two
   endpoint conditions are linear in ``z``:
 
   .. math::
@@ -46,8 +52,11 @@ time.
   (:class:`movement_primitives.promp.ProMP`, Paraschos et al. 2013), one
   weight vector per training segment by the library's ridge regression
   (:meth:`ProMP.weights`) on segments resampled to a common length on
-  normalised time, a Gaussian over the weights (sample mean and covariance,
-  plus ``weight_ridge`` I), conditioned on ``q(0) = q0`` then ``q(1) = q1``
+  normalised time, a Gaussian over the weights (sample mean; covariance
+  ``per_joint``, the default: each joint's weights have their own sample
+  covariance and joints are independent, the independent-DoF ProMP; or
+  ``full``: across joints, the same shrunk covariance as ``fpca_map``'s
+  prior; plus ``weight_ridge`` I either way), conditioned on ``q(0) = q0`` then ``q(1) = q1``
   with :meth:`ProMP.condition_position` and observation covariance
   ``noise_std_rad^2 I`` (its own noise setting: the endpoints are met to
   about that accuracy, not exactly); the motion is the conditioned mean.
@@ -194,6 +203,25 @@ def score_vectors(q_bar: FloatArray, alpha: FloatArray, n_components: int | None
     return np.concatenate([q_bar[:, :, None], alpha[:, :, :s]], axis=2).reshape(q_bar.shape[0], -1)
 
 
+def shrunk_covariance(x: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """Mean (d,), Ledoit-Wolf shrunk covariance (d, d) of the correlation, and the shrinkage, of samples ``x`` (n, d).
+
+    Each column is standardised by its sample standard deviation, Ledoit-Wolf
+    (:class:`sklearn.covariance.LedoitWolf`) shrinks the correlation matrix
+    towards the identity, and the result is scaled back: the variances are the
+    sample variances, the correlations are shrunk. A constant column is left
+    unscaled (standard deviation taken as 1): it gets only the shrinkage
+    target's share of variance.
+    """
+    x = np.asarray(x, dtype=float)
+    mean = x.mean(axis=0)
+    sd = x.std(axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    lw = LedoitWolf(assume_centered=False).fit((x - mean) / sd)
+    cov = np.asarray(lw.covariance_, dtype=float) * np.outer(sd, sd)
+    return mean, cov, float(lw.shrinkage_)
+
+
 def fit_score_prior(
     q_bar: FloatArray, alpha: FloatArray, n_components: int | None = None, *, min_eig_rel: float = 1e-10
 ) -> ScorePrior:
@@ -218,16 +246,15 @@ def fit_score_prior(
         raise ValueError(f"a score prior needs at least two training trials, got {z.shape[0]}")
     if not np.all(np.isfinite(z)):
         raise ValueError("training scores have non-finite values")
-    lw = LedoitWolf(assume_centered=False).fit(z)
-    cov = np.array(lw.covariance_, dtype=float)
+    mean, cov, shrinkage = shrunk_covariance(z)
     eig = np.linalg.eigvalsh(cov)
     ridge = 0.0
     top = max(float(eig[-1]), 1e-300)
     if eig[0] < min_eig_rel * top:
         ridge = min_eig_rel * top - min(float(eig[0]), 0.0)
         cov = cov + ridge * np.eye(cov.shape[0])
-    return ScorePrior(mean=np.array(lw.location_, dtype=float), cov=cov, n_components=z.shape[1] // N_JOINTS - 1,
-                      shrinkage=float(lw.shrinkage_), ridge=ridge, n_trials=z.shape[0])
+    return ScorePrior(mean=mean, cov=cov, n_components=z.shape[1] // N_JOINTS - 1,
+                      shrinkage=shrinkage, ridge=ridge, n_trials=z.shape[0])
 
 
 def endpoint_rows(e: FloatArray) -> FloatArray:
@@ -327,49 +354,102 @@ def resample_segment(time_s: FloatArray, q: FloatArray, n_steps: int) -> FloatAr
     return np.stack([np.interp(grid, u, q[:, j]) for j in range(q.shape[1])], axis=1)
 
 
+def promp_weights(segments: Sequence[tuple[FloatArray, FloatArray]], *, n_weights_per_dim: int = 10, n_steps: int = 100,
+                  regression_ridge: float = 1e-8) -> FloatArray:
+    """One ProMP weight vector per segment (:meth:`ProMP.weights`, the library's ridge regression).
+
+    Parameters
+    ----------
+    segments : sequence of (time_s (n,), q (n, 7))
+        Point-to-point segments (s, rad), each resampled at ``n_steps`` points of normalised time.
+
+    Returns
+    -------
+    weights : array, shape (n_segments, 7 n_weights_per_dim)
+        Joint-major (the library's order: a block of ``n_weights_per_dim`` per joint).
+
+    A segment's weights do not depend on which others it is learnt with, so
+    the evaluation computes them once per segment, not once per fold. All
+    segments share the grid, so the regression matrix of :meth:`ProMP.weights`,
+    ``(Phi^T Phi + lmbda I)^+ Phi^T`` with ``Phi`` the library's activations
+    (``ProMP._rbfs_nd_sequence``, the version pinned in ``pyproject.toml``),
+    is formed once and applied to every segment in one product: the same
+    numbers as one :meth:`ProMP.weights` call per segment (a test checks it),
+    without a pseudo-inverse per segment.
+    """
+    promp = ProMP(n_dims=N_JOINTS, n_weights_per_dim=n_weights_per_dim)
+    grid = np.linspace(0.0, 1.0, n_steps)
+    phi = promp._rbfs_nd_sequence(grid.copy()).T  # (7 n_steps, 7 n_weights); the library scales T in place
+    regression = np.linalg.pinv(phi.T @ phi + regression_ridge * np.eye(phi.shape[1])) @ phi.T
+    # ProMP.weights regresses Y.T.ravel(): joint-major samples.
+    y = np.stack([resample_segment(t, q, n_steps).T.ravel() for t, q in segments])  # (n, 7 n_steps)
+    return y @ regression.T
+
+
 @dataclass
 class ProMPMethod:
     """``promp``: a ProMP learned from training segments, conditioned on start and goal.
 
     Parameters
     ----------
-    segments : sequence of (time_s (n,), q (n, 7))
-        Training point-to-point segments (s, rad); at least two.
+    weights : array, shape (n_segments, 7 n_weights_per_dim)
+        The training segments' weights (:func:`promp_weights`); at least two segments.
     n_weights_per_dim : int
         Radial basis functions per joint.
-    n_steps : int
-        Common length the segments are resampled to.
     noise_std_rad : float
         Standard deviation of the conditioning observation (rad): the
         endpoints are met to about this accuracy.
     weight_ridge : float
         Added to the diagonal of the weight covariance (few segments give a
         singular sample covariance).
-    regression_ridge : float
-        ``lmbda`` of :meth:`ProMP.weights`.
+    covariance : str
+        ``per_joint`` (block-diagonal: joints independent, each with its
+        sample covariance) or ``full`` (Ledoit-Wolf shrunk, across joints).
+        With fewer training segments than the ``7 n_weights_per_dim``
+        weights, the full cross-joint covariance is estimated from a
+        rank-deficient sample; conditioning on both poses through the
+        estimated cross-joint terms then moves each joint by the others'
+        endpoint errors, and the motion swings between its ends (measured
+        during development on the recorded data: median joint RMSE 24 deg
+        full, 6 deg per joint, with 15 training segments).
     """
 
-    segments: Sequence[tuple[FloatArray, FloatArray]]
+    weights: FloatArray
     n_weights_per_dim: int = 10
-    n_steps: int = 100
     noise_std_rad: float = 1e-4
     weight_ridge: float = 1e-8
-    regression_ridge: float = 1e-8
+    covariance: str = "per_joint"
     name: str = field(default="promp", init=False)
 
     def __post_init__(self) -> None:
-        if len(self.segments) < 2:
-            raise ValueError(f"a ProMP needs at least two training segments, got {len(self.segments)}")
+        w = np.asarray(self.weights, dtype=float)
+        if w.ndim != 2 or w.shape[1] != N_JOINTS * self.n_weights_per_dim:
+            raise ValueError(f"weights must have shape (n, {N_JOINTS * self.n_weights_per_dim}), got {w.shape}")
+        if w.shape[0] < 2:
+            raise ValueError(f"a ProMP needs at least two training segments, got {w.shape[0]}")
         if not self.noise_std_rad > 0:
             raise ValueError(f"noise_std_rad must be positive, got {self.noise_std_rad}")
+        if self.covariance not in ("per_joint", "full"):
+            raise ValueError(f"ProMP covariance must be per_joint or full, got {self.covariance!r}")
+        if self.covariance == "full":
+            mean, cov, _ = shrunk_covariance(w)
+        else:  # joint-major weights: one block of n_weights_per_dim per joint
+            mean = w.mean(axis=0)
+            block = np.kron(np.eye(N_JOINTS), np.ones((self.n_weights_per_dim, self.n_weights_per_dim)))
+            cov = np.cov(w, rowvar=False) * block
         promp = ProMP(n_dims=N_JOINTS, n_weights_per_dim=self.n_weights_per_dim)
-        grid = np.linspace(0.0, 1.0, self.n_steps)
-        # The library normalises its time arrays in place (T /= max T): always hand it a copy.
-        w = np.stack([promp.weights(grid.copy(), resample_segment(t, q, self.n_steps), lmbda=self.regression_ridge)
-                      for t, q in self.segments])
-        cov = np.cov(w, rowvar=False) + self.weight_ridge * np.eye(w.shape[1])
-        self.promp = promp.from_weight_distribution(w.mean(axis=0), cov)
+        self.promp = promp.from_weight_distribution(mean, cov + self.weight_ridge * np.eye(w.shape[1]))
         self._y_cov = self.noise_std_rad**2 * np.eye(N_JOINTS)
+
+    @classmethod
+    def from_segments(cls, segments: Sequence[tuple[FloatArray, FloatArray]], *, n_steps: int = 100,
+                      regression_ridge: float = 1e-8, **kwargs) -> "ProMPMethod":
+        """Learn from segments ``(time_s (n,), q (n, 7))`` (s, rad): :func:`promp_weights`, then the Gaussian."""
+        n_w = kwargs.get("n_weights_per_dim", 10)
+        if len(segments) < 2:
+            raise ValueError(f"a ProMP needs at least two training segments, got {len(segments)}")
+        return cls(promp_weights(segments, n_weights_per_dim=n_w, n_steps=n_steps, regression_ridge=regression_ridge),
+                   **kwargs)
 
     def condition(self, q0: FloatArray, q1: FloatArray) -> ProMP:
         """The ProMP conditioned on ``q(0) = q0`` then ``q(1) = q1`` (normalised time, ``t_max = 1``)."""
@@ -387,7 +467,7 @@ class ProMPMethod:
 
 def build_method(name: str, **kwargs) -> MotionMethod:
     """The method called ``name``: ``min_jerk`` and ``linear`` take no arguments, ``fpca_map`` those of
-    :class:`FpcaMap`, ``promp`` those of :class:`ProMPMethod`; an unknown name is a :class:`ValueError`."""
+    :class:`FpcaMap`, ``promp`` those of :meth:`ProMPMethod.from_segments`; an unknown name is a :class:`ValueError`."""
     check_method_name(name)
     if name == "min_jerk":
         return MinimumJerk(**kwargs)
@@ -395,4 +475,4 @@ def build_method(name: str, **kwargs) -> MotionMethod:
         return Linear(**kwargs)
     if name == "fpca_map":
         return FpcaMap(**kwargs)
-    return ProMPMethod(**kwargs)
+    return ProMPMethod.from_segments(**kwargs)

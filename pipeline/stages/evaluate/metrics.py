@@ -16,11 +16,10 @@ times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
 * ``hand_rmse_mm``: ``sqrt(mean_k ||p(q_k) - p(q_h,k)||^2)``, ``p`` the hand
   centre by forward kinematics (:func:`hand_path`, with the subject's
   :class:`~pipeline.core.arm.ArmGeometry`);
-* smoothness (jerk norm, SPARC, speed peaks): the plan stage computes these
-  (``core/humanlike.py``: ``finite_difference_derivatives`` then
-  ``human_likeness``) with the same definitions the evaluation needs; they are
-  not repeated here. :func:`trial_metrics` takes them as a ``smoothness``
-  callable, to be the core's function once it moves there.
+* smoothness (jerk norm, SPARC, speed peaks): :func:`trial_metrics` takes
+  them as a ``smoothness`` callable; the evaluation's
+  (:func:`pipeline.stages.evaluate.protocol.smoothness`) uses the plan stage's
+  definitions in :mod:`pipeline.core.humanlike`.
 """
 
 from __future__ import annotations
@@ -60,11 +59,15 @@ def joint_rmse_deg(q: FloatArray, q_human: FloatArray) -> float:
     return float(np.degrees(np.sqrt(np.mean((q - q_human) ** 2))))
 
 
-def speed_correlation(time_s: FloatArray, q: FloatArray, q_human: FloatArray) -> float:
-    """Pearson correlation of the two joint-speed-norm profiles (dimensionless; NaN if one is constant)."""
+def speed_correlation(time_s: FloatArray, q: FloatArray, q_human: FloatArray,
+                      human_speed: FloatArray | None = None) -> float:
+    """Pearson correlation of the two joint-speed-norm profiles (dimensionless; NaN if one is constant).
+
+    ``human_speed`` (n,) rad/s: ``joint_speed_norm(time_s, q_human)`` when the caller has it already.
+    """
     q, q_human = _pair(q, q_human)
     a = joint_speed_norm(time_s, q)
-    b = joint_speed_norm(time_s, q_human)
+    b = joint_speed_norm(time_s, q_human) if human_speed is None else np.asarray(human_speed, dtype=float)
     a, b = a - a.mean(), b - b.mean()
     den = float(np.sqrt((a @ a) * (b @ b)))
     return float(a @ b / den) if den > 0 else float("nan")
@@ -81,10 +84,14 @@ def hand_path(geometry: ArmGeometry) -> HandPath:
     return lambda q: forward_kinematics(q, geometry).hand_mm
 
 
-def hand_rmse_mm(q: FloatArray, q_human: FloatArray, hand: HandPath) -> float:
-    """RMS over samples of the hand-centre distance ``||p(q_k) - p(q_h,k)||``, mm."""
+def hand_rmse_mm(q: FloatArray, q_human: FloatArray, hand: HandPath, human_hand_mm: FloatArray | None = None) -> float:
+    """RMS over samples of the hand-centre distance ``||p(q_k) - p(q_h,k)||``, mm.
+
+    ``human_hand_mm`` (n, 3) mm: ``hand(q_human)`` when the caller has it already (one human, several methods).
+    """
     q, q_human = _pair(q, q_human)
-    d = np.asarray(hand(q), dtype=float) - np.asarray(hand(q_human), dtype=float)
+    human = hand(q_human) if human_hand_mm is None else human_hand_mm
+    d = np.asarray(hand(q), dtype=float) - np.asarray(human, dtype=float)
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
@@ -107,6 +114,8 @@ def trial_metrics(
     q_human: FloatArray,
     *,
     hand: HandPath | None = None,
+    human_hand_mm: FloatArray | None = None,
+    human_speed: FloatArray | None = None,
     smoothness: Smoothness | None = None,
 ) -> TrialMetrics:
     """Every figure of the module docstring for one motion against its human segment.
@@ -119,6 +128,10 @@ def trial_metrics(
         The method's motion and the human segment (rad).
     hand : callable, optional
         Hand-centre positions (:func:`hand_path`); without it ``hand_rmse_mm`` is NaN.
+    human_hand_mm : array, shape (n, 3), optional
+        ``hand(q_human)`` (mm), computed once when several motions are scored against one human.
+    human_speed : array, shape (n,), optional
+        The human's joint-speed norm (rad/s), likewise.
     smoothness : callable, optional
         Smoothness figures of the method's motion (jerk norm, SPARC, speed peaks).
     """
@@ -130,9 +143,9 @@ def trial_metrics(
     return TrialMetrics(
         joint_rmse_deg=joint_rmse_deg(q, q_human),
         joint_rmse_per_joint_deg=joint_rmse_per_joint_deg(q, q_human).tolist(),
-        speed_correlation=speed_correlation(t, q, q_human),
+        speed_correlation=speed_correlation(t, q, q_human, human_speed),
         start_error_rad=start,
         goal_error_rad=goal,
-        hand_rmse_mm=hand_rmse_mm(q, q_human, hand) if hand is not None else float("nan"),
+        hand_rmse_mm=hand_rmse_mm(q, q_human, hand, human_hand_mm) if hand is not None else float("nan"),
         smoothness=dict(smoothness(t, q)) if smoothness is not None else {},
     )

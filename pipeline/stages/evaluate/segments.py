@@ -10,15 +10,22 @@ to the first stop.
 joint-speed norm (rad/s; ``q'`` by central differences, :func:`numpy.gradient`)
 and ``v_peak = max_t v``:
 
-* **onset** ``i0``: the first frame with ``v > onset_frac * v_peak``;
-* **stop**: the earliest, after the onset, of
+* **the movement**: the first peak of ``v`` that reaches ``peak_frac *
+  v_peak`` and stands out by ``dip_prominence * v_peak``
+  (:func:`scipy.signal.find_peaks`); the global maximum if no interior peak
+  qualifies. Requiring a substantial peak keeps a blip from being taken for
+  the movement: on identified angles the first frames can carry the filter's
+  start-up transient, and a recording may start with a small adjustment;
+* **onset** ``i0``: the first frame of the rise into that peak above
+  ``onset_frac * v_peak`` (the frame after the last one at or below it; frame
+  0 if the speed never is that low before the peak);
+* **stop**: the earliest, after the peak, of
 
-  (a) a *hold*: the first frame ``i`` (after the speed has risen above the stop
-      level as well) from which ``v < stop_frac * v_peak``
+  (a) a *hold*: the first frame ``i`` from which ``v < stop_frac * v_peak``
       for at least ``min_hold_s`` (a hold cut short by the end of the recording
       also counts); the segment ends at that frame, the first at rest;
-  (b) a *dip*: the first local minimum of ``v`` after its first prominent
-      peak whose prominence (the depth of the valley below the lower of its two
+  (b) a *dip*: the first local minimum of ``v`` after the peak whose
+      prominence (the depth of the valley below the lower of its two
       neighbouring peaks) is at least ``dip_prominence * v_peak``: two
       sub-movements that blend without a stop (reach straight into transport),
       or a pause shorter than ``min_hold_s``; the segment ends at the bottom
@@ -117,6 +124,7 @@ def find_segment(
     min_hold_s: float = 0.1,
     dip_prominence: float = 0.2,
     min_duration_s: float = 0.2,
+    peak_frac: float = 0.3,
 ) -> Segment:
     """The first point-to-point movement of a trial, or the whole trial (module docstring).
 
@@ -136,6 +144,8 @@ def find_segment(
         Prominence of a speed valley that ends the movement, fraction of the peak speed.
     min_duration_s : float
         Shortest admissible segment (s).
+    peak_frac : float
+        Height of the movement's speed peak, fraction of the peak speed.
 
     Returns
     -------
@@ -154,8 +164,9 @@ def find_segment(
         raise ValueError(f"expected time_s (n,) and q (n, 7), got {t.shape} and {q.shape}")
     if t.size < 3 or np.any(np.diff(t) <= 0) or not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
         raise ValueError("time_s must be finite and strictly increasing with at least 3 samples, q finite")
-    if not (0 < onset_frac < 1 and 0 < stop_frac < 1):
-        raise ValueError(f"onset_frac and stop_frac must lie in (0, 1), got {onset_frac}, {stop_frac}")
+    if not (0 < onset_frac < 1 and 0 < stop_frac < 1 and 0 < peak_frac <= 1):
+        raise ValueError(f"onset_frac and stop_frac must lie in (0, 1) and peak_frac in (0, 1], got {onset_frac}, "
+                         f"{stop_frac}, {peak_frac}")
     if mode == "whole":
         seg = Segment(0, t.size - 1, float(t[0]), float(t[-1]), "whole")
     else:
@@ -163,20 +174,18 @@ def find_segment(
         v_peak = float(v.max())
         if not v_peak > 0:
             raise ValueError("no motion: the joint-speed norm is zero throughout")
-        i0 = int(np.flatnonzero(v > onset_frac * v_peak)[0])
+        peaks, _ = find_peaks(v, height=peak_frac * v_peak, prominence=dip_prominence * v_peak)
+        i_peak = int(peaks[0]) if peaks.size else int(np.argmax(v))
+        quiet = np.flatnonzero(v[:i_peak] <= onset_frac * v_peak)
+        i0 = int(quiet[-1]) + 1 if quiet.size else 0
         ends: list[tuple[int, str]] = []
-        # The stop is searched once the speed has risen above the stop level too (stop_frac may exceed onset_frac).
-        i_up = int(np.flatnonzero(v >= max(onset_frac, stop_frac) * v_peak)[0])
-        hold = _first_hold(v < stop_frac * v_peak, t, i_up + 1, min_hold_s)
+        hold = _first_hold(v < stop_frac * v_peak, t, i_peak + 1, min_hold_s)
         if hold is not None:
             ends.append((hold, "hold"))
-        peaks, _ = find_peaks(v, prominence=dip_prominence * v_peak)
-        peaks = peaks[peaks > i0]
-        if peaks.size:
-            valleys, props = find_peaks(-v, prominence=dip_prominence * v_peak, plateau_size=1)
-            first_frames = props["left_edges"][valleys > peaks[0]]  # a flat valley (a pause) ends at its first frame
-            if first_frames.size:
-                ends.append((int(first_frames[0]), "dip"))
+        valleys, props = find_peaks(-v, prominence=dip_prominence * v_peak, plateau_size=1)
+        first_frames = props["left_edges"][valleys > i_peak]  # a flat valley (a pause) ends at its first frame
+        if first_frames.size:
+            ends.append((int(first_frames[0]), "dip"))
         if not ends:
             raise ValueError("no stop: the speed never falls below the stop threshold and never dips")
         i1, rule = min(ends)

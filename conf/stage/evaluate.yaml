@@ -1,0 +1,2 @@
+# +stage=evaluate
+name: evaluate

@@ -1,0 +1,80 @@
+"""``evaluate/evaluate_trials.png``: human against the methods for a few held-out trials.
+
+One row per trial (spread over the tasks): the joint the human moved most
+(angle against time, rad) and the joint-speed norm (rad/s), the human in
+black, each method (per-task grouping, and the baselines) in its colour.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline.config.evaluate import HUMAN
+from pipeline.core.io import atomic_path
+from pipeline.core.types import FloatArray
+
+FIGURE_FILE = "evaluate_trials.png"
+COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "min_jerk": "tab:blue", "linear": "tab:gray",
+          "promp": "tab:green"}
+
+
+def shown_trials(keys: list[tuple[int, int, int]], n: int) -> list[tuple[int, int, int]]:
+    """``n`` trials, one per task as far as they go (the first repetition of the lowest subject), in key order."""
+    by_task: dict[int, tuple[int, int, int]] = {}
+    for k in sorted(keys):
+        by_task.setdefault(k[1], k)
+    chosen = list(by_task.values())
+    picks = np.unique(np.linspace(0, len(chosen) - 1, min(n, len(chosen))).round().astype(int)) if chosen else []
+    return [chosen[i] for i in picks]
+
+
+def _speed(t: FloatArray, q: FloatArray) -> FloatArray:
+    return np.linalg.norm(np.gradient(q, t, axis=0), axis=1)
+
+
+def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: int) -> Path | None:
+    """Draw the figure from the sampled ``motions`` ``(method, basis, key, time_s, q)``; None if there is nothing to draw."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_trial: dict[tuple, list] = {}
+    for m in motions:
+        if m[1] in ("", "per_task") or m[0] == HUMAN:
+            by_trial.setdefault(tuple(m[2]), []).append(m)
+    trials = shown_trials([k for k, ms in by_trial.items() if any(x[0] == HUMAN for x in ms)], n_trials)
+    if not trials:
+        return None
+    fig, axes = plt.subplots(len(trials), 2, figsize=(11, 2.6 * len(trials)), squeeze=False)
+    for row, key in enumerate(trials):
+        ms = by_trial[key]
+        human = next(m for m in ms if m[0] == HUMAN)
+        j = int(np.argmax(np.ptp(human[4], axis=0)))
+        for method, basis, _, t, q in ms:
+            style = {"color": "black", "lw": 2.5, "label": "human"} if method == HUMAN else \
+                {"color": COLORS.get(method, "tab:purple"), "lw": 1.3, "label": method}
+            axes[row, 0].plot(t, q[:, j], **style)
+            axes[row, 1].plot(t, _speed(t, q), **style)
+        rmse = results[(results.subject == key[0]) & (results.task == key[1]) & (results.rep == key[2])
+                       & (results.status == "ok") & (results.method != HUMAN) & results.basis.isin(["", "per_task"])]
+        best = rmse.loc[rmse.joint_rmse_deg.idxmin()] if len(rmse) else None
+        title = f"s{key[0]:02d} task {key[1]} rep {key[2]}"
+        if best is not None:
+            title += f": closest {best.method} ({best.joint_rmse_deg:.1f} deg)"
+        axes[row, 0].set_title(f"{title}; q{j + 1}", fontsize=9)
+        axes[row, 0].set_ylabel("angle (rad)")
+        axes[row, 1].set_ylabel("joint-speed norm (rad/s)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    axes[0, 1].legend(fontsize=7, loc="upper right")
+    fig.suptitle("Held-out human segments against the generated motions (per-task training)", fontsize=10)
+    fig.tight_layout()
+    path = Path(folder) / FIGURE_FILE
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    return path

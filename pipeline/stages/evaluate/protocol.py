@@ -1,0 +1,418 @@
+"""The evaluation protocol: every method on every held-out human segment, learned only from other subjects.
+
+**Targets.** Each identified trial gives one human segment
+(:func:`cut_segments`: its first point-to-point movement, or the whole
+trial): sample times ``t`` (m,) s from 0, joint angles ``q_h`` (m, 7) rad,
+start pose ``q_h[0]``, goal pose ``q_h[-1]``, duration ``T = t[-1]``.
+
+**Folds.** Subjects are split into folds (:func:`~pipeline.stages.evaluate.folds.subject_folds`:
+leave one subject out, or k folds of whole subjects). For a fold, everything
+a learned method uses comes from the segments of the *training* subjects; the
+held-out subjects' segments are only scored.
+
+**Training groups.** A learned method learns either from the training
+segments of the held-out trial's task (``per_task``; if the task has fewer
+than ``min_group_trials`` of them, its task class, and if that has too few,
+all tasks) or from all training segments (``global``, the paper's single
+basis). One model per fold and group, built when first needed.
+
+**The per-fold fPCA.** The group's segments are brought onto normalised time
+``u = t / T`` in [0, 1] and resampled on ``n_samples`` points
+(:func:`~pipeline.stages.evaluate.methods.resample_segment`): an affine time
+map per segment, eq. 4 with stretch and shift fixed by the segment's own
+onset and stop instead of fitted to a reference trial. So no reference
+(which could be a held-out subject's trial) enters; the fpca stage's basis,
+fitted on the normalize stage's reference-aligned whole trials, is *not*
+used. Then eq. 5-8 per joint (:func:`pipeline.core.functional_pca.fit_all_joints`
+with the fpca stage's representation and smoothing), ``s = min(n_components,
+n - 1)`` components for a group of ``n`` segments.
+
+**Methods** (:mod:`pipeline.stages.evaluate.methods`):
+
+* ``fpca_closed_form``: the paper's M = 1 free motion (eq. 13-16, with the
+  ``S_0(0)`` term of eq. 13) on the fold's basis, over the plan stage's
+  basis window and time map. It is computed as the prior's conditional mean
+  with one component: with ``s = 1`` the two endpoint conditions determine
+  ``(qbar_j, alpha_j1)`` uniquely, so the prior drops out and the result is
+  the closed form exactly (tested against the plan stage's ``closed_form``);
+* ``fpca_map``: the most probable motion under the Ledoit-Wolf Gaussian prior
+  of the group's ``(qbar, alpha_1..alpha_s)`` of all joints, conditioned on
+  both poses;
+* ``min_jerk``, ``linear``: per-joint interpolation, nothing learned;
+* ``promp``: a ProMP learned from the group's segments, conditioned on both poses.
+
+**Metrics** (:mod:`pipeline.stages.evaluate.metrics`) of each motion
+against its human segment, every method sampled at the segment's own sample
+times; a ``human`` row per trial holds the segment's own smoothness
+figures. ``closest`` marks, per trial, the method (and grouping) with the
+lowest joint RMSE.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pipeline.config.evaluate import HUMAN, LEARNED, EvaluateConfig
+from pipeline.config.fpca import FpcaConfig
+from pipeline.config.plan import BasisWindow, TimeWarp
+from pipeline.core.arm import ArmGeometry
+from pipeline.core.functional_pca import fit_all_joints
+from pipeline.core.humanlike import finite_difference_derivatives, jerk_figures, sparc, speed_peak_counts
+from pipeline.core.records import FunctionalBasis
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.tasks import task_class
+from pipeline.core.trajectory import BasisInterpolant, resolve_window
+from pipeline.core.trials import TrialKey
+from pipeline.core.types import FloatArray
+from pipeline.stages.evaluate.folds import Fold, subject_folds
+from pipeline.stages.evaluate.methods import (
+    FpcaMap, Linear, MinimumJerk, MotionMethod, ProMPMethod, fit_score_prior, promp_weights, resample_segment,
+)
+from pipeline.stages.evaluate.metrics import hand_path, trial_metrics
+from pipeline.stages.evaluate.segments import Segment, find_segment, joint_speed_norm
+
+
+
+@dataclass(frozen=True)
+class HumanSegment:
+    """One held-out (or training) human movement.
+
+    Attributes
+    ----------
+    key : TrialKey
+    segment : Segment
+        Its frames in the trial (``first``, ``last``) and how its end was found.
+    first_frame, last_frame : int
+        The identify stage's frame numbers of ``segment.first`` and ``segment.last``.
+    time_s : array, shape (m,)
+        Sample times from the segment's start (s), ``time_s[0] = 0``.
+    q_rad : array, shape (m, 7)
+        Joint angles (rad).
+    """
+
+    key: TrialKey
+    segment: Segment
+    first_frame: int
+    last_frame: int
+    time_s: FloatArray
+    q_rad: FloatArray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1])
+
+
+@dataclass(frozen=True)
+class TrialJoints:
+    """One identified trial: frame numbers (n,), times (n,) s, angles (n, 7) rad, ``ok`` (n,) bool."""
+
+    key: TrialKey
+    frame: np.ndarray
+    time_s: FloatArray
+    q_rad: FloatArray
+    ok: np.ndarray
+
+
+def cut_segments(trials: Iterable[TrialJoints], settings: EvaluateConfig) -> tuple[list[HumanSegment], list[tuple[TrialKey, str, str]]]:
+    """The human segment of every trial, and the trials that have none: ``(key, reason, detail)``.
+
+    Reasons: ``no_segment`` (no onset, no stop, or shorter than
+    ``evaluate.segments.min_duration_s``: the detail says which) and
+    ``gap_in_segment`` (a frame of the segment had no usable marker, so its
+    angles are the filter's prediction, not a measurement).
+    """
+    seg_cfg = settings.segments
+    found: list[HumanSegment] = []
+    rejected: list[tuple[TrialKey, str, str]] = []
+    for trial in trials:
+        try:
+            seg = find_segment(trial.time_s, trial.q_rad, mode=str(settings.segment), onset_frac=seg_cfg.onset_frac,
+                               stop_frac=seg_cfg.stop_frac, min_hold_s=seg_cfg.min_hold_s,
+                               dip_prominence=seg_cfg.dip_prominence, min_duration_s=seg_cfg.min_duration_s,
+                               peak_frac=seg_cfg.peak_frac)
+        except ValueError as exc:
+            rejected.append((trial.key, "no_segment", str(exc)))
+            continue
+        bad = np.flatnonzero(~np.asarray(trial.ok[seg.frames], dtype=bool))
+        if bad.size:
+            rejected.append((trial.key, "gap_in_segment",
+                             f"{bad.size} frame(s) of frames {trial.frame[seg.first]}-{trial.frame[seg.last]} "
+                             f"without a usable marker, first {trial.frame[seg.first + bad[0]]}"))
+            continue
+        t = np.asarray(trial.time_s[seg.frames], dtype=float)
+        found.append(HumanSegment(trial.key, seg, int(trial.frame[seg.first]), int(trial.frame[seg.last]),
+                                  t - t[0], np.asarray(trial.q_rad[seg.frames], dtype=float)))
+    return found, rejected
+
+
+# --------------------------------------------------------------------------- training groups
+
+
+@dataclass(frozen=True)
+class Group:
+    """Which training segments a learned model uses: ``kind`` task | class | all, and its ``value``."""
+
+    kind: str
+    value: int | str | None = None
+
+    @property
+    def label(self) -> str:
+        return {"task": f"task {self.value}", "class": f"class {self.value}"}.get(self.kind, "all tasks")
+
+    def holds(self, key: TrialKey) -> bool:
+        if self.kind == "task":
+            return key.task == self.value
+        if self.kind == "class":
+            return task_class(key.task) == self.value
+        return True
+
+
+def training_group(task: int, grouping: str, train_keys: Sequence[TrialKey], min_trials: int) -> Group:
+    """The group a learned method of ``grouping`` (per_task | global) uses for a held-out trial of ``task``."""
+    if grouping == "per_task":
+        if sum(k.task == task for k in train_keys) >= min_trials:
+            return Group("task", int(task))
+        cls = task_class(task)
+        if sum(task_class(k.task) == cls for k in train_keys) >= min_trials:
+            return Group("class", cls)
+    return Group("all")
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """What the learned models of a fold depend on (from ``evaluate.*``, ``fpca.*`` and ``plan.*``)."""
+
+    methods: tuple[str, ...]
+    n_components: int
+    n_samples: int
+    fpca: FpcaConfig
+    basis_window: BasisWindow | tuple[float, float]
+    time_warp: TimeWarp
+    promp_n_weights: int
+    promp_n_steps: int
+    promp_noise_std_rad: float
+    promp_weight_ridge: float
+    promp_covariance: str
+    seed: int
+
+    @classmethod
+    def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window, time_warp, seed: int) -> "ModelSettings":
+        p = evaluate.promp
+        return cls(tuple(evaluate.methods), evaluate.n_components, evaluate.n_samples, fpca, basis_window, time_warp,
+                   p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed))
+
+
+@dataclass
+class GroupModel:
+    """The learned methods of one fold and group; ``failures`` names those that could not be built and why."""
+
+    group: Group
+    n_train: int
+    methods: dict[str, MotionMethod] = field(default_factory=dict)
+    failures: dict[str, str] = field(default_factory=dict)
+    basis: FunctionalBasis | None = None
+
+
+@dataclass(frozen=True)
+class SegmentFeatures:
+    """What the learned methods take from each segment, computed once for every fold.
+
+    Attributes
+    ----------
+    curves : array, shape (n_segments, n_samples, 7)
+        The segments on normalised time (rad), the fPCA's input.
+    promp_weights : array, shape (n_segments, 7 n_weights_per_dim), or None
+        Their ProMP weights (None when ``promp`` is not evaluated).
+    """
+
+    curves: FloatArray
+    promp_weights: FloatArray | None
+
+
+def segment_features(segments: Sequence[HumanSegment], settings: ModelSettings) -> SegmentFeatures:
+    """The :class:`SegmentFeatures` of ``segments``."""
+    curves = np.stack([resample_segment(s.time_s, s.q_rad, settings.n_samples) for s in segments])
+    weights = None
+    if "promp" in settings.methods:
+        weights = promp_weights([(s.time_s, s.q_rad) for s in segments], n_weights_per_dim=settings.promp_n_weights,
+                                n_steps=settings.promp_n_steps)
+    return SegmentFeatures(curves, weights)
+
+
+def fit_segment_basis(curves: FloatArray, settings: ModelSettings) -> tuple[FunctionalBasis, FloatArray, FloatArray]:
+    """Eq. 5-8 on segments on normalised time, ``curves`` (n, n_samples, 7): (basis, q_bar (n, 7) rad, alpha (n, 7, s))."""
+    t_norm = np.linspace(0.0, 1.0, settings.n_samples)
+    s = min(settings.n_components, curves.shape[0] - 1)
+    np.random.seed(settings.seed)  # scikit-learn's PCA may choose its randomized solver on large groups
+    fits = fit_all_joints(t_norm, curves, replace(settings.fpca, n_components=s))
+    basis = FunctionalBasis(
+        t_norm=t_norm, mean_rad=np.stack([f.mean for f in fits]), components=np.stack([f.components for f in fits]),
+        explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
+    )
+    return basis, np.stack([f.q_bar for f in fits], axis=1), np.stack([f.scores for f in fits], axis=1)
+
+
+def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatures, settings: ModelSettings) -> GroupModel:
+    """The group's learned methods (those of ``settings.methods``), each built or its failure recorded.
+
+    ``members`` (n,) int: the indices of the group's training segments into ``features``.
+    """
+    model = GroupModel(group, int(members.size))
+    wanted = [m for m in settings.methods if m in LEARNED]
+    fpc = [m for m in wanted if m.startswith("fpca")]
+    if fpc:
+        try:
+            if members.size < 2:
+                raise ValueError(f"{members.size} training segment(s); an fPCA basis needs at least 2")
+            basis, q_bar, alpha = fit_segment_basis(features.curves[members], settings)
+            window = resolve_window(settings.basis_window, basis, settings.time_warp)
+            values = BasisInterpolant.from_basis(basis, window, warp=settings.time_warp).evaluate
+            model.basis = basis
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            model.failures.update({m: f"{group.label}: {exc}" for m in fpc})
+        else:
+            for name in fpc:
+                try:
+                    prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None)
+                    model.methods[name] = FpcaMap(prior=prior, basis_values=values)
+                except (ValueError, np.linalg.LinAlgError) as exc:
+                    model.failures[name] = f"{group.label}: {exc}"
+    if "promp" in wanted:
+        try:
+            model.methods["promp"] = ProMPMethod(
+                features.promp_weights[members], n_weights_per_dim=settings.promp_n_weights,
+                noise_std_rad=settings.promp_noise_std_rad, weight_ridge=settings.promp_weight_ridge,
+                covariance=settings.promp_covariance)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            model.failures["promp"] = f"{group.label}: {exc}"
+    return model
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+def smoothness(time_s: FloatArray, q: FloatArray) -> dict[str, float]:
+    """Jerk norm, log dimensionless jerk, SPARC and speed-norm peaks of a sampled motion (core/humanlike.py)."""
+    v, j = finite_difference_derivatives(time_s, q)
+    speed = np.linalg.norm(v, axis=1)
+    jerk_norm, _, _, ldlj = jerk_figures(time_s, speed, j)
+    fs_hz = (time_s.size - 1) / float(time_s[-1] - time_s[0])
+    return {"jerk_norm_rad": jerk_norm, "log_dimensionless_jerk": ldlj, "sparc": sparc(speed, fs_hz),
+            "speed_peaks": int(speed_peak_counts(speed[:, None])[0])}
+
+
+_NAN_METRICS = {"joint_rmse_deg": np.nan, **{f"joint_rmse_{q}_deg": np.nan for q in JOINT_COLUMNS},
+                "hand_rmse_mm": np.nan, "speed_correlation": np.nan, "start_error_rad": np.nan, "goal_error_rad": np.nan,
+                "jerk_norm_rad": np.nan, "log_dimensionless_jerk": np.nan, "sparc": np.nan, "speed_peaks": None}
+
+
+def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_train: int, status: str, message: str,
+         metrics: dict) -> dict:
+    return {"method": method, "basis": basis, "subject": seg.key.subject, "task": seg.key.task, "rep": seg.key.rep,
+            "task_class": task_class(seg.key.task), "fold": fold, "segment_start_frame": seg.first_frame,
+            "segment_end_frame": seg.last_frame, "segment_end_rule": seg.segment.end_rule, "duration_s": seg.duration_s,
+            "n_samples": int(seg.time_s.size), "training_group": group, "n_training": n_train, "status": status,
+            "message": message, **metrics, "closest": False}
+
+
+def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeometry | None, human_hand,
+            human_speed) -> dict:
+    m = trial_metrics(time_s, q, q_h, hand=hand_path(geometry) if geometry is not None else None,
+                      human_hand_mm=human_hand, human_speed=human_speed, smoothness=smoothness)
+    return {"joint_rmse_deg": m.joint_rmse_deg,
+            **{f"joint_rmse_{name}_deg": v for name, v in zip(JOINT_COLUMNS, m.joint_rmse_per_joint_deg)},
+            "hand_rmse_mm": m.hand_rmse_mm, "speed_correlation": m.speed_correlation,
+            "start_error_rad": m.start_error_rad, "goal_error_rad": m.goal_error_rad, **m.smoothness}
+
+
+@dataclass
+class FoldOutcome:
+    """Rows of ``results.parquet`` and the sampled motions ``(method, basis, key, time_s, q)`` of one fold."""
+
+    rows: list[dict]
+    motions: list[tuple[str, str, tuple[int, int, int], FloatArray, FloatArray]]
+
+
+def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment], features: SegmentFeatures,
+                  geometries: dict[int, ArmGeometry], groupings: Sequence[str], settings: ModelSettings,
+                  min_group_trials: int, keep_motions: frozenset[TrialKey] | None = None) -> FoldOutcome:
+    """Every method on every held-out segment of one fold (module docstring).
+
+    Parameters
+    ----------
+    fold_index : int
+    fold : Fold
+        Indices into ``segments`` of the held-out subjects' segments and the training subjects'.
+    segments : sequence of HumanSegment
+    features : SegmentFeatures
+        Of ``segments`` (:func:`segment_features`).
+    geometries : dict subject -> ArmGeometry
+        Calibrated arms, for the hand path (a subject without one gets ``hand_rmse_mm`` NaN).
+    groupings : sequence of str
+        ``per_task`` and/or ``global``.
+    keep_motions : frozenset of TrialKey, optional
+        Trials whose sampled motions are returned (None: all).
+    """
+    test = [segments[i] for i in fold.test]
+    train_index = np.asarray(fold.train, dtype=int)
+    train_keys = [segments[i].key for i in train_index]
+    overlap = {s.key.subject for s in test} & {k.subject for k in train_keys}
+    if overlap:
+        raise ValueError(f"fold {fold_index}: subjects {sorted(overlap)} are on both sides")
+    models: dict[Group, GroupModel] = {}
+    baselines: dict[str, MotionMethod] = {"min_jerk": MinimumJerk(), "linear": Linear()}
+    rows: list[dict] = []
+    motions: list = []
+    for seg in test:
+        t, q_h = seg.time_s, seg.q_rad
+        geometry = geometries.get(seg.key.subject)
+        human_hand = hand_path(geometry)(q_h) if geometry is not None else None
+        human_speed = joint_speed_norm(t, q_h)
+        keep = keep_motions is None or seg.key in keep_motions
+        trial_rows = [_row(seg, fold_index, HUMAN, "", "", 0, "ok", "",
+                           _scored(t, q_h, q_h, geometry, human_hand, human_speed))]
+        if keep:
+            motions.append((HUMAN, "", tuple(seg.key), t, q_h))
+        for method in settings.methods:
+            variants = groupings if method in LEARNED else ("",)
+            for grouping in variants:
+                group_label, n_train = "", 0
+                if method in LEARNED:
+                    group = training_group(seg.key.task, grouping, train_keys, min_group_trials)
+                    if group not in models:
+                        members = train_index[[group.holds(k) for k in train_keys]]
+                        models[group] = build_group_model(group, members, features, settings)
+                    model = models[group]
+                    group_label, n_train = group.label, model.n_train
+                    generator = model.methods.get(method)
+                    if generator is None:
+                        trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "failed",
+                                               model.failures.get(method, "not built"), dict(_NAN_METRICS)))
+                        continue
+                else:
+                    generator = baselines[method]
+                try:
+                    q = generator.generate(q_h[0], q_h[-1], seg.duration_s, t)
+                except (ValueError, np.linalg.LinAlgError) as exc:
+                    trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "failed", str(exc),
+                                           dict(_NAN_METRICS)))
+                    continue
+                trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "ok", "",
+                                       _scored(t, q, q_h, geometry, human_hand, human_speed)))
+                if keep:
+                    motions.append((method, grouping, tuple(seg.key), t, q))
+        scored = [r for r in trial_rows if r["method"] != HUMAN and r["status"] == "ok"]
+        if scored:
+            min(scored, key=lambda r: r["joint_rmse_deg"])["closest"] = True
+        rows.extend(trial_rows)
+    return FoldOutcome(rows, motions)
+
+
+def plan_folds(segments: Sequence[HumanSegment], n_folds: int) -> list[Fold]:
+    """Folds of the segments by subject: ``n_folds`` of whole subjects, or leave one subject out
+    (``n_folds`` 0, or at least as many folds as subjects)."""
+    n_subjects = len({s.key.subject for s in segments})
+    return subject_folds([tuple(s.key) for s in segments], None if n_folds == 0 or n_folds >= n_subjects else n_folds)

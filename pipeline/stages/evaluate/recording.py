@@ -1,0 +1,59 @@
+"""``evaluate.rrd``: the human arm and the generated arms side by side, with their joint curves.
+
+Entities (mm, the arm's base frame, z up; ``time`` timeline in s from the segment's start):
+
+* ``trials/<sNN/tNN/rN>/<method>/arm``: the arm (shoulder-elbow-wrist-hand
+  line strip, forward kinematics with the subject's calibrated arm) along
+  the human segment (``human``) and each method's motion (per-task grouping
+  and the baselines), each arm shifted by ``SPACING_MM`` along x so they
+  stand side by side, human first; ``.../<method>/hand_path`` the swept hand path;
+* ``angles/<sNN/tNN/rN>/<method>/q1..q7`` (rad).
+
+Trials: ``rerun.sample_size`` of them, one per task as far as they go.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import rerun as rr
+import rerun.blueprint as rrb
+
+from pipeline.config.evaluate import HUMAN
+from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, log_skeleton_series, recording, trial_entity
+from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.stages.evaluate.figures import shown_trials
+
+SPACING_MM = 700.0
+COLORS = {HUMAN: (30, 30, 30), "fpca_closed_form": (240, 150, 40), "fpca_map": (220, 50, 50), "min_jerk": (50, 110, 220),
+          "linear": (150, 150, 150), "promp": (40, 170, 80)}
+
+
+def write_recording(path: Path, motions: list, geometries: dict[int, ArmGeometry], results: pd.DataFrame,
+                    sample_size: int) -> Path:
+    """Write the recording of ``sample_size`` trials from the sampled ``motions`` ``(method, basis, key, time_s, q)``."""
+    by_trial: dict[tuple, list] = {}
+    for m in motions:
+        if m[1] in ("", "per_task"):
+            by_trial.setdefault(tuple(m[2]), []).append(m)
+    trials = shown_trials([k for k, ms in by_trial.items() if k[0] in geometries and any(x[0] == HUMAN for x in ms)],
+                          sample_size)
+    first = trial_entity(*trials[0]) if trials else ""
+    blueprint = rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="trials", name="human and generated arms"),
+                                             rrb.TimeSeriesView(origin=f"angles/{first}", name="joint angles (rad)"),
+                                             column_shares=[3, 2]), collapse_panels=True)
+    with recording(path, APPLICATION_ID, blueprint) as rec:
+        for key in trials:
+            geometry = geometries[key[0]]
+            entity = trial_entity(*key)
+            for i, (method, _, _, t, q) in enumerate(by_trial[key]):
+                pts = forward_kinematics(q, geometry).points_mm + np.array([i * SPACING_MM, 0.0, 0.0])
+                color = COLORS.get(method, (160, 90, 200))
+                log_skeleton_series(rec, f"trials/{entity}/{method}/arm", t, pts, radius_mm=6.0, color=color)
+                rec.log(f"trials/{entity}/{method}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]),
+                        static=True)
+                log_scalar_series(rec, f"angles/{entity}/{method}", t, q, JOINT_COLUMNS)
+    return path

@@ -1,0 +1,180 @@
+"""The evaluate stage: is a planned motion human-like? Planned motions against held-out human motion.
+
+Reads the identified joints (``identify``) and the calibrated arms
+(``calibrate``), cuts each selected trial's human segment, splits the
+subjects into folds (``evaluate.folds``: 0 leaves one subject out), and for
+every held-out segment generates a motion between the same start and goal
+poses over the same duration with each method of ``evaluate.methods``,
+learning only from the other subjects (:mod:`pipeline.stages.evaluate.protocol`).
+Writes, in ``<run dir>/evaluate/``:
+
+* ``results.parquet`` (one row per trial, method and training grouping) and
+  ``trajectories.parquet`` (the sampled motions, ``human`` included): the
+  contract :mod:`pipeline.core.artifacts.evaluate`;
+* ``report.md`` (median and interquartile range per method, wins, per task
+  class), ``evaluate_trials.png`` (human against the methods for a few
+  trials) and ``evaluate.rrd`` (human and generated arms side by side);
+
+and ``evaluate_rejected.parquet`` (trials without a usable segment) in its
+output folder. The folds run in parallel (``compute.*``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from pipeline.config import Config
+from pipeline.config.evaluate import HUMAN
+from pipeline.core.arm import ArmGeometry
+from pipeline.core.artifacts import calibration as calibration_artifact
+from pipeline.core.artifacts.evaluate import evaluate_folder, results_table, trajectories_table, write_results, write_trajectories
+from pipeline.core.artifacts.joints import joints_folder, read_joints
+from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
+from pipeline.core.errors import ConfigError, StageFailed
+from pipeline.core.markers import PARAM_NAMES
+from pipeline.core.parallel import map_subjects
+from pipeline.core.rejections import Rejections
+from pipeline.core.trials import TrialKey
+
+log = logging.getLogger(__name__)
+PRODUCER = "evaluate"
+
+
+def settings(cfg: Config) -> dict[str, Any]:
+    """What the evaluation depends on (its output key): evaluate.*, the fpca and plan options it uses, the selection."""
+    return {"selection": selection_settings(cfg.dataset), "evaluate": asdict(cfg.evaluate),
+            "fpca": {k: v for k, v in asdict(cfg.fpca).items() if k in ("representation", "n_basis", "smoothing")},
+            "plan": {"basis_window": cfg.plan.basis_window, "time_warp": cfg.plan.time_warp},
+            "hand_length_mm": float(cfg.arm.hand_length_mm), "seed": int(cfg.seed)}
+
+
+def validate(cfg: Config) -> None:
+    """Checks across sections: a fold needs two subjects; the per-fold bases' options must fit evaluate.n_samples."""
+    e = cfg.evaluate
+    selection = selection_from_config(cfg.dataset)
+    n_subjects = len(selection.subjects)
+    if n_subjects < 2:
+        raise ConfigError(f"evaluate needs at least two subjects to hold one out, the selection has {n_subjects} "
+                          "(dataset.subjects minus dataset.exclude_subjects)")
+    if e.n_components >= e.n_samples:
+        raise ConfigError(f"evaluate.n_components={e.n_components} must be smaller than evaluate.n_samples={e.n_samples}")
+    if cfg.fpca.representation == "bspline" and not e.n_components < cfg.fpca.n_basis <= e.n_samples:
+        raise ConfigError(f"fpca.n_basis={cfg.fpca.n_basis} must exceed evaluate.n_components={e.n_components} "
+                          f"and not exceed evaluate.n_samples={e.n_samples}")
+
+
+def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
+    """The identified joints and the calibration table."""
+    return [joints_folder(ctx.stage_dir("identify")),
+            calibration_artifact.calibration_path(ctx.stage_dir("calibrate"))]
+
+
+def _geometry(params: np.ndarray, hand_length_mm: float) -> ArmGeometry:
+    """The calibrated arm of a subject: bone lengths and shoulder offset from ``p_G`` (PARAM_NAMES order)."""
+    p = dict(zip(PARAM_NAMES, np.asarray(params, dtype=float)))
+    return ArmGeometry(l_ua_mm=p["l_ua_mm"], l_fa_mm=p["l_fa_mm"], l_hand_mm=float(hand_length_mm),
+                       shoulder_mm=(p["t_x_mm"], p["t_y_mm"], p["t_z_mm"]))
+
+
+def _trials(table, subjects: set[int], tasks: set[int]):
+    """The selected trials of a joints table as :class:`TrialJoints`, in key order."""
+    from pipeline.stages.evaluate.protocol import TrialJoints
+
+    keep = pc.and_(pc.is_in(table["subject"], value_set=pa.array(sorted(subjects), type=table["subject"].type)),
+                   pc.is_in(table["task"], value_set=pa.array(sorted(tasks), type=table["task"].type)))
+    table = table.filter(keep).sort_by([("subject", "ascending"), ("task", "ascending"), ("rep", "ascending"),
+                                        ("frame", "ascending")])
+    cols = {c: table[c].to_numpy() for c in ("subject", "task", "rep", "frame", "time_s", "ok")}
+    q = np.stack([table[f"q{j}"].to_numpy() for j in range(1, 8)], axis=1)
+    key = np.stack([cols["subject"], cols["task"], cols["rep"]], axis=1)
+    starts = np.flatnonzero(np.r_[True, np.any(key[1:] != key[:-1], axis=1)])
+    ends = np.r_[starts[1:], len(key)]
+    return [TrialJoints(TrialKey(*(int(v) for v in key[a])), cols["frame"][a:b], cols["time_s"][a:b], q[a:b],
+                        cols["ok"][a:b]) for a, b in zip(starts, ends)]
+
+
+def _fold_job(index, fold, segments, features, geometries, groupings, settings, min_group_trials, keep):
+    from pipeline.stages.evaluate.protocol import evaluate_fold
+
+    return evaluate_fold(index, fold, segments, features, geometries, groupings, settings, min_group_trials, keep)
+
+
+def run(cfg: Config, ctx: RunContext) -> None:
+    """Evaluate every method on every held-out segment; write the outputs listed in the module docstring."""
+    from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, plan_folds, segment_features
+
+    e = cfg.evaluate
+    start = time.perf_counter()
+    joints_dir = ctx.stage_dir("identify")
+    table = read_joints(joints_dir, columns=["subject", "task", "rep", "frame", "time_s", *[f"q{j}" for j in range(1, 8)], "ok"])
+    have = sorted({(int(s), int(t)) for s, t in zip(table["subject"].to_numpy(), table["task"].to_numpy())})
+    selection = dataset_selection(cfg.dataset, ctx.raw_dir, keys=[(s, t, 0) for s, t in have])
+    trials = _trials(table, set(selection.subjects), set(selection.tasks))
+    del table
+    segments, no_segment = cut_segments(trials, e)
+    rejected = Rejections(PRODUCER)
+    for key, reason, detail in no_segment:
+        rejected.add(key, reason, detail, logger=log)
+    rejected.write(ctx.out_dir)
+    subjects = sorted({s.key.subject for s in segments})
+    if len(subjects) < 2:
+        raise StageFailed(f"evaluate: {len(segments)} segment(s) of {len(subjects)} subject(s) in {joints_folder(joints_dir)}; "
+                          "holding a subject out needs at least two subjects with segments")
+    calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
+    geometries = {s: _geometry(calibration[s], cfg.arm.hand_length_mm) for s in subjects if s in calibration}
+    model_settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
+    folds = plan_folds(segments, e.folds)
+    keep = _kept_trials(segments, e.max_trajectory_trials)
+    features = segment_features(segments, model_settings)
+    jobs = [(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep)
+            for i, f in enumerate(folds)]
+    log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
+             len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods), " and ".join(e.bases()))
+    rows: list[dict] = []
+    motions: list = []
+    for outcome in map_subjects(_fold_job, jobs, cfg.compute, desc="evaluate", count=lambda o: len(o.rows),
+                                unit_count="motions"):
+        rows.extend(outcome.rows)
+        motions.extend(outcome.motions)
+    order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
+    rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"]))
+    motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
+    out = evaluate_folder(ctx.run_dir)
+    results = results_table(rows)
+    write_results(results, out)
+    write_trajectories(trajectories_table(motions), out)
+    elapsed = time.perf_counter() - start
+
+    from pipeline.stages.evaluate.figures import write_figure
+    from pipeline.stages.evaluate.report import summary_lines, write_report
+
+    df = results.to_pandas()
+    figure = write_figure(out, df, motions, e.figure_trials) if e.figure_trials else None
+    write_report(out, df, dataset=cfg.dataset.name, synthetic=cfg.dataset.source == "synthetic", settings=e,
+                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed)
+    for line in summary_lines(df):
+        log.info("evaluate: %s", line)
+    if cfg.rerun.enabled:
+        from pipeline.stages.evaluate.recording import write_recording
+
+        path = write_recording(ctx.run_dir / "evaluate.rrd", motions, geometries, df, cfg.rerun.sample_size)
+        log.info("evaluate: Rerun recording %s (in the run folder)", path.name)
+    n_failed = int((df.status == "failed").sum())
+    log.info("evaluate: %d motions scored (%d failed) in %.1f s; outputs in evaluate/ of the run folder",
+             len(df) - n_failed, n_failed, elapsed)
+
+
+def _kept_trials(segments, max_trials: int) -> frozenset[TrialKey] | None:
+    """The trials whose motions are kept: all (None), or ``max_trials`` spread evenly over the key order."""
+    if max_trials == 0 or max_trials >= len(segments):
+        return None
+    index = np.unique(np.linspace(0, len(segments) - 1, max_trials).round().astype(int))
+    return frozenset(segments[i].key for i in index)
