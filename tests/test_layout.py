@@ -10,7 +10,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "pipeline"
 
 #: Modules of a stage package that read or write files, recordings or figures; every other one is math.
-IO_MODULES = {"stage", "recording", "figures", "report", "rrd", "writer", "summary", "recorded_comparison", "ue_adl", "recordings",
+IO_MODULES = {"stage", "recording", "figures", "report", "rrd", "writer", "summary", "recorded_comparison", "importer", "recordings",
               "library", "scripts"}
 #: What a math module may not import.
 IO_IMPORTS = ("pipeline.core.io", "pipeline.core.rrlog", "pipeline.core.artifacts", "pipeline.core.subject_markers",

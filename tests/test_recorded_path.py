@@ -59,7 +59,7 @@ def test_static_pose_reproduces_the_landmark_frames(rng: np.random.Generator) ->
 
 
 def test_cluster_model_reproduces_the_static_trial() -> None:
-    from pipeline.stages.synth.ue_adl import read_vicon_trajectories
+    from pipeline.stages.synth.recordings import read_vicon_trajectories
 
     trial = read_vicon_trajectories(UE_ADL / "ADL001" / "ADL001_static.csv")
     static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}

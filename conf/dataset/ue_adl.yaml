@@ -1,11 +1,14 @@
 # @package _global_
 # Recorded Vicon data of two participants (shared/data/ue_adl), right arm:
 # forward reaching (-> task 9), drinking (12), combing hair (17), reaching
-# across (18); skin-marker clusters, no chest plate (pipeline/synth/ue_adl.py,
-# marker model from each subject's static trial: pipeline/core/cluster_model.py).
+# across (18); skin-marker clusters, no chest plate. The marker set, the file
+# naming and the task map are conf/markerset/ue_adl.yaml; the marker model is
+# built from each subject's static trial (pipeline/core/cluster_model.py).
 dataset:
   name: ue_adl
-  source: ue_adl
+  source: recorded
+  recorded_dir: ${paths.shared}/data/ue_adl   # the folder of the recordings (more participants: point it elsewhere)
+  markerset: ue_adl                           # conf/markerset/ue_adl.yaml
   subjects: [1, 2]
   tasks: [9, 12, 17, 18]
   reps: 5

@@ -8,6 +8,8 @@ this module assembles them and registers the schema in Hydra's ConfigStore.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import os
 import re
 from dataclasses import dataclass, field
@@ -30,6 +32,7 @@ from pipeline.config.normalize import NormalizeConfig
 from pipeline.config.plan import PlanConfig
 from pipeline.config.synth import SynthConfig
 from pipeline.config.tracking import TrackingConfig
+from pipeline.core.errors import ConfigError
 
 
 @dataclass
@@ -165,7 +168,44 @@ def resolve_config(cfg: DictConfig | Config) -> Config:
     """
     if isinstance(cfg, Config):
         return cfg
+    check_known_keys(cfg)
     return OmegaConf.to_object(cfg)
+
+
+#: Hints for unknown keys that users reach for (the key they mean).
+KEY_HINTS = {"dataset": ("the folder of the recordings is dataset.recorded_dir, their marker-set file dataset.markerset",
+                         ("root", "dir", "path", "folder", "data", "recorded", "record"))}
+
+
+def check_known_keys(cfg: DictConfig) -> None:
+    """Refuse a key the schema does not have (``+dataset.root=...`` would otherwise be accepted and ignored).
+
+    Hydra's ``+key=value`` adds a key even to a structured config; nothing
+    reads it, so a mistyped key would change nothing without a word. Raises
+    :class:`ConfigError` naming the key and the closest known keys.
+    """
+
+    def walk(node: DictConfig, prefix: str) -> None:
+        schema = OmegaConf.get_type(node)
+        if not dataclasses.is_dataclass(schema):
+            return
+        names = [f.name for f in dataclasses.fields(schema)]
+        for key in node.keys():
+            full = f"{prefix}{key}"
+            if key not in names:
+                close = difflib.get_close_matches(str(key), names, n=3, cutoff=0.6)
+                hint, words = KEY_HINTS.get(prefix.rstrip("."), ("", ()))
+                extra = [f"did you mean {', '.join(prefix + c for c in close)}?"] if close else []
+                if hint and any(w in str(key).lower() for w in words):
+                    extra.append(hint)
+                raise ConfigError(f"{full} is not a key of the configuration"
+                                  + (f" ({'; '.join(extra)})" if extra else "")
+                                  + f"; the keys of {prefix.rstrip('.') or 'the root'}: {', '.join(names)}")
+            child = node._get_node(key)
+            if isinstance(child, DictConfig) and not child._is_missing() and not child._is_none():
+                walk(child, f"{full}.")
+
+    walk(cfg, "")
 
 
 def compose_config(overrides: list[str] | None = None) -> DictConfig:
@@ -196,6 +236,7 @@ __all__ = [
     "StageConfig",
     "SynthConfig",
     "TrackingConfig",
+    "check_known_keys",
     "compose_config",
     "register_configs",
     "resolve_config",

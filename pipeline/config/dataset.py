@@ -14,7 +14,7 @@ class Source(StrEnum):
     """Where the synth stage's dataset comes from."""
 
     synthetic = "synthetic"  # generated (the embedded default)
-    ue_adl = "ue_adl"  # recorded UE-ADL Vicon trials (shared/data/ue_adl)
+    recorded = "recorded"  # imported from the recordings in dataset.recorded_dir, read through dataset.markerset
 
 
 #: The paper's task classes (Table 5), as a choice.
@@ -26,13 +26,15 @@ class DatasetConfig:
     """Dataset identity (generation) and analysis selection.
 
     ``name``, ``source``, ``subjects``, ``tasks``, ``reps`` and ``seed`` define
-    what the synth stage generates (or which recorded trials are imported).
+    what the synth stage generates (or which recorded trials are imported:
+    ``source=recorded`` reads the recordings in ``recorded_dir`` as the
+    marker-set file ``markerset`` describes, :mod:`pipeline.core.markerset`).
     Later stages process the trials of that dataset that match the selection:
     ``subjects``, ``tasks``, ``task_class`` and ``exclude_subjects``.
     """
 
     name: str = "synthetic"  # folder under data/raw and data/processed
-    source: Source = Source.synthetic  # synthetic | ue_adl (recorded Vicon data in shared/data/ue_adl)
+    source: Source = Source.synthetic  # synthetic (generated) | recorded (imported from recorded_dir)
     subjects: Any = 33  # a count (ids 1..n) or a list of subject ids
     tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # task ids 1-30 (paper Table 5)
     reps: int = 3  # repetitions of each task per subject
@@ -40,8 +42,14 @@ class DatasetConfig:
     task_class: Optional[TaskClass] = None  # selection: intransitive | transitive | tool_mediated
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
     overwrite: bool = False  # replace an existing dataset of the same name but other settings
-    recorded_dir: Optional[str] = None  # source=ue_adl: folder of the recordings (default <paths.shared>/data/ue_adl)
+    recorded_dir: Optional[str] = None  # source=recorded: the folder of the recordings (relative: from paths.root)
+    markerset: Optional[str] = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
 
     def __post_init__(self) -> None:
         require(bool(self.name) and "/" not in self.name, "dataset.name", self.name, "must be a non-empty folder name")
         require(self.reps >= 1, "dataset.reps", self.reps, "must be >= 1")
+        if self.source == Source.recorded:
+            require(bool(self.recorded_dir), "dataset.recorded_dir", self.recorded_dir,
+                    "must name the folder of the recordings for dataset.source=recorded")
+            require(bool(self.markerset), "dataset.markerset", self.markerset,
+                    "must name the marker-set file (conf/markerset/<name>.yaml or a path) for dataset.source=recorded")

@@ -9,25 +9,42 @@ import numpy as np
 
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.core.chest_frame import arm_in_chest_frame
-from pipeline.core.cluster_model import MARKER_SETS, cluster_model_from_static
-from pipeline.core.errors import DataError
+from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.markerset import MarkerSet
 from pipeline.core.trials import SubjectMarkers
 from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
+
+#: The marker model of a dataset whose manifest carries no marker set (the generated Phase Space data).
+DEFAULT_MARKER_MODEL = "rigid_support"
+
+
+def manifest_markerset(manifest: dict[str, Any], where: Path) -> MarkerSet | None:
+    """The marker set a recorded dataset's manifest carries (``marker_set``), or None (generated data)."""
+    if "marker_set" not in manifest:
+        return None
+    try:
+        return MarkerSet.from_dict(manifest["marker_set"], str(where))
+    except ConfigError as exc:
+        raise DataError(f"{exc} (the dataset's marker set; rerun +stage=synth)") from exc
+
 
 def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float) -> RigidSupportMarkerModel:
     """The marker model of one subject for the dataset's marker set.
 
-    ``rigid_support`` (Phase Space supports, synthetic data) is the same for
-    every subject; a cluster set (recorded data) is built from the subject's
-    static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`).
+    Generated data (no ``marker_set`` in the manifest) use the Phase Space
+    supports (:class:`~pipeline.core.markers.RigidSupportMarkerModel`), the
+    same for every subject. A recorded dataset's manifest carries its marker
+    set (:mod:`pipeline.core.markerset`): a ``rigid_support`` set gives the
+    same model for every subject, a ``cluster`` set one built from the
+    subject's static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`).
     """
-    marker_set = manifest.get("marker_model", "rigid_support")
-    if marker_set == "rigid_support":
+    mset = manifest_markerset(manifest, raw_dir / MANIFEST)
+    if mset is None:
         return RigidSupportMarkerModel(hand_length_mm=hand_length_mm)
-    if marker_set not in MARKER_SETS:
-        raise DataError(f"{raw_dir / MANIFEST}: no marker model for the marker set {marker_set!r}")
+    if not mset.needs_static:
+        return mset.marker_model(hand_length_mm)
     path = raw_dir / STATIC_FILE
     table = read_table(path, filters=[("subject", "=", subject)], producer="synth")
     trials = trials_from_table(table, tuple(manifest["static_markers"]), where=str(path))
@@ -35,27 +52,29 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
         raise DataError(f"{path}: no static trial for subject {subject}")
     static = {n: np.nanmean(trials[0].markers_mm[:, i], axis=0) for i, n in enumerate(trials[0].marker_names)}
     try:
-        return cluster_model_from_static(static, MARKER_SETS[marker_set], hand_length_mm=hand_length_mm)
+        return mset.marker_model(hand_length_mm, static)
     except DataError as exc:
         raise DataError(f"{path}, subject {subject}: {exc}") from exc
 
 
 def check_marker_names(manifest: dict[str, Any], where: Path) -> None:
     """The dataset's marker set must have a marker model, and its markers must be there."""
-    marker_set = manifest.get("marker_model", "rigid_support")
+    marker_model = manifest.get("marker_model", DEFAULT_MARKER_MODEL)
     arm = tuple(manifest.get("arm_markers", ()))
     chest = tuple(manifest.get("chest_markers", ()))
-    if marker_set == "rigid_support":
+    mset = manifest_markerset(manifest, where)
+    if mset is not None and marker_model == str(mset.model.kind):
+        expected_arm, expected_ref = mset.model_markers, mset.trunk_markers
+    elif mset is None and marker_model == DEFAULT_MARKER_MODEL:
         expected_arm, expected_ref = RigidSupportMarkerModel().marker_names, CHEST_MARKER_NAMES
-    elif marker_set in MARKER_SETS:
-        expected_arm, expected_ref = MARKER_SETS[marker_set].arm_markers, MARKER_SETS[marker_set].trunk_markers
     else:
         raise DataError(
-            f"{where}: the dataset's marker set is {marker_set!r}, for which no marker model is plugged in; "
-            f"known sets: rigid_support, {', '.join(MARKER_SETS)}"
+            f"{where}: the dataset's marker model is {marker_model!r}, for which no marker model is plugged in; "
+            f"known: {DEFAULT_MARKER_MODEL} (generated data), or a marker set in the manifest (marker_set, "
+            "written by +stage=synth with dataset.source=recorded)"
         )
     missing_arm = [n for n in expected_arm if n not in arm]
-    if missing_arm or (marker_set == "rigid_support" and arm != tuple(expected_arm)):
+    if missing_arm or (mset is None and arm != tuple(expected_arm)):
         raise DataError(f"{where}: arm_markers {list(arm)} are not the marker model's {list(expected_arm)}")
     if chest != tuple(expected_ref):
         raise DataError(f"{where}: chest_markers {list(chest)} are not the trunk reference's {list(expected_ref)}")

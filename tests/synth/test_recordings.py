@@ -11,13 +11,15 @@ import pytest
 
 from pipeline.core.artifacts.raw import read_subject_trials
 from pipeline.core.errors import DataError
-from pipeline.stages.synth import ue_adl
-from pipeline.stages.synth.recordings import detect_format, read_recording, write_c3d
+from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.stages.synth import importer
+from pipeline.stages.synth.recordings import detect_format, read_c3d, read_labels, read_recording, write_c3d
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
 needs_ue_adl = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
 NAMES = ("RSHO1", "RUAR1", "RHAN1")
+UE_ADL_SET = load_markerset(MARKERSET_DIR / "ue_adl.yaml")
 
 
 def _markers(rng: np.random.Generator, n_frames: int = 40) -> np.ndarray:
@@ -237,12 +239,12 @@ def test_ue_adl_layout_accepts_c3d_under_the_same_names(tmp_path: Path) -> None:
         csv = folder / "ADL002" / f"{stem}.csv"
         trial = read_recording(csv)
         write_c3d(csv.with_suffix(".c3d"), trial.rate_hz, trial.marker_names, trial.markers_mm)
-        with pytest.raises(DataError, match=f"both {csv} and {csv.with_suffix('.c3d')} exist"):
-            ue_adl.check_selection(folder, [2], [12], 2)
+        with pytest.raises(DataError, match=f"both {csv} and {csv.with_suffix('.c3d')} are .*: keep one"):
+            importer.check_selection(folder, UE_ADL_SET, [2], [12], 2)
         csv.unlink()
-    files = ue_adl.check_selection(folder, [2], [12], 2)
-    assert [p.name for p in files.values()] == ["ADL002DR1.c3d", "ADL002DR2.csv"]
-    assert ue_adl.static_file(folder, 2).name == "ADL002_static.c3d"
+    selection = importer.check_selection(folder, UE_ADL_SET, [2], [12], 2)
+    assert [p.name for p in selection.trials.values()] == ["ADL002DR1.c3d", "ADL002DR2.csv"]
+    assert selection.statics[2].name == "ADL002_static.c3d"
     for stem in ("ADL002DR1", "ADL002_static"):
         from_c3d = read_recording(folder / "ADL002" / f"{stem}.c3d")
         from_csv = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
@@ -266,5 +268,5 @@ def test_stage_imports_c3d_trials_like_their_csv(tmp_path: Path) -> None:
     ]
     _, ctx = run_stage("synth", overrides, tmp_path / "run")
     (imported,) = read_subject_trials(ctx.raw_dir, 2)
-    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
+    names = UE_ADL_SET.trial_markers
     np.testing.assert_array_equal(imported.select(names), trial.select(names).astype(np.float32))

@@ -1,4 +1,4 @@
-"""Import of the recorded UE-ADL Vicon trials (pipeline.stages.synth.ue_adl)."""
+"""Import of the recorded UE-ADL Vicon trials through conf/markerset/ue_adl.yaml (pipeline.stages.synth.importer)."""
 
 from __future__ import annotations
 
@@ -9,18 +9,21 @@ import pytest
 
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
-from pipeline.stages.synth import ue_adl
+from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.stages.synth import importer
+from pipeline.stages.synth.recordings import read_vicon_trajectories
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
 pytestmark = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
+MARKERSET = load_markerset(MARKERSET_DIR / "ue_adl.yaml")
 
 
 def test_reads_a_vicon_trajectories_export() -> None:
-    trial = ue_adl.read_vicon_trajectories(UE_ADL / "ADL001" / "ADL001DR1.csv")
+    trial = read_vicon_trajectories(UE_ADL / "ADL001" / "ADL001DR1.csv")
     assert trial.rate_hz == 100.0
     assert trial.marker_names[:2] == ("RSHO1", "RSHO2")
-    assert set(ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS) <= set(trial.marker_names)
+    assert set(MARKERSET.trial_markers) <= set(trial.marker_names)
     # First data row of the file: RSHO1 at (127.093002, -276.935394, 354.727570) mm.
     np.testing.assert_allclose(trial.markers_mm[0, 0], [127.093002, -276.935394, 354.727570])
     assert trial.markers_mm.shape == (770, len(trial.marker_names), 3)
@@ -30,21 +33,21 @@ def test_malformed_file_is_named(tmp_path: Path) -> None:
     bad = tmp_path / "ADL001DR1.csv"
     bad.write_text("Something else\n100\n")
     with pytest.raises(DataError, match=f"{bad}: line 1"):
-        ue_adl.read_vicon_trajectories(bad)
+        read_vicon_trajectories(bad)
     text = (UE_ADL / "ADL001" / "ADL001DR1.csv").read_text(encoding="utf-8-sig").splitlines()
     text[7] = text[7].replace(text[7].split(",")[3], "oops", 1)
     bad.write_text("\n".join(text) + "\n")
     with pytest.raises(DataError, match="non-numeric"):
-        ue_adl.read_vicon_trajectories(bad)
+        read_vicon_trajectories(bad)
 
 
 def test_selection_errors_name_what_is_missing() -> None:
-    with pytest.raises(ConfigError, match=r"dataset.tasks \[1\] have no UE-ADL recording"):
-        ue_adl.check_selection(UE_ADL, [1], [1], 1)
-    with pytest.raises(ConfigError, match="lacks trial"):
-        ue_adl.check_selection(UE_ADL, [7], [12], 1)
-    with pytest.raises(ConfigError, match="trials 1-5"):
-        ue_adl.check_selection(UE_ADL, [1], [12], 6)
+    with pytest.raises(ConfigError, match=r"dataset.tasks \[1\] have no recording in the task map of .*ue_adl\.yaml"):
+        importer.check_selection(UE_ADL, MARKERSET, [1], [1], 1)
+    with pytest.raises(ConfigError, match=r"dataset.recorded_dir=.* lacks trial\(s\) \[\(7, 12, 1\)\]"):
+        importer.check_selection(UE_ADL, MARKERSET, [7], [12], 1)
+    with pytest.raises(ConfigError, match=r"dataset.reps=6: .* repetitions \(trials\) 1-5"):
+        importer.check_selection(UE_ADL, MARKERSET, [1], [12], 6)
 
 
 def test_stage_imports_trials_in_the_raw_layout(tmp_path: Path) -> None:
@@ -53,12 +56,13 @@ def test_stage_imports_trials_in_the_raw_layout(tmp_path: Path) -> None:
     ]
     _, ctx = run_stage("synth", overrides, tmp_path / "run")
     manifest = read_manifest(ctx.raw_dir)
-    assert manifest["source"] == "ue_adl" and manifest["marker_model"] == ue_adl.MARKER_MODEL
+    assert manifest["source"] == "recorded" and manifest["marker_model"] == "cluster"
+    assert manifest["marker_set"] == MARKERSET.to_dict()
     assert manifest["n_trials"] == 4
     trials = read_subject_trials(ctx.raw_dir, 2)
     assert [t.key for t in trials] == [(2, 9, 1), (2, 9, 2), (2, 12, 1), (2, 12, 2)]
-    direct = ue_adl.read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002DR1.csv")
-    np.testing.assert_allclose(trials[2].select(ue_adl.ARM_MARKERS), direct.select(ue_adl.ARM_MARKERS), rtol=1e-6)
+    direct = read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002DR1.csv")
+    np.testing.assert_allclose(trials[2].select(MARKERSET.arm_markers), direct.select(MARKERSET.arm_markers), rtol=1e-6)
     assert (ctx.raw_dir / "static.parquet").exists()
     assert (ctx.run_dir / "synth.rrd").exists()
 
@@ -77,5 +81,5 @@ def test_a_marker_set_without_a_model_is_refused_clearly(tmp_path: Path) -> None
     manifest = json.loads(manifest_path.read_text())
     manifest["marker_model"] = "skin_markers_v2"
     manifest_path.write_text(json.dumps(manifest))
-    with pytest.raises(Refused, match="marker set is 'skin_markers_v2', for which no marker model is plugged in"):
+    with pytest.raises(Refused, match="marker model is 'skin_markers_v2', for which no marker model is plugged in"):
         run_stage("calibrate", overrides, tmp_path / "run-cal")

@@ -1,4 +1,4 @@
-"""What a config selects for the synthetic dataset: task scripts, marker model, recorded folder; regenerating trials."""
+"""What a config selects for the dataset: task scripts, marker model, recorded folder and marker set; regenerating trials."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import Config
-from pipeline.core.context import RunContext, task_ids
+from pipeline.core.context import task_ids
 from pipeline.core.markers import RigidSupportMarkerModel
+from pipeline.core.markerset import MarkerSet, load_markerset, markerset_path
 from pipeline.stages.synth.generate import SyntheticSubject, generate_subject
 from pipeline.stages.synth.scripts import TaskLibrary, load_task_library
 
@@ -26,11 +27,14 @@ def task_library(cfg: Config) -> TaskLibrary:
 
 
 def recorded_dir(cfg: Config) -> Path:
-    """Folder of the recorded UE-ADL data (``dataset.recorded_dir`` or under ``paths.shared``)."""
-    if cfg.dataset.recorded_dir:
-        path = Path(cfg.dataset.recorded_dir).expanduser()
-        return path if path.is_absolute() else _root(cfg) / path
-    return RunContext.from_config(cfg, ".").shared_dir / "data" / "ue_adl"
+    """The folder of the recordings, ``dataset.recorded_dir`` (a relative path is from ``paths.root``)."""
+    path = Path(str(cfg.dataset.recorded_dir)).expanduser()
+    return path if path.is_absolute() else _root(cfg) / path
+
+
+def markerset(cfg: Config) -> MarkerSet:
+    """The marker-set file ``dataset.markerset`` names, validated (ConfigError naming the file and the key)."""
+    return load_markerset(markerset_path(str(cfg.dataset.markerset), _root(cfg)))
 
 
 def marker_model(cfg: Config) -> RigidSupportMarkerModel:

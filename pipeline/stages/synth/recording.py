@@ -6,11 +6,10 @@ from pathlib import Path
 
 from pipeline.config import Config
 from pipeline.core import rrlog
-from pipeline.core.artifacts.raw import read_subject_trials
+from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.trials import TrialKey
-from pipeline.stages.synth import ue_adl
 from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
 
@@ -26,7 +25,7 @@ def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
     if not cfg.rerun.enabled:
         return None
     chosen = set(logged_trials(cfg))
-    n_arm = len(ue_adl.ARM_MARKERS)
+    n_arm = len(read_manifest(ctx.raw_dir)["arm_markers"])
     path = ctx.run_dir / "synth.rrd"
     with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0

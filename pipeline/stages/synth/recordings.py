@@ -4,14 +4,24 @@
 and returns a :class:`RecordedTrial` (lab frame, mm, NaN where a marker is
 missing). Three formats:
 
-**C3D** (bytes 1-2: the parameter block pointer, then ``0x50``), read with
-``ezc3d``. Points ``['data']['points']`` (4, n_points, n_frames); rate
-``POINT:RATE``; labels ``POINT:LABELS`` continued by ``LABELS2``, ``LABELS3``...
-beyond 255 points, a ``Subject:`` prefix stripped; units ``POINT:UNITS`` (``m``,
-``cm`` or ``mm``; absent means mm) converted to mm. A sample is missing (NaN)
-if its residual is negative (the C3D rule for an invalid point) or if its three
-coordinates are exactly 0 (what many exporters write for an occluded marker).
-Analog data, force plates and the other groups are ignored.
+**C3D** (bytes 1-2: the parameter block pointer, then ``0x50``). Points
+(x, y, z, residual word per point and frame); rate ``POINT:RATE``; labels
+``POINT:LABELS`` continued by ``LABELS2``, ``LABELS3``... beyond 255 points, a
+``Subject:`` prefix stripped; units ``POINT:UNITS`` (``m``, ``cm`` or ``mm``;
+absent means mm) converted to mm. A sample is missing (NaN) if its residual is
+negative (the C3D rule for an invalid point) or if its three coordinates are
+exactly 0 (what many exporters write for an occluded marker). Analog data,
+force plates and the other groups are ignored.
+
+Two readers give the same result. ``ezc3d`` reads any C3D (Intel, DEC or MIPS
+processor, float or scaled-integer data), but it builds an object per point
+sample: nine tenths of its read time for a trial of 770 frames x 49 markers.
+The common case, an Intel file with float data (what Vicon, Qualisys,
+OptiTrack and Phase Space export), is read directly: :func:`_c3d_parameters`
+walks the parameter section (a list of group and parameter records) for the
+header and the ``POINT`` group, and the point block is one ``float32`` array
+read with numpy, its analog words skipped. Any other file, or one whose
+header and parameters disagree on the point or frame count, goes to ezc3d.
 
 **Vicon Nexus "Trajectories" CSV**: line 1 ``Trajectories``, line 2 the frame
 rate, line 3 ``Subject:Marker`` names (one every third column from the third),
@@ -54,9 +64,10 @@ the line or frame):
 from __future__ import annotations
 
 import io
-from collections import Counter
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -218,6 +229,33 @@ def _check_frames(path: Path, frames: np.ndarray, first_line: int) -> None:
         raise DataError(f"{path}: frame numbers are not consecutive (line {first_line + 1 + at})")
 
 
+def _vicon_names(path: Path, line3: str) -> tuple[str, ...]:
+    """Marker names of a Vicon Trajectories CSV's line 3 (``Subject:Marker`` every third column from the third)."""
+    cells = line3.split(",")
+    names = [c.split(":")[-1] for c in cells[2::3] if c]
+    if not names or any(cells[2 + 3 * i] == "" for i in range(len(names))):
+        raise DataError(f"{path}: line 3 should name a marker every third column from the third")
+    return _check_names(path, names)
+
+
+def _wide_names(path: Path, header: list[str]) -> tuple[str, ...]:
+    """Marker names of a wide CSV's header cells (``frame, time_s, <marker>_x_mm, <marker>_y_mm, <marker>_z_mm, ...``)."""
+    if tuple(header[:2]) != WIDE_HEADER:
+        raise DataError(f"{path}: line 1 should start with 'frame,time_s', got {','.join(header[:2])[:40]!r}")
+    columns = header[2:]
+    if not columns or len(columns) % 3:
+        raise DataError(f"{path}: line 1: {len(columns)} marker columns, expected three per marker")
+    names = []
+    for i in range(0, len(columns), 3):
+        stem = columns[i].removesuffix("_x_mm")
+        want = [f"{stem}_{a}_mm" for a in AXES]
+        if columns[i : i + 3] != want:
+            raise DataError(f"{path}: line 1, columns {i + 3}-{i + 5} should read {','.join(want)}, "
+                            f"got {','.join(columns[i:i + 3])}")
+        names.append(stem)
+    return _check_names(path, names)
+
+
 def read_vicon_trajectories(path: Path) -> RecordedTrial:
     """Read a Vicon Nexus "Trajectories" CSV export (see the module docstring)."""
     path = Path(path)
@@ -229,11 +267,7 @@ def read_vicon_trajectories(path: Path) -> RecordedTrial:
         rate = float(head[1].split(",")[0])
     except ValueError:
         raise DataError(f"{path}: line 2 should hold the frame rate, got {head[1][:40]!r}") from None
-    cells = head[2].split(",")
-    names = [c.split(":")[-1] for c in cells[2::3] if c]
-    if not names or any(cells[2 + 3 * i] == "" for i in range(len(names))):
-        raise DataError(f"{path}: line 3 should name a marker every third column from the third")
-    names = _check_names(path, names)
+    names = _vicon_names(path, head[2])
     if not rate > 0:
         raise DataError(f"{path}: line 2: frame rate {rate} is not positive")
     expected = 2 + 3 * len(names)
@@ -254,20 +288,7 @@ def read_wide_csv(path: Path) -> RecordedTrial:
     path = Path(path)
     lines = _read_text(path).splitlines(keepends=True)
     header = [c.strip() for c in (lines[0].rstrip("\r\n") if lines else "").split(",")]
-    if tuple(header[:2]) != WIDE_HEADER:
-        raise DataError(f"{path}: line 1 should start with 'frame,time_s', got {','.join(header[:2])[:40]!r}")
-    columns = header[2:]
-    if not columns or len(columns) % 3:
-        raise DataError(f"{path}: line 1: {len(columns)} marker columns, expected three per marker")
-    names = []
-    for i in range(0, len(columns), 3):
-        stem = columns[i].removesuffix("_x_mm")
-        want = [f"{stem}_{a}_mm" for a in AXES]
-        if columns[i : i + 3] != want:
-            raise DataError(f"{path}: line 1, columns {i + 3}-{i + 5} should read {','.join(want)}, "
-                            f"got {','.join(columns[i:i + 3])}")
-        names.append(stem)
-    names_t = _check_names(path, names)
+    names_t = _wide_names(path, header)
     end = _data_block(path, lines, 1, len(header))
     data = _parse_block(path, lines, 1, end, "frame, time or coordinates")
     _check_frames(path, data[:, 0], 1)
@@ -286,46 +307,222 @@ def read_wide_csv(path: Path) -> RecordedTrial:
     return RecordedTrial(path=path, rate_hz=round(1.0 / step, 3), markers_mm=markers, marker_names=names_t)
 
 
-def _c3d_labels(path: Path, point: dict, n_points: int) -> list[str]:
+def _c3d_labels(path: Path, point: dict[str, Any], n_points: int) -> list[str]:
+    """``POINT:LABELS`` continued by ``LABELS2``... for ``n_points`` points, each stripped of a ``Subject:`` prefix."""
     labels: list[str] = []
     for key in ["LABELS"] + [f"LABELS{k}" for k in range(2, 100)]:
         if len(labels) >= n_points or key not in point:
             break
-        labels.extend(str(v) for v in point[key]["value"])
+        labels.extend(str(v) for v in point[key])
     if len(labels) < n_points:
         raise DataError(f"{path}: POINT:LABELS names {len(labels)} of the {n_points} points")
     return [label.strip().split(":")[-1].strip() for label in labels[:n_points]]
 
 
-def read_c3d(path: Path) -> RecordedTrial:
-    """Read the 3D points of a C3D file with ezc3d (module docstring); analog data ignored."""
+#: C3D processor types (parameter section byte 4) and parameter data types.
+C3D_INTEL, C3D_DEC, C3D_MIPS = 84, 85, 86
+_C3D_TYPES = {-1: "S", 1: "<i1", 2: "<i2", 4: "<f4"}
+
+
+def _int8(byte: int) -> int:
+    """A byte read as a signed 8-bit integer."""
+    return byte - 256 if byte > 127 else byte
+
+
+def _c3d_parameters(buf: bytes) -> tuple[int, dict[str, dict[str, Any]]] | None:
+    """The processor type and the parameters of an Intel C3D, ``{group: {parameter: value}}``; None to defer to ezc3d.
+
+    A parameter's value is a list of str (character data, one string per
+    column of its first dimension) or a flat numpy array. Only Intel files are
+    parsed here (little-endian words, IEEE floats); None for any other
+    processor or a section that does not parse (ezc3d then reads the file and
+    names what is wrong).
+    """
+    if len(buf) < 512 or buf[1] != C3D_MAGIC or buf[0] < 1:
+        return None
+    start = (buf[0] - 1) * 512
+    if len(buf) < start + 4 or buf[start + 3] != C3D_INTEL:
+        return None
+    end = start + 512 * max(buf[start + 2], 1)
+    groups: dict[int, str] = {}
+    params: dict[int, dict[str, Any]] = defaultdict(dict)
+    at = start + 4
+    try:
+        while at + 2 <= min(end, len(buf)):
+            n_chars, gid = abs(_int8(buf[at])), _int8(buf[at + 1])
+            if n_chars == 0:
+                break
+            name = buf[at + 2 : at + 2 + n_chars].decode("latin-1").upper()
+            pointer = at + 2 + n_chars
+            offset = int(np.frombuffer(buf, "<i2", 1, pointer)[0])
+            body = pointer + 2
+            if gid < 0:
+                groups[-gid] = name
+            elif gid > 0:
+                kind = _int8(buf[body])
+                n_dims = buf[body + 1]
+                dims = list(buf[body + 2 : body + 2 + n_dims])
+                data = body + 2 + n_dims
+                if kind not in _C3D_TYPES:
+                    return None
+                if kind == -1:
+                    width = dims[0] if dims else 1
+                    count = int(np.prod(dims[1:])) if n_dims > 1 else 1
+                    raw = buf[data : data + width * count].decode("latin-1")
+                    params[gid][name] = [raw[i * width : (i + 1) * width] for i in range(count)]
+                else:
+                    params[gid][name] = np.frombuffer(buf, _C3D_TYPES[kind], int(np.prod(dims)) if dims else 1, data)
+            if offset == 0:
+                break
+            at = pointer + offset
+    except (ValueError, IndexError):
+        return None
+    return C3D_INTEL, {groups[g]: p for g, p in params.items() if g in groups}
+
+
+def _c3d_point_block(path: Path, buf: bytes, params: dict[str, dict[str, Any]]) -> np.ndarray | None:
+    """The point data (n_frames, n_points, 4) of an Intel float C3D, from the header and ``params``; None for ezc3d.
+
+    The header gives the point count, the analog words per frame, the frame
+    range, the scale (negative: float data) and the data start block; a frame
+    is ``4 n_points`` point words then the analog words, all float32.
+    """
+    header = np.frombuffer(buf, "<u2", 12, 0)
+    n_points, n_analog, first, last, start_block = (int(header[i]) for i in (1, 2, 3, 4, 8))
+    scale = float(np.frombuffer(buf, "<f4", 1, 12)[0])
+    point = params.get("POINT", {})
+    frames_param = point.get("FRAMES")
+    n_frames = last - first + 1
+    if not scale < 0 or n_frames < 1 or start_block < 1:
+        return None
+    if frames_param is not None and len(frames_param):
+        value = frames_param[0]
+        declared = int(value) & 0xFFFF if frames_param.dtype.kind == "i" else int(value)
+        if declared != n_frames:
+            return None  # more than 65535 frames or an inconsistent header: ezc3d knows the rules
+    used = point.get("USED")
+    if used is not None and len(used) and int(used[0]) != n_points:
+        return None
+    if n_points == 0:
+        return np.empty((n_frames, 0, 4), dtype=np.float32)
+    words = 4 * n_points + n_analog
+    offset = (start_block - 1) * 512
+    available = (len(buf) - offset) // (4 * words)
+    if available < n_frames:
+        raise DataError(f"{path}: the point data end after frame {max(available, 0)} of {n_frames} (the file is truncated?)")
+    block = np.frombuffer(buf, "<f4", n_frames * words, offset).reshape(n_frames, words)
+    return block[:, : 4 * n_points].reshape(n_frames, n_points, 4)
+
+
+def _c3d_fast(path: Path, buf: bytes) -> tuple[dict[str, Any], np.ndarray] | None:
+    """The ``POINT`` parameters and the point block of a C3D that numpy reads directly; None to defer to ezc3d."""
+    parsed = _c3d_parameters(buf)
+    if parsed is None:
+        return None
+    _, params = parsed
+    block = _c3d_point_block(path, buf, params)
+    return (params.get("POINT", {}), block) if block is not None else None
+
+
+def _c3d_ezc3d(path: Path) -> tuple[dict[str, Any], np.ndarray]:
+    """The ``POINT`` parameters and the point data (n_frames, n_points, 4: x, y, z, residual) as ezc3d reads them."""
     import ezc3d
 
-    path = Path(path)
     try:
         c3d = ezc3d.c3d(str(path))
     except Exception as exc:  # ezc3d raises RuntimeError, IOError, ... for a bad file
         raise DataError(f"{path}: not a readable C3D file ({type(exc).__name__}: {exc})") from exc
     points = c3d["data"]["points"]
-    point = c3d["parameters"]["POINT"]
-    if points.ndim != 3 or points.shape[1] == 0 or points.shape[2] == 0:
-        raise DataError(f"{path}: no 3D points ({points.shape[1] if points.ndim == 3 else 0} points, "
-                        f"{points.shape[-1] if points.ndim == 3 else 0} frames)")
-    n_points = points.shape[1]
-    names = _check_names(path, _c3d_labels(path, point, n_points))
-    units = str(point["UNITS"]["value"][0]).strip().lower() if "UNITS" in point and len(point["UNITS"]["value"]) else "mm"
+    if points.ndim != 3:
+        points = np.zeros((4, 0, 0))
+    residuals = c3d["data"]["meta_points"]["residuals"]
+    block = np.empty((points.shape[2], points.shape[1], 4))
+    block[..., :3] = points[:3].transpose(2, 1, 0)
+    block[..., 3] = residuals[0].T if residuals.size else 0.0
+    point = {k: v["value"] for k, v in c3d["parameters"]["POINT"].items() if isinstance(v, dict) and "value" in v}
+    return point, block
+
+
+def _c3d_units_rate(path: Path, point: dict[str, Any]) -> tuple[str, float]:
+    units_value = point.get("UNITS")
+    units = str(units_value[0]).strip().lower() if units_value is not None and len(units_value) else "mm"
     if units not in UNITS_MM:
         raise DataError(f"{path}: POINT:UNITS {units!r} is not one of {sorted(UNITS_MM)}")
-    rate = float(point["RATE"]["value"][0]) if "RATE" in point and len(point["RATE"]["value"]) else float("nan")
+    rate_value = point.get("RATE")
+    rate = float(rate_value[0]) if rate_value is not None and len(rate_value) else float("nan")
     if not rate > 0:
         raise DataError(f"{path}: POINT:RATE {rate} is not a positive frame rate")
-    markers = np.ascontiguousarray(points[:3].transpose(2, 1, 0)) * UNITS_MM[units]  # (n_frames, n_points, 3)
-    residuals = c3d["data"]["meta_points"]["residuals"][0].T  # (n_frames, n_points)
+    return units, rate
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+
+
+def read_c3d(path: Path, *, use_ezc3d: bool = False) -> RecordedTrial:
+    """Read the 3D points of a C3D file (module docstring); analog data ignored.
+
+    Parameters
+    ----------
+    use_ezc3d : bool
+        Read with ezc3d even where numpy reads the file directly (tests compare the two).
+    """
+    path = Path(path)
+    fast = None if use_ezc3d else _c3d_fast(path, _read_bytes(path))
+    point, block = fast if fast is not None else _c3d_ezc3d(path)
+    n_frames, n_points = block.shape[:2]
+    if n_points == 0 or n_frames == 0:
+        raise DataError(f"{path}: no 3D points ({n_points} points, {n_frames} frames)")
+    names = _check_names(path, _c3d_labels(path, point, n_points))
+    units, rate = _c3d_units_rate(path, point)
+    markers = block[..., :3].astype(np.float64) * UNITS_MM[units]  # (n_frames, n_points, 3)
     zero = markers == 0.0
-    invalid = (residuals < 0) | (zero[..., 0] & zero[..., 1] & zero[..., 2])
+    invalid = (block[..., 3] < 0) | (zero[..., 0] & zero[..., 1] & zero[..., 2])
     markers[invalid] = np.nan
     _check_scale(path, markers, units)
     return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names)
+
+
+def _c3d_labels_only(path: Path) -> tuple[str, ...]:
+    """The point labels of a C3D from its header and parameter section (the point data are not read)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(512)
+            if len(head) == 512 and head[1] == C3D_MAGIC and head[0] >= 2:
+                f.seek((head[0] - 1) * 512 + 2)
+                n_blocks = (f.read(1) or b"\x01")[0]
+                f.seek(0)
+                head = f.read((head[0] - 1 + max(n_blocks, 1)) * 512)
+    except OSError as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+    parsed = _c3d_parameters(head)
+    if parsed is not None:
+        point = parsed[1].get("POINT", {})
+        used = point.get("USED")
+        n_points = int(used[0]) if used is not None and len(used) else int(np.frombuffer(head, "<u2", 2, 0)[1])
+    else:
+        point, block = _c3d_ezc3d(path)
+        n_points = block.shape[1]
+    return _check_names(path, _c3d_labels(path, point, n_points))
+
+
+def read_labels(path: Path) -> tuple[str, ...]:
+    """The marker labels of a recording, from its header only (the format from the content)."""
+    path = Path(path)
+    fmt = detect_format(path)
+    if fmt == "c3d":
+        return _c3d_labels_only(path)
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            head = [f.readline() for _ in range(3)]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+    if fmt == "vicon_csv":
+        return _vicon_names(path, head[2].rstrip("\r\n"))
+    return _wide_names(path, [c.strip() for c in head[0].rstrip("\r\n").split(",")])
 
 
 def write_c3d(path: Path, rate_hz: float, marker_names: tuple[str, ...], markers_mm: FloatArray,

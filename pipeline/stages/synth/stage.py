@@ -10,11 +10,15 @@ Re-running with the same settings finds the dataset up to date and keeps it;
 other settings under the same name stop at start-up unless
 ``dataset.overwrite=true``.
 
-With ``dataset=ue_adl`` (``dataset.source=ue_adl``) the stage imports the
-recorded UE-ADL Vicon trials instead (:mod:`pipeline.stages.synth.ue_adl`).
-The motion model is in ``motion.py``, ``scripts.py``, ``subjects.py``,
-``measurement.py`` and ``generate.py``; writing in ``writer.py``; the
-recording in ``recording.py``.
+With ``dataset.source=recorded`` the stage imports recordings instead: the
+files of ``dataset.recorded_dir`` read as the marker-set file
+``dataset.markerset`` describes (:mod:`pipeline.core.markerset`,
+:mod:`pipeline.stages.synth.importer`; ``dataset=ue_adl`` sets all three for
+the shipped UE-ADL trials). ``synth.export=c3d`` also writes the dataset as
+C3D files. The motion model is in ``motion.py``, ``scripts.py``,
+``subjects.py``, ``measurement.py`` and ``generate.py``; writing in
+``writer.py``; reading recordings in ``recordings.py``; the Rerun recording
+in ``recording.py``.
 """
 
 from __future__ import annotations
@@ -26,14 +30,18 @@ from typing import Any
 
 from pipeline.config import Config
 from pipeline.config.dataset import Source
+from pipeline.config.synth import ExportFormat
 from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core.errors import ConfigError
 from pipeline.core.locks import exclusive_lock
-from pipeline.stages.synth import ue_adl
-from pipeline.stages.synth.library import recorded_dir, task_library
+from pipeline.stages.synth import importer
+from pipeline.stages.synth.library import markerset, recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
-from pipeline.stages.synth.writer import dataset_settings, json_roundtrip, write_dataset, write_recorded_dataset
+from pipeline.stages.synth.writer import (
+    EXPORT_DIR, EXPORT_RECORD, dataset_settings, export_c3d, json_roundtrip, recorded_selection, write_dataset,
+    write_recorded_dataset,
+)
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +50,12 @@ def validate(cfg: Config) -> None:
     """Check the dataset selection, the generator's options and the scripts at start-up."""
     subjects = subject_ids(cfg.dataset.subjects)
     tasks = task_ids(cfg.dataset.tasks)
-    if cfg.dataset.source == Source.ue_adl:
-        ue_adl.check_selection(recorded_dir(cfg), subjects, tasks, int(cfg.dataset.reps))
+    if cfg.dataset.source == Source.recorded:
+        if cfg.synth.export != ExportFormat.none:
+            raise ConfigError(f"synth.export={cfg.synth.export} exports the synthetic dataset; "
+                              "dataset.source=recorded is already a lab's recordings (use synth.export=none)")
+        mset = markerset(cfg)
+        importer.check_labels(recorded_selection(cfg, recorded_dir(cfg), mset), mset)
     else:
         library = task_library(cfg)
         unscripted = [t for t in tasks if t not in library.scripts]
@@ -94,12 +106,17 @@ def run(cfg: Config, ctx: RunContext) -> None:
             log.info("synth: %s is up to date (same settings); not regenerated", ctx.raw_dir)
         else:
             start = time.perf_counter()
-            writer = write_recorded_dataset if cfg.dataset.source == Source.ue_adl else write_dataset
+            writer = write_recorded_dataset if cfg.dataset.source == Source.recorded else write_dataset
             manifest = writer(cfg, ctx.raw_dir)
             log.info(
                 "synth: wrote %d trials, %d frames to %s in %.1f s",
                 manifest["n_trials"], manifest["n_frames"], ctx.raw_dir, time.perf_counter() - start,
             )
-    path = log_recorded(cfg, ctx) if cfg.dataset.source == Source.ue_adl else log_recording(cfg, ctx)
+        if cfg.synth.export == ExportFormat.c3d and not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
+            start = time.perf_counter()
+            folder = export_c3d(ctx.raw_dir)
+            log.info("synth: exported the dataset as C3D to %s in %.1f s (import it with dataset.source=recorded "
+                     "dataset.markerset=phase_space dataset.recorded_dir=%s)", folder, time.perf_counter() - start, folder)
+    path = log_recorded(cfg, ctx) if cfg.dataset.source == Source.recorded else log_recording(cfg, ctx)
     if path is not None:
         log.info("synth: Rerun recording %s", path)

@@ -1,4 +1,4 @@
-"""Writing the raw dataset (:mod:`pipeline.core.artifacts.raw`): generated, or imported from recordings."""
+"""Writing the raw dataset (:mod:`pipeline.core.artifacts.raw`): generated, or imported from recordings; its C3D export."""
 
 from __future__ import annotations
 
@@ -16,33 +16,37 @@ from pipeline.config import Config
 from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import (
     FORMAT, MANIFEST, MARKERS, MARKERS_FILE, STATIC_FILE, SUBJECT_PARAMS, TRUTH_DIR, TRUTH_JOINTS,
-    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE, markers_table, truth_joints_table,
+    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE, markers_table, read_manifest, read_subject_trials, truth_joints_table,
 )
 from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
 from pipeline.core.io import atomic_path, write_json, write_table, write_tables
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.trials import TrialKey
-from pipeline.stages.synth import ue_adl
-from pipeline.stages.synth.recordings import RecordedTrial, read_recording
-from pipeline.stages.synth.library import _generate, marker_model, recorded_dir, task_library
+from pipeline.stages.synth import importer
+from pipeline.stages.synth.recordings import RecordedTrial, read_recording, write_c3d
+from pipeline.stages.synth.library import _generate, marker_model, markerset, recorded_dir, task_library
 
 log = logging.getLogger(__name__)
 
 
 def dataset_settings(cfg: Config) -> dict[str, Any]:
     """Everything that determines the dataset's bytes (compared against the manifest)."""
-    if cfg.dataset.source == Source.ue_adl:
-        files = ue_adl.check_selection(recorded_dir(cfg), subject_ids(cfg.dataset.subjects),
-                                       task_ids(cfg.dataset.tasks), int(cfg.dataset.reps))
+    if cfg.dataset.source == Source.recorded:
+        folder, mset = recorded_dir(cfg), markerset(cfg)
+        selection = recorded_selection(cfg, folder, mset)
+        files = [*selection.trials.values(), *selection.statics.values()]
         return {
             "format": FORMAT,
-            "source": "ue_adl",
+            "source": "recorded",
             "subjects": subject_ids(cfg.dataset.subjects),
             "tasks": task_ids(cfg.dataset.tasks),
             "reps": int(cfg.dataset.reps),
-            "files": {p.name: p.stat().st_size for p in files.values()},
+            "marker_set": mset.to_dict(),
+            "files": {p.relative_to(folder).as_posix(): p.stat().st_size for p in files},
         }
+    synth = dataclasses.asdict(cfg.synth)
+    del synth["export"]  # an export is made from the dataset; it does not change it
     return {
         "format": FORMAT,
         "source": cfg.dataset.source,
@@ -50,10 +54,16 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         "tasks": task_ids(cfg.dataset.tasks),
         "reps": int(cfg.dataset.reps),
         "seed": int(cfg.dataset.seed),
-        "synth": dataclasses.asdict(cfg.synth),
+        "synth": synth,
         "hand_length_mm": float(cfg.arm.hand_length_mm),
         "joint_limits_rad": [list(map(float, r)) for r in cfg.arm.joint_limits_rad],
     }
+
+
+def recorded_selection(cfg: Config, folder: Path, mset) -> importer.RecordedSelection:
+    """The recordings the selection imports (ConfigError naming what the folder or the marker set lacks)."""
+    return importer.check_selection(folder, mset, subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks),
+                                    int(cfg.dataset.reps))
 
 
 def json_roundtrip(obj: Any) -> Any:
@@ -132,16 +142,24 @@ def _recorded_table(key: TrialKey, trial: RecordedTrial, names: tuple[str, ...])
 
 
 def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
-    """Import the selected UE-ADL right-arm trials (and static trials) atomically; returns the manifest."""
-    folder = recorded_dir(cfg)
-    subjects, tasks = subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks)
-    files = ue_adl.check_selection(folder, subjects, tasks, int(cfg.dataset.reps))
-    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
-    static_names = names + ue_adl.LANDMARKS
+    """Import the selected trials (and static trials) of ``dataset.recorded_dir`` atomically; returns the manifest.
+
+    The marker-set file (``dataset.markerset``) says which files are which
+    trials and which labels to keep: ``markers.parquet`` holds each trial's
+    arm markers (the segments', then the extra markers) and trunk markers in
+    that order, ``static.parquet`` each subject's static trial with the
+    landmarks after them. The manifest carries the marker set itself
+    (``marker_set``), so calibrate and identify build the marker model from
+    the dataset alone.
+    """
+    folder, mset = recorded_dir(cfg), markerset(cfg)
+    selection = recorded_selection(cfg, folder, mset)
+    tasks = task_ids(cfg.dataset.tasks)
+    names, static_names = mset.trial_markers, mset.static_markers
     stats = {"n_frames": 0, "durations_s": [], "rate_hz": set()}
 
     def trial_tables():
-        for (s, t, r), path in files.items():
+        for (s, t, r), path in selection.trials.items():
             trial = read_recording(path)
             stats["n_frames"] += trial.markers_mm.shape[0]
             stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
@@ -149,23 +167,62 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
             yield _recorded_table((s, t, r), trial, names)
 
     def static_tables():
-        for s in subjects:
-            trial = read_recording(ue_adl.static_file(folder, s))
-            yield _recorded_table((s, 0, 0), trial, static_names)
+        for s, path in selection.statics.items():
+            yield _recorded_table((s, 0, 0), read_recording(path), static_names)
 
     with atomic_path(raw_dir) as tmp:
         tmp.mkdir(parents=True)
         write_tables(trial_tables(), tmp / MARKERS_FILE, MARKERS)
-        write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
+        extra: dict[str, Any] = {}
+        if selection.statics:
+            write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
+            extra["static_markers"] = list(static_names)
         if len(stats["rate_hz"]) != 1:
             raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
         manifest = dataset_manifest(
-            cfg, source="ue_adl", rate_hz=stats["rate_hz"].pop(), marker_model=ue_adl.MARKER_MODEL,
-            arm_markers=list(ue_adl.ARM_MARKERS), chest_markers=list(ue_adl.TRUNK_MARKERS), n_trials=len(files),
-            n_frames=stats["n_frames"], durations_s=stats["durations_s"], static_markers=list(static_names),
-            task_labels={str(t): d for t, d in ue_adl.TASK_MAP.values() if t in tasks},
+            cfg, source="recorded", rate_hz=stats["rate_hz"].pop(), marker_model=str(mset.model.kind),
+            arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
+            n_frames=stats["n_frames"], durations_s=stats["durations_s"], marker_set=mset.to_dict(), **extra,
+            task_labels={str(t): mset.task_label(t) for t in tasks},
         )
         write_json(manifest, tmp / MANIFEST)
     return manifest
 
 
+#: The C3D export's folder in the raw dataset, its record, and the file name of a trial (the phase_space pattern).
+EXPORT_DIR = "c3d"
+EXPORT_RECORD = "export.json"
+
+
+def export_name(subject: int, task: int, rep: int) -> str:
+    """``S<subject>/S<subject>_T<task>_R<rep>.c3d``, the naming ``conf/markerset/phase_space.yaml`` reads."""
+    return f"S{subject:02d}/S{subject:02d}_T{task:02d}_R{rep}.c3d"
+
+
+def export_c3d(raw_dir: Path) -> Path:
+    """Write every trial of a raw dataset as one C3D file (``synth.export=c3d``), atomically; returns the folder.
+
+    The files go to ``<raw_dir>/c3d/`` as :func:`export_name` names them: the
+    lab-frame markers in mm (``POINT:UNITS`` ``mm``, ``POINT:RATE``,
+    ``POINT:LABELS``; an occluded sample has residual -1). The coordinates are
+    the dataset's own float32 values, which C3D stores exactly, so importing
+    the folder with ``dataset.markerset=phase_space`` gives back the same
+    ``markers.parquet`` content. No static trial is written: the Phase Space
+    marker model needs none (the supports' layouts are known and calibration
+    starts from the nominal parameters of the marker-set file).
+    """
+    manifest = read_manifest(raw_dir)
+    folder = raw_dir / EXPORT_DIR
+    rate_hz = float(manifest["rate_hz"])
+    n_trials = 0
+    with atomic_path(folder) as tmp:
+        tmp.mkdir(parents=True)
+        for subject in manifest["subjects"]:
+            for trial in read_subject_trials(raw_dir, subject):
+                path = tmp / export_name(*trial.key)
+                path.parent.mkdir(exist_ok=True)
+                write_c3d(path, rate_hz, trial.marker_names, trial.markers_mm)
+                n_trials += 1
+        write_json({"format": "pipeline-c3d-export/1", "dataset": manifest["name"], "markerset": "phase_space",
+                    "n_trials": n_trials, "rate_hz": rate_hz, "naming": export_name(1, 9, 1)}, tmp / EXPORT_RECORD)
+    return folder

@@ -1,0 +1,184 @@
+"""Which recordings a recorded dataset imports: the files of ``dataset.recorded_dir`` read through a marker-set file.
+
+The marker-set file (:mod:`pipeline.core.markerset`, ``conf/markerset/*.yaml``)
+says how a file name maps to a trial (``files.trial``, ``files.static``,
+``files.keep``, ``files.ignore``) and which recorded task is which paper task
+(``tasks``). This module finds the files under the folder (searched
+recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
+checks the selection against them at start-up, and checks that every selected
+file holds the labels the marker set names. The format of each file comes from
+its content (:func:`~pipeline.stages.synth.recordings.read_recording`), so a
+``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
+trial are an error naming both.
+
+Errors, each naming the file(s) and the key at fault:
+
+- the folder does not exist (``dataset.recorded_dir``);
+- a selected task is not in the task map, a repetition or a trial is absent;
+- files that match no pattern (listed, with the patterns);
+- a static trial missing for a subject (cluster models are built from it);
+- labels the marker set names that no recording has (listed against the
+  marker-set file), or that some files lack (listed per file).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.core.errors import ConfigError, DataError
+from pipeline.core.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
+from pipeline.core.trials import TrialKey
+from pipeline.stages.synth.recordings import read_labels
+
+#: At most this many file names in one error message.
+LISTED = 10
+
+
+@dataclass(frozen=True)
+class RecordedFiles:
+    """The recordings of a folder, by what their names say.
+
+    Attributes
+    ----------
+    trials : dict of TrialKey to Path
+        Movement trials, keyed by (subject, paper task, rep).
+    statics : dict of int to Path
+        Static trials, keyed by subject.
+    """
+
+    trials: dict[TrialKey, Path]
+    statics: dict[int, Path]
+
+
+@dataclass(frozen=True)
+class RecordedSelection:
+    """The files a selection imports, in import order (subject, task, rep), and the subjects' static trials."""
+
+    trials: dict[TrialKey, Path]
+    statics: dict[int, Path]
+
+
+def _listing(paths: list[Path], folder: Path) -> str:
+    names = [str(p.relative_to(folder)) for p in paths[:LISTED]]
+    more = f" and {len(paths) - LISTED} more" if len(paths) > LISTED else ""
+    return ", ".join(names) + more
+
+
+def _patterns(mset: MarkerSet) -> str:
+    text = f"files.trial {mset.files.trial.pattern!r}"
+    if mset.files.static is not None:
+        text += f", files.static {mset.files.static.pattern!r}"
+    return text
+
+
+def find_recordings(folder: Path, mset: MarkerSet) -> RecordedFiles:
+    """Every recording under ``folder``, classified by the marker set's file patterns.
+
+    Raises
+    ------
+    ConfigError
+        Listing the files that match no pattern, or whose name does not work
+        (e.g. a task label missing from the task map).
+    DataError
+        Naming both files when two are the same trial (e.g. ``.csv`` and ``.c3d``).
+    """
+    found: dict[TrialFile, list[Path]] = defaultdict(list)
+    unmatched: list[Path] = []
+    unusable: list[tuple[Path, str]] = []
+    for path in sorted(p for p in folder.rglob("*") if p.suffix.lower() in RECORDING_SUFFIXES and p.is_file()):
+        parsed = mset.parse_name(path.name)
+        if parsed is None:
+            unmatched.append(path)
+        elif isinstance(parsed, str):
+            if parsed != "skipped":
+                unusable.append((path, parsed))
+        else:
+            found[parsed].append(path)
+    if unusable:
+        path, why = unusable[0]
+        raise ConfigError(f"{mset.source}: {len(unusable)} file(s) under {folder} cannot be imported: "
+                          f"{_listing([p for p, _ in unusable], folder)} ({path.name}: {why})")
+    if unmatched:
+        raise ConfigError(
+            f"{mset.source}: {len(unmatched)} file(s) under dataset.recorded_dir={folder} match no file pattern "
+            f"({_patterns(mset)}; files.ignore for files that are not recordings): {_listing(unmatched, folder)}"
+        )
+    for which, paths in found.items():
+        if len(paths) > 1:
+            paths.sort(key=lambda p: (RECORDING_SUFFIXES.index(p.suffix.lower()), str(p)))
+            what = f"subject {which.subject}'s static trial" if which.task == 0 else f"trial {tuple(which.key)}"
+            raise DataError(f"both {paths[0]} and {paths[1]} are {what}: keep one")
+    trials = {w.key: p[0] for w, p in found.items() if w.task != 0}
+    statics = {w.subject: p[0] for w, p in found.items() if w.task == 0}
+    return RecordedFiles(trials=trials, statics=statics)
+
+
+def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: list[int], reps: int
+                    ) -> RecordedSelection:
+    """The files of the selection; ConfigError naming what the folder or the marker set lacks."""
+    if not folder.is_dir():
+        raise ConfigError(f"dataset.recorded_dir={folder}: no such folder (the folder of the recordings)")
+    unknown = [t for t in tasks if t not in mset.paper_tasks]
+    if unknown:
+        raise ConfigError(
+            f"dataset.tasks {unknown} have no recording in the task map of {mset.source}; its tasks are "
+            + ", ".join(f"{m.task} ({m.label})" for m in sorted(mset.tasks.values(), key=lambda m: m.task))
+        )
+    files = find_recordings(folder, mset)
+    if not files.trials:
+        raise ConfigError(f"dataset.recorded_dir={folder}: no recording matches files.trial "
+                          f"{mset.files.trial.pattern!r} of {mset.source}")
+    present_reps = sorted({k.rep for k in files.trials})
+    if reps > max(present_reps):
+        raise ConfigError(f"dataset.reps={reps}: the recordings in {folder} have repetitions (trials) "
+                          f"{present_reps[0]}-{present_reps[-1]}")
+    wanted = [TrialKey(s, t, r) for s in subjects for t in tasks for r in range(1, reps + 1)]
+    absent = [k for k in wanted if k not in files.trials]
+    if absent:
+        have = sorted({k.subject for k in files.trials})
+        raise ConfigError(f"dataset.recorded_dir={folder} lacks trial(s) {[tuple(k) for k in absent[:5]]}"
+                          f"{' and more' if len(absent) > 5 else ''} (subject, task, rep; subjects present: {have})")
+    statics = {s: files.statics[s] for s in subjects if s in files.statics}
+    if mset.needs_static:
+        lacking = [s for s in subjects if s not in statics]
+        if lacking:
+            raise ConfigError(
+                f"no static trial for subject(s) {lacking} under dataset.recorded_dir={folder}: the cluster model of "
+                f"{mset.source} is built from each subject's static trial, a file matching files.static "
+                f"{mset.files.static.pattern!r} (static trials found for subjects {sorted(files.statics)})"
+            )
+    return RecordedSelection(trials={k: files.trials[k] for k in wanted}, statics=statics)
+
+
+def check_labels(selection: RecordedSelection, mset: MarkerSet) -> None:
+    """Every selected file must hold every label the marker set names (read from the files' headers).
+
+    Raises
+    ------
+    ConfigError
+        Listing, against the marker-set file's keys, the labels that no selected recording has
+        (a label misspelt in the marker-set file).
+    DataError
+        Listing the files that lack labels the others have, and which.
+    """
+    needs = [(p, mset.trial_markers) for p in selection.trials.values()]
+    needs += [(p, mset.static_markers) for p in selection.statics.values()]
+    lacking: list[tuple[Path, list[str]]] = []
+    seen: set[str] = set()
+    for path, names in needs:
+        labels = set(read_labels(path))
+        seen |= labels
+        missing = [n for n in names if n not in labels]
+        if missing:
+            lacking.append((path, missing))
+    if not lacking:
+        return
+    nowhere = [n for n in mset.static_markers if n not in seen]
+    if nowhere:
+        raise ConfigError(f"{mset.source} names label(s) that no selected recording has: "
+                          f"{mset.describe_missing(nowhere)} (e.g. {lacking[0][0]} has {sorted(read_labels(lacking[0][0]))[:30]})")
+    listing = "; ".join(f"{p}: {mset.describe_missing(m)}" for p, m in lacking[:LISTED])
+    raise DataError(f"{len(lacking)} recording(s) lack label(s) that {mset.source} names: {listing}"
+                    + (f" and {len(lacking) - LISTED} more" if len(lacking) > LISTED else ""))
