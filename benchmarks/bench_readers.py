@@ -4,7 +4,9 @@ Converts one shipped UE-ADL trial (default ``ADL001/ADL001DR1.csv``) to C3D
 with ezc3d, then times :func:`pipeline.stages.synth.recordings.read_recording`
 on both files (the best and the median of ``--repeat`` reads each, after one
 warm-up read) and prints them side by side, next to issue 10's target (C3D
-import no slower than the CSV import).
+import no slower than the CSV import). A third row times the same C3D read
+entirely by ezc3d (``read_c3d(use_ezc3d=True)``, the reader for files the
+direct numpy path leaves to it): the baseline of the direct path.
 
 Usage: python benchmarks/bench_readers.py [--trial ADL001/ADL001DR1.csv] [--repeat 30] [--json PATH]
 """
@@ -42,7 +44,7 @@ def main() -> None:
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args()
 
-    from pipeline.stages.synth.recordings import read_recording, write_c3d
+    from pipeline.stages.synth.recordings import read_c3d, read_recording, write_c3d
 
     csv = UE_ADL / args.trial
     trial = read_recording(csv)
@@ -50,7 +52,9 @@ def main() -> None:
         c3d = Path(tmp) / (csv.stem + ".c3d")
         write_c3d(c3d, trial.rate_hz, trial.marker_names, trial.markers_mm)
         sizes = {"csv": csv.stat().st_size, "c3d": c3d.stat().st_size}
-        times = {"csv": _times_ms(read_recording, csv, args.repeat), "c3d": _times_ms(read_recording, c3d, args.repeat)}
+        times = {"csv": _times_ms(read_recording, csv, args.repeat), "c3d": _times_ms(read_recording, c3d, args.repeat),
+                 "c3d (ezc3d)": _times_ms(lambda p: read_c3d(p, use_ezc3d=True), c3d, args.repeat)}
+        sizes["c3d (ezc3d)"] = sizes["c3d"]
     n_frames, n_markers, _ = trial.markers_mm.shape
     rows = [
         {"format": fmt, "best (ms)": min(t), "median (ms)": statistics.median(t), "file (KiB)": sizes[fmt] / 1024}

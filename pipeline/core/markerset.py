@@ -485,21 +485,20 @@ class _Parser:
             self.fail("description", f"must be text, got {description!r}")
         model_kind = self.model_kind(doc["model"])
         trunk = self.trunk(doc["trunk"])
+        if model_kind == ModelKind.rigid_support and trunk.kind != TrunkKind.plate:
+            self.fail("model.kind", "rigid_support needs trunk.kind: plate (a trunk reference of known layout)")
+        if model_kind == ModelKind.cluster and trunk.kind != TrunkKind.sternum_acromions:
+            self.fail("model.kind", "cluster needs trunk.kind: sternum_acromions (the trunk frame of "
+                                    "pipeline/core/cluster_model.py)")
         segments = self.segments(doc["segments"], model_kind)
         extras = self.labels(doc["extra_markers"], "extra_markers", 0) if doc.get("extra_markers") is not None else ()
         landmarks = self.landmarks(doc.get("landmarks"), model_kind)
         model = self.model(doc["model"], model_kind)
         files = self.files(doc["files"])
         tasks = self.tasks(doc["tasks"])
-        if model_kind == ModelKind.rigid_support and trunk.kind != TrunkKind.plate:
-            self.fail("model.kind", "rigid_support needs trunk.kind: plate (a trunk reference of known layout)")
-        if model_kind == ModelKind.cluster:
-            if trunk.kind != TrunkKind.sternum_acromions:
-                self.fail("model.kind", "cluster needs trunk.kind: sternum_acromions (the trunk frame of "
-                                        "pipeline/core/cluster_model.py)")
-            if files.static is None:
-                self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
-                                          "static trial's file pattern")
+        if model_kind == ModelKind.cluster and files.static is None:
+            self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
+                                      "static trial's file pattern")
         every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
         repeated = sorted(n for n, c in Counter(every).items() if c > 1)
         if repeated:

@@ -13,7 +13,9 @@ from pipeline.core.artifacts.raw import read_subject_trials
 from pipeline.core.errors import DataError
 from pipeline.core.markerset import MARKERSET_DIR, load_markerset
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.recordings import detect_format, read_c3d, read_labels, read_recording, write_c3d
+from pipeline.stages.synth.recordings import (
+    C3D_DEC, C3D_MIPS, _c3d_fast, _c3d_parameters, detect_format, read_c3d, read_labels, read_recording, write_c3d,
+)
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
@@ -114,6 +116,82 @@ def test_unreadable_c3d_is_named(tmp_path: Path, rng: np.random.Generator) -> No
     cut.write_bytes((tmp_path / "t.c3d").read_bytes()[:1000])
     with pytest.raises(DataError, match=r"cut\.c3d"):
         read_recording(cut)
+
+
+def _c3d_with_analogs(path: Path, rng: np.random.Generator) -> np.ndarray:
+    """A C3D with 3 points (one zero sample, one invalid residual) and 2 analog channels at 10x the point rate."""
+    markers = _markers(rng, 10)
+    c3d = ezc3d.c3d()
+    points = np.ones((4, 3, 10))
+    points[:3] = markers.transpose(2, 1, 0)
+    points[:3, 1, 4] = 0.0
+    residuals = np.zeros((1, 3, 10))
+    residuals[0, 2, 7] = -1.0
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [120.0]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = ("P01:RSHO1", "P01:RUAR1", "RHAN1")
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"]["residuals"] = residuals
+    c3d["parameters"]["ANALOG"]["RATE"]["value"] = [1200.0]
+    c3d["parameters"]["ANALOG"]["LABELS"]["value"] = ("EMG1", "EMG2")
+    c3d["data"]["analogs"] = rng.normal(size=(1, 2, 100))
+    c3d.write(str(path))
+    return markers
+
+
+def _c3d_files(folder: Path, rng: np.random.Generator) -> list[Path]:
+    many = rng.uniform(-800.0, 800.0, (30, 300, 3))
+    many[3, 5] = np.nan
+    write_c3d(folder / "many.c3d", 100.0, tuple(f"S:M{i:03d}" for i in range(300)), many)  # LABELS2
+    write_c3d(folder / "metres.c3d", 150.0, NAMES, _markers(rng), units="m")
+    _c3d_with_analogs(folder / "analogs.c3d", rng)
+    return [folder / n for n in ("many.c3d", "metres.c3d", "analogs.c3d")]
+
+
+def test_c3d_read_directly_equals_ezc3d(tmp_path: Path, rng: np.random.Generator) -> None:
+    """The numpy reader of Intel float files gives exactly what ezc3d reads (points, NaN, labels, rate)."""
+    for path in _c3d_files(tmp_path, rng):
+        assert _c3d_fast(path, path.read_bytes()) is not None, path  # the direct path is taken
+        direct, reference = read_c3d(path), read_c3d(path, use_ezc3d=True)
+        assert direct.marker_names == reference.marker_names and direct.rate_hz == reference.rate_hz
+        assert direct.markers_mm.dtype == reference.markers_mm.dtype == np.float64
+        np.testing.assert_array_equal(direct.markers_mm, reference.markers_mm)
+        assert read_labels(path) == direct.marker_names
+
+
+def test_c3d_the_direct_reader_leaves_other_files_to_ezc3d(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng))
+    data = bytearray((tmp_path / "t.c3d").read_bytes())
+    start = (data[0] - 1) * 512
+    for processor in (C3D_DEC, C3D_MIPS):  # other float formats and byte orders
+        patched = bytearray(data)
+        patched[start + 3] = processor
+        assert _c3d_parameters(bytes(patched)) is None
+    patched = bytearray(data)
+    patched[12:16] = np.float32(0.1).tobytes()  # a positive scale: integer point data
+    assert _c3d_fast(tmp_path / "t.c3d", bytes(patched)) is None
+
+
+def test_c3d_cut_inside_the_point_data_names_the_frame(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng, 400))
+    data = (tmp_path / "t.c3d").read_bytes()
+    start = (int(np.frombuffer(data, "<u2", 1, 16)[0]) - 1) * 512  # the data start block, header word 9
+    (tmp_path / "cut.c3d").write_bytes(data[: start + 300 * 3 * 16 + 20])  # cut inside frame 301 (3 points x 16 bytes)
+    with pytest.raises(DataError, match=r"cut\.c3d: the point data end after frame 300 of 400 \(the file is truncated\?\)"):
+        read_recording(tmp_path / "cut.c3d")
+
+
+def test_labels_come_from_the_header_of_every_format(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, ("S:RSHO1", "RUAR1", "RHAN1"), _markers(rng))
+    _write_wide(tmp_path / "w.csv", _markers(rng))
+    assert read_labels(tmp_path / "t.c3d") == NAMES and read_labels(tmp_path / "w.csv") == NAMES
+    write_c3d(tmp_path / "d.c3d", 100.0, ("RSHO1", "RUAR1", "RSHO1"), _markers(rng))
+    with pytest.raises(DataError, match=r"d\.c3d: duplicate marker label\(s\) \['RSHO1'\]"):
+        read_labels(tmp_path / "d.c3d")
+
+
+@needs_ue_adl
+def test_labels_of_a_vicon_export(tmp_path: Path) -> None:
+    assert read_labels(UE_ADL / "ADL001" / "ADL001DR1.csv") == read_recording(UE_ADL / "ADL001" / "ADL001DR1.csv").marker_names
 
 
 # --- wide CSV ------------------------------------------------------------------------------------------------
