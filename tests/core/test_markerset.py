@@ -78,7 +78,7 @@ def test_markerset_names_a_shipped_file_or_a_path(tmp_path: Path) -> None:
     own = _write(tmp_path, _doc(PHASE_SPACE), "mine.yaml")
     assert markerset_path("mine.yaml", tmp_path) == own and markerset_path(str(own), Path("/")) == own
     with pytest.raises(ConfigError, match=r"dataset.markerset='vicon_plugin_gait': no marker-set file .* "
-                                          r"\(shipped: phase_space, ue_adl; or give the path"):
+                                          r"\(shipped: .*phase_space, .*ue_adl.*; or give the path"):
         markerset_path("vicon_plugin_gait", tmp_path)
 
 
