@@ -11,13 +11,17 @@ import pytest
 
 from pipeline.core.artifacts.raw import read_subject_trials
 from pipeline.core.errors import DataError
-from pipeline.stages.synth import ue_adl
-from pipeline.stages.synth.recordings import detect_format, read_recording, write_c3d
+from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.stages.synth import importer
+from pipeline.stages.synth.recordings import (
+    C3D_DEC, C3D_MIPS, _c3d_fast, _c3d_parameters, detect_format, read_c3d, read_labels, read_recording, write_c3d,
+)
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
 needs_ue_adl = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
 NAMES = ("RSHO1", "RUAR1", "RHAN1")
+UE_ADL_SET = load_markerset(MARKERSET_DIR / "ue_adl.yaml")
 
 
 def _markers(rng: np.random.Generator, n_frames: int = 40) -> np.ndarray:
@@ -112,6 +116,82 @@ def test_unreadable_c3d_is_named(tmp_path: Path, rng: np.random.Generator) -> No
     cut.write_bytes((tmp_path / "t.c3d").read_bytes()[:1000])
     with pytest.raises(DataError, match=r"cut\.c3d"):
         read_recording(cut)
+
+
+def _c3d_with_analogs(path: Path, rng: np.random.Generator) -> np.ndarray:
+    """A C3D with 3 points (one zero sample, one invalid residual) and 2 analog channels at 10x the point rate."""
+    markers = _markers(rng, 10)
+    c3d = ezc3d.c3d()
+    points = np.ones((4, 3, 10))
+    points[:3] = markers.transpose(2, 1, 0)
+    points[:3, 1, 4] = 0.0
+    residuals = np.zeros((1, 3, 10))
+    residuals[0, 2, 7] = -1.0
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [120.0]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = ("P01:RSHO1", "P01:RUAR1", "RHAN1")
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"]["residuals"] = residuals
+    c3d["parameters"]["ANALOG"]["RATE"]["value"] = [1200.0]
+    c3d["parameters"]["ANALOG"]["LABELS"]["value"] = ("EMG1", "EMG2")
+    c3d["data"]["analogs"] = rng.normal(size=(1, 2, 100))
+    c3d.write(str(path))
+    return markers
+
+
+def _c3d_files(folder: Path, rng: np.random.Generator) -> list[Path]:
+    many = rng.uniform(-800.0, 800.0, (30, 300, 3))
+    many[3, 5] = np.nan
+    write_c3d(folder / "many.c3d", 100.0, tuple(f"S:M{i:03d}" for i in range(300)), many)  # LABELS2
+    write_c3d(folder / "metres.c3d", 150.0, NAMES, _markers(rng), units="m")
+    _c3d_with_analogs(folder / "analogs.c3d", rng)
+    return [folder / n for n in ("many.c3d", "metres.c3d", "analogs.c3d")]
+
+
+def test_c3d_read_directly_equals_ezc3d(tmp_path: Path, rng: np.random.Generator) -> None:
+    """The numpy reader of Intel float files gives exactly what ezc3d reads (points, NaN, labels, rate)."""
+    for path in _c3d_files(tmp_path, rng):
+        assert _c3d_fast(path, path.read_bytes()) is not None, path  # the direct path is taken
+        direct, reference = read_c3d(path), read_c3d(path, use_ezc3d=True)
+        assert direct.marker_names == reference.marker_names and direct.rate_hz == reference.rate_hz
+        assert direct.markers_mm.dtype == reference.markers_mm.dtype == np.float64
+        np.testing.assert_array_equal(direct.markers_mm, reference.markers_mm)
+        assert read_labels(path) == direct.marker_names
+
+
+def test_c3d_the_direct_reader_leaves_other_files_to_ezc3d(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng))
+    data = bytearray((tmp_path / "t.c3d").read_bytes())
+    start = (data[0] - 1) * 512
+    for processor in (C3D_DEC, C3D_MIPS):  # other float formats and byte orders
+        patched = bytearray(data)
+        patched[start + 3] = processor
+        assert _c3d_parameters(bytes(patched)) is None
+    patched = bytearray(data)
+    patched[12:16] = np.float32(0.1).tobytes()  # a positive scale: integer point data
+    assert _c3d_fast(tmp_path / "t.c3d", bytes(patched)) is None
+
+
+def test_c3d_cut_inside_the_point_data_names_the_frame(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng, 400))
+    data = (tmp_path / "t.c3d").read_bytes()
+    start = (int(np.frombuffer(data, "<u2", 1, 16)[0]) - 1) * 512  # the data start block, header word 9
+    (tmp_path / "cut.c3d").write_bytes(data[: start + 300 * 3 * 16 + 20])  # cut inside frame 301 (3 points x 16 bytes)
+    with pytest.raises(DataError, match=r"cut\.c3d: the point data end after frame 300 of 400 \(the file is truncated\?\)"):
+        read_recording(tmp_path / "cut.c3d")
+
+
+def test_labels_come_from_the_header_of_every_format(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_c3d(tmp_path / "t.c3d", 100.0, ("S:RSHO1", "RUAR1", "RHAN1"), _markers(rng))
+    _write_wide(tmp_path / "w.csv", _markers(rng))
+    assert read_labels(tmp_path / "t.c3d") == NAMES and read_labels(tmp_path / "w.csv") == NAMES
+    write_c3d(tmp_path / "d.c3d", 100.0, ("RSHO1", "RUAR1", "RSHO1"), _markers(rng))
+    with pytest.raises(DataError, match=r"d\.c3d: duplicate marker label\(s\) \['RSHO1'\]"):
+        read_labels(tmp_path / "d.c3d")
+
+
+@needs_ue_adl
+def test_labels_of_a_vicon_export(tmp_path: Path) -> None:
+    assert read_labels(UE_ADL / "ADL001" / "ADL001DR1.csv") == read_recording(UE_ADL / "ADL001" / "ADL001DR1.csv").marker_names
 
 
 # --- wide CSV ------------------------------------------------------------------------------------------------
@@ -237,12 +317,12 @@ def test_ue_adl_layout_accepts_c3d_under_the_same_names(tmp_path: Path) -> None:
         csv = folder / "ADL002" / f"{stem}.csv"
         trial = read_recording(csv)
         write_c3d(csv.with_suffix(".c3d"), trial.rate_hz, trial.marker_names, trial.markers_mm)
-        with pytest.raises(DataError, match=f"both {csv} and {csv.with_suffix('.c3d')} exist"):
-            ue_adl.check_selection(folder, [2], [12], 2)
+        with pytest.raises(DataError, match=f"both {csv} and {csv.with_suffix('.c3d')} are .*: keep one"):
+            importer.check_selection(folder, UE_ADL_SET, [2], [12], 2)
         csv.unlink()
-    files = ue_adl.check_selection(folder, [2], [12], 2)
-    assert [p.name for p in files.values()] == ["ADL002DR1.c3d", "ADL002DR2.csv"]
-    assert ue_adl.static_file(folder, 2).name == "ADL002_static.c3d"
+    selection = importer.check_selection(folder, UE_ADL_SET, [2], [12], 2)
+    assert [p.name for p in selection.trials.values()] == ["ADL002DR1.c3d", "ADL002DR2.csv"]
+    assert selection.statics[2].name == "ADL002_static.c3d"
     for stem in ("ADL002DR1", "ADL002_static"):
         from_c3d = read_recording(folder / "ADL002" / f"{stem}.c3d")
         from_csv = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
@@ -266,5 +346,5 @@ def test_stage_imports_c3d_trials_like_their_csv(tmp_path: Path) -> None:
     ]
     _, ctx = run_stage("synth", overrides, tmp_path / "run")
     (imported,) = read_subject_trials(ctx.raw_dir, 2)
-    names = ue_adl.ARM_MARKERS + ue_adl.TRUNK_MARKERS
+    names = UE_ADL_SET.trial_markers
     np.testing.assert_array_equal(imported.select(names), trial.select(names).astype(np.float32))
