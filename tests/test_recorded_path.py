@@ -29,13 +29,21 @@ def _best_lag_correlation(reference: np.ndarray, ours: np.ndarray) -> float:
     return max(np.corrcoef(reference, ours[lag : lag + n])[0, 1] for lag in range(len(ours) - n + 1))
 
 
-def test_identified_elbow_follows_the_databases_elbow_angle(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory: pytest.TempPathFactory):
+    """Participant 2's forward reaching and drinking, trials 1-2, through synth, calibrate and identify."""
+    tmp_path = tmp_path_factory.mktemp("recorded")
     overrides = data_overrides(tmp_path, name="rec") + [
         "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[2]", "dataset.tasks=[9,12]", "dataset.reps=2",
         "rerun=off",
     ]
     for stage in ("synth", "calibrate", "identify"):
         _, ctx = run_stage(stage, overrides, tmp_path / f"run-{stage}")
+    return ctx
+
+
+def test_identified_elbow_follows_the_databases_elbow_angle(identified) -> None:
+    ctx = identified
     calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
     joints = pq.read_table(ctx.stage_dir("identify") / "joints").to_pandas()
@@ -46,6 +54,35 @@ def test_identified_elbow_follows_the_databases_elbow_angle(tmp_path: Path) -> N
         ours = np.rad2deg(trial.sort_values("frame").q4.to_numpy())
         assert _best_lag_correlation(elbow, ours) > 0.98, (task, rep)
         assert abs(np.ptp(ours) - np.ptp(elbow)) < 0.2 * np.ptp(elbow), (task, rep)
+
+
+def test_recorded_check_compares_every_identified_trial(identified, tmp_path: Path, capsys) -> None:
+    """``python -m pipeline.recorded_check`` on the identify output: one row per trial and angle, aligned by the fingertip."""
+    import json
+
+    from pipeline.recorded_check.__main__ import main
+
+    out = tmp_path / "check.json"
+    assert main([str(identified.stage_dir("identify")), "--recorded-dir", str(UE_ADL), "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "| elbow_flexion | 9 forward reaching (UE-ADL F) | 2 |" in table
+    result = json.loads(out.read_text())
+    trials = pd.DataFrame(result["trials"])
+    assert sorted(set(trials.trial)) == ["s02/t09/r1", "s02/t09/r2", "s02/t12/r1", "s02/t12/r2"]
+    assert set(trials.aligned_by) == {"fingertip_speed"} and result["not_compared"] == []
+    elbow = trials[trials.angle == "elbow_flexion"]
+    assert (elbow.r > 0.98).all() and (elbow.range_ratio.between(0.7, 1.3)).all()
+    assert (trials.lag_s.abs() <= 0.15 + 1e-9).all()  # within the searched window
+    summary = {(r["angle"], r["task"]): r for r in result["summary"]}
+    assert summary[("elbow_flexion", "all")]["n"] == 4
+
+
+def test_recorded_check_names_a_bad_source(tmp_path: Path, capsys) -> None:
+    from pipeline.recorded_check.__main__ import main
+
+    assert main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(tmp_path) in err
 
 
 def test_static_pose_reproduces_the_landmark_frames(rng: np.random.Generator) -> None:

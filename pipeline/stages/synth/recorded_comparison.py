@@ -17,6 +17,8 @@ task 17 (hat onto the head), forward reaching <-> the first reach of task 9
 with a reach across the body.
 
 Run ``python -m pipeline.stages.synth.recorded_comparison`` for the table.
+:func:`angle_files` and :func:`read_angles` also serve ``python -m
+pipeline.recorded_check`` (identified angles against the database's own).
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ from pipeline.core.errors import DataError
 
 ANGLE_FILE = re.compile(r"^(ADL\d{3})([ACDF])([LR])(\d)angles\.csv$")
 ELBOW_COLUMN = "elbow flexion-extension"
+SHOULDER_COLUMN = "Shoulder flexion-extension"
+#: The fingertip's speed (the onset/offset criterion); its unit is not stated (about 1/52 of mm/s).
+FINGER_SPEED_COLUMN = "Finger Velocity"
 # Columns 4.. of the angle files are the arm's joint angles (the first is finger velocity,
 # then three shoulder-girdle angles, which our model has no counterpart for).
 FIRST_ARM_COLUMN = 4
@@ -68,24 +73,49 @@ def _metrics(angles_rad: FloatArray, elbow_column: int, rate_hz: float) -> dict[
     }
 
 
+def angle_files(ue_adl_dir: Path, side: str | None = None) -> dict[tuple[int, str, str, int], Path]:
+    """The database's angle files under ``ue_adl_dir``, keyed by (participant, task letter, side, trial).
+
+    ``side`` (``"L"`` or ``"R"``) keeps one arm's files; None keeps both.
+    """
+    found = {}
+    for path in sorted(Path(ue_adl_dir).glob("ADL*/*angles.csv")):
+        m = ANGLE_FILE.match(path.name)
+        if m and (side is None or m.group(3) == side):
+            found[(int(m.group(1)[3:]), m.group(2), m.group(3), int(m.group(4)))] = path
+    return found
+
+
+def read_angles(path: Path) -> pd.DataFrame:
+    """One angle file (degrees; the finger speed in the first column), checked.
+
+    Raises
+    ------
+    DataError
+        Naming the file, if it lacks the elbow or shoulder column or holds a
+        non-numeric or missing value.
+    """
+    df = pd.read_csv(path)
+    missing = [c for c in (FINGER_SPEED_COLUMN, ELBOW_COLUMN, SHOULDER_COLUMN) if c not in df.columns]
+    if missing:
+        raise DataError(f"{path}: no column(s) {missing}")
+    values = df.apply(pd.to_numeric, errors="coerce")
+    if len(values) == 0 or not np.all(np.isfinite(values.to_numpy(dtype=float))):
+        raise DataError(f"{path}: non-numeric or missing values (or no rows)")
+    return values
+
+
 def recorded_metrics(ue_adl_dir: Path, side: str = "R", rate_hz: float = 100.0) -> pd.DataFrame:
     """Metrics of every recorded trial of one arm side (right by default, as our model)."""
-    files = sorted(p for p in Path(ue_adl_dir).glob("ADL*/*angles.csv") if ANGLE_FILE.match(p.name))
+    files = angle_files(ue_adl_dir, side)
     if not files:
-        raise DataError(f"no UE-ADL angle files (ADLnnnXYkangles.csv) under {ue_adl_dir}")
+        raise DataError(f"no UE-ADL angle files (ADLnnnXYkangles.csv) of side {side} under {ue_adl_dir}")
     rows = []
-    for path in files:
-        participant, task, file_side, trial = ANGLE_FILE.match(path.name).groups()
-        if file_side != side:
-            continue
-        df = pd.read_csv(path)
-        if ELBOW_COLUMN not in df.columns:
-            raise DataError(f"{path}: no column {ELBOW_COLUMN!r}")
+    for (participant, task, _, trial), path in files.items():
+        df = read_angles(path)
         angles = np.deg2rad(df.iloc[:, FIRST_ARM_COLUMN:].to_numpy(dtype=float))
-        if not np.all(np.isfinite(angles)):
-            raise DataError(f"{path}: non-numeric or missing joint angles")
         elbow = list(df.columns[FIRST_ARM_COLUMN:]).index(ELBOW_COLUMN)
-        rows.append({"participant": participant, "task": task, "trial": int(trial),
+        rows.append({"participant": f"ADL{participant:03d}", "task": task, "trial": trial,
                      **_metrics(angles, elbow, rate_hz)})
     return pd.DataFrame(rows)
 
