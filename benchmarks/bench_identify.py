@@ -9,8 +9,9 @@ subjects): frames per second of each, their ratio, and each one's RMSE
 against the truth, per joint. The goal of issue 3: at least 20x biorbd's
 frames per second on one core, with an accuracy no worse.
 
-What is timed: for this project, the per-trial initial fit, the forward
-filter and the RTS smoother (``identify.*`` defaults); for biorbd, its
+What is timed: for this project, the per-trial initial fit (robust, several starts), the forward
+filter and the RTS smoother, with the gate adapted to the data (a second pass only for trials
+whose gate rises above ``identify.gate_mm``; ``identify.*`` defaults); for biorbd, its
 ``reconstructFrame`` loop (its own first-frame initialisation included).
 Reading the markers and the chest-frame transform, shared by both, are not.
 
@@ -87,12 +88,13 @@ def ours_batch(markers_mm: np.ndarray, offsets: np.ndarray, chain, settings, ini
 
     ``settings`` is ``(IdentifyConfig, (lower, upper))``: the filter's options and D_q.
     """
-    from pipeline.stages.identify.ekf import initial_states, run_ekf
+    from pipeline.stages.identify.ekf import identify_batch, initial_states
 
     start = timer()
     options, limits = settings
-    x0, _ = initial_states(markers_mm, offsets, chain, limits, initial_frames)
-    q = run_ekf(markers_mm, offsets, chain, options, limits, x0).q_rad
+    x0, _ = initial_states(markers_mm, offsets, chain, limits, initial_frames, restart_ratio=options.restart_ratio,
+                           trim_mm=options.gate_mm, trim_sigmas=options.gate_sigmas)
+    q = identify_batch(markers_mm, offsets, chain, options, limits, x0)[0].q_rad
     return q, timer() - start
 
 

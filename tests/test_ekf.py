@@ -218,3 +218,107 @@ def test_the_hand_is_found_again_when_the_state_is_far_off(model) -> None:
     assert not res.n_gated[100:].any()
     assert np.all(res.used[100:, hand])
     assert np.all(rmse_deg(res.q_rad[110:], trial.q_rad[110:]) < 1.5)  # forward filter, unsmoothed chest frame
+
+
+def test_the_chi3_median_is_scipys() -> None:
+    from scipy.stats import chi
+
+    from pipeline.stages.identify.ekf import CHI3_MEDIAN
+
+    assert CHI3_MEDIAN == pytest.approx(chi(3).median(), rel=1e-12)
+
+
+def test_adaptive_gates_follow_the_noise_and_ignore_a_minority_of_ghosts(rng: np.random.Generator) -> None:
+    from pipeline.stages.identify.ekf import adaptive_gates
+
+    offsets = np.array([0, 4000, 8000, 8000 + 100])
+    d2 = np.empty((8100, 10))
+    d2[:4000] = np.sum(rng.normal(0.0, 1.0, (4000, 10, 3)) ** 2, axis=-1)  # camera noise, 1 mm
+    d2[4000:8000] = np.sum(rng.normal(0.0, 6.0, (4000, 10, 3)) ** 2, axis=-1)  # skin markers, 6 mm
+    d2[4000:8000, :3] = 80.0**2  # three of ten markers far off for the whole trial
+    d2[8000:] = np.nan  # a trial with nothing visible
+    gates = adaptive_gates(d2, offsets, floor_mm=15.0, n_sigma=5.0)
+    assert gates[0] == 15.0 and gates[2] == 15.0  # 5 sigma = 5 mm < the floor; no data: the floor
+    # the median of the pooled distances sits among the good markers: the gate follows their 6 mm, not the ghosts
+    assert 5.0 * 6.0 < gates[1] < 5.0 * 6.0 * 1.5 and gates[1] < 80.0
+    assert adaptive_gates(d2[:4000], offsets[:2], floor_mm=2.0, n_sigma=5.0)[0] == pytest.approx(5.0, rel=0.05)
+
+
+@pytest.mark.parametrize("damage", ["upper_arm_ghost", "three_forearm_ghosts", "labels_swapped_between_supports"])
+def test_the_initial_fit_is_not_pulled_by_ghosts_in_the_first_frames(model, damage: str) -> None:
+    rng = np.random.default_rng(7)
+    params = subject_params(rng)
+    chain = MarkerChain.from_model(model, params)
+    trials = [make_trial(rng, model, params, (1, t, 1), n_frames=100, occlusion=0.0) for t in range(1, 5)]
+    y, q, offsets = stacked(trials)
+    a = offsets[2]
+    upper, fore = np.arange(16)[model.support_slices["upper_arm"]], np.arange(16)[model.support_slices["forearm"]]
+    if damage == "upper_arm_ghost":
+        y[a:a + 10, upper[0]] += [150.0, -80.0, 60.0]
+    elif damage == "three_forearm_ghosts":
+        y[a:a + 10, fore[:3]] += [80.0, -80.0, 60.0]
+    else:
+        y[a:a + 10, fore[:2]] = y[a:a + 10, upper[:2]]
+    s = settings()
+    plain, _ = initial_states(y, offsets, chain, s.limits, 5)
+    robust, rms = initial_states(y, offsets, chain, s.limits, 5, restart_ratio=1.5, trim_mm=15.0, trim_sigmas=5.0)
+    truth = q[offsets[:-1] + 2]
+    assert np.degrees(np.abs(plain[2] - truth[2])).max() > 10.0  # the plain fit is pulled ...
+    assert np.degrees(np.abs(robust[2] - truth[2])).max() < 1.0  # ... the robust one is not
+    assert rms[2] < 5.0
+    # clean trials keep the plain fit (no sample beyond the floor: nothing refitted)
+    assert_array_equal(robust[[0, 1, 3]], plain[[0, 1, 3]])
+
+
+def test_a_start_in_the_wrong_basin_is_refitted_from_other_starts(subject, monkeypatch) -> None:
+    """The closed-form guess forced far off: the restart from the other trials' fits recovers the pose."""
+    import pipeline.stages.identify.ekf as ekf
+
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:4])
+    s = settings()
+    honest = ekf.pose_from_supports
+
+    def misled(markers, chain_, lo, hi):
+        guess = honest(markers, chain_, lo, hi)
+        guess[1] = lo  # every joint of trial 2 at its lower limit
+        return guess
+
+    monkeypatch.setattr(ekf, "pose_from_supports", misled)
+    stuck, stuck_rms = ekf.initial_states(y, offsets, chain, s.limits, 5)
+    found, rms = ekf.initial_states(y, offsets, chain, s.limits, 5, restart_ratio=1.5)
+    truth = q[offsets[:-1] + 2]
+    assert stuck_rms[1] > 20.0 and np.degrees(np.abs(stuck[1] - truth[1])).max() > 10.0
+    assert rms[1] < 5.0 and np.degrees(np.abs(found[1] - truth[1])).max() < 1.0
+
+
+def test_camera_noise_keeps_the_fixed_gate_and_its_result(subject) -> None:
+    """On data with ~0.5 mm noise the adapted gate stays at its floor: one pass, the fixed gate's angles."""
+    from pipeline.stages.identify.ekf import identify_batch
+
+    _, chain, trials = subject
+    y, _, offsets = stacked(trials)
+    s = settings()
+    x0, _ = initial_states(y, offsets, chain, s.limits, 5)
+    fixed = run_ekf(y, offsets, chain, s.options, s.limits, x0)
+    adapted, d2 = identify_batch(y, offsets, chain, s.options, s.limits, x0)
+    assert_array_equal(adapted.gate_mm, np.full(len(trials), 15.0))
+    assert_array_equal(adapted.q_rad, fixed.q_rad)
+    assert d2.shape == y.shape[:2] and np.array_equal(np.isnan(d2), np.isnan(y[..., 0]))
+
+
+def test_skin_marker_noise_raises_the_gate_and_keeps_the_samples(subject, rng: np.random.Generator) -> None:
+    """Noise of 5 mm per coordinate (residuals of ~8 mm, as a sliding skin-marker set shows) under a 15 mm gate: the fixed gate cuts a large share, the adapted one almost none."""
+    from pipeline.stages.identify.ekf import identify_batch
+
+    _, chain, trials = subject
+    y, q, offsets = stacked(trials[:2])
+    noisy = y + rng.normal(0.0, 5.0, y.shape)
+    s = settings(measurement_std_mm=5.0)
+    x0, _ = initial_states(noisy, offsets, chain, s.limits, 5)
+    fixed = run_ekf(noisy, offsets, chain, s.options, s.limits, x0)
+    adapted, _ = identify_batch(noisy, offsets, chain, s.options, s.limits, x0)
+    visible = np.isfinite(noisy[..., 0]).sum()
+    assert fixed.n_gated.sum() > 0.02 * visible
+    assert adapted.n_gated.sum() < 0.005 * visible and np.all(adapted.gate_mm > 20.0)
+    assert np.all(rmse_deg(adapted.q_rad, q) <= rmse_deg(fixed.q_rad, q) + 0.05)

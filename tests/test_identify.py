@@ -16,12 +16,35 @@ from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.artifacts.joints import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
 from pipeline.core.artifacts.joints import JOINTS, JOINTS_DIR, TRIALS_FILE
 from pipeline.core.rejections import rejected_file
+from pipeline.config.identify import IdentifyConfig
+from pipeline.core.trials import SubjectMarkers, TrialKey
+from pipeline.stages.identify.identification import identify_markers
+from tests.arm_synthetic import LIMITS, make_trial, subject_params
 from tests.identify_helpers import copy_calibration, copy_raw, damage, overrides_with
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
 
 REJECTED_FILE = rejected_file("identify")
 
 MODEL = RigidSupportMarkerModel()
+
+
+@pytest.fixture(scope="module")
+def model_subject():
+    """One subject's two trials in the chest frame (tests.arm_synthetic): elbow inside 2.2 rad, then beyond it."""
+    rng = np.random.default_rng(3)
+    model = RigidSupportMarkerModel()
+    params = subject_params(rng)
+    first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
+    while first.q_rad[:, 3].max() > 2.1:
+        first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
+    q = first.q_rad.copy()
+    q[:, 3] = 2.5 + 0.1 * np.sin(np.linspace(0, 3, len(q)))  # the second trial's elbow beyond 2.2 rad throughout
+    second = model.predict(q, params) + rng.normal(0.0, 0.5, (len(q), model.n_markers, 3))
+    y = np.concatenate([first.arm_chest_mm, second])
+    n = len(q)
+    subject = SubjectMarkers(1, [(1, 1, 1), (1, 2, 1)], [first.time_s, first.time_s], y, np.array([0, n, 2 * n]),
+                             np.ones(2 * n, bool), np.zeros(2 * n, bool), np.zeros(2, int))
+    return model, params, subject
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +135,8 @@ def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, t
     assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
 
 
-def test_trials_full_of_jumps_are_rejected(identified, tiny_dataset, tmp_path) -> None:
+def test_ghosts_are_gated_and_their_trial_kept_a_trial_that_fits_no_pose_rejected(identified, tiny_dataset, tmp_path) -> None:
+    """Rejection follows the achieved fit, not the share of gated samples."""
     _, base = identified
     raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
     offset = np.array([40.0, 25.0, -30.0])
@@ -122,13 +146,31 @@ def test_trials_full_of_jumps_are_rejected(identified, tiny_dataset, tmp_path) -
     ])
     overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
     run_stage("calibrate", overrides, tmp_path / "run-c")
-    _, ctx = run_stage("identify", overrides + ["identify.max_gated_fraction=0.05"], tmp_path / "run-i")
+    _, ctx = run_stage("identify", overrides, tmp_path / "run-i")
     rejected = {r["key"]: r["reason"] for r in read_table(ctx.stage_dir("identify") / REJECTED_FILE).to_pylist()}
-    assert sorted(rejected) == ["s01/t01/r1", "s02/t06/r2"]
-    assert "gate rejected" in rejected["s01/t01/r1"]
+    # two of 16 markers wrong: gated in every frame, the other 14 identify the trial, which is kept
     trials = read_table(ctx.stage_dir("identify") / TRIALS_FILE).to_pandas().set_index(["subject", "task", "rep"])
+    assert trials.loc[(1, 1, 1), "accepted"]
     assert trials.loc[(1, 1, 1), "n_gated"] >= 0.9 * 2 * trials.loc[(1, 1, 1), "n_frames"]
-    assert trials["accepted"].sum() == 10
+    rmse = per_trial_rmse_deg(ctx.stage_dir("identify") / JOINTS_DIR, tiny_dataset.raw_dir)
+    assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
+    # six of 16 moved together pull every update: no pose fits, and the residual says so
+    assert sorted(rejected) == ["s02/t06/r2"]
+    assert "marker residual RMS" in rejected["s02/t06/r2"] and "identify.max_residual_mm" in rejected["s02/t06/r2"]
+    # camera-level noise keeps the gate at its floor; the trial that fits no pose raised its own
+    assert (trials.drop(index=(2, 6, 2))["gate_mm"] == 15.0).all() and trials.loc[(2, 6, 2), "gate_mm"] > 15.0
+
+
+def test_angles_pinned_on_a_joint_limit_are_rejected(model_subject) -> None:
+    """Joint-angle plausibility: a trial whose elbow sits on the limit of D_q for most frames is rejected."""
+    chain_model, params, subject = model_subject
+    lower, upper = LIMITS[:, 0].copy(), LIMITS[:, 1].copy()
+    upper[3] = 2.2  # trial 1 stays below; trial 2 flexes the elbow past it all the time
+    out = identify_markers(1, chain_model, subject, params, IdentifyConfig(), (lower, upper), frozenset())
+    reasons = dict(out.rejected)
+    assert list(reasons) == [TrialKey(1, 2, 1)]
+    assert "joint limit of D_q" in reasons[TrialKey(1, 2, 1)] and "identify.max_clamped_fraction" in reasons[TrialKey(1, 2, 1)]
+    assert [q.accepted for q in out.quality] == [True, False]
 
 
 def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tmp_path) -> None:
@@ -177,7 +219,10 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
         ("identify.measurement_std_mm=0", "identify.measurement_std_mm"),
         ("identify.max_iterations=0", "identify.max_iterations"),
         ("identify.max_unobserved_fraction=2", "identify.max_unobserved_fraction"),
-        ("identify.max_gated_fraction=-0.1", "identify.max_gated_fraction"),
+        ("identify.max_clamped_fraction=-0.1", "identify.max_clamped_fraction"),
+        ("identify.gate_sigmas=-1", "identify.gate_sigmas"),
+        ("identify.restart_ratio=0.5", "identify.restart_ratio"),
+        ("identify.max_gated_fraction=0.2", "max_gated_fraction"),  # removed: rejection follows the achieved fit
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:

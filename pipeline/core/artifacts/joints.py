@@ -65,6 +65,7 @@ TRIALS = pa.schema(
         pa.field("init_rms_mm", pa.float64()),  # residual of the initial least-squares fit
         pa.field("n_missing", pa.int32(), nullable=False),  # marker samples missing (occluded or no chest fit)
         pa.field("n_gated", pa.int32(), nullable=False),  # marker samples rejected by the innovation gate
+        pa.field("gate_mm", pa.float64(), nullable=False),  # the trial's gate, adapted to its marker noise
         pa.field("n_no_marker_frames", pa.int32(), nullable=False),
         pa.field("n_support_missing_frames", pa.int32(), nullable=False),
         pa.field("n_clamped_frames", pa.int32(), nullable=False),

@@ -37,6 +37,11 @@ frames/s on one core either way).
 
 Robustness, beyond the paper:
 
+* **initial state from several starts** - each trial starts from a bounded
+  least-squares fit of its first frames; a fit that is suspect (much worse
+  than the subject's other trials, or beaten by another start before any
+  iteration) is redone from the subject's best-fitting trials' starts, the
+  zero pose and the middle of ``D_q``, keeping the best (:func:`initial_states`);
 * **iterated update** - when the update step exceeds ``relin_tol_rad`` (after a
   gap, or at the start) the measurement is re-linearised at the new estimate
   (Gauss-Newton on the MAP cost; the plain EKF is the first iteration);
@@ -48,7 +53,12 @@ Robustness, beyond the paper:
   the returning support is large but the update absorbs it. A support whose
   three or more visible markers all fail the gate is kept: every marker of a
   rigid support jumping at once is far less likely than a state that is off,
-  and gating it would lose that segment for good;
+  and gating it would lose that segment for good. The gate adapts to the
+  noise of the data (:func:`identify_batch`): each trial's gate is
+  ``max(gate_mm, gate_sigmas * sigma)`` with ``sigma`` a robust scale of the
+  trial's marker residuals after a first pass (:func:`adaptive_gates`), so a
+  skin-marker set whose markers sit 10 mm off a rigid model is not gated as
+  if every sample were a swap, while 1 mm camera noise keeps ``gate_mm``;
 * **joint limits** - every estimate is clamped to ``D_q``;
 * **Rauch-Tung-Striebel smoothing** - for a random walk (``F = I``) the
   smoother gain is ``C_k = P_{k|k} P_{k+1|k}^{-1} = I - Q P_{k+1|k}^{-1}``, so
@@ -61,6 +71,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.optimize import least_squares
 
 from pipeline.config.identify import IdentifyConfig
 from pipeline.core.kinematics import EXACT, workspace
@@ -95,6 +106,8 @@ class EkfResult:
         Filtered standard deviation of each joint angle.
     used : array of bool, shape (n_frames, m)
         Which marker samples entered the update.
+    gate_mm : array, shape (n_trials,)
+        The gate each trial was filtered with (mm).
     """
 
     q_rad: FloatArray
@@ -105,6 +118,7 @@ class EkfResult:
     innovation_ss_mm2: FloatArray
     flags: np.ndarray
     used: np.ndarray
+    gate_mm: FloatArray
 
 
 # ----------------------------------------------------------------------------- compiled kernels
@@ -241,6 +255,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     y : (N, m, 3) markers (chest frame, mm), NaN where missing
     offsets : (T + 1,) frame offsets of the trials in ``y``
     x0 : (T, 7) initial states; p0_var, q_var : (7,) diagonal of P_0 and Q
+    gate2 : (T,) squared gate of each trial (mm^2; inf: no gate)
     Outputs (filled): x_f (N, 7), Y_p (N, 7, 7) = inverse predicted covariances,
     var_f (N, 7) = diagonal of P_{k|k}, n_used, n_gated (N,), innov_ss (N,),
     flags (N,), used (N, m).
@@ -269,6 +284,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
     candidate = np.zeros(m_count, dtype=np.bool_)
     for trial in range(offsets.shape[0] - 1):
         a, z = offsets[trial], offsets[trial + 1]
+        g2 = gate2[trial]
         for i in range(7):
             x[i] = x0[trial, i]
             for j in range(7):
@@ -341,7 +357,7 @@ def _filter_batch(y, offsets, x0, p0_var, q_var, inv_r2, gate2, max_iter, relin_
                             ec -= J[mk, c, i] * delta[i]
                         s += ec * ec
                     seg_count[seg[mk]] += 1
-                    if s > gate2:
+                    if s > g2:
                         candidate[mk] = True
                         seg_out[seg[mk]] += 1
                 for mk in range(m_count):
@@ -503,37 +519,125 @@ def _fit_pose(y, frames, q0, seg, local, l_ua, l_fa, t, lo, hi, n_iter, q_out):
 
 
 @njit(cache=True)
-def _residual_ss(q, y, used, seg, local, l_ua, l_fa, t):
-    """Per-frame sum of squared marker distances |y - f(q)|^2 over used markers (mm^2)."""
-    n, m_count = used.shape
+def _marker_residuals(q, y, seg, local, l_ua, l_fa, t, out):
+    """out[k, m] = |y_km - f_m(q_k)|^2 (mm^2) for every marker sample; NaN where it is missing."""
+    n, m_count = out.shape
     work, origins, axes = workspace()
     pos = np.empty((m_count, 3))
     J = np.zeros((m_count, 3, 7))
-    out = np.zeros(n)
     for k in range(n):
         _markers_at(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, False)
-        s = 0.0
         for mk in range(m_count):
-            if used[k, mk]:
-                for c in range(3):
-                    d = y[k, mk, c] - pos[mk, c]
-                    s += d * d
-        out[k] = s
-    return out
+            s = 0.0
+            for c in range(3):
+                d = y[k, mk, c] - pos[mk, c]
+                s += d * d
+            out[k, mk] = s  # NaN propagates from a missing sample
 
 
 # ----------------------------------------------------------------------------- numpy front end
 
+#: Median length of a 3-D vector of independent standard normal coordinates (the chi distribution
+#: with 3 degrees of freedom, ``scipy.stats.chi(3).median()``): a marker with isotropic noise of std
+#: sigma per coordinate lies a median ``CHI3_MEDIAN * sigma`` from its true position.
+CHI3_MEDIAN = 1.5381722544550522
+#: Other trials of the batch whose initial fits are tried as starts (those with the lowest RMS).
+N_TRIAL_STARTS = 3
+
+
+def _fit(y, frames, q0, chain, lo, hi, n_iter, q_out):
+    """RMS (mm) of the bounded LM fit of one pose to ``frames`` from ``q0`` (``n_iter=0``: of ``q0`` itself)."""
+    return _fit_pose(y, frames, q0, chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm, chain.shoulder_mm,
+                     lo, hi, n_iter, q_out)
+
+
+def _outliers(d2: FloatArray, segment: np.ndarray, limit_mm: float) -> np.ndarray:
+    """Samples (F, m) beyond ``limit_mm``, except where they are every visible marker (3 or more) of a support in a frame.
+
+    The same rule as the filter's gate: every marker of a rigid support off at
+    once means the pose is off, not that they all jumped.
+    """
+    out = d2 > limit_mm**2  # NaN (missing) compares False
+    visible = np.isfinite(d2)
+    for g in range(3):
+        cols = segment == g
+        n_vis, n_out = visible[:, cols].sum(axis=1), out[:, cols].sum(axis=1)
+        keep = (n_vis >= 3) & (n_out == n_vis)
+        out[np.ix_(keep, cols)] = False
+    return out
+
+
+def _robust_refit(y: FloatArray, q: FloatArray, chain: MarkerChain, lo: FloatArray, hi: FloatArray,
+                  floor_mm: float, n_sigma: float) -> tuple[FloatArray, float]:
+    """Refit ``q`` (7,), in place, without the swapped or ghost samples of ``y`` (F, m, 3); returns (y with them NaN, RMS).
+
+    Nothing happens unless a sample lies beyond ``floor_mm`` of the fit at ``q``.
+    Then a fit with a robust loss (scipy ``least_squares``, ``soft_l1`` with the
+    scale ``sigma`` of the residuals at ``q``, bounded by ``D_q``) finds the pose
+    the majority of the markers agree on, even where a ghost has pulled every
+    residual of the plain fit past the floor; the samples beyond the gate of
+    that fit (``max(floor_mm, n_sigma * sigma)``, :func:`adaptive_gates`) are
+    left out (a support whose every visible marker is out is kept, as in the
+    filter's gate) and the plain fit is redone on the rest.
+    """
+    F = len(y)
+    index = np.arange(F, dtype=np.int64)
+    d2 = marker_residuals_mm2(np.repeat(q[None], F, axis=0), y, chain)
+    visible = np.isfinite(d2)
+    if not np.any(d2[visible] > floor_mm**2):
+        return y, float(np.sqrt(np.mean(d2[visible])))
+    # The loss's scale is the floor's sigma, not the residuals' (a fit pulled by many ghosts inflates
+    # them all, and a scale taken from them would make the loss quadratic again).
+    scale = floor_mm / max(n_sigma, 1.0)
+    mask = np.repeat(visible[..., None], 3, axis=2)
+
+    def residuals(x: FloatArray) -> FloatArray:
+        return (chain.predict(np.repeat(x[None], F, axis=0))[0] - y)[mask]
+
+    def jacobian(x: FloatArray) -> FloatArray:
+        return chain.predict(np.repeat(x[None], F, axis=0))[1][mask]
+
+    inside = np.clip(q, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    fit = least_squares(residuals, inside, jac=jacobian, bounds=(lo, hi), loss="soft_l1", f_scale=scale, max_nfev=50)
+    d2 = marker_residuals_mm2(np.repeat(fit.x[None], F, axis=0), y, chain)
+    sigma = float(np.sqrt(np.median(d2[visible]))) / CHI3_MEDIAN
+    out = _outliers(d2, chain.segment, max(floor_mm, n_sigma * sigma))
+    kept = np.where(out[..., None], np.nan, y)
+    rms = _fit(kept, index, fit.x, chain, lo, hi, 30, q)
+    return kept, rms
+
 
 def initial_states(
     markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, limits_rad: tuple[FloatArray, FloatArray],
-    n_frames: int,
+    n_frames: int, *, restart_ratio: float | None = None, trim_mm: float | None = None, trim_sigmas: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """Per-trial initial state: a bounded least-squares fit of the first frames.
+    """Per-trial initial state: a robust bounded least-squares fit of the first frames, from several starts.
 
     The first ``n_frames`` frames where every support is seen (or, failing
-    that, the first frames with any marker) are fitted with one static pose,
-    starting from the closed-form support estimate of the first of them.
+    that, the first frames with any marker) are fitted with one static pose
+    (compiled Levenberg-Marquardt), first from the closed-form support
+    estimate of the first of them. Two things can put that fit in the wrong
+    basin, and the filter would then follow the wrong branch for the whole
+    trial:
+
+    * a swapped or ghost marker in those frames pulls the fit (a ghost 150 mm
+      off moved the fitted angles by 14 deg in a test). With ``trim_mm``, the
+      fit is redone with a robust loss and without the samples beyond the
+      trial's gate (:func:`_robust_refit`, only where a sample lies beyond
+      ``trim_mm``; a trial without keeps its first fit);
+    * the local fit ends in another minimum. With ``restart_ratio``, a trial
+      whose fit RMS exceeds ``restart_ratio`` times the median RMS of the
+      batch's (one subject's) fits, or which one of the further starts fits
+      better before any iteration, is fitted again from those starts: the fits
+      of the :data:`N_TRIAL_STARTS` trials of the batch with the lowest RMS
+      (repetitions of daily-living tasks start from similar rest postures),
+      the zero pose and the middle of ``D_q``. The fit of lowest RMS is kept;
+      the first fit is replaced only by one better by more than 1 % (two
+      starts that reach the same minimum differ in the last digits, and a
+      trial that was right keeps its start).
+
+    Deterministic: the starts, their order and the trimmed samples follow from
+    the data.
 
     Parameters
     ----------
@@ -544,12 +648,17 @@ def initial_states(
         ``D_q``.
     n_frames : int
         Frames fitted (``identify.initial_frames``).
+    restart_ratio : float, optional
+        ``identify.restart_ratio``; None: the closed-form start only.
+    trim_mm, trim_sigmas : float
+        The gate's floor and width (``identify.gate_mm``, ``identify.gate_sigmas``); ``trim_mm`` None: no trimming.
 
     Returns
     -------
     x0 : array, shape (n_trials, 7)
     fit_rms_mm : array, shape (n_trials,)
-        RMS marker distance of the fit (NaN if the trial has no marker at all).
+        RMS marker distance of the kept fit over the samples it kept (NaN if
+        the trial has no marker at all).
     """
     n_trials = len(offsets) - 1
     x0 = np.empty((n_trials, 7))
@@ -568,18 +677,44 @@ def initial_states(
     firsts = np.array([f[0] if len(f) else 0 for f in chosen], dtype=np.int64)
     # One vectorised closed-form guess for all trials, then a compiled refinement each.
     guesses = pose_from_supports(markers_mm[firsts], chain, lo, hi) if n_trials else np.empty((0, 7))
+    fitted_y: list[FloatArray | None] = []  # each trial's fitted frames, outliers NaN
     for i, frames in enumerate(chosen):
         if len(frames) == 0:
             x0[i] = np.clip(np.zeros(7), lo, hi)
+            fitted_y.append(None)
             continue
-        rms[i] = _fit_pose(markers_mm, frames, guesses[i], chain.segment, chain.local_mm,
-                           chain.l_ua_mm, chain.l_fa_mm, chain.shoulder_mm, lo, hi, 30, x0[i])
+        y = np.ascontiguousarray(markers_mm[frames], dtype=float)
+        index = np.arange(len(frames), dtype=np.int64)
+        rms[i] = _fit(y, index, guesses[i], chain, lo, hi, 30, x0[i])
+        if trim_mm is not None:
+            y, rms[i] = _robust_refit(y, x0[i], chain, lo, hi, float(trim_mm), float(trim_sigmas))
+        fitted_y.append(y)
+    fitted = np.flatnonzero(np.isfinite(rms))
+    if restart_ratio is None or fitted.size == 0:
+        return x0, rms
+    typical = float(np.median(rms[fitted]))
+    best = fitted[np.argsort(rms[fitted], kind="stable")[:N_TRIAL_STARTS]]
+    generic = np.clip(np.stack([np.zeros(7), 0.5 * (lo + hi)]), lo, hi)
+    first_fits = x0.copy()
+    q_try = np.empty(7)
+    for i in fitted:
+        starts = [first_fits[j] for j in best if j != i] + list(generic)
+        y = fitted_y[i]
+        index = np.arange(len(y), dtype=np.int64)
+        before = min(_fit(y, index, q, chain, lo, hi, 0, q_try) for q in starts)
+        if not (rms[i] > restart_ratio * typical or before < rms[i]):
+            continue
+        for q in starts:
+            r = _fit(y, index, q, chain, lo, hi, 30, q_try)
+            if r < 0.99 * rms[i]:
+                rms[i] = r
+                x0[i] = q_try
     return x0, rms
 
 
 def run_ekf(
     markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: IdentifyConfig,
-    limits_rad: tuple[FloatArray, FloatArray], x0: FloatArray,
+    limits_rad: tuple[FloatArray, FloatArray], x0: FloatArray, gate_mm: FloatArray | None = None,
 ) -> EkfResult:
     """Filter (and smooth) a batch of trials in one compiled pass.
 
@@ -598,6 +733,8 @@ def run_ekf(
         ``D_q``; every estimate is clamped to it.
     x0 : array, shape (n_trials, 7)
         Initial states (see :func:`initial_states`).
+    gate_mm : array, shape (n_trials,), optional
+        Each trial's gate (see :func:`adaptive_gates`); default ``settings.gate_mm`` for all.
     """
     y = np.ascontiguousarray(markers_mm, dtype=float)
     n, m = y.shape[:2]
@@ -614,7 +751,11 @@ def run_ekf(
     innov = np.zeros(n)
     flags = np.zeros(n, dtype=np.uint8)
     used = np.zeros((n, m), dtype=np.bool_)
-    gate2 = np.inf if not np.isfinite(settings.gate_mm) else float(settings.gate_mm) ** 2
+    n_trials = len(offsets) - 1
+    gates = np.full(n_trials, float(settings.gate_mm)) if gate_mm is None else np.array(gate_mm, dtype=float)
+    if gates.shape != (n_trials,):
+        raise ValueError(f"gate_mm has shape {gates.shape}, not one gate per trial ({n_trials},)")
+    gate2 = np.where(np.isfinite(gates), gates, np.inf) ** 2
     _filter_batch(y, offsets, np.ascontiguousarray(x0, dtype=float), p0_var, q_var,
                   1.0 / settings.measurement_std_mm**2, gate2, int(settings.max_iterations),
                   float(settings.relin_tol_rad), chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm,
@@ -629,11 +770,87 @@ def run_ekf(
     else:
         x_s = x_f
     return EkfResult(q_rad=x_s, q_filtered_rad=x_f, std_rad=np.sqrt(var_f), n_used=n_used, n_gated=n_gated,
-                     innovation_ss_mm2=innov, flags=flags, used=used)
+                     innovation_ss_mm2=innov, flags=flags, used=used, gate_mm=gates)
 
 
-def residual_ss(q_rad: FloatArray, markers_mm: FloatArray, used: np.ndarray, chain: MarkerChain) -> FloatArray:
-    """Per-frame sum of squared distances (mm^2) between used markers and the model at ``q_rad``."""
-    return _residual_ss(np.ascontiguousarray(q_rad, dtype=float), np.ascontiguousarray(markers_mm, dtype=float),
-                        np.ascontiguousarray(used), chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm,
-                        chain.shoulder_mm)
+def marker_residuals_mm2(q_rad: FloatArray, markers_mm: FloatArray, chain: MarkerChain) -> FloatArray:
+    """Squared distance (mm^2) of every marker sample from the model at ``q_rad``, shape (n, m); NaN where missing."""
+    out = np.empty(markers_mm.shape[:2])
+    _marker_residuals(np.ascontiguousarray(q_rad, dtype=float), np.ascontiguousarray(markers_mm, dtype=float),
+                      chain.segment, chain.local_mm, chain.l_ua_mm, chain.l_fa_mm, chain.shoulder_mm, out)
+    return out
+
+
+def adaptive_gates(residuals_mm2: FloatArray, offsets: np.ndarray, floor_mm: float, n_sigma: float) -> FloatArray:
+    """Each trial's gate from the marker noise it shows: ``max(floor_mm, n_sigma * sigma)``.
+
+    ``sigma`` is a robust per-coordinate scale of the trial's marker
+    residuals: the median residual distance over every visible sample of the
+    trial divided by :data:`CHI3_MEDIAN` (for isotropic normal noise of std
+    ``sigma`` per coordinate, exactly ``sigma``). The median, not the mean: a
+    minority of swapped or ghost samples (what the gate is for) does not move
+    it. The distance itself, not its spread about each marker's own median: a
+    skin marker sitting a steady 20 mm off its cluster's rigid layout is model
+    error the gate must let through, not a jump. Pooled over the trial's
+    markers: one marker wrong for the whole trial stays outside the gate.
+    With camera noise of ~1 mm the gate stays at ``floor_mm``.
+
+    Parameters
+    ----------
+    residuals_mm2 : array, shape (n_frames, m)
+        Squared residual distances (:func:`marker_residuals_mm2`), NaN where missing.
+    offsets : array of int, shape (n_trials + 1,)
+    floor_mm : float
+        ``identify.gate_mm``.
+    n_sigma : float
+        ``identify.gate_sigmas``.
+
+    Returns
+    -------
+    array, shape (n_trials,)
+        Gates (mm); ``floor_mm`` for a trial without any visible sample.
+    """
+    gates = np.full(len(offsets) - 1, float(floor_mm))
+    for i, (a, z) in enumerate(zip(offsets[:-1], offsets[1:])):
+        d2 = residuals_mm2[a:z]
+        d2 = d2[np.isfinite(d2)]
+        if d2.size:
+            gates[i] = max(float(floor_mm), n_sigma * float(np.sqrt(np.median(d2))) / CHI3_MEDIAN)
+    return gates
+
+
+def identify_batch(
+    markers_mm: FloatArray, offsets: np.ndarray, chain: MarkerChain, settings: IdentifyConfig,
+    limits_rad: tuple[FloatArray, FloatArray], x0: FloatArray,
+) -> tuple[EkfResult, FloatArray]:
+    """The filter with each trial's gate adapted to the marker noise it shows (a second pass where it differs).
+
+    The first pass gates at ``settings.gate_mm``; the residuals of its
+    (smoothed) angles give each trial's gate (:func:`adaptive_gates` with
+    ``settings.gate_sigmas``; 0 keeps the fixed gate). Only the trials whose
+    gate rises above ``gate_mm`` are filtered again, so data with
+    camera-level noise costs one pass and gets the fixed gate's result.
+
+    Returns
+    -------
+    result : EkfResult
+        Of each trial's last pass (``result.gate_mm``: the gate it used).
+    residuals_mm2 : array, shape (n_frames, m)
+        Squared marker residuals at ``result.q_rad`` (NaN where missing).
+    """
+    res = run_ekf(markers_mm, offsets, chain, settings, limits_rad, x0)
+    d2 = marker_residuals_mm2(res.q_rad, markers_mm, chain)
+    if not settings.gate_sigmas > 0:
+        return res, d2
+    gates = adaptive_gates(d2, offsets, settings.gate_mm, settings.gate_sigmas)
+    redo = np.flatnonzero(gates > res.gate_mm)
+    if redo.size == 0:
+        return res, d2
+    frames = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in redo])
+    sub_offsets = np.concatenate([[0], np.cumsum(np.diff(offsets)[redo])])
+    again = run_ekf(markers_mm[frames], sub_offsets, chain, settings, limits_rad, x0[redo], gate_mm=gates[redo])
+    for name in ("q_rad", "q_filtered_rad", "std_rad", "n_used", "n_gated", "innovation_ss_mm2", "flags", "used"):
+        getattr(res, name)[frames] = getattr(again, name)
+    res.gate_mm[redo] = again.gate_mm
+    d2[frames] = marker_residuals_mm2(again.q_rad, markers_mm[frames], chain)
+    return res, d2

@@ -1,8 +1,21 @@
 """One subject's identification from its chest-frame markers: EKF, per-trial quality, verdict (no I/O).
 
 Runs the filter of :mod:`pipeline.stages.identify.ekf` over all the subject's
-trials in one call, measures each trial (innovation and residual RMS, missing
-and gated samples, flagged frames) and accepts or rejects it with a reason.
+trials in one call (initial states from several starts, the gate adapted to
+each trial's marker noise), measures each trial (innovation and residual RMS,
+missing and gated samples, the gate, flagged frames) and accepts or rejects it
+by what the identification achieved, with a reason:
+
+* no usable marker at all, or more than ``max_unobserved_fraction`` of the
+  frames without one (nothing to identify from);
+* more than ``max_clamped_fraction`` of the frames pinned on a joint limit of
+  ``D_q`` (an implausible motion: a wrong basin or a model that does not fit);
+* a marker residual RMS of the smoothed angles above ``max_residual_mm`` (the
+  filter diverged, or the markers fit no pose of the chain).
+
+The share of samples the gate left out is reported (``n_gated``) but is no
+reason: an adapted gate leaves out what does not fit the trial's own noise,
+and what remains is judged by its residual.
 """
 
 from __future__ import annotations
@@ -18,7 +31,7 @@ from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MIS
 from pipeline.core.trials import SubjectMarkers, TrialKey
 from pipeline.core.types import FloatArray
 from pipeline.core.marker_chain import MarkerChain, support_counts
-from pipeline.stages.identify.ekf import initial_states, residual_ss, run_ekf
+from pipeline.stages.identify.ekf import identify_batch, initial_states
 
 
 @dataclass(frozen=True)
@@ -34,6 +47,7 @@ class TrialQuality:
     init_rms_mm: float | None  # residual of the initial least-squares fit
     n_missing: int  # marker samples missing (occluded or no chest fit)
     n_gated: int  # marker samples rejected by the innovation gate
+    gate_mm: float  # the gate the trial was filtered with (adapted to its marker noise)
     n_no_marker_frames: int
     n_support_missing_frames: int
     n_clamped_frames: int
@@ -131,18 +145,18 @@ def _flag_frames(flags: np.ndarray, bit: int, offsets: np.ndarray) -> np.ndarray
     return _per_trial_sum((flags & bit).astype(bool).astype(np.int64), offsets)
 
 
-def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, gated: np.ndarray, visible: np.ndarray,
-             n_frames: np.ndarray, residual_rms: np.ndarray, settings: IdentifyConfig) -> str | None:
-    """Why trial ``i`` is rejected, or None."""
+def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, clamped: np.ndarray, n_frames: np.ndarray,
+             residual_rms: np.ndarray, settings: IdentifyConfig) -> str | None:
+    """Why trial ``i`` is rejected, or None (see the module docstring)."""
     if used[i] == 0:
         return "no usable marker in any frame"
     if no_marker[i] > settings.max_unobserved_fraction * n_frames[i]:
         return (f"{no_marker[i]} of {n_frames[i]} frames have no usable marker "
                 f"(limit identify.max_unobserved_fraction={settings.max_unobserved_fraction})")
-    if gated[i] > settings.max_gated_fraction * visible[i]:
-        return (f"the innovation gate rejected {gated[i]} of {visible[i]} visible "
-                f"marker samples (limit identify.max_gated_fraction={settings.max_gated_fraction}): "
-                "marker swaps or a lost track")
+    if clamped[i] > settings.max_clamped_fraction * n_frames[i]:
+        return (f"the angles sit on a joint limit of D_q in {clamped[i]} of {n_frames[i]} frames "
+                f"(limit identify.max_clamped_fraction={settings.max_clamped_fraction}): an implausible pose, "
+                "a wrong start or a model that does not fit")
     if not residual_rms[i] <= settings.max_residual_mm:
         return (f"marker residual RMS {residual_rms[i]:.1f} mm after identification "
                 f"(limit identify.max_residual_mm={settings.max_residual_mm}): the filter diverged or the data is bad")
@@ -172,9 +186,11 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     chain = MarkerChain.from_model(model, params)
     y, off = data.markers_mm, data.offsets
     with threadpool_limits(1):
-        x0, init_rms = initial_states(y, off, chain, limits_rad, int(settings.initial_frames))
-        res = run_ekf(y, off, chain, settings, limits_rad, x0)
-        resid = residual_ss(res.q_rad, y, res.used, chain)
+        x0, init_rms = initial_states(y, off, chain, limits_rad, int(settings.initial_frames),
+                                      restart_ratio=settings.restart_ratio, trim_mm=settings.gate_mm,
+                                      trim_sigmas=settings.gate_sigmas)
+        res, d2 = identify_batch(y, off, chain, settings, limits_rad, x0)
+    resid = np.where(res.used, d2, 0.0).sum(axis=1)
     n_frames = np.diff(off)
     visible_count = support_counts(y, chain).sum(axis=1)
     used_count = _per_trial_sum(res.n_used.astype(np.int64), off)
@@ -186,7 +202,6 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     clamped = _flag_frames(res.flags, FLAG_CLAMPED, off)
     uncertain = _flag_frames(res.flags, FLAG_UNCERTAIN, off)
     missing = _per_trial_sum(model.n_markers - visible_count, off)
-    visible = n_frames * model.n_markers - missing
     gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
     chest_missing = _per_trial_sum((~data.chest_ok).astype(np.int64), off)
     chest_bridged = _per_trial_sum(data.chest_interpolated.astype(np.int64), off)
@@ -194,7 +209,7 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     rejected: list[tuple[TrialKey, str]] = []
     quality: list[TrialQuality] = []
     for i, key in enumerate(data.keys):
-        reason = _verdict(i, used_count, no_marker, gated, visible, n_frames, residual_rms, settings)
+        reason = _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, settings)
         if reason is not None:
             accepted[i] = False
             rejected.append((TrialKey(*key), reason))
@@ -203,7 +218,8 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
             innovation_rms_mm=float(innovation_rms[i]) if used_count[i] else None,
             residual_rms_mm=float(residual_rms[i]) if used_count[i] else None,
             init_rms_mm=float(init_rms[i]) if np.isfinite(init_rms[i]) else None,
-            n_missing=int(missing[i]), n_gated=int(gated[i]), n_no_marker_frames=int(no_marker[i]),
+            n_missing=int(missing[i]), n_gated=int(gated[i]), gate_mm=float(res.gate_mm[i]),
+            n_no_marker_frames=int(no_marker[i]),
             n_support_missing_frames=int(support_missing[i]), n_clamped_frames=int(clamped[i]),
             n_uncertain_frames=int(uncertain[i]), n_chest_missing_frames=int(chest_missing[i]),
             n_chest_interpolated_frames=int(chest_bridged[i]), accepted=bool(accepted[i]),
