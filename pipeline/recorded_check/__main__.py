@@ -45,7 +45,7 @@ from pipeline.recorded_check.comparison import (
     speed_alignment, summarise,
 )
 from pipeline.stages.synth.recorded_comparison import FINGER_SPEED_COLUMN, angle_files, read_angles
-from pipeline.stages.synth.ue_adl import PAPER_TO_LETTER, SIDE
+from pipeline.core.markerset import MarkerSet
 
 DEFAULT_SOURCE = Path("data/processed/ue_adl/identify/all")
 
@@ -92,9 +92,14 @@ def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_la
     """Every trial's figures (one row per trial and angle) and the trials not compared (key, reason)."""
     manifest = read_manifest(raw_dir)
     rate_hz = float(manifest["rate_hz"])
-    references = angle_files(recorded_dir, SIDE)
+    if "marker_set" not in manifest:
+        raise DataError(f"{raw_dir}: the raw manifest names no marker set: not a recorded dataset")
+    marker_set = MarkerSet.from_dict(manifest["marker_set"], str(raw_dir / "manifest.json"))
+    letter_of = {m.task: letter for letter, m in marker_set.tasks.items()}  # paper task -> the database's task label
+    side = marker_set.files.keep.get("side", "R")
+    references = angle_files(recorded_dir, side)
     if not references:
-        raise DataError(f"{recorded_dir}: no angle files (ADLnnnXYkangles.csv) of side {SIDE}")
+        raise DataError(f"{recorded_dir}: no angle files (ADLnnnXYkangles.csv) of side {side}")
     joints = read_joints(identify_dir, columns=["subject", "task", "rep", "frame", *JOINT_COLUMNS]).to_pandas()
     by_trial = {as_key(k): g.sort_values("frame") for k, g in joints.groupby(["subject", "task", "rep"])}
     rejected = _rejections(identify_dir)
@@ -104,7 +109,7 @@ def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_la
         trials = {t.key: t for t in read_subject_trials(raw_dir, int(subject), manifest["tasks"])}
         for key, trial in sorted(trials.items()):
             label = str(key)
-            path = references.get((key.subject, PAPER_TO_LETTER.get(key.task, "?"), SIDE, key.rep))
+            path = references.get((key.subject, letter_of.get(key.task, "?"), side, key.rep))
             if path is None:
                 continue  # the database has no angles for this trial: nothing to compare
             if key not in by_trial:
