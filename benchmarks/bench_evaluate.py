@@ -11,7 +11,12 @@ re-evaluated), ``promp`` conditioning alone (two ``condition_position``
 calls) and ``promp`` conditioning plus its mean trajectory. Target:
 ``fpca_map`` < 1 ms per motion once the prior is built.
 
-    .venv/bin/python benchmarks/bench_evaluate.py [--basis FOLDER] [--json PATH]
+    .venv/bin/python benchmarks/bench_evaluate.py [--basis FOLDER] [--stage] [--json PATH]
+
+``--stage`` also times the whole ``evaluate`` stage on the default dataset
+(``python -m pipeline +stage=evaluate cache.force=[evaluate]`` in a
+subprocess, after ``+stage=all`` has made its inputs; target < 60 s), and
+prints its own per-phase log line beside it.
 
 Without ``--basis`` it uses the stand-in basis of
 :func:`tests.plan.demo_basis.demo_basis` (8 components) with random
@@ -52,6 +57,7 @@ def main() -> None:
     parser.add_argument("--motions", type=int, default=500)
     parser.add_argument("--samples", type=int, default=150)
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--stage", action="store_true", help="also time the evaluate stage on the default dataset")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
 
@@ -124,7 +130,30 @@ def main() -> None:
                 f"weights, {len(segs)} segments, noise {promp.noise_std_rad:g} rad", rows)
     target_ok = rows[0]["median_us"] < 1000.0 and rows[1]["median_us"] < 1000.0
     print(f"\ntarget fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}")
-    write_json(args.json, {"rows": rows, "target_met": target_ok, "dim": dim, "samples": args.samples})
+    stage = time_stage() if args.stage else None
+    write_json(args.json, {"rows": rows, "target_met": target_ok, "dim": dim, "samples": args.samples, "stage": stage})
+
+
+def time_stage() -> dict:
+    """Wall time of ``+stage=evaluate`` (forced) on the default dataset, its inputs made first."""
+    import re
+    import subprocess
+    import time
+
+    cmd = [sys.executable, "-m", "pipeline", "tracking.enabled=false", "compute.progress=false"]
+    subprocess.run(cmd + ["+stage=all"], cwd=ROOT, check=True, capture_output=True)  # inputs (cached when present)
+    start = time.perf_counter()
+    done = subprocess.run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd=ROOT, check=True,
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    phases = re.findall(r"evaluate: (read and cut.*)", done.stderr + done.stdout)
+    scored = re.findall(r"evaluate: (\d+ motions scored.*?) in", done.stderr + done.stdout)
+    print_table("the evaluate stage on the default dataset (python -m pipeline +stage=evaluate, forced)",
+                [{"what": "wall time incl. start-up (s)", "value": round(wall, 1), "target": "< 60 s",
+                  "met": wall < 60.0}])
+    for line in phases + scored:
+        print("  " + line)
+    return {"wall_s": wall, "target_met": wall < 60.0, "phases": phases}
 
 
 if __name__ == "__main__":

@@ -71,8 +71,9 @@ def make_dataset(
     tasks: tuple[int, ...] = (1, 12, 22),
     reps: int = 2,
     nan_trials: tuple[tuple[int, int, int], ...] = (),
+    noise_rad: float = 0.002,
 ) -> pa.Table:
-    """Joint table (schema TRUTH_JOINTS) of warped, subject-varied trials."""
+    """Joint table (schema TRUTH_JOINTS) of warped, subject-varied trials, white noise of ``noise_rad`` std added."""
     rng = np.random.default_rng(seed)
     profiles = {t: TaskProfile(np.random.default_rng(1000 + t), duration_s=rng.uniform(2.5, 4.0)) for t in tasks}
     cols: dict[str, list] = {k: [] for k in TRUTH_JOINTS.names}
@@ -84,7 +85,7 @@ def make_dataset(
                 shift = -rng.uniform(0.0, 0.4)
                 amp = rng.normal(1.0, 0.15, (len(profiles[t].postures) - 1, 1))
                 time_s, q = warped_trial(profiles[t], stretch, shift, amplitude=amp, offset=subj_offset + rng.normal(0, 0.03, 7))
-                q = q + rng.normal(0, 0.002, q.shape)
+                q = q + rng.normal(0, noise_rad, q.shape)
                 if (s, t, r) in nan_trials:
                     q[q.shape[0] // 2 : q.shape[0] // 2 + 30] = np.nan
                 n = time_s.size

@@ -40,6 +40,7 @@ class SegmentConfig:
     min_hold_s: float = 0.1  # ... for at least this long
     dip_prominence: float = 0.2  # or a speed valley at least this deep (blended sub-movements)
     min_duration_s: float = 0.2  # shorter segments are rejected
+    lowpass_hz: float = 6.0  # the speed that finds the bounds is taken of the angles low-passed here (0: unfiltered)
 
     def __post_init__(self) -> None:
         for name in ("onset_frac", "stop_frac"):
@@ -49,6 +50,7 @@ class SegmentConfig:
         require(self.min_hold_s >= 0, "evaluate.segments.min_hold_s", self.min_hold_s, "must be >= 0")
         require(self.dip_prominence > 0, "evaluate.segments.dip_prominence", self.dip_prominence, "must be > 0")
         require(self.min_duration_s > 0, "evaluate.segments.min_duration_s", self.min_duration_s, "must be > 0")
+        require(self.lowpass_hz >= 0, "evaluate.segments.lowpass_hz", self.lowpass_hz, "must be >= 0 (0: unfiltered)")
 
 
 class PrompCovariance(StrEnum):

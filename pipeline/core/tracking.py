@@ -36,6 +36,7 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
+from pipeline.core.artifacts.evaluate import EVALUATE_FOLDER, RESULTS_FILE as EVALUATE_RESULTS
 from pipeline.core.artifacts.calibration import CALIBRATION_FILE
 from pipeline.core.artifacts.fpca import VARIANCE_FILE
 from pipeline.core.artifacts.joints import TRIALS_FILE
@@ -129,9 +130,24 @@ def _plan(folder: Path) -> dict[str, float]:
     return out
 
 
+def _evaluate(folder: Path) -> dict[str, float]:
+    df = _table(folder / RUN_FILES / EVALUATE_FOLDER / EVALUATE_RESULTS,
+                ["method", "basis", "status", "joint_rmse_deg", "hand_rmse_mm", "closest"])
+    if df is None or not len(df):
+        return {}
+    ok = df[(df.status == "ok") & (df.method != "human")]
+    out = {"trials": float((df.method == "human").sum()), "failed": float((df.status == "failed").sum())}
+    for (method, basis), g in ok.groupby(["method", "basis"]):
+        name = f"{method}.{basis}" if basis else method
+        out[f"{name}.joint_rmse_deg.median"] = float(g.joint_rmse_deg.median())
+        out[f"{name}.hand_rmse_mm.median"] = float(g.hand_rmse_mm.median())
+        out[f"{name}.wins"] = float(g.closest.sum())
+    return out
+
+
 #: One function per stage: its output folder -> headline figures.
 STAGE_METRICS: dict[str, Callable[[Path], dict[str, float]]] = {
-    "calibrate": _calibrate, "identify": _identify, "fpca": _fpca, "plan": _plan,
+    "calibrate": _calibrate, "identify": _identify, "fpca": _fpca, "plan": _plan, "evaluate": _evaluate,
 }
 
 

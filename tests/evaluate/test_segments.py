@@ -63,13 +63,35 @@ def test_whole_trial_and_hold_longer_than_the_pause() -> None:
     q = reach_hold_return(t)
     whole = find_segment(t, q, mode="whole")
     assert (whole.first, whole.last, whole.end_rule) == (0, t.size - 1, "whole")
-    # A hold must last min_hold_s: asking for 2 s makes the 1 s hold a dip, ended at its first frame ...
-    dip = find_segment(t, q, min_hold_s=2.0)
+    # A hold must last min_hold_s: asking for 2 s makes the 1 s hold a dip, ended at its first frame
+    # (on the exact speed: a low-pass filter would round the flat valley off) ...
+    dip = find_segment(t, q, min_hold_s=2.0, lowpass_hz=None)
     v = joint_speed_norm(t, q)
     assert dip.end_rule == "dip" and dip.last == np.flatnonzero((v == 0) & (t > 1.0))[0]  # first frame at rest
     # ... and without dips (a prominence no valley reaches) the final rest, cut by the recording's end, is the hold.
     long = find_segment(t, q, min_hold_s=2.0, dip_prominence=1.5)
     assert long.end_rule == "hold" and long.end_s > 3.4
+
+
+def test_a_start_up_blip_is_not_the_movement() -> None:
+    """A filter's start-up transient (a short burst at the first frames) does not become the segment."""
+    t = np.arange(0, 4.0 + 1e-9, 1 / FS)
+    q = reach_hold_return(t)
+    q[:4] += np.outer(np.array([0.03, -0.02, 0.01, 0.0]), DIR)  # 4 frames of a jumpy start
+    seg = find_segment(t, q)
+    on, off = _onset_end_times()
+    assert seg.end_rule == "hold" and abs(seg.start_s - on) < 0.05 and abs(seg.end_s - off) < 0.05
+
+
+def test_the_speed_noise_floor_does_not_stretch_the_segment() -> None:
+    """White angle noise raising the raw speed above 5 % of its peak at rest: the low-passed speed still finds the stop."""
+    t = np.arange(0, 4.0 + 1e-9, 1 / FS)
+    q = reach_hold_return(t) + np.random.default_rng(1).normal(0, 1.5e-3, (t.size, 7))
+    v_raw = joint_speed_norm(t, q)
+    assert np.median(v_raw[(t > 1.6) & (t < 2.4)]) > 0.05 * v_raw.max()  # the raw speed never "stops"
+    seg = find_segment(t, q)
+    on, off = _onset_end_times()
+    assert seg.end_rule == "hold" and abs(seg.start_s - on) < 0.08 and abs(seg.end_s - off) < 0.08
 
 
 def test_segment_errors() -> None:

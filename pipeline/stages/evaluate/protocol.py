@@ -50,6 +50,7 @@ lowest joint RMSE.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -132,7 +133,7 @@ def cut_segments(trials: Iterable[TrialJoints], settings: EvaluateConfig) -> tup
             seg = find_segment(trial.time_s, trial.q_rad, mode=str(settings.segment), onset_frac=seg_cfg.onset_frac,
                                stop_frac=seg_cfg.stop_frac, min_hold_s=seg_cfg.min_hold_s,
                                dip_prominence=seg_cfg.dip_prominence, min_duration_s=seg_cfg.min_duration_s,
-                               peak_frac=seg_cfg.peak_frac)
+                               peak_frac=seg_cfg.peak_frac, lowpass_hz=seg_cfg.lowpass_hz or None)
         except ValueError as exc:
             rejected.append((trial.key, "no_segment", str(exc)))
             continue
@@ -170,13 +171,17 @@ class Group:
         return True
 
 
-def training_group(task: int, grouping: str, train_keys: Sequence[TrialKey], min_trials: int) -> Group:
-    """The group a learned method of ``grouping`` (per_task | global) uses for a held-out trial of ``task``."""
+def training_group(task: int, grouping: str, train_keys: Sequence[TrialKey] | Counter, min_trials: int) -> Group:
+    """The group a learned method of ``grouping`` (per_task | global) uses for a held-out trial of ``task``.
+
+    ``train_keys``: the training trials' keys, or their count per task (a :class:`collections.Counter`).
+    """
+    per_task = train_keys if isinstance(train_keys, Counter) else Counter(k.task for k in train_keys)
     if grouping == "per_task":
-        if sum(k.task == task for k in train_keys) >= min_trials:
+        if per_task[task] >= min_trials:
             return Group("task", int(task))
         cls = task_class(task)
-        if sum(task_class(k.task) == cls for k in train_keys) >= min_trials:
+        if sum(n for t, n in per_task.items() if task_class(t) == cls) >= min_trials:
             return Group("class", cls)
     return Group("all")
 
@@ -362,6 +367,7 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
     overlap = {s.key.subject for s in test} & {k.subject for k in train_keys}
     if overlap:
         raise ValueError(f"fold {fold_index}: subjects {sorted(overlap)} are on both sides")
+    task_counts = Counter(k.task for k in train_keys)
     models: dict[Group, GroupModel] = {}
     baselines: dict[str, MotionMethod] = {"min_jerk": MinimumJerk(), "linear": Linear()}
     rows: list[dict] = []
@@ -381,7 +387,7 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
             for grouping in variants:
                 group_label, n_train = "", 0
                 if method in LEARNED:
-                    group = training_group(seg.key.task, grouping, train_keys, min_group_trials)
+                    group = training_group(seg.key.task, grouping, task_counts, min_group_trials)
                     if group not in models:
                         members = train_index[[group.holds(k) for k in train_keys]]
                         models[group] = build_group_model(group, members, features, settings)

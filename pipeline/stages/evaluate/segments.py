@@ -7,8 +7,12 @@ evaluation cuts out the first point-to-point movement: from the motion onset
 to the first stop.
 
 **The rule** (``mode="first_stop"``). With ``v(t) = ||q'(t)||_2`` the
-joint-speed norm (rad/s; ``q'`` by central differences, :func:`numpy.gradient`)
-and ``v_peak = max_t v``:
+joint-speed norm (rad/s; ``q'`` by central differences, :func:`numpy.gradient`,
+of the angles low-pass filtered at ``lowpass_hz``: a zero-phase 2nd-order
+Butterworth, :func:`scipy.signal.filtfilt`, the usual treatment of kinematic
+data; identified angles carry a speed noise floor of a few percent of a
+reach's peak speed, which would otherwise decide where a 5 % threshold is
+crossed) and ``v_peak = max_t v``:
 
 * **the movement**: the first peak of ``v`` that reaches ``peak_frac *
   v_peak`` and stands out by ``dip_prominence * v_peak``
@@ -46,7 +50,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import find_peaks
+from scipy.signal import butter, filtfilt, find_peaks
 
 from pipeline.core.types import FloatArray
 
@@ -114,6 +118,17 @@ def _first_hold(below: np.ndarray, time_s: FloatArray, start: int, min_hold_s: f
     return None
 
 
+def _lowpass(time_s: FloatArray, q: FloatArray, cutoff_hz: float | None) -> FloatArray:
+    """``q`` (n, 7) through a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz`` (unchanged if None or too short)."""
+    if cutoff_hz is None:
+        return q
+    fs_hz = (time_s.size - 1) / float(time_s[-1] - time_s[0])
+    if cutoff_hz >= fs_hz / 2 or q.shape[0] <= 9:  # at or above Nyquist, or shorter than filtfilt's padding
+        return q
+    b, a = butter(2, cutoff_hz / (fs_hz / 2))
+    return filtfilt(b, a, q, axis=0)
+
+
 def find_segment(
     time_s: FloatArray,
     q: FloatArray,
@@ -125,6 +140,7 @@ def find_segment(
     dip_prominence: float = 0.2,
     min_duration_s: float = 0.2,
     peak_frac: float = 0.3,
+    lowpass_hz: float | None = 6.0,
 ) -> Segment:
     """The first point-to-point movement of a trial, or the whole trial (module docstring).
 
@@ -146,6 +162,9 @@ def find_segment(
         Shortest admissible segment (s).
     peak_frac : float
         Height of the movement's speed peak, fraction of the peak speed.
+    lowpass_hz : float or None
+        Cut-off of the low-pass filter applied before the speed is taken (None: none).
+        The segment's bounds come from the filtered speed; the segment itself is ``q`` unfiltered.
 
     Returns
     -------
@@ -170,7 +189,7 @@ def find_segment(
     if mode == "whole":
         seg = Segment(0, t.size - 1, float(t[0]), float(t[-1]), "whole")
     else:
-        v = joint_speed_norm(t, q)
+        v = joint_speed_norm(t, _lowpass(t, q, lowpass_hz))
         v_peak = float(v.max())
         if not v_peak > 0:
             raise ValueError("no motion: the joint-speed norm is zero throughout")

@@ -120,6 +120,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     trials = _trials(table, set(selection.subjects), set(selection.tasks))
     del table
     segments, no_segment = cut_segments(trials, e)
+    t_read = time.perf_counter() - start
     rejected = Rejections(PRODUCER)
     for key, reason, detail in no_segment:
         rejected.add(key, reason, detail, logger=log)
@@ -138,6 +139,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
             for i, f in enumerate(folds)]
     log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
              len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods), " and ".join(e.bases()))
+    t_folds = time.perf_counter()
     rows: list[dict] = []
     motions: list = []
     for outcome in map_subjects(_fold_job, jobs, cfg.compute, desc="evaluate", count=lambda o: len(o.rows),
@@ -147,11 +149,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
     rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"]))
     motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
+    t_folds = time.perf_counter() - t_folds
+    t_write = time.perf_counter()
     out = evaluate_folder(ctx.run_dir)
     results = results_table(rows)
     write_results(results, out)
     write_trajectories(trajectories_table(motions), out)
+    t_write = time.perf_counter() - t_write
     elapsed = time.perf_counter() - start
+    log.info("evaluate: read and cut the segments %.1f s, folds %.1f s, wrote the tables %.1f s", t_read, t_folds, t_write)
 
     from pipeline.stages.evaluate.figures import write_figure
     from pipeline.stages.evaluate.report import summary_lines, write_report
