@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -188,3 +189,17 @@ def test_training_groups_fall_back_from_task_to_class_to_all() -> None:
 def test_bad_options_fail_at_start_up(tmp_path, override, match) -> None:
     with pytest.raises(STARTUP_ERRORS, match=match):
         check_start_up("evaluate", _overrides(tmp_path, override)[1:])
+
+
+def test_a_training_side_too_small_fails_the_learned_rows_only() -> None:
+    segs = _segments([1], reps=1) + _segments([2], reps=2, seed=1)  # one training segment of subject 1
+    cfg = resolve_config(compose_config(["+stage=evaluate"]))
+    settings = ModelSettings.from_config(cfg.evaluate, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, 0)
+    fold = Fold(train=np.array([0]), test=np.array([1, 2]), test_subjects=(2,))
+    rows = evaluate_fold(0, fold, segs, segment_features(segs, settings), {}, ("per_task",), settings, 2).rows
+    by_method = {r["method"]: r for r in rows if r["subject"] == 2 and r["rep"] == 1}
+    for name in LEARNED:
+        assert by_method[name]["status"] == "failed" and re.search("at least (2|two)", by_method[name]["message"])
+        assert np.isnan(by_method[name]["joint_rmse_deg"])
+    assert by_method["min_jerk"]["status"] == "ok" and by_method["linear"]["status"] == "ok"
+    assert by_method["min_jerk"]["closest"] or by_method["linear"]["closest"]

@@ -218,6 +218,7 @@ class GroupModel:
     n_train: int
     methods: dict[str, MotionMethod] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
+    notes: dict[str, str] = field(default_factory=dict)  # what a built method's rows should say (a regularised prior)
     basis: FunctionalBasis | None = None
 
 
@@ -283,6 +284,9 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
                 try:
                     prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None)
                     model.methods[name] = FpcaMap(prior=prior, basis_values=values)
+                    if prior.regularised and name == "fpca_map":  # the closed form does not depend on its prior
+                        model.notes[name] = (f"{group.label}: the shrunk score covariance was singular; "
+                                             f"{prior.ridge:.3g} added to its diagonal")
                 except (ValueError, np.linalg.LinAlgError) as exc:
                     model.failures[name] = f"{group.label}: {exc}"
     if "promp" in wanted:
@@ -406,7 +410,8 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
                     trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "failed", str(exc),
                                            dict(_NAN_METRICS)))
                     continue
-                trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "ok", "",
+                note = model.notes.get(method, "") if method in LEARNED else ""
+                trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "ok", note,
                                        _scored(t, q, q_h, geometry, human_hand, human_speed)))
                 if keep:
                     motions.append((method, grouping, tuple(seg.key), t, q))

@@ -117,12 +117,13 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
     """Write ``<folder>/report.md`` (see the module docstring)."""
     human = df[df.method == HUMAN]
     n_trials, n_subjects = len(human), human.subject.nunique()
-    folds = "leave one subject out" if settings.folds == 0 else f"{settings.folds} folds of whole subjects"
+    n_folds = human.fold.nunique()
+    folds = "leave one subject out" if n_folds == n_subjects else f"{n_folds} folds of whole subjects"
     lines = [
         f"# Is it human-like? Planned motions against held-out human motion: `{dataset}`",
         "",
         f"{n_trials} held-out human segments of {n_subjects} subjects; protocol: {folds} "
-        f"({human.fold.nunique()} folds). For each segment, every method generates a motion between the segment's "
+        f"(`evaluate.folds={settings.folds}`). For each segment, every method generates a motion between the segment's "
         "start and goal poses over its duration, sampled at its own sample times, using only the other subjects' "
         "data; each number compares that motion with the human's.",
         "",
@@ -148,6 +149,11 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
     lines += ["", "## Per method", "", *method_table(df), "", "## Median joint RMSE against the baselines", ""]
     lines += ratios(df) or ["(no fPC method and baseline both ran)"]
     lines += ["", "## Median joint RMSE (deg) per task class", "", *class_table(df)]
+    noted = df[(df.status == "ok") & (df.message.fillna("") != "")]
+    if len(noted):
+        lines += ["", "## Notes", ""]
+        for (m, b), g in noted.groupby(["method", "basis"]):
+            lines.append(f"- {label(m, b)}: {len(g)} trial(s); first: {g.message.iloc[0]}")
     failed = df[df.status == "failed"]
     if len(failed):
         lines += ["", "## Failures", ""]
