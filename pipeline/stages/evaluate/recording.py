@@ -2,12 +2,15 @@
 
 Entities (mm, the arm's base frame, z up; ``time`` timeline in s from the segment's start):
 
-* ``trials/<sNN/tNN/rN>/<method>/arm``: the arm (shoulder-elbow-wrist-hand
+* ``evaluate/<sNN/tNN/rN>/<method>/arm``: the arm (shoulder-elbow-wrist-hand
   line strip, forward kinematics with the subject's calibrated arm) along
   the human segment (``human``) and each method's motion (per-task grouping
   and the baselines), each arm shifted by ``SPACING_MM`` along x so they
   stand side by side, human first; ``.../<method>/hand_path`` the swept hand path;
-* ``angles/<sNN/tNN/rN>/<method>/q1..q7`` (rad).
+* ``evaluate/<sNN/tNN/rN>/angles/<method>/q1..q7`` (rad).
+
+Everything is under ``evaluate/``, so the run's other recordings (one
+recording id per run) never share an entity with it.
 
 Trials: ``rerun.sample_size`` of them, one per task as far as they go.
 """
@@ -42,8 +45,8 @@ def write_recording(path: Path, motions: list, geometries: dict[int, ArmGeometry
     trials = shown_trials([k for k, ms in by_trial.items() if k[0] in geometries and any(x[0] == HUMAN for x in ms)],
                           sample_size)
     first = trial_entity(*trials[0]) if trials else ""
-    blueprint = rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="trials", name="human and generated arms"),
-                                             rrb.TimeSeriesView(origin=f"angles/{first}", name="joint angles (rad)"),
+    blueprint = rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="evaluate", name="human and generated arms"),
+                                             rrb.TimeSeriesView(origin=f"evaluate/{first}/angles", name="joint angles (rad)"),
                                              column_shares=[3, 2]), collapse_panels=True)
     with recording(path, APPLICATION_ID, blueprint) as rec:
         for key in trials:
@@ -52,8 +55,8 @@ def write_recording(path: Path, motions: list, geometries: dict[int, ArmGeometry
             for i, (method, _, _, t, q) in enumerate(by_trial[key]):
                 pts = forward_kinematics(q, geometry).points_mm + np.array([i * SPACING_MM, 0.0, 0.0])
                 color = COLORS.get(method, (160, 90, 200))
-                log_skeleton_series(rec, f"trials/{entity}/{method}/arm", t, pts, radius_mm=6.0, color=color)
-                rec.log(f"trials/{entity}/{method}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]),
+                log_skeleton_series(rec, f"evaluate/{entity}/{method}/arm", t, pts, radius_mm=6.0, color=color)
+                rec.log(f"evaluate/{entity}/{method}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]),
                         static=True)
-                log_scalar_series(rec, f"angles/{entity}/{method}", t, q, JOINT_COLUMNS)
+                log_scalar_series(rec, f"evaluate/{entity}/angles/{method}", t, q, JOINT_COLUMNS)
     return path
