@@ -76,8 +76,8 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     assert_allclose(ref_rows["stretch"], 1.0, atol=1e-6)
     assert_allclose(ref_rows["shift_s"], 0.0, atol=1e-6)
     ents = recording_entities(ctx.run_dir / "normalize.rrd")
-    assert any(e.startswith("/normalized/s") for e in ents) and any(e.startswith("/raw/s") for e in ents)
-    assert any(e.startswith("/reference/task-01") for e in ents)
+    assert any(e.startswith("/normalize/normalized/s") for e in ents) and any(e.startswith("/normalize/raw/s") for e in ents)
+    assert any(e.startswith("/normalize/reference/task-01") for e in ents)
 
 
 def test_same_input_gives_identical_bytes(dataset, tmp_path) -> None:

@@ -47,9 +47,14 @@ def set_run(run_dir: str | Path | None) -> str | None:
     return _run_recording_id
 
 
-def trial_entity(subject: int, task: int, rep: int) -> str:
-    """Entity path prefix of one trial, e.g. ``s01/t05/r1``."""
-    return key_label(subject, task, rep)
+def trial_entity(subject: int, task: int, rep: int, stage: str | None = None) -> str:
+    """Entity path prefix of one trial, e.g. ``s01/t05/r1``, under ``<stage>/`` when given.
+
+    All stages of a run write with one recording id, so the viewer merges their
+    files: each stage logs under its own root so no two stages share an entity.
+    """
+    label = key_label(subject, task, rep)
+    return f"{stage}/{label}" if stage else label
 
 
 @contextmanager
@@ -202,12 +207,12 @@ def recording_entities(path: str | Path) -> dict[str, int]:
     return entities
 
 
-def trial_blueprint() -> rrb.Blueprint:
-    """Default layout: the 3D scene beside the joint-angle time series."""
+def trial_blueprint(root: str = "/") -> rrb.Blueprint:
+    """Default layout: the 3D scene beside the joint-angle time series, of the entities under ``root``."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="markers and skeleton", origin="/"),
-            rrb.TimeSeriesView(name="joint angles (rad)", origin="/"),
+            rrb.Spatial3DView(name="markers and skeleton", origin=root),
+            rrb.TimeSeriesView(name="joint angles (rad)", origin=root),
             column_shares=[3, 2],
         ),
         collapse_panels=True,

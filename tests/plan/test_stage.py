@@ -46,7 +46,7 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     assert list(out.glob("fig10_*.png")) and list(out.glob("fig11_*.png"))
     ent = recording_entities(out / "rerun" / "T4_obs1_on_free_path.rrd")
     for e in ("/world/obstacles", "/world/exact/arm", "/world/penalty/hand_path", "/angles/exact/q4", "/speeds/free/q1"):
-        assert e in ent, sorted(ent)
+        assert f"/plan/T4_obs1_on_free_path{e}" in ent, sorted(ent)
     # The sweep summary gathers job folders.
     job2 = tmp_path / "sweep" / "job2" / "plan"
     job2.mkdir(parents=True)

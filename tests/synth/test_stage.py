@@ -107,7 +107,8 @@ def test_a_subject_does_not_depend_on_the_others(tiny_dataset: TinyDataset, tmp_
 def test_rerun_recording_holds_markers_skeleton_and_joint_angles(tiny_dataset: TinyDataset) -> None:
     path = tiny_dataset.run_dir / "synth.rrd"
     entities = rrlog.recording_entities(path)
-    trial = rrlog.trial_entity(1, 1, 1)
+    trial = rrlog.trial_entity(1, 1, 1, stage="synth")
+    assert trial == "synth/s01/t01/r1"
     assert f"/{trial}/markers/arm" in entities
     assert f"/{trial}/markers/chest" in entities
     assert f"/{trial}/skeleton" in entities

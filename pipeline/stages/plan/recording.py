@@ -1,6 +1,8 @@
 """Rerun recordings of the planning scenarios: one ``.rrd`` per scenario.
 
-Entities (mm, chest-plate frame, z up; ``time`` timeline in s):
+Entities (mm, chest-plate frame, z up; ``time`` timeline in s), all under
+``plan/<scenario>/`` (the run's recordings share one recording id, so each
+scenario file keeps to its own root):
 
 * ``world/obstacles``: the spheres (static ``Ellipsoids3D``, translucent red);
 * ``world/<variant>/arm``: the dummy-human arm (shoulder-elbow-wrist-hand line
@@ -31,13 +33,13 @@ from pipeline.stages.plan.experiment import ScenarioOutcome
 COLORS = {"penalty": (230, 160, 60), "exact": (60, 160, 230), "free": (150, 150, 150)}
 
 
-def blueprint(main_variant: str) -> rrb.Blueprint:
+def blueprint(root: str, main_variant: str) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="arm and obstacles"),
+            rrb.Spatial3DView(origin=f"{root}/world", name="arm and obstacles"),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"angles/{main_variant}", name=f"joint angles ({main_variant}, rad)"),
-                rrb.TimeSeriesView(origin=f"speeds/{main_variant}", name=f"joint speeds ({main_variant}, rad/s)"),
+                rrb.TimeSeriesView(origin=f"{root}/angles/{main_variant}", name=f"joint angles ({main_variant}, rad)"),
+                rrb.TimeSeriesView(origin=f"{root}/speeds/{main_variant}", name=f"joint speeds ({main_variant}, rad/s)"),
             ),
             column_shares=[3, 2],
         ),
@@ -50,19 +52,20 @@ def write_scenario_recording(path: Path, outcome: ScenarioOutcome, geometry: Arm
     planned = [(v.variant, v.trajectory) for v in outcome.variants if v.trajectory is not None]
     trajs = planned + [("free", outcome.free)]
     main = planned[0][0] if planned else "free"
-    with recording(path, APPLICATION_ID, blueprint(main)) as rec:
+    root = f"plan/{outcome.key}"
+    with recording(path, APPLICATION_ID, blueprint(root, main)) as rec:
         if outcome.spheres_mm.shape[0]:
             s = outcome.spheres_mm
-            rec.log("world/obstacles", rr.Ellipsoids3D(
+            rec.log(f"{root}/world/obstacles", rr.Ellipsoids3D(
                 centers=s[:, :3], half_sizes=np.repeat(s[:, 3:4], 3, axis=1), colors=[(220, 60, 60, 90)],
                 fill_mode="solid", labels=[f"obstacle {i + 1}" for i in range(s.shape[0])]), static=True)
         for name, traj in trajs:
             q = traj.positions(t)
             pts = forward_kinematics(q, geometry).points_mm
             color = COLORS.get(name, (200, 200, 200))
-            log_skeleton_series(rec, f"world/{name}/arm", t, pts, radius_mm=6.0, color=color)
-            log_point_series(rec, f"world/{name}/joints", t, pts, radius_mm=10.0, color=color)
-            rec.log(f"world/{name}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]), static=True)
-            log_scalar_series(rec, f"angles/{name}", t, q, JOINT_COLUMNS)
-            log_scalar_series(rec, f"speeds/{name}", t, traj.speeds(t), JOINT_COLUMNS)
+            log_skeleton_series(rec, f"{root}/world/{name}/arm", t, pts, radius_mm=6.0, color=color)
+            log_point_series(rec, f"{root}/world/{name}/joints", t, pts, radius_mm=10.0, color=color)
+            rec.log(f"{root}/world/{name}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]), static=True)
+            log_scalar_series(rec, f"{root}/angles/{name}", t, q, JOINT_COLUMNS)
+            log_scalar_series(rec, f"{root}/speeds/{name}", t, traj.speeds(t), JOINT_COLUMNS)
     return path

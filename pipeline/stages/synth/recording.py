@@ -1,4 +1,4 @@
-"""``synth.rrd``: markers, skeleton and true joint angles of the logged trials (or the imported markers)."""
+"""``synth.rrd``: markers, skeleton and true joint angles of the logged trials (or the imported markers), under ``synth/<trial>/``."""
 
 from __future__ import annotations
 
@@ -27,13 +27,13 @@ def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
     chosen = set(logged_trials(cfg))
     n_arm = len(read_manifest(ctx.raw_dir)["arm_markers"])
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint("synth")) as rec:
         offset = 0.0
         for subject in sorted({k[0] for k in chosen}):
             for trial in read_subject_trials(ctx.raw_dir, subject):
                 if trial.key in chosen:
                     offset = rrlog.log_trial(
-                        rec, rrlog.trial_entity(*trial.key), offset, trial.time_s,
+                        rec, rrlog.trial_entity(*trial.key, stage="synth"), offset, trial.time_s,
                         markers_mm={"arm": trial.markers_mm[:, :n_arm], "chest": trial.markers_mm[:, n_arm:]},
                     )
     return path
@@ -49,13 +49,13 @@ def log_recording(cfg: Config, ctx: RunContext) -> Path | None:
     for s, t, r in chosen:
         by_subject.setdefault(s, []).append((t, r))
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint("synth")) as rec:
         offset = 0.0
         for subject, pairs in sorted(by_subject.items()):
             generated = generate_trials(cfg, subject, pairs, library, model)
             for trial in generated:
                 offset = rrlog.log_trial(
-                    rec, rrlog.trial_entity(trial.subject, trial.task, trial.rep), offset, trial.time_s,
+                    rec, rrlog.trial_entity(trial.subject, trial.task, trial.rep, stage="synth"), offset, trial.time_s,
                     markers_mm={"arm": trial.markers_mm[:, : model.n_markers],
                                 "chest": trial.markers_mm[:, model.n_markers:]},
                     skeleton_mm={"skeleton": trial.arm_points_lab_mm},
