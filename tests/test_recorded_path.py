@@ -15,7 +15,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.config.chest import ChestFrameConfig
+from pipeline.core.artifacts.raw import read_manifest
 from pipeline.core.cluster_model import UE_ADL_RIGHT, cluster_model_from_static, static_pose
+from pipeline.core.subject_markers import load_subject, marker_model_for
 from pipeline.core.arm import ArmGeometry, forward_kinematics
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
@@ -46,6 +49,12 @@ def test_identified_elbow_follows_the_databases_elbow_angle(identified) -> None:
     ctx = identified
     calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
+    # The moving shoulder: the right acromion cluster sits 10-20 mm from its static-trial place in the trunk frame.
+    manifest = read_manifest(ctx.raw_dir)
+    model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
+    markers = load_subject(ctx.raw_dir, 2, [9, 12], model, ChestFrameConfig())
+    assert markers.base_motion is not None and markers.base_motion.ok.all()
+    assert 5.0 < np.median(np.linalg.norm(markers.base_motion.offset_mm, axis=1)) < 40.0
     joints = pq.read_table(ctx.stage_dir("identify") / "joints").to_pandas()
     assert len(joints.groupby(["task", "rep"])) == 4
     for (task, rep), trial in joints.groupby(["task", "rep"]):
@@ -113,3 +122,23 @@ def test_cluster_model_reproduces_the_static_trial() -> None:
     q_s = static_pose(shoulder, 0.5 * (t("RLEP") + t("RMEP")), 0.5 * (t("RSPR") + t("RSPU")),
                       t("RLEP") - t("RMEP"), t("RSPR") - t("RSPU"))
     np.testing.assert_allclose(model.predict(q_s[None], model.nominal_params)[0], seen, atol=1e-9)
+
+
+def test_the_ue_adl_set_has_a_moving_shoulder_that_follows_the_right_acromion_cluster() -> None:
+    from dataclasses import replace
+
+    from pipeline.core.cluster_model import trunk_frame
+    from pipeline.stages.synth.ue_adl import read_vicon_trajectories
+
+    trial = read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002_static.csv")
+    static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
+    model = cluster_model_from_static(static)
+    assert UE_ADL_RIGHT.moving_shoulder and model.shoulder_cluster.names == ("RSHO1", "RSHO2", "RSHO3", "RSHO4")
+    R, o = trunk_frame(static, UE_ADL_RIGHT)
+    # Its static layout is where the trunk frame's own fit puts those markers: b_k = 0 at the static trial.
+    rows = [model.reference_names.index(n) for n in model.shoulder_cluster.names]
+    np.testing.assert_allclose(model.shoulder_cluster.layout_mm, model.reference_layout_mm[rows], atol=1e-12)
+    np.testing.assert_allclose(model.shoulder_cluster.layout_mm[0], R.T @ (static["RSHO1"] - o), atol=1e-9)
+    fixed = cluster_model_from_static(static, replace(UE_ADL_RIGHT, moving_shoulder=False))
+    assert fixed.shoulder_cluster is None
+    np.testing.assert_array_equal(fixed.nominal_params, model.nominal_params)

@@ -29,6 +29,13 @@ From the static trial (mean marker positions, lab frame):
 
 Calibration (eq. 1-2) then refines the 14 parameters within ``D_p`` around
 these first estimates, exactly as for the Phase Space supports.
+
+With ``moving_shoulder`` (on for the UE-ADL set) the model also carries the
+arm-side acromion cluster's static layout (:class:`ClusterMarkerModel`), and
+the shoulder centre follows that cluster frame by frame
+(:mod:`pipeline.core.shoulder_motion`): ``t`` is then the centre at the static
+pose, and calibration estimates it as the joint centre's offset from the
+cluster.
 """
 
 from __future__ import annotations
@@ -42,11 +49,18 @@ from pipeline.core.arm import ArmGeometry, axis_rotation, forward_kinematics
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import DataError
 from pipeline.core.markers import SUPPORTS, RigidSupportMarkerModel
+from pipeline.core.shoulder_motion import ShoulderCluster
 
 
 @dataclass(frozen=True)
 class ClusterMarkerSet:
-    """Names of a cluster marker set: clusters, trunk reference and landmarks."""
+    """Names of a cluster marker set: clusters, trunk reference and landmarks, and its options.
+
+    ``right_shoulder`` is the acromion cluster on the side of the modelled (right)
+    arm. ``moving_shoulder``: the shoulder centre follows that cluster frame by
+    frame (a translation of the chain's base, :mod:`pipeline.core.shoulder_motion`);
+    False keeps it fixed in the trunk frame (the paper's chain).
+    """
 
     name: str
     clusters: dict[str, tuple[str, ...]]  # support name -> its markers
@@ -58,6 +72,7 @@ class ClusterMarkerSet:
     medial_epicondyle: str
     radial_styloid: str
     ulnar_styloid: str
+    moving_shoulder: bool = False
 
     @property
     def arm_markers(self) -> tuple[str, ...]:
@@ -89,8 +104,25 @@ UE_ADL_RIGHT = ClusterMarkerSet(
     medial_epicondyle="RMEP",
     radial_styloid="RSPR",
     ulnar_styloid="RSPU",
+    moving_shoulder=True,
 )
 MARKER_SETS = {UE_ADL_RIGHT.name: UE_ADL_RIGHT}
+
+
+class ClusterMarkerModel(RigidSupportMarkerModel):
+    """The 14-parameter model with layouts from a static trial and, optionally, a moving shoulder.
+
+    Parameters
+    ----------
+    shoulder_cluster : ShoulderCluster or None
+        The cluster the shoulder centre follows (None: fixed in the trunk frame).
+    **kwargs
+        As :class:`~pipeline.core.markers.RigidSupportMarkerModel`.
+    """
+
+    def __init__(self, *, shoulder_cluster: ShoulderCluster | None = None, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.shoulder_cluster = shoulder_cluster
 
 
 def _unit(v: FloatArray, what: str) -> FloatArray:
@@ -137,7 +169,7 @@ def cluster_model_from_static(
     *,
     hand_length_mm: float = 80.0,
     shoulder_inset_mm: float = 25.0,
-) -> RigidSupportMarkerModel:
+) -> ClusterMarkerModel:
     """A subject's cluster marker model and first parameter estimate from a static trial.
 
     Parameters
@@ -149,6 +181,13 @@ def cluster_model_from_static(
         Wrist to hand centre (not calibrated).
     shoulder_inset_mm : float
         Medial distance from the greater tubercle to the shoulder centre.
+
+    Returns
+    -------
+    ClusterMarkerModel
+        With a :class:`~pipeline.core.shoulder_motion.ShoulderCluster` (the
+        ``right_shoulder`` markers at their static positions in the trunk frame)
+        when ``markers.moving_shoulder``.
     """
     needed = markers.arm_markers + markers.trunk_markers + markers.landmarks
     missing = [n for n in needed if n not in static_lab_mm or not np.all(np.isfinite(static_lab_mm[n]))]
@@ -177,7 +216,14 @@ def cluster_model_from_static(
         along = float(local[:, 1].mean())
         layouts[support] = local - np.array([0.0, along, 0.0])
         params += [along, 0.0, 0.0]
-    return RigidSupportMarkerModel(
+    shoulder_cluster = None
+    if markers.moving_shoulder:
+        names = tuple(markers.right_shoulder)
+        if len(names) < 3:
+            raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, got {list(names)}")
+        shoulder_cluster = ShoulderCluster(names=names, layout_mm=np.array([trunk(n) for n in names]))
+    return ClusterMarkerModel(
+        shoulder_cluster=shoulder_cluster,
         hand_length_mm=hand_length_mm,
         layouts_mm=layouts,
         nominal_params=np.array(params),

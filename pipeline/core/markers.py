@@ -24,11 +24,15 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pipeline.core.arm import ArmGeometry, ArmPose, axis_rotation, forward_kinematics, point_jacobian
 from pipeline.core.types import FloatArray
+
+if TYPE_CHECKING:  # a type only: shoulder_motion imports chest_frame, which imports this module
+    from pipeline.core.shoulder_motion import ShoulderCluster
 
 SUPPORTS = ("upper_arm", "forearm", "hand")
 SUPPORT_PARAM_KINDS = ("along_mm", "angle_rad", "radial_mm")
@@ -87,11 +91,16 @@ class MarkerModel(ABC):
         Names (with units) of the parameter vector's entries.
     nominal_params : array, shape (n_params,)
         First estimate of the parameters.
+    shoulder_cluster : ShoulderCluster or None
+        The markers the shoulder centre follows frame by frame
+        (:mod:`pipeline.core.shoulder_motion`); None: the shoulder is fixed in
+        the trunk frame (the paper's model).
     """
 
     marker_names: tuple[str, ...]
     param_names: tuple[str, ...]
     nominal_params: FloatArray
+    shoulder_cluster: "ShoulderCluster | None" = None
 
     @property
     def n_markers(self) -> int:

@@ -13,6 +13,7 @@ from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
 from pipeline.core.markerset import MarkerSet
+from pipeline.core.shoulder_motion import BaseMotion, track_cluster
 from pipeline.core.trials import SubjectMarkers
 from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
 
@@ -90,6 +91,11 @@ def load_subject(
     """Read one subject's trials and express the model's arm markers in its trunk reference frame
     (the chest plate, or the trunk markers of a cluster set).
 
+    With a moving shoulder (``model.shoulder_cluster``) the cluster's markers
+    are expressed in the same frame and tracked (:func:`~pipeline.core.shoulder_motion.track_cluster`);
+    a frame without a cluster pose has no base for the chain, so its arm
+    markers are left out (NaN) and it counts as a frame without a trunk frame.
+
     Raises
     ------
     DataError
@@ -98,14 +104,23 @@ def load_subject(
     trials = read_subject_trials(raw_dir, subject, list(tasks))
     if not trials:
         raise DataError(f"{raw_dir}: subject {subject} has no trial among tasks {list(tasks)}")
-    arms, oks, bridged, outliers = [], [], [], []
+    cluster = model.shoulder_cluster
+    names = model.marker_names + (cluster.names if cluster is not None else ())
+    n_arm = len(model.marker_names)
+    arms, oks, bridged, outliers, motions = [], [], [], [], []
     for trial in trials:
-        arm, fit = arm_in_chest_frame(
-            trial.select(model.marker_names), trial.select(model.reference_names), model.reference_layout_mm,
+        points, fit = arm_in_chest_frame(
+            trial.select(names), trial.select(model.reference_names), model.reference_layout_mm,
             outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
         )
+        arm, ok = points[:, :n_arm], fit.ok
+        if cluster is not None:
+            motion = track_cluster(points[:, n_arm:], cluster, chest.max_gap_frames)
+            arm = np.where(motion.ok[:, None, None], arm, np.nan)
+            ok = ok & motion.ok
+            motions.append(motion)
         arms.append(arm)
-        oks.append(fit.ok)
+        oks.append(ok)
         bridged.append(fit.interpolated)
         outliers.append(fit.n_outliers)
     lengths = [len(a) for a in arms]
@@ -118,4 +133,5 @@ def load_subject(
         chest_ok=np.concatenate(oks),
         chest_interpolated=np.concatenate(bridged),
         chest_outliers=np.array(outliers, dtype=np.int64),
+        base_motion=BaseMotion.concatenate(motions) if cluster is not None else None,
     )

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pyarrow as pa
 
 from pipeline.core.types import FloatArray
+
+if TYPE_CHECKING:
+    from pipeline.core.shoulder_motion import BaseMotion
 
 #: Names of the key columns, in order.
 TRIAL_KEYS = ("subject", "task", "rep")
@@ -99,6 +102,9 @@ class SubjectMarkers:
         Its chest-plate pose was interpolated across a gap.
     chest_outliers : array of int, shape (n_trials,)
         Chest marker samples dropped as outliers, per trial.
+    base_motion : BaseMotion or None
+        With a moving shoulder (:mod:`pipeline.core.shoulder_motion`), the
+        shoulder cluster's motion in every frame; None: the shoulder is fixed.
     """
 
     subject: int
@@ -109,6 +115,7 @@ class SubjectMarkers:
     chest_ok: np.ndarray
     chest_interpolated: np.ndarray
     chest_outliers: np.ndarray
+    base_motion: "BaseMotion | None" = None
 
     @property
     def n_trials(self) -> int:

@@ -21,11 +21,16 @@ def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
         offset = 0.0
         for out in outcomes:
             predicted, pose = out.model.predict_with_pose(out.q_rad, out.row.params)
+            if out.base_offset_mm is not None:  # a moving shoulder translates the whole chain
+                predicted = predicted + out.base_offset_mm[:, None, :]
+                points = pose.points_mm + out.base_offset_mm[:, None, :]
+            else:
+                points = pose.points_mm
             residual = np.sqrt(np.nanmean(np.sum((out.frames_mm - predicted) ** 2, axis=-1), axis=1))
             t = np.arange(len(out.q_rad), dtype=float)
             offset = rrlog.log_trial(
                 rec, f"calibration/{key_label(out.subject)}", offset, t,
                 markers_mm={"arm": out.frames_mm, "predicted": predicted},
-                skeleton_mm={"skeleton": pose.points_mm},
+                skeleton_mm={"skeleton": points},
                 series={"residual_mm": (residual[:, None], ["rms"]), "joints": (out.q_rad, list(JOINT_COLUMNS))},
             )

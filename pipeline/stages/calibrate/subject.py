@@ -1,4 +1,11 @@
-"""One subject's calibration from its chest-frame markers: the fit of eq. 1 and its verdict (no I/O)."""
+"""One subject's calibration from its chest-frame markers: the fit of eq. 1 and its verdict (no I/O).
+
+With a moving shoulder (:mod:`pipeline.core.shoulder_motion`) the model of
+frame ``k`` is ``f(q_k, p_G) + b_k``, ``b_k`` the measured translation of the
+chain's base; eq. 1 is fitted to ``y_k - b_k`` (the same residuals), and the
+shoulder offset ``t`` it estimates is the joint centre at the shoulder
+cluster's static position, i.e. the centre's offset from the cluster.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +17,7 @@ from threadpoolctl import threadpool_limits
 from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.core.markers import MarkerModel
+from pipeline.core.shoulder_motion import markers_for_chain
 from pipeline.core.trials import SubjectMarkers
 from pipeline.core.types import FloatArray
 from pipeline.stages.calibrate.calibration import calibrate_subject
@@ -55,9 +63,11 @@ class SubjectCalibration:
     row : CalibrationRow or None
     reason : str or None
     frames_mm : array, shape (N_p, m, 3), or None
-        Measured markers at the calibration frames.
+        Measured (trunk-frame) markers at the calibration frames.
     q_rad : array, shape (N_p, 7), or None
         Their fitted poses.
+    base_offset_mm : array, shape (N_p, 3), or None
+        The chain's base translation at those frames (a moving shoulder; zero if fixed).
     model : MarkerModel or None
         The subject's marker model (cluster sets differ per subject).
     """
@@ -69,6 +79,7 @@ class SubjectCalibration:
     frames_mm: FloatArray | None = None
     q_rad: FloatArray | None = None
     model: MarkerModel | None = None
+    base_offset_mm: FloatArray | None = None
 
 
 def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, settings: CalibrateConfig,
@@ -80,10 +91,11 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
     """
     p0 = model.nominal_params.copy() if settings.initial_params is None else np.asarray(settings.initial_params, dtype=float)
     lower, upper = arm.limits_rad()
+    markers = markers_for_chain(data.markers_mm, data.base_motion)
     try:
         # One BLAS thread: the workers already use every core.
         with threadpool_limits(1):
-            result = calibrate_subject(data.markers_mm, model, p0, np.asarray(settings.deviations(), dtype=float),
+            result = calibrate_subject(markers, model, p0, np.asarray(settings.deviations(), dtype=float),
                                        lower, upper, settings, seed=seed * 1000 + subject)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}")
@@ -99,4 +111,5 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
         status=result.status,
     )
     return SubjectCalibration(subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
-                              q_rad=result.q_rad, model=model)
+                              q_rad=result.q_rad, model=model,
+                              base_offset_mm=None if data.base_motion is None else data.base_motion.offset_mm[result.frames])

@@ -16,6 +16,15 @@ by what the identification achieved, with a reason:
 The share of samples the gate left out is reported (``n_gated``) but is no
 reason: an adapted gate leaves out what does not fit the trial's own noise,
 and what remains is judged by its residual.
+
+With a moving shoulder (:mod:`pipeline.core.shoulder_motion`) the measurement
+model of eq. 3 is ``y_k = f(q_k) + b_k + v_k``, ``b_k`` the translation of the
+chain's base that the shoulder cluster gives in frame ``k``: a known input,
+not a state. Since ``b_k`` does not depend on ``q``, the filter on
+``y_k - b_k`` with the fixed-base ``f`` is the same filter (same residuals
+``y_k - b_k - f(q_k)``, same Jacobians), so the markers handed to the EKF (and
+to its initial fit and residuals) are the measured ones minus ``b_k``
+(:func:`pipeline.core.shoulder_motion.markers_for_chain`).
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from threadpoolctl import threadpool_limits
 
 from pipeline.config.identify import IdentifyConfig
 from pipeline.core.markers import MarkerModel
+from pipeline.core.shoulder_motion import markers_for_chain
 from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.core.trials import SubjectMarkers, TrialKey
 from pipeline.core.types import FloatArray
@@ -184,7 +194,7 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
         Trials to return for the recording.
     """
     chain = MarkerChain.from_model(model, params)
-    y, off = data.markers_mm, data.offsets
+    y, off = markers_for_chain(data.markers_mm, data.base_motion), data.offsets
     with threadpool_limits(1):
         x0, init_rms = initial_states(y, off, chain, limits_rad, int(settings.initial_frames),
                                       restart_ratio=settings.restart_ratio, trim_mm=settings.gate_mm,
@@ -239,5 +249,10 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
             with np.errstate(invalid="ignore", divide="ignore"):
                 innov = np.sqrt(res.innovation_ss_mm2[sl] / res.n_used[sl])
             predicted, pose = model.predict_with_pose(res.q_rad[sl], params)
-            logged.append(LoggedTrial(TrialKey(*key), data.time_s[i], y[sl], res.q_rad[sl], innov, predicted, pose.points_mm))
+            skeleton = pose.points_mm
+            if data.base_motion is not None:  # the chain's base translated by b_k
+                predicted = predicted + data.base_motion.offset_mm[sl, None, :]
+                skeleton = skeleton + data.base_motion.offset_mm[sl, None, :]
+            logged.append(LoggedTrial(TrialKey(*key), data.time_s[i], data.markers_mm[sl], res.q_rad[sl], innov,
+                                      predicted, skeleton))
     return SubjectIdentification(subject, data.n_trials, joints, quality, rejected, logged, n_frames=int(keep.sum()))
