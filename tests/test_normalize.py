@@ -71,7 +71,9 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     assert reasons == {(2, 12, 1): "nan_samples", (9, 1, 1): "too_short", (9, 12, 1): "flat"}
     assert rej.loc[rej.reason == "nan_samples", "detail"].iloc[0].startswith("trial s02 t12 r1")
     # The reference trial maps onto itself.
-    refs = [tuple(k) for k in __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())["references"].values()]
+    summary = __import__("json").loads((ctx.run_dir / "normalize_summary.json").read_text())
+    assert summary["movement_warp"] == []  # every eq. 4 fit had its interior minimum
+    refs = [tuple(k) for k in summary["references"].values()]
     ref_rows = df.set_index(["subject", "task", "rep"]).loc[refs]
     assert_allclose(ref_rows["stretch"], 1.0, atol=1e-6)
     assert_allclose(ref_rows["shift_s"], 0.0, atol=1e-6)

@@ -11,8 +11,12 @@ from numpy.testing import assert_allclose
 from pipeline.config import NormalizeConfig, resolve_config
 from pipeline.stages.normalize.joint_trials import JointTrial
 from pipeline.stages.normalize.time_warping import (
+    AffineWarps,
     FlatReferenceError,
     PaddedTrials,
+    _accepted_warps,
+    _warp_rejections,
+    movement_spans,
     apply_affine_warps,
     choose_reference,
     dtw_normalize,
@@ -110,15 +114,84 @@ def test_group_normalisation_is_relative_to_the_median_trial(profile: TaskProfil
     assert res.curves.shape == (9, 100, 7) and np.all(np.isfinite(res.curves))
 
 
-def test_warp_out_of_range_is_rejected(profile: TaskProfile) -> None:
-    """A trial holding only half of the motion cannot be aligned: recorded, not kept."""
+@pytest.mark.parametrize("initial_warp, reason", [("movement", "shape_mismatch"), ("duration", "warp_out_of_range")])
+def test_half_a_trial_is_rejected(profile: TaskProfile, initial_warp: str, reason: str) -> None:
+    """A trial holding only half of the motion cannot be aligned: recorded, not kept, with its reason."""
     good = [JointTrial((s, 1, 1), warped_trial(profile, 1.0 + 0.05 * s, -0.2)[1], DT) for s in range(1, 6)]
     half = warped_trial(profile, 1.0, -0.2)[1][:120]
-    opts = resolve_config(compose_config(["normalize.reference_iterations=0"])).normalize
+    opts = resolve_config(compose_config(["normalize.reference_iterations=0", f"normalize.initial_warp={initial_warp}"])).normalize
     res = normalize_trials(good + [JointTrial((9, 1, 1), half, DT)], opts)
-    assert (9, 1, 1) not in res.keys
-    assert Counter(r.reason for r in res.rejected) == {"warp_out_of_range": 1}
-    assert "outside the trial" in res.rejected[0].detail
+    assert (9, 1, 1) not in res.keys and len(res.keys) == 5
+    assert Counter(r.reason for r in res.rejected) == {reason: 1}
+    assert ("outside the trial" if reason == "warp_out_of_range" else "does not match") in res.rejected[0].detail
+
+
+def test_another_task_in_the_group_is_a_shape_mismatch(profile: TaskProfile) -> None:
+    other = TaskProfile(np.random.default_rng(70), duration_s=3.0, n_moves=3)
+    good = [JointTrial((s, 1, 1), warped_trial(profile, 1.0 + 0.05 * s, -0.2)[1], DT) for s in range(1, 6)]
+    stray = JointTrial((9, 1, 1), warped_trial(other, 1.4, -0.2)[1], DT)  # the longest: not the reference
+    res = normalize_trials(good + [stray], DEFAULTS)
+    assert (9, 1, 1) not in res.keys and len(res.keys) == 5
+    assert [r.reason for r in res.rejected] == ["shape_mismatch"]
+    assert "normalize.max_shape_residual=1.0" in res.rejected[0].detail
+
+
+def test_movement_spans_ignore_the_rest_around_the_movement(profile: TaskProfile) -> None:
+    """The span of one movement is the same however long the recording rests before and after it (and with noise)."""
+    rng = np.random.default_rng(8)
+    _, q = warped_trial(profile, 1.0, 0.0, pad_end_s=0.0)
+    hold = lambda row, n: np.repeat(row[None], n, axis=0)  # noqa: E731
+    padded = [q, np.concatenate([hold(q[0], 150), q, hold(q[-1], 40)]), np.concatenate([hold(q[0], 20), q, hold(q[-1], 300)])]
+    padded = [c + rng.normal(0.0, 0.002, c.shape) for c in padded]
+    start, end = movement_spans(PaddedTrials.from_list(padded, np.full(3, DT)), DEFAULTS.movement_quantile)
+    lead = np.array([0.0, 1.5, 0.2])  # s of rest added before the movement
+    assert_allclose(start - lead, start[0], atol=0.02)
+    assert_allclose(end - lead, end[0], atol=0.02)
+    assert 0.3 < start[0] < end[0] < profile.duration_s - 0.3  # inside the movement, not at the rest
+
+
+def test_a_reach_twice_as_slow_with_less_rest_is_aligned(profile: TaskProfile) -> None:
+    """Recorded reaches of one task differ in speed by 2x while the recordings rest for as long as the operator let them:
+    the movement span warp starts the fit where eq. 4's minimum is; the duration ratio (S = 0.88 here) is too far from it."""
+    _, ref = warped_trial(profile, 1.0, -1.0, pad_end_s=1.0)  # 3 s of movement profile with 1 s more rest each side
+    time_s, slow = warped_trial(profile, 2.0, 0.0, pad_end_s=0.0)  # twice as slow ...
+    keep = (time_s >= 0.75) & (time_s <= time_s[-1] - 0.75)  # ... with 0.15 s of rest each side
+    slow = slow[keep]
+    trials = PaddedTrials.from_list([slow], np.array([DT]))
+    warps = fit_affine_warps(ref, DT, trials, DEFAULTS)
+    assert abs(warps.initial_stretch[0] - 2.0) < 0.1  # the spans already give it
+    assert_allclose(warps.stretch, 2.0, rtol=0.02)
+    assert not warps.at_bound[0] and warps.rms_rad[0] < 1e-2
+    old = fit_affine_warps(ref, DT, trials, NormalizeConfig(initial_warp="duration"))
+    assert old.initial_stretch[0] < 1.0 and old.rms_rad[0] > 5 * warps.rms_rad[0]
+
+
+def _warps(**changes) -> AffineWarps:
+    """One trial's eq. 4 result: a clean interior fit, with some fields changed."""
+    one = lambda v: np.array([v])  # noqa: E731
+    fields = dict(stretch=one(1.1), shift_s=one(-0.1), rms_rad=one(0.01), extrapolated_fraction=one(0.0), coverage=one(0.9),
+                  at_bound=one(False), initial_stretch=one(1.3), initial_shift_s=one(0.2), initial_rms_rad=one(0.05),
+                  initial_extrapolated_fraction=one(0.4), initial_coverage=one(1.0), initial_from_movement=one(True),
+                  reference_spread_rad=one(0.2))
+    return AffineWarps(**{k: one(v) if np.isscalar(v) else v for k, v in {**fields, **changes}.items()})
+
+
+@pytest.mark.parametrize("changes, kept, stretch, reason", [
+    ({}, True, 1.1, None),  # eq. 4's own minimum
+    ({"at_bound": True}, True, 1.3, None),  # no interior minimum: the movement span warp, whatever its window
+    ({"coverage": 0.3}, True, 1.3, None),  # a window covering too little of the trial: the same
+    ({"at_bound": True, "initial_from_movement": False}, False, 1.1, "warp_out_of_range"),  # nothing to fall back on
+    ({"rms_rad": 0.25}, False, 1.1, "shape_mismatch"),  # 1.25 x the reference's spread
+    ({"at_bound": True, "initial_rms_rad": 0.3}, False, 1.3, "shape_mismatch"),
+])
+def test_which_warp_a_trial_keeps(changes, kept, stretch, reason) -> None:
+    warps = _warps(**changes)
+    s, _, _, keep, fallback = _accepted_warps(warps, DEFAULTS)
+    assert keep[0] == kept and s[0] == stretch and fallback[0] == (stretch == 1.3)
+    rejections = _warp_rejections(warps, DEFAULTS, keep, fallback, [(1, 2, 3)])
+    assert [r.reason for r in rejections] == ([] if reason is None else [reason])
+    duration = _accepted_warps(warps, NormalizeConfig(initial_warp="duration"))
+    assert not duration[4].any()  # no fallback: the earlier method
 
 
 def test_dtw_aligns_and_summarises_the_warp(profile: TaskProfile) -> None:

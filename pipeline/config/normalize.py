@@ -23,6 +23,13 @@ Reference = StrEnum("Reference", [("per_task", "per_task"), ("global", "global")
 Reference.__doc__ = """Which trials share a reference: ``per_task`` (one per task) or ``global`` (one for the whole dataset)."""
 
 
+class InitialWarp(StrEnum):
+    """Where eq. 4's fit starts and what its stretch bounds are relative to (:func:`pipeline.stages.normalize.time_warping.fit_affine_warps`)."""
+
+    movement = "movement"  # the affine map of the trial's movement span onto the reference's (rest of any length allowed)
+    duration = "duration"  # the ratio of the recordings' durations (whole trial onto whole reference)
+
+
 @dataclass
 class NormalizeConfig:
     """How every trial is brought onto the common normalised-time grid.
@@ -37,9 +44,12 @@ class NormalizeConfig:
     reference_iterations: int = 0  # times the reference is replaced by the mean of the aligned trials and re-fitted (each pass costs one more fit)
     remove_offset: bool = True  # eq. 4 up to a constant per-joint offset (timing, not posture); false: literal eq. 4
     n_fit: int = 100  # reference times at which eq. 4's norm is evaluated
-    max_stretch_ratio: float = 2.0  # S stays within [r/ratio, r*ratio], r = trial duration / reference duration
+    initial_warp: InitialWarp = InitialWarp.movement  # movement: start from (and bound S around) the movement-span map | duration: the duration ratio
+    movement_quantile: float = 0.02  # movement span: where the cumulative squared joint speed passes this fraction and 1 - it
+    max_stretch_ratio: float = 2.0  # S stays within [r/ratio, r*ratio], r the initial warp's stretch (movement spans or durations)
     max_extrapolated_fraction: float = 0.25  # reject a warp mapping more of the reference window outside the trial
     min_coverage: float = 0.5  # reject a warp covering less of the trial's own span than this
+    max_shape_residual: float = 1.0  # reject a trial whose eq. 4 RMS residual exceeds this times the reference's RMS excursion about its mean
     min_frames: int = 20  # trials with fewer usable frames are rejected (too short to warp)
     max_gap_frames: int = 10  # NaN runs (and identify `ok`=false frames) up to this length are interpolated (trimmed at the ends); longer: rejected
     flat_tol_rad: float = 1.0e-3  # a trial (or reference) in which no joint moves this much is flat: rejected
@@ -54,6 +64,8 @@ class NormalizeConfig:
         check("reference_iterations", self.reference_iterations >= 0, "must be >= 0")
         check("n_fit", self.n_fit >= 10, "must be at least 10")
         check("max_stretch_ratio", self.max_stretch_ratio > 1.0, "must be > 1")
+        check("movement_quantile", 0.0 < self.movement_quantile < 0.5, "must be in (0, 0.5)")
+        check("max_shape_residual", self.max_shape_residual > 0.0, "must be > 0")
         check("max_extrapolated_fraction", 0.0 <= self.max_extrapolated_fraction < 1.0, "must be in [0, 1)")
         check("min_coverage", 0.0 <= self.min_coverage <= 1.0, "must be in [0, 1]")
         check("min_frames", self.min_frames >= 3, "must be at least 3")

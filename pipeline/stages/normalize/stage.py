@@ -9,7 +9,7 @@ Reads ``<processed>/joints/`` (identify stage), writes
 * ``<processed>/normalize_rejected.parquet`` (:mod:`pipeline.core.rejections`):
   every trial left out, ``reason`` a short code (``too_short``, ``flat``,
   ``nan_samples``, ``bad_time``, ``flat_reference``, ``warp_out_of_range``,
-  ``non_finite``) and ``detail`` a sentence;
+  ``shape_mismatch``, ``non_finite``) and ``detail`` a sentence;
 * ``<run>/normalize_summary.json`` and ``<run>/normalize.rrd``.
 
 Every trial of the dataset is normalised (the analysis selection,
@@ -93,6 +93,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         "n_trials_in": len(raw),
         "n_trials_out": len(result.keys),
         "rejected": rejections.counts(),
+        "movement_warp": [list(k) for k in result.movement_warp_keys],
         "references": {g: list(k) for g, k in result.references.items()},
         "stretch": {"min": float(result.stretch.min()), "median": float(np.median(result.stretch)), "max": float(result.stretch.max())},
         "shift_s": {"min": float(result.shift_s.min()), "median": float(np.median(result.shift_s)), "max": float(result.shift_s.max())},
@@ -103,6 +104,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
         "normalize: %d trials (%s, reference %s) in %.2f s; stretch %.2f-%.2f",
         len(result.keys), c.method, c.reference, t_warp, result.stretch.min(), result.stretch.max(),
     )
+    if result.movement_warp_keys:
+        log.info("normalize: %d trial(s) whose eq. 4 fit found no interior minimum took the movement span warp: %s",
+                 len(result.movement_warp_keys), ", ".join(str(k) for k in result.movement_warp_keys))
     if cfg.rerun.enabled:
         from pipeline.stages.normalize.recording import log_normalize_recording
 

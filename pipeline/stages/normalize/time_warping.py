@@ -25,11 +25,40 @@ Conventions
 * Outside its recorded span a trial is held at its first/last sample (the arm
   is at rest there), so a warp whose window pokes out of the trial reads the
   end posture; how much of the window does is reported
-  (``extrapolated_fraction``) and too much is a rejection, as is a window
-  covering too little of the trial (``coverage``) or a stretch stuck on its
-  ``max_stretch_ratio`` bound (no interior minimum).
+  (``extrapolated_fraction``), and too much makes eq. 4's fit unusable, as
+  does a window covering too little of the trial (``coverage``) or a stretch
+  stuck on its ``max_stretch_ratio`` bound (no interior minimum); see below
+  for what such a trial gets.
 * The norm of eq. 4 is the L2 norm over the reference window and the seven
   joints (rad), discretised on ``n_fit`` equally spaced reference times.
+* Where the fit starts (``normalize.initial_warp``): by default at the warp
+  that maps the reference's *movement span* onto the trial's
+  (:func:`movement_spans`: where the cumulative squared joint speed passes
+  2 % and 98 % of its total), so both movements are first brought to a
+  common length and the least squares estimates only the residual warp;
+  ``S`` is bounded to ``max_stretch_ratio`` around that start. Recorded
+  trials rest for as long as the operator let the recording run, and the
+  same task's movements differ in speed by about 2x (UE-ADL forward
+  reaching: movement spans of 0.59-1.26 s in recordings of 2.6-3.9 s), so
+  the ratio of the recordings' durations (``initial_warp=duration``, the
+  earlier method) can start, and bound, the fit far from the right stretch.
+* When eq. 4 has no usable minimum (the stretch ends on its bound, or the
+  window falls too far outside the trial or covers too little of it) the
+  trial keeps the movement span warp (:func:`_accepted_warps`). On recorded
+  data this happens when two participants move the same task with
+  different joint proportions: eq. 4's cost is then nearly flat in ``S``
+  (on UE-ADL reaching across, 0.178-0.198 rad RMS for ``S`` from 0.25 to
+  2.5 times the movement ratio) and only falls as the window shrinks, so its
+  "minimum" sits on whichever bound is nearer. The fallback is still a warp
+  of eq. 4's family ``t -> S t - T``, chosen by the one timing cue left (the
+  movement's start and end) instead of by a cost that does not determine
+  it; a nonlinear fallback (DTW) would change the family and, with
+  mismatched shapes, align them on their differences.
+* A trial is rejected as ``shape_mismatch`` when, after its warp, eq. 4's
+  residual is larger than ``max_shape_residual`` (1) times its reference's
+  RMS excursion about its mean: it matches the reference no better than a
+  constant posture would (half a trial, another task). This, not a stretch
+  bound, is the test of "does this trial have the task's shape".
 * By default (``normalize.remove_offset``) the comparison allows each trial
   a constant offset per joint, eliminated in closed form: eq. 4 read
   literally compares raw angles, so a subject whose mean posture differs from
@@ -61,7 +90,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.config.normalize import Method, NormalizeConfig, Reference
+from pipeline.config.normalize import InitialWarp, Method, NormalizeConfig, Reference
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
@@ -175,6 +204,18 @@ class AffineWarps:
         Fraction of the trial's own span that the window covers.
     at_bound : array of bool, shape (n_trials,)
         ``S`` ended on its ``max_stretch_ratio`` limit: no interior minimum.
+    initial_stretch, initial_shift_s : array, shape (n_trials,)
+        The warp the fit started from and bounded ``S`` around (the movement
+        span map, or the duration ratio with the windows' centres matched).
+    initial_rms_rad, initial_extrapolated_fraction, initial_coverage : array, shape (n_trials,)
+        The same measures at the initial warp.
+    initial_from_movement : array of bool, shape (n_trials,)
+        The initial warp maps the reference's movement span onto the trial's
+        (False: the duration ratio, by choice or because a span was empty).
+    reference_spread_rad : array, shape (n_trials,)
+        RMS of the trial's reference about its per-joint mean over the window
+        (rad): the scale of eq. 4's residual for a trial that shares none of
+        the reference's shape.
     """
 
     stretch: FloatArray
@@ -183,6 +224,18 @@ class AffineWarps:
     extrapolated_fraction: FloatArray
     coverage: FloatArray
     at_bound: np.ndarray
+    initial_stretch: FloatArray
+    initial_shift_s: FloatArray
+    initial_rms_rad: FloatArray
+    initial_extrapolated_fraction: FloatArray
+    initial_coverage: FloatArray
+    initial_from_movement: np.ndarray
+    reference_spread_rad: FloatArray
+
+    @property
+    def shape_residual(self) -> FloatArray:
+        """``rms_rad / reference_spread_rad``: 0 a perfect match, 1 no better than a constant posture."""
+        return self.rms_rad / np.maximum(self.reference_spread_rad, 1e-12)
 
 
 class FlatReferenceError(ValueError):
@@ -218,6 +271,76 @@ def warp_window_stats(
     overlap = np.clip(np.minimum(hi, trial_duration_s) - np.maximum(lo, 0.0), 0.0, None)
     window = hi - lo
     return 1.0 - overlap / window, overlap / trial_duration_s
+
+
+#: Half-width (s) of the central difference that gives the joint speed of :func:`movement_spans`.
+SPEED_HALF_WINDOW_S = 0.05
+
+
+def joint_speed_squared(trials: PaddedTrials, half_window_s: float = SPEED_HALF_WINDOW_S) -> FloatArray:
+    """``|dq/dt|^2`` (rad^2/s^2) of every frame, shape (total_frames,), from a central difference over
+    ``+-half_window_s`` (shortened at each trial's ends).
+
+    A sample-to-sample difference turns white angle noise ``sigma`` into a
+    speed noise of ``sigma / dt``; over ``+-h`` frames it is ``h`` times smaller,
+    and its square, which :func:`movement_spans` sums over the rest phases,
+    ``h^2`` times (25 at 100 Hz).
+    """
+    n_total = trials.values.shape[0]
+    trial_of = np.repeat(np.arange(trials.n_frames.size), trials.n_frames)
+    first = trials.offsets[trial_of]
+    last = first + trials.n_frames[trial_of] - 1
+    h = np.maximum(np.rint(half_window_s / trials.dt_s), 1).astype(np.int64)[trial_of]
+    k = np.arange(n_total)
+    hi, lo = np.minimum(k + h, last), np.maximum(k - h, first)
+    dq = (trials.values[hi] - trials.values[lo]) / ((hi - lo) * trials.dt_s[trial_of])[:, None]
+    return np.einsum("ij,ij->i", dq, dq)
+
+
+def movement_spans(trials: PaddedTrials, quantile: float) -> tuple[FloatArray, FloatArray]:
+    """Start and end (s) of each trial's movement, from its joint speed.
+
+    The movement span is where the cumulative squared joint speed
+    :math:`E(t) = \\int_0^t \\lVert \\dot q \\rVert^2` (:func:`joint_speed_squared`)
+    passes ``quantile`` and ``1 - quantile`` of its total: a rest phase adds
+    next to nothing to ``E`` (its speed is noise, two orders of magnitude
+    below a reach's), so the span does not depend on how long the recording
+    rested before or after, nor on a speed threshold tuned to the noise.
+
+    Parameters
+    ----------
+    trials : PaddedTrials
+    quantile : float
+        In (0, 0.5).
+
+    Returns
+    -------
+    start_s, end_s : array, shape (n_trials,)
+        Trial time (s, from its first sample); the whole span for a trial that does not move.
+    """
+    power = joint_speed_squared(trials)
+    # One cumulative sum over all trials (power >= 0, so it never decreases):
+    # each trial's own cumulative energy is it minus the value before its first frame.
+    energy = np.cumsum(power)
+    first, last = trials.offsets, trials.offsets + trials.n_frames - 1
+    base = np.where(first > 0, energy[np.maximum(first - 1, 0)], 0.0)
+    total = energy[last] - base
+    moving = total > 0
+
+    def crossing(fraction: float) -> FloatArray:
+        """Trial time (s) at which the cumulative energy reaches ``fraction`` of the total (linear between frames)."""
+        target = base + fraction * total
+        j = np.clip(np.searchsorted(energy, target, side="left"), first, last)  # first frame at or above it
+        prev = np.maximum(j - 1, first)
+        lo = np.where(j > first, energy[prev], base)
+        step = energy[j] - lo
+        frac = np.where(step > 0, (target - lo) / np.where(step > 0, step, 1.0), 1.0)
+        pos = np.where(j > first, (prev - first) + frac, 0.0)  # frames from the trial's first
+        return pos * trials.dt_s
+
+    start = np.where(moving, crossing(quantile), 0.0)
+    end = np.where(moving, crossing(1.0 - quantile), trials.duration_s)
+    return start, end
 
 
 def _residual(
@@ -268,11 +391,24 @@ def fit_affine_warps(
 ) -> AffineWarps:
     """Solve eq. 4 for many trials at once (all groups in one batch).
 
-    Strategy: a coarse grid search over ``(S, T)`` around the duration ratio
+    Strategy: a coarse grid search over ``(S, T)`` around an initial warp
     (eq. 4 is not convex in ``S, T``: a local method alone can lock onto a
     wrong sub-movement), then Levenberg-Marquardt on ``(log S, T)`` for all
     trials simultaneously (batched closed-form 2x2 normal equations; ``log S``
-    keeps ``S > 0``). Hand-written rather than ``scipy.optimize.least_squares``
+    keeps ``S > 0``).
+
+    The initial warp (``settings.initial_warp``) is, by default
+    (``movement``), the affine map of the reference's movement span onto the
+    trial's (:func:`movement_spans`): ``S_0 = w_i / w_ref`` with ``w`` the
+    spans' lengths, ``T_0`` lining up their starts. It is itself a warp of
+    eq. 4's family ``t -> S t - T``, the one that brings both movements to a
+    common length, so the fit then estimates only the residual warp, and
+    ``S`` is bounded to ``[S_0 / ratio, S_0 ratio]``. Recorded trials rest
+    for as long as the operator let the recording run: with the duration
+    ratio as the start (``duration``, the earlier method) two reaches of
+    equal speed but different rest would start at a wrong stretch, and a
+    reach twice as slow as the reference in an equally long recording would
+    need ``S`` at twice the duration ratio, the edge of its bounds. Hand-written rather than ``scipy.optimize.least_squares``
     per trial because the batched form is one numpy pass per iteration for
     thousands of trials (the benchmark's 5 s budget for 2970 trials).
 
@@ -287,8 +423,9 @@ def fit_affine_warps(
         The trials to align.
     settings : NormalizeConfig
         Uses ``n_fit`` (reference times at which eq. 4's norm is evaluated),
-        ``max_stretch_ratio`` (``S`` stays within ``[r0 / ratio, r0 * ratio]``
-        with ``r0`` the ratio of the trial's duration to the reference's),
+        ``initial_warp`` and ``movement_quantile`` (the initial warp, above),
+        ``max_stretch_ratio`` (``S`` stays within ``[S_0 / ratio, S_0 * ratio]``
+        with ``S_0`` the initial warp's stretch),
         ``flat_tol_rad`` (a reference in which no joint moves this much is
         refused, eq. 4 being then indifferent to ``S, T``:
         :class:`FlatReferenceError`) and ``remove_offset`` (compare shapes,
@@ -330,20 +467,34 @@ def fit_affine_warps(
     t_coarse, ref_coarse = sampled(max(20, n_fit // 3))
     ref_dur = ref_durations[ref_index]
     dur = trials.duration_s
-    r0 = dur / ref_dur
+    if settings.initial_warp == InitialWarp.movement:
+        # The reference's movement span [a_r, b_r] onto the trial's [a_i, b_i]:
+        # S_0 = w_i / w_r, and the spans' midpoints coincide (S m_r - T = m_i).
+        a_i, b_i = movement_spans(trials, settings.movement_quantile)
+        a_r, b_r = (x[ref_index] for x in movement_spans(ref_store, settings.movement_quantile))
+        width, ref_width = b_i - a_i, b_r - a_r
+        usable = (width > 0) & (ref_width > 0)
+        r0 = np.where(usable, width / np.where(usable, ref_width, 1.0), dur / ref_dur)
+        mid, ref_mid, scale = np.where(usable, 0.5 * (a_i + b_i), 0.5 * dur), np.where(usable, 0.5 * (a_r + b_r), 0.5 * ref_dur), np.where(usable, width, dur)
+    else:
+        # The whole reference onto the whole trial (centres matched).
+        r0, mid, ref_mid, scale = dur / ref_dur, 0.5 * dur, 0.5 * ref_dur, dur
+        usable = np.zeros(n, dtype=bool)
+    shift0 = r0 * ref_mid - mid
     lo_log, hi_log = np.log(r0 / max_stretch_ratio), np.log(r0 * max_stretch_ratio)
 
-    # Coarse search: stretches around r0; shifts placing the window's centre
-    # at different points of the trial. Evaluated on a coarser reference grid.
+    # Coarse search: stretches around r0; shifts placing the reference's
+    # centre (of its movement, or of its window) at different points around the
+    # trial's. Evaluated on a coarser reference grid.
     ratios = np.exp(np.linspace(-np.log(1.4), np.log(1.4), grid_stretch))
     centres = np.linspace(-0.25, 0.25, grid_shift)
     best_cost = np.full(n, np.inf)
     best_log_s = np.log(r0)
-    best_shift = r0 * ref_dur / 2 - dur / 2
+    best_shift = shift0
     for a in ratios:
         s_val = r0 * a
         for c in centres:
-            shift = s_val * ref_dur / 2 - dur / 2 - c * dur
+            shift = s_val * ref_mid - mid - c * scale
             r, _ = _residual(trials, ref_coarse, t_coarse, np.log(s_val), shift, jac=False, remove_offset=remove_offset)
             cost = np.sum(r**2, axis=(1, 2))
             better = cost < best_cost
@@ -394,8 +545,14 @@ def fit_affine_warps(
     extrap, coverage = warp_window_stats(stretch, shift, ref_dur, dur)
     rms = np.sqrt(cost / (n_fit * N_JOINTS))
     at_bound = (log_s <= lo_log + 1e-9) | (log_s >= hi_log - 1e-9)
+    r_init, _ = _residual(trials, ref_fit, t_fit, np.log(r0), shift0, jac=False, remove_offset=remove_offset)
+    extrap_init, coverage_init = warp_window_stats(r0, shift0, ref_dur, dur)
+    spread = np.sqrt(np.mean((ref_fit - ref_fit.mean(axis=1, keepdims=True)) ** 2, axis=(1, 2)))
     return AffineWarps(
-        stretch=stretch, shift_s=shift, rms_rad=rms, extrapolated_fraction=extrap, coverage=coverage, at_bound=at_bound
+        stretch=stretch, shift_s=shift, rms_rad=rms, extrapolated_fraction=extrap, coverage=coverage, at_bound=at_bound,
+        initial_stretch=r0, initial_shift_s=shift0, initial_rms_rad=np.sqrt(np.mean(r_init**2, axis=(1, 2))),
+        initial_extrapolated_fraction=extrap_init, initial_coverage=coverage_init, initial_from_movement=usable,
+        reference_spread_rad=spread,
     )
 
 
@@ -570,7 +727,10 @@ class NormalizedTrials:
         Group name (``task-05`` or ``all``) -> key of the reference trial.
     rejected : list of Rejected
         The trials whose warp is unusable (``warp_out_of_range``,
-        ``flat_reference``, ``non_finite``).
+        ``shape_mismatch``, ``flat_reference``, ``non_finite``).
+    movement_warp_keys : list of TrialKey
+        Kept trials whose eq. 4 fit was unusable and which took the movement
+        span warp instead (affine method only).
     """
 
     keys: list[TrialKey]
@@ -582,12 +742,83 @@ class NormalizedTrials:
     reference_duration_s: FloatArray
     references: dict[str, TrialKey]
     rejected: list[Rejected]
+    movement_warp_keys: list[TrialKey] = field(default_factory=list)
 
 
 def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) -> FloatArray:
     """A normalised curve (n_samples, 7) sampled back at a reference's ``n_frames``."""
     t = np.linspace(0.0, 1.0, n_frames)
     return np.stack([np.interp(t, t_norm, curve[:, j]) for j in range(N_JOINTS)], axis=1)
+
+
+def _accepted_warps(warps: AffineWarps, c: NormalizeConfig) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, np.ndarray]:
+    """The warp each trial keeps, and whether it is kept.
+
+    A fit of eq. 4 is unusable when its window pokes too far out of the trial
+    (``max_extrapolated_fraction``), covers too little of it (``min_coverage``)
+    or ends on its stretch bound (no interior minimum: eq. 4's cost does not
+    determine the timing, as for two repetitions whose joints move alike but
+    in different proportions, where it only keeps falling as the window
+    shrinks). With ``initial_warp=movement`` such a trial takes the movement
+    span warp instead: an affine warp of eq. 4's family too, it maps the
+    trial's movement onto the reference's, which is all the timing a flat
+    cost leaves. That warp is not held to the window checks: by construction
+    the reference's movement falls on the trial's, and what its window reads
+    outside the trial is the reference's rest, against the trial's held rest
+    posture (a slower reach in a recording that rested less). Last, a
+    trial whose residual is larger than ``max_shape_residual`` times its
+    reference's spread (:attr:`AffineWarps.shape_residual`: its shape matches
+    the reference's no better than a constant posture would) is not kept.
+
+    Returns
+    -------
+    stretch, shift_s, rms_rad : array, shape (n,)
+    keep : array of bool, shape (n,)
+    fallback : array of bool, shape (n,)
+        The trial kept the movement span warp.
+    """
+    def window_ok(extrap: FloatArray, coverage: FloatArray) -> np.ndarray:
+        return (extrap <= c.max_extrapolated_fraction) & (coverage >= c.min_coverage)
+
+    fitted = window_ok(warps.extrapolated_fraction, warps.coverage) & ~warps.at_bound
+    fallback = ~fitted & warps.initial_from_movement & (c.initial_warp == InitialWarp.movement)
+    stretch = np.where(fallback, warps.initial_stretch, warps.stretch)
+    shift = np.where(fallback, warps.initial_shift_s, warps.shift_s)
+    rms = np.where(fallback, warps.initial_rms_rad, warps.rms_rad)
+    shape = rms / np.maximum(warps.reference_spread_rad, 1e-12)
+    keep = (fitted | fallback) & (shape <= c.max_shape_residual)
+    return stretch, shift, rms, keep, fallback
+
+
+def _warp_rejections(warps: AffineWarps, c: NormalizeConfig, keep: np.ndarray, fallback: np.ndarray,
+                     keys: list[TrialKey]) -> list[Rejected]:
+    """A rejection, with its reason, for every trial :func:`_accepted_warps` did not keep."""
+    out = []
+    limits = (f"normalize.max_extrapolated_fraction={c.max_extrapolated_fraction}, normalize.min_coverage={c.min_coverage}, "
+              f"normalize.max_stretch_ratio={c.max_stretch_ratio}")
+    window_ok = (warps.extrapolated_fraction <= c.max_extrapolated_fraction) & (warps.coverage >= c.min_coverage)
+    for i in np.flatnonzero(~keep):
+        k = keys[i]
+        if (window_ok[i] and not warps.at_bound[i]) or fallback[i]:
+            which = "the movement span warp" if fallback[i] else "the eq. 4 warp"
+            rms = warps.initial_rms_rad[i] if fallback[i] else warps.rms_rad[i]
+            out.append(Rejected(
+                k, "shape_mismatch",
+                f"{trial_label(k)}: after {which} its RMS residual {rms:.3f} rad is "
+                f"{rms / max(warps.reference_spread_rad[i], 1e-12):.2f} times the reference's spread about its mean "
+                f"({warps.reference_spread_rad[i]:.3f} rad; limit normalize.max_shape_residual={c.max_shape_residual}): "
+                "its shape does not match the task's",
+            ))
+            continue
+        detail = (
+            f"{trial_label(k)}: eq. 4 warp S={warps.stretch[i]:.3f}, T={warps.shift_s[i]:.3f} s maps "
+            f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
+            f"{warps.coverage[i]:.0%} of it{', S on its normalize.max_stretch_ratio bound' if warps.at_bound[i] else ''}"
+        )
+        if c.initial_warp == InitialWarp.movement:
+            detail += "; no movement span to fall back on (the trial or its reference does not move)"
+        out.append(Rejected(k, "warp_out_of_range", f"{detail} (limits {limits})"))
+    return out
 
 
 def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
@@ -612,7 +843,8 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
     -------
     NormalizedTrials
         The accepted trials, and in ``rejected`` those whose warp is unusable
-        (``warp_out_of_range``, ``flat_reference``, ``non_finite``).
+        (``warp_out_of_range``, ``shape_mismatch``, ``flat_reference``,
+        ``non_finite``; :func:`_accepted_warps`).
     """
     c = settings
     rejected: list[Rejected] = []
@@ -648,18 +880,14 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
     stretch, shift, rms = np.empty(n), np.empty(n), np.full(n, np.nan)
     padded = PaddedTrials.from_list(curves_list, dts) if c.method == Method.affine and n else None
     warps = None
+    fallback = np.zeros(n, dtype=bool)
     for it in range(c.reference_iterations + 1):
         if n == 0:
             break
         if c.method == Method.affine:
             warps = fit_affine_warps(ref_curves, ref_dts, padded, c, ref_index=group_index)
-            out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_durations[group_index], t_norm)
-            stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
-            keep = (
-                (warps.extrapolated_fraction <= c.max_extrapolated_fraction)
-                & (warps.coverage >= c.min_coverage)
-                & ~warps.at_bound
-            )
+            stretch, shift, rms, keep, fallback = _accepted_warps(warps, c)
+            out = apply_affine_warps(padded, stretch, shift, ref_durations[group_index], t_norm)
         else:
             for g in range(len(members)):
                 idx = np.flatnonzero(group_index == g)
@@ -678,17 +906,7 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
                 if sel.any():
                     ref_curves[g] = _resample_reference(out[sel].mean(axis=0), t_norm, ref_curves[g].shape[0])
     if warps is not None:
-        for i in np.flatnonzero(~keep):
-            k = flat_trials[i].key
-            rejected.append(Rejected(
-                k,
-                "warp_out_of_range",
-                f"{trial_label(k)}: eq. 4 warp S={stretch[i]:.3f}, T={shift[i]:.3f} s maps "
-                f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
-                f"{warps.coverage[i]:.0%} of it{', S on its normalize.max_stretch_ratio bound' if warps.at_bound[i] else ''} "
-                f"(limits normalize.max_extrapolated_fraction={c.max_extrapolated_fraction}, "
-                f"normalize.min_coverage={c.min_coverage}, normalize.max_stretch_ratio={c.max_stretch_ratio})",
-            ))
+        rejected += _warp_rejections(warps, c, keep, fallback, [tr.key for tr in flat_trials])
     finite = np.all(np.isfinite(out), axis=(1, 2))
     for i in np.flatnonzero(keep & ~finite):
         k = flat_trials[i].key
@@ -706,4 +924,5 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
         reference_duration_s=ref_durations[group_index[order]] if order.size else np.empty(0),
         references=references,
         rejected=rejected,
+        movement_warp_keys=sorted(flat_trials[i].key for i in np.flatnonzero(keep & fallback)),
     )
