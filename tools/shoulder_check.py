@@ -6,10 +6,13 @@ Reads the ``identify/all`` joints, the ``calibrate/all`` table and the raw
 dataset of ``dataset=ue_adl`` under ``--data``, and each accepted trial's
 ``ADLnnnXRkangles.csv`` (degrees, trimmed to the movement at 3 % of peak finger
 speed, low-pass filtered: the trimmed file starts some frames into our
-untrimmed recording, hence the lag search). Per trial and signal: the best-lag
-correlation ``|r|`` (the lag at which the trimmed reference best matches a
-window of ours), the RMSE after that lag and the mean offset are removed, and
-the range ratio (ours / theirs). Signals:
+untrimmed recording, hence the lag search). Per trial and signal: the lag at
+which the trimmed reference best matches a window of ours (least RMSE once
+each one's mean is removed), the correlation ``|r|`` at that lag, that RMSE,
+and the range ratio (ours / theirs). The lag is not the one of the largest
+correlation: a monotone reach correlates almost as well with the slow drift of
+the rest after it (participant 2, reaching across, trial 4: r 0.995 at a
+window with 4 % of the reference's range). Signals:
 
 * ``elbow``: q4 against ``elbow flexion-extension``;
 * ``elevation``: the humerus elevation from q1..q3, the angle between the
@@ -29,11 +32,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's pipeline
 
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.core.artifacts.calibration import read_calibration
@@ -50,7 +56,7 @@ COLUMNS = {"elbow": "elbow flexion-extension", "elevation": "Shoulder flexion-ex
 
 
 def lag_fit(reference: np.ndarray, ours: np.ndarray) -> dict[str, float]:
-    """Best-lag |r|, RMSE after lag and offset removal (deg), range ratio, lag (frames)."""
+    """At the lag of least RMSE after offset removal: |r|, that RMSE (deg), range ratio, the lag (frames)."""
     n = len(reference)
     if len(ours) < n:
         ours = np.concatenate([ours, np.full(n - len(ours), ours[-1])])
@@ -59,7 +65,8 @@ def lag_fit(reference: np.ndarray, ours: np.ndarray) -> dict[str, float]:
     b = windows - windows.mean(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = (b @ a) / (np.linalg.norm(b, axis=1) * np.linalg.norm(a))
-    lag = int(np.nanargmax(np.abs(r)))
+    rmse = np.sqrt(np.mean((b - a) ** 2, axis=1))
+    lag = int(np.argmin(rmse))
     seg = windows[lag]
     err = (seg - seg.mean()) - a
     return {"r": float(abs(r[lag])), "rmse_deg": float(np.sqrt(np.mean(err**2))),
@@ -97,13 +104,15 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path("data"))
     parser.add_argument("--name", default="ue_adl")
     parser.add_argument("--ue-adl", type=Path, default=Path("../shared/data/ue_adl"))
+    parser.add_argument("--identify", type=Path, help="an identify output folder (default: <data>/processed/<name>/identify/all)")
+    parser.add_argument("--calibrate", type=Path, help="a calibrate output folder (default: .../calibrate/all)")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--trials", action="store_true")
     args = parser.parse_args()
     processed = args.data / "processed" / args.name
     raw_dir = args.data / "raw" / args.name
-    joints = read_joints(processed / "identify" / "all").to_pandas()
-    calibration = read_calibration(processed / "calibrate" / "all")
+    joints = read_joints(args.identify or processed / "identify" / "all").to_pandas()
+    calibration = read_calibration(args.calibrate or processed / "calibrate" / "all")
     rows = []
     for subject, sub in joints.groupby("subject"):
         girdle = girdle_rotations(raw_dir, int(subject), sorted(sub.task.unique().tolist()))

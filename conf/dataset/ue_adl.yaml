@@ -13,9 +13,9 @@ dataset:
   tasks: [9, 12, 17, 18]
   reps: 5
   seed: 0
-# Skin clusters slide on the arm and the shoulder girdle moves, which the
-# fixed-shoulder chain cannot follow: residuals of 6-9 mm, not the 1 mm of the
-# rigid supports. Accept them, and use more calibration frames.
+# Skin clusters slide on the arm (the shoulder centre follows the right
+# acromion cluster: ClusterMarkerSet.moving_shoulder): residuals of 7-11 mm,
+# not the 1 mm of the rigid supports. Accept them, and use more calibration frames.
 calibrate:
   n_frames: 20          # N_p
   max_residual_mm: 12.0 # inlier RMS above which a calibration is rejected

@@ -2,9 +2,9 @@
 
 The paper's chain hangs from a shoulder centre fixed in the trunk frame (``t``,
 three of the 14 parameters). On recorded data with acromion markers the
-shoulder girdle visibly moves: on the UE-ADL trials the right acromion cluster
-sits some 10-20 mm away from its static-trial position at rest and moves by
-another 10-20 mm when the hand goes to the head, relative to the trunk frame.
+shoulder girdle visibly moves: on the UE-ADL trials the right acromion
+cluster's centre sits 10-23 mm from its static-trial position in the trunk
+frame, and that displacement changes by 7-18 mm within a trial.
 A centre fixed to the trunk cannot follow that. With this option the centre
 keeps a constant offset from the cluster:
 
