@@ -105,7 +105,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
         len(result.keys), c.method, c.reference, t_warp, result.stretch.min(), result.stretch.max(),
     )
     if result.movement_warp_keys:
-        log.info("normalize: %d trial(s) whose eq. 4 fit found no interior minimum took the movement span warp: %s",
+        log.info("normalize: %d trial(s) whose eq. 4 fit was unusable (no interior minimum, or its window off the trial) "
+                 "took the movement span warp: %s",
                  len(result.movement_warp_keys), ", ".join(str(k) for k in result.movement_warp_keys))
     if cfg.rerun.enabled:
         from pipeline.stages.normalize.recording import log_normalize_recording
