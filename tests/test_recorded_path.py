@@ -8,6 +8,7 @@ time lag, the two time courses must agree in shape.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,7 @@ def test_identified_elbow_follows_the_databases_elbow_angle(identified) -> None:
     ctx = identified
     calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
-    # The moving shoulder: the right acromion cluster sits 10-20 mm from its static-trial place in the trunk frame.
+    # The moving shoulder: the right acromion cluster's centre sits 10-23 mm from its static-trial place in the trunk frame.
     manifest = read_manifest(ctx.raw_dir)
     model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
     markers = load_subject(ctx.raw_dir, 2, [9, 12], model, ChestFrameConfig())
@@ -84,6 +85,10 @@ def test_recorded_check_compares_every_identified_trial(identified, tmp_path: Pa
     assert (trials.lag_s.abs() <= 0.15 + 1e-9).all()  # within the searched window
     summary = {(r["angle"], r["task"]): r for r in result["summary"]}
     assert summary[("elbow_flexion", "all")]["n"] == 4
+    # The database's shoulder angle is girdle-referenced: in the acromion cluster's frame the
+    # humerus elevation follows it within a few degrees (1.6-2.9 deg on these trials when measured).
+    girdle = trials[trials.angle == "humerus_elevation_girdle"]
+    assert len(girdle) == 4 and (girdle.abs_r > 0.97).all() and (girdle.rmse_deg < 5.0).all()
 
 
 def test_recorded_check_names_a_bad_source(tmp_path: Path, capsys) -> None:
@@ -125,20 +130,21 @@ def test_cluster_model_reproduces_the_static_trial() -> None:
 
 
 def test_the_ue_adl_set_has_a_moving_shoulder_that_follows_the_right_acromion_cluster() -> None:
-    from dataclasses import replace
-
+    """conf/markerset/ue_adl.yaml turns it on; the model carries the cluster at its static place in the trunk frame."""
     from pipeline.core.cluster_model import trunk_frame
-    from pipeline.stages.synth.ue_adl import read_vicon_trajectories
+    from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+    from pipeline.stages.synth.recordings import read_vicon_trajectories
 
     trial = read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002_static.csv")
     static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
-    model = cluster_model_from_static(static)
-    assert UE_ADL_RIGHT.moving_shoulder and model.shoulder_cluster.names == ("RSHO1", "RSHO2", "RSHO3", "RSHO4")
-    R, o = trunk_frame(static, UE_ADL_RIGHT)
+    mset = load_markerset(MARKERSET_DIR / "ue_adl.yaml")
+    model = mset.marker_model(80.0, static)
+    assert model.shoulder_cluster.names == ("RSHO1", "RSHO2", "RSHO3", "RSHO4")
     # Its static layout is where the trunk frame's own fit puts those markers: b_k = 0 at the static trial.
     rows = [model.reference_names.index(n) for n in model.shoulder_cluster.names]
     np.testing.assert_allclose(model.shoulder_cluster.layout_mm, model.reference_layout_mm[rows], atol=1e-12)
+    R, o = trunk_frame(static, mset.cluster_set())
     np.testing.assert_allclose(model.shoulder_cluster.layout_mm[0], R.T @ (static["RSHO1"] - o), atol=1e-9)
-    fixed = cluster_model_from_static(static, replace(UE_ADL_RIGHT, moving_shoulder=False))
+    fixed = cluster_model_from_static(static, dataclasses.replace(mset.cluster_set(), moving_shoulder=False))
     assert fixed.shoulder_cluster is None
     np.testing.assert_array_equal(fixed.nominal_params, model.nominal_params)

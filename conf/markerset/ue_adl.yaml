@@ -41,3 +41,4 @@ landmarks:                # static trial only: the joint centres' first estimate
 model:                    # the cluster marker model (pipeline/core/cluster_model.py) and its options
   kind: cluster
   shoulder_inset_mm: 25.0 # medial distance from the greater tubercle to the gleno-humeral centre
+  moving_shoulder: true   # the shoulder centre follows the right acromion cluster (a translation of the chain's base)

@@ -30,7 +30,8 @@ From the static trial (mean marker positions, lab frame):
 Calibration (eq. 1-2) then refines the 14 parameters within ``D_p`` around
 these first estimates, exactly as for the Phase Space supports.
 
-With ``moving_shoulder`` (on for the UE-ADL set) the model also carries the
+With ``moving_shoulder`` (``model.moving_shoulder`` of the marker-set file,
+:mod:`pipeline.core.markerset`; on in ``conf/markerset/ue_adl.yaml``) the model also carries the
 arm-side acromion cluster's static layout (:class:`ClusterMarkerModel`), and
 the shoulder centre follows that cluster frame by frame
 (:mod:`pipeline.core.shoulder_motion`): ``t`` is then the centre at the static

@@ -45,7 +45,10 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     14 parameters, :data:`~pipeline.core.markers.PARAM_NAMES`) or ``kind:
     cluster`` (layouts and first estimates measured in each subject's static
     trial; ``shoulder_inset_mm`` the medial distance from the greater
-    tubercle to the shoulder centre). Options of a model belong here.
+    tubercle to the shoulder centre; ``moving_shoulder``, default false: the
+    shoulder centre follows the ``right_acromion`` cluster frame by frame, a
+    translation of the chain's base, :mod:`pipeline.core.shoulder_motion`).
+    Options of a model belong here.
 
 Every label is a marker name as the recordings spell it (a C3D's
 ``Subject:`` prefix is stripped by the reader). Errors are
@@ -154,11 +157,15 @@ class ModelOptions:
         ``rigid_support``: first estimate of the 14 parameters (PARAM_NAMES order).
     shoulder_inset_mm : float
         ``cluster``: medial distance from the greater tubercle to the shoulder centre, mm.
+    moving_shoulder : bool
+        ``cluster``: the shoulder centre follows the trunk's ``right_acromion`` cluster (the arm-side
+        one) frame by frame (:attr:`pipeline.core.cluster_model.ClusterMarkerSet.moving_shoulder`).
     """
 
     kind: ModelKind
     nominal_params: FloatArray | None = None
     shoulder_inset_mm: float = 25.0
+    moving_shoulder: bool = False
 
 
 @dataclass(frozen=True)
@@ -308,6 +315,7 @@ class MarkerSet:
             left_shoulder=self.trunk.left_acromion,
             right_shoulder=self.trunk.right_acromion,
             **{role: self.landmarks[role] for role in LANDMARK_ROLES},
+            moving_shoulder=self.model.moving_shoulder,
         )
 
     def marker_model(self, hand_length_mm: float, static_lab_mm: dict[str, FloatArray] | None = None
@@ -357,6 +365,7 @@ class MarkerSet:
             model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist()))
         else:
             model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
+            model["moving_shoulder"] = self.model.moving_shoulder
         files: dict[str, Any] = {"trial": self.files.trial.pattern, "keep": dict(self.files.keep),
                                  "ignore": [p.pattern for p in self.files.ignore]}
         if self.files.static is not None:
@@ -520,11 +529,14 @@ class _Parser:
                 given = self.mapping(doc["nominal"], "model.nominal", PARAM_NAMES, PARAM_NAMES)
                 nominal = np.array([self.number(given[p], f"model.nominal.{p}") for p in PARAM_NAMES])
             return ModelOptions(kind=kind, nominal_params=nominal)
-        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm"))
+        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "moving_shoulder"))
         inset = self.number(doc.get("shoulder_inset_mm", 25.0), "model.shoulder_inset_mm")
         if inset < 0:
             self.fail("model.shoulder_inset_mm", f"must be >= 0 (mm), got {inset}")
-        return ModelOptions(kind=kind, shoulder_inset_mm=inset)
+        moving = doc.get("moving_shoulder", False)
+        if not isinstance(moving, bool):
+            self.fail("model.moving_shoulder", f"must be true or false, got {moving!r}")
+        return ModelOptions(kind=kind, shoulder_inset_mm=inset, moving_shoulder=moving)
 
     def trunk(self, value: Any) -> TrunkReference:
         doc = self.mapping(value, "trunk", None, ("kind",))

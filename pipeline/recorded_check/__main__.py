@@ -12,7 +12,11 @@ For each trial of the raw dataset that has an angle file in the recorded
 folder (``--recorded-dir``, default the ``ue_adl`` dataset's
 ``dataset.recorded_dir``), UE-ADL ``ADLnnn<task><side><trial>angles.csv``:
 the elbow flexion (q4) against ``elbow flexion-extension`` and the humerus
-elevation (from q1..q3) against ``Shoulder flexion-extension``; best-lag
+elevation (from q1..q3) against ``Shoulder flexion-extension``, measured from
+the trunk's vertical and, where the marker set has acromion clusters, in the
+arm-side acromion cluster's frame (``humerus_elevation_girdle``: the
+database's shoulder angles are relative to the shoulder girdle; the trunk
+frame as calibrate and identify build it with the default ``chest.*``); best-lag
 ``|r|`` within ``--max-lag-s`` of the fingertip-speed alignment, RMSE after
 removing lag and offset, range ratio (the method:
 :mod:`pipeline.recorded_check.comparison`). Prints a Markdown table per
@@ -27,25 +31,30 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from pipeline.config.arm import ArmConfig
+from pipeline.config.chest import ChestFrameConfig
 from pipeline.core.artifacts.joints import read_joints
-from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
+from pipeline.core.artifacts.raw import Trial, read_manifest, read_subject_trials
+from pipeline.core.chest_frame import arm_in_chest_frame
 from pipeline.core.errors import DataError, PipelineError
 from pipeline.core.io import read_json
 from pipeline.core.rejections import rejected_file
 from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.core.trials import as_key
 from pipeline.recorded_check.comparison import (
-    ANGLES, best_lag_fit, humerus_elevation_rad, lag_window, lowpass, markdown_table, point_speed, resample,
-    speed_alignment, summarise,
+    ANGLES, best_lag_fit, girdle_rotations, humerus_elevation_rad, lag_window, lowpass, markdown_table, point_speed,
+    resample, speed_alignment, summarise,
 )
+from pipeline.core.subject_markers import marker_model_for
 from pipeline.stages.synth.recorded_comparison import FINGER_SPEED_COLUMN, angle_files, read_angles
-from pipeline.core.markerset import MarkerSet
+from pipeline.core.markerset import MarkerSet, TrunkKind
 
 DEFAULT_SOURCE = Path("data/processed/ue_adl/identify/all")
 
@@ -87,6 +96,25 @@ def _rejections(identify_dir: Path) -> dict[str, str]:
     return dict(zip(table["key"], table["reason"]))
 
 
+def _girdle(manifest: dict[str, Any], raw_dir: Path, subject: int, marker_set: MarkerSet
+            ) -> Callable[[Trial], np.ndarray] | None:
+    """Per trial, the arm-side acromion cluster's rotation in the trunk frame (None without acromion clusters)."""
+    cluster = marker_set.trunk.right_acromion
+    if marker_set.trunk.kind != TrunkKind.sternum_acromions or len(cluster) < 3:
+        return None
+    model = marker_model_for(manifest, raw_dir, subject, ArmConfig().hand_length_mm)
+    rows = [model.reference_names.index(n) for n in cluster]
+    chest = ChestFrameConfig()
+
+    def rotations(trial: Trial) -> np.ndarray:
+        in_trunk, _ = arm_in_chest_frame(trial.select(cluster), trial.select(model.reference_names),
+                                         model.reference_layout_mm, outlier_mm=chest.outlier_mm,
+                                         smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames)
+        return girdle_rotations(in_trunk, model.reference_layout_mm[rows])
+
+    return rotations
+
+
 def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_lag_s: float, lowpass_hz: float,
                 reference_rate_hz: float, fingertip: str) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
     """Every trial's figures (one row per trial and angle) and the trials not compared (key, reason)."""
@@ -107,6 +135,7 @@ def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_la
     rows, skipped = [], []
     for subject in manifest["subjects"]:
         trials = {t.key: t for t in read_subject_trials(raw_dir, int(subject), manifest["tasks"])}
+        girdle = _girdle(manifest, raw_dir, int(subject), marker_set)
         for key, trial in sorted(trials.items()):
             label = str(key)
             path = references.get((key.subject, letter_of.get(key.task, "?"), side, key.rep))
@@ -118,6 +147,10 @@ def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_la
             q = by_trial[key][list(JOINT_COLUMNS)].to_numpy()
             q = lowpass(q, rate_hz, lowpass_hz)
             ours = {"elbow_flexion": np.rad2deg(q[:, 3]), "humerus_elevation": np.rad2deg(humerus_elevation_rad(q))}
+            if girdle is not None:
+                rotation = girdle(trial)
+                if len(rotation) == len(q):
+                    ours["humerus_elevation_girdle"] = np.rad2deg(humerus_elevation_rad(q, rotation))
             reference = read_angles(path)
             nominal = None
             if fingertip in trial.marker_names:
@@ -128,6 +161,8 @@ def compare_run(identify_dir: Path, raw_dir: Path, recorded_dir: Path, *, max_la
             if nominal is None:
                 skipped.append({"trial": label, "reason": f"no {fingertip} speed to align by: every lag searched"})
             for angle, (_, column) in ANGLES.items():
+                if angle not in ours:
+                    continue
                 ref = resample(reference[column].to_numpy(), reference_rate_hz, rate_hz)
                 lags = lag_window(len(q), len(ref), nominal, max_lag)
                 if lags.size == 0:

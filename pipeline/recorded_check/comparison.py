@@ -30,6 +30,19 @@ upper arm (shoulder to elbow, ``R_ua e_y`` of ``ARM_MODEL.md``) from the
 trunk's downward vertical ``-z`` of the base frame: 0 with the arm hanging,
 90 deg with it horizontal (the zero pose), 180 deg pointing up. It depends on
 ``q1..q3`` only.
+
+The database's shoulder angles are relative to the shoulder girdle, not to
+the thorax: on the raw UE-ADL markers, with no model, the humerus elevation
+from the lab vertical minus their ``Shoulder flexion-extension`` follows their
+``Scap_Y`` (the girdle's rotation, 28-49 deg of range on combing hair) with
+r 0.97-0.99 on every combing trial, and the humerus direction in the
+acromion cluster's frame matches their angle to 0.1-2.6 deg RMSE on every
+trial. So a second elevation, ``humerus_elevation_girdle``, expresses the same
+``R_ua e_y`` in the frame of the arm-side acromion cluster (its rigid motion
+from its static-trial layout, in the trunk frame; the trunk's own axes at the
+static trial) before taking its angle from ``-z``
+(:func:`humerus_elevation_rad` with ``frame``): like with like, where the
+thorax-referenced elevation also carries the girdle's rotation.
 """
 
 from __future__ import annotations
@@ -41,35 +54,62 @@ import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
 from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.core.markers import kabsch_frames
 from pipeline.core.types import FloatArray
 
 #: Compared angles: name -> (our quantity, the UE-ADL column).
 ANGLES = {
     "elbow_flexion": ("q4", "elbow flexion-extension"),
     "humerus_elevation": ("humerus elevation from q1..q3", "Shoulder flexion-extension"),
+    "humerus_elevation_girdle": ("humerus elevation from q1..q3 in the arm-side acromion cluster's frame",
+                                 "Shoulder flexion-extension"),
 }
 #: Columns of :func:`summarise`'s table.
 SUMMARY_COLUMNS = ("angle", "task", "n", "abs_r_median", "abs_r_min", "rmse_deg_median", "rmse_deg_max",
                    "range_ratio_median", "range_ratio_min", "range_ratio_max", "lag_s_median")
 
 
-def humerus_elevation_rad(q_rad: FloatArray) -> FloatArray:
-    """Angle of the humerus from the trunk's downward vertical.
+def humerus_elevation_rad(q_rad: FloatArray, frame: FloatArray | None = None) -> FloatArray:
+    """Angle of the humerus from the trunk's (or another frame's) downward vertical.
 
     Parameters
     ----------
     q_rad : array, shape (n, 7) or (7,)
         Joint angles (only q1..q3 matter).
+    frame : array, shape (n, 3, 3), optional
+        Rotation of the frame to measure in, relative to the base (trunk)
+        frame, per frame (e.g. the acromion cluster's, :func:`girdle_rotations`);
+        NaN where unknown (the direction is then interpolated over the gap).
 
     Returns
     -------
     array, shape (n,)
         ``arccos(-u_z)`` (rad) with ``u`` the unit shoulder-to-elbow direction in
-        the base (trunk) frame, in [0, pi].
+        the base frame (or ``frame^T u``), in [0, pi].
     """
     pose = forward_kinematics(q_rad, ArmGeometry(l_ua_mm=1.0, l_fa_mm=1.0, l_hand_mm=1.0))
     u = pose.frames[:, 0, :, 1]  # the upper arm's local y (along the humerus) in the base frame
+    if frame is not None:
+        u = fill_gaps(np.einsum("nji,nj->ni", frame, u))
     return np.arccos(np.clip(-u[:, 2], -1.0, 1.0))
+
+
+def girdle_rotations(cluster_trunk_mm: FloatArray, static_layout_mm: FloatArray) -> FloatArray:
+    """The acromion cluster's rotation from its static layout, per frame (trunk frame).
+
+    Parameters
+    ----------
+    cluster_trunk_mm : array, shape (n, k, 3)
+        The cluster's markers in the trunk frame, NaN where missing.
+    static_layout_mm : array, shape (k, 3)
+        The same markers in the trunk frame in the static trial.
+
+    Returns
+    -------
+    array, shape (n, 3, 3)
+        Rotations (identity at the static pose); NaN with fewer than three markers.
+    """
+    return kabsch_frames(cluster_trunk_mm, static_layout_mm)[0]
 
 
 def lowpass(x: FloatArray, rate_hz: float, cutoff_hz: float, order: int = 4) -> FloatArray:

@@ -49,6 +49,7 @@ def test_ue_adl_file_is_the_cluster_marker_set() -> None:
     mset = load_markerset(UE_ADL)
     assert mset.cluster_set() == dataclasses.replace(UE_ADL_RIGHT, name="ue_adl")
     assert mset.model.shoulder_inset_mm == 25.0 and mset.needs_static
+    assert mset.model.moving_shoulder and mset.cluster_set().moving_shoulder  # the shoulder follows RSHO1-4
     assert mset.extra_markers == ("RFTP", "RFB", "RTHUM")
     assert {m.task: k for k, m in mset.tasks.items()} == {9: "F", 18: "A", 12: "D", 17: "C"}
 
@@ -59,6 +60,13 @@ def test_a_set_survives_the_manifest(path: Path) -> None:
     again = MarkerSet.from_dict(yaml.safe_load(yaml.safe_dump(mset.to_dict())), "manifest.json")
     assert again.to_dict() == mset.to_dict()
     assert again.trial_markers == mset.trial_markers and again.static_markers == mset.static_markers
+
+
+def test_moving_shoulder_is_off_unless_the_file_says_so(tmp_path: Path) -> None:
+    """The option defaults to the paper's fixed shoulder, and the cluster model carries what the file says."""
+    fixed = load_markerset(_write(tmp_path, _edit(_doc(UE_ADL), "model.moving_shoulder", KeyError)))
+    assert not fixed.model.moving_shoulder and not fixed.cluster_set().moving_shoulder
+    assert fixed.to_dict()["model"]["moving_shoulder"] is False
 
 
 def test_file_names_map_to_trials() -> None:
@@ -114,6 +122,7 @@ BAD_UE_ADL = [
     ("landmarks.ulnar_styloid", KeyError, r"landmarks: missing key\(s\) \['ulnar_styloid'\]"),
     ("model.kind", "rigid_support", r"model.kind: rigid_support needs trunk.kind: plate"),
     ("model.shoulder_inset_mm", -5.0, r"model.shoulder_inset_mm: must be >= 0"),
+    ("model.moving_shoulder", "yes", r"model.moving_shoulder: must be true or false, got 'yes'"),
 ]
 
 

@@ -6,8 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from scipy.spatial.transform import Rotation
+
 from pipeline.recorded_check.comparison import (
-    best_lag_fit, fill_gaps, humerus_elevation_rad, lag_window, lagged_correlation, lowpass, markdown_table,
+    best_lag_fit, fill_gaps, girdle_rotations, humerus_elevation_rad, lag_window, lagged_correlation, lowpass, markdown_table,
     point_speed, resample, speed_alignment, summarise,
 )
 
@@ -40,6 +42,22 @@ def test_humerus_elevation_matches_the_closed_form(rng: np.random.Generator) -> 
     q2 = q.copy()
     q2[:, 3:] = 0.0
     np.testing.assert_allclose(humerus_elevation_rad(q2), humerus_elevation_rad(q), atol=1e-15)
+
+
+def test_humerus_elevation_in_the_girdle_frame(rng: np.random.Generator) -> None:
+    """A girdle turned up by a about the lateral axis lowers the arm's elevation in its frame by a (forward arm)."""
+    layout = rng.uniform(-40.0, 40.0, (4, 3)) + [150.0, -50.0, 30.0]
+    angles = np.deg2rad([0.0, 20.0, 35.0])
+    turned = Rotation.from_euler("x", angles[:, None]).as_matrix()  # (3, 3, 3)
+    cluster = np.einsum("nij,mj->nmi", turned, layout) + rng.normal(0.0, 5.0, (3, 1, 3))  # and moved
+    cluster[1, 0] = np.nan  # three markers still fix it
+    frame = girdle_rotations(cluster, layout)
+    np.testing.assert_allclose(frame, turned, atol=1e-9)
+    q = np.zeros((3, 7))  # the arm forward, horizontal in the trunk frame
+    np.testing.assert_allclose(np.rad2deg(humerus_elevation_rad(q, frame)), [90.0, 70.0, 55.0], atol=1e-9)
+    frame[1] = np.nan  # an unknown girdle pose is bridged from its neighbours
+    assert np.all(np.isfinite(humerus_elevation_rad(q, frame)))
+    np.testing.assert_allclose(humerus_elevation_rad(q, np.broadcast_to(np.eye(3), (3, 3, 3))), humerus_elevation_rad(q))
 
 
 @pytest.mark.parametrize("lag", [0, 37, 120])
