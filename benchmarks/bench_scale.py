@@ -1,10 +1,12 @@
 """Benchmark: memory and time of synth -> fpca as the subject count grows (issue 9, item 6).
 
-For each subject count, runs ``python -m pipeline +stage=all`` in a fresh data
-folder (plan left out: ``+stage`` runs synth..fpca through the stage list) and
-prints peak resident memory over the process tree and wall time per frame,
-each row beside the 33-subject figures (targets: peak RSS at 330 subjects
-<= 1.5x that at 33; time per frame within 20 % of the 33-subject figure).
+For each subject count, runs the stages synth..fpca (plan left out) one
+``python -m pipeline +stage=<stage>`` process after the other in a fresh data
+folder, and prints the peak resident memory over the process tree (the
+process and its workers) and the wall time per frame, each row beside the
+first subject count's figures (targets: peak RSS at 330 subjects <= 1.5x that
+at 33; time per frame within 20 % of the 33-subject figure), then each
+stage's own peak and time.
 
 Usage: python benchmarks/bench_scale.py [--subjects 33 99 330] [--json PATH]
 """
@@ -33,21 +35,23 @@ def run(n_subjects: int) -> dict:
     work = Path(tempfile.mkdtemp(prefix=f"bench-scale-{n_subjects}-"))
     try:
         seconds: dict[str, float] = {}
-        with PeakMemory() as memory:
-            start = timer()
-            for stage in STAGES:
+        peaks: dict[str, float] = {}
+        start = timer()
+        for stage in STAGES:
+            with PeakMemory() as memory:
                 cmd = [sys.executable, "-m", "pipeline", f"+stage={stage}", f"dataset.subjects={n_subjects}",
                        f"dataset.name=scale{n_subjects}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
                        f"hydra.run.dir={work / 'runs' / stage}", "rerun=off", "tracking.enabled=false", "compute.progress=false"]
                 proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise SystemExit(f"{stage} at {n_subjects} subjects failed:\n{proc.stderr[-3000:]}")
-                log = (work / "runs" / stage / "pipeline.log").read_text()
-                seconds.update({m.group(1): float(m.group(2)) for m in DONE.finditer(log)})
-            wall = timer() - start
+            peaks[stage] = memory.peak_bytes / 2**30
+            log = (work / "runs" / stage / "pipeline.log").read_text()
+            seconds.update({m.group(1): float(m.group(2)) for m in DONE.finditer(log)})
+        wall = timer() - start
         manifest = json.loads((work / "raw" / f"scale{n_subjects}" / "manifest.json").read_text())
         return {"subjects": n_subjects, "frames": manifest["n_frames"], "wall_s": wall,
-                "peak_gib": memory.peak_bytes / 2**30, "stage_s": seconds}
+                "peak_gib": max(peaks.values()), "stage_peak_gib": peaks, "stage_s": seconds}
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -74,6 +78,8 @@ def main() -> None:
             **{f"{s} s": r["stage_s"].get(s, float("nan")) for s in STAGES},
         })
     print_table("synth -> fpca, one run per subject count (targets: peak vs 33 subjects <= 1.5, time per frame vs 33 within 1.2)", rows)
+    print_table("peak RSS (GiB, process tree) of each stage's process",
+                [{"subjects": r["subjects"], **{s: r["stage_peak_gib"][s] for s in STAGES}} for r in results])
     write_json(args.json, {"runs": results, "rows": rows})
 
 

@@ -54,13 +54,15 @@ log = logging.getLogger(__name__)
 
 
 def stages_to_run(name: str) -> list[StageSpec]:
-    """The stages selected by ``+stage=<name>`` (``all`` is every stage in order)."""
-    if name == "all":
-        return list(STAGES)
-    for spec in STAGES:
-        if spec.name == name:
-            return [spec]
-    raise ConfigError(f"unknown stage {name!r}; choose one of: all, {', '.join(STAGE_NAMES)}")
+    """The stages selected by ``+stage=<name>`` or ``+stage=[<name>,...]`` (``name`` comma-separated), in pipeline order.
+
+    ``all`` is every stage.
+    """
+    names = [n.strip() for n in name.split(",")]
+    unknown = [n for n in names if n != "all" and n not in STAGE_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown stage {unknown[0]!r}; choose one of: all, {', '.join(STAGE_NAMES)}")
+    return [spec for spec in STAGES if "all" in names or spec.name in names]
 
 
 def producer_of(stage: str) -> str:
@@ -172,6 +174,35 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     return "computed"
 
 
+def _check_inputs(modules: list[tuple[StageSpec, ModuleType]], cfg: Config, ctx: RunContext,
+                  outputs: dict[str, StageOutput]) -> None:
+    """Every selected stage's inputs, before any stage starts work: each must be there, or made earlier in this run.
+
+    An input that a stage of this run writes before it counts as present; any
+    other must exist now (a keyed output of the same settings, or the files
+    the stage's ``inputs`` names). Raises :class:`MissingInputError` naming
+    the stage to run first.
+    """
+    in_this_run: set[str] = set()
+    for spec, module in modules:
+        ups = _upstream(spec, module, cfg)
+        absent = [up for up in ups if up not in in_this_run and up != "synth" and not outputs[up].is_complete()]
+        if absent:
+            raise MissingInputError(
+                f"stage {spec.name!r} needs the {absent[0]} output for these settings "
+                f"({outputs[absent[0]].folder} is missing); run `python -m pipeline +stage={absent[0]}` "
+                "with the same settings first (or +stage=all)"
+            )
+        if not any(up in in_this_run for up in ups):
+            missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
+            if missing:
+                raise MissingInputError(
+                    f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
+                    f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
+                )
+        in_this_run.add(spec.name)
+
+
 def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None) -> RunContext:
     """Validate every selected stage, then run (or reuse) them in order.
 
@@ -201,24 +232,9 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
     rrlog.set_run(ctx.run_dir)  # every stage's .rrd of this run: one recording id
-    in_this_run = {spec.name for spec in specs}
+    _check_inputs(modules, cfg, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
     for spec, module in modules:
-        ups = _upstream(spec, module, cfg)
-        absent = [up for up in ups if up not in in_this_run and up != "synth" and not outputs[up].is_complete()]
-        if absent:
-            raise MissingInputError(
-                f"stage {spec.name!r} needs the {absent[0]} output for these settings "
-                f"({outputs[absent[0]].folder} is missing); run `python -m pipeline +stage={absent[0]}` "
-                "with the same settings first (or +stage=all)"
-            )
-        if not any(up in in_this_run for up in ups):
-            missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
-            if missing:
-                raise MissingInputError(
-                    f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
-                    f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
-                )
         log.info("stage %s: %s", spec.name, spec.summary)
         out = outputs[spec.name]
         if on_start is not None:

@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 
 from pipeline import runner
+from pipeline.config import resolve_config
+from pipeline.core.context import RunContext
 from pipeline.core.errors import ConfigError
 from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_cli, run_stage
 
@@ -124,3 +126,34 @@ def test_a_failed_sweep_job_is_marked_and_does_not_cut_off_the_others(tmp_path) 
     assert "dataset.subjects must be at least 1" in (failed[0] / "FAILED").read_text()
     assert (tmp_path / "raw" / "sweep" / "manifest.json").exists()  # the other job completed
     assert "1 sweep job(s) failed" in proc.stderr + proc.stdout
+
+
+def test_a_list_of_stages_runs_them_in_pipeline_order() -> None:
+    cfg = resolve_config(compose_config(["+stage=[identify,synth,calibrate]"]))
+    assert cfg.stage.name == "identify,synth,calibrate"
+    assert [s.name for s in runner.stages_to_run(cfg.stage.name)] == ["synth", "calibrate", "identify"]
+    assert [s.name for s in runner.stages_to_run("all")] == list(runner.STAGE_NAMES)
+    with pytest.raises(ConfigError, match="unknown stage 'fly'"):
+        runner.stages_to_run("synth,fly")
+
+
+class _Started(Exception):
+    """Raised as the first stage starts work: the start-up checks are behind."""
+
+
+def _start(name: str) -> None:
+    raise _Started(name)
+
+
+def test_every_stage_checks_its_inputs_before_any_starts(tmp_path: Path) -> None:
+    """Earlier stages of the same run count as present; a missing input of a later one fails before the first starts."""
+    from pipeline.core.errors import MissingInputError
+
+    overrides = data_overrides(tmp_path)
+    cfg = compose_config(["+stage=[synth,calibrate,identify,normalize,fpca]", *overrides])
+    with pytest.raises(_Started, match="synth"):
+        runner.run(cfg, RunContext.from_config(cfg, tmp_path / "run"), on_start=_start)
+    cfg = compose_config(["+stage=[synth,calibrate,normalize]", *overrides])
+    with pytest.raises(MissingInputError, match=r"'normalize' needs the identify output .* \+stage=identify"):
+        runner.run(cfg, RunContext.from_config(cfg, tmp_path / "run"), on_start=_start)
+    assert not (tmp_path / "raw" / "tiny").exists()  # synth did not start

@@ -6,8 +6,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
+from pipeline.core.artifacts.joints import joints_partitions
 from pipeline.core.artifacts.normalized import NORMALIZED_SCHEMA, normalized_path, read_normalized
 from pipeline.core.errors import MissingInputError, StageFailed
 from pipeline.core.io import read_table
@@ -15,6 +16,7 @@ from pipeline.core.rejections import rejected_file
 from pipeline.core.rrlog import recording_entities
 from pipeline.stages.normalize import stage as normalize
 from pipeline.stages.normalize.joint_trials import Rejected, clean_trial, split_trials
+from pipeline.stages.normalize.time_warping import normalize_trials
 from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_as
@@ -86,6 +88,36 @@ def test_same_input_gives_identical_bytes(dataset, tmp_path) -> None:
     first = (normalized_path(ctx.stage_dir("normalize"))).read_bytes()
     run_as(cfg, ctx, "normalize", force=True)  # recomputed, not read from the cache
     assert (normalized_path(ctx.stage_dir("normalize"))).read_bytes() == first
+
+
+def test_streamed_subject_by_subject_the_output_is_that_of_all_trials_at_once(tmp_path, monkeypatch) -> None:
+    """Batches of a few subjects (here 2 trials' worth: every subject its own batch) give normalize_trials' bits."""
+    cfg, ctx = stage_context(tmp_path)
+    table = make_dataset(subjects=5, tasks=(1, 12), reps=2, nan_trials=((2, 12, 1),))
+    write_joints_folder(table, ctx)
+    monkeypatch.setattr(normalize, "BATCH_TRIALS", 2)
+    ctx = run_stages(cfg, ctx)
+    trials = []
+    for key, time_s, q in split_trials(table):
+        tr = clean_trial(key, time_s, q, min_frames=cfg.normalize.min_frames, max_gap_frames=cfg.normalize.max_gap_frames,
+                         flat_tol_rad=cfg.normalize.flat_tol_rad)
+        if not isinstance(tr, Rejected):
+            trials.append(tr)
+    whole = normalize_trials(trials, cfg.normalize)
+    out = read_normalized(ctx.stage_dir("normalize"))
+    assert out.keys == whole.keys and len(out.keys) == 19
+    assert_array_equal(out.curves, whole.curves)
+    assert_array_equal(out.stretch, whole.stretch)
+    assert not (ctx.stage_dir("normalize") / normalize.CLEANED_DIR).exists()  # the checked trials are not part of the output
+
+
+def test_partitions_are_read_in_subject_order(tmp_path) -> None:
+    """subject-100.parquet comes after subject-99.parquet (not between 10 and 11, as the names sort)."""
+    _, ctx = stage_context(tmp_path)
+    table = make_dataset(subjects=1, tasks=(1,), reps=1)
+    parts = [table.set_column(0, "subject", pa.array(np.full(table.num_rows, s, np.int16))) for s in (9, 100, 11)]
+    folder = write_joints_folder(pa.concat_tables(parts), ctx)
+    assert [p.name for p in joints_partitions(folder.parent)] == ["subject-09.parquet", "subject-11.parquet", "subject-100.parquet"]
 
 
 def test_short_gaps_are_filled_and_long_ones_rejected() -> None:

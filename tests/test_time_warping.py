@@ -6,15 +6,18 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.config import NormalizeConfig, resolve_config
 from pipeline.stages.normalize.joint_trials import JointTrial
 from pipeline.stages.normalize.time_warping import (
     FlatReferenceError,
     PaddedTrials,
+    ReferenceMeans,
+    align_trials,
     apply_affine_warps,
     choose_reference,
+    choose_references,
     dtw_normalize,
     elastic_normalize,
     fit_affine_warps,
@@ -145,3 +148,62 @@ def test_elastic_registration_aligns(profile: TaskProfile) -> None:
     assert np.all(np.diff(res.extra["gamma"], axis=1) >= -1e-12)  # warps are monotone
     assert max(lin) > 0.01  # it did warp
     assert np.max(err) < 0.15
+
+
+def _two_task_trials(n_subjects: int = 6) -> list[JointTrial]:
+    """Trials of two tasks over several subjects, with a noisy warp each (and one too short to align)."""
+    rng = np.random.default_rng(11)
+    profiles = {1: TaskProfile(np.random.default_rng(1), duration_s=3.0, n_moves=3),
+                2: TaskProfile(np.random.default_rng(2), duration_s=2.0, n_moves=2)}
+    trials = []
+    for s in range(1, n_subjects + 1):
+        for task, profile in profiles.items():
+            for rep in (1, 2):
+                q = warped_trial(profile, rng.uniform(0.75, 1.3), rng.uniform(-0.5, -0.1))[1]
+                trials.append(JointTrial((s, task, rep), q + rng.normal(0, 0.002, q.shape), DT))
+    trials[5] = JointTrial(trials[5].key, trials[5].q_rad[:90], DT)  # half a motion: warp out of range
+    return trials
+
+
+@pytest.mark.parametrize("overrides", [
+    [], ["normalize.reference_iterations=1"], ["normalize.reference=global"], ["normalize.method=dtw"],
+    pytest.param(["normalize.method=elastic"], marks=pytest.mark.slow),
+])
+def test_aligning_subject_by_subject_gives_the_bits_of_aligning_all_at_once(overrides: list[str]) -> None:
+    """What the normalize stage does (references from the durations, then batches of subjects) is normalize_trials."""
+    opts = resolve_config(compose_config(overrides)).normalize
+    trials = _two_task_trials()
+    whole = normalize_trials(trials, opts)
+    chosen = choose_references({tr.key: tr.duration_s for tr in trials}, opts)
+    by_key = {tr.key: tr for tr in trials}
+    references = {g: by_key[k] for g, k in chosen.items()}
+    batches = [[tr for tr in trials if tr.key[0] in subjects] for subjects in ({1}, {2, 3}, {4}, {5, 6})]
+    for _ in range(opts.reference_iterations):
+        means = ReferenceMeans()
+        for batch in batches:
+            means.add(align_trials(batch, references, opts), opts)
+        references = means.references(references, whole.t_norm)
+    parts = [align_trials(batch, references, opts) for batch in batches]
+    assert chosen == whole.references
+    assert [k for p in parts for k in p.keys] == whole.keys
+    for name in ("curves", "stretch", "shift_s", "rms_rad", "reference_duration_s"):
+        assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
+    assert sorted(r for p in parts for r in p.rejected) == sorted(whole.rejected)
+    if opts.method == "affine" and opts.reference == "per_task":
+        assert [r.reason for r in whole.rejected] == ["warp_out_of_range"]
+
+
+def test_a_refined_reference_is_the_mean_of_the_aligned_trials() -> None:
+    opts = resolve_config(compose_config(["normalize.reference_iterations=0"])).normalize
+    trials = _two_task_trials(3)
+    result = normalize_trials(trials, opts)
+    by_key = {tr.key: tr for tr in trials}
+    references = {g: by_key[k] for g, k in result.references.items()}
+    means = ReferenceMeans()
+    means.add(result, opts)
+    refined = means.references(references, result.t_norm)
+    in_task_1 = np.array([k[1] == 1 for k in result.keys])
+    expected = result.curves[in_task_1].mean(axis=0)
+    n = references["task-01"].q_rad.shape[0]
+    assert refined["task-01"].q_rad.shape == (n, 7) and refined["task-01"].dt_s == references["task-01"].dt_s
+    assert_allclose(refined["task-01"].q_rad[[0, -1]], expected[[0, -1]])

@@ -34,9 +34,20 @@ from pipeline.config.tracking import TrackingConfig
 
 @dataclass
 class StageConfig:
-    """The stage to run (``+stage=<name>``); ``all`` runs every stage in order."""
+    """The stages to run: ``+stage=<name>`` (``all``: every stage in order) or ``+stage=[<name>,<name>,...]``.
 
-    name: str = "all"
+    Each ``conf/stage/<name>.yaml`` sets ``name`` and adds itself to ``stages``;
+    selecting several files merges them, so ``stages`` lists every chosen stage
+    and ``name`` is set here to all of them, comma-separated (``synth,calibrate``).
+    """
+
+    name: str = "all"  # the chosen stage(s), comma-separated
+    stages: dict[str, bool] = field(default_factory=dict)  # filled by conf/stage/<name>.yaml, one entry per chosen file
+
+    def __post_init__(self) -> None:
+        chosen = [name for name, on in self.stages.items() if on]
+        if len(chosen) > 1:
+            self.name = ",".join(chosen)
 
 
 @dataclass

@@ -112,16 +112,42 @@ def write_table(table: pa.Table, path: str | Path, *, row_group_size: int | None
     return path
 
 
+class TableSink:
+    """Appends tables to one Parquet file being written (see :func:`parquet_sink`)."""
+
+    def __init__(self, writer: pq.ParquetWriter, schema: pa.Schema) -> None:
+        self._writer = writer
+        self.schema = schema
+        self.rows = 0
+
+    def write(self, table: pa.Table) -> None:
+        """Append ``table`` (cast to the file's schema) as one or more row groups."""
+        self._writer.write_table(table.cast(self.schema))
+        self.rows += table.num_rows
+
+
+@contextmanager
+def parquet_sink(path: str | Path, schema: pa.Schema) -> Iterator[TableSink]:
+    """Write one Parquet file table by table (e.g. subject by subject), atomically.
+
+    Only the table being written is in memory; the file is renamed into place
+    when the block ends without an exception (otherwise it is removed and
+    whatever stood at ``path`` stays).
+    """
+    with atomic_path(path) as tmp:
+        with pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS) as writer:
+            yield TableSink(writer, schema)
+
+
 def write_tables(tables: Iterable[pa.Table], path: str | Path, schema: pa.Schema) -> Path:
     """Stream tables (e.g. one per subject) into one Parquet file, atomically.
 
     Each table becomes at least one row group, so readers can filter cheaply.
     """
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS) as writer:
-            for table in tables:
-                writer.write_table(table.cast(schema))
+    with parquet_sink(path, schema) as sink:
+        for table in tables:
+            sink.write(table)
     return path
 
 

@@ -213,6 +213,9 @@ class RunTracker:
         self.run_dir = Path(run_dir)
         self.overrides = list(overrides)
         self.settings = {k: _select(cfg, k) for k in KEY_SETTINGS}
+        chosen = _select(cfg, "stage.stages") or []
+        if len(chosen) > 1:  # +stage=[a,b]: the composed node keeps the last name only
+            self.settings["stage.name"] = ",".join(chosen)
         self.run_id: str | None = None
         self._starts: dict[str, float] = {}
         self._t0 = time.perf_counter()

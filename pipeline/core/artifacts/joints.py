@@ -167,8 +167,71 @@ def joints_writer(processed_dir: Path) -> Iterator[JointsSink]:
     write_manifest(folder, manifest)
 
 
+def _partition_order(name: str) -> tuple[int, str]:
+    """Sort key of a partition file: by subject number (``subject-9`` before ``subject-10``), then name."""
+    digits = "".join(ch for ch in name if ch.isdigit())
+    return (int(digits) if digits else -1, name)
+
+
+def joints_partitions(processed_dir: Path) -> list[Path]:
+    """The partitions of ``joints/``, in subject order, checked against the manifest before any is read.
+
+    Every partition the manifest lists must be there and hold the rows it
+    promises (read from the Parquet footers only), and no other file may be
+    in the folder.
+
+    Raises
+    ------
+    MissingInputError
+        If ``joints/`` is absent (names the identify stage).
+    DataError
+        If a partition listed in the manifest is missing, truncated or has
+        other row counts, a file is not listed, or the format version differs.
+    """
+    import pyarrow.parquet as pq
+
+    folder = joints_folder(processed_dir)
+    if not folder.exists():
+        raise MissingInputError(f"missing input {folder}; run `python -m pipeline +stage={PRODUCER}` first")
+    manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
+    present = sorted((p.name for p in folder.glob("*.parquet")), key=_partition_order)
+    missing = sorted(set(manifest.partitions) - set(present))
+    if missing:
+        raise DataError(f"{folder}: partition(s) {missing} missing; rerun `python -m pipeline +stage={PRODUCER}`")
+    extra = sorted(set(present) - set(manifest.partitions))
+    if extra:
+        raise DataError(f"{folder}: file(s) {extra} not written by the last identify run; remove them or rerun identify")
+    for name in present:
+        try:
+            rows = pq.ParquetFile(folder / name).metadata.num_rows
+        except (OSError, pa.ArrowException) as exc:
+            raise DataError(f"cannot read {folder / name}: {exc}; rerun `python -m pipeline +stage={PRODUCER}`") from None
+        if rows != manifest.partitions[name]:
+            raise DataError(f"{folder / name}: {rows} rows, its manifest says {manifest.partitions[name]}; "
+                            f"rerun `python -m pipeline +stage={PRODUCER}`")
+    return [folder / name for name in present]
+
+
+def read_joints_partition(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """One partition of ``joints/`` (one subject), checked against the folder's manifest."""
+    folder = path.parent
+    manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
+    required = [c for c in REQUIRED_COLUMNS if columns is None or c in columns]
+    table = read_table(path, producer=PRODUCER, columns=columns, required=required)
+    check_rows(folder, manifest, table, partition=path.name)
+    return table
+
+
+def iter_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> Iterator[pa.Table]:
+    """The partitions of ``joints/`` one subject at a time, in subject order (:func:`joints_partitions` checks them first)."""
+    for path in joints_partitions(processed_dir):
+        yield read_joints_partition(path, columns)
+
+
 def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa.Table:
-    """Every partition of ``joints/`` as one table, each checked against the manifest.
+    """Every partition of ``joints/`` as one table, in subject order, each checked against the manifest.
+
+    Holds every subject at once: a stage streams them with :func:`iter_joints`.
 
     Raises
     ------
@@ -178,24 +241,7 @@ def read_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> pa
         If a partition listed in the manifest is missing or has other row
         counts, a file is not listed, or the format version differs.
     """
-    folder = joints_folder(processed_dir)
-    required = list(REQUIRED_COLUMNS)
-    if not folder.exists():
-        raise MissingInputError(f"missing input {folder}; run `python -m pipeline +stage={PRODUCER}` first")
-    manifest = read_manifest(folder, ARTIFACT, FORMAT_VERSION, PRODUCER)
-    present = sorted(p.name for p in folder.glob("*.parquet"))
-    missing = sorted(set(manifest.partitions) - set(present))
-    if missing:
-        raise DataError(f"{folder}: partition(s) {missing} missing; rerun `python -m pipeline +stage={PRODUCER}`")
-    extra = sorted(set(present) - set(manifest.partitions))
-    if extra:
-        raise DataError(f"{folder}: file(s) {extra} not written by the last identify run; remove them or rerun identify")
-    tables = []
-    for name in present:
-        table = read_table(folder / name, producer=PRODUCER, columns=columns, required=[c for c in required if columns is None or c in columns])
-        check_rows(folder, manifest, table, partition=name)
-        tables.append(table)
-    return pa.concat_tables(tables)
+    return pa.concat_tables(list(iter_joints(processed_dir, columns)))
 
 
 def write_trial_quality(rows: Sequence[Any], processed_dir: Path) -> pa.Table:

@@ -29,6 +29,7 @@ from pipeline.config import Config
 from pipeline.config.fpca import Representation
 from pipeline.core.artifacts.fpca import FunctionalBasis, TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
+from pipeline.core.artifacts.raw import MANIFEST
 from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json
@@ -65,11 +66,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     c = cfg.fpca
     start = time.perf_counter()
     path = normalized_path(ctx.stage_dir("normalize"))
-    normalized = read_normalized(ctx.stage_dir("normalize"))
-    selection = dataset_selection(cfg.dataset, ctx.raw_dir, keys=normalized.keys)
-    chosen = np.array([k.subject in selection.subjects and k.task in selection.tasks for k in normalized.keys], dtype=bool)
-    keys = [k for k, ok in zip(normalized.keys, chosen) if ok]
-    t_norm, curves = normalized.t_norm, normalized.curves[chosen]
+    if (ctx.raw_dir / MANIFEST).exists():
+        # Only the selected trials are read: their curve matrix is what the stage holds.
+        selection = dataset_selection(cfg.dataset, ctx.raw_dir)
+        normalized = read_normalized(ctx.stage_dir("normalize"), subjects=selection.subjects, tasks=selection.tasks)
+    else:  # no dataset manifest: what the file holds is what the selection is checked against
+        normalized = read_normalized(ctx.stage_dir("normalize"))
+        selection = dataset_selection(cfg.dataset, ctx.raw_dir, keys=normalized.keys)
+        normalized = read_normalized(ctx.stage_dir("normalize"), subjects=selection.subjects, tasks=selection.tasks)
+    keys, t_norm, curves = normalized.keys, normalized.t_norm, normalized.curves
     s_max = c.n_components
     if len(keys) <= s_max:
         raise DataError(

@@ -10,38 +10,55 @@ from pathlib import Path
 import numpy as np
 import rerun.blueprint as rrb
 
-from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, select_trials, trial_entity
+from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, trial_entity
 from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.trials import TrialKey
+from pipeline.core.types import FloatArray
 from pipeline.stages.normalize.joint_trials import JointTrial
-from pipeline.stages.normalize.time_warping import NormalizedTrials
 
 
-def log_normalize_recording(path: Path, trials: list[JointTrial], result: NormalizedTrials, mode: str, sample_size: int) -> None:
-    """``normalize.rrd``: sampled trials before and after normalisation, and the references.
+def log_normalize_recording(
+    path: Path,
+    raw: dict[TrialKey, JointTrial],
+    keys: list[TrialKey],
+    t_norm: FloatArray,
+    curves: FloatArray,
+    reference_duration_s: FloatArray,
+    references: dict[str, JointTrial],
+) -> None:
+    """``normalize.rrd``: the logged trials before and after normalisation, and the references.
+
+    Parameters
+    ----------
+    raw : dict of TrialKey to JointTrial
+        The logged trials as cleaned (before normalisation).
+    keys : list of TrialKey, length n
+        The logged trials, in the order of ``curves``.
+    t_norm : array, shape (n_samples,)
+    curves : array, shape (n, n_samples, 7)
+        Their normalised curves (rad).
+    reference_duration_s : array, shape (n,)
+        Duration of each one's reference (s).
+    references : dict of str to JointTrial
+        Group name -> reference trial.
 
     Entities: ``raw/<trial>/q*`` on the trial's own time (s),
     ``normalized/<trial>/q*`` on reference time (``t_norm * reference
     duration``, s), ``reference/<group>/q*`` (the chosen reference trials).
     """
-    chosen = select_trials(result.keys, mode, sample_size)
-    by_key = {tr.key: tr for tr in trials}
-    index = {k: i for i, k in enumerate(result.keys)}
     views = []
-    for k in chosen:
+    for k in keys:
         e = trial_entity(*k)
         views.append(rrb.TimeSeriesView(origin=f"raw/{e}", name=f"{e} raw"))
         views.append(rrb.TimeSeriesView(origin=f"normalized/{e}", name=f"{e} normalised"))
     blueprint = rrb.Blueprint(rrb.Grid(*views)) if views else None
     with recording(path, APPLICATION_ID, blueprint) as rec:
-        for k in chosen:
-            tr = by_key[k]
+        for i, k in enumerate(keys):
+            tr = raw[k]
             e = trial_entity(*k)
             t = np.arange(tr.q_rad.shape[0]) * tr.dt_s
             log_scalar_series(rec, f"raw/{e}", t, tr.q_rad, JOINT_COLUMNS)
-            i = index[k]
-            log_scalar_series(rec, f"normalized/{e}", result.t_norm * result.reference_duration_s[i], result.curves[i], JOINT_COLUMNS)
-        for group, k in sorted(result.references.items()):
-            if k in by_key:
-                tr = by_key[k]
-                t = np.arange(tr.q_rad.shape[0]) * tr.dt_s
-                log_scalar_series(rec, f"reference/{group}", t, tr.q_rad, JOINT_COLUMNS)
+            log_scalar_series(rec, f"normalized/{e}", t_norm * reference_duration_s[i], curves[i], JOINT_COLUMNS)
+        for group, tr in sorted(references.items()):
+            t = np.arange(tr.q_rad.shape[0]) * tr.dt_s
+            log_scalar_series(rec, f"reference/{group}", t, tr.q_rad, JOINT_COLUMNS)

@@ -57,7 +57,7 @@ default is one reference per task.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -590,28 +590,64 @@ def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) ->
     return np.stack([np.interp(t, t_norm, curve[:, j]) for j in range(N_JOINTS)], axis=1)
 
 
-def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
-    """Normalise cleaned trials (:class:`pipeline.stages.normalize.joint_trials.JointTrial`).
+def group_of(key: TrialKey, reference: Reference | str) -> str:
+    """The reference group of a trial: ``task-05`` (``per_task``) or ``all`` (``global``)."""
+    return f"task-{key[1]:02d}" if reference == Reference.per_task else "all"
 
-    Trials are grouped (one group per task, or one for all), each group's
-    reference is chosen (:func:`choose_reference`), and every trial is
-    aligned to its group's reference: for ``affine`` all groups in one
-    batched :func:`fit_affine_warps` call, for ``dtw`` / ``elastic`` group by
-    group. With ``reference_iterations`` > 0 each group's reference is then
-    replaced by the mean of its aligned (accepted) trials and the fit
-    repeated.
+
+def choose_references(durations_s: dict[TrialKey, float], settings: NormalizeConfig) -> dict[str, TrialKey]:
+    """Each group's reference trial (:func:`choose_reference`), from every trial's duration alone.
+
+    Parameters
+    ----------
+    durations_s : dict of TrialKey to float
+        Duration (s) of every trial that passed
+        :func:`pipeline.stages.normalize.joint_trials.clean_trial`; only these
+        decide the references, so they can be chosen before any trial's
+        samples are aligned (the normalize stage reads the data twice, subject
+        by subject, instead of holding it).
+    settings : NormalizeConfig
+        Uses ``reference`` (one group per task, or one for all).
+
+    Returns
+    -------
+    dict of str to TrialKey
+        Group name -> key of its reference trial, groups in name order.
+    """
+    by_group: dict[str, list[TrialKey]] = {}
+    for key in sorted(durations_s):
+        by_group.setdefault(group_of(key, settings.reference), []).append(key)
+    references = {}
+    for name in sorted(by_group):
+        keys = by_group[name]
+        durations = np.array([durations_s[k] for k in keys])
+        references[name] = keys[choose_reference(durations, keys, np.ones(len(keys), dtype=bool))]
+    return references
+
+
+def align_trials(trials: list[JointTrial], references: dict[str, JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
+    """One alignment of ``trials`` to their groups' references (eq. 4, or DTW / elastic).
+
+    Each trial's result depends only on the trial and its reference (the
+    batched fit treats every trial on its own), so the trials of a dataset may
+    be aligned all at once or in any split (e.g. subject by subject) with the
+    same bits.
 
     Parameters
     ----------
     trials : list of JointTrial
-        Trials that passed :func:`pipeline.stages.normalize.joint_trials.clean_trial`.
+        Cleaned trials, each of a group in ``references``.
+    references : dict of str to JointTrial
+        Group name (:func:`group_of`) -> reference trajectory (a trial, or a
+        refined mean: :class:`ReferenceMeans`); its ``key`` names it in the
+        rejections.
     settings : NormalizeConfig
-        The ``normalize`` section of the config.
 
     Returns
     -------
     NormalizedTrials
-        The accepted trials, and in ``rejected`` those whose warp is unusable
+        The accepted trials in key order, ``references`` the keys of the
+        batch's groups, ``rejected`` those whose warp is unusable
         (``warp_out_of_range``, ``flat_reference``, ``non_finite``).
     """
     c = settings
@@ -619,20 +655,17 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
     t_norm = np.linspace(0.0, 1.0, c.n_samples)
     by_group: dict[str, list[JointTrial]] = {}
     for tr in sorted(trials, key=lambda tr: tr.key):
-        by_group.setdefault(f"task-{tr.key[1]:02d}" if c.reference == Reference.per_task else "all", []).append(tr)
-    names, members, references, ref_trials = [], [], {}, []
+        by_group.setdefault(group_of(tr.key, c.reference), []).append(tr)
+    members, ref_trials = [], []
     for name in sorted(by_group):
         group = by_group[name]
-        durations = np.array([tr.duration_s for tr in group])
-        ref = group[choose_reference(durations, [tr.key for tr in group], np.ones(len(group), dtype=bool))]
-        references[name] = ref.key
+        ref = references[name]
         try:
             check_reference(ref.q_rad, ref.dt_s, c.flat_tol_rad)
         except ValueError as exc:
             # tuple(): the key as "(1, 2, 3)", as this detail has always read.
             rejected += [Rejected(tr.key, "flat_reference", f"group {name}: reference trial {tuple(ref.key)}: {exc}") for tr in group]
             continue
-        names.append(name)
         members.append(group)
         ref_trials.append(ref)
     flat_trials = [tr for group in members for tr in group]
@@ -646,37 +679,27 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
     keep = np.ones(n, dtype=bool)
     out = np.empty((n, t_norm.size, N_JOINTS))
     stretch, shift, rms = np.empty(n), np.empty(n), np.full(n, np.nan)
-    padded = PaddedTrials.from_list(curves_list, dts) if c.method == Method.affine and n else None
     warps = None
-    for it in range(c.reference_iterations + 1):
-        if n == 0:
-            break
-        if c.method == Method.affine:
-            warps = fit_affine_warps(ref_curves, ref_dts, padded, c, ref_index=group_index)
-            out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_durations[group_index], t_norm)
-            stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
-            keep = (
-                (warps.extrapolated_fraction <= c.max_extrapolated_fraction)
-                & (warps.coverage >= c.min_coverage)
-                & ~warps.at_bound
-            )
-        else:
-            for g in range(len(members)):
-                idx = np.flatnonzero(group_index == g)
-                if c.method == Method.dtw:
-                    res = dtw_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
-                elif c.method == Method.elastic:
-                    res = elastic_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
-                else:  # the config's Method enum rejects this at start-up
-                    raise ValueError(f"unknown normalize.method {c.method!r}")
-                out[idx], stretch[idx], shift[idx] = res.curves, res.stretch, res.shift_s
-        if it < c.reference_iterations:
-            # Procrustes-style refinement: each reference becomes the mean of
-            # its group's aligned trials, sampled back at its own frames.
-            for g in range(len(members)):
-                sel = (group_index == g) & keep
-                if sel.any():
-                    ref_curves[g] = _resample_reference(out[sel].mean(axis=0), t_norm, ref_curves[g].shape[0])
+    if n and c.method == Method.affine:
+        padded = PaddedTrials.from_list(curves_list, dts)
+        warps = fit_affine_warps(ref_curves, ref_dts, padded, c, ref_index=group_index)
+        out = apply_affine_warps(padded, warps.stretch, warps.shift_s, ref_durations[group_index], t_norm)
+        stretch, shift, rms = warps.stretch, warps.shift_s, warps.rms_rad
+        keep = (
+            (warps.extrapolated_fraction <= c.max_extrapolated_fraction)
+            & (warps.coverage >= c.min_coverage)
+            & ~warps.at_bound
+        )
+    elif n:
+        for g in range(len(members)):
+            idx = np.flatnonzero(group_index == g)
+            if c.method == Method.dtw:
+                res = dtw_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
+            elif c.method == Method.elastic:
+                res = elastic_normalize(ref_curves[g], ref_dts[g], [curves_list[i] for i in idx], dts[idx], t_norm, c)
+            else:  # the config's Method enum rejects this at start-up
+                raise ValueError(f"unknown normalize.method {c.method!r}")
+            out[idx], stretch[idx], shift[idx] = res.curves, res.stretch, res.shift_s
     if warps is not None:
         for i in np.flatnonzero(~keep):
             k = flat_trials[i].key
@@ -704,6 +727,80 @@ def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> Nor
         shift_s=shift[order],
         rms_rad=rms[order],
         reference_duration_s=ref_durations[group_index[order]] if order.size else np.empty(0),
-        references=references,
+        references={name: references[name].key for name in sorted(by_group)},
         rejected=rejected,
     )
+
+
+class ReferenceMeans:
+    """The refined references of ``normalize.reference_iterations``: each group's mean aligned trial.
+
+    Fed the accepted trials of one alignment pass in key order, batch after
+    batch (:meth:`add`); :meth:`references` then gives each group's mean curve
+    sampled back at its reference's own frames (a Procrustes-style
+    refinement). The sum runs row by row in key order, which is how numpy's
+    ``mean(axis=0)`` over the group's trials adds them, so a split into
+    batches changes no bit.
+    """
+
+    def __init__(self) -> None:
+        self._sums: dict[str, FloatArray] = {}
+        self._counts: dict[str, int] = {}
+
+    def add(self, result: NormalizedTrials, settings: NormalizeConfig) -> None:
+        """Add the accepted trials of one batch (``result`` of :func:`align_trials`)."""
+        for key, curve in zip(result.keys, result.curves):
+            group = group_of(key, settings.reference)
+            if group in self._sums:
+                self._sums[group] = self._sums[group] + curve
+                self._counts[group] += 1
+            else:
+                self._sums[group] = curve.copy()
+                self._counts[group] = 1
+
+    def references(self, current: dict[str, JointTrial], t_norm: FloatArray) -> dict[str, JointTrial]:
+        """The next pass's references: each group's mean, or ``current`` for a group with no accepted trial."""
+        refined = dict(current)
+        for group, total in self._sums.items():
+            ref = current[group]
+            mean = total / self._counts[group]
+            refined[group] = JointTrial(key=ref.key, q_rad=_resample_reference(mean, t_norm, ref.q_rad.shape[0]), dt_s=ref.dt_s)
+        return refined
+
+
+def normalize_trials(trials: list[JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
+    """Normalise cleaned trials (:class:`pipeline.stages.normalize.joint_trials.JointTrial`), all in memory.
+
+    Trials are grouped (one group per task, or one for all), each group's
+    reference is chosen (:func:`choose_references`), and every trial is
+    aligned to its group's reference (:func:`align_trials`: for ``affine`` all
+    groups in one batched :func:`fit_affine_warps` call, for ``dtw`` /
+    ``elastic`` group by group). With ``reference_iterations`` > 0 each
+    group's reference is then replaced by the mean of its aligned (accepted)
+    trials (:class:`ReferenceMeans`) and the alignment repeated. The
+    normalize stage runs the same steps subject by subject.
+
+    Parameters
+    ----------
+    trials : list of JointTrial
+        Trials that passed :func:`pipeline.stages.normalize.joint_trials.clean_trial`.
+    settings : NormalizeConfig
+        The ``normalize`` section of the config.
+
+    Returns
+    -------
+    NormalizedTrials
+        The accepted trials, and in ``rejected`` those whose warp is unusable
+        (``warp_out_of_range``, ``flat_reference``, ``non_finite``);
+        ``references`` names every group's reference trial.
+    """
+    by_key = {tr.key: tr for tr in trials}
+    chosen = choose_references({k: tr.duration_s for k, tr in by_key.items()}, settings)
+    references = {group: by_key[key] for group, key in chosen.items()}
+    t_norm = np.linspace(0.0, 1.0, settings.n_samples)
+    for _ in range(settings.reference_iterations):
+        means = ReferenceMeans()
+        means.add(align_trials(trials, references, settings), settings)
+        references = means.references(references, t_norm)
+    result = align_trials(trials, references, settings)
+    return replace(result, references=chosen)

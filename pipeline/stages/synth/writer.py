@@ -20,7 +20,7 @@ from pipeline.core.artifacts.raw import (
 )
 from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import atomic_path, write_json, write_table, write_tables
+from pipeline.core.io import atomic_path, parquet_sink, write_json, write_table, write_tables
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import ue_adl
@@ -80,36 +80,79 @@ def dataset_manifest(cfg: Config, *, source: str, rate_hz: float, marker_model: 
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class SubjectTables:
+    """One generated subject as the rows the dataset's files take (what a worker sends back).
+
+    Attributes
+    ----------
+    subject : int
+    params : array, shape (14,)
+        True ``p_G``.
+    markers : pa.Table
+        Its rows of ``markers.parquet`` (schema ``MARKERS``).
+    truth : pa.Table
+        Its rows of ``truth/joints.parquet`` (schema ``TRUTH_JOINTS``).
+    durations_s : list of float
+        Duration of each trial (s).
+    """
+
+    subject: int
+    params: np.ndarray
+    markers: pa.Table
+    truth: pa.Table
+    durations_s: list[float]
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.durations_s)
+
+
+def _subject_tables(cfg: Config, subject: int, library: Any, model: Any, names: tuple[str, ...]) -> SubjectTables:
+    """Worker: generate one subject and turn it into its table rows (float32 markers: a quarter of the arrays' size)."""
+    result = _generate(cfg, subject, library, model)
+    keys = [t.key for t in result.trials]
+    times = [t.time_s for t in result.trials]
+    return SubjectTables(
+        subject=result.subject, params=result.params,
+        markers=markers_table(keys, times, [t.markers_mm for t in result.trials], names),
+        truth=truth_joints_table(keys, times, [t.q_rad for t in result.trials]),
+        durations_s=[float(t[-1]) for t in times],
+    )
+
+
 def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
-    """Generate every subject and write the dataset folder atomically; returns the manifest."""
+    """Generate every subject and write the dataset folder atomically; returns the manifest.
+
+    Subjects are generated in worker processes and streamed, in id order, into
+    ``markers.parquet`` and ``truth/joints.parquet`` as they arrive: only the
+    few subjects in flight are in memory, whatever the subject count.
+    """
     library = task_library(cfg)
     model = marker_model(cfg)
     names = tuple(model.marker_names) + CHEST_MARKER_NAMES
     subjects = subject_ids(cfg.dataset.subjects)
     n_jobs = int(cfg.compute.n_jobs)
-    stats = {"n_trials": 0, "n_frames": 0, "durations_s": []}
+    n_trials = n_frames = 0
+    durations_s: list[float] = []
     params_rows: list[np.ndarray] = []
-    truth_tables: list[pa.Table] = []
-
-    def marker_tables():
-        results = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_generate)(cfg, s, library, model) for s in subjects
-        )
-        for result in results:
-            params_rows.append(result.params)
-            truth_tables.append(truth_joints_table([t.key for t in result.trials], [t.time_s for t in result.trials],
-                                                   [t.q_rad for t in result.trials]))
-            stats["n_trials"] += len(result.trials)
-            stats["n_frames"] += sum(t.time_s.size for t in result.trials)
-            stats["durations_s"].extend(float(t.time_s[-1]) for t in result.trials)
-            log.info("synth: subject %d generated (%d trials)", result.subject, len(result.trials))
-            yield markers_table([t.key for t in result.trials], [t.time_s for t in result.trials],
-                                [t.markers_mm for t in result.trials], names)
 
     with atomic_path(raw_dir) as tmp:
         tmp.mkdir(parents=True)
-        write_tables(marker_tables(), tmp / MARKERS_FILE, MARKERS)
-        write_tables(truth_tables, tmp / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS)
+        with parquet_sink(tmp / MARKERS_FILE, MARKERS) as markers, \
+                parquet_sink(tmp / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS) as truth:
+            results = Parallel(n_jobs=n_jobs, return_as="generator")(
+                delayed(_subject_tables)(cfg, s, library, model, names) for s in subjects
+            )
+            for result in results:
+                markers.write(result.markers)
+                truth.write(result.truth)
+                params_rows.append(result.params)
+                n_trials += result.n_trials
+                n_frames += result.truth.num_rows
+                durations_s.extend(result.durations_s)
+                log.info("synth: subject %d generated (%d trials)", result.subject, result.n_trials)
+                del result
         params = np.array(params_rows)
         subject_table = pa.table(
             {"subject": np.array(subjects, dtype=np.int16), **{p: params[:, i] for i, p in enumerate(PARAM_NAMES)}},
@@ -118,8 +161,8 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
         write_table(subject_table, tmp / TRUTH_DIR / TRUTH_SUBJECTS_FILE)
         manifest = dataset_manifest(
             cfg, source="synthetic", rate_hz=float(cfg.synth.rate_hz), marker_model="rigid_support",
-            arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=stats["n_trials"],
-            n_frames=stats["n_frames"], durations_s=stats["durations_s"],
+            arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=n_trials,
+            n_frames=n_frames, durations_s=durations_s,
         )
         write_json(manifest, tmp / MANIFEST)
     return manifest
