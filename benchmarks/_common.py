@@ -35,17 +35,26 @@ def _tree_rss_bytes(root: int) -> int:
 
 
 class PeakMemory:
-    """Context manager sampling the peak resident memory of this process tree."""
+    """Context manager sampling the peak resident memory of this process tree.
 
-    def __init__(self, interval_s: float = 0.05) -> None:
+    With ``keep_samples`` every sample is kept in :attr:`samples` as
+    ``(time.time(), bytes)``, to attribute peaks to what ran when.
+    """
+
+    def __init__(self, interval_s: float = 0.05, keep_samples: bool = False) -> None:
         self.interval_s = interval_s
         self.peak_bytes = 0
+        self.keep_samples = keep_samples
+        self.samples: list[tuple[float, int]] = []
         self._stop = threading.Event()
 
     def _run(self) -> None:
         pid = os.getpid()
         while not self._stop.is_set():
-            self.peak_bytes = max(self.peak_bytes, _tree_rss_bytes(pid))
+            rss = _tree_rss_bytes(pid)
+            self.peak_bytes = max(self.peak_bytes, rss)
+            if self.keep_samples:
+                self.samples.append((time.time(), rss))
             self._stop.wait(self.interval_s)
 
     def __enter__(self) -> "PeakMemory":

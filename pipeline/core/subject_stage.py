@@ -145,20 +145,20 @@ def run_subjects(
     are the stage's own picklable records; the folder is removed when the
     stage's output is complete.
     """
-    done: dict[int, Any] = {}
+    # Only which subjects are done is known up front; each saved outcome is read when its turn comes,
+    # so a resumed run holds one subject's outcome at a time, as a fresh one does.
+    done: set[int] = set()
     if resume_dir is not None:
-        for inp, _ in jobs:
-            path = _checkpoint(resume_dir, inp.subject)
-            if path.exists():
-                with open(path, "rb") as handle:
-                    done[inp.subject] = pickle.load(handle)
+        done = {inp.subject for inp, _ in jobs if _checkpoint(resume_dir, inp.subject).exists()}
         if done:
             log.info("%s: resuming, %d of %d subject(s) already done by an interrupted run", desc, len(done), len(jobs))
     todo = [(inp, fn, args) for inp, args in jobs if inp.subject not in done]
     computed = map_subjects(_load_and_run, todo, cfg.compute, desc=desc, count=lambda o: o.n_trials)
     for inp, _ in jobs:
         if inp.subject in done:
-            yield done[inp.subject]
+            with open(_checkpoint(resume_dir, inp.subject), "rb") as handle:
+                outcome = pickle.load(handle)
+            yield outcome
             continue
         outcome = next(computed)
         if resume_dir is not None:
