@@ -1,4 +1,4 @@
-"""Run a per-subject function in parallel: joblib on this machine, or a Dask cluster.
+"""Run a per-subject function in parallel: a process pool on this machine, or a Dask cluster.
 
 ``compute.scheduler_address`` set: every job is submitted to that Dask
 scheduler (``Client.submit``) and runs on one of its workers, whatever their
@@ -6,8 +6,10 @@ thread count (workers must see the same ``data/`` folders and import this
 package). A worker lost mid-run has its jobs rescheduled on the others by the
 scheduler; while the cluster has no worker at all for ``compute.worker_timeout_s``
 the run stops with a :class:`ClusterError`, it never waits for ever.
-Otherwise joblib's process pool with ``compute.n_jobs`` workers. Results come
-back in submission order either way, so outputs do not depend on the backend.
+Otherwise a process pool on this machine (joblib's reusable loky pool) with
+``compute.n_jobs`` workers, fed as the caller takes the results
+(:func:`map_local`), so results never pile up in memory. Results come back in
+submission order either way, so outputs do not depend on the backend.
 
 :func:`check_scheduler` is the start-up check of the address (the stages
 that use the cluster call it from their ``validate``).
@@ -17,13 +19,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
+import os
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
-
-from joblib import Parallel, delayed
 
 from pipeline.config import ComputeConfig
 from pipeline.core.errors import ClusterError, ConfigError
@@ -144,13 +147,69 @@ def map_subjects(
 
 
 def _on_this_machine(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int, bar: Any) -> Iterator[Any]:
-    if n_jobs == 1 or len(jobs) == 1:
-        results: Iterator[Any] = (fn(*job) for job in jobs)
-    else:
-        results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(fn)(*job) for job in jobs)
-    for result in results:
+    for result in map_local(fn, jobs, n_jobs):
         bar.update(1)
         yield result
+
+
+#: Jobs in flight per worker in :func:`map_local` (running, or done and waiting to be taken).
+IN_FLIGHT_PER_WORKER = 2
+
+
+#: Thread-count variables of the workers' numeric libraries (the ones joblib's process pool sets).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def _worker_env(n_workers: int) -> dict[str, str]:
+    """The workers' thread limits: the cores shared out (unless set in the environment), as joblib's pool does."""
+    from joblib import cpu_count
+
+    threads = str(max(cpu_count() // n_workers, 1))
+    return {var: os.environ.get(var, threads) for var in THREAD_VARS}
+
+
+def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Iterator[Any]:
+    """Yield ``fn(*job)`` for every job, in order, from a pool of ``n_jobs`` processes on this machine (-1: all cores).
+
+    At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker are submitted ahead of
+    the one the caller takes next, and a job is submitted only when the caller
+    has taken a result: however slow the caller (e.g. writing each subject's
+    rows), no more than that many results wait in memory. (joblib's
+    ``Parallel`` hands a worker its next job when it finishes one, so the
+    results of a slow consumer pile up, and with them memory that grows with
+    the subject count.) ``n_jobs=1`` or a single job runs in this process, and
+    inside a job of joblib's own (a sweep job) joblib runs them, as it runs
+    nested work.
+    """
+    from joblib import Parallel, cpu_count, delayed
+    from joblib.executor import get_memmapping_executor
+    from joblib.parallel import get_active_backend
+
+    n_workers = min(cpu_count() if n_jobs == -1 else n_jobs, len(jobs))
+    if n_workers <= 1:
+        for job in jobs:
+            yield fn(*job)
+        return
+    if getattr(get_active_backend()[0], "nesting_level", 0):
+        # Inside a joblib job (a sweep job of the joblib launcher): joblib's own choice for nested work (threads).
+        yield from Parallel(n_jobs=n_workers, return_as="generator")(delayed(fn)(*job) for job in jobs)
+        return
+    # joblib's own reusable pool (the one its Parallel uses, so the two never clash), fed job by job.
+    executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers))
+    pending: deque[Any] = deque()
+    todo = iter(jobs)
+    try:
+        for job in itertools.islice(todo, IN_FLIGHT_PER_WORKER * n_workers):
+            pending.append(executor.submit(fn, *job))
+        while pending:
+            result = pending.popleft().result()
+            for job in itertools.islice(todo, 1):
+                pending.append(executor.submit(fn, *job))
+            yield result
+    finally:
+        for future in pending:
+            future.cancel()
 
 
 def _on_cluster(

@@ -220,3 +220,25 @@ def test_a_job_that_kills_its_workers_is_a_clear_error(tmp_path) -> None:
             jobs = [(i, str(token) if i == 1 else None) for i in range(4)]
             with pytest.raises(ClusterError, match=rf"a test job killed 1 worker\(s\) of the Dask cluster at {address}"):
                 list(map_subjects(job, jobs, on_cluster(address), desc="test"))
+
+
+def started(i: int, folder: str) -> tuple[int, int]:
+    """A local job: marks that it started, then returns ``(i, its pid)``."""
+    Path(folder, f"started-{i}").touch()
+    time.sleep(0.05)
+    return i, os.getpid()
+
+
+def test_the_local_pool_runs_no_further_ahead_than_the_caller_takes(tmp_path) -> None:
+    """Results come in order from several processes, and a slow caller holds only a few of them (not every subject's)."""
+    from pipeline.core.parallel import IN_FLIGHT_PER_WORKER, map_local
+
+    jobs = [(i, str(tmp_path)) for i in range(16)]
+    results = map_local(started, jobs, 2)
+    first = next(results)
+    time.sleep(2.0)  # the caller is busy: a pool that ran ahead would start every job meanwhile
+    n_started = len(list(tmp_path.glob("started-*")))
+    rest = list(results)
+    assert [r[0] for r in [first, *rest]] == list(range(16))
+    assert len({r[1] for r in [first, *rest]}) == 2 and os.getpid() not in {r[1] for r in rest}
+    assert n_started <= IN_FLIGHT_PER_WORKER * 2 + 1

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-from joblib import Parallel, delayed
 
 from pipeline.config import Config
 from pipeline.config.dataset import Source
@@ -21,6 +20,7 @@ from pipeline.core.artifacts.raw import (
 from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
 from pipeline.core.io import atomic_path, parquet_sink, write_json, write_table, write_tables
+from pipeline.core.parallel import map_local
 from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import ue_adl
@@ -124,9 +124,10 @@ def _subject_tables(cfg: Config, subject: int, library: Any, model: Any, names: 
 def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     """Generate every subject and write the dataset folder atomically; returns the manifest.
 
-    Subjects are generated in worker processes and streamed, in id order, into
-    ``markers.parquet`` and ``truth/joints.parquet`` as they arrive: only the
-    few subjects in flight are in memory, whatever the subject count.
+    Subjects are generated in worker processes (:func:`~pipeline.core.parallel.map_local`)
+    and streamed, in id order, into ``markers.parquet`` and ``truth/joints.parquet``
+    as they arrive: only the few subjects in flight are in memory, whatever the
+    subject count.
     """
     library = task_library(cfg)
     model = marker_model(cfg)
@@ -141,10 +142,7 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
         tmp.mkdir(parents=True)
         with parquet_sink(tmp / MARKERS_FILE, MARKERS) as markers, \
                 parquet_sink(tmp / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS) as truth:
-            results = Parallel(n_jobs=n_jobs, return_as="generator")(
-                delayed(_subject_tables)(cfg, s, library, model, names) for s in subjects
-            )
-            for result in results:
+            for result in map_local(_subject_tables, [(cfg, s, library, model, names) for s in subjects], n_jobs):
                 markers.write(result.markers)
                 truth.write(result.truth)
                 params_rows.append(result.params)
