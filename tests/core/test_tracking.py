@@ -124,3 +124,11 @@ def test_answers_that_arrive_together_are_all_read() -> None:
     assert sidecar.answer(5) == {"ok": True}
     assert sidecar.answer(5) == {"ok": True, "run_id": "r"}
     assert sidecar.answer(5)["ok"] is False  # the process ended
+
+
+def test_a_list_of_stages_is_logged_whole(tmp_path: Path) -> None:
+    from pipeline.config import compose_config
+
+    tracker = RunTracker(compose_config(["+stage=[synth,calibrate]", "tracking.enabled=false"]), tmp_path, [])
+    assert tracker.settings["stage.name"] == "synth,calibrate"
+    assert RunTracker(compose_config(["+stage=fpca", "tracking.enabled=false"]), tmp_path, []).settings["stage.name"] == "fpca"

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.errors import DataError, MissingInputError
@@ -188,8 +189,6 @@ def joints_partitions(processed_dir: Path) -> list[Path]:
         If a partition listed in the manifest is missing, truncated or has
         other row counts, a file is not listed, or the format version differs.
     """
-    import pyarrow.parquet as pq
-
     folder = joints_folder(processed_dir)
     if not folder.exists():
         raise MissingInputError(f"missing input {folder}; run `python -m pipeline +stage={PRODUCER}` first")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.artifacts.manifest import Manifest, check_rows, read_manifest, write_manifest
@@ -215,8 +216,6 @@ def read_normalized(processed_dir: Path, subjects: Collection[int] | None = None
         If its manifest is missing or disagrees, a trial lacks samples, or a
         joint angle is not finite.
     """
-    import pyarrow.parquet as pq
-
     path = normalized_path(processed_dir)
     if not path.exists():
         raise MissingInputError(f"missing input {path}; run `python -m pipeline +stage={PRODUCER}` first")
