@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import os
 import shutil
 import time
 from collections.abc import Callable
@@ -133,10 +134,27 @@ def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
+def _link_or_copy(source: str, destination: str) -> None:
+    """Hard-link ``source`` as ``destination`` (a copy where links are not possible, e.g. across file systems).
+
+    Outputs in the keyed folders are never changed in place (a new output
+    replaces the folder), so a run folder may share their files instead of
+    holding a copy of each (evaluate's trajectories are over 100 MB); an
+    edited shared file makes the cached output fail its manifest check, and
+    it is recomputed.
+    """
+    if os.path.lexists(destination):
+        os.unlink(destination)
+    try:
+        os.link(source, destination)
+    except OSError:
+        shutil.copy2(source, destination)
+
+
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
     """A stage output's run files (recordings, figures, summaries) into the run's folder."""
     if (folder / RUN_FILES).is_dir():
-        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True)
+        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_or_copy)
 
 
 def _forced(cfg: Config, name: str) -> bool:
