@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks._common import print_table, timer, write_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("synth", "calibrate", "identify", "normalize", "fpca", "plan")
+STAGES = ("synth", "calibrate", "identify", "normalize", "fpca", "plan", "evaluate")
 WARM_TARGET_S = 5.0
 DONE = re.compile(r"stage (\w+) done in ([0-9.]+) s")
 

@@ -23,8 +23,13 @@ in ``recording.py``.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import os
+import shutil
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +38,13 @@ from pipeline.config.dataset import Source
 from pipeline.config.synth import ExportFormat
 from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
+from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
+from pipeline.core.io import atomic_path
 from pipeline.core.locks import exclusive_lock
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
+from pipeline.stages.synth import recording as recording_module
 from pipeline.stages.synth.recording import log_recorded, log_recording
 from pipeline.stages.synth.writer import (
     EXPORT_DIR, EXPORT_RECORD, dataset_settings, export_c3d, json_roundtrip, recorded_selection, write_dataset,
@@ -117,6 +125,32 @@ def run(cfg: Config, ctx: RunContext) -> None:
             folder = export_c3d(ctx.raw_dir)
             log.info("synth: exported the dataset as C3D to %s in %.1f s (import it with dataset.source=recorded "
                      "dataset.markerset=phase_space dataset.recorded_dir=%s)", folder, time.perf_counter() - start, folder)
-    path = log_recorded(cfg, ctx) if cfg.dataset.source == Source.recorded else log_recording(cfg, ctx)
-    if path is not None:
-        log.info("synth: Rerun recording %s", path)
+    if not cfg.rerun.enabled:
+        return
+    # The recording depends only on the dataset, the rerun group and the code that draws it: kept beside the
+    # processed outputs and linked into each run, so an unchanged run does not regenerate and redraw its trials.
+    kept = _kept_recording(cfg, ctx, settings)
+    if not kept.exists():
+        made = log_recorded(cfg, ctx) if cfg.dataset.source == Source.recorded else log_recording(cfg, ctx)
+        kept.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(kept) as tmp:
+            shutil.copy2(made, tmp)
+    else:
+        target = ctx.run_dir / "synth.rrd"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if target.exists():
+            target.unlink()
+        try:
+            os.link(kept, target)
+        except OSError:
+            shutil.copy2(kept, target)
+    log.info("synth: Rerun recording %s", ctx.run_dir / "synth.rrd")
+
+
+def _kept_recording(cfg: Config, ctx: RunContext, settings: dict) -> Path:
+    """``<processed>/synth/synth-<hash>.rrd``: the recording of these dataset and rerun settings, by this code."""
+    digest = hashlib.sha256(json.dumps({"dataset": settings, "rerun": asdict(cfg.rerun)}, sort_keys=True,
+                                       default=str).encode())
+    for module in (recording_module, rrlog):
+        digest.update(Path(module.__file__).read_bytes())
+    return ctx.processed_dir / "synth" / f"synth-{digest.hexdigest()[:16]}.rrd"
