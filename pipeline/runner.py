@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 import shutil
 import time
 from collections.abc import Callable
@@ -46,7 +45,7 @@ from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
 from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
-from pipeline.core.io import clean_stale_temporaries, write_json
+from pipeline.core.io import clean_stale_temporaries, link_or_copy, write_json
 from pipeline.core.rejections import rejected_file
 from pipeline.core.store import StageOutput, output_key, point_alias
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
@@ -134,27 +133,15 @@ def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
-def _link_or_copy(source: str, destination: str) -> None:
-    """Hard-link ``source`` as ``destination`` (a copy where links are not possible, e.g. across file systems).
-
-    Outputs in the keyed folders are never changed in place (a new output
-    replaces the folder), so a run folder may share their files instead of
-    holding a copy of each (evaluate's trajectories are over 100 MB); an
-    edited shared file makes the cached output fail its manifest check, and
-    it is recomputed.
-    """
-    if os.path.lexists(destination):
-        os.unlink(destination)
-    try:
-        os.link(source, destination)
-    except OSError:
-        shutil.copy2(source, destination)
-
-
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
-    """A stage output's run files (recordings, figures, summaries) into the run's folder."""
+    """A stage output's run files (recordings, figures, summaries) into the run's folder.
+
+    Hard-linked (:func:`pipeline.core.io.link_or_copy`): outputs in the keyed folders are
+    never changed in place, and evaluate's trajectories alone are over 100 MB; an edited
+    shared file makes the cached output fail its manifest check, and it is recomputed.
+    """
     if (folder / RUN_FILES).is_dir():
-        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_or_copy)
+        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=link_or_copy)
 
 
 def _forced(cfg: Config, name: str) -> bool:

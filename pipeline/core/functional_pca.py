@@ -54,6 +54,7 @@ import numpy as np
 import scipy.integrate
 
 from pipeline.config.fpca import FpcaConfig, Representation
+from pipeline.core.records import FunctionalBasis
 from pipeline.core.types import FloatArray
 
 
@@ -220,6 +221,26 @@ def fit_all_joints(t_norm: FloatArray, curves: FloatArray, settings: FpcaConfig)
         except ValueError as exc:
             raise ValueError(f"joint q{j + 1}: {exc}") from exc
     return fits
+
+
+def basis_and_scores(t_norm: FloatArray, fits: list[JointFpca]) -> tuple[FunctionalBasis, FloatArray, FloatArray]:
+    """The per-joint fits (:func:`fit_all_joints`) as one basis and the trials' scores.
+
+    Returns
+    -------
+    basis : FunctionalBasis
+    q_bar : array, shape (n_trials, 7)
+        Eq. 6 per trial and joint (rad).
+    alpha : array, shape (n_trials, 7, s_max)
+        Eq. 5's weights.
+    """
+    basis = FunctionalBasis(
+        t_norm=np.asarray(t_norm, dtype=float),
+        mean_rad=np.stack([f.mean for f in fits]),
+        components=np.stack([f.components for f in fits]),
+        explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
+    )
+    return basis, np.stack([f.q_bar for f in fits], axis=1), np.stack([f.scores for f in fits], axis=1)
 
 
 def variance_summary(evr: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

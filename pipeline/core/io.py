@@ -104,6 +104,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp.unlink()
 
 
+def link_or_copy(source: str | Path, destination: str | Path) -> None:
+    """Hard-link ``source`` as ``destination`` (replacing it), or copy it where links are not possible.
+
+    For files that are never changed in place (outputs are replaced whole, by
+    rename): a run folder may share them instead of holding copies.
+    """
+    if os.path.lexists(destination):
+        os.unlink(destination)
+    try:
+        os.link(source, destination)
+    except OSError:  # e.g. another file system
+        shutil.copy2(source, destination)
+
+
 def write_table(table: pa.Table, path: str | Path, *, row_group_size: int | None = None) -> Path:
     """Write a table to Parquet atomically; returns the final path."""
     path = Path(path)

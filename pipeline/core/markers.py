@@ -46,6 +46,15 @@ PARAM_NAMES: tuple[str, ...] = (
 )
 N_PARAMS = len(PARAM_NAMES)
 
+
+def params_geometry(params: FloatArray, hand_length_mm: float) -> ArmGeometry:
+    """The arm of calibrated parameters ``p_G`` (PARAM_NAMES order): bone lengths and shoulder offset (mm)."""
+    p = np.asarray(params, dtype=float)
+    return ArmGeometry(
+        l_ua_mm=float(p[0]), l_fa_mm=float(p[1]), l_hand_mm=float(hand_length_mm),
+        shoulder_mm=(float(p[2]), float(p[3]), float(p[4])),
+    )
+
 # Known rigid layouts of the Phase Space supports, support-local mm
 # (x across the segment, y along it, z away from the skin). Not coplanar, so
 # each support alone fixes its segment's pose.
@@ -190,11 +199,7 @@ class RigidSupportMarkerModel(MarkerModel):
         self.support_slices = {s: slice(bounds[i], bounds[i + 1]) for i, s in enumerate(SUPPORTS)}
 
     def geometry(self, params: FloatArray) -> ArmGeometry:
-        p = np.asarray(params, dtype=float)
-        return ArmGeometry(
-            l_ua_mm=float(p[0]), l_fa_mm=float(p[1]), l_hand_mm=self.hand_length_mm,
-            shoulder_mm=(float(p[2]), float(p[3]), float(p[4])),
-        )
+        return params_geometry(params, self.hand_length_mm)
 
     def _support(self, pose: ArmPose, params: FloatArray, index: int) -> _SupportState:
         along, angle, radial = params[5 + 3 * index: 8 + 3 * index]

@@ -46,6 +46,27 @@ def key_label(subject: int, task: int | None = None, rep: int | None = None) -> 
     return f"s{subject:02d}" if task is None else f"s{subject:02d}/t{task:02d}/r{rep}"
 
 
+
+def trial_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and one-past-last row of each trial in rows sorted by trial.
+
+    Parameters
+    ----------
+    keys : array of int, shape (n_rows, 3)
+        ``subject, task, rep`` per row, rows grouped by trial.
+
+    Returns
+    -------
+    starts, ends : arrays of int, shape (n_trials,)
+        Rows ``starts[i]:ends[i]`` are trial ``i`` (none for no rows).
+    """
+    keys = np.asarray(keys)
+    if keys.shape[0] == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    change = np.flatnonzero(np.any(keys[1:] != keys[:-1], axis=1)) + 1
+    return np.concatenate([[0], change]), np.concatenate([change, [keys.shape[0]]])
+
+
 def as_key(key: Sequence[int]) -> TrialKey:
     """A :class:`TrialKey` of plain ints from any (subject, task, rep) triple."""
     subject, task, rep = key

@@ -31,6 +31,16 @@ def shown_trials(keys: list[tuple[int, int, int]], n: int) -> list[tuple[int, in
     return [chosen[i] for i in picks]
 
 
+def motions_by_trial(motions: list) -> dict[tuple, list]:
+    """The sampled motions ``(method, basis, key, time_s, q)`` of the human, the baselines and the per-task
+    grouping, per trial key (the ones the figure and the recording show)."""
+    by_trial: dict[tuple, list] = {}
+    for m in motions:
+        if m[1] in ("", "per_task"):
+            by_trial.setdefault(tuple(m[2]), []).append(m)
+    return by_trial
+
+
 def _speed(t: FloatArray, q: FloatArray) -> FloatArray:
     return np.linalg.norm(np.gradient(q, t, axis=0), axis=1)
 
@@ -42,10 +52,7 @@ def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    by_trial: dict[tuple, list] = {}
-    for m in motions:
-        if m[1] in ("", "per_task") or m[0] == HUMAN:
-            by_trial.setdefault(tuple(m[2]), []).append(m)
+    by_trial = motions_by_trial(motions)  # the human's basis is "": always in
     trials = shown_trials([k for k, ms in by_trial.items() if any(x[0] == HUMAN for x in ms)], n_trials)
     if not trials:
         return None

@@ -60,7 +60,7 @@ from pipeline.config.evaluate import HUMAN, LEARNED, EvaluateConfig
 from pipeline.config.fpca import FpcaConfig
 from pipeline.config.plan import BasisWindow, TimeWarp
 from pipeline.core.arm import ArmGeometry
-from pipeline.core.functional_pca import fit_all_joints
+from pipeline.core.functional_pca import basis_and_scores, fit_all_joints
 from pipeline.core.humanlike import finite_difference_derivatives, jerk_figures, sparc, speed_peak_counts
 from pipeline.core.records import FunctionalBasis
 from pipeline.core.schemas import JOINT_COLUMNS
@@ -219,7 +219,6 @@ class GroupModel:
     methods: dict[str, MotionMethod] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)  # what a built method's rows should say (a regularised prior)
-    basis: FunctionalBasis | None = None
 
 
 @dataclass(frozen=True)
@@ -253,12 +252,7 @@ def fit_segment_basis(curves: FloatArray, settings: ModelSettings) -> tuple[Func
     t_norm = np.linspace(0.0, 1.0, settings.n_samples)
     s = min(settings.n_components, curves.shape[0] - 1)
     np.random.seed(settings.seed)  # scikit-learn's PCA may choose its randomized solver on large groups
-    fits = fit_all_joints(t_norm, curves, replace(settings.fpca, n_components=s))
-    basis = FunctionalBasis(
-        t_norm=t_norm, mean_rad=np.stack([f.mean for f in fits]), components=np.stack([f.components for f in fits]),
-        explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
-    )
-    return basis, np.stack([f.q_bar for f in fits], axis=1), np.stack([f.scores for f in fits], axis=1)
+    return basis_and_scores(t_norm, fit_all_joints(t_norm, curves, replace(settings.fpca, n_components=s)))
 
 
 def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatures, settings: ModelSettings) -> GroupModel:
@@ -276,7 +270,6 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
             basis, q_bar, alpha = fit_segment_basis(features.curves[members], settings)
             window = resolve_window(settings.basis_window, basis, settings.time_warp)
             values = BasisInterpolant.from_basis(basis, window, warp=settings.time_warp).evaluate
-            model.basis = basis
         except (ValueError, np.linalg.LinAlgError) as exc:
             model.failures.update({m: f"{group.label}: {exc}" for m in fpc})
         else:

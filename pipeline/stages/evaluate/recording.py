@@ -20,7 +20,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -28,20 +27,16 @@ from pipeline.config.evaluate import HUMAN
 from pipeline.core.arm import ArmGeometry, forward_kinematics
 from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, log_skeleton_series, recording, trial_entity
 from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.stages.evaluate.figures import shown_trials
+from pipeline.stages.evaluate.figures import motions_by_trial, shown_trials
 
 SPACING_MM = 700.0
 COLORS = {HUMAN: (30, 30, 30), "fpca_closed_form": (240, 150, 40), "fpca_map": (220, 50, 50), "min_jerk": (50, 110, 220),
           "linear": (150, 150, 150), "promp": (40, 170, 80)}
 
 
-def write_recording(path: Path, motions: list, geometries: dict[int, ArmGeometry], results: pd.DataFrame,
-                    sample_size: int) -> Path:
+def write_recording(path: Path, motions: list, geometries: dict[int, ArmGeometry], sample_size: int) -> Path:
     """Write the recording of ``sample_size`` trials from the sampled ``motions`` ``(method, basis, key, time_s, q)``."""
-    by_trial: dict[tuple, list] = {}
-    for m in motions:
-        if m[1] in ("", "per_task"):
-            by_trial.setdefault(tuple(m[2]), []).append(m)
+    by_trial = motions_by_trial(motions)
     trials = shown_trials([k for k, ms in by_trial.items() if k[0] in geometries and any(x[0] == HUMAN for x in ms)],
                           sample_size)
     first = trial_entity(*trials[0]) if trials else ""

@@ -33,16 +33,15 @@ import pyarrow.compute as pc
 
 from pipeline.config import Config
 from pipeline.config.evaluate import HUMAN
-from pipeline.core.arm import ArmGeometry
 from pipeline.core.artifacts import calibration as calibration_artifact
 from pipeline.core.artifacts.evaluate import evaluate_folder, results_table, trajectories_table, write_results, write_trajectories
 from pipeline.core.artifacts.joints import joints_folder, read_joints
 from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.errors import ConfigError, StageFailed
-from pipeline.core.markers import PARAM_NAMES
+from pipeline.core.markers import params_geometry
 from pipeline.core.parallel import map_subjects
 from pipeline.core.rejections import Rejections
-from pipeline.core.trials import TrialKey
+from pipeline.core.trials import TrialKey, trial_bounds
 
 log = logging.getLogger(__name__)
 PRODUCER = "evaluate"
@@ -77,13 +76,6 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
             calibration_artifact.calibration_path(ctx.stage_dir("calibrate"))]
 
 
-def _geometry(params: np.ndarray, hand_length_mm: float) -> ArmGeometry:
-    """The calibrated arm of a subject: bone lengths and shoulder offset from ``p_G`` (PARAM_NAMES order)."""
-    p = dict(zip(PARAM_NAMES, np.asarray(params, dtype=float)))
-    return ArmGeometry(l_ua_mm=p["l_ua_mm"], l_fa_mm=p["l_fa_mm"], l_hand_mm=float(hand_length_mm),
-                       shoulder_mm=(p["t_x_mm"], p["t_y_mm"], p["t_z_mm"]))
-
-
 def _trials(table, subjects: set[int], tasks: set[int]):
     """The selected trials of a joints table as :class:`TrialJoints`, in key order."""
     from pipeline.stages.evaluate.protocol import TrialJoints
@@ -95,8 +87,7 @@ def _trials(table, subjects: set[int], tasks: set[int]):
     cols = {c: table[c].to_numpy() for c in ("subject", "task", "rep", "frame", "time_s", "ok")}
     q = np.stack([table[f"q{j}"].to_numpy() for j in range(1, 8)], axis=1)
     key = np.stack([cols["subject"], cols["task"], cols["rep"]], axis=1)
-    starts = np.flatnonzero(np.r_[True, np.any(key[1:] != key[:-1], axis=1)])
-    ends = np.r_[starts[1:], len(key)]
+    starts, ends = trial_bounds(key)
     return [TrialJoints(TrialKey(*(int(v) for v in key[a])), cols["frame"][a:b], cols["time_s"][a:b], q[a:b],
                         cols["ok"][a:b]) for a, b in zip(starts, ends)]
 
@@ -130,7 +121,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         raise StageFailed(f"evaluate: {len(segments)} segment(s) of {len(subjects)} subject(s) in {joints_folder(joints_dir)}; "
                           "holding a subject out needs at least two subjects with segments")
     calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
-    geometries = {s: _geometry(calibration[s], cfg.arm.hand_length_mm) for s in subjects if s in calibration}
+    geometries = {s: params_geometry(calibration[s], cfg.arm.hand_length_mm) for s in subjects if s in calibration}
     model_settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
@@ -171,7 +162,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     if cfg.rerun.enabled:
         from pipeline.stages.evaluate.recording import write_recording
 
-        path = write_recording(ctx.run_dir / "evaluate.rrd", motions, geometries, df, cfg.rerun.sample_size)
+        path = write_recording(ctx.run_dir / "evaluate.rrd", motions, geometries, cfg.rerun.sample_size)
         log.info("evaluate: Rerun recording %s (in the run folder)", path.name)
     n_failed = int((df.status == "failed").sum())
     log.info("evaluate: %d motions scored (%d failed) in %.1f s; outputs in evaluate/ of the run folder",

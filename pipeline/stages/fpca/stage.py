@@ -27,13 +27,13 @@ import numpy as np
 
 from pipeline.config import Config
 from pipeline.config.fpca import Representation
-from pipeline.core.artifacts.fpca import FunctionalBasis, TrialScores, fpca_folder, write_basis, write_scores
+from pipeline.core.artifacts.fpca import TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
 from pipeline.core.artifacts.raw import MANIFEST
 from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import write_json
-from pipeline.core.functional_pca import component_contributions, fit_all_joints, variance_summary
+from pipeline.core.functional_pca import basis_and_scores, component_contributions, fit_all_joints, variance_summary
 
 log = logging.getLogger(__name__)
 
@@ -88,18 +88,10 @@ def run(cfg: Config, ctx: RunContext) -> None:
         fits = fit_all_joints(t_norm, curves, c)
     except ValueError as exc:
         raise DataError(f"fpca selection {selection.tag!r} ({path}): {exc}") from exc
-    basis = FunctionalBasis(
-        t_norm=t_norm,
-        mean_rad=np.stack([f.mean for f in fits]),
-        components=np.stack([f.components for f in fits]),
-        explained_variance_ratio=np.stack([f.explained_variance_ratio for f in fits]),
-    )
+    basis, q_bar, alpha = basis_and_scores(t_norm, fits)
     out = ctx.out_dir
     write_basis(basis, out)
-    write_scores(
-        TrialScores(keys=keys, q_bar=np.stack([f.q_bar for f in fits], axis=1), alpha=np.stack([f.scores for f in fits], axis=1)),
-        out,
-    )
+    write_scores(TrialScores(keys=keys, q_bar=q_bar, alpha=alpha), out)
     log.info("fpca %s: basis fitted in %.1f s", selection.tag, time.perf_counter() - start)
 
     from pipeline.stages.fpca.figures import FIG4_FILE, FIG5_FILE, plot_fig4, plot_fig5

@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TRIAL_KEYS
+from pipeline.core.trials import TRIAL_KEYS, trial_bounds
 from pipeline.core.trials import TrialKey
 from pipeline.core.types import FloatArray
 
@@ -83,11 +83,7 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
             flag = table.column(name).fill_null(False).to_numpy(zero_copy_only=False).astype(bool)
             bad = ~flag if name.lower().startswith(GOOD_FLAG_PREFIXES) else flag
             q[:, bad] = np.nan
-    if keys.shape[1] == 0:
-        return []
-    change = np.flatnonzero(np.any(np.diff(keys, axis=1) != 0, axis=0)) + 1
-    starts = np.concatenate([[0], change])
-    ends = np.concatenate([change, [keys.shape[1]]])
+    starts, ends = trial_bounds(keys.T)
     return [(TrialKey(*(int(v) for v in keys[:, a])), time_s[a:b], q[:, a:b].T) for a, b in zip(starts, ends)]
 
 

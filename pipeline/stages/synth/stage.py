@@ -26,7 +26,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import shutil
 import time
 from dataclasses import asdict
@@ -40,7 +39,7 @@ from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import atomic_path
+from pipeline.core.io import atomic_path, link_or_copy
 from pipeline.core.locks import exclusive_lock
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
@@ -136,14 +135,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
         with atomic_path(kept) as tmp:
             shutil.copy2(made, tmp)
     else:
-        target = ctx.run_dir / "synth.rrd"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if target.exists():
-            target.unlink()
-        try:
-            os.link(kept, target)
-        except OSError:
-            shutil.copy2(kept, target)
+        ctx.run_dir.mkdir(parents=True, exist_ok=True)
+        link_or_copy(kept, ctx.run_dir / "synth.rrd")
     log.info("synth: Rerun recording %s", ctx.run_dir / "synth.rrd")
 
 
