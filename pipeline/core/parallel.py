@@ -196,7 +196,9 @@ def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Ite
         yield from Parallel(n_jobs=n_workers, return_as="generator")(delayed(fn)(*job) for job in jobs)
         return
     # joblib's own reusable pool (the one its Parallel uses, so the two never clash), fed job by job.
-    executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers))
+    # Arguments are pickled to the workers, not memmapped: memmapped job arguments leave temporary files
+    # that only joblib's Parallel cleans up (the resource tracker warns of them at exit).
+    executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers), max_nbytes=None)
     pending: deque[Any] = deque()
     todo = iter(jobs)
     try:
