@@ -29,7 +29,6 @@ the key and folder of every stage it ran or reused.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import shutil
 import time
@@ -43,6 +42,7 @@ from typing import Any
 from pipeline.config import Config, resolve_config
 from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
+from pipeline.core.code_version import stage_code_version
 from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
 from pipeline.core.io import clean_stale_temporaries, link_or_copy, write_json
@@ -85,17 +85,16 @@ RESUME_PREFIX = ".partial-"
 
 @lru_cache(maxsize=None)
 def code_version(stage: str) -> str:
-    """Hash of the code a stage's output depends on: its package, the core and the config schema.
+    """Hash of the code a stage's output depends on: its package and the package modules it imports.
 
     Part of every output key, so an output computed by other code is never
-    reused as if these settings had made it.
+    reused as if these settings had made it. The files are the stage
+    package's own and the closure of its ``pipeline.*`` imports, lazy ones
+    included (:func:`pipeline.core.code_version.stage_files`): an edit to
+    another stage or to a core module the stage does not import keeps its
+    outputs valid. Computed once per process.
     """
-    digest = hashlib.sha256()
-    for folder in (PACKAGE / "stages" / stage, PACKAGE / "core", PACKAGE / "config"):
-        for path in sorted(folder.rglob("*.py")):
-            digest.update(path.relative_to(PACKAGE).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
+    return stage_code_version(PACKAGE, stage)
 
 
 def _upstream(spec: StageSpec, module: ModuleType, cfg: Config) -> tuple[str, ...]:
