@@ -13,7 +13,7 @@ from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.errors import ConfigError
 from pipeline.core.rrlog import recording_entities
 from pipeline.stages.plan import summary
-from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, data_overrides, run_stage
+from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compose_config, data_overrides, run_stage
 
 
 def _overrides(tmp: Path, basis_dir: Path, *extra: str) -> list[str]:
@@ -92,6 +92,26 @@ def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_
     assert res.loc["T1", "status"] == "failed" and "start pose outside the joint ranges: q7=1.400" in res.loc["T1", "message"]
     assert res.loc["T2", "status"] == "failed" and "contains the arm at the goal pose" in res.loc["T2", "message"]
     assert (res.loc[["T3", "T4"], "status"] == "ok").all()
+
+
+def test_an_edited_scenario_file_gives_another_plan_key(tmp_path, basis_dir) -> None:
+    """plan.scenarios_file is a path: the key holds the file's content, so a cached plan of the old tables is not reused."""
+    from pipeline import runner
+    from pipeline.config import resolve_config
+    from pipeline.core.context import RunContext
+
+    path = tmp_path / "scenarios.yaml"
+    text = (REPO / "conf/plan/paper.yaml").read_text()
+    path.write_text(text)
+    cfg = resolve_config(compose_config(["+stage=plan", *_overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}")]))
+    ctx = RunContext.from_config(cfg, tmp_path / "run")
+    before = runner.stage_outputs(cfg, ctx, ["plan"])["plan"]
+    assert before.description["settings"]["scenarios_sha256"] is not None
+    assert runner.stage_outputs(cfg, ctx, ["plan"])["plan"].key == before.key
+    data = yaml.safe_load(text)
+    data["tasks"]["T1"]["q0"][0] += 0.01
+    path.write_text(yaml.safe_dump(data))
+    assert runner.stage_outputs(cfg, ctx, ["plan"])["plan"].key != before.key
 
 
 def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:

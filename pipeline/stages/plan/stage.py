@@ -63,8 +63,11 @@ def upstream(cfg: Config) -> tuple[str, ...]:
 
 
 def settings(cfg: Config) -> dict[str, Any]:
-    """What the plan depends on (its output key): plan.*, arm.*, seed; a hand-named basis by its content."""
+    """What the plan depends on (its output key): plan.*, arm.*, seed, the scenario file by its content
+    (``plan.scenarios_file`` is only its path); a hand-named basis by its content."""
     out: dict[str, Any] = {"plan": asdict(cfg.plan), "arm": asdict(cfg.arm), "seed": int(cfg.seed)}
+    scenarios = _scenarios_path(cfg)
+    out["scenarios_sha256"] = hashlib.sha256(scenarios.read_bytes()).hexdigest() if scenarios.is_file() else None
     if cfg.plan.basis:
         folder = _basis_folder(cfg, None)
         out["basis_sha256"] = {name: hashlib.sha256((folder / name).read_bytes()).hexdigest()
