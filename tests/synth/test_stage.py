@@ -157,6 +157,32 @@ def test_other_dataset_under_the_same_name_is_refused_and_left_untouched(tiny_da
     assert _digest(tiny_dataset.raw_dir) == before
 
 
+def test_an_edited_task_script_file_is_another_dataset(tmp_path: Path) -> None:
+    """synth.motion.scripts_file is a path: the dataset's settings (and the key of every stage after it) hold the
+    file's content, so the dataset made from the old scripts is neither reused nor silently replaced."""
+    from pipeline import runner
+    from pipeline.config import resolve_config
+    from pipeline.core.context import RunContext
+    from tests.pipeline_helpers import REPO
+
+    scripts = tmp_path / "tasks.yaml"
+    scripts.write_text((REPO / "conf/synth/tasks.yaml").read_text())
+    overrides = data_overrides(tmp_path) + ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off",
+                                            f"synth.motion.scripts_file={scripts}"]
+
+    def synth_key() -> str:
+        cfg = resolve_config(compose_config(["+stage=synth", *overrides]))
+        return runner.stage_outputs(cfg, RunContext.from_config(cfg, tmp_path / "run"), ["synth"])["synth"].key
+
+    _, ctx = run_stage("synth", overrides, tmp_path / "r1")
+    before, made = synth_key(), read_manifest(ctx.raw_dir)["settings"]["task_files_sha256"]
+    assert made["scripts_file"] == hashlib.sha256(scripts.read_bytes()).hexdigest()
+    scripts.write_text(scripts.read_text().replace("duration_s: 1.0", "duration_s: 1.1", 1))
+    assert synth_key() != before
+    with pytest.raises(ConfigError, match="already holds a different dataset named 'tiny'"):
+        run_stage("synth", overrides, tmp_path / "r2")
+
+
 def test_overwrite_replaces_a_dataset(tmp_path: Path) -> None:
     small = data_overrides(tmp_path) + ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
     _, ctx = run_stage("synth", small, tmp_path / "r1")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,20 @@ def task_library(cfg: Config) -> TaskLibrary:
     return load_task_library(
         root / motion.scripts_file, root / motion.key_poses_file, np.asarray(cfg.arm.joint_limits_rad, dtype=float)
     )
+
+
+def task_files_sha256(cfg: Config) -> dict[str, str | None]:
+    """The SHA-256 of the task-script and key-pose files (``synth.motion.scripts_file``, ``key_poses_file``).
+
+    The dataset's settings hold them: the config holds only the files' paths,
+    and the generated motions follow the files' content (None: no such file).
+    """
+    root, motion = _root(cfg), cfg.synth.motion
+    out: dict[str, str | None] = {}
+    for key, name in (("scripts_file", motion.scripts_file), ("key_poses_file", motion.key_poses_file)):
+        path = root / name
+        out[key] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    return out
 
 
 def recorded_dir(cfg: Config) -> Path:

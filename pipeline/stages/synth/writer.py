@@ -25,7 +25,7 @@ from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.trials import TrialKey
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.recordings import RecordedTrial, read_recording, write_c3d
-from pipeline.stages.synth.library import _generate, marker_model, markerset, recorded_dir, task_library
+from pipeline.stages.synth.library import _generate, marker_model, markerset, recorded_dir, task_files_sha256, task_library
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +55,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         "reps": int(cfg.dataset.reps),
         "seed": int(cfg.dataset.seed),
         "synth": synth,
+        "task_files_sha256": task_files_sha256(cfg),  # synth.motion.* names the files; their content shapes the motions
         "hand_length_mm": float(cfg.arm.hand_length_mm),
         "joint_limits_rad": [list(map(float, r)) for r in cfg.arm.joint_limits_rad],
     }
