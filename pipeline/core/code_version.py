@@ -21,13 +21,15 @@ the ``__init__.py`` of every package on its path, so those are counted (and
 their own imports followed). Third-party modules are not followed: their
 versions are the environment's, not this package's code.
 
-The config schema (``pipeline/config``) follows the same rule: a stage's
-resolved settings are already in its key (its ``settings()``), so a config
-module counts only when it is in the closure, i.e. when its code (defaults,
-``__post_init__`` checks, helper methods such as ``PlanConfig.window``) runs
-in the stage. Data files the stage reads (task scripts, scenario tables,
-marker sets) are not code: the stage's ``settings()`` holds their contents
-(or a hash of them), because their paths come from the config.
+The config schema (``pipeline/config``) follows the same rule, the
+consistent one: a stage's resolved settings are already in its key (its
+``settings()``), so a config module counts only when it is in the closure,
+for the code it holds (defaults, ``__post_init__`` checks, helpers such as
+``PlanConfig.window``). Today every stage imports ``pipeline.config``, whose
+``__init__.py`` imports every config module, so all of them are in every
+closure. Data files a stage reads (task scripts, scenario tables, marker
+sets) are not code: their paths come from the config, so the stage's
+``settings()`` holds their content (or its hash).
 
 Why read the files instead of importing them or using the standard library's
 :mod:`modulefinder`: this runs at every start-up, for every stage of the run.
@@ -42,10 +44,8 @@ resolve against the given folder. Each file's import statements are found
 from its ``import`` words and parsed on their own (:func:`scan_fast`); a file
 where that cannot vouch for every import (an ``import`` after a ``:`` or a
 ``;``, a literal ``import_module`` call, a docstring line that starts with
-"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), which
-is about 15 times slower. The closures of all seven stages take about 60 ms
-of CPU time, against about 45 ms for hashing the stage, core and config
-folders whole as before.
+"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), more
+than ten times slower (none of the stages' closures needs it today).
 
 The result is deterministic: files are hashed in the sorted order of their
 posix paths relative to the package folder, each as its path and its bytes.
@@ -73,7 +73,7 @@ def module_files(package: Path) -> dict[str, str]:
     inits: dict[str, str] = {}
     top = package.name
     for folder, dirs, files in os.walk(package):
-        dirs[:] = sorted(d for d in dirs if d.isidentifier())  # not __pycache__ or .hidden ones
+        dirs[:] = sorted(d for d in dirs if d.isidentifier() and d != "__pycache__")  # no .hidden or other non-package names
         rel = Path(folder).relative_to(package).as_posix()
         prefix = "" if rel == "." else rel + "/"
         dotted = top if rel == "." else f"{top}.{rel.replace('/', '.')}"
@@ -162,7 +162,7 @@ def _statement_end(source: bytes, begin: int) -> int:
 
 
 def scan_fast(source: bytes) -> list[Import] | None:
-    """The imports of a module's source from its import statements alone (about 15x faster than :func:`scan_full`), or None.
+    """The imports of a module's source from its import statements alone (over 10x faster than :func:`scan_full`), or None.
 
     Finds each word ``import``: one that is a line's first word, or follows
     ``from <module>`` at the start of its line, begins a statement, which is
@@ -187,8 +187,10 @@ def scan_fast(source: bytes) -> list[Import] | None:
         if is_word and at >= done:
             line = source.rfind(b"\n", 0, at) + 1
             before = source[line:at].strip()
-            if line >= 2 and source[:line - 1].rstrip(b"\r").endswith(b"\\"):
-                return None  # a continuation line: its statement starts on a line before
+            last = line - 2  # the last character of the line before
+            last -= last >= 0 and source[last] == 0x0D  # the carriage return of a CRLF
+            if last >= 0 and source[last] == 0x5C:
+                return None  # a backslash continuation line: its statement starts on a line before
             if not before or _FROM_MODULE.fullmatch(before):
                 done = _statement_end(source, line)
                 pieces.append(source[line:done].strip())
