@@ -17,7 +17,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.config.chest import ChestFrameConfig
-from pipeline.core.artifacts.raw import read_manifest
+from pipeline.core.artifacts.raw import STATIC_FILE, read_manifest, trials_from_table
+from pipeline.core.io import read_table
 from pipeline.core.cluster_model import UE_ADL_RIGHT, cluster_model_from_static, static_pose
 from pipeline.core.subject_markers import load_subject, marker_model_for
 from pipeline.core.arm import ArmGeometry, forward_kinematics
@@ -148,3 +149,31 @@ def test_the_ue_adl_set_has_a_moving_shoulder_that_follows_the_right_acromion_cl
     fixed = cluster_model_from_static(static, dataclasses.replace(mset.cluster_set(), moving_shoulder=False))
     assert fixed.shoulder_cluster is None
     np.testing.assert_array_equal(fixed.nominal_params, model.nominal_params)
+
+
+def test_functional_joint_centres_fit_the_clusters_motion(identified) -> None:
+    """The UE-ADL set's shoulder, elbow and wrist centres move from the landmarks to where the clusters turn about.
+
+    The landmark elbow that the upper-arm and forearm clusters carry lies tens of mm
+    apart between the two during the movements; the functional one far less.
+    """
+    from pipeline.core.subject_markers import functional_centres, manifest_markerset
+
+    ctx = identified
+    manifest = read_manifest(ctx.raw_dir)
+    mset = manifest_markerset(manifest, ctx.raw_dir / "manifest.json")
+    assert mset.model.functional_joints
+    model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
+    landmark = dataclasses.replace(mset, model=dataclasses.replace(mset.model, functional_joints=False))
+    table = read_table(ctx.raw_dir / STATIC_FILE, filters=[("subject", "=", 2)], producer="synth")
+    trial = trials_from_table(table, tuple(manifest["static_markers"]), where="static")[0]
+    static_mm = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
+    first = landmark.marker_model(80.0, static_mm)
+    centres = functional_centres(ctx.raw_dir, 2, manifest["tasks"], first, mset, static_mm, ChestFrameConfig())
+    # Mismatch kept (functional / landmark): the shoulder, with girdle and skin motion, least.
+    for joint, kept in (("shoulder", 0.8), ("elbow", 0.5), ("wrist", 0.8)):
+        c = centres[joint]
+        assert c.n_frames > 500 and c.shift_mm < 60.0, joint
+        assert c.mismatch_mm < kept * c.mismatch_prior_mm, (joint, c.mismatch_prior_mm, c.mismatch_mm)
+    # The model identify uses carries them: its shoulder offset t is the functional shoulder.
+    np.testing.assert_allclose(model.nominal_params[2:5], centres["shoulder"].point_mm, atol=1e-9)

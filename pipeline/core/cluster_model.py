@@ -164,12 +164,30 @@ def static_pose(
     return np.array([q1, q2, q3, q4, q5, 0.0, 0.0])
 
 
+def static_in_trunk(static_lab_mm: dict[str, FloatArray], markers: ClusterMarkerSet) -> dict[str, FloatArray]:
+    """Every static-trial marker in the trunk frame of the static trial (:func:`trunk_frame`), mm."""
+    R_t, o_t = trunk_frame(static_lab_mm, markers)
+    return {n: R_t.T @ (np.asarray(p, dtype=float) - o_t) for n, p in static_lab_mm.items()}
+
+
+def landmark_centres(static_trunk_mm: dict[str, FloatArray], markers: ClusterMarkerSet,
+                     shoulder_inset_mm: float) -> dict[str, FloatArray]:
+    """Shoulder, elbow and wrist centres (trunk frame, mm) from the static trial's landmarks (module docstring, 2)."""
+    at = static_trunk_mm
+    return {
+        "shoulder": at[markers.greater_tubercle] - np.array([shoulder_inset_mm, 0.0, 0.0]),
+        "elbow": 0.5 * (at[markers.lateral_epicondyle] + at[markers.medial_epicondyle]),
+        "wrist": 0.5 * (at[markers.radial_styloid] + at[markers.ulnar_styloid]),
+    }
+
+
 def cluster_model_from_static(
     static_lab_mm: dict[str, FloatArray],
     markers: ClusterMarkerSet = UE_ADL_RIGHT,
     *,
     hand_length_mm: float = 80.0,
     shoulder_inset_mm: float = 25.0,
+    centres_mm: dict[str, FloatArray] | None = None,
 ) -> ClusterMarkerModel:
     """A subject's cluster marker model and first parameter estimate from a static trial.
 
@@ -182,6 +200,11 @@ def cluster_model_from_static(
         Wrist to hand centre (not calibrated).
     shoulder_inset_mm : float
         Medial distance from the greater tubercle to the shoulder centre.
+    centres_mm : dict of str to array, shape (3,), optional
+        ``shoulder``, ``elbow`` and/or ``wrist`` centre in the static trial's trunk frame, in
+        place of the landmark estimates (functional centres,
+        :func:`pipeline.core.subject_markers.functional_centres`); the static
+        pose, bone lengths and layouts then follow from them.
 
     Returns
     -------
@@ -194,18 +217,15 @@ def cluster_model_from_static(
     missing = [n for n in needed if n not in static_lab_mm or not np.all(np.isfinite(static_lab_mm[n]))]
     if missing:
         raise DataError(f"static trial lacks marker(s) {missing}")
-    R_t, o_t = trunk_frame(static_lab_mm, markers)
+    at = static_in_trunk(static_lab_mm, markers)
 
-    def trunk(name: str) -> FloatArray:
-        return R_t.T @ (np.asarray(static_lab_mm[name], dtype=float) - o_t)
-
-    shoulder = trunk(markers.greater_tubercle) - np.array([shoulder_inset_mm, 0.0, 0.0])
-    elbow = 0.5 * (trunk(markers.lateral_epicondyle) + trunk(markers.medial_epicondyle))
-    wrist = 0.5 * (trunk(markers.radial_styloid) + trunk(markers.ulnar_styloid))
+    centres = landmark_centres(at, markers, shoulder_inset_mm)
+    centres |= {k: np.asarray(v, dtype=float) for k, v in (centres_mm or {}).items() if k in centres}
+    shoulder, elbow, wrist = centres["shoulder"], centres["elbow"], centres["wrist"]
     q_s = static_pose(
         shoulder, elbow, wrist,
-        trunk(markers.lateral_epicondyle) - trunk(markers.medial_epicondyle),
-        trunk(markers.radial_styloid) - trunk(markers.ulnar_styloid),
+        at[markers.lateral_epicondyle] - at[markers.medial_epicondyle],
+        at[markers.radial_styloid] - at[markers.ulnar_styloid],
     )
     l_ua, l_fa = float(np.linalg.norm(elbow - shoulder)), float(np.linalg.norm(wrist - elbow))
     pose = forward_kinematics(q_s, ArmGeometry(l_ua, l_fa, hand_length_mm, tuple(shoulder)))
@@ -213,7 +233,7 @@ def cluster_model_from_static(
     layouts = {}
     for i, support in enumerate(SUPPORTS):
         R, origin = pose.frames[0, i], pose.points_mm[0, i]
-        local = np.array([R.T @ (trunk(n) - origin) for n in markers.clusters[support]])
+        local = np.array([R.T @ (at[n] - origin) for n in markers.clusters[support]])
         along = float(local[:, 1].mean())
         layouts[support] = local - np.array([0.0, along, 0.0])
         params += [along, 0.0, 0.0]
@@ -222,7 +242,7 @@ def cluster_model_from_static(
         names = tuple(markers.right_shoulder)
         if len(names) < 3:
             raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, got {list(names)}")
-        shoulder_cluster = ShoulderCluster(names=names, layout_mm=np.array([trunk(n) for n in names]))
+        shoulder_cluster = ShoulderCluster(names=names, layout_mm=np.array([at[n] for n in names]))
     return ClusterMarkerModel(
         shoulder_cluster=shoulder_cluster,
         hand_length_mm=hand_length_mm,
@@ -230,6 +250,6 @@ def cluster_model_from_static(
         nominal_params=np.array(params),
         marker_names=markers.arm_markers,
         reference_names=markers.trunk_markers,
-        reference_layout_mm=np.array([trunk(n) for n in markers.trunk_markers]),
+        reference_layout_mm=np.array([at[n] for n in markers.trunk_markers]),
         marker_set=markers.name,
     )

@@ -47,7 +47,10 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     trial; ``shoulder_inset_mm`` the medial distance from the greater
     tubercle to the shoulder centre; ``moving_shoulder``, default false: the
     shoulder centre follows the ``right_acromion`` cluster frame by frame, a
-    translation of the chain's base, :mod:`pipeline.core.shoulder_motion`).
+    translation of the chain's base, :mod:`pipeline.core.shoulder_motion`;
+    ``functional_joints``, default false: the shoulder and elbow centres are
+    the points the clusters' recorded motion shows them to turn about,
+    starting from the landmark estimates, :mod:`pipeline.core.functional_joints`).
     Options of a model belong here.
 
 Every label is a marker name as the recordings spell it (a C3D's
@@ -160,12 +163,16 @@ class ModelOptions:
     moving_shoulder : bool
         ``cluster``: the shoulder centre follows the trunk's ``right_acromion`` cluster (the arm-side
         one) frame by frame (:attr:`pipeline.core.cluster_model.ClusterMarkerSet.moving_shoulder`).
+    functional_joints : bool
+        ``cluster``: the shoulder and elbow centres come from the subject's recorded motion
+        (:mod:`pipeline.core.functional_joints`), the landmarks giving only the first guess.
     """
 
     kind: ModelKind
     nominal_params: FloatArray | None = None
     shoulder_inset_mm: float = 25.0
     moving_shoulder: bool = False
+    functional_joints: bool = False
 
 
 @dataclass(frozen=True)
@@ -318,8 +325,8 @@ class MarkerSet:
             moving_shoulder=self.model.moving_shoulder,
         )
 
-    def marker_model(self, hand_length_mm: float, static_lab_mm: dict[str, FloatArray] | None = None
-                     ) -> RigidSupportMarkerModel:
+    def marker_model(self, hand_length_mm: float, static_lab_mm: dict[str, FloatArray] | None = None,
+                     centres_mm: dict[str, FloatArray] | None = None) -> RigidSupportMarkerModel:
         """The subject's marker model.
 
         Parameters
@@ -328,6 +335,9 @@ class MarkerSet:
             Wrist to hand centre (not calibrated).
         static_lab_mm : dict of str to array, shape (3,), optional
             Mean lab-frame position of every static-trial marker (required by a ``cluster`` model).
+        centres_mm : dict of str to array, shape (3,), optional
+            ``cluster``: joint centres (``shoulder``, ``elbow``) in the static trial's trunk frame
+            that replace the landmark estimates (functional centres).
         """
         if self.model.kind == ModelKind.rigid_support:
             return RigidSupportMarkerModel(
@@ -342,7 +352,7 @@ class MarkerSet:
         if static_lab_mm is None:
             raise ValueError(f"{self.source}: a cluster marker model needs the subject's static trial")
         return cluster_model_from_static(static_lab_mm, self.cluster_set(), hand_length_mm=hand_length_mm,
-                                         shoulder_inset_mm=self.model.shoulder_inset_mm)
+                                         shoulder_inset_mm=self.model.shoulder_inset_mm, centres_mm=centres_mm)
 
     # --- (de)serialisation ---------------------------------------------------------------------------------
 
@@ -366,6 +376,7 @@ class MarkerSet:
         else:
             model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
             model["moving_shoulder"] = self.model.moving_shoulder
+            model["functional_joints"] = self.model.functional_joints
         files: dict[str, Any] = {"trial": self.files.trial.pattern, "keep": dict(self.files.keep),
                                  "ignore": [p.pattern for p in self.files.ignore]}
         if self.files.static is not None:
@@ -529,14 +540,17 @@ class _Parser:
                 given = self.mapping(doc["nominal"], "model.nominal", PARAM_NAMES, PARAM_NAMES)
                 nominal = np.array([self.number(given[p], f"model.nominal.{p}") for p in PARAM_NAMES])
             return ModelOptions(kind=kind, nominal_params=nominal)
-        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "moving_shoulder"))
+        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "moving_shoulder", "functional_joints"))
         inset = self.number(doc.get("shoulder_inset_mm", 25.0), "model.shoulder_inset_mm")
         if inset < 0:
             self.fail("model.shoulder_inset_mm", f"must be >= 0 (mm), got {inset}")
         moving = doc.get("moving_shoulder", False)
         if not isinstance(moving, bool):
             self.fail("model.moving_shoulder", f"must be true or false, got {moving!r}")
-        return ModelOptions(kind=kind, shoulder_inset_mm=inset, moving_shoulder=moving)
+        functional = doc.get("functional_joints", False)
+        if not isinstance(functional, bool):
+            self.fail("model.functional_joints", f"must be true or false, got {functional!r}")
+        return ModelOptions(kind=kind, shoulder_inset_mm=inset, moving_shoulder=moving, functional_joints=functional)
 
     def trunk(self, value: Any) -> TrunkReference:
         doc = self.mapping(value, "trunk", None, ("kind",))

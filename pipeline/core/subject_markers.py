@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.config.chest import ChestFrameConfig
-from pipeline.core.chest_frame import arm_in_chest_frame
+from pipeline.core.chest_frame import arm_in_chest_frame, fast_kabsch_frames
+from pipeline.core.cluster_model import ClusterMarkerModel, landmark_centres, static_in_trunk
+from pipeline.core.functional_joints import FunctionalCentre, shared_point
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
 from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
@@ -16,6 +19,8 @@ from pipeline.core.markerset import MarkerSet
 from pipeline.core.shoulder_motion import BaseMotion, track_cluster
 from pipeline.core.trials import SubjectMarkers
 from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
+
+log = logging.getLogger(__name__)
 
 #: The marker model of a dataset whose manifest carries no marker set (the generated Phase Space data).
 DEFAULT_MARKER_MODEL = "rigid_support"
@@ -31,7 +36,8 @@ def manifest_markerset(manifest: dict[str, Any], where: Path) -> MarkerSet | Non
         raise DataError(f"{exc} (the dataset's marker set; rerun +stage=synth)") from exc
 
 
-def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float) -> RigidSupportMarkerModel:
+def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand_length_mm: float,
+                     chest: ChestFrameConfig | None = None) -> RigidSupportMarkerModel:
     """The marker model of one subject for the dataset's marker set.
 
     Generated data (no ``marker_set`` in the manifest) use the Phase Space
@@ -39,7 +45,12 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
     same for every subject. A recorded dataset's manifest carries its marker
     set (:mod:`pipeline.core.markerset`): a ``rigid_support`` set gives the
     same model for every subject, a ``cluster`` set one built from the
-    subject's static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`).
+    subject's static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`),
+    with ``model.functional_joints`` its shoulder and elbow centres moved to
+    where the subject's recorded trials show them (:func:`functional_centres`;
+    every trial of the raw dataset, so the model does not depend on the
+    stage's selection). ``chest``: the trunk frame's options (default
+    :class:`~pipeline.config.chest.ChestFrameConfig`).
     """
     mset = manifest_markerset(manifest, raw_dir / MANIFEST)
     if mset is None:
@@ -53,9 +64,68 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
         raise DataError(f"{path}: no static trial for subject {subject}")
     static = {n: np.nanmean(trials[0].markers_mm[:, i], axis=0) for i, n in enumerate(trials[0].marker_names)}
     try:
-        return mset.marker_model(hand_length_mm, static)
+        model = mset.marker_model(hand_length_mm, static)
+        if not mset.model.functional_joints:
+            return model
+        centres = functional_centres(raw_dir, subject, manifest["tasks"], model, mset, static,
+                                     chest or ChestFrameConfig())
+        for joint, c in centres.items():
+            log.debug("subject %d: functional %s centre %.1f mm from the landmark estimate; "
+                      "the segments' copies %.1f -> %.1f mm apart (median of %d frames)",
+                      subject, joint, c.shift_mm, c.mismatch_prior_mm, c.mismatch_mm, c.n_frames)
+        return mset.marker_model(hand_length_mm, static, {j: c.point_mm for j, c in centres.items()})
     except DataError as exc:
         raise DataError(f"{path}, subject {subject}: {exc}") from exc
+
+
+def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: ClusterMarkerModel, mset: MarkerSet,
+                       static_lab_mm: dict[str, np.ndarray], chest: ChestFrameConfig) -> dict[str, FunctionalCentre]:
+    """The subject's shoulder and elbow centres from its recorded motion (:mod:`pipeline.core.functional_joints`).
+
+    Every trial's upper-arm, forearm and hand clusters are fitted, in the trunk
+    frame, to their positions in the static trial. The elbow is the point the
+    upper-arm and forearm clusters carry together, the wrist the point the
+    forearm and hand clusters carry together; the shoulder the point the upper-arm cluster
+    carries with the trunk (with a moving shoulder, with the trunk translated
+    by the acromion cluster's ``b_k``, :mod:`pipeline.core.shoulder_motion`).
+    Both start from, and are pulled weakly toward, the landmark estimates.
+
+    Returns
+    -------
+    dict
+        ``shoulder``, ``elbow`` and ``wrist``: :class:`~pipeline.core.functional_joints.FunctionalCentre`,
+        static trial's trunk frame.
+    """
+    cset = mset.cluster_set()
+    at = static_in_trunk(static_lab_mm, cset)
+    prior = landmark_centres(at, cset, mset.model.shoulder_inset_mm)
+    upper, fore, hand = cset.clusters["upper_arm"], cset.clusters["forearm"], cset.clusters["hand"]
+    cluster = model.shoulder_cluster
+    names = upper + fore + hand + (cluster.names if cluster is not None else ())
+    layouts = [np.array([at[n] for n in seg]) for seg in (upper, fore, hand)]
+    bounds = np.cumsum([0, len(upper), len(fore), len(hand)])
+    poses: list[tuple[np.ndarray, ...]] = []
+    for trial in read_subject_trials(raw_dir, subject, list(tasks)):
+        points, fit = arm_in_chest_frame(
+            trial.select(names), trial.select(model.reference_names), model.reference_layout_mm,
+            outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
+        )
+        segment_poses = [fast_kabsch_frames(points[:, a:b], layout)
+                         for a, b, layout in zip(bounds[:-1], bounds[1:], layouts)]
+        base = np.zeros((len(points), 3))
+        if cluster is not None:
+            motion = track_cluster(points[:, bounds[-1]:], cluster, chest.max_gap_frames)
+            base = np.where(motion.ok[:, None], motion.offset_mm, np.nan)
+        poses.append((*(x for pose in segment_poses for x in pose), base))
+    if not poses:
+        raise DataError(f"subject {subject}: no recorded trial to find the functional joint centres in")
+    R_u, o_u, R_f, o_f, R_h, o_h, base = (np.concatenate(p) for p in zip(*poses))
+    trunk_R = np.broadcast_to(np.eye(3), R_u.shape)
+    return {
+        "shoulder": shared_point(R_u, o_u, trunk_R, base, prior["shoulder"]),
+        "elbow": shared_point(R_u, o_u, R_f, o_f, prior["elbow"]),
+        "wrist": shared_point(R_f, o_f, R_h, o_h, prior["wrist"]),
+    }
 
 
 def check_marker_names(manifest: dict[str, Any], where: Path) -> None:

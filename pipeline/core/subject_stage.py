@@ -62,7 +62,7 @@ class SubjectInput:
 
     def load(self) -> tuple[MarkerModel, SubjectMarkers]:
         """The subject's marker model and its selected trials' chest-frame markers."""
-        model = marker_model_for(self.manifest, self.raw_dir, self.subject, self.hand_length_mm)
+        model = marker_model_for(self.manifest, self.raw_dir, self.subject, self.hand_length_mm, self.chest)
         return model, load_subject(self.raw_dir, self.subject, self.tasks, model, self.chest)
 
 

@@ -50,6 +50,7 @@ def test_ue_adl_file_is_the_cluster_marker_set() -> None:
     assert mset.cluster_set() == dataclasses.replace(UE_ADL_RIGHT, name="ue_adl")
     assert mset.model.shoulder_inset_mm == 25.0 and mset.needs_static
     assert mset.model.moving_shoulder and mset.cluster_set().moving_shoulder  # the shoulder follows RSHO1-4
+    assert mset.model.functional_joints  # joint centres from the clusters' motion
     assert mset.extra_markers == ("RFTP", "RFB", "RTHUM")
     assert {m.task: k for k, m in mset.tasks.items()} == {9: "F", 18: "A", 12: "D", 17: "C"}
 
@@ -67,6 +68,11 @@ def test_moving_shoulder_is_off_unless_the_file_says_so(tmp_path: Path) -> None:
     fixed = load_markerset(_write(tmp_path, _edit(_doc(UE_ADL), "model.moving_shoulder", KeyError)))
     assert not fixed.model.moving_shoulder and not fixed.cluster_set().moving_shoulder
     assert fixed.to_dict()["model"]["moving_shoulder"] is False
+
+
+def test_functional_joints_are_off_unless_the_file_says_so(tmp_path: Path) -> None:
+    landmarks = load_markerset(_write(tmp_path, _edit(_doc(UE_ADL), "model.functional_joints", KeyError)))
+    assert not landmarks.model.functional_joints and landmarks.to_dict()["model"]["functional_joints"] is False
 
 
 def test_file_names_map_to_trials() -> None:
@@ -123,6 +129,7 @@ BAD_UE_ADL = [
     ("model.kind", "rigid_support", r"model.kind: rigid_support needs trunk.kind: plate"),
     ("model.shoulder_inset_mm", -5.0, r"model.shoulder_inset_mm: must be >= 0"),
     ("model.moving_shoulder", "yes", r"model.moving_shoulder: must be true or false, got 'yes'"),
+    ("model.functional_joints", 1, r"model.functional_joints: must be true or false, got 1"),
 ]
 
 
