@@ -170,7 +170,39 @@ def test_angles_pinned_on_a_joint_limit_are_rejected(model_subject) -> None:
     reasons = dict(out.rejected)
     assert list(reasons) == [TrialKey(1, 2, 1)]
     assert "joint limit of D_q" in reasons[TrialKey(1, 2, 1)] and "identify.max_clamped_fraction" in reasons[TrialKey(1, 2, 1)]
+    assert "identify.clamped_residual_ratio" in reasons[TrialKey(1, 2, 1)]
     assert [q.accepted for q in out.quality] == [True, False]
+
+
+def test_a_pose_on_a_joint_limit_that_fits_is_kept() -> None:
+    """Pinned on a limit it barely passes, the chain still explains the markers: the trial stays.
+
+    Trial 2 holds its elbow 0.001 rad past the limit in every frame, so every frame is
+    pinned; its markers fit the pinned pose to the noise (0.5 mm), as well as trial 1,
+    so it is kept; with a residual ratio below that fit it is rejected.
+    """
+    rng = np.random.default_rng(5)
+    model = RigidSupportMarkerModel()
+    params = subject_params(rng)
+    first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
+    while first.q_rad[:, 3].max() > 2.1:
+        first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
+    q = first.q_rad.copy()
+    q[:, 3] = 2.201
+    second = model.predict(q, params) + rng.normal(0.0, 0.5, (len(q), model.n_markers, 3))
+    n = len(q)
+    subject = SubjectMarkers(1, [(1, 1, 1), (1, 2, 1)], [first.time_s, first.time_s],
+                             np.concatenate([first.arm_chest_mm, second]), np.array([0, n, 2 * n]),
+                             np.ones(2 * n, bool), np.zeros(2 * n, bool), np.zeros(2, int))
+    lower, upper = LIMITS[:, 0].copy(), LIMITS[:, 1].copy()
+    upper[3] = 2.2
+    kept = identify_markers(1, model, subject, params, IdentifyConfig(), (lower, upper), frozenset())
+    assert kept.quality[1].n_clamped_frames > 0.9 * n
+    assert [t.accepted for t in kept.quality] == [True, True]
+    strict = identify_markers(1, model, subject, params, IdentifyConfig(clamped_residual_ratio=0.5),
+                              (lower, upper), frozenset())
+    assert [t.accepted for t in strict.quality] == [True, False]
+    assert "identify.clamped_residual_ratio" in dict(strict.rejected)[TrialKey(1, 2, 1)]
 
 
 def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tmp_path) -> None:
@@ -220,6 +252,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
         ("identify.max_iterations=0", "identify.max_iterations"),
         ("identify.max_unobserved_fraction=2", "identify.max_unobserved_fraction"),
         ("identify.max_clamped_fraction=-0.1", "identify.max_clamped_fraction"),
+        ("identify.clamped_residual_ratio=0", "identify.clamped_residual_ratio"),
         ("identify.gate_sigmas=-1", "identify.gate_sigmas"),
         ("identify.restart_ratio=0.5", "identify.restart_ratio"),
         ("identify.max_gated_fraction=0.2", "max_gated_fraction"),  # removed: rejection follows the achieved fit

@@ -36,13 +36,14 @@ class IdentifyConfig:
     relin_tol_rad: float = 0.02  # re-linearise when the update step exceeds this
     max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
     max_residual_mm: float = 10.0  # reject a trial whose RMS marker residual (smoothed angles, used samples) exceeds this
-    max_clamped_fraction: float = 0.5  # reject a trial with more frames than this pinned on a joint limit of D_q
+    max_clamped_fraction: float = 0.5  # reject a trial with more frames than this pinned on a joint limit of D_q ...
+    clamped_residual_ratio: float = 1.5  # ... whose pinned frames fit worse than this many times the subject's median trial residual
 
     def __post_init__(self) -> None:
         require(len(self.process_std_rad) == 7 and all(v > 0 for v in self.process_std_rad),
                 "identify.process_std_rad", list(self.process_std_rad), "must be 7 positive values (q1..q7)")
         for name in ("measurement_std_mm", "initial_std_rad", "gate_mm", "relin_tol_rad", "max_residual_mm",
-                     "uncertain_std_rad"):
+                     "uncertain_std_rad", "clamped_residual_ratio"):
             require(getattr(self, name) > 0, f"identify.{name}", getattr(self, name), "must be > 0")
         require(self.gate_sigmas >= 0, "identify.gate_sigmas", self.gate_sigmas, "must be >= 0 (0: fixed gate)")
         require(self.restart_ratio is None or self.restart_ratio >= 1, "identify.restart_ratio", self.restart_ratio,

@@ -9,7 +9,15 @@ by what the identification achieved, with a reason:
 * no usable marker at all, or more than ``max_unobserved_fraction`` of the
   frames without one (nothing to identify from);
 * more than ``max_clamped_fraction`` of the frames pinned on a joint limit of
-  ``D_q`` (an implausible motion: a wrong basin or a model that does not fit);
+  ``D_q`` *and* those frames fitting worse than the subject's trials do (their
+  marker residual RMS above ``clamped_residual_ratio`` times the median of the
+  subject's trial residuals): the markers show a pose the chain cannot take
+  within ``D_q`` (a wrong basin, or a model that does not fit). A pose on a
+  limit that explains the markers as well as the subject's other trials is
+  kept: on recorded skin-marker data one participant's forearm sits on the
+  pronation limit in 25-68 % of the frames of every task, with pinned frames
+  fitting as well as free ones (residual ratio 0.6-1.2), because the upper-arm
+  cluster under-reads the humerus's axial rotation;
 * a marker residual RMS of the smoothed angles above ``max_residual_mm`` (the
   filter diverged, or the markers fit no pose of the chain).
 
@@ -156,16 +164,24 @@ def _flag_frames(flags: np.ndarray, bit: int, offsets: np.ndarray) -> np.ndarray
 
 
 def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, clamped: np.ndarray, n_frames: np.ndarray,
-             residual_rms: np.ndarray, settings: IdentifyConfig) -> str | None:
-    """Why trial ``i`` is rejected, or None (see the module docstring)."""
+             residual_rms: np.ndarray, clamped_rms: np.ndarray, typical_rms: float,
+             settings: IdentifyConfig) -> str | None:
+    """Why trial ``i`` is rejected, or None (see the module docstring).
+
+    ``clamped_rms``: per trial, the marker residual RMS over its frames pinned on
+    a joint limit (mm); ``typical_rms``: the median of the subject's trial residuals.
+    """
     if used[i] == 0:
         return "no usable marker in any frame"
     if no_marker[i] > settings.max_unobserved_fraction * n_frames[i]:
         return (f"{no_marker[i]} of {n_frames[i]} frames have no usable marker "
                 f"(limit identify.max_unobserved_fraction={settings.max_unobserved_fraction})")
-    if clamped[i] > settings.max_clamped_fraction * n_frames[i]:
+    limit_rms = settings.clamped_residual_ratio * typical_rms
+    if clamped[i] > settings.max_clamped_fraction * n_frames[i] and not clamped_rms[i] <= limit_rms:
         return (f"the angles sit on a joint limit of D_q in {clamped[i]} of {n_frames[i]} frames "
-                f"(limit identify.max_clamped_fraction={settings.max_clamped_fraction}): an implausible pose, "
+                f"(limit identify.max_clamped_fraction={settings.max_clamped_fraction}) and fit the markers there "
+                f"with {clamped_rms[i]:.1f} mm RMS, above {settings.clamped_residual_ratio:g} x the subject's median "
+                f"trial residual {typical_rms:.1f} mm (identify.clamped_residual_ratio): a pose outside D_q, "
                 "a wrong start or a model that does not fit")
     if not residual_rms[i] <= settings.max_residual_mm:
         return (f"marker residual RMS {residual_rms[i]:.1f} mm after identification "
@@ -210,6 +226,12 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     no_marker = _flag_frames(res.flags, FLAG_NO_MARKER, off)
     support_missing = _flag_frames(res.flags, FLAG_SUPPORT_MISSING, off)
     clamped = _flag_frames(res.flags, FLAG_CLAMPED, off)
+    pinned = (res.flags & FLAG_CLAMPED).astype(bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        clamped_rms = np.sqrt(_per_trial_sum(np.where(pinned, resid, 0.0), off)
+                              / _per_trial_sum(np.where(pinned, res.n_used, 0).astype(np.int64), off))
+    finite = residual_rms[np.isfinite(residual_rms)]
+    typical_rms = float(np.median(finite)) if finite.size else float("nan")
     uncertain = _flag_frames(res.flags, FLAG_UNCERTAIN, off)
     missing = _per_trial_sum(model.n_markers - visible_count, off)
     gated = _per_trial_sum(res.n_gated.astype(np.int64), off)
@@ -219,7 +241,7 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     rejected: list[tuple[TrialKey, str]] = []
     quality: list[TrialQuality] = []
     for i, key in enumerate(data.keys):
-        reason = _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, settings)
+        reason = _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings)
         if reason is not None:
             accepted[i] = False
             rejected.append((TrialKey(*key), reason))
