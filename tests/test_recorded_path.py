@@ -177,3 +177,20 @@ def test_functional_joint_centres_fit_the_clusters_motion(identified) -> None:
         assert c.mismatch_mm < kept * c.mismatch_prior_mm, (joint, c.mismatch_prior_mm, c.mismatch_mm)
     # The model identify uses carries them: its shoulder offset t is the functional shoulder.
     np.testing.assert_allclose(model.nominal_params[2:5], centres["shoulder"].point_mm, atol=1e-9)
+
+
+def test_an_implausible_functional_centre_leaves_the_landmark(identified, monkeypatch, caplog) -> None:
+    """A centre further from its landmark than MAX_FUNCTIONAL_SHIFT_MM is not used: the landmark model, and a warning."""
+    import pipeline.core.subject_markers as subject_markers
+
+    ctx = identified
+    manifest = read_manifest(ctx.raw_dir)
+    mset = subject_markers.manifest_markerset(manifest, ctx.raw_dir / "manifest.json")
+    table = read_table(ctx.raw_dir / STATIC_FILE, filters=[("subject", "=", 2)], producer="synth")
+    trial = trials_from_table(table, tuple(manifest["static_markers"]), where="static")[0]
+    static_mm = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
+    monkeypatch.setattr(subject_markers, "MAX_FUNCTIONAL_SHIFT_MM", 1.0)
+    with caplog.at_level("WARNING", logger="pipeline.core.subject_markers"):
+        model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
+    np.testing.assert_array_equal(model.nominal_params, mset.marker_model(80.0, static_mm).nominal_params)
+    assert sum("is not used" in r.getMessage() for r in caplog.records) == 3

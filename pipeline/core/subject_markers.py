@@ -22,6 +22,12 @@ from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_tria
 
 log = logging.getLogger(__name__)
 
+#: A functional joint centre needs this many frames with both its segments tracked ...
+MIN_FUNCTIONAL_FRAMES = 100
+#: ... and must lie this close to the landmark estimate (anatomical landmarks are palpated to a few cm;
+#: on the shipped UE-ADL participants the centres moved 22-58 mm), else the landmark estimate stays.
+MAX_FUNCTIONAL_SHIFT_MM = 80.0
+
 #: The marker model of a dataset whose manifest carries no marker set (the generated Phase Space data).
 DEFAULT_MARKER_MODEL = "rigid_support"
 
@@ -69,11 +75,19 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
             return model
         centres = functional_centres(raw_dir, subject, manifest["tasks"], model, mset, static,
                                      chest or ChestFrameConfig())
+        usable = {}
         for joint, c in centres.items():
+            if c.n_frames < MIN_FUNCTIONAL_FRAMES or not c.shift_mm <= MAX_FUNCTIONAL_SHIFT_MM:
+                log.warning("subject %d: the functional %s centre is not used (%d frames with both segments "
+                            "tracked, %.1f mm from the landmark estimate; needs >= %d frames, <= %.0f mm): "
+                            "the landmark estimate stays", subject, joint, c.n_frames, c.shift_mm,
+                            MIN_FUNCTIONAL_FRAMES, MAX_FUNCTIONAL_SHIFT_MM)
+                continue
             log.debug("subject %d: functional %s centre %.1f mm from the landmark estimate; "
                       "the segments' copies %.1f -> %.1f mm apart (median of %d frames)",
                       subject, joint, c.shift_mm, c.mismatch_prior_mm, c.mismatch_mm, c.n_frames)
-        return mset.marker_model(hand_length_mm, static, {j: c.point_mm for j, c in centres.items()})
+            usable[joint] = c.point_mm
+        return mset.marker_model(hand_length_mm, static, usable)
     except DataError as exc:
         raise DataError(f"{path}, subject {subject}: {exc}") from exc
 
