@@ -34,7 +34,7 @@ import logging
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
 from types import ModuleType
@@ -236,7 +236,8 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
-    rrlog.set_run(ctx.run_dir)  # every stage's .rrd of this run: one recording id
+    # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same settings carry it).
+    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(cfg.rerun)))
     _check_inputs(modules, cfg, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
     for spec, module in modules:

@@ -7,10 +7,11 @@ z up; times on a ``time`` timeline in seconds.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -31,19 +32,32 @@ APPLICATION_ID = "pipeline"
 _run_recording_id: str | None = None
 
 
-def run_recording_id(run_dir: str | Path) -> str:
-    """The recording id of every ``.rrd`` a run writes: derived from its run folder (one per run)."""
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, str(Path(run_dir).resolve())))
+def run_recording_id(outputs: Mapping[str, str], rerun: Mapping[str, Any]) -> str:
+    """The recording id of every ``.rrd`` of a run: derived from what its files show.
+
+    That is the output key of each stage the run selects (``{stage: key}``;
+    the keys already name the settings, inputs and code) and the ``rerun``
+    settings (which trials are logged). Runs of the same settings get the same
+    id, so the recordings a warm run reuses from the cache already carry it;
+    a run of other settings gets another id.
+    """
+    text = json.dumps({"outputs": dict(outputs), "rerun": dict(rerun)}, sort_keys=True, default=str)
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pipeline-run:{text}"))
 
 
-def set_run(run_dir: str | Path | None) -> str | None:
-    """Make every recording opened from now on part of the run of ``run_dir`` (None: one id per file name).
+def set_run(recording_id: str | None) -> str | None:
+    """Make every recording opened (or linked) from now on part of the recording ``recording_id`` (None: one id per file name).
 
-    The runner calls it once per run, so all stages' files open in the viewer
-    as one recording. Returns the recording id.
+    The runner calls it once per run with :func:`run_recording_id`, so all
+    stages' files open in the viewer as one recording. Returns the id.
     """
     global _run_recording_id
-    _run_recording_id = None if run_dir is None else run_recording_id(run_dir)
+    _run_recording_id = recording_id
+    return _run_recording_id
+
+
+def current_recording_id() -> str | None:
+    """The recording id set by :func:`set_run` (None outside a run)."""
     return _run_recording_id
 
 

@@ -46,7 +46,7 @@ from pipeline.core import mlflow_sidecar
 from pipeline.core.errors import TrackingError
 from pipeline.core.mlflow_sidecar import open_client  # noqa: F401  (part of this module's API)
 from pipeline.core.rejections import rejected_file
-from pipeline.core.rrlog import run_recording_id
+from pipeline.core.rrlog import current_recording_id
 
 log = logging.getLogger(__name__)
 
@@ -266,8 +266,9 @@ class RunTracker:
             return self._fail(problem)
         params = dict(param_name(o) for o in self.overrides)
         params.update({f"setting.{k}": v for k, v in self.settings.items()})
-        tags = {"run_dir": str(self.run_dir), "overrides": json.dumps(self.overrides),
-                "rerun.recording_id": run_recording_id(self.run_dir)}
+        tags = {"run_dir": str(self.run_dir), "overrides": json.dumps(self.overrides)}
+        if current_recording_id() is not None:  # set by the runner before the first stage starts
+            tags["rerun.recording_id"] = current_recording_id()
         self._sidecar.send({"cmd": "start", "run_name": self.run_dir.name, "tags": tags,
                             "params": {k: str(v) for k, v in params.items()}})
         self._requested = True

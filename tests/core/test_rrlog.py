@@ -48,7 +48,7 @@ def test_a_run_s_recordings_share_one_recording_and_application_id(tmp_path: Pat
     from rerun.chunk import RrdReader
 
     try:
-        rid = rrlog.set_run(tmp_path / "run")
+        rid = rrlog.set_run(rrlog.run_recording_id({"fpca": "k1"}, {"trials": "sample"}))
         for name in ("a.rrd", "b.rrd"):
             with rrlog.recording(tmp_path / name) as rec:
                 rec.log("p", rrlog.rr.Points3D([[0, 0, 0]]))
@@ -56,4 +56,11 @@ def test_a_run_s_recordings_share_one_recording_and_application_id(tmp_path: Pat
         rrlog.set_run(None)
     stores = [RrdReader(str(tmp_path / n)).recordings()[0] for n in ("a.rrd", "b.rrd")]
     assert {(s.application_id, s.recording_id) for s in stores} == {(rrlog.APPLICATION_ID, rid)}
-    assert rid == rrlog.run_recording_id(tmp_path / "run")
+
+
+def test_run_recording_id_names_the_run_s_outputs_and_rerun_settings() -> None:
+    rid = rrlog.run_recording_id({"calibrate": "k1", "fpca": "k2"}, {"trials": "sample", "sample_size": 4})
+    assert rid == rrlog.run_recording_id({"fpca": "k2", "calibrate": "k1"}, {"sample_size": 4, "trials": "sample"})
+    assert rid != rrlog.run_recording_id({"calibrate": "k1", "fpca": "k3"}, {"trials": "sample", "sample_size": 4})
+    assert rid != rrlog.run_recording_id({"calibrate": "k1", "fpca": "k2"}, {"trials": "all", "sample_size": 4})
+    assert rid != rrlog.run_recording_id({"calibrate": "k1"}, {"trials": "sample", "sample_size": 4})

@@ -63,8 +63,12 @@ def test_a_tracked_run_logs_params_metrics_tags_and_artifacts(tmp_path: Path) ->
     run = fake_run(tmp_path)
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     tracker = RunTracker(_cfg(uri), run, ["+stage=all", "fpca.n_components=3"])
-    tracker.on_start(lambda name: None)("calibrate")
-    tracker.close("FINISHED")
+    rid = rrlog.set_run(rrlog.run_recording_id({"fpca": "key-fpca-3"}, {}))  # as the runner does before the first stage
+    try:
+        tracker.on_start(lambda name: None)("calibrate")
+        tracker.close("FINISHED")
+    finally:
+        rrlog.set_run(None)
     client, exp_id = open_client(uri, "test")
     (r,) = client.search_runs([exp_id])
     assert r.info.status == "FINISHED" and r.info.run_name == run.name
@@ -74,7 +78,7 @@ def test_a_tracked_run_logs_params_metrics_tags_and_artifacts(tmp_path: Path) ->
     assert "calibrate.runtime_s" in r.data.metrics and "run.runtime_s" in r.data.metrics
     assert r.data.tags["output.fpca"] == "key-fpca-3" and r.data.tags["status.plan"] == "computed"
     assert r.data.tags["rerun.files"] == str(run / "identify.rrd")
-    assert r.data.tags["rerun.recording_id"] == rrlog.run_recording_id(run)
+    assert r.data.tags["rerun.recording_id"] == rid
     assert {a.path for a in client.list_artifacts(r.info.run_id)} >= {"report.md", "outputs.json", ".hydra"}
 
 
