@@ -133,15 +133,24 @@ def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
+def _link_run_file(source: str, destination: str) -> None:
+    """One run file into the run's folder: a recording with the run's recording id (:func:`rrlog.link_recording`), any other linked."""
+    (rrlog.link_recording if source.endswith(".rrd") else link_or_copy)(source, destination)
+
+
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
     """A stage output's run files (recordings, figures, summaries) into the run's folder.
 
     Hard-linked (:func:`pipeline.core.io.link_or_copy`): outputs in the keyed folders are
     never changed in place, and evaluate's trajectories alone are over 100 MB; an edited
     shared file makes the cached output fail its manifest check, and it is recomputed.
+    A recording made by a run of other settings is linked as a copy stamped with this
+    run's recording id (:func:`pipeline.core.rrlog.link_recording`; the stamped copies
+    are kept beside it, in ``.stamped/``, and not copied themselves).
     """
     if (folder / RUN_FILES).is_dir():
-        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=link_or_copy)
+        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_run_file,
+                        ignore=shutil.ignore_patterns(rrlog.STAMPED_DIR))
 
 
 def _forced(cfg: Config, name: str) -> bool:

@@ -12,6 +12,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.core import rrlog
 from pipeline.core.artifacts.joints import JOINTS_DIR
 from pipeline.core.artifacts.normalized import NORMALIZED_FILE
 from pipeline.core.errors import DataError
@@ -79,6 +80,43 @@ def test_a_deleted_partition_is_a_clear_error_naming_it(computed, tmp_path) -> N
     (identify_dir / JOINTS_DIR / "subject-02.parquet").unlink()
     with pytest.raises(DataError, match=r"subject-02\.parquet.*missing.*\+stage=identify"):
         run_stage("normalize", [*local, "cache.force=[normalize]"], tmp_path / "run")
+
+
+def _stamps(run_dir: Path) -> dict[str, tuple[str, str] | None]:
+    """Each ``.rrd`` of a run folder (relative path) and its (application id, recording id)."""
+    return {p.relative_to(run_dir).as_posix(): rrlog.recording_stamp(p) for p in sorted(run_dir.rglob("*.rrd"))}
+
+
+def test_every_recording_of_a_run_carries_its_recording_id_cached_ones_too(tiny_dataset, tmp_path) -> None:
+    """Cold, warm, one plan setting changed, and that again: each run's files open as one recording."""
+    stages = "[synth,calibrate,identify,normalize,fpca,plan]"
+    base = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed") + ["fpca.n_components=3", *PLAN_QUICK]
+    runs = {name: tmp_path / name for name in ("cold", "warm", "other", "other-again")}
+    run_stage(stages, base, runs["cold"])
+    cold_id = rrlog.current_recording_id()
+    run_stage(stages, base, runs["warm"])
+    assert rrlog.current_recording_id() == cold_id  # the same settings: the same recording
+    run_stage(stages, [*base, "plan.rho=0.2"], runs["other"])
+    other_id = rrlog.current_recording_id()
+    run_stage(stages, [*base, "plan.rho=0.2"], runs["other-again"])
+    assert other_id != cold_id and rrlog.current_recording_id() == other_id
+    stamps = {name: _stamps(folder) for name, folder in runs.items()}
+    names = set(stamps["cold"])
+    assert {"synth.rrd", "calibrate.rrd", "identify.rrd", "normalize.rrd", "fpca.rrd"} <= names
+    assert any(n.startswith("plan/") for n in names)
+    for name, rid in (("cold", cold_id), ("warm", cold_id), ("other", other_id), ("other-again", other_id)):
+        assert set(stamps[name]) == names, name
+        assert set(stamps[name].values()) == {(rrlog.APPLICATION_ID, rid)}, name
+    record = json.loads((runs["other"] / "outputs.json").read_text())
+    assert record["fpca"]["status"] == "cached" and record["plan"]["status"] == "computed"
+    for name in names:
+        # The warm run links the cold run's files; a cached file of other settings is a stamped copy, the same data.
+        if name != "synth.rrd":  # the cold run wrote synth's into its folder and kept a copy
+            assert (runs["warm"] / name).stat().st_ino == (runs["cold"] / name).stat().st_ino, name
+        assert (runs["other-again"] / name).stat().st_ino == (runs["other"] / name).stat().st_ino, name
+        if not name.startswith("plan"):
+            assert rrlog.recording_entities(runs["other"] / name) == rrlog.recording_entities(runs["cold"] / name), name
+    assert all(stamp == (rrlog.APPLICATION_ID, cold_id) for stamp in _stamps(runs["cold"]).values())  # untouched
 
 
 def test_two_synth_runs_with_different_settings_under_one_name(tmp_path: Path) -> None:

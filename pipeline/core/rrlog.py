@@ -8,6 +8,7 @@ z up; times on a ``time`` timeline in seconds.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import uuid
@@ -20,14 +21,19 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.io import temporary_name
+from pipeline.core.io import link_or_copy, temporary_name
 from pipeline.core.trials import TrialKey, key_label
 from pipeline.core.types import FloatArray
+
+log = logging.getLogger(__name__)
 
 TIMELINE = "time"
 
 #: The one Rerun application id of every stage's recordings (no ``/``: Rerun would migrate it, with a warning).
 APPLICATION_ID = "pipeline"
+
+#: Folder, beside a recording, of its copies stamped with other runs' recording ids (one sub-folder per id).
+STAMPED_DIR = ".stamped"
 
 _run_recording_id: str | None = None
 
@@ -39,7 +45,8 @@ def run_recording_id(outputs: Mapping[str, str], rerun: Mapping[str, Any]) -> st
     the keys already name the settings, inputs and code) and the ``rerun``
     settings (which trials are logged). Runs of the same settings get the same
     id, so the recordings a warm run reuses from the cache already carry it;
-    a run of other settings gets another id.
+    a run of other settings gets another id (and :func:`link_recording`
+    stamps the reused files with it).
     """
     text = json.dumps({"outputs": dict(outputs), "rerun": dict(rerun)}, sort_keys=True, default=str)
     return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pipeline-run:{text}"))
@@ -219,6 +226,103 @@ def recording_entities(path: str | Path) -> dict[str, int]:
             rows = 0 if match.group(3) == "True" else int(match.group(2))
             entities[match.group(1)] = entities.get(match.group(1), 0) + rows
     return entities
+
+
+def recording_stamp(path: str | Path) -> tuple[str, str] | None:
+    """``(application_id, recording_id)`` of the one recording store in a ``.rrd`` file (None: it holds none).
+
+    Reads the file's store list only, not its chunks (a few ms).
+    """
+    from rerun.chunk import RrdReader
+
+    stores = RrdReader(str(path)).recordings()
+    if len(stores) > 1:
+        raise ValueError(f"{path}: holds {len(stores)} recordings; a pipeline recording holds one")
+    return (stores[0].application_id, stores[0].recording_id) if stores else None
+
+
+class _StoredBlueprint(rrb.Blueprint):
+    """A blueprint read back from a file: its chunks re-sent as they are (the file's default layout, for :func:`restamp`)."""
+
+    def __init__(self, chunks: Any) -> None:  # a rerun.chunk.LazyChunkStream of the blueprint store
+        super().__init__()
+        self._chunks = chunks
+
+    def _log_to_stream(self, stream: rr.RecordingStream) -> None:
+        stream.send_chunks(self._chunks)
+
+
+def restamp(source: str | Path, destination: str | Path, recording_id: str,
+            application_id: str = APPLICATION_ID) -> Path:
+    """Write ``source``'s recording to ``destination`` under another recording id and application id.
+
+    Every chunk of the recording store is re-sent unchanged (same chunks,
+    entities and rows; no recording properties added) and the file's
+    blueprint store, if any, becomes the new file's default blueprint again.
+    ``source`` is only read (it may be hard-linked elsewhere); ``destination``
+    is written under a temporary name and renamed when complete. About 50 ms
+    per MB of recording.
+
+    Returns
+    -------
+    Path
+        ``destination``.
+    """
+    from rerun.chunk import RrdReader
+
+    source, destination = Path(source), Path(destination)
+    reader = RrdReader(str(source))
+    n_recordings = len(reader.recordings())
+    if n_recordings != 1:
+        raise ValueError(f"{source}: holds {n_recordings} recordings; restamp copies exactly one")
+    blueprints = reader.blueprints()
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    tmp = destination.with_name(temporary_name(destination.name))
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    try:
+        rec.save(tmp, default_blueprint=_StoredBlueprint(reader.stream(store=blueprints[0])) if blueprints else None)
+        rec.send_chunks(reader.stream())
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, destination)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return destination
+
+
+def link_recording(source: str | Path, destination: str | Path) -> None:
+    """Put the recording ``source`` into a run's folder as ``destination``, with the run's recording and application id.
+
+    A file that already carries them (this run wrote it, or an earlier run of
+    the same settings did: :func:`run_recording_id`) is hard-linked
+    (:func:`pipeline.core.io.link_or_copy`). Another one, e.g. a cached
+    stage's recording made by a run of other settings, is stamped with them
+    (:func:`restamp`) into ``<source folder>/.stamped/<recording id>/`` and
+    linked from there, so later runs of these settings link it at no cost;
+    ``source`` itself is never changed (other run folders link it). Where that
+    folder cannot be written the stamped copy goes straight to
+    ``destination``. Outside a run (:func:`set_run` not called) the file is
+    linked as it is; an unreadable one too, with a warning.
+    """
+    source, destination = Path(source), Path(destination)
+    rid = _run_recording_id
+    try:
+        stamp = recording_stamp(source) if rid is not None else None
+    except (RuntimeError, OSError, ValueError) as exc:
+        log.warning("rerun: %s cannot be read back (%s); linked as it is, with its own recording id", source, exc)
+        stamp = None
+    if rid is None or stamp is None or stamp == (APPLICATION_ID, rid):
+        link_or_copy(source, destination)
+        return
+    stamped = source.parent / STAMPED_DIR / rid / source.name
+    if not stamped.exists():
+        try:
+            restamp(source, stamped, rid)
+        except OSError:  # a read-only cache: this run's copy only
+            restamp(source, destination, rid)
+            return
+    link_or_copy(stamped, destination)
 
 
 def trial_blueprint(root: str = "/") -> rrb.Blueprint:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +58,30 @@ def test_a_run_s_recordings_share_one_recording_and_application_id(tmp_path: Pat
         rrlog.set_run(None)
     stores = [RrdReader(str(tmp_path / n)).recordings()[0] for n in ("a.rrd", "b.rrd")]
     assert {(s.application_id, s.recording_id) for s in stores} == {(rrlog.APPLICATION_ID, rid)}
+    assert rrlog.recording_stamp(tmp_path / "a.rrd") == (rrlog.APPLICATION_ID, rid)
+
+
+def _logged(path: Path, recording_id: str) -> Path:
+    """A small recording with a blueprint, written under ``recording_id``."""
+    t = np.arange(30) / 100.0
+    points = np.random.default_rng(1).normal(size=(30, 4, 3))
+    try:
+        rrlog.set_run(recording_id)
+        with rrlog.recording(path, blueprint=rrlog.trial_blueprint()) as rec:
+            rrlog.log_trial(rec, "fpca/s01/t02/r1", 0.0, t, markers_mm={"arm": points},
+                            series={"joints": (points[:, 0], ["a", "b", "c"])})
+    finally:
+        rrlog.set_run(None)
+    return path
+
+
+def _chunks(path: Path) -> tuple[list[str], int]:
+    """Chunk ids of a file's recording store, in order, and the number of its blueprint's chunks."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    (blueprint,) = reader.blueprints()
+    return [c.id for c in reader.stream()], sum(1 for _ in reader.stream(store=blueprint))
 
 
 def test_run_recording_id_names_the_run_s_outputs_and_rerun_settings() -> None:
@@ -64,3 +90,58 @@ def test_run_recording_id_names_the_run_s_outputs_and_rerun_settings() -> None:
     assert rid != rrlog.run_recording_id({"calibrate": "k1", "fpca": "k3"}, {"trials": "sample", "sample_size": 4})
     assert rid != rrlog.run_recording_id({"calibrate": "k1", "fpca": "k2"}, {"trials": "all", "sample_size": 4})
     assert rid != rrlog.run_recording_id({"calibrate": "k1"}, {"trials": "sample", "sample_size": 4})
+
+
+def test_restamp_keeps_every_chunk_and_the_blueprint_under_the_new_ids(tmp_path: Path) -> None:
+    source = _logged(tmp_path / "a.rrd", "old-run")
+    before = source.read_bytes()
+    copy = rrlog.restamp(source, tmp_path / "out" / "a.rrd", "new-run")
+    assert rrlog.recording_stamp(source) == (rrlog.APPLICATION_ID, "old-run")
+    assert rrlog.recording_stamp(copy) == (rrlog.APPLICATION_ID, "new-run")
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(str(copy)).blueprints()[0].application_id == rrlog.APPLICATION_ID
+    assert _chunks(copy) == _chunks(source) and _chunks(source)[1] > 0  # same chunks in order, blueprint kept
+    assert rrlog.recording_entities(copy) == rrlog.recording_entities(source)
+    assert source.read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.rrd"]  # no temporary left
+    rerun_cli = Path(sys.executable).parent / "rerun"
+    if rerun_cli.exists():
+        done = subprocess.run([str(rerun_cli), "rrd", "verify", str(copy)], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_link_recording_links_a_file_of_the_run_and_stamps_another_once(tmp_path: Path) -> None:
+    ours = _logged(tmp_path / "cache" / "ours.rrd", "this-run")
+    theirs = _logged(tmp_path / "cache" / "theirs.rrd", "other-run")
+    theirs_bytes = theirs.read_bytes()
+    run_a, run_b = tmp_path / "run-a", tmp_path / "run-b"
+    run_a.mkdir(), run_b.mkdir()
+    try:
+        rrlog.set_run("this-run")
+        rrlog.link_recording(ours, run_a / "ours.rrd")
+        rrlog.link_recording(theirs, run_a / "theirs.rrd")
+        rrlog.link_recording(theirs, run_b / "theirs.rrd")  # a later run of the same settings
+    finally:
+        rrlog.set_run(None)
+    assert (run_a / "ours.rrd").stat().st_ino == ours.stat().st_ino  # already the run's: linked, not rewritten
+    assert rrlog.recording_stamp(run_a / "theirs.rrd") == (rrlog.APPLICATION_ID, "this-run")
+    stamped = tmp_path / "cache" / rrlog.STAMPED_DIR / "this-run" / "theirs.rrd"
+    assert {(run_a / "theirs.rrd").stat().st_ino, (run_b / "theirs.rrd").stat().st_ino} == {stamped.stat().st_ino}
+    assert theirs.read_bytes() == theirs_bytes and rrlog.recording_stamp(theirs) == (rrlog.APPLICATION_ID, "other-run")
+    assert _chunks(run_b / "theirs.rrd") == _chunks(theirs)
+
+
+def test_link_recording_outside_a_run_or_of_an_unreadable_file_links_it_as_it_is(tmp_path: Path, caplog) -> None:
+    theirs = _logged(tmp_path / "theirs.rrd", "other-run")
+    rrlog.link_recording(theirs, tmp_path / "linked.rrd")  # no run set
+    assert (tmp_path / "linked.rrd").stat().st_ino == theirs.stat().st_ino
+    broken = tmp_path / "broken.rrd"
+    broken.write_bytes(b"not a recording")
+    try:
+        rrlog.set_run("this-run")
+        rrlog.link_recording(broken, tmp_path / "broken-linked.rrd")
+    finally:
+        rrlog.set_run(None)
+    assert (tmp_path / "broken-linked.rrd").read_bytes() == b"not a recording"
+    assert "broken.rrd cannot be read back" in caplog.text

@@ -39,7 +39,7 @@ from pipeline.core.artifacts.raw import MANIFEST, read_json
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import atomic_path, link_or_copy
+from pipeline.core.io import atomic_path
 from pipeline.core.locks import exclusive_lock
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
@@ -136,7 +136,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
             shutil.copy2(made, tmp)
     else:
         ctx.run_dir.mkdir(parents=True, exist_ok=True)
-        link_or_copy(kept, ctx.run_dir / "synth.rrd")
+        rrlog.link_recording(kept, ctx.run_dir / "synth.rrd")  # stamped with this run's recording id if another run made it
     log.info("synth: Rerun recording %s", ctx.run_dir / "synth.rrd")
 
 
