@@ -33,7 +33,7 @@ import logging
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
 from types import ModuleType
@@ -132,15 +132,24 @@ def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
+def _link_run_file(source: str, destination: str) -> None:
+    """One run file into the run's folder: a recording with the run's recording id (:func:`rrlog.link_recording`), any other linked."""
+    (rrlog.link_recording if source.endswith(".rrd") else link_or_copy)(source, destination)
+
+
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
     """A stage output's run files (recordings, figures, summaries) into the run's folder.
 
     Hard-linked (:func:`pipeline.core.io.link_or_copy`): outputs in the keyed folders are
     never changed in place, and evaluate's trajectories alone are over 100 MB; an edited
     shared file makes the cached output fail its manifest check, and it is recomputed.
+    A recording made by a run of other settings is linked as a copy stamped with this
+    run's recording id (:func:`pipeline.core.rrlog.link_recording`; the stamped copies
+    are kept beside it, in ``.stamped/``, and not copied themselves).
     """
     if (folder / RUN_FILES).is_dir():
-        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=link_or_copy)
+        shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_run_file,
+                        ignore=shutil.ignore_patterns(rrlog.STAMPED_DIR))
 
 
 def _forced(cfg: Config, name: str) -> bool:
@@ -235,7 +244,8 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
-    rrlog.set_run(ctx.run_dir)  # every stage's .rrd of this run: one recording id
+    # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same settings carry it).
+    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(cfg.rerun)))
     _check_inputs(modules, cfg, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
     for spec, module in modules:
