@@ -14,17 +14,22 @@ A stage is a module with these functions:
   into ``ctx.run_dir``).
 * optionally ``upstream(cfg) -> tuple``: the stages it reads, when that
   depends on the config (default :attr:`~pipeline.stages.StageSpec.reads`).
+* optionally ``finish(cfg, ctx) -> None``: called once the output is in place,
+  computed or reused, for what depends on more than the stage's settings
+  (synth: the C3D export beside the dataset, its Rerun recording).
 
-Every stage after synth writes into ``<processed>/<stage>/<key>/``
-(:mod:`pipeline.core.store`), where the key hashes the stage's settings, the
+Every stage writes into a keyed folder (:mod:`pipeline.core.store`): synth its
+raw dataset into ``data/raw/<dataset>/<key>/``, every later stage into
+``<processed>/<stage>/<key>/``, where the key hashes the stage's settings, the
 keys of the outputs it reads, the stage's format version and the code that
 computes it. A stage whose output for the key is already there and whole (its
 manifests check out) is not recomputed: the log says so and names the key,
 and its run files (recordings, figures, summaries, plan reports) are copied
 into this run's folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
 recompute on demand. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
-``all``) is an alias of the newest key, and the run's ``outputs.json`` lists
-the key and folder of every stage it ran or reused.
+``all``) is an alias of the newest key, ``data/raw/<dataset>/latest`` that of
+the newest raw dataset of the name, and the run's ``outputs.json`` lists the
+key and folder of every stage it ran or reused.
 """
 
 from __future__ import annotations
@@ -43,11 +48,13 @@ from typing import Any
 from pipeline.config import Config, resolve_config
 from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
+from pipeline.core.artifacts.raw import LATEST, dataset_lock, holds_unkeyed_dataset
 from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
 from pipeline.core.io import clean_stale_temporaries, link_or_copy, write_json
+from pipeline.core.locks import exclusive_lock
 from pipeline.core.rejections import rejected_file
-from pipeline.core.store import StageOutput, output_key, point_alias
+from pipeline.core.store import StageOutput, move_aside, output_key, point_alias
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
 
 log = logging.getLogger(__name__)
@@ -73,7 +80,7 @@ def producer_of(stage: str) -> str:
 
 def _clean_stale_temporaries(ctx: RunContext) -> None:
     """Remove what killed runs left half-written under the raw and processed roots (never a live run's)."""
-    for root in (ctx.raw_dir.parent, ctx.processed_dir.parent):
+    for root in (ctx.dataset_dir.parent, ctx.processed_dir.parent):
         for path in clean_stale_temporaries(root):
             log.info("removed %s, left by a run that is no longer running", path)
 
@@ -103,7 +110,11 @@ def _upstream(spec: StageSpec, module: ModuleType, cfg: Config) -> tuple[str, ..
 
 
 def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, StageOutput]:
-    """The output (key and folder) of each named stage and of every stage it reads, for these settings."""
+    """The output (key and folder) of each named stage, of every stage it reads and of synth, for these settings.
+
+    Synth's is the raw dataset, ``<ctx.dataset_dir>/<key>`` (:attr:`RunContext.raw_dir`); the
+    others are ``<ctx.processed_dir>/<stage>/<key>``.
+    """
     specs = {spec.name: spec for spec in STAGES}
     outputs: dict[str, StageOutput] = {}
 
@@ -115,22 +126,42 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
             settings, code = module.settings(cfg), code_version(name)
             key = output_key(name, spec.format_version, {"settings": settings, "code": code}, inputs)
             description = {"format_version": spec.format_version, "code": code, "settings": settings, "inputs": inputs}
-            outputs[name] = StageOutput(ctx.processed_dir, name, key, description)
+            home = ctx.dataset_dir if name == "synth" else None
+            outputs[name] = StageOutput(ctx.processed_dir, name, key, description, home=home)
         return outputs[name]
 
-    for name in names:
+    for name in ("synth", *names):  # the raw dataset: every selection and alias is checked against it
         resolve(name)
     return outputs
 
 
 def with_outputs(ctx: RunContext, outputs: dict[str, StageOutput]) -> RunContext:
-    """``ctx`` with each stage's output folder (:meth:`RunContext.stage_dir`); synth's is the raw dataset."""
-    return replace(ctx, outputs={name: (ctx.raw_dir if name == "synth" else out.folder) for name, out in outputs.items()})
+    """``ctx`` with each stage's output folder (:meth:`RunContext.stage_dir`); synth's is the raw dataset (:attr:`RunContext.raw_dir`)."""
+    return replace(ctx, outputs={name: out.folder for name, out in outputs.items()})
 
 
 def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
-    """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...)."""
+    """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...); the raw dataset's ``latest``."""
+    if spec.name == "synth":
+        return LATEST
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
+
+
+def _move_unkeyed_dataset(ctx: RunContext) -> None:
+    """A raw dataset of the layout before keyed folders (its files directly in ``data/raw/<name>/``) is moved aside.
+
+    To ``data/raw/<name>.unkeyed/`` (:func:`pipeline.core.store.move_aside`), never deleted, so the
+    keyed datasets get a folder of their own; one warning names both. Under the dataset name's lock,
+    so two runs do not both move it.
+    """
+    home = ctx.dataset_dir
+    if not holds_unkeyed_dataset(home):
+        return
+    with exclusive_lock(dataset_lock(home)):
+        if holds_unkeyed_dataset(home):  # not moved meanwhile by another run
+            aside = move_aside(home)
+            log.warning("%s held a raw dataset of the layout before keyed folders; moved it to %s (the datasets of "
+                        "this name are now in %s/<key>/, the newest at %s/%s)", home, aside, home, home, LATEST)
 
 
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
@@ -160,8 +191,7 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
         shutil.rmtree(out.folder)
     # An incomplete folder of the key (from an older version) is replaced when the new output is renamed in.
     start = time.perf_counter()
-    resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"
-    resume.mkdir(parents=True, exist_ok=True)
+    resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"  # made by a stage that keeps results there
     try:
         with out.writing() as tmp:
             try:
@@ -245,13 +275,10 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
         if on_start is not None:
             on_start(spec.name)
         if spec.name == "synth":
-            # The raw dataset keeps its own folder and up-to-date check (its manifest's settings).
-            start = time.perf_counter()
-            module.run(cfg, ctx)
-            log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
-            record[spec.name] = {"key": out.key, "folder": str(ctx.raw_dir), "status": "computed"}
-            continue
+            _move_unkeyed_dataset(ctx)
         status = _run_keyed(spec, module, cfg, ctx, out)
+        if hasattr(module, "finish"):
+            module.finish(cfg, ctx)
         _copy_run_files(out.folder, ctx.run_dir)
         alias = point_alias(out, _alias(cfg, ctx, spec))
         record[spec.name] = {"key": out.key, "folder": str(out.folder), "alias": str(alias), "status": status}

@@ -20,8 +20,9 @@ def overrides_with(base: list[str], **paths: Path) -> list[str]:
 
 
 def copy_raw(raw_dir: Path, root: Path, name: str = "tiny") -> Path:
-    """Copy a raw dataset folder to ``root/raw/<name>`` (to damage it)."""
-    dest = root / "raw" / name
+    """Copy a raw dataset's keyed folder to ``root/raw/<name>/<key>`` (to damage it): runs with the same
+    settings and ``paths.raw=root/raw`` read the copy (the key does not depend on where the dataset is)."""
+    dest = root / "raw" / name / raw_dir.name
     shutil.copytree(raw_dir, dest)
     return dest
 

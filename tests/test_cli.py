@@ -66,8 +66,8 @@ def test_multirun_sweep_puts_each_job_in_a_folder_named_by_its_overrides(tmp_pat
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert any("dataset.name=a" in j for j in jobs) and any("dataset.name=b" in j for j in jobs)
     assert len(jobs) == 2 and not any("paths." in j for j in jobs)  # machine paths stay out of the names
-    assert (tmp_path / "raw" / "a" / "markers.parquet").exists()
-    assert (tmp_path / "raw" / "b" / "markers.parquet").exists()
+    assert (tmp_path / "raw" / "a" / "latest" / "markers.parquet").exists()  # the alias of the newest key
+    assert (tmp_path / "raw" / "b" / "latest" / "markers.parquet").exists()
 
 
 def test_default_run_folder_is_under_outputs() -> None:
@@ -100,10 +100,20 @@ def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_pat
     (stale / "subject-01.parquet").write_bytes(b"half")
     live = processed / "tiny" / temporary_name("calibration.parquet")
     live.write_bytes(b"being written")
+    # A raw dataset's temporary folder (data/raw/<name>/.tmp-...-<key>) is cleaned the same way.
+    stale_raw = tiny_dataset.raw_dir.parent / f".tmp-{host}-{dead_pid}-0badf00d-{tiny_dataset.raw_dir.name}"
+    (stale_raw / "truth").mkdir(parents=True)
+    (stale_raw / "markers.parquet").write_bytes(b"half")
+    live_raw = tiny_dataset.raw_dir.parent / temporary_name(tiny_dataset.raw_dir.name)
+    live_raw.mkdir()
     overrides = [o for o in tiny_dataset.overrides if not o.startswith("paths.processed=")]
-    run_stage("calibrate", overrides + [f"paths.processed={processed}", "rerun=off"], tmp_path / "run")
-    assert not stale.exists()
-    assert live.exists() and f"-{os.getpid()}-" in live.name
+    try:
+        run_stage("calibrate", overrides + [f"paths.processed={processed}", "rerun=off"], tmp_path / "run")
+        assert not stale.exists() and not stale_raw.exists()
+        assert live.exists() and f"-{os.getpid()}-" in live.name
+        assert live_raw.is_dir()
+    finally:
+        live_raw.rmdir()  # the session's dataset folder as it was
     assert not [p for p in tiny_dataset.raw_dir.parent.rglob(".tmp-*")]
 
 
@@ -124,7 +134,7 @@ def test_a_failed_sweep_job_is_marked_and_does_not_cut_off_the_others(tmp_path) 
     failed = sorted(p.parent for p in (tmp_path / "sweep").rglob("FAILED"))
     assert len(failed) == 1 and "dataset.subjects=0" in failed[0].name
     assert "dataset.subjects must be at least 1" in (failed[0] / "FAILED").read_text()
-    assert (tmp_path / "raw" / "sweep" / "manifest.json").exists()  # the other job completed
+    assert (tmp_path / "raw" / "sweep" / "latest" / "manifest.json").exists()  # the other job completed
     assert "1 sweep job(s) failed" in proc.stderr + proc.stdout
 
 

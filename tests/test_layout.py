@@ -79,4 +79,4 @@ def test_stage_modules_hold_only_the_stage_protocol(module: str) -> None:
     path = PACKAGE.parent / (module.replace(".", "/") + ".py")
     tree = ast.parse(path.read_text())
     public = sorted(n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_"))
-    assert set(public) <= {"validate", "settings", "upstream", "inputs", "run"}, f"{module} defines {public} beyond the stage protocol"
+    assert set(public) <= {"validate", "settings", "upstream", "inputs", "run", "finish"}, f"{module} defines {public} beyond the stage protocol"

@@ -1,4 +1,4 @@
-"""Runs addressed by their settings: the stage cache, aliases, damaged outputs, concurrent runs."""
+"""Runs addressed by their settings: the stage cache, aliases, damaged outputs, concurrent runs (raw datasets too)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.core.artifacts.calibration import CALIBRATION_FILE
 from pipeline.core.artifacts.joints import JOINTS_DIR
 from pipeline.core.artifacts.normalized import NORMALIZED_FILE
 from pipeline.core.errors import DataError
@@ -82,18 +83,31 @@ def test_a_deleted_partition_is_a_clear_error_naming_it(computed, tmp_path) -> N
 
 
 def test_two_synth_runs_with_different_settings_under_one_name(tmp_path: Path) -> None:
-    """Started together: one writes the dataset, the other stops with a clear error; nothing is replaced."""
+    """Started together (and a third with the second's settings): all succeed, each dataset is kept under its own key,
+    the runs of the same settings share one, and each later stage reads the dataset of its own settings."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    base = [sys.executable, "-m", "pipeline", "+stage=synth", *data_overrides(tmp_path, name="shared"),
-            "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
-    procs = [subprocess.Popen([*base, f"dataset.subjects={n}", f"hydra.run.dir={tmp_path / f'run{n}'}"], cwd=REPO,
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for n in (1, 2)]
-    results = [(p.wait(), p.stderr.read() + p.stdout.read()) for p in procs]
-    codes = sorted(code for code, _ in results)
-    assert codes == [0, 2], results
-    loser = next(text for code, text in results if code == 2)
-    assert "already holds a different dataset named 'shared'" in loser
-    winner = 1 + [code for code, _ in results].index(0)
-    manifest = read_json(tmp_path / "raw" / "shared" / "manifest.json")
-    assert manifest["subjects"] == list(range(1, winner + 1))
-    assert pq.read_table(tmp_path / "raw" / "shared" / "markers.parquet").num_rows > 0
+    common = [*data_overrides(tmp_path, name="shared"), "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
+    runs = {"one": 1, "two": 2, "two-again": 2}  # run name -> dataset.subjects
+    procs = {name: subprocess.Popen([sys.executable, "-m", "pipeline", "+stage=synth", *common, f"dataset.subjects={n}",
+                                     f"hydra.run.dir={tmp_path / name}"], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+             for name, n in runs.items()}
+    results = {name: (p.wait(), p.stderr.read() + p.stdout.read()) for name, p in procs.items()}
+    assert all(code == 0 for code, _ in results.values()), results
+    folders = {name: Path(read_json(tmp_path / name / "outputs.json")["synth"]["folder"]) for name in runs}
+    home = tmp_path / "raw" / "shared"
+    assert folders["one"] != folders["two"] == folders["two-again"]  # same settings, same key: either may have won
+    assert sorted(p.name for p in home.iterdir()) == sorted([folders["one"].name, folders["two"].name, "latest"])
+    for name in ("one", "two"):
+        manifest = read_json(folders[name] / "manifest.json")
+        assert (folders[name] / OUTPUT_FILE).is_file() and manifest["subjects"] == list(range(1, runs[name] + 1))
+        assert pq.read_table(folders[name] / "markers.parquet").num_rows == manifest["n_frames"] * 20
+        assert read_json(folders[name] / OUTPUT_FILE)["settings"]["subjects"] == manifest["subjects"]
+    assert (home / "latest").resolve() in (folders["one"], folders["two"])
+    assert not list((tmp_path / "raw").rglob(".tmp-*"))
+    for name in ("one", "two"):  # a later stage reads the dataset of its settings, whatever the alias says
+        _, ctx = run_stage("calibrate", [*common, f"dataset.subjects={runs[name]}"], tmp_path / f"calibrate-{name}")
+        assert ctx.raw_dir == folders[name]
+        assert read_json(ctx.stage_dir("calibrate") / OUTPUT_FILE)["inputs"] == {"synth": folders[name].name}
+        calibrated = pq.read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)["subject"].to_pylist()
+        assert calibrated == list(range(1, runs[name] + 1))

@@ -59,7 +59,7 @@ class PathsConfig:
     """Where data and run folders live (relative paths are from ``root``)."""
 
     root: str = "."  # project root; the launch directory by default
-    raw: str = "data/raw"  # raw (marker) datasets, one folder per dataset name
+    raw: str = "data/raw"  # raw (marker) datasets: <name>/<key>/ per name and settings, <name>/latest the newest
     processed: str = "data/processed"  # stage outputs, one folder per dataset name
     shared: str = "../shared"  # read-only shared material (paper, recorded data)
 

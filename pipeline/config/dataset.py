@@ -33,7 +33,7 @@ class DatasetConfig:
     ``subjects``, ``tasks``, ``task_class`` and ``exclude_subjects``.
     """
 
-    name: str = "synthetic"  # folder under data/raw and data/processed
+    name: str = "synthetic"  # folder under data/raw (one keyed dataset per settings) and data/processed
     source: Source = Source.synthetic  # synthetic (generated) | recorded (imported from recorded_dir)
     subjects: Any = 33  # a count (ids 1..n) or a list of subject ids
     tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # task ids 1-30 (paper Table 5)
@@ -41,7 +41,6 @@ class DatasetConfig:
     seed: int = 0  # seed of the synthetic generator: same seed, byte-identical files
     task_class: Optional[TaskClass] = None  # selection: intransitive | transitive | tool_mediated
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
-    overwrite: bool = False  # replace an existing dataset of the same name but other settings
     recorded_dir: Optional[str] = None  # source=recorded: the folder of the recordings (relative: from paths.root)
     markerset: Optional[str] = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
 

@@ -12,7 +12,7 @@ class ExportFormat(StrEnum):
     """A copy of the dataset in a lab's exchange format, beside its raw files."""
 
     none = "none"  # no export
-    c3d = "c3d"  # one C3D file per trial in data/raw/<name>/c3d/ (read back with dataset.markerset=phase_space)
+    c3d = "c3d"  # one C3D file per trial in data/raw/<name>/<key>/c3d/ (read back with dataset.markerset=phase_space)
 
 
 @dataclass
@@ -95,7 +95,7 @@ class SynthConfig:
     subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
     trunk: TrunkConfig = field(default_factory=TrunkConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
-    export: ExportFormat = ExportFormat.none  # none | c3d: also write every trial as a C3D file (data/raw/<name>/c3d/)
+    export: ExportFormat = ExportFormat.none  # none | c3d: also write every trial as a C3D file (data/raw/<name>/<key>/c3d/)
 
     def __post_init__(self) -> None:
         require(self.rate_hz > 0, "synth.rate_hz", self.rate_hz, "must be > 0")

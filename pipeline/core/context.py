@@ -24,16 +24,19 @@ class RunContext:
     run_dir : Path
         This run's folder under ``outputs/`` (logs, ``.rrd`` recordings, figures). While a
         stage computes, the folder it writes those into (copied to the run's folder after).
-    raw_dir : Path
-        ``data/raw/<dataset name>``: the marker dataset.
+    dataset_dir : Path
+        ``data/raw/<dataset name>``: the raw datasets of this name, one keyed folder per
+        synth settings (``<key>/``) and the alias ``latest`` of the newest. The one this
+        run reads is :attr:`raw_dir`.
     processed_dir : Path
         ``data/processed/<dataset name>``: every later stage's outputs, each in
         ``<stage>/<key>/`` (:mod:`pipeline.core.store`).
     shared_dir : Path
         Read-only shared material (the paper, recorded data).
     outputs : dict of str to Path
-        The output folder of every stage for this run's settings (``<processed>/<stage>/<key>``),
-        filled by the runner: where a stage reads what an earlier one wrote.
+        The output folder of every stage for this run's settings (``<processed>/<stage>/<key>``,
+        the raw dataset's ``<dataset_dir>/<key>``), filled by the runner: where a stage reads what
+        an earlier one wrote.
     out_dir : Path or None
         While a stage computes: the (temporary) folder it writes its output into.
     resume_dir : Path or None
@@ -42,7 +45,7 @@ class RunContext:
     """
 
     run_dir: Path
-    raw_dir: Path
+    dataset_dir: Path
     processed_dir: Path
     shared_dir: Path
     outputs: dict[str, Path] = field(default_factory=dict)
@@ -59,10 +62,18 @@ class RunContext:
 
         return cls(
             run_dir=Path(run_dir).resolve(),
-            raw_dir=under_root(cfg.paths.raw) / cfg.dataset.name,
+            dataset_dir=under_root(cfg.paths.raw) / cfg.dataset.name,
             processed_dir=under_root(cfg.paths.processed) / cfg.dataset.name,
             shared_dir=under_root(cfg.paths.shared),
         )
+
+    @property
+    def raw_dir(self) -> Path:
+        """The raw dataset of this run's settings, ``data/raw/<dataset name>/<key>`` (the synth stage's output)."""
+        if "synth" not in self.outputs:
+            raise KeyError(f"no raw dataset key in this run context (the datasets of {self.dataset_dir} are keyed by "
+                           "their settings: fill the context in with pipeline.runner.with_outputs)")
+        return self.outputs["synth"]
 
     def stage_dir(self, stage: str) -> Path:
         """The output folder of ``stage`` for this run's settings (to read what it wrote)."""
@@ -196,7 +207,10 @@ def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, 
 
 def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
                       keys: list[tuple[int, int, int]] | None = None) -> Selection:
-    """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given."""
+    """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given.
+
+    ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
+    """
     if (raw_dir / MANIFEST).exists():
         manifest = read_manifest(raw_dir)
         subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]

@@ -1,6 +1,7 @@
 """Stage outputs addressed by what made them: keys, keyed folders, aliases and temporaries.
 
-Every stage output lives in ``<root>/<stage>/<key>/``, where the key is a hash
+Every stage output lives in ``<root>/<stage>/<key>/`` (the raw dataset of the
+synth stage in ``data/raw/<dataset>/<key>/``), where the key is a hash
 of the stage's own resolved settings, the keys of the outputs it read and the
 format version of what it writes (:func:`output_key`). Different settings give
 different keys, so both outputs are kept; the same settings give the same key,
@@ -12,7 +13,7 @@ renamed into place in one step, so a reader never sees half an output and two
 runs with the same key can race safely (the contents are identical; the
 first rename wins, the second run discards its copy). Readable aliases
 (``<stage>/<alias>``, e.g. the selection tag ``all``) are symbolic links to the
-newest key, replaced atomically.
+newest key, replaced atomically (the raw dataset's is ``data/raw/<dataset>/latest``).
 
 Temporaries carry their host and process id
 (:func:`pipeline.core.io.temporary_name`), so
@@ -66,26 +67,30 @@ def output_key(stage: str, format_version: int, settings: Mapping[str, Any], inp
 
 @dataclass(frozen=True)
 class StageOutput:
-    """One stage output folder, ``<root>/<stage>/<key>``.
+    """One stage output folder, ``<root>/<stage>/<key>`` (or ``<home>/<key>``).
 
     Attributes
     ----------
     root : Path
-        ``data/processed/<dataset>`` (or the raw root for the synth stage).
+        ``data/processed/<dataset>`` (the raw root ``data/raw`` for the synth stage).
     stage : str
     key : str
     description : dict
         What made it: settings, input keys, format version (written to ``output.json``).
+    home : Path, optional
+        The folder of the stage's keyed outputs and aliases when it is not ``<root>/<stage>``:
+        ``data/raw/<dataset>`` for the synth stage's raw dataset.
     """
 
     root: Path
     stage: str
     key: str
     description: dict
+    home: Path | None = None
 
     @property
     def folder(self) -> Path:
-        return self.root / self.stage / self.key
+        return (self.home if self.home is not None else self.root / self.stage) / self.key
 
     def is_complete(self) -> bool:
         """The folder exists and holds ``output.json`` (it was renamed into place whole)."""
@@ -126,8 +131,21 @@ class StageOutput:
         return read_json(path)
 
 
+def move_aside(path: Path) -> Path:
+    """Rename ``path`` (an output of the layout before keyed folders) to ``<name>.unkeyed`` (or ``.unkeyed-2``, ...).
+
+    Never deletes anything; returns the new path.
+    """
+    aside = path.with_name(f"{path.name}.unkeyed")
+    n = 2
+    while aside.exists():
+        aside, n = path.with_name(f"{path.name}.unkeyed-{n}"), n + 1
+    path.rename(aside)
+    return aside
+
+
 def point_alias(output: StageOutput, alias: str) -> Path:
-    """Make ``<root>/<stage>/<alias>`` a symbolic link to the output's key folder (atomically).
+    """Make ``<root>/<stage>/<alias>`` (``<home>/<alias>``) a symbolic link to the output's key folder (atomically).
 
     A real folder in the alias's place (an output of the layout before keyed
     folders) is moved aside to ``<alias>.unkeyed`` (or ``.unkeyed-2``, ...), never
@@ -135,11 +153,7 @@ def point_alias(output: StageOutput, alias: str) -> Path:
     """
     link = output.folder.parent / alias
     if link.exists() and not link.is_symlink():
-        aside = link.with_name(f"{alias}.unkeyed")
-        n = 2
-        while aside.exists():
-            aside, n = link.with_name(f"{alias}.unkeyed-{n}"), n + 1
-        link.rename(aside)
+        aside = move_aside(link)
         log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s", link, output.stage, aside)
     tmp = link.with_name(temporary_name(alias))
     os.symlink(output.key, tmp)

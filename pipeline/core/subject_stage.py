@@ -41,7 +41,7 @@ class SubjectInput:
     Attributes
     ----------
     raw_dir : Path
-        ``data/raw/<dataset>``.
+        The raw dataset, ``data/raw/<dataset>/<key>``.
     subject : int
     tasks : tuple of int
         The selected tasks.

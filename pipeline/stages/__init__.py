@@ -1,8 +1,9 @@
 """The pipeline's stages, in the order ``+stage=all`` runs them.
 
-Each stage is a package; its ``stage`` module holds only ``validate`` /
-``inputs`` / ``run`` (see :mod:`pipeline.runner`) and delegates to the pure
-math modules beside it, which do no I/O:
+Each stage is a package; its ``stage`` module holds only the stage protocol
+(``validate`` / ``settings`` / ``inputs`` / ``run``, optionally ``upstream`` and
+``finish``: see :mod:`pipeline.runner`) and delegates to the pure math modules
+beside it, which do no I/O:
 
 ========== =========================== ===========================================
 stage      paper                       math

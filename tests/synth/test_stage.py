@@ -1,8 +1,10 @@
-"""The synth stage end to end: files, truth, determinism, bad input, Rerun."""
+"""The synth stage end to end: files, truth, determinism, bad input, Rerun, keyed datasets."""
 
 from __future__ import annotations
 
 import hashlib
+import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +16,8 @@ from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
 from pipeline.core.markers import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel, kabsch_frames, to_body_frame
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
-from tests.conftest import TINY_SELECTION, TinyDataset
+from pipeline.core.store import OUTPUT_FILE
+from tests.conftest import TinyDataset
 from tests.pipeline_helpers import compose_config, data_overrides, run_stage
 
 MARKER_COLUMNS = ["subject", "task", "rep", "frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"]
@@ -88,10 +91,11 @@ def test_chest_plate_moves_and_occlusions_hit_the_hand_most(tiny_dataset: TinyDa
 def test_same_seed_same_bytes_other_seed_other_data(tmp_path: Path) -> None:
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     small = ["dataset.subjects=[2]", "dataset.tasks=[6]", "dataset.reps=1", "rerun=off"]
-    run_stage("synth", data_overrides(a) + small, a / "run")
-    run_stage("synth", data_overrides(b) + small, b / "run")
-    run_stage("synth", data_overrides(c) + small + ["dataset.seed=1"], c / "run")
-    da, db, dc = (_digest(p / "raw" / "tiny") for p in (a, b, c))
+    _, ca = run_stage("synth", data_overrides(a) + small, a / "run")
+    _, cb = run_stage("synth", data_overrides(b) + small, b / "run")
+    _, cc = run_stage("synth", data_overrides(c) + small + ["dataset.seed=1"], c / "run")
+    assert ca.raw_dir.name == cb.raw_dir.name != cc.raw_dir.name  # the key: the settings, not the place
+    da, db, dc = (_digest(ctx.raw_dir) for ctx in (ca, cb, cc))
     assert da == db
     assert da["markers.parquet"] != dc["markers.parquet"]
 
@@ -145,24 +149,47 @@ def test_bad_selection_fails_at_start_up(tmp_path: Path, override: str, message:
     assert not (tmp_path / "raw").exists()
 
 
-def test_other_dataset_under_the_same_name_is_refused_and_left_untouched(tiny_dataset: TinyDataset) -> None:
-    before = _digest(tiny_dataset.raw_dir)
-    root = tiny_dataset.raw_dir.parents[1]
-    overrides = data_overrides(root) + TINY_SELECTION
-    with pytest.raises(ConfigError, match="already holds a different dataset named 'tiny'"):
-        run_stage("synth", overrides + ["dataset.seed=99"], root / "run-refused")
-    assert _digest(tiny_dataset.raw_dir) == before
-    # The same settings find the dataset up to date and keep it.
-    run_stage("synth", overrides + ["rerun=off"], root / "run-again")
-    assert _digest(tiny_dataset.raw_dir) == before
+SMALL = ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
 
 
-def test_overwrite_replaces_a_dataset(tmp_path: Path) -> None:
-    small = data_overrides(tmp_path) + ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
-    _, ctx = run_stage("synth", small, tmp_path / "r1")
-    run_stage("synth", small + ["dataset.seed=5", "dataset.overwrite=true"], tmp_path / "r2")
-    assert read_manifest(ctx.raw_dir)["settings"]["seed"] == 5
-    assert not [p for p in ctx.raw_dir.parent.iterdir() if p.name.startswith(".tmp")]
+def test_the_same_settings_reuse_the_dataset_and_other_settings_keep_both(tmp_path: Path, caplog) -> None:
+    caplog.set_level(logging.INFO, logger="pipeline.runner")
+    small = data_overrides(tmp_path) + SMALL
+    _, first = run_stage("synth", small, tmp_path / "r1")
+    home = tmp_path / "raw" / "tiny"
+    assert first.raw_dir.parent == home and (first.raw_dir / OUTPUT_FILE).is_file()
+    before = _digest(first.raw_dir)
+    _, again = run_stage("synth", small, tmp_path / "r2")
+    assert again.raw_dir == first.raw_dir
+    assert f"stage synth: cached, key {first.raw_dir.name}" in caplog.text
+    record = json.loads((tmp_path / "r2" / "outputs.json").read_text())["synth"]
+    assert record == {"key": first.raw_dir.name, "folder": str(first.raw_dir), "alias": str(home / "latest"),
+                      "status": "cached"}
+    _, other = run_stage("synth", small + ["dataset.seed=5"], tmp_path / "r3")
+    assert other.raw_dir.parent == home and other.raw_dir != first.raw_dir
+    assert read_manifest(other.raw_dir)["settings"]["seed"] == 5 and read_manifest(first.raw_dir)["settings"]["seed"] == 0
+    assert _digest(first.raw_dir) == before  # kept, untouched
+    assert sorted(p.name for p in home.iterdir()) == sorted([first.raw_dir.name, other.raw_dir.name, "latest"])
+    assert (home / "latest").resolve() == other.raw_dir  # the alias: the newest
+    caplog.clear()
+    run_stage("synth", small + ["cache.force=[synth]"], tmp_path / "r4")  # recomputes the key: the same bytes
+    assert "stage synth done" in caplog.text and "cached" not in caplog.text
+    assert _digest(first.raw_dir) == before and (home / "latest").resolve() == first.raw_dir
+    assert not [p for p in home.iterdir() if p.name.startswith(".")]  # no temporary, no resume folder left
+
+
+def test_a_dataset_of_the_unkeyed_layout_is_moved_aside_not_deleted(tmp_path: Path, caplog) -> None:
+    old = tmp_path / "raw" / "tiny"
+    (old / "truth").mkdir(parents=True)
+    (old / "manifest.json").write_text('{"format": "pipeline-raw/1"}\n')
+    (old / "markers.parquet").write_bytes(b"the old dataset")
+    caplog.set_level(logging.WARNING, logger="pipeline.runner")
+    _, ctx = run_stage("synth", data_overrides(tmp_path) + SMALL, tmp_path / "run")
+    aside = tmp_path / "raw" / "tiny.unkeyed"
+    assert (aside / "markers.parquet").read_bytes() == b"the old dataset" and (aside / "truth").is_dir()
+    assert ctx.raw_dir.parent == old and read_manifest(ctx.raw_dir)["n_trials"] == 1
+    assert sorted(p.name for p in old.iterdir()) == sorted([ctx.raw_dir.name, "latest"])
+    assert f"{old} held a raw dataset of the layout before keyed folders; moved it to {aside}" in caplog.text
 
 
 def test_config_types_are_checked_by_the_schema() -> None:

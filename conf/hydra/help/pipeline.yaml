@@ -7,7 +7,7 @@ header: |
          python -m pipeline -m +stage=<stage> key=a,b ...   (sweep; jobs in outputs/multirun/)
 footer: |
   Stages (+stage=...), run in this order by +stage=all:
-    synth      generate the synthetic Phase-Space marker dataset (data/raw/<dataset>/)
+    synth      generate the synthetic Phase-Space marker dataset (data/raw/<dataset>/<key>/, alias latest)
     calibrate  per-subject calibration of the 14 arm-model parameters (eq. 1-2)
     identify   EKF joint-angle identification of every trial (eq. 3)
     normalize  time normalisation onto a common grid (eq. 4)

@@ -1,6 +1,14 @@
-"""The raw marker dataset on disk (``data/raw/<name>/``) and how to read it.
+"""The raw marker dataset on disk (``data/raw/<name>/<key>/``) and how to read it.
 
-Layout, written by the synth stage (or the recorded-data importer):
+Each dataset is a keyed output of the synth stage (:mod:`pipeline.core.store`):
+``data/raw/<name>/<key>/``, the key a hash of the synth stage's settings
+(subjects, tasks, reps, seed, generator settings; for recorded data the
+marker set and each selected file's path, size and content hash), its format
+version and code; other settings under the same name give another key, and
+both datasets are kept. ``data/raw/<name>/latest`` (:data:`LATEST`) is a link to
+the newest key; the dataset a run used is in its ``outputs.json`` (``synth``).
+
+Layout of a keyed folder, written by the synth stage (or the recorded-data importer):
 
 * ``manifest.json``: what the dataset holds (source, subjects, tasks, reps,
   rate, marker names, the settings that generated it);
@@ -12,6 +20,10 @@ Layout, written by the synth stage (or the recorded-data importer):
   trial (task 0, rep 0), same schema;
 * ``truth/joints.parquet`` and ``truth/subjects.parquet``: ground truth of a
   synthetic dataset. No stage reads ``truth/``; tests and evaluations do.
+
+* ``output.json``: what made it (key, settings, format version, code), written
+  last (a complete keyed folder, :data:`pipeline.core.store.OUTPUT_FILE`);
+* ``c3d/`` (``synth.export=c3d``): the trials as C3D files, added beside the data.
 
 The dataset's own ``manifest.json`` is its manifest (format :data:`FORMAT`,
 trial and frame counts, the settings that made it).
@@ -43,6 +55,18 @@ FORMAT = "pipeline-raw/1"
 PRODUCER = "synth"
 TRUTH_JOINTS_FILE = "joints.parquet"
 TRUTH_SUBJECTS_FILE = "subjects.parquet"
+#: The alias of a dataset name's newest keyed dataset, ``data/raw/<name>/latest``.
+LATEST = "latest"
+
+
+def dataset_lock(dataset_dir: Path) -> Path:
+    """``data/raw/.<name>.lock``: the lock file of the datasets named ``<name>`` (moving an old layout aside, exports)."""
+    return dataset_dir.parent / f".{dataset_dir.name}.lock"
+
+
+def holds_unkeyed_dataset(dataset_dir: Path) -> bool:
+    """``data/raw/<name>/`` holds a dataset of the layout before keyed folders (its files directly, no key)."""
+    return (dataset_dir / MANIFEST).is_file() or (dataset_dir / MARKERS_FILE).is_file()
 
 #: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
 MARKERS = pa.schema(
@@ -171,7 +195,7 @@ def read_subject_trials(
     Parameters
     ----------
     raw_dir : Path
-        ``data/raw/<dataset name>``.
+        The dataset's folder, ``data/raw/<dataset name>/<key>``.
     subject : int
     tasks : list of int, optional
         Restrict to these task ids.

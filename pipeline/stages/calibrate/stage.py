@@ -1,6 +1,6 @@
 """The calibrate stage: per-subject calibration of the 14 marker-model parameters (paper eq. 1-2).
 
-Reads ``data/raw/<dataset>/`` (markers, manifest); writes the calibration
+Reads the raw dataset of its settings, ``data/raw/<dataset>/<key>/`` (markers, manifest); writes the calibration
 contract (:mod:`pipeline.core.artifacts.calibration`: ``calibration.parquet``,
 one row per calibrated subject), ``calibrate_rejected.parquet`` (subjects that
 could not be calibrated and why) and ``calibrate.rrd`` in the run folder. The

@@ -1,14 +1,17 @@
 """The synth stage: the synthetic Phase-Space marker dataset (the embedded default).
 
-``python -m pipeline +stage=synth`` writes ``data/raw/<dataset.name>/`` (the raw
+``python -m pipeline +stage=synth`` writes ``data/raw/<dataset.name>/<key>/`` (the raw
 contract, :mod:`pipeline.core.artifacts.raw`): 16 arm markers (6 upper arm,
 6 forearm, 4 hand rigid supports) and 4 chest-plate markers per frame, in the
 lab frame, in mm, at 100 Hz, with noise and occlusion gaps; the true joint
 angles and each subject's 14 parameters go to ``truth/``.
 
-Re-running with the same settings finds the dataset up to date and keeps it;
-other settings under the same name stop at start-up unless
-``dataset.overwrite=true``.
+The dataset is a keyed output like every other stage's (:mod:`pipeline.runner`):
+the key hashes :func:`settings`, the format version and the code, so a rerun
+with the same settings reuses the dataset (``cached, key ...``), and other
+settings under the same name make another key; both are kept, and
+``data/raw/<dataset.name>/latest`` links the newest. ``cache.force=[synth]``
+regenerates it.
 
 With ``dataset.source=recorded`` the stage imports recordings instead: the
 files of ``dataset.recorded_dir`` read as the marker-set file
@@ -35,7 +38,7 @@ from typing import Any
 from pipeline.config import Config
 from pipeline.config.dataset import Source
 from pipeline.config.synth import ExportFormat
-from pipeline.core.artifacts.raw import MANIFEST, read_json
+from pipeline.core.artifacts.raw import dataset_lock
 from pipeline.core.context import RunContext, subject_ids, task_ids
 from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
@@ -68,27 +71,12 @@ def validate(cfg: Config) -> None:
         unscripted = [t for t in tasks if t not in library.scripts]
         if unscripted:
             raise ConfigError(f"{cfg.synth.motion.scripts_file} has no script for task(s) {unscripted}")
-    _check_existing(cfg, RunContext.from_config(cfg, ".").raw_dir)
-
-
-def _check_existing(cfg: Config, raw_dir: Path) -> None:
-    """A dataset of the same name but other settings is never silently replaced."""
-    manifest = raw_dir / MANIFEST
-    if manifest.exists() and not cfg.dataset.overwrite:
-        existing = read_json(manifest).get("settings")
-        if existing != json_roundtrip(dataset_settings(cfg)):
-            raise ConfigError(
-                f"{raw_dir} already holds a different dataset named {cfg.dataset.name!r} "
-                "(other subjects, tasks, seed or generator settings); choose another dataset.name "
-                "or set dataset.overwrite=true to replace it"
-            )
-    elif raw_dir.exists() and any(raw_dir.iterdir()) and not manifest.exists() and not cfg.dataset.overwrite:
-        raise ConfigError(f"{raw_dir} exists but holds no dataset manifest; remove it or set dataset.overwrite=true")
 
 
 def settings(cfg: Config) -> dict[str, Any]:
-    """What the dataset depends on (the key of everything computed from it): the generator's settings
-    or, for recorded data, the selected files and their sizes."""
+    """What the dataset depends on (its key, and so the key of everything computed from it): the
+    generator's settings or, for recorded data, the marker set and each selected file's path and
+    size (:func:`pipeline.stages.synth.writer.dataset_settings`)."""
     return json_roundtrip(dataset_settings(cfg))
 
 
@@ -98,37 +86,43 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
-    """Generate (or find up to date) the dataset, then log the sampled trials to Rerun.
+    """Generate the dataset (or import the recordings) into ``ctx.out_dir``.
 
-    Runs that write the same dataset name take turns (a lock file beside it):
-    one started while another generates waits, then finds the dataset up to
-    date, or, if the other wrote different settings, stops with the same
-    error as at start-up instead of replacing it.
+    The runner calls it only when the dataset of these settings is not there
+    yet (or ``cache.force=[synth]``), with the temporary folder of the key,
+    which becomes ``data/raw/<dataset.name>/<key>/`` when whole
+    (:meth:`pipeline.core.store.StageOutput.writing`): a run killed meanwhile
+    leaves no half dataset, and two runs of the same settings at once both
+    write, the first to finish wins.
     """
-    manifest_path = ctx.raw_dir / MANIFEST
-    settings = json_roundtrip(dataset_settings(cfg))
-    with exclusive_lock(ctx.raw_dir.parent / f".{ctx.raw_dir.name}.lock"):
-        _check_existing(cfg, ctx.raw_dir)
-        if manifest_path.exists() and read_json(manifest_path).get("settings") == settings:
-            log.info("synth: %s is up to date (same settings); not regenerated", ctx.raw_dir)
-        else:
-            start = time.perf_counter()
-            writer = write_recorded_dataset if cfg.dataset.source == Source.recorded else write_dataset
-            manifest = writer(cfg, ctx.raw_dir)
-            log.info(
-                "synth: wrote %d trials, %d frames to %s in %.1f s",
-                manifest["n_trials"], manifest["n_frames"], ctx.raw_dir, time.perf_counter() - start,
-            )
-        if cfg.synth.export == ExportFormat.c3d and not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
-            start = time.perf_counter()
-            folder = export_c3d(ctx.raw_dir)
-            log.info("synth: exported the dataset as C3D to %s in %.1f s (import it with dataset.source=recorded "
-                     "dataset.markerset=phase_space dataset.recorded_dir=%s)", folder, time.perf_counter() - start, folder)
+    start = time.perf_counter()
+    writer = write_recorded_dataset if cfg.dataset.source == Source.recorded else write_dataset
+    manifest = writer(cfg, ctx.out_dir)
+    log.info("synth: wrote %d trials, %d frames in %.1f s", manifest["n_trials"], manifest["n_frames"],
+             time.perf_counter() - start)
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Once the dataset ``ctx.raw_dir`` is in place (written or reused): its C3D export and its Rerun recording.
+
+    ``synth.export=c3d`` adds ``c3d/`` to the dataset's folder if it is not
+    there yet (not part of the key: the export is made from the dataset and
+    changes none of its files); runs exporting under one dataset name take
+    turns (its lock file, :func:`pipeline.core.artifacts.raw.dataset_lock`).
+    """
+    if cfg.synth.export == ExportFormat.c3d and not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
+        with exclusive_lock(dataset_lock(ctx.dataset_dir)):
+            if not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
+                start = time.perf_counter()
+                folder = export_c3d(ctx.raw_dir)
+                log.info("synth: exported the dataset as C3D to %s in %.1f s (import it with dataset.source=recorded "
+                         "dataset.markerset=phase_space dataset.recorded_dir=%s)", folder, time.perf_counter() - start,
+                         folder)
     if not cfg.rerun.enabled:
         return
     # The recording depends only on the dataset, the rerun group and the code that draws it: kept beside the
     # processed outputs and linked into each run, so an unchanged run does not regenerate and redraw its trials.
-    kept = _kept_recording(cfg, ctx, settings)
+    kept = _kept_recording(cfg, ctx)
     if not kept.exists():
         made = log_recorded(cfg, ctx) if cfg.dataset.source == Source.recorded else log_recording(cfg, ctx)
         kept.parent.mkdir(parents=True, exist_ok=True)
@@ -140,9 +134,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
     log.info("synth: Rerun recording %s", ctx.run_dir / "synth.rrd")
 
 
-def _kept_recording(cfg: Config, ctx: RunContext, settings: dict) -> Path:
-    """``<processed>/synth/synth-<hash>.rrd``: the recording of these dataset and rerun settings, by this code."""
-    digest = hashlib.sha256(json.dumps({"dataset": settings, "rerun": asdict(cfg.rerun)}, sort_keys=True,
+def _kept_recording(cfg: Config, ctx: RunContext) -> Path:
+    """``<processed>/synth/synth-<hash>.rrd``: the recording of this dataset (its key) and rerun settings, by this code."""
+    digest = hashlib.sha256(json.dumps({"dataset": ctx.raw_dir.name, "rerun": asdict(cfg.rerun)}, sort_keys=True,
                                        default=str).encode())
     for module in (recording_module, rrlog):
         digest.update(Path(module.__file__).read_bytes())

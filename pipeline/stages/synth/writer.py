@@ -31,7 +31,11 @@ log = logging.getLogger(__name__)
 
 
 def dataset_settings(cfg: Config) -> dict[str, Any]:
-    """Everything that determines the dataset's bytes (compared against the manifest)."""
+    """Everything that determines the dataset's bytes (the synth stage's settings, in its key and manifest).
+
+    For recorded data: the selection, the marker set (its parsed content) and
+    each selected file's path under ``dataset.recorded_dir`` and size.
+    """
     if cfg.dataset.source == Source.recorded:
         folder, mset = recorded_dir(cfg), markerset(cfg)
         selection = recorded_selection(cfg, folder, mset)
@@ -131,13 +135,15 @@ def _subject_tables(cfg: Config, subject: int, library: Any, model: Any, names: 
     )
 
 
-def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
-    """Generate every subject and write the dataset folder atomically; returns the manifest.
+def write_dataset(cfg: Config, folder: Path) -> dict[str, Any]:
+    """Generate every subject and write the dataset into ``folder``; returns the manifest.
 
-    Subjects are generated in worker processes (:func:`~pipeline.core.parallel.map_local`)
-    and streamed, in id order, into ``markers.parquet`` and ``truth/joints.parquet``
-    as they arrive: only the few subjects in flight are in memory, whatever the
-    subject count.
+    ``folder`` is the temporary folder of the dataset's key (the runner renames
+    it into place when whole), created if absent; each file in it is written
+    atomically. Subjects are generated in worker processes
+    (:func:`~pipeline.core.parallel.map_local`) and streamed, in id order, into
+    ``markers.parquet`` and ``truth/joints.parquet`` as they arrive: only the few
+    subjects in flight are in memory, whatever the subject count.
     """
     library = task_library(cfg)
     model = marker_model(cfg)
@@ -148,31 +154,30 @@ def write_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
     durations_s: list[float] = []
     params_rows: list[np.ndarray] = []
 
-    with atomic_path(raw_dir) as tmp:
-        tmp.mkdir(parents=True)
-        with parquet_sink(tmp / MARKERS_FILE, MARKERS) as markers, \
-                parquet_sink(tmp / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS) as truth:
-            for result in map_local(_subject_tables, [(cfg, s, library, model, names) for s in subjects], n_jobs):
-                markers.write(result.markers)
-                truth.write(result.truth)
-                params_rows.append(result.params)
-                n_trials += result.n_trials
-                n_frames += result.truth.num_rows
-                durations_s.extend(result.durations_s)
-                log.info("synth: subject %d generated (%d trials)", result.subject, result.n_trials)
-                del result
-        params = np.array(params_rows)
-        subject_table = pa.table(
-            {"subject": np.array(subjects, dtype=np.int16), **{p: params[:, i] for i, p in enumerate(PARAM_NAMES)}},
-            schema=SUBJECT_PARAMS,
-        )
-        write_table(subject_table, tmp / TRUTH_DIR / TRUTH_SUBJECTS_FILE)
-        manifest = dataset_manifest(
-            cfg, source="synthetic", rate_hz=float(cfg.synth.rate_hz), marker_model="rigid_support",
-            arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=n_trials,
-            n_frames=n_frames, durations_s=durations_s,
-        )
-        write_json(manifest, tmp / MANIFEST)
+    folder.mkdir(parents=True, exist_ok=True)
+    with parquet_sink(folder / MARKERS_FILE, MARKERS) as markers, \
+            parquet_sink(folder / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS) as truth:
+        for result in map_local(_subject_tables, [(cfg, s, library, model, names) for s in subjects], n_jobs):
+            markers.write(result.markers)
+            truth.write(result.truth)
+            params_rows.append(result.params)
+            n_trials += result.n_trials
+            n_frames += result.truth.num_rows
+            durations_s.extend(result.durations_s)
+            log.info("synth: subject %d generated (%d trials)", result.subject, result.n_trials)
+            del result
+    params = np.array(params_rows)
+    subject_table = pa.table(
+        {"subject": np.array(subjects, dtype=np.int16), **{p: params[:, i] for i, p in enumerate(PARAM_NAMES)}},
+        schema=SUBJECT_PARAMS,
+    )
+    write_table(subject_table, folder / TRUTH_DIR / TRUTH_SUBJECTS_FILE)
+    manifest = dataset_manifest(
+        cfg, source="synthetic", rate_hz=float(cfg.synth.rate_hz), marker_model="rigid_support",
+        arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=n_trials,
+        n_frames=n_frames, durations_s=durations_s,
+    )
+    write_json(manifest, folder / MANIFEST)
     return manifest
 
 
@@ -182,8 +187,10 @@ def _recorded_table(key: TrialKey, trial: RecordedTrial, names: tuple[str, ...])
     return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
 
 
-def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
-    """Import the selected trials (and static trials) of ``dataset.recorded_dir`` atomically; returns the manifest.
+def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
+    """Import the selected trials (and static trials) of ``dataset.recorded_dir`` into ``out``; returns the manifest.
+
+    ``out`` is the temporary folder of the dataset's key, as for :func:`write_dataset`.
 
     The marker-set file (``dataset.markerset``) says which files are which
     trials and which labels to keep: ``markers.parquet`` holds each trial's
@@ -211,22 +218,21 @@ def write_recorded_dataset(cfg: Config, raw_dir: Path) -> dict[str, Any]:
         for s, path in selection.statics.items():
             yield _recorded_table((s, 0, 0), read_recording(path), static_names)
 
-    with atomic_path(raw_dir) as tmp:
-        tmp.mkdir(parents=True)
-        write_tables(trial_tables(), tmp / MARKERS_FILE, MARKERS)
-        extra: dict[str, Any] = {}
-        if selection.statics:
-            write_tables(static_tables(), tmp / STATIC_FILE, MARKERS)
-            extra["static_markers"] = list(static_names)
-        if len(stats["rate_hz"]) != 1:
-            raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
-        manifest = dataset_manifest(
-            cfg, source="recorded", rate_hz=stats["rate_hz"].pop(), marker_model=str(mset.model.kind),
-            arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
-            n_frames=stats["n_frames"], durations_s=stats["durations_s"], marker_set=mset.to_dict(), **extra,
-            task_labels={str(t): mset.task_label(t) for t in tasks},
-        )
-        write_json(manifest, tmp / MANIFEST)
+    out.mkdir(parents=True, exist_ok=True)
+    write_tables(trial_tables(), out / MARKERS_FILE, MARKERS)
+    extra: dict[str, Any] = {}
+    if selection.statics:
+        write_tables(static_tables(), out / STATIC_FILE, MARKERS)
+        extra["static_markers"] = list(static_names)
+    if len(stats["rate_hz"]) != 1:
+        raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
+    manifest = dataset_manifest(
+        cfg, source="recorded", rate_hz=stats["rate_hz"].pop(), marker_model=str(mset.model.kind),
+        arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
+        n_frames=stats["n_frames"], durations_s=stats["durations_s"], marker_set=mset.to_dict(), **extra,
+        task_labels={str(t): mset.task_label(t) for t in tasks},
+    )
+    write_json(manifest, out / MANIFEST)
     return manifest
 
 
