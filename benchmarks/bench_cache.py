@@ -47,10 +47,7 @@ def run(work: Path, name: str, extra: list[str], base: list[str]) -> dict:
     log = (run_dir / "pipeline.log").read_text()
     stage_s = {m.group(1): float(m.group(2)) for m in DONE.finditer(log)}
     outputs = json.loads((run_dir / "outputs.json").read_text())
-    status = {s: outputs.get(s, {}).get("status", "-") for s in STAGES}
-    # synth is not keyed: it regenerates nothing when its dataset is up to date.
-    if "is up to date" in log:
-        status["synth"] = "up to date"
+    status = {s: outputs.get(s, {}).get("status", "-") for s in STAGES}  # synth's raw dataset is keyed too
     return {"run": name, "wall_s": seconds, "stage_s": stage_s, "status": status}
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import json
 import shutil
 import subprocess
 import sys
@@ -68,29 +69,32 @@ def main() -> None:
     processed = Path(args.processed) if args.processed else work / "processed"
     common = [f"paths.raw={raw_root}", f"paths.processed={processed}", f"dataset.name={args.name}",
               "compute.progress=false", *args.overrides]
-    if not (raw_root / args.name / "manifest.json").exists():
-        print(f"generating the dataset into {raw_root} (not timed) ...")
-        run_stage("synth", common + ["rerun=off"], work / "run-synth")
+    print(f"the dataset in {raw_root}, generated if it is not there for these settings (not timed) ...")
+    run_stage("synth", common + ["rerun=off"], work / "run-synth")
     t_cal = run_stage("calibrate", common, work / "run-calibrate")
     t_id = run_stage("identify", common, work / "run-identify")
 
-    raw_dir, out_dir = raw_root / args.name, processed / args.name
-    cal = pq.read_table(out_dir / "calibration.parquet").to_pandas().set_index("subject")
+    # The folders these runs used, from their outputs.json: the raw dataset's and each stage's keyed folder.
+    def folder(run: str, stage: str) -> Path:
+        return Path(json.loads((work / run / "outputs.json").read_text())[stage]["folder"])
+
+    raw_dir, cal_dir, id_dir = folder("run-synth", "synth"), folder("run-calibrate", "calibrate"), folder("run-identify", "identify")
+    cal = pq.read_table(cal_dir / "calibration.parquet").to_pandas().set_index("subject")
     truth = pq.read_table(raw_dir / "truth" / "subjects.parquet").to_pandas().set_index("subject").loc[cal.index]
     err = cal[list(PARAM_NAMES)] - truth[list(PARAM_NAMES)]
     bone = err[["l_ua_mm", "l_fa_mm"]].abs().to_numpy()
     shoulder = np.linalg.norm(err[["t_x_mm", "t_y_mm", "t_z_mm"]].to_numpy(), axis=1)
 
-    joints = pq.read_table(out_dir / "joints").to_pandas()
+    joints = pq.read_table(id_dir / "joints").to_pandas()
     true_q = pq.read_table(raw_dir / "truth" / "joints.parquet").to_pandas()
     merged = joints.merge(true_q, on=["subject", "task", "rep", "frame"], suffixes=("", "_t"))
     qs = [f"q{i}" for i in range(1, 8)]
     e = np.degrees(np.stack([merged[q] - merged[q + "_t"] for q in qs], axis=1))
     groups = merged.groupby(["subject", "task", "rep"]).indices
     rmse = np.array([np.sqrt(np.mean(e[i] ** 2, axis=0)) for i in groups.values()])
-    trials = pq.read_table(out_dir / "identify_trials.parquet").to_pandas()
-    rejected_c = pq.read_table(out_dir / "calibrate_rejected.parquet").num_rows
-    rejected_i = pq.read_table(out_dir / "identify_rejected.parquet").num_rows
+    trials = pq.read_table(id_dir / "identify_trials.parquet").to_pandas()
+    rejected_c = pq.read_table(cal_dir / "calibrate_rejected.parquet").num_rows
+    rejected_i = pq.read_table(id_dir / "identify_rejected.parquet").num_rows
 
     time_rows = [
         {"stage": "calibrate", "wall_s": t_cal},

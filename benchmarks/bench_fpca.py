@@ -37,7 +37,15 @@ TARGET_STAGE_S = 15.0
 
 
 def _default_joints(raw_root: Path, processed_root: Path) -> Path:
-    for candidate in (processed_root / "synthetic" / "identify" / "all" / "joints", raw_root / "synthetic" / "truth" / "joints.parquet"):
+    """The default settings' identified joint angles, else the true ones of their raw dataset (both keyed folders)."""
+    from pipeline import runner
+    from pipeline.config import compose_config, resolve_config
+    from pipeline.core.context import RunContext
+
+    cfg = resolve_config(compose_config([f"paths.root={REPO}", f"paths.raw={raw_root}", f"paths.processed={processed_root}"]))
+    ctx = RunContext.from_config(cfg, ".")
+    ctx = runner.with_outputs(ctx, runner.stage_outputs(cfg, ctx, ["identify"]))
+    for candidate in (ctx.stage_dir("identify") / "joints", ctx.raw_dir / "truth" / "joints.parquet"):
         if candidate.exists():
             return candidate
     raise SystemExit(

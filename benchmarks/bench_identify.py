@@ -118,7 +118,7 @@ def rmse_deg(q: np.ndarray, truth: np.ndarray, offsets: np.ndarray) -> np.ndarra
 
 
 def ensure_dataset(raw: str | None, work: Path) -> Path:
-    """The raw dataset folder: ``--raw`` or a small one generated with the synth stage."""
+    """The raw dataset folder (``data/raw/<name>/<key>``): ``--raw`` or a small one generated with the synth stage."""
     if raw:
         return Path(raw)
     from pipeline import runner
@@ -128,14 +128,14 @@ def ensure_dataset(raw: str | None, work: Path) -> Path:
     cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
                           "dataset.name=bench", "dataset.subjects=2", "dataset.reps=1", "rerun=off",
                           "compute.progress=false", "+stage=synth"])
-    ctx = RunContext.from_config(cfg, work / "run")
-    runner.run(cfg, ctx)
-    return ctx.raw_dir
+    ctx = runner.run(cfg, RunContext.from_config(cfg, work / "run"))
+    return ctx.raw_dir  # the keyed folder of these settings
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--raw", default=None, help="raw dataset folder (default: generate 2 subjects x 30 tasks x 1 rep)")
+    parser.add_argument("--raw", default=None, help="raw dataset folder, data/raw/<name>/<key> or data/raw/<name>/latest "
+                                                     "(default: generate 2 subjects x 30 tasks x 1 rep)")
     parser.add_argument("--subjects", type=int, nargs="*", default=[1, 2], help="subjects to use")
     parser.add_argument("--trials-per-subject", type=int, default=15, help="trials per subject (spread over its tasks)")
     parser.add_argument("--repeats", type=int, default=3, help="timings repeated, best kept (ours)")

@@ -87,7 +87,8 @@ def run(n_subjects: int, one_process: bool) -> dict:
                 seconds.update({m.group(1): float(m.group(2)) for m in DONE.finditer(log)})
             peak = max(peaks.values())
         wall = timer() - start
-        manifest = json.loads((work / "raw" / f"scale{n_subjects}" / "manifest.json").read_text())
+        raw_dir = json.loads((work / "runs" / ("all" if one_process else "synth") / "outputs.json").read_text())["synth"]["folder"]
+        manifest = json.loads((Path(raw_dir) / "manifest.json").read_text())  # the keyed dataset the run wrote
         return {"subjects": n_subjects, "frames": manifest["n_frames"], "wall_s": wall, "one_process": one_process,
                 "peak_gib": peak, "stage_peak_gib": peaks, "stage_s": seconds}
     finally:

@@ -33,17 +33,24 @@ def main() -> None:
     parser.add_argument("--keep", default=None, help="generate into this folder and keep it")
     args = parser.parse_args()
 
+    from pipeline import runner
+    from pipeline.config import resolve_config
+    from pipeline.core.context import RunContext
     from pipeline.stages.synth.writer import write_dataset
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench-synth-"))
-    cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"compute.n_jobs={args.n_jobs}"])
-    raw_dir = work / "raw" / cfg.dataset.name
+    cfg = resolve_config(compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}",
+                                         f"compute.n_jobs={args.n_jobs}"]))
+    # The dataset's keyed folder, written as the stage writes it: into a temporary folder renamed into place.
+    out = runner.stage_outputs(cfg, RunContext.from_config(cfg, work / "run"), ["synth"])["synth"]
+    raw_dir = out.folder
     if raw_dir.exists():
         shutil.rmtree(raw_dir)
     try:
         with PeakMemory() as memory:
             start = timer()
-            manifest = write_dataset(cfg, raw_dir)
+            with out.writing() as tmp:
+                manifest = write_dataset(cfg, tmp)
             elapsed = timer() - start
         size = sum(p.stat().st_size for p in raw_dir.rglob("*") if p.is_file())
     finally:

@@ -5,7 +5,8 @@ raw dataset it used), an identify output folder (``data/processed/<dataset>/
 identify/<key>`` or its alias ``identify/<tag>``) or its ``joints/`` folder;
 default ``data/processed/ue_adl/identify/all``, the ``ue_adl`` dataset's
 current identification. The raw dataset (for the fingertip marker that
-aligns each trial in time) is the run's, or ``<processed>/../raw/<dataset>``,
+aligns each trial in time) is the run's, or the one the identify output read
+(the synth key its ``output.json`` names: ``<processed>/../raw/<dataset>/<key>``),
 or ``--raw``.
 
 For each trial of the raw dataset that has an angle file in the recorded
@@ -47,6 +48,7 @@ from pipeline.core.errors import DataError, PipelineError
 from pipeline.core.io import read_json
 from pipeline.core.rejections import rejected_file
 from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.store import OUTPUT_FILE
 from pipeline.core.trials import as_key
 from pipeline.recorded_check.comparison import (
     ANGLES, best_lag_fit, girdle_rotations, humerus_elevation_rad, lag_window, lowpass, markdown_table, point_speed,
@@ -75,9 +77,16 @@ def resolve_source(source: Path) -> tuple[Path, Path | None]:
 
 
 def default_raw(identify_dir: Path) -> Path:
-    """``<processed>/<dataset>/identify/<key>`` -> ``<processed>/../raw/<dataset>``."""
+    """The raw dataset an identify output read: ``<processed>/<dataset>/identify/<key>`` (or an alias of it) ->
+    ``<processed>/../raw/<dataset>/<synth key>``, the key its ``output.json`` names among its inputs."""
     key_dir = identify_dir.resolve()
-    return key_dir.parents[3] / "raw" / key_dir.parents[1].name
+    description = key_dir / OUTPUT_FILE
+    if not description.is_file():
+        raise DataError(f"{key_dir}: no {OUTPUT_FILE} naming the raw dataset it read; pass --raw")
+    synth = read_json(description).get("inputs", {}).get("synth")
+    if not synth:
+        raise DataError(f"{description}: names no synth input (the raw dataset); pass --raw")
+    return key_dir.parents[3] / "raw" / key_dir.parents[1].name / synth
 
 
 def default_recorded_dir() -> Path:
@@ -191,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", nargs="?", type=Path, default=DEFAULT_SOURCE,
                         help=f"run folder, identify output or joints folder (default {DEFAULT_SOURCE})")
-    parser.add_argument("--raw", type=Path, help="raw dataset folder (default: the run's, or <processed>/../raw/<dataset>)")
+    parser.add_argument("--raw", type=Path, help="raw dataset folder (default: the run's, or the one the identify output read, "
+                             "<processed>/../raw/<dataset>/<key>)")
     parser.add_argument("--recorded-dir", type=Path, help="folder of the database (default: dataset=ue_adl's recorded_dir)")
     parser.add_argument("--max-lag-s", type=float, default=0.15,
                         help="lags searched either side of the fingertip-speed alignment, s (default 0.15)")
