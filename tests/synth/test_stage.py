@@ -16,7 +16,9 @@ from pipeline.core import rrlog
 from pipeline.core.errors import ConfigError
 from pipeline.core.markers import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel, kabsch_frames, to_body_frame
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
+from pipeline.core.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.store import OUTPUT_FILE
+from pipeline.stages.synth.recordings import write_c3d
 from tests.conftest import TinyDataset
 from tests.pipeline_helpers import compose_config, data_overrides, run_stage
 
@@ -190,6 +192,39 @@ def test_a_dataset_of_the_unkeyed_layout_is_moved_aside_not_deleted(tmp_path: Pa
     assert ctx.raw_dir.parent == old and read_manifest(ctx.raw_dir)["n_trials"] == 1
     assert sorted(p.name for p in old.iterdir()) == sorted([ctx.raw_dir.name, "latest"])
     assert f"{old} held a raw dataset of the layout before keyed folders; moved it to {aside}" in caplog.text
+
+
+PHASE_SPACE = load_markerset(MARKERSET_DIR / "phase_space.yaml")
+
+
+def _write_recording(path: Path, seed: int) -> None:
+    """A small Phase Space C3D: 20 frames of every label, spread over a few hundred mm (its size does not depend on seed)."""
+    rng = np.random.default_rng(seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_c3d(path, 100.0, PHASE_SPACE.trial_markers, rng.uniform(-300.0, 300.0, (20, len(PHASE_SPACE.trial_markers), 3)))
+
+
+def test_a_recorded_dataset_gets_another_key_when_a_recording_changes(tmp_path: Path) -> None:
+    folder = tmp_path / "lab"
+    recording = folder / "S01" / "S01_T09_R1.c3d"
+    _write_recording(recording, seed=1)
+    overrides = data_overrides(tmp_path, name="lab") + [
+        "dataset.source=recorded", "dataset.markerset=phase_space", f"dataset.recorded_dir={folder}",
+        "dataset.subjects=[1]", "dataset.tasks=[9]", "dataset.reps=1", "rerun=off",
+    ]
+    _, first = run_stage("synth", overrides, tmp_path / "r1")
+    size = recording.stat().st_size
+    files = read_manifest(first.raw_dir)["settings"]["files"]
+    assert files == {"S01/S01_T09_R1.c3d": {"bytes": size, "sha256": hashlib.sha256(recording.read_bytes()).hexdigest()}}
+    _, same = run_stage("synth", overrides, tmp_path / "r2")
+    assert same.raw_dir == first.raw_dir
+    _write_recording(recording, seed=2)  # new content, same size
+    assert recording.stat().st_size == size
+    _, changed = run_stage("synth", overrides, tmp_path / "r3")
+    assert changed.raw_dir != first.raw_dir and changed.raw_dir.parent == first.raw_dir.parent
+    a = pq.read_table(first.raw_dir / "markers.parquet")["x_mm"].to_numpy()
+    b = pq.read_table(changed.raw_dir / "markers.parquet")["x_mm"].to_numpy()
+    assert a.shape == b.shape and not np.array_equal(a, b)  # both datasets kept, each its own recordings
 
 
 def test_config_types_are_checked_by_the_schema() -> None:

@@ -75,8 +75,8 @@ def validate(cfg: Config) -> None:
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the dataset depends on (its key, and so the key of everything computed from it): the
-    generator's settings or, for recorded data, the marker set and each selected file's path and
-    size (:func:`pipeline.stages.synth.writer.dataset_settings`)."""
+    generator's settings or, for recorded data, the marker set and each selected file's path, size
+    and content hash (:func:`pipeline.stages.synth.writer.dataset_settings`)."""
     return json_roundtrip(dataset_settings(cfg))
 
 

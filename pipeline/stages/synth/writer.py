@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 from pathlib import Path
@@ -30,11 +31,23 @@ from pipeline.stages.synth.library import _generate, marker_model, markerset, re
 log = logging.getLogger(__name__)
 
 
+def file_fingerprint(path: Path) -> dict[str, Any]:
+    """A recorded file's size (bytes) and SHA-256 of its content: a changed recording changes the dataset's key.
+
+    43 ms for the 42 files (32 MB) of the shipped UE-ADL selection, files in the page cache (README, "Recorded data").
+    """
+    with open(path, "rb") as handle:
+        digest = hashlib.file_digest(handle, "sha256").hexdigest()
+    return {"bytes": path.stat().st_size, "sha256": digest}
+
+
 def dataset_settings(cfg: Config) -> dict[str, Any]:
     """Everything that determines the dataset's bytes (the synth stage's settings, in its key and manifest).
 
     For recorded data: the selection, the marker set (its parsed content) and
-    each selected file's path under ``dataset.recorded_dir`` and size.
+    each selected file's path under ``dataset.recorded_dir``, size and content
+    hash (:func:`file_fingerprint`), so an edited or replaced recording gives
+    another key; where the folder is does not matter.
     """
     if cfg.dataset.source == Source.recorded:
         folder, mset = recorded_dir(cfg), markerset(cfg)
@@ -47,7 +60,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
             "tasks": task_ids(cfg.dataset.tasks),
             "reps": int(cfg.dataset.reps),
             "marker_set": mset.to_dict(),
-            "files": {p.relative_to(folder).as_posix(): p.stat().st_size for p in files},
+            "files": {p.relative_to(folder).as_posix(): file_fingerprint(p) for p in files},
         }
     synth = dataclasses.asdict(cfg.synth)
     del synth["export"]  # an export is made from the dataset; it does not change it
