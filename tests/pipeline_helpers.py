@@ -61,7 +61,7 @@ def run_as(cfg, ctx: RunContext, stage: str, *, force: bool = False) -> RunConte
 def write_stage_output(ctx: RunContext, stage: str, write) -> Path:
     """Make ``write(folder)`` the complete output of ``stage`` for ``ctx``'s settings (e.g. hand-made joint angles)."""
     folder = ctx.stage_dir(stage)
-    out = StageOutput(folder.parents[1], stage, folder.name, {"made_by": "a test"})
+    out = StageOutput(folder.parents[1], stage, folder.name, {"made_by": "a test"}, home=folder.parent)  # synth: data/raw/<name>
     with out.writing() as tmp:
         write(tmp)
     return out.folder
