@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 def file_fingerprint(path: Path) -> dict[str, Any]:
     """A recorded file's size (bytes) and SHA-256 of its content: a changed recording changes the dataset's key.
 
-    43 ms for the 42 files (32 MB) of the shipped UE-ADL selection, files in the page cache (README, "Recorded data").
+    The 42 files (32 MB) of the shipped UE-ADL selection, in the page cache: 34 ms (README, "Recorded data").
     """
     with open(path, "rb") as handle:
         digest = hashlib.file_digest(handle, "sha256").hexdigest()
