@@ -112,7 +112,11 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
     """The output (key and folder) of each named stage, of every stage it reads and of synth, for these settings.
 
     Synth's is the raw dataset, ``<ctx.dataset_dir>/<key>`` (:attr:`RunContext.raw_dir`); the
-    others are ``<ctx.processed_dir>/<stage>/<key>``.
+    others are ``<ctx.processed_dir>/<stage>/<key>``. The ``rerun.*`` settings are in every key but
+    synth's: a stage's output folder holds its recording, so an output made with ``rerun=off`` (no
+    recording) or a sample is not reused by a run that asks for every trial. Synth keeps its
+    recording beside the processed outputs, keyed by the dataset and these settings, so a raw dataset
+    is not regenerated for another recording.
     """
     specs = {spec.name: spec for spec in STAGES}
     outputs: dict[str, StageOutput] = {}
@@ -123,8 +127,11 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
             module = spec.load()
             inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
             settings, code = module.settings(cfg), code_version(name)
-            key = output_key(name, spec.format_version, {"settings": settings, "code": code}, inputs)
-            description = {"format_version": spec.format_version, "code": code, "settings": settings, "inputs": inputs}
+            made = {"settings": settings, "code": code}
+            if name != "synth":  # its recording is part of the output; synth keeps its own apart from the dataset
+                made["rerun"] = asdict(cfg.rerun)
+            key = output_key(name, spec.format_version, made, inputs)
+            description = {"format_version": spec.format_version, **made, "inputs": inputs}
             home = ctx.dataset_dir if name == "synth" else None
             outputs[name] = StageOutput(ctx.processed_dir, name, key, description, home=home)
         return outputs[name]

@@ -47,6 +47,16 @@ def test_an_unchanged_rerun_reuses_every_output(computed, caplog) -> None:
     assert f"stage fpca: cached, key {before['fpca'].name}" in caplog.text
 
 
+def test_an_output_made_without_a_recording_is_not_reused_by_a_run_that_asks_for_one(computed) -> None:
+    """The rerun settings are in the key: calibrate made with rerun=off has no recording for a rerun=sample run."""
+    overrides, ctx, root = computed
+    _, logged = run_stage("calibrate", [*overrides, "rerun=sample"], root / "run-logged")
+    assert logged.stage_dir("calibrate") != ctx.stage_dir("calibrate") and ctx.stage_dir("calibrate").is_dir()
+    record = json.loads((root / "run-logged" / "outputs.json").read_text())["calibrate"]
+    assert record["status"] == "computed" and (root / "run-logged" / "calibrate.rrd").is_file()
+    assert not (root / "run-calibrate" / "calibrate.rrd").exists()
+
+
 def test_other_fpca_settings_keep_both_bases_and_plan_reads_its_own(computed) -> None:
     overrides, ctx, root = computed
     _, four = run_stage("fpca", [*overrides, "fpca.n_components=4"], root / "run-fpca4")
