@@ -206,6 +206,23 @@ def test_the_same_settings_reuse_the_dataset_and_other_settings_keep_both(tmp_pa
     assert not [p for p in home.iterdir() if p.name.startswith(".")]  # no temporary, no resume folder left
 
 
+def test_a_truncated_file_of_a_cached_dataset_is_regenerated(tmp_path: Path, caplog) -> None:
+    """Each Parquet file of the raw dataset has a manifest: a damaged cached dataset is made again, not read."""
+    small = data_overrides(tmp_path) + SMALL
+    _, first = run_stage("synth", small, tmp_path / "r1")
+    assert {p.name for p in first.raw_dir.rglob("*.manifest.json")} == {
+        "markers.parquet.manifest.json", "joints.parquet.manifest.json", "subjects.parquet.manifest.json"}
+    before = _digest(first.raw_dir)
+    markers = first.raw_dir / "markers.parquet"
+    markers.write_bytes(markers.read_bytes()[: markers.stat().st_size // 2])
+    caplog.set_level(logging.INFO, logger="pipeline.runner")
+    _, again = run_stage("synth", small, tmp_path / "r2")
+    assert again.raw_dir == first.raw_dir
+    assert f"stage synth: the cached output {first.raw_dir} is damaged" in caplog.text and "cannot be read" in caplog.text
+    after = _digest(again.raw_dir)
+    assert {k: v for k, v in after.items() if k != OUTPUT_FILE} == {k: v for k, v in before.items() if k != OUTPUT_FILE}
+
+
 def test_a_dataset_of_the_unkeyed_layout_is_moved_aside_not_deleted(tmp_path: Path, caplog) -> None:
     old = tmp_path / "raw" / "tiny"
     (old / "truth").mkdir(parents=True)

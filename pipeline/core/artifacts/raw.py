@@ -42,6 +42,7 @@ import pyarrow.compute as pc
 
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import DataError, MissingInputError
+from pipeline.core.artifacts.manifest import Manifest, write_manifest
 from pipeline.core.io import read_json, read_table
 from pipeline.core.markers import PARAM_NAMES
 from pipeline.core.schemas import JOINT_COLUMNS
@@ -289,3 +290,23 @@ def trial_keys(table: pa.Table) -> list[TrialKey]:
         )
     ).to_numpy()
     return sorted(TrialKey(int(k // 1_000_000), int(k // 1_000 % 1_000), int(k % 1_000)) for k in keys)
+
+
+#: The dataset's Parquet files, each with a ``<file>.manifest.json`` (:func:`write_file_manifests`).
+PARQUET_FILES = (MARKERS_FILE, STATIC_FILE, f"{TRUTH_DIR}/{TRUTH_JOINTS_FILE}", f"{TRUTH_DIR}/{TRUTH_SUBJECTS_FILE}")
+
+
+def write_file_manifests(folder: Path) -> None:
+    """A manifest beside each Parquet file of the dataset in ``folder`` (its row count, from the file's footer).
+
+    So a cached raw dataset is checked as every stage output is
+    (:func:`pipeline.core.artifacts.manifest.verify_folder`): a truncated or
+    missing file makes the runner regenerate the dataset instead of reading it.
+    """
+    import pyarrow.parquet as pq
+
+    for name in PARQUET_FILES:
+        path = folder / name
+        if path.exists():
+            write_manifest(path, Manifest(artifact="raw", format_version=1, producer="synth",
+                                          rows=int(pq.ParquetFile(path).metadata.num_rows)))

@@ -17,6 +17,7 @@ from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import (
     FORMAT, MANIFEST, MARKERS, MARKERS_FILE, STATIC_FILE, SUBJECT_PARAMS, TRUTH_DIR, TRUTH_JOINTS,
     TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE, markers_table, read_manifest, read_subject_trials, truth_joints_table,
+    write_file_manifests,
 )
 from pipeline.core.context import subject_ids, task_ids
 from pipeline.core.errors import ConfigError
@@ -191,6 +192,7 @@ def write_dataset(cfg: Config, folder: Path) -> dict[str, Any]:
         arm_markers=list(model.marker_names), chest_markers=list(CHEST_MARKER_NAMES), n_trials=n_trials,
         n_frames=n_frames, durations_s=durations_s,
     )
+    write_file_manifests(folder)
     write_json(manifest, folder / MANIFEST)
     return manifest
 
@@ -246,6 +248,7 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
         n_frames=stats["n_frames"], durations_s=stats["durations_s"], marker_set=mset.to_dict(), **extra,
         task_labels={str(t): mset.task_label(t) for t in tasks},
     )
+    write_file_manifests(out)
     write_json(manifest, out / MANIFEST)
     return manifest
 
