@@ -41,10 +41,14 @@ def take() -> "Sidecar":
 
 
 def discard() -> None:
-    """Stop a prefetched helper that no run will use (tracking disabled)."""
+    """Stop a prefetched helper that no run will use (tracking disabled).
+
+    Killed, not asked to finish: it has opened no store yet, and would
+    otherwise first finish importing MLflow (seconds on a slow machine).
+    """
     global _PREFETCHED
     if _PREFETCHED is not None:
-        _PREFETCHED.stop()
+        _PREFETCHED.kill()
         _PREFETCHED = None
 
 
@@ -153,6 +157,13 @@ class Sidecar:
             return {"ok": False, "error": "the MLflow helper process is gone"}
         return self.answer(timeout_s)
 
+    def kill(self) -> None:
+        """End the process at once (it holds nothing that needs closing)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self.proc.stdin.close()
+
     def stop(self) -> None:
         if self.proc.poll() is None:
             try:
@@ -198,7 +209,9 @@ def serve() -> None:
                     errors.append(str(exc))
                 client.set_terminated(run_id, msg["status"])
                 print(json.dumps({"ok": not errors, "error": "; ".join(errors)}), flush=True)
-                return
+                # Every call above has committed to the store; MLflow's and SQLAlchemy's exit handlers only
+                # tidy up, and cost the waiting pipeline 1-2 s.
+                os._exit(0)
         except Exception as exc:  # noqa: BLE001 - every failure goes back to the pipeline in one line
             print(json.dumps({"ok": False, "error": f"{type(exc).__name__}: {exc}"}), flush=True)
             return

@@ -306,7 +306,7 @@ class RunTracker:
         if self._sidecar is None:
             return
         if not self._requested:
-            self._sidecar.stop()  # the run failed before any stage started: nothing to log
+            self._sidecar.kill()  # the run failed before any stage started: nothing to log
             self._sidecar = None
             return
         try:
