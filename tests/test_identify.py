@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 from numpy.testing import assert_array_equal
 
-from pipeline.core.errors import ConfigError, MissingInputError, StageFailed
+from pipeline.core.errors import MissingInputError, StageFailed
 from pipeline.core.io import read_table
 from pipeline.core.markers import RigidSupportMarkerModel
 from pipeline.core.artifacts.raw import read_truth_joints
@@ -28,23 +28,29 @@ REJECTED_FILE = rejected_file("identify")
 MODEL = RigidSupportMarkerModel()
 
 
-@pytest.fixture(scope="module")
-def model_subject():
-    """One subject's two trials in the chest frame (tests.arm_synthetic): elbow inside 2.2 rad, then beyond it."""
-    rng = np.random.default_rng(3)
+def subject_with_elbow(seed: int, second_elbow_rad) -> tuple[RigidSupportMarkerModel, np.ndarray, SubjectMarkers]:
+    """One subject's two trials in the chest frame (tests.arm_synthetic): trial 1 with its elbow below 2.1 rad,
+    trial 2 the same motion with the elbow ``second_elbow_rad(n)`` (rad, shape (n,)), markers with 0.5 mm noise."""
+    rng = np.random.default_rng(seed)
     model = RigidSupportMarkerModel()
     params = subject_params(rng)
     first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
     while first.q_rad[:, 3].max() > 2.1:
         first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
     q = first.q_rad.copy()
-    q[:, 3] = 2.5 + 0.1 * np.sin(np.linspace(0, 3, len(q)))  # the second trial's elbow beyond 2.2 rad throughout
+    q[:, 3] = second_elbow_rad(len(q))
     second = model.predict(q, params) + rng.normal(0.0, 0.5, (len(q), model.n_markers, 3))
     y = np.concatenate([first.arm_chest_mm, second])
     n = len(q)
     subject = SubjectMarkers(1, [(1, 1, 1), (1, 2, 1)], [first.time_s, first.time_s], y, np.array([0, n, 2 * n]),
                              np.ones(2 * n, bool), np.zeros(2 * n, bool), np.zeros(2, int))
     return model, params, subject
+
+
+@pytest.fixture(scope="module")
+def model_subject():
+    """Trial 1's elbow inside 2.2 rad, trial 2's beyond it throughout."""
+    return subject_with_elbow(3, lambda n: 2.5 + 0.1 * np.sin(np.linspace(0, 3, n)))
 
 
 @pytest.fixture(scope="module")
@@ -181,19 +187,8 @@ def test_a_pose_on_a_joint_limit_that_fits_is_kept() -> None:
     pinned; its markers fit the pinned pose to the noise (0.5 mm), as well as trial 1,
     so it is kept; with a residual ratio below that fit it is rejected.
     """
-    rng = np.random.default_rng(5)
-    model = RigidSupportMarkerModel()
-    params = subject_params(rng)
-    first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
-    while first.q_rad[:, 3].max() > 2.1:
-        first = make_trial(rng, model, params, (1, 1, 1), n_frames=200)
-    q = first.q_rad.copy()
-    q[:, 3] = 2.201
-    second = model.predict(q, params) + rng.normal(0.0, 0.5, (len(q), model.n_markers, 3))
-    n = len(q)
-    subject = SubjectMarkers(1, [(1, 1, 1), (1, 2, 1)], [first.time_s, first.time_s],
-                             np.concatenate([first.arm_chest_mm, second]), np.array([0, n, 2 * n]),
-                             np.ones(2 * n, bool), np.zeros(2 * n, bool), np.zeros(2, int))
+    model, params, subject = subject_with_elbow(5, lambda n: np.full(n, 2.201))
+    n = len(subject.markers_mm) // 2
     lower, upper = LIMITS[:, 0].copy(), LIMITS[:, 1].copy()
     upper[3] = 2.2
     kept = identify_markers(1, model, subject, params, IdentifyConfig(), (lower, upper), frozenset())
