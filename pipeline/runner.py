@@ -112,11 +112,10 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
     """The output (key and folder) of each named stage, of every stage it reads and of synth, for these settings.
 
     Synth's is the raw dataset, ``<ctx.dataset_dir>/<key>`` (:attr:`RunContext.raw_dir`); the
-    others are ``<ctx.processed_dir>/<stage>/<key>``. The ``rerun.*`` settings are in every key but
-    synth's: a stage's output folder holds its recording, so an output made with ``rerun=off`` (no
-    recording) or a sample is not reused by a run that asks for every trial. Synth keeps its
-    recording beside the processed outputs, keyed by the dataset and these settings, so a raw dataset
-    is not regenerated for another recording.
+    others are ``<ctx.processed_dir>/<stage>/<key>``. The ``rerun.*`` settings are not in the
+    keys (the data does not depend on them, and a key is an input of every later stage's), but
+    each output's ``output.json`` records them, since its folder holds the stage's recording
+    (:func:`_recorded_otherwise`).
     """
     specs = {spec.name: spec for spec in STAGES}
     outputs: dict[str, StageOutput] = {}
@@ -127,11 +126,10 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
             module = spec.load()
             inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
             settings, code = module.settings(cfg), code_version(name)
-            made = {"settings": settings, "code": code}
-            if name != "synth":  # its recording is part of the output; synth keeps its own apart from the dataset
-                made["rerun"] = asdict(cfg.rerun)
-            key = output_key(name, spec.format_version, made, inputs)
-            description = {"format_version": spec.format_version, **made, "inputs": inputs}
+            key = output_key(name, spec.format_version, {"settings": settings, "code": code}, inputs)
+            description = {"format_version": spec.format_version, "code": code, "settings": settings, "inputs": inputs}
+            if name != "synth":  # the recording in the folder was made with these (synth keeps its own apart)
+                description["rerun"] = asdict(cfg.rerun)
             home = ctx.dataset_dir if name == "synth" else None
             outputs[name] = StageOutput(ctx.processed_dir, name, key, description, home=home)
         return outputs[name]
@@ -194,21 +192,42 @@ def _forced(cfg: Config, name: str) -> bool:
     return not cfg.cache.enabled or name in cfg.cache.force or "all" in cfg.cache.force
 
 
+def _recorded_otherwise(out: StageOutput) -> dict | None:
+    """The rerun settings a complete output's recording was made with, if a run asking for recordings needs others.
+
+    None when the output serves this run as it is: this run logs nothing
+    (``rerun.enabled=false``), or the output was recorded with the same
+    ``rerun.*``. Then it is recomputed into the same key: the same data, with
+    the recording this run asks for.
+    """
+    wanted = out.description.get("rerun")
+    if wanted is None or not wanted.get("enabled", False):
+        return None
+    made = out.read_description().get("rerun")
+    return None if made == wanted else (made or {})
+
+
 def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext, out: StageOutput) -> str:
     """Reuse the stage's output for its key, or compute it into the keyed folder; returns what happened."""
+    recorded = None
     if out.is_complete() and not _forced(cfg, spec.name):
         problems = verify_folder(out.folder)
-        if not problems:
+        recorded = None if problems else _recorded_otherwise(out)
+        if recorded is not None:
+            log.info("stage %s: the output of key %s was recorded with other rerun settings (%s); recomputing it for "
+                     "this run's recording (the same data)", spec.name, out.key, recorded or "none recorded")
+        elif not problems:
             log.info("stage %s: cached, key %s (%s); not recomputed", spec.name, out.key, out.folder)
             return "cached"
-        log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
-                    spec.name, out.folder, "; ".join(problems[:3]))
-        shutil.rmtree(out.folder)
+        if problems:
+            log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
+                        spec.name, out.folder, "; ".join(problems[:3]))
+            shutil.rmtree(out.folder)
     # An incomplete folder of the key (from an older version) is replaced when the new output is renamed in.
     start = time.perf_counter()
     resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"  # made by a stage that keeps results there
     try:
-        with out.writing() as tmp:
+        with out.writing(replace=recorded is not None) as tmp:
             try:
                 module.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:

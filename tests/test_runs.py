@@ -47,14 +47,27 @@ def test_an_unchanged_rerun_reuses_every_output(computed, caplog) -> None:
     assert f"stage fpca: cached, key {before['fpca'].name}" in caplog.text
 
 
-def test_an_output_made_without_a_recording_is_not_reused_by_a_run_that_asks_for_one(computed) -> None:
-    """The rerun settings are in the key: calibrate made with rerun=off has no recording for a rerun=sample run."""
+def test_an_output_made_without_a_recording_is_remade_for_a_run_that_asks_for_one(computed, caplog) -> None:
+    """The rerun settings are not in the key (later stages' keys do not change) but in output.json: calibrate made
+    with rerun=off is recomputed into its own key for a rerun=sample run, which then gets its recording."""
     overrides, ctx, root = computed
+    folder = ctx.stage_dir("calibrate")
+    data = (folder / CALIBRATION_FILE).read_bytes()
+    caplog.set_level(logging.INFO, logger="pipeline.runner")
     _, logged = run_stage("calibrate", [*overrides, "rerun=sample"], root / "run-logged")
-    assert logged.stage_dir("calibrate") != ctx.stage_dir("calibrate") and ctx.stage_dir("calibrate").is_dir()
+    assert logged.stage_dir("calibrate") == folder and (folder / CALIBRATION_FILE).read_bytes() == data
+    assert "was recorded with other rerun settings" in caplog.text
     record = json.loads((root / "run-logged" / "outputs.json").read_text())["calibrate"]
     assert record["status"] == "computed" and (root / "run-logged" / "calibrate.rrd").is_file()
-    assert not (root / "run-calibrate" / "calibrate.rrd").exists()
+    assert read_json(folder / OUTPUT_FILE)["rerun"]["enabled"] is True
+    assert not [p for p in folder.parent.iterdir() if p.name.startswith(".tmp")]
+    caplog.clear()
+    _, again = run_stage("calibrate", [*overrides, "rerun=sample"], root / "run-logged-again")  # now it serves
+    assert json.loads((root / "run-logged-again" / "outputs.json").read_text())["calibrate"]["status"] == "cached"
+    _, off = run_stage("calibrate", overrides, root / "run-off-again")  # rerun=off asks for nothing: reused as it is
+    assert json.loads((root / "run-off-again" / "outputs.json").read_text())["calibrate"]["status"] == "cached"
+    _, downstream = run_stage("identify", overrides, root / "run-identify-after")
+    assert downstream.stage_dir("identify") == ctx.stage_dir("identify")  # its key (and so its input's) unchanged
 
 
 def test_other_fpca_settings_keep_both_bases_and_plan_reads_its_own(computed) -> None:

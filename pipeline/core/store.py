@@ -97,13 +97,15 @@ class StageOutput:
         return (self.folder / OUTPUT_FILE).is_file()
 
     @contextmanager
-    def writing(self) -> Iterator[Path]:
+    def writing(self, replace: bool = False) -> Iterator[Path]:
         """Yield a temporary folder to write the output into; on success it becomes :attr:`folder`.
 
         ``output.json`` is written last, then the folder is renamed into place.
         If another run completed the same key meanwhile, its folder is kept and
-        this one's copy removed (same key, same content). On an exception the
-        temporary is removed and nothing at :attr:`folder` changes.
+        this one's copy removed (same key, same content), unless ``replace``:
+        then the complete folder is renamed aside and removed once the new one
+        is in place (a re-recording: the same data, another recording). On an
+        exception the temporary is removed and nothing at :attr:`folder` changes.
         """
         parent = self.folder.parent
         parent.mkdir(parents=True, exist_ok=True)
@@ -112,6 +114,12 @@ class StageOutput:
         try:
             yield tmp
             write_json({**self.description, "key": self.key, "stage": self.stage}, tmp / OUTPUT_FILE)
+            if replace and self.is_complete():
+                old = parent / temporary_name(f"{self.key}-replaced")
+                self.folder.rename(old)
+                tmp.rename(self.folder)
+                shutil.rmtree(old, ignore_errors=True)
+                return
             try:
                 tmp.rename(self.folder)
             except OSError:
