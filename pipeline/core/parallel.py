@@ -23,6 +23,7 @@ import itertools
 import logging
 import os
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -32,6 +33,13 @@ from pipeline.config import ComputeConfig
 from pipeline.core.errors import ClusterError, ConfigError
 
 log = logging.getLogger(__name__)
+
+# loky (joblib's pool) restarts a worker whose memory grew by 300 MB since its first job (its leak
+# guard; evaluate's workers build a model per fold and held-out subject) and warns when jobs were
+# waiting meanwhile. It starts a new worker and no job is lost: the warning says nothing about the
+# user's data, so it stays off the console.
+warnings.filterwarnings("ignore", message="A worker stopped while some jobs were given to the executor",
+                        category=UserWarning)
 
 #: How often (s) a run on a cluster looks at the cluster while it waits for a result.
 POLL_S = 0.5
