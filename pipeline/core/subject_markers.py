@@ -14,7 +14,7 @@ from pipeline.core.cluster_model import ClusterMarkerModel, landmark_centres, st
 from pipeline.core.functional_joints import FunctionalCentre, shared_point
 from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.io import read_table
-from pipeline.core.markers import CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.markers import CHEST_MARKER_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.markerset import MarkerSet
 from pipeline.core.shoulder_motion import BaseMotion, track_cluster
 from pipeline.core.trials import SubjectMarkers
@@ -52,7 +52,7 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
     set (:mod:`pipeline.core.markerset`): a ``rigid_support`` set gives the
     same model for every subject, a ``cluster`` set one built from the
     subject's static trial (:func:`pipeline.core.cluster_model.cluster_model_from_static`),
-    with ``model.functional_joints`` its shoulder and elbow centres moved to
+    with ``model.functional_joints`` its shoulder, elbow and wrist centres moved to
     where the subject's recorded trials show them (:func:`functional_centres`;
     every trial of the raw dataset, so the model does not depend on the
     stage's selection). ``chest``: the trunk frame's options (default
@@ -94,7 +94,7 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
 
 def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: ClusterMarkerModel, mset: MarkerSet,
                        static_lab_mm: dict[str, np.ndarray], chest: ChestFrameConfig) -> dict[str, FunctionalCentre]:
-    """The subject's shoulder and elbow centres from its recorded motion (:mod:`pipeline.core.functional_joints`).
+    """The subject's shoulder, elbow and wrist centres from its recorded motion (:mod:`pipeline.core.functional_joints`).
 
     Every trial's upper-arm, forearm and hand clusters are fitted, in the trunk
     frame, to their positions in the static trial. The elbow is the point the
@@ -102,7 +102,7 @@ def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: Clu
     forearm and hand clusters carry together; the shoulder the point the upper-arm cluster
     carries with the trunk (with a moving shoulder, with the trunk translated
     by the acromion cluster's ``b_k``, :mod:`pipeline.core.shoulder_motion`).
-    Both start from, and are pulled weakly toward, the landmark estimates.
+    Each starts from, and is pulled weakly toward, its landmark estimate.
 
     Returns
     -------
@@ -113,27 +113,13 @@ def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: Clu
     cset = mset.cluster_set()
     at = static_in_trunk(static_lab_mm, cset)
     prior = landmark_centres(at, cset, mset.model.shoulder_inset_mm)
-    upper, fore, hand = cset.clusters["upper_arm"], cset.clusters["forearm"], cset.clusters["hand"]
-    cluster = model.shoulder_cluster
-    names = upper + fore + hand + (cluster.names if cluster is not None else ())
-    layouts = [np.array([at[n] for n in seg]) for seg in (upper, fore, hand)]
-    bounds = np.cumsum([0, len(upper), len(fore), len(hand)])
-    poses: list[tuple[np.ndarray, ...]] = []
-    for trial in read_subject_trials(raw_dir, subject, list(tasks)):
-        points, fit = arm_in_chest_frame(
-            trial.select(names), trial.select(model.reference_names), model.reference_layout_mm,
-            outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
-        )
-        segment_poses = [fast_kabsch_frames(points[:, a:b], layout)
-                         for a, b, layout in zip(bounds[:-1], bounds[1:], layouts)]
-        base = np.zeros((len(points), 3))
-        if cluster is not None:
-            motion = track_cluster(points[:, bounds[-1]:], cluster, chest.max_gap_frames)
-            base = np.where(motion.ok[:, None], motion.offset_mm, np.nan)
-        poses.append((*(x for pose in segment_poses for x in pose), base))
-    if not poses:
-        raise DataError(f"subject {subject}: no recorded trial to find the functional joint centres in")
-    R_u, o_u, R_f, o_f, R_h, o_h, base = (np.concatenate(p) for p in zip(*poses))
+    # The trials as calibrate and identify see them: arm markers in the trunk frame, the shoulder's b_k.
+    data = load_subject(raw_dir, subject, list(tasks), model, chest)
+    bounds = np.cumsum([0, *(len(cset.clusters[s]) for s in SUPPORTS)])
+    (R_u, o_u), (R_f, o_f), (R_h, o_h) = (
+        fast_kabsch_frames(data.markers_mm[:, a:b], np.array([at[n] for n in model.marker_names[a:b]]))
+        for a, b in zip(bounds[:-1], bounds[1:]))
+    base = np.zeros_like(o_u) if data.base_motion is None else data.base_motion.offset_mm
     trunk_R = np.broadcast_to(np.eye(3), R_u.shape)
     return {
         "shoulder": shared_point(R_u, o_u, trunk_R, base, prior["shoulder"]),
