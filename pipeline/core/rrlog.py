@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
@@ -21,7 +20,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.io import link_or_copy, temporary_name
+from pipeline.core.io import atomic_path, link_or_copy
 from pipeline.core.trials import TrialKey, key_label
 from pipeline.core.types import FloatArray
 
@@ -98,19 +97,13 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint:
         Default layout the viewer opens on.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(temporary_name(path.name))
     rec = rr.RecordingStream(application_id, recording_id=_run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
-    rec.save(tmp, default_blueprint=blueprint)
-    try:
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint)
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         yield rec
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _time_index(time_s: FloatArray) -> list[rr.TimeColumn]:
@@ -276,18 +269,12 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
     if n_recordings != 1:
         raise ValueError(f"{source}: holds {n_recordings} recordings; restamp copies exactly one")
     blueprints = reader.blueprints()
-    destination.parent.mkdir(parents=True, exist_ok=True)
-    tmp = destination.with_name(temporary_name(destination.name))
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
-    try:
+    with atomic_path(destination) as tmp:
         rec.save(tmp, default_blueprint=_StoredBlueprint(reader.stream(store=blueprints[0])) if blueprints else None)
         rec.send_chunks(reader.stream())
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, destination)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return destination
 
 
