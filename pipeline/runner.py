@@ -212,17 +212,17 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     recorded = None
     if out.is_complete() and not _forced(cfg, spec.name):
         problems = verify_folder(out.folder)
-        recorded = None if problems else _recorded_otherwise(out)
-        if recorded is not None:
-            log.info("stage %s: the output of key %s was recorded with other rerun settings (%s); recomputing it for "
-                     "this run's recording (the same data)", spec.name, out.key, recorded or "none recorded")
-        elif not problems:
-            log.info("stage %s: cached, key %s (%s); not recomputed", spec.name, out.key, out.folder)
-            return "cached"
         if problems:
             log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
                         spec.name, out.folder, "; ".join(problems[:3]))
             shutil.rmtree(out.folder)
+        else:
+            recorded = _recorded_otherwise(out)
+            if recorded is None:
+                log.info("stage %s: cached, key %s (%s); not recomputed", spec.name, out.key, out.folder)
+                return "cached"
+            log.info("stage %s: the output of key %s was recorded with other rerun settings (%s); recomputing it for "
+                     "this run's recording (the same data)", spec.name, out.key, recorded or "none recorded")
     # An incomplete folder of the key (from an older version) is replaced when the new output is renamed in.
     start = time.perf_counter()
     resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"  # made by a stage that keeps results there
