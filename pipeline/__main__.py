@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import gc
+
+# Start-up (imports, Hydra's config composition) makes many long-lived objects and no garbage worth
+# collecting: the collector stays off until the first stage starts work (:func:`_collect_from_now_on`).
+gc.disable()
+
 from pipeline.core import mlflow_sidecar
 
 # MLflow's ~2 s import starts now in a helper process, beside everything below (stopped if tracking is off).
 mlflow_sidecar.prefetch()
 
+import atexit
 import logging
+import os
 import shutil
 import sys
+import threading
 from pathlib import Path
 
 import hydra
@@ -27,6 +36,34 @@ log = logging.getLogger("pipeline")
 
 #: Folders under the launch directory that hold run folders (kept even when a failed start empties them).
 RUN_ROOTS = ("outputs/runs", "outputs/multirun")
+
+
+def _collect_from_now_on(_: str) -> None:
+    """Turn the garbage collector back on as the first stage starts work, the start-up heap frozen out of its passes.
+
+    Stage work makes and drops large object graphs, so collection is on for
+    it; the objects start-up made live to the end and need no scanning.
+    """
+    if not gc.isenabled():
+        gc.freeze()
+        gc.enable()
+
+
+def exit_without_teardown(code: int = 0) -> None:
+    """End the process once the run is complete, without the interpreter's teardown (0.5-1 s of freeing modules).
+
+    Everything the run wrote is already closed and renamed into place; the
+    ``atexit`` handlers (Rerun's, joblib's) and the log handlers still run
+    and the standard streams are flushed. With a non-daemon thread still
+    running, the process exits the normal way, which waits for it.
+    """
+    if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def remove_failed_start(run_dir: Path, hydra_subdir: str | None, launch_dir: Path) -> None:
@@ -72,9 +109,14 @@ def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
     ctx = RunContext.from_config(cfg, hydra_cfg.runtime.output_dir)
     started: list[str] = []
+
+    def on_start(name: str) -> None:
+        _collect_from_now_on(name)
+        started.append(name)
+
     tracker = RunTracker(cfg, ctx.run_dir, list(hydra_cfg.overrides.task))  # opens its store before the first stage
     try:
-        runner.run(cfg, ctx, on_start=tracker.on_start(started.append))
+        runner.run(cfg, ctx, on_start=tracker.on_start(on_start))
     except PipelineError as exc:
         log.error("%s", exc)
         tracker.close("FAILED")
@@ -96,3 +138,4 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     main()
+    exit_without_teardown(0)

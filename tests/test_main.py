@@ -114,3 +114,27 @@ def test_only_what_hydra_made_is_removed(tmp_path) -> None:
     assert not lone.exists() and (runs / "2026-01-01").exists()  # the date folder still holds `shared`
     remove_failed_start(shared, None, tmp_path)
     assert not (runs / "2026-01-01").exists() and runs.is_dir()  # outputs/runs itself stays
+
+
+EXIT_SCRIPT = """
+import atexit, logging, sys, threading, time
+from pipeline.__main__ import exit_without_teardown
+logging.basicConfig(filename=sys.argv[1], level=logging.INFO)
+atexit.register(lambda: print("atexit handler ran", flush=True))
+print("buffered line", end="")  # no newline, no flush: it must still come out
+logging.getLogger("t").info("logged before the exit")
+if sys.argv[2] == "thread":
+    threading.Thread(target=lambda: (time.sleep(0.5), print(" thread finished", end=""))).start()
+exit_without_teardown(3)
+"""
+
+
+@pytest.mark.parametrize("thread", ["none", "thread"])
+def test_the_fast_exit_keeps_exit_handlers_logs_output_and_live_threads(tmp_path, thread) -> None:
+    log_file = tmp_path / "run.log"
+    proc = subprocess.run([sys.executable, "-c", EXIT_SCRIPT, str(log_file), thread], cwd=REPO, text=True,
+                          capture_output=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 3
+    assert "buffered line" in proc.stdout and "atexit handler ran" in proc.stdout
+    assert ("thread finished" in proc.stdout) == (thread == "thread")  # a live thread is waited for
+    assert "logged before the exit" in log_file.read_text()

@@ -1,7 +1,9 @@
 """Rerun logging shared by the stages: one explicit recording per ``.rrd`` file.
 
 Long series go through ``send_columns`` (one call per entity, not one ``log``
-per frame). Positions are logged in mm in the chest-plate (or lab) frame with
+per frame). The Rerun SDK is imported by the functions that use it, not with
+the module: the runner imports this module on every start, and a warm run
+that links cached recordings needs no SDK (0.6-0.8 s of start-up). Positions are logged in mm in the chest-plate (or lab) frame with
 z up; times on a ``time`` timeline in seconds.
 """
 
@@ -14,15 +16,17 @@ import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
 from pipeline.core.io import atomic_path, link_or_copy
 from pipeline.core.trials import TrialKey, key_label
 from pipeline.core.types import FloatArray
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +100,7 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint:
     blueprint : rerun.blueprint.Blueprint, optional
         Default layout the viewer opens on.
     """
+    import rerun as rr
     path = Path(path)
     rec = rr.RecordingStream(application_id, recording_id=_run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
     with atomic_path(path) as tmp:
@@ -107,6 +112,7 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint:
 
 
 def _time_index(time_s: FloatArray) -> list[rr.TimeColumn]:
+    import rerun as rr
     return [rr.TimeColumn(TIMELINE, duration=np.asarray(time_s, dtype=float))]
 
 
@@ -123,6 +129,7 @@ def log_point_series(
 
     NaN points (occluded markers) are dropped from their frame.
     """
+    import rerun as rr
     points_mm = np.asarray(points_mm, dtype=float)
     visible = np.all(np.isfinite(points_mm), axis=-1)
     lengths = visible.sum(axis=1)
@@ -154,6 +161,7 @@ def log_skeleton_series(
     chain_mm : array, shape (n_frames, n_points, 3)
         The chain's points in order (e.g. shoulder, elbow, wrist, hand).
     """
+    import rerun as rr
     chain_mm = np.asarray(chain_mm, dtype=float)
     n = chain_mm.shape[0]
     rec.send_columns(
@@ -175,6 +183,7 @@ def log_scalar_series(
 
     Column ``j`` goes to ``{entity_prefix}/{names[j]}``; NaN samples are skipped.
     """
+    import rerun as rr
     values = np.asarray(values, dtype=float)
     time_s = np.asarray(time_s, dtype=float)
     for j, name in enumerate(names):
@@ -234,15 +243,23 @@ def recording_stamp(path: str | Path) -> tuple[str, str] | None:
     return (stores[0].application_id, stores[0].recording_id) if stores else None
 
 
-class _StoredBlueprint(rrb.Blueprint):
-    """A blueprint read back from a file: its chunks re-sent as they are (the file's default layout, for :func:`restamp`)."""
+def _stored_blueprint(chunks: Any) -> "rrb.Blueprint":
+    """A blueprint read back from a file: its chunks re-sent as they are (the file's default layout, for :func:`restamp`).
 
-    def __init__(self, chunks: Any) -> None:  # a rerun.chunk.LazyChunkStream of the blueprint store
-        super().__init__()
-        self._chunks = chunks
+    ``chunks`` is a ``rerun.chunk.LazyChunkStream`` of the file's blueprint
+    store. The class is made here because its base class is the SDK's, which
+    this module imports only when it logs.
+    """
+    import rerun.blueprint as rrb
 
-    def _log_to_stream(self, stream: rr.RecordingStream) -> None:
-        stream.send_chunks(self._chunks)
+    class StoredBlueprint(rrb.Blueprint):
+        def __init__(self) -> None:
+            super().__init__()
+
+        def _log_to_stream(self, stream: "rr.RecordingStream") -> None:
+            stream.send_chunks(chunks)
+
+    return StoredBlueprint()
 
 
 def restamp(source: str | Path, destination: str | Path, recording_id: str,
@@ -261,6 +278,7 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
     Path
         ``destination``.
     """
+    import rerun as rr
     from rerun.chunk import RrdReader
 
     source, destination = Path(source), Path(destination)
@@ -271,7 +289,7 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
     blueprints = reader.blueprints()
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
     with atomic_path(destination) as tmp:
-        rec.save(tmp, default_blueprint=_StoredBlueprint(reader.stream(store=blueprints[0])) if blueprints else None)
+        rec.save(tmp, default_blueprint=_stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None)
         rec.send_chunks(reader.stream())
         rec.flush()
         rec.disconnect()
@@ -314,6 +332,7 @@ def link_recording(source: str | Path, destination: str | Path) -> None:
 
 def trial_blueprint(root: str = "/") -> rrb.Blueprint:
     """Default layout: the 3D scene beside the joint-angle time series, of the entities under ``root``."""
+    import rerun.blueprint as rrb
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="markers and skeleton", origin=root),
@@ -359,6 +378,7 @@ def log_trial(
     float
         The offset at which the next trial should start.
     """
+    import rerun as rr
     t = offset_s + np.asarray(time_s, dtype=float)
     for name, points in (markers_mm or {}).items():
         log_point_series(rec, f"{entity}/markers/{name}", t, points, color=_MARKER_COLORS.get(name))

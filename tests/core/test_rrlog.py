@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun as rr
 
 from pipeline.core import rrlog
 
@@ -41,7 +42,7 @@ def test_recording_holds_points_chains_and_series(tmp_path: Path) -> None:
 def test_a_crash_leaves_no_recording(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError):
         with rrlog.recording(tmp_path / "y.rrd", "test") as rec:
-            rec.log("p", rrlog.rr.Points3D([[0, 0, 0]]))
+            rec.log("p", rr.Points3D([[0, 0, 0]]))
             raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
 
@@ -53,7 +54,7 @@ def test_a_run_s_recordings_share_one_recording_and_application_id(tmp_path: Pat
         rid = rrlog.set_run(rrlog.run_recording_id({"fpca": "k1"}, {"trials": "sample"}))
         for name in ("a.rrd", "b.rrd"):
             with rrlog.recording(tmp_path / name) as rec:
-                rec.log("p", rrlog.rr.Points3D([[0, 0, 0]]))
+                rec.log("p", rr.Points3D([[0, 0, 0]]))
     finally:
         rrlog.set_run(None)
     stores = [RrdReader(str(tmp_path / n)).recordings()[0] for n in ("a.rrd", "b.rrd")]
