@@ -72,6 +72,7 @@ import yaml
 
 from pipeline.core.cluster_model import ClusterMarkerSet, cluster_model_from_static
 from pipeline.core.errors import ConfigError
+from pipeline.core.io import parse_yaml
 from pipeline.core.markers import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.tasks import TASKS
 from pipeline.core.trials import TrialKey
@@ -427,7 +428,7 @@ def load_markerset(path: Path) -> MarkerSet:
     """Read and validate a marker-set file (module docstring); ConfigError naming the file and the key."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = parse_yaml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read marker-set file {path}: {exc}") from exc
     except yaml.YAMLError as exc:

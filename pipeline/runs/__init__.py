@@ -15,9 +15,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
 
 from pipeline.core.errors import TrackingError
+from pipeline.core.io import parse_yaml
 from pipeline.core.tracking import STAGE_ORDER, open_client, param_name, read_record, record_metrics
 
 Row = dict[str, Any]
@@ -30,7 +30,7 @@ def job_folders(folder: Path) -> list[Path]:
 
 def folder_row(job: Path) -> Row:
     """One run folder's row: its overrides, output keys and metrics (recomputed from its outputs)."""
-    overrides = yaml.safe_load((job / ".hydra" / "overrides.yaml").read_text()) or []
+    overrides = parse_yaml((job / ".hydra" / "overrides.yaml").read_text()) or []
     record = read_record(job)
     return {"job": job.name, "overrides": dict(param_name(o) for o in overrides),
             "outputs": {stage: entry["key"] for stage, entry in record.items()}, "metrics": record_metrics(record)}

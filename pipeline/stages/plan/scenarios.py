@@ -30,6 +30,7 @@ import yaml
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
+from pipeline.core.io import parse_yaml
 
 @dataclass(frozen=True)
 class ScenarioData:
@@ -59,7 +60,7 @@ def load_scenarios(path: str | Path) -> ScenarioData:
     if not path.exists():
         raise ConfigError(f"plan.scenarios_file: {path} does not exist")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = parse_yaml(path.read_text())
     except yaml.YAMLError as exc:
         raise DataError(f"{path} is not valid YAML: {exc}") from exc
     if not isinstance(raw, dict) or "tasks" not in raw or "obstacles" not in raw:

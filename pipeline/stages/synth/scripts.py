@@ -16,6 +16,7 @@ import yaml
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError
+from pipeline.core.io import parse_yaml
 from pipeline.core.schemas import JOINT_COLUMNS
 
 MOVE_KINDS = ("reach", "transport", "return")
@@ -77,7 +78,7 @@ def _read_yaml(path: Path) -> dict:
     if not path.exists():
         raise ConfigError(f"synth script file {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = parse_yaml(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path} is not valid YAML: {exc}") from exc
     if not isinstance(data, dict):
