@@ -79,6 +79,20 @@ def _temporary_sibling(path: Path) -> Path:
     return path.with_name(temporary_name(path.name))
 
 
+def swap_folder(new: Path, path: Path) -> None:
+    """Put the folder ``new`` in place of the folder ``path``, which is renamed aside, then removed.
+
+    At every moment ``path`` is either the old folder whole or the new one
+    whole (the gap between the two renames is the only moment it is absent);
+    the old one is left under a temporary name if its removal is cut short,
+    for :func:`clean_stale_temporaries`.
+    """
+    old = _temporary_sibling(path)
+    path.rename(old)
+    new.rename(path)
+    shutil.rmtree(old, ignore_errors=True)
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it into place on success.
@@ -92,10 +106,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         if path.is_dir() and tmp.is_dir():
-            old = _temporary_sibling(path)
-            path.rename(old)
-            tmp.rename(path)
-            shutil.rmtree(old)
+            swap_folder(tmp, path)
         else:
             os.replace(tmp, path)
     finally:

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.core.errors import DataError
-from pipeline.core.io import read_json, temporary_name, write_json
+from pipeline.core.io import read_json, swap_folder, temporary_name, write_json
 
 log = logging.getLogger(__name__)
 
@@ -115,10 +115,7 @@ class StageOutput:
             yield tmp
             write_json({**self.description, "key": self.key, "stage": self.stage}, tmp / OUTPUT_FILE)
             if replace and self.is_complete():
-                old = parent / temporary_name(f"{self.key}-replaced")
-                self.folder.rename(old)
-                tmp.rename(self.folder)
-                shutil.rmtree(old, ignore_errors=True)
+                swap_folder(tmp, self.folder)
                 return
             try:
                 tmp.rename(self.folder)
