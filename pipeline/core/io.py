@@ -22,7 +22,6 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-import yaml
 
 from pipeline.core.errors import DataError, MissingInputError
 
@@ -210,15 +209,6 @@ def read_table(
     if missing:
         raise DataError(f"{path} lacks column(s) {missing}; it has {table.column_names}")
     return table
-
-
-def parse_yaml(text: str) -> Any:
-    """YAML text as Python objects: the safe subset, parsed by libyaml's C parser when PyYAML has it.
-
-    Same result as ``yaml.safe_load``, about 7x faster (synth's task scripts
-    are parsed on every start-up); errors are ``yaml.YAMLError`` as there.
-    """
-    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def write_json(obj: Any, path: str | Path) -> Path:

@@ -72,7 +72,7 @@ import yaml
 
 from pipeline.core.cluster_model import ClusterMarkerSet, cluster_model_from_static
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import parse_yaml
+from pipeline.core.yaml_text import parse_yaml
 from pipeline.core.markers import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.tasks import TASKS
 from pipeline.core.trials import TrialKey

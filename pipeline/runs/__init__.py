@@ -17,7 +17,7 @@ from typing import Any
 
 
 from pipeline.core.errors import TrackingError
-from pipeline.core.io import parse_yaml
+from pipeline.core.yaml_text import parse_yaml
 from pipeline.core.tracking import STAGE_ORDER, open_client, param_name, read_record, record_metrics
 
 Row = dict[str, Any]

@@ -30,7 +30,7 @@ import yaml
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.io import parse_yaml
+from pipeline.core.yaml_text import parse_yaml
 
 @dataclass(frozen=True)
 class ScenarioData:

@@ -16,7 +16,7 @@ import yaml
 from pipeline.core.arm import N_JOINTS
 from pipeline.core.types import FloatArray
 from pipeline.core.errors import ConfigError
-from pipeline.core.io import parse_yaml
+from pipeline.core.yaml_text import parse_yaml
 from pipeline.core.schemas import JOINT_COLUMNS
 
 MOVE_KINDS = ("reach", "transport", "return")
