@@ -21,8 +21,9 @@ A stage is a module with these functions:
 Every stage writes into a keyed folder (:mod:`pipeline.core.store`): synth its
 raw dataset into ``data/raw/<dataset>/<key>/``, every later stage into
 ``<processed>/<stage>/<key>/``, where the key hashes the stage's settings, the
-keys of the outputs it reads, the stage's format version and the code that
-computes it. A stage whose output for the key is already there and whole (its
+keys of the outputs it reads, the stage's format version, the code that
+computes it and the versions of the libraries it computes with
+(:func:`pipeline.core.code_version.library_versions`). A stage whose output for the key is already there and whole (its
 manifests check out) is not recomputed: the log says so and names the key,
 and its run files (recordings, figures, summaries, plan reports) are copied
 into this run's folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
@@ -48,7 +49,7 @@ from pipeline.config import Config, resolve_config
 from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
 from pipeline.core.artifacts.raw import LATEST, dataset_lock, holds_unkeyed_dataset
-from pipeline.core.code_version import stage_code_version
+from pipeline.core.code_version import library_versions, stage_code_version
 from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
 from pipeline.core.io import clean_stale_temporaries, link_or_copy, write_json
@@ -125,9 +126,11 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
             spec = specs[name]
             module = spec.load()
             inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
-            settings, code = module.settings(cfg), code_version(name)
-            key = output_key(name, spec.format_version, {"settings": settings, "code": code}, inputs)
-            description = {"format_version": spec.format_version, "code": code, "settings": settings, "inputs": inputs}
+            settings, code, libraries = module.settings(cfg), code_version(name), library_versions()
+            key = output_key(name, spec.format_version, {"settings": settings, "code": code, "libraries": libraries},
+                             inputs)
+            description = {"format_version": spec.format_version, "code": code, "libraries": libraries,
+                           "settings": settings, "inputs": inputs}
             if name != "synth":  # the recording in the folder was made with these (synth keeps its own apart)
                 description["rerun"] = asdict(cfg.rerun)
             home = ctx.dataset_dir if name == "synth" else None

@@ -19,7 +19,8 @@ the package's ``__init__.py``, which is counted); ``importlib.import_module``
 with a literal ``"pipeline...."`` name counts too. Importing a module runs
 the ``__init__.py`` of every package on its path, so those are counted (and
 their own imports followed). Third-party modules are not followed: their
-versions are the environment's, not this package's code.
+versions are the environment's, not this package's code, and enter the key
+on their own (:func:`library_versions`).
 
 The config schema (``pipeline/config``) follows the same rule, the
 consistent one: a stage's resolved settings are already in its key (its
@@ -47,6 +48,14 @@ where that cannot vouch for every import (an ``import`` after a ``:`` or a
 "import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), more
 than ten times slower (none of the stages' closures needs it today).
 
+The libraries whose numbers a stage output holds (numpy, scipy, scikit-fda,
+...: :data:`LIBRARIES`) enter every key by their installed versions, so an
+upgrade that could change a result by a rounding recomputes the outputs
+instead of serving ones that a fresh run would no longer reproduce bit for
+bit. Every stage's key holds the whole list: a stage's results also depend on
+libraries it reaches only through another (scikit-fda through scikit-learn
+and scipy), which an import scan does not see.
+
 The result is deterministic: files are hashed in the sorted order of their
 posix paths relative to the package folder, each as its path and its bytes.
 """
@@ -58,6 +67,7 @@ import hashlib
 import os
 import re
 from functools import lru_cache
+from importlib import metadata
 from pathlib import Path
 
 
@@ -334,3 +344,20 @@ def stage_code_version(package: Path, stage: str) -> str:
         digest.update(f"{rel}\0{len(data)}\0".encode())
         digest.update(data)
     return digest.hexdigest()[:16]
+
+
+#: The third-party distributions whose code computes or writes the stages' outputs (their versions are in every key).
+LIBRARIES = ("numpy", "scipy", "numba", "pandas", "pyarrow", "scikit-fda", "scikit-learn", "movement-primitives",
+             "dtaidistance", "ezc3d", "rerun-sdk")
+
+
+@lru_cache(maxsize=1)
+def library_versions() -> dict[str, str]:
+    """The installed version of each of :data:`LIBRARIES` (``"absent"`` for one not installed), read once per process."""
+    versions = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "absent"
+    return versions

@@ -235,3 +235,23 @@ def test_on_a_copy_of_the_package_an_unimported_core_module_leaves_a_stage_valid
     edit(copy / "core/humanlike.py")
     after = {s: stage_code_version(copy, s) for s in ("normalize", "plan")}
     assert after["normalize"] == before["normalize"] and after["plan"] != before["plan"]
+
+
+def test_library_versions_are_the_installed_ones_and_enter_the_keys(tmp_path, monkeypatch) -> None:
+    from importlib import metadata
+
+    from pipeline.config import resolve_config
+    from pipeline.core import code_version as cv
+    from pipeline.core.context import RunContext
+    from tests.pipeline_helpers import compose_config, data_overrides
+
+    versions = cv.library_versions()
+    assert set(versions) == set(cv.LIBRARIES) and versions["numpy"] == metadata.version("numpy")
+    cfg = resolve_config(compose_config(["+stage=fpca", *data_overrides(tmp_path)]))
+    ctx = RunContext.from_config(cfg, tmp_path / "run")
+    before = runner.stage_outputs(cfg, ctx, ["fpca"])
+    assert before["fpca"].description["libraries"] == versions
+    assert runner.stage_outputs(cfg, ctx, ["fpca"])["fpca"].key == before["fpca"].key
+    monkeypatch.setattr(runner, "library_versions", lambda: {**versions, "scipy": "0.0.1"})
+    after = runner.stage_outputs(cfg, ctx, ["fpca"])
+    assert set(after) == set(before) and all(after[s].key != before[s].key for s in before)  # every stage reads scipy's numbers
