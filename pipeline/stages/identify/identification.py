@@ -225,8 +225,8 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
         residual_rms = np.sqrt(_per_trial_sum(resid, off) / used_count)
     no_marker = _flag_frames(res.flags, FLAG_NO_MARKER, off)
     support_missing = _flag_frames(res.flags, FLAG_SUPPORT_MISSING, off)
-    clamped = _flag_frames(res.flags, FLAG_CLAMPED, off)
-    pinned = (res.flags & FLAG_CLAMPED).astype(bool)
+    pinned = (res.flags & FLAG_CLAMPED).astype(bool)  # frames on a D_q limit
+    clamped = _per_trial_sum(pinned.astype(np.int64), off)
     with np.errstate(invalid="ignore", divide="ignore"):
         clamped_rms = np.sqrt(_per_trial_sum(np.where(pinned, resid, 0.0), off)
                               / _per_trial_sum(np.where(pinned, res.n_used, 0).astype(np.int64), off))
