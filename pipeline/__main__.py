@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from pipeline.config import register_configs
 from pipeline.core.context import RunContext
 from pipeline.core.errors import PipelineError
+from pipeline.core.parallel import release_workers
 from pipeline.sweep import mark_failed
 
 register_configs()
@@ -53,10 +54,12 @@ def exit_without_teardown(code: int = 0) -> None:
     """End the process once the run is complete, without the interpreter's teardown (0.5-1 s of freeing modules).
 
     Everything the run wrote is already closed and renamed into place; the
-    ``atexit`` handlers (Rerun's, joblib's) and the log handlers still run
+    process pool's idle workers are stopped (:func:`pipeline.core.parallel.release_workers`),
+    the ``atexit`` handlers (Rerun's, joblib's) and the log handlers still run
     and the standard streams are flushed. With a non-daemon thread still
     running, the process exits the normal way, which waits for it.
     """
+    release_workers()  # the process pool's idle workers (its manager thread would hold up the exit)
     if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
         sys.exit(code)
     atexit._run_exitfuncs()

@@ -177,6 +177,22 @@ def _worker_env(n_workers: int) -> dict[str, str]:
     return {var: os.environ.get(var, threads) for var in THREAD_VARS}
 
 
+#: The process pools :func:`map_local` used in this process (joblib's reusable one, kept between stages).
+_POOLS: list[Any] = []
+
+
+def release_workers() -> None:
+    """Stop the worker processes of the pools this process used (when its run is over).
+
+    Between jobs the workers hold nothing, so they are killed rather than
+    asked to finish: loky's own shutdown at exit waits on each, 1-2 s after
+    evaluate, whose workers hold the most memory. The pool is made anew if
+    :func:`map_local` runs again.
+    """
+    while _POOLS:
+        _POOLS.pop().shutdown(wait=True, kill_workers=True)
+
+
 def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Iterator[Any]:
     """Yield ``fn(*job)`` for every job, in order, from a pool of ``n_jobs`` processes on this machine (-1: all cores).
 
@@ -207,6 +223,8 @@ def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Ite
     # Arguments are pickled to the workers, not memmapped: memmapped job arguments leave temporary files
     # that only joblib's Parallel cleans up (the resource tracker warns of them at exit).
     executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers), max_nbytes=None)
+    if executor not in _POOLS:
+        _POOLS.append(executor)
     pending: deque[Any] = deque()
     todo = iter(jobs)
     try:

@@ -242,3 +242,29 @@ def test_the_local_pool_runs_no_further_ahead_than_the_caller_takes(tmp_path) ->
     assert [r[0] for r in [first, *rest]] == list(range(16))
     assert len({r[1] for r in [first, *rest]}) == 2 and os.getpid() not in {r[1] for r in rest}
     assert n_started <= IN_FLIGHT_PER_WORKER * 2 + 1
+
+
+def _worker_pid(_: int) -> int:
+    return os.getpid()
+
+
+def _children(pid: int) -> set[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return {int(c) for c in path.read_text().split()} if path.exists() else set()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_released_workers_are_gone_and_the_pool_is_made_anew() -> None:
+    from pipeline.core.parallel import map_local, release_workers
+
+    workers = set(map_local(_worker_pid, [(i,) for i in range(6)], 2))
+    assert os.getpid() not in workers and workers <= _children(os.getpid())
+    release_workers()
+    deadline = time.monotonic() + 10
+    while workers & _children(os.getpid()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not workers & _children(os.getpid())  # killed, not left idle
+    assert not [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    again = set(map_local(_worker_pid, [(i,) for i in range(4)], 2))
+    assert again and not again & workers  # a new pool of new processes
+    release_workers()
