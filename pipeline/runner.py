@@ -23,10 +23,11 @@ raw dataset into ``data/raw/<dataset>/<key>/``, every later stage into
 ``<processed>/<stage>/<key>/``, where the key hashes the stage's settings, the
 keys of the outputs it reads, the stage's format version, the code that
 computes it and the versions of the libraries it computes with
-(:func:`pipeline.core.code_version.library_versions`). A stage whose output for the key is already there and whole (its
-manifests check out) is not recomputed: the log says so and names the key,
-and its run files (recordings, figures, summaries, plan reports) are copied
-into this run's folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
+(:func:`pipeline.core.code_version.library_versions`). A stage whose output
+for the key is already there and whole (its manifests check out) is not
+recomputed: the log says so and names the key, and its run files
+(recordings, figures, summaries, plan reports) are copied into this run's
+folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
 recompute on demand. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
 ``all``) is an alias of the newest key, ``data/raw/<dataset>/latest`` that of
 the newest raw dataset of the name, and the run's ``outputs.json`` lists the

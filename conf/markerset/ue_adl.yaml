@@ -42,4 +42,4 @@ model:                    # the cluster marker model (pipeline/core/cluster_mode
   kind: cluster
   shoulder_inset_mm: 25.0 # medial distance from the greater tubercle to the gleno-humeral centre
   moving_shoulder: true   # the shoulder centre follows the right acromion cluster (a translation of the chain's base)
-  functional_joints: true # shoulder and elbow centres from the clusters' recorded motion (landmarks: first guess)
+  functional_joints: true # shoulder, elbow and wrist centres from the clusters' recorded motion (landmarks: first guess)

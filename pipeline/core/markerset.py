@@ -48,8 +48,8 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     tubercle to the shoulder centre; ``moving_shoulder``, default false: the
     shoulder centre follows the ``right_acromion`` cluster frame by frame, a
     translation of the chain's base, :mod:`pipeline.core.shoulder_motion`;
-    ``functional_joints``, default false: the shoulder and elbow centres are
-    the points the clusters' recorded motion shows them to turn about,
+    ``functional_joints``, default false: the shoulder, elbow and wrist centres
+    are the points the clusters' recorded motion shows them to turn about,
     starting from the landmark estimates, :mod:`pipeline.core.functional_joints`).
     Options of a model belong here.
 
@@ -165,7 +165,7 @@ class ModelOptions:
         ``cluster``: the shoulder centre follows the trunk's ``right_acromion`` cluster (the arm-side
         one) frame by frame (:attr:`pipeline.core.cluster_model.ClusterMarkerSet.moving_shoulder`).
     functional_joints : bool
-        ``cluster``: the shoulder and elbow centres come from the subject's recorded motion
+        ``cluster``: the shoulder, elbow and wrist centres come from the subject's recorded motion
         (:mod:`pipeline.core.functional_joints`), the landmarks giving only the first guess.
     """
 
@@ -337,7 +337,7 @@ class MarkerSet:
         static_lab_mm : dict of str to array, shape (3,), optional
             Mean lab-frame position of every static-trial marker (required by a ``cluster`` model).
         centres_mm : dict of str to array, shape (3,), optional
-            ``cluster``: joint centres (``shoulder``, ``elbow``) in the static trial's trunk frame
+            ``cluster``: joint centres (``shoulder``, ``elbow``, ``wrist``) in the static trial's trunk frame
             that replace the landmark estimates (functional centres).
         """
         if self.model.kind == ModelKind.rigid_support:

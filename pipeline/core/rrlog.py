@@ -1,10 +1,12 @@
 """Rerun logging shared by the stages: one explicit recording per ``.rrd`` file.
 
 Long series go through ``send_columns`` (one call per entity, not one ``log``
-per frame). The Rerun SDK is imported by the functions that use it, not with
-the module: the runner imports this module on every start, and a warm run
-that links cached recordings needs no SDK (0.6-0.8 s of start-up). Positions are logged in mm in the chest-plate (or lab) frame with
+per frame). Positions are logged in mm in the chest-plate (or lab) frame with
 z up; times on a ``time`` timeline in seconds.
+
+The Rerun SDK is imported by the functions that use it, not with the module:
+the runner imports this module on every start, and a warm run that links
+cached recordings needs no SDK (0.6-0.8 s of start-up).
 """
 
 from __future__ import annotations
@@ -253,9 +255,6 @@ def _stored_blueprint(chunks: Any) -> "rrb.Blueprint":
     import rerun.blueprint as rrb
 
     class StoredBlueprint(rrb.Blueprint):
-        def __init__(self) -> None:
-            super().__init__()
-
         def _log_to_stream(self, stream: "rr.RecordingStream") -> None:
             stream.send_chunks(chunks)
 

@@ -308,5 +308,5 @@ def write_file_manifests(folder: Path) -> None:
     for name in PARQUET_FILES:
         path = folder / name
         if path.exists():
-            write_manifest(path, Manifest(artifact="raw", format_version=1, producer="synth",
+            write_manifest(path, Manifest(artifact="raw", format_version=1, producer=PRODUCER,
                                           rows=int(pq.ParquetFile(path).metadata.num_rows)))
