@@ -60,7 +60,7 @@ def main() -> None:
 
     import pyarrow.parquet as pq
 
-    from pipeline.core.markers import PARAM_NAMES
+    from pipeline.core.markers.models import PARAM_NAMES
 
     work = Path(tempfile.mkdtemp(prefix="bench-cal-id-"))
     if not args.keep:

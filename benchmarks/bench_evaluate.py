@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import print_table, timer, write_json  # noqa: E402
+from pipeline.core.motion.trajectory import BasisInterpolant  # noqa: E402
 from pipeline.stages.evaluate.methods import FpcaMap, ProMPMethod, fit_score_prior  # noqa: E402
-from pipeline.core.trajectory import BasisInterpolant  # noqa: E402
 from tests.plan.demo_basis import demo_basis  # noqa: E402
 
 Q0 = np.array([-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65])

@@ -40,7 +40,7 @@ def _default_joints(raw_root: Path, processed_root: Path) -> Path:
     """The default settings' identified joint angles, else the true ones of their raw dataset (both keyed folders)."""
     from pipeline import runner
     from pipeline.config import compose_config, resolve_config
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs.context import RunContext
 
     cfg = resolve_config(compose_config([f"paths.root={REPO}", f"paths.raw={raw_root}", f"paths.processed={processed_root}"]))
     ctx = RunContext.from_config(cfg, ".")
@@ -94,12 +94,12 @@ def main() -> None:
 
     import pyarrow.parquet as pq
 
-    from pipeline.config import compose_config, resolve_config
-    from pipeline.core.context import RunContext
-    from pipeline.core.rejections import Rejections
-    from pipeline.core.functional_pca import fit_all_joints
     from pipeline import runner
+    from pipeline.config import compose_config, resolve_config
     from pipeline.core.artifacts.joints import write_joints_table
+    from pipeline.core.artifacts.rejections import Rejections
+    from pipeline.core.motion.functional_pca import fit_all_joints
+    from pipeline.core.runs.context import RunContext
     from pipeline.stages.normalize.joint_trials import JointTrial, clean_trial, split_trials
     from pipeline.stages.normalize.time_warping import PaddedTrials, apply_affine_warps, normalize_trials
 

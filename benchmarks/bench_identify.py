@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import shutil
 import dataclasses
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -123,7 +123,7 @@ def ensure_dataset(raw: str | None, work: Path) -> Path:
         return Path(raw)
     from pipeline import runner
     from pipeline.config import compose_config
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs.context import RunContext
 
     cfg = compose_config([f"paths.root={REPO}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
                           "dataset.name=bench", "dataset.subjects=2", "dataset.reps=1", "rerun=off",
@@ -147,12 +147,12 @@ def main() -> None:
     from joblib import Parallel, delayed
     from threadpoolctl import threadpool_limits
 
-    from pipeline.stages.calibrate.calibration import calibrate_subject
     from pipeline.config import compose_config, resolve_config
-    from pipeline.core.markers import RigidSupportMarkerModel
     from pipeline.core.artifacts.raw import read_manifest
-    from pipeline.core.marker_chain import MarkerChain
-    from pipeline.core.subject_markers import load_subject
+    from pipeline.core.markers.chain import MarkerChain
+    from pipeline.core.markers.models import RigidSupportMarkerModel
+    from pipeline.core.subjects.loading import load_subject
+    from pipeline.stages.calibrate.calibration import calibrate_subject
 
     work = Path(tempfile.mkdtemp(prefix="bench-identify-"))
     if not args.keep:

@@ -37,16 +37,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.config import Config  # noqa: E402
-from pipeline.core.arm import ArmGeometry  # noqa: E402
-from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
 from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
-from pipeline.stages.plan.experiment import plan_scenario  # noqa: E402
+from pipeline.config import Config  # noqa: E402
+from pipeline.core.arm.geometry import ArmGeometry  # noqa: E402
+from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
+from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
+from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window  # noqa: E402
+from pipeline.stages.plan.experiment import plan_scenario, planner_geometry  # noqa: E402
 from pipeline.stages.plan.free_motion import closed_form  # noqa: E402
-from pipeline.core.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances  # noqa: E402
 from pipeline.stages.plan.scenarios import load_scenarios  # noqa: E402
-from pipeline.core.trajectory import BasisInterpolant, resolve_window  # noqa: E402
 
 N_WAYPOINTS = 100
 
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = Config()  # the default options, as a default run has them
     settings = cfg.plan
-    geometry = settings.geometry(cfg.arm)
+    geometry = planner_geometry(settings, cfg.arm)
     limits = np.asarray(cfg.arm.joint_limits_rad, dtype=float)
     if args.basis:
         basis = read_basis(Path(args.basis))

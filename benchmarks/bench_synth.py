@@ -35,7 +35,7 @@ def main() -> None:
 
     from pipeline import runner
     from pipeline.config import resolve_config
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs.context import RunContext
     from pipeline.stages.synth.writer import write_dataset
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench-synth-"))

@@ -31,8 +31,8 @@ import numpy as np
 from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
-from pipeline.core.arm import N_JOINTS, ArmGeometry
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS, ArmGeometry
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.plan.obstacles import ObstacleField
 
 

@@ -8,7 +8,7 @@ import gc
 # collecting: the collector stays off until the first stage starts work (:func:`_collect_from_now_on`).
 gc.disable()
 
-from pipeline.core import mlflow_sidecar
+from pipeline.core.runs import mlflow_sidecar
 
 # MLflow's ~2 s import starts now in a helper process, beside everything below (stopped if tracking is off).
 mlflow_sidecar.prefetch()
@@ -27,9 +27,9 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from pipeline.config import register_configs
-from pipeline.core.context import RunContext
-from pipeline.core.errors import PipelineError
-from pipeline.core.parallel import release_workers
+from pipeline.core.runs.context import RunContext
+from pipeline.core.runs.parallel import release_workers
+from pipeline.core.vocabulary.errors import PipelineError
 from pipeline.sweep import mark_failed
 
 register_configs()
@@ -54,7 +54,7 @@ def exit_without_teardown(code: int = 0) -> None:
     """End the process once the run is complete, without the interpreter's teardown (0.5-1 s of freeing modules).
 
     Everything the run wrote is already closed and renamed into place; the
-    process pool's idle workers are stopped (:func:`pipeline.core.parallel.release_workers`),
+    process pool's idle workers are stopped (:func:`pipeline.core.runs.parallel.release_workers`),
     the ``atexit`` handlers (Rerun's, joblib's) and the log handlers still run
     and the standard streams are flushed. With a non-daemon thread still
     running, the process exits the normal way, which waits for it.
@@ -107,7 +107,7 @@ def main(cfg: DictConfig) -> None:
     instead (:mod:`pipeline.sweep`) and the other jobs go on.
     """
     from pipeline import runner
-    from pipeline.core.tracking import RunTracker
+    from pipeline.core.runs.tracking import RunTracker
 
     hydra_cfg = HydraConfig.get()
     ctx = RunContext.from_config(cfg, hydra_cfg.runtime.output_dir)

@@ -3,7 +3,7 @@
 A stage is a module with these functions:
 
 * ``validate(cfg) -> None``: check what the typed config cannot check alone;
-  raise :class:`~pipeline.core.errors.ConfigError` naming the key. Called for
+  raise :class:`~pipeline.core.vocabulary.errors.ConfigError` naming the key. Called for
   every stage of the run at start-up, before any work.
 * ``settings(cfg) -> dict``: the stage's own resolved settings, everything
   that changes its output (the output key is computed from it).
@@ -18,12 +18,12 @@ A stage is a module with these functions:
   computed or reused, for what depends on more than the stage's settings
   (synth: the C3D export beside the dataset, its Rerun recording).
 
-Every stage writes into a keyed folder (:mod:`pipeline.core.store`): synth its
+Every stage writes into a keyed folder (:mod:`pipeline.core.runs.store`): synth its
 raw dataset into ``data/raw/<dataset>/<key>/``, every later stage into
 ``<processed>/<stage>/<key>/``, where the key hashes the stage's settings, the
 keys of the outputs it reads, the stage's format version, the code that
 computes it and the versions of the libraries it computes with
-(:func:`pipeline.core.code_version.library_versions`). A stage whose output
+(:func:`pipeline.core.runs.code_version.library_versions`). A stage whose output
 for the key is already there and whole (its manifests check out) is not
 recomputed: the log says so and names the key, and its run files
 (recordings, figures, summaries, plan reports) are copied into this run's
@@ -47,16 +47,16 @@ from types import ModuleType
 from typing import Any
 
 from pipeline.config import Config, resolve_config
-from pipeline.core import rrlog
 from pipeline.core.artifacts.manifest import verify_folder
 from pipeline.core.artifacts.raw import LATEST, dataset_lock, holds_unkeyed_dataset
-from pipeline.core.code_version import library_versions, stage_code_version
-from pipeline.core.context import RUN_FILES, RunContext, dataset_selection
-from pipeline.core.errors import ConfigError, MissingInputError, PipelineError
-from pipeline.core.io import clean_stale_temporaries, link_or_copy, write_json
-from pipeline.core.locks import exclusive_lock
-from pipeline.core.rejections import rejected_file
-from pipeline.core.store import StageOutput, move_aside, output_key, point_alias
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import clean_stale_temporaries, link_or_copy, write_json
+from pipeline.core.io.locks import exclusive_lock
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.code_version import library_versions, stage_code_version
+from pipeline.core.runs.context import RUN_FILES, RunContext, dataset_selection
+from pipeline.core.runs.store import StageOutput, move_aside, output_key, point_alias
+from pipeline.core.vocabulary.errors import ConfigError, MissingInputError, PipelineError
 from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
 
 log = logging.getLogger(__name__)
@@ -99,7 +99,7 @@ def code_version(stage: str) -> str:
     Part of every output key, so an output computed by other code is never
     reused as if these settings had made it. The files are the stage
     package's own and the closure of its ``pipeline.*`` imports, lazy ones
-    included (:func:`pipeline.core.code_version.stage_files`): an edit to
+    included (:func:`pipeline.core.runs.code_version.stage_files`): an edit to
     another stage or to a core module the stage does not import keeps its
     outputs valid. Computed once per process.
     """
@@ -163,7 +163,7 @@ def _link_run_file(source: str, destination: str) -> None:
 def _move_unkeyed_dataset(ctx: RunContext) -> None:
     """A raw dataset of the layout before keyed folders (its files directly in ``data/raw/<name>/``) is moved aside.
 
-    To ``data/raw/<name>.unkeyed/`` (:func:`pipeline.core.store.move_aside`), never deleted, so the
+    To ``data/raw/<name>.unkeyed/`` (:func:`pipeline.core.runs.store.move_aside`), never deleted, so the
     keyed datasets get a folder of their own; one warning names both. Under the dataset name's lock,
     so two runs do not both move it.
     """
@@ -180,11 +180,11 @@ def _move_unkeyed_dataset(ctx: RunContext) -> None:
 def _copy_run_files(folder: Path, run_dir: Path) -> None:
     """A stage output's run files (recordings, figures, summaries) into the run's folder.
 
-    Hard-linked (:func:`pipeline.core.io.link_or_copy`): outputs in the keyed folders are
+    Hard-linked (:func:`pipeline.core.io.files.link_or_copy`): outputs in the keyed folders are
     never changed in place, and evaluate's trajectories alone are over 100 MB; an edited
     shared file makes the cached output fail its manifest check, and it is recomputed.
     A recording made by a run of other settings is linked as a copy stamped with this
-    run's recording id (:func:`pipeline.core.rrlog.link_recording`; the stamped copies
+    run's recording id (:func:`pipeline.core.runs.rrlog.link_recording`; the stamped copies
     are kept beside it, in ``.stamped/``, and not copied themselves).
     """
     if (folder / RUN_FILES).is_dir():

@@ -1,6 +1,6 @@
 """Sweeps (``-m``): a failed job is marked and does not cut off the others.
 
-In a sweep, a job whose run fails with a :class:`~pipeline.core.errors.PipelineError`
+In a sweep, a job whose run fails with a :class:`~pipeline.core.vocabulary.errors.PipelineError`
 (a bad value in its part of the grid, a stage that processed nothing) writes
 ``FAILED`` (the error) into its job folder and returns, so the launcher goes on
 with the other jobs; :class:`FailedJobs`, a Hydra callback, lists the failed

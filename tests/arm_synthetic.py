@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm import axis_rotation
-from pipeline.core.markers import CHEST_LAYOUT_MM, NOMINAL_PARAMS, RigidSupportMarkerModel
+from pipeline.core.arm.chain import axis_rotation
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, NOMINAL_PARAMS, RigidSupportMarkerModel
 
 LIMITS = np.array(
     [[-3.0, 1.5], [-1.8, 1.6], [-1.7, 1.7], [-0.3, 2.7], [-2.2, 1.2], [-1.3, 1.3], [-0.7, 1.0]]
@@ -82,7 +82,7 @@ def make_trial(
         mk = rng.integers(16)
         a = rng.integers(0, n_frames - gap_frames)
         arm_noisy[a:a + gap_frames, mk] = np.nan
-    from pipeline.core.chest_frame import arm_in_chest_frame
+    from pipeline.core.markers.chest import arm_in_chest_frame
 
     arm_chest, _ = arm_in_chest_frame(arm_noisy, chest_noisy, smooth_frames=smooth_frames)
     return SynthTrial(*key, t, q, arm_noisy, chest_noisy, arm_chest)

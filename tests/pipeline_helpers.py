@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import subprocess
-from dataclasses import replace
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from hydra.errors import ConfigCompositionException
@@ -12,9 +12,9 @@ from omegaconf import DictConfig
 
 from pipeline import runner
 from pipeline.config import CONF_DIR, CacheConfig, StageConfig, compose_config, resolve_config
-from pipeline.core.context import RunContext
-from pipeline.core.store import StageOutput
-from pipeline.core.errors import ConfigError
+from pipeline.core.runs.context import RunContext
+from pipeline.core.runs.store import StageOutput
+from pipeline.core.vocabulary.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 __all__ = ["CONF_DIR", "REPO", "STARTUP_ERRORS", "check_start_up", "compose_config", "data_overrides", "run_cli", "run_stage"]

@@ -7,12 +7,12 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from pipeline.core.artifacts.calibration import CALIBRATION_FILE
-from pipeline.core.rejections import rejected_file
-from pipeline.core.errors import ConfigError, StageFailed
-from pipeline.core.io import read_table
-from pipeline.core.markers import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.artifacts.raw import read_truth_subjects
-from pipeline.core.rrlog import recording_entities
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import read_table
+from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
 from tests.identify_helpers import copy_raw, damage, overrides_with
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pipeline.config.calibrate import CalibrateConfig
 from numpy.testing import assert_allclose
 
-from pipeline.core.marker_chain import MarkerChain
-from pipeline.core.markers import NOMINAL_PARAMS, RigidSupportMarkerModel
+from pipeline.config.calibrate import CalibrateConfig
+from pipeline.core.markers.chain import MarkerChain
+from pipeline.core.markers.models import NOMINAL_PARAMS, RigidSupportMarkerModel
 from pipeline.stages.calibrate.calibration import calibrate_subject, choose_frames
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 

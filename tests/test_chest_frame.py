@@ -1,13 +1,14 @@
-"""Arm markers in the chest-plate frame (pipeline.core.chest_frame)."""
+"""Arm markers in the chest-plate frame (pipeline.core.markers.chest)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.core.chest_frame import arm_in_chest_frame, fast_kabsch_frames, moving_average
-from pipeline.core.arm import axis_rotation
-from pipeline.core.markers import CHEST_LAYOUT_MM, kabsch_frames
+from pipeline.core.arm.chain import axis_rotation
+from pipeline.core.markers.chest import arm_in_chest_frame
+from pipeline.core.markers.models import CHEST_LAYOUT_MM
+from pipeline.core.markers.rigid import fast_kabsch_frames, kabsch_frames, moving_average
 
 
 def moving_plate(rng: np.random.Generator, n: int, noise_mm: float):
@@ -66,7 +67,7 @@ def test_moving_average_keeps_gaps_and_edges() -> None:
 def test_short_gaps_of_the_plate_are_bridged_long_ones_are_not() -> None:
     from scipy.spatial.transform import Rotation
 
-    from pipeline.core.chest_frame import bridge_pose_gaps
+    from pipeline.core.markers.rigid import bridge_pose_gaps
 
     n = 200
     angles = np.linspace(0.0, 0.2, n)

@@ -8,8 +8,8 @@ import pytest
 
 from pipeline import runner
 from pipeline.config import resolve_config
-from pipeline.core.context import RunContext
-from pipeline.core.errors import ConfigError
+from pipeline.core.runs.context import RunContext
+from pipeline.core.vocabulary.errors import ConfigError
 from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_cli, run_stage
 
 
@@ -42,7 +42,7 @@ def test_no_stage_and_unknown_stage_are_clear_errors(tmp_path: Path) -> None:
 
 
 def test_missing_input_names_the_stage_to_run_first(tmp_path: Path) -> None:
-    from pipeline.core.errors import MissingInputError
+    from pipeline.core.vocabulary.errors import MissingInputError
 
     with pytest.raises(MissingInputError, match=r"\+stage=synth"):
         run_stage("calibrate", data_overrides(tmp_path), tmp_path / "run")
@@ -88,7 +88,7 @@ def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_pat
     import subprocess
     import sys
 
-    from pipeline.core.io import temporary_name
+    from pipeline.core.io.files import temporary_name
     from tests.pipeline_helpers import run_stage
 
     dead_pid = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
@@ -157,7 +157,7 @@ def _start(name: str) -> None:
 
 def test_every_stage_checks_its_inputs_before_any_starts(tmp_path: Path) -> None:
     """Earlier stages of the same run count as present; a missing input of a later one fails before the first starts."""
-    from pipeline.core.errors import MissingInputError
+    from pipeline.core.vocabulary.errors import MissingInputError
 
     overrides = data_overrides(tmp_path)
     cfg = compose_config(["+stage=[synth,calibrate,identify,normalize,fpca]", *overrides])

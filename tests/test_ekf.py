@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.core.marker_chain import MarkerChain, pose_from_supports
-from pipeline.core.markers import RigidSupportMarkerModel
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
+from pipeline.core.markers.chain import MarkerChain, pose_from_supports
+from pipeline.core.markers.models import RigidSupportMarkerModel
+from pipeline.core.vocabulary.columns import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.stages.identify.ekf import initial_states, run_ekf
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 

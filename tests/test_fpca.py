@@ -17,10 +17,16 @@ from skfda.preprocessing.dim_reduction import FPCA
 from pipeline.config import FpcaConfig
 from pipeline.core.artifacts.fpca import SCORES_FILE, read_basis
 from pipeline.core.artifacts.normalized import read_normalized
-from pipeline.core.errors import DataError
-from pipeline.core.io import read_table
-from pipeline.core.rrlog import recording_entities
-from pipeline.core.functional_pca import fit_all_joints, fit_joint_fpca, quadrature_weights, reconstruct, time_average
+from pipeline.core.io.files import read_table
+from pipeline.core.motion.functional_pca import (
+    fit_all_joints,
+    fit_joint_fpca,
+    quadrature_weights,
+    reconstruct,
+    time_average,
+)
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.errors import DataError
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_as
 

@@ -7,17 +7,17 @@ import pyarrow.parquet as pq
 import pytest
 from numpy.testing import assert_array_equal
 
-from pipeline.core.errors import MissingInputError, StageFailed
-from pipeline.core.io import read_table
-from pipeline.core.markers import RigidSupportMarkerModel
-from pipeline.core.artifacts.raw import read_truth_joints
-from pipeline.core.rrlog import recording_entities
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.artifacts.joints import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING
-from pipeline.core.artifacts.joints import JOINTS, JOINTS_DIR, TRIALS_FILE
-from pipeline.core.rejections import rejected_file
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.trials import SubjectMarkers, TrialKey
+from pipeline.core.artifacts.joints import JOINTS, JOINTS_DIR, TRIALS_FILE
+from pipeline.core.artifacts.raw import read_truth_joints
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import read_table
+from pipeline.core.markers.models import RigidSupportMarkerModel
+from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.columns import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, JOINT_COLUMNS
+from pipeline.core.vocabulary.errors import MissingInputError, StageFailed
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.identify.identification import identify_markers
 from tests.arm_synthetic import LIMITS, make_trial, subject_params
 from tests.identify_helpers import copy_calibration, copy_raw, damage, overrides_with
@@ -226,7 +226,7 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
 
     from distributed import LocalCluster
 
-    caplog.set_level(logging.INFO, logger="pipeline.core.parallel")
+    caplog.set_level(logging.INFO, logger="pipeline.core.runs.parallel")
     ctx, base = identified
     with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False, dashboard_address=":0") as cluster:
         overrides = overrides_with(base, processed=tmp_path / "processed")

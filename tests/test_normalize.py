@@ -10,14 +10,14 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from pipeline.core.artifacts.joints import joints_partitions
 from pipeline.core.artifacts.normalized import NORMALIZED_SCHEMA, normalized_path, read_normalized
-from pipeline.core.errors import MissingInputError, StageFailed
-from pipeline.core.io import read_table
-from pipeline.core.rejections import rejected_file
-from pipeline.core.rrlog import recording_entities
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import read_table
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.errors import MissingInputError, StageFailed
+from pipeline.runner import run as run_stages
 from pipeline.stages.normalize import stage as normalize
 from pipeline.stages.normalize.joint_trials import Rejected, clean_trial, split_trials
 from pipeline.stages.normalize.time_warping import normalize_trials
-from pipeline.runner import run as run_stages
 from tests.joint_curves import make_dataset, stage_context, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_as
 

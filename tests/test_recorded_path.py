@@ -17,11 +17,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.config.chest import ChestFrameConfig
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.artifacts.raw import STATIC_FILE, read_manifest, trials_from_table
-from pipeline.core.io import read_table
-from pipeline.core.cluster_model import UE_ADL_RIGHT, cluster_model_from_static, static_pose
-from pipeline.core.subject_markers import load_subject, marker_model_for
-from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.core.io.files import read_table
+from pipeline.core.markers.clusters import UE_ADL_RIGHT, cluster_model_from_static, static_pose
+from pipeline.core.subjects.loading import load_subject, marker_model_for
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
@@ -119,7 +120,7 @@ def test_cluster_model_reproduces_the_static_trial() -> None:
     assert model.marker_names == UE_ADL_RIGHT.arm_markers and model.marker_set == "ue_adl_clusters"
     assert 200 < model.nominal_params[0] < 360 and 180 < model.nominal_params[1] < 300  # bone lengths, mm
     # At the static pose the nominal model puts every cluster marker where the static trial saw it.
-    from pipeline.core.cluster_model import trunk_frame
+    from pipeline.core.markers.clusters import trunk_frame
 
     R, o = trunk_frame(static, UE_ADL_RIGHT)
     seen = np.array([R.T @ (static[n] - o) for n in model.marker_names])
@@ -132,8 +133,8 @@ def test_cluster_model_reproduces_the_static_trial() -> None:
 
 def test_the_ue_adl_set_has_a_moving_shoulder_that_follows_the_right_acromion_cluster() -> None:
     """conf/markerset/ue_adl.yaml turns it on; the model carries the cluster at its static place in the trunk frame."""
-    from pipeline.core.cluster_model import trunk_frame
-    from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+    from pipeline.core.markers.clusters import trunk_frame
+    from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
     from pipeline.stages.synth.recordings import read_vicon_trajectories
 
     trial = read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002_static.csv")
@@ -157,7 +158,7 @@ def test_functional_joint_centres_fit_the_clusters_motion(identified) -> None:
     The landmark elbow that the upper-arm and forearm clusters carry lies tens of mm
     apart between the two during the movements; the functional one far less.
     """
-    from pipeline.core.subject_markers import functional_centres, manifest_markerset
+    from pipeline.core.subjects.loading import functional_centres, manifest_markerset
 
     ctx = identified
     manifest = read_manifest(ctx.raw_dir)
@@ -181,7 +182,7 @@ def test_functional_joint_centres_fit_the_clusters_motion(identified) -> None:
 
 def test_an_implausible_functional_centre_leaves_the_landmark(identified, monkeypatch, caplog) -> None:
     """A centre further from its landmark than MAX_FUNCTIONAL_SHIFT_MM is not used: the landmark model, and a warning."""
-    import pipeline.core.subject_markers as subject_markers
+    import pipeline.core.subjects.loading as subject_markers
 
     ctx = identified
     manifest = read_manifest(ctx.raw_dir)
@@ -190,7 +191,7 @@ def test_an_implausible_functional_centre_leaves_the_landmark(identified, monkey
     trial = trials_from_table(table, tuple(manifest["static_markers"]), where="static")[0]
     static_mm = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
     monkeypatch.setattr(subject_markers, "MAX_FUNCTIONAL_SHIFT_MM", 1.0)
-    with caplog.at_level("WARNING", logger="pipeline.core.subject_markers"):
+    with caplog.at_level("WARNING", logger="pipeline.core.subjects.loading"):
         model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
     np.testing.assert_array_equal(model.nominal_params, mset.marker_model(80.0, static_mm).nominal_params)
     assert sum("is not used" in r.getMessage() for r in caplog.records) == 3

@@ -12,13 +12,13 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.core import rrlog
 from pipeline.core.artifacts.calibration import CALIBRATION_FILE
 from pipeline.core.artifacts.joints import JOINTS_DIR
 from pipeline.core.artifacts.normalized import NORMALIZED_FILE
-from pipeline.core.errors import DataError
-from pipeline.core.io import read_json
-from pipeline.core.store import OUTPUT_FILE
+from pipeline.core.io.files import read_json
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.store import OUTPUT_FILE
+from pipeline.core.vocabulary.errors import DataError
 from tests.identify_helpers import overrides_with
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 

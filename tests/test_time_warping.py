@@ -18,13 +18,13 @@ from pipeline.stages.normalize.time_warping import (
     _accepted_warps,
     _warp_rejections,
     align_trials,
-    movement_spans,
     apply_affine_warps,
     choose_reference,
     choose_references,
     dtw_normalize,
     elastic_normalize,
     fit_affine_warps,
+    movement_spans,
     normalize_trials,
 )
 from tests.joint_curves import RATE_HZ, TaskProfile, compose_config, warped_trial

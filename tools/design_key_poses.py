@@ -15,7 +15,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.config import ArmConfig
-from pipeline.core.arm import ArmGeometry, arm_points_jacobian, forward_kinematics
+from pipeline.core.arm.chain import arm_points_jacobian, forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
 
 GEOMETRY = ArmGeometry(300.0, 260.0, 80.0)
 LIMITS = np.array(ArmConfig().joint_limits_rad)

@@ -3,7 +3,7 @@
 # forward reaching (-> task 9), drinking (12), combing hair (17), reaching
 # across (18); skin-marker clusters, no chest plate. The marker set, the file
 # naming and the task map are conf/markerset/ue_adl.yaml; the marker model is
-# built from each subject's static trial (pipeline/core/cluster_model.py).
+# built from each subject's static trial (pipeline/core/markers/clusters.py).
 dataset:
   name: ue_adl
   source: recorded

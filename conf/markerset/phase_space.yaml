@@ -1,8 +1,8 @@
-# The paper's Phase Space marker set, as the synthetic dataset has it (pipeline/core/markers.py):
+# The paper's Phase Space marker set, as the synthetic dataset has it (pipeline/core/markers/models.py):
 # rigid supports of 6 + 6 + 4 markers on the upper arm, forearm and hand, and a 4-marker chest
 # plate. Its file naming is that of the synthetic dataset's C3D export (synth.export=c3d):
 # S<subject>/S<subject>_T<paper task>_R<rep>.c3d. Every key is described in
-# pipeline/core/markerset.py and in README.md ("Bringing a lab's data").
+# pipeline/core/markers/markerset.py and in README.md ("Bringing a lab's data").
 name: phase_space
 description: Phase Space rigid supports (paper) and chest plate; the synthetic dataset's C3D export
 
@@ -80,7 +80,7 @@ segments:                 # support-local mm: x across the segment, y along it, 
       - [20.0, 18.0, 0.0]
 
 model:
-  kind: rigid_support     # the paper's 14 parameters (pipeline/core/markers.py)
+  kind: rigid_support     # the paper's 14 parameters (pipeline/core/markers/models.py)
   nominal:                # their first manual estimate (mm, rad): calibration refines it within D_p
     l_ua_mm: 300.0
     l_fa_mm: 260.0

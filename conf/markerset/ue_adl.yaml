@@ -1,6 +1,6 @@
 # The UE-ADL database's right-arm marker set (shared/data/ue_adl/README.md): Vicon, 100 Hz, mm;
 # skin-marker clusters of 4 on the upper arm, forearm and hand, no chest plate. Every key is
-# described in pipeline/core/markerset.py and in README.md ("Bringing a lab's data").
+# described in pipeline/core/markers/markerset.py and in README.md ("Bringing a lab's data").
 name: ue_adl
 description: UE-ADL database (Vicon), right arm, skin-marker clusters, sternum and acromion clusters
 
@@ -38,7 +38,7 @@ landmarks:                # static trial only: the joint centres' first estimate
   radial_styloid: RSPR    # wrist = mid-styloids
   ulnar_styloid: RSPU
 
-model:                    # the cluster marker model (pipeline/core/cluster_model.py) and its options
+model:                    # the cluster marker model (pipeline/core/markers/clusters.py) and its options
   kind: cluster
   shoulder_inset_mm: 25.0 # medial distance from the greater tubercle to the gleno-humeral centre
   moving_shoulder: true   # the shoulder centre follows the right acromion cluster (a translation of the chain's base)

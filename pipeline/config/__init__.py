@@ -3,7 +3,12 @@
 Hydra validates the composed YAML against :class:`Config` at start-up, so a
 misspelt key or a value of the wrong type fails before any work starts, naming
 the key. Each stage's options live in a module of their own in this package;
-this module assembles them and registers the schema in Hydra's ConfigStore.
+this module assembles them and registers the schema in Hydra's ConfigStore;
+:mod:`~pipeline.config.yaml_text` parses the project's other YAML files under
+``conf/`` (task scripts, plan scenarios, marker sets).
+
+May import only ``pipeline.core.vocabulary`` (types, enums, errors): the
+settings describe the models, they never build one.
 """
 
 from __future__ import annotations
@@ -22,8 +27,8 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from pipeline.config.arm import ArmConfig
-from pipeline.config.checks import require
 from pipeline.config.calibrate import CalibrateConfig
+from pipeline.config.checks import require
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.config.dataset import DatasetConfig
 from pipeline.config.evaluate import EvaluateConfig
@@ -33,7 +38,7 @@ from pipeline.config.normalize import NormalizeConfig
 from pipeline.config.plan import PlanConfig
 from pipeline.config.synth import SynthConfig
 from pipeline.config.tracking import TrackingConfig
-from pipeline.core.errors import ConfigError
+from pipeline.core.vocabulary.errors import ConfigError
 
 
 @dataclass
@@ -176,7 +181,7 @@ def resolve_config(cfg: DictConfig | Config) -> Config:
 
     ``OmegaConf.to_object`` builds the dataclasses, so each one's
     ``__post_init__`` check runs here (at start-up): a value out of range
-    raises :class:`~pipeline.core.errors.ConfigError` naming its key. Stages
+    raises :class:`~pipeline.core.vocabulary.errors.ConfigError` naming its key. Stages
     and the math receive these objects, never the raw config node.
     """
     if isinstance(cfg, Config):

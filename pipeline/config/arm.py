@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.config.checks import require
-from pipeline.core.types import FloatArray
+from pipeline.core.vocabulary.types import FloatArray
 
 
 @dataclass

@@ -8,7 +8,7 @@ from typing import Optional
 
 from pipeline.config.checks import require
 
-N_PARAMS = 14  # the paper's p_G (pipeline.core.markers.PARAM_NAMES)
+N_PARAMS = 14  # the paper's p_G (pipeline.core.markers.models.PARAM_NAMES)
 
 
 class Loss(StrEnum):

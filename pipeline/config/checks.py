@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pipeline.core.errors import ConfigError
+from pipeline.core.vocabulary.errors import ConfigError
 
 
 def require(ok: bool, key: str, value: Any, what: str) -> None:

@@ -11,7 +11,7 @@ from pipeline.config.checks import require
 class ChestFrameConfig:
     """How the per-frame rigid fit of the trunk reference markers is made (``chest.*``).
 
-    See :func:`pipeline.core.chest_frame.arm_in_chest_frame`.
+    See :func:`pipeline.core.markers.chest.arm_in_chest_frame`.
     """
 
     outlier_mm: float = 10.0  # a chest marker this far from the fitted plate is dropped (ghost / swap); inf disables

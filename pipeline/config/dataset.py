@@ -7,7 +7,7 @@ from enum import StrEnum
 from typing import Any, Optional
 
 from pipeline.config.checks import require
-from pipeline.core.tasks import TASK_CLASSES
+from pipeline.core.vocabulary.tasks import TASK_CLASSES
 
 
 class Source(StrEnum):
@@ -28,7 +28,7 @@ class DatasetConfig:
     ``name``, ``source``, ``subjects``, ``tasks``, ``reps`` and ``seed`` define
     what the synth stage generates (or which recorded trials are imported:
     ``source=recorded`` reads the recordings in ``recorded_dir`` as the
-    marker-set file ``markerset`` describes, :mod:`pipeline.core.markerset`).
+    marker-set file ``markerset`` describes, :mod:`pipeline.core.markers.markerset`).
     Later stages process the trials of that dataset that match the selection:
     ``subjects``, ``tasks``, ``task_class`` and ``exclude_subjects``.
     """

@@ -9,7 +9,7 @@ from pipeline.config.checks import require
 
 
 class Representation(StrEnum):
-    """What the functional PCA of :mod:`pipeline.core.functional_pca` works on."""
+    """What the functional PCA of :mod:`pipeline.core.motion.functional_pca` works on."""
 
     grid = "grid"  # the normalised samples themselves
     bspline = "bspline"  # a cubic B-spline fit with fpca.n_basis functions
@@ -19,7 +19,7 @@ class Representation(StrEnum):
 class FpcaConfig:
     """How each joint's functional principal components are computed.
 
-    See :mod:`pipeline.core.functional_pca`. That ``n_components`` is
+    See :mod:`pipeline.core.motion.functional_pca`. That ``n_components`` is
     below ``normalize.n_samples`` (and ``n_basis`` not above it) is checked by
     the fpca stage's ``validate``, which sees both sections.
     """

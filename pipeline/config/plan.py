@@ -14,9 +14,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Optional
 
-from pipeline.config.arm import ArmConfig
 from pipeline.config.checks import require
-from pipeline.core.arm import ArmGeometry
 
 
 class Task(StrEnum):
@@ -60,7 +58,7 @@ class BasisWindow(StrEnum):
 
 
 class TimeWarp(StrEnum):
-    """How the motion's time maps onto its basis window (see :mod:`pipeline.core.trajectory`)."""
+    """How the motion's time maps onto its basis window (see :mod:`pipeline.core.motion.trajectory`)."""
 
     auto = "auto"  # minjerk on a cropped window, linear on [0, 1]
     linear = "linear"  # the paper
@@ -206,13 +204,3 @@ class PlanConfig:
     def window(self) -> BasisWindow | tuple[float, float]:
         """``plan.basis_window`` as a named window or ``(a, b)`` (checked at start-up)."""
         return parse_basis_window(self.basis_window)
-
-    # -- the dummy human --------------------------------------------------------------------
-    def geometry(self, arm: ArmConfig) -> ArmGeometry:
-        """The planner's arm: ``plan.upper_arm_mm``, ``plan.forearm_mm``, ``plan.shoulder_mm`` and ``arm.hand_length_mm``."""
-        return ArmGeometry(
-            l_ua_mm=float(self.upper_arm_mm),
-            l_fa_mm=float(self.forearm_mm),
-            l_hand_mm=float(arm.hand_length_mm),
-            shoulder_mm=tuple(float(v) for v in self.shoulder_mm),
-        )

@@ -43,20 +43,29 @@ from pipeline.config.arm import ArmConfig
 from pipeline.config.chest import ChestFrameConfig
 from pipeline.core.artifacts.joints import read_joints
 from pipeline.core.artifacts.raw import Trial, read_manifest, read_subject_trials
-from pipeline.core.chest_frame import arm_in_chest_frame
-from pipeline.core.errors import DataError, PipelineError
-from pipeline.core.io import read_json
-from pipeline.core.rejections import rejected_file
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.store import OUTPUT_FILE
-from pipeline.core.trials import as_key
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import read_json
+from pipeline.core.markers.chest import arm_in_chest_frame
+from pipeline.core.markers.markerset import MarkerSet, TrunkKind
+from pipeline.core.runs.store import OUTPUT_FILE
+from pipeline.core.subjects.loading import marker_model_for
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.errors import DataError, PipelineError
+from pipeline.core.vocabulary.trials import as_key
 from pipeline.recorded_check.comparison import (
-    ANGLES, best_lag_fit, girdle_rotations, humerus_elevation_rad, lag_window, lowpass, markdown_table, point_speed,
-    resample, speed_alignment, summarise,
+    ANGLES,
+    best_lag_fit,
+    girdle_rotations,
+    humerus_elevation_rad,
+    lag_window,
+    lowpass,
+    markdown_table,
+    point_speed,
+    resample,
+    speed_alignment,
+    summarise,
 )
-from pipeline.core.subject_markers import marker_model_for
 from pipeline.stages.synth.recorded_comparison import FINGER_SPEED_COLUMN, angle_files, read_angles
-from pipeline.core.markerset import MarkerSet, TrunkKind
 
 DEFAULT_SOURCE = Path("data/processed/ue_adl/identify/all")
 

@@ -53,9 +53,10 @@ import numpy as np
 import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
-from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.markers import kabsch_frames
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.markers.rigid import kabsch_frames
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Compared angles: name -> (our quantity, the UE-ADL column).
 ANGLES = {

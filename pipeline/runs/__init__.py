@@ -4,7 +4,7 @@ A row is one run or sweep job: ``job`` (its folder name, or the MLflow run
 name), ``overrides`` (key -> value, ``+stage`` as ``stage``), ``outputs``
 (stage -> output key) and ``metrics`` (``<stage>.<name>`` -> value). From a
 folder the metrics are recomputed from the stage outputs with the functions
-the runs logged them with (:func:`pipeline.core.tracking.record_metrics`), so
+the runs logged them with (:func:`pipeline.core.runs.tracking.record_metrics`), so
 no MLflow store is needed; from an experiment name they are read from MLflow.
 """
 
@@ -15,10 +15,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-
-from pipeline.core.errors import TrackingError
-from pipeline.core.yaml_text import parse_yaml
-from pipeline.core.tracking import STAGE_ORDER, open_client, param_name, read_record, record_metrics
+from pipeline.config.yaml_text import parse_yaml
+from pipeline.core.runs.mlflow_sidecar import open_client
+from pipeline.core.runs.tracking import STAGE_ORDER, param_name, read_record, record_metrics
+from pipeline.core.vocabulary.errors import TrackingError
 
 Row = dict[str, Any]
 

@@ -16,8 +16,8 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.core.errors import PipelineError
-from pipeline.core.tracking import default_uri
+from pipeline.core.runs.tracking import default_uri
+from pipeline.core.vocabulary.errors import PipelineError
 from pipeline.runs import job_folders, markdown, rows_from_experiment, rows_from_folder
 
 

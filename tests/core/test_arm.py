@@ -1,4 +1,4 @@
-"""Forward kinematics and joint Jacobians of the 7-DoF arm: the numpy API (pipeline.core.arm) and its compiled kernel."""
+"""Forward kinematics and joint Jacobians of the 7-DoF arm: the numpy API (pipeline.core.arm.chain) and its compiled kernel."""
 
 from __future__ import annotations
 
@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.core.arm import JOINT_AXIS, ArmGeometry, arm_points_jacobian, axis_rotation, forward_kinematics, point_jacobian
-from pipeline.core.kinematics import EXACT, FMA, Kernel, points_and_jacobian, workspace
-from pipeline.core.marker_chain import MarkerChain
-from pipeline.core.markers import RigidSupportMarkerModel
+from pipeline.core.arm.chain import (
+    arm_points_jacobian,
+    axis_rotation,
+    forward_kinematics,
+    point_jacobian,
+    points_and_jacobian,
+)
+from pipeline.core.arm.geometry import JOINT_AXIS, ArmGeometry
+from pipeline.core.arm.kernel import EXACT, FMA, Kernel, workspace
+from pipeline.core.markers.chain import MarkerChain
+from pipeline.core.markers.models import RigidSupportMarkerModel
 from tests.arm_synthetic import LIMITS, subject_params
 
 FLAVOURS = {"exact": EXACT, "fma": FMA}

@@ -20,8 +20,8 @@ from pipeline.core.artifacts.fpca import (
     write_basis,
     write_scores,
 )
-from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.trials import TrialKey
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
+from pipeline.core.vocabulary.trials import TrialKey
 
 
 def _basis(rng: np.random.Generator, n: int = 50, s: int = 4) -> FunctionalBasis:

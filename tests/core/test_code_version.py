@@ -9,8 +9,14 @@ from pathlib import Path
 import pytest
 
 from pipeline import runner
-from pipeline.core.code_version import (
-    closure, imported_modules, module_files, scan_fast, scan_full, stage_code_version, stage_files,
+from pipeline.core.runs.code_version import (
+    closure,
+    imported_modules,
+    module_files,
+    scan_fast,
+    scan_full,
+    stage_code_version,
+    stage_files,
 )
 from pipeline.stages import STAGE_NAMES
 
@@ -169,22 +175,23 @@ def test_forms_the_fast_scan_cannot_vouch_for_go_to_the_full_parse(source: str) 
 def test_the_fast_scan_reads_multiline_imports_and_skips_prose() -> None:
     source = textwrap.dedent('''\
         """Slow to import, so it is imported lazily (import times are in the README)."""
-        from pipeline.core.io import (
+        from pipeline.core.io.files import (
             read_json,  # a comment
             write_json,
         )
-        import pipeline.core.rrlog as rrlog, pipeline.core.errors
+        import pipeline.core.runs.rrlog as rrlog, pipeline.core.vocabulary.errors
 
 
         def f():
             # the stage imports it here
-            from pipeline.core.store import output_key
+            from pipeline.core.runs.store import output_key
             return output_key
         ''').encode()
     fast = scan_fast(source)
     assert fast is not None and sorted(fast) == sorted(scan_full(source))
-    assert sorted(fast) == [(0, "pipeline.core.errors", ()), (0, "pipeline.core.io", ("read_json", "write_json")),
-                            (0, "pipeline.core.rrlog", ()), (0, "pipeline.core.store", ("output_key",))]
+    assert sorted(fast) == sorted([(0, "pipeline.core.vocabulary.errors", ()),
+                                   (0, "pipeline.core.io.files", ("read_json", "write_json")),
+                                   (0, "pipeline.core.runs.rrlog", ()), (0, "pipeline.core.runs.store", ("output_key",))])
 
 
 def test_the_fast_scan_agrees_with_the_full_parse_on_every_file_of_the_package() -> None:
@@ -214,7 +221,7 @@ def test_every_stage_closure_holds_its_own_package_and_no_other_stage(stage: str
     assert set(own) <= set(files)
     others = [f for f in files if f.startswith("stages/") and f != "stages/__init__.py" and not f.startswith(f"stages/{stage}/")]
     assert not others, f"{stage}'s closure holds other stages' files: {others}"
-    assert "runner.py" not in files and "core/code_version.py" not in files
+    assert "runner.py" not in files and "core/runs/code_version.py" not in files
     assert files == sorted(files)
     assert runner.code_version(stage) == stage_code_version(PACKAGE, stage)
 
@@ -222,17 +229,17 @@ def test_every_stage_closure_holds_its_own_package_and_no_other_stage(stage: str
 def test_plan_closure_leaves_out_identify_and_the_modules_plan_never_imports() -> None:
     files = stage_files(PACKAGE, "plan")
     assert not [f for f in files if f.startswith("stages/identify/")]
-    assert {"core/trajectory.py", "core/humanlike.py", "core/artifacts/fpca.py", "config/plan.py"} <= set(files)
-    assert not {"core/subject_stage.py", "core/tracking.py", "core/store.py"} & set(files)
+    assert {"core/motion/trajectory.py", "core/motion/humanlike.py", "core/artifacts/fpca.py", "config/plan.py"} <= set(files)
+    assert not {"core/subjects/skeleton.py", "core/runs/tracking.py", "core/runs/store.py"} & set(files)
 
 
 def test_on_a_copy_of_the_package_an_unimported_core_module_leaves_a_stage_valid(tmp_path: Path) -> None:
     copy = tmp_path / "pipeline"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    assert "core/humanlike.py" in stage_files(copy, "plan") and "core/humanlike.py" not in stage_files(copy, "normalize")
+    assert "core/motion/humanlike.py" in stage_files(copy, "plan") and "core/motion/humanlike.py" not in stage_files(copy, "normalize")
     before = {s: stage_code_version(copy, s) for s in ("normalize", "plan")}
     assert before == {s: runner.code_version(s) for s in ("normalize", "plan")}
-    edit(copy / "core/humanlike.py")
+    edit(copy / "core/motion/humanlike.py")
     after = {s: stage_code_version(copy, s) for s in ("normalize", "plan")}
     assert after["normalize"] == before["normalize"] and after["plan"] != before["plan"]
 
@@ -241,8 +248,8 @@ def test_library_versions_are_the_installed_ones_and_enter_the_keys(tmp_path, mo
     from importlib import metadata
 
     from pipeline.config import resolve_config
-    from pipeline.core import code_version as cv
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs import code_version as cv
+    from pipeline.core.runs.context import RunContext
     from tests.pipeline_helpers import compose_config, data_overrides
 
     versions = cv.library_versions()

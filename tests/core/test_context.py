@@ -1,4 +1,4 @@
-"""Selections and their tags (pipeline.core.context)."""
+"""Selections and their tags (pipeline.core.runs.context)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from pipeline.core.context import selection_from_config, subject_ids, task_ids
-from pipeline.core.errors import ConfigError
-from pipeline.core.tasks import tasks_of_class
+from pipeline.core.runs.context import selection_from_config, subject_ids, task_ids
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.tasks import tasks_of_class
 
 
 def _dataset(**kw) -> SimpleNamespace:

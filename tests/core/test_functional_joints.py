@@ -1,4 +1,4 @@
-"""Functional joint centres (pipeline.core.functional_joints): the point two tracked segments carry together."""
+"""Functional joint centres (pipeline.core.markers.functional_joints): the point two tracked segments carry together."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation
 
-from pipeline.core.functional_joints import shared_point
+from pipeline.core.markers.functional_joints import shared_point
 
 CENTRE = np.array([160.0, -40.0, 10.0])  # the true joint centre, static coordinates (mm)
 

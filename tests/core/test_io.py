@@ -1,4 +1,4 @@
-"""Atomic writes and clear read errors (pipeline.core.io)."""
+"""Atomic writes and clear read errors (pipeline.core.io.files)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 import pyarrow as pa
 import pytest
 
-from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.io import atomic_path, read_json, read_table, write_json, write_table
+from pipeline.core.io.files import atomic_path, read_json, read_table, write_json, write_table
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:

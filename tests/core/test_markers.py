@@ -6,16 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.arm import axis_rotation, forward_kinematics
-from pipeline.core.markers import (
-    CHEST_LAYOUT_MM,
-    N_PARAMS,
-    PARAM_NAMES,
-    RigidSupportMarkerModel,
-    kabsch_frames,
-    param_dict,
-    to_body_frame,
-)
+from pipeline.core.arm.chain import axis_rotation, forward_kinematics
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, N_PARAMS, PARAM_NAMES, RigidSupportMarkerModel, param_dict
+from pipeline.core.markers.rigid import kabsch_frames, to_body_frame
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Marker-set files (pipeline.core.markerset): the shipped sets, the schema's checks, the file-name patterns."""
+"""Marker-set files (pipeline.core.markers.markerset): the shipped sets, the schema's checks, the file-name patterns."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.core.cluster_model import UE_ADL_RIGHT
-from pipeline.core.errors import ConfigError
-from pipeline.core.markers import SUPPORTS, RigidSupportMarkerModel
-from pipeline.core.markerset import MARKERSET_DIR, MarkerSet, TrialFile, load_markerset, markerset_path
+from pipeline.core.markers.clusters import UE_ADL_RIGHT
+from pipeline.core.markers.markerset import MARKERSET_DIR, MarkerSet, TrialFile, load_markerset, markerset_path
+from pipeline.core.markers.models import SUPPORTS, RigidSupportMarkerModel
+from pipeline.core.vocabulary.errors import ConfigError
 
 UE_ADL = MARKERSET_DIR / "ue_adl.yaml"
 PHASE_SPACE = MARKERSET_DIR / "phase_space.yaml"
@@ -33,7 +33,7 @@ def _write(tmp_path: Path, doc: dict, name: str = "lab.yaml") -> Path:
 
 
 def test_phase_space_file_is_the_synthetic_marker_model() -> None:
-    """conf/markerset/phase_space.yaml says what pipeline/core/markers.py has in code, number for number."""
+    """conf/markerset/phase_space.yaml says what pipeline/core/markers/models.py has in code, number for number."""
     model = load_markerset(PHASE_SPACE).marker_model(80.0)
     code = RigidSupportMarkerModel(hand_length_mm=80.0)
     assert model.marker_names == code.marker_names and model.reference_names == code.reference_names

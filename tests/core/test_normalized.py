@@ -17,8 +17,8 @@ from pipeline.core.artifacts.normalized import (
     read_normalized,
     write_normalized,
 )
-from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.trials import TrialKey
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
+from pipeline.core.vocabulary.trials import TrialKey
 
 
 def _curves(rng: np.random.Generator, n: int = 3, k: int = 20) -> NormalizedCurves:

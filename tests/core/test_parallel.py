@@ -1,4 +1,4 @@
-"""The parallel map (pipeline.core.parallel) on a real Dask cluster, and the start-up checks of ``compute.*``.
+"""The parallel map (pipeline.core.runs.parallel) on a real Dask cluster, and the start-up checks of ``compute.*``.
 
 The scheduler is a real ``LocalCluster`` on 127.0.0.1; its workers are real
 ``dask worker`` processes without a nanny (so a killed worker stays dead, as
@@ -25,9 +25,8 @@ import numpy as np
 import pytest
 
 from pipeline.config import ComputeConfig
-from pipeline.core.errors import ConfigError
-from pipeline.core.errors import ClusterError
-from pipeline.core.parallel import map_subjects
+from pipeline.core.runs.parallel import map_subjects
+from pipeline.core.vocabulary.errors import ClusterError, ConfigError
 from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up
 
 #: A hang guard for runs that must stop on their own (far above their timeouts; not a speed check).
@@ -87,7 +86,7 @@ def plain(results: list) -> list:
 
 
 def test_jobs_run_on_a_single_threaded_worker_not_in_the_client(scheduler, tmp_path, caplog) -> None:
-    caplog.set_level(logging.INFO, logger="pipeline.core.parallel")
+    caplog.set_level(logging.INFO, logger="pipeline.core.runs.parallel")
     jobs = [(i,) for i in range(5)]
     with workers(scheduler, 1, tmp_path / "dask") as procs:
         results = list(map_subjects(job, jobs, on_cluster(scheduler), desc="test"))
@@ -231,7 +230,7 @@ def started(i: int, folder: str) -> tuple[int, int]:
 
 def test_the_local_pool_runs_no_further_ahead_than_the_caller_takes(tmp_path) -> None:
     """Results come in order from several processes, and a slow caller holds only a few of them (not every subject's)."""
-    from pipeline.core.parallel import IN_FLIGHT_PER_WORKER, map_local
+    from pipeline.core.runs.parallel import IN_FLIGHT_PER_WORKER, map_local
 
     jobs = [(i, str(tmp_path)) for i in range(16)]
     results = map_local(started, jobs, 2)
@@ -255,7 +254,7 @@ def _children(pid: int) -> set[int]:
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
 def test_released_workers_are_gone_and_the_pool_is_made_anew() -> None:
-    from pipeline.core.parallel import map_local, release_workers
+    from pipeline.core.runs.parallel import map_local, release_workers
 
     workers = set(map_local(_worker_pid, [(i,) for i in range(6)], 2))
     assert os.getpid() not in workers and workers <= _children(os.getpid())

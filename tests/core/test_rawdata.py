@@ -8,9 +8,8 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, trial_keys, trials_from_table
-from pipeline.core.artifacts.raw import MARKERS
+from pipeline.core.artifacts.raw import MARKERS, read_manifest, read_subject_trials, trial_keys, trials_from_table
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
 
 NAMES = ("a", "b")
 

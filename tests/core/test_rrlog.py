@@ -1,4 +1,4 @@
-"""Rerun helpers (pipeline.core.rrlog): real .rrd files, read back."""
+"""Rerun helpers (pipeline.core.runs.rrlog): real .rrd files, read back."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from pipeline.core import rrlog
+from pipeline.core.runs import rrlog
 
 
 def test_sample_is_deterministic_and_spread_out() -> None:

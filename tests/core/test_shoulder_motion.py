@@ -1,4 +1,4 @@
-"""A moving shoulder (pipeline.core.shoulder_motion): cluster tracking, and calibrate/identify with a known base translation."""
+"""A moving shoulder (pipeline.core.markers.shoulder): cluster tracking, and calibrate/identify with a known base translation."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from scipy.spatial.transform import Rotation
 from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.markers import NOMINAL_PARAMS, RigidSupportMarkerModel
-from pipeline.core.shoulder_motion import BaseMotion, ShoulderCluster, markers_for_chain, track_cluster
-from pipeline.core.trials import SubjectMarkers, TrialKey
+from pipeline.core.markers.models import NOMINAL_PARAMS, RigidSupportMarkerModel
+from pipeline.core.markers.shoulder import BaseMotion, ShoulderCluster, markers_for_chain, track_cluster
+from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.calibrate.subject import calibrate_markers
 from pipeline.stages.identify.identification import identify_markers
 from tests.arm_synthetic import subject_params, trajectory

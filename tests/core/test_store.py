@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.core.io import clean_stale_temporaries, temporary_name
-from pipeline.core.store import OUTPUT_FILE, StageOutput, output_key, point_alias, resolve_alias
+from pipeline.core.io.files import clean_stale_temporaries, temporary_name
+from pipeline.core.runs.store import OUTPUT_FILE, StageOutput, output_key, point_alias, resolve_alias
 
 
 def test_key_depends_on_settings_inputs_and_format_not_on_order() -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import pytest
 
 from pipeline.config import resolve_config
-from pipeline.core.subject_stage import plan_subjects, run_subjects
+from pipeline.core.subjects.skeleton import plan_subjects, run_subjects
 from tests.pipeline_helpers import compose_config, context_for
 
 CALLS: list[int] = []

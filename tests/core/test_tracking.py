@@ -1,4 +1,4 @@
-"""Experiment tracking (pipeline.core.tracking): metrics from stage outputs, a real SQLite MLflow store."""
+"""Experiment tracking (pipeline.core.runs.tracking): metrics from stage outputs, a real SQLite MLflow store."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from types import SimpleNamespace
 import pandas as pd
 import pytest
 
-from pipeline.core import rrlog
-from pipeline.core.errors import TrackingError
-from pipeline.core.tracking import RunTracker, default_uri, open_client, record_metrics, stage_metrics
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.mlflow_sidecar import open_client
+from pipeline.core.runs.tracking import RunTracker, default_uri, record_metrics, stage_metrics
+from pipeline.core.vocabulary.errors import TrackingError
 
 
 def fake_run(root: Path, name: str = "job", n_components: int = 3, residual: float = 0.8) -> Path:
@@ -100,7 +101,7 @@ def test_default_store_is_under_outputs(tmp_path: Path) -> None:
 
 def test_bad_tracking_values_fail_at_start_up() -> None:
     from pipeline.config import TrackingConfig
-    from pipeline.core.errors import ConfigError
+    from pipeline.core.vocabulary.errors import ConfigError
 
     with pytest.raises(ConfigError, match="tracking.experiment"):
         TrackingConfig(experiment=" ")
@@ -112,7 +113,7 @@ def test_answers_that_arrive_together_are_all_read() -> None:
     """Two JSON lines in the pipe at once (a slow run): the second answer is not lost behind the first."""
     import time
 
-    from pipeline.core.mlflow_sidecar import Sidecar
+    from pipeline.core.runs.mlflow_sidecar import Sidecar
 
     sidecar = Sidecar.__new__(Sidecar)
     import queue

@@ -1,4 +1,4 @@
-"""pipeline.core.yaml_text: the C parser gives what yaml.safe_load gives, and stays safe."""
+"""pipeline.config.yaml_text: the C parser gives what yaml.safe_load gives, and stays safe."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.core.yaml_text import parse_yaml
+from pipeline.config.yaml_text import parse_yaml
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.core.trajectory import BasisInterpolant
+from pipeline.core.motion.trajectory import BasisInterpolant
 from tests.plan.demo_basis import demo_basis
 
 Q0 = np.array([-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65])  # paper Table 1, T1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.core.trials import TrialKey
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.evaluate.folds import subject_folds
 
 KEYS = [TrialKey(s, t, r) for s in (1, 2, 3, 5, 8) for t in (1, 6, 12) for r in (1, 2)] + [TrialKey(8, 30, 3)]

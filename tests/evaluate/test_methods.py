@@ -5,12 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.core.motion.trajectory import BasisInterpolant, Trajectory
 from pipeline.stages.evaluate.methods import (
-    METHOD_NAMES, FpcaMap, Linear, MinimumJerk, ProMPMethod, build_method, check_method_name, fit_score_prior,
+    METHOD_NAMES,
+    FpcaMap,
+    Linear,
+    MinimumJerk,
+    ProMPMethod,
+    build_method,
+    check_method_name,
+    fit_score_prior,
     score_vectors,
 )
 from pipeline.stages.plan.free_motion import closed_form
-from pipeline.core.trajectory import BasisInterpolant, Trajectory
 from tests.evaluate.conftest import Q0, Q1
 
 T = np.linspace(0.0, 1.3, 131)

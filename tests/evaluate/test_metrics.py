@@ -5,12 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness
 from pipeline.stages.evaluate.metrics import (
-    endpoint_errors_rad, hand_path, hand_rmse_mm, joint_rmse_deg, joint_rmse_per_joint_deg, speed_correlation,
+    endpoint_errors_rad,
+    hand_path,
+    hand_rmse_mm,
+    joint_rmse_deg,
+    joint_rmse_per_joint_deg,
+    speed_correlation,
     trial_metrics,
 )
-from pipeline.core.humanlike import finite_difference_derivatives, human_likeness
 
 T3 = np.array([0.0, 1.0, 2.0])
 

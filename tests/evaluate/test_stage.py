@@ -12,18 +12,24 @@ import pytest
 
 from pipeline.config import resolve_config
 from pipeline.config.evaluate import LEARNED
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.artifacts.calibration import write_calibration
 from pipeline.core.artifacts.manifest import manifest_path
-from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.markers import PARAM_NAMES
-from pipeline.core.rrlog import recording_entities
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.markers.models import PARAM_NAMES
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.evaluate.folds import Fold
 from pipeline.stages.evaluate.protocol import (
-    HumanSegment, ModelSettings, evaluate_fold, plan_folds, segment_features, training_group,
+    HumanSegment,
+    ModelSettings,
+    evaluate_fold,
+    plan_folds,
+    segment_features,
+    training_group,
 )
 from pipeline.stages.evaluate.segments import Segment
-from pipeline.core.trials import TrialKey
 from tests.joint_curves import compose_config, make_dataset, write_joints_folder
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, context_for, run_as, write_stage_output
 

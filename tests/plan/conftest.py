@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from pipeline.config.plan import PlanConfig
-from pipeline.core.arm import ArmGeometry
+from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.artifacts.fpca import write_basis
+from pipeline.core.motion.trajectory import BasisInterpolant
 from tests.plan.demo_basis import demo_basis
-from pipeline.core.trajectory import BasisInterpolant
 
 #: The dummy human of the planner (ARM_MODEL.md lengths, plan.shoulder_mm default).
 GEOMETRY = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))

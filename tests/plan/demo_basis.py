@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.records import FunctionalBasis
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.motion.records import FunctionalBasis
 
 
 def minimum_jerk(u: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.artifacts.plan import PlanResult, read_results, results_path, results_table, write_results
-from pipeline.core.errors import DataError
+from pipeline.core.vocabulary.errors import DataError
 
 
 def _records() -> list[PlanResult]:
@@ -39,7 +39,7 @@ def test_results_without_manifest_or_with_missing_rows_are_refused(tmp_path) -> 
     with pytest.raises(DataError, match="no manifest"):
         read_results(tmp_path)
     write_results(_records(), tmp_path / "b")
-    from pipeline.core.io import write_table
+    from pipeline.core.io.files import write_table
 
     write_table(results_table(_records()[:1]), results_path(tmp_path / "b"))  # a truncated table
     with pytest.raises(DataError, match="1 rows, its manifest says 2"):

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.records import FunctionalBasis
+from pipeline.core.motion.records import FunctionalBasis
+from pipeline.core.motion.trajectory import BasisInterpolant, Trajectory
 from pipeline.stages.plan.free_motion import closed_form
-from pipeline.core.trajectory import BasisInterpolant, Trajectory
-
 from tests.plan.conftest import POSES, poses
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness, sparc, speed_peak_counts
 from tests.plan.demo_basis import minimum_jerk
-from pipeline.core.humanlike import finite_difference_derivatives, human_likeness, sparc, speed_peak_counts
 
 
 def _minjerk(T=1.5, n=400, amplitude=1.0):

@@ -57,8 +57,8 @@ def test_multistart_never_worsens_the_local_solution(interp) -> None:
 
 
 def test_min_duration_is_the_retiming_that_meets_the_speed_limit(interp) -> None:
+    from pipeline.core.motion.trajectory import Trajectory
     from pipeline.stages.plan.experiment import min_duration
-    from pipeline.core.trajectory import Trajectory
 
     pb, free = _problem(interp)
     tr = Trajectory(interp, free.q_bar, free.alpha, 1.5)

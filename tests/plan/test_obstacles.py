@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.arm import forward_kinematics
+from pipeline.core.arm.chain import forward_kinematics
 from pipeline.stages.plan.obstacles import ObstacleField, potential_terms, segment_distances
-
 from tests.plan.conftest import GEOMETRY
 
 

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.testing import assert_allclose
 
+from pipeline.core.motion.trajectory import Trajectory
 from pipeline.stages.plan.free_motion import closed_form
 from pipeline.stages.plan.obstacles import ObstacleField
 from pipeline.stages.plan.optimize import PlanProblem, extend, solve
-from pipeline.core.trajectory import Trajectory
-
 from tests.plan.conftest import GEOMETRY, LIMITS, SETTINGS, poses
 
 
@@ -18,7 +17,7 @@ def _problem(interp, task="T2", radius=50.0, limits=LIMITS, **kw):
     e = interp.evaluate(np.array([0.0, 1.0]))
     free = closed_form(q0, qf, e[:, :, 0], e[:, :, 1], min_delta=0.01)
     tr = Trajectory(interp, free.q_bar, free.alpha, 1.5)
-    from pipeline.core.arm import forward_kinematics
+    from pipeline.core.arm.chain import forward_kinematics
 
     centre = forward_kinematics(tr.positions(np.array([0.75])), GEOMETRY).points_mm[0, 2]  # the wrist mid-motion
     field = ObstacleField(centre[None], np.array([radius]), form="penetration", kappa=10.0, softmin_mm=2.0)

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.core.arm import forward_kinematics
-from pipeline.core.errors import DataError
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.plan.obstacles import min_distances
 from pipeline.stages.plan.scenarios import load_scenarios, place_on_free_path
 from tests.pipeline_helpers import REPO
-
 from tests.plan.conftest import GEOMETRY, poses
 
 

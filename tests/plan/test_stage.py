@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 from pipeline.core.artifacts.manifest import manifest_path
-from pipeline.core.errors import ConfigError
-from pipeline.core.rrlog import recording_entities
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.plan import summary
 from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compose_config, data_overrides, run_stage
 
@@ -78,7 +78,7 @@ def test_rest_to_rest_basis_is_planned_over_its_reach_window_and_arrives_at_rest
 def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_dir) -> None:
     data = yaml.safe_load((REPO / "conf/plan/paper.yaml").read_text())
     data["tasks"]["T1"]["q0"][6] = 1.4  # dof 7 range is [-0.7, 1.0]
-    from pipeline.core.arm import forward_kinematics
+    from pipeline.core.arm.chain import forward_kinematics
     from tests.plan.conftest import GEOMETRY
 
     wrist = forward_kinematics(np.array(data["tasks"]["T2"]["q_fin"]), GEOMETRY).points_mm[0, 2]
@@ -98,7 +98,7 @@ def test_an_edited_scenario_file_gives_another_plan_key(tmp_path, basis_dir) -> 
     """plan.scenarios_file is a path: the key holds the file's content, so a cached plan of the old tables is not reused."""
     from pipeline import runner
     from pipeline.config import resolve_config
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs.context import RunContext
 
     path = tmp_path / "scenarios.yaml"
     text = (REPO / "conf/plan/paper.yaml").read_text()

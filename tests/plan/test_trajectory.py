@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core.records import FunctionalBasis
-from pipeline.core.errors import DataError
-from pipeline.core.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.motion.records import FunctionalBasis
+from pipeline.core.motion.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.vocabulary.errors import DataError
 
 
 def test_interpolant_reproduces_the_grid(basis, interp) -> None:
@@ -51,8 +51,8 @@ def _rest_to_rest_basis() -> FunctionalBasis:
 
 
 def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
+    from pipeline.core.motion.trajectory import auto_window_end
     from pipeline.stages.plan.free_motion import closed_form
-    from pipeline.core.trajectory import auto_window_end
 
     basis = _rest_to_rest_basis()
     assert auto_window_end(basis) == pytest.approx(0.5)
@@ -97,7 +97,7 @@ def _reach_hold_return_basis() -> FunctionalBasis:
 
 
 def test_minjerk_warp_keeps_the_window_ends_and_starts_and_ends_at_rest(basis, rng) -> None:
-    from pipeline.core.trajectory import minimum_jerk_scaling
+    from pipeline.core.motion.trajectory import minimum_jerk_scaling
 
     lin = BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="linear")
     warped = BasisInterpolant.from_basis(basis, (0.2, 0.7), warp="auto")  # auto: cropped window -> minjerk
@@ -123,7 +123,7 @@ def test_minjerk_warp_keeps_the_window_ends_and_starts_and_ends_at_rest(basis, r
 
 
 def test_reach_window_starts_after_the_idle_phase_and_ends_at_a_speed_minimum() -> None:
-    from pipeline.core.trajectory import basis_speed_measure, reach_window
+    from pipeline.core.motion.trajectory import basis_speed_measure, reach_window
 
     basis = _reach_hold_return_basis()
     u = np.linspace(0.0, 1.0, 1001)
@@ -143,7 +143,7 @@ def test_reach_window_starts_after_the_idle_phase_and_ends_at_a_speed_minimum() 
 
 
 def test_reach_window_keeps_the_full_window_of_a_point_to_point_basis(basis) -> None:
-    from pipeline.core.trajectory import reach_window, resolve_window
+    from pipeline.core.motion.trajectory import reach_window, resolve_window
 
     assert reach_window(basis) == (0.0, 1.0)  # the demo basis is point-to-point: the paper's model
     assert resolve_window("reach", basis, "auto") == (0.0, 1.0)
@@ -151,9 +151,9 @@ def test_reach_window_keeps_the_full_window_of_a_point_to_point_basis(basis) -> 
 
 
 def test_reach_window_free_motion_is_one_bell_per_joint_at_rest_at_both_ends() -> None:
-    from pipeline.core.trajectory import resolve_window
+    from pipeline.core.motion.humanlike import human_likeness
+    from pipeline.core.motion.trajectory import resolve_window
     from pipeline.stages.plan.free_motion import closed_form
-    from pipeline.core.humanlike import human_likeness
 
     basis = _reach_hold_return_basis()
     q0, qf = np.zeros(7), np.linspace(-0.6, 0.9, 7)

@@ -5,12 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
 from scipy.spatial.transform import Rotation
 
 from pipeline.recorded_check.comparison import (
-    best_lag_fit, fill_gaps, girdle_rotations, humerus_elevation_rad, lag_window, lagged_correlation, lowpass, markdown_table,
-    point_speed, resample, speed_alignment, summarise,
+    best_lag_fit,
+    fill_gaps,
+    girdle_rotations,
+    humerus_elevation_rad,
+    lag_window,
+    lagged_correlation,
+    lowpass,
+    markdown_table,
+    point_speed,
+    resample,
+    speed_alignment,
+    summarise,
 )
 
 RATE = 100.0

@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from tests.pipeline_helpers import data_overrides, run_stage
 
 SELECTION = ["dataset.subjects=2", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off"]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.recordings import write_c3d
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides

@@ -10,7 +10,8 @@ from numpy.testing import assert_allclose
 
 from pipeline.config import ArmConfig
 from pipeline.config.synth import MotionConfig
-from pipeline.core.arm import ArmGeometry, forward_kinematics
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.stages.synth.motion import draw_style, evaluate_plan, minimum_jerk, plan_trial
 from pipeline.stages.synth.scripts import load_task_library
 

@@ -34,7 +34,7 @@ def test_synthetic_tasks_fall_in_the_recorded_ranges() -> None:
 
 
 def test_recorded_reader_names_a_folder_without_data(tmp_path: Path) -> None:
-    from pipeline.core.errors import DataError
+    from pipeline.core.vocabulary.errors import DataError
 
     with pytest.raises(DataError, match=str(tmp_path)):
         recorded_metrics(tmp_path)

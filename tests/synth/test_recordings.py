@@ -10,11 +10,19 @@ import numpy as np
 import pytest
 
 from pipeline.core.artifacts.raw import read_subject_trials
-from pipeline.core.errors import DataError
-from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.recordings import (
-    C3D_DEC, C3D_MIPS, _c3d_fast, _c3d_parameters, detect_format, read_c3d, read_labels, read_recording, write_c3d,
+    C3D_DEC,
+    C3D_MIPS,
+    _c3d_fast,
+    _c3d_parameters,
+    detect_format,
+    read_c3d,
+    read_labels,
+    read_recording,
+    write_c3d,
 )
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.config import ArmConfig
-from pipeline.core.errors import ConfigError
-from pipeline.core.tasks import TASKS
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.tasks import TASKS
 from pipeline.stages.synth.scripts import load_task_library
 
 REPO = Path(__file__).resolve().parents[2]

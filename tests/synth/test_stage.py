@@ -12,12 +12,13 @@ import pyarrow.parquet as pq
 import pytest
 from numpy.testing import assert_allclose
 
-from pipeline.core import rrlog
-from pipeline.core.errors import ConfigError
-from pipeline.core.markers import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel, kabsch_frames, to_body_frame
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials, read_truth_joints, read_truth_subjects
-from pipeline.core.markerset import MARKERSET_DIR, load_markerset
-from pipeline.core.store import OUTPUT_FILE
+from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, PARAM_NAMES, RigidSupportMarkerModel
+from pipeline.core.markers.rigid import kabsch_frames, to_body_frame
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.store import OUTPUT_FILE
+from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.synth.recordings import write_c3d
 from tests.conftest import TinyDataset
 from tests.pipeline_helpers import compose_config, data_overrides, run_stage
@@ -159,7 +160,7 @@ def test_an_edited_task_script_file_is_another_dataset(tmp_path: Path) -> None:
     file's content, so the dataset made from the old scripts is not reused: the edited scripts get a key of their own."""
     from pipeline import runner
     from pipeline.config import resolve_config
-    from pipeline.core.context import RunContext
+    from pipeline.core.runs.context import RunContext
     from tests.pipeline_helpers import REPO
 
     scripts = tmp_path / "tasks.yaml"

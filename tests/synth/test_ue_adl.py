@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.core.errors import ConfigError, DataError
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
-from pipeline.core.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
+from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.recordings import read_vicon_trajectories
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
@@ -41,11 +41,34 @@ def test_malformed_file_is_named(tmp_path: Path) -> None:
         read_vicon_trajectories(bad)
 
 
-def test_selection_errors_name_what_is_missing() -> None:
+def shipped_participants() -> list[int]:
+    """The participant numbers of the shipped folders (ADL001 -> 1), whatever their count."""
+    return sorted(int(p.name[3:]) for p in UE_ADL.glob("ADL[0-9][0-9][0-9]") if p.is_dir())
+
+
+def test_every_shipped_participant_has_a_static_and_the_right_arm_trials() -> None:
+    present = shipped_participants()
+    assert present[:2] == [1, 2]
+    selection = importer.check_selection(UE_ADL, MARKERSET, present, [9, 12, 17, 18], 5)
+    assert sorted(selection.statics) == present
+    assert len(selection.trials) == len(present) * 4 * 5
+
+
+def test_selection_errors_name_what_is_missing(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"dataset.tasks \[1\] have no recording in the task map of .*ue_adl\.yaml"):
         importer.check_selection(UE_ADL, MARKERSET, [1], [1], 1)
-    with pytest.raises(ConfigError, match=r"dataset.recorded_dir=.* lacks trial\(s\) \[\(7, 12, 1\)\]"):
-        importer.check_selection(UE_ADL, MARKERSET, [7], [12], 1)
+    present = shipped_participants()
+    absent = max(present) + 1
+    with pytest.raises(ConfigError, match=rf"dataset.recorded_dir=.* lacks trial\(s\) \[\({absent}, 12, 1\)\]"):
+        importer.check_selection(UE_ADL, MARKERSET, [absent], [12], 1)
+    # A participant whose folder is there but lacks one trial file.
+    folder = tmp_path / "ue_adl" / "ADL002"
+    folder.mkdir(parents=True)
+    for source in (UE_ADL / "ADL002").iterdir():
+        if source.name != "ADL002DR3.csv":
+            (folder / source.name).symlink_to(source)
+    with pytest.raises(ConfigError, match=r"lacks trial\(s\) \[\(2, 12, 3\)\] .*subjects present: \[2\]"):
+        importer.check_selection(tmp_path / "ue_adl", MARKERSET, [2], [12], 5)
     with pytest.raises(ConfigError, match=r"dataset.reps=6: .* repetitions \(trials\) 1-5"):
         importer.check_selection(UE_ADL, MARKERSET, [1], [12], 6)
 
@@ -70,7 +93,7 @@ def test_stage_imports_trials_in_the_raw_layout(tmp_path: Path) -> None:
 def test_a_marker_set_without_a_model_is_refused_clearly(tmp_path: Path) -> None:
     import json
 
-    from pipeline.core.errors import DataError as Refused
+    from pipeline.core.vocabulary.errors import DataError as Refused
 
     overrides = data_overrides(tmp_path, name="rec") + [
         "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[1]", "dataset.tasks=[12]", "dataset.reps=1",

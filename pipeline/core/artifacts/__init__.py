@@ -17,5 +17,5 @@ module         written by        artifact
 ``plan``       plan              results and trajectories (Tables 3-4)
 ============== ================= ===========================================
 
-Every stage's rejections share one schema: :mod:`pipeline.core.rejections`.
+Every stage's rejections share one schema: :mod:`pipeline.core.artifacts.rejections`.
 """

@@ -2,7 +2,7 @@
 
 On disk, ``data/processed/<dataset>/calibration.parquet``, one row per
 calibrated subject: ``subject``, the 14 parameters
-``p_G`` (:data:`pipeline.core.markers.PARAM_NAMES`, units in the names),
+``p_G`` (:data:`pipeline.core.markers.models.PARAM_NAMES`, units in the names),
 ``residual_rms_mm`` (inlier RMS marker distance of the fit), ``n_frames_used``
 (N_p actually used), ``n_residuals`` (marker samples), ``n_outliers`` (samples
 beyond ``calibrate.outlier_mm``, left out of the RMS), ``nfev``, ``at_bounds``
@@ -19,11 +19,16 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
-from pipeline.core.errors import DataError
-from pipeline.core.io import read_table, write_table
-from pipeline.core.markers import PARAM_NAMES
-from pipeline.core.types import FloatArray
+from pipeline.core.artifacts.manifest import (
+    check_rows,
+    describe,
+    read_manifest,
+    write_manifest,
+)
+from pipeline.core.io.files import read_table, write_table
+from pipeline.core.markers.models import PARAM_NAMES
+from pipeline.core.vocabulary.errors import DataError
+from pipeline.core.vocabulary.types import FloatArray
 
 ARTIFACT = "calibration"
 FORMAT_VERSION = 1

@@ -21,10 +21,15 @@ import pandas as pd
 import pyarrow as pa
 
 from pipeline.config.evaluate import HUMAN  # noqa: F401  (the human rows' method name is part of this contract)
-from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
-from pipeline.core.io import read_table, write_table
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.types import FloatArray
+from pipeline.core.artifacts.manifest import (
+    check_rows,
+    describe,
+    read_manifest,
+    write_manifest,
+)
+from pipeline.core.io.files import read_table, write_table
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.types import FloatArray
 
 EVALUATE_FOLDER = "evaluate"
 RESULTS_FILE = "results.parquet"

@@ -21,12 +21,23 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
-from pipeline.core.errors import DataError
-from pipeline.core.io import read_table, write_table
-from pipeline.core.records import FunctionalBasis, TrialScores
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns, keys_of_table
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.artifacts.manifest import (
+    Manifest,
+    check_rows,
+    describe,
+    read_manifest,
+    write_manifest,
+)
+from pipeline.core.io.files import read_table, write_table
+from pipeline.core.motion.records import FunctionalBasis, TrialScores
+from pipeline.core.vocabulary.errors import DataError
+from pipeline.core.vocabulary.trials import (
+    TRIAL_FIELDS,
+    TRIAL_KEYS,
+    key_columns,
+    keys_of_table,
+)
 
 FPCA_DIR = "fpca"
 BASIS_FILE = "basis.parquet"

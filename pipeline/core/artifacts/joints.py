@@ -26,14 +26,21 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
-from pipeline.core.errors import DataError, MissingInputError
-from pipeline.core.io import atomic_path, read_table, write_table
-from pipeline.core.schemas import (  # noqa: F401  (the flag bits are part of this contract)
-    FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN, JOINT_COLUMNS,
+from pipeline.core.artifacts.manifest import (
+    Manifest,
+    check_rows,
+    describe,
+    read_manifest,
+    write_manifest,
 )
-from pipeline.core.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns
-from pipeline.core.types import FloatArray
+from pipeline.core.io.files import atomic_path, read_table, write_table
+from pipeline.core.vocabulary.columns import (
+    FLAG_NO_MARKER,
+    JOINT_COLUMNS,
+)
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
+from pipeline.core.vocabulary.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns
+from pipeline.core.vocabulary.types import FloatArray
 
 ARTIFACT = "joints"
 FORMAT_VERSION = 1

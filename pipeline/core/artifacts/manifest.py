@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.errors import DataError
-from pipeline.core.io import read_json, write_json
+from pipeline.core.io.files import read_json, write_json
+from pipeline.core.vocabulary.errors import DataError
 
 
 @dataclass(frozen=True)

@@ -19,10 +19,15 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
-from pipeline.core.io import read_table, write_table
-from pipeline.core.records import PlanResult
-from pipeline.core.schemas import JOINT_COLUMNS, POSITION_COLUMNS
+from pipeline.core.artifacts.manifest import (
+    check_rows,
+    describe,
+    read_manifest,
+    write_manifest,
+)
+from pipeline.core.io.files import read_table, write_table
+from pipeline.core.motion.records import PlanResult
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS, POSITION_COLUMNS
 
 PLAN_FOLDER = "plan"
 RESULTS_FILE = "results.parquet"

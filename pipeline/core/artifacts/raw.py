@@ -1,6 +1,6 @@
 """The raw marker dataset on disk (``data/raw/<name>/<key>/``) and how to read it.
 
-Each dataset is a keyed output of the synth stage (:mod:`pipeline.core.store`):
+Each dataset is a keyed output of the synth stage (:mod:`pipeline.core.runs.store`):
 ``data/raw/<name>/<key>/``, the key a hash of the synth stage's settings
 (subjects, tasks, reps, seed, generator settings; for recorded data the
 marker set and each selected file's path, size and content hash), its format
@@ -22,7 +22,7 @@ Layout of a keyed folder, written by the synth stage (or the recorded-data impor
   synthetic dataset. No stage reads ``truth/``; tests and evaluations do.
 
 * ``output.json``: what made it (key, settings, format version, code), written
-  last (a complete keyed folder, :data:`pipeline.core.store.OUTPUT_FILE`);
+  last (a complete keyed folder, :data:`pipeline.core.runs.store.OUTPUT_FILE`);
 * ``c3d/`` (``synth.export=c3d``): the trials as C3D files, added beside the data.
 
 The dataset's own ``manifest.json`` is its manifest (format :data:`FORMAT`,
@@ -40,13 +40,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from pipeline.core.types import FloatArray
-from pipeline.core.errors import DataError, MissingInputError
 from pipeline.core.artifacts.manifest import Manifest, write_manifest
-from pipeline.core.io import read_json, read_table
-from pipeline.core.markers import PARAM_NAMES
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TRIAL_FIELDS, TrialKey, key_columns
+from pipeline.core.io.files import read_json, read_table
+from pipeline.core.markers.models import PARAM_NAMES
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.errors import DataError, MissingInputError
+from pipeline.core.vocabulary.trials import TRIAL_FIELDS, TrialKey, key_columns
+from pipeline.core.vocabulary.types import FloatArray
 
 MANIFEST = "manifest.json"
 MARKERS_FILE = "markers.parquet"

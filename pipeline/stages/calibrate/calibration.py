@@ -25,7 +25,7 @@ Choices the paper leaves open, made here:
   every support shows at least three markers (a frame without one of the
   supports says nothing about that support's parameters);
 * the start poses come from the closed-form support fit
-  (:func:`pipeline.core.marker_chain.pose_from_supports`) under ``p_0``;
+  (:func:`pipeline.core.markers.chain.pose_from_supports`) under ``p_0``;
 * an optional robust loss (``soft_l1``, scale ``f_scale_mm``) keeps a ghost
   marker in one of the frames from biasing the parameters;
 * the reported residual RMS is over the inlier samples (within
@@ -44,11 +44,11 @@ import numpy as np
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.marker_chain import MarkerChain, full_support_frames, pose_from_supports
-from pipeline.core.markers import MarkerModel
 from pipeline.config.calibrate import CalibrateConfig
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.markers.chain import MarkerChain, full_support_frames, pose_from_supports
+from pipeline.core.markers.models import MarkerModel
+from pipeline.core.vocabulary.types import FloatArray
 
 
 @dataclass(frozen=True)

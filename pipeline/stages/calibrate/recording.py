@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core import rrlog
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import key_label
+from pipeline.core.runs import rrlog
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import key_label
 from pipeline.stages.calibrate.subject import SubjectCalibration
 
 

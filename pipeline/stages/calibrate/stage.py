@@ -21,11 +21,11 @@ import numpy as np
 from pipeline.config import Config
 from pipeline.core.artifacts.calibration import PRODUCER, calibration_path, write_calibration
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
-from pipeline.core.context import RunContext, selection_settings
-from pipeline.core.errors import StageFailed
-from pipeline.core.parallel import check_scheduler
-from pipeline.core.rejections import Rejections, rejected_file
-from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.artifacts.rejections import Rejections, rejected_file
+from pipeline.core.runs.context import RunContext, selection_settings
+from pipeline.core.runs.parallel import check_scheduler
+from pipeline.core.subjects.skeleton import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.vocabulary.errors import StageFailed
 from pipeline.stages.calibrate.recording import write_recording
 from pipeline.stages.calibrate.subject import SubjectCalibration, calibrate_markers
 

@@ -1,6 +1,6 @@
 """One subject's calibration from its chest-frame markers: the fit of eq. 1 and its verdict (no I/O).
 
-With a moving shoulder (:mod:`pipeline.core.shoulder_motion`) the model of
+With a moving shoulder (:mod:`pipeline.core.markers.shoulder`) the model of
 frame ``k`` is ``f(q_k, p_G) + b_k``, ``b_k`` the measured translation of the
 chain's base; eq. 1 is fitted to ``y_k - b_k`` (the same residuals), and the
 shoulder offset ``t`` it estimates is the joint centre at the shoulder
@@ -16,10 +16,10 @@ from threadpoolctl import threadpool_limits
 
 from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
-from pipeline.core.markers import MarkerModel
-from pipeline.core.shoulder_motion import markers_for_chain
-from pipeline.core.trials import SubjectMarkers
-from pipeline.core.types import FloatArray
+from pipeline.core.markers.models import MarkerModel
+from pipeline.core.markers.shoulder import markers_for_chain
+from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.calibrate.calibration import calibrate_subject
 
 
@@ -31,7 +31,7 @@ class CalibrationRow:
     ----------
     subject : int
     params : array, shape (14,)
-        ``p_G`` in :data:`~pipeline.core.markers.PARAM_NAMES` order (mm, rad).
+        ``p_G`` in :data:`~pipeline.core.markers.models.PARAM_NAMES` order (mm, rad).
     residual_rms_mm : float
         Inlier RMS marker distance of the fit.
     n_frames_used, n_residuals, n_outliers, nfev : int

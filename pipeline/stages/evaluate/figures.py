@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config.evaluate import HUMAN
-from pipeline.core.io import atomic_path
-from pipeline.core.types import FloatArray
+from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.types import FloatArray
 
 FIGURE_FILE = "evaluate_trials.png"
 COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "min_jerk": "tab:blue", "linear": "tab:gray",

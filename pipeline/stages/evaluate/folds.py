@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
 
-from pipeline.core.trials import TrialKey, as_key
+from pipeline.core.vocabulary.trials import TrialKey, as_key
 
 
 @dataclass(frozen=True)

@@ -78,8 +78,8 @@ import scipy.linalg
 from movement_primitives.promp import ProMP
 from sklearn.covariance import LedoitWolf
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.types import FloatArray
 
 #: The methods' stable names.
 METHOD_NAMES = ("min_jerk", "linear", "fpca_map", "promp")

@@ -15,11 +15,11 @@ times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
   and the same at the last sample (the plan stage's definition);
 * ``hand_rmse_mm``: ``sqrt(mean_k ||p(q_k) - p(q_h,k)||^2)``, ``p`` the hand
   centre by forward kinematics (:func:`hand_path`, with the subject's
-  :class:`~pipeline.core.arm.ArmGeometry`);
+  :class:`~pipeline.core.arm.geometry.ArmGeometry`);
 * smoothness (jerk norm, SPARC, speed peaks): :func:`trial_metrics` takes
   them as a ``smoothness`` callable; the evaluation's
   (:func:`pipeline.stages.evaluate.protocol.smoothness`) uses the plan stage's
-  definitions in :mod:`pipeline.core.humanlike`.
+  definitions in :mod:`pipeline.core.motion.humanlike`.
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.core.arm import ArmGeometry, N_JOINTS, forward_kinematics
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import N_JOINTS, ArmGeometry
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.evaluate.segments import joint_speed_norm
 
 #: Hand-centre positions of a batch of poses: q (n, 7) rad -> (n, 3) mm.
@@ -80,7 +81,7 @@ def endpoint_errors_rad(q: FloatArray, q_human: FloatArray) -> tuple[float, floa
 
 
 def hand_path(geometry: ArmGeometry) -> HandPath:
-    """Hand-centre positions by :func:`pipeline.core.arm.forward_kinematics`: q (n, 7) rad -> (n, 3) mm."""
+    """Hand-centre positions by :func:`pipeline.core.arm.chain.forward_kinematics`: q (n, 7) rad -> (n, 3) mm."""
     return lambda q: forward_kinematics(q, geometry).hand_mm
 
 

@@ -23,7 +23,7 @@ map per segment, eq. 4 with stretch and shift fixed by the segment's own
 onset and stop instead of fitted to a reference trial. So no reference
 (which could be a held-out subject's trial) enters; the fpca stage's basis,
 fitted on the normalize stage's reference-aligned whole trials, is *not*
-used. Then eq. 5-8 per joint (:func:`pipeline.core.functional_pca.fit_all_joints`
+used. Then eq. 5-8 per joint (:func:`pipeline.core.motion.functional_pca.fit_all_joints`
 with the fpca stage's representation and smoothing), ``s = min(n_components,
 n - 1)`` components for a group of ``n`` segments.
 
@@ -59,22 +59,28 @@ import numpy as np
 from pipeline.config.evaluate import HUMAN, LEARNED, EvaluateConfig
 from pipeline.config.fpca import FpcaConfig
 from pipeline.config.plan import BasisWindow, TimeWarp
-from pipeline.core.arm import ArmGeometry
-from pipeline.core.functional_pca import basis_and_scores, fit_all_joints
-from pipeline.core.humanlike import finite_difference_derivatives, jerk_figures, sparc, speed_peak_counts
-from pipeline.core.records import FunctionalBasis
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.tasks import task_class
-from pipeline.core.trajectory import BasisInterpolant, resolve_window
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.motion.functional_pca import basis_and_scores, fit_all_joints
+from pipeline.core.motion.humanlike import finite_difference_derivatives, jerk_figures, sparc, speed_peak_counts
+from pipeline.core.motion.records import FunctionalBasis
+from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.tasks import task_class
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.evaluate.folds import Fold, subject_folds
 from pipeline.stages.evaluate.methods import (
-    FpcaMap, Linear, MinimumJerk, MotionMethod, ProMPMethod, fit_score_prior, promp_weights, resample_segment,
+    FpcaMap,
+    Linear,
+    MinimumJerk,
+    MotionMethod,
+    ProMPMethod,
+    fit_score_prior,
+    promp_weights,
+    resample_segment,
 )
 from pipeline.stages.evaluate.metrics import hand_path, trial_metrics
 from pipeline.stages.evaluate.segments import Segment, find_segment, joint_speed_norm
-
 
 
 @dataclass(frozen=True)

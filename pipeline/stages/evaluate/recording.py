@@ -24,9 +24,10 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from pipeline.config.evaluate import HUMAN
-from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, log_skeleton_series, recording, trial_entity
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.runs.rrlog import APPLICATION_ID, log_scalar_series, log_skeleton_series, recording, trial_entity
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.stages.evaluate.figures import motions_by_trial, shown_trials
 
 SPACING_MM = 700.0

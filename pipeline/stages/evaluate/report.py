@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config.evaluate import HUMAN, EvaluateConfig
-from pipeline.core.io import atomic_path
+from pipeline.core.io.files import atomic_path
 
 REPORT_FILE = "report.md"
 

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
 
-from pipeline.core.types import FloatArray
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Segment modes: the first point-to-point movement, or the whole trial.
 SEGMENT_MODES = ("first_stop", "whole")

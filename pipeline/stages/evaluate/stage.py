@@ -34,14 +34,20 @@ import pyarrow.compute as pc
 from pipeline.config import Config
 from pipeline.config.evaluate import HUMAN
 from pipeline.core.artifacts import calibration as calibration_artifact
-from pipeline.core.artifacts.evaluate import evaluate_folder, results_table, trajectories_table, write_results, write_trajectories
+from pipeline.core.artifacts.evaluate import (
+    evaluate_folder,
+    results_table,
+    trajectories_table,
+    write_results,
+    write_trajectories,
+)
 from pipeline.core.artifacts.joints import joints_folder, read_joints
-from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
-from pipeline.core.errors import ConfigError, StageFailed
-from pipeline.core.markers import params_geometry
-from pipeline.core.parallel import map_subjects
-from pipeline.core.rejections import Rejections
-from pipeline.core.trials import TrialKey, trial_bounds
+from pipeline.core.artifacts.rejections import Rejections
+from pipeline.core.markers.models import params_geometry
+from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
+from pipeline.core.runs.parallel import map_subjects
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+from pipeline.core.vocabulary.trials import TrialKey, trial_bounds
 
 log = logging.getLogger(__name__)
 PRODUCER = "evaluate"

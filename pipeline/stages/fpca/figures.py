@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core.types import FloatArray
-from pipeline.core.functional_pca import variance_summary
+from pipeline.core.motion.functional_pca import variance_summary
+from pipeline.core.vocabulary.types import FloatArray
 
 FIG4_FILE = "fig4_explained_variance.png"
 FIG5_FILE = "fig5_components.png"

@@ -1,6 +1,6 @@
 """``fpca.rrd``: the fpca stage's Rerun recording.
 
-Series go through :mod:`pipeline.core.rrlog`; series over normalised time use
+Series go through :mod:`pipeline.core.runs.rrlog`; series over normalised time use
 the ``time`` timeline with one "second" per unit of normalised time (t_norm
 in [0, 1]).
 """
@@ -13,12 +13,12 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.records import FunctionalBasis
-from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, select_trials, trial_entity
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
-from pipeline.core.functional_pca import variance_summary
+from pipeline.core.motion.functional_pca import variance_summary
+from pipeline.core.motion.records import FunctionalBasis
+from pipeline.core.runs.rrlog import APPLICATION_ID, log_scalar_series, recording, select_trials, trial_entity
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 
 
 def log_fpca_recording(

@@ -12,7 +12,7 @@ keeps the trials of the selection (``dataset.subjects``, ``tasks``,
 and into the run folder the Fig. 4 / Fig. 5 PNGs, ``fpca_summary.json`` and
 ``fpca.rrd``. Each selection has its own folder, so the jobs of a
 ``-m dataset.task_class=...`` or leave-one-subject-out sweep never collide.
-The math is in :mod:`pipeline.core.functional_pca`.
+The math is in :mod:`pipeline.core.motion.functional_pca`.
 """
 
 from __future__ import annotations
@@ -30,10 +30,15 @@ from pipeline.config.fpca import Representation
 from pipeline.core.artifacts.fpca import TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
 from pipeline.core.artifacts.raw import MANIFEST
-from pipeline.core.context import RunContext, dataset_selection, selection_from_config, selection_settings
-from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.io import write_json
-from pipeline.core.functional_pca import basis_and_scores, component_contributions, fit_all_joints, variance_summary
+from pipeline.core.io.files import write_json
+from pipeline.core.motion.functional_pca import (
+    basis_and_scores,
+    component_contributions,
+    fit_all_joints,
+    variance_summary,
+)
+from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
+from pipeline.core.vocabulary.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 

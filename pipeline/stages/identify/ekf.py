@@ -25,7 +25,7 @@ which is the same gain ``K_k = P H^T S^{-1}`` (matrix inversion lemma) and lets
 missing markers simply drop out of the sums (no zero filling). The kernel is
 compiled with numba and processes all trials of a batch in one call; the
 marker positions and Jacobians ``J_m`` come from the core's kinematics kernel
-(:data:`pipeline.core.kinematics.EXACT`).
+(:data:`pipeline.core.arm.kernel.EXACT`).
 
 Strict IEEE arithmetic, no ``fastmath``: with numba's fastmath flags (FMA
 contraction, reassociation) the filter's output depended, in the last bits,
@@ -74,10 +74,10 @@ from numba import njit
 from scipy.optimize import least_squares
 
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.kinematics import EXACT, workspace
-from pipeline.core.marker_chain import MarkerChain, pose_from_supports, support_counts
-from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.kernel import EXACT, workspace
+from pipeline.core.markers.chain import MarkerChain, pose_from_supports, support_counts
+from pipeline.core.vocabulary.columns import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Markers (m, 3) and their Jacobian (m, 3, 7) at one pose: the kernel's strict-IEEE flavour (a
 #: module global, so that the compiled loops below can call it).

@@ -25,14 +25,14 @@ The share of samples the gate left out is reported (``n_gated``) but is no
 reason: an adapted gate leaves out what does not fit the trial's own noise,
 and what remains is judged by its residual.
 
-With a moving shoulder (:mod:`pipeline.core.shoulder_motion`) the measurement
+With a moving shoulder (:mod:`pipeline.core.markers.shoulder`) the measurement
 model of eq. 3 is ``y_k = f(q_k) + b_k + v_k``, ``b_k`` the translation of the
 chain's base that the shoulder cluster gives in frame ``k``: a known input,
 not a state. Since ``b_k`` does not depend on ``q``, the filter on
 ``y_k - b_k`` with the fixed-base ``f`` is the same filter (same residuals
 ``y_k - b_k - f(q_k)``, same Jacobians), so the markers handed to the EKF (and
 to its initial fit and residuals) are the measured ones minus ``b_k``
-(:func:`pipeline.core.shoulder_motion.markers_for_chain`).
+(:func:`pipeline.core.markers.shoulder.markers_for_chain`).
 """
 
 from __future__ import annotations
@@ -43,12 +43,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from pipeline.config.identify import IdentifyConfig
-from pipeline.core.markers import MarkerModel
-from pipeline.core.shoulder_motion import markers_for_chain
-from pipeline.core.schemas import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
-from pipeline.core.trials import SubjectMarkers, TrialKey
-from pipeline.core.types import FloatArray
-from pipeline.core.marker_chain import MarkerChain, support_counts
+from pipeline.core.markers.chain import MarkerChain, support_counts
+from pipeline.core.markers.models import MarkerModel
+from pipeline.core.markers.shoulder import markers_for_chain
+from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.vocabulary.columns import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.identify.ekf import identify_batch, initial_states
 
 
@@ -89,7 +90,7 @@ class AcceptedJoints:
     n_markers : array of int, shape (N,)
         Markers used in each frame's update.
     flags : array of uint8, shape (N,)
-        Quality bits (:mod:`pipeline.core.schemas`).
+        Quality bits (:mod:`pipeline.core.vocabulary.columns`).
     """
 
     keys: list[TrialKey]

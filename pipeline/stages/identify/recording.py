@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.core import rrlog
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.core.runs import rrlog
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.stages.identify.identification import LoggedTrial
 
 

@@ -23,11 +23,11 @@ from pipeline.config import Config
 from pipeline.core.artifacts import calibration as calibration_artifact
 from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_table, joints_writer, write_trial_quality
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
-from pipeline.core.context import RunContext, selection_settings
-from pipeline.core.errors import StageFailed
-from pipeline.core.parallel import check_scheduler
-from pipeline.core.rejections import Rejections, rejected_file
-from pipeline.core.subject_stage import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.artifacts.rejections import Rejections, rejected_file
+from pipeline.core.runs.context import RunContext, selection_settings
+from pipeline.core.runs.parallel import check_scheduler
+from pipeline.core.subjects.skeleton import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.vocabulary.errors import StageFailed
 from pipeline.stages.identify.identification import LoggedTrial, identify_markers
 from pipeline.stages.identify.recording import write_recording
 

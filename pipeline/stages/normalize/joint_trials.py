@@ -13,10 +13,9 @@ from typing import NamedTuple
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TRIAL_KEYS, trial_bounds
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import TRIAL_KEYS, TrialKey, trial_bounds
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Boolean columns whose *True* means the sample is good; any other boolean
 #: column of the joints table is read as "flagged bad when True".

@@ -1,6 +1,6 @@
 """``normalize.rrd``: the normalize stage's Rerun recording.
 
-Series go through :mod:`pipeline.core.rrlog` on the ``time`` timeline (s).
+Series go through :mod:`pipeline.core.runs.rrlog` on the ``time`` timeline (s).
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import rerun.blueprint as rrb
 
-from pipeline.core.rrlog import APPLICATION_ID, log_scalar_series, recording, trial_entity
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
+from pipeline.core.runs.rrlog import APPLICATION_ID, log_scalar_series, recording, trial_entity
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.normalize.joint_trials import JointTrial
 
 

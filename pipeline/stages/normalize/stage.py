@@ -6,7 +6,7 @@ Reads ``<processed>/joints/`` (identify stage), writes
   ``subject, task, rep, sample, t_norm, q1..q7`` (rad) and per trial
   ``stretch`` (S_i), ``shift_s`` (T_i, s), ``reference_duration_s`` and
   ``rms_rad`` (eq. 4's RMS residual; NaN for dtw/elastic);
-* ``<processed>/normalize_rejected.parquet`` (:mod:`pipeline.core.rejections`):
+* ``<processed>/normalize_rejected.parquet`` (:mod:`pipeline.core.artifacts.rejections`):
   every trial left out, ``reason`` a short code (``too_short``, ``flat``,
   ``nan_samples``, ``bad_time``, ``flat_reference``, ``warp_out_of_range``,
   ``shape_mismatch``, ``non_finite``) and ``detail`` a sentence;
@@ -42,12 +42,12 @@ from pipeline.config import Config
 from pipeline.config.normalize import NormalizeConfig
 from pipeline.core.artifacts.joints import joints_folder, joints_partitions, read_joints_partition
 from pipeline.core.artifacts.normalized import NormalizedCurves, normalized_writer, read_normalized
-from pipeline.core.context import RunContext
-from pipeline.core.errors import DataError, StageFailed
-from pipeline.core.io import write_json
-from pipeline.core.rejections import Rejections
-from pipeline.core.rrlog import select_trials
-from pipeline.core.trials import TrialKey
+from pipeline.core.artifacts.rejections import Rejections
+from pipeline.core.io.files import write_json
+from pipeline.core.runs.context import RunContext
+from pipeline.core.runs.rrlog import select_trials
+from pipeline.core.vocabulary.errors import DataError, StageFailed
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.normalize.joint_trials import JointTrial, Rejected, clean_trial, split_trials
 from pipeline.stages.normalize.time_warping import ReferenceMeans, align_trials, choose_references
 from pipeline.stages.normalize.writer import CleanedTrials

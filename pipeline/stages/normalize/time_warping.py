@@ -91,9 +91,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pipeline.config.normalize import InitialWarp, Method, NormalizeConfig, Reference
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.normalize.joint_trials import JointTrial, Rejected, trial_label
 
 

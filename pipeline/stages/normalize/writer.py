@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core.trials import TrialKey
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.normalize.joint_trials import JointTrial
 
 

@@ -24,21 +24,32 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
+from pipeline.config.arm import ArmConfig
 from pipeline.config.plan import GlobalSearch, PlanConfig
-from pipeline.core.arm import N_JOINTS, ArmGeometry, forward_kinematics
-from pipeline.core.records import PlanResult
-from pipeline.core.schemas import POSITION_COLUMNS
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import N_JOINTS, ArmGeometry
+from pipeline.core.motion.humanlike import human_likeness
+from pipeline.core.motion.records import PlanResult
+from pipeline.core.motion.trajectory import BasisInterpolant, Trajectory
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS, POSITION_COLUMNS
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion, closed_form, endpoint_values
-from pipeline.core.humanlike import human_likeness
 from pipeline.stages.plan.incremental import IncrementalResult, global_search, is_satisfied, plan_incremental
 from pipeline.stages.plan.obstacles import ObstacleField, min_distances
 from pipeline.stages.plan.optimize import PlanProblem
 from pipeline.stages.plan.scenarios import ScenarioData, place_on_free_path
-from pipeline.core.trajectory import BasisInterpolant, Trajectory
 
 log = logging.getLogger(__name__)
+
+
+def planner_geometry(plan: PlanConfig, arm: ArmConfig) -> ArmGeometry:
+    """The planner's arm: ``plan.upper_arm_mm``, ``plan.forearm_mm``, ``plan.shoulder_mm`` and ``arm.hand_length_mm``."""
+    return ArmGeometry(
+        l_ua_mm=float(plan.upper_arm_mm),
+        l_fa_mm=float(plan.forearm_mm),
+        l_hand_mm=float(arm.hand_length_mm),
+        shoulder_mm=tuple(float(v) for v in plan.shoulder_mm),
+    )
 
 
 @dataclass

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.core.io import atomic_path
-from pipeline.core.schemas import JOINT_COLUMNS
 from pipeline.config.plan import Task
+from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 
 
 def _speeds(time_s: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -33,8 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.types import FloatArray
+
 
 @dataclass(frozen=True)
 class FreeMotion:

@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.config.plan import PlanConfig
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion
 from pipeline.stages.plan.obstacles import min_distances
 from pipeline.stages.plan.optimize import PlanProblem, SolveResult, extend, solve

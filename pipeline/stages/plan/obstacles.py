@@ -1,7 +1,7 @@
 """Spherical obstacles: arm-to-obstacle distances and the potential of eq. (18-19).
 
 The arm is three segments, shoulder-elbow, elbow-wrist and wrist-hand centre
-(:data:`pipeline.core.arm.POINT_NAMES`). The distance from an obstacle centre
+(:data:`pipeline.core.arm.geometry.POINT_NAMES`). The distance from an obstacle centre
 ``c`` to a segment ``[a, b]`` is ``|c - (a + u (b - a))|`` with
 ``u = clip((c - a).(b - a) / |b - a|^2, 0, 1)``; ``m_i`` (eq. 18) is its
 minimum over the three segments and the whole trajectory (its samples).
@@ -25,7 +25,7 @@ smooth minimum ``-tau log sum exp(-d / tau)`` (never above the true minimum,
 so it errs on the safe side), with ``tau = 0`` the hard minimum and its
 (sub)gradient. Gradients are analytic: ``d d / d q = n . ((1 - u) J_a + u J_b)``
 (envelope theorem on the closest point, ``n`` the unit vector from the
-centre to it, ``J`` the point Jacobians, :func:`pipeline.core.kinematics.points_and_jacobian`).
+centre to it, ``J`` the point Jacobians, :func:`pipeline.core.arm.chain.points_and_jacobian`).
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.config.plan import PlanConfig, Potential
-from pipeline.core.arm import ArmGeometry
-from pipeline.core.kinematics import points_and_jacobian
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import points_and_jacobian
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Segments as (start point, end point) indices into ArmPose.points_mm.
 SEGMENTS = ((0, 1), (1, 2), (2, 3))

@@ -50,11 +50,11 @@ from scipy.linalg import null_space
 from scipy.optimize import BFGS, NonlinearConstraint, minimize
 
 from pipeline.config.plan import Method, PlanConfig, Variant
-from pipeline.core.arm import N_JOINTS, ArmGeometry
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.geometry import N_JOINTS, ArmGeometry
+from pipeline.core.motion.trajectory import BasisInterpolant
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.plan.free_motion import FreeMotion
 from pipeline.stages.plan.obstacles import ObstacleField
-from pipeline.core.trajectory import BasisInterpolant
 
 #: The variants a solve runs (``plan.variant=all`` selects both).
 VARIANTS = tuple(v for v in Variant if v != Variant.all)

@@ -24,10 +24,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.rrlog import APPLICATION_ID, log_point_series, log_scalar_series, log_skeleton_series, recording
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.runs.rrlog import APPLICATION_ID, log_point_series, log_scalar_series, log_skeleton_series, recording
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.plan.experiment import ScenarioOutcome
 
 COLORS = {"penalty": (230, 160, 60), "exact": (60, 160, 230), "free": (150, 150, 150)}

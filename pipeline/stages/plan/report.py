@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config.plan import Task
-from pipeline.core.io import atomic_path
+from pipeline.core.io.files import atomic_path
 
 TASKS = tuple(str(t) for t in Task)
 

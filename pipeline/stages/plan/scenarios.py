@@ -27,10 +27,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
-from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.yaml_text import parse_yaml
+from pipeline.config.yaml_text import parse_yaml
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.errors import ConfigError, DataError
+from pipeline.core.vocabulary.types import FloatArray
+
 
 @dataclass(frozen=True)
 class ScenarioData:

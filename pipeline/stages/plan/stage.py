@@ -17,7 +17,7 @@ default: the full window for a point-to-point basis, the reach phase from
 the motion onset to the first near-stationary point for one learned from
 rest-to-rest trials; ``auto``: ``[0, b]``), and a cropped window is entered
 through the minimum-jerk time scaling (``plan.time_warp=auto``) so the
-motion starts and ends at rest; see :mod:`pipeline.core.trajectory`. A
+motion starts and ends at rest; see :mod:`pipeline.core.motion.trajectory`. A
 sweep (``-m ... plan.task=T1,T2,T3,T4 plan.obstacles=0,1,2``) writes one job
 folder per scenario; ``python -m pipeline.stages.plan.summary <sweep dir>`` gathers
 them into ``<sweep dir>/plan_summary/``.
@@ -35,16 +35,16 @@ from __future__ import annotations
 import hashlib
 import logging
 from dataclasses import asdict
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pipeline.config import Config
-from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
 from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, read_basis
-from pipeline.core.context import RunContext
-from pipeline.core.errors import ConfigError
+from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
+from pipeline.core.runs.context import RunContext
+from pipeline.core.vocabulary.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -100,11 +100,11 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
 
 def run(cfg: Config, ctx: RunContext) -> None:
     """Plan every selected scenario and write the outputs listed in the module docstring."""
-    from pipeline.stages.plan.experiment import plan_all, output_times, trajectory_frame
+    from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
+    from pipeline.stages.plan.experiment import output_times, plan_all, planner_geometry, trajectory_frame
     from pipeline.stages.plan.figures import write_figures
     from pipeline.stages.plan.report import write_report
     from pipeline.stages.plan.scenarios import load_scenarios
-    from pipeline.core.trajectory import BasisInterpolant, resolve_window
 
     p = cfg.plan
     folder = _basis_folder(cfg, ctx)
@@ -112,7 +112,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     window = resolve_window(p.window(), basis, p.time_warp)
     interp = BasisInterpolant.from_basis(basis, window, warp=p.time_warp)
     data = load_scenarios(_scenarios_path(cfg))
-    geometry = p.geometry(cfg.arm)
+    geometry = planner_geometry(p, cfg.arm)
     out = plan_folder(ctx.run_dir)  # the run's folder: plan's outputs are what a run shows
     log.info("plan: basis %s (%d components, window [%.3f, %.3f] of its time, %s time map), %d task(s) x %d "
              "obstacle count(s) x %d placement(s) x %d variant(s)", folder, interp.n_components, *window, interp.warp,

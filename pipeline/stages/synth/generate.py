@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.config.synth import SynthConfig
-from pipeline.core.trials import TrialKey
-from pipeline.core.types import FloatArray
-from pipeline.core.markers import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, CHEST_MARKER_NAMES, RigidSupportMarkerModel
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.synth.measurement import chest_trajectory, occlusion_mask, subject_placement, to_lab
 from pipeline.stages.synth.motion import draw_style, evaluate_plan, plan_trial
 from pipeline.stages.synth.scripts import TaskLibrary

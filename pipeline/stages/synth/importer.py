@@ -1,6 +1,6 @@
 """Which recordings a recorded dataset imports: the files of ``dataset.recorded_dir`` read through a marker-set file.
 
-The marker-set file (:mod:`pipeline.core.markerset`, ``conf/markerset/*.yaml``)
+The marker-set file (:mod:`pipeline.core.markers.markerset`, ``conf/markerset/*.yaml``)
 says how a file name maps to a trial (``files.trial``, ``files.static``,
 ``files.keep``, ``files.ignore``) and which recorded task is which paper task
 (``tasks``). This module finds the files under the folder (searched
@@ -27,9 +27,9 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.core.errors import ConfigError, DataError
-from pipeline.core.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
-from pipeline.core.trials import TrialKey
+from pipeline.core.markers.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
+from pipeline.core.vocabulary.errors import ConfigError, DataError
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth.recordings import read_labels
 
 #: At most this many file names in one error message.

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import Config
-from pipeline.core.context import task_ids
-from pipeline.core.markers import RigidSupportMarkerModel
-from pipeline.core.markerset import MarkerSet, load_markerset, markerset_path
+from pipeline.core.markers.markerset import MarkerSet, load_markerset, markerset_path
+from pipeline.core.markers.models import RigidSupportMarkerModel
+from pipeline.core.runs.context import task_ids
 from pipeline.stages.synth.generate import SyntheticSubject, generate_subject
 from pipeline.stages.synth.scripts import TaskLibrary, load_task_library
 

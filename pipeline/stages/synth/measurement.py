@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.config.synth import OcclusionConfig, TrunkConfig
-from pipeline.core.arm import axis_rotation
-from pipeline.core.types import FloatArray
+from pipeline.core.arm.chain import axis_rotation
+from pipeline.core.vocabulary.types import FloatArray
 
 
 def subject_placement(rng: np.random.Generator, cfg: TrunkConfig) -> tuple[float, FloatArray]:

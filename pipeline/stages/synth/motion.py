@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.config.synth import MotionConfig
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
-from pipeline.stages.synth.scripts import Phase, REST_POSE
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.types import FloatArray
+from pipeline.stages.synth.scripts import REST_POSE, Phase
 
 
 @dataclass(frozen=True)

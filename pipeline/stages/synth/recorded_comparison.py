@@ -30,9 +30,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.core.arm import ArmGeometry, forward_kinematics
-from pipeline.core.types import FloatArray
-from pipeline.core.errors import DataError
+from pipeline.core.arm.chain import forward_kinematics
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.vocabulary.errors import DataError
+from pipeline.core.vocabulary.types import FloatArray
 
 ANGLE_FILE = re.compile(r"^(ADL\d{3})([ACDF])([LR])(\d)angles\.csv$")
 ELBOW_COLUMN = "elbow flexion-extension"

@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.config import Config
-from pipeline.core import rrlog
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
-from pipeline.core.context import RunContext, subject_ids, task_ids
-from pipeline.core.schemas import JOINT_COLUMNS
-from pipeline.core.trials import TrialKey
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.context import RunContext, subject_ids, task_ids
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
 

@@ -42,7 +42,7 @@ step within 1 % of the mean step; the rate is ``1 / mean step``, rounded to
 per marker in that order, lab frame, mm; an empty cell or ``NaN`` is a
 missing sample.
 
-Bad input is a :class:`~pipeline.core.errors.DataError` naming the file (and
+Bad input is a :class:`~pipeline.core.vocabulary.errors.DataError` naming the file (and
 the line or frame):
 
 - a CSV line with fewer or more cells than its header announces (a short row);
@@ -72,8 +72,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.core.errors import DataError
-from pipeline.core.types import FloatArray
+from pipeline.core.vocabulary.errors import DataError
+from pipeline.core.vocabulary.types import FloatArray
 
 #: Plausible extent (mm) of a trial's visible marker positions (see the module docstring).
 MIN_EXTENT_MM = 20.0

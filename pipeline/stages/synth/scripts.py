@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline.core.arm import N_JOINTS
-from pipeline.core.types import FloatArray
-from pipeline.core.errors import ConfigError
-from pipeline.core.yaml_text import parse_yaml
-from pipeline.core.schemas import JOINT_COLUMNS
+from pipeline.config.yaml_text import parse_yaml
+from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.types import FloatArray
 
 MOVE_KINDS = ("reach", "transport", "return")
 STILL_KINDS = ("grasp", "hold")

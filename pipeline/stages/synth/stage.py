@@ -15,7 +15,7 @@ regenerates it.
 
 With ``dataset.source=recorded`` the stage imports recordings instead: the
 files of ``dataset.recorded_dir`` read as the marker-set file
-``dataset.markerset`` describes (:mod:`pipeline.core.markerset`,
+``dataset.markerset`` describes (:mod:`pipeline.core.markers.markerset`,
 :mod:`pipeline.stages.synth.importer`; ``dataset=ue_adl`` sets all three for
 the shipped UE-ADL trials). ``synth.export=c3d`` also writes the dataset as
 C3D files. The motion model is in ``motion.py``, ``scripts.py``,
@@ -39,17 +39,23 @@ from pipeline.config import Config
 from pipeline.config.dataset import Source
 from pipeline.config.synth import ExportFormat
 from pipeline.core.artifacts.raw import dataset_lock
-from pipeline.core.context import RunContext, subject_ids, task_ids
-from pipeline.core import rrlog
-from pipeline.core.errors import ConfigError
-from pipeline.core.io import atomic_path
-from pipeline.core.locks import exclusive_lock
+from pipeline.core.io.files import atomic_path
+from pipeline.core.io.locks import exclusive_lock
+from pipeline.core.runs import rrlog
+from pipeline.core.runs.context import RunContext, subject_ids, task_ids
+from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.library import markerset, recorded_dir, task_library
 from pipeline.stages.synth import recording as recording_module
+from pipeline.stages.synth.library import markerset, recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
 from pipeline.stages.synth.writer import (
-    EXPORT_DIR, EXPORT_RECORD, dataset_settings, export_c3d, json_roundtrip, recorded_selection, write_dataset,
+    EXPORT_DIR,
+    EXPORT_RECORD,
+    dataset_settings,
+    export_c3d,
+    json_roundtrip,
+    recorded_selection,
+    write_dataset,
     write_recorded_dataset,
 )
 
@@ -91,7 +97,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     The runner calls it only when the dataset of these settings is not there
     yet (or ``cache.force=[synth]``), with the temporary folder of the key,
     which becomes ``data/raw/<dataset.name>/<key>/`` when whole
-    (:meth:`pipeline.core.store.StageOutput.writing`): a run killed meanwhile
+    (:meth:`pipeline.core.runs.store.StageOutput.writing`): a run killed meanwhile
     leaves no half dataset, and two runs of the same settings at once both
     write, the first to finish wins.
     """

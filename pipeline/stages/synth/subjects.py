@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.config.synth import SubjectsConfig
-from pipeline.core.types import FloatArray
-from pipeline.core.markers import NOMINAL_PARAMS, PARAM_NAMES
+from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES
+from pipeline.core.vocabulary.types import FloatArray
 
 
 def draw_subject_params(rng: np.random.Generator, cfg: SubjectsConfig) -> FloatArray:

@@ -15,19 +15,38 @@ import pyarrow as pa
 from pipeline.config import Config
 from pipeline.config.dataset import Source
 from pipeline.core.artifacts.raw import (
-    FORMAT, MANIFEST, MARKERS, MARKERS_FILE, STATIC_FILE, SUBJECT_PARAMS, TRUTH_DIR, TRUTH_JOINTS,
-    TRUTH_JOINTS_FILE, TRUTH_SUBJECTS_FILE, markers_table, read_manifest, read_subject_trials, truth_joints_table,
+    FORMAT,
+    MANIFEST,
+    MARKERS,
+    MARKERS_FILE,
+    STATIC_FILE,
+    SUBJECT_PARAMS,
+    TRUTH_DIR,
+    TRUTH_JOINTS,
+    TRUTH_JOINTS_FILE,
+    TRUTH_SUBJECTS_FILE,
+    markers_table,
+    read_manifest,
+    read_subject_trials,
+    truth_joints_table,
     write_file_manifests,
 )
-from pipeline.core.context import subject_ids, task_ids
-from pipeline.core.errors import ConfigError
-from pipeline.core.io import atomic_path, parquet_sink, write_json, write_table, write_tables
-from pipeline.core.parallel import map_local
-from pipeline.core.markers import CHEST_MARKER_NAMES, PARAM_NAMES
-from pipeline.core.trials import TrialKey
+from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
+from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES
+from pipeline.core.runs.context import subject_ids, task_ids
+from pipeline.core.runs.parallel import map_local
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth import importer
+from pipeline.stages.synth.library import (
+    _generate,
+    marker_model,
+    markerset,
+    recorded_dir,
+    task_files_sha256,
+    task_library,
+)
 from pipeline.stages.synth.recordings import RecordedTrial, read_recording, write_c3d
-from pipeline.stages.synth.library import _generate, marker_model, markerset, recorded_dir, task_files_sha256, task_library
 
 log = logging.getLogger(__name__)
 
@@ -156,7 +175,7 @@ def write_dataset(cfg: Config, folder: Path) -> dict[str, Any]:
     ``folder`` is the temporary folder of the dataset's key (the runner renames
     it into place when whole), created if absent; each file in it is written
     atomically. Subjects are generated in worker processes
-    (:func:`~pipeline.core.parallel.map_local`) and streamed, in id order, into
+    (:func:`~pipeline.core.runs.parallel.map_local`) and streamed, in id order, into
     ``markers.parquet`` and ``truth/joints.parquet`` as they arrive: only the few
     subjects in flight are in memory, whatever the subject count.
     """

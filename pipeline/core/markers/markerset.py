@@ -1,0 +1,640 @@
+"""A lab's marker set as data: ``conf/markerset/<name>.yaml``, its typed schema and its loader.
+
+A marker-set file says everything the recorded-data importer and the marker
+model need to know about a lab's markers and files, so that a lab brings its
+data with one YAML file and ``dataset.recorded_dir`` instead of Python:
+
+``name``, ``description``
+    The set's name (the raw manifest's ``marker_set.name``) and a line of text.
+``files``
+    How a file name maps to a trial: ``trial`` a regular expression with the
+    named groups ``subject``, ``task`` and ``rep`` (``subject`` and ``rep``
+    digits; ``task`` any text, looked up in ``tasks``), matched against the
+    file name (not its folder); ``static`` the same for the static trial
+    (group ``subject``), required by a cluster model; ``keep`` a mapping
+    ``group: value`` that a trial's other named groups must have (e.g.
+    ``side: R``: the other side's files are skipped, not errors);
+    ``ignore`` expressions of file names that are not recordings (e.g. a
+    database's angle files). Every ``.c3d`` / ``.csv`` file under
+    ``dataset.recorded_dir`` (searched recursively) must match one of them.
+``tasks``
+    The task map: recorded task label (the ``task`` group's text) -> paper
+    task id (1-30, Table 5), as ``label: id`` or ``label: {task: id,
+    label: text}``. A trial whose label is not in the map is an error.
+``trunk``
+    The trunk reference, whose frame is the arm's base frame:
+    ``kind: plate`` a rigid plate, ``markers`` and their ``layout_mm`` in the
+    plate's frame (x right, y forward, z up, origin at the base frame's
+    origin); ``kind: sternum_acromions`` a sternum marker ``sternum`` and two
+    acromion clusters ``left_acromion``, ``right_acromion`` (the frame is
+    built from the static trial: :mod:`pipeline.core.markers.clusters`).
+``segments``
+    ``upper_arm``, ``forearm``, ``hand``: each one's ``markers`` and, for
+    rigid supports, their ``layout_mm`` in the support's frame.
+``extra_markers``
+    Markers imported into the raw dataset but not used by the model (e.g.
+    finger markers).
+``landmarks``
+    Static-trial anatomical landmarks that give the joint centres (cluster
+    model): ``greater_tubercle`` (shoulder), ``lateral_epicondyle`` and
+    ``medial_epicondyle`` (elbow), ``radial_styloid`` and ``ulnar_styloid``
+    (wrist).
+``model``
+    The marker model and its options: ``kind: rigid_support`` (the paper's
+    14 parameters with known layouts; ``nominal`` the first estimate of the
+    14 parameters, :data:`~pipeline.core.markers.models.PARAM_NAMES`) or ``kind:
+    cluster`` (layouts and first estimates measured in each subject's static
+    trial; ``shoulder_inset_mm`` the medial distance from the greater
+    tubercle to the shoulder centre; ``moving_shoulder``, default false: the
+    shoulder centre follows the ``right_acromion`` cluster frame by frame, a
+    translation of the chain's base, :mod:`pipeline.core.markers.shoulder`;
+    ``functional_joints``, default false: the shoulder, elbow and wrist centres
+    are the points the clusters' recorded motion shows them to turn about,
+    starting from the landmark estimates, :mod:`pipeline.core.markers.functional_joints`).
+    Options of a model belong here.
+
+Every label is a marker name as the recordings spell it (a C3D's
+``Subject:`` prefix is stripped by the reader). Errors are
+:class:`~pipeline.core.vocabulary.errors.ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pipeline.config.yaml_text import parse_yaml
+from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static
+from pipeline.core.markers.models import (
+    NOMINAL_PARAMS,
+    PARAM_NAMES,
+    SUPPORTS,
+    RigidSupportMarkerModel,
+)
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.tasks import TASKS
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
+
+#: Where ``dataset.markerset=<name>`` looks for ``<name>.yaml``.
+MARKERSET_DIR = Path(__file__).resolve().parents[3] / "conf" / "markerset"
+#: Extensions of the files the importer considers recordings (the readers' formats).
+RECORDING_SUFFIXES = (".csv", ".c3d")
+#: The landmark roles a cluster model needs (static trial), in this order.
+LANDMARK_ROLES = ("greater_tubercle", "lateral_epicondyle", "medial_epicondyle", "radial_styloid", "ulnar_styloid")
+TOP_KEYS = ("name", "description", "files", "tasks", "trunk", "segments", "extra_markers", "landmarks", "model")
+
+
+class TrunkKind(StrEnum):
+    """How the trunk reference frame is measured."""
+
+    plate = "plate"  # a rigid plate of known layout (the paper's chest plate)
+    sternum_acromions = "sternum_acromions"  # a sternum marker and two acromion clusters (static trial)
+
+
+class ModelKind(StrEnum):
+    """Which marker model the set plugs into."""
+
+    rigid_support = "rigid_support"  # known support layouts, nominal 14 parameters (pipeline.core.markers.models)
+    cluster = "cluster"  # skin clusters, layouts from each subject's static trial (pipeline.core.markers.clusters)
+
+
+@dataclass(frozen=True)
+class TrunkReference:
+    """The markers whose rigid fit gives the base frame.
+
+    Attributes
+    ----------
+    kind : TrunkKind
+    markers : tuple of str
+        Plate markers (``plate``), or the sternum then the left and the right acromion cluster.
+    layout_mm : array, shape (len(markers), 3), or None
+        Plate layout in the base frame, mm (``plate`` only; otherwise measured in the static trial).
+    sternum : str or None
+    left_acromion, right_acromion : tuple of str
+    """
+
+    kind: TrunkKind
+    markers: tuple[str, ...]
+    layout_mm: FloatArray | None = None
+    sternum: str | None = None
+    left_acromion: tuple[str, ...] = ()
+    right_acromion: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment's support or cluster: its markers and, for a rigid support, their layout (mm)."""
+
+    markers: tuple[str, ...]
+    layout_mm: FloatArray | None = None
+
+
+@dataclass(frozen=True)
+class FilePatterns:
+    """How file names map to trials (module docstring, ``files``)."""
+
+    trial: re.Pattern
+    static: re.Pattern | None = None
+    keep: dict[str, str] = field(default_factory=dict)
+    ignore: tuple[re.Pattern, ...] = ()
+
+
+@dataclass(frozen=True)
+class TaskMapping:
+    """A recorded task label's paper task (Table 5 id) and a description."""
+
+    task: int
+    label: str
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """The marker model and its options (module docstring, ``model``).
+
+    Attributes
+    ----------
+    kind : ModelKind
+    nominal_params : array, shape (14,)
+        ``rigid_support``: first estimate of the 14 parameters (PARAM_NAMES order).
+    shoulder_inset_mm : float
+        ``cluster``: medial distance from the greater tubercle to the shoulder centre, mm.
+    moving_shoulder : bool
+        ``cluster``: the shoulder centre follows the trunk's ``right_acromion`` cluster (the arm-side
+        one) frame by frame (:attr:`pipeline.core.markers.clusters.ClusterMarkerSet.moving_shoulder`).
+    functional_joints : bool
+        ``cluster``: the shoulder, elbow and wrist centres come from the subject's recorded motion
+        (:mod:`pipeline.core.markers.functional_joints`), the landmarks giving only the first guess.
+    """
+
+    kind: ModelKind
+    nominal_params: FloatArray | None = None
+    shoulder_inset_mm: float = 25.0
+    moving_shoulder: bool = False
+    functional_joints: bool = False
+
+
+@dataclass(frozen=True)
+class TrialFile:
+    """What a recording's file name says: a trial (task and rep set) or a static trial (task = rep = 0)."""
+
+    subject: int
+    task: int
+    rep: int
+
+    @property
+    def key(self) -> TrialKey:
+        return TrialKey(self.subject, self.task, self.rep)
+
+
+@dataclass(frozen=True)
+class MarkerSet:
+    """A validated marker-set file (module docstring); build with :func:`load_markerset` or :meth:`from_dict`.
+
+    Attributes
+    ----------
+    source : str
+        The file it came from, named in every error.
+    """
+
+    name: str
+    description: str
+    source: str
+    files: FilePatterns
+    tasks: dict[str, TaskMapping]
+    trunk: TrunkReference
+    segments: dict[str, Segment]
+    extra_markers: tuple[str, ...]
+    landmarks: dict[str, str]
+    model: ModelOptions
+
+    # --- labels --------------------------------------------------------------------------------------------
+
+    @property
+    def model_markers(self) -> tuple[str, ...]:
+        """The arm markers of the marker model, segment by segment (upper arm, forearm, hand)."""
+        return tuple(n for s in SUPPORTS for n in self.segments[s].markers)
+
+    @property
+    def arm_markers(self) -> tuple[str, ...]:
+        """The arm markers the raw dataset holds: the model's, then the extra markers."""
+        return self.model_markers + self.extra_markers
+
+    @property
+    def trunk_markers(self) -> tuple[str, ...]:
+        return self.trunk.markers
+
+    @property
+    def trial_markers(self) -> tuple[str, ...]:
+        """Every label a movement trial must hold, in the raw dataset's order."""
+        return self.arm_markers + self.trunk_markers
+
+    @property
+    def static_markers(self) -> tuple[str, ...]:
+        """Every label a static trial must hold: the trial's, then the landmarks."""
+        return self.trial_markers + tuple(self.landmarks[r] for r in LANDMARK_ROLES if r in self.landmarks)
+
+    @property
+    def needs_static(self) -> bool:
+        """Whether the marker model is built from each subject's static trial."""
+        return self.model.kind == ModelKind.cluster
+
+    def key_of(self, label: str) -> str:
+        """The marker-set file's key that names ``label`` (for error messages)."""
+        for s in SUPPORTS:
+            if label in self.segments[s].markers:
+                return f"segments.{s}.markers"
+        if label in self.extra_markers:
+            return "extra_markers"
+        if self.trunk.kind == TrunkKind.plate and label in self.trunk.markers:
+            return "trunk.markers"
+        for key in ("left_acromion", "right_acromion"):
+            if label in getattr(self.trunk, key):
+                return f"trunk.{key}"
+        if label == self.trunk.sternum:
+            return "trunk.sternum"
+        for role, name in self.landmarks.items():
+            if name == label:
+                return f"landmarks.{role}"
+        return "?"
+
+    def describe_missing(self, labels: list[str]) -> str:
+        """``RUAR3 (segments.upper_arm.markers), RGTH (landmarks.greater_tubercle)`` for error messages."""
+        return ", ".join(f"{n} ({self.key_of(n)})" for n in labels)
+
+    # --- files ---------------------------------------------------------------------------------------------
+
+    def parse_name(self, name: str) -> TrialFile | str | None:
+        """What a file name says under ``files``.
+
+        Returns
+        -------
+        TrialFile
+            A trial (subject, paper task, rep) or a static trial (task = rep = 0).
+        str
+            Why a file that looks like a trial is not one: ``"skipped"`` (a
+            ``keep`` group has another value: not an error) or a reason the
+            name does not work (an unmapped task label).
+        None
+            The name matches no pattern and no ``ignore`` expression.
+        """
+        m = self.files.trial.match(name)
+        if m:
+            groups = m.groupdict()
+            if any(groups.get(g) != v for g, v in self.files.keep.items()):
+                return "skipped"
+            label = groups["task"]
+            if label not in self.tasks:
+                return f"task label {label!r} is not in the task map (tasks: {sorted(self.tasks)})"
+            return TrialFile(int(groups["subject"]), self.tasks[label].task, int(groups["rep"]))
+        if self.files.static is not None:
+            m = self.files.static.match(name)
+            if m:
+                return TrialFile(int(m["subject"]), 0, 0)
+        if any(p.search(name) for p in self.files.ignore):
+            return "skipped"
+        return None
+
+    def task_label(self, task: int) -> str:
+        """The description of a paper task this set records."""
+        for mapping in self.tasks.values():
+            if mapping.task == task:
+                return mapping.label
+        raise KeyError(task)
+
+    @property
+    def paper_tasks(self) -> list[int]:
+        return sorted(m.task for m in self.tasks.values())
+
+    # --- the marker model ----------------------------------------------------------------------------------
+
+    def cluster_set(self) -> ClusterMarkerSet:
+        """The set as a :class:`~pipeline.core.markers.clusters.ClusterMarkerSet` (``cluster`` model).
+
+        A per-set option of the cluster model (e.g. a moving shoulder) is read
+        from :attr:`model` and passed on here.
+        """
+        return ClusterMarkerSet(
+            name=self.name,
+            clusters={s: self.segments[s].markers for s in SUPPORTS},
+            sternum=str(self.trunk.sternum),
+            left_shoulder=self.trunk.left_acromion,
+            right_shoulder=self.trunk.right_acromion,
+            **{role: self.landmarks[role] for role in LANDMARK_ROLES},
+            moving_shoulder=self.model.moving_shoulder,
+        )
+
+    def marker_model(self, hand_length_mm: float, static_lab_mm: dict[str, FloatArray] | None = None,
+                     centres_mm: dict[str, FloatArray] | None = None) -> RigidSupportMarkerModel:
+        """The subject's marker model.
+
+        Parameters
+        ----------
+        hand_length_mm : float
+            Wrist to hand centre (not calibrated).
+        static_lab_mm : dict of str to array, shape (3,), optional
+            Mean lab-frame position of every static-trial marker (required by a ``cluster`` model).
+        centres_mm : dict of str to array, shape (3,), optional
+            ``cluster``: joint centres (``shoulder``, ``elbow``, ``wrist``) in the static trial's trunk frame
+            that replace the landmark estimates (functional centres).
+        """
+        if self.model.kind == ModelKind.rigid_support:
+            return RigidSupportMarkerModel(
+                hand_length_mm=hand_length_mm,
+                layouts_mm={s: self.segments[s].layout_mm for s in SUPPORTS},
+                nominal_params=self.model.nominal_params,
+                marker_names=self.model_markers,
+                reference_names=self.trunk.markers,
+                reference_layout_mm=self.trunk.layout_mm,
+                marker_set=self.name,
+            )
+        if static_lab_mm is None:
+            raise ValueError(f"{self.source}: a cluster marker model needs the subject's static trial")
+        return cluster_model_from_static(static_lab_mm, self.cluster_set(), hand_length_mm=hand_length_mm,
+                                         shoulder_inset_mm=self.model.shoulder_inset_mm, centres_mm=centres_mm)
+
+    # --- (de)serialisation ---------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """The set as plain data (the raw manifest's ``marker_set``); :meth:`from_dict` reads it back."""
+        trunk: dict[str, Any] = {"kind": str(self.trunk.kind)}
+        if self.trunk.kind == TrunkKind.plate:
+            trunk |= {"markers": list(self.trunk.markers), "layout_mm": np.asarray(self.trunk.layout_mm).tolist()}
+        else:
+            trunk |= {"sternum": self.trunk.sternum, "left_acromion": list(self.trunk.left_acromion),
+                      "right_acromion": list(self.trunk.right_acromion)}
+        segments = {}
+        for s in SUPPORTS:
+            seg = self.segments[s]
+            segments[s] = {"markers": list(seg.markers)}
+            if seg.layout_mm is not None:
+                segments[s]["layout_mm"] = np.asarray(seg.layout_mm).tolist()
+        model: dict[str, Any] = {"kind": str(self.model.kind)}
+        if self.model.kind == ModelKind.rigid_support:
+            model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist()))
+        else:
+            model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
+            model["moving_shoulder"] = self.model.moving_shoulder
+            model["functional_joints"] = self.model.functional_joints
+        files: dict[str, Any] = {"trial": self.files.trial.pattern, "keep": dict(self.files.keep),
+                                 "ignore": [p.pattern for p in self.files.ignore]}
+        if self.files.static is not None:
+            files["static"] = self.files.static.pattern
+        return {
+            "name": self.name, "description": self.description, "files": files,
+            "tasks": {k: {"task": v.task, "label": v.label} for k, v in self.tasks.items()},
+            "trunk": trunk, "segments": segments, "extra_markers": list(self.extra_markers),
+            "landmarks": dict(self.landmarks), "model": model,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str) -> "MarkerSet":
+        """Validate plain data (a parsed marker-set file) into a :class:`MarkerSet`.
+
+        Raises
+        ------
+        ConfigError
+            ``<source>: <key>: <what is wrong>`` for the first problem found.
+        """
+        return _Parser(source).markerset(data)
+
+
+# --- the loader ---------------------------------------------------------------------------------------------
+
+
+def markerset_path(value: str, root: Path) -> Path:
+    """The file ``dataset.markerset`` names: ``<name>`` is ``conf/markerset/<name>.yaml``, else a path.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``dataset.markerset`` and the sets shipped, when no such file exists.
+    """
+    if "/" in value or value.endswith((".yaml", ".yml")):
+        path = Path(value).expanduser()
+        path = path if path.is_absolute() else root / path
+    else:
+        path = MARKERSET_DIR / f"{value}.yaml"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in MARKERSET_DIR.glob("*.yaml"))
+        raise ConfigError(f"dataset.markerset={value!r}: no marker-set file {path} "
+                          f"(shipped: {', '.join(shipped)}; or give the path of a .yaml file)")
+    return path
+
+
+def load_markerset(path: Path) -> MarkerSet:
+    """Read and validate a marker-set file (module docstring); ConfigError naming the file and the key."""
+    path = Path(path)
+    try:
+        data = parse_yaml(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read marker-set file {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
+    return MarkerSet.from_dict(data, str(path))
+
+
+class _Parser:
+    """Checks one marker-set document key by key; every error names ``source`` and the key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, what: str) -> None:
+        raise ConfigError(f"{self.source}: {key}: {what}")
+
+    def mapping(self, value: Any, key: str, allowed: tuple[str, ...] | None = None,
+                required: tuple[str, ...] = ()) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a mapping, got {type(value).__name__} {value!r:.60}")
+        if allowed is not None:
+            unknown = [k for k in value if k not in allowed]
+            if unknown:
+                self.fail(key, f"unknown key(s) {unknown} (allowed: {', '.join(allowed)})")
+        absent = [k for k in required if k not in value]
+        if absent:
+            self.fail(key, f"missing key(s) {absent}")
+        return value
+
+    def label(self, value: Any, key: str) -> str:
+        if not isinstance(value, str) or not value.strip() or value != value.strip():
+            self.fail(key, f"must be a marker label (a non-empty string without surrounding spaces), got {value!r}")
+        return value
+
+    def labels(self, value: Any, key: str, minimum: int = 1) -> tuple[str, ...]:
+        if not isinstance(value, list) or len(value) < minimum:
+            self.fail(key, f"must be a list of at least {minimum} marker label(s), got {value!r:.80}")
+        return tuple(self.label(v, f"{key}[{i}]") for i, v in enumerate(value))
+
+    def layout(self, value: Any, key: str, n: int) -> FloatArray:
+        try:
+            array = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            array = np.empty(0)
+        if array.shape != (n, 3) or not np.all(np.isfinite(array)):
+            self.fail(key, f"must be {n} rows of 3 finite numbers (mm), one per marker, got {value!r:.80}")
+        return array
+
+    def regex(self, value: Any, key: str, groups: tuple[str, ...]) -> re.Pattern:
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"must be a regular expression (a string), got {value!r}")
+        try:
+            pattern = re.compile(value)
+        except re.error as exc:
+            self.fail(key, f"is not a valid regular expression ({exc})")
+        absent = [g for g in groups if g not in pattern.groupindex]
+        if absent:
+            self.fail(key, f"needs the named group(s) {', '.join(f'(?P<{g}>...)' for g in absent)}")
+        return pattern
+
+    def number(self, value: Any, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            self.fail(key, f"must be a finite number, got {value!r}")
+        return float(value)
+
+    # --- sections ----------------------------------------------------------------------------------------------
+
+    def markerset(self, data: Any) -> MarkerSet:
+        doc = self.mapping(data, "(top level)", TOP_KEYS, ("name", "files", "tasks", "trunk", "segments", "model"))
+        name = doc["name"]
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            self.fail("name", f"must be a name of letters, digits, '_', '.' or '-', got {name!r}")
+        description = doc.get("description", "")
+        if not isinstance(description, str):
+            self.fail("description", f"must be text, got {description!r}")
+        model_kind = self.model_kind(doc["model"])
+        trunk = self.trunk(doc["trunk"])
+        if model_kind == ModelKind.rigid_support and trunk.kind != TrunkKind.plate:
+            self.fail("model.kind", "rigid_support needs trunk.kind: plate (a trunk reference of known layout)")
+        if model_kind == ModelKind.cluster and trunk.kind != TrunkKind.sternum_acromions:
+            self.fail("model.kind", "cluster needs trunk.kind: sternum_acromions (the trunk frame of "
+                                    "pipeline/core/markers/clusters.py)")
+        segments = self.segments(doc["segments"], model_kind)
+        extras = self.labels(doc["extra_markers"], "extra_markers", 0) if doc.get("extra_markers") is not None else ()
+        landmarks = self.landmarks(doc.get("landmarks"), model_kind)
+        model = self.model(doc["model"], model_kind)
+        files = self.files(doc["files"])
+        tasks = self.tasks(doc["tasks"])
+        if model_kind == ModelKind.cluster and files.static is None:
+            self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
+                                      "static trial's file pattern")
+        every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
+        repeated = sorted(n for n, c in Counter(every).items() if c > 1)
+        if repeated:
+            self.fail("(labels)", f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
+        return MarkerSet(name=name, description=description, source=self.source, files=files, tasks=tasks,
+                         trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model)
+
+    def model_kind(self, value: Any) -> ModelKind:
+        doc = self.mapping(value, "model", None, ("kind",))
+        if doc["kind"] not in ModelKind.__members__:
+            self.fail("model.kind", f"must be one of {', '.join(ModelKind)}, got {doc['kind']!r}")
+        return ModelKind(doc["kind"])
+
+    def model(self, value: Any, kind: ModelKind) -> ModelOptions:
+        if kind == ModelKind.rigid_support:
+            doc = self.mapping(value, "model", ("kind", "nominal"))
+            nominal = NOMINAL_PARAMS.copy()
+            if doc.get("nominal") is not None:
+                given = self.mapping(doc["nominal"], "model.nominal", PARAM_NAMES, PARAM_NAMES)
+                nominal = np.array([self.number(given[p], f"model.nominal.{p}") for p in PARAM_NAMES])
+            return ModelOptions(kind=kind, nominal_params=nominal)
+        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "moving_shoulder", "functional_joints"))
+        inset = self.number(doc.get("shoulder_inset_mm", 25.0), "model.shoulder_inset_mm")
+        if inset < 0:
+            self.fail("model.shoulder_inset_mm", f"must be >= 0 (mm), got {inset}")
+        moving = doc.get("moving_shoulder", False)
+        if not isinstance(moving, bool):
+            self.fail("model.moving_shoulder", f"must be true or false, got {moving!r}")
+        functional = doc.get("functional_joints", False)
+        if not isinstance(functional, bool):
+            self.fail("model.functional_joints", f"must be true or false, got {functional!r}")
+        return ModelOptions(kind=kind, shoulder_inset_mm=inset, moving_shoulder=moving, functional_joints=functional)
+
+    def trunk(self, value: Any) -> TrunkReference:
+        doc = self.mapping(value, "trunk", None, ("kind",))
+        kind = doc["kind"]
+        if kind == TrunkKind.plate:
+            doc = self.mapping(doc, "trunk", ("kind", "markers", "layout_mm"), ("markers", "layout_mm"))
+            markers = self.labels(doc["markers"], "trunk.markers", 3)
+            return TrunkReference(TrunkKind.plate, markers, self.layout(doc["layout_mm"], "trunk.layout_mm", len(markers)))
+        if kind == TrunkKind.sternum_acromions:
+            keys = ("sternum", "left_acromion", "right_acromion")
+            doc = self.mapping(doc, "trunk", ("kind", *keys), keys)
+            sternum = self.label(doc["sternum"], "trunk.sternum")
+            left = self.labels(doc["left_acromion"], "trunk.left_acromion")
+            right = self.labels(doc["right_acromion"], "trunk.right_acromion")
+            return TrunkReference(TrunkKind.sternum_acromions, (sternum, *left, *right), sternum=sternum,
+                                  left_acromion=left, right_acromion=right)
+        self.fail("trunk.kind", f"must be one of {', '.join(TrunkKind)}, got {kind!r}")
+
+    def segments(self, value: Any, kind: ModelKind) -> dict[str, Segment]:
+        doc = self.mapping(value, "segments", SUPPORTS, SUPPORTS)
+        out = {}
+        for s in SUPPORTS:
+            key = f"segments.{s}"
+            if kind == ModelKind.rigid_support:
+                seg = self.mapping(doc[s], key, ("markers", "layout_mm"), ("markers", "layout_mm"))
+                markers = self.labels(seg["markers"], f"{key}.markers", 3)
+                out[s] = Segment(markers, self.layout(seg["layout_mm"], f"{key}.layout_mm", len(markers)))
+            else:
+                seg = self.mapping(doc[s], key, ("markers",), ("markers",))
+                out[s] = Segment(self.labels(seg["markers"], f"{key}.markers", 3))
+        return out
+
+    def landmarks(self, value: Any, kind: ModelKind) -> dict[str, str]:
+        if kind == ModelKind.rigid_support:
+            if value:
+                self.fail("landmarks", "a rigid_support model uses no landmarks (the support layouts are known)")
+            return {}
+        doc = self.mapping(value, "landmarks", LANDMARK_ROLES, LANDMARK_ROLES)
+        return {role: self.label(doc[role], f"landmarks.{role}") for role in LANDMARK_ROLES}
+
+    def files(self, value: Any) -> FilePatterns:
+        doc = self.mapping(value, "files", ("trial", "static", "keep", "ignore"), ("trial",))
+        trial = self.regex(doc["trial"], "files.trial", ("subject", "task", "rep"))
+        static = self.regex(doc["static"], "files.static", ("subject",)) if doc.get("static") is not None else None
+        keep = self.mapping(doc.get("keep") or {}, "files.keep")
+        for group, wanted in keep.items():
+            if group not in trial.groupindex or group in ("subject", "task", "rep"):
+                self.fail(f"files.keep.{group}", "must name another named group of files.trial "
+                                                 f"(its groups: {sorted(trial.groupindex)})")
+            if not isinstance(wanted, str):
+                self.fail(f"files.keep.{group}", f"must be the group's text (a string), got {wanted!r}")
+        ignore = doc.get("ignore") or []
+        if not isinstance(ignore, list):
+            self.fail("files.ignore", f"must be a list of regular expressions, got {ignore!r}")
+        return FilePatterns(trial, static, dict(keep), tuple(self.regex(p, f"files.ignore[{i}]", ())
+                                                             for i, p in enumerate(ignore)))
+
+    def tasks(self, value: Any) -> dict[str, TaskMapping]:
+        doc = self.mapping(value, "tasks")
+        if not doc:
+            self.fail("tasks", "must map at least one recorded task label to a paper task")
+        out = {}
+        for label, entry in doc.items():
+            key = f"tasks.{label}"
+            if not isinstance(label, str):
+                self.fail(key, f"the recorded task label must be text: quote it ('{label}'); YAML read {label!r} as a "
+                               f"{type(label).__name__}")
+            if isinstance(entry, dict):
+                entry = self.mapping(entry, key, ("task", "label"), ("task",))
+                task, text = entry["task"], entry.get("label")
+            else:
+                task, text = entry, None
+            if isinstance(task, bool) or not isinstance(task, int) or task not in TASKS:
+                self.fail(key, f"the paper task must be an id 1-{max(TASKS)} (Table 5), got {task!r}")
+            if text is not None and not isinstance(text, str):
+                self.fail(f"{key}.label", f"must be text, got {text!r}")
+            out[label] = TaskMapping(task, text if text else TASKS[task][1])
+        twice = sorted(t for t, c in Counter(m.task for m in out.values()).items() if c > 1)
+        if twice:
+            self.fail("tasks", f"paper task(s) {twice} mapped from more than one recorded label")
+        return out

@@ -1,0 +1,220 @@
+"""Run context and trial selection shared by every stage."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from pipeline.core.artifacts.raw import MANIFEST, read_manifest
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.tasks import TASK_CLASSES, TASKS, tasks_of_class
+
+#: Sub-folder of a stage output holding what goes into the run's folder (recordings, figures, summaries).
+RUN_FILES = "run"
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """Where a stage reads and writes.
+
+    Attributes
+    ----------
+    run_dir : Path
+        This run's folder under ``outputs/`` (logs, ``.rrd`` recordings, figures). While a
+        stage computes, the folder it writes those into (copied to the run's folder after).
+    dataset_dir : Path
+        ``data/raw/<dataset name>``: the raw datasets of this name, one keyed folder per
+        synth settings (``<key>/``) and the alias ``latest`` of the newest. The one this
+        run reads is :attr:`raw_dir`.
+    processed_dir : Path
+        ``data/processed/<dataset name>``: every later stage's outputs, each in
+        ``<stage>/<key>/`` (:mod:`pipeline.core.runs.store`).
+    shared_dir : Path
+        Read-only shared material (the paper, recorded data).
+    outputs : dict of str to Path
+        The output folder of every stage for this run's settings (``<processed>/<stage>/<key>``,
+        the raw dataset's ``<dataset_dir>/<key>``), filled by the runner: where a stage reads what
+        an earlier one wrote.
+    out_dir : Path or None
+        While a stage computes: the (temporary) folder it writes its output into.
+    resume_dir : Path or None
+        While a stage computes: where it may keep per-subject results that survive a
+        crash, so a rerun with the same settings resumes (removed once the output is whole).
+    """
+
+    run_dir: Path
+    dataset_dir: Path
+    processed_dir: Path
+    shared_dir: Path
+    outputs: dict[str, Path] = field(default_factory=dict)
+    out_dir: Path | None = None
+    resume_dir: Path | None = None
+
+    @classmethod
+    def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
+        root = Path(cfg.paths.root).expanduser().resolve()
+
+        def under_root(p: str) -> Path:
+            path = Path(p).expanduser()
+            return path if path.is_absolute() else root / path
+
+        return cls(
+            run_dir=Path(run_dir).resolve(),
+            dataset_dir=under_root(cfg.paths.raw) / cfg.dataset.name,
+            processed_dir=under_root(cfg.paths.processed) / cfg.dataset.name,
+            shared_dir=under_root(cfg.paths.shared),
+        )
+
+    @property
+    def raw_dir(self) -> Path:
+        """The raw dataset of this run's settings, ``data/raw/<dataset name>/<key>`` (the synth stage's output)."""
+        if "synth" not in self.outputs:
+            raise KeyError(f"no raw dataset key in this run context (the datasets of {self.dataset_dir} are keyed by "
+                           "their settings: fill the context in with pipeline.runner.with_outputs)")
+        return self.outputs["synth"]
+
+    def stage_dir(self, stage: str) -> Path:
+        """The output folder of ``stage`` for this run's settings (to read what it wrote)."""
+        try:
+            return self.outputs[stage]
+        except KeyError:
+            raise KeyError(f"no output folder of stage {stage!r} in this run context") from None
+
+    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> "RunContext":
+        """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
+        return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
+
+
+def subject_ids(subjects: Any) -> list[int]:
+    """Subject ids from ``dataset.subjects``: a count n (ids 1..n) or a list of ids."""
+    if isinstance(subjects, bool):
+        raise ConfigError(f"dataset.subjects must be a count or a list of ids, got {subjects!r}")
+    if isinstance(subjects, int):
+        if subjects < 1:
+            raise ConfigError(f"dataset.subjects must be at least 1, got {subjects}")
+        return list(range(1, subjects + 1))
+    try:
+        ids = [int(s) for s in subjects]
+    except (TypeError, ValueError):
+        raise ConfigError(f"dataset.subjects must be a count or a list of ids, got {subjects!r}") from None
+    if not ids:
+        raise ConfigError("dataset.subjects is an empty list: select at least one subject")
+    bad = [s for s in ids if s < 1]
+    if bad:
+        raise ConfigError(f"dataset.subjects has invalid id(s) {bad}: ids start at 1")
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"dataset.subjects lists an id twice: {ids}")
+    return sorted(ids)
+
+
+def task_ids(tasks: Any) -> list[int]:
+    """Validated task ids from ``dataset.tasks`` (1-30, paper Table 5)."""
+    ids = [int(t) for t in tasks]
+    if not ids:
+        raise ConfigError("dataset.tasks is empty: select at least one task (ids 1-30)")
+    unknown = [t for t in ids if t not in TASKS]
+    if unknown:
+        raise ConfigError(f"dataset.tasks has unknown task id(s) {unknown}: ids are 1-30 (paper Table 5)")
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"dataset.tasks lists a task twice: {ids}")
+    return sorted(ids)
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The subjects and tasks a stage processes, and a tag naming the subset."""
+
+    subjects: tuple[int, ...]
+    tasks: tuple[int, ...]
+    tag: str
+
+
+def _id_list(prefix: str, ids: list[int]) -> str:
+    return prefix + "-".join(str(i) for i in ids)
+
+
+def selection_from_config(
+    dataset_cfg: Any,
+    available_subjects: list[int] | None = None,
+    available_tasks: list[int] | None = None,
+    *,
+    analysis: bool = True,
+) -> Selection:
+    """Resolve ``dataset.subjects/tasks/task_class/exclude_subjects`` into a selection.
+
+    The tag is ``all`` for the whole dataset, otherwise a short description of
+    the subset (``class-transitive``, ``excl-s03``, ``tasks-1-2``), so outputs of
+    different selections (sweep jobs) never overwrite each other.
+
+    Parameters
+    ----------
+    dataset_cfg
+        The ``dataset`` config node.
+    available_subjects, available_tasks : list of int, optional
+        What the dataset on disk holds (its manifest). A selection that is a
+        strict subset of it gets the subset in its tag; one that asks for ids
+        the dataset lacks is an error.
+    analysis : bool
+        Apply the analysis selection (``task_class``, ``exclude_subjects``), as
+        the fpca stage and later do. False: only ``subjects`` and ``tasks``, what
+        calibrate, identify and normalize process, so that one identification
+        serves every class and leave-one-subject-out job of a sweep.
+    """
+    subjects = subject_ids(dataset_cfg.subjects)
+    tasks = task_ids(dataset_cfg.tasks)
+    parts = []
+    for label, chosen, available in (("subjects", subjects, available_subjects), ("tasks", tasks, available_tasks)):
+        if available is None:
+            continue
+        absent = sorted(set(chosen) - set(available))
+        if absent:
+            raise ConfigError(
+                f"dataset.{label} selects {absent}, which the dataset {dataset_cfg.name!r} does not hold "
+                f"(it has {sorted(available)})"
+            )
+        if set(chosen) != set(available):
+            parts.append(_id_list("subj-" if label == "subjects" else "tasks-", chosen))
+    if not analysis:
+        return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
+    if dataset_cfg.task_class is not None:
+        if dataset_cfg.task_class not in TASK_CLASSES:
+            raise ConfigError(
+                f"dataset.task_class={dataset_cfg.task_class!r} is not one of {TASK_CLASSES}"
+            )
+        tasks = [t for t in tasks if t in tasks_of_class(dataset_cfg.task_class)]
+        parts.append(f"class-{dataset_cfg.task_class}")
+    excluded = sorted(int(s) for s in dataset_cfg.exclude_subjects)
+    if excluded:
+        unknown = [s for s in excluded if s not in subjects]
+        if unknown:
+            raise ConfigError(f"dataset.exclude_subjects names subject(s) {unknown} not in dataset.subjects")
+        subjects = [s for s in subjects if s not in excluded]
+        parts.append("excl-" + "-".join(f"s{s:02d}" for s in excluded))
+    if not subjects:
+        raise ConfigError("the selection leaves no subject (dataset.subjects minus dataset.exclude_subjects)")
+    if not tasks:
+        raise ConfigError("the selection leaves no task (dataset.tasks within dataset.task_class)")
+    return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
+
+
+def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, list[int]]:
+    """The selected subject and task ids, as a stage's key sees them (what the stage processes)."""
+    selection = selection_from_config(dataset_cfg, analysis=analysis)
+    return {"subjects": list(selection.subjects), "tasks": list(selection.tasks)}
+
+
+def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
+                      keys: list[tuple[int, int, int]] | None = None) -> Selection:
+    """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given.
+
+    ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
+    """
+    if (raw_dir / MANIFEST).exists():
+        manifest = read_manifest(raw_dir)
+        subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]
+    elif keys is not None:
+        subjects, tasks = sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
+    else:
+        subjects = tasks = None
+    return selection_from_config(dataset_cfg, subjects, tasks, analysis=analysis)

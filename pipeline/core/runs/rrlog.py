@@ -1,0 +1,394 @@
+"""Rerun logging shared by the stages: one explicit recording per ``.rrd`` file.
+
+Long series go through ``send_columns`` (one call per entity, not one ``log``
+per frame). Positions are logged in mm in the chest-plate (or lab) frame with
+z up; times on a ``time`` timeline in seconds.
+
+The Rerun SDK is imported by the functions that use it, not with the module:
+the runner imports this module on every start, and a warm run that links
+cached recordings needs no SDK (0.6-0.8 s of start-up).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pipeline.core.io.files import atomic_path, link_or_copy
+from pipeline.core.vocabulary.trials import TrialKey, key_label
+from pipeline.core.vocabulary.types import FloatArray
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+log = logging.getLogger(__name__)
+
+TIMELINE = "time"
+
+#: The one Rerun application id of every stage's recordings (no ``/``: Rerun would migrate it, with a warning).
+APPLICATION_ID = "pipeline"
+
+#: Folder, beside a recording, of its copies stamped with other runs' recording ids (one sub-folder per id).
+STAMPED_DIR = ".stamped"
+
+_run_recording_id: str | None = None
+
+
+def run_recording_id(outputs: Mapping[str, str], rerun: Mapping[str, Any]) -> str:
+    """The recording id of every ``.rrd`` of a run: derived from what its files show.
+
+    That is the output key of each stage the run selects (``{stage: key}``;
+    the keys already name the settings, inputs and code) and the ``rerun``
+    settings (which trials are logged). Runs of the same settings get the same
+    id, so the recordings a warm run reuses from the cache already carry it;
+    a run of other settings gets another id (and :func:`link_recording`
+    stamps the reused files with it).
+    """
+    text = json.dumps({"outputs": dict(outputs), "rerun": dict(rerun)}, sort_keys=True, default=str)
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pipeline-run:{text}"))
+
+
+def set_run(recording_id: str | None) -> str | None:
+    """Make every recording opened (or linked) from now on part of the recording ``recording_id`` (None: one id per file name).
+
+    The runner calls it once per run with :func:`run_recording_id`, so all
+    stages' files open in the viewer as one recording. Returns the id.
+    """
+    global _run_recording_id
+    _run_recording_id = recording_id
+    return _run_recording_id
+
+
+def current_recording_id() -> str | None:
+    """The recording id set by :func:`set_run` (None outside a run)."""
+    return _run_recording_id
+
+
+def trial_entity(subject: int, task: int, rep: int, stage: str | None = None) -> str:
+    """Entity path prefix of one trial, e.g. ``s01/t05/r1``, under ``<stage>/`` when given.
+
+    All stages of a run write with one recording id, so the viewer merges their
+    files: each stage logs under its own root so no two stages share an entity.
+    """
+    label = key_label(subject, task, rep)
+    return f"{stage}/{label}" if stage else label
+
+
+@contextmanager
+def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
+    """Open a recording that is saved to ``path`` when the block ends.
+
+    The file is written under a temporary name and renamed when complete, so
+    a crash never leaves a truncated ``.rrd`` behind. The recording id is the
+    run's (:func:`set_run`), so a run's files open as one recording; outside a
+    run it is derived from the file name.
+
+    Parameters
+    ----------
+    path : path
+        Destination ``.rrd`` file.
+    application_id : str
+        Rerun application id (groups recordings in the viewer); every stage uses
+        :data:`APPLICATION_ID`.
+    blueprint : rerun.blueprint.Blueprint, optional
+        Default layout the viewer opens on.
+    """
+    import rerun as rr
+    path = Path(path)
+    rec = rr.RecordingStream(application_id, recording_id=_run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint)
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        yield rec
+        rec.flush()
+        rec.disconnect()
+
+
+def _time_index(time_s: FloatArray) -> list[rr.TimeColumn]:
+    import rerun as rr
+    return [rr.TimeColumn(TIMELINE, duration=np.asarray(time_s, dtype=float))]
+
+
+def log_point_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    time_s: FloatArray,
+    points_mm: FloatArray,
+    *,
+    radius_mm: float = 6.0,
+    color: Sequence[int] | None = None,
+) -> None:
+    """Log a moving point cloud: ``points_mm`` of shape (n_frames, n_points, 3).
+
+    NaN points (occluded markers) are dropped from their frame.
+    """
+    import rerun as rr
+    points_mm = np.asarray(points_mm, dtype=float)
+    visible = np.all(np.isfinite(points_mm), axis=-1)
+    lengths = visible.sum(axis=1)
+    flat = points_mm[visible]
+    rec.send_columns(
+        entity,
+        indexes=_time_index(time_s),
+        columns=rr.Points3D.columns(positions=flat).partition(lengths),
+    )
+    static: dict[str, Any] = {"radii": [radius_mm]}
+    if color is not None:
+        static["colors"] = [color]
+    rec.log(entity, rr.Points3D.from_fields(**static), static=True)
+
+
+def log_skeleton_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    time_s: FloatArray,
+    chain_mm: FloatArray,
+    *,
+    radius_mm: float = 8.0,
+    color: Sequence[int] = (230, 160, 60),
+) -> None:
+    """Log a moving kinematic chain as one line strip per frame.
+
+    Parameters
+    ----------
+    chain_mm : array, shape (n_frames, n_points, 3)
+        The chain's points in order (e.g. shoulder, elbow, wrist, hand).
+    """
+    import rerun as rr
+    chain_mm = np.asarray(chain_mm, dtype=float)
+    n = chain_mm.shape[0]
+    rec.send_columns(
+        entity,
+        indexes=_time_index(time_s),
+        columns=rr.LineStrips3D.columns(strips=list(chain_mm)).partition(np.ones(n, dtype=int)),
+    )
+    rec.log(entity, rr.LineStrips3D.from_fields(radii=[radius_mm], colors=[color]), static=True)
+
+
+def log_scalar_series(
+    rec: rr.RecordingStream,
+    entity_prefix: str,
+    time_s: FloatArray,
+    values: FloatArray,
+    names: Sequence[str],
+) -> None:
+    """Log each column of ``values`` (shape (n_frames, k)) as a time series.
+
+    Column ``j`` goes to ``{entity_prefix}/{names[j]}``; NaN samples are skipped.
+    """
+    import rerun as rr
+    values = np.asarray(values, dtype=float)
+    time_s = np.asarray(time_s, dtype=float)
+    for j, name in enumerate(names):
+        ok = np.isfinite(values[:, j])
+        entity = f"{entity_prefix}/{name}"
+        rec.send_columns(entity, indexes=_time_index(time_s[ok]), columns=rr.Scalars.columns(scalars=values[ok, j]))
+        rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+
+
+def select_trials(
+    trials: Sequence[TrialKey], mode: str, sample_size: int
+) -> list[TrialKey]:
+    """Trials to log: all of them, or a deterministic spread-out sample.
+
+    The sample takes ``sample_size`` trials spaced evenly through the sorted
+    list, so it covers different subjects and tasks and does not depend on
+    a random state.
+    """
+    ordered = sorted(trials)
+    if mode == "all":
+        return ordered
+    if mode != "sample":
+        raise ValueError(f"rerun.trials must be 'sample' or 'all', got {mode!r}")
+    if sample_size <= 0 or not ordered:
+        return []
+    idx = np.unique(np.linspace(0, len(ordered) - 1, min(sample_size, len(ordered))).round().astype(int))
+    return [ordered[i] for i in idx]
+
+
+def recording_entities(path: str | Path) -> dict[str, int]:
+    """Entity paths in a ``.rrd`` file and their time-indexed row counts (reads it back).
+
+    An entity logged only statically counts 0 rows; its name is still listed.
+    """
+    from rerun.chunk import RrdReader
+
+    summary = str(RrdReader(str(path)).store().summary())
+    entities: dict[str, int] = {}
+    for line in summary.splitlines():
+        match = re.match(r"^(\S+) rows=(\d+) static=(\w+)", line.strip())
+        if match:
+            rows = 0 if match.group(3) == "True" else int(match.group(2))
+            entities[match.group(1)] = entities.get(match.group(1), 0) + rows
+    return entities
+
+
+def recording_stamp(path: str | Path) -> tuple[str, str] | None:
+    """``(application_id, recording_id)`` of the one recording store in a ``.rrd`` file (None: it holds none).
+
+    Reads the file's store list only, not its chunks (a few ms).
+    """
+    from rerun.chunk import RrdReader
+
+    stores = RrdReader(str(path)).recordings()
+    if len(stores) > 1:
+        raise ValueError(f"{path}: holds {len(stores)} recordings; a pipeline recording holds one")
+    return (stores[0].application_id, stores[0].recording_id) if stores else None
+
+
+def _stored_blueprint(chunks: Any) -> "rrb.Blueprint":
+    """A blueprint read back from a file: its chunks re-sent as they are (the file's default layout, for :func:`restamp`).
+
+    ``chunks`` is a ``rerun.chunk.LazyChunkStream`` of the file's blueprint
+    store. The class is made here because its base class is the SDK's, which
+    this module imports only when it logs.
+    """
+    import rerun.blueprint as rrb
+
+    class StoredBlueprint(rrb.Blueprint):
+        def _log_to_stream(self, stream: "rr.RecordingStream") -> None:
+            stream.send_chunks(chunks)
+
+    return StoredBlueprint()
+
+
+def restamp(source: str | Path, destination: str | Path, recording_id: str,
+            application_id: str = APPLICATION_ID) -> Path:
+    """Write ``source``'s recording to ``destination`` under another recording id and application id.
+
+    Every chunk of the recording store is re-sent unchanged (same chunks,
+    entities and rows; no recording properties added) and the file's
+    blueprint store, if any, becomes the new file's default blueprint again.
+    ``source`` is only read (it may be hard-linked elsewhere); ``destination``
+    is written under a temporary name and renamed when complete. About 50 ms
+    per MB of recording.
+
+    Returns
+    -------
+    Path
+        ``destination``.
+    """
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    source, destination = Path(source), Path(destination)
+    reader = RrdReader(str(source))
+    n_recordings = len(reader.recordings())
+    if n_recordings != 1:
+        raise ValueError(f"{source}: holds {n_recordings} recordings; restamp copies exactly one")
+    blueprints = reader.blueprints()
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    with atomic_path(destination) as tmp:
+        rec.save(tmp, default_blueprint=_stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None)
+        rec.send_chunks(reader.stream())
+        rec.flush()
+        rec.disconnect()
+    return destination
+
+
+def link_recording(source: str | Path, destination: str | Path) -> None:
+    """Put the recording ``source`` into a run's folder as ``destination``, with the run's recording and application id.
+
+    A file that already carries them (this run wrote it, or an earlier run of
+    the same settings did: :func:`run_recording_id`) is hard-linked
+    (:func:`pipeline.core.io.files.link_or_copy`). Another one, e.g. a cached
+    stage's recording made by a run of other settings, is stamped with them
+    (:func:`restamp`) into ``<source folder>/.stamped/<recording id>/`` and
+    linked from there, so later runs of these settings link it at no cost;
+    ``source`` itself is never changed (other run folders link it). Where that
+    folder cannot be written the stamped copy goes straight to
+    ``destination``. Outside a run (:func:`set_run` not called) the file is
+    linked as it is; an unreadable one too, with a warning.
+    """
+    source, destination = Path(source), Path(destination)
+    rid = _run_recording_id
+    try:
+        stamp = recording_stamp(source) if rid is not None else None
+    except (RuntimeError, OSError, ValueError) as exc:
+        log.warning("rerun: %s cannot be read back (%s); linked as it is, with its own recording id", source, exc)
+        stamp = None
+    if rid is None or stamp is None or stamp == (APPLICATION_ID, rid):
+        link_or_copy(source, destination)
+        return
+    stamped = source.parent / STAMPED_DIR / rid / source.name
+    if not stamped.exists():
+        try:
+            restamp(source, stamped, rid)
+        except OSError:  # a read-only cache: this run's copy only
+            restamp(source, destination, rid)
+            return
+    link_or_copy(stamped, destination)
+
+
+def trial_blueprint(root: str = "/") -> rrb.Blueprint:
+    """Default layout: the 3D scene beside the joint-angle time series, of the entities under ``root``."""
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="markers and skeleton", origin=root),
+            rrb.TimeSeriesView(name="joint angles (rad)", origin=root),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+_MARKER_COLORS = {"arm": (80, 160, 255), "chest": (120, 220, 120), "predicted": (255, 90, 90)}
+
+
+def log_trial(
+    rec: rr.RecordingStream,
+    entity: str,
+    offset_s: float,
+    time_s: FloatArray,
+    *,
+    markers_mm: dict[str, FloatArray] | None = None,
+    skeleton_mm: dict[str, FloatArray] | None = None,
+    series: dict[str, tuple[FloatArray, Sequence[str]]] | None = None,
+    gap_s: float = 1.0,
+) -> float:
+    """Log one trial on the shared ``time`` timeline, starting at ``offset_s``.
+
+    Trials are laid end to end (with ``gap_s`` between them) and each is
+    cleared when it ends, so the 3D view shows one trial at a time.
+
+    Parameters
+    ----------
+    entity : str
+        Trial prefix, e.g. :func:`trial_entity`.
+    markers_mm : dict of str to array, shape (n, m, 3)
+        Point clouds, logged under ``{entity}/markers/{name}``.
+    skeleton_mm : dict of str to array, shape (n, k, 3)
+        Chains, logged under ``{entity}/{name}``.
+    series : dict of str to (array (n, j), names)
+        Time series, logged under ``{entity}/{name}/{column}``.
+
+    Returns
+    -------
+    float
+        The offset at which the next trial should start.
+    """
+    import rerun as rr
+    t = offset_s + np.asarray(time_s, dtype=float)
+    for name, points in (markers_mm or {}).items():
+        log_point_series(rec, f"{entity}/markers/{name}", t, points, color=_MARKER_COLORS.get(name))
+    for name, chain in (skeleton_mm or {}).items():
+        log_skeleton_series(rec, f"{entity}/{name}", t, chain)
+    for name, (values, columns) in (series or {}).items():
+        log_scalar_series(rec, f"{entity}/{name}", t, values, columns)
+    end = float(t[-1]) + 1.0 / max(len(t), 1)
+    rec.set_time(TIMELINE, duration=end)
+    for name in list(markers_mm or {}):
+        rec.log(f"{entity}/markers/{name}", rr.Clear(recursive=False))
+    for name in list(skeleton_mm or {}):
+        rec.log(f"{entity}/{name}", rr.Clear(recursive=False))
+    return end + gap_s
