@@ -1,7 +1,7 @@
 """Benchmark: import one recorded trial from its Vicon CSV and from the same trial as C3D.
 
 Converts one shipped UE-ADL trial (default ``ADL001/ADL001DR1.csv``) to C3D
-with ezc3d, then times :func:`pipeline.stages.synth.recordings.read_recording`
+with ezc3d, then times :func:`pipeline.stages.synth.formats.read_recording`
 on both files (the best and the median of ``--repeat`` reads each, after one
 warm-up read) and prints them side by side, next to issue 10's target (C3D
 import no slower than the CSV import). A third row times the same C3D read
@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args()
 
-    from pipeline.stages.synth.recordings import read_c3d, read_recording, write_c3d
+    from pipeline.stages.synth.formats import read_c3d, read_recording, write_c3d
 
     csv = UE_ADL / args.trial
     trial = read_recording(csv)

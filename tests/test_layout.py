@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "pipeline"
 
 #: Modules of a stage package that read or write files, recordings or figures; every other one is math.
 IO_MODULES = {"stage", "recording", "figures", "report", "writer", "summary", "recorded_comparison", "importer",
-              "recordings", "library", "scripts"}
+              "formats", "library", "scripts"}
 #: What math may not import: the core's file, artifact, run and subject packages, Parquet, Rerun, matplotlib.
 IO_IMPORTS = ("pipeline.core.io", "pipeline.core.artifacts", "pipeline.core.runs", "pipeline.core.subjects",
               "pyarrow.parquet", "rerun", "matplotlib")

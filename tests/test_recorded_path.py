@@ -112,7 +112,7 @@ def test_static_pose_reproduces_the_landmark_frames(rng: np.random.Generator) ->
 
 
 def test_cluster_model_reproduces_the_static_trial() -> None:
-    from pipeline.stages.synth.recordings import read_vicon_trajectories
+    from pipeline.stages.synth.formats import read_vicon_trajectories
 
     trial = read_vicon_trajectories(UE_ADL / "ADL001" / "ADL001_static.csv")
     static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}
@@ -135,7 +135,7 @@ def test_the_ue_adl_set_has_a_moving_shoulder_that_follows_the_right_acromion_cl
     """conf/markerset/ue_adl.yaml turns it on; the model carries the cluster at its static place in the trunk frame."""
     from pipeline.core.markers.clusters import trunk_frame
     from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
-    from pipeline.stages.synth.recordings import read_vicon_trajectories
+    from pipeline.stages.synth.formats import read_vicon_trajectories
 
     trial = read_vicon_trajectories(UE_ADL / "ADL002" / "ADL002_static.csv")
     static = {n: np.nanmean(trial.markers_mm[:, i], axis=0) for i, n in enumerate(trial.marker_names)}

@@ -11,7 +11,7 @@ import yaml
 from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.recordings import write_c3d
+from pipeline.stages.synth.formats import write_c3d
 from tests.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides
 
 PHASE_SPACE = load_markerset(MARKERSET_DIR / "phase_space.yaml")

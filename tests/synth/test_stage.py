@@ -19,7 +19,7 @@ from pipeline.core.markers.rigid import kabsch_frames, to_body_frame
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.store import OUTPUT_FILE
 from pipeline.core.vocabulary.errors import ConfigError
-from pipeline.stages.synth.recordings import write_c3d
+from pipeline.stages.synth.formats import write_c3d
 from tests.conftest import TinyDataset
 from tests.pipeline_helpers import compose_config, data_overrides, run_stage
 

@@ -11,7 +11,7 @@ from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
 from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.recordings import read_vicon_trajectories
+from pipeline.stages.synth.formats import read_vicon_trajectories
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"

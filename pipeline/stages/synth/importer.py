@@ -7,7 +7,7 @@ says how a file name maps to a trial (``files.trial``, ``files.static``,
 recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
 checks the selection against them at start-up, and checks that every selected
 file holds the labels the marker set names. The format of each file comes from
-its content (:func:`~pipeline.stages.synth.recordings.read_recording`), so a
+its content (:func:`~pipeline.stages.synth.formats.read_recording`), so a
 ``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
 trial are an error naming both.
 
@@ -30,7 +30,7 @@ from pathlib import Path
 from pipeline.core.markers.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.core.vocabulary.trials import TrialKey
-from pipeline.stages.synth.recordings import read_labels
+from pipeline.stages.synth.formats import read_labels
 
 #: At most this many file names in one error message.
 LISTED = 10

@@ -46,7 +46,7 @@ from pipeline.stages.synth.library import (
     task_files_sha256,
     task_library,
 )
-from pipeline.stages.synth.recordings import RecordedTrial, read_recording, write_c3d
+from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""Reading recorded trials in any of the three formats (pipeline.stages.synth.recordings)."""
+"""Reading recorded trials in any of the three formats (pipeline.stages.synth.formats)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pipeline.core.artifacts.raw import read_subject_trials
 from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.recordings import (
+from pipeline.stages.synth.formats import (
     C3D_DEC,
     C3D_MIPS,
     _c3d_fast,
