@@ -1,13 +1,26 @@
-"""Shared pieces of the benchmark scripts: a process-tree memory sampler and output."""
+"""Shared pieces of the benchmark scripts: this checkout on the path, a process-tree memory sampler and output."""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
+
+#: The checkout these scripts belong to.
+REPO = Path(__file__).resolve().parents[1]
+
+# The one change of sys.path of the benchmarks. A script runs as ``python benchmarks/bench_x.py``, so Python
+# puts benchmarks/ on the path (which is how the scripts import this module, as ``_common``, before pipeline
+# and testkit), not the checkout. The editable install provides ``pipeline`` and ``testkit``, but from the
+# checkout it was made from, and ``testkit`` only once reinstalled after it joined the package list; putting
+# this checkout first makes a benchmark run the code next to it (a second checkout or worktree, an install
+# older than testkit): the install's import finder comes after the path's. Ruff's import order keeps
+# ``_common`` ahead of pipeline and testkit (it sorts it with the third-party modules).
+sys.path.insert(0, str(REPO))
 
 
 def _tree_rss_bytes(root: int) -> int:

@@ -25,9 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks._common import print_table, timer, write_json  # noqa: E402
+from _common import print_table, timer, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("synth", "calibrate", "identify", "normalize", "fpca", "plan", "evaluate")

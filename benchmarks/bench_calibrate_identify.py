@@ -26,10 +26,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks._common import print_table, timer, write_json  # noqa: E402
+from _common import print_table, timer, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 GOAL_S = 60.0

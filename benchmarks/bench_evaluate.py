@@ -19,7 +19,7 @@ subprocess, after ``+stage=all`` has made its inputs; target < 60 s), and
 prints its own per-phase log line beside it.
 
 Without ``--basis`` it uses the stand-in basis of
-:func:`tests.plan.demo_basis.demo_basis` (8 components) with random
+:func:`testkit.demo_basis.demo_basis` (8 components) with random
 correlated scores; ``--basis data/processed/<dataset>/fpca/all`` reads a real
 basis and its ``scores.parquet``. The ProMP is learned from minimum-jerk
 segments between random poses (what it learns from does not change its
@@ -33,14 +33,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from _common import print_table, timer, write_json
+
+from pipeline.core.motion.trajectory import BasisInterpolant
+from pipeline.stages.evaluate.methods import FpcaMap, ProMPMethod, fit_score_prior
+from testkit.demo_basis import demo_basis
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from benchmarks._common import print_table, timer, write_json  # noqa: E402
-from pipeline.core.motion.trajectory import BasisInterpolant  # noqa: E402
-from pipeline.stages.evaluate.methods import FpcaMap, ProMPMethod, fit_score_prior  # noqa: E402
-from tests.plan.demo_basis import demo_basis  # noqa: E402
 
 Q0 = np.array([-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65])
 Q1 = np.array([-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15])

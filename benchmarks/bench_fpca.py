@@ -21,15 +21,11 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks._common import PeakMemory, print_table, timer, write_json  # noqa: E402
+from _common import PeakMemory, print_table, timer, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET_NORMALIZE_S = 5.0

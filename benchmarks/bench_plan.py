@@ -20,7 +20,7 @@ the baseline at equal or better success.
     .venv/bin/python benchmarks/bench_plan.py [--basis FOLDER] [--json PATH]
 
 Without ``--basis`` it uses the stand-in basis of
-:func:`tests.plan.demo_basis.demo_basis`; pass an fPCA folder
+:func:`testkit.demo_basis.demo_basis`; pass an fPCA folder
 (``data/processed/<dataset>/fpca/all``) for the real one.
 """
 
@@ -32,21 +32,21 @@ import sys
 import time
 from pathlib import Path
 
+import _common  # noqa: F401  (this checkout first on sys.path)
 import numpy as np
+from chomp_baseline import chomp_baseline
+
+from pipeline.config import Config
+from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.artifacts.fpca import read_basis
+from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness
+from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
+from pipeline.stages.plan.experiment import plan_scenario, planner_geometry
+from pipeline.stages.plan.free_motion import closed_form
+from pipeline.stages.plan.obstacles import ObstacleField, min_distances
+from pipeline.stages.plan.scenarios import load_scenarios
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from benchmarks.chomp_baseline import chomp_baseline  # noqa: E402
-from pipeline.config import Config  # noqa: E402
-from pipeline.core.arm.geometry import ArmGeometry  # noqa: E402
-from pipeline.core.artifacts.fpca import read_basis  # noqa: E402
-from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness  # noqa: E402
-from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window  # noqa: E402
-from pipeline.stages.plan.experiment import plan_scenario, planner_geometry  # noqa: E402
-from pipeline.stages.plan.free_motion import closed_form  # noqa: E402
-from pipeline.stages.plan.obstacles import ObstacleField, min_distances  # noqa: E402
-from pipeline.stages.plan.scenarios import load_scenarios  # noqa: E402
 
 N_WAYPOINTS = 100
 
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         basis = read_basis(Path(args.basis))
         basis_label = args.basis
     else:
-        from tests.plan.demo_basis import demo_basis
+        from testkit.demo_basis import demo_basis
 
         basis = demo_basis()
         basis_label = "demo_basis() (stand-in, PCA of synthetic minimum-jerk curves)"

@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks._common import print_table, timer, write_json  # noqa: E402
+from _common import print_table, timer, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"

@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import PeakMemory, print_table, timer, write_json
 
-from benchmarks._common import PeakMemory, print_table, timer, write_json  # noqa: E402
-from pipeline.config import compose_config  # noqa: E402
+from pipeline.config import compose_config
 
 REPO = Path(__file__).resolve().parents[1]
 

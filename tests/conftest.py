@@ -2,7 +2,9 @@
 
 ``tiny_dataset`` generates a small synthetic dataset once per test session
 (2 subjects x tasks 1, 6, 12 x 2 repetitions) with the real synth stage;
-tests that need other data make their own with ``tests.pipeline_helpers``.
+tests that need other data make their own with ``testkit.pipeline_helpers``.
+``basis`` is the planner's stand-in fPCA basis (:func:`testkit.demo_basis.demo_basis`;
+the real one needs the whole chain), for the trajectory, plan and sweep tests.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.pipeline_helpers import data_overrides, run_stage
+from pipeline.core.artifacts.fpca import write_basis
+from pipeline.core.motion.trajectory import BasisInterpolant
+from testkit.demo_basis import demo_basis
+from testkit.pipeline_helpers import data_overrides, run_stage
 
 
 @pytest.fixture
@@ -41,3 +46,20 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> TinyDataset:
     overrides = data_overrides(root) + TINY_SELECTION
     _, ctx = run_stage("synth", overrides, root / "run-synth")
     return TinyDataset(overrides=overrides, raw_dir=ctx.raw_dir, processed_dir=ctx.processed_dir, run_dir=ctx.run_dir)
+
+
+@pytest.fixture(scope="session")
+def basis():
+    return demo_basis()
+
+
+@pytest.fixture(scope="session")
+def interp(basis) -> BasisInterpolant:
+    return BasisInterpolant.from_basis(basis, warp="auto")
+
+
+@pytest.fixture(scope="session")
+def basis_dir(tmp_path_factory, basis) -> Path:
+    folder = tmp_path_factory.mktemp("basis")
+    write_basis(basis, folder)
+    return folder

@@ -10,7 +10,7 @@ from pipeline import runner
 from pipeline.config import resolve_config
 from pipeline.core.runs.context import RunContext
 from pipeline.core.vocabulary.errors import ConfigError
-from tests.pipeline_helpers import REPO, compose_config, data_overrides, run_cli, run_stage
+from testkit.pipeline_helpers import REPO, compose_config, data_overrides, run_cli, run_stage
 
 
 def test_help_lists_every_stage() -> None:
@@ -89,7 +89,7 @@ def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_pat
     import sys
 
     from pipeline.core.io.files import temporary_name
-    from tests.pipeline_helpers import run_stage
+    from testkit.pipeline_helpers import run_stage
 
     dead_pid = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                                   capture_output=True, text=True).stdout)
@@ -123,7 +123,7 @@ def test_a_failed_sweep_job_is_marked_and_does_not_cut_off_the_others(tmp_path) 
     import subprocess
     import sys
 
-    from tests.pipeline_helpers import REPO, data_overrides
+    from testkit.pipeline_helpers import REPO, data_overrides
 
     cmd = [sys.executable, "-m", "pipeline", "-m", "+stage=synth", *data_overrides(tmp_path, name="sweep"),
            "dataset.subjects=1,0", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off",

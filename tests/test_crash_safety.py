@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.pipeline_helpers import REPO
+from testkit.pipeline_helpers import REPO
 
 SMALL = ["dataset.name=small", "dataset.subjects=2", "dataset.tasks=[1,6,12]", "dataset.reps=2", "rerun=off",
          "plan.task=T1", "plan.placement=on_free_path", "plan.variant=exact", "compute.progress=false",

@@ -14,7 +14,7 @@ from pipeline import runner
 from pipeline.__main__ import remove_failed_start
 from pipeline.core.runs.context import RunContext
 from pipeline.core.vocabulary.errors import MissingInputError
-from tests.pipeline_helpers import REPO, compose_config, data_overrides
+from testkit.pipeline_helpers import REPO, compose_config, data_overrides
 
 TINY = ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off"]
 

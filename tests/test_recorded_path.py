@@ -23,7 +23,7 @@ from pipeline.core.artifacts.raw import STATIC_FILE, read_manifest, trials_from_
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.clusters import UE_ADL_RIGHT, cluster_model_from_static, static_pose
 from pipeline.core.subjects.loading import load_subject, marker_model_for
-from tests.pipeline_helpers import REPO, data_overrides, run_stage
+from testkit.pipeline_helpers import REPO, data_overrides, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
 pytestmark = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")

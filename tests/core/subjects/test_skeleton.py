@@ -1,0 +1,57 @@
+"""The per-subject skeleton: subjects in order, and resuming after a crash without recomputing saved subjects."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from pipeline.config import resolve_config
+from pipeline.core.subjects.skeleton import plan_subjects, run_subjects
+from testkit.pipeline_helpers import compose_config, context_for
+
+CALLS: list[int] = []
+
+
+class Crash(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class Outcome:
+    subject: int
+    n_trials: int
+    frames: int
+
+
+def count_frames(subject, model, markers, crash_on=None):
+    """A stand-in for a stage's math: records the call, may crash."""
+    if subject == crash_on:
+        raise Crash(f"crash on subject {subject}")
+    CALLS.append(subject)
+    return Outcome(subject, markers.n_trials, len(markers.markers_mm))
+
+
+def _plan(tiny_dataset, tmp_path):
+    cfg = resolve_config(compose_config(["+stage=calibrate", *tiny_dataset.overrides, "rerun=off"]))
+    return cfg, plan_subjects(cfg, context_for(cfg, tmp_path / "run"))
+
+
+def test_subjects_come_back_in_order(tiny_dataset, tmp_path) -> None:
+    cfg, plan = _plan(tiny_dataset, tmp_path)
+    out = list(run_subjects(count_frames, [(inp, ()) for inp in plan.inputs], cfg, desc="t"))
+    assert [o.subject for o in out] == [1, 2] and all(o.frames > 0 for o in out)
+
+
+def test_an_interrupted_stage_resumes_without_recomputing_saved_subjects(tiny_dataset, tmp_path) -> None:
+    cfg, plan = _plan(tiny_dataset, tmp_path)
+    resume = tmp_path / "resume"
+    resume.mkdir()
+    CALLS.clear()
+    with pytest.raises(Crash):
+        list(run_subjects(count_frames, [(inp, (2,)) for inp in plan.inputs], cfg, desc="t", resume_dir=resume))
+    assert CALLS == [1] and sorted(p.name for p in resume.iterdir()) == ["subject-01.pickle"]
+    CALLS.clear()
+    out = list(run_subjects(count_frames, [(inp, ()) for inp in plan.inputs], cfg, desc="t", resume_dir=resume))
+    assert CALLS == [2]  # subject 1 came from the interrupted run
+    assert [o.subject for o in out] == [1, 2]

@@ -1,0 +1,100 @@
+"""The calibrate stage on the tiny synthetic dataset: table, accuracy, rejections, recording, config errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from pipeline.core.artifacts.calibration import CALIBRATION_FILE
+from pipeline.core.artifacts.raw import read_truth_subjects
+from pipeline.core.artifacts.rejections import rejected_file
+from pipeline.core.io.files import read_table
+from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
+from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+from testkit.identify_helpers import copy_raw, damage, overrides_with
+from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
+
+REJECTED_FILE = rejected_file("calibrate")
+
+
+@pytest.fixture(scope="module")
+def calibrated(tiny_dataset, tmp_path_factory):
+    root = tmp_path_factory.mktemp("calibrate")
+    overrides = overrides_with(tiny_dataset.overrides, processed=root / "processed")
+    _, ctx = run_stage("calibrate", overrides, root / "run")
+    return ctx, overrides
+
+
+def test_one_row_per_subject_close_to_the_truth(calibrated, tiny_dataset) -> None:
+    ctx, _ = calibrated
+    table = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
+    assert table["subject"].to_pylist() == [1, 2]
+    for column in ("subject", *PARAM_NAMES, "residual_rms_mm", "n_frames_used"):
+        assert column in table.column_names
+    assert table["n_frames_used"].to_pylist() == [10, 10]
+    assert max(table["residual_rms_mm"].to_pylist()) < 1.5
+    truth = read_truth_subjects(tiny_dataset.raw_dir)
+    est = np.stack([table[p].to_numpy() for p in PARAM_NAMES], axis=1)
+    true = np.stack([truth[p].to_numpy() for p in PARAM_NAMES], axis=1)
+    assert np.all(np.abs(est[:, :2] - true[:, :2]) < 2.0)  # bone lengths
+    assert np.all(np.linalg.norm(est[:, 2:5] - true[:, 2:5], axis=1) < 5.0)  # shoulder offset
+    assert read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).num_rows == 0
+
+
+def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
+    ctx, _ = calibrated
+    entities = recording_entities(ctx.run_dir / "calibrate.rrd")
+    for suffix in ("markers/arm", "markers/predicted", "skeleton", "residual_mm/rms", "joints/q1"):
+        assert any(e.endswith(f"calibration/s01/{suffix}") for e in entities), (suffix, sorted(entities))
+
+
+def test_same_seed_same_table(calibrated, tmp_path) -> None:
+    ctx, overrides = calibrated
+    _, again = run_stage("calibrate", overrides_with(overrides, processed=tmp_path / "p") + ["rerun=off"], tmp_path / "run")
+    a = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
+    b = read_table(again.stage_dir("calibrate") / CALIBRATION_FILE)
+    for p in PARAM_NAMES:
+        assert_array_equal(a[p].to_numpy(), b[p].to_numpy())
+
+
+def test_a_subject_that_cannot_be_calibrated_is_rejected_and_the_rest_processed(tiny_dataset, tmp_path) -> None:
+    raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
+    hand = [n for n in RigidSupportMarkerModel().marker_names if n.startswith("hand")]
+    keys = [(2, t, r) for t in (1, 6, 12) for r in (1, 2)]
+    damage(raw, [(k, hand, slice(None), None) for k in keys])  # subject 2 never shows the hand
+    overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
+    _, ctx = run_stage("calibrate", overrides, tmp_path / "run")
+    assert read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)["subject"].to_pylist() == [1]
+    rejected = read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).to_pylist()
+    assert [(r["key"], r["stage"]) for r in rejected] == [("s02", "calibrate")]
+    assert "every support" in rejected[0]["reason"]
+
+
+def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
+    overrides = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed")
+    overrides += ["rerun=off", "calibrate.max_residual_mm=0.01", "calibrate.n_restarts=0"]
+    with pytest.raises(StageFailed, match="no subject"):
+        run_stage("calibrate", overrides, tmp_path / "run")
+    # Nothing is cached for a failed stage; what it rejected is kept in the run's folder.
+    rejected = read_table(tmp_path / "run" / REJECTED_FILE).to_pylist()
+    assert [r["key"] for r in rejected] == ["s01", "s02"]
+    assert all("did not converge" in r["reason"] for r in rejected)
+    assert not list((tmp_path / "processed" / "tiny").rglob(CALIBRATION_FILE))
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("calibrate.loss=squares", "calibrate.loss"),
+        ("calibrate.n_frames=1", "calibrate.n_frames"),
+        ("calibrate.deviation_angle_rad=0", "calibrate.deviation_angle_rad"),
+        ("chest.smooth_frames=4", "chest.smooth_frames"),
+        ("calibrate.initial_params=[1,2,3]", "calibrate.initial_params"),
+    ],
+)
+def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
+
+    with pytest.raises(STARTUP_ERRORS, match=message):
+        check_start_up("calibrate", [override])

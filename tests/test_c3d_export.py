@@ -1,0 +1,82 @@
+"""The synthetic dataset as C3D (synth.export=c3d), imported back through conf/markerset/phase_space.yaml.
+
+Importing the export with the Phase Space marker-set file must give the same
+joint angles as the synthetic path: the recorded path is then the synthetic
+path with its own reader, marker-set file and marker model.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import ezc3d
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from testkit.pipeline_helpers import data_overrides, run_stage
+
+SELECTION = ["dataset.subjects=2", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off"]
+
+
+@pytest.fixture(scope="module")
+def round_trip(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Synth + calibrate + identify on a 2 x 2 x 1 synthetic dataset exported as C3D, then on its import."""
+    root = tmp_path_factory.mktemp("c3d-export")
+    synthetic = data_overrides(root, name="synthetic-c3d") + SELECTION + ["synth.export=c3d"]
+    out: dict = {}
+    for stage in ("synth", "calibrate", "identify"):
+        _, out["synthetic"] = run_stage(stage, synthetic, root / f"run-syn-{stage}")
+    export = out["synthetic"].raw_dir / "c3d"
+    recorded = data_overrides(root, name="imported") + SELECTION + [
+        "dataset.source=recorded", "dataset.markerset=phase_space", f"dataset.recorded_dir={export}",
+    ]
+    for stage in ("synth", "calibrate", "identify"):
+        _, out["imported"] = run_stage(stage, recorded, root / f"run-rec-{stage}")
+    out["export"] = export
+    return out
+
+
+def test_one_c3d_per_trial_in_mm_with_occlusions_invalid(round_trip: dict) -> None:
+    raw_dir, export = round_trip["synthetic"].raw_dir, round_trip["export"]
+    files = sorted(p.relative_to(export).as_posix() for p in export.rglob("*.c3d"))
+    assert files == ["S01/S01_T09_R1.c3d", "S01/S01_T12_R1.c3d", "S02/S02_T09_R1.c3d", "S02/S02_T12_R1.c3d"]
+    assert json.loads((export / "export.json").read_text())["n_trials"] == 4
+    trial = read_subject_trials(raw_dir, 2, [12])[0]
+    c3d = ezc3d.c3d(str(export / "S02" / "S02_T12_R1.c3d"))
+    point = c3d["parameters"]["POINT"]
+    assert point["UNITS"]["value"] == ["mm"] and point["RATE"]["value"][0] == 100.0
+    assert tuple(point["LABELS"]["value"]) == trial.marker_names
+    occluded = np.isnan(trial.markers_mm).any(axis=2)  # (n_frames, n_markers)
+    assert occluded.any()
+    residuals = c3d["data"]["meta_points"]["residuals"][0].T
+    np.testing.assert_array_equal(residuals < 0, occluded)
+    xyz = c3d["data"]["points"][:3].transpose(2, 1, 0)
+    np.testing.assert_array_equal(xyz[~occluded], trial.markers_mm[~occluded])
+
+
+def test_the_import_holds_the_same_markers(round_trip: dict) -> None:
+    ours, theirs = round_trip["synthetic"].raw_dir, round_trip["imported"].raw_dir
+    manifest = read_manifest(theirs)
+    assert manifest["source"] == "recorded" and manifest["marker_set"]["name"] == "phase_space"
+    assert manifest["arm_markers"] == read_manifest(ours)["arm_markers"]
+    assert not (theirs / "static.parquet").exists()  # the rigid supports need no static trial
+    a, b = pq.read_table(ours / "markers.parquet"), pq.read_table(theirs / "markers.parquet")
+    assert a.schema.equals(b.schema) and a.drop_columns(["x_mm", "y_mm", "z_mm"]).equals(b.drop_columns(["x_mm", "y_mm", "z_mm"]))
+    for axis in ("x_mm", "y_mm", "z_mm"):  # float32 as stored; NaN where occluded
+        np.testing.assert_array_equal(a[axis].to_numpy(zero_copy_only=False), b[axis].to_numpy(zero_copy_only=False))
+
+
+def test_imported_export_gives_the_synthetic_joints(round_trip: dict) -> None:
+    columns = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
+    ours = pq.read_table(round_trip["synthetic"].stage_dir("identify") / "joints").to_pandas()[columns]
+    theirs = pq.read_table(round_trip["imported"].stage_dir("identify") / "joints").to_pandas()[columns]
+    assert len(ours) == len(theirs) > 0
+    np.testing.assert_array_equal(ours[columns[:4]].to_numpy(), theirs[columns[:4]].to_numpy())
+    assert np.abs(ours[list(JOINT_COLUMNS)].to_numpy() - theirs[list(JOINT_COLUMNS)].to_numpy()).max() <= 1e-9
+    cal_ours = pq.read_table(round_trip["synthetic"].stage_dir("calibrate") / "calibration.parquet").to_pandas()
+    cal_theirs = pq.read_table(round_trip["imported"].stage_dir("calibrate") / "calibration.parquet").to_pandas()
+    np.testing.assert_allclose(cal_theirs.l_ua_mm, cal_ours.l_ua_mm, rtol=0, atol=1e-9)
