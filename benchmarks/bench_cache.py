@@ -54,6 +54,8 @@ def run(work: Path, name: str, extra: list[str], base: list[str]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--keep", default=None, help="work in this folder and keep it")
     parser.add_argument("--small", action="store_true", help="3 subjects x 3 tasks x 2 reps (a quick check)")
     args = parser.parse_args()
@@ -81,10 +83,19 @@ def main() -> None:
         rows.append({"run": r["run"], "wall s": r["wall_s"],
                      "stages computed": ", ".join(redone) or "none",
                      "stage s (sum)": sum(r["stage_s"].get(s, 0.0) for s in redone), "target": target})
-    print_table("+stage=all, one data folder, run after run" + (" (small dataset)" if args.small else " (default dataset)"), rows)
-    print_table("cold run, per stage (s)", [{s: cold.get(s, 0.0) for s in STAGES}])
+    title = "+stage=all, one data folder, run after run" + (
+        " (small dataset)" if args.small else " (default dataset)")
+    per_stage = [{s: cold.get(s, 0.0) for s in STAGES}]
+    print_table(title, rows)
+    print_table("cold run, per stage (s)", per_stage)
     warm = runs[1]["wall_s"]
-    print(f"\nwarm run {warm:.1f} s (target <= {WARM_TARGET_S:.0f} s): {'met' if warm <= WARM_TARGET_S else 'NOT met'}")
+    verdict = (f"warm run {warm:.1f} s (target <= {WARM_TARGET_S:.0f} s): "
+               f"{'met' if warm <= WARM_TARGET_S else 'NOT met'}")
+    print(f"\n{verdict}")
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_cache", markdown_table(title, rows) + "\n"
+                  + markdown_table("cold run, per stage (s)", per_stage) + f"\n{verdict}\n", skip=args.no_readme)
     write_json(args.json, {"runs": runs, "rows": rows})
 
 

@@ -54,6 +54,8 @@ def main() -> None:
     parser.add_argument("--name", default="synthetic", help="dataset.name")
     parser.add_argument("--processed", default=None, help="paths.processed for the outputs (default: a temp folder)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (generated data, outputs)")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for both stages")
     args = parser.parse_args()
@@ -125,6 +127,15 @@ def main() -> None:
         "p95_3deg": bool(np.all(np.percentile(rmse, 95, axis=0) <= 3.0)),
     }
     print("\ngoals met:", ", ".join(f"{k}={v}" for k, v in goals.items()))
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_calibrate_identify",
+                  f"{len(cal)} subjects, {len(groups)} trials, {len(merged)} frames; rejected: {rejected_c} subject(s) "
+                  f"by calibrate, {rejected_i} by identify.\n\n"
+                  + "\n".join(markdown_table(t, r) for t, r in (
+                      ("Wall time (all cores)", time_rows), ("Calibration against the truth (mm)", cal_rows),
+                      ("Per-trial joint RMSE against the truth (deg)", rmse_rows)))
+                  + "\ngoals met: " + ", ".join(f"{k}={v}" for k, v in goals.items()) + "\n", skip=args.no_readme)
     write_json(args.json, {"wall_s": time_rows, "calibration": cal_rows, "rmse_deg": rmse_rows, "goals": goals,
                            "n_subjects": len(cal), "n_trials": len(groups), "n_frames": len(merged),
                            "rejected": {"calibrate": rejected_c, "identify": rejected_i}})

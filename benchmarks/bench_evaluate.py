@@ -57,6 +57,8 @@ def main() -> None:
     parser.add_argument("--motions", type=int, default=500)
     parser.add_argument("--samples", type=int, default=150)
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--stage", action="store_true", help="also time the evaluate stage on the default dataset")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
@@ -125,12 +127,22 @@ def main() -> None:
         rows.append({"method": label, "median_us": med, "p95_us": p95, "build_ms": 1e3 * build,
                      "max_endpoint_err_rad": err})
     dim = 7 * (1 + prior.n_components)
-    print_table(f"per motion: {args.motions} motions x {args.samples} samples; prior d = {dim}, "
-                f"{prior.n_trials} trials, shrinkage {prior.shrinkage:.3g}; ProMP 7 x {promp.n_weights_per_dim} "
-                f"weights, {len(segs)} segments, noise {promp.noise_std_rad:g} rad", rows)
+    title = (f"per motion: {args.motions} motions x {args.samples} samples; prior d = {dim}, "
+             f"{prior.n_trials} trials, shrinkage {prior.shrinkage:.3g}; ProMP 7 x {promp.n_weights_per_dim} "
+             f"weights, {len(segs)} segments, noise {promp.noise_std_rad:g} rad")
+    print_table(title, rows)
     target_ok = rows[0]["median_us"] < 1000.0 and rows[1]["median_us"] < 1000.0
-    print(f"\ntarget fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}")
+    verdict = f"target fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}"
+    print(f"\n{verdict}")
     stage = time_stage() if args.stage else None
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    stage_md = "" if stage is None else "\n" + markdown_table(
+        "the evaluate stage on the default dataset (python -m pipeline +stage=evaluate, forced)",
+        [{"what": "wall time incl. start-up (s)", "value": round(stage["wall_s"], 1), "target": "< 60 s",
+          "met": stage["target_met"]}]) + "".join(f"\n- {line}" for line in stage["phases"]) + "\n"
+    update_readme("bench_evaluate", f"Basis: {args.basis or 'the stand-in demo basis'}.\n\n"
+                  + markdown_table(title, rows) + f"\n{verdict}\n" + stage_md, skip=args.no_readme)
     write_json(args.json, {"rows": rows, "target_met": target_ok, "dim": dim, "samples": args.samples, "stage": stage})
 
 

@@ -90,6 +90,8 @@ def main() -> None:
     parser.add_argument("--raw", default=str(REPO / "data" / "raw"), help="raw datasets root (manifest, truth)")
     parser.add_argument("--processed", default=str(REPO / "data" / "processed"), help="processed root")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     args = parser.parse_args()
 
     import pyarrow.parquet as pq
@@ -189,6 +191,12 @@ def main() -> None:
     ]
     print_table("Cumulative explained variance (first k fPCs, over the 7 joints)", var_rows)
     print(f"\npeak memory of the two stages: {memory.peak_bytes / 2**30:.2f} GiB")
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_fpca", f"{n} trials normalised, {len(rej)} rejected.\n\n"
+                  + markdown_table("Normalisation and fPCA of the default dataset", rows) + "\n"
+                  + markdown_table("Cumulative explained variance (first k fPCs, over the 7 joints)", var_rows)
+                  + f"\npeak memory of the two stages: {memory.peak_bytes / 2**30:.2f} GiB\n", skip=args.no_readme)
     write_json(
         args.json,
         {

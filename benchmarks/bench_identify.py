@@ -140,6 +140,8 @@ def main() -> None:
     parser.add_argument("--trials-per-subject", type=int, default=15, help="trials per subject (spread over its tasks)")
     parser.add_argument("--repeats", type=int, default=3, help="timings repeated, best kept (ours)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (generated data, outputs)")
     args = parser.parse_args()
 
@@ -299,8 +301,15 @@ def main() -> None:
     print_table("Per-trial RMSE against the truth (deg)", acc_rows)
     ratio = ours_1 / bio_1
     better = bool(np.all(np.median(r_ours, axis=0) <= np.median(r_bio, axis=0)))
-    print(f"\none-core ratio {ratio:.1f}x (goal {GOAL_RATIO:.0f}x): {'met' if ratio >= GOAL_RATIO else 'NOT met'}; "
-          f"median RMSE no worse than biorbd on every joint: {better}")
+    verdict = (f"one-core ratio {ratio:.1f}x (goal {GOAL_RATIO:.0f}x): {'met' if ratio >= GOAL_RATIO else 'NOT met'}; "
+               f"median RMSE no worse than biorbd on every joint: {better}")
+    print(f"\n{verdict}")
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_identify", f"{n_trials} trials, {n_frames} frames (subjects {args.subjects}).\n\n"
+                  + markdown_table(f"Speed (goal: ours >= {GOAL_RATIO:.0f}x biorbd on one core)", speed_rows) + "\n"
+                  + markdown_table("Per-trial RMSE against the truth (deg)", acc_rows) + f"\n{verdict}\n",
+                  skip=args.no_readme)
     write_json(args.json, {
         "n_trials": n_trials, "n_frames": n_frames, "subjects": args.subjects, "raw_dir": str(raw_dir),
         "fk_max_difference_mm": fk_err, "speed": speed_rows, "rmse_deg": acc_rows,

@@ -85,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the figures as JSON to this path")
     parser.add_argument("--repeat", type=int, default=3, help="planner runs per scenario (median time)")
     parser.add_argument("--calls", type=int, default=20000, help="closed-form calls timed")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     args = parser.parse_args(argv)
 
     cfg = Config()  # the default options, as a default run has them
@@ -184,6 +186,17 @@ def main(argv: list[str] | None = None) -> int:
                 and s["successes"] >= summary["baseline"]["successes"])
         print(f"goal (median < 50 ms, >= 10x baseline, success >= baseline) for {m}: {'met' if goal else 'NOT met'}")
     print("(timings on a shared, loaded machine; rerun for clean figures)")
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    scenario_rows = [{"scenario": r["scenario"], **{f"{m} {k}": v for m in methods for k, v in (
+        ("ms", 1e3 * r[m]["runtime_s"]), ("ok", "yes" if r[m]["success"] else "NO"),
+        ("clear mm", r[m]["min_clearance_mm"]), ("jerk rad", f"{r[m]['jerk_norm_rad']:.2e}"))}} for r in rows]
+    summary_rows = [{"method": m, "median ms": 1e3 * s["median_runtime_s"], "max ms": 1e3 * s["max_runtime_s"],
+                     "success": f"{s['successes']}/{s['scenarios']}", "speed-up vs baseline": s["speedup_vs_baseline"]}
+                    for m, s in summary.items()]
+    update_readme("bench_plan", f"Basis: {basis_label}.\n\n" + markdown_table("per scenario", scenario_rows) + "\n"
+                  + markdown_table("summary (goal: median < 50 ms, >= 10x baseline, success >= baseline)", summary_rows)
+                  + f"\nclosed-form free motion: {cf_us:.1f} us per call (goal < 100 us)\n", skip=args.no_readme)
     if args.json:
         Path(args.json).write_text(json.dumps({"basis": basis_label, "scenarios": rows, "summary": summary,
                                                "closed_form_us_per_call": cf_us}, indent=2, default=_jsonable))

@@ -42,6 +42,8 @@ def main() -> None:
     parser.add_argument("--trial", default="ADL001/ADL001DR1.csv", help="a trial under shared/data/ue_adl")
     parser.add_argument("--repeat", type=int, default=30)
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     args = parser.parse_args()
 
     from pipeline.stages.synth.formats import read_c3d, read_recording, write_c3d
@@ -61,8 +63,13 @@ def main() -> None:
         for fmt, t in times.items()
     ]
     ratio = statistics.median(times["c3d"]) / statistics.median(times["csv"])
-    print_table(f"read_recording, {csv.name}: {n_frames} frames x {n_markers} markers, {args.repeat} reads", rows)
-    print(f"C3D / CSV median time: {ratio:.2f} (target <= 1: {'met' if ratio <= 1.0 else 'NOT met'})")
+    title = f"read_recording, {csv.name}: {n_frames} frames x {n_markers} markers, {args.repeat} reads"
+    verdict = f"C3D / CSV median time: {ratio:.2f} (target <= 1: {'met' if ratio <= 1.0 else 'NOT met'})"
+    print_table(title, rows)
+    print(verdict)
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_readers", markdown_table(title, rows) + f"\n{verdict}\n", skip=args.no_readme)
     write_json(args.json, {"trial": args.trial, "n_frames": n_frames, "n_markers": n_markers, "times_ms": times,
                            "sizes_bytes": sizes, "ratio_c3d_csv": ratio})
 

@@ -100,6 +100,8 @@ def main() -> None:
     parser.add_argument("--subjects", type=int, nargs="+", default=[33, 99, 330])
     parser.add_argument("--one-process", action="store_true", help="run synth..fpca in one +stage=[...] process")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     args = parser.parse_args()
     results = []
     for n in args.subjects:
@@ -118,10 +120,17 @@ def main() -> None:
             **{f"{s} s": r["stage_s"].get(s, float("nan")) for s in STAGES},
         })
     mode = "one +stage=[synth,...,fpca] process" if args.one_process else "one process per stage"
-    print_table(f"synth -> fpca, {mode}, per subject count (targets: peak vs 33 subjects <= 1.5, "
-                "time per frame vs 33 within 1.2)", rows)
-    print_table("peak RSS (GiB, process tree) while each stage ran",
-                [{"subjects": r["subjects"], **{s: r["stage_peak_gib"].get(s, float("nan")) for s in STAGES}} for r in results])
+    title = (f"synth -> fpca, {mode}, per subject count (targets: peak vs 33 subjects <= 1.5, "
+             "time per frame vs 33 within 1.2)")
+    stage_peaks = [{"subjects": r["subjects"], **{s: r["stage_peak_gib"].get(s, float("nan")) for s in STAGES}}
+                   for r in results]
+    print_table(title, rows)
+    print_table("peak RSS (GiB, process tree) while each stage ran", stage_peaks)
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_scale", markdown_table(title, rows) + "\n"
+                  + markdown_table("peak RSS (GiB, process tree) while each stage ran", stage_peaks),
+                  skip=args.no_readme)
     write_json(args.json, {"runs": results, "rows": rows})
 
 

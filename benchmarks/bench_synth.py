@@ -30,6 +30,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n-jobs", type=int, default=-1, help="joblib workers (-1: all cores)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--no-readme", action="store_true",
+                        help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--keep", default=None, help="generate into this folder and keep it")
     args = parser.parse_args()
 
@@ -65,7 +67,11 @@ def main() -> None:
         {"figure": "frames per second", "measured": manifest["n_frames"] / elapsed, "target": "", "met": ""},
         {"figure": "dataset size on disk (MiB)", "measured": size / 2**20, "target": "", "met": ""},
     ]
-    print_table(f"bench_synth: full default dataset, n_jobs={args.n_jobs}", rows)
+    title = f"bench_synth: full default dataset, n_jobs={args.n_jobs}"
+    print_table(title, rows)
+    from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
+
+    update_readme("bench_synth", markdown_table(title, rows), skip=args.no_readme)
     write_json(args.json, {
         "wall_time_s": elapsed, "peak_memory_gib": peak_gib, "n_trials": manifest["n_trials"],
         "n_frames": manifest["n_frames"], "size_mib": size / 2**20, "n_jobs": args.n_jobs,
