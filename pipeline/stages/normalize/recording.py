@@ -42,6 +42,8 @@ def log_normalize_recording(
     references : dict of str to JointTrial
         Group name -> reference trial.
 
+    Notes
+    -----
     Entities (under ``normalize/``): ``normalize/raw/<trial>/q*`` on the trial's own time (s),
     ``normalize/normalized/<trial>/q*`` on reference time (``t_norm * reference
     duration``, s), ``normalize/reference/<group>/q*`` (the chosen reference trials).

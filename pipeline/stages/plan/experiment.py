@@ -189,6 +189,8 @@ def plan_scenario(
     task, n_obs, placement, variants
         The scenario and the variants to plan.
 
+    Notes
+    -----
     BLAS is limited to one thread meanwhile: the optimiser's linear algebra
     is on 20-30 variables, where OpenBLAS worker threads only add
     synchronisation, and on a loaded machine their busy-waiting made SLSQP

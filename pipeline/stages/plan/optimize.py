@@ -96,6 +96,8 @@ class PlanProblem:
     offset_alpha : array, shape (7, K), or None
         Weights of the closed form's fallback joints, kept as a fixed offset.
 
+    Notes
+    -----
     :meth:`from_config` takes the numbers from the ``plan`` options.
     """
 
