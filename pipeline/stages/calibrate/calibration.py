@@ -12,10 +12,10 @@ cost), so its Jacobian is the model's own, analytic and structured: a dense
 column block ``df/dp`` (:meth:`MarkerModel.jacobian_params`) beside a
 block-diagonal ``df/dq_k`` (:meth:`MarkerModel.jacobian_q`), assembled as a
 dense matrix because it is small (``48 N_p`` rows, ``14 + 7 N_p`` columns:
-480 x 84 by default, where the exact SVD-based trust-region step takes a
-few milliseconds; a sparse/iterative solver would pay off only for much larger
-``N_p``). Occluded markers drop out of the
-residual (their rows are removed, not zero-filled).
+480 x 84 by default, small enough for the exact SVD-based trust-region step;
+a sparse/iterative solver would pay off only for much larger ``N_p``).
+Occluded markers drop out of the residual (their rows are removed, not
+zero-filled).
 
 Choices the paper leaves open, made here:
 
@@ -41,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 from threadpoolctl import threadpool_limits
 
 from pipeline.config.calibrate import CalibrateConfig
@@ -208,15 +208,12 @@ def calibrate_subject(
     lo = np.concatenate([lo_p, np.tile(lower_q, n_f)])
     hi = np.concatenate([hi_p, np.tile(upper_q, n_f)])
     rng = np.random.default_rng(seed)
-    best = None
+    best: tuple[OptimizeResult, float, int] | None = None
     attempts = 0
     total_nfev = 0
     for attempt in range(1 + max(n_restarts, 0)):
         attempts += 1
-        if attempt == 0:
-            p_start = p0
-        else:
-            p_start = np.clip(p0 + rng.uniform(-0.5, 0.5, n_p) * (hi_p - lo_p), lo_p, hi_p)
+        p_start = p0 if attempt == 0 else np.clip(p0 + rng.uniform(-0.5, 0.5, n_p) * (hi_p - lo_p), lo_p, hi_p)
         q_start = pose_from_supports(y, MarkerChain.from_model(model, p_start), lower_q, upper_q)
         z0 = np.clip(np.concatenate([p_start, q_start.reshape(-1)]), lo, hi)
         # One BLAS thread: the matrices are small (a few hundred rows), and
@@ -230,11 +227,13 @@ def calibrate_subject(
             best = (sol, rms, n_out)
         if rms <= max_residual_mm and sol.status > 0 and n_out <= 0.1 * max(visible.sum(), 1):
             break
+    assert best is not None  # the loop runs at least once
     sol, rms, n_out = best
     p, q = unpack(sol.x)
     span = hi_p - lo_p
     at_bounds = tuple(
-        name for name, v, a, b, w in zip(model.param_names, p, lo_p, hi_p, span) if min(v - a, b - v) < 1e-6 * max(w, 1.0)
+        name for name, v, a, b, w in zip(model.param_names, p, lo_p, hi_p, span, strict=True)
+        if min(v - a, b - v) < 1e-6 * max(w, 1.0)
     )
     # Converged: a tolerance was met, the inliers fit, and outliers are few.
     converged = bool(sol.status > 0 and rms <= max_residual_mm and n_out <= 0.1 * max(visible.sum(), 1))

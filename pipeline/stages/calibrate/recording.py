@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.core.markers.models import RigidSupportMarkerModel
 from pipeline.core.runs import rrlog
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.trials import key_label
@@ -16,21 +17,26 @@ def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
     """The calibration frames laid one per second on the ``time`` timeline, under ``calibration/sNN``.
 
     The residual of each frame is a time series beside the fitted joint angles.
+    ``outcomes`` are calibrated subjects (``row`` set, so their frames, poses
+    and model are too).
     """
     with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
         offset = 0.0
         for out in outcomes:
-            predicted, pose = out.model.predict_with_pose(out.q_rad, out.row.params)
+            row, model, q_rad, frames_mm = out.row, out.model, out.q_rad, out.frames_mm
+            assert row is not None and q_rad is not None and frames_mm is not None
+            assert isinstance(model, RigidSupportMarkerModel)  # every marker model is one
+            predicted, pose = model.predict_with_pose(q_rad, row.params)
             if out.base_offset_mm is not None:  # a moving shoulder translates the whole chain
                 predicted = predicted + out.base_offset_mm[:, None, :]
                 points = pose.points_mm + out.base_offset_mm[:, None, :]
             else:
                 points = pose.points_mm
-            residual = np.sqrt(np.nanmean(np.sum((out.frames_mm - predicted) ** 2, axis=-1), axis=1))
-            t = np.arange(len(out.q_rad), dtype=float)
+            residual = np.sqrt(np.nanmean(np.sum((frames_mm - predicted) ** 2, axis=-1), axis=1))
+            t = np.arange(len(q_rad), dtype=np.float64)
             offset = rrlog.log_trial(
                 rec, f"calibration/{key_label(out.subject)}", offset, t,
-                markers_mm={"arm": out.frames_mm, "predicted": predicted},
+                markers_mm={"arm": frames_mm, "predicted": predicted},
                 skeleton_mm={"skeleton": points},
-                series={"residual_mm": (residual[:, None], ["rms"]), "joints": (out.q_rad, list(JOINT_COLUMNS))},
+                series={"residual_mm": (residual[:, None], ["rms"]), "joints": (q_rad, list(JOINT_COLUMNS))},
             )

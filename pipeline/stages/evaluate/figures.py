@@ -27,7 +27,9 @@ def shown_trials(keys: list[tuple[int, int, int]], n: int) -> list[tuple[int, in
     for k in sorted(keys):
         by_task.setdefault(k[1], k)
     chosen = list(by_task.values())
-    picks = np.unique(np.linspace(0, len(chosen) - 1, min(n, len(chosen))).round().astype(int)) if chosen else []
+    if not chosen:
+        return []
+    picks = np.unique(np.linspace(0, len(chosen) - 1, min(n, len(chosen))).round().astype(int))
     return [chosen[i] for i in picks]
 
 
@@ -46,7 +48,10 @@ def _speed(t: FloatArray, q: FloatArray) -> FloatArray:
 
 
 def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: int) -> Path | None:
-    """Draw the figure from the sampled ``motions`` ``(method, basis, key, time_s, q)``; None if there is nothing to draw."""
+    """Draw the figure from the sampled ``motions`` ``(method, basis, key, time_s, q)``.
+
+    Returns the PNG's path, or None if there is nothing to draw.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,7 +66,7 @@ def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: i
         ms = by_trial[key]
         human = next(m for m in ms if m[0] == HUMAN)
         j = int(np.argmax(np.ptp(human[4], axis=0)))
-        for method, basis, _, t, q in ms:
+        for method, _basis, _, t, q in ms:
             style = {"color": "black", "lw": 2.5, "label": "human"} if method == HUMAN else \
                 {"color": COLORS.get(method, "tab:purple"), "lw": 1.3, "label": method}
             axes[row, 0].plot(t, q[:, j], **style)

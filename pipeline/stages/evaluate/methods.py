@@ -56,15 +56,15 @@ time.
   ``per_joint``, the default: each joint's weights have their own sample
   covariance and joints are independent, the independent-DoF ProMP; or
   ``full``: across joints, the same shrunk covariance as ``fpca_map``'s
-  prior; plus ``weight_ridge`` I either way), conditioned on ``q(0) = q0`` then ``q(1) = q1``
-  with :meth:`ProMP.condition_position` and observation covariance
+  prior; plus ``weight_ridge`` I either way), conditioned on ``q(0) = q0``
+  then ``q(1) = q1`` with :meth:`ProMP.condition_position` and observation covariance
   ``noise_std_rad^2 I`` (its own noise setting: the endpoints are met to
   about that accuracy, not exactly); the motion is the conditioned mean.
 
 The basis itself is not interpolated here: ``fpca_map`` takes a callable
-that evaluates ``S_0..S_smax`` on basis time (the plan stage's
-``BasisInterpolant.evaluate`` is such a callable; the stage wiring will pass
-the core's once that interpolant moves to :mod:`pipeline.core`).
+that evaluates ``S_0..S_smax`` on basis time (the evaluation passes
+:meth:`pipeline.core.motion.trajectory.BasisInterpolant.evaluate`, the
+interpolant the plan stage uses too).
 """
 
 from __future__ import annotations
@@ -98,7 +98,10 @@ def check_method_name(name: str) -> str:
 class MotionMethod(Protocol):
     """What every method offers: a stable ``name`` and :meth:`generate`."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The method's stable name, one of :data:`METHOD_NAMES`."""
+        ...
 
     def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
         """Motion from ``q0`` (7,) to ``q1`` (7,) rad over ``duration_s`` s at ``time_s`` (m,) s -> (m, 7) rad."""
@@ -409,9 +412,8 @@ class ProMPMethod:
         weights, the full cross-joint covariance is estimated from a
         rank-deficient sample; conditioning on both poses through the
         estimated cross-joint terms then moves each joint by the others'
-        endpoint errors, and the motion swings between its ends (measured
-        during development on the recorded data: median joint RMSE 24 deg
-        full, 6 deg per joint, with 15 training segments).
+        endpoint errors, and the motion swings between its ends; hence the
+        ``per_joint`` default.
     """
 
     weights: FloatArray
@@ -443,7 +445,7 @@ class ProMPMethod:
 
     @classmethod
     def from_segments(cls, segments: Sequence[tuple[FloatArray, FloatArray]], *, n_steps: int = 100,
-                      regression_ridge: float = 1e-8, **kwargs) -> "ProMPMethod":
+                      regression_ridge: float = 1e-8, **kwargs) -> ProMPMethod:
         """Learn from segments ``(time_s (n,), q (n, 7))`` (s, rad): :func:`promp_weights`, then the Gaussian."""
         n_w = kwargs.get("n_weights_per_dim", 10)
         if len(segments) < 2:

@@ -123,7 +123,8 @@ class TrialJoints:
     ok: np.ndarray
 
 
-def cut_segments(trials: Iterable[TrialJoints], settings: EvaluateConfig) -> tuple[list[HumanSegment], list[tuple[TrialKey, str, str]]]:
+def cut_segments(trials: Iterable[TrialJoints],
+                 settings: EvaluateConfig) -> tuple[list[HumanSegment], list[tuple[TrialKey, str, str]]]:
     """The human segment of every trial, and the trials that have none: ``(key, reason, detail)``.
 
     Reasons: ``no_segment`` (no onset, no stop, or shorter than
@@ -167,9 +168,11 @@ class Group:
 
     @property
     def label(self) -> str:
+        """How rows and messages name the group: ``task 5``, ``class transitive``, ``all tasks``."""
         return {"task": f"task {self.value}", "class": f"class {self.value}"}.get(self.kind, "all tasks")
 
     def holds(self, key: TrialKey) -> bool:
+        """Whether the trial ``key`` belongs to the group."""
         if self.kind == "task":
             return key.task == self.value
         if self.kind == "class":
@@ -210,7 +213,9 @@ class ModelSettings:
     seed: int
 
     @classmethod
-    def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window, time_warp, seed: int) -> "ModelSettings":
+    def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window: BasisWindow | tuple[float, float],
+                    time_warp: TimeWarp, seed: int) -> ModelSettings:
+        """The settings of ``evaluate.*`` and ``fpca.*``, the plan stage's basis window and time map, and the seed."""
         p = evaluate.promp
         return cls(tuple(evaluate.methods), evaluate.n_components, evaluate.n_samples, fpca, basis_window, time_warp,
                    p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed))
@@ -254,14 +259,31 @@ def segment_features(segments: Sequence[HumanSegment], settings: ModelSettings) 
 
 
 def fit_segment_basis(curves: FloatArray, settings: ModelSettings) -> tuple[FunctionalBasis, FloatArray, FloatArray]:
-    """Eq. 5-8 on segments on normalised time, ``curves`` (n, n_samples, 7): (basis, q_bar (n, 7) rad, alpha (n, 7, s))."""
+    """Eq. 5-8 on segments on normalised time.
+
+    Parameters
+    ----------
+    curves : array, shape (n, n_samples, 7)
+        The group's segments on normalised time (rad).
+
+    Returns
+    -------
+    basis : FunctionalBasis
+    q_bar : array, shape (n, 7)
+        Time-averaged postures (rad).
+    alpha : array, shape (n, 7, s)
+        Component weights, ``s = min(n_components, n - 1)``.
+    """
     t_norm = np.linspace(0.0, 1.0, settings.n_samples)
     s = min(settings.n_components, curves.shape[0] - 1)
-    np.random.seed(settings.seed)  # scikit-learn's PCA may choose its randomized solver on large groups
+    # scikit-learn's PCA may choose its randomized solver on large groups, which draws from numpy's
+    # global random state (no random_state is passed down): seeding it keeps the basis reproducible.
+    np.random.seed(settings.seed)  # noqa: NPY002 - the global state is the one scikit-learn reads
     return basis_and_scores(t_norm, fit_all_joints(t_norm, curves, replace(settings.fpca, n_components=s)))
 
 
-def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatures, settings: ModelSettings) -> GroupModel:
+def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatures,
+                      settings: ModelSettings) -> GroupModel:
     """The group's learned methods (those of ``settings.methods``), each built or its failure recorded.
 
     ``members`` (n,) int: the indices of the group's training segments into ``features``.
@@ -277,7 +299,7 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
             window = resolve_window(settings.basis_window, basis, settings.time_warp)
             values = BasisInterpolant.from_basis(basis, window, warp=settings.time_warp).evaluate
         except (ValueError, np.linalg.LinAlgError) as exc:
-            model.failures.update({m: f"{group.label}: {exc}" for m in fpc})
+            model.failures.update(dict.fromkeys(fpc, f"{group.label}: {exc}"))
         else:
             for name in fpc:
                 try:
@@ -289,6 +311,7 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
                 except (ValueError, np.linalg.LinAlgError) as exc:
                     model.failures[name] = f"{group.label}: {exc}"
     if "promp" in wanted:
+        assert features.promp_weights is not None  # segment_features computes them when promp is evaluated
         try:
             model.methods["promp"] = ProMPMethod(
                 features.promp_weights[members], n_weights_per_dim=settings.promp_n_weights,
@@ -313,8 +336,9 @@ def smoothness(time_s: FloatArray, q: FloatArray) -> dict[str, float]:
 
 
 _NAN_METRICS = {"joint_rmse_deg": np.nan, **{f"joint_rmse_{q}_deg": np.nan for q in JOINT_COLUMNS},
-                "hand_rmse_mm": np.nan, "speed_correlation": np.nan, "start_error_rad": np.nan, "goal_error_rad": np.nan,
-                "jerk_norm_rad": np.nan, "log_dimensionless_jerk": np.nan, "sparc": np.nan, "speed_peaks": None}
+                "hand_rmse_mm": np.nan, "speed_correlation": np.nan, "start_error_rad": np.nan,
+                "goal_error_rad": np.nan, "jerk_norm_rad": np.nan, "log_dimensionless_jerk": np.nan, "sparc": np.nan,
+                "speed_peaks": None}
 
 
 def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_train: int, status: str, message: str,
@@ -331,7 +355,7 @@ def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeo
     m = trial_metrics(time_s, q, q_h, hand=hand_path(geometry) if geometry is not None else None,
                       human_hand_mm=human_hand, human_speed=human_speed, smoothness=smoothness)
     return {"joint_rmse_deg": m.joint_rmse_deg,
-            **{f"joint_rmse_{name}_deg": v for name, v in zip(JOINT_COLUMNS, m.joint_rmse_per_joint_deg)},
+            **{f"joint_rmse_{name}_deg": v for name, v in zip(JOINT_COLUMNS, m.joint_rmse_per_joint_deg, strict=True)},
             "hand_rmse_mm": m.hand_rmse_mm, "speed_correlation": m.speed_correlation,
             "start_error_rad": m.start_error_rad, "goal_error_rad": m.goal_error_rad, **m.smoothness}
 

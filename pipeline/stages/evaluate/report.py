@@ -38,7 +38,7 @@ def label(method: str, basis: str) -> str:
 
 def _labelled(df: pd.DataFrame) -> pd.DataFrame:
     df = df.copy()
-    df["label"] = [label(m, b) for m, b in zip(df.method, df.basis)]
+    df["label"] = [label(m, b) for m, b in zip(df.method, df.basis, strict=True)]
     return df
 
 
@@ -70,7 +70,8 @@ def method_table(df: pd.DataFrame) -> list[str]:
             else:
                 cells.append(_median_iqr(ok[col], fmt))
         wins = "-" if name == HUMAN else str(int(ok.closest.sum()))
-        lines.append(f"| {name} | {len(ok)} | {int((g.status == 'failed').sum())} | " + " | ".join(cells) + f" | {wins} |")
+        n_failed = int((g.status == "failed").sum())
+        lines.append(f"| {name} | {len(ok)} | {n_failed} | " + " | ".join(cells) + f" | {wins} |")
     return lines
 
 
@@ -119,6 +120,9 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
     n_trials, n_subjects = len(human), human.subject.nunique()
     n_folds = human.fold.nunique()
     folds = "leave one subject out" if n_folds == n_subjects else f"{n_folds} folds of whole subjects"
+    segment = "(motion onset to the first stop of the joint-speed norm)" if settings.segment == "first_stop" \
+        else "(whole trial)"
+    reasons = f" ({', '.join(f'{k}: {v}' for k, v in sorted(rejected.items()))})" if rejected else ""
     lines = [
         f"# Is it human-like? Planned motions against held-out human motion: `{dataset}`",
         "",
@@ -127,10 +131,7 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
         "start and goal poses over its duration, sampled at its own sample times, using only the other subjects' "
         "data; each number compares that motion with the human's.",
         "",
-        f"- **Segment**: `{settings.segment}` "
-        + ("(motion onset to the first stop of the joint-speed norm)" if settings.segment == "first_stop" else "(whole trial)")
-        + f"; {n_rejected} trial(s) without a usable segment" + (f" ({', '.join(f'{k}: {v}' for k, v in sorted(rejected.items()))})" if rejected else "")
-        + ".",
+        f"- **Segment**: `{settings.segment}` {segment}; {n_rejected} trial(s) without a usable segment{reasons}.",
         f"- **Training groups**: `per_task` learns from the training segments of the held-out trial's task "
         f"(its task class, then all tasks, when a task has fewer than {settings.min_group_trials}); `global` from all "
         "tasks (the paper's single basis). The fPC methods' bases are fitted per fold on the training segments "

@@ -119,7 +119,11 @@ def _first_hold(below: np.ndarray, time_s: FloatArray, start: int, min_hold_s: f
 
 
 def _lowpass(time_s: FloatArray, q: FloatArray, cutoff_hz: float | None) -> FloatArray:
-    """``q`` (n, 7) through a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz`` (unchanged if None or too short)."""
+    """``q`` (n, 7) through a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz``.
+
+    Returned unchanged if ``cutoff_hz`` is None, at or above the Nyquist
+    frequency, or the trial is shorter than the filter's padding.
+    """
     if cutoff_hz is None:
         return q
     fs_hz = (time_s.size - 1) / float(time_s[-1] - time_s[0])

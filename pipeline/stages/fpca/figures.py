@@ -28,7 +28,10 @@ def _pyplot():
 
 
 def plot_fig4(evr: FloatArray, path: Path, title: str = "") -> Path:
-    """Bars: mean explained-variance ratio over joints (+- sd); line: cumulative."""
+    """Fig. 4: bars, the mean explained-variance ratio over joints (+- sd); line, the cumulative ratio.
+
+    ``evr`` (7, s) holds each joint's explained-variance ratios; the PNG goes to ``path``.
+    """
     plt = _pyplot()
     mean, std, cum = variance_summary(evr)
     k = np.arange(1, mean.size + 1)
@@ -36,7 +39,7 @@ def plot_fig4(evr: FloatArray, path: Path, title: str = "") -> Path:
     ax.bar(k, 100 * mean, color="tab:blue", label="mean over joints")
     ax.errorbar(k, 100 * mean, yerr=100 * std, fmt="none", ecolor="red", capsize=4, label="± sd over joints")
     ax.plot(k, 100 * cum, "-o", color="tab:blue", label="cumulative (means)")
-    for x, c in zip(k, cum):
+    for x, c in zip(k, cum, strict=True):
         ax.annotate(f"{100 * c:.0f}%", (x, 100 * c), textcoords="offset points", xytext=(0, 5), ha="center", fontsize=7)
     ax.set_xticks(k, [f"fPC{i}" for i in k])
     ax.set_ylabel("explained variance (%)")
@@ -52,7 +55,11 @@ def plot_fig4(evr: FloatArray, path: Path, title: str = "") -> Path:
 def plot_fig5(
     t_norm: FloatArray, mean_traj: FloatArray, contribution: FloatArray, path: Path, n_show: int = 4, title: str = ""
 ) -> Path:
-    """Rows: fPC1..fPCn; columns: joints. Black: mean; colour: mean +- contribution."""
+    """Fig. 5: rows fPC1..fPCn, columns the joints; black the mean, colour the mean +- contribution.
+
+    ``t_norm`` (m,) normalised time; ``mean_traj`` (7, m) rad; ``contribution``
+    (7, s, m) rad, ``sd(alpha_i) S_i`` per joint and component (plotted in deg).
+    """
     plt = _pyplot()
     n_show = min(n_show, contribution.shape[1])
     fig, axes = plt.subplots(n_show, 7, figsize=(16, 2.2 * n_show + 0.6), dpi=90, sharex=True, squeeze=False)

@@ -49,7 +49,8 @@ def log_fpca_recording(
                 rrb.BarChartView(origin=f"{root}/variance/mean", name="mean explained variance"),
                 rrb.BarChartView(origin=f"{root}/variance/cumulative", name="cumulative"),
             ),
-            rrb.Grid(*[rrb.TimeSeriesView(origin=f"{root}/contribution/q{j + 1}", name=f"DoF {j + 1}") for j in range(7)]),
+            rrb.Grid(*[rrb.TimeSeriesView(origin=f"{root}/contribution/q{j + 1}", name=f"DoF {j + 1}")
+                       for j in range(7)]),
         )
     )
     with recording(path, APPLICATION_ID, blueprint) as rec:
@@ -62,7 +63,8 @@ def log_fpca_recording(
         s_max = basis.n_components
         names = [f"S{i + 1}" for i in range(s_max)]
         for j in range(7):
-            log_scalar_series(rec, f"{root}/basis/q{j + 1}", t, np.column_stack([mean_traj[j], basis.mean_rad[j]]), ["mean", "S0"])
+            log_scalar_series(rec, f"{root}/basis/q{j + 1}", t, np.column_stack([mean_traj[j], basis.mean_rad[j]]),
+                              ["mean", "S0"])
             log_scalar_series(rec, f"{root}/basis/q{j + 1}", t, basis.components[j].T, names)
             log_scalar_series(rec, f"{root}/contribution/q{j + 1}", t, contribution[j].T, names)
         index = {k: i for i, k in enumerate(keys)}

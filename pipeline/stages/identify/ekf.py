@@ -32,8 +32,7 @@ contraction, reassociation) the filter's output depended, in the last bits,
 on whether its code had just been compiled or was loaded from numba's on-disk
 cache (LLVM fuses differently across the inlined calls), so a first and a
 second run of the same settings differed by ~1e-15 rad. Without them the
-output is the same every time, and the filter is no slower here (about 530k
-frames/s on one core either way).
+output is the same every time, and the filter is no slower.
 
 Robustness, beyond the paper:
 
@@ -552,10 +551,12 @@ def _fit(y, frames, q0, chain, lo, hi, n_iter, q_out):
 
 
 def _outliers(d2: FloatArray, segment: np.ndarray, limit_mm: float) -> np.ndarray:
-    """Samples (F, m) beyond ``limit_mm``, except where they are every visible marker (3 or more) of a support in a frame.
+    """Samples beyond ``limit_mm``, shape (F, m) bool, from squared distances ``d2`` (F, m) mm^2.
 
-    The same rule as the filter's gate: every marker of a rigid support off at
-    once means the pose is off, not that they all jumped.
+    A support's samples in a frame are kept (not outliers) when they are every
+    visible marker (3 or more) of that support: the same rule as the filter's
+    gate, since every marker of a rigid support off at once means the pose is
+    off, not that they all jumped.
     """
     out = d2 > limit_mm**2  # NaN (missing) compares False
     visible = np.isfinite(d2)
@@ -569,7 +570,9 @@ def _outliers(d2: FloatArray, segment: np.ndarray, limit_mm: float) -> np.ndarra
 
 def _robust_refit(y: FloatArray, q: FloatArray, chain: MarkerChain, lo: FloatArray, hi: FloatArray,
                   floor_mm: float, n_sigma: float) -> tuple[FloatArray, float]:
-    """Refit ``q`` (7,), in place, without the swapped or ghost samples of ``y`` (F, m, 3); returns (y with them NaN, RMS).
+    """Refit ``q`` (7,) rad, in place, without the swapped or ghost samples of ``y`` (F, m, 3) mm.
+
+    Returns ``y`` with those samples NaN, and the RMS marker distance (mm) of the refit.
 
     Nothing happens unless a sample lies beyond ``floor_mm`` of the fit at ``q``.
     Then a fit with a robust loss (scipy ``least_squares``, ``soft_l1`` with the
@@ -620,8 +623,8 @@ def initial_states(
     basin, and the filter would then follow the wrong branch for the whole
     trial:
 
-    * a swapped or ghost marker in those frames pulls the fit (a ghost 150 mm
-      off moved the fitted angles by 14 deg in a test). With ``trim_mm``, the
+    * a swapped or ghost marker in those frames pulls the fit away from the
+      pose the other markers agree on. With ``trim_mm``, the
       fit is redone with a robust loss and without the samples beyond the
       trial's gate (:func:`_robust_refit`, only where a sample lies beyond
       ``trim_mm``; a trial without keeps its first fit);
@@ -697,15 +700,16 @@ def initial_states(
     generic = np.clip(np.stack([np.zeros(7), 0.5 * (lo + hi)]), lo, hi)
     first_fits = x0.copy()
     q_try = np.empty(7)
-    for i in fitted:
+    for i in fitted.tolist():
         starts = [first_fits[j] for j in best if j != i] + list(generic)
-        y = fitted_y[i]
-        index = np.arange(len(y), dtype=np.int64)
-        before = min(_fit(y, index, q, chain, lo, hi, 0, q_try) for q in starts)
+        y_fit = fitted_y[i]
+        assert y_fit is not None  # a trial with a finite fit RMS had frames to fit
+        index = np.arange(len(y_fit), dtype=np.int64)
+        before = min(_fit(y_fit, index, q, chain, lo, hi, 0, q_try) for q in starts)
         if not (rms[i] > restart_ratio * typical or before < rms[i]):
             continue
         for q in starts:
-            r = _fit(y, index, q, chain, lo, hi, 30, q_try)
+            r = _fit(y_fit, index, q, chain, lo, hi, 30, q_try)
             if r < 0.99 * rms[i]:
                 rms[i] = r
                 x0[i] = q_try
@@ -811,7 +815,7 @@ def adaptive_gates(residuals_mm2: FloatArray, offsets: np.ndarray, floor_mm: flo
         Gates (mm); ``floor_mm`` for a trial without any visible sample.
     """
     gates = np.full(len(offsets) - 1, float(floor_mm))
-    for i, (a, z) in enumerate(zip(offsets[:-1], offsets[1:])):
+    for i, (a, z) in enumerate(zip(offsets[:-1], offsets[1:], strict=True)):
         d2 = residuals_mm2[a:z]
         d2 = d2[np.isfinite(d2)]
         if d2.size:

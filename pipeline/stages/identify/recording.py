@@ -1,4 +1,8 @@
-"""``identify.rrd``: measured vs predicted markers, skeleton, joint angles and innovation of the logged trials, under ``identify/<trial>/``."""
+"""``identify.rrd``: the logged trials under ``identify/<trial>/``.
+
+Per trial: measured and predicted markers, the skeleton, the joint angles and
+the RMS innovation (mm).
+"""
 
 from __future__ import annotations
 
@@ -18,5 +22,6 @@ def write_recording(path: Path, trials: list[LoggedTrial]) -> None:
                 rec, rrlog.trial_entity(*trial.key, stage="identify"), offset, trial.time_s,
                 markers_mm={"arm": trial.markers_mm, "predicted": trial.predicted_mm},
                 skeleton_mm={"skeleton": trial.skeleton_mm},
-                series={"joints": (trial.q_rad, JOINT_COLUMNS), "innovation_mm": (trial.innovation_mm[:, None], ["rms"])},
+                series={"joints": (trial.q_rad, JOINT_COLUMNS),
+                        "innovation_mm": (trial.innovation_mm[:, None], ["rms"])},
             )

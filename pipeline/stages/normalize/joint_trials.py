@@ -83,7 +83,8 @@ def split_trials(table: pa.Table) -> list[tuple[TrialKey, FloatArray, FloatArray
             bad = ~flag if name.lower().startswith(GOOD_FLAG_PREFIXES) else flag
             q[:, bad] = np.nan
     starts, ends = trial_bounds(keys.T)
-    return [(TrialKey(*(int(v) for v in keys[:, a])), time_s[a:b], q[:, a:b].T) for a, b in zip(starts, ends)]
+    return [(TrialKey(*(int(v) for v in keys[:, a])), time_s[a:b], q[:, a:b].T)
+            for a, b in zip(starts, ends, strict=True)]
 
 
 def trial_label(key: TrialKey) -> str:
@@ -94,7 +95,7 @@ def trial_label(key: TrialKey) -> str:
 def _nan_runs(bad: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) of each run of True in a boolean vector."""
     edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
 
 
 def clean_trial(
@@ -122,7 +123,8 @@ def clean_trial(
         runs = _nan_runs(bad)
         longest = max(b - a for a, b in runs)
         if longest > max_gap_frames:
-            return Rejected(key, "nan_samples", f"{label}: {int(bad.sum())} NaN/flagged samples, a run of {longest} frames > normalize.max_gap_frames={max_gap_frames}")
+            return Rejected(key, "nan_samples", f"{label}: {int(bad.sum())} NaN/flagged samples, a run of {longest} "
+                                                f"frames > normalize.max_gap_frames={max_gap_frames}")
         keep = np.ones(bad.size, dtype=bool)
         for a, b in runs:
             if a == 0 or b == bad.size:

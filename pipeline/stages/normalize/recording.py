@@ -17,6 +17,11 @@ from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.normalize.joint_trials import JointTrial
 
 
+def _frame_times(trial: JointTrial) -> FloatArray:
+    """The trial's sample times (n_frames,), s from 0."""
+    return np.arange(trial.q_rad.shape[0], dtype=np.float64) * trial.dt_s
+
+
 def log_normalize_recording(
     path: Path,
     raw: dict[TrialKey, JointTrial],
@@ -42,9 +47,10 @@ def log_normalize_recording(
     references : dict of str to JointTrial
         Group name -> reference trial.
 
-    Entities (under ``normalize/``): ``normalize/raw/<trial>/q*`` on the trial's own time (s),
-    ``normalize/normalized/<trial>/q*`` on reference time (``t_norm * reference
-    duration``, s), ``normalize/reference/<group>/q*`` (the chosen reference trials).
+    Entities (under ``normalize/``): ``normalize/raw/<trial>/q*`` on the
+    trial's own time (s), ``normalize/normalized/<trial>/q*`` on reference
+    time (``t_norm * reference duration``, s), ``normalize/reference/<group>/q*``
+    (the chosen reference trials).
     """
     views = []
     for k in keys:
@@ -56,9 +62,10 @@ def log_normalize_recording(
         for i, k in enumerate(keys):
             tr = raw[k]
             e = trial_entity(*k)
-            t = np.arange(tr.q_rad.shape[0]) * tr.dt_s
+            t = _frame_times(tr)
             log_scalar_series(rec, f"normalize/raw/{e}", t, tr.q_rad, JOINT_COLUMNS)
-            log_scalar_series(rec, f"normalize/normalized/{e}", t_norm * reference_duration_s[i], curves[i], JOINT_COLUMNS)
+            log_scalar_series(rec, f"normalize/normalized/{e}", t_norm * reference_duration_s[i], curves[i],
+                              JOINT_COLUMNS)
         for group, tr in sorted(references.items()):
-            t = np.arange(tr.q_rad.shape[0]) * tr.dt_s
+            t = _frame_times(tr)
             log_scalar_series(rec, f"normalize/reference/{group}", t, tr.q_rad, JOINT_COLUMNS)

@@ -14,7 +14,7 @@ base and is resampled at ``n_samples`` points of normalised time
 ``t_norm = t / t_ref`` in [0, 1]. This module implements eq. 4 (the default,
 :func:`fit_affine_warps`, one batched fit over every trial of the dataset,
 each against its group's reference), and two
-alternatives the issue asks for: full multivariate DTW
+alternatives: full multivariate DTW
 (:func:`dtw_normalize`, dtaidistance) and scikit-fda's Fisher-Rao elastic
 registration (:func:`elastic_normalize`).
 
@@ -38,18 +38,16 @@ Conventions
   common length and the least squares estimates only the residual warp;
   ``S`` is bounded to ``max_stretch_ratio`` around that start. Recorded
   trials rest for as long as the operator let the recording run, and the
-  same task's movements differ in speed by about 2x (UE-ADL forward
-  reaching: movement spans of 0.59-1.26 s in recordings of 2.6-3.9 s), so
-  the ratio of the recordings' durations (``initial_warp=duration``, the
+  same task's movements can differ in speed by a factor of two, so the
+  ratio of the recordings' durations (``initial_warp=duration``, the
   earlier method) can start, and bound, the fit far from the right stretch.
 * When eq. 4 has no usable minimum (the stretch ends on its bound, or the
   window falls too far outside the trial or covers too little of it) the
   trial keeps the movement span warp (:func:`_accepted_warps`). On recorded
   data this happens when two participants move the same task with
   different joint proportions: eq. 4's cost is then nearly flat in ``S``
-  (on UE-ADL reaching across, 0.178-0.198 rad RMS for ``S`` from 0.25 to
-  2.5 times the movement ratio) and only falls as the window shrinks, so its
-  "minimum" sits on whichever bound is nearer. The fallback is still a warp
+  and only falls as the window shrinks, so its "minimum" sits on whichever
+  bound is nearer. The fallback is still a warp
   of eq. 4's family ``t -> S t - T``, chosen by the one timing cue left (the
   movement's start and end) instead of by a cost that does not determine
   it; a nonlinear fallback (DTW) would change the family and, with
@@ -127,7 +125,7 @@ class PaddedTrials:
         return (self.n_frames - 1) * self.dt_s
 
     @classmethod
-    def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> "PaddedTrials":
+    def from_list(cls, curves: list[FloatArray], dt_s: FloatArray) -> PaddedTrials:
         """Store uniformly sampled trials, each of shape (n_frames_i, 7), n_frames_i >= 2."""
         n_frames = np.array([c.shape[0] for c in curves], dtype=np.int64)
         if np.any(n_frames < 2):
@@ -166,7 +164,8 @@ class PaddedTrials:
             Time derivative (rad/s), zero outside the trial (the hold).
         """
         dt, n_frames, offsets = (
-            (self.dt_s, self.n_frames, self.offsets) if rows is None else (self.dt_s[rows], self.n_frames[rows], self.offsets[rows])
+            (self.dt_s, self.n_frames, self.offsets) if rows is None
+            else (self.dt_s[rows], self.n_frames[rows], self.offsets[rows])
         )
         pos = s / dt[:, None]
         last = (n_frames - 1)[:, None].astype(float)
@@ -322,7 +321,7 @@ def movement_spans(trials: PaddedTrials, quantile: float) -> tuple[FloatArray, F
     # Each trial's own cumulative sum: a trial's span must not depend on which
     # trials share its batch (one sum over the batch would round by what came before).
     first, n_frames = np.asarray(trials.offsets), np.asarray(trials.n_frames)
-    energies = [np.cumsum(power[a : a + n]) for a, n in zip(first, n_frames)]
+    energies = [np.cumsum(power[a : a + n]) for a, n in zip(first, n_frames, strict=True)]
     total = np.array([e[-1] if e.size else 0.0 for e in energies])
     moving = total > 0
 
@@ -373,6 +372,7 @@ def _residual(
         r = r - r.mean(axis=1, keepdims=True)
     if not jac:
         return r, None
+    assert dq is not None  # evaluated with the derivative
     ja, jb = dq * (s_val[:, None, None] * t_fit[..., None]), -dq
     if remove_offset:
         ja = ja - ja.mean(axis=1, keepdims=True)
@@ -411,9 +411,10 @@ def fit_affine_warps(
     ratio as the start (``duration``, the earlier method) two reaches of
     equal speed but different rest would start at a wrong stretch, and a
     reach twice as slow as the reference in an equally long recording would
-    need ``S`` at twice the duration ratio, the edge of its bounds. Hand-written rather than ``scipy.optimize.least_squares``
-    per trial because the batched form is one numpy pass per iteration for
-    thousands of trials (the benchmark's 5 s budget for 2970 trials).
+    need ``S`` at twice the duration ratio, the edge of its bounds.
+    Hand-written rather than ``scipy.optimize.least_squares`` per trial
+    because the batched form is one numpy pass per iteration for thousands
+    of trials.
 
     Parameters
     ----------
@@ -449,15 +450,16 @@ def fit_affine_warps(
     """
     n_fit, max_stretch_ratio = settings.n_fit, settings.max_stretch_ratio
     flat_tol_rad, remove_offset = settings.flat_tol_rad, settings.remove_offset
-    refs = [np.asarray(reference, dtype=float)] if not isinstance(reference, list) else [np.asarray(r, float) for r in reference]
+    refs = ([np.asarray(reference, dtype=float)] if not isinstance(reference, list)
+            else [np.asarray(r, float) for r in reference])
     dts = np.atleast_1d(np.asarray(ref_dt_s, dtype=float))
     if dts.size == 1 and len(refs) > 1:
         dts = np.full(len(refs), dts[0])
-    for r, d in zip(refs, dts):
+    for r, d in zip(refs, dts, strict=True):
         check_reference(r, float(d), flat_tol_rad)
     n = trials.n_frames.size
     ref_index = np.zeros(n, dtype=np.int64) if ref_index is None else np.asarray(ref_index, dtype=np.int64)
-    ref_durations = np.array([(r.shape[0] - 1) * d for r, d in zip(refs, dts)])
+    ref_durations = np.array([(r.shape[0] - 1) * d for r, d in zip(refs, dts, strict=True)])
     ref_store = PaddedTrials.from_list(refs, dts)
 
     def sampled(m: int) -> tuple[FloatArray, FloatArray]:
@@ -478,7 +480,9 @@ def fit_affine_warps(
         width, ref_width = b_i - a_i, b_r - a_r
         usable = (width > 0) & (ref_width > 0)
         r0 = np.where(usable, width / np.where(usable, ref_width, 1.0), dur / ref_dur)
-        mid, ref_mid, scale = np.where(usable, 0.5 * (a_i + b_i), 0.5 * dur), np.where(usable, 0.5 * (a_r + b_r), 0.5 * ref_dur), np.where(usable, width, dur)
+        mid = np.where(usable, 0.5 * (a_i + b_i), 0.5 * dur)
+        ref_mid = np.where(usable, 0.5 * (a_r + b_r), 0.5 * ref_dur)
+        scale = np.where(usable, width, dur)
     else:
         # The whole reference onto the whole trial (centres matched).
         r0, mid, ref_mid, scale = dur / ref_dur, 0.5 * dur, 0.5 * ref_dur, dur
@@ -516,9 +520,11 @@ def fit_affine_warps(
         if active.size == 0:
             break
         a_ = active
-        r, (ja, jb) = _residual(
+        r, jacobian = _residual(
             trials, ref_fit[a_], t_fit[a_], log_s[a_], shift[a_], jac=True, remove_offset=remove_offset, rows=a_
         )
+        assert jacobian is not None  # jac=True
+        ja, jb = jacobian
         # Batched 2x2 normal equations (J^T J + lam diag) step = -J^T r.
         aa, ab, bb = (np.sum(x * y, axis=(1, 2)) for x, y in ((ja, ja), (ja, jb), (jb, jb)))
         ra, rb = np.sum(ja * r, axis=(1, 2)), np.sum(jb * r, axis=(1, 2))
@@ -560,7 +566,8 @@ def fit_affine_warps(
 
 
 def apply_affine_warps(
-    trials: PaddedTrials, stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float | FloatArray, t_norm: FloatArray
+    trials: PaddedTrials, stretch: FloatArray, shift_s: FloatArray, ref_duration_s: float | FloatArray,
+    t_norm: FloatArray,
 ) -> FloatArray:
     """Resample warped trials on normalised time (``ref_duration_s``: one, or one per trial).
 
@@ -652,8 +659,8 @@ def dtw_normalize(
         path = np.asarray(dtw_ndim.warping_path(reference, c, use_c=True, **kwargs))
         ri, ci = path[:, 0], path[:, 1]
         counts = np.bincount(ri, minlength=n_ref)
-        on_ref = np.stack([np.bincount(ri, weights=c[ci, j], minlength=n_ref) for j in range(N_JOINTS)], axis=1)
-        on_ref /= counts[:, None]
+        sums = np.stack([np.bincount(ri, weights=c[ci, j], minlength=n_ref) for j in range(N_JOINTS)], axis=1)
+        on_ref = sums / counts[:, None]  # the mean of the trial samples matched to each reference frame
         for j in range(N_JOINTS):
             out[i, :, j] = np.interp(t_norm * ref_duration, t_ref, on_ref[:, j])
         stretch[i], shift[i] = _affine_fit(t_ref[ri], ci * dt_s[i])
@@ -754,7 +761,8 @@ def _resample_reference(curve: FloatArray, t_norm: FloatArray, n_frames: int) ->
     return np.stack([np.interp(t, t_norm, curve[:, j]) for j in range(N_JOINTS)], axis=1)
 
 
-def _accepted_warps(warps: AffineWarps, c: NormalizeConfig) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, np.ndarray]:
+def _accepted_warps(warps: AffineWarps,
+                    c: NormalizeConfig) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, np.ndarray]:
     """The warp each trial keeps, and whether it is kept.
 
     A fit of eq. 4 is unusable when its window pokes too far out of the trial
@@ -797,8 +805,8 @@ def _warp_rejections(warps: AffineWarps, c: NormalizeConfig, keep: np.ndarray, f
                      keys: list[TrialKey]) -> list[Rejected]:
     """A rejection, with its reason, for every trial :func:`_accepted_warps` did not keep."""
     out = []
-    limits = (f"normalize.max_extrapolated_fraction={c.max_extrapolated_fraction}, normalize.min_coverage={c.min_coverage}, "
-              f"normalize.max_stretch_ratio={c.max_stretch_ratio}")
+    limits = (f"normalize.max_extrapolated_fraction={c.max_extrapolated_fraction}, "
+              f"normalize.min_coverage={c.min_coverage}, normalize.max_stretch_ratio={c.max_stretch_ratio}")
     window_ok = (warps.extrapolated_fraction <= c.max_extrapolated_fraction) & (warps.coverage >= c.min_coverage)
     for i in np.flatnonzero(~keep):
         k = keys[i]
@@ -809,14 +817,15 @@ def _warp_rejections(warps: AffineWarps, c: NormalizeConfig, keep: np.ndarray, f
                 k, "shape_mismatch",
                 f"{trial_label(k)}: after {which} its RMS residual {rms:.3f} rad is "
                 f"{rms / max(warps.reference_spread_rad[i], 1e-12):.2f} times the reference's spread about its mean "
-                f"({warps.reference_spread_rad[i]:.3f} rad; limit normalize.max_shape_residual={c.max_shape_residual}): "
-                "its shape does not match the task's",
+                f"({warps.reference_spread_rad[i]:.3f} rad; "
+                f"limit normalize.max_shape_residual={c.max_shape_residual}): its shape does not match the task's",
             ))
             continue
         detail = (
             f"{trial_label(k)}: eq. 4 warp S={warps.stretch[i]:.3f}, T={warps.shift_s[i]:.3f} s maps "
             f"{warps.extrapolated_fraction[i]:.0%} of the reference window outside the trial and covers "
-            f"{warps.coverage[i]:.0%} of it{', S on its normalize.max_stretch_ratio bound' if warps.at_bound[i] else ''}"
+            f"{warps.coverage[i]:.0%} of it"
+            + (", S on its normalize.max_stretch_ratio bound" if warps.at_bound[i] else "")
         )
         if c.initial_warp == InitialWarp.movement:
             detail += "; no movement span to fall back on (the trial or its reference does not move)"
@@ -859,7 +868,8 @@ def choose_references(durations_s: dict[TrialKey, float], settings: NormalizeCon
     return references
 
 
-def align_trials(trials: list[JointTrial], references: dict[str, JointTrial], settings: NormalizeConfig) -> NormalizedTrials:
+def align_trials(trials: list[JointTrial], references: dict[str, JointTrial],
+                 settings: NormalizeConfig) -> NormalizedTrials:
     """One alignment of ``trials`` to their groups' references (eq. 4, or DTW / elastic).
 
     Each trial's result depends only on the trial and its reference (the
@@ -900,12 +910,14 @@ def align_trials(trials: list[JointTrial], references: dict[str, JointTrial], se
             check_reference(ref.q_rad, ref.dt_s, c.flat_tol_rad)
         except ValueError as exc:
             # tuple(): the key as "(1, 2, 3)", as this detail has always read.
-            rejected += [Rejected(tr.key, "flat_reference", f"group {name}: reference trial {tuple(ref.key)}: {exc}") for tr in group]
+            detail = f"group {name}: reference trial {tuple(ref.key)}: {exc}"
+            rejected += [Rejected(tr.key, "flat_reference", detail) for tr in group]
             continue
         members.append(group)
         ref_trials.append(ref)
     flat_trials = [tr for group in members for tr in group]
-    group_index = np.concatenate([np.full(len(g), i) for i, g in enumerate(members)]).astype(np.int64) if members else np.zeros(0, np.int64)
+    group_index = (np.concatenate([np.full(len(g), i) for i, g in enumerate(members)]).astype(np.int64) if members
+                   else np.zeros(0, np.int64))
     n = len(flat_trials)
     ref_curves = [r.q_rad for r in ref_trials]
     ref_dts = [r.dt_s for r in ref_trials]
@@ -972,7 +984,7 @@ class ReferenceMeans:
 
     def add(self, result: NormalizedTrials, settings: NormalizeConfig) -> None:
         """Add the accepted trials of one batch (``result`` of :func:`align_trials`)."""
-        for key, curve in zip(result.keys, result.curves):
+        for key, curve in zip(result.keys, result.curves, strict=True):
             group = group_of(key, settings.reference)
             if group in self._sums:
                 self._sums[group] = self._sums[group] + curve
@@ -987,7 +999,8 @@ class ReferenceMeans:
         for group, total in self._sums.items():
             ref = current[group]
             mean = total / self._counts[group]
-            refined[group] = JointTrial(key=ref.key, q_rad=_resample_reference(mean, t_norm, ref.q_rad.shape[0]), dt_s=ref.dt_s)
+            refined[group] = JointTrial(key=ref.key, q_rad=_resample_reference(mean, t_norm, ref.q_rad.shape[0]),
+                                        dt_s=ref.dt_s)
         return refined
 
 

@@ -1,4 +1,7 @@
-"""The checked trials kept on disk between the normalize stage's passes (subject by subject, never all in memory)."""
+"""The checked trials kept on disk between the normalize stage's passes.
+
+They are written and read back subject by subject, never all in memory.
+"""
 
 from __future__ import annotations
 
@@ -49,11 +52,12 @@ class CleanedTrials:
 
     def part(self, part: int) -> list[JointTrial]:
         """The trials of one part, as they were added."""
-        keys, n_frames, dt, q = (np.load(self._path(part, what), allow_pickle=False) for what in ("keys", "n_frames", "dt", "q"))
+        keys, n_frames, dt, q = (np.load(self._path(part, what), allow_pickle=False)
+                                 for what in ("keys", "n_frames", "dt", "q"))
         stops = np.cumsum(n_frames)
         return [
             JointTrial(key=TrialKey(*(int(v) for v in k)), q_rad=q[stop - n:stop], dt_s=float(d))
-            for k, n, stop, d in zip(keys, n_frames, stops, dt)
+            for k, n, stop, d in zip(keys, n_frames, stops, dt, strict=True)
         ]
 
     def __iter__(self) -> Iterator[list[JointTrial]]:
@@ -82,7 +86,7 @@ class CleanedTrials:
         """Delete the files."""
         shutil.rmtree(self.folder, ignore_errors=True)
 
-    def __enter__(self) -> "CleanedTrials":
+    def __enter__(self) -> CleanedTrials:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,12 +44,13 @@ log = logging.getLogger(__name__)
 
 
 def planner_geometry(plan: PlanConfig, arm: ArmConfig) -> ArmGeometry:
-    """The planner's arm: ``plan.upper_arm_mm``, ``plan.forearm_mm``, ``plan.shoulder_mm`` and ``arm.hand_length_mm``."""
+    """The planner's arm: ``plan.upper_arm_mm``, ``plan.forearm_mm``, ``plan.shoulder_mm``, ``arm.hand_length_mm``."""
+    x, y, z = (float(v) for v in plan.shoulder_mm)  # the config checks that it holds 3 coordinates
     return ArmGeometry(
         l_ua_mm=float(plan.upper_arm_mm),
         l_fa_mm=float(plan.forearm_mm),
         l_hand_mm=float(arm.hand_length_mm),
-        shoulder_mm=tuple(float(v) for v in plan.shoulder_mm),
+        shoulder_mm=(x, y, z),
     )
 
 
@@ -142,6 +144,8 @@ class _Scenario:
 
     def planned_row(self, variant: str, **figures) -> PlanResult:
         """The record of a variant with the free motion's facts and ``figures`` (the planned motion's)."""
+        # The free motion, the placed spheres and their distances are set together.
+        assert self.free is not None and self.spheres_mm is not None and self.min_distance_free_mm is not None
         return PlanResult(
             task=self.task, n_obstacles=self.n_obstacles, placement=self.placement, variant=variant,
             obstacles=self.spheres_mm.tolist(), obstacles_table=self.table.tolist(),
@@ -170,7 +174,7 @@ def plan_scenario(
     task: str,
     n_obs: int,
     placement: str,
-    variants: list[str],
+    variants: Sequence[str],
 ) -> ScenarioOutcome:
     """Plan one scenario for every variant (module docstring); never raises on bad input.
 
@@ -178,7 +182,7 @@ def plan_scenario(
     ----------
     settings : PlanConfig
     geometry : ArmGeometry
-        The planner's arm (:meth:`PlanConfig.geometry`).
+        The planner's arm (:func:`planner_geometry`).
     joint_limits : array, shape (7, 2)
         ``D_q`` (rad).
     seed : int
@@ -191,8 +195,8 @@ def plan_scenario(
 
     BLAS is limited to one thread meanwhile: the optimiser's linear algebra
     is on 20-30 variables, where OpenBLAS worker threads only add
-    synchronisation, and on a loaded machine their busy-waiting made SLSQP
-    iterations ~1000x slower (measured: 1.3 s against 1 ms per scenario).
+    synchronisation, and on a loaded machine their busy-waiting can make
+    SLSQP iterations orders of magnitude slower.
     """
     task, n_obs, placement, variants = str(task), int(n_obs), str(placement), [str(v) for v in variants]
     with threadpool_limits(limits=1, user_api="blas"):
@@ -314,6 +318,7 @@ def _evaluate(
 ) -> PlanResult:
     """The record of a planned variant: dense checks and human-likeness figures of its trajectory."""
     spheres = scenario.spheres_mm
+    assert spheres is not None  # a planned scenario has its obstacles placed
     centres, radii = spheres[:, :3], spheres[:, 3]
     q = traj.positions(t_out)
     start_err = float(np.abs(q[0] - q0).max())

@@ -39,7 +39,8 @@ def plot_overview(traj: pd.DataFrame, placement: str, variant: str, path: Path) 
     if sel.empty:
         return False
     lines = [(f"{task} {n} obs", g) for (task, n), g in sel.groupby(["task", "n_obstacles"])]
-    _plot_angles_and_speeds(lines, path, f"Obstacle scenarios: joint angles (A) and speeds (B) ({placement}, {variant})",
+    _plot_angles_and_speeds(lines, path,
+                            f"Obstacle scenarios: joint angles (A) and speeds (B) ({placement}, {variant})",
                             ("A: angle (rad)", "B: speed (rad/s)"), legend_dof=6, legend_size=6, lw=1)
     return True
 

@@ -60,10 +60,12 @@ class IncrementalResult:
 
     @property
     def q_bar(self) -> FloatArray:
+        """Time-averaged posture of the solution, shape (7,), rad."""
         return self.x[:N_JOINTS]
 
     @property
     def alpha(self) -> FloatArray:
+        """Component weights of the solution, shape (7, M)."""
         return self.x[N_JOINTS:].reshape(-1, N_JOINTS).T
 
 

@@ -144,7 +144,7 @@ class ObstacleField:
     softmin_mm: float
 
     @classmethod
-    def from_config(cls, centres_mm: FloatArray, radii_mm: FloatArray, settings: PlanConfig) -> "ObstacleField":
+    def from_config(cls, centres_mm: FloatArray, radii_mm: FloatArray, settings: PlanConfig) -> ObstacleField:
         """Spheres (centres (N, 3), radii (N,), mm) with the potential options of ``settings``."""
         return cls(centres_mm, radii_mm, form=settings.potential, kappa=settings.penetration_weight,
                    softmin_mm=settings.softmin_mm)
@@ -153,7 +153,8 @@ class ObstacleField:
     def n(self) -> int:
         return int(self.radii_mm.shape[0])
 
-    def potential(self, q_rad: FloatArray, geometry: ArmGeometry, *, gradient: bool = True) -> tuple[float, FloatArray | None, FloatArray]:
+    def potential(self, q_rad: FloatArray, geometry: ArmGeometry, *,
+                  gradient: bool = True) -> tuple[float, FloatArray | None, FloatArray]:
         """``P(q, P_O)`` of eq. (18) for a sampled trajectory, and its gradient.
 
         Parameters

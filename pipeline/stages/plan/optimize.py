@@ -15,10 +15,9 @@ paper; ``plan.weight_reg``, 1e-4 by default, 0 gives the paper's cost):
 in rad^2 (``rho`` in rad^2 mm^2, ``P`` in 1/mm^2). Why the ridge: once a
 component beyond the first is enrolled, the start/goal term leaves 7 weights
 free, and ``1/m^2`` keeps decreasing with distance, so without it the optimum
-pushes the arm as far from the obstacle as the joint ranges allow (measured on
-a synthetic-ADL basis, exact variant, window [0, 0.55]: median peak joint
-speed 8.7 rad/s and 7.8 rad/s still at the goal, against 3.1 and 0.8 rad/s
-with ``lambda = 1e-4``; 8/8 on-path scenarios cleared either way).
+pushes the arm as far from the obstacle as the joint ranges allow: fast
+motions that are still moving at the goal. The ridge keeps those weights
+small unless the obstacle term needs them.
 
 Variants (``plan.variant``):
 
@@ -161,7 +160,7 @@ class PlanProblem:
         geometry: ArmGeometry,
         joint_limits: FloatArray,
         offset_alpha: FloatArray | None = None,
-    ) -> "PlanProblem":
+    ) -> PlanProblem:
         """The problem with ``plan.duration_s``, ``rho``, ``weight_reg``, ``rest_weight``, ``n_eval``,
         ``n_limit``, ``n_output`` (the dense check) and ``joint_limits`` (on: ``joint_limits`` (7, 2) rad)."""
         return cls(
@@ -180,6 +179,7 @@ class PlanProblem:
 
     @property
     def s_max(self) -> int:
+        """Components the basis offers (the most Algorithm 1 can enrol)."""
         return self.interpolant.n_components
 
     # -- the linear maps -------------------------------------------------------------------
@@ -190,6 +190,7 @@ class PlanProblem:
 
     @staticmethod
     def pack(q_bar: FloatArray, alpha: FloatArray) -> FloatArray:
+        """``q_bar`` (7,), ``alpha`` (7, M) -> ``x`` (7 (M + 1),), the inverse of :meth:`unpack`."""
         return np.concatenate([q_bar, alpha.T.ravel()])
 
     def samples(self, x: FloatArray) -> FloatArray:
@@ -271,13 +272,15 @@ class PlanProblem:
 
     # -- cost (17) -------------------------------------------------------------------------
     def endpoint_errors(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``q(0) - q_0`` and ``q(t'_fin) - q_fin``, shape (7,) each, rad."""
         q_bar, alpha = self.unpack(x)
         M = alpha.shape[1]
         r0 = q_bar + self.off0 + np.einsum("jk,jk->j", alpha, self.e0[:, 1 : 1 + M]) - self.q0
         r1 = q_bar + self.off1 + np.einsum("jk,jk->j", alpha, self.e1[:, 1 : 1 + M]) - self.q_fin
         return r0, r1
 
-    def cost(self, x: FloatArray, *, gradient: bool = True, endpoint_term: bool = True) -> tuple[float, FloatArray | None]:
+    def cost(self, x: FloatArray, *, gradient: bool = True,
+             endpoint_term: bool = True) -> tuple[float, FloatArray | None]:
         """Cost (17) (+ ridge) in rad^2, and its gradient with respect to ``x``."""
         q_bar, alpha = self.unpack(x)
         M = alpha.shape[1]
@@ -291,6 +294,7 @@ class PlanProblem:
         f = E + self.rho * P + reg + rest
         if not gradient:
             return f, None
+        assert dPdQ is not None  # the potential was evaluated with its gradient
         g_qbar = self.rho * dPdQ.sum(axis=0)
         g_alpha = self.rho * np.einsum("mj,jkm->kj", dPdQ, self.G[:, 1 : 1 + M])  # (M, 7)
         if endpoint_term:

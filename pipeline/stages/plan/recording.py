@@ -26,6 +26,7 @@ import rerun.blueprint as rrb
 
 from pipeline.core.arm.chain import forward_kinematics
 from pipeline.core.arm.geometry import ArmGeometry
+from pipeline.core.motion.trajectory import Trajectory
 from pipeline.core.runs.rrlog import APPLICATION_ID, log_point_series, log_scalar_series, log_skeleton_series, recording
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.types import FloatArray
@@ -35,12 +36,15 @@ COLORS = {"penalty": (230, 160, 60), "exact": (60, 160, 230), "free": (150, 150,
 
 
 def blueprint(root: str, main_variant: str) -> rrb.Blueprint:
+    """The 3D view of ``root`` beside the angle and speed plots of ``main_variant``."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin=f"{root}/world", name="arm and obstacles"),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"{root}/angles/{main_variant}", name=f"joint angles ({main_variant}, rad)"),
-                rrb.TimeSeriesView(origin=f"{root}/speeds/{main_variant}", name=f"joint speeds ({main_variant}, rad/s)"),
+                rrb.TimeSeriesView(origin=f"{root}/angles/{main_variant}",
+                                   name=f"joint angles ({main_variant}, rad)"),
+                rrb.TimeSeriesView(origin=f"{root}/speeds/{main_variant}",
+                                   name=f"joint speeds ({main_variant}, rad/s)"),
             ),
             column_shares=[3, 2],
         ),
@@ -49,9 +53,13 @@ def blueprint(root: str, main_variant: str) -> rrb.Blueprint:
 
 
 def write_scenario_recording(path: Path, outcome: ScenarioOutcome, geometry: ArmGeometry, t: FloatArray) -> Path:
-    """Write the recording of one scenario, its motions sampled at times ``t`` (s, shape (n,))."""
+    """Write the recording of one scenario, its motions sampled at times ``t`` (s, shape (n,)).
+
+    ``outcome`` has a free motion (the stage records only those scenarios).
+    """
+    assert outcome.free is not None
     planned = [(v.variant, v.trajectory) for v in outcome.variants if v.trajectory is not None]
-    trajs = planned + [("free", outcome.free)]
+    trajs: list[tuple[str, Trajectory]] = [*planned, ("free", outcome.free)]
     main = planned[0][0] if planned else "free"
     root = f"plan/{outcome.key}"
     with recording(path, APPLICATION_ID, blueprint(root, main)) as rec:
@@ -66,7 +74,8 @@ def write_scenario_recording(path: Path, outcome: ScenarioOutcome, geometry: Arm
             color = COLORS.get(name, (200, 200, 200))
             log_skeleton_series(rec, f"{root}/world/{name}/arm", t, pts, radius_mm=6.0, color=color)
             log_point_series(rec, f"{root}/world/{name}/joints", t, pts, radius_mm=10.0, color=color)
-            rec.log(f"{root}/world/{name}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]), static=True)
+            rec.log(f"{root}/world/{name}/hand_path", rr.LineStrips3D([pts[:, 3]], radii=[2.0], colors=[color]),
+                    static=True)
             log_scalar_series(rec, f"{root}/angles/{name}", t, q, JOINT_COLUMNS)
             log_scalar_series(rec, f"{root}/speeds/{name}", t, traj.speeds(t), JOINT_COLUMNS)
     return path

@@ -84,7 +84,8 @@ def table4(df: pd.DataFrame, paper: dict, placement: str, variant: str) -> str:
 def variants_table(df: pd.DataFrame, placement: str) -> str:
     """The two variants side by side per obstacle scenario: M, distances, start/goal error, runtime."""
     variants = [v for v in ("penalty", "exact") if v in set(df.variant)]
-    head = "| scenario | " + " | ".join(f"{v}: M, min distance (mm), max start/goal error (rad), ms" for v in variants) + " |"
+    head = ("| scenario | " + " | ".join(f"{v}: M, min distance (mm), max start/goal error (rad), ms" for v in variants)
+            + " |")
     lines = [head, "|---|" + "---|" * len(variants)]
     for t in TASKS:
         for n in (1, 2):
@@ -112,7 +113,8 @@ def global_table(df: pd.DataFrame) -> str:
         local = r.cost_by_M[int(r.M) - 1] if len(r.cost_by_M) >= int(r.M) > 0 else float("nan")
         imp = (local - r.cost_global) / local if local > 0 else float("nan")
         lines.append(f"| {r.task} / {r.n_obstacles} obs | {r.placement} | {r.variant} | {int(r.M)} | {local:.3e} | "
-                     f"{r.cost_global:.3e} | {100 * imp:.1f} % | {1e3 * r.runtime_s:.1f} | {1e3 * r.runtime_global_s:.1f} |")
+                     f"{r.cost_global:.3e} | {100 * imp:.1f} % | {1e3 * r.runtime_s:.1f} | "
+                     f"{1e3 * r.runtime_global_s:.1f} |")
     return "\n".join(lines)
 
 
@@ -137,7 +139,13 @@ def details_table(df: pd.DataFrame) -> str:
 
 
 def measured_summary(df: pd.DataFrame, paper: dict) -> str:
-    """The issue's acceptance figures in prose."""
+    """The headline figures in prose, beside the paper's where it gives them.
+
+    Per placement and variant: obstacle scenarios cleared (and hit by the free
+    motion), the largest start/goal error, rows ok, the first component's
+    share of the cost reduction and the runtimes; then the jerk norm of the
+    rows that are ok.
+    """
     import warnings
 
     with warnings.catch_warnings():
@@ -156,23 +164,25 @@ def _measured_summary(df: pd.DataFrame, paper: dict) -> str:
         err = np.nanmax(np.maximum(g.start_error_rad.to_numpy(float), g.goal_error_rad.to_numpy(float)))
         share = obs.first_component_share.to_numpy(float)
         rt = obs.runtime_s.to_numpy(float)
+        paper_share = 100 * float(_paper(paper, "first_component_share", default=np.nan))
         out.append(
             f"- **{placement} / {variant}**: {cleared}/{len(obs)} obstacle scenarios cleared with avoidance, "
             f"{hit}/{len(obs)} hit by the free motion; max start/goal error {err:.2e} rad; "
             f"{int((g.status == 'ok').sum())}/{len(g)} rows ok; first-component share of the cost reduction "
-            f"median {np.nanmedian(share) * 100:.1f} % (paper {100 * float(_paper(paper, 'first_component_share', default=np.nan)):.0f} %); "
+            f"median {np.nanmedian(share) * 100:.1f} % (paper {paper_share:.0f} %); "
             f"runtime median {np.nanmedian(rt) * 1e3:.1f} ms, max {np.nanmax(rt) * 1e3:.1f} ms."
         )
     ok = df[df.status == "ok"]
     if len(ok):
         jn = ok.jerk_norm_rad.to_numpy(float)
         pj = _paper(paper, "jerk_norm_rad", default=[np.nan, np.nan])
-        out.append(f"- jerk norm (1 ms time base): {np.nanmean(jn):.3g} +- {np.nanstd(jn):.3g} rad, max {np.nanmax(jn):.3g} "
-                   f"(paper {pj[0]:.3g} +- {pj[1]:.3g} rad, always < 5e-7)")
+        out.append(f"- jerk norm (1 ms time base): {np.nanmean(jn):.3g} +- {np.nanstd(jn):.3g} rad, "
+                   f"max {np.nanmax(jn):.3g} (paper {pj[0]:.3g} +- {pj[1]:.3g} rad, always < 5e-7)")
     return "\n".join(out)
 
 
-def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: list[str] = ()) -> str:
+def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = ()) -> str:
+    """The report's Markdown: summary, the variants side by side, Tables 3 and 4, every row, figures."""
     parts = ["# Planning experiments (paper Tables 3 and 4)", ""]
     if basis_label:
         parts += [f"Basis: `{basis_label}`.", ""]
@@ -193,7 +203,7 @@ def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", fig
         parts += ["## Global search (multistart) against the local solve", "", gt, ""]
     parts += ["## All rows", "", details_table(df), ""]
     if figures:
-        parts += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]
+        parts += ["## Figures", "", *(f"![{f}]({f})" for f in figures), ""]
     return "\n".join(parts)
 
 

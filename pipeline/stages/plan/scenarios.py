@@ -66,7 +66,9 @@ def load_scenarios(path: str | Path) -> ScenarioData:
         raise DataError(f"{path} is not valid YAML: {exc}") from exc
     if not isinstance(raw, dict) or "tasks" not in raw or "obstacles" not in raw:
         raise DataError(f"{path}: needs top-level keys 'tasks' and 'obstacles'")
-    poses, texts, obstacles = {}, {}, {}
+    poses: dict[str, tuple[FloatArray, FloatArray]] = {}
+    texts: dict[str, str] = {}
+    obstacles: dict[str, dict[int, FloatArray]] = {}
     for task, entry in raw["tasks"].items():
         try:
             q0 = np.asarray(entry["q0"], dtype=float)

@@ -41,7 +41,8 @@ def gather(sweep_dir: Path) -> tuple[list[PlanResult], pd.DataFrame, list[Path]]
 
     Returns the records, the concatenated trajectories and the job folders read.
     """
-    folders = sorted(p.parent for p in sweep_dir.rglob(f"{PLAN_FOLDER}/{RESULTS_FILE}") if "plan_summary" not in p.parts)
+    folders = sorted(p.parent for p in sweep_dir.rglob(f"{PLAN_FOLDER}/{RESULTS_FILE}")
+                     if "plan_summary" not in p.parts)
     by_key: dict[tuple, PlanResult] = {}
     trajs = []
     for folder in folders:
@@ -54,6 +55,7 @@ def gather(sweep_dir: Path) -> tuple[list[PlanResult], pd.DataFrame, list[Path]]
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (module docstring); returns the exit code (2: no sweep folder)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweep_dir", nargs="?", help="multirun folder (default: newest under outputs/multirun)")
     parser.add_argument("--scenarios", default="conf/plan/paper.yaml", help="scenario file with the paper's values")

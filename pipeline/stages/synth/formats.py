@@ -163,12 +163,13 @@ def _check_scale(path: Path, markers_mm: FloatArray, units: str) -> None:
     if np.isnan(high).any():
         raise DataError(f"{path}: no visible marker sample in any frame")
     extent = float((high - low).max())
+    plausible = f"plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm"
     if extent < MIN_EXTENT_MM:
         raise DataError(f"{path}: the markers span only {extent:.3g} mm over the trial (units {units!r}): "
-                        f"positions in metres labelled as mm? (plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm)")
+                        f"positions in metres labelled as mm? ({plausible})")
     if extent > MAX_EXTENT_MM:
         raise DataError(f"{path}: the markers span {extent:.3g} mm over the trial (units {units!r}): "
-                        f"positions in mm labelled as metres? (plausible: {MIN_EXTENT_MM:g} mm to {MAX_EXTENT_MM:g} mm)")
+                        f"positions in mm labelled as metres? ({plausible})")
 
 
 def _read_text(path: Path) -> str:
@@ -191,8 +192,8 @@ def _data_block(path: Path, lines: list[str], first: int, n_cells: int) -> int:
         if not line.strip():
             break
         if line.count(",") != n_commas:
-            raise DataError(f"{path}: line {end + 1} has {line.count(',') + 1} cells, expected {n_cells}"
-                            + (" (the file ends in the middle of this line: truncated?)" if end == len(lines) - 1 else ""))
+            truncated = " (the file ends in the middle of this line: truncated?)" if end == len(lines) - 1 else ""
+            raise DataError(f"{path}: line {end + 1} has {line.count(',') + 1} cells, expected {n_cells}{truncated}")
     else:
         end = len(lines)
     if end == len(lines) and not lines[-1].endswith("\n"):
@@ -239,7 +240,10 @@ def _vicon_names(path: Path, line3: str) -> tuple[str, ...]:
 
 
 def _wide_names(path: Path, header: list[str]) -> tuple[str, ...]:
-    """Marker names of a wide CSV's header cells (``frame, time_s, <marker>_x_mm, <marker>_y_mm, <marker>_z_mm, ...``)."""
+    """Marker names of a wide CSV's header cells.
+
+    The header reads ``frame, time_s, <marker>_x_mm, <marker>_y_mm, <marker>_z_mm, ...``.
+    """
     if tuple(header[:2]) != WIDE_HEADER:
         raise DataError(f"{path}: line 1 should start with 'frame,time_s', got {','.join(header[:2])[:40]!r}")
     columns = header[2:]
@@ -409,7 +413,8 @@ def _c3d_point_block(path: Path, buf: bytes, params: dict[str, dict[str, Any]]) 
     offset = (start_block - 1) * 512
     available = (len(buf) - offset) // (4 * words)
     if available < n_frames:
-        raise DataError(f"{path}: the point data end after frame {max(available, 0)} of {n_frames} (the file is truncated?)")
+        raise DataError(f"{path}: the point data end after frame {max(available, 0)} of {n_frames} "
+                        "(the file is truncated?)")
     block = np.frombuffer(buf, "<f4", n_frames * words, offset).reshape(n_frames, words)
     return block[:, : 4 * n_points].reshape(n_frames, n_points, 4)
 

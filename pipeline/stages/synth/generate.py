@@ -30,7 +30,10 @@ class SyntheticTrial:
 
     Attributes
     ----------
+    subject, task, rep : int
+        The trial's key.
     time_s : array, shape (n,)
+        Sample times from 0 (s).
     q_rad : array, shape (n, 7)
         True joint angles.
     markers_mm : array, shape (n, 20, 3)
@@ -54,6 +57,8 @@ class SyntheticTrial:
 
 @dataclass(frozen=True)
 class SyntheticSubject:
+    """One generated subject: its true model parameters ``params`` (14,) (mm, rad) and its trials."""
+
     subject: int
     params: FloatArray
     trials: list[SyntheticTrial]
@@ -69,7 +74,12 @@ def generate_subject(
     model: RigidSupportMarkerModel,
     joint_limits_rad: FloatArray,
 ) -> SyntheticSubject:
-    """Generate every trial of one subject."""
+    """Generate every trial of one subject (``reps`` repetitions of each of ``tasks``).
+
+    Every random draw is seeded from ``seed``, the subject and (per trial)
+    the task and repetition, so a subject's data does not depend on which
+    others are generated, and a trial's not on which other trials are.
+    """
     params = draw_subject_params(np.random.default_rng([seed, subject, _BODY]), cfg.subjects)
     style = draw_style(np.random.default_rng([seed, subject, _STYLE]), library.key_poses, cfg.motion)
     heading, origin = subject_placement(np.random.default_rng([seed, subject, _PLACEMENT]), cfg.trunk)

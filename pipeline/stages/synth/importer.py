@@ -144,6 +144,7 @@ def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: l
     if mset.needs_static:
         lacking = [s for s in subjects if s not in statics]
         if lacking:
+            assert mset.files.static is not None  # a marker set with a cluster model names its static trials
             raise ConfigError(
                 f"no static trial for subject(s) {lacking} under dataset.recorded_dir={folder}: the cluster model of "
                 f"{mset.source} is built from each subject's static trial, a file matching files.static "
@@ -177,8 +178,9 @@ def check_labels(selection: RecordedSelection, mset: MarkerSet) -> None:
         return
     nowhere = [n for n in mset.static_markers if n not in seen]
     if nowhere:
+        example = lacking[0][0]
         raise ConfigError(f"{mset.source} names label(s) that no selected recording has: "
-                          f"{mset.describe_missing(nowhere)} (e.g. {lacking[0][0]} has {sorted(read_labels(lacking[0][0]))[:30]})")
+                          f"{mset.describe_missing(nowhere)} (e.g. {example} has {sorted(read_labels(example))[:30]})")
     listing = "; ".join(f"{p}: {mset.describe_missing(m)}" for p, m in lacking[:LISTED])
     raise DataError(f"{len(lacking)} recording(s) lack label(s) that {mset.source} names: {listing}"
                     + (f" and {len(lacking) - LISTED} more" if len(lacking) > LISTED else ""))

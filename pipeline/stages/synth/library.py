@@ -1,4 +1,8 @@
-"""What a config selects for the dataset: task scripts, marker model, recorded folder and marker set; regenerating trials."""
+"""What a config selects for the dataset, and regenerating trials.
+
+The task scripts, the marker model that generates markers, the folder of the
+recordings and their marker set.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from pipeline.config import Config
 from pipeline.core.markers.markerset import MarkerSet, load_markerset, markerset_path
 from pipeline.core.markers.models import RigidSupportMarkerModel
 from pipeline.core.runs.context import task_ids
-from pipeline.stages.synth.generate import SyntheticSubject, generate_subject
+from pipeline.stages.synth.generate import SyntheticSubject, SyntheticTrial, generate_subject
 from pipeline.stages.synth.scripts import TaskLibrary, load_task_library
 
 
@@ -20,6 +24,7 @@ def _root(cfg: Config) -> Path:
 
 
 def task_library(cfg: Config) -> TaskLibrary:
+    """The key poses and task scripts of ``synth.motion.*``, checked against ``arm.joint_limits_rad``."""
     root = _root(cfg)
     motion = cfg.synth.motion
     return load_task_library(
@@ -65,8 +70,11 @@ def _generate(cfg: Config, subject: int, library: TaskLibrary, model: RigidSuppo
 
 
 def generate_trials(cfg: Config, subject: int, pairs: list[tuple[int, int]], library: TaskLibrary,
-                     model: RigidSupportMarkerModel):
-    """Regenerate only some trials of a subject (deterministic: same bytes as the full run)."""
+                     model: RigidSupportMarkerModel) -> list[SyntheticTrial]:
+    """Regenerate only some trials of a subject (deterministic: same bytes as the full run).
+
+    ``pairs`` are the ``(task, rep)`` of the trials wanted.
+    """
     full = generate_subject(
         subject, sorted({t for t, _ in pairs}), max(r for _, r in pairs), int(cfg.dataset.seed), library,
         cfg.synth, model, np.asarray(cfg.arm.joint_limits_rad, dtype=float),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from pipeline.config.synth import OcclusionConfig, TrunkConfig
@@ -11,7 +13,7 @@ from pipeline.core.vocabulary.types import FloatArray
 
 def subject_placement(rng: np.random.Generator, cfg: TrunkConfig) -> tuple[float, FloatArray]:
     """A subject's heading (rad, about the lab's vertical) and chest position (mm)."""
-    heading = np.deg2rad(rng.uniform(*cfg.heading_range_deg))
+    heading = np.deg2rad(rng.uniform(*cast("tuple[float, float]", cfg.heading_range_deg)))  # [low, high]
     origin = np.array([rng.normal(0.0, 50.0), rng.normal(0.0, 50.0), cfg.chest_height_mm])
     return float(heading), origin
 
@@ -32,7 +34,7 @@ def chest_trajectory(
         Chest-plate origin in the lab.
     """
     t = np.asarray(time_s, dtype=float)[:, None]
-    freq = rng.uniform(*cfg.sway_freq_hz, size=(2, 6))
+    freq = rng.uniform(*cast("tuple[float, float]", cfg.sway_freq_hz), size=(2, 6))  # [low, high]
     phase = rng.uniform(0.0, 2 * np.pi, size=(2, 6))
     amp = rng.uniform(0.3, 1.0, size=(2, 6)) / 2.0
     wave = (amp[0] * np.sin(2 * np.pi * freq[0] * t + phase[0]) + amp[1] * np.sin(2 * np.pi * freq[1] * t + phase[1]))
@@ -76,7 +78,7 @@ def occlusion_mask(
         k = rng.poisson(rate * duration)
         starts = rng.integers(0, n_frames, size=k)
         lengths = np.minimum(rng.geometric(1.0 / mean_len, size=k), max_len)
-        return list(zip(starts.tolist(), (starts + lengths).tolist()))
+        return list(zip(starts.tolist(), (starts + lengths).tolist(), strict=True))
 
     for m in range(n_markers):
         for a, b in gaps(float(rates_per_s[m])):

@@ -12,6 +12,7 @@ transports. Manipulations (waving, turning a knob) are smooth oscillations
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class TrialPlan:
     osc_amplitude_rad: FloatArray
     duration_s: float
 
-    def scaled(self, k: float) -> "TrialPlan":
+    def scaled(self, k: float) -> TrialPlan:
         """The same plan with every time multiplied by ``k``."""
         return TrialPlan(
             self.q_start_rad, self.move_start_s * k, self.move_duration_s * k, self.move_delta_rad,
@@ -116,17 +117,19 @@ def plan_trial(
     speed = style.speed * float(np.exp(rng.normal(0.0, cfg.speed_sd_rep)))
     current = pose(REST_POSE, np.zeros(N_JOINTS))
     q_start = current.copy()
-    t = float(rng.uniform(*cfg.rest_s))
+    # The config's [low, high] ranges are lists: the casts say they hold two numbers.
+    t = float(rng.uniform(*cast("tuple[float, float]", cfg.rest_s)))
     moves: list[tuple[float, float, FloatArray]] = []
     oscs: list[tuple[float, float, float, FloatArray]] = []
     previous_was_move = False
     for phase in script:
         d = phase.duration_s / speed * float(np.exp(rng.normal(0.0, cfg.phase_sd)))
         if phase.is_move:
+            assert phase.to is not None  # the script parser gives every move a known target pose
             target = pose(phase.to, phase.offset_rad)
             start = t
             if previous_was_move:
-                start -= float(rng.uniform(*cfg.overlap_range)) * min(moves[-1][1], d)
+                start -= float(rng.uniform(*cast("tuple[float, float]", cfg.overlap_range))) * min(moves[-1][1], d)
             moves.append((start, d, target - current))
             current = target
             t = start + d
@@ -141,7 +144,7 @@ def plan_trial(
             oscs.append((t, d, float(phase.cycles), amp))
         t += d
         previous_was_move = False
-    total = t + float(rng.uniform(*cfg.rest_s))
+    total = t + float(rng.uniform(*cast("tuple[float, float]", cfg.rest_s)))
 
     def arr(items: list, i: int, shape: tuple[int, ...]) -> FloatArray:
         return np.array([it[i] for it in items], dtype=float).reshape(shape)

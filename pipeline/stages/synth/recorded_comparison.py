@@ -177,14 +177,14 @@ def comparison_table(recorded: pd.DataFrame, synthetic: pd.DataFrame, pairs=PAIR
 def main() -> None:  # pragma: no cover - a report for people
     import argparse
 
-    from pipeline.config import compose_config
+    from pipeline.config import compose_config, resolve_config
     from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subjects", type=int, default=33)
     parser.add_argument("--ue-adl", type=Path, default=Path("../shared/data/ue_adl"))
     args = parser.parse_args()
-    cfg = compose_config([f"dataset.subjects={args.subjects}"])
+    cfg = resolve_config(compose_config([f"dataset.subjects={args.subjects}"]))
     library, model = task_library(cfg), marker_model(cfg)
     tasks = sorted({p.synthetic_task for p in PAIRS})
     trials = []

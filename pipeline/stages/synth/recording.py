@@ -1,4 +1,8 @@
-"""``synth.rrd``: markers, skeleton and true joint angles of the logged trials (or the imported markers), under ``synth/<trial>/``."""
+"""``synth.rrd``: the logged trials under ``synth/<trial>/``.
+
+For a generated dataset: markers, skeleton and true joint angles; for an
+imported one: the arm and trunk markers.
+"""
 
 from __future__ import annotations
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from pipeline.config.synth import SubjectsConfig
@@ -21,8 +23,9 @@ def draw_subject_params(rng: np.random.Generator, cfg: SubjectsConfig) -> FloatA
     rho = cfg.length_correlation
     z_ua = rho * shared + np.sqrt(1 - rho**2) * rng.normal()
     z_fa = rho * shared + np.sqrt(1 - rho**2) * rng.normal()
-    p[0] = np.clip(cfg.l_ua_mean_mm + cfg.l_ua_sd_mm * z_ua, *cfg.l_ua_range_mm)
-    p[1] = np.clip(cfg.l_fa_mean_mm + cfg.l_fa_sd_mm * z_fa, *cfg.l_fa_range_mm)
+    # The ranges are [low, high] lists.
+    p[0] = np.clip(cfg.l_ua_mean_mm + cfg.l_ua_sd_mm * z_ua, *cast("tuple[float, float]", cfg.l_ua_range_mm))
+    p[1] = np.clip(cfg.l_fa_mean_mm + cfg.l_fa_sd_mm * z_fa, *cast("tuple[float, float]", cfg.l_fa_range_mm))
     p[2:5] += rng.normal(0.0, 1.0, 3) * np.asarray(cfg.shoulder_sd_mm)
     for i in range(3):
         base = 5 + 3 * i

@@ -1,4 +1,8 @@
-"""Writing the raw dataset (:mod:`pipeline.core.artifacts.raw`): generated, or imported from recordings; its C3D export."""
+"""Writing the raw dataset (:mod:`pipeline.core.artifacts.raw`).
+
+The dataset is generated or imported from recordings; a generated one can be
+exported as C3D files.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +41,8 @@ from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES
 from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
 from pipeline.core.vocabulary.errors import ConfigError
-from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth import importer
+from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d
 from pipeline.stages.synth.library import (
     _generate,
     marker_model,
@@ -46,16 +51,12 @@ from pipeline.stages.synth.library import (
     task_files_sha256,
     task_library,
 )
-from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d
 
 log = logging.getLogger(__name__)
 
 
 def file_fingerprint(path: Path) -> dict[str, Any]:
-    """A recorded file's size (bytes) and SHA-256 of its content: a changed recording changes the dataset's key.
-
-    The 42 files (32 MB) of the shipped UE-ADL selection, in the page cache: 34 ms (README, "Recorded data").
-    """
+    """A recorded file's size (bytes) and SHA-256 of its content: a changed recording changes the dataset's key."""
     with open(path, "rb") as handle:
         digest = hashlib.file_digest(handle, "sha256").hexdigest()
     return {"bytes": path.stat().st_size, "sha256": digest}
@@ -92,7 +93,8 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         "reps": int(cfg.dataset.reps),
         "seed": int(cfg.dataset.seed),
         "synth": synth,
-        "task_files_sha256": task_files_sha256(cfg),  # synth.motion.* names the files; their content shapes the motions
+        # synth.motion.* names the files; their content shapes the motions.
+        "task_files_sha256": task_files_sha256(cfg),
         "hand_length_mm": float(cfg.arm.hand_length_mm),
         "joint_limits_rad": [list(map(float, r)) for r in cfg.arm.joint_limits_rad],
     }
@@ -216,7 +218,7 @@ def write_dataset(cfg: Config, folder: Path) -> dict[str, Any]:
     return manifest
 
 
-def _recorded_table(key: TrialKey, trial: RecordedTrial, names: tuple[str, ...]) -> pa.Table:
+def _recorded_table(key: tuple[int, int, int], trial: RecordedTrial, names: tuple[str, ...]) -> pa.Table:
     """One recorded trial's markers ``names`` as long-format rows (frames at the trial's rate from t = 0)."""
     markers = trial.select(names)
     return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
@@ -239,17 +241,20 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     selection = recorded_selection(cfg, folder, mset)
     tasks = task_ids(cfg.dataset.tasks)
     names, static_names = mset.trial_markers, mset.static_markers
-    stats = {"n_frames": 0, "durations_s": [], "rate_hz": set()}
+    # Filled while the trials stream into markers.parquet.
+    frames_per_trial: list[int] = []
+    durations_s: list[float] = []
+    rates_hz: set[float] = set()
 
-    def trial_tables():
+    def trial_tables() -> Iterator[pa.Table]:
         for (s, t, r), path in selection.trials.items():
             trial = read_recording(path)
-            stats["n_frames"] += trial.markers_mm.shape[0]
-            stats["durations_s"].append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
-            stats["rate_hz"].add(trial.rate_hz)
+            frames_per_trial.append(trial.markers_mm.shape[0])
+            durations_s.append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
+            rates_hz.add(trial.rate_hz)
             yield _recorded_table((s, t, r), trial, names)
 
-    def static_tables():
+    def static_tables() -> Iterator[pa.Table]:
         for s, path in selection.statics.items():
             yield _recorded_table((s, 0, 0), read_recording(path), static_names)
 
@@ -259,12 +264,12 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     if selection.statics:
         write_tables(static_tables(), out / STATIC_FILE, MARKERS)
         extra["static_markers"] = list(static_names)
-    if len(stats["rate_hz"]) != 1:
-        raise ConfigError(f"{folder}: trials have different frame rates {sorted(stats['rate_hz'])}")
+    if len(rates_hz) != 1:
+        raise ConfigError(f"{folder}: trials have different frame rates {sorted(rates_hz)}")
     manifest = dataset_manifest(
-        cfg, source="recorded", rate_hz=stats["rate_hz"].pop(), marker_model=str(mset.model.kind),
+        cfg, source="recorded", rate_hz=rates_hz.pop(), marker_model=str(mset.model.kind),
         arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
-        n_frames=stats["n_frames"], durations_s=stats["durations_s"], marker_set=mset.to_dict(), **extra,
+        n_frames=sum(frames_per_trial), durations_s=durations_s, marker_set=mset.to_dict(), **extra,
         task_labels={str(t): mset.task_label(t) for t in tasks},
     )
     write_file_manifests(out)
