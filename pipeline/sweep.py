@@ -43,5 +43,6 @@ class FailedJobs(Callback):
         if failed:
             for job in failed:
                 log.error("sweep job failed: %s: %s", job, (job / FAILED_FILE).read_text().strip())
-            log.error("%d sweep job(s) failed (each folder has a %s file); the others completed", len(failed), FAILED_FILE)
+            log.error("%d sweep job(s) failed (each folder has a %s file); the others completed",
+                      len(failed), FAILED_FILE)
             sys.exit(2)

@@ -21,7 +21,7 @@ from pipeline.core.arm.geometry import ArmGeometry
 GEOMETRY = ArmGeometry(300.0, 260.0, 80.0)
 LIMITS = np.array(ArmConfig().joint_limits_rad)
 
-# name: (hand target mm from the shoulder, seed posture, weight of the seed pull, comment)
+# name: (hand target in mm from the shoulder, or None to keep the seed posture; seed posture (rad); comment)
 T4_0 = [-0.28, -0.86, -0.92, 0.86, -1.52, -0.12, 0.77]
 T1_0 = [-0.31, -0.58, -0.8, 0.47, -1.23, 0.22, 0.65]
 T1_F = [-0.33, 0.34, -0.39, 0.44, -0.69, 0.36, 0.15]
@@ -47,8 +47,10 @@ TARGETS = {
     "head_top": ((-120, 80, 280), [1.2, -0.1, 0.3, 2.0, -1.4, 0.5, 0.3], "hat placed on the head"),
     "arm_up": ((40, 80, 630), [0.0, 0.0, 1.45, 0.1, -0.8, 0.0, 0.3], "arm extended up in the air"),
     "shelf": ((120, 420, 430), T3_F, "book / cap on an overhead shelf"),
-    "lateral_out": ((630, 40, -20), [-1.55, 0.0, -1.5, 0.05, -0.5, 0.0, 0.2], "arm lateral in the frontal plane, parallel to the floor"),
-    "forward_out": ((30, 630, -40), [0.0, 0.0, 0.0, 0.05, -1.0, 0.0, 0.2], "arm straight ahead along the sagittal plane"),
+    "lateral_out": ((630, 40, -20), [-1.55, 0.0, -1.5, 0.05, -0.5, 0.0, 0.2],
+                    "arm lateral in the frontal plane, parallel to the floor"),
+    "forward_out": ((30, 630, -40), [0.0, 0.0, 0.0, 0.05, -1.0, 0.0, 0.2],
+                    "arm straight ahead along the sagittal plane"),
     "wave": ((120, 300, 200), [1.2, -0.5, 0.5, 1.6, -1.2, 0.4, 0.3], "open hand raised for a greeting"),
     "tray": ((20, 520, -170), T2_F, "receiving a tray straight ahead"),
     "lock": ((80, 560, -260), T2_F, "key in a lock in front"),
@@ -68,6 +70,11 @@ TARGETS = {
 
 
 def solve(target: tuple[float, float, float], seed: list[float], pull: float = 0.15) -> np.ndarray:
+    """Joint angles (7,), rad, that put the hand centre at ``target`` (mm), pulled toward ``seed``.
+
+    ``pull`` weighs the seed term: each radian from the seed costs as much as
+    ``100 * pull`` mm of hand error. The solution lies inside the joint ranges.
+    """
     seed_q = np.array(seed, dtype=float)
 
     def residual(q: np.ndarray) -> np.ndarray:

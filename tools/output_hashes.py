@@ -7,10 +7,11 @@ keyed folders: ``raw/<dataset>/<key>/``, ``processed/<dataset>/<stage>/<key>/``;
 aliases are links and not followed) is hashed by its bytes. The keys hash the
 code too, so two code versions write the same content under other keys:
 ``--no-keys`` prints each key folder as ``<key>`` and leaves out the
-``output.json`` files (which name the keys and the code), so their lists compare. The plan tables carry wall-clock columns (``runtime_*``), so they
-are hashed by content with those columns left out; the run's reports are
-hashed with their timing lines left out. ``.rrd`` files and PNGs are not
-hashed (recording ids and renderer metadata differ between runs).
+``output.json`` files (which name the keys and the code), so their lists
+compare. The run folder's Parquet tables (the plan tables carry wall-clock
+columns, ``runtime_*``) are hashed by content with their timing columns left
+out. ``.rrd`` files and PNGs are not hashed (recording ids and renderer
+metadata differ between runs).
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ KEY_FOLDER = re.compile(r"(?<=/)[0-9a-f]{12}(?=/)")  # store.KEY_LENGTH hex digi
 
 
 def file_hash(path: Path) -> str:
+    """The first 16 hex digits of the SHA-256 of the file's bytes."""
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
 def table_hash(path: Path) -> str:
+    """The first 16 hex digits of the SHA-256 of a Parquet table's content, its timing columns left out."""
     table = pq.read_table(path)
     keep = [c for c in table.column_names if not TIMING.search(c)]
     sink = pa.BufferOutputStream()

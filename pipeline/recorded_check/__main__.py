@@ -111,7 +111,7 @@ def _rejections(identify_dir: Path) -> dict[str, str]:
     if not path.exists():
         return {}
     table = pd.read_parquet(path)
-    return dict(zip(table["key"], table["reason"]))
+    return dict(zip(table["key"], table["reason"], strict=True))
 
 
 def _girdle(manifest: dict[str, Any], raw_dir: Path, subject: int, marker_set: MarkerSet
@@ -204,18 +204,22 @@ def _finite(value: Any) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (module docstring); returns the exit code (2: bad input)."""
     doc = __doc__.split("\n\n")
     parser = argparse.ArgumentParser(prog="python -m pipeline.recorded_check", description=doc[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", nargs="?", type=Path, default=DEFAULT_SOURCE,
                         help=f"run folder, identify output or joints folder (default {DEFAULT_SOURCE})")
-    parser.add_argument("--raw", type=Path, help="raw dataset folder (default: the run's, or the one the identify output read, "
+    parser.add_argument("--raw", type=Path,
+                        help="raw dataset folder (default: the run's, or the one the identify output read, "
                              "<processed>/../raw/<dataset>/<key>)")
-    parser.add_argument("--recorded-dir", type=Path, help="folder of the database (default: dataset=ue_adl's recorded_dir)")
+    parser.add_argument("--recorded-dir", type=Path,
+                        help="folder of the database (default: dataset=ue_adl's recorded_dir)")
     parser.add_argument("--max-lag-s", type=float, default=0.15,
                         help="lags searched either side of the fingertip-speed alignment, s (default 0.15)")
     parser.add_argument("--lowpass-hz", type=float, default=10.0,
-                        help="zero-phase 4th-order Butterworth on our angles as the database filters its own; 0: off (default 10)")
+                        help="zero-phase 4th-order Butterworth on our angles as the database filters its own; "
+                             "0: off (default 10)")
     parser.add_argument("--reference-rate-hz", type=float, default=100.0,
                         help="sampling rate of the angle files (default 100, the UE-ADL capture rate)")
     parser.add_argument("--fingertip", default="RFTP", help="fingertip marker of the raw data (default RFTP)")

@@ -34,10 +34,9 @@ trunk's downward vertical ``-z`` of the base frame: 0 with the arm hanging,
 The database's shoulder angles are relative to the shoulder girdle, not to
 the thorax: on the raw UE-ADL markers, with no model, the humerus elevation
 from the lab vertical minus their ``Shoulder flexion-extension`` follows their
-``Scap_Y`` (the girdle's rotation, 28-49 deg of range on combing hair) with
-r 0.97-0.99 on every combing trial, and the humerus direction in the
-acromion cluster's frame matches their angle to 0.1-2.6 deg RMSE on every
-trial. So a second elevation, ``humerus_elevation_girdle``, expresses the same
+``Scap_Y`` (the girdle's rotation, large on overhead tasks such as combing
+hair), and the humerus direction in the acromion cluster's frame follows
+their angle closely. So a second elevation, ``humerus_elevation_girdle``, expresses the same
 ``R_ua e_y`` in the frame of the arm-side acromion cluster (its rigid motion
 from its static-trial layout, in the trunk frame; the trunk's own axes at the
 static trial) before taking its angle from ``-z``
@@ -234,10 +233,7 @@ def best_lag_fit(ours_deg: FloatArray, reference_deg: FloatArray, lags: np.ndarr
     """
     lags = np.asarray(lags, dtype=np.int64)
     r = lagged_correlation(ours_deg, reference_deg, lags)
-    if not np.isfinite(r).any():
-        i = 0
-    else:
-        i = int(np.nanargmax(np.abs(r)))
+    i = int(np.nanargmax(np.abs(r))) if np.isfinite(r).any() else 0
     lag, n = int(lags[i]), len(reference_deg)
     window = np.asarray(ours_deg, dtype=float)[lag: lag + n]
     reference = np.asarray(reference_deg, dtype=float) * (-1.0 if r[i] < 0 else 1.0)

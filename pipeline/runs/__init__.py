@@ -54,7 +54,8 @@ def rows_from_experiment(uri: str, experiment: str) -> list[Row]:
     if exp is None:
         raise TrackingError(f"unknown run {experiment!r}: no such folder, and no experiment of that name in {uri}")
     rows = []
-    for run in reversed(client.search_runs([exp.experiment_id], max_results=10_000, order_by=["attributes.start_time DESC"])):
+    runs = client.search_runs([exp.experiment_id], max_results=10_000, order_by=["attributes.start_time DESC"])
+    for run in reversed(runs):
         tags = run.data.tags
         overrides = json.loads(tags.get("overrides", "[]"))
         rows.append({"job": run.info.run_name, "overrides": dict(param_name(o) for o in overrides),

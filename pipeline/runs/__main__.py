@@ -29,10 +29,12 @@ def compare(target: str, uri: str | None) -> list[dict]:
         return rows_from_folder(path)
     if looks_like_path:
         raise PipelineError(f"unknown run {target!r}: no such folder")
-    return rows_from_experiment(uri or default_uri("."), target)  # a bare name: an experiment (even beside a folder of that name)
+    # A bare name is an experiment (even beside a folder of that name).
+    return rows_from_experiment(uri or default_uri("."), target)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (module docstring); returns the exit code (2: unknown run)."""
     parser = argparse.ArgumentParser(prog="python -m pipeline.runs", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     cmp = sub.add_parser("compare", help="the jobs of a sweep (or the runs of an experiment) side by side")
