@@ -57,9 +57,10 @@ time.
   covariance and joints are independent, the independent-DoF ProMP; or
   ``full``: across joints, the same shrunk covariance as ``fpca_map``'s
   prior; plus ``weight_ridge`` I either way), conditioned on ``q(0) = q0``
-  then ``q(1) = q1`` with :meth:`ProMP.condition_position` and observation covariance
-  ``noise_std_rad^2 I`` (its own noise setting: the endpoints are met to
-  about that accuracy, not exactly); the motion is the conditioned mean.
+  then ``q(1) = q1`` with :meth:`ProMP.condition_position` and observation
+  covariance ``noise_std_rad^2 I`` (its own noise setting: the endpoints are
+  met to about that accuracy, not exactly); the motion is the conditioned
+  mean.
 
 The basis itself is not interpolated here: ``fpca_map`` takes a callable
 that evaluates ``S_0..S_smax`` on basis time (the evaluation passes

@@ -13,10 +13,9 @@ The warped trial :math:`q_i(S_i t - T_i)` then lives on the reference's time
 base and is resampled at ``n_samples`` points of normalised time
 ``t_norm = t / t_ref`` in [0, 1]. This module implements eq. 4 (the default,
 :func:`fit_affine_warps`, one batched fit over every trial of the dataset,
-each against its group's reference), and two
-alternatives: full multivariate DTW
-(:func:`dtw_normalize`, dtaidistance) and scikit-fda's Fisher-Rao elastic
-registration (:func:`elastic_normalize`).
+each against its group's reference), and two alternatives: full
+multivariate DTW (:func:`dtw_normalize`, dtaidistance) and scikit-fda's
+Fisher-Rao elastic registration (:func:`elastic_normalize`).
 
 Conventions
 -----------
