@@ -234,5 +234,3 @@ def test_compiled_model_matches_the_core_marker_model(rng) -> None:
     markers, jac = chain.predict(q)
     assert_allclose(markers, model.predict(q, params), atol=1e-9)
     assert_allclose(jac, model.jacobian_q(q, params), atol=1e-9)
-    pose = model.predict_with_pose(q, params)[1]
-    assert_allclose(chain.joints_xyz(q), pose.points_mm[:, :3], atol=1e-9)

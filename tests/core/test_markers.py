@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pipeline.core.arm.chain import axis_rotation, forward_kinematics
-from pipeline.core.markers.models import CHEST_LAYOUT_MM, N_PARAMS, PARAM_NAMES, RigidSupportMarkerModel, param_dict
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, N_PARAMS, PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.markers.rigid import kabsch_frames, to_body_frame
 
 
@@ -26,7 +26,6 @@ def test_sixteen_markers_and_fourteen_parameters(model: RigidSupportMarkerModel)
     assert model.n_markers == 16
     assert model.n_params == 14 == len(PARAM_NAMES)
     assert [len(range(16)[s]) for s in model.support_slices.values()] == [6, 6, 4]
-    assert param_dict(model.nominal_params)["l_ua_mm"] == 300.0
 
 
 def test_jacobian_q_matches_central_differences(model: RigidSupportMarkerModel, rng: np.random.Generator) -> None:

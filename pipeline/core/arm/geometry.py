@@ -51,11 +51,6 @@ SEGMENT_NAMES = ("upper_arm", "forearm", "hand")
 
 
 
-#: Index of the last joint that moves each segment (joint i is q[i]).
-SEGMENT_LAST_JOINT = {"upper_arm": 2, "forearm": 4, "hand": 6}
-
-
-
 @dataclass(frozen=True)
 class ArmGeometry:
     """Segment lengths and shoulder placement of one arm (mm).

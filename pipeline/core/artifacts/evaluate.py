@@ -3,8 +3,9 @@
 On disk, in ``<run dir>/evaluate/``, each with its ``.manifest.json``:
 
 * ``results.parquet``: one row per held-out trial, method and training
-  grouping (:data:`RESULTS_SCHEMA`), including a ``human`` row per trial that
-  holds the human segment's own smoothness figures (its distances are 0);
+  grouping (:data:`RESULTS_SCHEMA`), including a ``human`` row per trial
+  (method :data:`pipeline.config.evaluate.HUMAN`) that holds the human
+  segment's own smoothness figures (its distances are 0);
 * ``trajectories.parquet``: the sampled motions, ``method`` ``human`` for the
   human segment, at the segment's own sample times (:data:`TRAJECTORIES_SCHEMA`).
 
@@ -20,7 +21,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from pipeline.config.evaluate import HUMAN  # noqa: F401  (the human rows' method name is part of this contract)
 from pipeline.core.artifacts.manifest import (
     check_rows,
     describe,

@@ -35,9 +35,6 @@ TRAJECTORIES_FILE = "trajectories.parquet"
 FORMAT_VERSION = 1
 PRODUCER = "plan"
 
-#: Columns that name a scenario and variant: one results row each.
-RESULT_KEYS = ("task", "n_obstacles", "placement", "variant")
-
 RESULTS_SCHEMA = pa.schema(
     [
         pa.field("task", pa.string()),

@@ -98,14 +98,6 @@ class MarkerChain:
                                    pos, jac)
         return pos, jac
 
-    def joints_xyz(self, q_rad: FloatArray) -> FloatArray:
-        """Shoulder, elbow, wrist positions, shape (n, 3, 3) mm (for the skeleton view)."""
-        q = as_joint_array(q_rad)
-        points = np.empty((len(q), 4, 3))
-        EXACT.pose_batch(q, self.l_ua_mm, self.l_fa_mm, 0.0, self.shoulder_mm, points, np.empty((len(q), 3, 3, 3)),
-                        np.empty((len(q), N_JOINTS, 3)))
-        return points[:, :3]
-
 
 def _euler_from_supports(R_seg: FloatArray) -> FloatArray:
     """Joint angles from the three segment rotations, shape (n, 3, 3, 3) -> (n, 7).

@@ -108,7 +108,6 @@ UE_ADL_RIGHT = ClusterMarkerSet(
     ulnar_styloid="RSPU",
     moving_shoulder=True,
 )
-MARKER_SETS = {UE_ADL_RIGHT.name: UE_ADL_RIGHT}
 
 
 class ClusterMarkerModel(RigidSupportMarkerModel):

@@ -84,14 +84,6 @@ NOMINAL_PARAMS = np.array(
 )
 
 
-def param_dict(params: FloatArray) -> dict[str, float]:
-    """Name the entries of a parameter vector, shape (14,)."""
-    params = np.asarray(params, dtype=float)
-    if params.shape != (N_PARAMS,):
-        raise ValueError(f"expected {N_PARAMS} parameters {PARAM_NAMES}, got shape {params.shape}")
-    return dict(zip(PARAM_NAMES, params.tolist()))
-
-
 class MarkerModel(ABC):
     """Interface of a marker model ``f(q, p)`` used by calibration and identification.
 

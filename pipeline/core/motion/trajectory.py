@@ -387,10 +387,6 @@ class Trajectory:
     def M(self) -> int:
         return int(self.alpha.shape[1])
 
-    def sample_times(self, n: int) -> FloatArray:
-        """``n`` evenly spaced times on [0, duration] (s), shape (n,)."""
-        return np.linspace(0.0, self.duration_s, n)
-
     def derivative(self, time_s: FloatArray, order: int = 0) -> FloatArray:
         """``d^order q / dt^order`` at times ``time_s`` (s), shape (m, 7), rad/s^order.
 

@@ -1,4 +1,4 @@
-"""Column vocabulary shared by the artifacts, and a check against it.
+"""Column vocabulary shared by the artifacts.
 
 Each artifact's own schema lives in its contract (:mod:`pipeline.core.artifacts`);
 this module holds the names several of them share, so a reader can rely on
@@ -6,13 +6,6 @@ column names and units (in the names: ``_mm``, ``_rad``, ``_s``).
 """
 
 from __future__ import annotations
-
-from collections.abc import Sequence
-from pathlib import Path
-
-import pyarrow as pa
-
-from pipeline.core.vocabulary.errors import DataError
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(1, 8))  # joint angles, rad
 #: Arm point coordinates (mm): shoulder, elbow, wrist, hand centre (pipeline.core.arm.geometry.POINT_NAMES).
@@ -23,9 +16,3 @@ FLAG_NO_MARKER = 1  # no usable marker this frame: the state is predicted / smoo
 FLAG_SUPPORT_MISSING = 2  # a support had no usable marker: its segment's joints follow the prior
 FLAG_CLAMPED = 4  # the estimate was clamped to the joint limits D_q
 FLAG_UNCERTAIN = 8  # some joint's filtered std exceeds identify.uncertain_std_rad (poorly determined)
-
-def check_columns(table: pa.Table, required: Sequence[str], where: str | Path) -> None:
-    """Raise :class:`DataError` naming ``where`` if ``table`` lacks a column."""
-    missing = [c for c in required if c not in table.column_names]
-    if missing:
-        raise DataError(f"{where}: missing column(s) {missing}; found {table.column_names}")
