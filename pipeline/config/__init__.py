@@ -20,7 +20,6 @@ import re
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Optional
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
@@ -112,13 +111,14 @@ class ComputeConfig:
     """
 
     n_jobs: int = -1  # joblib workers on this machine (-1: all cores)
-    scheduler_address: Optional[str] = None  # e.g. tcp://10.0.0.5:8786 to run on a Dask cluster
+    scheduler_address: str | None = None  # e.g. tcp://10.0.0.5:8786 to run on a Dask cluster
     connect_timeout_s: float = 5.0  # how long start-up waits for the scheduler to answer
     worker_timeout_s: float = 60.0  # how long a run waits while the cluster has no worker before it stops
     progress: bool = True  # progress bar on long runs
 
     def __post_init__(self) -> None:
-        require(self.n_jobs >= 1 or self.n_jobs == -1, "compute.n_jobs", self.n_jobs, "must be >= 1, or -1 for all cores")
+        require(self.n_jobs >= 1 or self.n_jobs == -1, "compute.n_jobs", self.n_jobs,
+                "must be >= 1, or -1 for all cores")
         if self.scheduler_address is not None:
             require(scheduler_address_ok(self.scheduler_address), "compute.scheduler_address", self.scheduler_address,
                     "must be tcp://host:port or host:port (or null to run on this machine)")
@@ -138,7 +138,7 @@ class CacheConfig:
 class Config:
     """Root schema of the pipeline's configuration."""
 
-    stage: Optional[StageConfig] = None  # chosen with +stage=<name>
+    stage: StageConfig | None = None  # chosen with +stage=<name>
     seed: int = 0  # seed of every random choice outside dataset generation
     paths: PathsConfig = field(default_factory=PathsConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
@@ -170,7 +170,10 @@ def run_id() -> str:
 
 
 def register_configs() -> None:
-    """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``; register the ``pipeline.run_id`` resolver."""
+    """Store the schema so ``conf/config.yaml`` can extend it as ``base_config``.
+
+    Also registers the ``pipeline.run_id`` resolver (:func:`run_id`).
+    """
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     OmegaConf.register_new_resolver("pipeline.run_id", run_id, use_cache=True, replace=True)
@@ -191,7 +194,8 @@ def resolve_config(cfg: DictConfig | Config) -> Config:
 
 
 #: Hints for unknown keys that users reach for (the key they mean).
-KEY_HINTS = {"dataset": ("the folder of the recordings is dataset.recorded_dir, their marker-set file dataset.markerset",
+KEY_HINTS = {"dataset": ("the folder of the recordings is dataset.recorded_dir, "
+                         "their marker-set file dataset.markerset",
                          ("root", "dir", "path", "folder", "data", "recorded", "record"))}
 
 
@@ -208,7 +212,7 @@ def check_known_keys(cfg: DictConfig) -> None:
         if not dataclasses.is_dataclass(schema):
             return
         names = [f.name for f in dataclasses.fields(schema)]
-        for key in node.keys():
+        for key in node:
             full = f"{prefix}{key}"
             if key not in names:
                 close = difflib.get_close_matches(str(key), names, n=3, cutoff=0.6)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Optional
 
 from pipeline.config.checks import require
 
@@ -26,7 +25,7 @@ class CalibrateConfig:
     """Per-subject bounded least squares over p_G and the poses of N_p frames."""
 
     n_frames: int = 10  # N_p: calibration frames per subject, equally spaced over its trials (paper: 10)
-    initial_params: Optional[list[float]] = None  # first estimate p_0, 14 values in PARAM_NAMES order (null: nominal)
+    initial_params: list[float] | None = None  # first estimate p_0, 14 values in PARAM_NAMES order (null: nominal)
     # D_p: maximum deviation from p_0, per kind of parameter.
     deviation_length_mm: float = 60.0  # bone lengths l_ua, l_fa
     deviation_shoulder_mm: float = 50.0  # shoulder offset t_x, t_y, t_z

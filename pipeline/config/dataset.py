@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, Optional
+from typing import Any
 
 from pipeline.config.checks import require
 from pipeline.core.vocabulary.tasks import TASK_CLASSES
@@ -39,10 +39,10 @@ class DatasetConfig:
     tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # task ids 1-30 (paper Table 5)
     reps: int = 3  # repetitions of each task per subject
     seed: int = 0  # seed of the synthetic generator: same seed, byte-identical files
-    task_class: Optional[TaskClass] = None  # selection: intransitive | transitive | tool_mediated
+    task_class: TaskClass | None = None  # selection: intransitive | transitive | tool_mediated
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
-    recorded_dir: Optional[str] = None  # source=recorded: the folder of the recordings (relative: from paths.root)
-    markerset: Optional[str] = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
+    recorded_dir: str | None = None  # source=recorded: the folder of the recordings (relative: from paths.root)
+    markerset: str | None = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
 
     def __post_init__(self) -> None:
         require(bool(self.name) and "/" not in self.name, "dataset.name", self.name, "must be a non-empty folder name")

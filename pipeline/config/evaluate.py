@@ -16,7 +16,8 @@ class SegmentMode(StrEnum):
 
 
 # Built with the functional API: ``global`` is a Python keyword, and OmegaConf matches a value to a member's name.
-BasisChoice = StrEnum("BasisChoice", [("per_task", "per_task"), ("global", "global"), ("both", "both")], module=__name__)
+BasisChoice = StrEnum("BasisChoice", [("per_task", "per_task"), ("global", "global"), ("both", "both")],
+                      module=__name__)
 BasisChoice.__doc__ = """Which training trials a learned method (fPC bases and priors, ProMP) learns from:
 ``per_task`` (the held-out trial's task; its task class, then all tasks, where a task has too few),
 ``global`` (every task, one model: the paper's single basis) or ``both`` side by side."""
@@ -88,10 +89,12 @@ class EvaluateConfig:
     and time map (``plan.basis_window``, ``plan.time_warp``).
     """
 
-    folds: int = 5  # k >= 2: k folds of whole subjects (leave one out with k or fewer subjects) | 0: leave one subject out
+    # k >= 2: k folds of whole subjects (leave one out with k or fewer subjects) | 0: leave one subject out
+    folds: int = 5
     segment: SegmentMode = SegmentMode.first_stop  # first_stop: onset to the first stop | whole: the whole trial
     segments: SegmentConfig = field(default_factory=SegmentConfig)
-    methods: list[str] = field(default_factory=lambda: list(METHODS))  # any of fpca_closed_form, fpca_map, min_jerk, linear, promp
+    # any of fpca_closed_form, fpca_map, min_jerk, linear, promp
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
     basis: BasisChoice = BasisChoice["both"]  # per_task (the primary variant) | global (the paper's) | both
     n_components: int = 4  # s_max of the per-fold bases (a group of n training segments gets at most n - 1)
     min_group_trials: int = 10  # a task with fewer training segments learns from its task class (then from all tasks)
@@ -104,15 +107,16 @@ class EvaluateConfig:
         require(self.folds == 0 or self.folds >= 2, "evaluate.folds", self.folds,
                 "must be 0 (leave one subject out) or at least 2")
         unknown = [m for m in self.methods if m not in METHODS]
-        require(not unknown, "evaluate.methods", list(self.methods), f"names unknown method(s) {unknown}; the methods are "
-                + ", ".join(METHODS))
+        require(not unknown, "evaluate.methods", list(self.methods),
+                f"names unknown method(s) {unknown}; the methods are " + ", ".join(METHODS))
         require(len(self.methods) > 0 and len(set(self.methods)) == len(self.methods), "evaluate.methods",
                 list(self.methods), "must list each method once, at least one")
         require(self.n_components >= 1, "evaluate.n_components", self.n_components, "must be >= 1")
         require(self.min_group_trials >= 2, "evaluate.min_group_trials", self.min_group_trials, "must be >= 2")
         require(self.n_samples >= 10, "evaluate.n_samples", self.n_samples, "must be >= 10")
         require(self.figure_trials >= 0, "evaluate.figure_trials", self.figure_trials, "must be >= 0")
-        require(self.max_trajectory_trials >= 0, "evaluate.max_trajectory_trials", self.max_trajectory_trials, "must be >= 0")
+        require(self.max_trajectory_trials >= 0, "evaluate.max_trajectory_trials", self.max_trajectory_trials,
+                "must be >= 0")
 
     def bases(self) -> tuple[str, ...]:
         """The training groupings the learned methods run with, primary first."""

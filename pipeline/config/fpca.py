@@ -25,7 +25,8 @@ class FpcaConfig:
     """
 
     n_components: int = 8  # s_max: components S_1..S_smax kept per joint
-    representation: Representation = Representation.grid  # grid: the normalised samples | bspline: cubic B-spline fit with n_basis functions
+    # grid: the normalised samples | bspline: cubic B-spline fit with n_basis functions
+    representation: Representation = Representation.grid
     n_basis: int = 20  # bspline only: number of B-spline basis functions
     smoothing: float = 0.0  # roughness penalty: weight of the integrated squared 2nd derivative (0: none)
     figure_components: int = 4  # components drawn in the Fig. 5 figure (the paper shows fPC1-fPC4)

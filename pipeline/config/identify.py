@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 from pipeline.config.checks import require
 
@@ -25,7 +24,7 @@ class IdentifyConfig:
     initial_frames: int = 5  # the initial state is a least-squares fit of this many first frames
     # refit a trial's initial state from more starts when its fit RMS exceeds this many times the
     # subject's median (or another start already fits better); null: the closed-form start only
-    restart_ratio: Optional[float] = 1.5
+    restart_ratio: float | None = 1.5
     smoother: bool = True  # Rauch-Tung-Striebel backward pass (false: the paper's forward filter)
     gate_mm: float = 15.0  # floor of the gate: a marker whose residual after the update exceeds the gate is left out
     # the gate adapts to the data: max(gate_mm, gate_sigmas * sigma), sigma a robust scale of the
@@ -35,9 +34,12 @@ class IdentifyConfig:
     max_iterations: int = 3  # linearisations per update (1: plain EKF); extra ones only after big steps
     relin_tol_rad: float = 0.02  # re-linearise when the update step exceeds this
     max_unobserved_fraction: float = 0.5  # reject a trial with more frames than this without a usable marker
-    max_residual_mm: float = 10.0  # reject a trial whose RMS marker residual (smoothed angles, used samples) exceeds this
-    max_clamped_fraction: float = 0.5  # reject a trial with more frames than this pinned on a joint limit of D_q ...
-    clamped_residual_ratio: float = 1.5  # ... whose pinned frames fit worse than this many times the subject's median trial residual
+    # reject a trial whose RMS marker residual (smoothed angles, used samples) exceeds this
+    max_residual_mm: float = 10.0
+    # reject a trial with more frames than this pinned on a joint limit of D_q ...
+    max_clamped_fraction: float = 0.5
+    # ... whose pinned frames fit worse than this many times the subject's median trial residual
+    clamped_residual_ratio: float = 1.5
 
     def __post_init__(self) -> None:
         require(len(self.process_std_rad) == 7 and all(v > 0 for v in self.process_std_rad),

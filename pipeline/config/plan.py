@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Optional
 
 from pipeline.config.checks import require
 
@@ -123,24 +122,32 @@ class PlanConfig:
     # -- which scenarios ------------------------------------------------------------------
     task: str = ALL  # T1 | T2 | T3 | T4 | all (comma-free: sweep with -m plan.task=T1,T2)
     obstacles: str = ALL  # 0 | 1 | 2 | all: obstacle count (paper Table 2)
-    placement: Placement = Placement.all  # paper | on_free_path | all (obstacle centres; see pipeline/stages/plan/scenarios.py)
+    # paper | on_free_path | all (obstacle centres; see pipeline/stages/plan/scenarios.py)
+    placement: Placement = Placement.all
     variant: Variant = Variant.all  # penalty (eq. 17 as printed) | exact (start/goal as equalities) | all
     # -- inputs -----------------------------------------------------------------------------
-    basis: Optional[str] = None  # folder with basis.parquet/variance.parquet; default processed/fpca/<tag>
-    basis_window: str = "reach"  # full (paper: u in [0, 1]) | reach (motion onset to end of reach, trajectory.reach_window) | auto (previous default: [0, b]) | "a,b"
-    time_warp: TimeWarp = TimeWarp.auto  # auto (minjerk on a cropped window, linear on [0, 1]) | linear (paper) | minjerk (start/end at rest)
+    basis: str | None = None  # folder with basis.parquet/variance.parquet; default processed/fpca/<tag>
+    # full (paper: u in [0, 1]) | reach (motion onset to end of reach, trajectory.reach_window)
+    # | auto ([0, b], trajectory.auto_window_end) | "a,b"
+    basis_window: str = "reach"
+    # auto (minjerk on a cropped window, linear on [0, 1]) | linear (paper) | minjerk (start/end at rest)
+    time_warp: TimeWarp = TimeWarp.auto
     # -- model ------------------------------------------------------------------------------
     duration_s: float = 1.5  # t'_fin of every planned motion (s)
-    shoulder_mm: list[float] = field(default_factory=lambda: [180.0, -60.0, 110.0])  # shoulder in the chest-plate frame (nominal t of the marker model)
+    # shoulder in the chest-plate frame (nominal t of the marker model)
+    shoulder_mm: list[float] = field(default_factory=lambda: [180.0, -60.0, 110.0])
     upper_arm_mm: float = 300.0  # l_ua of the dummy human (ARM_MODEL.md)
     forearm_mm: float = 260.0  # l_fa of the dummy human
     # -- cost (17) and potential (18-19) ----------------------------------------------------
     rho: float = 0.1  # obstacle weight rho (rad^2 mm^2): cost = endpoint error (rad^2) + rho * sum 1/m_i^2
-    potential: Potential = Potential.penetration  # penetration (pushes out of a penetrated sphere) | literal (eq. 19 as printed)
+    # penetration (pushes out of a penetrated sphere) | literal (eq. 19 as printed)
+    potential: Potential = Potential.penetration
     penetration_weight: float = 10.0  # kappa of the quadratic penetration penalty (penetration form)
     softmin_mm: float = 2.0  # smooth-minimum temperature of m_i (0: hard minimum)
     weight_reg: float = 1.0e-4  # ridge lambda on the weights of components >= 2 (rad^2); 0 = the paper's cost
-    rest_weight: float = 0.0  # weight (dimensionless) of the squared goal speed ||dq/du(1)||^2: arrive at rest (beyond the paper; no effect with time_warp minjerk, which arrives at rest)
+    # weight (dimensionless) of the squared goal speed ||dq/du(1)||^2: arrive at rest (beyond the paper;
+    # no effect with time_warp minjerk, which arrives at rest)
+    rest_weight: float = 0.0
     joint_limits: bool = True  # impose cfg.arm.joint_limits_rad as linear constraints (beyond the paper)
     min_delta: float = 0.01  # |S_k(1) - S_k(0)| below this counts as zero in the closed form
     # -- Algorithm 1 ------------------------------------------------------------------------
@@ -156,7 +163,9 @@ class PlanConfig:
     limit_margin_rad: float = 0.005  # joint ranges shrunk by this in the optimisation (motion between samples)
     n_output: int = 200  # samples per trajectory in trajectories.parquet, figures, .rrd, and the dense checks
     # -- beyond the paper -------------------------------------------------------------------
-    global_search: GlobalSearch = GlobalSearch.on_failure  # none | multistart (always) | on_failure (only when the local solve leaves an obstacle hit): restarts around the local optimum at the enrolled M
+    # none | multistart (always) | on_failure (only when the local solve leaves an obstacle hit):
+    # restarts around the local optimum at the enrolled M
+    global_search: GlobalSearch = GlobalSearch.on_failure
     global_starts: int = 8  # restarts of the multistart search
     global_sigma: float = 0.5  # std of the perturbation of the weights of components >= 2
     max_joint_speed_rad_s: float = 3.0  # joint speed limit of the time-optimal retiming (results: min_duration_s)

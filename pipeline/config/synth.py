@@ -21,22 +21,28 @@ class MotionConfig:
 
     scripts_file: str = "conf/synth/tasks.yaml"  # task scripts (phases between key poses)
     key_poses_file: str = "conf/synth/key_poses.yaml"  # named joint-space key poses
-    duration_range_s: list[float] = field(default_factory=lambda: [2.0, 10.0])  # a trial's total duration is kept in this range
+    # a trial's total duration is kept in this range
+    duration_range_s: list[float] = field(default_factory=lambda: [2.0, 10.0])
     rest_s: list[float] = field(default_factory=lambda: [0.3, 0.6])  # still time before and after the movement
     pose_sd_subject_rad: float = 0.08  # a subject's own style: offset of each key pose, per joint
     pose_sd_rep_rad: float = 0.03  # repetition-to-repetition scatter of each key pose, per joint
     speed_sd_subject: float = 0.15  # log-sd of a subject's overall speed factor
     speed_sd_rep: float = 0.06  # log-sd of a repetition's speed factor
     phase_sd: float = 0.10  # log-sd of each phase's duration
-    overlap_range: list[float] = field(default_factory=lambda: [0.0, 0.25])  # blending of consecutive movements (fraction)
+    # blending of consecutive movements (fraction)
+    overlap_range: list[float] = field(default_factory=lambda: [0.0, 0.25])
     amplitude_sd: float = 0.15  # relative scatter of oscillation amplitudes
 
     def __post_init__(self) -> None:
         d, r = self.duration_range_s, self.rest_s
-        require(len(d) == 2 and 0 < d[0] < d[1], "synth.motion.duration_range_s", d, "must be [low, high] with 0 < low < high")
-        require(len(r) == 2 and 0 <= r[0] <= r[1], "synth.motion.rest_s", r, "must be [low, high] with 0 <= low <= high")
-        for name in ("pose_sd_subject_rad", "pose_sd_rep_rad", "speed_sd_subject", "speed_sd_rep", "phase_sd", "amplitude_sd"):
-            require(getattr(self, name) >= 0, f"synth.motion.{name}", getattr(self, name), "must be >= 0 (a standard deviation)")
+        require(len(d) == 2 and 0 < d[0] < d[1], "synth.motion.duration_range_s", d,
+                "must be [low, high] with 0 < low < high")
+        require(len(r) == 2 and 0 <= r[0] <= r[1], "synth.motion.rest_s", r,
+                "must be [low, high] with 0 <= low <= high")
+        for name in ("pose_sd_subject_rad", "pose_sd_rep_rad", "speed_sd_subject", "speed_sd_rep", "phase_sd",
+                     "amplitude_sd"):
+            require(getattr(self, name) >= 0, f"synth.motion.{name}", getattr(self, name),
+                    "must be >= 0 (a standard deviation)")
 
 
 @dataclass
@@ -95,7 +101,8 @@ class SynthConfig:
     subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
     trunk: TrunkConfig = field(default_factory=TrunkConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
-    export: ExportFormat = ExportFormat.none  # none | c3d: also write every trial as a C3D file (data/raw/<name>/<key>/c3d/)
+    # none | c3d: also write every trial as a C3D file (data/raw/<name>/<key>/c3d/)
+    export: ExportFormat = ExportFormat.none
 
     def __post_init__(self) -> None:
         require(self.rate_hz > 0, "synth.rate_hz", self.rate_hz, "must be > 0")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 from pipeline.config.checks import require
 
@@ -18,7 +17,7 @@ class TrackingConfig:
     """
 
     enabled: bool = True  # log this run to MLflow
-    uri: Optional[str] = None  # any MLflow tracking URI; null: sqlite:///<paths.root>/outputs/mlflow.db
+    uri: str | None = None  # any MLflow tracking URI; null: sqlite:///<paths.root>/outputs/mlflow.db
     experiment: str = "pipeline"  # MLflow experiment the runs go to
     required: bool = True  # false: a store that cannot be opened leaves the run untracked (a warning), not stopped
 

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.arm.geometry import (
-    JOINT_AXIS,
     JOINT_CENTRE,
     N_JOINTS,
     ArmGeometry,

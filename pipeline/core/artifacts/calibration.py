@@ -52,9 +52,14 @@ SCHEMA = pa.schema(
 
 
 def _record(row: Any) -> dict:
-    """A calibrated subject (attributes ``subject``, ``params`` (14,), ``at_bounds`` and the other columns) as a table row."""
+    """A calibrated subject as a table row.
+
+    ``row`` has the attributes ``subject``, ``params`` (shape (14,)), ``at_bounds``
+    (names) and the other columns of :data:`SCHEMA`.
+    """
+    params = np.asarray(row.params, dtype=float).tolist()
     return {
-        "subject": int(row.subject), **dict(zip(PARAM_NAMES, np.asarray(row.params, dtype=float).tolist())),
+        "subject": int(row.subject), **dict(zip(PARAM_NAMES, params, strict=True)),
         **{name: getattr(row, name) for name in SCHEMA.names[1 + len(PARAM_NAMES):] if name != "at_bounds"},
         "at_bounds": ",".join(row.at_bounds),
     }

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+from numpy.typing import DTypeLike
 
 from pipeline.core.artifacts.manifest import (
     check_rows,
@@ -54,7 +56,8 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("segment_end_rule", pa.string()),  # hold | dip | whole
         pa.field("duration_s", pa.float64()),
         pa.field("n_samples", pa.int32()),
-        pa.field("training_group", pa.string()),  # what a learned method learnt from: task 12 | class transitive | all tasks
+        # what a learned method learnt from: task 12 | class transitive | all tasks
+        pa.field("training_group", pa.string()),
         pa.field("n_training", pa.int32()),  # training segments of that group
         pa.field("status", pa.string()),  # ok | failed
         pa.field("message", pa.string()),
@@ -100,7 +103,10 @@ def trajectories_table(blocks: Sequence[tuple[str, str, tuple[int, int, int], Fl
     if not blocks:
         return TRAJECTORIES_SCHEMA.empty_table()
     sizes = np.array([len(b[3]) for b in blocks])
-    rep = lambda values, dtype: np.repeat(np.asarray(values, dtype=dtype), sizes)  # noqa: E731
+
+    def rep(values: Sequence[Any], dtype: DTypeLike) -> np.ndarray:
+        return np.repeat(np.asarray(values, dtype=dtype), sizes)
+
     q = np.concatenate([np.asarray(b[4], dtype=float) for b in blocks])
     columns = {
         "method": rep([b[0] for b in blocks], object), "basis": rep([b[1] for b in blocks], object),

@@ -207,12 +207,14 @@ def joints_partitions(processed_dir: Path) -> list[Path]:
         raise DataError(f"{folder}: partition(s) {missing} missing; rerun `python -m pipeline +stage={PRODUCER}`")
     extra = sorted(set(present) - set(manifest.partitions))
     if extra:
-        raise DataError(f"{folder}: file(s) {extra} not written by the last identify run; remove them or rerun identify")
+        raise DataError(f"{folder}: file(s) {extra} not written by the last identify run; "
+                        "remove them or rerun identify")
     for name in present:
         try:
             rows = pq.ParquetFile(folder / name).metadata.num_rows
         except (OSError, pa.ArrowException) as exc:
-            raise DataError(f"cannot read {folder / name}: {exc}; rerun `python -m pipeline +stage={PRODUCER}`") from None
+            raise DataError(f"cannot read {folder / name}: {exc}; "
+                            f"rerun `python -m pipeline +stage={PRODUCER}`") from None
         if rows != manifest.partitions[name]:
             raise DataError(f"{folder / name}: {rows} rows, its manifest says {manifest.partitions[name]}; "
                             f"rerun `python -m pipeline +stage={PRODUCER}`")
@@ -230,7 +232,10 @@ def read_joints_partition(path: Path, columns: Sequence[str] | None = None) -> p
 
 
 def iter_joints(processed_dir: Path, columns: Sequence[str] | None = None) -> Iterator[pa.Table]:
-    """The partitions of ``joints/`` one subject at a time, in subject order (:func:`joints_partitions` checks them first)."""
+    """The partitions of ``joints/`` one subject at a time, in subject order.
+
+    :func:`joints_partitions` checks them all against the manifest first.
+    """
     for path in joints_partitions(processed_dir):
         yield read_joints_partition(path, columns)
 

@@ -59,7 +59,7 @@ def rows_per_subject(table: pa.Table) -> dict[str, int]:
     if "subject" not in table.column_names or table.num_rows == 0:
         return {}
     ids, counts = np.unique(table.column("subject").to_numpy(), return_counts=True)
-    return {str(int(s)): int(c) for s, c in zip(ids, counts)}
+    return {str(int(s)): int(c) for s, c in zip(ids, counts, strict=True)}
 
 
 def describe(artifact: str, version: int, producer: str, table: pa.Table,
@@ -134,7 +134,8 @@ def verify_folder(folder: Path) -> list[str]:
         if not artifact.exists():
             problems.append(f"{artifact}: missing")
             continue
-        files = {artifact.name: artifact} if artifact.is_file() else {name: artifact / name for name in manifest.partitions}
+        files = ({artifact.name: artifact} if artifact.is_file()
+                 else {name: artifact / name for name in manifest.partitions})
         expected = {artifact.name: manifest.rows} if artifact.is_file() else dict(manifest.partitions)
         for name, file in files.items():
             try:

@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +116,10 @@ def normalized_path(processed_dir: Path) -> Path:
 def normalized_table(data: NormalizedCurves) -> pa.Table:
     """Long table (one row per trial and sample, :data:`NORMALIZED_SCHEMA`)."""
     n, k = len(data.keys), data.t_norm.size
-    per_trial = lambda a: np.repeat(np.asarray(a, dtype=float), k)  # noqa: E731
+
+    def per_trial(values: FloatArray) -> FloatArray:
+        return np.repeat(np.asarray(values, dtype=float), k)
+
     cols: dict[str, np.ndarray] = {
         **key_columns(data.keys, repeat=k),
         "sample": np.tile(np.arange(k, dtype=np.int32), n),
@@ -131,7 +135,9 @@ def normalized_table(data: NormalizedCurves) -> pa.Table:
 
 
 class NormalizedSink:
-    """Receives normalised trials batch by batch, in key order, while the normalize stage runs (:func:`normalized_writer`).
+    """Receives normalised trials batch by batch, in key order, while the normalize stage runs.
+
+    See :func:`normalized_writer`.
 
     Rows go to the file in row groups of :data:`TRIALS_PER_ROW_GROUP` trials as
     soon as a group is full, so at most one row group is held, whatever the
@@ -154,7 +160,7 @@ class NormalizedSink:
         k = data.t_norm.size
         if self._n_samples is not None and k != self._n_samples:
             raise ValueError(f"{self._path}: a batch of {k} samples per trial after batches of {self._n_samples}")
-        if self._last is not None and data.keys[0] <= self._last or any(b <= a for a, b in zip(data.keys, data.keys[1:])):
+        if self._last is not None and data.keys[0] <= self._last or any(b <= a for a, b in pairwise(data.keys)):
             raise ValueError(f"{self._path}: trials must be written in key order (after {self._last}: {data.keys[0]})")
         self._n_samples, self._last = k, data.keys[-1]
         for key in data.keys:

@@ -61,7 +61,10 @@ LATEST = "latest"
 
 
 def dataset_lock(dataset_dir: Path) -> Path:
-    """``data/raw/.<name>.lock``: the lock file of the datasets named ``<name>`` (moving an old layout aside, exports)."""
+    """``data/raw/.<name>.lock``: the lock file of the datasets named ``<name>``.
+
+    Held while an old layout is moved aside and while a dataset is exported.
+    """
     return dataset_dir.parent / f".{dataset_dir.name}.lock"
 
 
@@ -164,7 +167,8 @@ def markers_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], m
     )
 
 
-def truth_joints_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], q_rad: Sequence[FloatArray]) -> pa.Table:
+def truth_joints_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray],
+                       q_rad: Sequence[FloatArray]) -> pa.Table:
     """True joint angles of some trials (schema :data:`TRUTH_JOINTS`); ``q_rad`` arrays of shape (n_i, 7)."""
     frames = np.array([len(t) for t in time_s])
     q = np.concatenate(q_rad)
@@ -181,7 +185,8 @@ def read_manifest(raw_dir: Path) -> dict[str, Any]:
     """The dataset's manifest; names the synth stage if the dataset is absent."""
     path = raw_dir / MANIFEST
     if not path.exists():
-        raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); run `python -m pipeline +stage=synth` first")
+        raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); "
+                                "run `python -m pipeline +stage=synth` first")
     manifest = read_json(path)
     if manifest.get("format") != FORMAT:
         raise DataError(f"{path}: unknown dataset format {manifest.get('format')!r} (expected {FORMAT!r})")
@@ -241,7 +246,8 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
     if pa.types.is_dictionary(marker_col.type) and marker_col.null_count == 0:
         # Compare dictionary codes, not a million Python strings (the check
         # dominated the read time): the expected names map to their codes.
-        encoded = marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray) else marker_col
+        encoded = (marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray)
+                   else marker_col)
         lookup = {name: i for i, name in enumerate(encoded.dictionary.to_pylist())}
         markers = encoded.indices.to_numpy(zero_copy_only=False).astype(np.int64)
         pattern = np.array([lookup.get(name, -1) for name in marker_names], dtype=np.int64)
@@ -251,7 +257,7 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
         markers = np.asarray(marker_col.to_numpy(zero_copy_only=False))
         pattern = np.asarray(marker_names, dtype=object)
     trials = []
-    for a, b in zip(starts, stops):
+    for a, b in zip(starts, stops, strict=True):
         k = (int(subject[a]), int(task[a]), int(rep[a]))
         if (b - a) % m:
             raise DataError(f"{where}: trial {k} has {b - a} rows, not a whole number of frames of {m} markers")
@@ -285,7 +291,8 @@ def trial_keys(table: pa.Table) -> list[TrialKey]:
     """Distinct (subject, task, rep) keys of a table, sorted."""
     keys = pc.unique(
         pc.add(
-            pc.add(pc.multiply(pc.cast(table["subject"], pa.int64()), 1_000_000), pc.multiply(pc.cast(table["task"], pa.int64()), 1_000)),
+            pc.add(pc.multiply(pc.cast(table["subject"], pa.int64()), 1_000_000),
+                   pc.multiply(pc.cast(table["task"], pa.int64()), 1_000)),
             pc.cast(table["rep"], pa.int64()),
         )
     ).to_numpy()

@@ -71,5 +71,8 @@ class Rejections:
         return pa.Table.from_pylist(rows, schema=REJECTED)
 
     def write(self, folder: Path) -> Path:
-        """Write ``<folder>/<stage>_rejected.parquet``; always written (possibly empty), so no stale rejections survive a rerun."""
+        """Write ``<folder>/<stage>_rejected.parquet``.
+
+        Always written (possibly empty), so no stale rejections survive a rerun.
+        """
         return write_table(self.table(), folder / rejected_file(self.stage))

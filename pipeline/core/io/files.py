@@ -159,9 +159,8 @@ def parquet_sink(path: str | Path, schema: pa.Schema) -> Iterator[TableSink]:
     when the block ends without an exception (otherwise it is removed and
     whatever stood at ``path`` stays).
     """
-    with atomic_path(path) as tmp:
-        with pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS) as writer:
-            yield TableSink(writer, schema)
+    with atomic_path(path) as tmp, pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS) as writer:
+        yield TableSink(writer, schema)
 
 
 def write_tables(tables: Iterable[pa.Table], path: str | Path, schema: pa.Schema) -> Path:

@@ -49,7 +49,7 @@ class MarkerChain:
     shoulder_mm: FloatArray
 
     @classmethod
-    def from_model(cls, model: MarkerModel, params: FloatArray) -> "MarkerChain":
+    def from_model(cls, model: MarkerModel, params: FloatArray) -> MarkerChain:
         """Read the segment-local marker positions off the model at the zero pose.
 
         At ``q = 0`` every segment frame is the identity, so a marker's local
@@ -64,9 +64,11 @@ class MarkerChain:
         for g, support in enumerate(SUPPORTS):
             segment[model.support_slices[support]] = g
         shoulder = np.asarray(geometry.shoulder_mm, dtype=float)
-        origins = np.stack(
-            [shoulder, shoulder + [0.0, geometry.l_ua_mm, 0.0], shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0]]
-        )
+        origins = np.stack([
+            shoulder,
+            shoulder + [0.0, geometry.l_ua_mm, 0.0],
+            shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0],
+        ])
         return cls(
             segment=segment,
             local_mm=at_zero - origins[segment],

@@ -66,7 +66,8 @@ def _layout_distances(chest, layout, R, o, out):
         for j in range(chest.shape[1]):
             s = 0.0
             for a in range(3):
-                v = chest[k, j, a] - o[k, a] - R[k, a, 0] * layout[j, 0] - R[k, a, 1] * layout[j, 1] - R[k, a, 2] * layout[j, 2]
+                v = (chest[k, j, a] - o[k, a]
+                     - R[k, a, 0] * layout[j, 0] - R[k, a, 1] * layout[j, 1] - R[k, a, 2] * layout[j, 2])
                 s += v * v
             out[k, j] = np.sqrt(s)
 

@@ -241,7 +241,8 @@ def cluster_model_from_static(
     if markers.moving_shoulder:
         names = tuple(markers.right_shoulder)
         if len(names) < 3:
-            raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, got {list(names)}")
+            raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, "
+                            f"got {list(names)}")
         shoulder_cluster = ShoulderCluster(names=names, layout_mm=np.array([at[n] for n in names]))
     return ClusterMarkerModel(
         shoulder_cluster=shoulder_cluster,

@@ -378,7 +378,7 @@ class MarkerSet:
                 segments[s]["layout_mm"] = np.asarray(seg.layout_mm).tolist()
         model: dict[str, Any] = {"kind": str(self.model.kind)}
         if self.model.kind == ModelKind.rigid_support:
-            model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist()))
+            model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist(), strict=True))
         else:
             model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
             model["moving_shoulder"] = self.model.moving_shoulder
@@ -395,7 +395,7 @@ class MarkerSet:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str) -> "MarkerSet":
+    def from_dict(cls, data: Any, source: str) -> MarkerSet:
         """Validate plain data (a parsed marker-set file) into a :class:`MarkerSet`.
 
         Raises
@@ -528,7 +528,8 @@ class _Parser:
         every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
         repeated = sorted(n for n, c in Counter(every).items() if c > 1)
         if repeated:
-            self.fail("(labels)", f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
+            self.fail("(labels)",
+                      f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
         return MarkerSet(name=name, description=description, source=self.source, files=files, tasks=tasks,
                          trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model)
 
@@ -564,7 +565,8 @@ class _Parser:
         if kind == TrunkKind.plate:
             doc = self.mapping(doc, "trunk", ("kind", "markers", "layout_mm"), ("markers", "layout_mm"))
             markers = self.labels(doc["markers"], "trunk.markers", 3)
-            return TrunkReference(TrunkKind.plate, markers, self.layout(doc["layout_mm"], "trunk.layout_mm", len(markers)))
+            layout = self.layout(doc["layout_mm"], "trunk.layout_mm", len(markers))
+            return TrunkReference(TrunkKind.plate, markers, layout)
         if kind == TrunkKind.sternum_acromions:
             keys = ("sternum", "left_acromion", "right_acromion")
             doc = self.mapping(doc, "trunk", ("kind", *keys), keys)

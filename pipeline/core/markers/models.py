@@ -104,7 +104,7 @@ class MarkerModel(ABC):
     marker_names: tuple[str, ...]
     param_names: tuple[str, ...]
     nominal_params: FloatArray
-    shoulder_cluster: "ShoulderCluster | None" = None
+    shoulder_cluster: ShoulderCluster | None = None
 
     @property
     def n_markers(self) -> int:

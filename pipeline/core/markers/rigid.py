@@ -277,7 +277,7 @@ def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tu
     edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     good = np.flatnonzero(~missing)
-    for a, b in zip(starts, stops):
+    for a, b in zip(starts, stops, strict=True):
         if b - a > max_gap_frames:
             continue
         frames = np.arange(a, b)

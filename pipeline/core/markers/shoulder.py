@@ -85,7 +85,7 @@ class BaseMotion:
         return len(self.ok)
 
     @classmethod
-    def concatenate(cls, parts: list["BaseMotion"]) -> "BaseMotion":
+    def concatenate(cls, parts: list[BaseMotion]) -> BaseMotion:
         """Trials end to end."""
         return cls(*(np.concatenate([getattr(p, name) for p in parts]) for name in ("offset_mm", "ok", "bridged")))
 

@@ -44,7 +44,7 @@ class SubjectMarkers:
     chest_ok: np.ndarray
     chest_interpolated: np.ndarray
     chest_outliers: np.ndarray
-    base_motion: "BaseMotion | None" = None
+    base_motion: BaseMotion | None = None
 
     @property
     def n_trials(self) -> int:

@@ -59,7 +59,8 @@ def _trapezoid(y: FloatArray, x: FloatArray) -> float:
     return float(np.trapezoid(y, x))
 
 
-def sparc(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float = 10.0, amp_threshold: float = 0.05) -> float:
+def sparc(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float = 10.0,
+          amp_threshold: float = 0.05) -> float:
     """Spectral arc length of a speed profile (Balasubramanian et al. 2015).
 
     Parameters

@@ -139,7 +139,7 @@ class BasisInterpolant:
 
     @classmethod
     def from_basis(cls, basis: FunctionalBasis, window: tuple[float, float] = (0.0, 1.0), *,
-                   warp: str) -> "BasisInterpolant":
+                   warp: str) -> BasisInterpolant:
         """Interpolate ``basis``; the motion spans ``window`` of its time through ``warp``.
 
         ``warp`` is a :class:`~pipeline.config.plan.TimeWarp` (``plan.time_warp``);
@@ -158,7 +158,7 @@ class BasisInterpolant:
         a, b = _check_window(window)
         return cls(basis=basis, spline=spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
 
-    def windowed(self, window: tuple[float, float], *, warp: str) -> "BasisInterpolant":
+    def windowed(self, window: tuple[float, float], *, warp: str) -> BasisInterpolant:
         """The same basis with the motion mapped onto ``[window[0], window[1]]`` of its time."""
         a, b = _check_window(window)
         return BasisInterpolant(basis=self.basis, spline=self.spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
@@ -304,7 +304,8 @@ def reach_window(
         return (0.0, auto_window_end(basis))
     ib = int(ok[0])
     onset = onset_frac * float(m[first])
-    level = onset if warp == TimeWarp.linear else min(max(float(m[ib]), onset), float(m[first]))  # never before the onset
+    # the minjerk map cuts at the speed level of b, but never before the onset
+    level = onset if warp == TimeWarp.linear else min(max(float(m[ib]), onset), float(m[first]))
     ia = int(np.flatnonzero(m[: first + 1] >= level)[0])
     return (float(u[ia]), float(u[ib]))
 

@@ -83,7 +83,8 @@ def module_files(package: Path) -> dict[str, str]:
     inits: dict[str, str] = {}
     top = package.name
     for folder, dirs, files in os.walk(package):
-        dirs[:] = sorted(d for d in dirs if d.isidentifier() and d != "__pycache__")  # no .hidden or other non-package names
+        # no .hidden or other non-package names
+        dirs[:] = sorted(d for d in dirs if d.isidentifier() and d != "__pycache__")
         rel = Path(folder).relative_to(package).as_posix()
         prefix = "" if rel == "." else rel + "/"
         dotted = top if rel == "." else f"{top}.{rel.replace('/', '.')}"
@@ -106,7 +107,8 @@ _LITERAL_CALL = re.compile(rb"\b(?:import_module|__import__)\(\s*[rRuU]?[\"']")
 #: The fields of a node that hold nested statements (``handlers``: ``except`` clauses, ``cases``: ``match`` cases).
 _BODIES = ("body", "orelse", "finalbody", "handlers", "cases")
 
-#: One import: (level, module, names). ``import a.b`` is (0, "a.b", ()); ``from ..x import y, z`` is (2, "x", ("y", "z")).
+#: One import: (level, module, names).
+#: ``import a.b`` is (0, "a.b", ()); ``from ..x import y, z`` is (2, "x", ("y", "z")).
 Import = tuple[int, str, tuple[str, ...]]
 
 
@@ -131,7 +133,10 @@ def _records(nodes: list[ast.AST]) -> list[Import]:
 
 
 def _statements(tree: ast.Module) -> list[ast.stmt]:
-    """Every statement of a module, nested ones too (function, class, ``if``, ``try``, ``with``, loop and ``match`` bodies)."""
+    """Every statement of a module, nested ones too.
+
+    Function, class, ``if``, ``try``, ``with``, loop and ``match`` bodies included.
+    """
     out: list[ast.stmt] = []
     todo: list[ast.AST] = [tree]
     while todo:
@@ -159,7 +164,10 @@ def scan_full(source: bytes, filename: str = "<source>") -> list[Import]:
 
 
 def _statement_end(source: bytes, begin: int) -> int:
-    """Where the logical line starting at ``begin`` ends: its brackets closed, its last line not ending in a backslash."""
+    """Where the logical line starting at ``begin`` ends.
+
+    That is: its brackets closed, its last line not ending in a backslash.
+    """
     end = begin
     while True:
         end = source.find(b"\n", end)
@@ -172,11 +180,12 @@ def _statement_end(source: bytes, begin: int) -> int:
 
 
 def scan_fast(source: bytes) -> list[Import] | None:
-    """The imports of a module's source from its import statements alone (over 10x faster than :func:`scan_full`), or None.
+    """The imports of a module's source from its import statements alone, or None.
 
-    Finds each word ``import``: one that is a line's first word, or follows
-    ``from <module>`` at the start of its line, begins a statement, which is
-    parsed with its bracketed or backslash continuation lines. Any other is
+    Parses only the import statements, not the whole file as :func:`scan_full`
+    does. Finds each word ``import``: one that is a line's first word, or
+    follows ``from <module>`` at the start of its line, begins a statement,
+    which is parsed with its bracketed or backslash continuation lines. Any other is
     prose (a docstring's or a comment's "slow to import"), unless it could be
     a statement's keyword after all: after a ``:`` or ``;`` (``if x: import
     y``), after the word ``from`` elsewhere on its line, or at the start of a
@@ -193,7 +202,8 @@ def scan_fast(source: bytes) -> list[Import] | None:
     at = source.find(b"import")
     while at >= 0:
         after = at + len(b"import")
-        is_word = (at == 0 or source[at - 1] not in _WORD_BYTES) and (after == len(source) or source[after] not in _WORD_BYTES)
+        is_word = ((at == 0 or source[at - 1] not in _WORD_BYTES)
+                   and (after == len(source) or source[after] not in _WORD_BYTES))
         if is_word and at >= done:
             line = source.rfind(b"\n", 0, at) + 1
             before = source[line:at].strip()
@@ -353,7 +363,10 @@ LIBRARIES = ("numpy", "scipy", "numba", "pandas", "pyarrow", "scikit-fda", "scik
 
 @lru_cache(maxsize=1)
 def library_versions() -> dict[str, str]:
-    """The installed version of each of :data:`LIBRARIES` (``"absent"`` for one not installed), read once per process."""
+    """The installed version of each of :data:`LIBRARIES`, read once per process.
+
+    ``"absent"`` for one not installed.
+    """
     versions = {}
     for name in LIBRARIES:
         try:

@@ -52,7 +52,7 @@ class RunContext:
     resume_dir: Path | None = None
 
     @classmethod
-    def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
+    def from_config(cls, cfg: Any, run_dir: str | Path) -> RunContext:
         root = Path(cfg.paths.root).expanduser().resolve()
 
         def under_root(p: str) -> Path:
@@ -81,7 +81,7 @@ class RunContext:
         except KeyError:
             raise KeyError(f"no output folder of stage {stage!r} in this run context") from None
 
-    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> "RunContext":
+    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> RunContext:
         """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
         return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.vocabulary.errors import TrackingError
 
-_PREFETCHED: "Sidecar | None" = None
+_PREFETCHED: Sidecar | None = None
 
 
 def prefetch() -> None:
@@ -34,7 +34,7 @@ def prefetch() -> None:
         _PREFETCHED = Sidecar()
 
 
-def take() -> "Sidecar":
+def take() -> Sidecar:
     """The prefetched helper process, or a new one."""
     global _PREFETCHED
     sidecar, _PREFETCHED = _PREFETCHED, None

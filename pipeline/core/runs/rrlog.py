@@ -58,7 +58,9 @@ def run_recording_id(outputs: Mapping[str, str], rerun: Mapping[str, Any]) -> st
 
 
 def set_run(recording_id: str | None) -> str | None:
-    """Make every recording opened (or linked) from now on part of the recording ``recording_id`` (None: one id per file name).
+    """Make every recording opened (or linked) from now on part of the recording ``recording_id``.
+
+    None: one id per file name.
 
     The runner calls it once per run with :func:`run_recording_id`, so all
     stages' files open in the viewer as one recording. Returns the id.
@@ -84,7 +86,8 @@ def trial_entity(subject: int, task: int, rep: int, stage: str | None = None) ->
 
 
 @contextmanager
-def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
+def recording(path: str | Path, application_id: str = APPLICATION_ID,
+              blueprint: rrb.Blueprint | None = None) -> Iterator[rr.RecordingStream]:
     """Open a recording that is saved to ``path`` when the block ends.
 
     The file is written under a temporary name and renamed when complete, so
@@ -104,7 +107,8 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID, blueprint:
     """
     import rerun as rr
     path = Path(path)
-    rec = rr.RecordingStream(application_id, recording_id=_run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name)))
+    recording_id = _run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name))
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
     with atomic_path(path) as tmp:
         rec.save(tmp, default_blueprint=blueprint)
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -245,8 +249,10 @@ def recording_stamp(path: str | Path) -> tuple[str, str] | None:
     return (stores[0].application_id, stores[0].recording_id) if stores else None
 
 
-def _stored_blueprint(chunks: Any) -> "rrb.Blueprint":
-    """A blueprint read back from a file: its chunks re-sent as they are (the file's default layout, for :func:`restamp`).
+def _stored_blueprint(chunks: Any) -> rrb.Blueprint:
+    """A blueprint read back from a file: its chunks re-sent as they are.
+
+    The file's default layout, for :func:`restamp`.
 
     ``chunks`` is a ``rerun.chunk.LazyChunkStream`` of the file's blueprint
     store. The class is made here because its base class is the SDK's, which
@@ -255,7 +261,7 @@ def _stored_blueprint(chunks: Any) -> "rrb.Blueprint":
     import rerun.blueprint as rrb
 
     class StoredBlueprint(rrb.Blueprint):
-        def _log_to_stream(self, stream: "rr.RecordingStream") -> None:
+        def _log_to_stream(self, stream: rr.RecordingStream) -> None:
             stream.send_chunks(chunks)
 
     return StoredBlueprint()

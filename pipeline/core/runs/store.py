@@ -159,7 +159,8 @@ def point_alias(output: StageOutput, alias: str) -> Path:
     link = output.folder.parent / alias
     if link.exists() and not link.is_symlink():
         aside = move_aside(link)
-        log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s", link, output.stage, aside)
+        log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s",
+                    link, output.stage, aside)
     tmp = link.with_name(temporary_name(alias))
     os.symlink(output.key, tmp)
     os.replace(tmp, link)

@@ -120,8 +120,9 @@ def _plan(folder: Path) -> dict[str, float]:
                 ["status", "success", "M", "min_distance_mm", "obstacles", "runtime_s"])
     if df is None or not len(df):
         return {}
-    margins = [d - o[3] for ds, obs in zip(df.min_distance_mm, df.obstacles) if ds is not None and obs is not None
-               for d, o in zip(ds, obs)]
+    # One distance per obstacle; a row that failed before its motion was planned has the obstacles but no distances.
+    margins = [d - o[3] for ds, obs in zip(df.min_distance_mm, df.obstacles, strict=True)
+               if ds is not None and obs is not None and len(ds) for d, o in zip(ds, obs, strict=True)]
     out = {"rows": float(len(df)), "ok": float((df.status == "ok").sum()), "success_rate": float(df.success.mean()),
            "M.mean": float(df.M.mean()), "M.max": float(df.M.max()), "runtime_s.mean": float(df.runtime_s.mean()),
            "runtime_s.sum": float(df.runtime_s.sum())}
@@ -294,7 +295,10 @@ class RunTracker:
         self._starts[name] = time.perf_counter()
 
     def on_start(self, also: Callable[[str], None]) -> Callable[[str], None]:
-        """The runner's ``on_start`` hook: open the store before the first stage, time each stage, then ``also(name)``."""
+        """The runner's ``on_start`` hook.
+
+        It opens the store before the first stage, times each stage, then calls ``also(name)``.
+        """
         def hook(name: str) -> None:
             self.open()
             self.stage_started(name)

@@ -108,7 +108,9 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
 
 def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: ClusterMarkerModel, mset: MarkerSet,
                        static_lab_mm: dict[str, np.ndarray], chest: ChestFrameConfig) -> dict[str, FunctionalCentre]:
-    """The subject's shoulder, elbow and wrist centres from its recorded motion (:mod:`pipeline.core.markers.functional_joints`).
+    """The subject's shoulder, elbow and wrist centres from its recorded motion.
+
+    See :mod:`pipeline.core.markers.functional_joints`.
 
     Every trial's upper-arm, forearm and hand clusters are fitted, in the trunk
     frame, to their positions in the static trial. The elbow is the point the
@@ -132,7 +134,7 @@ def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: Clu
     bounds = np.cumsum([0, *(len(cset.clusters[s]) for s in SUPPORTS)])
     (R_u, o_u), (R_f, o_f), (R_h, o_h) = (
         fast_kabsch_frames(data.markers_mm[:, a:b], np.array([at[n] for n in model.marker_names[a:b]]))
-        for a, b in zip(bounds[:-1], bounds[1:]))
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True))
     base = np.zeros_like(o_u) if data.base_motion is None else data.base_motion.offset_mm
     trunk_R = np.broadcast_to(np.eye(3), R_u.shape)
     return {

@@ -87,13 +87,13 @@ def key_columns(keys: Sequence[Sequence[int]], *, repeat: int | np.ndarray = 1, 
     k = np.asarray(keys, dtype=np.int64).reshape(len(keys), 3)
     return {
         name: np.tile(np.repeat(k[:, i], repeat), tile).astype(dtype)
-        for i, (name, dtype) in enumerate(zip(TRIAL_KEYS, _KEY_DTYPES))
+        for i, (name, dtype) in enumerate(zip(TRIAL_KEYS, _KEY_DTYPES, strict=True))
     }
 
 
 def keys_of_table(table: pa.Table) -> list[TrialKey]:
     """The key of every row of a table with the key columns."""
     cols = [table.column(c).to_numpy() for c in TRIAL_KEYS]
-    return [TrialKey(int(s), int(t), int(r)) for s, t, r in zip(*cols)]
+    return [TrialKey(int(s), int(t), int(r)) for s, t, r in zip(*cols, strict=True)]
 
 
