@@ -20,6 +20,7 @@ import re
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
+from typing import cast
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
@@ -190,7 +191,7 @@ def resolve_config(cfg: DictConfig | Config) -> Config:
     if isinstance(cfg, Config):
         return cfg
     check_known_keys(cfg)
-    return OmegaConf.to_object(cfg)
+    return cast(Config, OmegaConf.to_object(cfg))  # a node composed on the schema becomes its dataclass
 
 
 #: Hints for unknown keys that users reach for (the key they mean).
@@ -213,7 +214,7 @@ def check_known_keys(cfg: DictConfig) -> None:
             return
         names = [f.name for f in dataclasses.fields(schema)]
         for key in node:
-            full = f"{prefix}{key}"
+            full = f"{prefix}{key!s}"
             if key not in names:
                 close = difflib.get_close_matches(str(key), names, n=3, cutoff=0.6)
                 hint, words = KEY_HINTS.get(prefix.rstrip("."), ("", ()))

@@ -17,8 +17,19 @@ class Source(StrEnum):
     recorded = "recorded"  # imported from the recordings in dataset.recorded_dir, read through dataset.markerset
 
 
-#: The paper's task classes (Table 5), as a choice.
-TaskClass = StrEnum("TaskClass", {name: name for name in TASK_CLASSES})
+class TaskClass(StrEnum):
+    """The paper's task classes (Table 5), as a choice.
+
+    The members are :data:`~pipeline.core.vocabulary.tasks.TASK_CLASSES`, in order.
+    """
+
+    intransitive = "intransitive"
+    transitive = "transitive"
+    tool_mediated = "tool_mediated"
+
+
+if tuple(TaskClass) != TASK_CLASSES:  # one list of task classes: the choice names exactly those of the vocabulary
+    raise ImportError(f"TaskClass {[str(c) for c in TaskClass]} is not TASK_CLASSES {list(TASK_CLASSES)}")
 
 
 @dataclass

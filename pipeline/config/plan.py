@@ -196,11 +196,19 @@ class PlanConfig:
     # -- the selection ----------------------------------------------------------------------
     def tasks(self) -> list[Task]:
         """The tasks selected by ``plan.task``, in Table 1's order."""
-        return list(Task) if self.task == ALL else [_selected_task(self.task)]
+        if self.task == ALL:
+            return list(Task)
+        task = _selected_task(self.task)
+        assert task is not None  # __post_init__ checked it
+        return [task]
 
     def obstacle_counts(self) -> list[int]:
         """The obstacle counts selected by ``plan.obstacles``."""
-        return list(OBSTACLE_COUNTS) if self.obstacles == ALL else [_selected_count(self.obstacles)]
+        if self.obstacles == ALL:
+            return list(OBSTACLE_COUNTS)
+        count = _selected_count(self.obstacles)
+        assert count is not None  # __post_init__ checked it
+        return [count]
 
     def placements(self) -> list[Placement]:
         """The placements selected by ``plan.placement`` (``all``: paper, then on_free_path)."""
@@ -212,4 +220,6 @@ class PlanConfig:
 
     def window(self) -> BasisWindow | tuple[float, float]:
         """``plan.basis_window`` as a named window or ``(a, b)`` (checked at start-up)."""
-        return parse_basis_window(self.basis_window)
+        window = parse_basis_window(self.basis_window)
+        assert window is not None  # __post_init__ checked it
+        return window

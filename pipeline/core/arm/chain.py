@@ -44,14 +44,14 @@ __all__ = [
 ]
 
 
-def axis_rotation(axis: int, angle_rad: FloatArray) -> FloatArray:
+def axis_rotation(axis: int, angle_rad: float | FloatArray) -> FloatArray:
     """Right-handed rotation matrices about a coordinate axis.
 
     Parameters
     ----------
     axis : int
         0 for x, 1 for y, 2 for z.
-    angle_rad : array, shape (...)
+    angle_rad : float or array, shape (...)
         Rotation angles.
 
     Returns

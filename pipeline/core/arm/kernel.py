@@ -62,7 +62,7 @@ from __future__ import annotations
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit
@@ -70,6 +70,27 @@ from numba import types as nb_types
 from numba.extending import intrinsic
 
 from pipeline.core.arm.geometry import JOINT_AXIS, JOINT_CENTRE, N_JOINTS
+from pipeline.core.vocabulary.types import FloatArray, IntArray
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+# numba ships type hints but leaves its decorators unannotated; these names give them the types they have here.
+#: ``numba.njit(**options)``: a decorator whose dispatcher is called like the function it compiles.
+_njit: Callable[..., Callable[[Callable[..., Any]], Any]] = njit
+#: ``numba.extending.intrinsic``: here it makes :func:`_fma`, a three-float function callable from compiled code.
+_intrinsic: Callable[[Callable[..., Any]], Callable[[float, float, float], float]] = intrinsic
+
+
+def cached_njit(func: _F) -> _F:
+    """``numba.njit(cache=True)(func)``, typed as ``func``.
+
+    The dispatcher compiles ``func`` on its first call (or loads it from
+    numba's on-disk cache) and is called as ``func`` is, from numpy or from
+    other compiled code. The package's compiled helpers outside this kernel
+    (rigid fits, support counts, chest-plate residuals) use it too.
+    """
+    return cast(_F, _njit(cache=True)(func))
+
 
 _AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
 _JOINT_ORIGIN = np.asarray(JOINT_CENTRE, dtype=np.int64)
@@ -80,18 +101,23 @@ _OWN_ORIGIN = np.arange(N_JOINTS, dtype=np.int64)
 # ----------------------------------------------------------------------------- rotation composition (per flavour)
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):  # pragma: no cover - compiled
-    """``fma(a, b, c) = a * b + c`` with one rounding (LLVM's ``llvm.fma.f64``)."""
+@_intrinsic
+def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> tuple[Any, Callable[..., Any]]:  # pragma: no cover - compiled
+    """``fma(a, b, c) = a * b + c`` with one rounding (LLVM's ``llvm.fma.f64``).
+
+    Compiled code calls it with three floats; this body is numba's typing
+    function (the arguments are numba types) and returns the signature and
+    the code generator.
+    """
     sig = nb_types.float64(nb_types.float64, nb_types.float64, nb_types.float64)
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.fma(*args)
 
     return sig, codegen
 
 
-def _rot_right(R, axis, angle, out):  # pragma: no cover - compiled
+def _rot_right(R: FloatArray, axis: int, angle: float, out: FloatArray) -> None:  # pragma: no cover - compiled
     """out = R @ Rot(axis, angle) (3x3), right-handed rotation about a local axis.
 
     Two products per mixed entry, each rounded on its own (EXACT).
@@ -114,7 +140,7 @@ def _rot_right(R, axis, angle, out):  # pragma: no cover - compiled
             out[i, 2] = r2
 
 
-def _rot_entry(axis, k, j, c, s):  # pragma: no cover - compiled
+def _rot_entry(axis: int, k: int, j: int, c: float, s: float) -> float:  # pragma: no cover - compiled
     """Entry (k, j) of Rot(axis, angle) as :func:`pipeline.core.arm.chain.axis_rotation` writes it (-s, not -1 * s)."""
     if k == axis or j == axis:
         return 1.0 if k == j else 0.0
@@ -123,7 +149,7 @@ def _rot_entry(axis, k, j, c, s):  # pragma: no cover - compiled
     return -s if k == (axis + 1) % 3 else s
 
 
-def _rot_right_matmul(R, axis, angle, out):  # pragma: no cover - compiled
+def _rot_right_matmul(R: FloatArray, axis: int, angle: float, out: FloatArray) -> None:  # pragma: no cover - compiled
     """out = R @ Rot(axis, angle) rounded as numpy's ``R @ axis_rotation(axis, angle)`` (FMA).
 
     The full 3x3 product with the rotation's explicit 0, 1 and -s entries,
@@ -146,7 +172,7 @@ def _rot_right_matmul(R, axis, angle, out):  # pragma: no cover - compiled
 # The name _rot_right and the other kernel functions' names are bound per flavour by _compile.
 
 
-def _rotations(q, work):  # pragma: no cover - compiled
+def _rotations(q: FloatArray, work: FloatArray) -> None:  # pragma: no cover - compiled
     """work[k] = rotation after the first k joints, shape (8, 3, 3), for q of shape (7,)."""
     for i in range(3):
         for j in range(3):
@@ -155,7 +181,8 @@ def _rotations(q, work):  # pragma: no cover - compiled
         _rot_right(work[k], _AXIS[k], q[k], work[k + 1])
 
 
-def _joint_origins(work, l_ua, l_fa, t, origins):  # pragma: no cover - compiled
+def _joint_origins(work: FloatArray, l_ua: float, l_fa: float, t: FloatArray,
+                   origins: FloatArray) -> None:  # pragma: no cover - compiled
     """Shoulder, elbow and wrist centres (3, 3) from the cumulative rotations."""
     for i in range(3):
         origins[0, i] = t[i]
@@ -163,7 +190,7 @@ def _joint_origins(work, l_ua, l_fa, t, origins):  # pragma: no cover - compiled
         origins[2, i] = origins[1, i] + l_fa * work[5, i, 1]
 
 
-def _joint_axes(work, axes):  # pragma: no cover - compiled
+def _joint_axes(work: FloatArray, axes: FloatArray) -> None:  # pragma: no cover - compiled
     """World axis of each joint (7, 3): the rotation before it applied to its local axis."""
     for j in range(7):
         ax = _AXIS[j]
@@ -172,7 +199,8 @@ def _joint_axes(work, axes):  # pragma: no cover - compiled
         axes[j, 2] = work[j, 2, ax]
 
 
-def _lever_columns(axes, origins, origin_of, p0, p1, p2, n_joints, J, m):  # pragma: no cover - compiled
+def _lever_columns(axes: FloatArray, origins: FloatArray, origin_of: IntArray, p0: float, p1: float, p2: float,
+                   n_joints: int, J: FloatArray, m: int) -> None:  # pragma: no cover - compiled
     """J[m, :, j] = a_j x (p - o_j) for the first ``n_joints`` joints (axis times lever arm).
 
     ``origins[origin_of[j]]`` is a point on joint j's axis; the other columns
@@ -188,7 +216,8 @@ def _lever_columns(axes, origins, origin_of, p0, p1, p2, n_joints, J, m):  # pra
         J[m, 2, j] = axes[j, 0] * d1 - axes[j, 1] * d0
 
 
-def _arm_points(work, origins, l_h, points):  # pragma: no cover - compiled
+def _arm_points(work: FloatArray, origins: FloatArray, l_h: float,
+                points: FloatArray) -> None:  # pragma: no cover - compiled
     """Shoulder, elbow, wrist and hand centre (4, 3): the joint centres, then the hand."""
     for r in range(3):
         points[0, r] = origins[0, r]
@@ -197,7 +226,8 @@ def _arm_points(work, origins, l_h, points):  # pragma: no cover - compiled
         points[3, r] = origins[2, r] + l_h * work[7, r, 1]
 
 
-def _arm_pose(q, l_ua, l_fa, l_h, t, work, origins, axes, points):  # pragma: no cover - compiled
+def _arm_pose(q: FloatArray, l_ua: float, l_fa: float, l_h: float, t: FloatArray, work: FloatArray,
+              origins: FloatArray, axes: FloatArray, points: FloatArray) -> None:  # pragma: no cover - compiled
     """Rotations, joint centres, joint axes and arm points (4, 3) of one pose into the workspaces."""
     _rotations(q, work)
     _joint_origins(work, l_ua, l_fa, t, origins)
@@ -205,7 +235,9 @@ def _arm_pose(q, l_ua, l_fa, l_h, t, work, origins, axes, points):  # pragma: no
     _arm_points(work, origins, l_h, points)
 
 
-def _attached_points(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, want_jac):  # pragma: no cover
+def _attached_points(q: FloatArray, seg: IntArray, local: FloatArray, l_ua: float, l_fa: float, t: FloatArray,
+                     work: FloatArray, origins: FloatArray, axes: FloatArray, pos: FloatArray, J: FloatArray,
+                     want_jac: bool) -> None:  # pragma: no cover - compiled
     """Points rigidly attached to segments (m, 3) and, if ``want_jac``, d points / dq (m, 3, 7) at one pose.
 
     Point m sits at ``local[m]`` in the frame of segment ``seg[m]`` (0 upper
@@ -231,14 +263,16 @@ def _attached_points(q, seg, local, l_ua, l_fa, t, work, origins, axes, pos, J, 
             _lever_columns(axes, origins, _JOINT_ORIGIN, p0, p1, p2, f, J, m)
 
 
-def _attached_points_batch(q, seg, local, l_ua, l_fa, t, pos, J):  # pragma: no cover - compiled
+def _attached_points_batch(q: FloatArray, seg: IntArray, local: FloatArray, l_ua: float, l_fa: float, t: FloatArray,
+                           pos: FloatArray, J: FloatArray) -> None:  # pragma: no cover - compiled
     """:func:`_attached_points` for q (n, 7): pos (n, m, 3), J (n, m, 3, 7) zero-initialised."""
     work, origins, axes = workspace()
     for k in range(q.shape[0]):
         _attached_points(q[k], seg, local, l_ua, l_fa, t, work, origins, axes, pos[k], J[k], True)
 
 
-def _pose_batch(q, l_ua, l_fa, l_h, t, points, frames, axes):  # pragma: no cover - compiled
+def _pose_batch(q: FloatArray, l_ua: float, l_fa: float, l_h: float, t: FloatArray, points: FloatArray,
+                frames: FloatArray, axes: FloatArray) -> None:  # pragma: no cover - compiled
     """Arm points (n, 4, 3), segment frames (n, 3, 3, 3) and joint axes (n, 7, 3) for q (n, 7)."""
     work, origins, _ = workspace()
     for k in range(q.shape[0]):
@@ -249,7 +283,8 @@ def _pose_batch(q, l_ua, l_fa, l_h, t, points, frames, axes):  # pragma: no cove
                     frames[k, s, i, j] = work[3 + 2 * s, i, j]
 
 
-def _arm_points_jacobian_batch(q, l_ua, l_fa, l_h, t, points, J):  # pragma: no cover - compiled
+def _arm_points_jacobian_batch(q: FloatArray, l_ua: float, l_fa: float, l_h: float, t: FloatArray,
+                               points: FloatArray, J: FloatArray) -> None:  # pragma: no cover - compiled
     """Arm points (n, 4, 3) and their Jacobians (n, 4, 3, 7), J zero-initialised."""
     work, origins, axes = workspace()
     for k in range(q.shape[0]):
@@ -259,7 +294,8 @@ def _arm_points_jacobian_batch(q, l_ua, l_fa, l_h, t, points, J):  # pragma: no 
                            2 * p + 1, J[k], p)
 
 
-def _lever_jacobian_batch(axes, origins, points, n_joints, J):  # pragma: no cover - compiled
+def _lever_jacobian_batch(axes: FloatArray, origins: FloatArray, points: FloatArray, n_joints: int,
+                          J: FloatArray) -> None:  # pragma: no cover - compiled
     """J[k, m, :, j] = a_kj x (p_km - o_kj), j < n_joints; axes, origins (n, 7, 3), points (n, m, 3)."""
     for k in range(points.shape[0]):
         for m in range(points.shape[1]):
@@ -267,8 +303,8 @@ def _lever_jacobian_batch(axes, origins, points, n_joints, J):  # pragma: no cov
                            n_joints, J[k], m)
 
 
-@njit(cache=True)
-def workspace():  # pragma: no cover - compiled
+@cached_njit
+def workspace() -> tuple[FloatArray, FloatArray, FloatArray]:  # pragma: no cover - compiled
     """Workspaces of one pose: rotations ``work`` (8, 3, 3), joint centres (3, 3), joint axes (7, 3)."""
     return np.empty((8, 3, 3)), np.empty((3, 3)), np.empty((7, 3))
 
@@ -314,13 +350,13 @@ class Kernel:
     """
 
     name: str
-    rotations: Any
-    joint_origins: Any
-    attached_points: Any
-    attached_points_batch: Any
-    pose_batch: Any
-    arm_points_jacobian_batch: Any
-    lever_jacobian_batch: Any
+    rotations: Callable[..., None]
+    joint_origins: Callable[..., None]
+    attached_points: Callable[..., None]
+    attached_points_batch: Callable[..., None]
+    pose_batch: Callable[..., None]
+    arm_points_jacobian_batch: Callable[..., None]
+    lever_jacobian_batch: Callable[..., None]
 
 
 def _clone(func: Callable[..., Any], namespace: dict[str, Any], flavour: str) -> Callable[..., Any]:
@@ -340,7 +376,7 @@ def _compile(name: str, matmul: bool) -> Kernel:
     compiled = {}
     for func, options in _KERNEL_SOURCE:
         source = _rot_right_matmul if (matmul and func is _rot_right) else func
-        dispatcher = njit(cache=True, **options)(_clone(source, namespace, name))
+        dispatcher = _njit(cache=True, **options)(_clone(source, namespace, name))
         namespace[func.__name__] = dispatcher  # calls inside the flavour resolve to the flavour
         compiled[func.__name__.lstrip("_")] = dispatcher
     return Kernel(name=name, **{f: compiled[f] for f in Kernel.__dataclass_fields__ if f != "name"})
@@ -360,5 +396,6 @@ __all__ = [
     "EXACT",
     "FMA",
     "Kernel",
+    "cached_njit",
     "workspace",
 ]

@@ -51,7 +51,7 @@ SCHEMA = pa.schema(
 )
 
 
-def _record(row: Any) -> dict:
+def _record(row: Any) -> dict[str, Any]:
     """A calibrated subject as a table row.
 
     ``row`` has the attributes ``subject``, ``params`` (shape (14,)), ``at_bounds``

@@ -88,7 +88,7 @@ def evaluate_folder(run_dir: Path) -> Path:
     return Path(run_dir) / EVALUATE_FOLDER
 
 
-def results_table(rows: Sequence[dict]) -> pa.Table:
+def results_table(rows: Sequence[dict[str, Any]]) -> pa.Table:
     """Result rows (dicts with the columns of :data:`RESULTS_SCHEMA`) as an Arrow table."""
     return pa.Table.from_pylist(list(rows), schema=RESULTS_SCHEMA)
 

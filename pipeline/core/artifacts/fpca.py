@@ -30,7 +30,8 @@ from pipeline.core.artifacts.manifest import (
     write_manifest,
 )
 from pipeline.core.io.files import read_table, write_table
-from pipeline.core.motion.records import FunctionalBasis, TrialScores
+from pipeline.core.motion.records import FunctionalBasis as FunctionalBasis  # re-exported: the record read and written
+from pipeline.core.motion.records import TrialScores as TrialScores  # re-exported: the record read and written
 from pipeline.core.vocabulary.errors import DataError
 from pipeline.core.vocabulary.trials import (
     TRIAL_FIELDS,

@@ -172,6 +172,7 @@ class NormalizedSink:
 
     def _flush(self, n_trials: int) -> None:
         """Write the first ``n_trials`` pending trials as one row group."""
+        assert self._n_samples is not None  # set by the first write, which is what made trials pending
         rows = n_trials * self._n_samples
         # One chunk per column, as a table written whole would hand the writer.
         pending = pa.concat_tables(self._pending)
@@ -302,10 +303,11 @@ def read_normalized(processed_dir: Path, subjects: Collection[int] | None = None
             per_trial[name][at:at + sel.size] = table.column(name).to_numpy(zero_copy_only=False).reshape(n, k)[sel, 0]
         kept_keys.extend(TrialKey(*(int(v) for v in row)) for row in keys[sel])
     _check_finite(path, kept_keys, curves)
+    assert t_norm is not None  # k is set, so some row group held rows
     return NormalizedCurves(keys=kept_keys, t_norm=t_norm, curves=curves, **per_trial)
 
 
-def _trials_in_order(keys: np.ndarray, sample: np.ndarray, k: int, last: tuple | None) -> bool:
+def _trials_in_order(keys: np.ndarray, sample: np.ndarray, k: int, last: tuple[int, ...] | None) -> bool:
     """The rows (keys (n, 3), sample (n,)) are whole trials of ``k`` samples 0..k-1, trials in increasing key order."""
     n = sample.size
     if n % k:
@@ -351,6 +353,7 @@ def _read_sorted(path: Path, manifest: Manifest, subjects: Collection[int] | Non
     _check_finite(path, kept, curves)
 
     def per_trial(name: str) -> FloatArray:
-        return table.column(name).to_numpy(zero_copy_only=False).reshape(n, k)[sel, 0].astype(float)
+        values: FloatArray = table.column(name).to_numpy(zero_copy_only=False).reshape(n, k)[sel, 0].astype(float)
+        return values
 
     return NormalizedCurves(keys=kept, t_norm=t_norm, curves=curves, **{name: per_trial(name) for name in PER_TRIAL})

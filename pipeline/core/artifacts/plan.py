@@ -26,7 +26,7 @@ from pipeline.core.artifacts.manifest import (
     write_manifest,
 )
 from pipeline.core.io.files import read_table, write_table
-from pipeline.core.motion.records import PlanResult
+from pipeline.core.motion.records import PlanResult as PlanResult  # re-exported: the record of a results row
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS, POSITION_COLUMNS
 
 PLAN_FOLDER = "plan"

@@ -187,7 +187,7 @@ def read_manifest(raw_dir: Path) -> dict[str, Any]:
     if not path.exists():
         raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); "
                                 "run `python -m pipeline +stage=synth` first")
-    manifest = read_json(path)
+    manifest: dict[str, Any] = read_json(path)
     if manifest.get("format") != FORMAT:
         raise DataError(f"{path}: unknown dataset format {manifest.get('format')!r} (expected {FORMAT!r})")
     return manifest
@@ -214,7 +214,7 @@ def read_subject_trials(
     manifest = read_manifest(raw_dir)
     names = tuple(manifest["arm_markers"]) + tuple(manifest["chest_markers"])
     path = raw_dir / MARKERS_FILE
-    filters = [("subject", "=", subject)]
+    filters: list[tuple[str, str, Any]] = [("subject", "=", subject)]
     if tasks is not None:
         filters.append(("task", "in", list(tasks)))
     table = read_table(path, filters=filters, producer="synth")

@@ -13,6 +13,7 @@ import logging
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 
@@ -43,7 +44,7 @@ class Rejections:
     """Rejections collected by a stage, logged as they come and written at the end."""
 
     stage: str
-    rows: list[dict] = field(default_factory=list)
+    rows: list[dict[str, Any]] = field(default_factory=list)
 
     def add(self, what: int | TrialKey, reason: str, detail: str | None = None,
             logger: logging.Logger | None = None) -> None:

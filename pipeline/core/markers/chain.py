@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from pipeline.core.arm.geometry import N_JOINTS, as_joint_array
-from pipeline.core.arm.kernel import EXACT
+from pipeline.core.arm.kernel import EXACT, cached_njit
 from pipeline.core.markers.models import SUPPORTS, MarkerModel
 from pipeline.core.markers.rigid import kabsch_frames
 from pipeline.core.vocabulary.types import BoolArray, FloatArray, IntArray
@@ -158,8 +157,8 @@ def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatA
     return np.clip(q, lower, upper)
 
 
-@njit(cache=True)
-def _support_counts(y, seg, out):  # pragma: no cover - compiled
+@cached_njit
+def _support_counts(y: FloatArray, seg: IntArray, out: IntArray) -> None:  # pragma: no cover - compiled
     """out[k, g] = visible markers of support g in frame k."""
     for k in range(y.shape[0]):
         for g in range(3):
@@ -178,4 +177,5 @@ def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> IntArray:
 
 def full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> BoolArray:
     """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
-    return np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+    full: BoolArray = np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+    return full

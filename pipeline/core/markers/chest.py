@@ -21,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pipeline.core.arm.kernel import cached_njit
 from pipeline.core.markers.models import CHEST_LAYOUT_MM
 from pipeline.core.markers.rigid import (
     bridge_pose_gaps,
@@ -59,8 +59,8 @@ class ChestFit:
     n_outliers: int
 
 
-@njit(cache=True)
-def _layout_distances(chest, layout, R, o, out):
+@cached_njit
+def _layout_distances(chest: FloatArray, layout: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) -> None:
     """out[k, j] = |chest[k, j] - (R[k] layout[j] + o[k])| (NaN propagates)."""
     for k in range(chest.shape[0]):
         for j in range(chest.shape[1]):

@@ -42,6 +42,7 @@ cluster.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -121,7 +122,7 @@ class ClusterMarkerModel(RigidSupportMarkerModel):
         As :class:`~pipeline.core.markers.models.RigidSupportMarkerModel`.
     """
 
-    def __init__(self, *, shoulder_cluster: ShoulderCluster | None = None, **kwargs) -> None:
+    def __init__(self, *, shoulder_cluster: ShoulderCluster | None = None, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.shoulder_cluster = shoulder_cluster
 

@@ -73,7 +73,9 @@ class FunctionalCentre:
 
 
 def _mismatch(A: FloatArray, r: FloatArray, p: FloatArray) -> FloatArray:
-    return np.linalg.norm(A @ p - r, axis=1)
+    """Per frame, the distance between the two segments' copies of ``p``: ``|A_k p - r_k|``, shape (n,) mm."""
+    distance: FloatArray = np.linalg.norm(A @ p - r, axis=1)
+    return distance
 
 
 def shared_point(R_a: FloatArray, o_a_mm: FloatArray, R_b: FloatArray, o_b_mm: FloatArray, prior_mm: FloatArray,

@@ -65,7 +65,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import yaml
@@ -141,10 +141,10 @@ class Segment:
 class FilePatterns:
     """How file names map to trials (module docstring, ``files``)."""
 
-    trial: re.Pattern
-    static: re.Pattern | None = None
+    trial: re.Pattern[str]
+    static: re.Pattern[str] | None = None
     keep: dict[str, str] = field(default_factory=dict)
-    ignore: tuple[re.Pattern, ...] = ()
+    ignore: tuple[re.Pattern[str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -346,9 +346,12 @@ class MarkerSet:
             that replace the landmark estimates (functional centres).
         """
         if self.model.kind == ModelKind.rigid_support:
+            layouts = {s: self.segments[s].layout_mm for s in SUPPORTS}
+            # A rigid_support set has every layout: the parser requires them (and trunk.kind plate).
+            assert self.trunk.layout_mm is not None and all(v is not None for v in layouts.values())
             return RigidSupportMarkerModel(
                 hand_length_mm=hand_length_mm,
-                layouts_mm={s: self.segments[s].layout_mm for s in SUPPORTS},
+                layouts_mm={s: v for s, v in layouts.items() if v is not None},
                 nominal_params=self.model.nominal_params,
                 marker_names=self.model_markers,
                 reference_names=self.trunk.markers,
@@ -447,11 +450,11 @@ class _Parser:
     def __init__(self, source: str) -> None:
         self.source = source
 
-    def fail(self, key: str, what: str) -> None:
+    def fail(self, key: str, what: str) -> NoReturn:
         raise ConfigError(f"{self.source}: {key}: {what}")
 
     def mapping(self, value: Any, key: str, allowed: tuple[str, ...] | None = None,
-                required: tuple[str, ...] = ()) -> dict:
+                required: tuple[str, ...] = ()) -> dict[Any, Any]:
         if not isinstance(value, dict):
             self.fail(key, f"must be a mapping, got {type(value).__name__} {value!r:.60}")
         if allowed is not None:
@@ -482,7 +485,7 @@ class _Parser:
             self.fail(key, f"must be {n} rows of 3 finite numbers (mm), one per marker, got {value!r:.80}")
         return array
 
-    def regex(self, value: Any, key: str, groups: tuple[str, ...]) -> re.Pattern:
+    def regex(self, value: Any, key: str, groups: tuple[str, ...]) -> re.Pattern[str]:
         if not isinstance(value, str) or not value:
             self.fail(key, f"must be a regular expression (a string), got {value!r}")
         try:

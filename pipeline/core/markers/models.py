@@ -99,11 +99,14 @@ class MarkerModel(ABC):
         The markers the shoulder centre follows frame by frame
         (:mod:`pipeline.core.markers.shoulder`); None: the shoulder is fixed in
         the trunk frame (the paper's model).
+    support_slices : dict of str to slice
+        The markers of each support (:data:`SUPPORTS`) in the model's output.
     """
 
     marker_names: tuple[str, ...]
     param_names: tuple[str, ...]
     nominal_params: FloatArray
+    support_slices: dict[str, slice]
     shoulder_cluster: ShoulderCluster | None = None
 
     @property

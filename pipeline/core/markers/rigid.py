@@ -11,10 +11,10 @@ short runs of frames without a fit.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from scipy.spatial.transform import Rotation, Slerp
 
-from pipeline.core.vocabulary.types import FloatArray
+from pipeline.core.arm.kernel import cached_njit
+from pipeline.core.vocabulary.types import BoolArray, FloatArray
 
 
 def kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -80,11 +80,13 @@ def to_body_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> Flo
     array, shape (n, m, 3)
         ``R^T (x - o)`` per frame.
     """
-    return np.einsum("nji,nmj->nmi", R, points_mm - o_mm[:, None, :])
+    body: FloatArray = np.einsum("nji,nmj->nmi", R, points_mm - o_mm[:, None, :])
+    return body
 
 
-@njit(cache=True)
-def _polar_rotations(X, W, R_out, o_out, ok_out):
+@cached_njit
+def _polar_rotations(X: FloatArray, W: FloatArray, R_out: FloatArray, o_out: FloatArray,
+                     ok_out: np.ndarray) -> None:
     """Rigid fits of a layout to each frame through the polar decomposition.
 
     For each frame the cross-covariance ``A = sum w (y - y_mean)(x - x_mean)^T``
@@ -202,8 +204,8 @@ def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[F
 
 
 
-@njit(cache=True)
-def _to_body(points, R, o, out):
+@cached_njit
+def _to_body(points: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) -> None:
     """out[k, j] = R[k]^T (points[k, j] - o[k]) (NaN propagates)."""
     for k in range(points.shape[0]):
         for j in range(points.shape[1]):
@@ -249,7 +251,7 @@ def moving_average(x: FloatArray, window: int) -> FloatArray:
 
 
 
-def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Fill runs of missing poses (NaN) up to ``max_gap_frames`` long.
 
     Inside a trial the rotation is slerped and the origin interpolated

@@ -63,12 +63,14 @@ def quadrature_weights(t: FloatArray) -> FloatArray:
 
     ``w @ f(t)`` approximates :math:`\\int f`. Shape (n,).
     """
-    return scipy.integrate.simpson(y=np.eye(t.size), x=t)
+    weights: FloatArray = scipy.integrate.simpson(y=np.eye(t.size), x=t)
+    return weights
 
 
 def time_average(curves: FloatArray, weights: FloatArray) -> FloatArray:
     """Eq. 6: time average of each curve on [0, 1] (``curves`` (..., n) -> (...))."""
-    return curves @ weights / weights.sum()
+    average: FloatArray = curves @ weights / weights.sum()
+    return average
 
 
 @dataclass(frozen=True)

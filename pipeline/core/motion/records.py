@@ -52,7 +52,7 @@ class FunctionalBasis:
 
     @property
     def n_components(self) -> int:
-        return self.components.shape[1]
+        return int(self.components.shape[1])
 
 
 @dataclass(frozen=True)

@@ -206,7 +206,8 @@ class BasisInterpolant:
                             + self.spline(uu, nu=1) * p3)
                 else:
                     raise ValueError(f"the minimum-jerk warp has derivatives of order 0-3, got {derivative}")
-        return vals.T.reshape(N_JOINTS, 1 + self.n_components, u.size)
+        G: FloatArray = vals.T.reshape(N_JOINTS, 1 + self.n_components, u.size)
+        return G
 
 
 def auto_window_end(basis: FunctionalBasis, *, prefer_full: float = 0.9) -> float:
@@ -236,7 +237,8 @@ def basis_speed_measure(basis: FunctionalBasis, u: FloatArray) -> FloatArray:
     d = BasisInterpolant.from_basis(basis, warp=TimeWarp.linear).evaluate(np.asarray(u, dtype=float), 1)
     s0 = np.linalg.norm(d[:, 0], axis=0)
     s1 = np.linalg.norm(d[:, 1], axis=0)
-    return s0 / max(float(s0.max()), 1e-300) + s1 / max(float(s1.max()), 1e-300)
+    measure: FloatArray = s0 / max(float(s0.max()), 1e-300) + s1 / max(float(s1.max()), 1e-300)
+    return measure
 
 
 def reach_window(
@@ -355,7 +357,8 @@ def evaluate_trajectory(design: FloatArray, q_bar: FloatArray, alpha: FloatArray
     q = design[:, 0] + np.einsum("jk,jkm->jm", alpha, design[:, 1 : 1 + M])
     if offset:
         q = q + np.asarray(q_bar, dtype=float)[:, None]
-    return q.T
+    trajectory: FloatArray = q.T
+    return trajectory
 
 
 @dataclass(frozen=True)

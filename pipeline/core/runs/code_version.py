@@ -66,6 +66,7 @@ import ast
 import hashlib
 import os
 import re
+from collections.abc import Sequence
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
@@ -117,7 +118,7 @@ def _literal_call(source: bytes) -> bool:
     return any(call.encode() + b"(" in source for call in _IMPORT_CALLS) and _LITERAL_CALL.search(source) is not None
 
 
-def _records(nodes: list[ast.AST]) -> list[Import]:
+def _records(nodes: Sequence[ast.AST]) -> list[Import]:
     out: list[Import] = []
     for node in nodes:
         if isinstance(node, ast.Import):
@@ -159,7 +160,7 @@ def scan_full(source: bytes, filename: str = "<source>") -> list[Import]:
         The source does not parse (naming ``filename``).
     """
     tree = ast.parse(source, filename=filename)
-    nodes: list[ast.AST] = list(ast.walk(tree)) if _literal_call(source) else _statements(tree)
+    nodes: Sequence[ast.AST] = list(ast.walk(tree)) if _literal_call(source) else _statements(tree)
     return _records(nodes)
 
 

@@ -210,6 +210,8 @@ def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
 
     ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
     """
+    subjects: list[int] | None
+    tasks: list[int] | None
     if (raw_dir / MANIFEST).exists():
         manifest = read_manifest(raw_dir)
         subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]

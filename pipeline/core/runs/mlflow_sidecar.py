@@ -20,9 +20,13 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
 
 from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.vocabulary.errors import TrackingError
+
+if TYPE_CHECKING:
+    from mlflow.tracking import MlflowClient
 
 _PREFETCHED: Sidecar | None = None
 
@@ -70,13 +74,13 @@ def _store_lock(uri: str) -> Iterator[None]:
         yield
 
 
-def open_client(uri: str, experiment: str):
+def open_client(uri: str, experiment: str) -> tuple[MlflowClient, str]:
     """An MLflow client on ``uri`` and the id of ``experiment`` (created if new); TrackingError if it fails."""
     with _store_lock(uri):
         return _open_client(uri, experiment)
 
 
-def _open_client(uri: str, experiment: str):
+def _open_client(uri: str, experiment: str) -> tuple[MlflowClient, str]:
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # an unreachable server fails at once
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     logging.getLogger("alembic").setLevel(logging.WARNING)
@@ -124,7 +128,13 @@ class Sidecar:
         self._answers: queue.Queue[str] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
 
+    @property
+    def _stdin(self) -> IO[str]:
+        assert self.proc.stdin is not None  # opened with stdin=PIPE
+        return self.proc.stdin
+
     def _read(self) -> None:
+        assert self.proc.stdout is not None  # opened with stdout=PIPE
         for line in self.proc.stdout:
             self._answers.put(line)
         self._answers.put("")  # the process ended
@@ -133,7 +143,7 @@ class Sidecar:
         """Tell the process which store to open (it answers ``ready`` once it has)."""
         self.send({"uri": uri, "experiment": experiment})
 
-    def answer(self, timeout_s: float) -> dict:
+    def answer(self, timeout_s: float) -> dict[str, Any]:
         """The next answer (JSON line), or an error when none comes within ``timeout_s``."""
         try:
             line = self._answers.get(timeout=timeout_s)
@@ -143,17 +153,18 @@ class Sidecar:
             self.stop()
             why = "ended without answering" if line == "" else f"gave no answer within {timeout_s:.0f} s"
             return {"ok": False, "error": f"the MLflow helper process {why}"}
-        return json.loads(line)
+        message: dict[str, Any] = json.loads(line)
+        return message
 
-    def send(self, message: dict) -> bool:
+    def send(self, message: dict[str, Any]) -> bool:
         try:
-            self.proc.stdin.write(json.dumps(message) + "\n")
-            self.proc.stdin.flush()
+            self._stdin.write(json.dumps(message) + "\n")
+            self._stdin.flush()
         except (BrokenPipeError, OSError):
             return False
         return True
 
-    def ask(self, message: dict, timeout_s: float) -> dict:
+    def ask(self, message: dict[str, Any], timeout_s: float) -> dict[str, Any]:
         if not self.send(message):
             return {"ok": False, "error": "the MLflow helper process is gone"}
         return self.answer(timeout_s)
@@ -163,12 +174,12 @@ class Sidecar:
         if self.proc.poll() is None:
             self.proc.kill()
         self.proc.wait()
-        self.proc.stdin.close()
+        self._stdin.close()
 
     def stop(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.close()
+                self._stdin.close()
                 self.proc.wait(timeout=10)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
@@ -192,7 +203,7 @@ def serve() -> None:
         print(json.dumps({"ok": False, "error": str(exc)}), flush=True)
         return
     print(json.dumps({"ok": True}), flush=True)
-    run_id = None
+    run_id: str | None = None
     for line in sys.stdin:
         msg = json.loads(line)
         try:
@@ -202,6 +213,7 @@ def serve() -> None:
                 client.log_batch(run_id, params=[Param(k, str(v)[:6000]) for k, v in msg["params"].items()])
                 print(json.dumps({"ok": True, "run_id": run_id}), flush=True)
             elif msg["cmd"] == "end":
+                assert run_id is not None  # the pipeline asks to end the run only once it has started
                 errors = []
                 try:
                     client.log_batch(run_id, metrics=[Metric(k, v, msg["stamp"], 0) for k, v in msg["metrics"].items()],

@@ -85,7 +85,7 @@ class StageOutput:
     root: Path
     stage: str
     key: str
-    description: dict
+    description: dict[str, Any]
     home: Path | None = None
 
     @property
@@ -128,12 +128,13 @@ class StageOutput:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
 
-    def read_description(self) -> dict:
+    def read_description(self) -> dict[str, Any]:
         """``output.json`` of a complete output."""
         path = self.folder / OUTPUT_FILE
         if not path.exists():
             raise DataError(f"{self.folder}: not a complete {self.stage} output (no {OUTPUT_FILE})")
-        return read_json(path)
+        description: dict[str, Any] = read_json(path)
+        return description
 
 
 def move_aside(path: Path) -> Path:

@@ -32,7 +32,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow.parquet as pq
 
@@ -47,6 +47,9 @@ from pipeline.core.runs import mlflow_sidecar
 from pipeline.core.runs.context import RUN_FILES
 from pipeline.core.runs.rrlog import current_recording_id
 from pipeline.core.vocabulary.errors import TrackingError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +81,7 @@ def tracking_uri(cfg: Any) -> str:
 # ---------------------------------------------------------------- metrics per stage
 
 
-def _table(path: Path, columns: list[str] | None = None):
+def _table(path: Path, columns: list[str] | None = None) -> pd.DataFrame | None:
     return pq.read_table(path, columns=columns).to_pandas() if path.exists() else None
 
 
@@ -225,7 +228,7 @@ class RunTracker:
     def __init__(self, cfg: Any, run_dir: str | Path, overrides: list[str]) -> None:
         self.enabled = bool(cfg.tracking.enabled)
         self.required = bool(cfg.tracking.required)
-        self.uri = tracking_uri(cfg) if self.enabled else None
+        self.uri: str | None = tracking_uri(cfg) if self.enabled else None
         self.experiment = str(cfg.tracking.experiment)
         self.run_dir = Path(run_dir)
         self.overrides = list(overrides)
@@ -237,7 +240,9 @@ class RunTracker:
         self._starts: dict[str, float] = {}
         self._t0 = time.perf_counter()
         self._requested = False
+        self._sidecar: mlflow_sidecar.Sidecar | None
         if self.enabled:
+            assert self.uri is not None  # set when enabled
             self._sidecar = mlflow_sidecar.take()
             self._sidecar.open(self.uri, self.experiment)
         else:
@@ -262,14 +267,16 @@ class RunTracker:
         """
         if not self.enabled or self._requested or self._sidecar is None:
             return
+        assert self.uri is not None  # set when enabled
         problem = check_store(self.uri)
         if problem:
             return self._fail(problem)
         params = dict(param_name(o) for o in self.overrides)
         params.update({f"setting.{k}": v for k, v in self.settings.items()})
         tags = {"run_dir": str(self.run_dir), "overrides": json.dumps(self.overrides)}
-        if current_recording_id() is not None:  # set by the runner before the first stage starts
-            tags["rerun.recording_id"] = current_recording_id()
+        recording_id = current_recording_id()  # set by the runner before the first stage starts
+        if recording_id is not None:
+            tags["rerun.recording_id"] = recording_id
         self._sidecar.send({"cmd": "start", "run_name": self.run_dir.name, "tags": tags,
                             "params": {k: str(v) for k, v in params.items()}})
         self._requested = True
@@ -279,6 +286,7 @@ class RunTracker:
         """Read the helper's answers to opening the store and starting the run (at the end of the run)."""
         if self.run_id is not None:
             return True
+        assert self._sidecar is not None  # close() returns early without one
         ready = self._sidecar.answer(OPEN_TIMEOUT_S)
         started = self._sidecar.answer(OPEN_TIMEOUT_S) if ready.get("ok") else ready
         if not started.get("ok"):

@@ -18,7 +18,6 @@ from pipeline.core.artifacts.raw import (
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.chest import arm_in_chest_frame
 from pipeline.core.markers.clusters import (
-    ClusterMarkerModel,
     landmark_centres,
     static_in_trunk,
 )
@@ -106,7 +105,7 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
         raise DataError(f"{path}, subject {subject}: {exc}") from exc
 
 
-def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: ClusterMarkerModel, mset: MarkerSet,
+def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: RigidSupportMarkerModel, mset: MarkerSet,
                        static_lab_mm: dict[str, np.ndarray], chest: ChestFrameConfig) -> dict[str, FunctionalCentre]:
     """The subject's shoulder, elbow and wrist centres from its recorded motion.
 
