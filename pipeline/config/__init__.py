@@ -267,4 +267,3 @@ __all__ = [
     "run_id",
     "scheduler_address_ok",
 ]
-

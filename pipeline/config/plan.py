@@ -53,7 +53,7 @@ class BasisWindow(StrEnum):
 
     full = "full"  # the paper: u in [0, 1]
     reach = "reach"  # motion onset to the end of the reach (trajectory.reach_window)
-    auto = "auto"  # the previous default: [0, b] (trajectory.auto_window_end)
+    auto = "auto"  # [0, b], b from trajectory.auto_window_end
 
 
 class TimeWarp(StrEnum):

@@ -13,7 +13,8 @@ import yaml
 def parse_yaml(text: str) -> Any:
     """``text`` parsed as YAML: the safe subset, by libyaml's C parser when PyYAML has it.
 
-    Same result as ``yaml.safe_load``, about 7x faster (synth's task scripts
-    are parsed on every start-up); errors are ``yaml.YAMLError`` as there.
+    Same result as ``yaml.safe_load``, and much faster than its pure-Python
+    loader (synth's task scripts are parsed on every start-up); errors are
+    ``yaml.YAMLError`` as there.
     """
     return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))

@@ -70,8 +70,6 @@ def axis_rotation(axis: int, angle_rad: float | FloatArray) -> FloatArray:
     return R
 
 
-
-
 @dataclass(frozen=True)
 class ArmPose:
     """Forward kinematics of a batch of poses.
@@ -79,10 +77,11 @@ class ArmPose:
     Attributes
     ----------
     points_mm : array, shape (n, 4, 3)
-        Shoulder, elbow, wrist and hand-centre positions (:data:`POINT_NAMES`).
+        Shoulder, elbow, wrist and hand-centre positions
+        (:data:`~pipeline.core.arm.geometry.POINT_NAMES`).
     frames : array, shape (n, 3, 3, 3)
-        Rotation of the upper-arm, forearm and hand frames (:data:`SEGMENT_NAMES`)
-        with respect to the base.
+        Rotation of the upper-arm, forearm and hand frames
+        (:data:`~pipeline.core.arm.geometry.SEGMENT_NAMES`) with respect to the base.
     joint_axes : array, shape (n, 7, 3)
         World direction of each joint's rotation axis.
     joint_origins_mm : array, shape (n, 7, 3)
@@ -96,18 +95,22 @@ class ArmPose:
 
     @property
     def shoulder_mm(self) -> FloatArray:
+        """Shoulder centres, shape (n, 3)."""
         return self.points_mm[:, 0]
 
     @property
     def elbow_mm(self) -> FloatArray:
+        """Elbow centres, shape (n, 3)."""
         return self.points_mm[:, 1]
 
     @property
     def wrist_mm(self) -> FloatArray:
+        """Wrist centres, shape (n, 3)."""
         return self.points_mm[:, 2]
 
     @property
     def hand_mm(self) -> FloatArray:
+        """Hand centres, shape (n, 3)."""
         return self.points_mm[:, 3]
 
 
@@ -182,7 +185,7 @@ def arm_points_jacobian(pose: ArmPose) -> FloatArray:
     Returns
     -------
     J : array, shape (n, 4, 3, 7)
-        In the order of :data:`POINT_NAMES` (the shoulder row is zero).
+        In the order of :data:`~pipeline.core.arm.geometry.POINT_NAMES` (the shoulder row is zero).
     """
     n = pose.points_mm.shape[0]
     J = np.zeros((n, 4, 3, N_JOINTS))
@@ -193,7 +196,9 @@ def arm_points_jacobian(pose: ArmPose) -> FloatArray:
 
 
 def points_and_jacobian(q_rad: FloatArray, geometry: ArmGeometry) -> tuple[FloatArray, FloatArray]:
-    """Arm points and their Jacobians for a batch of poses (:data:`EXACT` flavour; the planner's).
+    """Arm points and their Jacobians for a batch of poses (the planner's).
+
+    Computed by the :data:`~pipeline.core.arm.kernel.EXACT` flavour of the kernel.
 
     Parameters
     ----------

@@ -16,15 +16,12 @@ from pipeline.core.vocabulary.types import FloatArray
 N_JOINTS = 7
 
 
-
 # Local rotation axis of each joint (ARM_MODEL.md table): 0 = x, 1 = y, 2 = z.
 JOINT_AXIS = (1, 2, 0, 2, 1, 0, 2)
 
 
-
 #: Centre of each joint's axis: 0 shoulder, 1 elbow, 2 wrist.
 JOINT_CENTRE = (0, 0, 0, 1, 1, 2, 2)
-
 
 
 def as_joint_array(q_rad: FloatArray) -> FloatArray:
@@ -41,14 +38,12 @@ def as_joint_array(q_rad: FloatArray) -> FloatArray:
     return q
 
 
-#: Names of the arm's points, in the order of :attr:`ArmPose.points_mm`.
+#: Names of the arm's points, in the order of :attr:`pipeline.core.arm.chain.ArmPose.points_mm`.
 POINT_NAMES = ("shoulder", "elbow", "wrist", "hand")
 
 
-
-#: Segment frames, in the order of :attr:`ArmPose.frames`.
+#: Segment frames, in the order of :attr:`pipeline.core.arm.chain.ArmPose.frames`.
 SEGMENT_NAMES = ("upper_arm", "forearm", "hand")
-
 
 
 @dataclass(frozen=True)

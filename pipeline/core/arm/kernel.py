@@ -27,27 +27,29 @@ Flavours: one source, compiled twice
 The kernel's functions are written once, below, as plain Python, and
 :func:`_compile` compiles them into two flavours (:data:`EXACT`,
 :data:`FMA`) that differ only in floating-point rounding, both strict IEEE
-(no ``fastmath``: its contraction and reassociation made results depend on
-whether numba had just compiled the code or loaded it from its cache):
+(no ``fastmath``: its contraction and reassociation would make results
+depend on whether numba had just compiled the code or loaded it from its
+cache):
 
 * :data:`EXACT` - every product and sum rounded on its own: the EKF's hot
-  path (:mod:`pipeline.stages.identify.ekf`, ~530k frames/s on one core) and
-  the planner's potential and gradient (:func:`points_and_jacobian`).
+  path (:mod:`pipeline.stages.identify.ekf`) and the planner's potential and
+  gradient (through :func:`pipeline.core.arm.chain.points_and_jacobian`).
 * :data:`FMA` - strict IEEE, except that the rotation composition
   ``R Rot(axis, q)`` is :func:`_rot_right_matmul`: the full 3x3 product
   summed over ``k = 0, 1, 2`` with fused multiply-adds, which is how numpy's
   ``R @ axis_rotation(axis, q)`` rounds (numpy's matmul calls OpenBLAS's
   dgemm, whose kernels accumulate with FMA). The numpy API
   (:mod:`pipeline.core.arm.chain`: marker models, calibration, synthetic data,
-  the planner's sampled trajectories) computed its rotations that way, so it
-  keeps its results to the bit, now whatever BLAS is installed.
+  the planner's sampled trajectories) uses this flavour, so its rotations are
+  rounded as numpy's matmul on OpenBLAS rounds them, whatever BLAS is
+  installed.
 
-The flavours agree to ~1e-13 mm (tests check 1e-9 mm). IEEE ``+`` and ``*``
-are commutative, so operand order inside an expression does not change
-:data:`EXACT` or :data:`FMA`; what changes results in the last bits is where
-products are fused (FMA). The
-points, lever arms and cross products are the same source in every flavour;
-only the rotation step has a second (matmul-order) source.
+The flavours differ in the last bits only (the tests require agreement to
+1e-9 mm). IEEE ``+`` and ``*`` are commutative, so operand order inside an
+expression does not change :data:`EXACT` or :data:`FMA`; what changes
+results in the last bits is where products are fused (FMA). The points,
+lever arms and cross products are the same source in every flavour; only
+the rotation step has a second (matmul-order) source.
 
 How a flavour is compiled: every kernel function is cloned with its own
 globals, in which the names of the other kernel functions refer to the same
@@ -55,6 +57,12 @@ flavour's compiled versions, and its own ``__qualname__`` (so that numba's
 on-disk cache keeps the flavours apart; its cache key would not tell them
 apart otherwise), then ``njit``-ed. Compilation is lazy: a flavour's function is
 compiled (or loaded from the cache) on its first call.
+
+Typing: the kernel's source functions carry annotations for mypy (numba
+ignores them and infers the types from the arguments of each call). numba
+leaves its decorators unannotated, so :data:`_njit` and :data:`_intrinsic`
+give them their types here and :func:`cached_njit` is the typed form of
+``numba.njit(cache=True)`` that the package's other compiled helpers use.
 """
 
 from __future__ import annotations
@@ -386,10 +394,6 @@ def _compile(name: str, matmul: bool) -> Kernel:
 EXACT = _compile("exact", matmul=False)
 #: Strict IEEE with numpy/BLAS's fused rotation composition: the numpy API's.
 FMA = _compile("fma", matmul=True)
-
-
-
-
 
 
 __all__ = [

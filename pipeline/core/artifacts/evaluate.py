@@ -67,7 +67,7 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("speed_correlation", pa.float64()),  # Pearson r of the joint-speed-norm profiles
         pa.field("start_error_rad", pa.float64()),  # max over joints at the first sample
         pa.field("goal_error_rad", pa.float64()),  # ... at the last sample
-        pa.field("jerk_norm_rad", pa.float64()),  # core/humanlike.py, 1 ms time base
+        pa.field("jerk_norm_rad", pa.float64()),  # pipeline.core.motion.humanlike, 1 ms time base
         pa.field("log_dimensionless_jerk", pa.float64()),
         pa.field("sparc", pa.float64()),
         pa.field("speed_peaks", pa.int32()),  # peaks of the joint-speed norm

@@ -4,9 +4,9 @@ On disk, in ``data/processed/<dataset>/``:
 
 * ``joints/subject-NN.parquet``: one partition per subject, schema
   :data:`JOINTS`: ``subject, task, rep, frame, time_s, q1..q7`` (rad, never
-  NaN), ``n_markers`` used in the frame's update, ``quality_flags`` (bits
-  :data:`FLAG_NO_MARKER`, :data:`FLAG_SUPPORT_MISSING`, :data:`FLAG_CLAMPED`,
-  :data:`FLAG_UNCERTAIN`) and ``ok`` (False where :data:`FLAG_NO_MARKER` is
+  NaN), ``n_markers`` used in the frame's update, ``quality_flags`` (the
+  bits ``FLAG_*`` of :mod:`pipeline.core.vocabulary.columns`) and ``ok``
+  (False where :data:`~pipeline.core.vocabulary.columns.FLAG_NO_MARKER` is
   set); ``pyarrow.parquet.read_table(".../joints")`` reads them all;
 * ``joints.manifest.json``: the partitions and their row counts;
 * ``identify_trials.parquet``: per trial, the identification's quality

@@ -3,8 +3,9 @@
 ``<artifact file or folder>.manifest.json`` holds the artifact's name, its
 format version, the stage that wrote it, its row count and its rows per
 subject (and, for a folder, per partition file). A reader compares what it
-finds with it (:func:`check_manifest`): a missing partition, a truncated file
-or an older format is an error naming the file and the stage to rerun.
+finds with it (:func:`read_manifest`, :func:`check_rows`): a missing
+partition, a truncated file or an older format is an error naming the file
+and the stage to rerun.
 """
 
 from __future__ import annotations

@@ -188,6 +188,7 @@ class NormalizedSink:
 
     @property
     def rows(self) -> int:
+        """Rows written to the file so far (pending trials not included)."""
         return self._sink.rows
 
 

@@ -67,7 +67,7 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("duration_s", pa.float64()),
         pa.field("basis_window", pa.list_(pa.float64())),  # [a, b] of the basis time the motion spans
         pa.field("time_warp", pa.string()),  # linear | minjerk: how the motion's time maps onto the window
-        pa.field("jerk_norm_rad", pa.float64()),  # paper-style, 1 ms time base (humanlike.py)
+        pa.field("jerk_norm_rad", pa.float64()),  # paper-style, 1 ms time base (pipeline.core.motion.humanlike)
         pa.field("jerk_integral_rad2_s5", pa.float64()),
         pa.field("dimensionless_jerk", pa.float64()),
         pa.field("log_dimensionless_jerk", pa.float64()),
@@ -82,15 +82,14 @@ RESULTS_SCHEMA = pa.schema(
     ]
 )
 
-#: Arm point columns of ``trajectories.parquet``: ``<point>_<x|y|z>_mm`` for shoulder, elbow, wrist, hand.
-
+#: Schema of ``trajectories.parquet``: the scenario and variant, the sample and its time (s), ``q1..q7`` (rad)
+#: and the arm points' ``<point>_<x|y|z>_mm`` columns (shoulder, elbow, wrist, hand; chest-plate frame).
 TRAJECTORIES_SCHEMA = pa.schema(
     [pa.field("task", pa.string()), pa.field("n_obstacles", pa.int8()), pa.field("placement", pa.string()),
      pa.field("variant", pa.string()), pa.field("sample", pa.int32()), pa.field("time_s", pa.float64())]
     + [pa.field(q, pa.float64()) for q in JOINT_COLUMNS]
     + [pa.field(c, pa.float64()) for c in POSITION_COLUMNS]
 )
-
 
 
 # The record is the schema's row: keep the two in step.
@@ -104,10 +103,12 @@ def plan_folder(run_dir: Path) -> Path:
 
 
 def results_path(folder: Path) -> Path:
+    """``<folder>/results.parquet``."""
     return Path(folder) / RESULTS_FILE
 
 
 def trajectories_path(folder: Path) -> Path:
+    """``<folder>/trajectories.parquet``."""
     return Path(folder) / TRAJECTORIES_FILE
 
 

@@ -72,6 +72,7 @@ def holds_unkeyed_dataset(dataset_dir: Path) -> bool:
     """``data/raw/<name>/`` holds a dataset of the layout before keyed folders (its files directly, no key)."""
     return (dataset_dir / MANIFEST).is_file() or (dataset_dir / MARKERS_FILE).is_file()
 
+
 #: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
 MARKERS = pa.schema(
     TRIAL_FIELDS
@@ -244,8 +245,8 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
     time_s = table["time_s"].to_numpy()
     marker_col = table["marker"]
     if pa.types.is_dictionary(marker_col.type) and marker_col.null_count == 0:
-        # Compare dictionary codes, not a million Python strings (the check
-        # dominated the read time): the expected names map to their codes.
+        # Compare dictionary codes, not one Python string per row (comparing
+        # strings would dominate the read): the expected names map to their codes.
         encoded = (marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray)
                    else marker_col)
         lookup = {name: i for i, name in enumerate(encoded.dictionary.to_pylist())}

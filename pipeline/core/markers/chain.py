@@ -1,7 +1,7 @@
 """A subject's marker model as the compiled kernel sees it, and the closed-form pose guess.
 
 :class:`MarkerChain` holds every marker as a point rigidly attached to one
-segment (the arrays :meth:`pipeline.core.arm.kernel.Kernel.attached_points`
+segment (the arrays :attr:`pipeline.core.arm.kernel.Kernel.attached_points`
 takes); the EKF filters with it and calibration starts from it.
 :func:`pose_from_supports` is the closed-form first guess of the joint angles
 from each support's rigid fit, and :func:`support_counts` /
@@ -78,6 +78,7 @@ class MarkerChain:
 
     @property
     def n_markers(self) -> int:
+        """Markers on the chain (``m``)."""
         return len(self.segment)
 
     def predict(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -1,4 +1,4 @@
-"""Arm markers in the chest-plate frame (issue 3, item 1).
+"""Arm markers in the chest-plate frame.
 
 The chest plate is a rigid support of four markers with a known layout
 (:data:`pipeline.core.markers.models.CHEST_LAYOUT_MM`); a per-frame rigid fit
@@ -72,19 +72,11 @@ def _layout_distances(chest: FloatArray, layout: FloatArray, R: FloatArray, o: F
             out[k, j] = np.sqrt(s)
 
 
-
-
 def _fit_residuals(chest_mm: FloatArray, layout_mm: FloatArray, R: FloatArray, o: FloatArray) -> FloatArray:
     """Distance of each chest marker to the fitted layout, shape (n, m)."""
     out = np.empty(chest_mm.shape[:2])
     _layout_distances(np.ascontiguousarray(chest_mm), np.ascontiguousarray(layout_mm, dtype=float), R, o, out)
     return out
-
-
-
-
-
-
 
 
 def arm_in_chest_frame(

@@ -79,14 +79,17 @@ class ClusterMarkerSet:
 
     @property
     def arm_markers(self) -> tuple[str, ...]:
+        """The clusters' markers, support by support (upper arm, forearm, hand)."""
         return tuple(n for s in SUPPORTS for n in self.clusters[s])
 
     @property
     def trunk_markers(self) -> tuple[str, ...]:
+        """The trunk reference: the sternum, then the left and the right acromion cluster."""
         return (self.sternum, *self.left_shoulder, *self.right_shoulder)
 
     @property
     def landmarks(self) -> tuple[str, ...]:
+        """The static trial's landmarks: greater tubercle, lateral and medial epicondyle, radial and ulnar styloid."""
         return (self.greater_tubercle, self.lateral_epicondyle, self.medial_epicondyle,
                 self.radial_styloid, self.ulnar_styloid)
 

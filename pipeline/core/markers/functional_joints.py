@@ -3,12 +3,12 @@
 Landmark joint centres (the shoulder from the greater tubercle, the elbow
 midway between the epicondyles) are only first guesses: on the UE-ADL trials
 the elbow that the upper-arm cluster carries and the elbow that the forearm
-cluster carries, both placed by the static trial's epicondyles, lie a median
-24-32 mm apart during the movements. A chain whose elbow must explain both
-clusters then trades elbow flexion for fit, and its elbow range came out
-0.88x the database's. The centre of rotation the clusters' own motion shows
-(the symmetrical centre of rotation, SCoRE: Ehrig et al. 2006, J. Biomech.
-39:2798) brings that mismatch to 7-12 mm.
+cluster carries, both placed by the static trial's epicondyles, drift apart
+during the movements. A chain whose elbow must explain both clusters then
+trades elbow flexion for fit, and its elbow range shrinks. The centre of
+rotation the clusters' own motion shows (the symmetrical centre of rotation,
+SCoRE: Ehrig et al. 2006, J. Biomech. 39:2798) keeps the two copies much
+closer together.
 
 The formulation here works in the coordinates of the static trial (the trunk
 frame at the static pose), where both segments' markers have known positions.

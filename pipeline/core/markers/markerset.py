@@ -229,6 +229,7 @@ class MarkerSet:
 
     @property
     def trunk_markers(self) -> tuple[str, ...]:
+        """The trunk reference's markers (:attr:`TrunkReference.markers`)."""
         return self.trunk.markers
 
     @property
@@ -311,6 +312,7 @@ class MarkerSet:
 
     @property
     def paper_tasks(self) -> list[int]:
+        """The paper task ids (Table 5) this set records, sorted."""
         return sorted(m.task for m in self.tasks.values())
 
     # --- the marker model ----------------------------------------------------------------------------------

@@ -58,6 +58,7 @@ def params_geometry(params: FloatArray, hand_length_mm: float) -> ArmGeometry:
         shoulder_mm=(float(p[2]), float(p[3]), float(p[4])),
     )
 
+
 # Known rigid layouts of the Phase Space supports, support-local mm
 # (x across the segment, y along it, z away from the skin). Not coplanar, so
 # each support alone fixes its segment's pose.
@@ -111,10 +112,12 @@ class MarkerModel(ABC):
 
     @property
     def n_markers(self) -> int:
+        """Arm markers the model predicts."""
         return len(self.marker_names)
 
     @property
     def n_params(self) -> int:
+        """Entries of the parameter vector."""
         return len(self.param_names)
 
     @abstractmethod
@@ -255,7 +258,3 @@ class RigidSupportMarkerModel(MarkerModel):
             radial_dir = axis_rotation(1, angle)[:, 2]
             J[:, sl, :, 7 + 3 * i] = (R @ radial_dir)[:, None, :]
         return J
-
-
-
-

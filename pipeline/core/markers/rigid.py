@@ -63,7 +63,6 @@ def kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatA
     return R, o
 
 
-
 def to_body_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> FloatArray:
     """Express lab-frame points in a moving body frame.
 
@@ -173,7 +172,6 @@ def _polar_rotations(X: FloatArray, W: FloatArray, R_out: FloatArray, o_out: Flo
             o_out[k, a] = s
 
 
-
 def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Same result as :func:`pipeline.core.markers.rigid.kabsch_frames`, compiled.
 
@@ -203,7 +201,6 @@ def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[F
     return R, o
 
 
-
 @cached_njit
 def _to_body(points: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) -> None:
     """out[k, j] = R[k]^T (points[k, j] - o[k]) (NaN propagates)."""
@@ -216,7 +213,6 @@ def _to_body(points: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) 
                 out[k, j, a] = R[k, 0, a] * d0 + R[k, 1, a] * d1 + R[k, 2, a] * d2
 
 
-
 def to_chest_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> FloatArray:
     """Compiled :func:`pipeline.core.markers.rigid.to_body_frame`: ``R^T (x - o)``, shape (n, m, 3)."""
     points = np.ascontiguousarray(points_mm, dtype=float)
@@ -225,15 +221,20 @@ def to_chest_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> Fl
     return out
 
 
-
 def moving_average(x: FloatArray, window: int) -> FloatArray:
     """Centred, NaN-aware moving average along axis 0 (edges use the part of the window inside).
 
     Parameters
     ----------
     x : array, shape (n, ...)
+        Samples, NaN where missing.
     window : int
-        Odd number of samples.
+        Odd number of samples (1 or less: a copy of ``x``).
+
+    Returns
+    -------
+    array, shape (n, ...)
+        The average of the finite samples in each window; NaN where ``x`` is NaN (gaps stay gaps).
     """
     n = len(x)
     if window <= 1 or n == 0:
@@ -248,7 +249,6 @@ def moving_average(x: FloatArray, window: int) -> FloatArray:
     with np.errstate(invalid="ignore", divide="ignore"):
         out = (csum[hi] - csum[lo]) / count
     return np.where(finite, out, np.nan)  # keep gaps as gaps
-
 
 
 def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, BoolArray]:

@@ -2,11 +2,11 @@
 
 The paper's chain hangs from a shoulder centre fixed in the trunk frame (``t``,
 three of the 14 parameters). On recorded data with acromion markers the
-shoulder girdle visibly moves: on the UE-ADL trials the right acromion
-cluster's centre sits 10-23 mm from its static-trial position in the trunk
-frame, and that displacement changes by 7-18 mm within a trial.
-A centre fixed to the trunk cannot follow that. With this option the centre
-keeps a constant offset from the cluster:
+shoulder girdle visibly moves: the arm-side acromion cluster's centre moves
+away from its static-trial position in the trunk frame, by different amounts
+from trial to trial and within a trial. A centre fixed to the trunk cannot
+follow that. With this option the centre keeps a constant offset from the
+cluster:
 
 .. math::
 
@@ -26,12 +26,11 @@ takes ``b_k`` as a known input of its measurement model
 (``y_k = f(q_k) + b_k + v_k``, eq. 3).
 
 Why a translation and not the cluster's full rigid motion (``s_k = R_k t +
-o_k``): on the shipped UE-ADL trials, the point about which the upper-arm
-cluster turns stays closer to a point that translates with the acromion
-cluster (5.8 and 7.3 mm RMS scatter, participants 1 and 2, trunk frame) than to
-one that also turns with it (7.5 and 8.1 mm) or to one fixed in the trunk
-(9.7 and 7.8 mm); the acromion cluster's rotation is mostly skin sliding over
-the acromion, and applying it moves the centre more than it helps.
+o_k``): on the UE-ADL trials, the point about which the upper-arm cluster
+turns stays closer to a point that translates with the acromion cluster than
+to one that also turns with it, or to one fixed in the trunk. The acromion
+cluster's rotation is mostly skin sliding over the acromion, and applying it
+moves the centre more than it helps.
 """
 
 from __future__ import annotations

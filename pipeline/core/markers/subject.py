@@ -48,7 +48,9 @@ class SubjectMarkers:
 
     @property
     def n_trials(self) -> int:
+        """Trials stacked."""
         return len(self.keys)
 
     def trial(self, i: int) -> slice:
+        """The frames of trial ``i`` in :attr:`markers_mm` (and the other per-frame arrays)."""
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))

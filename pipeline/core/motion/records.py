@@ -52,6 +52,7 @@ class FunctionalBasis:
 
     @property
     def n_components(self) -> int:
+        """``s_max``: components per joint."""
         return int(self.components.shape[1])
 
 
@@ -82,7 +83,9 @@ class TrialScores:
 
 @dataclass(frozen=True, kw_only=True)
 class PlanResult:
-    """One row of ``results.parquet``: a scenario and variant (units and meaning in :data:`RESULTS_SCHEMA`).
+    """One row of ``results.parquet``: a scenario and variant.
+
+    Units and meaning of the fields: :data:`pipeline.core.artifacts.plan.RESULTS_SCHEMA`.
 
     The figures of a motion that was not planned (a row that failed before
     or during planning) keep their defaults: NaN, empty lists, ``False``, 0.
@@ -135,5 +138,3 @@ class PlanResult:
     def key(self) -> tuple[str, int, str, str]:
         """``(task, n_obstacles, placement, variant)``."""
         return (self.task, self.n_obstacles, self.placement, self.variant)
-
-

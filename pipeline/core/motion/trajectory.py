@@ -165,6 +165,7 @@ class BasisInterpolant:
 
     @property
     def n_components(self) -> int:
+        """``s_max`` of the basis."""
         return self.basis.n_components
 
     def evaluate(self, u: FloatArray, derivative: int = 0) -> FloatArray:
@@ -263,11 +264,11 @@ def reach_window(
       the first ``u`` with ``m(u) >= onset_frac * m(u_peak)`` (5 %, the usual
       kinematic onset threshold). With the ``minjerk`` map the time scaling
       itself accelerates from rest, and starting at the basis's onset would
-      add the basis's own slow start to it (a longer idle start: measured
-      0.27 s of 1.5 s instead of 0.16 s); so ``a`` is the first ``u`` before
-      ``u_peak`` where the basis is as fast as at ``b``, ``m(a) = m(b)``
-      (but never before the onset): both cuts are made at the same speed
-      level, and the warp brings both to rest. No further parameter.
+      add the basis's own slow start to it (a longer idle start); so ``a``
+      is the first ``u`` before ``u_peak`` where the basis is as fast as at
+      ``b``, ``m(a) = m(b)`` (but never before the onset): both cuts are made
+      at the same speed level, and the warp brings both to rest. No further
+      parameter.
 
     Parameters
     ----------
@@ -389,6 +390,7 @@ class Trajectory:
 
     @property
     def M(self) -> int:
+        """Components enrolled (columns of ``alpha``)."""
         return int(self.alpha.shape[1])
 
     def derivative(self, time_s: FloatArray, order: int = 0) -> FloatArray:

@@ -13,9 +13,9 @@ file, wherever it stands: at module level, inside functions (the stages
 import their heavy modules lazily, in ``run``), under ``if`` / ``try`` and
 ``if TYPE_CHECKING:`` (counted too: conservative, and such a module is
 usually in the closure anyway). Relative imports are resolved against the
-importing module's package; ``from pipeline.core import rrlog`` counts
-``core/rrlog.py`` when ``rrlog`` is a submodule (else it is a name defined in
-the package's ``__init__.py``, which is counted); ``importlib.import_module``
+importing module's package; ``from pipeline.core.runs import rrlog`` counts
+``core/runs/rrlog.py`` when ``rrlog`` is a submodule (else it is a name defined
+in the package's ``__init__.py``, which is counted); ``importlib.import_module``
 with a literal ``"pipeline...."`` name counts too. Importing a module runs
 the ``__init__.py`` of every package on its path, so those are counted (and
 their own imports followed). Third-party modules are not followed: their
@@ -26,7 +26,7 @@ The config schema (``pipeline/config``) follows the same rule, the
 consistent one: a stage's resolved settings are already in its key (its
 ``settings()``), so a config module counts only when it is in the closure,
 for the code it holds (defaults, ``__post_init__`` checks, helpers such as
-``PlanConfig.window``). Today every stage imports ``pipeline.config``, whose
+``PlanConfig.window``). Every stage imports ``pipeline.config``, whose
 ``__init__.py`` imports every config module, so all of them are in every
 closure. Data files a stage reads (task scripts, scenario tables, marker
 sets) are not code: their paths come from the config, so the stage's
@@ -37,16 +37,16 @@ Why read the files instead of importing them or using the standard library's
 Importing would cost seconds (scikit-fda, numba, rerun) and would see only
 the imports that ran. ``modulefinder`` compiles each module and scans its
 bytecode (nested functions included), but it follows every import to its
-file, the third-party ones too, and looks them up on ``sys.path``, so it
-cannot be pointed at another copy of the tree: on ``stages/plan/stage.py`` it
-scanned 1004 modules in 11.4 s and then failed on a namespace package
-(``spec.loader`` is None). Here only this package's files are read and names
+file, the third-party ones too (a stage's closure would take in the whole
+scientific stack), looks them up on ``sys.path``, so it cannot be pointed at
+another copy of the tree, and it fails on a namespace package (whose
+``spec.loader`` is None). Here only this package's files are read and names
 resolve against the given folder. Each file's import statements are found
 from its ``import`` words and parsed on their own (:func:`scan_fast`); a file
 where that cannot vouch for every import (an ``import`` after a ``:`` or a
 ``;``, a literal ``import_module`` call, a docstring line that starts with
-"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), more
-than ten times slower (none of the stages' closures needs it today).
+"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), which
+is much slower but sees every statement.
 
 The libraries whose numbers a stage output holds (numpy, scipy, scikit-fda,
 ...: :data:`LIBRARIES`) enter every key by their installed versions, so an

@@ -53,6 +53,10 @@ class RunContext:
 
     @classmethod
     def from_config(cls, cfg: Any, run_dir: str | Path) -> RunContext:
+        """The folders of a config's ``paths`` and ``dataset.name`` (relative paths from ``paths.root``).
+
+        :attr:`outputs` is empty: the runner fills it in once the stages' keys are known.
+        """
         root = Path(cfg.paths.root).expanduser().resolve()
 
         def under_root(p: str) -> Path:

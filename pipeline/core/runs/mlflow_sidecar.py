@@ -1,6 +1,6 @@
 """MLflow in a helper process (the pipeline's experiment tracking, :mod:`pipeline.core.runs.tracking`).
 
-MLflow takes about 2 s to import. The command line starts this process
+MLflow's import takes seconds. The command line starts this process
 first thing (:func:`prefetch`), so the import runs on the other core while the
 pipeline starts, composes its config and works; the pipeline talks to it with
 one JSON line per request and per answer over its stdin and stdout. This
@@ -110,7 +110,7 @@ def _open_client(uri: str, experiment: str) -> tuple[MlflowClient, str]:
 
 
 class Sidecar:
-    """MLflow in a helper process: its ~2 s import runs on another core while the run starts.
+    """MLflow in a helper process: its slow import runs on another core while the run starts.
 
     The process (``python -m pipeline.core.runs.mlflow_sidecar``) imports MLflow as
     soon as it starts, then opens the store it is told (:meth:`open`) and says
@@ -157,6 +157,7 @@ class Sidecar:
         return message
 
     def send(self, message: dict[str, Any]) -> bool:
+        """Write one request line; False if the process is gone."""
         try:
             self._stdin.write(json.dumps(message) + "\n")
             self._stdin.flush()
@@ -165,6 +166,7 @@ class Sidecar:
         return True
 
     def ask(self, message: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+        """Send a request and wait up to ``timeout_s`` for its answer (an ``ok: false`` answer if none comes)."""
         if not self.send(message):
             return {"ok": False, "error": "the MLflow helper process is gone"}
         return self.answer(timeout_s)
@@ -177,6 +179,7 @@ class Sidecar:
         self._stdin.close()
 
     def stop(self) -> None:
+        """Close the process's input (it finishes and exits), killing it if it does not exit within 10 s."""
         if self.proc.poll() is None:
             try:
                 self._stdin.close()
@@ -187,7 +190,7 @@ class Sidecar:
 
 def serve() -> None:
     """The helper process: import MLflow at once, then open the store it is told, then start, log and end one run."""
-    # A short-lived process whose imports are nearly all it does: without the collector they take ~15 % less.
+    # A short-lived process whose imports are nearly all it does: they run faster without the collector.
     gc.disable()
     import mlflow.tracking  # noqa: F401  (the slow import, done before the pipeline asks)
     from mlflow.entities import Metric, Param, RunTag
@@ -225,12 +228,11 @@ def serve() -> None:
                 client.set_terminated(run_id, msg["status"])
                 print(json.dumps({"ok": not errors, "error": "; ".join(errors)}), flush=True)
                 # Every call above has committed to the store; MLflow's and SQLAlchemy's exit handlers only
-                # tidy up, and cost the waiting pipeline 1-2 s.
+                # tidy up, and the pipeline would wait for them.
                 os._exit(0)
         except Exception as exc:  # noqa: BLE001 - every failure goes back to the pipeline in one line
             print(json.dumps({"ok": False, "error": f"{type(exc).__name__}: {exc}"}), flush=True)
             return
-
 
 
 if __name__ == "__main__":

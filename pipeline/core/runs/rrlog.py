@@ -6,7 +6,7 @@ z up; times on a ``time`` timeline in seconds.
 
 The Rerun SDK is imported by the functions that use it, not with the module:
 the runner imports this module on every start, and a warm run that links
-cached recordings needs no SDK (0.6-0.8 s of start-up).
+cached recordings needs no SDK (whose import is slow).
 """
 
 from __future__ import annotations
@@ -239,7 +239,7 @@ def recording_entities(path: str | Path) -> dict[str, int]:
 def recording_stamp(path: str | Path) -> tuple[str, str] | None:
     """``(application_id, recording_id)`` of the one recording store in a ``.rrd`` file (None: it holds none).
 
-    Reads the file's store list only, not its chunks (a few ms).
+    Reads the file's store list only, not its chunks.
     """
     from rerun.chunk import RrdReader
 
@@ -275,8 +275,7 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
     entities and rows; no recording properties added) and the file's
     blueprint store, if any, becomes the new file's default blueprint again.
     ``source`` is only read (it may be hard-linked elsewhere); ``destination``
-    is written under a temporary name and renamed when complete. About 50 ms
-    per MB of recording.
+    is written under a temporary name and renamed when complete.
 
     Returns
     -------

@@ -90,6 +90,7 @@ class StageOutput:
 
     @property
     def folder(self) -> Path:
+        """``<root>/<stage>/<key>`` (``<home>/<key>``)."""
         return (self.home if self.home is not None else self.root / self.stage) / self.key
 
     def is_complete(self) -> bool:

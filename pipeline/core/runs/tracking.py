@@ -14,8 +14,8 @@ What a run logs (:class:`RunTracker`):
 * artifacts: the run folder's small files (reports, figures, ``outputs.json``,
   the Hydra config).
 
-MLflow runs in a helper process started with the run (its import takes about
-2 s, which then overlaps the run's own start-up on the other core); the store
+MLflow runs in a helper process started with the run (its slow import then
+overlaps the run's own start-up on the other core); the store
 must be open (and the experiment created) by the time the first stage starts
 work (:meth:`RunTracker.open`), or the run stops (``tracking.required``). A run
 with ``tracking.enabled=false`` never starts it. The metric functions only
@@ -212,7 +212,7 @@ def check_store(uri: str) -> str | None:
 class RunTracker:
     """The MLflow run of one pipeline run (or sweep job).
 
-    MLflow runs in a helper process (:class:`_Sidecar`) started here, so its
+    MLflow runs in a helper process (:class:`~pipeline.core.runs.mlflow_sidecar.Sidecar`) started here, so its
     import overlaps the run's start instead of adding to it.
 
     Parameters
@@ -366,4 +366,3 @@ def _select(cfg: Any, key: str) -> Any:
         except TypeError:
             node = str(node)
     return node
-

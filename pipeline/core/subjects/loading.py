@@ -37,8 +37,8 @@ log = logging.getLogger(__name__)
 
 #: A functional joint centre needs this many frames with both its segments tracked ...
 MIN_FUNCTIONAL_FRAMES = 100
-#: ... and must lie this close to the landmark estimate (anatomical landmarks are palpated to a few cm;
-#: on the shipped UE-ADL participants the centres moved 22-58 mm), else the landmark estimate stays.
+#: ... and must lie this close to the landmark estimate (anatomical landmarks are palpated to within a few cm),
+#: else the landmark estimate stays.
 MAX_FUNCTIONAL_SHIFT_MM = 80.0
 
 #: The marker model of a dataset whose manifest carries no marker set (the generated Phase Space data).

@@ -40,7 +40,6 @@ def key_label(subject: int, task: int | None = None, rep: int | None = None) -> 
     return f"s{subject:02d}" if task is None else f"s{subject:02d}/t{task:02d}/r{rep}"
 
 
-
 def trial_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First and one-past-last row of each trial in rows sorted by trial.
 
@@ -95,5 +94,3 @@ def keys_of_table(table: pa.Table) -> list[TrialKey]:
     """The key of every row of a table with the key columns."""
     cols = [table.column(c).to_numpy() for c in TRIAL_KEYS]
     return [TrialKey(int(s), int(t), int(r)) for s, t, r in zip(*cols, strict=True)]
-
-
