@@ -3,8 +3,9 @@
 On disk, in ``<run dir>/evaluate/``, each with its ``.manifest.json``:
 
 * ``results.parquet``: one row per held-out trial, method and training
-  grouping (:data:`RESULTS_SCHEMA`), including a ``human`` row per trial that
-  holds the human segment's own smoothness figures (its distances are 0);
+  grouping (:data:`RESULTS_SCHEMA`), including a ``human`` row per trial
+  (method :data:`pipeline.config.evaluate.HUMAN`) that holds the human
+  segment's own smoothness figures (its distances are 0);
 * ``trajectories.parquet``: the sampled motions, ``method`` ``human`` for the
   human segment, at the segment's own sample times (:data:`TRAJECTORIES_SCHEMA`).
 
@@ -15,12 +16,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+from numpy.typing import DTypeLike
 
-from pipeline.config.evaluate import HUMAN  # noqa: F401  (the human rows' method name is part of this contract)
 from pipeline.core.artifacts.manifest import (
     check_rows,
     describe,
@@ -54,7 +56,8 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("segment_end_rule", pa.string()),  # hold | dip | whole
         pa.field("duration_s", pa.float64()),
         pa.field("n_samples", pa.int32()),
-        pa.field("training_group", pa.string()),  # what a learned method learnt from: task 12 | class transitive | all tasks
+        # what a learned method learnt from: task 12 | class transitive | all tasks
+        pa.field("training_group", pa.string()),
         pa.field("n_training", pa.int32()),  # training segments of that group
         pa.field("status", pa.string()),  # ok | failed
         pa.field("message", pa.string()),
@@ -64,7 +67,7 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("speed_correlation", pa.float64()),  # Pearson r of the joint-speed-norm profiles
         pa.field("start_error_rad", pa.float64()),  # max over joints at the first sample
         pa.field("goal_error_rad", pa.float64()),  # ... at the last sample
-        pa.field("jerk_norm_rad", pa.float64()),  # core/humanlike.py, 1 ms time base
+        pa.field("jerk_norm_rad", pa.float64()),  # pipeline.core.motion.humanlike, 1 ms time base
         pa.field("log_dimensionless_jerk", pa.float64()),
         pa.field("sparc", pa.float64()),
         pa.field("speed_peaks", pa.int32()),  # peaks of the joint-speed norm
@@ -85,7 +88,7 @@ def evaluate_folder(run_dir: Path) -> Path:
     return Path(run_dir) / EVALUATE_FOLDER
 
 
-def results_table(rows: Sequence[dict]) -> pa.Table:
+def results_table(rows: Sequence[dict[str, Any]]) -> pa.Table:
     """Result rows (dicts with the columns of :data:`RESULTS_SCHEMA`) as an Arrow table."""
     return pa.Table.from_pylist(list(rows), schema=RESULTS_SCHEMA)
 
@@ -100,7 +103,10 @@ def trajectories_table(blocks: Sequence[tuple[str, str, tuple[int, int, int], Fl
     if not blocks:
         return TRAJECTORIES_SCHEMA.empty_table()
     sizes = np.array([len(b[3]) for b in blocks])
-    rep = lambda values, dtype: np.repeat(np.asarray(values, dtype=dtype), sizes)  # noqa: E731
+
+    def rep(values: Sequence[Any], dtype: DTypeLike) -> np.ndarray:
+        return np.repeat(np.asarray(values, dtype=dtype), sizes)
+
     q = np.concatenate([np.asarray(b[4], dtype=float) for b in blocks])
     columns = {
         "method": rep([b[0] for b in blocks], object), "basis": rep([b[1] for b in blocks], object),

@@ -61,13 +61,17 @@ LATEST = "latest"
 
 
 def dataset_lock(dataset_dir: Path) -> Path:
-    """``data/raw/.<name>.lock``: the lock file of the datasets named ``<name>`` (moving an old layout aside, exports)."""
+    """``data/raw/.<name>.lock``: the lock file of the datasets named ``<name>``.
+
+    Held while an old layout is moved aside and while a dataset is exported.
+    """
     return dataset_dir.parent / f".{dataset_dir.name}.lock"
 
 
 def holds_unkeyed_dataset(dataset_dir: Path) -> bool:
     """``data/raw/<name>/`` holds a dataset of the layout before keyed folders (its files directly, no key)."""
     return (dataset_dir / MANIFEST).is_file() or (dataset_dir / MARKERS_FILE).is_file()
+
 
 #: Raw markers, long format: one row per (trial, frame, marker); NaN where occluded.
 MARKERS = pa.schema(
@@ -164,7 +168,8 @@ def markers_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], m
     )
 
 
-def truth_joints_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray], q_rad: Sequence[FloatArray]) -> pa.Table:
+def truth_joints_table(keys: Sequence[Sequence[int]], time_s: Sequence[FloatArray],
+                       q_rad: Sequence[FloatArray]) -> pa.Table:
     """True joint angles of some trials (schema :data:`TRUTH_JOINTS`); ``q_rad`` arrays of shape (n_i, 7)."""
     frames = np.array([len(t) for t in time_s])
     q = np.concatenate(q_rad)
@@ -181,8 +186,9 @@ def read_manifest(raw_dir: Path) -> dict[str, Any]:
     """The dataset's manifest; names the synth stage if the dataset is absent."""
     path = raw_dir / MANIFEST
     if not path.exists():
-        raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); run `python -m pipeline +stage=synth` first")
-    manifest = read_json(path)
+        raise MissingInputError(f"no dataset at {raw_dir} (missing {MANIFEST}); "
+                                "run `python -m pipeline +stage=synth` first")
+    manifest: dict[str, Any] = read_json(path)
     if manifest.get("format") != FORMAT:
         raise DataError(f"{path}: unknown dataset format {manifest.get('format')!r} (expected {FORMAT!r})")
     return manifest
@@ -209,7 +215,7 @@ def read_subject_trials(
     manifest = read_manifest(raw_dir)
     names = tuple(manifest["arm_markers"]) + tuple(manifest["chest_markers"])
     path = raw_dir / MARKERS_FILE
-    filters = [("subject", "=", subject)]
+    filters: list[tuple[str, str, Any]] = [("subject", "=", subject)]
     if tasks is not None:
         filters.append(("task", "in", list(tasks)))
     table = read_table(path, filters=filters, producer="synth")
@@ -239,9 +245,10 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
     time_s = table["time_s"].to_numpy()
     marker_col = table["marker"]
     if pa.types.is_dictionary(marker_col.type) and marker_col.null_count == 0:
-        # Compare dictionary codes, not a million Python strings (the check
-        # dominated the read time): the expected names map to their codes.
-        encoded = marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray) else marker_col
+        # Compare dictionary codes, not one Python string per row (comparing
+        # strings would dominate the read): the expected names map to their codes.
+        encoded = (marker_col.unify_dictionaries().combine_chunks() if isinstance(marker_col, pa.ChunkedArray)
+                   else marker_col)
         lookup = {name: i for i, name in enumerate(encoded.dictionary.to_pylist())}
         markers = encoded.indices.to_numpy(zero_copy_only=False).astype(np.int64)
         pattern = np.array([lookup.get(name, -1) for name in marker_names], dtype=np.int64)
@@ -251,7 +258,7 @@ def trials_from_table(table: pa.Table, marker_names: tuple[str, ...], where: str
         markers = np.asarray(marker_col.to_numpy(zero_copy_only=False))
         pattern = np.asarray(marker_names, dtype=object)
     trials = []
-    for a, b in zip(starts, stops):
+    for a, b in zip(starts, stops, strict=True):
         k = (int(subject[a]), int(task[a]), int(rep[a]))
         if (b - a) % m:
             raise DataError(f"{where}: trial {k} has {b - a} rows, not a whole number of frames of {m} markers")
@@ -285,7 +292,8 @@ def trial_keys(table: pa.Table) -> list[TrialKey]:
     """Distinct (subject, task, rep) keys of a table, sorted."""
     keys = pc.unique(
         pc.add(
-            pc.add(pc.multiply(pc.cast(table["subject"], pa.int64()), 1_000_000), pc.multiply(pc.cast(table["task"], pa.int64()), 1_000)),
+            pc.add(pc.multiply(pc.cast(table["subject"], pa.int64()), 1_000_000),
+                   pc.multiply(pc.cast(table["task"], pa.int64()), 1_000)),
             pc.cast(table["rep"], pa.int64()),
         )
     ).to_numpy()

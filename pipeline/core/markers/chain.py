@@ -1,7 +1,7 @@
 """A subject's marker model as the compiled kernel sees it, and the closed-form pose guess.
 
 :class:`MarkerChain` holds every marker as a point rigidly attached to one
-segment (the arrays :meth:`pipeline.core.arm.kernel.Kernel.attached_points`
+segment (the arrays :attr:`pipeline.core.arm.kernel.Kernel.attached_points`
 takes); the EKF filters with it and calibration starts from it.
 :func:`pose_from_supports` is the closed-form first guess of the joint angles
 from each support's rigid fit, and :func:`support_counts` /
@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from pipeline.core.arm.geometry import N_JOINTS, as_joint_array
-from pipeline.core.arm.kernel import EXACT
+from pipeline.core.arm.kernel import EXACT, cached_njit
 from pipeline.core.markers.models import SUPPORTS, MarkerModel
 from pipeline.core.markers.rigid import kabsch_frames
 from pipeline.core.vocabulary.types import BoolArray, FloatArray, IntArray
@@ -49,7 +48,7 @@ class MarkerChain:
     shoulder_mm: FloatArray
 
     @classmethod
-    def from_model(cls, model: MarkerModel, params: FloatArray) -> "MarkerChain":
+    def from_model(cls, model: MarkerModel, params: FloatArray) -> MarkerChain:
         """Read the segment-local marker positions off the model at the zero pose.
 
         At ``q = 0`` every segment frame is the identity, so a marker's local
@@ -64,9 +63,11 @@ class MarkerChain:
         for g, support in enumerate(SUPPORTS):
             segment[model.support_slices[support]] = g
         shoulder = np.asarray(geometry.shoulder_mm, dtype=float)
-        origins = np.stack(
-            [shoulder, shoulder + [0.0, geometry.l_ua_mm, 0.0], shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0]]
-        )
+        origins = np.stack([
+            shoulder,
+            shoulder + [0.0, geometry.l_ua_mm, 0.0],
+            shoulder + [0.0, geometry.l_ua_mm + geometry.l_fa_mm, 0.0],
+        ])
         return cls(
             segment=segment,
             local_mm=at_zero - origins[segment],
@@ -77,6 +78,7 @@ class MarkerChain:
 
     @property
     def n_markers(self) -> int:
+        """Markers on the chain (``m``)."""
         return len(self.segment)
 
     def predict(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -97,14 +99,6 @@ class MarkerChain:
         EXACT.attached_points_batch(q, self.segment, self.local_mm, self.l_ua_mm, self.l_fa_mm, self.shoulder_mm,
                                    pos, jac)
         return pos, jac
-
-    def joints_xyz(self, q_rad: FloatArray) -> FloatArray:
-        """Shoulder, elbow, wrist positions, shape (n, 3, 3) mm (for the skeleton view)."""
-        q = as_joint_array(q_rad)
-        points = np.empty((len(q), 4, 3))
-        EXACT.pose_batch(q, self.l_ua_mm, self.l_fa_mm, 0.0, self.shoulder_mm, points, np.empty((len(q), 3, 3, 3)),
-                        np.empty((len(q), N_JOINTS, 3)))
-        return points[:, :3]
 
 
 def _euler_from_supports(R_seg: FloatArray) -> FloatArray:
@@ -164,8 +158,8 @@ def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatA
     return np.clip(q, lower, upper)
 
 
-@njit(cache=True)
-def _support_counts(y, seg, out):  # pragma: no cover - compiled
+@cached_njit
+def _support_counts(y: FloatArray, seg: IntArray, out: IntArray) -> None:  # pragma: no cover - compiled
     """out[k, g] = visible markers of support g in frame k."""
     for k in range(y.shape[0]):
         for g in range(3):
@@ -184,4 +178,5 @@ def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> IntArray:
 
 def full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> BoolArray:
     """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
-    return np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+    full: BoolArray = np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+    return full

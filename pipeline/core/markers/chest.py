@@ -1,4 +1,4 @@
-"""Arm markers in the chest-plate frame (issue 3, item 1).
+"""Arm markers in the chest-plate frame.
 
 The chest plate is a rigid support of four markers with a known layout
 (:data:`pipeline.core.markers.models.CHEST_LAYOUT_MM`); a per-frame rigid fit
@@ -21,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pipeline.core.arm.kernel import cached_njit
 from pipeline.core.markers.models import CHEST_LAYOUT_MM
 from pipeline.core.markers.rigid import (
     bridge_pose_gaps,
@@ -59,18 +59,17 @@ class ChestFit:
     n_outliers: int
 
 
-@njit(cache=True)
-def _layout_distances(chest, layout, R, o, out):
+@cached_njit
+def _layout_distances(chest: FloatArray, layout: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) -> None:
     """out[k, j] = |chest[k, j] - (R[k] layout[j] + o[k])| (NaN propagates)."""
     for k in range(chest.shape[0]):
         for j in range(chest.shape[1]):
             s = 0.0
             for a in range(3):
-                v = chest[k, j, a] - o[k, a] - R[k, a, 0] * layout[j, 0] - R[k, a, 1] * layout[j, 1] - R[k, a, 2] * layout[j, 2]
+                v = (chest[k, j, a] - o[k, a]
+                     - R[k, a, 0] * layout[j, 0] - R[k, a, 1] * layout[j, 1] - R[k, a, 2] * layout[j, 2])
                 s += v * v
             out[k, j] = np.sqrt(s)
-
-
 
 
 def _fit_residuals(chest_mm: FloatArray, layout_mm: FloatArray, R: FloatArray, o: FloatArray) -> FloatArray:
@@ -78,12 +77,6 @@ def _fit_residuals(chest_mm: FloatArray, layout_mm: FloatArray, R: FloatArray, o
     out = np.empty(chest_mm.shape[:2])
     _layout_distances(np.ascontiguousarray(chest_mm), np.ascontiguousarray(layout_mm, dtype=float), R, o, out)
     return out
-
-
-
-
-
-
 
 
 def arm_in_chest_frame(

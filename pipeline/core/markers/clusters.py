@@ -42,6 +42,7 @@ cluster.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -78,14 +79,17 @@ class ClusterMarkerSet:
 
     @property
     def arm_markers(self) -> tuple[str, ...]:
+        """The clusters' markers, support by support (upper arm, forearm, hand)."""
         return tuple(n for s in SUPPORTS for n in self.clusters[s])
 
     @property
     def trunk_markers(self) -> tuple[str, ...]:
+        """The trunk reference: the sternum, then the left and the right acromion cluster."""
         return (self.sternum, *self.left_shoulder, *self.right_shoulder)
 
     @property
     def landmarks(self) -> tuple[str, ...]:
+        """The static trial's landmarks: greater tubercle, lateral and medial epicondyle, radial and ulnar styloid."""
         return (self.greater_tubercle, self.lateral_epicondyle, self.medial_epicondyle,
                 self.radial_styloid, self.ulnar_styloid)
 
@@ -108,7 +112,6 @@ UE_ADL_RIGHT = ClusterMarkerSet(
     ulnar_styloid="RSPU",
     moving_shoulder=True,
 )
-MARKER_SETS = {UE_ADL_RIGHT.name: UE_ADL_RIGHT}
 
 
 class ClusterMarkerModel(RigidSupportMarkerModel):
@@ -122,7 +125,7 @@ class ClusterMarkerModel(RigidSupportMarkerModel):
         As :class:`~pipeline.core.markers.models.RigidSupportMarkerModel`.
     """
 
-    def __init__(self, *, shoulder_cluster: ShoulderCluster | None = None, **kwargs) -> None:
+    def __init__(self, *, shoulder_cluster: ShoulderCluster | None = None, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.shoulder_cluster = shoulder_cluster
 
@@ -242,7 +245,8 @@ def cluster_model_from_static(
     if markers.moving_shoulder:
         names = tuple(markers.right_shoulder)
         if len(names) < 3:
-            raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, got {list(names)}")
+            raise DataError(f"marker set {markers.name}: a moving shoulder needs at least 3 acromion markers, "
+                            f"got {list(names)}")
         shoulder_cluster = ShoulderCluster(names=names, layout_mm=np.array([at[n] for n in names]))
     return ClusterMarkerModel(
         shoulder_cluster=shoulder_cluster,

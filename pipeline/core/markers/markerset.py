@@ -65,7 +65,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import yaml
@@ -141,10 +141,10 @@ class Segment:
 class FilePatterns:
     """How file names map to trials (module docstring, ``files``)."""
 
-    trial: re.Pattern
-    static: re.Pattern | None = None
+    trial: re.Pattern[str]
+    static: re.Pattern[str] | None = None
     keep: dict[str, str] = field(default_factory=dict)
-    ignore: tuple[re.Pattern, ...] = ()
+    ignore: tuple[re.Pattern[str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -229,6 +229,7 @@ class MarkerSet:
 
     @property
     def trunk_markers(self) -> tuple[str, ...]:
+        """The trunk reference's markers (:attr:`TrunkReference.markers`)."""
         return self.trunk.markers
 
     @property
@@ -311,6 +312,7 @@ class MarkerSet:
 
     @property
     def paper_tasks(self) -> list[int]:
+        """The paper task ids (Table 5) this set records, sorted."""
         return sorted(m.task for m in self.tasks.values())
 
     # --- the marker model ----------------------------------------------------------------------------------
@@ -346,9 +348,12 @@ class MarkerSet:
             that replace the landmark estimates (functional centres).
         """
         if self.model.kind == ModelKind.rigid_support:
+            layouts = {s: self.segments[s].layout_mm for s in SUPPORTS}
+            # A rigid_support set has every layout: the parser requires them (and trunk.kind plate).
+            assert self.trunk.layout_mm is not None and all(v is not None for v in layouts.values())
             return RigidSupportMarkerModel(
                 hand_length_mm=hand_length_mm,
-                layouts_mm={s: self.segments[s].layout_mm for s in SUPPORTS},
+                layouts_mm={s: v for s, v in layouts.items() if v is not None},
                 nominal_params=self.model.nominal_params,
                 marker_names=self.model_markers,
                 reference_names=self.trunk.markers,
@@ -378,7 +383,7 @@ class MarkerSet:
                 segments[s]["layout_mm"] = np.asarray(seg.layout_mm).tolist()
         model: dict[str, Any] = {"kind": str(self.model.kind)}
         if self.model.kind == ModelKind.rigid_support:
-            model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist()))
+            model["nominal"] = dict(zip(PARAM_NAMES, np.asarray(self.model.nominal_params).tolist(), strict=True))
         else:
             model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
             model["moving_shoulder"] = self.model.moving_shoulder
@@ -395,7 +400,7 @@ class MarkerSet:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str) -> "MarkerSet":
+    def from_dict(cls, data: Any, source: str) -> MarkerSet:
         """Validate plain data (a parsed marker-set file) into a :class:`MarkerSet`.
 
         Raises
@@ -447,11 +452,11 @@ class _Parser:
     def __init__(self, source: str) -> None:
         self.source = source
 
-    def fail(self, key: str, what: str) -> None:
+    def fail(self, key: str, what: str) -> NoReturn:
         raise ConfigError(f"{self.source}: {key}: {what}")
 
     def mapping(self, value: Any, key: str, allowed: tuple[str, ...] | None = None,
-                required: tuple[str, ...] = ()) -> dict:
+                required: tuple[str, ...] = ()) -> dict[Any, Any]:
         if not isinstance(value, dict):
             self.fail(key, f"must be a mapping, got {type(value).__name__} {value!r:.60}")
         if allowed is not None:
@@ -482,7 +487,7 @@ class _Parser:
             self.fail(key, f"must be {n} rows of 3 finite numbers (mm), one per marker, got {value!r:.80}")
         return array
 
-    def regex(self, value: Any, key: str, groups: tuple[str, ...]) -> re.Pattern:
+    def regex(self, value: Any, key: str, groups: tuple[str, ...]) -> re.Pattern[str]:
         if not isinstance(value, str) or not value:
             self.fail(key, f"must be a regular expression (a string), got {value!r}")
         try:
@@ -528,7 +533,8 @@ class _Parser:
         every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
         repeated = sorted(n for n, c in Counter(every).items() if c > 1)
         if repeated:
-            self.fail("(labels)", f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
+            self.fail("(labels)",
+                      f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
         return MarkerSet(name=name, description=description, source=self.source, files=files, tasks=tasks,
                          trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model)
 
@@ -564,7 +570,8 @@ class _Parser:
         if kind == TrunkKind.plate:
             doc = self.mapping(doc, "trunk", ("kind", "markers", "layout_mm"), ("markers", "layout_mm"))
             markers = self.labels(doc["markers"], "trunk.markers", 3)
-            return TrunkReference(TrunkKind.plate, markers, self.layout(doc["layout_mm"], "trunk.layout_mm", len(markers)))
+            layout = self.layout(doc["layout_mm"], "trunk.layout_mm", len(markers))
+            return TrunkReference(TrunkKind.plate, markers, layout)
         if kind == TrunkKind.sternum_acromions:
             keys = ("sternum", "left_acromion", "right_acromion")
             doc = self.mapping(doc, "trunk", ("kind", *keys), keys)

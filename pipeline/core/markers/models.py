@@ -58,6 +58,7 @@ def params_geometry(params: FloatArray, hand_length_mm: float) -> ArmGeometry:
         shoulder_mm=(float(p[2]), float(p[3]), float(p[4])),
     )
 
+
 # Known rigid layouts of the Phase Space supports, support-local mm
 # (x across the segment, y along it, z away from the skin). Not coplanar, so
 # each support alone fixes its segment's pose.
@@ -84,14 +85,6 @@ NOMINAL_PARAMS = np.array(
 )
 
 
-def param_dict(params: FloatArray) -> dict[str, float]:
-    """Name the entries of a parameter vector, shape (14,)."""
-    params = np.asarray(params, dtype=float)
-    if params.shape != (N_PARAMS,):
-        raise ValueError(f"expected {N_PARAMS} parameters {PARAM_NAMES}, got shape {params.shape}")
-    return dict(zip(PARAM_NAMES, params.tolist()))
-
-
 class MarkerModel(ABC):
     """Interface of a marker model ``f(q, p)`` used by calibration and identification.
 
@@ -107,19 +100,24 @@ class MarkerModel(ABC):
         The markers the shoulder centre follows frame by frame
         (:mod:`pipeline.core.markers.shoulder`); None: the shoulder is fixed in
         the trunk frame (the paper's model).
+    support_slices : dict of str to slice
+        The markers of each support (:data:`SUPPORTS`) in the model's output.
     """
 
     marker_names: tuple[str, ...]
     param_names: tuple[str, ...]
     nominal_params: FloatArray
-    shoulder_cluster: "ShoulderCluster | None" = None
+    support_slices: dict[str, slice]
+    shoulder_cluster: ShoulderCluster | None = None
 
     @property
     def n_markers(self) -> int:
+        """Arm markers the model predicts."""
         return len(self.marker_names)
 
     @property
     def n_params(self) -> int:
+        """Entries of the parameter vector."""
         return len(self.param_names)
 
     @abstractmethod
@@ -260,7 +258,3 @@ class RigidSupportMarkerModel(MarkerModel):
             radial_dir = axis_rotation(1, angle)[:, 2]
             J[:, sl, :, 7 + 3 * i] = (R @ radial_dir)[:, None, :]
         return J
-
-
-
-

@@ -11,10 +11,10 @@ short runs of frames without a fit.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from scipy.spatial.transform import Rotation, Slerp
 
-from pipeline.core.vocabulary.types import FloatArray
+from pipeline.core.arm.kernel import cached_njit
+from pipeline.core.vocabulary.types import BoolArray, FloatArray
 
 
 def kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -63,7 +63,6 @@ def kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatA
     return R, o
 
 
-
 def to_body_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> FloatArray:
     """Express lab-frame points in a moving body frame.
 
@@ -80,11 +79,13 @@ def to_body_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> Flo
     array, shape (n, m, 3)
         ``R^T (x - o)`` per frame.
     """
-    return np.einsum("nji,nmj->nmi", R, points_mm - o_mm[:, None, :])
+    body: FloatArray = np.einsum("nji,nmj->nmi", R, points_mm - o_mm[:, None, :])
+    return body
 
 
-@njit(cache=True)
-def _polar_rotations(X, W, R_out, o_out, ok_out):
+@cached_njit
+def _polar_rotations(X: FloatArray, W: FloatArray, R_out: FloatArray, o_out: FloatArray,
+                     ok_out: np.ndarray) -> None:
     """Rigid fits of a layout to each frame through the polar decomposition.
 
     For each frame the cross-covariance ``A = sum w (y - y_mean)(x - x_mean)^T``
@@ -171,7 +172,6 @@ def _polar_rotations(X, W, R_out, o_out, ok_out):
             o_out[k, a] = s
 
 
-
 def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Same result as :func:`pipeline.core.markers.rigid.kabsch_frames`, compiled.
 
@@ -201,9 +201,8 @@ def fast_kabsch_frames(markers_mm: FloatArray, layout_mm: FloatArray) -> tuple[F
     return R, o
 
 
-
-@njit(cache=True)
-def _to_body(points, R, o, out):
+@cached_njit
+def _to_body(points: FloatArray, R: FloatArray, o: FloatArray, out: FloatArray) -> None:
     """out[k, j] = R[k]^T (points[k, j] - o[k]) (NaN propagates)."""
     for k in range(points.shape[0]):
         for j in range(points.shape[1]):
@@ -214,7 +213,6 @@ def _to_body(points, R, o, out):
                 out[k, j, a] = R[k, 0, a] * d0 + R[k, 1, a] * d1 + R[k, 2, a] * d2
 
 
-
 def to_chest_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> FloatArray:
     """Compiled :func:`pipeline.core.markers.rigid.to_body_frame`: ``R^T (x - o)``, shape (n, m, 3)."""
     points = np.ascontiguousarray(points_mm, dtype=float)
@@ -223,15 +221,20 @@ def to_chest_frame(points_mm: FloatArray, R: FloatArray, o_mm: FloatArray) -> Fl
     return out
 
 
-
 def moving_average(x: FloatArray, window: int) -> FloatArray:
     """Centred, NaN-aware moving average along axis 0 (edges use the part of the window inside).
 
     Parameters
     ----------
     x : array, shape (n, ...)
+        Samples, NaN where missing.
     window : int
-        Odd number of samples.
+        Odd number of samples (1 or less: a copy of ``x``).
+
+    Returns
+    -------
+    array, shape (n, ...)
+        The average of the finite samples in each window; NaN where ``x`` is NaN (gaps stay gaps).
     """
     n = len(x)
     if window <= 1 or n == 0:
@@ -248,8 +251,7 @@ def moving_average(x: FloatArray, window: int) -> FloatArray:
     return np.where(finite, out, np.nan)  # keep gaps as gaps
 
 
-
-def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Fill runs of missing poses (NaN) up to ``max_gap_frames`` long.
 
     Inside a trial the rotation is slerped and the origin interpolated
@@ -277,7 +279,7 @@ def bridge_pose_gaps(R: FloatArray, o_mm: FloatArray, max_gap_frames: int) -> tu
     edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     good = np.flatnonzero(~missing)
-    for a, b in zip(starts, stops):
+    for a, b in zip(starts, stops, strict=True):
         if b - a > max_gap_frames:
             continue
         frames = np.arange(a, b)

@@ -44,11 +44,13 @@ class SubjectMarkers:
     chest_ok: np.ndarray
     chest_interpolated: np.ndarray
     chest_outliers: np.ndarray
-    base_motion: "BaseMotion | None" = None
+    base_motion: BaseMotion | None = None
 
     @property
     def n_trials(self) -> int:
+        """Trials stacked."""
         return len(self.keys)
 
     def trial(self, i: int) -> slice:
+        """The frames of trial ``i`` in :attr:`markers_mm` (and the other per-frame arrays)."""
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))

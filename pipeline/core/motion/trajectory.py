@@ -139,7 +139,7 @@ class BasisInterpolant:
 
     @classmethod
     def from_basis(cls, basis: FunctionalBasis, window: tuple[float, float] = (0.0, 1.0), *,
-                   warp: str) -> "BasisInterpolant":
+                   warp: str) -> BasisInterpolant:
         """Interpolate ``basis``; the motion spans ``window`` of its time through ``warp``.
 
         ``warp`` is a :class:`~pipeline.config.plan.TimeWarp` (``plan.time_warp``);
@@ -158,13 +158,14 @@ class BasisInterpolant:
         a, b = _check_window(window)
         return cls(basis=basis, spline=spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
 
-    def windowed(self, window: tuple[float, float], *, warp: str) -> "BasisInterpolant":
+    def windowed(self, window: tuple[float, float], *, warp: str) -> BasisInterpolant:
         """The same basis with the motion mapped onto ``[window[0], window[1]]`` of its time."""
         a, b = _check_window(window)
         return BasisInterpolant(basis=self.basis, spline=self.spline, window=(a, b), warp=resolve_warp(warp, (a, b)))
 
     @property
     def n_components(self) -> int:
+        """``s_max`` of the basis."""
         return self.basis.n_components
 
     def evaluate(self, u: FloatArray, derivative: int = 0) -> FloatArray:
@@ -206,7 +207,8 @@ class BasisInterpolant:
                             + self.spline(uu, nu=1) * p3)
                 else:
                     raise ValueError(f"the minimum-jerk warp has derivatives of order 0-3, got {derivative}")
-        return vals.T.reshape(N_JOINTS, 1 + self.n_components, u.size)
+        G: FloatArray = vals.T.reshape(N_JOINTS, 1 + self.n_components, u.size)
+        return G
 
 
 def auto_window_end(basis: FunctionalBasis, *, prefer_full: float = 0.9) -> float:
@@ -236,7 +238,8 @@ def basis_speed_measure(basis: FunctionalBasis, u: FloatArray) -> FloatArray:
     d = BasisInterpolant.from_basis(basis, warp=TimeWarp.linear).evaluate(np.asarray(u, dtype=float), 1)
     s0 = np.linalg.norm(d[:, 0], axis=0)
     s1 = np.linalg.norm(d[:, 1], axis=0)
-    return s0 / max(float(s0.max()), 1e-300) + s1 / max(float(s1.max()), 1e-300)
+    measure: FloatArray = s0 / max(float(s0.max()), 1e-300) + s1 / max(float(s1.max()), 1e-300)
+    return measure
 
 
 def reach_window(
@@ -261,11 +264,11 @@ def reach_window(
       the first ``u`` with ``m(u) >= onset_frac * m(u_peak)`` (5 %, the usual
       kinematic onset threshold). With the ``minjerk`` map the time scaling
       itself accelerates from rest, and starting at the basis's onset would
-      add the basis's own slow start to it (a longer idle start: measured
-      0.27 s of 1.5 s instead of 0.16 s); so ``a`` is the first ``u`` before
-      ``u_peak`` where the basis is as fast as at ``b``, ``m(a) = m(b)``
-      (but never before the onset): both cuts are made at the same speed
-      level, and the warp brings both to rest. No further parameter.
+      add the basis's own slow start to it (a longer idle start); so ``a``
+      is the first ``u`` before ``u_peak`` where the basis is as fast as at
+      ``b``, ``m(a) = m(b)`` (but never before the onset): both cuts are made
+      at the same speed level, and the warp brings both to rest. No further
+      parameter.
 
     Parameters
     ----------
@@ -304,7 +307,8 @@ def reach_window(
         return (0.0, auto_window_end(basis))
     ib = int(ok[0])
     onset = onset_frac * float(m[first])
-    level = onset if warp == TimeWarp.linear else min(max(float(m[ib]), onset), float(m[first]))  # never before the onset
+    # the minjerk map cuts at the speed level of b, but never before the onset
+    level = onset if warp == TimeWarp.linear else min(max(float(m[ib]), onset), float(m[first]))
     ia = int(np.flatnonzero(m[: first + 1] >= level)[0])
     return (float(u[ia]), float(u[ib]))
 
@@ -354,7 +358,8 @@ def evaluate_trajectory(design: FloatArray, q_bar: FloatArray, alpha: FloatArray
     q = design[:, 0] + np.einsum("jk,jkm->jm", alpha, design[:, 1 : 1 + M])
     if offset:
         q = q + np.asarray(q_bar, dtype=float)[:, None]
-    return q.T
+    trajectory: FloatArray = q.T
+    return trajectory
 
 
 @dataclass(frozen=True)
@@ -385,11 +390,8 @@ class Trajectory:
 
     @property
     def M(self) -> int:
+        """Components enrolled (columns of ``alpha``)."""
         return int(self.alpha.shape[1])
-
-    def sample_times(self, n: int) -> FloatArray:
-        """``n`` evenly spaced times on [0, duration] (s), shape (n,)."""
-        return np.linspace(0.0, self.duration_s, n)
 
     def derivative(self, time_s: FloatArray, order: int = 0) -> FloatArray:
         """``d^order q / dt^order`` at times ``time_s`` (s), shape (m, 7), rad/s^order.

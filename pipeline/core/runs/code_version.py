@@ -13,9 +13,9 @@ file, wherever it stands: at module level, inside functions (the stages
 import their heavy modules lazily, in ``run``), under ``if`` / ``try`` and
 ``if TYPE_CHECKING:`` (counted too: conservative, and such a module is
 usually in the closure anyway). Relative imports are resolved against the
-importing module's package; ``from pipeline.core import rrlog`` counts
-``core/rrlog.py`` when ``rrlog`` is a submodule (else it is a name defined in
-the package's ``__init__.py``, which is counted); ``importlib.import_module``
+importing module's package; ``from pipeline.core.runs import rrlog`` counts
+``core/runs/rrlog.py`` when ``rrlog`` is a submodule (else it is a name defined
+in the package's ``__init__.py``, which is counted); ``importlib.import_module``
 with a literal ``"pipeline...."`` name counts too. Importing a module runs
 the ``__init__.py`` of every package on its path, so those are counted (and
 their own imports followed). Third-party modules are not followed: their
@@ -26,7 +26,7 @@ The config schema (``pipeline/config``) follows the same rule, the
 consistent one: a stage's resolved settings are already in its key (its
 ``settings()``), so a config module counts only when it is in the closure,
 for the code it holds (defaults, ``__post_init__`` checks, helpers such as
-``PlanConfig.window``). Today every stage imports ``pipeline.config``, whose
+``PlanConfig.window``). Every stage imports ``pipeline.config``, whose
 ``__init__.py`` imports every config module, so all of them are in every
 closure. Data files a stage reads (task scripts, scenario tables, marker
 sets) are not code: their paths come from the config, so the stage's
@@ -37,16 +37,16 @@ Why read the files instead of importing them or using the standard library's
 Importing would cost seconds (scikit-fda, numba, rerun) and would see only
 the imports that ran. ``modulefinder`` compiles each module and scans its
 bytecode (nested functions included), but it follows every import to its
-file, the third-party ones too, and looks them up on ``sys.path``, so it
-cannot be pointed at another copy of the tree: on ``stages/plan/stage.py`` it
-scanned 1004 modules in 11.4 s and then failed on a namespace package
-(``spec.loader`` is None). Here only this package's files are read and names
+file, the third-party ones too (a stage's closure would take in the whole
+scientific stack), looks them up on ``sys.path``, so it cannot be pointed at
+another copy of the tree, and it fails on a namespace package (whose
+``spec.loader`` is None). Here only this package's files are read and names
 resolve against the given folder. Each file's import statements are found
 from its ``import`` words and parsed on their own (:func:`scan_fast`); a file
 where that cannot vouch for every import (an ``import`` after a ``:`` or a
 ``;``, a literal ``import_module`` call, a docstring line that starts with
-"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), more
-than ten times slower (none of the stages' closures needs it today).
+"import") is parsed whole with :func:`ast.parse` (:func:`scan_full`), which
+is much slower but sees every statement.
 
 The libraries whose numbers a stage output holds (numpy, scipy, scikit-fda,
 ...: :data:`LIBRARIES`) enter every key by their installed versions, so an
@@ -66,6 +66,7 @@ import ast
 import hashlib
 import os
 import re
+from collections.abc import Sequence
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
@@ -83,7 +84,8 @@ def module_files(package: Path) -> dict[str, str]:
     inits: dict[str, str] = {}
     top = package.name
     for folder, dirs, files in os.walk(package):
-        dirs[:] = sorted(d for d in dirs if d.isidentifier() and d != "__pycache__")  # no .hidden or other non-package names
+        # no .hidden or other non-package names
+        dirs[:] = sorted(d for d in dirs if d.isidentifier() and d != "__pycache__")
         rel = Path(folder).relative_to(package).as_posix()
         prefix = "" if rel == "." else rel + "/"
         dotted = top if rel == "." else f"{top}.{rel.replace('/', '.')}"
@@ -106,7 +108,8 @@ _LITERAL_CALL = re.compile(rb"\b(?:import_module|__import__)\(\s*[rRuU]?[\"']")
 #: The fields of a node that hold nested statements (``handlers``: ``except`` clauses, ``cases``: ``match`` cases).
 _BODIES = ("body", "orelse", "finalbody", "handlers", "cases")
 
-#: One import: (level, module, names). ``import a.b`` is (0, "a.b", ()); ``from ..x import y, z`` is (2, "x", ("y", "z")).
+#: One import: (level, module, names).
+#: ``import a.b`` is (0, "a.b", ()); ``from ..x import y, z`` is (2, "x", ("y", "z")).
 Import = tuple[int, str, tuple[str, ...]]
 
 
@@ -115,7 +118,7 @@ def _literal_call(source: bytes) -> bool:
     return any(call.encode() + b"(" in source for call in _IMPORT_CALLS) and _LITERAL_CALL.search(source) is not None
 
 
-def _records(nodes: list[ast.AST]) -> list[Import]:
+def _records(nodes: Sequence[ast.AST]) -> list[Import]:
     out: list[Import] = []
     for node in nodes:
         if isinstance(node, ast.Import):
@@ -131,7 +134,10 @@ def _records(nodes: list[ast.AST]) -> list[Import]:
 
 
 def _statements(tree: ast.Module) -> list[ast.stmt]:
-    """Every statement of a module, nested ones too (function, class, ``if``, ``try``, ``with``, loop and ``match`` bodies)."""
+    """Every statement of a module, nested ones too.
+
+    Function, class, ``if``, ``try``, ``with``, loop and ``match`` bodies included.
+    """
     out: list[ast.stmt] = []
     todo: list[ast.AST] = [tree]
     while todo:
@@ -154,12 +160,15 @@ def scan_full(source: bytes, filename: str = "<source>") -> list[Import]:
         The source does not parse (naming ``filename``).
     """
     tree = ast.parse(source, filename=filename)
-    nodes: list[ast.AST] = list(ast.walk(tree)) if _literal_call(source) else _statements(tree)
+    nodes: Sequence[ast.AST] = list(ast.walk(tree)) if _literal_call(source) else _statements(tree)
     return _records(nodes)
 
 
 def _statement_end(source: bytes, begin: int) -> int:
-    """Where the logical line starting at ``begin`` ends: its brackets closed, its last line not ending in a backslash."""
+    """Where the logical line starting at ``begin`` ends.
+
+    That is: its brackets closed, its last line not ending in a backslash.
+    """
     end = begin
     while True:
         end = source.find(b"\n", end)
@@ -172,11 +181,12 @@ def _statement_end(source: bytes, begin: int) -> int:
 
 
 def scan_fast(source: bytes) -> list[Import] | None:
-    """The imports of a module's source from its import statements alone (over 10x faster than :func:`scan_full`), or None.
+    """The imports of a module's source from its import statements alone, or None.
 
-    Finds each word ``import``: one that is a line's first word, or follows
-    ``from <module>`` at the start of its line, begins a statement, which is
-    parsed with its bracketed or backslash continuation lines. Any other is
+    Parses only the import statements, not the whole file as :func:`scan_full`
+    does. Finds each word ``import``: one that is a line's first word, or
+    follows ``from <module>`` at the start of its line, begins a statement,
+    which is parsed with its bracketed or backslash continuation lines. Any other is
     prose (a docstring's or a comment's "slow to import"), unless it could be
     a statement's keyword after all: after a ``:`` or ``;`` (``if x: import
     y``), after the word ``from`` elsewhere on its line, or at the start of a
@@ -193,7 +203,8 @@ def scan_fast(source: bytes) -> list[Import] | None:
     at = source.find(b"import")
     while at >= 0:
         after = at + len(b"import")
-        is_word = (at == 0 or source[at - 1] not in _WORD_BYTES) and (after == len(source) or source[after] not in _WORD_BYTES)
+        is_word = ((at == 0 or source[at - 1] not in _WORD_BYTES)
+                   and (after == len(source) or source[after] not in _WORD_BYTES))
         if is_word and at >= done:
             line = source.rfind(b"\n", 0, at) + 1
             before = source[line:at].strip()
@@ -353,7 +364,10 @@ LIBRARIES = ("numpy", "scipy", "numba", "pandas", "pyarrow", "scikit-fda", "scik
 
 @lru_cache(maxsize=1)
 def library_versions() -> dict[str, str]:
-    """The installed version of each of :data:`LIBRARIES` (``"absent"`` for one not installed), read once per process."""
+    """The installed version of each of :data:`LIBRARIES`, read once per process.
+
+    ``"absent"`` for one not installed.
+    """
     versions = {}
     for name in LIBRARIES:
         try:

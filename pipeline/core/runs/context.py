@@ -52,7 +52,11 @@ class RunContext:
     resume_dir: Path | None = None
 
     @classmethod
-    def from_config(cls, cfg: Any, run_dir: str | Path) -> "RunContext":
+    def from_config(cls, cfg: Any, run_dir: str | Path) -> RunContext:
+        """The folders of a config's ``paths`` and ``dataset.name`` (relative paths from ``paths.root``).
+
+        :attr:`outputs` is empty: the runner fills it in once the stages' keys are known.
+        """
         root = Path(cfg.paths.root).expanduser().resolve()
 
         def under_root(p: str) -> Path:
@@ -81,7 +85,7 @@ class RunContext:
         except KeyError:
             raise KeyError(f"no output folder of stage {stage!r} in this run context") from None
 
-    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> "RunContext":
+    def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> RunContext:
         """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
         return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
 
@@ -210,6 +214,8 @@ def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
 
     ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
     """
+    subjects: list[int] | None
+    tasks: list[int] | None
     if (raw_dir / MANIFEST).exists():
         manifest = read_manifest(raw_dir)
         subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]

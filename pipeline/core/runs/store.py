@@ -85,11 +85,12 @@ class StageOutput:
     root: Path
     stage: str
     key: str
-    description: dict
+    description: dict[str, Any]
     home: Path | None = None
 
     @property
     def folder(self) -> Path:
+        """``<root>/<stage>/<key>`` (``<home>/<key>``)."""
         return (self.home if self.home is not None else self.root / self.stage) / self.key
 
     def is_complete(self) -> bool:
@@ -128,12 +129,13 @@ class StageOutput:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
 
-    def read_description(self) -> dict:
+    def read_description(self) -> dict[str, Any]:
         """``output.json`` of a complete output."""
         path = self.folder / OUTPUT_FILE
         if not path.exists():
             raise DataError(f"{self.folder}: not a complete {self.stage} output (no {OUTPUT_FILE})")
-        return read_json(path)
+        description: dict[str, Any] = read_json(path)
+        return description
 
 
 def move_aside(path: Path) -> Path:
@@ -159,7 +161,8 @@ def point_alias(output: StageOutput, alias: str) -> Path:
     link = output.folder.parent / alias
     if link.exists() and not link.is_symlink():
         aside = move_aside(link)
-        log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s", link, output.stage, aside)
+        log.warning("%s was a folder where the alias of the newest %s output goes; moved it to %s",
+                    link, output.stage, aside)
     tmp = link.with_name(temporary_name(alias))
     os.symlink(output.key, tmp)
     os.replace(tmp, link)

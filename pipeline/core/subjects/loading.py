@@ -18,7 +18,6 @@ from pipeline.core.artifacts.raw import (
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.chest import arm_in_chest_frame
 from pipeline.core.markers.clusters import (
-    ClusterMarkerModel,
     landmark_centres,
     static_in_trunk,
 )
@@ -38,8 +37,8 @@ log = logging.getLogger(__name__)
 
 #: A functional joint centre needs this many frames with both its segments tracked ...
 MIN_FUNCTIONAL_FRAMES = 100
-#: ... and must lie this close to the landmark estimate (anatomical landmarks are palpated to a few cm;
-#: on the shipped UE-ADL participants the centres moved 22-58 mm), else the landmark estimate stays.
+#: ... and must lie this close to the landmark estimate (anatomical landmarks are palpated to within a few cm),
+#: else the landmark estimate stays.
 MAX_FUNCTIONAL_SHIFT_MM = 80.0
 
 #: The marker model of a dataset whose manifest carries no marker set (the generated Phase Space data).
@@ -106,9 +105,11 @@ def marker_model_for(manifest: dict[str, Any], raw_dir: Path, subject: int, hand
         raise DataError(f"{path}, subject {subject}: {exc}") from exc
 
 
-def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: ClusterMarkerModel, mset: MarkerSet,
+def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: RigidSupportMarkerModel, mset: MarkerSet,
                        static_lab_mm: dict[str, np.ndarray], chest: ChestFrameConfig) -> dict[str, FunctionalCentre]:
-    """The subject's shoulder, elbow and wrist centres from its recorded motion (:mod:`pipeline.core.markers.functional_joints`).
+    """The subject's shoulder, elbow and wrist centres from its recorded motion.
+
+    See :mod:`pipeline.core.markers.functional_joints`.
 
     Every trial's upper-arm, forearm and hand clusters are fitted, in the trunk
     frame, to their positions in the static trial. The elbow is the point the
@@ -132,7 +133,7 @@ def functional_centres(raw_dir: Path, subject: int, tasks: list[int], model: Clu
     bounds = np.cumsum([0, *(len(cset.clusters[s]) for s in SUPPORTS)])
     (R_u, o_u), (R_f, o_f), (R_h, o_h) = (
         fast_kabsch_frames(data.markers_mm[:, a:b], np.array([at[n] for n in model.marker_names[a:b]]))
-        for a, b in zip(bounds[:-1], bounds[1:]))
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True))
     base = np.zeros_like(o_u) if data.base_motion is None else data.base_motion.offset_mm
     trunk_R = np.broadcast_to(np.eye(3), R_u.shape)
     return {
