@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +34,17 @@ from tests.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up
 HANG_GUARD_S = 120
 
 
-def job(i: int, token: str | None = None) -> tuple[int, int, np.ndarray]:
+@dataclass(frozen=True)
+class Job:
+    """A test job's record: its number, and the token file whose claim kills the job's process."""
+
+    i: int
+    token: str | None = None
+
+
+def job(record: Job) -> tuple[int, int, np.ndarray]:
     """One job: ``(i, the pid that ran it, numbers of i)``; kills its process if it claims ``token``."""
+    i, token = record.i, record.token
     if token is not None:
         try:
             os.rename(token, token + ".taken")  # atomic: one job only ever claims it
@@ -87,7 +97,7 @@ def plain(results: list) -> list:
 
 def test_jobs_run_on_a_single_threaded_worker_not_in_the_client(scheduler, tmp_path, caplog) -> None:
     caplog.set_level(logging.INFO, logger="pipeline.core.runs.parallel")
-    jobs = [(i,) for i in range(5)]
+    jobs = [Job(i) for i in range(5)]
     with workers(scheduler, 1, tmp_path / "dask") as procs:
         results = list(map_subjects(job, jobs, on_cluster(scheduler), desc="test"))
     assert [r[0] for r in results] == list(range(5))  # submission order
@@ -100,21 +110,21 @@ def test_jobs_run_on_a_single_threaded_worker_not_in_the_client(scheduler, tmp_p
 def test_a_killed_worker_s_jobs_finish_on_the_other(scheduler, tmp_path) -> None:
     token = tmp_path / "kill-one-worker"
     token.touch()
-    jobs = [(i, str(token) if i == 2 else None) for i in range(8)]
+    jobs = [Job(i, str(token) if i == 2 else None) for i in range(8)]
     with workers(scheduler, 2, tmp_path / "dask") as procs:
         results = list(map_subjects(job, jobs, on_cluster(scheduler), desc="test"))
         died = [p for p in procs if p.poll() is not None]
     assert not token.exists() and len(died) == 1 and died[0].returncode == -signal.SIGKILL
     (survivor,) = [p.pid for p in procs if p is not died[0]]
     assert results[2][1] == survivor  # the killed job ran again on the other worker
-    local = list(map_subjects(job, [(i,) for i in range(8)], ComputeConfig(n_jobs=1, progress=False), desc="test"))
+    local = list(map_subjects(job, [Job(i) for i in range(8)], ComputeConfig(n_jobs=1, progress=False), desc="test"))
     assert plain(results) == plain(local)
 
 
 def test_no_worker_left_stops_the_run_with_a_clear_error(scheduler, tmp_path) -> None:
     token = tmp_path / "kill-the-worker"
     token.touch()
-    jobs = [(i, str(token) if i == 1 else None) for i in range(4)]
+    jobs = [Job(i, str(token) if i == 1 else None) for i in range(4)]
     cfg = on_cluster(scheduler, worker_timeout_s=2.0)
     outcome: list[BaseException] = []
 
@@ -145,7 +155,8 @@ def test_an_unreachable_scheduler_fails_at_start_up_naming_the_key() -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     with pytest.raises(ConfigError, match=rf"compute.scheduler_address='tcp://127.0.0.1:{port}': no Dask scheduler"):
-        check_start_up("calibrate", [f"compute.scheduler_address=tcp://127.0.0.1:{port}", "compute.connect_timeout_s=1"])
+        check_start_up("calibrate",
+                       [f"compute.scheduler_address=tcp://127.0.0.1:{port}", "compute.connect_timeout_s=1"])
 
 
 def test_a_port_that_never_answers_fails_at_start_up_and_does_not_hang() -> None:
@@ -181,7 +192,7 @@ def test_log_lines_do_not_break_the_progress_bar(capsys) -> None:
     root = logging.getLogger()
     root.addHandler(handler)
     try:
-        for i in map_subjects(int, [(k,) for k in range(3)], ComputeConfig(n_jobs=1, progress=True), desc="bar"):
+        for i in map_subjects(int, list(range(3)), ComputeConfig(n_jobs=1, progress=True), desc="bar"):
             logging.getLogger("pipeline.test").warning("subject %d done", i)
     finally:
         root.removeHandler(handler)
@@ -195,13 +206,13 @@ def test_a_lost_scheduler_stops_the_run_with_a_clear_error(tmp_path) -> None:
 
     cluster = LocalCluster(n_workers=0, host="127.0.0.1", protocol="tcp", dashboard_address=":0")
     address = cluster.scheduler_address
-    jobs = [(i,) for i in range(40)]
+    jobs = [Job(i) for i in range(40)]
     try:
-        with workers(address, 1, tmp_path / "dask"):
-            with pytest.raises(ClusterError, match=f"lost the Dask scheduler at {address}"):
-                for i, _, _ in map_subjects(job, jobs, on_cluster(address), desc="test"):
-                    if i == 1:
-                        cluster.close()
+        with (workers(address, 1, tmp_path / "dask"),
+              pytest.raises(ClusterError, match=f"lost the Dask scheduler at {address}")):
+            for i, _, _ in map_subjects(job, jobs, on_cluster(address), desc="test"):
+                if i == 1:
+                    cluster.close()
     finally:
         cluster.close()
 
@@ -216,8 +227,9 @@ def test_a_job_that_kills_its_workers_is_a_clear_error(tmp_path) -> None:
             LocalCluster(n_workers=0, host="127.0.0.1", protocol="tcp", dashboard_address=":0") as cluster:
         address = cluster.scheduler_address
         with workers(address, 2, tmp_path / "dask"):
-            jobs = [(i, str(token) if i == 1 else None) for i in range(4)]
-            with pytest.raises(ClusterError, match=rf"a test job killed 1 worker\(s\) of the Dask cluster at {address}"):
+            jobs = [Job(i, str(token) if i == 1 else None) for i in range(4)]
+            killed = rf"a test job killed 1 worker\(s\) of the Dask cluster at {address}"
+            with pytest.raises(ClusterError, match=killed):
                 list(map_subjects(job, jobs, on_cluster(address), desc="test"))
 
 
@@ -229,7 +241,8 @@ def started(i: int, folder: str) -> tuple[int, int]:
 
 
 def test_the_local_pool_runs_no_further_ahead_than_the_caller_takes(tmp_path) -> None:
-    """Results come in order from several processes, and a slow caller holds only a few of them (not every subject's)."""
+    """Results come in order from several processes, and a slow caller holds only a few of them (not every
+    subject's)."""
     from pipeline.core.runs.parallel import IN_FLIGHT_PER_WORKER, map_local
 
     jobs = [(i, str(tmp_path)) for i in range(16)]

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import pytest
 
 from pipeline.config import resolve_config
-from pipeline.core.subjects.skeleton import plan_subjects, run_subjects
+from pipeline.core.subjects.skeleton import SubjectJob, plan_subjects, run_subjects
 from tests.pipeline_helpers import compose_config, context_for
 
 CALLS: list[int] = []
@@ -24,9 +24,16 @@ class Outcome:
     frames: int
 
 
-def count_frames(subject, model, markers, crash_on=None):
+@dataclass(frozen=True)
+class Args:
+    """The stand-in's arguments: the subject it crashes on, if any."""
+
+    crash_on: int | None = None
+
+
+def count_frames(subject, model, markers, args: Args) -> Outcome:
     """A stand-in for a stage's math: records the call, may crash."""
-    if subject == crash_on:
+    if subject == args.crash_on:
         raise Crash(f"crash on subject {subject}")
     CALLS.append(subject)
     return Outcome(subject, markers.n_trials, len(markers.markers_mm))
@@ -39,7 +46,7 @@ def _plan(tiny_dataset, tmp_path):
 
 def test_subjects_come_back_in_order(tiny_dataset, tmp_path) -> None:
     cfg, plan = _plan(tiny_dataset, tmp_path)
-    out = list(run_subjects(count_frames, [(inp, ()) for inp in plan.inputs], cfg, desc="t"))
+    out = list(run_subjects(count_frames, [SubjectJob(inp, Args()) for inp in plan.inputs], cfg, desc="t"))
     assert [o.subject for o in out] == [1, 2] and all(o.frames > 0 for o in out)
 
 
@@ -48,10 +55,12 @@ def test_an_interrupted_stage_resumes_without_recomputing_saved_subjects(tiny_da
     resume = tmp_path / "resume"
     resume.mkdir()
     CALLS.clear()
+    crashing = [SubjectJob(inp, Args(crash_on=2)) for inp in plan.inputs]
     with pytest.raises(Crash):
-        list(run_subjects(count_frames, [(inp, (2,)) for inp in plan.inputs], cfg, desc="t", resume_dir=resume))
+        list(run_subjects(count_frames, crashing, cfg, desc="t", resume_dir=resume))
     assert CALLS == [1] and sorted(p.name for p in resume.iterdir()) == ["subject-01.pickle"]
     CALLS.clear()
-    out = list(run_subjects(count_frames, [(inp, ()) for inp in plan.inputs], cfg, desc="t", resume_dir=resume))
+    jobs = [SubjectJob(inp, Args()) for inp in plan.inputs]
+    out = list(run_subjects(count_frames, jobs, cfg, desc="t", resume_dir=resume))
     assert CALLS == [2]  # subject 1 came from the interrupted run
     assert [o.subject for o in out] == [1, 2]

@@ -25,9 +25,9 @@ import os
 import time
 import warnings
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Awaitable, Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, TypeVar
 
 from pipeline.config import ComputeConfig
 from pipeline.core.vocabulary.errors import ClusterError, ConfigError
@@ -44,12 +44,16 @@ warnings.filterwarnings("ignore", message="A worker stopped while some jobs were
 #: How often (s) a run on a cluster looks at the cluster while it waits for a result.
 POLL_S = 0.5
 
+J = TypeVar("J")  # a job record: everything one call needs (picklable)
+R = TypeVar("R")  # what a call returns
 
-def _client(compute_cfg: ComputeConfig):
+
+def _client(compute_cfg: ComputeConfig) -> Any:
     """A client of ``compute.scheduler_address`` (connecting within ``compute.connect_timeout_s``)."""
     from distributed import Client
 
-    return Client(compute_cfg.scheduler_address, timeout=compute_cfg.connect_timeout_s, set_as_default=False)
+    make: Callable[..., Any] = Client  # its constructor is not annotated
+    return make(compute_cfg.scheduler_address, timeout=compute_cfg.connect_timeout_s, set_as_default=False)
 
 
 def check_scheduler(compute_cfg: ComputeConfig) -> None:
@@ -85,8 +89,9 @@ def check_scheduler(compute_cfg: ComputeConfig) -> None:
 
 async def _identity(address: str, timeout: float) -> Any:
     """What the Dask server at ``address`` says it is."""
-    from distributed.comm import connect
+    from distributed.comm.core import connect as untyped_connect
 
+    connect: Callable[..., Awaitable[Any]] = untyped_connect  # not annotated
     comm = await connect(address, timeout=timeout)
     try:
         await comm.write({"op": "identity", "reply": True})
@@ -101,22 +106,22 @@ def _first_line(exc: BaseException) -> str:
 
 
 def map_subjects(
-    fn: Callable[..., Any],
-    jobs: Sequence[tuple],
+    fn: Callable[[J], R],
+    jobs: Sequence[J],
     compute_cfg: ComputeConfig,
     *,
     desc: str,
-    count: Callable[[Any], int] | None = None,
+    count: Callable[[R], int] | None = None,
     unit_count: str = "trials",
-) -> Iterator[Any]:
-    """Yield ``fn(*job)`` for every job, in order, with a progress bar.
+) -> Iterator[R]:
+    """Yield ``fn(job)`` for every job, in order, with a progress bar.
 
     Parameters
     ----------
     fn : callable
-        A module-level function (picklable).
-    jobs : sequence of tuple
-        Arguments of each call (one per subject).
+        A module-level function of one job record (picklable, as the records are).
+    jobs : sequence of job records
+        One per subject (or fold): everything a call needs, e.g. a frozen dataclass.
     compute_cfg
         The ``compute`` config node (``n_jobs``, ``scheduler_address``,
         ``worker_timeout_s``, ``progress``).
@@ -124,6 +129,8 @@ def map_subjects(
         Progress bar label.
     count : callable, optional
         Maps a result to a number of trials, shown beside the subjects done.
+    unit_count : str
+        What ``count`` counts, on the bar.
 
     Raises
     ------
@@ -142,7 +149,7 @@ def map_subjects(
     try:
         with redirect:
             if compute_cfg.scheduler_address:
-                results = _on_cluster(fn, jobs, compute_cfg, desc, bar)
+                results = _on_cluster(fn, jobs, compute_cfg, compute_cfg.scheduler_address, desc, bar)
             else:
                 results = _on_this_machine(fn, jobs, int(compute_cfg.n_jobs), bar)
             for result in results:
@@ -154,8 +161,9 @@ def map_subjects(
         bar.close()
 
 
-def _on_this_machine(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int, bar: Any) -> Iterator[Any]:
-    for result in map_local(fn, jobs, n_jobs):
+def _on_this_machine(fn: Callable[[J], R], jobs: Sequence[J], n_jobs: int, bar: Any) -> Iterator[R]:
+    # map_local calls fn(*args): each record is the one argument.
+    for result in map_local(fn, [(job,) for job in jobs], n_jobs):
         bar.update(1)
         yield result
 
@@ -193,8 +201,10 @@ def release_workers() -> None:
         _POOLS.pop().shutdown(wait=True, kill_workers=True)
 
 
-def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Iterator[Any]:
+def map_local(fn: Callable[..., R], jobs: Sequence[tuple[Any, ...]], n_jobs: int) -> Iterator[R]:
     """Yield ``fn(*job)`` for every job, in order, from a pool of ``n_jobs`` processes on this machine (-1: all cores).
+
+    ``jobs`` are argument tuples (:func:`map_subjects` passes each of its records as the one argument).
 
     At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker are submitted ahead of
     the one the caller takes next, and a job is submitted only when the caller
@@ -241,13 +251,12 @@ def map_local(fn: Callable[..., Any], jobs: Sequence[tuple], n_jobs: int) -> Ite
 
 
 def _on_cluster(
-    fn: Callable[..., Any], jobs: Sequence[tuple], compute_cfg: ComputeConfig, desc: str, bar: Any
-) -> Iterator[Any]:
-    """Submit every job to the cluster, then yield the results in submission order."""
+    fn: Callable[[J], R], jobs: Sequence[J], compute_cfg: ComputeConfig, address: str, desc: str, bar: Any
+) -> Iterator[R]:
+    """Submit every job to the cluster at ``address``, then yield the results in submission order."""
     from distributed import CancelledError
     from distributed.scheduler import KilledWorker
 
-    address = compute_cfg.scheduler_address
     try:
         client = _client(compute_cfg)
     except (OSError, TimeoutError) as exc:
@@ -255,13 +264,12 @@ def _on_cluster(
     with _without_tracebacks("distributed.client"), client:
         watch = _Watch(client, address, compute_cfg.worker_timeout_s, desc)
         workers = watch.workers()
-        log.info(
-            "running on the Dask cluster at %s: %d worker(s), %d thread(s)", address, len(workers), sum(workers.values())
-        )
+        log.info("running on the Dask cluster at %s: %d worker(s), %d thread(s)", address, len(workers),
+                 sum(workers.values()))
         if not workers:
             watch.no_worker("yet")
         # pure=False: every job is a task of its own, never merged with an equal-looking one.
-        futures: list[Any] = [client.submit(fn, *job, pure=False) for job in jobs]
+        futures: list[Any] = [client.submit(fn, job, pure=False) for job in jobs]
         counted = 0  # jobs shown done on the bar
 
         def advance(finished: int) -> None:

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import logging
 import pickle
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, Protocol, TypeVar
 
 from pipeline.config import Config
 from pipeline.config.chest import ChestFrameConfig
@@ -60,7 +60,7 @@ class SubjectInput:
     raw_dir: Path
     subject: int
     tasks: tuple[int, ...]
-    manifest: dict
+    manifest: dict[str, Any]
     hand_length_mm: float
     chest: ChestFrameConfig
 
@@ -84,7 +84,7 @@ class SubjectPlan:
         The trials the ``rerun`` group selects for the stage's recording (empty when off).
     """
 
-    manifest: dict
+    manifest: dict[str, Any]
     selection: Selection
     inputs: list[SubjectInput]
     logged_keys: frozenset[TrialKey]
@@ -115,13 +115,59 @@ class SubjectFailure:
     n_trials: int = 0
 
 
-def _load_and_run(inp: SubjectInput, fn: Callable[..., Any], args: tuple) -> Any:
-    """Worker: load one subject, then ``fn(subject, model, markers, *args)``."""
+#: The stage's arguments of one subject, besides its markers: a picklable record (frozen dataclass) of the stage's own.
+A = TypeVar("A")
+
+
+class SubjectOutcome(Protocol):
+    """What a stage's math returns for one subject: its outcome names the subject and counts its trials."""
+
+    @property
+    def subject(self) -> int: ...
+
+    @property
+    def n_trials(self) -> int: ...
+
+
+#: What the stage's math returns for one subject.
+R = TypeVar("R", bound=SubjectOutcome)
+
+#: The stage's pure math for one subject: ``fn(subject, model, markers, args)``.
+SubjectMath = Callable[[int, MarkerModel, SubjectMarkers, A], R]
+
+
+@dataclass(frozen=True)
+class SubjectJob(Generic[A]):
+    """One subject of a per-subject stage (picklable).
+
+    Attributes
+    ----------
+    input : SubjectInput
+        Where its markers are.
+    args : A
+        The stage's own arguments for it (settings, its calibration, the trials to log, ...).
+    """
+
+    input: SubjectInput
+    args: A
+
+
+@dataclass(frozen=True)
+class _Work(Generic[A, R]):
+    """What a worker gets: the subject's job and the stage's math."""
+
+    job: SubjectJob[A]
+    fn: SubjectMath[A, R]
+
+
+def _load_and_run(work: _Work[A, R]) -> R | SubjectFailure:
+    """Worker: load one subject, then ``fn(subject, model, markers, args)``."""
+    inp = work.job.input
     try:
         model, markers = inp.load()
     except PipelineError as exc:
         return SubjectFailure(inp.subject, f"cannot read the subject's markers: {exc}")
-    return fn(inp.subject, model, markers, *args)
+    return work.fn(inp.subject, model, markers, work.job.args)
 
 
 def _checkpoint(folder: Path, subject: int) -> Path:
@@ -129,14 +175,14 @@ def _checkpoint(folder: Path, subject: int) -> Path:
 
 
 def run_subjects(
-    fn: Callable[..., Any],
-    jobs: list[tuple[SubjectInput, tuple]],
+    fn: SubjectMath[A, R],
+    jobs: Sequence[SubjectJob[A]],
     cfg: Config,
     *,
     desc: str,
     resume_dir: Path | None = None,
-) -> Iterator[Any]:
-    """Yield, in subject order, ``fn(subject, model, markers, *args)`` for each ``(input, args)`` job.
+) -> Iterator[R | SubjectFailure]:
+    """Yield, in subject order, ``fn(subject, model, markers, job.args)`` for each job.
 
     ``fn`` is the stage's pure math (module level, so workers can pickle it); a
     subject whose markers cannot be read yields a :class:`SubjectFailure`
@@ -153,20 +199,24 @@ def run_subjects(
     # so a resumed run holds one subject's outcome at a time, as a fresh one does.
     done: set[int] = set()
     if resume_dir is not None:
-        done = {inp.subject for inp, _ in jobs if _checkpoint(resume_dir, inp.subject).exists()}
+        done = {job.input.subject for job in jobs if _checkpoint(resume_dir, job.input.subject).exists()}
         if done:
             log.info("%s: resuming, %d of %d subject(s) already done by an interrupted run", desc, len(done), len(jobs))
-    todo = [(inp, fn, args) for inp, args in jobs if inp.subject not in done]
-    computed = map_subjects(_load_and_run, todo, cfg.compute, desc=desc, count=lambda o: o.n_trials)
-    for inp, _ in jobs:
-        if inp.subject in done:
-            with open(_checkpoint(resume_dir, inp.subject), "rb") as handle:
-                outcome = pickle.load(handle)
-            yield outcome
+    todo = [_Work(job, fn) for job in jobs if job.input.subject not in done]
+    computed = map_subjects(_load_and_run, todo, cfg.compute, desc=desc, count=_n_trials)
+    for job in jobs:
+        subject = job.input.subject
+        if resume_dir is not None and subject in done:
+            with open(_checkpoint(resume_dir, subject), "rb") as handle:
+                saved: R | SubjectFailure = pickle.load(handle)
+            yield saved
             continue
         outcome = next(computed)
         if resume_dir is not None:
-            with atomic_path(_checkpoint(resume_dir, inp.subject)) as tmp:
-                with open(tmp, "wb") as handle:
-                    pickle.dump(outcome, handle, protocol=pickle.HIGHEST_PROTOCOL)
+            with atomic_path(_checkpoint(resume_dir, subject)) as tmp, open(tmp, "wb") as handle:
+                pickle.dump(outcome, handle, protocol=pickle.HIGHEST_PROTOCOL)
         yield outcome
+
+
+def _n_trials(outcome: SubjectOutcome) -> int:
+    return outcome.n_trials

@@ -12,19 +12,23 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.config import Config
+from pipeline.config.arm import ArmConfig
+from pipeline.config.calibrate import CalibrateConfig
 from pipeline.core.artifacts.calibration import PRODUCER, calibration_path, write_calibration
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
 from pipeline.core.artifacts.rejections import Rejections, rejected_file
+from pipeline.core.markers.models import MarkerModel
+from pipeline.core.markers.subject import SubjectMarkers
 from pipeline.core.runs.context import RunContext, selection_settings
 from pipeline.core.runs.parallel import check_scheduler
-from pipeline.core.subjects.skeleton import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.subjects.skeleton import SubjectFailure, SubjectJob, plan_subjects, run_subjects
 from pipeline.core.vocabulary.errors import StageFailed
 from pipeline.stages.calibrate.recording import write_recording
 from pipeline.stages.calibrate.subject import SubjectCalibration, calibrate_markers
@@ -34,12 +38,13 @@ log = logging.getLogger(__name__)
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the calibration depends on (its output key): the selection, calibrate.*, arm.*, chest.*, seed."""
-    return {"selection": selection_settings(cfg.dataset, analysis=False), "calibrate": asdict(cfg.calibrate), "arm": asdict(cfg.arm),
-            "chest": asdict(cfg.chest), "seed": int(cfg.seed)}
+    return {"selection": selection_settings(cfg.dataset, analysis=False), "calibrate": asdict(cfg.calibrate),
+            "arm": asdict(cfg.arm), "chest": asdict(cfg.chest), "seed": int(cfg.seed)}
 
 
 def validate(cfg: Config) -> None:
-    """The typed config's own checks (:class:`pipeline.config.calibrate.CalibrateConfig`); a Dask scheduler, if set, answers."""
+    """The typed config's own checks (:class:`pipeline.config.calibrate.CalibrateConfig`); a Dask scheduler, if set,
+    answers."""
     check_scheduler(cfg.compute)
 
 
@@ -48,23 +53,37 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     return [ctx.raw_dir / MANIFEST, ctx.raw_dir / MARKERS_FILE]
 
 
+@dataclass(frozen=True)
+class _SubjectArgs:
+    """What calibrating a subject needs besides its markers (the same for every subject; picklable)."""
+
+    calibrate: CalibrateConfig
+    arm: ArmConfig
+    seed: int
+
+
+def _calibrate(subject: int, model: MarkerModel, markers: SubjectMarkers, args: _SubjectArgs) -> SubjectCalibration:
+    """One subject's calibration, in a worker (:func:`pipeline.stages.calibrate.subject.calibrate_markers`)."""
+    return calibrate_markers(subject, model, markers, args.calibrate, args.arm, args.seed)
+
+
 def run(cfg: Config, ctx: RunContext) -> None:
     """Calibrate every selected subject; write the table, the rejections and the recording."""
     start = time.perf_counter()
     plan = plan_subjects(cfg, ctx)
-    jobs = [(inp, (cfg.calibrate, cfg.arm, int(cfg.seed))) for inp in plan.inputs]
+    args = _SubjectArgs(cfg.calibrate, cfg.arm, int(cfg.seed))
+    jobs = [SubjectJob(inp, args) for inp in plan.inputs]
     rejected = Rejections(PRODUCER)
     calibrated: list[SubjectCalibration] = []
-    for out in run_subjects(calibrate_markers, jobs, cfg, desc="calibrate", resume_dir=ctx.resume_dir):
+    for out in run_subjects(_calibrate, jobs, cfg, desc="calibrate", resume_dir=ctx.resume_dir):
         if isinstance(out, SubjectFailure) or out.row is None:
             rejected.add(out.subject, out.reason or "unknown", logger=log)
         else:
             calibrated.append(out)
     rejected.write(ctx.out_dir)
     if not calibrated:
-        raise StageFailed(
-            f"calibrate: no subject of {ctx.raw_dir} could be calibrated; see {rejected_file(PRODUCER)} in the run folder"
-        )
+        raise StageFailed(f"calibrate: no subject of {ctx.raw_dir} could be calibrated; see {rejected_file(PRODUCER)} "
+                          "in the run folder")
     table = write_calibration([o.row for o in calibrated], ctx.out_dir)
     rms = table["residual_rms_mm"].to_numpy()
     log.info(

@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -49,6 +50,11 @@ from pipeline.core.runs.parallel import map_subjects
 from pipeline.core.vocabulary.errors import ConfigError, StageFailed
 from pipeline.core.vocabulary.trials import TrialKey, trial_bounds
 
+if TYPE_CHECKING:  # imported where used: the protocol's imports are heavy
+    from pipeline.core.arm.geometry import ArmGeometry
+    from pipeline.stages.evaluate.folds import Fold
+    from pipeline.stages.evaluate.protocol import FoldOutcome, HumanSegment, ModelSettings, SegmentFeatures
+
 log = logging.getLogger(__name__)
 PRODUCER = "evaluate"
 
@@ -70,7 +76,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"evaluate needs at least two subjects to hold one out, the selection has {n_subjects} "
                           "(dataset.subjects minus dataset.exclude_subjects)")
     if e.n_components >= e.n_samples:
-        raise ConfigError(f"evaluate.n_components={e.n_components} must be smaller than evaluate.n_samples={e.n_samples}")
+        raise ConfigError(f"evaluate.n_components={e.n_components} must be smaller than "
+                          f"evaluate.n_samples={e.n_samples}")
     if cfg.fpca.representation == "bspline" and not e.n_components < cfg.fpca.n_basis <= e.n_samples:
         raise ConfigError(f"fpca.n_basis={cfg.fpca.n_basis} must exceed evaluate.n_components={e.n_components} "
                           f"and not exceed evaluate.n_samples={e.n_samples}")
@@ -95,13 +102,30 @@ def _trials(table, subjects: set[int], tasks: set[int]):
     key = np.stack([cols["subject"], cols["task"], cols["rep"]], axis=1)
     starts, ends = trial_bounds(key)
     return [TrialJoints(TrialKey(*(int(v) for v in key[a])), cols["frame"][a:b], cols["time_s"][a:b], q[a:b],
-                        cols["ok"][a:b]) for a, b in zip(starts, ends)]
+                        cols["ok"][a:b]) for a, b in zip(starts, ends, strict=True)]
 
 
-def _fold_job(index, fold, segments, features, geometries, groupings, settings, min_group_trials, keep):
+@dataclass(frozen=True)
+class _FoldJob:
+    """One fold's evaluation: everything :func:`pipeline.stages.evaluate.protocol.evaluate_fold` needs (picklable)."""
+
+    index: int
+    fold: Fold
+    segments: Sequence[HumanSegment]
+    features: SegmentFeatures
+    geometries: dict[int, ArmGeometry]
+    groupings: Sequence[str]
+    settings: ModelSettings
+    min_group_trials: int
+    keep: frozenset[TrialKey] | None
+
+
+def _fold_job(job: _FoldJob) -> FoldOutcome:
+    """One fold, in a worker."""
     from pipeline.stages.evaluate.protocol import evaluate_fold
 
-    return evaluate_fold(index, fold, segments, features, geometries, groupings, settings, min_group_trials, keep)
+    return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings, job.settings,
+                         job.min_group_trials, job.keep)
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
@@ -111,8 +135,10 @@ def run(cfg: Config, ctx: RunContext) -> None:
     e = cfg.evaluate
     start = time.perf_counter()
     joints_dir = ctx.stage_dir("identify")
-    table = read_joints(joints_dir, columns=["subject", "task", "rep", "frame", "time_s", *[f"q{j}" for j in range(1, 8)], "ok"])
-    have = sorted({(int(s), int(t)) for s, t in zip(table["subject"].to_numpy(), table["task"].to_numpy())})
+    table = read_joints(joints_dir,
+                        columns=["subject", "task", "rep", "frame", "time_s", *[f"q{j}" for j in range(1, 8)], "ok"])
+    have = sorted({(int(s), int(t))
+                   for s, t in zip(table["subject"].to_numpy(), table["task"].to_numpy(), strict=True)})
     selection = dataset_selection(cfg.dataset, ctx.raw_dir, keys=[(s, t, 0) for s, t in have])
     trials = _trials(table, set(selection.subjects), set(selection.tasks))
     del table
@@ -124,18 +150,20 @@ def run(cfg: Config, ctx: RunContext) -> None:
     rejected.write(ctx.out_dir)
     subjects = sorted({s.key.subject for s in segments})
     if len(subjects) < 2:
-        raise StageFailed(f"evaluate: {len(segments)} segment(s) of {len(subjects)} subject(s) in {joints_folder(joints_dir)}; "
-                          "holding a subject out needs at least two subjects with segments")
+        raise StageFailed(f"evaluate: {len(segments)} segment(s) of {len(subjects)} subject(s) in "
+                          f"{joints_folder(joints_dir)}; holding a subject out needs at least two subjects with "
+                          "segments")
     calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
     geometries = {s: params_geometry(calibration[s], cfg.arm.hand_length_mm) for s in subjects if s in calibration}
     model_settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
-    jobs = [(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep)
+    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep)
             for i, f in enumerate(folds)]
     log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
-             len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods), " and ".join(e.bases()))
+             len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods),
+             " and ".join(e.bases()))
     t_folds = time.perf_counter()
     rows: list[dict] = []
     motions: list = []
@@ -154,7 +182,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     write_trajectories(trajectories_table(motions), out)
     t_write = time.perf_counter() - t_write
     elapsed = time.perf_counter() - start
-    log.info("evaluate: read and cut the segments %.1f s, folds %.1f s, wrote the tables %.1f s", t_read, t_folds, t_write)
+    log.info("evaluate: read and cut the segments %.1f s, folds %.1f s, wrote the tables %.1f s", t_read, t_folds,
+             t_write)
 
     from pipeline.stages.evaluate.figures import write_figure
     from pipeline.stages.evaluate.report import summary_lines, write_report

@@ -13,22 +13,27 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.config import Config
+from pipeline.config.identify import IdentifyConfig
 from pipeline.core.artifacts import calibration as calibration_artifact
 from pipeline.core.artifacts.joints import PRODUCER, joints_folder, joints_table, joints_writer, write_trial_quality
 from pipeline.core.artifacts.raw import MANIFEST, MARKERS_FILE
 from pipeline.core.artifacts.rejections import Rejections, rejected_file
+from pipeline.core.markers.models import MarkerModel
+from pipeline.core.markers.subject import SubjectMarkers
 from pipeline.core.runs.context import RunContext, selection_settings
 from pipeline.core.runs.parallel import check_scheduler
-from pipeline.core.subjects.skeleton import SubjectFailure, plan_subjects, run_subjects
+from pipeline.core.subjects.skeleton import SubjectFailure, SubjectJob, plan_subjects, run_subjects
 from pipeline.core.vocabulary.errors import StageFailed
-from pipeline.stages.identify.identification import LoggedTrial, identify_markers
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
+from pipeline.stages.identify.identification import LoggedTrial, SubjectIdentification, identify_markers
 from pipeline.stages.identify.recording import write_recording
 
 log = logging.getLogger(__name__)
@@ -36,18 +41,35 @@ log = logging.getLogger(__name__)
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the identification depends on (its output key): the selection, identify.*, arm.*, chest.*."""
-    return {"selection": selection_settings(cfg.dataset, analysis=False), "identify": asdict(cfg.identify), "arm": asdict(cfg.arm),
-            "chest": asdict(cfg.chest)}
+    return {"selection": selection_settings(cfg.dataset, analysis=False), "identify": asdict(cfg.identify),
+            "arm": asdict(cfg.arm), "chest": asdict(cfg.chest)}
 
 
 def validate(cfg: Config) -> None:
-    """The typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`); a Dask scheduler, if set, answers."""
+    """The typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`); a Dask scheduler, if set,
+    answers."""
     check_scheduler(cfg.compute)
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The raw dataset and the calibrate stage's table."""
-    return [ctx.raw_dir / MANIFEST, ctx.raw_dir / MARKERS_FILE, calibration_artifact.calibration_path(ctx.stage_dir("calibrate"))]
+    return [ctx.raw_dir / MANIFEST, ctx.raw_dir / MARKERS_FILE,
+            calibration_artifact.calibration_path(ctx.stage_dir("calibrate"))]
+
+
+@dataclass(frozen=True)
+class _SubjectArgs:
+    """What identifying a subject's trials needs besides its markers (picklable)."""
+
+    params: FloatArray
+    identify: IdentifyConfig
+    limits_rad: tuple[FloatArray, FloatArray]
+    log_keys: frozenset[TrialKey]
+
+
+def _identify(subject: int, model: MarkerModel, markers: SubjectMarkers, args: _SubjectArgs) -> SubjectIdentification:
+    """One subject's identification, in a worker (:func:`pipeline.stages.identify.identification.identify_markers`)."""
+    return identify_markers(subject, model, markers, args.params, args.identify, args.limits_rad, args.log_keys)
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
@@ -57,19 +79,19 @@ def run(cfg: Config, ctx: RunContext) -> None:
     calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
     limits = cfg.arm.limits_rad()
     rejected = Rejections(PRODUCER)
-    jobs = []
+    jobs: list[SubjectJob[_SubjectArgs]] = []
     for inp in plan.inputs:
         if inp.subject not in calibration:
             rejected.add(inp.subject, f"subject {inp.subject} has no calibration "
                          f"(see {rejected_file(calibration_artifact.PRODUCER)})", logger=log)
             continue
         log_keys = frozenset(k for k in plan.logged_keys if k.subject == inp.subject)
-        jobs.append((inp, (calibration[inp.subject], cfg.identify, limits, log_keys)))
+        jobs.append(SubjectJob(inp, _SubjectArgs(calibration[inp.subject], cfg.identify, limits, log_keys)))
     quality = []
     logged: list[LoggedTrial] = []
     n_frames = 0
     with joints_writer(ctx.out_dir) as sink:
-        for out in run_subjects(identify_markers, jobs, cfg, desc="identify", resume_dir=ctx.resume_dir):
+        for out in run_subjects(_identify, jobs, cfg, desc="identify", resume_dir=ctx.resume_dir):
             if isinstance(out, SubjectFailure):
                 rejected.add(out.subject, out.reason, logger=log)
                 continue
@@ -85,14 +107,13 @@ def run(cfg: Config, ctx: RunContext) -> None:
         write_trial_quality(quality, ctx.out_dir)
         if not sink.partitions:
             # Leave any earlier joints/ in place: nothing new to replace it with.
-            raise StageFailed(
-                f"identify: no trial of {ctx.raw_dir} could be identified; see {rejected_file(PRODUCER)} in the run folder"
-            )
+            raise StageFailed(f"identify: no trial of {ctx.raw_dir} could be identified; see {rejected_file(PRODUCER)} "
+                              "in the run folder")
     accepted = [r for r in quality if r.accepted]
     innov = np.array([r.innovation_rms_mm for r in accepted], dtype=float)
     log.info(
-        "identify: %d trial(s), %d frames identified, %d rejected; innovation RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
-        len(accepted), n_frames, len(rejected), float(np.median(innov)), float(np.max(innov)),
+        "identify: %d trial(s), %d frames identified, %d rejected; innovation RMS median %.2f mm, max %.2f mm; %s "
+        "(%.1f s)", len(accepted), n_frames, len(rejected), float(np.median(innov)), float(np.max(innov)),
         joints_folder(ctx.out_dir).name + "/", time.perf_counter() - start,
     )
     if plan.logged_keys:
