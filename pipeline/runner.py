@@ -1,25 +1,28 @@
 """Stage runner: which stages run, in which order, what each needs first, and the stage cache.
 
-A stage is a module with these functions:
+A stage is a module with these functions (the :class:`~pipeline.stages.Stage` protocol,
+checked by :meth:`~pipeline.stages.StageSpec.load`):
 
 * ``validate(cfg) -> None``: check what the typed config cannot check alone;
   raise :class:`~pipeline.core.vocabulary.errors.ConfigError` naming the key. Called for
   every stage of the run at start-up, before any work.
 * ``settings(cfg) -> dict``: the stage's own resolved settings, everything
   that changes its output (the output key is computed from it).
-* ``inputs(cfg, ctx) -> list[Path]``: the files it reads; checked before it
-  runs when no stage of this run produces them.
+* ``upstream(cfg) -> tuple``: the stages it reads for this config (most return
+  their :attr:`~pipeline.stages.StageSpec.reads`; plan none with a hand-named basis).
+* ``inputs(cfg, ctx) -> list[Path]``: the files it reads, each in the output
+  folder of an upstream stage; checked before it runs when no stage of this
+  run produces them, and a missing one names the stage whose folder it is in.
 * ``run(cfg, ctx) -> None``: do the work, reading earlier outputs from
   ``ctx.stage_dir(<stage>)`` and writing into ``ctx.out_dir`` (and run files
   into ``ctx.run_dir``).
-* optionally ``upstream(cfg) -> tuple``: the stages it reads, when that
-  depends on the config (default :attr:`~pipeline.stages.StageSpec.reads`).
-* optionally ``finish(cfg, ctx) -> None``: called once the output is in place,
+* ``finish(cfg, ctx) -> None``: called once the output is in place,
   computed or reused, for what depends on more than the stage's settings
-  (synth: the C3D export beside the dataset, its Rerun recording).
+  (synth: the C3D export beside the dataset, its Rerun recording); most do nothing.
 
-Every stage writes into a keyed folder (:mod:`pipeline.core.runs.store`): synth its
-raw dataset into ``data/raw/<dataset>/<key>/``, every later stage into
+What sets a stage apart is in its :class:`~pipeline.stages.StageSpec`, never its name:
+the stage that writes the raw dataset (``writes_raw``: synth) writes into
+``data/raw/<dataset>/<key>/``, every other stage into
 ``<processed>/<stage>/<key>/``, where the key hashes the stage's settings, the
 keys of the outputs it reads, the stage's format version, the code that
 computes it and the versions of the libraries it computes with
@@ -39,12 +42,13 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, replace
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from types import ModuleType
 from typing import Any
+
+from omegaconf import DictConfig
 
 from pipeline.config import Config, resolve_config
 from pipeline.core.artifacts.manifest import verify_folder
@@ -57,15 +61,15 @@ from pipeline.core.runs.code_version import library_versions, stage_code_version
 from pipeline.core.runs.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.runs.store import StageOutput, move_aside, output_key, point_alias
 from pipeline.core.vocabulary.errors import ConfigError, MissingInputError, PipelineError
-from pipeline.stages import STAGE_NAMES, STAGES, StageSpec
+from pipeline.stages import RAW_STAGE, STAGE_NAMES, STAGES, Stage, StageSpec
 
 log = logging.getLogger(__name__)
 
 
 def stages_to_run(name: str) -> list[StageSpec]:
-    """The stages selected by ``+stage=<name>`` or ``+stage=[<name>,...]`` (``name`` comma-separated), in pipeline order.
+    """The stages selected by ``+stage=<name>`` or ``+stage=[<name>,...]``, in pipeline order.
 
-    ``all`` is every stage.
+    ``name`` is comma-separated; ``all`` is every stage.
     """
     names = [n.strip() for n in name.split(",")]
     unknown = [n for n in names if n != "all" and n not in STAGE_NAMES]
@@ -74,10 +78,16 @@ def stages_to_run(name: str) -> list[StageSpec]:
     return [spec for spec in STAGES if "all" in names or spec.name in names]
 
 
-def producer_of(stage: str) -> str:
-    """The stage that runs before ``stage`` (whose outputs it reads)."""
-    i = STAGE_NAMES.index(stage)
-    return STAGE_NAMES[i - 1] if i > 0 else stage
+def writers_of(paths: Iterable[Path], stages: Iterable[str], outputs: dict[str, StageOutput]) -> list[str]:
+    """The stages among ``stages`` whose output folders hold ``paths``, in pipeline order.
+
+    A stage's ``inputs`` are files in the output folders of the stages it reads
+    (its ``upstream``): the folder a missing file would be in names the stage
+    to run for it (the raw dataset's: synth; the calibration's: calibrate).
+    """
+    paths = list(paths)
+    holding = {name for name in stages if any(p.is_relative_to(outputs[name].folder) for p in paths)}
+    return [name for name in STAGE_NAMES if name in holding]
 
 
 def _clean_stale_temporaries(ctx: RunContext) -> None:
@@ -92,7 +102,7 @@ PACKAGE = Path(__file__).resolve().parent
 RESUME_PREFIX = ".partial-"
 
 
-@lru_cache(maxsize=None)
+@cache
 def code_version(stage: str) -> str:
     """Hash of the code a stage's output depends on: its package and the package modules it imports.
 
@@ -106,18 +116,15 @@ def code_version(stage: str) -> str:
     return stage_code_version(PACKAGE, stage)
 
 
-def _upstream(spec: StageSpec, module: ModuleType, cfg: Config) -> tuple[str, ...]:
-    return tuple(module.upstream(cfg)) if hasattr(module, "upstream") else spec.reads
-
-
 def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, StageOutput]:
-    """The output (key and folder) of each named stage, of every stage it reads and of synth, for these settings.
+    """The output (key and folder) of each named stage, of every stage it reads and of the raw dataset, for ``cfg``.
 
-    Synth's is the raw dataset, ``<ctx.dataset_dir>/<key>`` (:attr:`RunContext.raw_dir`); the
-    others are ``<ctx.processed_dir>/<stage>/<key>``. The ``rerun.*`` settings are not in the
-    keys (the data does not depend on them, and a key is an input of every later stage's), but
-    each output's ``output.json`` records them, since its folder holds the stage's recording
-    (:func:`_recorded_otherwise`).
+    The raw dataset (the output of the stage that writes it, :data:`~pipeline.stages.RAW_STAGE`)
+    is ``<ctx.dataset_dir>/<key>`` (:attr:`RunContext.raw_dir`); the others are
+    ``<ctx.processed_dir>/<stage>/<key>``. The ``rerun.*`` settings are not in the keys (the
+    data does not depend on them, and a key is an input of every later stage's), but each
+    output's ``output.json`` records them, since its folder holds the stage's recording
+    (:func:`_recorded_otherwise`), unless the stage keeps its recording apart.
     """
     specs = {spec.name: spec for spec in STAGES}
     outputs: dict[str, StageOutput] = {}
@@ -125,38 +132,41 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
     def resolve(name: str) -> StageOutput:
         if name not in outputs:
             spec = specs[name]
-            module = spec.load()
-            inputs = {up: resolve(up).key for up in _upstream(spec, module, cfg)}
-            settings, code, libraries = module.settings(cfg), code_version(name), library_versions()
+            stage = spec.load()
+            inputs = {up: resolve(up).key for up in stage.upstream(cfg)}
+            settings, code, libraries = stage.settings(cfg), code_version(name), library_versions()
             key = output_key(name, spec.format_version, {"settings": settings, "code": code, "libraries": libraries},
                              inputs)
-            description = {"format_version": spec.format_version, "code": code, "libraries": libraries,
-                           "settings": settings, "inputs": inputs}
-            if name != "synth":  # the recording in the folder was made with these (synth keeps its own apart)
+            description: dict[str, Any] = {"format_version": spec.format_version, "code": code,
+                                           "libraries": libraries, "settings": settings, "inputs": inputs}
+            if not spec.recording_apart:  # the recording in the folder was made with these
                 description["rerun"] = asdict(cfg.rerun)
-            home = ctx.dataset_dir if name == "synth" else None
+            home = ctx.dataset_dir if spec.writes_raw else None
             outputs[name] = StageOutput(ctx.processed_dir, name, key, description, home=home)
         return outputs[name]
 
-    for name in ("synth", *names):  # the raw dataset: every selection and alias is checked against it
+    for name in (RAW_STAGE.name, *names):  # the raw dataset: every selection and alias is checked against it
         resolve(name)
     return outputs
 
 
 def with_outputs(ctx: RunContext, outputs: dict[str, StageOutput]) -> RunContext:
-    """``ctx`` with each stage's output folder (:meth:`RunContext.stage_dir`); synth's is the raw dataset (:attr:`RunContext.raw_dir`)."""
+    """``ctx`` with each stage's output folder (:meth:`RunContext.stage_dir`); the raw dataset's is
+    :attr:`RunContext.raw_dir`."""
     return replace(ctx, outputs={name: out.folder for name, out in outputs.items()})
 
 
 def _alias(cfg: Config, ctx: RunContext, spec: StageSpec) -> str:
-    """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...); the raw dataset's ``latest``."""
-    if spec.name == "synth":
+    """The readable alias of a stage's output: its selection's tag (``all``, ``class-transitive``, ...); the raw
+    dataset's ``latest``."""
+    if spec.writes_raw:
         return LATEST
     return dataset_selection(cfg.dataset, ctx.raw_dir, analysis=spec.analysis).tag
 
 
 def _link_run_file(source: str, destination: str) -> None:
-    """One run file into the run's folder: a recording with the run's recording id (:func:`rrlog.link_recording`), any other linked."""
+    """One run file into the run's folder: a recording with the run's recording id (:func:`rrlog.link_recording`),
+    any other linked."""
     (rrlog.link_recording if source.endswith(".rrd") else link_or_copy)(source, destination)
 
 
@@ -196,7 +206,7 @@ def _forced(cfg: Config, name: str) -> bool:
     return not cfg.cache.enabled or name in cfg.cache.force or "all" in cfg.cache.force
 
 
-def _recorded_otherwise(out: StageOutput) -> dict | None:
+def _recorded_otherwise(out: StageOutput) -> dict[str, Any] | None:
     """The rerun settings a complete output's recording was made with, if a run asking for recordings needs others.
 
     None when the output serves this run as it is: this run logs nothing
@@ -211,7 +221,7 @@ def _recorded_otherwise(out: StageOutput) -> dict | None:
     return None if made == wanted else (made or {})
 
 
-def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext, out: StageOutput) -> str:
+def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out: StageOutput) -> str:
     """Reuse the stage's output for its key, or compute it into the keyed folder; returns what happened."""
     recorded = None
     if out.is_complete() and not _forced(cfg, spec.name):
@@ -233,7 +243,7 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     try:
         with out.writing(replace=recorded is not None) as tmp:
             try:
-                module.run(cfg, ctx.writing_to(tmp, resume))
+                stage.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:
                 # What the stage rejected explains the failure: keep it in the run's folder.
                 for table in tmp.glob(rejected_file(spec.name)):
@@ -247,19 +257,23 @@ def _run_keyed(spec: StageSpec, module: ModuleType, cfg: Config, ctx: RunContext
     return "computed"
 
 
-def _check_inputs(modules: list[tuple[StageSpec, ModuleType]], cfg: Config, ctx: RunContext,
+def _check_inputs(stages: list[tuple[StageSpec, Stage]], cfg: Config, ctx: RunContext,
                   outputs: dict[str, StageOutput]) -> None:
     """Every selected stage's inputs, before any stage starts work: each must be there, or made earlier in this run.
 
     An input that a stage of this run writes before it counts as present; any
     other must exist now (a keyed output of the same settings, or the files
     the stage's ``inputs`` names). Raises :class:`MissingInputError` naming
-    the stage to run first.
+    the stage to run first: the one whose output is missing, or whose output
+    folder a missing file belongs in (:func:`writers_of`).
     """
+    specs = {spec.name: spec for spec in STAGES}
     in_this_run: set[str] = set()
-    for spec, module in modules:
-        ups = _upstream(spec, module, cfg)
-        absent = [up for up in ups if up not in in_this_run and up != "synth" and not outputs[up].is_complete()]
+    for spec, stage in stages:
+        ups = stage.upstream(cfg)
+        # The raw dataset is checked by its files (the stage's inputs), which the message then names.
+        absent = [up for up in ups if up not in in_this_run and not specs[up].writes_raw
+                  and not outputs[up].is_complete()]
         if absent:
             raise MissingInputError(
                 f"stage {spec.name!r} needs the {absent[0]} output for these settings "
@@ -267,16 +281,21 @@ def _check_inputs(modules: list[tuple[StageSpec, ModuleType]], cfg: Config, ctx:
                 "with the same settings first (or +stage=all)"
             )
         if not any(up in in_this_run for up in ups):
-            missing = [p for p in module.inputs(cfg, ctx) if not p.exists()]
+            missing = [p for p in stage.inputs(cfg, ctx) if not p.exists()]
             if missing:
+                needed = ", ".join(str(p) for p in missing)
+                writers = writers_of(missing, ups, outputs)
+                if not writers:  # e.g. a file named by hand in the config
+                    raise MissingInputError(f"stage {spec.name!r} needs {needed}, which is no stage's output: "
+                                            "check the path in the config")
+                first = writers[0] if len(writers) == 1 else f"[{','.join(writers)}]"
                 raise MissingInputError(
-                    f"stage {spec.name!r} needs {', '.join(str(p) for p in missing)}; "
-                    f"run `python -m pipeline +stage={producer_of(spec.name)}` first (or +stage=all)"
+                    f"stage {spec.name!r} needs {needed}; run `python -m pipeline +stage={first}` first (or +stage=all)"
                 )
         in_this_run.add(spec.name)
 
 
-def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None) -> RunContext:
+def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], None] | None = None) -> RunContext:
     """Validate every selected stage, then run (or reuse) them in order.
 
     ``cfg`` is the composed config (or its typed objects); the stages get the
@@ -289,37 +308,37 @@ def run(cfg: Any, ctx: RunContext, on_start: Callable[[str], None] | None = None
     RunContext
         ``ctx`` with every stage's output folder filled in (:meth:`RunContext.stage_dir`).
     """
-    cfg: Config = resolve_config(cfg)
-    if cfg.stage is None:
+    typed = resolve_config(cfg)
+    if typed.stage is None:
         raise ConfigError(
             "no stage chosen: add +stage=<name> with <name> one of all, " + ", ".join(STAGE_NAMES)
         )
-    unknown = [s for s in cfg.cache.force if s != "all" and s not in STAGE_NAMES]
+    unknown = [s for s in typed.cache.force if s != "all" and s not in STAGE_NAMES]
     if unknown:
         raise ConfigError(f"cache.force names unknown stage(s) {unknown}; choose from all, {', '.join(STAGE_NAMES)}")
-    specs = stages_to_run(cfg.stage.name)
-    modules = [(spec, spec.load()) for spec in specs]
-    for _, module in modules:
-        module.validate(cfg)
-    outputs = stage_outputs(cfg, ctx, [spec.name for spec in specs])
+    specs = stages_to_run(typed.stage.name)
+    stages = [(spec, spec.load()) for spec in specs]
+    for _, stage in stages:
+        stage.validate(typed)
+    outputs = stage_outputs(typed, ctx, [spec.name for spec in specs])
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
-    # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same settings carry it).
-    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(cfg.rerun)))
-    _check_inputs(modules, cfg, ctx, outputs)
+    # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same
+    # settings carry it).
+    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun)))
+    _check_inputs(stages, typed, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
-    for spec, module in modules:
+    for spec, stage in stages:
         log.info("stage %s: %s", spec.name, spec.summary)
         out = outputs[spec.name]
         if on_start is not None:
             on_start(spec.name)
-        if spec.name == "synth":
+        if spec.writes_raw:
             _move_unkeyed_dataset(ctx)
-        status = _run_keyed(spec, module, cfg, ctx, out)
-        if hasattr(module, "finish"):
-            module.finish(cfg, ctx)
+        status = _run_keyed(spec, stage, typed, ctx, out)
+        stage.finish(typed, ctx)
         _copy_run_files(out.folder, ctx.run_dir)
-        alias = point_alias(out, _alias(cfg, ctx, spec))
+        alias = point_alias(out, _alias(typed, ctx, spec))
         record[spec.name] = {"key": out.key, "folder": str(out.folder), "alias": str(alias), "status": status}
         write_json(record, ctx.run_dir / "outputs.json")
     return ctx

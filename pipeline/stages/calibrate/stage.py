@@ -30,6 +30,7 @@ from pipeline.core.runs.context import RunContext, selection_settings
 from pipeline.core.runs.parallel import check_scheduler
 from pipeline.core.subjects.skeleton import SubjectFailure, SubjectJob, plan_subjects, run_subjects
 from pipeline.core.vocabulary.errors import StageFailed
+from pipeline.stages import spec_of
 from pipeline.stages.calibrate.recording import write_recording
 from pipeline.stages.calibrate.subject import SubjectCalibration, calibrate_markers
 
@@ -40,6 +41,11 @@ def settings(cfg: Config) -> dict[str, Any]:
     """What the calibration depends on (its output key): the selection, calibrate.*, arm.*, chest.*, seed."""
     return {"selection": selection_settings(cfg.dataset, analysis=False), "calibrate": asdict(cfg.calibrate),
             "arm": asdict(cfg.arm), "chest": asdict(cfg.chest), "seed": int(cfg.seed)}
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs calibrate reads: its spec's ``reads`` (the raw dataset), whatever the config."""
+    return spec_of(__name__).reads
 
 
 def validate(cfg: Config) -> None:
@@ -97,3 +103,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         path = ctx.run_dir / "calibrate.rrd"
         write_recording(path, [o for o in calibrated if o.subject in chosen])
         log.info("calibrate: Rerun recording %s (in the run folder)", path.name)
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all calibrate makes."""

@@ -49,6 +49,7 @@ from pipeline.core.runs.context import RunContext, dataset_selection, selection_
 from pipeline.core.runs.parallel import map_subjects
 from pipeline.core.vocabulary.errors import ConfigError, StageFailed
 from pipeline.core.vocabulary.trials import TrialKey, trial_bounds
+from pipeline.stages import spec_of
 
 if TYPE_CHECKING:  # imported where used: the protocol's imports are heavy
     from pipeline.core.arm.geometry import ArmGeometry
@@ -81,6 +82,11 @@ def validate(cfg: Config) -> None:
     if cfg.fpca.representation == "bspline" and not e.n_components < cfg.fpca.n_basis <= e.n_samples:
         raise ConfigError(f"fpca.n_basis={cfg.fpca.n_basis} must exceed evaluate.n_components={e.n_components} "
                           f"and not exceed evaluate.n_samples={e.n_samples}")
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs evaluate reads: its spec's ``reads`` (the identified joints, the calibration)."""
+    return spec_of(__name__).reads
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
@@ -210,3 +216,7 @@ def _kept_trials(segments, max_trials: int) -> frozenset[TrialKey] | None:
         return None
     index = np.unique(np.linspace(0, len(segments) - 1, max_trials).round().astype(int))
     return frozenset(segments[i].key for i in index)
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all evaluate makes."""

@@ -39,6 +39,7 @@ from pipeline.core.motion.functional_pca import (
 )
 from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.vocabulary.errors import ConfigError, DataError
+from pipeline.stages import spec_of
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,11 @@ def validate(cfg: Config) -> None:
     if c.representation == Representation.bspline and c.n_basis > n_samples:
         raise ConfigError(f"fpca.n_basis={c.n_basis} must not exceed normalize.n_samples={n_samples}")
     selection_from_config(cfg.dataset)  # task_class / exclude_subjects errors at start-up
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs fpca reads: its spec's ``reads`` (the normalised curves)."""
+    return spec_of(__name__).reads
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
@@ -88,7 +94,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         )
     # scikit-learn's PCA may pick its randomized solver on large inputs; a
     # fixed global seed keeps even that case bit-reproducible.
-    np.random.seed(cfg.seed)
+    np.random.seed(cfg.seed)  # noqa: NPY002  (the global state is the one that solver draws from)
     try:
         fits = fit_all_joints(t_norm, curves, c)
     except ValueError as exc:
@@ -108,7 +114,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     label = f"{cfg.dataset.name} / {selection.tag} ({len(keys)} trials)"
     ctx.run_dir.mkdir(parents=True, exist_ok=True)
     plot_fig4(basis.explained_variance_ratio, ctx.run_dir / FIG4_FILE, title=f"Explained variance per fPC: {label}")
-    plot_fig5(t_norm, mean_traj, contribution, ctx.run_dir / FIG5_FILE, n_show=c.figure_components, title=f"Mean and fPC contributions: {label}")
+    plot_fig5(t_norm, mean_traj, contribution, ctx.run_dir / FIG5_FILE, n_show=c.figure_components,
+              title=f"Mean and fPC contributions: {label}")
     summary = {
         "selection": selection.tag,
         "subjects": list(selection.subjects),
@@ -127,7 +134,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     write_json(summary, ctx.run_dir / "fpca_summary.json")
     log.info(
         "fpca %s: %d trials, cumulative mean explained variance %s -> %s",
-        selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]), fpca_folder(ctx.processed_dir, selection.tag),
+        selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]),
+        fpca_folder(ctx.processed_dir, selection.tag),
     )
     if cfg.rerun.enabled:
         from pipeline.stages.fpca.recording import log_fpca_recording
@@ -136,3 +144,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
             ctx.run_dir / "fpca.rrd", selection.tag, basis, mean_traj, contribution, keys, curves,
             cfg.rerun.trials, cfg.rerun.sample_size,
         )
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all fpca makes."""

@@ -33,6 +33,7 @@ from pipeline.core.subjects.skeleton import SubjectFailure, SubjectJob, plan_sub
 from pipeline.core.vocabulary.errors import StageFailed
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
+from pipeline.stages import spec_of
 from pipeline.stages.identify.identification import LoggedTrial, SubjectIdentification, identify_markers
 from pipeline.stages.identify.recording import write_recording
 
@@ -49,6 +50,11 @@ def validate(cfg: Config) -> None:
     """The typed config's own checks (:class:`pipeline.config.identify.IdentifyConfig`); a Dask scheduler, if set,
     answers."""
     check_scheduler(cfg.compute)
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs identify reads: its spec's ``reads`` (the raw dataset, the calibration)."""
+    return spec_of(__name__).reads
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
@@ -120,3 +126,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         path = ctx.run_dir / "identify.rrd"
         write_recording(path, logged)
         log.info("identify: Rerun recording %s (in the run folder)", path.name)
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all identify makes."""

@@ -48,6 +48,7 @@ from pipeline.core.runs.context import RunContext
 from pipeline.core.runs.rrlog import select_trials
 from pipeline.core.vocabulary.errors import DataError, StageFailed
 from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.stages import spec_of
 from pipeline.stages.normalize.joint_trials import JointTrial, Rejected, clean_trial, split_trials
 from pipeline.stages.normalize.time_warping import ReferenceMeans, align_trials, choose_references
 from pipeline.stages.normalize.writer import CleanedTrials
@@ -69,6 +70,11 @@ def validate(cfg: Config) -> None:
     """Nothing beyond the typed config's own checks (:class:`pipeline.config.normalize.NormalizeConfig`)."""
 
 
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs normalize reads: its spec's ``reads`` (the identified joints)."""
+    return spec_of(__name__).reads
+
+
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     """The identify stage's joint-angle tables."""
     return [joints_folder(ctx.stage_dir("identify"))]
@@ -79,7 +85,8 @@ def _clean_partition(path: Path, c: NormalizeConfig) -> tuple[list[JointTrial], 
     trials: list[JointTrial] = []
     rejected: list[Rejected] = []
     for key, time_s, q in split_trials(read_joints_partition(path)):
-        tr = clean_trial(key, time_s, q, min_frames=c.min_frames, max_gap_frames=c.max_gap_frames, flat_tol_rad=c.flat_tol_rad)
+        tr = clean_trial(key, time_s, q, min_frames=c.min_frames, max_gap_frames=c.max_gap_frames,
+                         flat_tol_rad=c.flat_tol_rad)
         (trials if isinstance(tr, JointTrial) else rejected).append(tr)
     return trials, rejected
 
@@ -139,9 +146,11 @@ def run(cfg: Config, ctx: RunContext) -> None:
                 rms.append(result.rms_rad)
             rejected_path = rejections.write(ctx.out_dir)
             if rejections:
-                log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), n_in, rejections.counts(), rejected_path.name)
+                log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), n_in,
+                            rejections.counts(), rejected_path.name)
             if not keys:
-                raise StageFailed(f"normalize: every trial of {folder} was rejected; see {rejected_path.name} in the run folder")
+                raise StageFailed(f"normalize: every trial of {folder} was rejected; see {rejected_path.name} "
+                                  "in the run folder")
         logged = select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size) if cfg.rerun.enabled else []
         logged_raw = cleaned.trials(set(logged))
     stretch, shift, rms = np.concatenate(stretch), np.concatenate(shift), np.concatenate(rms)
@@ -163,8 +172,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
         len(keys), c.method, c.reference, time.perf_counter() - start, stretch.min(), stretch.max(),
     )
     if movement_warp:
-        log.info("normalize: %d trial(s) whose eq. 4 fit was unusable (no interior minimum, or its window off the trial) "
-                 "took the movement span warp: %s",
+        log.info("normalize: %d trial(s) whose eq. 4 fit was unusable (no interior minimum, or its window off the "
+                 "trial) took the movement span warp: %s",
                  len(movement_warp), ", ".join(str(k) for k in movement_warp))
     if cfg.rerun.enabled:
         from pipeline.stages.normalize.recording import log_normalize_recording
@@ -173,3 +182,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         rows = [{k: i for i, k in enumerate(normalized.keys)}[k] for k in logged]
         log_normalize_recording(ctx.run_dir / "normalize.rrd", logged_raw, logged, normalized.t_norm,
                                 normalized.curves[rows], normalized.reference_duration_s[rows], reference_trials)
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all normalize makes."""

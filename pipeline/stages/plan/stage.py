@@ -124,7 +124,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     write_trajectories(trajectories, out)
     figures = write_figures(out, trajectories.to_pandas()) if p.figures else []
     write_report(out, results.to_pandas(), data.paper, figures=figures,
-                 basis_label=f"{folder} (window [{window[0]:.3f}, {window[1]:.3f}] of the basis time, {interp.warp} time map)")
+                 basis_label=f"{folder} (window [{window[0]:.3f}, {window[1]:.3f}] of the basis time, "
+                             f"{interp.warp} time map)")
     if cfg.rerun.enabled:
         from pipeline.stages.plan.recording import write_scenario_recording
 
@@ -133,3 +134,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
                 write_scenario_recording(out / "rerun" / f"{o.key}.rrd", o, geometry, output_times(p))
     n_ok = sum(r.status == "ok" for r in rows)
     log.info("plan: %d/%d rows ok; outputs in plan/ of the run folder", n_ok, len(rows))
+
+
+def finish(cfg: Config, ctx: RunContext) -> None:
+    """Nothing to add once the output is in place (computed or reused): :func:`run` writes all plan makes."""

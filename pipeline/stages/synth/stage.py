@@ -44,6 +44,7 @@ from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.context import RunContext, subject_ids, task_ids
 from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.stages import spec_of
 from pipeline.stages.synth import importer
 from pipeline.stages.synth import recording as recording_module
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
@@ -64,7 +65,7 @@ log = logging.getLogger(__name__)
 
 def validate(cfg: Config) -> None:
     """Check the dataset selection, the generator's options and the scripts at start-up."""
-    subjects = subject_ids(cfg.dataset.subjects)
+    subject_ids(cfg.dataset.subjects)  # raises on a bad subject selection
     tasks = task_ids(cfg.dataset.tasks)
     if cfg.dataset.source == Source.recorded:
         if cfg.synth.export != ExportFormat.none:
@@ -84,6 +85,11 @@ def settings(cfg: Config) -> dict[str, Any]:
     generator's settings or, for recorded data, the marker set and each selected file's path, size
     and content hash (:func:`pipeline.stages.synth.writer.dataset_settings`)."""
     return json_roundtrip(dataset_settings(cfg))
+
+
+def upstream(cfg: Config) -> tuple[str, ...]:
+    """The stages whose outputs synth reads: none (its spec's ``reads``); it reads only its config and scripts."""
+    return spec_of(__name__).reads
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
@@ -136,12 +142,14 @@ def finish(cfg: Config, ctx: RunContext) -> None:
             shutil.copy2(made, tmp)
     else:
         ctx.run_dir.mkdir(parents=True, exist_ok=True)
-        rrlog.link_recording(kept, ctx.run_dir / "synth.rrd")  # stamped with this run's recording id if another run made it
+        # Stamped with this run's recording id if another run made it.
+        rrlog.link_recording(kept, ctx.run_dir / "synth.rrd")
     log.info("synth: Rerun recording %s", ctx.run_dir / "synth.rrd")
 
 
 def _kept_recording(cfg: Config, ctx: RunContext) -> Path:
-    """``<processed>/synth/synth-<hash>.rrd``: the recording of this dataset (its key) and rerun settings, by this code."""
+    """``<processed>/synth/synth-<hash>.rrd``: the recording of this dataset (its key) and rerun settings, by this
+    code."""
     digest = hashlib.sha256(json.dumps({"dataset": ctx.raw_dir.name, "rerun": asdict(cfg.rerun)}, sort_keys=True,
                                        default=str).encode())
     for module in (recording_module, rrlog):
