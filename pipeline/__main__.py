@@ -1,38 +1,26 @@
-"""Command line: ``python -m pipeline +stage=<name> [key=value ...]``."""
+"""Command line: ``python -m pipeline +stage=<name> [key=value ...]``.
+
+Importing this module only defines its functions (tests import them):
+:func:`main` is the command line, from its start-up (the garbage collector
+off, the MLflow helper started) to the runner, and it makes the heavy imports
+(Hydra, the config, the runner) itself, once the helper process is starting.
+"""
 
 from __future__ import annotations
 
-import gc
-
-# Start-up (imports, Hydra's config composition) makes many long-lived objects and no garbage worth
-# collecting: the collector stays off until the first stage starts work (:func:`_collect_from_now_on`).
-gc.disable()
-
-from pipeline.core.runs import mlflow_sidecar
-
-# MLflow's ~2 s import starts now in a helper process, beside everything below (stopped if tracking is off).
-mlflow_sidecar.prefetch()
-
 import atexit
+import gc
 import logging
 import os
 import shutil
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
-from omegaconf import DictConfig
+if TYPE_CHECKING:
+    from omegaconf import DictConfig
 
-from pipeline.config import register_configs
-from pipeline.core.runs.context import RunContext
-from pipeline.core.runs.parallel import release_workers
-from pipeline.core.vocabulary.errors import PipelineError
-from pipeline.sweep import mark_failed
-
-register_configs()
 log = logging.getLogger("pipeline")
 
 #: Folders under the launch directory that hold run folders (kept even when a failed start empties them).
@@ -59,6 +47,8 @@ def exit_without_teardown(code: int = 0) -> None:
     and the standard streams are flushed. With a non-daemon thread still
     running, the process exits the normal way, which waits for it.
     """
+    from pipeline.core.runs.parallel import release_workers
+
     release_workers()  # the process pool's idle workers (its manager thread would hold up the exit)
     if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
         sys.exit(code)
@@ -97,17 +87,45 @@ def remove_failed_start(run_dir: Path, hydra_subdir: str | None, launch_dir: Pat
             break
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
-def main(cfg: DictConfig) -> None:
-    """Thin Hydra entry point: build the run context and hand over to the runner.
+def main() -> None:
+    """The command line: start-up, then Hydra composes the config (from ``sys.argv``) and runs :func:`task`.
 
-    A :class:`PipelineError` prints one line and exits 2; when it comes before
-    any stage started work (a bad value, a missing input), the run folder
-    Hydra made for it is removed. In a sweep (``-m``) the failed job is marked
-    instead (:mod:`pipeline.sweep`) and the other jobs go on.
+    Start-up (imports, Hydra's config composition) makes many long-lived
+    objects and no garbage worth collecting: the collector is off from here
+    until the first stage starts work (:func:`_collect_from_now_on`). MLflow's
+    ~2 s import starts first, in a helper process, beside everything after it
+    (stopped if tracking is off).
     """
+    gc.disable()
+    from pipeline.core.runs import mlflow_sidecar
+
+    mlflow_sidecar.prefetch()
+
+    import hydra
+
+    from pipeline.config import register_configs
+
+    register_configs()
+    hydra.main(version_base="1.3", config_path="../conf", config_name="config")(task)()
+
+
+def task(cfg: DictConfig) -> None:
+    """Thin Hydra task function: build the run context and hand over to the runner.
+
+    A :class:`~pipeline.core.vocabulary.errors.PipelineError` prints one line
+    and exits 2; when it comes before any stage started work (a bad value, a
+    missing input), the run folder Hydra made for it is removed. In a sweep
+    (``-m``) the failed job is marked instead (:mod:`pipeline.sweep`) and the
+    other jobs go on.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
     from pipeline import runner
+    from pipeline.core.runs.context import RunContext
     from pipeline.core.runs.tracking import RunTracker
+    from pipeline.core.vocabulary.errors import PipelineError
+    from pipeline.sweep import mark_failed
 
     hydra_cfg = HydraConfig.get()
     ctx = RunContext.from_config(cfg, hydra_cfg.runtime.output_dir)

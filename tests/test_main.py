@@ -40,7 +40,7 @@ def test_runs_started_together_get_their_own_folders(tmp_path) -> None:
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-2000:]
     # Started together, the two usually share the second of their folder names; the process id sets them apart.
-    names = {str(proc.pid): name for proc, name in zip(procs, ("a", "b"))}
+    names = {str(proc.pid): name for proc, name in zip(procs, ("a", "b"), strict=True)}
     folders = run_folders(tmp_path)
     assert sorted(f.name.rsplit("-", 1)[1] for f in folders) == sorted(names)
     for folder in folders:
@@ -138,3 +138,74 @@ def test_the_fast_exit_keeps_exit_handlers_logs_output_and_live_threads(tmp_path
     assert "buffered line" in proc.stdout and "atexit handler ran" in proc.stdout
     assert ("thread finished" in proc.stdout) == (thread == "thread")  # a live thread is waited for
     assert "logged before the exit" in log_file.read_text()
+
+
+IMPORT_SCRIPT = """
+import gc, importlib, json, os, pkgutil, sys
+from pathlib import Path
+
+def children():
+    tasks = Path(f"/proc/{os.getpid()}/task")
+    return sorted(int(c) for t in tasks.iterdir() for c in (t / "children").read_text().split())
+
+import pipeline.__main__
+from pipeline.core.runs import mlflow_sidecar
+seen = {"command line": [gc.isenabled(), children(), mlflow_sidecar._PREFETCHED is None]}
+import pipeline
+for module in pkgutil.walk_packages(pipeline.__path__, "pipeline."):
+    importlib.import_module(module.name)
+seen["every module"] = [gc.isenabled(), children(), mlflow_sidecar._PREFETCHED is None]
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_importing_the_command_line_or_any_module_runs_nothing() -> None:
+    """No module turns the garbage collector off or starts a process when imported: the command line does, in main."""
+    import json
+
+    proc = subprocess.run([sys.executable, "-c", IMPORT_SCRIPT], cwd=REPO, text=True, capture_output=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen == {"command line": [True, [], True], "every module": [True, [], True]}
+
+
+START_SCRIPT = """
+import gc, json, sys, types
+import pipeline
+from pipeline.core.runs import mlflow_sidecar
+
+seen = {}
+
+def prefetch():  # what the command line's start-up has done when it starts the MLflow helper
+    seen["prefetch"] = {"gc": gc.isenabled(), "hydra": "hydra" in sys.modules,
+                        "config": "pipeline.config" in sys.modules}
+
+def run(cfg, ctx, on_start=None):  # the runner, as the first stage starts
+    seen["start-up"] = {"gc": gc.isenabled()}
+    on_start("synth")
+    seen["first stage"] = {"gc": gc.isenabled(), "frozen": gc.get_freeze_count() > 0}
+    print(json.dumps(seen), flush=True)
+    return ctx
+
+mlflow_sidecar.prefetch = prefetch
+sys.modules["pipeline.runner"] = pipeline.runner = types.SimpleNamespace(run=run)
+sys.argv = ["pipeline", *sys.argv[1:]]
+import runpy
+runpy.run_module("pipeline", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_the_command_line_starts_the_helper_first_and_collects_from_the_first_stage(tmp_path) -> None:
+    """``python -m pipeline``: the MLflow helper starts before Hydra is imported, the collector is off until the
+    first stage starts work, then on (the start-up heap frozen)."""
+    import json
+
+    args = ["+stage=synth", *data_overrides(tmp_path), f"hydra.run.dir={tmp_path / 'run'}"]
+    proc = subprocess.run([sys.executable, "-c", START_SCRIPT, *args], cwd=REPO, text=True, capture_output=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen == {"prefetch": {"gc": False, "hydra": False, "config": False}, "start-up": {"gc": False},
+                    "first stage": {"gc": True, "frozen": True}}
