@@ -114,7 +114,7 @@ def test_a_run_removes_the_temporaries_of_killed_runs_only(tiny_dataset, tmp_pat
         assert live_raw.is_dir()
     finally:
         live_raw.rmdir()  # the session's dataset folder as it was
-    assert not [p for p in tiny_dataset.raw_dir.parent.rglob(".tmp-*")]
+    assert not list(tiny_dataset.raw_dir.parent.rglob(".tmp-*"))
 
 
 def test_a_failed_sweep_job_is_marked_and_does_not_cut_off_the_others(tmp_path) -> None:

@@ -22,14 +22,16 @@ from pipeline.core.vocabulary.errors import DataError
 from tests.identify_helpers import overrides_with
 from tests.pipeline_helpers import REPO, data_overrides, run_stage
 
-PLAN_QUICK = ["plan.task=T1", "plan.obstacles=0", "plan.placement=on_free_path", "plan.variant=exact", "plan.figures=false"]
+PLAN_QUICK = ["plan.task=T1", "plan.obstacles=0", "plan.placement=on_free_path", "plan.variant=exact",
+              "plan.figures=false"]
 
 
 @pytest.fixture(scope="module")
 def computed(tiny_dataset, tmp_path_factory):
     """calibrate..fpca on the tiny dataset in one processed folder; returns (overrides, run context)."""
     root = tmp_path_factory.mktemp("runs")
-    overrides = overrides_with(tiny_dataset.overrides, processed=root / "processed") + ["rerun=off", "fpca.n_components=3"]
+    overrides = [*overrides_with(tiny_dataset.overrides, processed=root / "processed"), "rerun=off",
+                 "fpca.n_components=3"]
     for stage in ("calibrate", "identify", "normalize", "fpca"):
         _, ctx = run_stage(stage, overrides, root / f"run-{stage}")
     return overrides, ctx, root
@@ -114,7 +116,8 @@ def _stamps(run_dir: Path) -> dict[str, tuple[str, str] | None]:
 def test_every_recording_of_a_run_carries_its_recording_id_cached_ones_too(tiny_dataset, tmp_path) -> None:
     """Cold, warm, one plan setting changed, and that again: each run's files open as one recording."""
     stages = "[synth,calibrate,identify,normalize,fpca,plan]"
-    base = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed") + ["fpca.n_components=3", *PLAN_QUICK]
+    base = [*overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed"), "fpca.n_components=3",
+            *PLAN_QUICK]
     runs = {name: tmp_path / name for name in ("cold", "warm", "other", "other-again")}
     run_stage(stages, base, runs["cold"])
     cold_id = rrlog.current_recording_id()
