@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 # mkdocstrings cannot read) fails. NO_MKDOCS_2_WARNING: mkdocs-material's banner about its successor.
 DOCS_BUILD := NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict --quiet
 
-.PHONY: run test test-all bench docs clean
+.PHONY: run test lint test-all bench docs clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -20,9 +20,15 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 run: $(VENV)/.installed          ## the main job on the embedded default dataset
 	$(BIN)/python -m pipeline +stage=all
 
-test: $(VENV)/.installed         ## the fast test suite, then the docs build (strict: a broken link or anchor fails)
+test: $(VENV)/.installed         ## lint and types, the fast test suite, then the docs build (strict: a broken link fails)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -m "not slow" -q
 	$(DOCS_BUILD)
+
+lint: $(VENV)/.installed         ## ruff and mypy only (part of make test)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 test-all: $(VENV)/.installed     ## every test, slow ones included
 	$(BIN)/python -m pytest -q
