@@ -1,4 +1,4 @@
-"""Benchmark: the stage cache on the default dataset (issue 9).
+"""Benchmark: the stage cache on the default dataset.
 
 Runs ``python -m pipeline +stage=all`` four times in one fresh data folder, as
 a user would, and prints each run's wall time and what every stage did

@@ -2,8 +2,8 @@
 
 Runs ``python -m pipeline +stage=calibrate`` then ``+stage=identify`` (the
 real command line, default settings, all cores) on a raw dataset and prints
-the wall time of each next to the goal of issue 3 (both under 60 s on a
-2-core machine), then scores the outputs against ``truth/``: calibration
+the wall time of each next to its goal (both under 60 s on a 2-core
+machine), then scores the outputs against ``truth/``: calibration
 errors per subject (bone lengths within 2 mm, shoulder offset within 5 mm)
 and per-trial, per-joint RMSE of the identified angles (median <= 1 deg,
 95th percentile <= 3 deg).

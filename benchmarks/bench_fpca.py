@@ -11,7 +11,7 @@ which with ``--joints``). Prints, side by side:
   the within-task RMS spread that remains after alignment (lower is better;
   "duration only" is the plain linear map of each trial onto [0, 1]);
 * the fPCA of the 7 joints, and the whole normalize + fpca stages end to end
-  (read, fit, write, figures, Rerun), against the issue's goals (affine
+  (read, fit, write, figures, Rerun), against their goals (affine
   normalisation < 5 s, whole stage < 15 s).
 
 Usage: python benchmarks/bench_fpca.py [--joints PATH] [--raw DIR] [--json PATH]

@@ -6,8 +6,8 @@ chain and the markers as a ``.bioMod`` in a temporary folder and checks that
 biorbd's forward kinematics matches ours). Prints, for one core (the process
 pinned to CPU 0, one BLAS thread) and for all cores (joblib over trials /
 subjects): frames per second of each, their ratio, and each one's RMSE
-against the truth, per joint. The goal of issue 3: at least 20x biorbd's
-frames per second on one core, with an accuracy no worse.
+against the truth, per joint. The goal: at least 20x biorbd's frames per
+second on one core, with an accuracy no worse.
 
 What is timed: for this project, the per-trial initial fit (robust, several starts), the forward
 filter and the RTS smoother, with the gate adapted to the data (a second pass only for trials

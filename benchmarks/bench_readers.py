@@ -3,8 +3,8 @@
 Converts one shipped UE-ADL trial (default ``ADL001/ADL001DR1.csv``) to C3D
 with ezc3d, then times :func:`pipeline.stages.synth.formats.read_recording`
 on both files (the best and the median of ``--repeat`` reads each, after one
-warm-up read) and prints them side by side, next to issue 10's target (C3D
-import no slower than the CSV import). A third row times the same C3D read
+warm-up read) and prints them side by side, next to the target (C3D import
+no slower than the CSV import). A third row times the same C3D read
 entirely by ezc3d (``read_c3d(use_ezc3d=True)``, the reader for files the
 direct numpy path leaves to it): the baseline of the direct path.
 

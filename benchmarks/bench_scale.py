@@ -1,4 +1,4 @@
-"""Benchmark: memory and time of synth -> fpca as the subject count grows (issue 9, item 6).
+"""Benchmark: memory and time of synth -> fpca as the subject count grows.
 
 For each subject count, runs the stages synth..fpca (plan left out) in a fresh
 data folder and prints the peak resident memory over the process tree (the

@@ -2,7 +2,7 @@
 
 Prints wall time and peak resident memory (this process and its joblib
 workers) to generate and write 33 subjects x 30 tasks x 3 repetitions, next
-to the targets of issue 2 (under 60 s and under 4 GiB on a 2-core machine).
+to the targets (under 60 s and under 4 GiB on a 2-core machine).
 
 Usage: python benchmarks/bench_synth.py [--n-jobs N] [--json PATH] [--keep DIR]
 """

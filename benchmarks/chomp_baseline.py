@@ -18,7 +18,7 @@ initial guess as the planner (the closed-form free motion sampled at the
 waypoints, which goes through the obstacles). CHOMP's covariant (Hessian-
 preconditioned) gradient steps are replaced by L-BFGS-B, which builds its own
 curvature model; this is the "scipy L-BFGS" direct trajectory optimisation
-the issue asks for.
+baseline the planner is compared against.
 """
 
 from __future__ import annotations

@@ -174,7 +174,7 @@ def test_forms_the_fast_scan_cannot_vouch_for_go_to_the_full_parse(source: str) 
 
 def test_the_fast_scan_reads_multiline_imports_and_skips_prose() -> None:
     source = textwrap.dedent('''\
-        """Slow to import, so it is imported lazily (import times are in the README)."""
+        """Slow to import, so it is imported lazily (import times: docs/tracking.md, benchmarks/README.md)."""
         from pipeline.core.io.files import (
             read_json,  # a comment
             write_json,
