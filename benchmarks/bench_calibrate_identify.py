@@ -77,7 +77,8 @@ def main() -> None:
     def folder(run: str, stage: str) -> Path:
         return Path(json.loads((work / run / "outputs.json").read_text())[stage]["folder"])
 
-    raw_dir, cal_dir, id_dir = folder("run-synth", "synth"), folder("run-calibrate", "calibrate"), folder("run-identify", "identify")
+    raw_dir = folder("run-synth", "synth")
+    cal_dir, id_dir = folder("run-calibrate", "calibrate"), folder("run-identify", "identify")
     cal = pq.read_table(cal_dir / "calibration.parquet").to_pandas().set_index("subject")
     truth = pq.read_table(raw_dir / "truth" / "subjects.parquet").to_pandas().set_index("subject").loc[cal.index]
     err = cal[list(PARAM_NAMES)] - truth[list(PARAM_NAMES)]
@@ -101,8 +102,10 @@ def main() -> None:
         {"stage": f"calibrate + identify (goal < {GOAL_S:.0f} s)", "wall_s": t_cal + t_id},
     ]
     cal_rows = [
-        {"figure": "bone length |error| max (goal < 2 mm)", "l_ua_mm": float(bone[:, 0].max()), "l_fa_mm": float(bone[:, 1].max())},
-        {"figure": "bone length |error| median", "l_ua_mm": float(np.median(bone[:, 0])), "l_fa_mm": float(np.median(bone[:, 1]))},
+        {"figure": "bone length |error| max (goal < 2 mm)", "l_ua_mm": float(bone[:, 0].max()),
+         "l_fa_mm": float(bone[:, 1].max())},
+        {"figure": "bone length |error| median", "l_ua_mm": float(np.median(bone[:, 0])),
+         "l_fa_mm": float(np.median(bone[:, 1]))},
         {"figure": "shoulder offset |error| max / median (goal < 5 mm)", "l_ua_mm": float(shoulder.max()),
          "l_fa_mm": float(np.median(shoulder))},
     ]
@@ -112,7 +115,8 @@ def main() -> None:
         {"stat": "max", **{q: float(rmse[:, j].max()) for j, q in enumerate(qs)}},
     ]
     print(f"\n{len(cal)} subjects, {len(groups)} trials, {len(merged)} frames; rejected: {rejected_c} subject(s) "
-          f"by calibrate, {rejected_i} by identify; innovation RMS median {trials['innovation_rms_mm'].median():.2f} mm")
+          f"by calibrate, {rejected_i} by identify; "
+          f"innovation RMS median {trials['innovation_rms_mm'].median():.2f} mm")
     print_table("Wall time (2-core machine, all cores)", time_rows)
     print_table("Calibration against the truth (mm)", cal_rows)
     print_table("Per-trial joint RMSE against the truth (deg)", rmse_rows)

@@ -97,7 +97,7 @@ def main() -> None:
     worst = {"fpca_map": 0.0, "promp": 0.0}
     fresh = FpcaMap(prior, values)  # its own instance, so it does not evict the other's cached design
     fpca.generate(Q0, Q1, 1.2, grid)  # warm the design cache and the BLAS
-    for i, (q0, q1) in enumerate(poses):
+    for q0, q1 in poses:
         s = timer()
         q = fpca.generate(q0, q1, 1.2, grid)
         timings["fpca_map"].append(timer() - s)

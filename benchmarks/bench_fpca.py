@@ -23,6 +23,7 @@ import argparse
 import shutil
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from _common import PeakMemory, print_table, timer, write_json
@@ -38,7 +39,8 @@ def _default_joints(raw_root: Path, processed_root: Path) -> Path:
     from pipeline.config import compose_config, resolve_config
     from pipeline.core.runs.context import RunContext
 
-    cfg = resolve_config(compose_config([f"paths.root={REPO}", f"paths.raw={raw_root}", f"paths.processed={processed_root}"]))
+    paths = [f"paths.root={REPO}", f"paths.raw={raw_root}", f"paths.processed={processed_root}"]
+    cfg = resolve_config(compose_config(paths))
     ctx = RunContext.from_config(cfg, ".")
     ctx = runner.with_outputs(ctx, runner.stage_outputs(cfg, ctx, ["identify"]))
     for candidate in (ctx.stage_dir("identify") / "joints", ctx.raw_dir / "truth" / "joints.parquet"):
@@ -167,22 +169,33 @@ def main() -> None:
         shutil.rmtree(work, ignore_errors=True)
 
     n = len(result.keys)
+
+    def row(step: str, method: str, seconds: float | str = "", rms: float | str = "", goal: str = "") -> dict[str, Any]:
+        return {"step": step, "method": method, "seconds": seconds, "within-task RMS (rad)": rms, "goal": goal}
+
+    def against(target_s: float, seconds: float) -> str:
+        return f"< {target_s:g} s: {'met' if seconds < target_s else 'NOT met'}"
+
+    t_stages = t_norm_stage + t_fpca_stage
     rows = [
-        {"step": "read + check trials", "method": "pyarrow + joint_trials", "seconds": t_read, "within-task RMS (rad)": "", "goal": ""},
-        {"step": "time alignment", "method": "duration only (linear onto [0,1])", "seconds": "", "within-task RMS (rad)": within_task_rms(result.keys, linear), "goal": ""},
-        {"step": "time alignment", "method": "eq. 4 affine S,T (this project)", "seconds": t_affine, "within-task RMS (rad)": within_task_rms(result.keys, result.curves), "goal": f"< {TARGET_NORMALIZE_S:g} s: {'met' if t_affine < TARGET_NORMALIZE_S else 'NOT met'}"},
-        {"step": "time alignment", "method": "skfda LeastSquaresShiftRegistration (per task, per joint)", "seconds": t_shift, "within-task RMS (rad)": within_task_rms(result.keys, shifted), "goal": "baseline"},
-        {"step": "fPCA, 7 joints", "method": f"skfda FPCA grid, s_max={cfg.fpca.n_components}", "seconds": t_fpca, "within-task RMS (rad)": "", "goal": ""},
-        {"step": "normalize stage", "method": "end to end", "seconds": t_norm_stage, "within-task RMS (rad)": "", "goal": ""},
-        {"step": "fpca stage", "method": "end to end (+ figures, rrd)", "seconds": t_fpca_stage, "within-task RMS (rad)": "", "goal": ""},
-        {"step": "normalize + fpca stages", "method": "end to end", "seconds": t_norm_stage + t_fpca_stage, "within-task RMS (rad)": "", "goal": f"< {TARGET_STAGE_S:g} s: {'met' if t_norm_stage + t_fpca_stage < TARGET_STAGE_S else 'NOT met'}"},
+        row("read + check trials", "pyarrow + joint_trials", t_read),
+        row("time alignment", "duration only (linear onto [0,1])", rms=within_task_rms(result.keys, linear)),
+        row("time alignment", "eq. 4 affine S,T (this project)", t_affine, within_task_rms(result.keys, result.curves),
+            against(TARGET_NORMALIZE_S, t_affine)),
+        row("time alignment", "skfda LeastSquaresShiftRegistration (per task, per joint)", t_shift,
+            within_task_rms(result.keys, shifted), "baseline"),
+        row("fPCA, 7 joints", f"skfda FPCA grid, s_max={cfg.fpca.n_components}", t_fpca),
+        row("normalize stage", "end to end", t_norm_stage),
+        row("fpca stage", "end to end (+ figures, rrd)", t_fpca_stage),
+        row("normalize + fpca stages", "end to end", t_stages, goal=against(TARGET_STAGE_S, t_stages)),
     ]
     print(f"joints: {joints}  ({len(raw)} trials read, {n} normalised, {len(rej)} rejected {rej.counts()})")
     print_table("Normalisation and fPCA of the default dataset", rows)
     cum = np.cumsum(evr.mean(axis=0))
     var_rows = [
-        {"components": k, "mean explained (%)": 100 * evr[:, :k].sum(axis=1).mean(), "sd over joints (%)": 100 * evr[:, :k].sum(axis=1).std(),
-         "min joint (%)": 100 * evr[:, :k].sum(axis=1).min(), "paper": {3: "> 80 %", 4: "~ 85 %"}.get(k, "")}
+        {"components": k, "mean explained (%)": 100 * evr[:, :k].sum(axis=1).mean(),
+         "sd over joints (%)": 100 * evr[:, :k].sum(axis=1).std(), "min joint (%)": 100 * evr[:, :k].sum(axis=1).min(),
+         "paper": {3: "> 80 %", 4: "~ 85 %"}.get(k, "")}
         for k in range(1, 5)
     ]
     print_table("Cumulative explained variance (first k fPCs, over the 7 joints)", var_rows)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import dataclasses
+import itertools
 import os
 import shutil
 import tempfile
@@ -44,7 +45,7 @@ def write_biomod(path: Path, chain, limits: np.ndarray, marker_names: tuple[str,
     parents = ("base", "UpperArm", "Forearm")
     offsets = (chain.shoulder_mm, (0.0, chain.l_ua_mm, 0.0), (0.0, chain.l_fa_mm, 0.0))
     lines = ["version 4", ""]
-    for name, parent, offset, rot, idx in zip(SEGMENTS, parents, offsets, ROTATIONS, joints):
+    for name, parent, offset, rot, idx in zip(SEGMENTS, parents, offsets, ROTATIONS, joints, strict=True):
         t = np.asarray(offset) / 1000.0
         lines += [f"segment {name}", f"    parent {parent}", f"    RT 0 0 0 xyz {t[0]:.12f} {t[1]:.12f} {t[2]:.12f}",
                   f"    rotations {rot}", "    rangesQ"]
@@ -110,7 +111,7 @@ def _biorbd_job(args):
 def rmse_deg(q: np.ndarray, truth: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Per-trial, per-joint RMSE (deg), shape (n_trials, 7)."""
     e = np.degrees(q - truth)
-    return np.array([np.sqrt(np.mean(e[a:b] ** 2, axis=0)) for a, b in zip(offsets[:-1], offsets[1:])])
+    return np.array([np.sqrt(np.mean(e[a:b] ** 2, axis=0)) for a, b in itertools.pairwise(offsets)])
 
 
 def ensure_dataset(raw: str | None, work: Path) -> Path:
@@ -130,8 +131,9 @@ def ensure_dataset(raw: str | None, work: Path) -> Path:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--raw", default=None, help="raw dataset folder, data/raw/<name>/<key> or data/raw/<name>/latest "
-                                                     "(default: generate 2 subjects x 30 tasks x 1 rep)")
+    parser.add_argument("--raw", default=None,
+                        help="raw dataset folder, data/raw/<name>/<key> or data/raw/<name>/latest "
+                             "(default: generate 2 subjects x 30 tasks x 1 rep)")
     parser.add_argument("--subjects", type=int, nargs="*", default=[1, 2], help="subjects to use")
     parser.add_argument("--trials-per-subject", type=int, default=15, help="trials per subject (spread over its tasks)")
     parser.add_argument("--repeats", type=int, default=3, help="timings repeated, best kept (ours)")
@@ -172,17 +174,20 @@ def main() -> None:
     for s in args.subjects:
         data = load_subject(raw_dir, s, manifest["tasks"], model, cfg.chest)
         with threadpool_limits(1):
-            cal = calibrate_subject(data.markers_mm, model, model.nominal_params, np.asarray(cfg.calibrate.deviations()),
-                                    lower, upper, cfg.calibrate, seed=int(cfg.seed) * 1000 + s)
+            cal = calibrate_subject(data.markers_mm, model, model.nominal_params,
+                                    np.asarray(cfg.calibrate.deviations()), lower, upper, cfg.calibrate,
+                                    seed=int(cfg.seed) * 1000 + s)
         chain = MarkerChain.from_model(model, cal.params)
-        pick = np.unique(np.linspace(0, data.n_trials - 1, min(args.trials_per_subject, data.n_trials)).round().astype(int))
+        n_pick = min(args.trials_per_subject, data.n_trials)
+        pick = np.unique(np.linspace(0, data.n_trials - 1, n_pick).round().astype(int))
         markers = [data.markers_mm[data.trial(i)] for i in pick]
         keys = [data.keys[i] for i in pick]
         offsets = np.concatenate([[0], np.cumsum([len(m) for m in markers])])
-        biomod = write_biomod(work / f"arm_s{s:02d}.bioMod", chain, np.stack([lower, upper], axis=1), model.marker_names)
-        batches.append(dict(subject=s, chain=chain, markers=markers, stacked=np.concatenate(markers), offsets=offsets,
-                            keys=keys, truth=np.concatenate([truth_by_key[k] for k in keys]), biomod=str(biomod),
-                            params=cal.params))
+        biomod = write_biomod(work / f"arm_s{s:02d}.bioMod", chain, np.stack([lower, upper], axis=1),
+                              model.marker_names)
+        batches.append({"subject": s, "chain": chain, "markers": markers, "stacked": np.concatenate(markers),
+                        "offsets": offsets, "keys": keys, "truth": np.concatenate([truth_by_key[k] for k in keys]),
+                        "biomod": str(biomod), "params": cal.params})
     n_frames = sum(len(b["stacked"]) for b in batches)
     n_trials = sum(len(b["keys"]) for b in batches)
 
@@ -199,7 +204,8 @@ def main() -> None:
     os.sched_setaffinity(0, {min(cpus)})
     with threadpool_limits(1):
         for b in batches:  # warm-up (numba kernels loaded from the cache)
-            ours_batch(b["stacked"][: b["offsets"][1]], b["offsets"][:2], b["chain"], settings, int(cfg.identify.initial_frames))
+            ours_batch(b["stacked"][: b["offsets"][1]], b["offsets"][:2], b["chain"], settings,
+                       int(cfg.identify.initial_frames))
         ours_s = []
         for _ in range(args.repeats):
             total = 0.0
@@ -278,18 +284,23 @@ def main() -> None:
         {"filter": "this project, forward filter only", "cores": 1, "frames_per_s": fwd_1, "us_per_frame": 1e6 / fwd_1},
         {"filter": "biorbd KalmanReconsMarkers", "cores": 1, "frames_per_s": bio_1, "us_per_frame": 1e6 / bio_1},
         {"filter": "ratio (ours / biorbd)", "cores": 1, "frames_per_s": ours_1 / bio_1, "us_per_frame": float("nan")},
-        {"filter": "biorbd, first frames left out", "cores": 1, "frames_per_s": bio_1_steady, "us_per_frame": 1e6 / bio_1_steady},
+        {"filter": "biorbd, first frames left out", "cores": 1, "frames_per_s": bio_1_steady,
+         "us_per_frame": 1e6 / bio_1_steady},
         {"filter": "ratio (ours / biorbd, first frames left out)", "cores": 1, "frames_per_s": ours_1 / bio_1_steady,
          "us_per_frame": float("nan")},
-        {"filter": "this project (numba EKF + RTS)", "cores": n_cores, "frames_per_s": ours_all, "us_per_frame": 1e6 / ours_all},
-        {"filter": "biorbd KalmanReconsMarkers", "cores": n_cores, "frames_per_s": bio_all, "us_per_frame": 1e6 / bio_all},
-        {"filter": "ratio (ours / biorbd)", "cores": n_cores, "frames_per_s": ours_all / bio_all, "us_per_frame": float("nan")},
+        {"filter": "this project (numba EKF + RTS)", "cores": n_cores, "frames_per_s": ours_all,
+         "us_per_frame": 1e6 / ours_all},
+        {"filter": "biorbd KalmanReconsMarkers", "cores": n_cores, "frames_per_s": bio_all,
+         "us_per_frame": 1e6 / bio_all},
+        {"filter": "ratio (ours / biorbd)", "cores": n_cores, "frames_per_s": ours_all / bio_all,
+         "us_per_frame": float("nan")},
     ]
     acc_rows = []
     for name, r in (("this project", r_ours), ("this project, forward only", r_fwd), ("biorbd", r_bio)):
         acc_rows.append({"filter": name, "stat": "median", **{f"q{j + 1}": float(np.median(r[:, j])) for j in range(7)},
                          "all": float(np.sqrt(np.mean(r**2)))})
-        acc_rows.append({"filter": name, "stat": "p95", **{f"q{j + 1}": float(np.percentile(r[:, j], 95)) for j in range(7)},
+        acc_rows.append({"filter": name, "stat": "p95",
+                         **{f"q{j + 1}": float(np.percentile(r[:, j], 95)) for j in range(7)},
                          "all": float(np.percentile(r, 95))})
     print(f"\n{n_trials} trials, {n_frames} frames (subjects {args.subjects}) from {raw_dir}; "
           f"biorbd vs our forward kinematics: max {fk_err:.2e} mm")
@@ -309,8 +320,10 @@ def main() -> None:
     write_json(args.json, {
         "n_trials": n_trials, "n_frames": n_frames, "subjects": args.subjects, "raw_dir": str(raw_dir),
         "fk_max_difference_mm": fk_err, "speed": speed_rows, "rmse_deg": acc_rows,
-        "one_core_ratio": ratio, "one_core_ratio_biorbd_steady_state": ours_1 / bio_1_steady, "goal_ratio": GOAL_RATIO, "accuracy_no_worse": better,
-        "settings": {"process_std_rad": list(cfg.identify.process_std_rad), "measurement_std_mm": cfg.identify.measurement_std_mm,
+        "one_core_ratio": ratio, "one_core_ratio_biorbd_steady_state": ours_1 / bio_1_steady, "goal_ratio": GOAL_RATIO,
+        "accuracy_no_worse": better,
+        "settings": {"process_std_rad": list(cfg.identify.process_std_rad),
+                     "measurement_std_mm": cfg.identify.measurement_std_mm,
                      "smoother": cfg.identify.smoother, "biorbd": "KalmanParam(frequency=rate) defaults"},
     })
 

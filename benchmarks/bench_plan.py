@@ -164,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         for m in methods:
             x = r[m]
             line += " | {:>9.1f} {:>4} {:>9.1f} {:>7.2f} {:>9.2e}".format(
-                1e3 * x["runtime_s"], "yes" if x["success"] else "NO", x["min_clearance_mm"], x["ldlj"], x["jerk_norm_rad"])
+                1e3 * x["runtime_s"], "yes" if x["success"] else "NO", x["min_clearance_mm"], x["ldlj"],
+                x["jerk_norm_rad"])
         print(line)
     summary = {}
     for m in methods:

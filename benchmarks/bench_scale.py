@@ -40,7 +40,8 @@ STAGE_LINE = re.compile(r"^\[([0-9-]+ [0-9:,]+)\]\[pipeline\.runner\]\[INFO\] - 
 def _command(stages: str, n_subjects: int, work: Path, run_name: str) -> list[str]:
     return [sys.executable, "-m", "pipeline", f"+stage={stages}", f"dataset.subjects={n_subjects}",
             f"dataset.name=scale{n_subjects}", f"paths.raw={work / 'raw'}", f"paths.processed={work / 'processed'}",
-            f"hydra.run.dir={work / 'runs' / run_name}", "rerun=off", "tracking.enabled=false", "compute.progress=false"]
+            f"hydra.run.dir={work / 'runs' / run_name}", "rerun=off", "tracking.enabled=false",
+            "compute.progress=false"]
 
 
 def _run(cmd: list[str], what: str) -> None:
@@ -68,7 +69,8 @@ def run(n_subjects: int, one_process: bool) -> dict:
         start = timer()
         if one_process:
             with PeakMemory(keep_samples=True) as memory:
-                _run(_command(f"[{','.join(STAGES)}]", n_subjects, work, "all"), f"synth..fpca at {n_subjects} subjects")
+                _run(_command(f"[{','.join(STAGES)}]", n_subjects, work, "all"),
+                     f"synth..fpca at {n_subjects} subjects")
             log = (work / "runs" / "all" / "pipeline.log").read_text()
             seconds.update({m.group(1): float(m.group(2)) for m in DONE.finditer(log)})
             for stage, (a, b) in _stage_spans(log).items():
@@ -85,7 +87,8 @@ def run(n_subjects: int, one_process: bool) -> dict:
                 seconds.update({m.group(1): float(m.group(2)) for m in DONE.finditer(log)})
             peak = max(peaks.values())
         wall = timer() - start
-        raw_dir = json.loads((work / "runs" / ("all" if one_process else "synth") / "outputs.json").read_text())["synth"]["folder"]
+        outputs = work / "runs" / ("all" if one_process else "synth") / "outputs.json"
+        raw_dir = json.loads(outputs.read_text())["synth"]["folder"]
         manifest = json.loads((Path(raw_dir) / "manifest.json").read_text())  # the keyed dataset the run wrote
         return {"subjects": n_subjects, "frames": manifest["n_frames"], "wall_s": wall, "one_process": one_process,
                 "peak_gib": peak, "stage_peak_gib": peaks, "stage_s": seconds}

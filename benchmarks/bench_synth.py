@@ -59,7 +59,8 @@ def main() -> None:
     peak_gib = memory.peak_bytes / 2**30
     rows = [
         {"figure": "wall time (s)", "measured": elapsed, "target": f"< {TARGET_S:g}", "met": elapsed < TARGET_S},
-        {"figure": "peak memory (GiB)", "measured": peak_gib, "target": f"< {TARGET_GIB:g}", "met": peak_gib < TARGET_GIB},
+        {"figure": "peak memory (GiB)", "measured": peak_gib, "target": f"< {TARGET_GIB:g}",
+         "met": peak_gib < TARGET_GIB},
         {"figure": "trials", "measured": manifest["n_trials"], "target": "2970", "met": manifest["n_trials"] == 2970},
         {"figure": "frames", "measured": manifest["n_frames"], "target": "~1.5 M", "met": ""},
         {"figure": "frames per second", "measured": manifest["n_frames"] / elapsed, "target": "", "met": ""},

@@ -97,7 +97,7 @@ def chomp_baseline(
     if joint_limits is not None:
         lo = np.broadcast_to(joint_limits[:, 0], (n - 2, N_JOINTS)).ravel()
         hi = np.broadcast_to(joint_limits[:, 1], (n - 2, N_JOINTS)).ravel()
-        bounds = list(zip(lo, hi))
+        bounds = list(zip(lo, hi, strict=True))
     z0 = q_init[1:-1].ravel()
     if bounds is not None:
         z0 = np.clip(z0, [b[0] for b in bounds], [b[1] for b in bounds])

@@ -39,7 +39,9 @@ class TaskProfile:
         edges = np.linspace(rest, 1 - rest, n_moves + 1)
         self.edges = edges
 
-    def __call__(self, t: np.ndarray, amplitude: np.ndarray | None = None, offset: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self, t: np.ndarray, amplitude: np.ndarray | None = None, offset: np.ndarray | None = None
+    ) -> np.ndarray:
         """Joint angles (rad), shape (len(t), 7)."""
         u = np.asarray(t, dtype=float) / self.duration_s
         q = np.broadcast_to(self.postures[0], (u.size, 7)).copy()
@@ -54,7 +56,9 @@ class TaskProfile:
         return q
 
 
-def warped_trial(profile: TaskProfile, stretch: float, shift_s: float, pad_end_s: float = 0.3, **kw) -> tuple[np.ndarray, np.ndarray]:
+def warped_trial(
+    profile: TaskProfile, stretch: float, shift_s: float, pad_end_s: float = 0.3, **kw
+) -> tuple[np.ndarray, np.ndarray]:
     """A trial with ``q(S t - T) = f(t)``: returns (time_s, q (n, 7)).
 
     The trial's span covers the warped window ``[-T, S d - T]`` (``T <= 0``
@@ -84,7 +88,8 @@ def make_dataset(
                 stretch = rng.uniform(0.8, 1.25)
                 shift = -rng.uniform(0.0, 0.4)
                 amp = rng.normal(1.0, 0.15, (len(profiles[t].postures) - 1, 1))
-                time_s, q = warped_trial(profiles[t], stretch, shift, amplitude=amp, offset=subj_offset + rng.normal(0, 0.03, 7))
+                time_s, q = warped_trial(profiles[t], stretch, shift, amplitude=amp,
+                                         offset=subj_offset + rng.normal(0, 0.03, 7))
                 q = q + rng.normal(0, noise_rad, q.shape)
                 if (s, t, r) in nan_trials:
                     q[q.shape[0] // 2 : q.shape[0] // 2 + 30] = np.nan
@@ -120,7 +125,10 @@ def compose_config(overrides: list[str]):
 
 
 def stage_context(tmp_path: Path, name: str = "t", extra: list[str] | None = None):
-    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/); ``cfg`` typed, as the stages get it."""
+    """(cfg, ctx) for a dataset ``name`` under ``tmp_path`` (raw/, processed/, run/).
+
+    ``cfg`` is typed, as the stages get it.
+    """
     from pipeline.config import resolve_config
     from testkit.pipeline_helpers import context_for
 

@@ -17,7 +17,9 @@ from pipeline.core.runs.store import StageOutput
 from pipeline.core.vocabulary.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
-__all__ = ["CONF_DIR", "REPO", "STARTUP_ERRORS", "check_start_up", "compose_config", "data_overrides", "run_cli", "run_stage"]
+__all__ = [
+    "CONF_DIR", "REPO", "STARTUP_ERRORS", "check_start_up", "compose_config", "data_overrides", "run_cli", "run_stage",
+]
 
 #: What a bad option raises at start-up: a value outside a choice fails while
 #: Hydra composes the config; a range or consistency check raises ConfigError.
@@ -61,7 +63,8 @@ def run_as(cfg, ctx: RunContext, stage: str, *, force: bool = False) -> RunConte
 def write_stage_output(ctx: RunContext, stage: str, write) -> Path:
     """Make ``write(folder)`` the complete output of ``stage`` for ``ctx``'s settings (e.g. hand-made joint angles)."""
     folder = ctx.stage_dir(stage)
-    out = StageOutput(folder.parents[1], stage, folder.name, {"made_by": "a test"}, home=folder.parent)  # synth: data/raw/<name>
+    # home=folder.parent: for synth, data/raw/<name>.
+    out = StageOutput(folder.parents[1], stage, folder.name, {"made_by": "a test"}, home=folder.parent)
     with out.writing() as tmp:
         write(tmp)
     return out.folder

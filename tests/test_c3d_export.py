@@ -8,7 +8,6 @@ path with its own reader, marker-set file and marker model.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import ezc3d
 import numpy as np
@@ -65,7 +64,8 @@ def test_the_import_holds_the_same_markers(round_trip: dict) -> None:
     assert manifest["arm_markers"] == read_manifest(ours)["arm_markers"]
     assert not (theirs / "static.parquet").exists()  # the rigid supports need no static trial
     a, b = pq.read_table(ours / "markers.parquet"), pq.read_table(theirs / "markers.parquet")
-    assert a.schema.equals(b.schema) and a.drop_columns(["x_mm", "y_mm", "z_mm"]).equals(b.drop_columns(["x_mm", "y_mm", "z_mm"]))
+    assert (a.schema.equals(b.schema)
+            and a.drop_columns(["x_mm", "y_mm", "z_mm"]).equals(b.drop_columns(["x_mm", "y_mm", "z_mm"])))
     for axis in ("x_mm", "y_mm", "z_mm"):  # float32 as stored; NaN where occluded
         np.testing.assert_array_equal(a[axis].to_numpy(zero_copy_only=False), b[axis].to_numpy(zero_copy_only=False))
 

@@ -1,4 +1,7 @@
-"""kill -9 at random points of +stage=all, then the same command again: the outputs of an uninterrupted run, no temporaries."""
+"""kill -9 at random points of +stage=all, then the same command again.
+
+The outputs of an uninterrupted run, no temporaries.
+"""
 
 from __future__ import annotations
 
@@ -57,5 +60,5 @@ def test_kill_at_random_points_then_rerun_gives_the_uninterrupted_outputs(tmp_pa
         again = subprocess.run(_command(root), cwd=REPO, env=env, capture_output=True, text=True)
         assert again.returncode == 0, (at, again.stderr[-2000:])
         assert _digest(root) == expected, f"killed after {at:.1f} s"
-        left = [p for p in root.rglob(".tmp-*")]
+        left = list(root.rglob(".tmp-*"))
         assert not left, (at, left)

@@ -1,4 +1,6 @@
-"""The package's import graph: no circle, stages apart, the core's packages layered, config free of models, math without I/O.
+"""The package's import graph.
+
+No circle, stages apart, the core's packages layered, config free of models, math without I/O.
 
 Every import counts, wherever it stands: at module level, inside a function
 (lazy imports) and under ``if TYPE_CHECKING:`` (annotations).
@@ -173,5 +175,7 @@ def test_math_modules_do_no_io(module: str) -> None:
 @pytest.mark.parametrize("module", sorted(m for m in MODULES if stage_of(m) and m.endswith(".stage")))
 def test_stage_modules_hold_only_the_stage_protocol(module: str) -> None:
     tree = ast.parse(FILES[module].read_text())
-    public = sorted(n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_"))
-    assert set(public) <= {"validate", "settings", "upstream", "inputs", "run", "finish"}, f"{module} defines {public} beyond the stage protocol"
+    public = sorted(n.name for n in tree.body
+                    if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_"))
+    assert set(public) <= {"validate", "settings", "upstream", "inputs", "run", "finish"}, (
+        f"{module} defines {public} beyond the stage protocol")

@@ -52,7 +52,8 @@ def test_identified_elbow_follows_the_databases_elbow_angle(identified) -> None:
     ctx = identified
     calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1 and calibration.residual_rms_mm.iloc[0] < 12.0
-    # The moving shoulder: the right acromion cluster's centre sits 10-23 mm from its static-trial place in the trunk frame.
+    # The moving shoulder: the right acromion cluster's centre sits 10-23 mm from its static-trial place in the
+    # trunk frame.
     manifest = read_manifest(ctx.raw_dir)
     model = marker_model_for(manifest, ctx.raw_dir, 2, 80.0)
     markers = load_subject(ctx.raw_dir, 2, [9, 12], model, ChestFrameConfig())
@@ -69,7 +70,10 @@ def test_identified_elbow_follows_the_databases_elbow_angle(identified) -> None:
 
 
 def test_recorded_check_compares_every_identified_trial(identified, tmp_path: Path, capsys) -> None:
-    """``python -m pipeline.recorded_check`` on the identify output: one row per trial and angle, aligned by the fingertip."""
+    """``python -m pipeline.recorded_check`` on the identify output.
+
+    One row per trial and angle, aligned by the fingertip.
+    """
     import json
 
     from pipeline.recorded_check.__main__ import main
@@ -124,7 +128,10 @@ def test_cluster_model_reproduces_the_static_trial() -> None:
 
     R, o = trunk_frame(static, UE_ADL_RIGHT)
     seen = np.array([R.T @ (static[n] - o) for n in model.marker_names])
-    t = lambda n: R.T @ (static[n] - o)  # noqa: E731
+
+    def t(n):
+        return R.T @ (static[n] - o)
+
     shoulder = t("RGTH") - np.array([25.0, 0.0, 0.0])
     q_s = static_pose(shoulder, 0.5 * (t("RLEP") + t("RMEP")), 0.5 * (t("RSPR") + t("RSPU")),
                       t("RLEP") - t("RMEP"), t("RSPR") - t("RSPU"))
@@ -181,7 +188,10 @@ def test_functional_joint_centres_fit_the_clusters_motion(identified) -> None:
 
 
 def test_an_implausible_functional_centre_leaves_the_landmark(identified, monkeypatch, caplog) -> None:
-    """A centre further from its landmark than MAX_FUNCTIONAL_SHIFT_MM is not used: the landmark model, and a warning."""
+    """A centre further from its landmark than MAX_FUNCTIONAL_SHIFT_MM is not used.
+
+    The landmark model instead, and a warning.
+    """
     import pipeline.core.subjects.loading as subject_markers
 
     ctx = identified

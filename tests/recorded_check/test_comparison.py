@@ -30,7 +30,8 @@ def _movement(n: int = 600, seed: int = 0) -> np.ndarray:
     t = np.arange(n) / RATE
     rng = np.random.default_rng(seed)
     bumps = sum(a * np.exp(-0.5 * ((t - c) / w) ** 2)
-                for a, c, w in zip(rng.uniform(20, 40, 3), rng.uniform(1.5, 4.5, 3), rng.uniform(0.3, 0.6, 3)))
+                for a, c, w in zip(rng.uniform(20, 40, 3), rng.uniform(1.5, 4.5, 3), rng.uniform(0.3, 0.6, 3),
+                                   strict=True))
     return 30.0 + bumps
 
 
@@ -66,7 +67,8 @@ def test_humerus_elevation_in_the_girdle_frame(rng: np.random.Generator) -> None
     np.testing.assert_allclose(np.rad2deg(humerus_elevation_rad(q, frame)), [90.0, 70.0, 55.0], atol=1e-9)
     frame[1] = np.nan  # an unknown girdle pose is bridged from its neighbours
     assert np.all(np.isfinite(humerus_elevation_rad(q, frame)))
-    np.testing.assert_allclose(humerus_elevation_rad(q, np.broadcast_to(np.eye(3), (3, 3, 3))), humerus_elevation_rad(q))
+    np.testing.assert_allclose(humerus_elevation_rad(q, np.broadcast_to(np.eye(3), (3, 3, 3))),
+                               humerus_elevation_rad(q))
 
 
 @pytest.mark.parametrize("lag", [0, 37, 120])

@@ -60,7 +60,7 @@ def test_a_tracked_multirun_sweep_is_compared_from_folder_and_from_mlflow(tmp_pa
         rows.append(sorted(json.loads((tmp_path / "rows.json").read_text()), key=lambda r: r["overrides"]["plan.task"]))
     from_folder, from_mlflow = rows
     assert [r["overrides"]["plan.task"] for r in from_mlflow] == ["T1", "T4"]
-    for a, b in zip(from_folder, from_mlflow):
+    for a, b in zip(from_folder, from_mlflow, strict=True):
         assert a["overrides"] == b["overrides"] and a["outputs"] == b["outputs"] and set(a["outputs"]) == {"plan"}
         assert b["metrics"]["plan.success_rate"] == a["metrics"]["plan.success_rate"]
         assert "plan.runtime_s" in b["metrics"]

@@ -1,4 +1,7 @@
-"""Forward kinematics and joint Jacobians of the 7-DoF arm: the numpy API (pipeline.core.arm.chain) and its compiled kernel."""
+"""Forward kinematics and joint Jacobians of the 7-DoF arm.
+
+The numpy API (pipeline.core.arm.chain) and its compiled kernel.
+"""
 
 from __future__ import annotations
 
@@ -85,7 +88,7 @@ def test_matches_pinocchio_on_random_poses(rng: np.random.Generator) -> None:
                    pin.JointModelRY, pin.JointModelRX, pin.JointModelRZ]
     parent = 0
     ids = []
-    for k, (jtype, offset) in enumerate(zip(joint_types, placements)):
+    for k, (jtype, offset) in enumerate(zip(joint_types, placements, strict=True)):
         parent = model.addJoint(parent, jtype(), pin.SE3(np.eye(3), np.array(offset, dtype=float)), f"q{k + 1}")
         ids.append(parent)
     model.addFrame(pin.Frame("hand", ids[-1], 0, pin.SE3(np.eye(3), np.array([0.0, geometry.l_hand_mm, 0.0])),
@@ -185,7 +188,8 @@ def test_kernel_batch_equals_one_pose_at_a_time(flavour: str, rng: np.random.Gen
     on_axis = np.zeros((3, 3))
     on_axis[:, 1] = (290.0, 270.0, 80.0)
     ends = np.empty((25, 3, 3))
-    kernel.attached_points_batch(q, np.arange(3, dtype=np.int64), on_axis, 290.0, 270.0, t, ends, np.zeros((25, 3, 3, 7)))
+    kernel.attached_points_batch(q, np.arange(3, dtype=np.int64), on_axis, 290.0, 270.0, t, ends,
+                                 np.zeros((25, 3, 3, 7)))
     assert_allclose(ends, points[:, 1:], atol=1e-9)
 
 

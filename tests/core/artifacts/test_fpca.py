@@ -67,8 +67,11 @@ def test_scores_round_trip_in_key_then_joint_order(tmp_path: Path, rng: np.rando
     folder = fpca_folder(tmp_path, "all")
     write_scores(scores, folder)
     table = pq.read_table(folder / SCORES_FILE)
-    assert table.column_names == ["subject", "task", "rep", "joint", "q_bar", "alpha_1", "alpha_2", "alpha_3", "alpha_4"]
-    assert table.column("subject").to_pylist()[::7] == [1, 1, 2] and table.column("joint").to_pylist()[:7] == list(range(1, 8))
+    assert table.column_names == [
+        "subject", "task", "rep", "joint", "q_bar", "alpha_1", "alpha_2", "alpha_3", "alpha_4",
+    ]
+    assert (table.column("subject").to_pylist()[::7] == [1, 1, 2]
+            and table.column("joint").to_pylist()[:7] == list(range(1, 8)))
     back = read_scores(folder)
     order = [2, 1, 0]  # key order
     assert back.keys == [keys[i] for i in order]

@@ -72,12 +72,14 @@ def _many(rng: np.random.Generator, n_subjects: int, per_subject: int, k: int = 
 
 
 def _part(data: NormalizedCurves, rows: slice) -> NormalizedCurves:
-    return NormalizedCurves(keys=data.keys[rows], t_norm=data.t_norm, curves=data.curves[rows], stretch=data.stretch[rows],
-                            shift_s=data.shift_s[rows], reference_duration_s=data.reference_duration_s[rows],
-                            rms_rad=data.rms_rad[rows])
+    return NormalizedCurves(keys=data.keys[rows], t_norm=data.t_norm, curves=data.curves[rows],
+                            stretch=data.stretch[rows], shift_s=data.shift_s[rows],
+                            reference_duration_s=data.reference_duration_s[rows], rms_rad=data.rms_rad[rows])
 
 
-def test_written_batch_by_batch_the_file_has_the_bytes_of_one_written_whole(tmp_path: Path, rng: np.random.Generator) -> None:
+def test_written_batch_by_batch_the_file_has_the_bytes_of_one_written_whole(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
     """Batches that do not fall on row-group boundaries (500 trials) give the same file, row groups and manifest."""
     data = _many(rng, n_subjects=13, per_subject=90)  # 1170 trials: row groups of 500, 500, 170
     whole = write_normalized(data, tmp_path / "whole")
@@ -94,10 +96,9 @@ def test_written_batch_by_batch_the_file_has_the_bytes_of_one_written_whole(tmp_
 
 def test_batches_out_of_key_order_are_refused(tmp_path: Path, rng: np.random.Generator) -> None:
     data = _many(rng, n_subjects=2, per_subject=3)
-    with pytest.raises(ValueError, match="key order"):
-        with normalized_writer(tmp_path) as sink:
-            sink.write(_part(data, slice(3, 6)))
-            sink.write(_part(data, slice(0, 3)))
+    with pytest.raises(ValueError, match="key order"), normalized_writer(tmp_path) as sink:
+        sink.write(_part(data, slice(3, 6)))
+        sink.write(_part(data, slice(0, 3)))
     assert not normalized_path(tmp_path).exists()
 
 

@@ -15,7 +15,7 @@ NAMES = ("a", "b")
 
 
 def _table(rows: list[tuple[int, int, int, int, str, float]]) -> pa.Table:
-    subject, task, rep, frame, marker, x = map(list, zip(*rows))
+    subject, task, rep, frame, marker, x = map(list, zip(*rows, strict=True))
     return pa.table({
         "subject": pa.array(subject, pa.int16()), "task": pa.array(task, pa.int8()), "rep": pa.array(rep, pa.int8()),
         "frame": pa.array(frame, pa.int32()), "time_s": pa.array([f / 100 for f in frame]),

@@ -14,10 +14,9 @@ from pipeline.core.vocabulary.errors import DataError, MissingInputError
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
     path = tmp_path / "t.parquet"
     write_table(pa.table({"a": [1, 2]}), path)
-    with pytest.raises(RuntimeError):
-        with atomic_path(path) as tmp:
-            tmp.write_bytes(b"half a file")
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        tmp.write_bytes(b"half a file")
+        raise RuntimeError("interrupted")
     assert read_table(path).column("a").to_pylist() == [1, 2]
     assert [p.name for p in tmp_path.iterdir()] == ["t.parquet"]
 

@@ -12,7 +12,8 @@ from pipeline.core.markers.rigid import fast_kabsch_frames, kabsch_frames, movin
 
 
 def moving_plate(rng: np.random.Generator, n: int, noise_mm: float):
-    R = axis_rotation(2, rng.uniform(-3, 3, n)) @ axis_rotation(0, rng.uniform(-1, 1, n)) @ axis_rotation(1, rng.uniform(-1, 1, n))
+    R = (axis_rotation(2, rng.uniform(-3, 3, n)) @ axis_rotation(0, rng.uniform(-1, 1, n))
+         @ axis_rotation(1, rng.uniform(-1, 1, n)))
     o = rng.normal(0.0, 500.0, (n, 3))
     chest = np.einsum("nij,mj->nmi", R, CHEST_LAYOUT_MM) + o[:, None] + rng.normal(0.0, noise_mm, (n, 4, 3))
     return R, o, chest

@@ -114,7 +114,8 @@ def _edit(doc: dict, key: str, value) -> dict:
 
 BAD_UE_ADL = [
     ("colour", "blue", r"\(top level\): unknown key\(s\) \['colour'\]"),
-    ("files.trial", r"^ADL(?P<subject>\d{3})(?P<task>[ACDF])\.csv$", r"files.trial: needs the named group\(s\) \(\?P<rep>"),
+    ("files.trial", r"^ADL(?P<subject>\d{3})(?P<task>[ACDF])\.csv$",
+     r"files.trial: needs the named group\(s\) \(\?P<rep>"),
     ("files.trial", "^ADL(?P<subject>", r"files.trial: is not a valid regular expression"),
     ("files.static", KeyError, r"files.static: a cluster model is built from each subject's static trial"),
     ("files.keep", {"hand": "R"}, r"files.keep.hand: must name another named group of files.trial"),
@@ -141,7 +142,8 @@ def test_a_bad_cluster_set_names_the_file_and_the_key(tmp_path: Path, key: str, 
 
 
 BAD_PHASE_SPACE = [
-    ("segments.forearm.layout_mm", [[0.0, 0.0, 0.0]] * 5, r"segments.forearm.layout_mm: must be 6 rows of 3 finite numbers"),
+    ("segments.forearm.layout_mm", [[0.0, 0.0, 0.0]] * 5,
+     r"segments.forearm.layout_mm: must be 6 rows of 3 finite numbers"),
     ("trunk.layout_mm", KeyError, r"trunk: missing key\(s\) \['layout_mm'\]"),
     ("model.nominal.l_ua_mm", KeyError, r"model.nominal: missing key\(s\) \['l_ua_mm'\]"),
     ("model.nominal.l_ua_mm", "long", r"model.nominal.l_ua_mm: must be a finite number, got 'long'"),

@@ -1,4 +1,7 @@
-"""A moving shoulder (pipeline.core.markers.shoulder): cluster tracking, and calibrate/identify with a known base translation."""
+"""A moving shoulder (pipeline.core.markers.shoulder).
+
+Cluster tracking, and calibrate/identify with a known base translation.
+"""
 
 from __future__ import annotations
 
@@ -83,7 +86,8 @@ def test_calibrate_and_identify_take_the_base_translation_as_a_known_input(rng: 
     # What the recording shows at the calibration frames: the measured markers and the model plus b_k.
     predicted = model.predict(calibration.q_rad, row.params) + calibration.base_offset_mm[:, None, :]
     assert np.sqrt(np.mean(np.sum((predicted - calibration.frames_mm) ** 2, axis=-1))) < 1.0
-    out = identify_markers(1, model, data, row.params, IdentifyConfig(), arm.limits_rad(), frozenset({TrialKey(1, 1, 1)}))
+    out = identify_markers(1, model, data, row.params, IdentifyConfig(), arm.limits_rad(),
+                           frozenset({TrialKey(1, 1, 1)}))
     assert not out.rejected
     err = np.degrees(np.abs(out.joints.q_rad - q))
     assert np.median(err) < 0.5 and np.percentile(err, 99) < 3.0

@@ -23,7 +23,8 @@ def curves(rng) -> tuple[np.ndarray, np.ndarray]:
     """40 smooth random curves on 100 samples (offset + 3 modes + noise)."""
     t = np.linspace(0, 1, 100)
     modes = np.stack([np.sin(np.pi * t), np.cos(2 * np.pi * t), t**2])
-    x = rng.normal(size=(40, 1)) + rng.normal(size=(40, 3)) * [1.0, 0.5, 0.2] @ modes + 0.01 * rng.normal(size=(40, 100))
+    x = (rng.normal(size=(40, 1)) + rng.normal(size=(40, 3)) * [1.0, 0.5, 0.2] @ modes
+         + 0.01 * rng.normal(size=(40, 100)))
     return t, x
 
 
@@ -56,7 +57,7 @@ def test_reconstruction_error_falls_to_rounding_with_all_components(curves) -> N
     t, x = curves
     fit = fit_joint_fpca(t, x, FpcaConfig(n_components=x.shape[0] - 1))  # the centred curves span n - 1 directions
     errors = [np.max(np.abs(reconstruct(fit, k) - x)) for k in (0, 1, 3, 10, x.shape[0] - 1)]
-    assert all(a >= b for a, b in zip(errors, errors[1:]))
+    assert all(a >= b for a, b in zip(errors, errors[1:], strict=False))  # each error and the next
     assert errors[2] < 0.05 < errors[0]
     assert errors[-1] < 1e-12
 
@@ -65,7 +66,8 @@ def test_reconstruction_error_falls_to_rounding_with_all_components(curves) -> N
 def test_penalised_and_bspline_components_are_orthonormal_on_the_grid(curves, representation, smoothing) -> None:
     t, x = curves
     w = quadrature_weights(t)
-    fit = fit_joint_fpca(t, x, FpcaConfig(n_components=4, representation=representation, n_basis=15, smoothing=smoothing))
+    fit = fit_joint_fpca(t, x, FpcaConfig(n_components=4, representation=representation, n_basis=15,
+                                          smoothing=smoothing))
     assert_allclose((fit.components * w) @ fit.components.T, np.eye(4), atol=1e-10)
     assert np.all(fit.explained_variance_ratio >= 0) and fit.explained_variance_ratio.sum() <= 1 + 1e-12
     assert fit.explained_variance_ratio[:3].sum() > 0.98
@@ -75,7 +77,10 @@ def test_roughness_penalty_smooths_components(curves) -> None:
     t, x = curves
     rough = fit_joint_fpca(t, x, FpcaConfig(n_components=4)).components[3]
     smooth = fit_joint_fpca(t, x, FpcaConfig(n_components=4, smoothing=1e-3)).components[3]
-    curvature = lambda c: np.sum(np.diff(c, 2) ** 2)  # noqa: E731
+
+    def curvature(c):
+        return np.sum(np.diff(c, 2) ** 2)
+
     assert curvature(smooth) < 0.5 * curvature(rough)
 
 

@@ -47,7 +47,8 @@ def _rest_to_rest_basis() -> FunctionalBasis:
     """Components that start and end at the same value (like trials that return to rest)."""
     u = np.linspace(0.0, 1.0, 101)
     comps = np.stack([np.sqrt(2) * np.sin(np.pi * k * u) for k in (1, 2, 3)])  # unit L2 norm
-    return FunctionalBasis(u, np.zeros((7, u.size)), np.broadcast_to(comps, (7, 3, u.size)).copy(), np.full((7, 3), 1 / 3))
+    return FunctionalBasis(u, np.zeros((7, u.size)), np.broadcast_to(comps, (7, 3, u.size)).copy(),
+                           np.full((7, 3), 1 / 3))
 
 
 def test_window_maps_the_motion_onto_part_of_the_basis_time() -> None:
@@ -130,7 +131,7 @@ def test_reach_window_starts_after_the_idle_phase_and_ends_at_a_speed_minimum() 
     m = basis_speed_measure(basis, u)
     for warp in ("linear", "minjerk"):
         a, b = reach_window(basis, warp=warp)
-        ia, ib = int(round(a * 1000)), int(round(b * 1000))
+        ib = int(round(b * 1000))
         assert 0.1 < a < 0.25  # after the idle phase, before the reach's speed peak (u = 0.25)
         assert 0.36 <= b < 0.42  # the end of the reach, where the manipulation takes over
         assert m[ib] <= m[ib - 5 : ib + 6].min() + 1e-12  # a local minimum of the speed measure
@@ -159,7 +160,8 @@ def test_reach_window_free_motion_is_one_bell_per_joint_at_rest_at_both_ends() -
     q0, qf = np.zeros(7), np.linspace(-0.6, 0.9, 7)
     t = np.linspace(0.0, 1.5, 301)
     figures = {}
-    for name, window, warp in (("auto", (0.0, 0.6), "linear"), ("reach", resolve_window("reach", basis, "auto"), "auto")):
+    for name, window, warp in (("auto", (0.0, 0.6), "linear"),
+                               ("reach", resolve_window("reach", basis, "auto"), "auto")):
         interp = BasisInterpolant.from_basis(basis, window, warp=warp)
         e = interp.evaluate(np.array([0.0, 1.0]))
         fm = closed_form(q0, qf, e[:, :, 0], e[:, :, 1], min_delta=0.01)

@@ -93,8 +93,9 @@ def test_the_closure_follows_absolute_relative_lazy_and_type_checking_imports(tr
                                          "stages/beta/__init__.py", "stages/beta/stage.py"]
 
 
-@pytest.mark.parametrize("rel", ["core/b.py", "core/lazy.py", "core/sub/rel.py", "core/sub/__init__.py", "core/typed.py",
-                                 "config/opts.py", "stages/alpha/helper.py", "stages/__init__.py", "__init__.py"])
+@pytest.mark.parametrize("rel", ["core/b.py", "core/lazy.py", "core/sub/rel.py", "core/sub/__init__.py",
+                                 "core/typed.py", "config/opts.py", "stages/alpha/helper.py", "stages/__init__.py",
+                                 "__init__.py"])
 def test_an_edit_in_the_closure_changes_the_version(tree: Path, rel: str) -> None:
     before = stage_code_version(tree, "alpha")
     edit(tree / rel)
@@ -191,7 +192,8 @@ def test_the_fast_scan_reads_multiline_imports_and_skips_prose() -> None:
     assert fast is not None and sorted(fast) == sorted(scan_full(source))
     assert sorted(fast) == sorted([(0, "pipeline.core.vocabulary.errors", ()),
                                    (0, "pipeline.core.io.files", ("read_json", "write_json")),
-                                   (0, "pipeline.core.runs.rrlog", ()), (0, "pipeline.core.runs.store", ("output_key",))])
+                                   (0, "pipeline.core.runs.rrlog", ()),
+                                   (0, "pipeline.core.runs.store", ("output_key",))])
 
 
 def test_the_fast_scan_agrees_with_the_full_parse_on_every_file_of_the_package() -> None:
@@ -219,7 +221,8 @@ def test_every_stage_closure_holds_its_own_package_and_no_other_stage(stage: str
     files = stage_files(PACKAGE, stage)
     own = sorted(p.relative_to(PACKAGE).as_posix() for p in (PACKAGE / "stages" / stage).rglob("*.py"))
     assert set(own) <= set(files)
-    others = [f for f in files if f.startswith("stages/") and f != "stages/__init__.py" and not f.startswith(f"stages/{stage}/")]
+    others = [f for f in files
+              if f.startswith("stages/") and f != "stages/__init__.py" and not f.startswith(f"stages/{stage}/")]
     assert not others, f"{stage}'s closure holds other stages' files: {others}"
     assert "runner.py" not in files and "core/runs/code_version.py" not in files
     assert files == sorted(files)
@@ -229,14 +232,17 @@ def test_every_stage_closure_holds_its_own_package_and_no_other_stage(stage: str
 def test_plan_closure_leaves_out_identify_and_the_modules_plan_never_imports() -> None:
     files = stage_files(PACKAGE, "plan")
     assert not [f for f in files if f.startswith("stages/identify/")]
-    assert {"core/motion/trajectory.py", "core/motion/humanlike.py", "core/artifacts/fpca.py", "config/plan.py"} <= set(files)
+    assert {
+        "core/motion/trajectory.py", "core/motion/humanlike.py", "core/artifacts/fpca.py", "config/plan.py",
+    } <= set(files)
     assert not {"core/subjects/skeleton.py", "core/runs/tracking.py", "core/runs/store.py"} & set(files)
 
 
 def test_on_a_copy_of_the_package_an_unimported_core_module_leaves_a_stage_valid(tmp_path: Path) -> None:
     copy = tmp_path / "pipeline"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    assert "core/motion/humanlike.py" in stage_files(copy, "plan") and "core/motion/humanlike.py" not in stage_files(copy, "normalize")
+    assert ("core/motion/humanlike.py" in stage_files(copy, "plan")
+            and "core/motion/humanlike.py" not in stage_files(copy, "normalize"))
     before = {s: stage_code_version(copy, s) for s in ("normalize", "plan")}
     assert before == {s: runner.code_version(s) for s in ("normalize", "plan")}
     edit(copy / "core/motion/humanlike.py")
@@ -261,4 +267,5 @@ def test_library_versions_are_the_installed_ones_and_enter_the_keys(tmp_path, mo
     assert runner.stage_outputs(cfg, ctx, ["fpca"])["fpca"].key == before["fpca"].key
     monkeypatch.setattr(runner, "library_versions", lambda: {**versions, "scipy": "0.0.1"})
     after = runner.stage_outputs(cfg, ctx, ["fpca"])
-    assert set(after) == set(before) and all(after[s].key != before[s].key for s in before)  # every stage reads scipy's numbers
+    # Every stage reads scipy's numbers.
+    assert set(after) == set(before) and all(after[s].key != before[s].key for s in before)

@@ -31,7 +31,8 @@ def test_recording_holds_points_chains_and_series(tmp_path: Path) -> None:
     points[10, 2] = np.nan  # an occluded marker drops out of its frame
     with rrlog.recording(path, "test", blueprint=rrlog.trial_blueprint()) as rec:
         end = rrlog.log_trial(rec, "s01/t02/r1", 0.0, t, markers_mm={"arm": points},
-                              skeleton_mm={"skeleton": points[:, :4]}, series={"joints": (points[:, 0], ["a", "b", "c"])})
+                              skeleton_mm={"skeleton": points[:, :4]},
+                              series={"joints": (points[:, 0], ["a", "b", "c"])})
     assert end > t[-1]
     entities = rrlog.recording_entities(path)
     assert entities["/s01/t02/r1/markers/arm"] == 50 + 1  # 50 frames and the clear at the end
@@ -40,10 +41,9 @@ def test_recording_holds_points_chains_and_series(tmp_path: Path) -> None:
 
 
 def test_a_crash_leaves_no_recording(tmp_path: Path) -> None:
-    with pytest.raises(RuntimeError):
-        with rrlog.recording(tmp_path / "y.rrd", "test") as rec:
-            rec.log("p", rr.Points3D([[0, 0, 0]]))
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError), rrlog.recording(tmp_path / "y.rrd", "test") as rec:
+        rec.log("p", rr.Points3D([[0, 0, 0]]))
+        raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -50,7 +50,8 @@ def test_metrics_are_read_from_each_stage_output(tmp_path: Path) -> None:
     assert m["calibrate.residual_rms_mm.mean"] == pytest.approx(0.9) and m["calibrate.outliers"] == 3
     assert m["identify.innovation_rms_mm.median"] == 3.0 and m["identify.accepted"] == 2
     assert m["identify.rejected"] == 1
-    assert m["fpca.explained_variance.k1"] == pytest.approx(0.8) and m["fpca.explained_variance.k3"] == pytest.approx(1.0)
+    assert (m["fpca.explained_variance.k1"] == pytest.approx(0.8)
+            and m["fpca.explained_variance.k3"] == pytest.approx(1.0))
     assert m["plan.success_rate"] == 0.5 and m["plan.M.max"] == 3 and m["plan.clearance_mm.min"] == pytest.approx(2.0)
     assert stage_metrics("normalize", tmp_path / "absent") == {}
 
@@ -121,8 +122,9 @@ def test_answers_that_arrive_together_are_all_read() -> None:
     import sys
     import threading
 
-    sidecar.proc = subprocess.Popen([sys.executable, "-c", "print('{\"ok\": true}'); print('{\"ok\": true, \"run_id\": \"r\"}')"],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    sidecar.proc = subprocess.Popen(
+        [sys.executable, "-c", "print('{\"ok\": true}'); print('{\"ok\": true, \"run_id\": \"r\"}')"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     sidecar._answers = queue.Queue()
     threading.Thread(target=sidecar._read, daemon=True).start()
     time.sleep(0.5)  # both lines are in the pipe before the first is read
@@ -136,4 +138,5 @@ def test_a_list_of_stages_is_logged_whole(tmp_path: Path) -> None:
 
     tracker = RunTracker(compose_config(["+stage=[synth,calibrate]", "tracking.enabled=false"]), tmp_path, [])
     assert tracker.settings["stage.name"] == "synth,calibrate"
-    assert RunTracker(compose_config(["+stage=fpca", "tracking.enabled=false"]), tmp_path, []).settings["stage.name"] == "fpca"
+    assert (RunTracker(compose_config(["+stage=fpca", "tracking.enabled=false"]), tmp_path, [])
+            .settings["stage.name"] == "fpca")

@@ -29,7 +29,8 @@ def subject_markers(model, seed: int, noise_mm: float, n_trials: int = 12, smoot
 
 
 def calibrate(model, y, **kw):
-    return calibrate_subject(y, model, NOMINAL_PARAMS, DEVIATION, LIMITS[:, 0], LIMITS[:, 1], CalibrateConfig(**kw), seed=0)
+    return calibrate_subject(y, model, NOMINAL_PARAMS, DEVIATION, LIMITS[:, 0], LIMITS[:, 1], CalibrateConfig(**kw),
+                             seed=0)
 
 
 def test_noiseless_data_gives_the_true_parameters(model) -> None:

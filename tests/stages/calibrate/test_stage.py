@@ -12,9 +12,9 @@ from pipeline.core.artifacts.rejections import rejected_file
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.rrlog import recording_entities
-from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+from pipeline.core.vocabulary.errors import StageFailed
 from testkit.identify_helpers import copy_raw, damage, overrides_with
-from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, compose_config, run_stage
+from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_stage
 
 REJECTED_FILE = rejected_file("calibrate")
 
@@ -52,7 +52,8 @@ def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
 
 def test_same_seed_same_table(calibrated, tmp_path) -> None:
     ctx, overrides = calibrated
-    _, again = run_stage("calibrate", overrides_with(overrides, processed=tmp_path / "p") + ["rerun=off"], tmp_path / "run")
+    _, again = run_stage("calibrate", overrides_with(overrides, processed=tmp_path / "p") + ["rerun=off"],
+                         tmp_path / "run")
     a = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
     b = read_table(again.stage_dir("calibrate") / CALIBRATION_FILE)
     for p in PARAM_NAMES:
@@ -64,7 +65,8 @@ def test_a_subject_that_cannot_be_calibrated_is_rejected_and_the_rest_processed(
     hand = [n for n in RigidSupportMarkerModel().marker_names if n.startswith("hand")]
     keys = [(2, t, r) for t in (1, 6, 12) for r in (1, 2)]
     damage(raw, [(k, hand, slice(None), None) for k in keys])  # subject 2 never shows the hand
-    overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
+    overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw",
+                               processed=tmp_path / "processed") + ["rerun=off"]
     _, ctx = run_stage("calibrate", overrides, tmp_path / "run")
     assert read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)["subject"].to_pylist() == [1]
     rejected = read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).to_pylist()

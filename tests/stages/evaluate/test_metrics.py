@@ -52,7 +52,10 @@ def test_hand_rmse_by_hand_and_with_the_arm() -> None:
     qh = np.zeros((3, 7))
     q = qh.copy()
     q[:, 0] = [1.0, 2.0, 3.0]
-    fake = lambda qq: np.column_stack([qq[:, 0] * 10.0, np.zeros(len(qq)), np.zeros(len(qq))])  # noqa: E731
+
+    def fake(qq):
+        return np.column_stack([qq[:, 0] * 10.0, np.zeros(len(qq)), np.zeros(len(qq))])
+
     assert hand_rmse_mm(q, qh, fake) == pytest.approx(np.sqrt((100 + 400 + 900) / 3), rel=1e-12)
     geom = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
     rng = np.random.default_rng(0)

@@ -84,7 +84,10 @@ def test_a_start_up_blip_is_not_the_movement() -> None:
 
 
 def test_the_speed_noise_floor_does_not_stretch_the_segment() -> None:
-    """White angle noise raising the raw speed above 5 % of its peak at rest: the low-passed speed still finds the stop."""
+    """White angle noise raising the raw speed above 5 % of its peak at rest.
+
+    The low-passed speed still finds the stop.
+    """
     t = np.arange(0, 4.0 + 1e-9, 1 / FS)
     q = reach_hold_return(t) + np.random.default_rng(1).normal(0, 1.5e-3, (t.size, 7))
     v_raw = joint_speed_norm(t, q)

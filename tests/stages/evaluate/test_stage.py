@@ -124,14 +124,18 @@ def test_metrics_recomputed_from_the_trajectories(evaluated) -> None:
         for (method, basis), m in g.groupby(["method", "basis"]):
             q = m[q_cols].to_numpy()
             np.testing.assert_array_equal(m.time_s.to_numpy(), time_s)  # sampled at the human's own times
-            row = res[(res.subject == s) & (res.task == t) & (res.rep == r) & (res.method == method) & (res.basis == basis)]
+            row = res[(res.subject == s) & (res.task == t) & (res.rep == r) & (res.method == method)
+                      & (res.basis == basis)]
             assert len(row) == 1
             row = row.iloc[0]
-            assert row.joint_rmse_deg == pytest.approx(np.degrees(np.sqrt(np.mean((q - qh) ** 2))), rel=1e-12, abs=1e-12)
+            assert row.joint_rmse_deg == pytest.approx(np.degrees(np.sqrt(np.mean((q - qh) ** 2))),
+                                                       rel=1e-12, abs=1e-12)
             per_joint = np.degrees(np.sqrt(np.mean((q - qh) ** 2, axis=0)))
-            np.testing.assert_allclose(row[[f"joint_rmse_{c}_deg" for c in q_cols]].to_numpy(float), per_joint, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(row[[f"joint_rmse_{c}_deg" for c in q_cols]].to_numpy(float), per_joint,
+                                       rtol=1e-12, atol=1e-12)
             hand = forward_kinematics(q, ArmGeometry(l_ua, l_fa, 80.0, sh)).hand_mm
-            assert row.hand_rmse_mm == pytest.approx(np.sqrt(np.mean(np.sum((hand - hand_h) ** 2, axis=1))), rel=1e-9, abs=1e-9)
+            assert row.hand_rmse_mm == pytest.approx(np.sqrt(np.mean(np.sum((hand - hand_h) ** 2, axis=1))),
+                                                     rel=1e-9, abs=1e-9)
             assert row.goal_error_rad == pytest.approx(np.abs(q[-1] - qh[-1]).max(), abs=1e-15)
             if method != "human":
                 v, vh = (np.linalg.norm(np.gradient(x, time_s, axis=0), axis=1) for x in (q, qh))

@@ -46,8 +46,9 @@ def test_stage_writes_basis_scores_figures_and_recording(tmp_path) -> None:
     assert len(scores) == 18 * 7
     # Rebuild a trial from the written files (eq. 5) and compare with the normalised one.
     normalized = read_normalized(ctx.stage_dir("normalize"))
-    keys, t_norm, curves = normalized.keys, normalized.t_norm, normalized.curves
-    row = scores[(scores.subject == keys[4][0]) & (scores.task == keys[4][1]) & (scores.rep == keys[4][2])].sort_values("joint")
+    keys, curves = normalized.keys, normalized.curves
+    row = scores[(scores.subject == keys[4][0]) & (scores.task == keys[4][1])
+                 & (scores.rep == keys[4][2])].sort_values("joint")
     alpha = row[[f"alpha_{i}" for i in range(1, 6)]].to_numpy()
     rebuilt = row["q_bar"].to_numpy()[:, None] + basis.mean_rad + np.einsum("ji,jin->jn", alpha, basis.components)
     assert np.max(np.abs(rebuilt - curves[4].T)) < 0.05
@@ -70,7 +71,9 @@ def test_selections_go_to_their_own_folders(tmp_path) -> None:
     assert set(scores.task) == {12}
     assert not (ctx.processed_dir / "fpca" / "all").exists()
     loso, _ = stage_context(
-        tmp_path, extra=["dataset.subjects=3", "dataset.tasks=[1,12,22]", "fpca.n_components=3", "dataset.exclude_subjects=[2]", "rerun=off"]
+        tmp_path,
+        extra=["dataset.subjects=3", "dataset.tasks=[1,12,22]", "fpca.n_components=3", "dataset.exclude_subjects=[2]",
+               "rerun=off"],
     )
     run_as(loso, ctx, "fpca")
     scores = read_table(ctx.processed_dir / "fpca" / "excl-s02" / SCORES_FILE).to_pandas()

@@ -38,9 +38,10 @@ class FilterSettings:
 
 
 def settings(lower_rad=None, upper_rad=None, **kw) -> FilterSettings:
-    base = dict(process_std_rad=[0.003] * 7, measurement_std_mm=0.5, initial_std_rad=0.05, gate_mm=15.0,
-                max_iterations=3, relin_tol_rad=0.02, smoother=True)
-    limits = (LIMITS[:, 0].copy() if lower_rad is None else lower_rad, LIMITS[:, 1].copy() if upper_rad is None else upper_rad)
+    base = {"process_std_rad": [0.003] * 7, "measurement_std_mm": 0.5, "initial_std_rad": 0.05, "gate_mm": 15.0,
+            "max_iterations": 3, "relin_tol_rad": 0.02, "smoother": True}
+    limits = (LIMITS[:, 0].copy() if lower_rad is None else lower_rad,
+              LIMITS[:, 1].copy() if upper_rad is None else upper_rad)
     return FilterSettings(IdentifyConfig(**{**base, **kw}), limits)
 
 
@@ -225,7 +226,8 @@ def test_the_chi3_median_is_scipys() -> None:
 
     from pipeline.stages.identify.ekf import CHI3_MEDIAN
 
-    assert CHI3_MEDIAN == pytest.approx(chi(3).median(), rel=1e-12)
+    # SIM300 takes the upper-case name for a literal; it is the value under test, approx() the expected side.
+    assert CHI3_MEDIAN == pytest.approx(chi(3).median(), rel=1e-12)  # noqa: SIM300
 
 
 def test_adaptive_gates_follow_the_noise_and_ignore_a_minority_of_ghosts(rng: np.random.Generator) -> None:
@@ -308,7 +310,10 @@ def test_camera_noise_keeps_the_fixed_gate_and_its_result(subject) -> None:
 
 
 def test_skin_marker_noise_raises_the_gate_and_keeps_the_samples(subject, rng: np.random.Generator) -> None:
-    """Noise of 5 mm per coordinate (residuals of ~8 mm, as a sliding skin-marker set shows) under a 15 mm gate: the fixed gate cuts a large share, the adapted one almost none."""
+    """Noise of 5 mm per coordinate (residuals of ~8 mm, as a sliding skin-marker set shows) under a 15 mm gate.
+
+    The fixed gate cuts a large share, the adapted one almost none.
+    """
     from pipeline.stages.identify.ekf import identify_batch
 
     _, chain, trials = subject

@@ -141,14 +141,17 @@ def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, t
     assert np.all(np.percentile(rmse, 95, axis=0) <= 3.0)
 
 
-def test_ghosts_are_gated_and_their_trial_kept_a_trial_that_fits_no_pose_rejected(identified, tiny_dataset, tmp_path) -> None:
+def test_ghosts_are_gated_and_their_trial_kept_a_trial_that_fits_no_pose_rejected(
+    identified, tiny_dataset, tmp_path
+) -> None:
     """Rejection follows the achieved fit, not the share of gated samples."""
     _, base = identified
     raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
     offset = np.array([40.0, 25.0, -30.0])
     damage(raw, [
         ((1, 1, 1), ["upper_arm_1", "forearm_1"], slice(None), offset),  # two ghosts for the whole trial
-        ((2, 6, 2), [n for n in MODEL.marker_names if n.endswith(("_1", "_2"))], slice(None), offset),  # a third of them
+        # a third of them
+        ((2, 6, 2), [n for n in MODEL.marker_names if n.endswith(("_1", "_2"))], slice(None), offset),
     ])
     overrides = overrides_with(base, raw=tmp_path / "raw", processed=tmp_path / "processed") + ["rerun=off"]
     run_stage("calibrate", overrides, tmp_path / "run-c")
@@ -175,7 +178,8 @@ def test_angles_pinned_on_a_joint_limit_are_rejected(model_subject) -> None:
     out = identify_markers(1, chain_model, subject, params, IdentifyConfig(), (lower, upper), frozenset())
     reasons = dict(out.rejected)
     assert list(reasons) == [TrialKey(1, 2, 1)]
-    assert "joint limit of D_q" in reasons[TrialKey(1, 2, 1)] and "identify.max_clamped_fraction" in reasons[TrialKey(1, 2, 1)]
+    assert ("joint limit of D_q" in reasons[TrialKey(1, 2, 1)]
+            and "identify.max_clamped_fraction" in reasons[TrialKey(1, 2, 1)])
     assert "identify.clamped_residual_ratio" in reasons[TrialKey(1, 2, 1)]
     assert [q.accepted for q in out.quality] == [True, False]
 
@@ -212,7 +216,8 @@ def test_nothing_identified_fails_the_stage_and_keeps_old_outputs(identified, tm
     rejected = read_table(tmp_path / "run-j" / REJECTED_FILE)
     assert rejected.num_rows == 12
     assert pq.read_table(ictx.stage_dir("identify") / JOINTS_DIR).equals(before)
-    assert len([p for p in (tmp_path / "processed" / "tiny" / "identify").iterdir() if not p.is_symlink() and not p.name.startswith(".")]) == 1
+    assert len([p for p in (tmp_path / "processed" / "tiny" / "identify").iterdir()
+                if not p.is_symlink() and not p.name.startswith(".")]) == 1
 
 
 def test_needs_the_calibration(tiny_dataset, tmp_path) -> None:
@@ -228,7 +233,8 @@ def test_dask_cluster_gives_the_local_result(identified, tmp_path, caplog) -> No
 
     caplog.set_level(logging.INFO, logger="pipeline.core.runs.parallel")
     ctx, base = identified
-    with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False, dashboard_address=":0") as cluster:
+    with LocalCluster(host="127.0.0.1", protocol="tcp", n_workers=1, processes=False,
+                      dashboard_address=":0") as cluster:
         overrides = overrides_with(base, processed=tmp_path / "processed")
         overrides += ["rerun=off", f"compute.scheduler_address={cluster.scheduler_address}"]
         copy_calibration(ctx, tmp_path / "processed" / "tiny")
@@ -275,5 +281,7 @@ def test_reruns_write_identical_files(identified, tmp_path) -> None:
     copy_calibration(ctx, tmp_path / "processed" / "tiny")
     _, again = run_stage("identify", overrides, tmp_path / "run")
     for name in ("subject-01.parquet", "subject-02.parquet"):
-        assert (again.stage_dir("identify") / JOINTS_DIR / name).read_bytes() == (ctx.stage_dir("identify") / JOINTS_DIR / name).read_bytes()
-    assert (again.stage_dir("identify") / TRIALS_FILE).read_bytes() == (ctx.stage_dir("identify") / TRIALS_FILE).read_bytes()
+        assert ((again.stage_dir("identify") / JOINTS_DIR / name).read_bytes()
+                == (ctx.stage_dir("identify") / JOINTS_DIR / name).read_bytes())
+    assert ((again.stage_dir("identify") / TRIALS_FILE).read_bytes()
+            == (ctx.stage_dir("identify") / TRIALS_FILE).read_bytes())

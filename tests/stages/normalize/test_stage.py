@@ -34,12 +34,14 @@ def _with_bad_trials(table: pa.Table) -> pa.Table:
     """Append a too-short trial (s9 t1 r1) and a flat one (s9 t12 r1)."""
     n_short, n_flat = 10, 200
     short = {
-        "subject": np.full(n_short, 9, np.int16), "task": np.full(n_short, 1, np.int8), "rep": np.full(n_short, 1, np.int8),
+        "subject": np.full(n_short, 9, np.int16), "task": np.full(n_short, 1, np.int8),
+        "rep": np.full(n_short, 1, np.int8),
         "frame": np.arange(n_short, dtype=np.int32), "time_s": np.arange(n_short) / 100.0,
         **{f"q{j}": np.linspace(0, 0.5, n_short) for j in range(1, 8)},
     }
     flat = {
-        "subject": np.full(n_flat, 9, np.int16), "task": np.full(n_flat, 12, np.int8), "rep": np.full(n_flat, 1, np.int8),
+        "subject": np.full(n_flat, 9, np.int16), "task": np.full(n_flat, 12, np.int8),
+        "rep": np.full(n_flat, 1, np.int8),
         "frame": np.arange(n_flat, dtype=np.int32), "time_s": np.arange(n_flat) / 100.0,
         **{f"q{j}": np.full(n_flat, 0.1 * j) for j in range(1, 8)},
     }
@@ -80,7 +82,8 @@ def test_stage_writes_normalized_trials_and_rejections(dataset) -> None:
     assert_allclose(ref_rows["stretch"], 1.0, atol=1e-6)
     assert_allclose(ref_rows["shift_s"], 0.0, atol=1e-6)
     ents = recording_entities(ctx.run_dir / "normalize.rrd")
-    assert any(e.startswith("/normalize/normalized/s") for e in ents) and any(e.startswith("/normalize/raw/s") for e in ents)
+    assert (any(e.startswith("/normalize/normalized/s") for e in ents)
+            and any(e.startswith("/normalize/raw/s") for e in ents))
     assert any(e.startswith("/normalize/reference/task-01") for e in ents)
 
 
@@ -101,8 +104,8 @@ def test_streamed_subject_by_subject_the_output_is_that_of_all_trials_at_once(tm
     ctx = run_stages(cfg, ctx)
     trials = []
     for key, time_s, q in split_trials(table):
-        tr = clean_trial(key, time_s, q, min_frames=cfg.normalize.min_frames, max_gap_frames=cfg.normalize.max_gap_frames,
-                         flat_tol_rad=cfg.normalize.flat_tol_rad)
+        tr = clean_trial(key, time_s, q, min_frames=cfg.normalize.min_frames,
+                         max_gap_frames=cfg.normalize.max_gap_frames, flat_tol_rad=cfg.normalize.flat_tol_rad)
         if not isinstance(tr, Rejected):
             trials.append(tr)
     whole = normalize_trials(trials, cfg.normalize)
@@ -110,7 +113,8 @@ def test_streamed_subject_by_subject_the_output_is_that_of_all_trials_at_once(tm
     assert out.keys == whole.keys and len(out.keys) == 19
     assert_array_equal(out.curves, whole.curves)
     assert_array_equal(out.stretch, whole.stretch)
-    assert not (ctx.stage_dir("normalize") / normalize.CLEANED_DIR).exists()  # the checked trials are not part of the output
+    # The checked trials are not part of the output.
+    assert not (ctx.stage_dir("normalize") / normalize.CLEANED_DIR).exists()
 
 
 def test_partitions_are_read_in_subject_order(tmp_path) -> None:
@@ -119,7 +123,9 @@ def test_partitions_are_read_in_subject_order(tmp_path) -> None:
     table = make_dataset(subjects=1, tasks=(1,), reps=1)
     parts = [table.set_column(0, "subject", pa.array(np.full(table.num_rows, s, np.int16))) for s in (9, 100, 11)]
     folder = write_joints_folder(pa.concat_tables(parts), ctx)
-    assert [p.name for p in joints_partitions(folder.parent)] == ["subject-09.parquet", "subject-11.parquet", "subject-100.parquet"]
+    assert [p.name for p in joints_partitions(folder.parent)] == [
+        "subject-09.parquet", "subject-11.parquet", "subject-100.parquet",
+    ]
 
 
 def test_short_gaps_are_filled_and_long_ones_rejected() -> None:

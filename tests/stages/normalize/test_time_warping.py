@@ -57,7 +57,7 @@ def test_known_stretch_and_shift_recovered_within_2_percent(profile: TaskProfile
     rng = np.random.default_rng(3)
     stretch = rng.uniform(0.7, 1.5, 40)
     shift = rng.uniform(-0.6, -0.1, 40)  # T < 0: the trial starts with extra rest
-    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
+    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift, strict=True)]
     warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(40, DT)), DEFAULTS)
     assert_allclose(warps.stretch, stretch, rtol=0.02)
     assert_allclose(warps.shift_s, shift, rtol=0.02)
@@ -69,7 +69,7 @@ def test_positive_shift_and_noise(profile: TaskProfile) -> None:
     """A trial that starts late (T > 0: window begins before the recording) and noisy samples."""
     rng = np.random.default_rng(4)
     stretch, shift = np.array([0.9, 1.2, 1.05]), np.array([0.2, 0.3, -0.2])
-    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift)]
+    curves = [warped_trial(profile, s, t)[1] for s, t in zip(stretch, shift, strict=True)]
     curves = [c + rng.normal(0, 0.003, c.shape) for c in curves]
     warps = fit_affine_warps(_reference(profile), DT, PaddedTrials.from_list(curves, np.full(3, DT)), DEFAULTS)
     assert_allclose(warps.stretch, stretch, rtol=0.02)
@@ -105,7 +105,8 @@ def test_group_normalisation_is_relative_to_the_median_trial(profile: TaskProfil
     rng = np.random.default_rng(5)
     stretch = rng.uniform(0.75, 1.3, 9)
     shift = rng.uniform(-0.5, -0.1, 9)
-    trials = [JointTrial((s + 1, 1, 1), warped_trial(profile, a, b)[1], DT) for s, (a, b) in enumerate(zip(stretch, shift))]
+    trials = [JointTrial((s + 1, 1, 1), warped_trial(profile, a, b)[1], DT)
+              for s, (a, b) in enumerate(zip(stretch, shift, strict=True))]
     opts = resolve_config(compose_config(["normalize.reference_iterations=0"])).normalize
     res = normalize_trials(trials, opts)
     ref = [i for i, t in enumerate(trials) if t.key == res.references["task-01"]][0]
@@ -122,7 +123,8 @@ def test_half_a_trial_is_rejected(profile: TaskProfile, initial_warp: str, reaso
     """A trial holding only half of the motion cannot be aligned: recorded, not kept, with its reason."""
     good = [JointTrial((s, 1, 1), warped_trial(profile, 1.0 + 0.05 * s, -0.2)[1], DT) for s in range(1, 6)]
     half = warped_trial(profile, 1.0, -0.2)[1][:120]
-    opts = resolve_config(compose_config(["normalize.reference_iterations=0", f"normalize.initial_warp={initial_warp}"])).normalize
+    opts = resolve_config(compose_config(["normalize.reference_iterations=0",
+                                          f"normalize.initial_warp={initial_warp}"])).normalize
     res = normalize_trials(good + [JointTrial((9, 1, 1), half, DT)], opts)
     assert (9, 1, 1) not in res.keys and len(res.keys) == 5
     assert Counter(r.reason for r in res.rejected) == {reason: 1}
@@ -143,8 +145,12 @@ def test_movement_spans_ignore_the_rest_around_the_movement(profile: TaskProfile
     """The span of one movement is the same however long the recording rests before and after it (and with noise)."""
     rng = np.random.default_rng(8)
     _, q = warped_trial(profile, 1.0, 0.0, pad_end_s=0.0)
-    hold = lambda row, n: np.repeat(row[None], n, axis=0)  # noqa: E731
-    padded = [q, np.concatenate([hold(q[0], 150), q, hold(q[-1], 40)]), np.concatenate([hold(q[0], 20), q, hold(q[-1], 300)])]
+
+    def hold(row, n):
+        return np.repeat(row[None], n, axis=0)
+
+    padded = [q, np.concatenate([hold(q[0], 150), q, hold(q[-1], 40)]),
+              np.concatenate([hold(q[0], 20), q, hold(q[-1], 300)])]
     padded = [c + rng.normal(0.0, 0.002, c.shape) for c in padded]
     start, end = movement_spans(PaddedTrials.from_list(padded, np.full(3, DT)), DEFAULTS.movement_quantile)
     lead = np.array([0.0, 1.5, 0.2])  # s of rest added before the movement
@@ -154,8 +160,11 @@ def test_movement_spans_ignore_the_rest_around_the_movement(profile: TaskProfile
 
 
 def test_a_reach_twice_as_slow_with_less_rest_is_aligned(profile: TaskProfile) -> None:
-    """Recorded reaches of one task differ in speed by 2x while the recordings rest for as long as the operator let them:
-    the movement span warp starts the fit where eq. 4's minimum is; the duration ratio (S = 0.88 here) is too far from it."""
+    """Recorded reaches of one task differ in speed by 2x, the recordings resting as long as the operator let them.
+
+    The movement span warp starts the fit where eq. 4's minimum is; the duration ratio (S = 0.88 here) is too far
+    from it.
+    """
     _, ref = warped_trial(profile, 1.0, -1.0, pad_end_s=1.0)  # 3 s of movement profile with 1 s more rest each side
     time_s, slow = warped_trial(profile, 2.0, 0.0, pad_end_s=0.0)  # twice as slow ...
     keep = (time_s >= 0.75) & (time_s <= time_s[-1] - 0.75)  # ... with 0.15 s of rest each side
@@ -171,11 +180,14 @@ def test_a_reach_twice_as_slow_with_less_rest_is_aligned(profile: TaskProfile) -
 
 def _warps(**changes) -> AffineWarps:
     """One trial's eq. 4 result: a clean interior fit, with some fields changed."""
-    one = lambda v: np.array([v])  # noqa: E731
-    fields = dict(stretch=one(1.1), shift_s=one(-0.1), rms_rad=one(0.01), extrapolated_fraction=one(0.0), coverage=one(0.9),
-                  at_bound=one(False), initial_stretch=one(1.3), initial_shift_s=one(0.2), initial_rms_rad=one(0.05),
-                  initial_extrapolated_fraction=one(0.4), initial_coverage=one(1.0), initial_from_movement=one(True),
-                  reference_spread_rad=one(0.2))
+
+    def one(v):
+        return np.array([v])
+
+    fields = {"stretch": one(1.1), "shift_s": one(-0.1), "rms_rad": one(0.01), "extrapolated_fraction": one(0.0),
+              "coverage": one(0.9), "at_bound": one(False), "initial_stretch": one(1.3), "initial_shift_s": one(0.2),
+              "initial_rms_rad": one(0.05), "initial_extrapolated_fraction": one(0.4), "initial_coverage": one(1.0),
+              "initial_from_movement": one(True), "reference_spread_rad": one(0.2)}
     return AffineWarps(**{k: one(v) if np.isscalar(v) else v for k, v in {**fields, **changes}.items()})
 
 
@@ -200,7 +212,7 @@ def test_which_warp_a_trial_keeps(changes, kept, stretch, reason) -> None:
 def test_dtw_aligns_and_summarises_the_warp(profile: TaskProfile) -> None:
     ref = _reference(profile)
     stretch, shift = np.array([0.8, 1.25]), np.array([-0.3, -0.1])
-    curves = [warped_trial(profile, s, t, pad_end_s=0.0)[1] for s, t in zip(stretch, shift)]
+    curves = [warped_trial(profile, s, t, pad_end_s=0.0)[1] for s, t in zip(stretch, shift, strict=True)]
     t_norm = np.linspace(0, 1, 100)
     res = dtw_normalize(ref, DT, curves, np.full(2, DT), t_norm, DEFAULTS)
     target = profile(t_norm * profile.duration_s)

@@ -1,4 +1,7 @@
-"""Eq. (18-19): segment distances, the two potential forms, analytic gradients (the fused FK is tested in tests/core/arm/test_chain.py)."""
+"""Eq. (18-19): segment distances, the two potential forms, analytic gradients.
+
+The fused FK is tested in tests/core/arm/test_chain.py.
+"""
 
 from __future__ import annotations
 
@@ -36,7 +39,8 @@ def test_potential_gradient_matches_finite_differences(rng, form, tau) -> None:
     assert np.isfinite(P) and m.shape == (2,)
     for _ in range(3):
         dq = rng.normal(size=q.shape) * 1e-6
-        fd = (field.potential(q + dq, GEOMETRY, gradient=False)[0] - field.potential(q - dq, GEOMETRY, gradient=False)[0]) / 2
+        fd = (field.potential(q + dq, GEOMETRY, gradient=False)[0]
+              - field.potential(q - dq, GEOMETRY, gradient=False)[0]) / 2
         assert_allclose((g * dq).sum(), fd, rtol=1e-4, atol=1e-14)
 
 

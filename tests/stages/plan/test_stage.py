@@ -45,7 +45,8 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     assert "Table 3" in report and "Table 4" in report and "(2)" in report  # the paper's M beside ours
     assert list(out.glob("fig10_*.png")) and list(out.glob("fig11_*.png"))
     ent = recording_entities(out / "rerun" / "T4_obs1_on_free_path.rrd")
-    for e in ("/world/obstacles", "/world/exact/arm", "/world/penalty/hand_path", "/angles/exact/q4", "/speeds/free/q1"):
+    for e in ("/world/obstacles", "/world/exact/arm", "/world/penalty/hand_path", "/angles/exact/q4",
+              "/speeds/free/q1"):
         assert f"/plan/T4_obs1_on_free_path{e}" in ent, sorted(ent)
     # The sweep summary gathers job folders.
     job2 = tmp_path / "sweep" / "job2" / "plan"
@@ -54,7 +55,8 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
         for f in (out / name, manifest_path(out / name)):  # a job's artifact: the table and its manifest
             (job2 / f.name).write_bytes(f.read_bytes())
     (tmp_path / "sweep" / "job1").symlink_to(ctx.run_dir)
-    assert summary.main([str(tmp_path / "sweep"), "--scenarios", str(REPO / "conf/plan/paper.yaml"), "--no-figures"]) == 0
+    assert summary.main([str(tmp_path / "sweep"), "--scenarios", str(REPO / "conf/plan/paper.yaml"),
+                         "--no-figures"]) == 0
     gathered = pd.read_parquet(tmp_path / "sweep" / "plan_summary" / "results.parquet")
     assert len(gathered) == 4
 
@@ -89,13 +91,17 @@ def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_
                                           "plan.obstacles=1", "plan.placement=paper", "plan.variant=exact",
                                           "rerun.enabled=false", "plan.figures=false"), tmp_path / "run")
     res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").set_index("task")
-    assert res.loc["T1", "status"] == "failed" and "start pose outside the joint ranges: q7=1.400" in res.loc["T1", "message"]
+    assert (res.loc["T1", "status"] == "failed"
+            and "start pose outside the joint ranges: q7=1.400" in res.loc["T1", "message"])
     assert res.loc["T2", "status"] == "failed" and "contains the arm at the goal pose" in res.loc["T2", "message"]
     assert (res.loc[["T3", "T4"], "status"] == "ok").all()
 
 
 def test_an_edited_scenario_file_gives_another_plan_key(tmp_path, basis_dir) -> None:
-    """plan.scenarios_file is a path: the key holds the file's content, so a cached plan of the old tables is not reused."""
+    """plan.scenarios_file is a path: the key holds the file's content.
+
+    So a cached plan of the old tables is not reused.
+    """
     from pipeline import runner
     from pipeline.config import resolve_config
     from pipeline.core.runs.context import RunContext
@@ -103,7 +109,8 @@ def test_an_edited_scenario_file_gives_another_plan_key(tmp_path, basis_dir) -> 
     path = tmp_path / "scenarios.yaml"
     text = (REPO / "conf/plan/paper.yaml").read_text()
     path.write_text(text)
-    cfg = resolve_config(compose_config(["+stage=plan", *_overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}")]))
+    cfg = resolve_config(compose_config(["+stage=plan",
+                                         *_overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}")]))
     ctx = RunContext.from_config(cfg, tmp_path / "run")
     before = runner.stage_outputs(cfg, ctx, ["plan"])["plan"]
     assert before.description["settings"]["scenarios_sha256"] is not None
@@ -117,7 +124,8 @@ def test_an_edited_scenario_file_gives_another_plan_key(tmp_path, basis_dir) -> 
 def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
     from pipeline.core.artifacts.fpca import FunctionalBasis, write_basis
 
-    small = FunctionalBasis(basis.t_norm, basis.mean_rad, basis.components[:, :2], basis.explained_variance_ratio[:, :2])
+    small = FunctionalBasis(basis.t_norm, basis.mean_rad, basis.components[:, :2],
+                            basis.explained_variance_ratio[:, :2])
     write_basis(small, tmp_path / "small")
     _, ctx = run_stage("plan", _overrides(tmp_path, tmp_path / "small", "plan.task=T3", "plan.placement=on_free_path",
                                           "plan.variant=exact", "plan.smax=3", "rerun.enabled=false",

@@ -184,7 +184,8 @@ def test_c3d_cut_inside_the_point_data_names_the_frame(tmp_path: Path, rng: np.r
     data = (tmp_path / "t.c3d").read_bytes()
     start = (int(np.frombuffer(data, "<u2", 1, 16)[0]) - 1) * 512  # the data start block, header word 9
     (tmp_path / "cut.c3d").write_bytes(data[: start + 300 * 3 * 16 + 20])  # cut inside frame 301 (3 points x 16 bytes)
-    with pytest.raises(DataError, match=r"cut\.c3d: the point data end after frame 300 of 400 \(the file is truncated\?\)"):
+    with pytest.raises(DataError,
+                       match=r"cut\.c3d: the point data end after frame 300 of 400 \(the file is truncated\?\)"):
         read_recording(tmp_path / "cut.c3d")
 
 
@@ -199,7 +200,8 @@ def test_labels_come_from_the_header_of_every_format(tmp_path: Path, rng: np.ran
 
 @needs_ue_adl
 def test_labels_of_a_vicon_export(tmp_path: Path) -> None:
-    assert read_labels(UE_ADL / "ADL001" / "ADL001DR1.csv") == read_recording(UE_ADL / "ADL001" / "ADL001DR1.csv").marker_names
+    assert (read_labels(UE_ADL / "ADL001" / "ADL001DR1.csv")
+            == read_recording(UE_ADL / "ADL001" / "ADL001DR1.csv").marker_names)
 
 
 # --- wide CSV ------------------------------------------------------------------------------------------------

@@ -64,7 +64,8 @@ def test_a_task_label_outside_the_task_map_is_named(tmp_path: Path) -> None:
 def test_two_files_for_one_trial_are_named(tmp_path: Path) -> None:
     folder = _phase_space_folder(tmp_path / "lab")
     _recording(folder / "S01_T09_R1.c3d", PHASE_SPACE.trial_markers)
-    with pytest.raises(DataError, match=r"both .*lab/S01/S01_T09_R1.c3d and .*lab/S01_T09_R1.c3d are trial \(1, 9, 1\)"):
+    with pytest.raises(DataError,
+                       match=r"both .*lab/S01/S01_T09_R1.c3d and .*lab/S01_T09_R1.c3d are trial \(1, 9, 1\)"):
         importer.check_selection(folder, PHASE_SPACE, [1], [9], 1)
 
 
@@ -84,10 +85,12 @@ def test_a_missing_static_trial_is_named(tmp_path: Path) -> None:
     _recording(folder / "ADL001" / "ADL001DR1.c3d", UE_ADL.trial_markers)
     _recording(folder / "ADL002" / "ADL002DR1.c3d", UE_ADL.trial_markers)
     _recording(folder / "ADL002" / "ADL002_static.c3d", UE_ADL.static_markers)
-    assert importer.check_selection(folder, UE_ADL, [2], [12], 1).statics == {2: folder / "ADL002" / "ADL002_static.c3d"}
+    assert (importer.check_selection(folder, UE_ADL, [2], [12], 1).statics
+            == {2: folder / "ADL002" / "ADL002_static.c3d"})
     with pytest.raises(ConfigError, match=r"no static trial for subject\(s\) \[1\] under dataset.recorded_dir=.*: the "
                                           r"cluster model of .*ue_adl\.yaml is built from each subject's static trial, "
-                                          r"a file matching files.static .* \(static trials found for subjects \[2\]\)"):
+                                          r"a file matching files.static .* "
+                                          r"\(static trials found for subjects \[2\]\)"):
         importer.check_selection(folder, UE_ADL, [1, 2], [12], 1)
 
 
@@ -145,5 +148,6 @@ def test_a_misnamed_folder_key_is_refused_with_the_right_key(tmp_path: Path) -> 
     with pytest.raises(ConfigError, match=r"dataset.root is not a key of the configuration \(the folder of the "
                                           r"recordings is dataset.recorded_dir"):
         check_start_up("synth", _recorded(tmp_path, *keys, f"+dataset.root={folder}"))
-    with pytest.raises(ConfigError, match=r"dataset.repss is not a key of the configuration \(did you mean dataset.reps\?\)"):
+    with pytest.raises(ConfigError,
+                       match=r"dataset.repss is not a key of the configuration \(did you mean dataset.reps\?\)"):
         check_start_up("synth", _recorded(tmp_path, *keys, "+dataset.repss=2"))

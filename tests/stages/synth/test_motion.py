@@ -80,7 +80,7 @@ def test_suitcase_goes_down_to_the_floor() -> None:
 
 
 def test_greeting_oscillates_the_wrist_three_times() -> None:
-    for t, q in _trials(6):
+    for _, q in _trials(6):
         wrist = q[:, 5]
         # Count local maxima of the wrist flexion with a prominence of at least 0.15 rad.
         from scipy.signal import find_peaks
@@ -90,7 +90,7 @@ def test_greeting_oscillates_the_wrist_three_times() -> None:
 
 
 def test_hand_speed_is_bell_shaped_in_a_single_reach() -> None:
-    for t, q in _trials(9):
+    for _, q in _trials(9):
         hand = _hand(q)
         speed = np.linalg.norm(np.gradient(hand, 1 / RATE, axis=0), axis=1)
         from scipy.signal import find_peaks

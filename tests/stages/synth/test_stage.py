@@ -157,7 +157,8 @@ SMALL = ["dataset.subjects=1", "dataset.tasks=[1]", "dataset.reps=1", "rerun=off
 
 def test_an_edited_task_script_file_is_another_dataset(tmp_path: Path) -> None:
     """synth.motion.scripts_file is a path: the dataset's settings (and the key of every stage after it) hold the
-    file's content, so the dataset made from the old scripts is not reused: the edited scripts get a key of their own."""
+    file's content, so the dataset made from the old scripts is not reused: the edited scripts get a key of their
+    own."""
     from pipeline import runner
     from pipeline.config import resolve_config
     from pipeline.core.runs.context import RunContext
@@ -196,7 +197,8 @@ def test_the_same_settings_reuse_the_dataset_and_other_settings_keep_both(tmp_pa
                       "status": "cached"}
     _, other = run_stage("synth", small + ["dataset.seed=5"], tmp_path / "r3")
     assert other.raw_dir.parent == home and other.raw_dir != first.raw_dir
-    assert read_manifest(other.raw_dir)["settings"]["seed"] == 5 and read_manifest(first.raw_dir)["settings"]["seed"] == 0
+    assert (read_manifest(other.raw_dir)["settings"]["seed"] == 5
+            and read_manifest(first.raw_dir)["settings"]["seed"] == 0)
     assert _digest(first.raw_dir) == before  # kept, untouched
     assert sorted(p.name for p in home.iterdir()) == sorted([first.raw_dir.name, other.raw_dir.name, "latest"])
     assert (home / "latest").resolve() == other.raw_dir  # the alias: the newest
@@ -219,7 +221,8 @@ def test_a_truncated_file_of_a_cached_dataset_is_regenerated(tmp_path: Path, cap
     caplog.set_level(logging.INFO, logger="pipeline.runner")
     _, again = run_stage("synth", small, tmp_path / "r2")
     assert again.raw_dir == first.raw_dir
-    assert f"stage synth: the cached output {first.raw_dir} is damaged" in caplog.text and "cannot be read" in caplog.text
+    assert (f"stage synth: the cached output {first.raw_dir} is damaged" in caplog.text
+            and "cannot be read" in caplog.text)
     after = _digest(again.raw_dir)
     assert {k: v for k, v in after.items() if k != OUTPUT_FILE} == {k: v for k, v in before.items() if k != OUTPUT_FILE}
 
@@ -242,10 +245,14 @@ PHASE_SPACE = load_markerset(MARKERSET_DIR / "phase_space.yaml")
 
 
 def _write_recording(path: Path, seed: int) -> None:
-    """A small Phase Space C3D: 20 frames of every label, spread over a few hundred mm (its size does not depend on seed)."""
+    """A small Phase Space C3D: 20 frames of every label, spread over a few hundred mm.
+
+    Its size does not depend on seed.
+    """
     rng = np.random.default_rng(seed)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_c3d(path, 100.0, PHASE_SPACE.trial_markers, rng.uniform(-300.0, 300.0, (20, len(PHASE_SPACE.trial_markers), 3)))
+    write_c3d(path, 100.0, PHASE_SPACE.trial_markers,
+              rng.uniform(-300.0, 300.0, (20, len(PHASE_SPACE.trial_markers), 3)))
 
 
 def test_a_recorded_dataset_gets_another_key_when_a_recording_changes(tmp_path: Path) -> None:
@@ -259,7 +266,9 @@ def test_a_recorded_dataset_gets_another_key_when_a_recording_changes(tmp_path: 
     _, first = run_stage("synth", overrides, tmp_path / "r1")
     size = recording.stat().st_size
     files = read_manifest(first.raw_dir)["settings"]["files"]
-    assert files == {"S01/S01_T09_R1.c3d": {"bytes": size, "sha256": hashlib.sha256(recording.read_bytes()).hexdigest()}}
+    assert files == {
+        "S01/S01_T09_R1.c3d": {"bytes": size, "sha256": hashlib.sha256(recording.read_bytes()).hexdigest()},
+    }
     _, same = run_stage("synth", overrides, tmp_path / "r2")
     assert same.raw_dir == first.raw_dir
     _write_recording(recording, seed=2)  # new content, same size
