@@ -2,7 +2,7 @@
 
 Prints wall time and peak resident memory (this process and its joblib
 workers) to generate and write 33 subjects x 30 tasks x 3 repetitions, next
-to the targets of issue 2 (under 60 s and under 4 GiB on a 2-core machine).
+to the targets (under 60 s and under 4 GiB on a 2-core machine).
 
 Usage: python benchmarks/bench_synth.py [--n-jobs N] [--json PATH] [--keep DIR]
 """
@@ -59,7 +59,8 @@ def main() -> None:
     peak_gib = memory.peak_bytes / 2**30
     rows = [
         {"figure": "wall time (s)", "measured": elapsed, "target": f"< {TARGET_S:g}", "met": elapsed < TARGET_S},
-        {"figure": "peak memory (GiB)", "measured": peak_gib, "target": f"< {TARGET_GIB:g}", "met": peak_gib < TARGET_GIB},
+        {"figure": "peak memory (GiB)", "measured": peak_gib, "target": f"< {TARGET_GIB:g}",
+         "met": peak_gib < TARGET_GIB},
         {"figure": "trials", "measured": manifest["n_trials"], "target": "2970", "met": manifest["n_trials"] == 2970},
         {"figure": "frames", "measured": manifest["n_frames"], "target": "~1.5 M", "met": ""},
         {"figure": "frames per second", "measured": manifest["n_frames"] / elapsed, "target": "", "met": ""},

@@ -18,7 +18,7 @@ initial guess as the planner (the closed-form free motion sampled at the
 waypoints, which goes through the obstacles). CHOMP's covariant (Hessian-
 preconditioned) gradient steps are replaced by L-BFGS-B, which builds its own
 curvature model; this is the "scipy L-BFGS" direct trajectory optimisation
-the issue asks for.
+baseline the planner is compared against.
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def chomp_baseline(
     if joint_limits is not None:
         lo = np.broadcast_to(joint_limits[:, 0], (n - 2, N_JOINTS)).ravel()
         hi = np.broadcast_to(joint_limits[:, 1], (n - 2, N_JOINTS)).ravel()
-        bounds = list(zip(lo, hi))
+        bounds = list(zip(lo, hi, strict=True))
     z0 = q_init[1:-1].ravel()
     if bounds is not None:
         z0 = np.clip(z0, [b[0] for b in bounds], [b[1] for b in bounds])
