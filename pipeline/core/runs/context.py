@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from pipeline.core.artifacts.raw import MANIFEST, read_manifest
+from pipeline.core.artifacts.raw import MANIFEST, PRODUCER, read_manifest
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.core.vocabulary.tasks import TASK_CLASSES, TASKS, tasks_of_class
 
@@ -36,8 +37,11 @@ class RunContext:
         The output folder of every stage for this run's settings (``<processed>/<stage>/<key>``,
         the raw dataset's ``<dataset_dir>/<key>``), filled by the runner: where a stage reads what
         an earlier one wrote.
-    out_dir : Path or None
-        While a stage computes: the (temporary) folder it writes its output into.
+    out_dir : Path
+        While a stage computes: the (temporary) folder it writes its output into. A property
+        reading :attr:`writing_dir`, which raises ``RuntimeError`` in any other context.
+    writing_dir : Path or None
+        The folder behind :attr:`out_dir`, set by :meth:`writing_to`; None outside a stage's ``run``.
     resume_dir : Path or None
         While a stage computes: where it may keep per-subject results that survive a
         crash, so a rerun with the same settings resumes (removed once the output is whole).
@@ -48,7 +52,7 @@ class RunContext:
     processed_dir: Path
     shared_dir: Path
     outputs: dict[str, Path] = field(default_factory=dict)
-    out_dir: Path | None = None
+    writing_dir: Path | None = None
     resume_dir: Path | None = None
 
     @classmethod
@@ -71,12 +75,27 @@ class RunContext:
         )
 
     @property
+    def out_dir(self) -> Path:
+        """The folder the computing stage writes its output into.
+
+        Raises
+        ------
+        RuntimeError
+            Outside a stage's ``run``: only the context the runner makes with :meth:`writing_to` has one.
+        """
+        if self.writing_dir is None:
+            raise RuntimeError("no output folder in this run context: a stage writes only in run(), into the context "
+                               "made by RunContext.writing_to")
+        return self.writing_dir
+
+    @property
     def raw_dir(self) -> Path:
-        """The raw dataset of this run's settings, ``data/raw/<dataset name>/<key>`` (the synth stage's output)."""
-        if "synth" not in self.outputs:
+        """The raw dataset of this run's settings, ``data/raw/<dataset name>/<key>`` (the output of the stage that
+        writes the raw contract, :data:`pipeline.core.artifacts.raw.PRODUCER`)."""
+        if PRODUCER not in self.outputs:
             raise KeyError(f"no raw dataset key in this run context (the datasets of {self.dataset_dir} are keyed by "
                            "their settings: fill the context in with pipeline.runner.with_outputs)")
-        return self.outputs["synth"]
+        return self.outputs[PRODUCER]
 
     def stage_dir(self, stage: str) -> Path:
         """The output folder of ``stage`` for this run's settings (to read what it wrote)."""
@@ -87,7 +106,7 @@ class RunContext:
 
     def writing_to(self, out_dir: Path, resume_dir: Path | None = None) -> RunContext:
         """The context a stage computes in: outputs into ``out_dir``, run files into ``out_dir/run``."""
-        return replace(self, out_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
+        return replace(self, writing_dir=out_dir, run_dir=out_dir / RUN_FILES, resume_dir=resume_dir)
 
 
 def subject_ids(subjects: Any) -> list[int]:
@@ -209,7 +228,7 @@ def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, 
 
 
 def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
-                      keys: list[tuple[int, int, int]] | None = None) -> Selection:
+                      keys: Sequence[tuple[int, int, int]] | None = None) -> Selection:
     """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given.
 
     ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
