@@ -129,6 +129,25 @@ class MarkerModel(ABC):
         """Marker positions, shape (n, n_markers, 3) in mm, for q of shape (n, 7)."""
 
     @abstractmethod
+    def predict_with_pose(self, q_rad: FloatArray, params: FloatArray) -> tuple[FloatArray, ArmPose]:
+        """Marker positions and the arm's forward kinematics they come from (for drawing the skeleton).
+
+        Parameters
+        ----------
+        q_rad : array, shape (n, 7)
+            Joint angles, rad.
+        params : array, shape (n_params,)
+            The model's parameters (:attr:`param_names`, units in the names).
+
+        Returns
+        -------
+        markers_mm : array, shape (n, n_markers, 3)
+            What :meth:`predict` returns, mm in the chest-plate frame.
+        pose : ArmPose
+            The forward kinematics of ``q_rad`` on :meth:`geometry` of ``params`` (points in mm).
+        """
+
+    @abstractmethod
     def jacobian_q(self, q_rad: FloatArray, params: FloatArray) -> FloatArray:
         """d markers / d q, shape (n, n_markers, 3, 7) in mm/rad."""
 
@@ -218,7 +237,7 @@ class RigidSupportMarkerModel(MarkerModel):
         return np.concatenate([self._support(pose, params, i).positions_mm for i in range(3)], axis=1)
 
     def predict_with_pose(self, q_rad: FloatArray, params: FloatArray) -> tuple[FloatArray, ArmPose]:
-        """Marker positions, shape (n, 16, 3) mm, and the arm's forward kinematics."""
+        """Marker positions, shape (n, n_markers, 3) mm, and the arm's forward kinematics."""
         params = np.asarray(params, dtype=float)
         pose = forward_kinematics(q_rad, self.geometry(params))
         markers = np.concatenate([self._support(pose, params, i).positions_mm for i in range(3)], axis=1)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core.markers.models import RigidSupportMarkerModel
 from pipeline.core.runs import rrlog
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.trials import key_label
@@ -24,8 +23,7 @@ def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
         offset = 0.0
         for out in outcomes:
             row, model, q_rad, frames_mm = out.row, out.model, out.q_rad, out.frames_mm
-            assert row is not None and q_rad is not None and frames_mm is not None
-            assert isinstance(model, RigidSupportMarkerModel)  # every marker model is one
+            assert row is not None and model is not None and q_rad is not None and frames_mm is not None
             predicted, pose = model.predict_with_pose(q_rad, row.params)
             if out.base_offset_mm is not None:  # a moving shoulder translates the whole chain
                 predicted = predicted + out.base_offset_mm[:, None, :]

@@ -261,7 +261,7 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     joints = None
     if keep.any():
         joints = AcceptedJoints(
-            keys=[TrialKey(*k) for k, ok in zip(data.keys, accepted) if ok], n_frames=n_frames[accepted],
+            keys=[TrialKey(*k) for k, ok in zip(data.keys, accepted, strict=True) if ok], n_frames=n_frames[accepted],
             time_s=np.concatenate(data.time_s)[keep], q_rad=res.q_rad[keep], n_markers=res.n_used[keep],
             flags=res.flags[keep],
         )
