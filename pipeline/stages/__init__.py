@@ -12,19 +12,20 @@ synth      recordings (33 x 30 x 3)    ``synth/motion.py``, ``measurement.py``, 
 calibrate  eq. 1-2                     ``calibrate/calibration.py``
 identify   eq. 3                       ``identify/ekf.py``
 normalize  eq. 4                       ``normalize/time_warping.py``
-fpca       eq. 5-8                     ``core/functional_pca.py``
-plan       eq. 10-19, Algorithm 1      ``core/trajectory.py`` (eq. 10), ``free_motion.py``,
-                                       ``obstacles.py``, ``optimize.py``,
-                                       ``incremental.py``, ``core/humanlike.py``
+fpca       eq. 5-8                     ``core/motion/functional_pca.py``
+plan       eq. 10-19, Algorithm 1      ``core/motion/trajectory.py`` (eq. 10),
+                                       ``free_motion.py``, ``obstacles.py``,
+                                       ``optimize.py``, ``incremental.py``,
+                                       ``core/motion/humanlike.py``
 evaluate   beyond the paper            ``segments.py``, ``folds.py``, ``methods.py``,
                                        ``metrics.py``, ``protocol.py``
 ========== =========================== ===========================================
 
 Stages share only the core (:mod:`pipeline.core`): they never import each other.
 The method's math that two stages use lives in the core: the fPCA fit
-(``core/functional_pca.py``: fpca, and evaluate's per-fold bases), the
-trajectory model of eq. 10 (``core/trajectory.py``: plan and evaluate) and
-the smoothness figures (``core/humanlike.py``: plan and evaluate).
+(``core/motion/functional_pca.py``: fpca, and evaluate's per-fold bases), the
+trajectory model of eq. 10 (``core/motion/trajectory.py``: plan and evaluate)
+and the smoothness figures (``core/motion/humanlike.py``: plan and evaluate).
 """
 
 from __future__ import annotations

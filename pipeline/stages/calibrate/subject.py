@@ -89,7 +89,8 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
     The subject's random stream (restarts) is seeded by ``seed * 1000 + subject``,
     so a subject's result does not depend on which others run.
     """
-    p0 = model.nominal_params.copy() if settings.initial_params is None else np.asarray(settings.initial_params, dtype=float)
+    p0 = (model.nominal_params.copy() if settings.initial_params is None
+          else np.asarray(settings.initial_params, dtype=float))
     lower, upper = arm.limits_rad()
     markers = markers_for_chain(data.markers_mm, data.base_motion)
     try:
@@ -107,9 +108,9 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
         )
     row = CalibrationRow(
         subject=subject, params=result.params, residual_rms_mm=result.residual_rms_mm, n_frames_used=len(result.frames),
-        n_residuals=result.n_residuals, n_outliers=result.n_outliers, nfev=result.nfev, at_bounds=tuple(result.at_bounds),
-        status=result.status,
+        n_residuals=result.n_residuals, n_outliers=result.n_outliers, nfev=result.nfev,
+        at_bounds=tuple(result.at_bounds), status=result.status,
     )
+    base_offset_mm = None if data.base_motion is None else data.base_motion.offset_mm[result.frames]
     return SubjectCalibration(subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
-                              q_rad=result.q_rad, model=model,
-                              base_offset_mm=None if data.base_motion is None else data.base_motion.offset_mm[result.frames])
+                              q_rad=result.q_rad, model=model, base_offset_mm=base_offset_mm)

@@ -326,7 +326,7 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
 
 
 def smoothness(time_s: FloatArray, q: FloatArray) -> dict[str, float]:
-    """Jerk norm, log dimensionless jerk, SPARC and speed-norm peaks of a sampled motion (core/humanlike.py)."""
+    """Jerk norm, log dimensionless jerk, SPARC and speed-norm peaks of a sampled motion (core/motion/humanlike.py)."""
     v, j = finite_difference_derivatives(time_s, q)
     speed = np.linalg.norm(v, axis=1)
     jerk_norm, _, _, ldlj = jerk_figures(time_s, speed, j)

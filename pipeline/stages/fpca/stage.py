@@ -92,9 +92,10 @@ def run(cfg: Config, ctx: RunContext) -> None:
             f"fpca selection {selection.tag!r} holds {len(keys)} normalised trial(s) in {path}: "
             f"fpca.n_components={s_max} needs more trials than components"
         )
-    # scikit-learn's PCA may pick its randomized solver on large inputs; a
-    # fixed global seed keeps even that case bit-reproducible.
-    np.random.seed(cfg.seed)  # noqa: NPY002  (the global state is the one that solver draws from)
+    # scikit-learn's PCA (inside scikit-fda's FPCA) may pick its randomized solver on large inputs, which draws
+    # from numpy's global random state (no random_state is passed down): a fixed global seed keeps even that case
+    # bit-reproducible. A Generator would not reach it, and reseeding otherwise would change the bases.
+    np.random.seed(cfg.seed)  # noqa: NPY002 - the global state is the one scikit-learn reads
     try:
         fits = fit_all_joints(t_norm, curves, c)
     except ValueError as exc:

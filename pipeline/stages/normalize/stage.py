@@ -48,6 +48,7 @@ from pipeline.core.runs.context import RunContext
 from pipeline.core.runs.rrlog import select_trials
 from pipeline.core.vocabulary.errors import DataError, StageFailed
 from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages import spec_of
 from pipeline.stages.normalize.joint_trials import JointTrial, Rejected, clean_trial, split_trials
 from pipeline.stages.normalize.time_warping import ReferenceMeans, align_trials, choose_references
@@ -87,7 +88,10 @@ def _clean_partition(path: Path, c: NormalizeConfig) -> tuple[list[JointTrial], 
     for key, time_s, q in split_trials(read_joints_partition(path)):
         tr = clean_trial(key, time_s, q, min_frames=c.min_frames, max_gap_frames=c.max_gap_frames,
                          flat_tol_rad=c.flat_tol_rad)
-        (trials if isinstance(tr, JointTrial) else rejected).append(tr)
+        if isinstance(tr, JointTrial):
+            trials.append(tr)
+        else:
+            rejected.append(tr)
     return trials, rejected
 
 
@@ -130,7 +134,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
         # Pass 2: align batch by batch, each batch written as it is done.
         keys: list[TrialKey] = []
         movement_warp: list[TrialKey] = []
-        stretch, shift, rms = [], [], []
+        stretch_parts: list[FloatArray] = []
+        shift_parts: list[FloatArray] = []
+        rms_parts: list[FloatArray] = []
         with normalized_writer(ctx.out_dir) as sink:
             for batch in cleaned.batches(BATCH_TRIALS):
                 result = align_trials(batch, references, c)
@@ -141,9 +147,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
                                             reference_duration_s=result.reference_duration_s, rms_rad=result.rms_rad))
                 keys.extend(result.keys)
                 movement_warp.extend(result.movement_warp_keys)
-                stretch.append(result.stretch)
-                shift.append(result.shift_s)
-                rms.append(result.rms_rad)
+                stretch_parts.append(result.stretch)
+                shift_parts.append(result.shift_s)
+                rms_parts.append(result.rms_rad)
             rejected_path = rejections.write(ctx.out_dir)
             if rejections:
                 log.warning("normalize: %d of %d trials rejected %s (see %s)", len(rejections), n_in,
@@ -153,7 +159,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
                                   "in the run folder")
         logged = select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size) if cfg.rerun.enabled else []
         logged_raw = cleaned.trials(set(logged))
-    stretch, shift, rms = np.concatenate(stretch), np.concatenate(shift), np.concatenate(rms)
+    stretch, shift, rms = np.concatenate(stretch_parts), np.concatenate(shift_parts), np.concatenate(rms_parts)
     summary = {
         "method": c.method,
         "reference": c.reference,

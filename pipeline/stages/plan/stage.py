@@ -49,12 +49,15 @@ from pipeline.core.vocabulary.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
-def _basis_folder(cfg: Config, ctx: RunContext | None) -> Path:
+def _named_basis_folder(cfg: Config, basis: str) -> Path:
+    """The basis folder named by hand (``plan.basis``): absolute, or relative to ``paths.root``."""
+    p = Path(basis).expanduser()
+    return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
+
+
+def _basis_folder(cfg: Config, ctx: RunContext) -> Path:
     """Where the basis is read from: ``plan.basis``, or the fpca stage's output for this run's settings."""
-    if cfg.plan.basis:
-        p = Path(cfg.plan.basis).expanduser()
-        return p if p.is_absolute() else Path(cfg.paths.root).expanduser().resolve() / p
-    return ctx.stage_dir("fpca")
+    return _named_basis_folder(cfg, cfg.plan.basis) if cfg.plan.basis else ctx.stage_dir("fpca")
 
 
 def upstream(cfg: Config) -> tuple[str, ...]:
@@ -69,7 +72,7 @@ def settings(cfg: Config) -> dict[str, Any]:
     scenarios = _scenarios_path(cfg)
     out["scenarios_sha256"] = hashlib.sha256(scenarios.read_bytes()).hexdigest() if scenarios.is_file() else None
     if cfg.plan.basis:
-        folder = _basis_folder(cfg, None)
+        folder = _named_basis_folder(cfg, cfg.plan.basis)
         out["basis_sha256"] = {name: hashlib.sha256((folder / name).read_bytes()).hexdigest()
                                for name in (BASIS_FILE, VARIANCE_FILE) if (folder / name).exists()}
     return out
@@ -87,7 +90,7 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"plan.scenarios_file: {path} does not exist")
     if cfg.plan.basis:
         # A basis named by hand is not made by an earlier stage: check it now, not after the run.
-        folder = _basis_folder(cfg, None)
+        folder = _named_basis_folder(cfg, cfg.plan.basis)
         if not (folder / BASIS_FILE).exists():
             raise ConfigError(f"plan.basis: no {BASIS_FILE} in {folder}")
 

@@ -20,13 +20,14 @@ files of ``dataset.recorded_dir`` read as the marker-set file
 the shipped UE-ADL trials). ``synth.export=c3d`` also writes the dataset as
 C3D files. The motion model is in ``motion.py``, ``scripts.py``,
 ``subjects.py``, ``measurement.py`` and ``generate.py``; writing in
-``writer.py``; reading recordings in ``recordings.py``; the Rerun recording
+``writer.py``; reading recordings in ``formats.py``; the Rerun recording
 in ``recording.py``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import logging
 import shutil
@@ -137,6 +138,7 @@ def finish(cfg: Config, ctx: RunContext) -> None:
     kept = _kept_recording(cfg, ctx)
     if not kept.exists():
         made = log_recorded(cfg, ctx) if cfg.dataset.source == Source.recorded else log_recording(cfg, ctx)
+        assert made is not None  # both write the recording when rerun.enabled, as here
         kept.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(kept) as tmp:
             shutil.copy2(made, tmp)
@@ -153,5 +155,5 @@ def _kept_recording(cfg: Config, ctx: RunContext) -> Path:
     digest = hashlib.sha256(json.dumps({"dataset": ctx.raw_dir.name, "rerun": asdict(cfg.rerun)}, sort_keys=True,
                                        default=str).encode())
     for module in (recording_module, rrlog):
-        digest.update(Path(module.__file__).read_bytes())
+        digest.update(Path(inspect.getfile(module)).read_bytes())
     return ctx.processed_dir / "synth" / f"synth-{digest.hexdigest()[:16]}.rrd"

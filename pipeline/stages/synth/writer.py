@@ -37,7 +37,7 @@ from pipeline.core.artifacts.raw import (
     write_file_manifests,
 )
 from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
-from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES
+from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
 from pipeline.core.vocabulary.errors import ConfigError
@@ -51,6 +51,7 @@ from pipeline.stages.synth.library import (
     task_files_sha256,
     task_library,
 )
+from pipeline.stages.synth.scripts import TaskLibrary
 
 log = logging.getLogger(__name__)
 
@@ -158,14 +159,37 @@ class SubjectTables:
         return len(self.durations_s)
 
 
-def _subject_tables(cfg: Config, subject: int, library: Any, model: Any, names: tuple[str, ...]) -> SubjectTables:
+@dataclasses.dataclass(frozen=True)
+class _SubjectJob:
+    """One subject's generation: everything :func:`_subject_tables` needs (picklable).
+
+    Attributes
+    ----------
+    cfg : Config
+    subject : int
+    library : TaskLibrary
+        The key poses and task scripts (:func:`pipeline.stages.synth.library.task_library`).
+    model : RigidSupportMarkerModel
+        The marker model the arm markers are predicted with.
+    names : tuple of str
+        The marker columns: the model's arm markers, then the chest plate's.
+    """
+
+    cfg: Config
+    subject: int
+    library: TaskLibrary
+    model: RigidSupportMarkerModel
+    names: tuple[str, ...]
+
+
+def _subject_tables(job: _SubjectJob) -> SubjectTables:
     """Worker: generate one subject and turn it into its table rows (float32 markers: a quarter of the arrays' size)."""
-    result = _generate(cfg, subject, library, model)
+    result = _generate(job.cfg, job.subject, job.library, job.model)
     keys = [t.key for t in result.trials]
     times = [t.time_s for t in result.trials]
     return SubjectTables(
         subject=result.subject, params=result.params,
-        markers=markers_table(keys, times, [t.markers_mm for t in result.trials], names),
+        markers=markers_table(keys, times, [t.markers_mm for t in result.trials], job.names),
         truth=truth_joints_table(keys, times, [t.q_rad for t in result.trials]),
         durations_s=[float(t[-1]) for t in times],
     )
@@ -193,7 +217,8 @@ def write_dataset(cfg: Config, folder: Path) -> dict[str, Any]:
     folder.mkdir(parents=True, exist_ok=True)
     with parquet_sink(folder / MARKERS_FILE, MARKERS) as markers, \
             parquet_sink(folder / TRUTH_DIR / TRUTH_JOINTS_FILE, TRUTH_JOINTS) as truth:
-        for result in map_local(_subject_tables, [(cfg, s, library, model, names) for s in subjects], n_jobs):
+        jobs = [(_SubjectJob(cfg, s, library, model, names),) for s in subjects]  # map_local calls fn(*args)
+        for result in map_local(_subject_tables, jobs, n_jobs):
             markers.write(result.markers)
             truth.write(result.truth)
             params_rows.append(result.params)
