@@ -10,8 +10,10 @@ a named choice or an ``"a,b"`` pair that an enum cannot express.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import TypeVar
 
 from pipeline.config.checks import require
 
@@ -115,6 +117,18 @@ def _selected_count(value: str) -> int | None:
     return n if n in OBSTACLE_COUNTS else None
 
 
+_T = TypeVar("_T")
+
+
+def _all_or_one(value: str, every: list[_T], parse: Callable[[str], _T | None]) -> list[_T]:
+    """``every`` for ``all``, else the one choice ``value`` names (``PlanConfig.__post_init__`` checked it parses)."""
+    if value == ALL:
+        return every
+    one = parse(value)
+    assert one is not None
+    return [one]
+
+
 @dataclass
 class PlanConfig:
     """Options of the plan stage; the scenario data (paper Tables 1-2) come from conf/plan/."""
@@ -196,19 +210,11 @@ class PlanConfig:
     # -- the selection ----------------------------------------------------------------------
     def tasks(self) -> list[Task]:
         """The tasks selected by ``plan.task``, in Table 1's order."""
-        if self.task == ALL:
-            return list(Task)
-        task = _selected_task(self.task)
-        assert task is not None  # __post_init__ checked it
-        return [task]
+        return _all_or_one(self.task, list(Task), _selected_task)
 
     def obstacle_counts(self) -> list[int]:
         """The obstacle counts selected by ``plan.obstacles``."""
-        if self.obstacles == ALL:
-            return list(OBSTACLE_COUNTS)
-        count = _selected_count(self.obstacles)
-        assert count is not None  # __post_init__ checked it
-        return [count]
+        return _all_or_one(self.obstacles, list(OBSTACLE_COUNTS), _selected_count)
 
     def placements(self) -> list[Placement]:
         """The placements selected by ``plan.placement`` (``all``: paper, then on_free_path)."""

@@ -25,12 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm.geometry import (
-    JOINT_CENTRE,
-    N_JOINTS,
-    ArmGeometry,
-    as_joint_array,
-)
+from pipeline.core.arm.geometry import JOINT_CENTRE, N_JOINTS, ArmGeometry, as_joint_array
 from pipeline.core.arm.kernel import EXACT, FMA
 from pipeline.core.vocabulary.types import FloatArray
 

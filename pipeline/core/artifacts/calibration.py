@@ -19,12 +19,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from pipeline.core.artifacts.manifest import (
-    check_rows,
-    describe,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io.files import read_table, write_table
 from pipeline.core.markers.models import PARAM_NAMES
 from pipeline.core.vocabulary.errors import DataError

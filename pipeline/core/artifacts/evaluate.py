@@ -23,12 +23,7 @@ import pandas as pd
 import pyarrow as pa
 from numpy.typing import DTypeLike
 
-from pipeline.core.artifacts.manifest import (
-    check_rows,
-    describe,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io.files import read_table, write_table
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.types import FloatArray

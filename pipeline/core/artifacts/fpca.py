@@ -22,23 +22,12 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.core.arm.geometry import N_JOINTS
-from pipeline.core.artifacts.manifest import (
-    Manifest,
-    check_rows,
-    describe,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io.files import read_table, write_table
 from pipeline.core.motion.records import FunctionalBasis as FunctionalBasis  # re-exported: the record read and written
 from pipeline.core.motion.records import TrialScores as TrialScores  # re-exported: the record read and written
 from pipeline.core.vocabulary.errors import DataError
-from pipeline.core.vocabulary.trials import (
-    TRIAL_FIELDS,
-    TRIAL_KEYS,
-    key_columns,
-    keys_of_table,
-)
+from pipeline.core.vocabulary.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns, keys_of_table
 
 FPCA_DIR = "fpca"
 BASIS_FILE = "basis.parquet"

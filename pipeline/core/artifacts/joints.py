@@ -26,18 +26,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.core.artifacts.manifest import (
-    Manifest,
-    check_rows,
-    describe,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import Manifest, check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io.files import atomic_path, read_table, write_table
-from pipeline.core.vocabulary.columns import (
-    FLAG_NO_MARKER,
-    JOINT_COLUMNS,
-)
+from pipeline.core.vocabulary.columns import FLAG_NO_MARKER, JOINT_COLUMNS
 from pipeline.core.vocabulary.errors import DataError, MissingInputError
 from pipeline.core.vocabulary.trials import TRIAL_FIELDS, TRIAL_KEYS, key_columns
 from pipeline.core.vocabulary.types import FloatArray

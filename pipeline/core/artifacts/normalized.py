@@ -28,21 +28,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.core.arm.geometry import N_JOINTS
-from pipeline.core.artifacts.manifest import (
-    Manifest,
-    check_rows,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import Manifest, check_rows, read_manifest, write_manifest
 from pipeline.core.io.files import TableSink, parquet_sink, read_table
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.errors import DataError, MissingInputError
-from pipeline.core.vocabulary.trials import (
-    TRIAL_FIELDS,
-    TRIAL_KEYS,
-    TrialKey,
-    key_columns,
-)
+from pipeline.core.vocabulary.trials import TRIAL_FIELDS, TRIAL_KEYS, TrialKey, key_columns
 from pipeline.core.vocabulary.types import FloatArray
 
 ARTIFACT = "normalized"

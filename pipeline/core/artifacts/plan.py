@@ -19,12 +19,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from pipeline.core.artifacts.manifest import (
-    check_rows,
-    describe,
-    read_manifest,
-    write_manifest,
-)
+from pipeline.core.artifacts.manifest import check_rows, describe, read_manifest, write_manifest
 from pipeline.core.io.files import read_table, write_table
 from pipeline.core.motion.records import PlanResult as PlanResult  # re-exported: the record of a results row
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS, POSITION_COLUMNS

@@ -72,12 +72,7 @@ import yaml
 
 from pipeline.config.yaml_text import parse_yaml
 from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static
-from pipeline.core.markers.models import (
-    NOMINAL_PARAMS,
-    PARAM_NAMES,
-    SUPPORTS,
-    RigidSupportMarkerModel,
-)
+from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.core.vocabulary.tasks import TASKS
 from pipeline.core.vocabulary.trials import TrialKey

@@ -27,12 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm.chain import (
-    ArmPose,
-    axis_rotation,
-    forward_kinematics,
-    point_jacobian,
-)
+from pipeline.core.arm.chain import ArmPose, axis_rotation, forward_kinematics, point_jacobian
 from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.markers.shoulder import ShoulderCluster
 from pipeline.core.vocabulary.types import FloatArray

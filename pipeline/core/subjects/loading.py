@@ -9,25 +9,13 @@ from typing import Any
 import numpy as np
 
 from pipeline.config.chest import ChestFrameConfig
-from pipeline.core.artifacts.raw import (
-    MANIFEST,
-    STATIC_FILE,
-    read_subject_trials,
-    trials_from_table,
-)
+from pipeline.core.artifacts.raw import MANIFEST, STATIC_FILE, read_subject_trials, trials_from_table
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.chest import arm_in_chest_frame
-from pipeline.core.markers.clusters import (
-    landmark_centres,
-    static_in_trunk,
-)
+from pipeline.core.markers.clusters import landmark_centres, static_in_trunk
 from pipeline.core.markers.functional_joints import FunctionalCentre, shared_point
 from pipeline.core.markers.markerset import MarkerSet
-from pipeline.core.markers.models import (
-    CHEST_MARKER_NAMES,
-    SUPPORTS,
-    RigidSupportMarkerModel,
-)
+from pipeline.core.markers.models import CHEST_MARKER_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.markers.rigid import fast_kabsch_frames
 from pipeline.core.markers.shoulder import BaseMotion, track_cluster
 from pipeline.core.markers.subject import SubjectMarkers

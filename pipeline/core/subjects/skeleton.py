@@ -27,11 +27,7 @@ from pipeline.core.markers.subject import SubjectMarkers
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.context import RunContext, Selection, selection_from_config
 from pipeline.core.runs.parallel import map_subjects
-from pipeline.core.subjects.loading import (
-    check_marker_names,
-    load_subject,
-    marker_model_for,
-)
+from pipeline.core.subjects.loading import check_marker_names, load_subject, marker_model_for
 from pipeline.core.vocabulary.errors import PipelineError
 from pipeline.core.vocabulary.trials import TrialKey
 
