@@ -31,12 +31,7 @@ from pipeline.core.artifacts.fpca import TrialScores, fpca_folder, write_basis, 
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
 from pipeline.core.artifacts.raw import MANIFEST
 from pipeline.core.io.files import write_json
-from pipeline.core.motion.functional_pca import (
-    basis_and_scores,
-    component_contributions,
-    fit_all_joints,
-    variance_summary,
-)
+from pipeline.core.motion import functional_pca
 from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages import spec_of
@@ -97,10 +92,10 @@ def run(cfg: Config, ctx: RunContext) -> None:
     # bit-reproducible. A Generator would not reach it, and reseeding otherwise would change the bases.
     np.random.seed(cfg.seed)  # noqa: NPY002 - the global state is the one scikit-learn reads
     try:
-        fits = fit_all_joints(t_norm, curves, c)
+        fits = functional_pca.fit_all_joints(t_norm, curves, c)
     except ValueError as exc:
         raise DataError(f"fpca selection {selection.tag!r} ({path}): {exc}") from exc
-    basis, q_bar, alpha = basis_and_scores(t_norm, fits)
+    basis, q_bar, alpha = functional_pca.basis_and_scores(t_norm, fits)
     out = ctx.out_dir
     write_basis(basis, out)
     write_scores(TrialScores(keys=keys, q_bar=q_bar, alpha=alpha), out)
@@ -108,10 +103,11 @@ def run(cfg: Config, ctx: RunContext) -> None:
 
     from pipeline.stages.fpca.figures import FIG4_FILE, FIG5_FILE, plot_fig4, plot_fig5
 
-    mean, std, cum = variance_summary(basis.explained_variance_ratio)
+    mean, std, cum = functional_pca.variance_summary(basis.explained_variance_ratio)
     score_sd = np.stack([np.sqrt(f.explained_variance) for f in fits])
     q_bar_mean = np.array([f.q_bar.mean() for f in fits])
-    mean_traj, contribution = component_contributions(basis.mean_rad, basis.components, score_sd, q_bar_mean)
+    mean_traj, contribution = functional_pca.component_contributions(basis.mean_rad, basis.components, score_sd,
+                                                                      q_bar_mean)
     label = f"{cfg.dataset.name} / {selection.tag} ({len(keys)} trials)"
     ctx.run_dir.mkdir(parents=True, exist_ok=True)
     plot_fig4(basis.explained_variance_ratio, ctx.run_dir / FIG4_FILE, title=f"Explained variance per fPC: {label}")
