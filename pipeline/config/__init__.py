@@ -55,7 +55,13 @@ class StageConfig:
 
     def __post_init__(self) -> None:
         chosen = [name for name, on in self.stages.items() if on]
-        if len(chosen) > 1:
+        # The last chosen file sets ``name``; a file that does not add itself to ``stages`` would
+        # otherwise drop the others silently (or be dropped itself).
+        if chosen and self.name not in chosen and self.name != ",".join(chosen):
+            raise ConfigError(f"conf/stage/{self.name}.yaml does not add itself to `stages` "
+                              f"(`stages: {{{self.name}: true}}`), so +stage=[...] would drop stages; "
+                              f"the other chosen file(s) add {chosen}")
+        if chosen:
             self.name = ",".join(chosen)
 
 

@@ -109,10 +109,11 @@ def clean_trial(
 ) -> JointTrial | Rejected:
     """Check one trial and bring it to a uniform grid, or say why it is unusable.
 
-    * NaN runs (a sample is bad if any joint is NaN) of at most
-      ``max_gap_frames`` are interpolated linearly inside the trial and
-      trimmed at its ends; a longer run rejects the trial (``nan_samples``).
-    * Fewer than ``min_frames`` frames: ``too_short``.
+    * NaN runs (a sample is bad if any joint is NaN) at the trial's ends are
+      trimmed first, whatever their length (the recording started early or
+      stopped late); inside the trial, runs of at most ``max_gap_frames`` are
+      interpolated linearly and a longer run rejects the trial (``nan_samples``).
+    * Fewer than ``min_frames`` frames (after trimming): ``too_short``.
     * Every joint's range below ``flat_tol_rad``: ``flat`` (nothing to align).
     * Non-uniform sampling is resampled linearly at the median period.
     """
@@ -121,14 +122,15 @@ def clean_trial(
     bad = ~np.all(np.isfinite(q), axis=1) | ~ok_time
     if bad.any():
         runs = _nan_runs(bad)
-        longest = max(b - a for a, b in runs)
-        if longest > max_gap_frames:
-            return Rejected(key, "nan_samples", f"{label}: {int(bad.sum())} NaN/flagged samples, a run of {longest} "
-                                                f"frames > normalize.max_gap_frames={max_gap_frames}")
         keep = np.ones(bad.size, dtype=bool)
         for a, b in runs:
             if a == 0 or b == bad.size:
                 keep[a:b] = False  # trim the ends
+        longest = max((b - a for a, b in runs if a > 0 and b < bad.size), default=0)
+        if longest > max_gap_frames:
+            return Rejected(key, "nan_samples", f"{label}: {int(bad[keep].sum())} NaN/flagged samples inside the "
+                                                f"trial, a run of {longest} frames > "
+                                                f"normalize.max_gap_frames={max_gap_frames}")
         time_s, q, bad = time_s[keep], q[keep], bad[keep]
         if bad.any() and (~bad).sum() >= 2:
             good = ~bad

@@ -142,6 +142,19 @@ def test_short_gaps_are_filled_and_long_ones_rejected() -> None:
     assert rej.reason == "nan_samples" and "a run of 10 frames" in rej.detail
 
 
+def test_gaps_at_the_ends_are_trimmed_before_the_gap_limit_is_applied() -> None:
+    t = np.arange(200) / 100.0
+    q = np.tile(np.sin(np.pi * t / 2)[:, None], (1, 7))
+    q[:106] = np.nan  # a long run at the start (the recording started before the markers were seen)
+    q[190:] = np.nan  # and one at the end
+    tr = clean_trial((1, 1, 1), t, q.copy(), min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3)
+    assert not isinstance(tr, Rejected) and tr.q_rad.shape == (84, 7) and np.all(np.isfinite(tr.q_rad))
+    assert_allclose(tr.q_rad[:, 0], np.sin(np.pi * t[106:190] / 2))
+    q[:] = np.nan  # nothing left after trimming
+    rej = clean_trial((1, 1, 2), t, q, min_frames=20, max_gap_frames=5, flat_tol_rad=1e-3)
+    assert isinstance(rej, Rejected) and rej.reason == "too_short" and "0 usable frames" in rej.detail
+
+
 def test_flag_columns_mark_samples_bad() -> None:
     table = make_dataset(subjects=1, tasks=(1,), reps=1)
     n = table.num_rows
