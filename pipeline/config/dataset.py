@@ -56,7 +56,10 @@ class DatasetConfig:
     markerset: str | None = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
 
     def __post_init__(self) -> None:
-        require(bool(self.name) and "/" not in self.name, "dataset.name", self.name, "must be a non-empty folder name")
+        # A plain folder name: ".." or "/" would write outside data/raw/ and data/processed/; a hidden name
+        # (".x") is what the store uses for its temporaries.
+        require(bool(self.name) and not self.name.startswith(".") and "/" not in self.name and "\\" not in self.name,
+                "dataset.name", self.name, "must be a plain folder name (not empty, no '/', not starting with '.')")
         require(self.reps >= 1, "dataset.reps", self.reps, "must be >= 1")
         if self.source == Source.recorded:
             require(bool(self.recorded_dir), "dataset.recorded_dir", self.recorded_dir,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -118,9 +119,14 @@ def subject_ids(subjects: Any) -> list[int]:
             raise ConfigError(f"dataset.subjects must be at least 1, got {subjects}")
         return list(range(1, subjects + 1))
     try:
-        ids = [int(s) for s in subjects]
-    except (TypeError, ValueError):
+        values = list(subjects)
+    except TypeError:
         raise ConfigError(f"dataset.subjects must be a count or a list of ids, got {subjects!r}") from None
+    # int() would turn 1.5 into subject 1 under a new key: ids must be integers as given.
+    not_ids = [s for s in values if isinstance(s, bool) or not isinstance(s, numbers.Integral)]
+    if not_ids:
+        raise ConfigError(f"dataset.subjects has non-integer id(s) {not_ids}: ids are integers 1, 2, ...")
+    ids = [int(s) for s in values]
     if not ids:
         raise ConfigError("dataset.subjects is an empty list: select at least one subject")
     bad = [s for s in ids if s < 1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from pipeline.core.runs.context import selection_from_config, subject_ids, task_ids
@@ -22,6 +23,10 @@ def test_counts_and_lists_of_subjects() -> None:
     assert subject_ids([5, 2]) == [2, 5]
     for bad, message in ((0, "at least 1"), ([], "empty"), ([1, 1], "twice"), ([0], "invalid"), (True, "count")):
         with pytest.raises(ConfigError, match=message):
+            subject_ids(bad)
+    assert subject_ids([np.int64(3), 1]) == [1, 3]
+    for bad in ([1.5], [2.0], ["2"], [True]):  # int() would make 1.5 subject 1, under a key of its own
+        with pytest.raises(ConfigError, match=r"dataset.subjects has non-integer id\(s\)"):
             subject_ids(bad)
 
 
