@@ -65,6 +65,9 @@ from pipeline.stages import RAW_STAGE, STAGE_NAMES, STAGES, Stage, StageSpec
 
 log = logging.getLogger(__name__)
 
+#: Each stage's spec by name.
+_SPECS = {spec.name: spec for spec in STAGES}
+
 
 def stages_to_run(name: str) -> list[StageSpec]:
     """The stages selected by ``+stage=<name>`` or ``+stage=[<name>,...]``, in pipeline order.
@@ -126,12 +129,11 @@ def stage_outputs(cfg: Config, ctx: RunContext, names: list[str]) -> dict[str, S
     output's ``output.json`` records them, since its folder holds the stage's recording
     (:func:`_recorded_otherwise`), unless the stage keeps its recording apart.
     """
-    specs = {spec.name: spec for spec in STAGES}
     outputs: dict[str, StageOutput] = {}
 
     def resolve(name: str) -> StageOutput:
         if name not in outputs:
-            spec = specs[name]
+            spec = _SPECS[name]
             stage = spec.load()
             inputs = {up: resolve(up).key for up in stage.upstream(cfg)}
             settings, code, libraries = stage.settings(cfg), code_version(name), library_versions()
@@ -267,12 +269,11 @@ def _check_inputs(stages: list[tuple[StageSpec, Stage]], cfg: Config, ctx: RunCo
     the stage to run first: the one whose output is missing, or whose output
     folder a missing file belongs in (:func:`writers_of`).
     """
-    specs = {spec.name: spec for spec in STAGES}
     in_this_run: set[str] = set()
     for spec, stage in stages:
         ups = stage.upstream(cfg)
         # The raw dataset is checked by its files (the stage's inputs), which the message then names.
-        absent = [up for up in ups if up not in in_this_run and not specs[up].writes_raw
+        absent = [up for up in ups if up not in in_this_run and not _SPECS[up].writes_raw
                   and not outputs[up].is_complete()]
         if absent:
             raise MissingInputError(

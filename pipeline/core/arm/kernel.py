@@ -60,9 +60,8 @@ compiled (or loaded from the cache) on its first call.
 
 Typing: the kernel's source functions carry annotations for mypy (numba
 ignores them and infers the types from the arguments of each call). numba
-leaves its decorators unannotated, so :data:`_njit` and :data:`_intrinsic`
-give them their types here and :func:`cached_njit` is the typed form of
-``numba.njit(cache=True)`` that the package's other compiled helpers use.
+leaves its decorators unannotated; :mod:`pipeline.core.vocabulary.compiled`
+gives them their types (``typed_njit``, ``typed_intrinsic``, ``cached_njit``).
 """
 
 from __future__ import annotations
@@ -70,35 +69,14 @@ from __future__ import annotations
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar, cast
+from typing import Any
 
 import numpy as np
-from numba import njit
 from numba import types as nb_types
-from numba.extending import intrinsic
 
 from pipeline.core.arm.geometry import JOINT_AXIS, JOINT_CENTRE, N_JOINTS
+from pipeline.core.vocabulary.compiled import cached_njit, typed_intrinsic, typed_njit
 from pipeline.core.vocabulary.types import FloatArray, IntArray
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-# numba ships type hints but leaves its decorators unannotated; these names give them the types they have here.
-#: ``numba.njit(**options)``: a decorator whose dispatcher is called like the function it compiles.
-_njit: Callable[..., Callable[[Callable[..., Any]], Any]] = njit
-#: ``numba.extending.intrinsic``: here it makes :func:`_fma`, a three-float function callable from compiled code.
-_intrinsic: Callable[[Callable[..., Any]], Callable[[float, float, float], float]] = intrinsic
-
-
-def cached_njit(func: _F) -> _F:
-    """``numba.njit(cache=True)(func)``, typed as ``func``.
-
-    The dispatcher compiles ``func`` on its first call (or loads it from
-    numba's on-disk cache) and is called as ``func`` is, from numpy or from
-    other compiled code. The package's compiled helpers outside this kernel
-    (rigid fits, support counts, chest-plate residuals) use it too.
-    """
-    return cast(_F, _njit(cache=True)(func))
-
 
 _AXIS = np.asarray(JOINT_AXIS, dtype=np.int64)
 _JOINT_ORIGIN = np.asarray(JOINT_CENTRE, dtype=np.int64)
@@ -109,7 +87,7 @@ _OWN_ORIGIN = np.arange(N_JOINTS, dtype=np.int64)
 # ----------------------------------------------------------------------------- rotation composition (per flavour)
 
 
-@_intrinsic
+@typed_intrinsic
 def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> tuple[Any, Callable[..., Any]]:  # pragma: no cover - compiled
     """``fma(a, b, c) = a * b + c`` with one rounding (LLVM's ``llvm.fma.f64``).
 
@@ -384,7 +362,7 @@ def _compile(name: str, matmul: bool) -> Kernel:
     compiled = {}
     for func, options in _KERNEL_SOURCE:
         source = _rot_right_matmul if (matmul and func is _rot_right) else func
-        dispatcher = _njit(cache=True, **options)(_clone(source, namespace, name))
+        dispatcher = typed_njit(cache=True, **options)(_clone(source, namespace, name))
         namespace[func.__name__] = dispatcher  # calls inside the flavour resolve to the flavour
         compiled[func.__name__.lstrip("_")] = dispatcher
     return Kernel(name=name, **{f: compiled[f] for f in Kernel.__dataclass_fields__ if f != "name"})
@@ -400,6 +378,5 @@ __all__ = [
     "EXACT",
     "FMA",
     "Kernel",
-    "cached_njit",
     "workspace",
 ]

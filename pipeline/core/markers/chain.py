@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.arm.geometry import N_JOINTS, as_joint_array
-from pipeline.core.arm.kernel import EXACT, cached_njit
+from pipeline.core.arm.kernel import EXACT
 from pipeline.core.markers.models import SUPPORTS, MarkerModel
 from pipeline.core.markers.rigid import kabsch_frames
+from pipeline.core.vocabulary.compiled import cached_njit
 from pipeline.core.vocabulary.types import BoolArray, FloatArray, IntArray
 
 

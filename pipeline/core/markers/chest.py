@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core.arm.kernel import cached_njit
 from pipeline.core.markers.models import CHEST_LAYOUT_MM
 from pipeline.core.markers.rigid import bridge_pose_gaps, fast_kabsch_frames, moving_average, to_chest_frame
+from pipeline.core.vocabulary.compiled import cached_njit
 from pipeline.core.vocabulary.types import FloatArray
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from pipeline.core.arm.kernel import cached_njit
+from pipeline.core.vocabulary.compiled import cached_njit
 from pipeline.core.vocabulary.types import BoolArray, FloatArray
 
 
