@@ -33,6 +33,30 @@ if tuple(TaskClass) != TASK_CLASSES:  # one list of task classes: the choice nam
 
 
 @dataclass
+class PostureConfig:
+    """The import's checks of each subject's still posture (``dataset.source=recorded``).
+
+    The posture is the subject's static trial or, where the marker-set file
+    has no ``files.static``, the stillest window of its trials
+    (:func:`pipeline.core.markers.lab_axes.stillest_window`), which then
+    gives a cluster model its layouts and landmarks.
+    """
+
+    # the trunk's long axis (a plate's z, or sternum -> acromions' midpoint) may lean this far from the
+    # marker set's lab.up before the import stops (a wrong up axis is 90 or 180 deg off)
+    max_tilt_deg: float = 45.0
+    window_s: float = 1.0  # length of the stillest window, where there is no static trial
+    # a window whose fastest marker moves faster than this (mm/s, over 0.1 s) is not still enough
+    max_speed_mm_s: float = 50.0
+
+    def __post_init__(self) -> None:
+        require(0 < self.max_tilt_deg < 90, "dataset.posture.max_tilt_deg", self.max_tilt_deg,
+                "must be in (0, 90) deg (a wrong lab.up is 90 deg off or more)")
+        require(self.window_s > 0, "dataset.posture.window_s", self.window_s, "must be > 0 (s)")
+        require(self.max_speed_mm_s > 0, "dataset.posture.max_speed_mm_s", self.max_speed_mm_s, "must be > 0 (mm/s)")
+
+
+@dataclass
 class DatasetConfig:
     """Dataset identity (generation) and analysis selection.
 
@@ -54,6 +78,7 @@ class DatasetConfig:
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
     recorded_dir: str | None = None  # source=recorded: the folder of the recordings (relative: from paths.root)
     markerset: str | None = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
+    posture: PostureConfig = field(default_factory=PostureConfig)  # source=recorded: lab-axis check, still window
 
     def __post_init__(self) -> None:
         # A plain folder name: ".." or "/" would write outside data/raw/ and data/processed/; a hidden name

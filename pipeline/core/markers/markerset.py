@@ -11,7 +11,10 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     named groups ``subject``, ``task`` and ``rep`` (``subject`` and ``rep``
     digits; ``task`` any text, looked up in ``tasks``), matched against the
     file name (not its folder); ``static`` the same for the static trial
-    (group ``subject``), required by a cluster model; ``keep`` a mapping
+    (group ``subject``), optional: without it a cluster model is built from
+    the stillest window of each subject's trials, which must then hold the
+    landmarks too (``dataset.posture``, :mod:`pipeline.stages.synth.importer`);
+    ``keep`` a mapping
     ``group: value`` that a trial's other named groups must have (e.g.
     ``side: R``: the other side's files are skipped, not errors);
     ``ignore`` expressions of file names that are not recordings (e.g. a
@@ -53,6 +56,17 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     starting from the landmark estimates, :mod:`pipeline.core.markers.functional_joints`).
     Options of a model belong here.
 
+``lab``
+    The lab's axes (:mod:`pipeline.core.markers.lab_axes`): ``up``, one of
+    ``+x``, ``-x``, ``+y``, ``-y``, ``+z`` (the default), ``-z``, the lab
+    axis that points up (``+y`` for OpenSim and many Qualisys set-ups), and
+    ``forward``, one of the four axes perpendicular to it, which way the
+    stored lab frame's y points (optional: the trunk markers give the
+    trunk's heading, so it changes no angle; default
+    :func:`~pipeline.core.markers.lab_axes.default_forward`). The importer
+    turns the recordings into the project's frame (z up) and checks each
+    subject's still posture against ``up``.
+
 Every label is a marker name as the recordings spell it (a C3D's
 ``Subject:`` prefix is stripped by the reader). Errors are
 :class:`~pipeline.core.vocabulary.errors.ConfigError` naming the file and the key.
@@ -72,6 +86,13 @@ import yaml
 
 from pipeline.config.yaml_text import parse_yaml
 from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static
+from pipeline.core.markers.lab_axes import (
+    AXES,
+    DEFAULT_UP,
+    lab_rotation,
+    plate_long_axis,
+    sternum_acromions_long_axis,
+)
 from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.core.vocabulary.tasks import TASKS
@@ -84,7 +105,8 @@ MARKERSET_DIR = Path(__file__).resolve().parents[3] / "conf" / "markerset"
 RECORDING_SUFFIXES = (".csv", ".c3d")
 #: The landmark roles a cluster model needs (static trial), in this order.
 LANDMARK_ROLES = ("greater_tubercle", "lateral_epicondyle", "medial_epicondyle", "radial_styloid", "ulnar_styloid")
-TOP_KEYS = ("name", "description", "files", "tasks", "trunk", "segments", "extra_markers", "landmarks", "model")
+TOP_KEYS = ("name", "description", "files", "tasks", "trunk", "segments", "extra_markers", "landmarks", "model",
+            "lab")
 
 
 class TrunkKind(StrEnum):
@@ -177,6 +199,27 @@ class ModelOptions:
 
 
 @dataclass(frozen=True)
+class LabAxes:
+    """The lab's axes (module docstring, ``lab``): its up axis and, if given, its forward axis (:data:`AXES` names)."""
+
+    up: str = DEFAULT_UP
+    forward: str | None = None
+
+    @property
+    def rotation(self) -> FloatArray:
+        """Lab to project frame, (3, 3), det +1 (:func:`~pipeline.core.markers.lab_axes.lab_rotation`)."""
+        return lab_rotation(self.up, self.forward)
+
+    @property
+    def declared(self) -> bool:
+        """Whether the file says anything other than the default (z up, the project's frame)."""
+        return self.up != DEFAULT_UP or self.forward is not None
+
+    def to_dict(self) -> dict[str, str]:
+        return {"up": self.up} | ({"forward": self.forward} if self.forward is not None else {})
+
+
+@dataclass(frozen=True)
 class TrialFile:
     """What a recording's file name says: a trial (task and rep set) or a static trial (task = rep = 0)."""
 
@@ -209,6 +252,7 @@ class MarkerSet:
     extra_markers: tuple[str, ...]
     landmarks: dict[str, str]
     model: ModelOptions
+    lab: LabAxes = field(default_factory=LabAxes)
 
     # --- labels --------------------------------------------------------------------------------------------
 
@@ -239,7 +283,8 @@ class MarkerSet:
 
     @property
     def needs_static(self) -> bool:
-        """Whether the marker model is built from each subject's static trial."""
+        """Whether the marker model is built from each subject's still posture (its static trial if
+        ``files.static`` is given, else the stillest window of its trials)."""
         return self.model.kind == ModelKind.cluster
 
     def key_of(self, label: str) -> str:
@@ -360,6 +405,26 @@ class MarkerSet:
         return cluster_model_from_static(static_lab_mm, self.cluster_set(), hand_length_mm=hand_length_mm,
                                          shoulder_inset_mm=self.model.shoulder_inset_mm, centres_mm=centres_mm)
 
+    # --- the lab's axes ------------------------------------------------------------------------------------
+
+    def trunk_long_axis(self, posture_mm: dict[str, FloatArray]) -> FloatArray:
+        """The trunk's long axis (3,), in the frame of ``posture_mm`` (each trunk marker's position, mm).
+
+        A ``plate``: the z axis of its layout's rigid fit; ``sternum_acromions``: the normal of the
+        sternum and acromion markers' plane, up side
+        (:func:`~pipeline.core.markers.lab_axes.sternum_acromions_long_axis`). The import checks it
+        against :attr:`lab` ``.up``.
+        """
+        t = self.trunk
+        if t.kind == TrunkKind.plate:
+            assert t.layout_mm is not None  # the parser requires a plate's layout
+            return plate_long_axis(np.array([posture_mm[n] for n in t.markers]), t.layout_mm)
+        if t.kind == TrunkKind.sternum_acromions:
+            return sternum_acromions_long_axis(posture_mm[str(t.sternum)],
+                                               np.array([posture_mm[n] for n in t.left_acromion]),
+                                               np.array([posture_mm[n] for n in t.right_acromion]))
+        raise ValueError(f"{self.source}: trunk.kind {t.kind}: no rule for the trunk's long axis")
+
     # --- (de)serialisation ---------------------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
@@ -387,11 +452,13 @@ class MarkerSet:
                                  "ignore": [p.pattern for p in self.files.ignore]}
         if self.files.static is not None:
             files["static"] = self.files.static.pattern
+        # The default lab (z up) is left out, so a set that does not declare one keeps its dataset key.
+        lab = {"lab": self.lab.to_dict()} if self.lab.declared else {}
         return {
             "name": self.name, "description": self.description, "files": files,
             "tasks": {k: {"task": v.task, "label": v.label} for k, v in self.tasks.items()},
             "trunk": trunk, "segments": segments, "extra_markers": list(self.extra_markers),
-            "landmarks": dict(self.landmarks), "model": model,
+            "landmarks": dict(self.landmarks), "model": model, **lab,
         }
 
     @classmethod
@@ -522,16 +589,35 @@ class _Parser:
         model = self.model(doc["model"], model_kind)
         files = self.files(doc["files"])
         tasks = self.tasks(doc["tasks"])
-        if model_kind == ModelKind.cluster and files.static is None:
-            self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
-                                      "static trial's file pattern")
         every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
         repeated = sorted(n for n, c in Counter(every).items() if c > 1)
         if repeated:
             self.fail("(labels)",
                       f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
         return MarkerSet(name=name, description=description, source=self.source, files=files, tasks=tasks,
-                         trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model)
+                         trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model,
+                         lab=self.lab(doc.get("lab")))
+
+    def lab(self, value: Any) -> LabAxes:
+        if value is None:
+            return LabAxes()
+        doc = self.mapping(value, "lab", ("up", "forward"))
+        axes = {}
+        for key in ("up", "forward"):
+            given = doc.get(key)
+            if given is None:
+                continue
+            # YAML reads an unquoted +z as the text '+z'; a bare x, or a number, is not an axis name.
+            if given not in AXES:
+                self.fail(f"lab.{key}", f"must be one of {', '.join(AXES)} (a sign and a lab axis), got {given!r}")
+            axes[key] = str(given)
+        up = axes.get("up", DEFAULT_UP)
+        forward = axes.get("forward")
+        if forward is not None and forward[1] == up[1]:
+            what = "is lab.up itself" if forward == up else "is the opposite of lab.up"
+            self.fail("lab.forward", f"{forward!r} {what} ({up!r}): forward must be perpendicular to up, "
+                                     f"one of {', '.join(a for a in AXES if a[1] != up[1])}")
+        return LabAxes(up=up, forward=forward)
 
     def model_kind(self, value: Any) -> ModelKind:
         doc = self.mapping(value, "model", None, ("kind",))

@@ -16,9 +16,18 @@ Errors, each naming the file(s) and the key at fault:
 - the folder does not exist (``dataset.recorded_dir``);
 - a selected task is not in the task map, a repetition or a trial is absent;
 - files that match no pattern (listed, with the patterns);
-- a static trial missing for a subject (cluster models are built from it);
+- a static trial missing for a subject (cluster models are built from it,
+  where the marker set has ``files.static``);
 - labels the marker set names that no recording has (listed against the
   marker-set file), or that some files lack (listed per file).
+
+While the stage imports (:func:`pipeline.stages.synth.writer.write_recorded_dataset`),
+each subject's still posture is checked against the marker set's ``lab.up``
+(:func:`check_lab_axes`); without ``files.static`` the posture is the
+stillest window of the subject's trials (:func:`still_posture`), which a
+cluster model is then built from. Both stop the import with a
+:class:`~pipeline.core.vocabulary.errors.DataError` naming the subject, what
+was measured and the key to change.
 """
 
 from __future__ import annotations
@@ -27,6 +36,10 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from pipeline.config.dataset import PostureConfig
+from pipeline.core.markers.lab_axes import StillWindow, nearest_axis, stillest_window, tilt_deg
 from pipeline.core.markers.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.core.vocabulary.trials import TrialKey
@@ -141,7 +154,7 @@ def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: l
         raise ConfigError(f"dataset.recorded_dir={folder} lacks trial(s) {[tuple(k) for k in absent[:5]]}"
                           f"{' and more' if len(absent) > 5 else ''} (subject, task, rep; subjects present: {have})")
     statics = {s: files.statics[s] for s in subjects if s in files.statics}
-    if mset.needs_static:
+    if mset.needs_static and mset.files.static is not None:
         lacking = [s for s in subjects if s not in statics]
         if lacking:
             assert mset.files.static is not None  # a marker set with a cluster model names its static trials
@@ -164,7 +177,7 @@ def check_labels(selection: RecordedSelection, mset: MarkerSet) -> None:
     DataError
         Listing the files that lack labels the others have, and which.
     """
-    needs = [(p, mset.trial_markers) for p in selection.trials.values()]
+    needs = [(p, trial_labels(mset)) for p in selection.trials.values()]
     needs += [(p, mset.static_markers) for p in selection.statics.values()]
     lacking: list[tuple[Path, list[str]]] = []
     seen: set[str] = set()
@@ -184,3 +197,129 @@ def check_labels(selection: RecordedSelection, mset: MarkerSet) -> None:
     listing = "; ".join(f"{p}: {mset.describe_missing(m)}" for p, m in lacking[:LISTED])
     raise DataError(f"{len(lacking)} recording(s) lack label(s) that {mset.source} names: {listing}"
                     + (f" and {len(lacking) - LISTED} more" if len(lacking) > LISTED else ""))
+
+
+# --- the still posture and the lab's axes -----------------------------------------------------------------------
+
+
+def trial_labels(mset: MarkerSet) -> tuple[str, ...]:
+    """The labels every movement trial must hold: the raw dataset's, and the landmarks too where a cluster
+    model is built from a window of the trials (no ``files.static``)."""
+    return mset.static_markers if posture_from_trials(mset) else mset.trial_markers
+
+
+def posture_from_trials(mset: MarkerSet) -> bool:
+    """Whether a cluster model is built from the stillest window of each subject's trials (no ``files.static``)."""
+    return mset.needs_static and mset.files.static is None
+
+
+def window_labels(mset: MarkerSet) -> tuple[str, ...]:
+    """The markers a still window needs: every static-trial marker for a cluster model built from it, else the
+    trunk's (whose orientation the lab-axis check reads)."""
+    return mset.static_markers if posture_from_trials(mset) else mset.trunk_markers
+
+
+@dataclass(frozen=True)
+class StillPosture:
+    """The stillest window of one subject's trials.
+
+    Attributes
+    ----------
+    path : Path
+        The trial it is in.
+    window : StillWindow
+        Its first frame, length and fastest marker speed (mm/s).
+    rate_hz : float
+    markers_mm : array, shape (window.n_frames, len(names), 3)
+        The window's markers, project frame.
+    names : tuple of str
+        :func:`window_labels`.
+    """
+
+    path: Path
+    window: StillWindow
+    rate_hz: float
+    markers_mm: np.ndarray
+    names: tuple[str, ...]
+
+    def record(self, folder: Path) -> dict[str, object]:
+        """The window as the raw manifest stores it (``still_windows``)."""
+        return {"file": self.path.relative_to(folder).as_posix(), "first_frame": self.window.first_frame,
+                "n_frames": self.window.n_frames, "length_s": self.window.n_frames / self.rate_hz,
+                "max_speed_mm_s": self.window.max_speed_mm_s}
+
+
+def still_posture(best: StillPosture | None, path: Path, rate_hz: float, markers_mm: np.ndarray,
+                  names: tuple[str, ...], posture: PostureConfig) -> StillPosture | None:
+    """The stiller of ``best`` and the stillest window of one more trial (``markers_mm`` (n, len(names), 3));
+    a tie keeps ``best`` (the earlier trial)."""
+    n_frames = max(2, int(round(posture.window_s * rate_hz)))
+    window = stillest_window(markers_mm, rate_hz, n_frames)
+    if window is None or (best is not None and best.window.max_speed_mm_s <= window.max_speed_mm_s):
+        return best
+    a = window.first_frame
+    return StillPosture(path, window, rate_hz, markers_mm[a:a + n_frames].copy(), names)
+
+
+def check_still(subject: int, found: StillPosture | None, mset: MarkerSet, posture: PostureConfig) -> StillPosture:
+    """The subject's stillest window, which must exist and, for a cluster model, be still enough.
+
+    Raises
+    ------
+    DataError
+        Naming the subject, the stillest motion found and ``dataset.posture.max_speed_mm_s`` (or, with no
+        window of visible markers, ``dataset.posture.window_s``).
+    """
+    if found is None:
+        raise DataError(
+            f"subject {subject}: no trial has {posture.window_s:g} s in which every marker of "
+            f"{list(window_labels(mset))} is visible (the still posture {mset.source} has no files.static for); "
+            "shorten dataset.posture.window_s or give static trials (files.static)")
+    if posture_from_trials(mset) and found.window.max_speed_mm_s > posture.max_speed_mm_s:
+        raise DataError(
+            f"subject {subject}: no still window for the cluster model ({mset.source} has no files.static): the "
+            f"stillest {posture.window_s:g} s of its trials ({found.path.name}, frames {found.window.first_frame}-"
+            f"{found.window.first_frame + found.window.n_frames - 1}) has a marker moving at "
+            f"{found.window.max_speed_mm_s:.1f} mm/s, above dataset.posture.max_speed_mm_s="
+            f"{posture.max_speed_mm_s:g}; raise dataset.posture.max_speed_mm_s, or give static trials (files.static)")
+    return found
+
+
+def check_lab_axes(subject: int, where: Path, posture_mm: dict[str, np.ndarray], mset: MarkerSet,
+                   posture: PostureConfig) -> float:
+    """The trunk's tilt (deg) from up in a subject's still posture, in the project's frame; it must be small.
+
+    Parameters
+    ----------
+    subject : int
+    where : Path
+        The static trial, or the trial of the stillest window (named in the error).
+    posture_mm : dict of str to array, shape (3,)
+        Each trunk marker's mean position in the posture, project frame (the recording turned by
+        ``mset.lab``).
+
+    Raises
+    ------
+    DataError
+        If the trunk's long axis (:meth:`~pipeline.core.markers.markerset.MarkerSet.trunk_long_axis`) is
+        more than ``dataset.posture.max_tilt_deg`` from up: naming the subject, the lab axis the trunk
+        points along (e.g. ``+y``) and ``lab.up`` of the marker-set file.
+    """
+    axis = mset.trunk_long_axis(posture_mm)
+    tilt = tilt_deg(axis, "+z")
+    if not np.isfinite(tilt):
+        raise DataError(f"subject {subject}: {where}: the trunk markers of {mset.source} give no long axis "
+                        f"(markers missing or on one line): {list(mset.trunk_markers)}")
+    if tilt > posture.max_tilt_deg:
+        suggested = nearest_axis(mset.lab.rotation.T @ axis)  # back in the lab's own axes
+        if suggested == mset.lab.up:
+            raise DataError(
+                f"subject {subject}: the trunk in {where} leans {tilt:.0f} deg from the declared up (lab.up: "
+                f"{mset.lab.up!r} of {mset.source}), more than dataset.posture.max_tilt_deg={posture.max_tilt_deg:g}: "
+                "raise dataset.posture.max_tilt_deg if the subject leans that far")
+        raise DataError(
+            f"subject {subject}: the trunk in {where} points along the lab's {suggested} axis, {tilt:.0f} deg from "
+            f"the declared up (lab.up: {mset.lab.up!r}, tolerance dataset.posture.max_tilt_deg="
+            f"{posture.max_tilt_deg:g}): set lab.up: {suggested!r} in {mset.source} (and lab.forward if needed); "
+            f"a wrong up axis gives wrong joint angles")
+    return tilt

@@ -37,6 +37,7 @@ from pipeline.core.artifacts.raw import (
     write_file_manifests,
 )
 from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
+from pipeline.core.markers.lab_axes import default_forward, to_project_frame
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
@@ -75,6 +76,8 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         folder, mset = recorded_dir(cfg), markerset(cfg)
         selection = recorded_selection(cfg, folder, mset)
         files = [*selection.trials.values(), *selection.statics.values()]
+        # The window's length shapes static.parquet when the cluster model is built from the trials.
+        window = {"still_window_s": float(cfg.dataset.posture.window_s)} if importer.posture_from_trials(mset) else {}
         return {
             "format": FORMAT,
             "source": "recorded",
@@ -83,6 +86,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
             "reps": int(cfg.dataset.reps),
             "marker_set": mset.to_dict(),
             "files": {p.relative_to(folder).as_posix(): file_fingerprint(p) for p in files},
+            **window,
         }
     synth = dataclasses.asdict(cfg.synth)
     del synth["export"]  # an export is made from the dataset; it does not change it
@@ -249,6 +253,16 @@ def _recorded_table(key: tuple[int, int, int], trial: RecordedTrial, names: tupl
     return markers_table([key], [np.arange(markers.shape[0]) / trial.rate_hz], [markers], names)
 
 
+def _project_frame(trial: RecordedTrial, rotation: np.ndarray) -> RecordedTrial:
+    """A recorded trial turned from the lab's frame into the project's (the marker set's ``lab``)."""
+    return dataclasses.replace(trial, markers_mm=to_project_frame(trial.markers_mm, rotation))
+
+
+def _mean_posture(markers_mm: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Each marker's mean position (3,) over a posture's frames (n, len(names), 3), occluded samples left out."""
+    return {n: np.nanmean(markers_mm[:, i], axis=0) for i, n in enumerate(names)}
+
+
 def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     """Import the selected trials (and static trials) of ``dataset.recorded_dir`` into ``out``; returns the manifest.
 
@@ -258,14 +272,32 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     trials and which labels to keep: ``markers.parquet`` holds each trial's
     arm markers (the segments', then the extra markers) and trunk markers in
     that order, ``static.parquet`` each subject's static trial with the
-    landmarks after them. The manifest carries the marker set itself
-    (``marker_set``), so calibrate and identify build the marker model from
-    the dataset alone.
+    landmarks after them. Every recording is first turned from the lab's
+    frame into the project's (the marker set's ``lab``), and each subject's
+    still posture is checked against the declared up axis
+    (:func:`~pipeline.stages.synth.importer.check_lab_axes`). Where the set
+    has no ``files.static`` and a cluster model, ``static.parquet`` holds
+    instead the stillest window of each subject's trials
+    (``dataset.posture``; the manifest's ``still_windows`` says which). The
+    manifest carries the marker set itself (``marker_set``), so calibrate
+    and identify build the marker model from the dataset alone, and the
+    lab-axis check (``lab``: the axes, each subject's trunk tilt).
     """
     folder, mset = recorded_dir(cfg), markerset(cfg)
     selection = recorded_selection(cfg, folder, mset)
+    posture = cfg.dataset.posture
+    rotation = mset.lab.rotation
     tasks = task_ids(cfg.dataset.tasks)
     names, static_names = mset.trial_markers, mset.static_markers
+    window_names = importer.window_labels(mset)
+    tilts: dict[int, float] = {}
+    statics: dict[int, RecordedTrial] = {}
+    for s, path in selection.statics.items():
+        statics[s] = _project_frame(read_recording(path), rotation)
+        tilts[s] = importer.check_lab_axes(
+            s, path, _mean_posture(statics[s].select(mset.trunk_markers), mset.trunk_markers), mset, posture)
+    windowed = [s for s in subject_ids(cfg.dataset.subjects) if s not in statics]
+    windows: dict[int, importer.StillPosture | None] = dict.fromkeys(windowed)
     # Filled while the trials stream into markers.parquet.
     frames_per_trial: list[int] = []
     durations_s: list[float] = []
@@ -273,21 +305,35 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
 
     def trial_tables() -> Iterator[pa.Table]:
         for (s, t, r), path in selection.trials.items():
-            trial = read_recording(path)
+            trial = _project_frame(read_recording(path), rotation)
             frames_per_trial.append(trial.markers_mm.shape[0])
             durations_s.append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
             rates_hz.add(trial.rate_hz)
+            if s in windows:
+                windows[s] = importer.still_posture(windows[s], path, trial.rate_hz, trial.select(window_names),
+                                                    window_names, posture)
             yield _recorded_table((s, t, r), trial, names)
-
-    def static_tables() -> Iterator[pa.Table]:
-        for s, path in selection.statics.items():
-            yield _recorded_table((s, 0, 0), read_recording(path), static_names)
 
     out.mkdir(parents=True, exist_ok=True)
     write_tables(trial_tables(), out / MARKERS_FILE, MARKERS)
     extra: dict[str, Any] = {}
-    if selection.statics:
-        write_tables(static_tables(), out / STATIC_FILE, MARKERS)
+    still: dict[int, importer.StillPosture] = {}
+    for s in windowed:
+        still[s] = importer.check_still(s, windows[s], mset, posture)
+        log.info("synth: subject %d's still posture: %s frames %d-%d (%.2f s), fastest marker %.1f mm/s", s,
+                 still[s].path.relative_to(folder), still[s].window.first_frame,
+                 still[s].window.first_frame + still[s].window.n_frames - 1,
+                 still[s].window.n_frames / still[s].rate_hz, still[s].window.max_speed_mm_s)
+        tilts[s] = importer.check_lab_axes(s, still[s].path, _mean_posture(still[s].markers_mm, window_names), mset,
+                                           posture)
+    if still:
+        extra["still_windows"] = {str(s): w.record(folder) for s, w in still.items()}
+    if importer.posture_from_trials(mset):
+        # The cluster model reads its static posture from static.parquet: the windows stand in for static trials.
+        statics = {s: RecordedTrial(w.path, w.rate_hz, w.markers_mm, w.names) for s, w in still.items()}
+    if statics:
+        write_tables((_recorded_table((s, 0, 0), trial, static_names) for s, trial in statics.items()),
+                     out / STATIC_FILE, MARKERS)
         extra["static_markers"] = list(static_names)
     if len(rates_hz) != 1:
         raise ConfigError(f"{folder}: trials have different frame rates {sorted(rates_hz)}")
@@ -296,6 +342,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
         arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
         n_frames=sum(frames_per_trial), durations_s=durations_s, marker_set=mset.to_dict(), **extra,
         task_labels={str(t): mset.task_label(t) for t in tasks},
+        lab={"up": mset.lab.up, "forward": mset.lab.forward or default_forward(mset.lab.up),
+             "rotation": rotation.tolist(), "trunk_tilt_deg": {str(s): tilts[s] for s in sorted(tilts)}},
     )
     write_file_manifests(out)
     write_json(manifest, out / MANIFEST)

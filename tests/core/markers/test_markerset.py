@@ -96,6 +96,32 @@ def test_markerset_names_a_shipped_file_or_a_path(tmp_path: Path) -> None:
         markerset_path("vicon_plugin_gait", tmp_path)
 
 
+def test_the_lab_block_declares_the_axes_and_defaults_to_z_up(tmp_path: Path) -> None:
+    """``lab`` is optional (z up, the project's frame); a declared one survives the manifest, the default is
+    left out of it (so a set that declares none keeps its dataset key)."""
+    default = load_markerset(UE_ADL)
+    assert default.lab.up == "+z" and default.lab.forward is None and not default.lab.declared
+    np.testing.assert_array_equal(default.lab.rotation, np.eye(3))
+    assert "lab" not in default.to_dict()
+    explicit = load_markerset(_write(tmp_path, _doc(UE_ADL) | {"lab": {"up": "+z"}}))
+    assert explicit.to_dict() == default.to_dict()
+    y_up = load_markerset(_write(tmp_path, _doc(UE_ADL) | {"lab": {"up": "+y", "forward": "-z"}}, "y.yaml"))
+    assert y_up.to_dict()["lab"] == {"up": "+y", "forward": "-z"}
+    again = MarkerSet.from_dict(yaml.safe_load(yaml.safe_dump(y_up.to_dict())), "manifest.json")
+    assert again.lab == y_up.lab
+    # The lab's +y (up) becomes the project's z, its -z (forward) the project's y: a proper rotation.
+    np.testing.assert_array_equal(y_up.lab.rotation @ [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(y_up.lab.rotation @ [0.0, 0.0, -1.0], [0.0, 1.0, 0.0])
+    assert np.linalg.det(y_up.lab.rotation) == pytest.approx(1.0)
+
+
+def test_a_cluster_set_may_have_no_static_trials(tmp_path: Path) -> None:
+    """Without files.static the cluster model's posture comes from the trials (the importer's still window)."""
+    mset = load_markerset(_write(tmp_path, _edit(_doc(UE_ADL), "files.static", KeyError)))
+    assert mset.files.static is None and mset.needs_static
+    assert mset.parse_name("ADL002_static.csv") is None  # no longer a static trial: matched by no pattern
+
+
 # --- the schema's checks: each names the file and the key ---------------------------------------------------------
 
 
@@ -117,7 +143,14 @@ BAD_UE_ADL = [
     ("files.trial", r"^ADL(?P<subject>\d{3})(?P<task>[ACDF])\.csv$",
      r"files.trial: needs the named group\(s\) \(\?P<rep>"),
     ("files.trial", "^ADL(?P<subject>", r"files.trial: is not a valid regular expression"),
-    ("files.static", KeyError, r"files.static: a cluster model is built from each subject's static trial"),
+    ("lab", "+y", r"lab: must be a mapping, got str '\+y'"),
+    ("lab", {"up": "y"}, r"lab.up: must be one of \+x, -x, \+y, -y, \+z, -z \(a sign and a lab axis\), got 'y'"),
+    ("lab", {"up": "+Y"}, r"lab.up: must be one of .*, got '\+Y'"),
+    ("lab", {"up": "+y", "forward": 1}, r"lab.forward: must be one of .*, got 1"),
+    ("lab", {"up": "+y", "forward": "+y"}, r"lab.forward: '\+y' is lab.up itself \('\+y'\): forward must be "
+                                           r"perpendicular to up, one of \+x, -x, \+z, -z"),
+    ("lab", {"up": "-x", "forward": "+x"}, r"lab.forward: '\+x' is the opposite of lab.up \('-x'\)"),
+    ("lab", {"down": "-z"}, r"lab: unknown key\(s\) \['down'\] \(allowed: up, forward\)"),
     ("files.keep", {"hand": "R"}, r"files.keep.hand: must name another named group of files.trial"),
     ("tasks.F", 31, r"tasks.F: the paper task must be an id 1-30"),
     ("tasks.A", 9, r"tasks: paper task\(s\) \[9\] mapped from more than one recorded label"),
