@@ -94,7 +94,8 @@ def to_project_frame(markers_mm: FloatArray, rotation: FloatArray) -> FloatArray
         return markers_mm
     columns = np.abs(rotation).argmax(axis=1)
     signs = rotation[np.arange(3), columns]
-    return markers_mm[..., columns] * signs.astype(markers_mm.dtype)
+    turned: FloatArray = markers_mm[..., columns] * signs.astype(markers_mm.dtype)
+    return turned
 
 
 def nearest_axis(v: FloatArray) -> str:
@@ -134,7 +135,7 @@ def sternum_acromions_long_axis(sternum_mm: FloatArray, left_mm: FloatArray, rig
     left, right = np.asarray(left_mm, dtype=float), np.asarray(right_mm, dtype=float)
     side = np.cross(right.mean(axis=0) - left.mean(axis=0), sternum - 0.5 * (left.mean(axis=0) + right.mean(axis=0)))
     points = np.vstack([sternum[None], left, right])
-    normal = np.linalg.svd(points - points.mean(axis=0))[2][-1]
+    normal: FloatArray = np.linalg.svd(points - points.mean(axis=0))[2][-1]
     return normal if float(normal @ side) >= 0 else -normal
 
 

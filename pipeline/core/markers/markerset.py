@@ -86,13 +86,7 @@ import yaml
 
 from pipeline.config.yaml_text import parse_yaml
 from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static
-from pipeline.core.markers.lab_axes import (
-    AXES,
-    DEFAULT_UP,
-    lab_rotation,
-    plate_long_axis,
-    sternum_acromions_long_axis,
-)
+from pipeline.core.markers.lab_axes import AXES, DEFAULT_UP, lab_rotation, plate_long_axis, sternum_acromions_long_axis
 from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.core.vocabulary.tasks import TASKS

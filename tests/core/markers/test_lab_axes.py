@@ -107,7 +107,7 @@ def test_the_stillest_window_is_the_one_whose_fastest_marker_is_slowest(rng: np.
     assert window is not None and window.n_frames == n
     first, motion = _brute_force(markers, 100.0, n)
     assert window.first_frame == first and window.max_speed_mm_s == pytest.approx(motion, rel=1e-12)
-    assert 157 <= window.first_frame and window.first_frame + n <= 260 + 1 and window.max_speed_mm_s < 20.0
+    assert window.first_frame >= 157 and window.first_frame + n <= 260 + 1 and window.max_speed_mm_s < 20.0
 
 
 def test_no_window_without_visible_markers() -> None:

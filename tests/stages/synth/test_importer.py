@@ -151,3 +151,21 @@ def test_a_misnamed_folder_key_is_refused_with_the_right_key(tmp_path: Path) -> 
     with pytest.raises(ConfigError,
                        match=r"dataset.repss is not a key of the configuration \(did you mean dataset.reps\?\)"):
         check_start_up("synth", _recorded(tmp_path, *keys, "+dataset.repss=2"))
+
+
+def test_without_static_trials_the_trials_must_hold_the_landmarks(tmp_path: Path) -> None:
+    """A cluster set without files.static builds its model from the trials, so they need the landmarks."""
+    doc = yaml.safe_load((MARKERSET_DIR / "ue_adl.yaml").read_text())
+    del doc["files"]["static"]
+    path = tmp_path / "no_static.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    mine = load_markerset(path)
+    folder = tmp_path / "ue"
+    _recording(folder / "ADL001DR1.c3d", UE_ADL.trial_markers)
+    selection = importer.check_selection(folder, mine, [1], [12], 1)  # no static trial asked for
+    assert selection.statics == {} and importer.posture_from_trials(mine)
+    with pytest.raises(ConfigError, match=rf"{path} names label\(s\) that no selected recording has: RGTH "
+                                          r"\(landmarks.greater_tubercle\), RLEP \(landmarks.lateral_epicondyle\)"):
+        importer.check_labels(selection, mine)
+    _recording(folder / "ADL001DR1.c3d", UE_ADL.static_markers)
+    importer.check_labels(selection, mine)
