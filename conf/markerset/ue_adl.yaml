@@ -38,6 +38,9 @@ landmarks:                # static trial only: the joint centres' first estimate
   radial_styloid: RSPR    # wrist = mid-styloids
   ulnar_styloid: RSPU
 
+lab:                      # the lab's axes: Vicon's z points up here (the default; OpenSim's is +y)
+  up: +z                  # the import checks it against each subject's trunk in the static trial
+
 model:                    # the cluster marker model (pipeline/core/markers/clusters.py) and its options
   kind: cluster
   shoulder_inset_mm: 25.0 # medial distance from the greater tubercle to the gleno-humeral centre

@@ -1,6 +1,7 @@
 """Markers on the arm and trunk: what a lab's marker set is, and how markers relate to the arm's joints.
 
 :mod:`~pipeline.core.markers.markerset` (a lab's marker set as data),
+:mod:`~pipeline.core.markers.lab_axes` (a lab's axes, the trunk's long axis, the stillest window),
 :mod:`~pipeline.core.markers.rigid` (per-frame rigid fits of marker layouts,
 the one place rigid-frame fitting lives), :mod:`~pipeline.core.markers.models`
 (``f(q, p_G)`` of eq. 1-3: the paper's rigid supports),

@@ -298,6 +298,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
             s, path, _mean_posture(statics[s].select(mset.trunk_markers), mset.trunk_markers), mset, posture)
     windowed = [s for s in subject_ids(cfg.dataset.subjects) if s not in statics]
     windows: dict[int, importer.StillPosture | None] = dict.fromkeys(windowed)
+    # A rigid plate's orientation is known in any frame: its mean over a trial checks the axes where no window is.
+    trunk_means: dict[int, tuple[Path, dict[str, np.ndarray]]] = {}
     # Filled while the trials stream into markers.parquet.
     frames_per_trial: list[int] = []
     durations_s: list[float] = []
@@ -312,6 +314,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
             if s in windows:
                 windows[s] = importer.still_posture(windows[s], path, trial.rate_hz, trial.select(window_names),
                                                     window_names, posture)
+                if not importer.posture_from_trials(mset) and s not in trunk_means:
+                    trunk_means[s] = (path, _mean_posture(trial.select(mset.trunk_markers), mset.trunk_markers))
             yield _recorded_table((s, t, r), trial, names)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -319,6 +323,11 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     extra: dict[str, Any] = {}
     still: dict[int, importer.StillPosture] = {}
     for s in windowed:
+        if windows[s] is None and s in trunk_means:
+            log.info("synth: subject %d has no window with every trunk marker visible for %g s: its lab axes are "
+                     "checked on the trunk markers' mean over %s", s, posture.window_s, trunk_means[s][0])
+            tilts[s] = importer.check_lab_axes(s, trunk_means[s][0], trunk_means[s][1], mset, posture)
+            continue
         still[s] = importer.check_still(s, windows[s], mset, posture)
         log.info("synth: subject %d's still posture: %s frames %d-%d (%.2f s), fastest marker %.1f mm/s", s,
                  still[s].path.relative_to(folder), still[s].window.first_frame,

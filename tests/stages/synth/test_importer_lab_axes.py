@@ -17,9 +17,13 @@ import pytest
 import yaml
 
 from pipeline.core.artifacts.raw import read_manifest
-from pipeline.core.markers.lab_axes import sternum_acromions_long_axis, tilt_deg
+from pipeline.core.markers.lab_axes import lab_rotation, sternum_acromions_long_axis, tilt_deg
+from pipeline.core.markers.markerset import MARKERSET_DIR
+from pipeline.core.markers.models import CHEST_MARKER_NAMES, RigidSupportMarkerModel
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.errors import DataError
+from pipeline.stages.synth.formats import write_c3d
+from testkit.arm_synthetic import make_trial, subject_params
 from testkit.cluster_lab import LEFT_ACROMION_MM, RIGHT_ACROMION_MM, STERNUM_MM, markerset_doc, write_cluster_lab
 from testkit.pipeline_helpers import data_overrides, run_stage
 
@@ -136,3 +140,37 @@ def test_no_still_window_names_the_subject_and_the_key(tmp_path: Path) -> None:
     # A shorter window fits in the still start.
     run_stage("synth", _overrides(tmp_path, "moving", folder, markerset, "dataset.posture.window_s=0.15"),
               tmp_path / "run2")
+
+
+def _phase_space_lab(folder: Path, lab: tuple[str, str], gappy_plate: bool = False) -> Path:
+    """One Phase Space trial (the synthetic arm and chest plate, testkit/arm_synthetic.py) in a lab of these axes."""
+    rng = np.random.default_rng(3)
+    model = RigidSupportMarkerModel()
+    trial = make_trial(rng, model, subject_params(rng), (1, 9, 1), n_frames=200, occlusion=0.0)
+    markers = np.concatenate([trial.arm_lab_mm, trial.chest_lab_mm], axis=1)
+    if gappy_plate:
+        markers[::50, len(model.marker_names)] = np.nan  # a plate marker lost every 0.5 s: no still second
+    path = folder / "S01" / "S01_T09_R1.c3d"
+    path.parent.mkdir(parents=True)
+    write_c3d(path, 100.0, (*model.marker_names, *CHEST_MARKER_NAMES),
+              np.einsum("ij,nmj->nmi", lab_rotation(*lab).T, markers))
+    return folder
+
+
+@pytest.mark.parametrize("gappy_plate", [False, True])
+def test_a_chest_plate_is_checked_too(tmp_path: Path, gappy_plate: bool) -> None:
+    """Rigid supports need no static trial; the plate's up axis (its stillest second, or else its mean) is checked."""
+    folder = _phase_space_lab(tmp_path / "files", ("+y", "+x"), gappy_plate)
+    overrides = data_overrides(tmp_path, name="ps") + [
+        "dataset.source=recorded", "dataset.subjects=[1]", "dataset.tasks=[9]", "dataset.reps=1", "rerun=off",
+        f"dataset.recorded_dir={folder}"]
+    with pytest.raises(DataError, match=r"subject 1: the trunk in .*S01_T09_R1\.c3d points along the lab's \+y axis.*"
+                                        r"set lab.up: '\+y' in .*phase_space\.yaml"):
+        run_stage("synth", [*overrides, "dataset.markerset=phase_space"], tmp_path / "run")
+    declared = tmp_path / "phase_space_y_up.yaml"
+    doc = yaml.safe_load((MARKERSET_DIR / "phase_space.yaml").read_text()) | {"lab": {"up": "+y", "forward": "+x"}}
+    declared.write_text(yaml.safe_dump(doc))
+    _, ctx = run_stage("synth", [*overrides, f"dataset.markerset={declared}"], tmp_path / "run2")
+    manifest = read_manifest(ctx.raw_dir)
+    assert manifest["lab"]["trunk_tilt_deg"]["1"] < 10.0
+    assert ("still_windows" in manifest) != gappy_plate and not (ctx.raw_dir / "static.parquet").exists()

@@ -245,14 +245,16 @@ PHASE_SPACE = load_markerset(MARKERSET_DIR / "phase_space.yaml")
 
 
 def _write_recording(path: Path, seed: int) -> None:
-    """A small Phase Space C3D: 20 frames of every label, spread over a few hundred mm.
+    """A small Phase Space C3D: 20 frames of every label, the arm's spread over a few hundred mm, the chest
+    plate upright (the import checks the lab's up axis on it).
 
     Its size does not depend on seed.
     """
     rng = np.random.default_rng(seed)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_c3d(path, 100.0, PHASE_SPACE.trial_markers,
-              rng.uniform(-300.0, 300.0, (20, len(PHASE_SPACE.trial_markers), 3)))
+    markers = rng.uniform(-300.0, 300.0, (20, len(PHASE_SPACE.trial_markers), 3))
+    markers[:, len(PHASE_SPACE.arm_markers):] = CHEST_LAYOUT_MM + rng.normal(0.0, 0.5, (20, len(CHEST_LAYOUT_MM), 3))
+    write_c3d(path, 100.0, PHASE_SPACE.trial_markers, markers)
 
 
 def test_a_recorded_dataset_gets_another_key_when_a_recording_changes(tmp_path: Path) -> None:
