@@ -8,16 +8,23 @@ version and code; other settings under the same name give another key, and
 both datasets are kept. ``data/raw/<name>/latest`` (:data:`LATEST`) is a link to
 the newest key; the dataset a run used is in its ``outputs.json`` (``synth``).
 
-Layout of a keyed folder, written by the synth stage (or the recorded-data importer):
+Layout of a keyed folder, written by the synth stage (or the recorded-data importer); marker
+positions are in the project's frame (z up), recordings turned into it by the marker set's ``lab``:
 
 * ``manifest.json``: what the dataset holds (source, subjects, tasks, reps,
-  rate, marker names, the settings that generated it);
+  rate, marker names, the settings that generated it); for recorded data
+  also the marker set (``marker_set``), the lab's axes and each subject's
+  trunk tilt from up (``lab``), and, where a still window of the trials
+  stood in for a static trial or checked the axes, that window per subject
+  (``still_windows``: ``file``, ``first_frame``, ``n_frames``, ``length_s``,
+  ``max_speed_mm_s``);
 * ``markers.parquet``: long format, schema :data:`MARKERS`,
-  lab frame, mm, NaN where occluded; every frame has one row per marker, rows
+  lab frame turned z up, mm, NaN where occluded; every frame has one row per marker, rows
   ordered by subject, task, rep, frame and marker (manifest order), one or more
   row groups per subject;
 * ``static.parquet`` (recorded data): each subject's static calibration
-  trial (task 0, rep 0), same schema;
+  trial (task 0, rep 0), same schema, or, for a cluster marker set without
+  static trials, the stillest window of its trials;
 * ``truth/joints.parquet`` and ``truth/subjects.parquet``: ground truth of a
   synthetic dataset. No stage reads ``truth/``; tests and evaluations do.
 
