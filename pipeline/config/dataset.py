@@ -52,7 +52,9 @@ class PostureConfig:
     def __post_init__(self) -> None:
         require(0 < self.max_tilt_deg < 90, "dataset.posture.max_tilt_deg", self.max_tilt_deg,
                 "must be in (0, 90) deg (a wrong lab.up is 90 deg off or more)")
-        require(self.window_s > 0, "dataset.posture.window_s", self.window_s, "must be > 0 (s)")
+        # Marker speeds are measured over 0.1 s (pipeline.core.markers.lab_axes.SPEED_SPAN_S): a window holds two spans.
+        require(self.window_s >= 0.2, "dataset.posture.window_s", self.window_s,
+                "must be >= 0.2 s (twice the 0.1 s that marker speeds are measured over)")
         require(self.max_speed_mm_s > 0, "dataset.posture.max_speed_mm_s", self.max_speed_mm_s, "must be > 0 (mm/s)")
 
 

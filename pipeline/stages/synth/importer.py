@@ -40,7 +40,7 @@ import numpy as np
 
 from pipeline.config.dataset import PostureConfig
 from pipeline.core.markers.lab_axes import StillWindow, nearest_axis, stillest_window, tilt_deg
-from pipeline.core.markers.markerset import RECORDING_SUFFIXES, MarkerSet, TrialFile
+from pipeline.core.markers.markerset import LANDMARK_ROLES, RECORDING_SUFFIXES, MarkerSet, TrialFile
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth.formats import read_labels
@@ -214,9 +214,12 @@ def posture_from_trials(mset: MarkerSet) -> bool:
 
 
 def window_labels(mset: MarkerSet) -> tuple[str, ...]:
-    """The markers a still window needs: every static-trial marker for a cluster model built from it, else the
-    trunk's (whose orientation the lab-axis check reads)."""
-    return mset.static_markers if posture_from_trials(mset) else mset.trunk_markers
+    """The markers a still window needs visible (and still): a cluster model's markers, trunk and landmarks where
+    the model is built from it, else the trunk's (whose orientation the lab-axis check reads). Extra markers
+    (e.g. fingers) may be missing."""
+    if posture_from_trials(mset):
+        return (*mset.model_markers, *mset.trunk_markers, *(mset.landmarks[r] for r in LANDMARK_ROLES))
+    return mset.trunk_markers
 
 
 @dataclass(frozen=True)
@@ -233,7 +236,7 @@ class StillPosture:
     markers_mm : array, shape (window.n_frames, len(names), 3)
         The window's markers, project frame.
     names : tuple of str
-        :func:`window_labels`.
+        The markers kept: every static-trial marker for a cluster model (``static.parquet``), else the trunk's.
     """
 
     path: Path
@@ -249,16 +252,19 @@ class StillPosture:
                 "max_speed_mm_s": self.window.max_speed_mm_s}
 
 
-def still_posture(best: StillPosture | None, path: Path, rate_hz: float, markers_mm: np.ndarray,
+def still_posture(best: StillPosture | None, path: Path, rate_hz: float, needed_mm: np.ndarray, kept_mm: np.ndarray,
                   names: tuple[str, ...], posture: PostureConfig) -> StillPosture | None:
-    """The stiller of ``best`` and the stillest window of one more trial (``markers_mm`` (n, len(names), 3));
-    a tie keeps ``best`` (the earlier trial)."""
+    """The stiller of ``best`` and the stillest window of one more trial; a tie keeps ``best`` (the earlier trial).
+
+    ``needed_mm`` (n, k, 3) are the trial's :func:`window_labels` markers, which must be visible and still;
+    ``kept_mm`` (n, len(names), 3) the markers the window keeps.
+    """
     n_frames = max(2, int(round(posture.window_s * rate_hz)))
-    window = stillest_window(markers_mm, rate_hz, n_frames)
+    window = stillest_window(needed_mm, rate_hz, n_frames)
     if window is None or (best is not None and best.window.max_speed_mm_s <= window.max_speed_mm_s):
         return best
     a = window.first_frame
-    return StillPosture(path, window, rate_hz, markers_mm[a:a + n_frames].copy(), names)
+    return StillPosture(path, window, rate_hz, kept_mm[a:a + n_frames].copy(), names)
 
 
 def check_still(subject: int, found: StillPosture | None, mset: MarkerSet, posture: PostureConfig) -> StillPosture:
@@ -273,8 +279,8 @@ def check_still(subject: int, found: StillPosture | None, mset: MarkerSet, postu
     if found is None:
         raise DataError(
             f"subject {subject}: no trial has {posture.window_s:g} s in which every marker of "
-            f"{list(window_labels(mset))} is visible (the still posture {mset.source} has no files.static for); "
-            "shorten dataset.posture.window_s or give static trials (files.static)")
+            f"{list(window_labels(mset))} is visible, for the still posture of the cluster model ({mset.source} has "
+            "no files.static); shorten dataset.posture.window_s or give static trials (files.static)")
     if posture_from_trials(mset) and found.window.max_speed_mm_s > posture.max_speed_mm_s:
         raise DataError(
             f"subject {subject}: no still window for the cluster model ({mset.source} has no files.static): the "

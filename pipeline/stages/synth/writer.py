@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -259,8 +260,11 @@ def _project_frame(trial: RecordedTrial, rotation: np.ndarray) -> RecordedTrial:
 
 
 def _mean_posture(markers_mm: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Each marker's mean position (3,) over a posture's frames (n, len(names), 3), occluded samples left out."""
-    return {n: np.nanmean(markers_mm[:, i], axis=0) for i, n in enumerate(names)}
+    """Each marker's mean position (3,) over a posture's frames (n, len(names), 3), occluded samples left out
+    (NaN for a marker never seen: the lab-axis check then names the trunk markers)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "mean of empty slice" for a marker never seen
+        return {n: np.nanmean(markers_mm[:, i], axis=0) for i, n in enumerate(names)}
 
 
 def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
@@ -290,6 +294,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     tasks = task_ids(cfg.dataset.tasks)
     names, static_names = mset.trial_markers, mset.static_markers
     window_names = importer.window_labels(mset)
+    # What a window keeps: a static trial's markers where it stands in for one, else the trunk's for the check.
+    kept_names = static_names if importer.posture_from_trials(mset) else mset.trunk_markers
     tilts: dict[int, float] = {}
     statics: dict[int, RecordedTrial] = {}
     for s, path in selection.statics.items():
@@ -313,7 +319,7 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
             rates_hz.add(trial.rate_hz)
             if s in windows:
                 windows[s] = importer.still_posture(windows[s], path, trial.rate_hz, trial.select(window_names),
-                                                    window_names, posture)
+                                                    trial.select(kept_names), kept_names, posture)
                 if not importer.posture_from_trials(mset) and s not in trunk_means:
                     trunk_means[s] = (path, _mean_posture(trial.select(mset.trunk_markers), mset.trunk_markers))
             yield _recorded_table((s, t, r), trial, names)
@@ -333,7 +339,7 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
                  still[s].path.relative_to(folder), still[s].window.first_frame,
                  still[s].window.first_frame + still[s].window.n_frames - 1,
                  still[s].window.n_frames / still[s].rate_hz, still[s].window.max_speed_mm_s)
-        tilts[s] = importer.check_lab_axes(s, still[s].path, _mean_posture(still[s].markers_mm, window_names), mset,
+        tilts[s] = importer.check_lab_axes(s, still[s].path, _mean_posture(still[s].markers_mm, kept_names), mset,
                                            posture)
     if still:
         extra["still_windows"] = {str(s): w.record(folder) for s, w in still.items()}

@@ -169,3 +169,17 @@ def test_without_static_trials_the_trials_must_hold_the_landmarks(tmp_path: Path
         importer.check_labels(selection, mine)
     _recording(folder / "ADL001DR1.c3d", UE_ADL.static_markers)
     importer.check_labels(selection, mine)
+
+
+def test_no_window_of_visible_markers_names_the_subject_and_the_key(tmp_path: Path) -> None:
+    from pipeline.config.dataset import PostureConfig
+
+    doc = yaml.safe_load((MARKERSET_DIR / "ue_adl.yaml").read_text())
+    del doc["files"]["static"]
+    path = tmp_path / "no_static.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(DataError, match=r"subject 3: no trial has 1 s in which every marker of \['RUAR1', .*'RHAN4', "
+                                        r"'STRN', .*'RSPU'\] is visible, for the still posture of the cluster "
+                                        r"model \(.*no_static.yaml has no files.static\); shorten "
+                                        r"dataset.posture.window_s or give static trials"):
+        importer.check_still(3, None, load_markerset(path), PostureConfig())

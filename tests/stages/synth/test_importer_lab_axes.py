@@ -21,11 +21,11 @@ from pipeline.core.markers.lab_axes import lab_rotation, sternum_acromions_long_
 from pipeline.core.markers.markerset import MARKERSET_DIR
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, RigidSupportMarkerModel
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
-from pipeline.core.vocabulary.errors import DataError
+from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth.formats import write_c3d
 from testkit.arm_synthetic import make_trial, subject_params
 from testkit.cluster_lab import LEFT_ACROMION_MM, RIGHT_ACROMION_MM, STERNUM_MM, markerset_doc, write_cluster_lab
-from testkit.pipeline_helpers import data_overrides, run_stage
+from testkit.pipeline_helpers import check_start_up, data_overrides, run_stage
 
 COLUMNS = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
 SELECTION = ["dataset.source=recorded", "dataset.subjects=[1]", "dataset.tasks=[9,12]", "dataset.reps=1",
@@ -129,7 +129,7 @@ def test_without_static_trials_the_stillest_window_builds_the_model(imported: di
 
 
 def test_no_still_window_names_the_subject_and_the_key(tmp_path: Path) -> None:
-    folder = write_cluster_lab(tmp_path / "files", static=False, n_rest=20)  # moving from the first second
+    folder = write_cluster_lab(tmp_path / "files", static=False, n_rest=30)  # moving from the first second
     markerset = tmp_path / "lab.yaml"
     markerset.write_text(yaml.safe_dump(markerset_doc(static=False)))
     with pytest.raises(DataError, match=r"subject 1: no still window for the cluster model \(.*lab\.yaml has no "
@@ -138,7 +138,7 @@ def test_no_still_window_names_the_subject_and_the_key(tmp_path: Path) -> None:
                                         r"dataset.posture.max_speed_mm_s=50; raise dataset.posture.max_speed_mm_s"):
         run_stage("synth", _overrides(tmp_path, "moving", folder, markerset), tmp_path / "run")
     # A shorter window fits in the still start.
-    run_stage("synth", _overrides(tmp_path, "moving", folder, markerset, "dataset.posture.window_s=0.15"),
+    run_stage("synth", _overrides(tmp_path, "moving", folder, markerset, "dataset.posture.window_s=0.25"),
               tmp_path / "run2")
 
 
@@ -174,3 +174,13 @@ def test_a_chest_plate_is_checked_too(tmp_path: Path, gappy_plate: bool) -> None
     manifest = read_manifest(ctx.raw_dir)
     assert manifest["lab"]["trunk_tilt_deg"]["1"] < 10.0
     assert ("still_windows" in manifest) != gappy_plate and not (ctx.raw_dir / "static.parquet").exists()
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("max_tilt_deg", 90, r"dataset.posture.max_tilt_deg must be in \(0, 90\) deg"),
+    ("window_s", 0.1, r"dataset.posture.window_s must be >= 0.2 s"),
+    ("max_speed_mm_s", 0, r"dataset.posture.max_speed_mm_s must be > 0"),
+])
+def test_posture_keys_are_checked_at_start_up(tmp_path: Path, key: str, value: float, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        check_start_up("synth", [*data_overrides(tmp_path), f"dataset.posture.{key}={value}"])
