@@ -1,13 +1,13 @@
 # The paper's Phase Space marker set, as the synthetic dataset has it (pipeline/core/markers/models.py):
 # rigid supports of 6 + 6 + 4 markers on the upper arm, forearm and hand, and a 4-marker chest
-# plate. Its file naming is that of the synthetic dataset's C3D export (synth.export=c3d):
-# S<subject>/S<subject>_T<paper task>_R<rep>.c3d. Every key is described in
+# plate. Its file naming is that of the synthetic dataset's C3D or TRC export (synth.export=c3d or
+# trc): S<subject>/S<subject>_T<paper task>_R<rep>.c3d (.trc). Every key is described in
 # pipeline/core/markers/markerset.py and in README.md ("Bringing a lab's data").
 name: phase_space
 description: Phase Space rigid supports (paper) and chest plate; the synthetic dataset's C3D export
 
 files:
-  trial: '^S(?P<subject>\d+)_T(?P<task>\d+)_R(?P<rep>\d+)\.(c3d|csv)$'
+  trial: '^S(?P<subject>\d+)_T(?P<task>\d+)_R(?P<rep>\d+)\.(c3d|trc|csv)$'
   # no static trial: the supports' layouts are known and calibration (eq. 1-2) starts from
   # model.nominal, as in the paper
 

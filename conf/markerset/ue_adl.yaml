@@ -6,8 +6,8 @@ description: UE-ADL database (Vicon), right arm, skin-marker clusters, sternum a
 
 files:                    # matched against each file's name (folders under dataset.recorded_dir are searched)
   # ADL<participant><task><side><trial>.csv, e.g. ADL001DR1.csv = participant 1, drinking, right, trial 1
-  trial: '^ADL(?P<subject>\d{3})(?P<task>[ACDF])(?P<side>[LR])(?P<rep>\d+)\.(csv|c3d)$'
-  static: '^ADL(?P<subject>\d{3})_static\.(csv|c3d)$'   # the static trial, with the landmarks
+  trial: '^ADL(?P<subject>\d{3})(?P<task>[ACDF])(?P<side>[LR])(?P<rep>\d+)\.(csv|c3d|trc)$'
+  static: '^ADL(?P<subject>\d{3})_static\.(csv|c3d|trc)$'   # the static trial, with the landmarks
   keep: {side: R}         # right-arm trials only (the left-arm files are skipped)
   ignore:                 # files that are not recordings
     - 'angles\.csv$'      # the database's own joint angles (ADLnnnXYkangles.csv)

@@ -13,6 +13,7 @@ class ExportFormat(StrEnum):
 
     none = "none"  # no export
     c3d = "c3d"  # one C3D file per trial in data/raw/<name>/<key>/c3d/ (read back with dataset.markerset=phase_space)
+    trc = "trc"  # one OpenSim TRC file per trial in data/raw/<name>/<key>/trc/ (read back the same way)
 
 
 @dataclass
@@ -101,7 +102,7 @@ class SynthConfig:
     subjects: SubjectsConfig = field(default_factory=SubjectsConfig)
     trunk: TrunkConfig = field(default_factory=TrunkConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
-    # none | c3d: also write every trial as a C3D file (data/raw/<name>/<key>/c3d/)
+    # none | c3d | trc: also write every trial as a C3D or TRC file (data/raw/<name>/<key>/c3d/ or trc/)
     export: ExportFormat = ExportFormat.none
 
     def __post_init__(self) -> None:

@@ -23,7 +23,8 @@ Layout of a keyed folder, written by the synth stage (or the recorded-data impor
 
 * ``output.json``: what made it (key, settings, format version, code), written
   last (a complete keyed folder, :data:`pipeline.core.runs.store.OUTPUT_FILE`);
-* ``c3d/`` (``synth.export=c3d``): the trials as C3D files, added beside the data.
+* ``c3d/``, ``trc/`` (``synth.export=c3d``, ``trc``): the trials as C3D or TRC
+  files, added beside the data.
 
 The dataset's own ``manifest.json`` is its manifest (format :data:`FORMAT`,
 trial and frame counts, the settings that made it).

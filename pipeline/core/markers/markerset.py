@@ -15,7 +15,7 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     ``group: value`` that a trial's other named groups must have (e.g.
     ``side: R``: the other side's files are skipped, not errors);
     ``ignore`` expressions of file names that are not recordings (e.g. a
-    database's angle files). Every ``.c3d`` / ``.csv`` file under
+    database's angle files). Every ``.c3d`` / ``.trc`` / ``.csv`` file under
     ``dataset.recorded_dir`` (searched recursively) must match one of them.
 ``tasks``
     The task map: recorded task label (the ``task`` group's text) -> paper
@@ -81,7 +81,7 @@ from pipeline.core.vocabulary.types import FloatArray
 #: Where ``dataset.markerset=<name>`` looks for ``<name>.yaml``.
 MARKERSET_DIR = Path(__file__).resolve().parents[3] / "conf" / "markerset"
 #: Extensions of the files the importer considers recordings (the readers' formats).
-RECORDING_SUFFIXES = (".csv", ".c3d")
+RECORDING_SUFFIXES = (".csv", ".c3d", ".trc")
 #: The landmark roles a cluster model needs (static trial), in this order.
 LANDMARK_ROLES = ("greater_tubercle", "lateral_epicondyle", "medial_epicondyle", "radial_styloid", "ulnar_styloid")
 TOP_KEYS = ("name", "description", "files", "tasks", "trunk", "segments", "extra_markers", "landmarks", "model")

@@ -2,7 +2,7 @@
 
 :func:`read_recording` tells the format from the file's content, not its name,
 and returns a :class:`RecordedTrial` (lab frame, mm, NaN where a marker is
-missing). Three formats:
+missing). Four formats:
 
 **C3D** (bytes 1-2: the parameter block pointer, then ``0x50``). Points
 (x, y, z, residual word per point and frame); rate ``POINT:RATE``; labels
@@ -29,6 +29,33 @@ line 4 ``Frame,Sub Frame,X,Y,Z,...``, line 5 units, data from line 6, an empty
 cell for an occluded sample. The data end at the first empty line (a Vicon
 export may hold further sections after it).
 
+**OpenSim TRC** (line 1 starts with ``PathFileType``), tab-separated::
+
+    PathFileType    4   (X/Y/Z) trial.trc
+    DataRate    CameraRate  NumFrames   NumMarkers  Units   OrigDataRate    OrigDataStartFrame  OrigNumFrames
+    150.00  150.00  900 12  mm  150.00  1   900
+    Frame#  Time    RSHO            RELB            ...
+                    X1  Y1  Z1  X2  Y2  Z2  ...
+
+    1   0.000   127.093 -276.935    354.728 ...
+
+Line 2 holds keywords and line 3 their values (matched by name; ``DataRate``,
+``NumMarkers`` and ``Units`` are required, every pair is kept in
+:attr:`RecordedTrial.header`, e.g. ``OrigDataStartFrame``). The rate is
+``DataRate`` and a frame's time is its index over that rate: the ``Time``
+column, often printed to 3 decimals, is only checked against it (within
+5 ms plus 1 % of the elapsed time). ``Units`` ``mm`` or ``m`` (converted to
+mm). Line 4 names ``NumMarkers`` markers after ``Frame#`` and ``Time`` (each
+name is usually followed by two empty cells, which are skipped), line 5
+reads ``X1 Y1 Z1 X2 ...``, then, after any empty lines, one row per frame:
+``Frame#`` (consecutive integers), ``Time``, three coordinates per marker. An
+empty cell (or ``nan``) is a missing sample, and so is every marker after
+the end of a row cut short (writers drop a row's trailing empty cells); a
+marker sample with any coordinate missing is missing whole. Cells beyond a
+row's ``2 + 3 NumMarkers`` must be empty (some writers end each line with a
+tab). The data end at the first empty line, and their row count must equal
+``NumFrames`` where the header gives it.
+
 **Wide CSV** (this project's plain format), one header line then one line per
 frame, no quoting::
 
@@ -46,8 +73,16 @@ Bad input is a :class:`~pipeline.core.vocabulary.errors.DataError` naming the fi
 the line or frame):
 
 - a CSV line with fewer or more cells than its header announces (a short row);
-- a CSV whose last line has no line break: the file was cut in the middle of a
-  line (a cut exactly at a line break cannot be told from a shorter recording);
+  a TRC row with more (non-empty) cells than ``2 + 3 NumMarkers``;
+- a CSV or TRC whose last line has no line break: the file was cut in the
+  middle of a line (a cut exactly at a line break cannot be told from a
+  shorter recording);
+- a TRC header without ``DataRate``, ``NumMarkers`` or ``Units``, with as many
+  values as keys, with a rate that is not positive, units other than ``mm`` or
+  ``m``, a marker-name line whose count disagrees with ``NumMarkers``, an
+  ``X1 Y1 Z1 ...`` line that does not follow it, a row count other than
+  ``NumFrames``, a ``Time`` column that disagrees with ``DataRate``, or a cell
+  that is not a number (line and column named);
 - a C3D with no points (or no frames), an unknown unit, a rate that is not
   positive;
 - duplicate marker labels (listed), empty labels, and, in
@@ -63,9 +98,10 @@ the line or frame):
 
 from __future__ import annotations
 
+import csv
 import io
 from collections import Counter, defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +119,15 @@ UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 C3D_MAGIC = 0x50
 WIDE_HEADER = ("frame", "time_s")
 AXES = ("x", "y", "z")
+#: TRC ``Units`` -> mm per unit.
+TRC_UNITS_MM = {"mm": 1.0, "m": 1000.0}
+#: The first word of a TRC file, its header line count (before any empty lines and the data) and required keys.
+TRC_MAGIC = "PathFileType"
+TRC_HEADER_LINES = 5
+TRC_REQUIRED_KEYS = ("DataRate", "NumMarkers", "Units")
+#: Tolerance of the TRC ``Time`` check: printed to 3 (or 2) decimals, so a few ms plus a share of the elapsed time.
+TRC_TIME_SLACK_S = 0.005
+TRC_TIME_SLACK_SHARE = 0.01
 
 
 @dataclass(frozen=True)
@@ -99,12 +144,17 @@ class RecordedTrial:
         Positions in mm, NaN where missing.
     marker_names : tuple of str
         ``n_markers`` distinct names, in the file's order.
+    header : dict of str to str
+        The file's own header values by key, as written (a TRC's line 2 keys
+        and line 3 values: ``DataRate``, ..., ``OrigDataStartFrame``); empty
+        for the other formats.
     """
 
     path: Path
     rate_hz: float
     markers_mm: FloatArray
     marker_names: tuple[str, ...]
+    header: dict[str, str] = field(default_factory=dict)
 
     def select(self, names: tuple[str, ...]) -> FloatArray:
         """The markers ``names`` in that order, shape (n_frames, len(names), 3), mm.
@@ -122,7 +172,7 @@ class RecordedTrial:
 
 
 def detect_format(path: Path) -> str:
-    """``"c3d"``, ``"vicon_csv"`` or ``"wide_csv"``, from the first bytes of ``path``."""
+    """``"c3d"``, ``"trc"``, ``"vicon_csv"`` or ``"wide_csv"``, from the first bytes of ``path``."""
     try:
         with open(path, "rb") as f:
             head = f.read(512)
@@ -130,19 +180,22 @@ def detect_format(path: Path) -> str:
         raise DataError(f"cannot read {path}: {exc}") from exc
     if len(head) >= 2 and head[1] == C3D_MAGIC and head[0] >= 2:
         return "c3d"
-    first = head.decode("utf-8-sig", errors="replace").split("\n", 1)[0].strip().split(",")
+    line1 = head.decode("utf-8-sig", errors="replace").split("\n", 1)[0]
+    if line1.split()[:1] == [TRC_MAGIC]:
+        return "trc"
+    first = line1.strip().split(",")
     if first[0].strip() == "Trajectories":
         return "vicon_csv"
     if tuple(c.strip() for c in first[:2]) == WIDE_HEADER:
         return "wide_csv"
     raise DataError(
-        f"{path}: not a recording this pipeline reads (a C3D file, a Vicon 'Trajectories' CSV or a wide CSV "
-        f"with header 'frame,time_s,<marker>_x_mm,...'); line 1 reads {first[0][:40]!r}"
+        f"{path}: not a recording this pipeline reads (a C3D file, an OpenSim TRC file, a Vicon 'Trajectories' CSV "
+        f"or a wide CSV with header 'frame,time_s,<marker>_x_mm,...'); line 1 reads {first[0][:40]!r}"
     )
 
 
 def read_recording(path: Path) -> RecordedTrial:
-    """Read a C3D, Vicon Trajectories CSV or wide CSV trial (format from the content; module docstring)."""
+    """Read a C3D, OpenSim TRC, Vicon Trajectories CSV or wide CSV trial (format from the content; module docstring)."""
     path = Path(path)
     return READERS[detect_format(path)](path)
 
@@ -309,6 +362,229 @@ def read_wide_csv(path: Path) -> RecordedTrial:
     markers = data[:, 2:].reshape(len(data), len(names_t), 3)
     _check_scale(path, markers, "mm")
     return RecordedTrial(path=path, rate_hz=round(1.0 / step, 3), markers_mm=markers, marker_names=names_t)
+
+
+@dataclass(frozen=True)
+class _TrcHeader:
+    """What a TRC's five header lines say (module docstring)."""
+
+    values: dict[str, str]
+    rate_hz: float
+    units: str
+    names: tuple[str, ...]
+    n_frames: int | None
+
+
+def _trc_count(path: Path, values: dict[str, str], key: str) -> int:
+    text = values[key]
+    try:
+        count = int(text)
+    except ValueError:
+        raise DataError(f"{path}: line 3: {key} {text!r} is not a whole number") from None
+    if count < 0:
+        raise DataError(f"{path}: line 3: {key} {count} is negative")
+    return count
+
+
+def _trc_header(path: Path, lines: list[str]) -> _TrcHeader:
+    """Parse and check a TRC's first :data:`TRC_HEADER_LINES` lines (module docstring)."""
+    lines = [line.rstrip("\r\n") for line in lines[:TRC_HEADER_LINES]]
+    if len(lines) < TRC_HEADER_LINES:
+        raise DataError(f"{path}: {len(lines)} line(s): a TRC file has {TRC_HEADER_LINES} header lines (PathFileType, "
+                        "the keywords, their values, the marker names, X1/Y1/Z1...) before its data")
+    if lines[0].split()[:1] != [TRC_MAGIC]:
+        raise DataError(f"{path}: line 1 should start with {TRC_MAGIC!r}, got {lines[0][:40]!r}")
+    keys, values = lines[1].split(), lines[2].split()
+    if len(values) != len(keys):
+        raise DataError(f"{path}: line 3 has {len(values)} value(s) for the {len(keys)} keyword(s) of line 2 "
+                        f"({' '.join(keys)[:120]})")
+    header = dict(zip(keys, values, strict=True))
+    for key in TRC_REQUIRED_KEYS:
+        if key not in header:
+            raise DataError(f"{path}: line 2 has no {key} keyword (it reads {' '.join(keys)[:120]!r}); "
+                            f"a TRC header names {', '.join(TRC_REQUIRED_KEYS)}")
+    try:
+        rate = float(header["DataRate"])
+    except ValueError:
+        rate = float("nan")
+    if not 0 < rate < float("inf"):
+        raise DataError(f"{path}: line 3: DataRate {header['DataRate']!r} is not a positive frame rate (Hz)")
+    units = header["Units"]
+    if units.lower() not in TRC_UNITS_MM:
+        raise DataError(f"{path}: line 3: Units {units!r} is not one of {sorted(TRC_UNITS_MM)}")
+    n_markers = _trc_count(path, header, "NumMarkers")
+    n_frames = _trc_count(path, header, "NumFrames") if "NumFrames" in header else None
+    cells = [c.strip() for c in lines[3].split("\t")]
+    if cells[:2] != ["Frame#", "Time"]:
+        raise DataError(f"{path}: line 4 should start with 'Frame#<tab>Time' then the marker names, "
+                        f"got {lines[3][:40]!r}")
+    names = [c for c in cells[2:] if c]
+    if len(names) != n_markers:
+        raise DataError(f"{path}: line 4 names {len(names)} marker(s), but line 3 says NumMarkers {n_markers}")
+    names_t = _check_names(path, names)
+    got = [c.upper() for c in lines[4].split("\t") if c.strip()]
+    want = [f"{a.upper()}{i}" for i in range(1, n_markers + 1) for a in AXES]
+    if got != want:
+        at = next((k for k, (g, w) in enumerate(zip(got, want, strict=False)) if g != w), min(len(got), len(want)))
+        found = repr(got[at]) if at < len(got) else "nothing"
+        expected = repr(want[at]) if at < len(want) else "nothing more"
+        raise DataError(f"{path}: line 5 should read X1 Y1 Z1 ... Z{n_markers} (three per marker of line 4): "
+                        f"its label {at + 1} is {found}, expected {expected}")
+    return _TrcHeader(values=header, rate_hz=rate, units=units.lower(), names=names_t, n_frames=n_frames)
+
+
+def _trc_header_end(path: Path, raw: bytes) -> int:
+    """The offset of the line after the header (the first :data:`TRC_HEADER_LINES` lines) in ``raw``."""
+    at = 0
+    for _ in range(TRC_HEADER_LINES):
+        end = raw.find(b"\n", at)
+        if end < 0:
+            return len(raw)
+        at = end + 1
+    return at
+
+
+def _trc_lines(path: Path, buf: np.ndarray, first_line: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """Line boundaries of the data part ``buf`` (bytes after the header) and the data block's lines.
+
+    Returns the start and end offsets of every line (the end at its
+    ``\\n``), each line's tab count, and the indices of the block's first
+    line (after any empty lines) and of the line after its last (the next
+    empty line, or the end). ``first_line`` is the file line number of
+    ``buf``'s first line minus 1.
+    """
+    ends = np.flatnonzero(buf == ord("\n"))
+    tail = buf[ends[-1] + 1 :] if ends.size else buf
+    if tail.size and np.isin(tail, np.frombuffer(b" \t\r", np.uint8), invert=True).any():
+        raise DataError(f"{path}: line {first_line + ends.size + 1} has no line break: the file ends in the "
+                        "middle of a line (truncated?)")
+    starts = np.r_[0, ends[:-1] + 1] if ends.size else ends
+    tabs = np.flatnonzero(buf == ord("\t"))
+    n_tabs = np.searchsorted(tabs, ends) - np.searchsorted(tabs, starts)
+    length = ends - starts - ((ends > starts) & (buf[np.maximum(ends - 1, 0)] == ord("\r")))
+    blank = length == n_tabs  # nothing but tabs
+    filled = np.flatnonzero(~blank)
+    if not filled.size:
+        raise DataError(f"{path}: no data line (from line {first_line + 1})")
+    first = int(filled[0])
+    gaps = np.flatnonzero(blank[first:])
+    end = first + int(gaps[0]) if gaps.size else len(ends)
+    for k in filled[filled > end]:  # after the block: nothing, or another section (not more frames)
+        cell = bytes(buf[starts[k] : ends[k]]).split(b"\t", 1)[0].strip()
+        try:
+            float(cell)
+        except ValueError:
+            break
+        raise DataError(f"{path}: empty line {first_line + end + 1} inside the data "
+                        f"(frames follow on line {first_line + int(k) + 1})")
+    return starts, ends, n_tabs, first, end
+
+
+def _trc_cell_error(path: Path, table: pd.DataFrame, lines: np.ndarray, columns: list[str]) -> DataError:
+    """The first cell of ``table`` (parsed as text) that is not a number, named by line and column."""
+    for c in range(min(table.shape[1], len(columns))):
+        text = table[c]
+        bad = (pd.to_numeric(text, errors="coerce").isna() & text.notna()).to_numpy()
+        if bad.any():
+            r = int(np.argmax(bad))
+            return DataError(f"{path}: line {lines[r]}, column {c + 1} ({columns[c]}): {text.iloc[r]!r} "
+                             "is not a number")
+    return DataError(f"{path}: unreadable data from line {lines[0]}")
+
+
+def read_trc(path: Path) -> RecordedTrial:
+    """Read an OpenSim TRC marker file (module docstring): rate from ``DataRate``, positions in mm."""
+    path = Path(path)
+    raw = _read_bytes(path).removeprefix(b"\xef\xbb\xbf")
+    start = _trc_header_end(path, raw)
+    try:
+        head = raw[:start].decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise DataError(f"cannot read {path}: {exc}") from exc
+    header = _trc_header(path, head)
+    n_markers = len(header.names)
+    n_cells = 2 + 3 * n_markers
+    buf = np.frombuffer(raw, np.uint8, offset=start)
+    starts, ends, n_tabs, first, end = _trc_lines(path, buf, TRC_HEADER_LINES)
+    lines = np.arange(first, end) + TRC_HEADER_LINES + 1  # file line number of each row
+    cells = n_tabs[first:end] + 1
+    width = max(int(cells.max()), n_cells)
+    block = io.BytesIO(raw[start + starts[first] : start + ends[end - 1] + 1])
+    options: dict[str, Any] = {"sep": "\t", "header": None, "names": range(width), "quoting": csv.QUOTE_NONE}
+    try:
+        data = pd.read_csv(block, dtype=np.float64, **options).to_numpy()
+    except (ValueError, pd.errors.ParserError):
+        block.seek(0)
+        columns = ["Frame#", "Time"] + [f"{n} {a.upper()}" for n in header.names for a in AXES]
+        raise _trc_cell_error(path, pd.read_csv(block, dtype=str, **options), lines, columns) from None
+    extra = np.flatnonzero(~np.isnan(data[:, n_cells:]).all(axis=1))
+    if extra.size:
+        r = int(extra[0])
+        raise DataError(f"{path}: line {lines[r]} has {cells[r]} cells, expected {n_cells} "
+                        f"(Frame#, Time and 3 per marker of line 4)")
+    if header.n_frames is not None and header.n_frames != len(data):
+        raise DataError(f"{path}: line 3 says NumFrames {header.n_frames}, but the data hold {len(data)} frame(s) "
+                        f"(lines {lines[0]}-{lines[-1]})")
+    frames = data[:, 0]
+    off = np.flatnonzero(np.diff(frames) != 1)
+    if off.size or np.isnan(frames[0]):
+        r = int(off[0]) + 1 if off.size else 0
+        raise DataError(f"{path}: Frame# numbers are not consecutive (line {lines[r]})")
+    _check_trc_time(path, data[:, 1], header.rate_hz, lines)
+    markers = data[:, 2:n_cells].reshape(len(data), n_markers, 3) * TRC_UNITS_MM[header.units]
+    markers[np.isnan(markers).any(axis=2)] = np.nan
+    _check_scale(path, markers, header.units)
+    return RecordedTrial(path=path, rate_hz=header.rate_hz, markers_mm=markers, marker_names=header.names,
+                         header=header.values)
+
+
+def _check_trc_time(path: Path, time_s: np.ndarray, rate_hz: float, lines: np.ndarray) -> None:
+    """The ``Time`` column must follow ``DataRate`` (module docstring); empty times are not checked."""
+    shown = np.flatnonzero(~np.isnan(time_s))
+    if shown.size < 2:
+        return
+    elapsed = (shown - shown[0]) / rate_hz
+    drift = np.abs(time_s[shown] - time_s[shown[0]] - elapsed)
+    off = np.flatnonzero(drift > TRC_TIME_SLACK_S + TRC_TIME_SLACK_SHARE * elapsed)
+    if off.size:
+        r = int(shown[off[0]])
+        raise DataError(f"{path}: line {lines[r]}: Time {time_s[r]:.6g} s, but at DataRate {rate_hz:g} Hz (line 3) "
+                        f"that frame is at {time_s[shown[0]] + elapsed[off[0]]:.6g} s: DataRate or the Time column "
+                        "is wrong")
+
+
+def write_trc(path: Path, rate_hz: float, marker_names: tuple[str, ...], markers_mm: FloatArray,
+              units: str = "mm", time_decimals: int = 6) -> None:
+    """Write markers as an OpenSim TRC file (the synthetic export, tests, benchmarks); NaN samples as empty cells.
+
+    Coordinates are printed to 9 significant digits, which gives back every
+    float32 value exactly; ``OrigDataStartFrame`` is 1 and the frames are
+    numbered from 1.
+
+    Parameters
+    ----------
+    markers_mm : array, shape (n_frames, n_markers, 3)
+        Positions in mm (NaN where missing); stored in ``units`` (``mm`` or ``m``).
+    time_decimals : int
+        Decimals of the ``Time`` column (which readers should not use).
+    """
+    n_frames, n_markers, _ = markers_mm.shape
+    rate = repr(float(rate_hz))
+    head = [
+        f"{TRC_MAGIC}\t4\t(X/Y/Z)\t{Path(path).name}",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+        "\t".join([rate, rate, str(n_frames), str(n_markers), units, rate, "1", str(n_frames)]),
+        "\t".join(["Frame#", "Time", *(cell for n in marker_names for cell in (n, "", ""))]),
+        "\t".join(["", "", *(f"{a.upper()}{i}" for i in range(1, n_markers + 1) for a in AXES)]),
+        "",
+    ]
+    frame = pd.DataFrame(np.asarray(markers_mm, dtype=np.float64).reshape(n_frames, -1) / TRC_UNITS_MM[units])
+    frame.insert(0, "time", np.char.mod(f"%.{time_decimals}f", np.arange(n_frames) / rate_hz))
+    frame.insert(0, "frame", np.arange(1, n_frames + 1))
+    body = frame.to_csv(sep="\t", header=False, index=False, float_format="%.9g", na_rep="", lineterminator="\n")
+    with open(path, "w", encoding="utf-8", newline="") as f:
+        f.write("\n".join(head) + "\n" + body)
 
 
 def _c3d_labels(path: Path, point: dict[str, Any], n_points: int) -> list[str]:
@@ -522,9 +798,11 @@ def read_labels(path: Path) -> tuple[str, ...]:
         return _c3d_labels_only(path)
     try:
         with open(path, encoding="utf-8-sig", newline="") as f:
-            head = [f.readline() for _ in range(3)]
+            head = [f.readline() for _ in range(TRC_HEADER_LINES if fmt == "trc" else 3)]
     except (OSError, UnicodeDecodeError) as exc:
         raise DataError(f"cannot read {path}: {exc}") from exc
+    if fmt == "trc":
+        return _trc_header(path, [line for line in head if line]).names
     if fmt == "vicon_csv":
         return _vicon_names(path, head[2].rstrip("\r\n"))
     return _wide_names(path, [c.strip() for c in head[0].rstrip("\r\n").split(",")])
@@ -557,4 +835,4 @@ def write_c3d(path: Path, rate_hz: float, marker_names: tuple[str, ...], markers
     c3d.write(str(path))
 
 
-READERS = {"c3d": read_c3d, "vicon_csv": read_vicon_trajectories, "wide_csv": read_wide_csv}
+READERS = {"c3d": read_c3d, "trc": read_trc, "vicon_csv": read_vicon_trajectories, "wide_csv": read_wide_csv}

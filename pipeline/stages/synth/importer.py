@@ -4,12 +4,12 @@ The marker-set file (:mod:`pipeline.core.markers.markerset`, ``conf/markerset/*.
 says how a file name maps to a trial (``files.trial``, ``files.static``,
 ``files.keep``, ``files.ignore``) and which recorded task is which paper task
 (``tasks``). This module finds the files under the folder (searched
-recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
+recursively; every ``.csv`` / ``.c3d`` / ``.trc`` file is considered, whatever its case),
 checks the selection against them at start-up, and checks that every selected
 file holds the labels the marker set names. The format of each file comes from
 its content (:func:`~pipeline.stages.synth.formats.read_recording`), so a
-``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
-trial are an error naming both.
+``.c3d`` or a ``.trc`` may stand in for a ``.csv`` under the same name; two
+files for one trial are an error naming both.
 
 Errors, each naming the file(s) and the key at fault:
 

@@ -17,8 +17,8 @@ With ``dataset.source=recorded`` the stage imports recordings instead: the
 files of ``dataset.recorded_dir`` read as the marker-set file
 ``dataset.markerset`` describes (:mod:`pipeline.core.markers.markerset`,
 :mod:`pipeline.stages.synth.importer`; ``dataset=ue_adl`` sets all three for
-the shipped UE-ADL trials). ``synth.export=c3d`` also writes the dataset as
-C3D files. The motion model is in ``motion.py``, ``scripts.py``,
+the shipped UE-ADL trials). ``synth.export=c3d`` (``trc``) also writes the
+dataset as C3D (OpenSim TRC) files. The motion model is in ``motion.py``, ``scripts.py``,
 ``subjects.py``, ``measurement.py`` and ``generate.py``; writing in
 ``writer.py``; reading recordings in ``formats.py``; the Rerun recording
 in ``recording.py``.
@@ -51,10 +51,9 @@ from pipeline.stages.synth import recording as recording_module
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
 from pipeline.stages.synth.writer import (
-    EXPORT_DIR,
     EXPORT_RECORD,
     dataset_settings,
-    export_c3d,
+    export_recordings,
     json_roundtrip,
     recorded_selection,
     write_dataset,
@@ -116,21 +115,23 @@ def run(cfg: Config, ctx: RunContext) -> None:
 
 
 def finish(cfg: Config, ctx: RunContext) -> None:
-    """Once the dataset ``ctx.raw_dir`` is in place (written or reused): its C3D export and its Rerun recording.
+    """Once the dataset ``ctx.raw_dir`` is in place (written or reused): its export and its Rerun recording.
 
-    ``synth.export=c3d`` adds ``c3d/`` to the dataset's folder if it is not
-    there yet (not part of the key: the export is made from the dataset and
-    changes none of its files); runs exporting under one dataset name take
-    turns (its lock file, :func:`pipeline.core.artifacts.raw.dataset_lock`).
+    ``synth.export=c3d`` (``trc``) adds ``c3d/`` (``trc/``) to the dataset's
+    folder if it is not there yet (not part of the key: the export is made
+    from the dataset and changes none of its files); runs exporting under one
+    dataset name take turns (its lock file,
+    :func:`pipeline.core.artifacts.raw.dataset_lock`).
     """
-    if cfg.synth.export == ExportFormat.c3d and not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
+    fmt = str(cfg.synth.export)
+    if cfg.synth.export != ExportFormat.none and not (ctx.raw_dir / fmt / EXPORT_RECORD).exists():
         with exclusive_lock(dataset_lock(ctx.dataset_dir)):
-            if not (ctx.raw_dir / EXPORT_DIR / EXPORT_RECORD).exists():
+            if not (ctx.raw_dir / fmt / EXPORT_RECORD).exists():
                 start = time.perf_counter()
-                folder = export_c3d(ctx.raw_dir)
-                log.info("synth: exported the dataset as C3D to %s in %.1f s (import it with dataset.source=recorded "
-                         "dataset.markerset=phase_space dataset.recorded_dir=%s)", folder, time.perf_counter() - start,
-                         folder)
+                folder = export_recordings(ctx.raw_dir, fmt)
+                log.info("synth: exported the dataset as %s to %s in %.1f s (import it with dataset.source=recorded "
+                         "dataset.markerset=phase_space dataset.recorded_dir=%s)", fmt.upper(), folder,
+                         time.perf_counter() - start, folder)
     if not cfg.rerun.enabled:
         return
     # The recording depends only on the dataset, the rerun group and the code that draws it: kept beside the

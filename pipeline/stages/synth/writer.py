@@ -42,7 +42,7 @@ from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d
+from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d, write_trc
 from pipeline.stages.synth.library import (
     _generate,
     marker_model,
@@ -302,40 +302,46 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     return manifest
 
 
-#: The C3D export's folder in the raw dataset, its record, and the file name of a trial (the phase_space pattern).
-EXPORT_DIR = "c3d"
+#: An export's record in its folder (``<raw_dir>/<format>/``: ``c3d/``, ``trc/``).
 EXPORT_RECORD = "export.json"
+#: The writer of each export format (``synth.export``), ``(path, rate_hz, marker_names, markers_mm)``.
+EXPORT_WRITERS = {"c3d": write_c3d, "trc": write_trc}
 
 
-def export_name(subject: int, task: int, rep: int) -> str:
-    """``S<subject>/S<subject>_T<task>_R<rep>.c3d``, the naming ``conf/markerset/phase_space.yaml`` reads."""
-    return f"S{subject:02d}/S{subject:02d}_T{task:02d}_R{rep}.c3d"
+def export_name(subject: int, task: int, rep: int, fmt: str = "c3d") -> str:
+    """``S<subject>/S<subject>_T<task>_R<rep>.<fmt>``, the naming ``conf/markerset/phase_space.yaml`` reads."""
+    return f"S{subject:02d}/S{subject:02d}_T{task:02d}_R{rep}.{fmt}"
 
 
-def export_c3d(raw_dir: Path) -> Path:
-    """Write every trial of a raw dataset as one C3D file (``synth.export=c3d``), atomically; returns the folder.
+def export_recordings(raw_dir: Path, fmt: str) -> Path:
+    """Write every trial of a raw dataset as one ``fmt`` file (``synth.export=c3d`` or ``trc``), atomically.
 
-    The files go to ``<raw_dir>/c3d/`` as :func:`export_name` names them: the
-    lab-frame markers in mm (``POINT:UNITS`` ``mm``, ``POINT:RATE``,
-    ``POINT:LABELS``; an occluded sample has residual -1). The coordinates are
-    the dataset's own float32 values, which C3D stores exactly, so importing
-    the folder with ``dataset.markerset=phase_space`` gives back the same
-    ``markers.parquet`` content. No static trial is written: the Phase Space
-    marker model needs none (the supports' layouts are known and calibration
-    starts from the nominal parameters of the marker-set file).
+    The files go to ``<raw_dir>/<fmt>/`` as :func:`export_name` names them
+    (returned: that folder), the lab-frame markers in mm. C3D: ``POINT:UNITS``
+    ``mm``, ``POINT:RATE``, ``POINT:LABELS``, an occluded sample with
+    residual -1. TRC: ``Units`` ``mm``, ``DataRate``, the labels on line 4, an
+    occluded sample as empty cells. The coordinates are the dataset's own
+    float32 values, which C3D stores exactly and TRC prints to 9 significant
+    digits (enough to give every float32 back), so importing the folder with
+    ``dataset.markerset=phase_space`` gives back the same ``markers.parquet``
+    content. No static trial is written: the Phase Space marker model needs
+    none (the supports' layouts are known and calibration starts from the
+    nominal parameters of the marker-set file).
     """
+    write = EXPORT_WRITERS[fmt]
     manifest = read_manifest(raw_dir)
-    folder = raw_dir / EXPORT_DIR
+    folder = raw_dir / fmt
     rate_hz = float(manifest["rate_hz"])
     n_trials = 0
     with atomic_path(folder) as tmp:
         tmp.mkdir(parents=True)
         for subject in manifest["subjects"]:
             for trial in read_subject_trials(raw_dir, subject):
-                path = tmp / export_name(*trial.key)
+                path = tmp / export_name(*trial.key, fmt)
                 path.parent.mkdir(exist_ok=True)
-                write_c3d(path, rate_hz, trial.marker_names, trial.markers_mm)
+                write(path, rate_hz, trial.marker_names, trial.markers_mm)
                 n_trials += 1
-        write_json({"format": "pipeline-c3d-export/1", "dataset": manifest["name"], "markerset": "phase_space",
-                    "n_trials": n_trials, "rate_hz": rate_hz, "naming": export_name(1, 9, 1)}, tmp / EXPORT_RECORD)
+        write_json({"format": f"pipeline-{fmt}-export/1", "dataset": manifest["name"], "markerset": "phase_space",
+                    "n_trials": n_trials, "rate_hz": rate_hz, "naming": export_name(1, 9, 1, fmt)},
+                   tmp / EXPORT_RECORD)
     return folder
