@@ -1,8 +1,8 @@
-"""The synthetic dataset as C3D (synth.export=c3d), imported back through conf/markerset/phase_space.yaml.
+"""The synthetic dataset as C3D and as TRC (synth.export=c3d, trc), imported back through conf/markerset/phase_space.yaml.
 
-Importing the export with the Phase Space marker-set file must give the same
-joint angles as the synthetic path: the recorded path is then the synthetic
-path with its own reader, marker-set file and marker model.
+Importing either export with the Phase Space marker-set file must give the
+same joint angles as the synthetic path: the recorded path is then the
+synthetic path with its own reader, marker-set file and marker model.
 """
 
 from __future__ import annotations
@@ -16,34 +16,47 @@ import pytest
 
 from pipeline.core.artifacts.raw import read_manifest, read_subject_trials
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.stages.synth.formats import read_recording
 from testkit.pipeline_helpers import data_overrides, run_stage
 
 SELECTION = ["dataset.subjects=2", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off"]
+FORMATS = ("c3d", "trc")
+EXPORTED = ["S01/S01_T09_R1", "S01/S01_T12_R1", "S02/S02_T09_R1", "S02/S02_T12_R1"]
 
 
 @pytest.fixture(scope="module")
 def round_trip(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """Synth + calibrate + identify on a 2 x 2 x 1 synthetic dataset exported as C3D, then on its import."""
-    root = tmp_path_factory.mktemp("c3d-export")
-    synthetic = data_overrides(root, name="synthetic-c3d") + SELECTION + ["synth.export=c3d"]
+    """Synth + calibrate + identify on a 2 x 2 x 1 synthetic dataset exported as C3D and TRC, then on each import."""
+    root = tmp_path_factory.mktemp("export")
+    synthetic = data_overrides(root, name="synthetic-export") + SELECTION
     out: dict = {}
-    for stage in ("synth", "calibrate", "identify"):
+    for fmt in FORMATS:  # one dataset (the export is not part of its key), both exports added to its folder
+        _, out["synthetic"] = run_stage("synth", [*synthetic, f"synth.export={fmt}"], root / f"run-syn-synth-{fmt}")
+    for stage in ("calibrate", "identify"):
         _, out["synthetic"] = run_stage(stage, synthetic, root / f"run-syn-{stage}")
-    export = out["synthetic"].raw_dir / "c3d"
-    recorded = data_overrides(root, name="imported") + SELECTION + [
-        "dataset.source=recorded", "dataset.markerset=phase_space", f"dataset.recorded_dir={export}",
-    ]
-    for stage in ("synth", "calibrate", "identify"):
-        _, out["imported"] = run_stage(stage, recorded, root / f"run-rec-{stage}")
-    out["export"] = export
+    for fmt in FORMATS:
+        export = out["synthetic"].raw_dir / fmt
+        recorded = data_overrides(root, name=f"imported-{fmt}") + SELECTION + [
+            "dataset.source=recorded", "dataset.markerset=phase_space", f"dataset.recorded_dir={export}",
+        ]
+        for stage in ("synth", "calibrate", "identify"):
+            _, out[fmt] = run_stage(stage, recorded, root / f"run-rec-{fmt}-{stage}")
+        out[f"export-{fmt}"] = export
     return out
 
 
-def test_one_c3d_per_trial_in_mm_with_occlusions_invalid(round_trip: dict) -> None:
-    raw_dir, export = round_trip["synthetic"].raw_dir, round_trip["export"]
-    files = sorted(p.relative_to(export).as_posix() for p in export.rglob("*.c3d"))
-    assert files == ["S01/S01_T09_R1.c3d", "S01/S01_T12_R1.c3d", "S02/S02_T09_R1.c3d", "S02/S02_T12_R1.c3d"]
-    assert json.loads((export / "export.json").read_text())["n_trials"] == 4
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_one_file_per_trial_and_its_record(round_trip: dict, fmt: str) -> None:
+    export = round_trip[f"export-{fmt}"]
+    files = sorted(p.relative_to(export).as_posix() for p in export.rglob(f"*.{fmt}"))
+    assert files == [f"{name}.{fmt}" for name in EXPORTED]
+    record = json.loads((export / "export.json").read_text())
+    assert record["n_trials"] == 4 and record["format"] == f"pipeline-{fmt}-export/1"
+    assert record["naming"] == f"S01/S01_T09_R1.{fmt}"
+
+
+def test_c3d_in_mm_with_occlusions_invalid(round_trip: dict) -> None:
+    raw_dir, export = round_trip["synthetic"].raw_dir, round_trip["export-c3d"]
     trial = read_subject_trials(raw_dir, 2, [12])[0]
     c3d = ezc3d.c3d(str(export / "S02" / "S02_T12_R1.c3d"))
     point = c3d["parameters"]["POINT"]
@@ -57,8 +70,29 @@ def test_one_c3d_per_trial_in_mm_with_occlusions_invalid(round_trip: dict) -> No
     np.testing.assert_array_equal(xyz[~occluded], trial.markers_mm[~occluded])
 
 
-def test_the_import_holds_the_same_markers(round_trip: dict) -> None:
-    ours, theirs = round_trip["synthetic"].raw_dir, round_trip["imported"].raw_dir
+def test_trc_in_mm_with_occlusions_as_empty_cells(round_trip: dict) -> None:
+    raw_dir, export = round_trip["synthetic"].raw_dir, round_trip["export-trc"]
+    trial = read_subject_trials(raw_dir, 2, [12])[0]
+    path = export / "S02" / "S02_T12_R1.trc"
+    lines = path.read_text().split("\n")
+    header = dict(zip(lines[1].split("\t"), lines[2].split("\t"), strict=True))
+    assert header["Units"] == "mm" and float(header["DataRate"]) == 100.0
+    assert int(header["NumFrames"]) == trial.markers_mm.shape[0]
+    assert tuple(c for c in lines[3].split("\t")[2:] if c) == trial.marker_names
+    occluded = np.isnan(trial.markers_mm).any(axis=2)
+    assert occluded.any()
+    frame, marker = np.argwhere(occluded)[0]
+    cells = lines[6 + frame].split("\t")  # data from line 7
+    assert cells[2 + 3 * marker : 5 + 3 * marker] == ["", "", ""]
+    read = read_recording(path)
+    assert read.marker_names == trial.marker_names and read.rate_hz == 100.0
+    np.testing.assert_array_equal(np.isnan(read.markers_mm).any(axis=2), occluded)
+    np.testing.assert_array_equal(read.markers_mm[~occluded].astype(np.float32), trial.markers_mm[~occluded])
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_the_import_holds_the_same_markers(round_trip: dict, fmt: str) -> None:
+    ours, theirs = round_trip["synthetic"].raw_dir, round_trip[fmt].raw_dir
     manifest = read_manifest(theirs)
     assert manifest["source"] == "recorded" and manifest["marker_set"]["name"] == "phase_space"
     assert manifest["arm_markers"] == read_manifest(ours)["arm_markers"]
@@ -70,13 +104,14 @@ def test_the_import_holds_the_same_markers(round_trip: dict) -> None:
         np.testing.assert_array_equal(a[axis].to_numpy(zero_copy_only=False), b[axis].to_numpy(zero_copy_only=False))
 
 
-def test_imported_export_gives_the_synthetic_joints(round_trip: dict) -> None:
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_imported_export_gives_the_synthetic_joints(round_trip: dict, fmt: str) -> None:
     columns = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
     ours = pq.read_table(round_trip["synthetic"].stage_dir("identify") / "joints").to_pandas()[columns]
-    theirs = pq.read_table(round_trip["imported"].stage_dir("identify") / "joints").to_pandas()[columns]
+    theirs = pq.read_table(round_trip[fmt].stage_dir("identify") / "joints").to_pandas()[columns]
     assert len(ours) == len(theirs) > 0
     np.testing.assert_array_equal(ours[columns[:4]].to_numpy(), theirs[columns[:4]].to_numpy())
     assert np.abs(ours[list(JOINT_COLUMNS)].to_numpy() - theirs[list(JOINT_COLUMNS)].to_numpy()).max() <= 1e-9
     cal_ours = pq.read_table(round_trip["synthetic"].stage_dir("calibrate") / "calibration.parquet").to_pandas()
-    cal_theirs = pq.read_table(round_trip["imported"].stage_dir("calibrate") / "calibration.parquet").to_pandas()
+    cal_theirs = pq.read_table(round_trip[fmt].stage_dir("calibrate") / "calibration.parquet").to_pandas()
     np.testing.assert_allclose(cal_theirs.l_ua_mm, cal_ours.l_ua_mm, rtol=0, atol=1e-9)

@@ -23,6 +23,7 @@ from pipeline.stages.synth.formats import (
     read_labels,
     read_recording,
     write_c3d,
+    write_trc,
 )
 from testkit.pipeline_helpers import REPO, data_overrides, run_stage
 
@@ -291,6 +292,155 @@ def test_blank_line_inside_the_data_is_an_error(tmp_path: Path) -> None:
         read_recording(vicon)
 
 
+# --- OpenSim TRC -------------------------------------------------------------------------------------------
+
+
+def _trc_lines(path: Path) -> list[str]:
+    return path.read_text().split("\n")
+
+
+def _write_lines(path: Path, lines: list[str]) -> Path:
+    path.write_text("\n".join(lines))
+    return path
+
+
+@pytest.mark.parametrize("units", ["mm", "m"])
+def test_trc_round_trip_in_mm_or_m_gives_mm(tmp_path: Path, rng: np.random.Generator, units: str) -> None:
+    markers = _markers(rng).astype(np.float32).astype(np.float64)  # a dataset's values
+    markers[4, 1] = np.nan
+    path = tmp_path / "trial.trc"
+    write_trc(path, 150.0, NAMES, markers, units=units)
+    assert _trc_lines(path)[2].split("\t")[4] == units
+    trial = read_recording(path)
+    assert detect_format(path) == "trc" and read_labels(path) == NAMES
+    assert trial.rate_hz == 150.0 and trial.marker_names == NAMES
+    assert trial.header["Units"] == units and trial.header["OrigDataStartFrame"] == "1"
+    if units == "mm":  # nine significant digits give every float32 back
+        np.testing.assert_array_equal(trial.markers_mm.astype(np.float32), markers.astype(np.float32))
+    else:
+        np.testing.assert_allclose(trial.markers_mm, markers, rtol=1e-8, atol=0)
+    assert np.isnan(trial.markers_mm).any(axis=2).sum() == 1 and np.isnan(trial.markers_mm[4, 1]).all()
+
+
+def _opensim_trc(path: Path, rng: np.random.Generator, n_frames: int = 30, start: int = 37,
+                 rate: str = "150.00") -> np.ndarray:
+    """A TRC as OpenSim and many lab exporters write it: Time to 3 decimals, a tab ending every line,
+    an empty line before the data, CRLF line ends, frames numbered from ``start``."""
+    markers = _markers(rng, n_frames)
+    head = [
+        "PathFileType\t4\t(X/Y/Z)\tC:\\data\\P01\\reach_01.trc",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+        f"{rate}\t{rate}\t{n_frames}\t3\tmm\t{rate}\t{start}\t{n_frames + start}",
+        "Frame#\tTime\t" + "".join(f"{n}\t\t\t" for n in NAMES),
+        "\t\t" + "".join(f"X{i}\tY{i}\tZ{i}\t" for i in range(1, 4)),
+        "",
+    ]
+    rows = [f"{start + i}\t{i / float(rate):.3f}\t" + "".join(f"{v:.5f}\t" for v in frame.ravel())
+            for i, frame in enumerate(markers)]
+    path.write_bytes(("\r\n".join(head + rows) + "\r\n").encode())
+    return markers
+
+
+def test_trc_time_comes_from_the_data_rate_not_the_time_column(tmp_path: Path, rng: np.random.Generator) -> None:
+    markers = _opensim_trc(tmp_path / "t.trc", rng)
+    trial = read_recording(tmp_path / "t.trc")
+    assert trial.rate_hz == 150.0  # 1 / (0.007 - 0.000) would be 142.9 Hz
+    assert trial.header["OrigDataStartFrame"] == "37" and trial.header["OrigNumFrames"] == "67"
+    np.testing.assert_allclose(trial.markers_mm, markers, atol=5e-6)
+    lines = (tmp_path / "t.trc").read_text().splitlines()
+    lines[2] = lines[2].replace("150.00", "100.00", 1)  # DataRate contradicts the Time column
+    _write_lines(tmp_path / "wrong_rate.trc", lines + [""])
+    with pytest.raises(DataError, match=r"wrong_rate\.trc: line \d+: Time .* at DataRate 100 Hz \(line 3\) .*"
+                                        r"DataRate or the Time column is wrong"):
+        read_recording(tmp_path / "wrong_rate.trc")
+
+
+def test_trc_empty_cells_and_rows_cut_short_are_gaps(tmp_path: Path, rng: np.random.Generator) -> None:
+    path = tmp_path / "t.trc"
+    markers = _markers(rng, 12).astype(np.float32).astype(np.float64)
+    write_trc(path, 100.0, NAMES, markers)
+    lines = _trc_lines(path)
+    row = {i: lines[6 + i].split("\t") for i in range(12)}  # data from line 7 (after an empty line 6)
+    row[2][5:8] = ["", "", ""]  # RUAR1 occluded: empty cells
+    row[3][2:5] = ["nan", "-nan", "NaN"]  # RSHO1 as C++ streams print NaN
+    row[4] = row[4][:5]  # cut after RSHO1: RUAR1 and RHAN1 missing
+    row[5] = row[5][:9]  # cut inside RHAN1 (x only): RHAN1 missing whole
+    row[6] = row[6][:5] + ["", "", "", "", "", ""]  # trailing empty cells
+    row[7][10] = ""  # one coordinate empty: the sample is missing
+    for i, cells in row.items():
+        lines[6 + i] = "\t".join(cells)
+    _write_lines(path, lines)
+    got = read_recording(path).markers_mm
+    missing = np.isnan(got).any(axis=2)
+    expected = np.zeros((12, 3), dtype=bool)
+    expected[2, 1] = expected[3, 0] = expected[7, 2] = True
+    expected[4, 1:] = expected[5, 2] = expected[6, 1:] = True
+    np.testing.assert_array_equal(missing, expected)
+    assert np.isnan(got[missing]).all()
+    np.testing.assert_array_equal(got[~missing].astype(np.float32), markers[~missing].astype(np.float32))
+
+
+def test_trc_is_detected_from_its_content(tmp_path: Path, rng: np.random.Generator) -> None:
+    _opensim_trc(tmp_path / "looks_like.csv", rng)
+    assert detect_format(tmp_path / "looks_like.csv") == "trc"
+    assert read_recording(tmp_path / "looks_like.csv").marker_names == NAMES
+    assert read_labels(tmp_path / "looks_like.csv") == NAMES
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, _markers(rng))
+    (tmp_path / "t.c3d").rename(tmp_path / "c3d_inside.trc")
+    assert detect_format(tmp_path / "c3d_inside.trc") == "c3d"
+    (tmp_path / "other.trc").write_text("Frame#\tTime\tA\n1\t0\t1\n")
+    with pytest.raises(DataError, match=r"other\.trc: not a recording .*an OpenSim TRC file"):
+        read_recording(tmp_path / "other.trc")
+
+
+def _edit(line: int, old: str, new: str):
+    """Replace ``old`` by ``new`` once in 1-based line ``line`` of the written TRC."""
+    def apply(lines: list[str]) -> list[str]:
+        assert old in lines[line - 1], (old, lines[line - 1])
+        lines[line - 1] = lines[line - 1].replace(old, new, 1)
+        return lines
+    return apply
+
+
+TRC_BAD = {
+    "wrong column count": (lambda lines: lines[:8] + [lines[8] + "\t12.5"] + lines[9:],
+                           r"line 9 has 12 cells, expected 11 \(Frame#, Time and 3 per marker of line 4\)"),
+    "missing DataRate": (lambda lines: [lines[0], lines[1].replace("DataRate\t", "", 1),
+                                        lines[2].split("\t", 1)[1], *lines[3:]],
+                         r"line 2 has no DataRate keyword \(it reads 'CameraRate NumFrames"),
+    "values do not match keys": (_edit(3, "\tmm", ""), r"line 3 has 7 value\(s\) for the 8 keyword\(s\) of line 2"),
+    "rate not positive": (_edit(3, "100.0", "0"), r"line 3: DataRate '0' is not a positive frame rate"),
+    "units cm": (_edit(3, "\tmm\t", "\tcm\t"), r"line 3: Units 'cm' is not one of \['m', 'mm'\]"),
+    "NumMarkers against the names": (_edit(3, "\t3\tmm", "\t4\tmm"),
+                                     r"line 4 names 3 marker\(s\), but line 3 says NumMarkers 4"),
+    "NumMarkers not a number": (_edit(3, "\t3\tmm", "\tthree\tmm"), r"line 3: NumMarkers 'three' is not a whole"),
+    "X/Y/Z line": (_edit(5, "Y2", "Y3"), r"line 5 should read X1 Y1 Z1 ... Z3 .*: its label 5 is 'Y3', "
+                                         r"expected 'Y2'"),
+    "name line": (_edit(4, "Frame#", "Frame"), r"line 4 should start with 'Frame#<tab>Time'"),
+    "non-numeric cell": (lambda lines: lines[:9] + ["\t".join(c if k != 6 else "12,5" for k, c in
+                                                               enumerate(lines[9].split("\t")))] + lines[10:],
+                         r"line 10, column 7 \(RUAR1 Y\): '12,5' is not a number"),
+    "NumFrames against the data": (lambda lines: lines[:-2] + [""], r"line 3 says NumFrames 10, but the data hold "
+                                                                    r"9 frame\(s\) \(lines 7-15\)"),
+    "frames not consecutive": (_edit(12, "6\t", "7\t"), r"Frame# numbers are not consecutive \(line 12\)"),
+    "empty line inside": (lambda lines: lines[:10] + [""] + lines[10:],
+                          r"empty line 11 inside the data \(frames follow on line 12\)"),
+    "cut mid-line": (lambda lines: lines[:-2] + [lines[-2][:25]],
+                     r"line 16 has no line break: the file ends in the middle of a line \(truncated\?\)"),
+}
+
+
+@pytest.mark.parametrize("case", list(TRC_BAD))
+def test_bad_trc_is_refused_naming_file_line_and_key(tmp_path: Path, rng: np.random.Generator, case: str) -> None:
+    edit, message = TRC_BAD[case]
+    path = tmp_path / "bad.trc"
+    write_trc(path, 100.0, NAMES, _markers(rng, 10))
+    read_recording(path)  # as written: good
+    _write_lines(path, edit(_trc_lines(path)))
+    with pytest.raises(DataError, match=r"bad\.trc: " + message):
+        read_recording(path)
+
+
 # --- format detection, labels ------------------------------------------------------------------------------
 
 
@@ -338,6 +488,24 @@ def test_ue_adl_layout_accepts_c3d_under_the_same_names(tmp_path: Path) -> None:
         from_csv = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
         assert from_c3d.marker_names == from_csv.marker_names and from_c3d.rate_hz == from_csv.rate_hz
         np.testing.assert_array_equal(from_c3d.markers_mm, from_csv.markers_mm.astype(np.float32))
+
+
+@needs_ue_adl
+def test_ue_adl_layout_accepts_trc_under_the_same_names(tmp_path: Path) -> None:
+    folder = tmp_path / "ue_adl"
+    (folder / "ADL002").mkdir(parents=True)
+    for stem in ("ADL002DR1", "ADL002_static"):
+        trial = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
+        write_trc(folder / "ADL002" / f"{stem}.trc", trial.rate_hz, trial.marker_names, trial.markers_mm)
+    selection = importer.check_selection(folder, UE_ADL_SET, [2], [12], 1)
+    assert [p.name for p in selection.trials.values()] == ["ADL002DR1.trc"]
+    assert selection.statics[2].name == "ADL002_static.trc"
+    importer.check_labels(selection, UE_ADL_SET)
+    for stem in ("ADL002DR1", "ADL002_static"):
+        from_trc = read_recording(folder / "ADL002" / f"{stem}.trc")
+        from_csv = read_recording(UE_ADL / "ADL002" / f"{stem}.csv")
+        assert from_trc.marker_names == from_csv.marker_names and from_trc.rate_hz == from_csv.rate_hz
+        np.testing.assert_array_equal(from_trc.markers_mm, from_csv.markers_mm)  # the CSV's decimals, exactly
 
 
 @needs_ue_adl

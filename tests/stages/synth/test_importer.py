@@ -11,7 +11,7 @@ import yaml
 from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.formats import write_c3d
+from pipeline.stages.synth.formats import write_c3d, write_trc
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides
 
 PHASE_SPACE = load_markerset(MARKERSET_DIR / "phase_space.yaml")
@@ -50,6 +50,28 @@ def test_files_that_match_no_pattern_are_listed(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"phase_space\.yaml: 2 file\(s\) under dataset.recorded_dir=.*lab match no "
                                           r"file pattern \(files.trial .*; files.ignore for files that are not "
                                           r"recordings\): S01/S01-T09-R2.c3d, summary.CSV"):
+        importer.check_selection(folder, PHASE_SPACE, [1], [9], 1)
+
+
+def test_trc_files_are_matched_like_c3d(tmp_path: Path) -> None:
+    folder = tmp_path / "lab"
+    rng = np.random.default_rng(3)
+    for s in (1, 2):
+        path = folder / f"S{s:02d}" / f"S{s:02d}_T09_R1.trc"
+        path.parent.mkdir(parents=True)
+        write_trc(path, 100.0, PHASE_SPACE.trial_markers, rng.uniform(-300.0, 300.0, (5, 20, 3)))
+    selection = importer.check_selection(folder, PHASE_SPACE, [1, 2], [9], 1)
+    assert [p.name for p in selection.trials.values()] == ["S01_T09_R1.trc", "S02_T09_R1.trc"]
+    importer.check_labels(selection, PHASE_SPACE)  # the labels come from the TRC header
+    write_trc(folder / "S01" / "S01_T09_R1_filtered.TRC", 100.0, PHASE_SPACE.trial_markers,
+              rng.uniform(-300.0, 300.0, (5, 20, 3)))
+    with pytest.raises(ConfigError, match=r"1 file\(s\) under dataset.recorded_dir=.*lab match no file pattern "
+                                          r".*: S01/S01_T09_R1_filtered.TRC"):
+        importer.check_selection(folder, PHASE_SPACE, [1], [9], 1)
+    (folder / "S01" / "S01_T09_R1_filtered.TRC").unlink()
+    _recording(folder / "S01" / "S01_T09_R1.c3d", PHASE_SPACE.trial_markers)
+    with pytest.raises(DataError, match=r"both .*lab/S01/S01_T09_R1.c3d and .*lab/S01/S01_T09_R1.trc are trial "
+                                        r"\(1, 9, 1\): keep one"):
         importer.check_selection(folder, PHASE_SPACE, [1], [9], 1)
 
 
