@@ -1,4 +1,4 @@
-"""The synthetic dataset as C3D and as TRC (synth.export=c3d, trc), imported back through conf/markerset/phase_space.yaml.
+"""The synthetic dataset as C3D and TRC (synth.export=c3d, trc), imported back through phase_space.yaml.
 
 Importing either export with the Phase Space marker-set file must give the
 same joint angles as the synthetic path: the recorded path is then the
