@@ -462,8 +462,9 @@ def _trc_lines(path: Path, buf: np.ndarray, first_line: int
     starts = np.r_[0, ends[:-1] + 1] if ends.size else ends
     tabs = np.flatnonzero(buf == ord("\t"))
     n_tabs = np.searchsorted(tabs, ends) - np.searchsorted(tabs, starts)
-    length = ends - starts - ((ends > starts) & (buf[np.maximum(ends - 1, 0)] == ord("\r")))
-    blank = length == n_tabs  # nothing but tabs
+    spaces = np.flatnonzero((buf == ord(" ")) | (buf == ord("\r")))
+    n_spaces = np.searchsorted(spaces, ends) - np.searchsorted(spaces, starts)
+    blank = ends - starts == n_tabs + n_spaces  # nothing but tabs and spaces
     filled = np.flatnonzero(~blank)
     if not filled.size:
         raise DataError(f"{path}: no data line (from line {first_line + 1})")
@@ -511,7 +512,9 @@ def read_trc(path: Path) -> RecordedTrial:
     cells = n_tabs[first:end] + 1
     width = max(int(cells.max()), n_cells)
     block = io.BytesIO(raw[start + starts[first] : start + ends[end - 1] + 1])
-    options: dict[str, Any] = {"sep": "\t", "header": None, "names": range(width), "quoting": csv.QUOTE_NONE}
+    # One chunk (low_memory off): a trial's block is small, and pandas then skips joining chunks.
+    options: dict[str, Any] = {"sep": "\t", "header": None, "names": range(width), "quoting": csv.QUOTE_NONE,
+                               "low_memory": False}
     try:
         data = pd.read_csv(block, dtype=np.float64, **options).to_numpy()
     except (ValueError, pd.errors.ParserError):

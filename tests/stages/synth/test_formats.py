@@ -325,7 +325,7 @@ def test_trc_round_trip_in_mm_or_m_gives_mm(tmp_path: Path, rng: np.random.Gener
 def _opensim_trc(path: Path, rng: np.random.Generator, n_frames: int = 30, start: int = 37,
                  rate: str = "150.00") -> np.ndarray:
     """A TRC as OpenSim and many lab exporters write it: Time to 3 decimals, a tab ending every line,
-    an empty line before the data, CRLF line ends, frames numbered from ``start``."""
+    an empty line before the data, CRLF line ends, frames numbered from ``start``, blank lines after."""
     markers = _markers(rng, n_frames)
     head = [
         "PathFileType\t4\t(X/Y/Z)\tC:\\data\\P01\\reach_01.trc",
@@ -337,7 +337,7 @@ def _opensim_trc(path: Path, rng: np.random.Generator, n_frames: int = 30, start
     ]
     rows = [f"{start + i}\t{i / float(rate):.3f}\t" + "".join(f"{v:.5f}\t" for v in frame.ravel())
             for i, frame in enumerate(markers)]
-    path.write_bytes(("\r\n".join(head + rows) + "\r\n").encode())
+    path.write_bytes(("\r\n".join(head + rows) + "\r\n\r\n\t \t\r\n").encode())
     return markers
 
 
