@@ -18,10 +18,10 @@ files of ``dataset.recorded_dir`` read as the marker-set file
 ``dataset.markerset`` describes (:mod:`pipeline.core.markers.markerset`,
 :mod:`pipeline.stages.synth.importer`; ``dataset=ue_adl`` sets all three for
 the shipped UE-ADL trials). ``synth.export=c3d`` (``trc``) also writes the
-dataset as C3D (OpenSim TRC) files. The motion model is in ``motion.py``, ``scripts.py``,
-``subjects.py``, ``measurement.py`` and ``generate.py``; writing in
-``writer.py``; reading recordings in ``formats.py``; the Rerun recording
-in ``recording.py``.
+dataset as C3D (OpenSim TRC) files. The motion model is in ``motion.py``,
+``scripts.py``, ``subjects.py``, ``measurement.py`` and ``generate.py``;
+writing in ``writer.py``; reading recordings in ``formats.py``; the Rerun
+recording in ``recording.py``.
 """
 
 from __future__ import annotations
