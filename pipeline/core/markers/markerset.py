@@ -27,34 +27,56 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     plate's frame (x right, y forward, z up, origin at the base frame's
     origin); ``kind: sternum_acromions`` a sternum marker ``sternum`` and two
     acromion clusters ``left_acromion``, ``right_acromion`` (the frame is
-    built from the static trial: :mod:`pipeline.core.markers.clusters`).
+    built from the static trial: :mod:`pipeline.core.markers.clusters`);
+    ``kind: isb_thorax`` the ISB thorax (Wu et al. 2005) of the markers
+    ``ij`` (incisura jugularis), ``px`` (processus xiphoideus), ``c7`` and
+    ``t8`` (spinous processes), its axes mapped onto the project's
+    (:func:`pipeline.core.markers.clusters.isb_thorax_frame`), and
+    optionally ``acromion``: the arm-side acromion marker (or a cluster of
+    at least 3), tracked beside the thorax, not fitted with it, that a
+    moving shoulder follows.
 ``segments``
     ``upper_arm``, ``forearm``, ``hand``: each one's ``markers`` and, for
-    rigid supports, their ``layout_mm`` in the support's frame.
+    rigid supports, their ``layout_mm`` in the support's frame. A cluster
+    model takes one marker or more per segment (the chain fixes each
+    segment's pose), three or more with ``functional_joints``.
 ``extra_markers``
     Markers imported into the raw dataset but not used by the model (e.g.
     finger markers).
 ``landmarks``
     Static-trial anatomical landmarks that give the joint centres (cluster
-    model): ``greater_tubercle`` (shoulder), ``lateral_epicondyle`` and
-    ``medial_epicondyle`` (elbow), ``radial_styloid`` and ``ulnar_styloid``
-    (wrist).
+    model): ``greater_tubercle`` or, where none is marked, ``acromion``
+    (shoulder), ``lateral_epicondyle`` and ``medial_epicondyle`` (elbow; the
+    medial one may be absent: the elbow is then found from the lateral one,
+    ``model.elbow_inset_mm``), ``radial_styloid`` and ``ulnar_styloid`` (wrist).
+    A landmark may be a trunk or segment marker too (ISB and Plug-in Gait
+    sets track their epicondyles, styloids and acromion in every trial).
 ``model``
     The marker model and its options: ``kind: rigid_support`` (the paper's
     14 parameters with known layouts; ``nominal`` the first estimate of the
     14 parameters, :data:`~pipeline.core.markers.models.PARAM_NAMES`) or ``kind:
     cluster`` (layouts and first estimates measured in each subject's static
     trial; ``shoulder_inset_mm`` the medial distance from the greater
-    tubercle to the shoulder centre; ``moving_shoulder``, default false: the
-    shoulder centre follows the ``right_acromion`` cluster frame by frame, a
-    translation of the chain's base, :mod:`pipeline.core.markers.shoulder`;
+    tubercle to the shoulder centre; ``acromion_inset_mm``, default 50: the
+    distance below the acromion landmark of the shoulder centre;
+    ``elbow_inset_mm``, default 35: the medial distance from the lateral
+    epicondyle marker to the elbow centre, used without a medial epicondyle
+    (about half the elbow's width plus the marker's radius);
+    ``moving_shoulder``, default false: the shoulder centre follows the
+    arm-side acromion (``trunk.right_acromion``, or an ISB thorax's
+    ``trunk.acromion``: a cluster of at least 3 or one marker) frame by
+    frame, a translation of the chain's base, :mod:`pipeline.core.markers.shoulder`;
     ``functional_joints``, default false: the shoulder, elbow and wrist centres
     are the points the clusters' recorded motion shows them to turn about,
     starting from the landmark estimates, :mod:`pipeline.core.markers.functional_joints`).
     Options of a model belong here.
 
 Every label is a marker name as the recordings spell it (a C3D's
-``Subject:`` prefix is stripped by the reader). Errors are
+``Subject:`` prefix is stripped by the reader). A label names one marker on
+one body (the trunk reference, each acromion, a segment, or the extra
+markers) and may also be a landmark; the same label twice in one list, on
+two bodies, for two landmarks, or for two of an ISB thorax's four markers
+is refused (each would make a frame or a joint centre degenerate). Errors are
 :class:`~pipeline.core.vocabulary.errors.ConfigError` naming the file and the key.
 """
 
@@ -83,7 +105,10 @@ MARKERSET_DIR = Path(__file__).resolve().parents[3] / "conf" / "markerset"
 #: Extensions of the files the importer considers recordings (the readers' formats).
 RECORDING_SUFFIXES = (".csv", ".c3d")
 #: The landmark roles a cluster model needs (static trial), in this order.
-LANDMARK_ROLES = ("greater_tubercle", "lateral_epicondyle", "medial_epicondyle", "radial_styloid", "ulnar_styloid")
+LANDMARK_ROLES = ("greater_tubercle", "acromion", "lateral_epicondyle", "medial_epicondyle", "radial_styloid",
+                  "ulnar_styloid")
+#: The ISB thorax's markers (``trunk`` keys of ``kind: isb_thorax``), in the order the frame takes them.
+ISB_THORAX_KEYS = ("ij", "px", "c7", "t8")
 TOP_KEYS = ("name", "description", "files", "tasks", "trunk", "segments", "extra_markers", "landmarks", "model")
 
 
@@ -92,6 +117,7 @@ class TrunkKind(StrEnum):
 
     plate = "plate"  # a rigid plate of known layout (the paper's chest plate)
     sternum_acromions = "sternum_acromions"  # a sternum marker and two acromion clusters (static trial)
+    isb_thorax = "isb_thorax"  # IJ, PX, C7, T8: the ISB thorax frame (static trial), an acromion beside it
 
 
 class ModelKind(StrEnum):
@@ -109,11 +135,16 @@ class TrunkReference:
     ----------
     kind : TrunkKind
     markers : tuple of str
-        Plate markers (``plate``), or the sternum then the left and the right acromion cluster.
+        Plate markers (``plate``), the sternum then the left and the right acromion cluster
+        (``sternum_acromions``), or IJ, PX, C7, T8 then the acromion (``isb_thorax``).
     layout_mm : array, shape (len(markers), 3), or None
         Plate layout in the base frame, mm (``plate`` only; otherwise measured in the static trial).
     sternum : str or None
     left_acromion, right_acromion : tuple of str
+    thorax : tuple of str
+        ``isb_thorax``: IJ, PX, C7, T8 (:data:`ISB_THORAX_KEYS` order).
+    acromion : tuple of str
+        ``isb_thorax``: the arm-side acromion marker (or cluster), none if not given.
     """
 
     kind: TrunkKind
@@ -122,6 +153,13 @@ class TrunkReference:
     sternum: str | None = None
     left_acromion: tuple[str, ...] = ()
     right_acromion: tuple[str, ...] = ()
+    thorax: tuple[str, ...] = ()
+    acromion: tuple[str, ...] = ()
+
+    @property
+    def arm_side_acromion(self) -> tuple[str, ...]:
+        """The markers a moving shoulder follows: ``right_acromion``, or an ISB thorax's ``acromion``."""
+        return self.acromion if self.kind == TrunkKind.isb_thorax else self.right_acromion
 
 
 @dataclass(frozen=True)
@@ -161,9 +199,13 @@ class ModelOptions:
         ``rigid_support``: first estimate of the 14 parameters (PARAM_NAMES order).
     shoulder_inset_mm : float
         ``cluster``: medial distance from the greater tubercle to the shoulder centre, mm.
+    acromion_inset_mm : float
+        ``cluster``: distance of the shoulder centre below the acromion landmark (no greater tubercle), mm.
+    elbow_inset_mm : float
+        ``cluster``: medial distance from the lateral epicondyle to the elbow centre (no medial epicondyle), mm.
     moving_shoulder : bool
-        ``cluster``: the shoulder centre follows the trunk's ``right_acromion`` cluster (the arm-side
-        one) frame by frame (:attr:`pipeline.core.markers.clusters.ClusterMarkerSet.moving_shoulder`).
+        ``cluster``: the shoulder centre follows the trunk's arm-side acromion (cluster or one marker)
+        frame by frame (:attr:`pipeline.core.markers.clusters.ClusterMarkerSet.moving_shoulder`).
     functional_joints : bool
         ``cluster``: the shoulder, elbow and wrist centres come from the subject's recorded motion
         (:mod:`pipeline.core.markers.functional_joints`), the landmarks giving only the first guess.
@@ -174,6 +216,8 @@ class ModelOptions:
     shoulder_inset_mm: float = 25.0
     moving_shoulder: bool = False
     functional_joints: bool = False
+    acromion_inset_mm: float = 50.0
+    elbow_inset_mm: float = 35.0
 
 
 @dataclass(frozen=True)
@@ -234,8 +278,9 @@ class MarkerSet:
 
     @property
     def static_markers(self) -> tuple[str, ...]:
-        """Every label a static trial must hold: the trial's, then the landmarks."""
-        return self.trial_markers + tuple(self.landmarks[r] for r in LANDMARK_ROLES if r in self.landmarks)
+        """Every label a static trial must hold: the trial's, then the landmarks that are not among them."""
+        landmarks = (self.landmarks[r] for r in LANDMARK_ROLES if r in self.landmarks)
+        return tuple(dict.fromkeys((*self.trial_markers, *landmarks)))
 
     @property
     def needs_static(self) -> bool:
@@ -251,7 +296,9 @@ class MarkerSet:
             return "extra_markers"
         if self.trunk.kind == TrunkKind.plate and label in self.trunk.markers:
             return "trunk.markers"
-        for key in ("left_acromion", "right_acromion"):
+        if label in self.trunk.thorax:
+            return f"trunk.{ISB_THORAX_KEYS[self.trunk.thorax.index(label)]}"
+        for key in ("left_acromion", "right_acromion", "acromion"):
             if label in getattr(self.trunk, key):
                 return f"trunk.{key}"
         if label == self.trunk.sternum:
@@ -323,9 +370,12 @@ class MarkerSet:
             clusters={s: self.segments[s].markers for s in SUPPORTS},
             sternum=str(self.trunk.sternum),
             left_shoulder=self.trunk.left_acromion,
-            right_shoulder=self.trunk.right_acromion,
-            **{role: self.landmarks[role] for role in LANDMARK_ROLES},
+            right_shoulder=self.trunk.arm_side_acromion,
+            **{role: self.landmarks.get(role) for role in LANDMARK_ROLES},  # type: ignore[arg-type]
             moving_shoulder=self.model.moving_shoulder,
+            thorax=self.trunk.thorax,
+            acromion_inset_mm=self.model.acromion_inset_mm,
+            elbow_inset_mm=self.model.elbow_inset_mm,
         )
 
     def marker_model(self, hand_length_mm: float, static_lab_mm: dict[str, FloatArray] | None = None,
@@ -367,6 +417,10 @@ class MarkerSet:
         trunk: dict[str, Any] = {"kind": str(self.trunk.kind)}
         if self.trunk.kind == TrunkKind.plate:
             trunk |= {"markers": list(self.trunk.markers), "layout_mm": np.asarray(self.trunk.layout_mm).tolist()}
+        elif self.trunk.kind == TrunkKind.isb_thorax:
+            trunk |= dict(zip(ISB_THORAX_KEYS, self.trunk.thorax, strict=True))
+            if self.trunk.acromion:
+                trunk["acromion"] = list(self.trunk.acromion)
         else:
             trunk |= {"sternum": self.trunk.sternum, "left_acromion": list(self.trunk.left_acromion),
                       "right_acromion": list(self.trunk.right_acromion)}
@@ -383,6 +437,10 @@ class MarkerSet:
             model["shoulder_inset_mm"] = self.model.shoulder_inset_mm
             model["moving_shoulder"] = self.model.moving_shoulder
             model["functional_joints"] = self.model.functional_joints
+            if self.trunk.acromion or "acromion" in self.landmarks:
+                model["acromion_inset_mm"] = self.model.acromion_inset_mm
+            if "medial_epicondyle" not in self.landmarks:
+                model["elbow_inset_mm"] = self.model.elbow_inset_mm
         files: dict[str, Any] = {"trial": self.files.trial.pattern, "keep": dict(self.files.keep),
                                  "ignore": [p.pattern for p in self.files.ignore]}
         if self.files.static is not None:
@@ -513,8 +571,8 @@ class _Parser:
         trunk = self.trunk(doc["trunk"])
         if model_kind == ModelKind.rigid_support and trunk.kind != TrunkKind.plate:
             self.fail("model.kind", "rigid_support needs trunk.kind: plate (a trunk reference of known layout)")
-        if model_kind == ModelKind.cluster and trunk.kind != TrunkKind.sternum_acromions:
-            self.fail("model.kind", "cluster needs trunk.kind: sternum_acromions (the trunk frame of "
+        if model_kind == ModelKind.cluster and trunk.kind == TrunkKind.plate:
+            self.fail("model.kind", "cluster needs trunk.kind: sternum_acromions or isb_thorax (the trunk frames of "
                                     "pipeline/core/markers/clusters.py)")
         segments = self.segments(doc["segments"], model_kind)
         extras = self.labels(doc["extra_markers"], "extra_markers", 0) if doc.get("extra_markers") is not None else ()
@@ -522,16 +580,73 @@ class _Parser:
         model = self.model(doc["model"], model_kind)
         files = self.files(doc["files"])
         tasks = self.tasks(doc["tasks"])
-        if model_kind == ModelKind.cluster and files.static is None:
-            self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
-                                      "static trial's file pattern")
-        every = [*(n for s in SUPPORTS for n in segments[s].markers), *extras, *trunk.markers, *landmarks.values()]
-        repeated = sorted(n for n, c in Counter(every).items() if c > 1)
-        if repeated:
-            self.fail("(labels)",
-                      f"label(s) {repeated} named more than once (segments, extra_markers, trunk, landmarks)")
+        if model_kind == ModelKind.cluster:
+            if files.static is None:
+                self.fail("files.static", "a cluster model is built from each subject's static trial: give the "
+                                          "static trial's file pattern")
+            self.cluster_options(model, trunk, segments, landmarks)
+        self.label_roles(trunk, segments, extras, landmarks)
         return MarkerSet(name=name, description=description, source=self.source, files=files, tasks=tasks,
                          trunk=trunk, segments=segments, extra_markers=extras, landmarks=landmarks, model=model)
+
+    def label_roles(self, trunk: TrunkReference, segments: dict[str, Segment], extras: tuple[str, ...],
+                    landmarks: dict[str, str]) -> None:
+        """One label, one marker: refuse a label twice in one list, on two bodies, or for two landmarks.
+
+        A landmark may share its label with a trunk or segment marker (one
+        marker in two roles); everything else would give one marker two
+        places or make a frame degenerate (two of the ISB thorax's four, the
+        two acromion clusters, the two epicondyles or styloids).
+        """
+        bodies: list[tuple[str, tuple[str, ...]]] = []
+        if trunk.kind == TrunkKind.plate:
+            bodies.append(("trunk.markers", trunk.markers))
+        elif trunk.kind == TrunkKind.sternum_acromions:
+            bodies += [("trunk.sternum", (str(trunk.sternum),)), ("trunk.left_acromion", trunk.left_acromion),
+                       ("trunk.right_acromion", trunk.right_acromion)]
+        else:
+            bodies += [(f"trunk.{k}", (n,)) for k, n in zip(ISB_THORAX_KEYS, trunk.thorax, strict=True)]
+            bodies.append(("trunk.acromion", trunk.acromion))
+        bodies += [(f"segments.{s}.markers", segments[s].markers) for s in SUPPORTS]
+        bodies.append(("extra_markers", extras))
+        owner: dict[str, str] = {}
+        for key, names in bodies:
+            twice = sorted(n for n, c in Counter(names).items() if c > 1)
+            if twice:
+                self.fail(key, f"label(s) {twice} named more than once in one list (one marker, one place)")
+            for n in names:
+                if n in owner:
+                    self.fail(key, f"label {n!r} is also {owner[n]}: a marker sits on one body (only a landmark "
+                                   "may share a label with a trunk or segment marker)")
+                owner[n] = key
+        seen: dict[str, str] = {}
+        for role, n in landmarks.items():
+            if n in seen:
+                self.fail(f"landmarks.{role}", f"label {n!r} is also landmarks.{seen[n]}: two landmarks are two "
+                                               "places (the same marker would make the joint centre or axis "
+                                               "degenerate)")
+            seen[n] = role
+
+    def cluster_options(self, model: ModelOptions, trunk: TrunkReference, segments: dict[str, Segment],
+                        landmarks: dict[str, str]) -> None:
+        """Options of a cluster model that its markers cannot support fail here, at load, not at calibrate."""
+        acromion = trunk.arm_side_acromion
+        if model.moving_shoulder:
+            key = "trunk.acromion" if trunk.kind == TrunkKind.isb_thorax else "trunk.right_acromion"
+            if not acromion:
+                self.fail("model.moving_shoulder", f"true needs {key}: the arm-side acromion marker (or a cluster "
+                                                   "of at least 3) that the shoulder centre follows; set "
+                                                   "moving_shoulder: false for a shoulder fixed in the trunk frame")
+            if len(acromion) == 2:
+                self.fail("model.moving_shoulder", f"{key} has 2 markers {list(acromion)}: the shoulder follows "
+                                                   "one acromion marker (its displacement) or a cluster of at least "
+                                                   "3 (its rigid fit); name one or add a third")
+        if model.functional_joints:
+            few = [s for s in SUPPORTS if len(segments[s].markers) < 3]
+            if few:
+                self.fail("model.functional_joints", f"needs at least 3 markers on each segment (the functional "
+                                                     f"centres come from each cluster's rigid fit); segments.{few[0]}"
+                                                     f".markers has {len(segments[few[0]].markers)}")
 
     def model_kind(self, value: Any) -> ModelKind:
         doc = self.mapping(value, "model", None, ("kind",))
@@ -547,17 +662,20 @@ class _Parser:
                 given = self.mapping(doc["nominal"], "model.nominal", PARAM_NAMES, PARAM_NAMES)
                 nominal = np.array([self.number(given[p], f"model.nominal.{p}") for p in PARAM_NAMES])
             return ModelOptions(kind=kind, nominal_params=nominal)
-        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "moving_shoulder", "functional_joints"))
-        inset = self.number(doc.get("shoulder_inset_mm", 25.0), "model.shoulder_inset_mm")
-        if inset < 0:
-            self.fail("model.shoulder_inset_mm", f"must be >= 0 (mm), got {inset}")
+        doc = self.mapping(value, "model", ("kind", "shoulder_inset_mm", "acromion_inset_mm", "elbow_inset_mm",
+                                            "moving_shoulder", "functional_joints"))
+        insets = {}
+        for key, default in (("shoulder_inset_mm", 25.0), ("acromion_inset_mm", 50.0), ("elbow_inset_mm", 35.0)):
+            insets[key] = self.number(doc.get(key, default), f"model.{key}")
+            if insets[key] < 0:
+                self.fail(f"model.{key}", f"must be >= 0 (mm), got {insets[key]}")
         moving = doc.get("moving_shoulder", False)
         if not isinstance(moving, bool):
             self.fail("model.moving_shoulder", f"must be true or false, got {moving!r}")
         functional = doc.get("functional_joints", False)
         if not isinstance(functional, bool):
             self.fail("model.functional_joints", f"must be true or false, got {functional!r}")
-        return ModelOptions(kind=kind, shoulder_inset_mm=inset, moving_shoulder=moving, functional_joints=functional)
+        return ModelOptions(kind=kind, moving_shoulder=moving, functional_joints=functional, **insets)
 
     def trunk(self, value: Any) -> TrunkReference:
         doc = self.mapping(value, "trunk", None, ("kind",))
@@ -575,6 +693,19 @@ class _Parser:
             right = self.labels(doc["right_acromion"], "trunk.right_acromion")
             return TrunkReference(TrunkKind.sternum_acromions, (sternum, *left, *right), sternum=sternum,
                                   left_acromion=left, right_acromion=right)
+        if kind == TrunkKind.isb_thorax:
+            doc = self.mapping(doc, "trunk", ("kind", *ISB_THORAX_KEYS, "acromion"), ISB_THORAX_KEYS)
+            thorax = tuple(self.label(doc[k], f"trunk.{k}") for k in ISB_THORAX_KEYS)
+            value = doc.get("acromion")
+            # One marker (a label) or a cluster (a list); absent: no acromion, a shoulder fixed in the thorax.
+            if value is None:
+                acromion: tuple[str, ...] = ()
+            elif isinstance(value, str):
+                acromion = (self.label(value, "trunk.acromion"),)
+            else:
+                acromion = self.labels(value, "trunk.acromion")
+            return TrunkReference(TrunkKind.isb_thorax, (*thorax, *acromion), sternum=thorax[0], thorax=thorax,
+                                  acromion=acromion)
         self.fail("trunk.kind", f"must be one of {', '.join(TrunkKind)}, got {kind!r}")
 
     def segments(self, value: Any, kind: ModelKind) -> dict[str, Segment]:
@@ -588,7 +719,7 @@ class _Parser:
                 out[s] = Segment(markers, self.layout(seg["layout_mm"], f"{key}.layout_mm", len(markers)))
             else:
                 seg = self.mapping(doc[s], key, ("markers",), ("markers",))
-                out[s] = Segment(self.labels(seg["markers"], f"{key}.markers", 3))
+                out[s] = Segment(self.labels(seg["markers"], f"{key}.markers", 1))
         return out
 
     def landmarks(self, value: Any, kind: ModelKind) -> dict[str, str]:
@@ -596,8 +727,13 @@ class _Parser:
             if value:
                 self.fail("landmarks", "a rigid_support model uses no landmarks (the support layouts are known)")
             return {}
-        doc = self.mapping(value, "landmarks", LANDMARK_ROLES, LANDMARK_ROLES)
-        return {role: self.label(doc[role], f"landmarks.{role}") for role in LANDMARK_ROLES}
+        required = ("lateral_epicondyle", "radial_styloid", "ulnar_styloid")
+        doc = self.mapping(value, "landmarks", LANDMARK_ROLES, required)
+        shoulder = [r for r in ("greater_tubercle", "acromion") if r in doc]
+        if len(shoulder) != 1:
+            self.fail("landmarks", "give the shoulder's landmark: greater_tubercle or, where none is marked, "
+                                   f"acromion (one of the two; got {shoulder or 'neither'})")
+        return {role: self.label(doc[role], f"landmarks.{role}") for role in LANDMARK_ROLES if role in doc}
 
     def files(self, value: Any) -> FilePatterns:
         doc = self.mapping(value, "files", ("trial", "static", "keep", "ignore"), ("trial",))

@@ -1,4 +1,4 @@
-"""A moving shoulder: the chain's base follows the arm-side acromion cluster frame by frame.
+"""A moving shoulder: the chain's base follows the arm-side acromion (a cluster or one marker) frame by frame.
 
 The paper's chain hangs from a shoulder centre fixed in the trunk frame (``t``,
 three of the 14 parameters). On recorded data with acromion markers the
@@ -31,6 +31,17 @@ turns stays closer to a point that translates with the acromion cluster than
 to one that also turns with it, or to one fixed in the trunk. The acromion
 cluster's rotation is mostly skin sliding over the acromion, and applying it
 moves the centre more than it helps.
+
+One acromion marker (the ISB and Plug-in Gait sets: ``trunk.acromion`` of an
+``isb_thorax`` trunk) gives the same translation without a fit: ``c_k`` is the
+marker itself in the trunk frame and ``c_s`` its static-trial position, so
+``b_k = a_k - a_s`` is the acromion's displacement relative to the thorax. The
+model assumes that the gleno-humeral centre translates with the acromion as
+the shoulder girdle elevates, protracts or retracts, and that the girdle's
+rotation (which, with the scapula's upward rotation during arm elevation,
+moves the acromion relative to the humeral head) stays small beside that
+translation; the part it does not cover goes into the residuals as it does
+with a fixed shoulder. Gaps of the marker are bridged as a cluster's are.
 """
 
 from __future__ import annotations
@@ -50,7 +61,7 @@ class ShoulderCluster:
     Attributes
     ----------
     names : tuple of str
-        The arm-side acromion cluster's markers (at least three).
+        The arm-side acromion cluster's markers (at least three), or one acromion marker.
     layout_mm : array, shape (k, 3)
         Their positions in the trunk frame in the static trial.
     """
@@ -95,7 +106,7 @@ def track_cluster(cluster_trunk_mm: FloatArray, cluster: ShoulderCluster, max_ga
     Parameters
     ----------
     cluster_trunk_mm : array, shape (n, k, 3)
-        The cluster's markers in the trunk frame, NaN where missing.
+        The cluster's markers (or the one acromion marker, k = 1) in the trunk frame, NaN where missing.
     cluster : ShoulderCluster
     max_gap_frames : int
         Runs of frames with fewer than three cluster markers up to this long
@@ -106,7 +117,14 @@ def track_cluster(cluster_trunk_mm: FloatArray, cluster: ShoulderCluster, max_ga
     -------
     BaseMotion
     """
-    R, o = fast_kabsch_frames(cluster_trunk_mm, cluster.layout_mm)
+    if len(cluster.names) == 1:
+        # One marker: its displacement is the translation (no rotation to fit); identity rotations where it is
+        # seen let the cluster's gap bridging fill its gaps.
+        seen = np.all(np.isfinite(cluster_trunk_mm[:, 0]), axis=1)
+        R = np.where(seen[:, None, None], np.eye(3), np.nan)
+        o = cluster_trunk_mm[:, 0] - cluster.layout_mm[0]
+    else:
+        R, o = fast_kabsch_frames(cluster_trunk_mm, cluster.layout_mm)
     R, o, bridged = bridge_pose_gaps(R, o, int(max_gap_frames))
     centre_static = cluster.layout_mm.mean(axis=0)
     offset = np.einsum("nij,j->ni", R, centre_static) + o - centre_static

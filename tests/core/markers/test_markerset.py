@@ -121,11 +121,25 @@ BAD_UE_ADL = [
     ("files.keep", {"hand": "R"}, r"files.keep.hand: must name another named group of files.trial"),
     ("tasks.F", 31, r"tasks.F: the paper task must be an id 1-30"),
     ("tasks.A", 9, r"tasks: paper task\(s\) \[9\] mapped from more than one recorded label"),
-    ("trunk.kind", "harness", r"trunk.kind: must be one of plate, sternum_acromions, got 'harness'"),
+    ("trunk.kind", "harness", r"trunk.kind: must be one of plate, sternum_acromions, isb_thorax, got 'harness'"),
     ("trunk.left_acromion", "LSHO1", r"trunk.left_acromion: must be a list of at least 1 marker label"),
-    ("segments.hand.markers", ["RHAN1", "RHAN2"], r"segments.hand.markers: must be a list of at least 3"),
+    ("segments.hand.markers", [], r"segments.hand.markers: must be a list of at least 1"),
     ("segments.hand.layout_mm", [[0, 0, 0]] * 4, r"segments.hand: unknown key\(s\) \['layout_mm'\]"),
-    ("segments.hand.markers", ["RHAN1", "RHAN2", "RLAR1"], r"\(labels\): label\(s\) \['RLAR1'\] named more than once"),
+    ("segments.hand.markers", ["RHAN1", "RHAN2", "RLAR1"],
+     r"segments.hand.markers: label 'RLAR1' is also segments.forearm.markers: a marker sits on one body"),
+    ("segments.hand.markers", ["RHAN1", "RHAN2", "RHAN1"],
+     r"segments.hand.markers: label\(s\) \['RHAN1'\] named more than once in one list"),
+    ("segments.hand.markers", ["RHAN1", "RHAN2", "STRN"], r"segments.hand.markers: label 'STRN' is also trunk.sternum"),
+    ("trunk.left_acromion", ["RSHO1", "RSHO2", "RSHO3", "RSHO4"],
+     r"trunk.right_acromion: label 'RSHO1' is also trunk.left_acromion"),
+    ("landmarks.medial_epicondyle", "RLEP", r"landmarks.medial_epicondyle: label 'RLEP' is also "
+                                            r"landmarks.lateral_epicondyle: two landmarks are two places"),
+    ("landmarks.greater_tubercle", KeyError, r"landmarks: give the shoulder's landmark: greater_tubercle or"),
+    ("landmarks.acromion", "RSHO1", r"landmarks: give the shoulder's landmark: .*one of the two"),
+    ("trunk.right_acromion", ["RSHO1", "RSHO2"],
+     r"model.moving_shoulder: trunk.right_acromion has 2 markers \['RSHO1', 'RSHO2'\]: the shoulder follows one"),
+    ("segments.hand.markers", ["RHAN1", "RHAN2"], r"model.functional_joints: needs at least 3 markers on each segment"),
+    ("model.acromion_inset_mm", -1.0, r"model.acromion_inset_mm: must be >= 0"),
     ("landmarks.ulnar_styloid", KeyError, r"landmarks: missing key\(s\) \['ulnar_styloid'\]"),
     ("model.kind", "rigid_support", r"model.kind: rigid_support needs trunk.kind: plate"),
     ("model.shoulder_inset_mm", -5.0, r"model.shoulder_inset_mm: must be >= 0"),
@@ -173,4 +187,69 @@ def test_a_file_that_is_not_yaml_is_named(tmp_path: Path) -> None:
         load_markerset(path)
     path.write_text("- a list\n")
     with pytest.raises(ConfigError, match=rf"^{path}: \(top level\): must be a mapping"):
+        load_markerset(path)
+
+
+# --- ISB and Plug-in Gait sets: one label in several roles, the ISB thorax, the single acromion ----------------
+
+ISB = MARKERSET_DIR / "isb_upper_limb.yaml"
+PLUGIN_GAIT = MARKERSET_DIR / "plugin_gait_upper.yaml"
+
+
+@pytest.mark.parametrize("path", [ISB, PLUGIN_GAIT])
+def test_an_isb_thorax_set_survives_the_manifest(path: Path) -> None:
+    mset = load_markerset(path)
+    again = MarkerSet.from_dict(yaml.safe_load(yaml.safe_dump(mset.to_dict())), "manifest.json")
+    assert again.to_dict() == mset.to_dict() and again.static_markers == mset.static_markers
+
+
+def test_the_isb_set_gives_labels_two_roles() -> None:
+    mset = load_markerset(ISB)
+    assert mset.trunk.thorax == ("IJ", "PX", "C7", "T8") and mset.trunk.acromion == ("RAC",)
+    assert mset.trunk_markers == ("IJ", "PX", "C7", "T8", "RAC")  # what the raw dataset keeps of the trunk
+    cset = mset.cluster_set()
+    assert cset.trunk_markers == ("IJ", "PX", "C7", "T8")  # the frame is fitted to the thorax alone
+    assert cset.right_shoulder == ("RAC",) and cset.moving_shoulder and cset.acromion == "RAC"
+    assert cset.greater_tubercle is None and cset.landmarks == ("RAC", "RLE", "RME", "RRS", "RUS")
+    # The static trial holds each label once, though RAC, RLE, RME, RRS and RUS are landmarks too.
+    assert len(set(mset.static_markers)) == len(mset.static_markers) == len(mset.trial_markers)
+    assert mset.key_of("RRS") == "segments.forearm.markers" and mset.key_of("C7") == "trunk.c7"
+    assert mset.key_of("RAC") == "trunk.acromion"
+
+
+def test_plugin_gait_has_no_medial_epicondyle() -> None:
+    mset = load_markerset(PLUGIN_GAIT)
+    assert "medial_epicondyle" not in mset.landmarks and mset.model.elbow_inset_mm == 35.0
+    assert mset.cluster_set().medial_epicondyle is None and mset.segments["hand"].markers == ("RFIN",)
+    assert mset.to_dict()["model"]["elbow_inset_mm"] == 35.0
+
+
+def test_a_fixed_shoulder_needs_no_acromion(tmp_path: Path) -> None:
+    doc = _edit(_edit(_doc(ISB), "trunk.acromion", KeyError), "model.moving_shoulder", False)
+    mset = load_markerset(_write(tmp_path, doc))
+    assert mset.trunk.acromion == () and not mset.cluster_set().moving_shoulder
+    assert mset.trunk_markers == ("IJ", "PX", "C7", "T8") and "RAC" in mset.static_markers  # still the landmark
+
+
+BAD_ISB = [
+    ("trunk.c7", "IJ", r"trunk.c7: label 'IJ' is also trunk.ij: a marker sits on one body"),
+    ("trunk.t8", KeyError, r"trunk: missing key\(s\) \['t8'\]"),
+    ("trunk.acromion", "PX", r"trunk.acromion: label 'PX' is also trunk.px"),
+    ("trunk.acromion", KeyError, r"model.moving_shoulder: true needs trunk.acromion: the arm-side acromion marker"),
+    ("trunk.acromion", ["RAC", "RAC2"], r"model.moving_shoulder: trunk.acromion has 2 markers"),
+    ("segments.forearm.markers", ["RRS", "RUS", "RLE"],
+     r"segments.forearm.markers: label 'RLE' is also segments.upper_arm.markers"),
+    ("segments.upper_arm.markers", ["RUA1", "RUA2", "RUA1"],
+     r"segments.upper_arm.markers: label\(s\) \['RUA1'\] named more than once in one list"),
+    ("landmarks.radial_styloid", "RUS", r"landmarks.ulnar_styloid: label 'RUS' is also landmarks.radial_styloid"),
+    ("model.functional_joints", True,
+     r"model.functional_joints: needs at least 3 markers on each segment .*segments.forearm.markers has 2"),
+    ("trunk.kind", "sternum_acromions", r"trunk: unknown key\(s\) \['ij', 'px', 'c7', 't8', 'acromion'\]"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "message"), BAD_ISB, ids=[b[0] + ":" + b[2][:24] for b in BAD_ISB])
+def test_a_bad_isb_set_names_the_file_and_the_key(tmp_path: Path, key: str, value, message: str) -> None:
+    path = _write(tmp_path, _edit(_doc(ISB), key, value))
+    with pytest.raises(ConfigError, match=rf"^{path}: {message}"):
         load_markerset(path)

@@ -103,3 +103,18 @@ def test_calibrate_and_identify_take_the_base_translation_as_a_known_input(rng: 
     kept = np.repeat([k in out_fixed.joints.keys for k in data.keys], np.diff(data.offsets))
     err_fixed = np.degrees(np.abs(out_fixed.joints.q_rad - q[kept]))
     assert np.median(err_fixed) > 2.0 * np.median(err)
+
+
+def test_one_acromion_marker_gives_its_displacement_and_bridges_gaps(rng: np.random.Generator) -> None:
+    """With one marker, b_k is the marker's displacement from its static place; short gaps are interpolated."""
+    static = np.array([[180.0, -60.0, 10.0]])
+    shift = np.column_stack([np.linspace(0.0, 30.0, 50), 5.0 * np.sin(np.arange(50) / 5.0), np.zeros(50)])
+    markers = (static + shift)[:, None, :]
+    markers[20:23] = np.nan
+    markers[40:] = np.nan
+    motion = track_cluster(markers, ShoulderCluster(("RAC",), static), max_gap_frames=5)
+    assert_allclose(motion.offset_mm[:20], shift[:20], atol=1e-9)
+    assert motion.bridged[20:23].all() and motion.ok[:40].all()
+    assert_allclose(motion.offset_mm[20:23], shift[19] + (shift[23] - shift[19]) * np.arange(1, 4)[:, None] / 4,
+                    atol=1e-9)
+    assert not motion.ok[40:].any() and np.all(motion.offset_mm[40:] == 0.0)  # 10 frames: too long
