@@ -20,7 +20,9 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
+from pipeline.core.markers.markerset import MARKERSET_DIR
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from testkit.pipeline_helpers import data_overrides, run_stage
 from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, SUBJECT_GEOMETRY, write_protocol_folder
@@ -28,15 +30,24 @@ from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, SUBJECT_GEOMETR
 #: marker-set file -> its protocol's placements and the file names' prefix.
 PROTOCOLS = {"isb_upper_limb": (ISB_UPPER_LIMB, "S"), "plugin_gait_upper": (PLUGIN_GAIT_UPPER, "P")}
 TASKS = {"reach": 9, "drink": 12}
-#: RMS error of each joint angle over every identified frame, deg (q1-q7), per protocol.
+#: RMS error of each joint angle (q1-q7) over every identified frame, deg, per protocol. Mostly constant offsets:
+#: each protocol's landmarks define the joints' zeros a little off the chain's (the styloids' axis, which sets
+#: pronation's zero, is tilted about the forearm by the styloids' placement; Plug-in Gait's elbow axis comes from
+#: the static arm's plane), and Plug-in Gait's single hand marker leaves the wrist's place along the forearm and
+#: the hand's two angles weakly determined.
 TOLERANCE_DEG = {
-    "isb_upper_limb": (6.0, 4.0, 3.0, 3.0, 4.0, 4.0, 4.0),
-    "plugin_gait_upper": (6.0, 4.0, 3.0, 3.0, 5.0, 6.0, 6.0),
+    "isb_upper_limb": (1.5, 2.0, 2.0, 1.5, 8.0, 4.5, 5.5),
+    "plugin_gait_upper": (4.0, 2.0, 2.0, 2.5, 1.5, 10.0, 8.5),
+}
+#: The same errors' spread about their mean, deg: how well the angles are tracked once the zeros are set.
+SPREAD_DEG = {
+    "isb_upper_limb": (1.0, 1.5, 1.0, 1.0, 1.0, 2.0, 3.0),
+    "plugin_gait_upper": (1.5, 2.0, 2.0, 1.0, 1.5, 9.0, 6.5),
 }
 
-
-def _stages(root: Path, markerset: str, lab: Path, *extra: str):
-    overrides = data_overrides(root, name=markerset) + [
+def _stages(root: Path, markerset: str, lab: Path, name: str, *extra: str):
+    """synth (the import), calibrate and identify of ``lab`` read with ``markerset``; the identify context."""
+    overrides = data_overrides(root, name=name) + [
         "dataset.source=recorded", f"dataset.markerset={markerset}", f"dataset.recorded_dir={lab}",
         "dataset.subjects=[1]", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off", *extra,
     ]
@@ -53,7 +64,7 @@ def identified(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPath
     root = tmp_path_factory.mktemp(markerset)
     placements, prefix = PROTOCOLS[markerset]
     truth = write_protocol_folder(root / "lab", placements, prefix=prefix, tasks=TASKS)
-    return markerset, _stages(root, markerset, root / "lab"), truth
+    return markerset, _stages(root, markerset, root / "lab", markerset), truth
 
 
 def _angle_errors_deg(ctx, truth) -> np.ndarray:
@@ -74,6 +85,8 @@ def test_identified_angles_follow_the_synthetic_truth(identified) -> None:
     assert len(errors) > 0.9 * sum(len(t.q_rad) for t in truth)  # (almost) every frame identified
     rms = np.sqrt(np.nanmean(errors**2, axis=0))
     assert np.all(rms < TOLERANCE_DEG[markerset]), (markerset, np.round(rms, 2))
+    spread = np.nanstd(errors, axis=0)
+    assert np.all(spread < SPREAD_DEG[markerset]), (markerset, np.round(spread, 2))
 
 
 def test_calibration_finds_the_subjects_arm(identified) -> None:
@@ -86,3 +99,25 @@ def test_calibration_finds_the_subjects_arm(identified) -> None:
     assert abs(row.l_fa_mm - SUBJECT_GEOMETRY.l_fa_mm) < 10.0, (markerset, row.l_fa_mm)
     shoulder = np.array([row.t_x_mm, row.t_y_mm, row.t_z_mm])
     assert np.linalg.norm(shoulder - SUBJECT_GEOMETRY.shoulder_mm) < 12.0, (markerset, shoulder)
+
+
+@pytest.mark.slow
+def test_a_fixed_shoulder_fits_the_moving_girdle_worse(identified, tmp_path: Path) -> None:
+    """The same ISB recordings with ``model.moving_shoulder: false``: the shoulder centre no longer follows RAC.
+
+    The girdle's displacement then shows in the calibration residual and in the angles.
+    """
+    markerset, ctx, truth = identified
+    if markerset != "isb_upper_limb":
+        pytest.skip("one protocol is enough")
+    doc = yaml.safe_load((MARKERSET_DIR / f"{markerset}.yaml").read_text())
+    doc["model"]["moving_shoulder"] = False
+    fixed_file = tmp_path / "fixed.yaml"
+    fixed_file.write_text(yaml.safe_dump(doc))
+    fixed = _stages(tmp_path, str(fixed_file), truth[0].path.parent, "fixed_shoulder")
+    moving_rms = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet").residual_rms_mm.iloc[0]
+    fixed_rms = pd.read_parquet(fixed.stage_dir("calibrate") / "calibration.parquet").residual_rms_mm.iloc[0]
+    assert fixed_rms > 2.0 * moving_rms, (moving_rms, fixed_rms)
+    moving_err = np.sqrt(np.nanmean(_angle_errors_deg(ctx, truth) ** 2))
+    fixed_err = np.sqrt(np.nanmean(_angle_errors_deg(fixed, truth) ** 2))
+    assert fixed_err > moving_err, (moving_err, fixed_err)

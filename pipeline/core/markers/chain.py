@@ -124,13 +124,61 @@ def _euler_from_supports(R_seg: FloatArray) -> FloatArray:
     return q
 
 
+def _minimal_turn(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The smallest rotations taking unit vectors ``a`` onto ``b``, shape (n, 3) each -> (n, 3, 3) (Rodrigues)."""
+    v = np.cross(a, b)
+    c = np.einsum("ni,ni->n", a, b)
+    K = np.zeros((len(a), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K = K - np.transpose(K, (0, 2, 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(c > -1.0 + 1e-9, 1.0 / (1.0 + c), 0.0)
+    turn: FloatArray = np.eye(3) + K + np.einsum("nij,njk->nik", K, K) * scale[:, None, None]
+    return turn
+
+
+def _sparse_support_rotation(markers_mm: FloatArray, local_mm: FloatArray, joint_mm: FloatArray,
+                             parent_R: FloatArray) -> FloatArray:
+    """A segment's rotation from a support of one or two markers and its proximal joint centre, (n, 3, 3).
+
+    With the joint centre (local origin) the markers give three points or
+    more where two markers are seen: a rigid fit of those. With one marker,
+    the joint-to-marker direction fixes two of the three rotation angles: the
+    parent segment's frame turned by the least rotation that points the
+    marker's local direction at it. Frames with no marker seen keep the
+    parent's frame.
+    """
+    points = np.concatenate([joint_mm[:, None, :], markers_mm], axis=1)
+    layout = np.concatenate([np.zeros((1, 3)), local_mm], axis=0)
+    R = np.array(parent_R, dtype=float, copy=True)
+    seen = np.all(np.isfinite(markers_mm), axis=-1)  # (n, k)
+    n_seen = seen.sum(axis=1)
+    many = n_seen >= 2
+    if many.any():
+        R[many], _ = kabsch_frames(points[many], layout)
+    one = n_seen == 1
+    if one.any():
+        rows = np.flatnonzero(one)
+        col = np.argmax(seen[rows], axis=1)
+        world = markers_mm[rows, col] - joint_mm[rows]
+        local = np.einsum("nij,nj->ni", parent_R[rows], local_mm[col])
+        unit = np.linalg.norm(world, axis=1) > 1e-6
+        turn = _minimal_turn(local / np.linalg.norm(local, axis=1, keepdims=True),
+                             world / np.maximum(np.linalg.norm(world, axis=1, keepdims=True), 1e-12))
+        R[rows[unit]] = np.einsum("nij,njk->nik", turn[unit], parent_R[rows[unit]])
+    return R
+
+
 def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatArray, upper: FloatArray) -> FloatArray:
     """Closed-form first guess of q from each support's rigid fit (Kabsch).
 
     Each support alone fixes its segment's rotation; the joint angles follow
     from the relative rotations. A segment whose support has fewer than three
-    visible markers takes its joints' mid-range values. Angles are wrapped by
-    2 pi into the joint limits where possible, then clipped.
+    visible markers takes its joints' mid-range values. A support of only one
+    or two markers in the model (Plug-in Gait's hand, an ISB forearm of two
+    styloids) is fitted together with its proximal joint centre, placed by the
+    segments before it (:func:`_sparse_support_rotation`). Angles are wrapped
+    by 2 pi into the joint limits where possible, then clipped.
 
     Parameters
     ----------
@@ -145,10 +193,20 @@ def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatA
     """
     n = len(markers_mm)
     R_seg = np.empty((n, 3, 3, 3))
+    joint = np.broadcast_to(np.asarray(chain.shoulder_mm, dtype=float), (n, 3))
+    parent = np.broadcast_to(np.eye(3), (n, 3, 3))
     for g in range(3):
         idx = np.flatnonzero(chain.segment == g)
-        R, _ = kabsch_frames(markers_mm[:, idx], chain.local_mm[idx])
+        if len(idx) >= 3:
+            R, _ = kabsch_frames(markers_mm[:, idx], chain.local_mm[idx])
+        else:
+            R = _sparse_support_rotation(markers_mm[:, idx], chain.local_mm[idx], joint,
+                                         np.where(np.isfinite(parent), parent, np.eye(3)))
         R_seg[:, g] = R
+        if g < 2:
+            length = chain.l_ua_mm if g == 0 else chain.l_fa_mm
+            joint = joint + R[:, :, 1] * length  # the next segment's proximal joint: elbow, then wrist
+            parent = R
     with np.errstate(invalid="ignore"):
         q = _euler_from_supports(R_seg)
     mid = 0.5 * (lower + upper)
@@ -178,6 +236,10 @@ def support_counts(markers_mm: FloatArray, chain: MarkerChain) -> IntArray:
 
 
 def full_support_frames(markers_mm: FloatArray, chain: MarkerChain, min_per_support: int = 3) -> BoolArray:
-    """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool."""
-    full: BoolArray = np.all(support_counts(markers_mm, chain) >= min_per_support, axis=1)
+    """Frames where every support has at least ``min_per_support`` visible markers, shape (n,) bool.
+
+    A support with fewer markers in the model (a Plug-in Gait hand) needs all of them.
+    """
+    sizes = np.bincount(chain.segment, minlength=3)
+    full: BoolArray = np.all(support_counts(markers_mm, chain) >= np.minimum(min_per_support, sizes), axis=1)
     return full

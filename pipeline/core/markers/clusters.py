@@ -125,7 +125,7 @@ class ClusterMarkerSet:
 
     @property
     def landmarks(self) -> tuple[str, ...]:
-        """The static trial's landmarks: the shoulder's (greater tubercle or acromion), the epicondyles, the styloids."""
+        """The static trial's landmarks: shoulder (greater tubercle or acromion), epicondyles, styloids."""
         shoulder = self.greater_tubercle if self.greater_tubercle is not None else self.acromion
         names = (shoulder, self.lateral_epicondyle, self.medial_epicondyle, self.radial_styloid, self.ulnar_styloid)
         return tuple(n for n in names if n is not None)
@@ -292,9 +292,11 @@ def elbow_from_lateral(shoulder: FloatArray, lateral: FloatArray, wrist: FloatAr
         normal = np.cross(upper, fore)
         sine = float(np.linalg.norm(normal)) / max(float(np.linalg.norm(upper) * np.linalg.norm(fore)), 1e-9)
         if not sine >= np.sin(np.deg2rad(MIN_STATIC_FLEXION_DEG)):
-            raise DataError(f"static trial: the elbow is flexed {np.rad2deg(np.arcsin(min(sine, 1.0))):.0f} deg; "
-                            "without a medial epicondyle the elbow axis comes from the flexed static elbow's plane "
-                            f"and needs at least {MIN_STATIC_FLEXION_DEG:.0f} deg (or mark the medial epicondyle)")
+            bend = np.rad2deg(np.arcsin(min(sine, 1.0)))
+            raise DataError(f"static trial: the arm bends {bend:.0f} deg at the elbow (shoulder, elbow estimate, "
+                            "wrist); without a medial epicondyle the elbow axis comes from the flexed static elbow's "
+                            f"plane and needs at least {MIN_STATIC_FLEXION_DEG:.0f} deg (or mark the medial "
+                            "epicondyle)")
         axis = normal / np.linalg.norm(normal)
         moved = np.asarray(lateral, dtype=float) - inset_mm * axis
         if np.linalg.norm(moved - elbow) < 1e-9:

@@ -675,7 +675,9 @@ class _Parser:
         functional = doc.get("functional_joints", False)
         if not isinstance(functional, bool):
             self.fail("model.functional_joints", f"must be true or false, got {functional!r}")
-        return ModelOptions(kind=kind, moving_shoulder=moving, functional_joints=functional, **insets)
+        return ModelOptions(kind=kind, moving_shoulder=moving, functional_joints=functional,
+                            shoulder_inset_mm=insets["shoulder_inset_mm"],
+                            acromion_inset_mm=insets["acromion_inset_mm"], elbow_inset_mm=insets["elbow_inset_mm"])
 
     def trunk(self, value: Any) -> TrunkReference:
         doc = self.mapping(value, "trunk", None, ("kind",))

@@ -74,7 +74,7 @@ from scipy.optimize import least_squares
 
 from pipeline.config.identify import IdentifyConfig
 from pipeline.core.arm.kernel import EXACT, workspace
-from pipeline.core.markers.chain import MarkerChain, pose_from_supports, support_counts
+from pipeline.core.markers.chain import MarkerChain, full_support_frames, pose_from_supports, support_counts
 from pipeline.core.vocabulary.columns import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.core.vocabulary.types import FloatArray
 
@@ -667,7 +667,7 @@ def initial_states(
     x0 = np.empty((n_trials, 7))
     rms = np.full(n_trials, np.nan)
     counts = support_counts(markers_mm, chain)
-    full = np.all(counts >= 3, axis=1)
+    full = full_support_frames(markers_mm, chain)
     anyv = counts.sum(axis=1) > 0
     lo, hi = limits_rad
     chosen = []

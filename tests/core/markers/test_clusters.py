@@ -1,4 +1,4 @@
-"""Cluster marker models (pipeline.core.markers.clusters): the ISB thorax frame, the elbow without a medial epicondyle."""
+"""Cluster marker models (pipeline.core.markers.clusters): the ISB thorax frame, an elbow from one epicondyle."""
 
 from __future__ import annotations
 
@@ -42,5 +42,5 @@ def test_the_elbow_from_the_lateral_epicondyle_alone() -> None:
     np.testing.assert_allclose(found_axis, axis, atol=1e-8)
     straight = forward_kinematics(q * [1, 1, 1, 0.1, 1, 1, 1], ArmGeometry(300.0, 260.0, 80.0, (170.0, -50.0, -30.0)))
     s, e, w = straight.points_mm[0, :3]
-    with pytest.raises(DataError, match=r"the elbow is flexed 6 deg; without a medial epicondyle"):
+    with pytest.raises(DataError, match=r"the arm bends 1\d deg at the elbow .*without a medial epicondyle"):
         elbow_from_lateral(s, e + 34.0 * straight.frames[0, 0][:, 2], w, 34.0)
