@@ -90,13 +90,19 @@ def test_identified_angles_follow_the_synthetic_truth(identified) -> None:
 
 
 def test_calibration_finds_the_subjects_arm(identified) -> None:
-    """Bone lengths and the shoulder centre (thorax frame) within a few mm of the synthetic subject's."""
+    """Bone lengths and the shoulder centre (thorax frame) near the synthetic subject's.
+
+    The forearm's length is where the wrist sits along it, which only the hand's markers show: Plug-in
+    Gait's one hand marker trades it against the marker's place on the hand, so it is bounded loosely.
+    """
     markerset, ctx, _ = identified
     calibration = pd.read_parquet(ctx.stage_dir("calibrate") / "calibration.parquet")
     assert len(calibration) == 1
     row = calibration.iloc[0]
+    assert row.residual_rms_mm < 2.0, (markerset, row.residual_rms_mm)
     assert abs(row.l_ua_mm - SUBJECT_GEOMETRY.l_ua_mm) < 10.0, (markerset, row.l_ua_mm)
-    assert abs(row.l_fa_mm - SUBJECT_GEOMETRY.l_fa_mm) < 10.0, (markerset, row.l_fa_mm)
+    forearm_mm = 10.0 if markerset == "isb_upper_limb" else 50.0
+    assert abs(row.l_fa_mm - SUBJECT_GEOMETRY.l_fa_mm) < forearm_mm, (markerset, row.l_fa_mm)
     shoulder = np.array([row.t_x_mm, row.t_y_mm, row.t_z_mm])
     assert np.linalg.norm(shoulder - SUBJECT_GEOMETRY.shoulder_mm) < 12.0, (markerset, shoulder)
 
