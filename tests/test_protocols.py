@@ -24,7 +24,7 @@ import yaml
 
 from pipeline.core.markers.markerset import MARKERSET_DIR
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
-from testkit.pipeline_helpers import data_overrides, run_stage
+from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides, run_stage
 from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, SUBJECT_GEOMETRY, write_protocol_folder
 
 #: marker-set file -> its protocol's placements and the file names' prefix.
@@ -127,3 +127,42 @@ def test_a_fixed_shoulder_fits_the_moving_girdle_worse(identified, tmp_path: Pat
     moving_err = np.sqrt(np.nanmean(_angle_errors_deg(ctx, truth) ** 2))
     fixed_err = np.sqrt(np.nanmean(_angle_errors_deg(fixed, truth) ** 2))
     assert fixed_err > moving_err, (moving_err, fixed_err)
+
+
+def test_a_moving_shoulder_without_an_acromion_fails_at_start_up(tmp_path: Path) -> None:
+    """The configuration error shows when the run starts (marker-set load), not as a subject rejected at calibrate."""
+    lab = tmp_path / "lab"
+    write_protocol_folder(lab, ISB_UPPER_LIMB, prefix="S", tasks={"reach": 9}, n_frames=20)
+    doc = yaml.safe_load((MARKERSET_DIR / "isb_upper_limb.yaml").read_text())
+    del doc["trunk"]["acromion"]
+    bad = tmp_path / "no_acromion.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    overrides = data_overrides(tmp_path, name="lab") + [
+        "dataset.source=recorded", f"dataset.markerset={bad}", f"dataset.recorded_dir={lab}",
+        "dataset.subjects=[1]", "dataset.tasks=[9]", "dataset.reps=1",
+    ]
+    with pytest.raises(STARTUP_ERRORS, match=rf"^{bad}: model.moving_shoulder: true needs trunk.acromion"):
+        check_start_up("synth", overrides)
+    doc["model"]["moving_shoulder"] = False  # a shoulder fixed in the thorax: accepted
+    bad.write_text(yaml.safe_dump(doc))
+    check_start_up("synth", overrides)
+
+
+@pytest.mark.slow
+def test_the_isb_set_without_an_upper_arm_cluster(tmp_path: Path) -> None:
+    """``segments.upper_arm.markers: [RLE, RME]`` (the file's comment): the epicondyles alone track the humerus.
+
+    Pronation's zero is then held only by the hand's markers, and calibration's forearm ``angle`` moves it
+    further than with the cluster; the other angles stay as close.
+    """
+    placements = {k: v for k, v in ISB_UPPER_LIMB.items() if not k.startswith("RUA")}
+    truth = write_protocol_folder(tmp_path / "lab", placements, prefix="S", tasks=TASKS)
+    doc = yaml.safe_load((MARKERSET_DIR / "isb_upper_limb.yaml").read_text())
+    doc["segments"]["upper_arm"]["markers"] = ["RLE", "RME"]
+    landmarks_only = tmp_path / "landmarks_only.yaml"
+    landmarks_only.write_text(yaml.safe_dump(doc))
+    ctx = _stages(tmp_path, str(landmarks_only), tmp_path / "lab", "landmarks_only")
+    errors = _angle_errors_deg(ctx, truth)
+    rms, spread = np.sqrt(np.nanmean(errors**2, axis=0)), np.nanstd(errors, axis=0)
+    assert np.all(rms < (2.0, 1.5, 2.0, 1.5, 16.0, 5.0, 7.0)), np.round(rms, 2)
+    assert np.all(spread < (1.5, 1.5, 1.5, 1.0, 1.0, 5.0, 7.0)), np.round(spread, 2)

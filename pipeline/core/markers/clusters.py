@@ -183,17 +183,9 @@ def isb_thorax_frame(ij: FloatArray, px: FloatArray, c7: FloatArray, t8: FloatAr
     midpoint of PX and T8 to the midpoint of IJ and C7 (up); ``Z_t``
     perpendicular to the plane of IJ, C7 and the PX/T8 midpoint, pointing to
     the right; ``X_t = Y_t x Z_t`` (forward). The project's base frame
-    (``ARM_MODEL.md``: x right, y forward, z up) takes them as
-
-    ============  ============  =========
-    project axis  ISB axis      direction
-    ============  ============  =========
-    x             ``Z_t``       right
-    y             ``X_t``       forward
-    z             ``Y_t``       up
-    ============  ============  =========
-
-    so ``R = [Z_t, X_t, Y_t]`` (columns), right-handed like ISB's own, and
+    (``ARM_MODEL.md``: x right, y forward, z up) takes them as x = ``Z_t``
+    (right), y = ``X_t`` (forward), z = ``Y_t`` (up), so
+    ``R = [Z_t, X_t, Y_t]`` (columns), right-handed like ISB's own, and
     angles relative to it mean what they mean relative to ISB's thorax.
     ``Y_t`` lies in the plane that ``Z_t`` is normal to, so the three are
     orthonormal without a correction.
