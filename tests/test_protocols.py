@@ -107,15 +107,13 @@ def test_calibration_finds_the_subjects_arm(identified) -> None:
     assert np.linalg.norm(shoulder - SUBJECT_GEOMETRY.shoulder_mm) < 12.0, (markerset, shoulder)
 
 
-@pytest.mark.slow
+@pytest.mark.parametrize("identified", ["isb_upper_limb"], indirect=True)
 def test_a_fixed_shoulder_fits_the_moving_girdle_worse(identified, tmp_path: Path) -> None:
     """The same ISB recordings with ``model.moving_shoulder: false``: the shoulder centre no longer follows RAC.
 
     The girdle's displacement then shows in the calibration residual and in the angles.
     """
     markerset, ctx, truth = identified
-    if markerset != "isb_upper_limb":
-        pytest.skip("one protocol is enough")
     doc = yaml.safe_load((MARKERSET_DIR / f"{markerset}.yaml").read_text())
     doc["model"]["moving_shoulder"] = False
     fixed_file = tmp_path / "fixed.yaml"
@@ -148,7 +146,6 @@ def test_a_moving_shoulder_without_an_acromion_fails_at_start_up(tmp_path: Path)
     check_start_up("synth", overrides)
 
 
-@pytest.mark.slow
 def test_the_isb_set_without_an_upper_arm_cluster(tmp_path: Path) -> None:
     """``segments.upper_arm.markers: [RLE, RME]`` (the file's comment): the epicondyles alone track the humerus.
 
