@@ -47,8 +47,8 @@ landmarks:                # static trial: the joint centres' first estimates
 
 model:                    # the cluster marker model (pipeline/core/markers/clusters.py) and its options
   kind: cluster
-  acromion_inset_mm: 50.0 # the gleno-humeral centre below RSHO (Plug-in Gait puts it below the marker by
-                          # a shoulder offset of this order); calibration refines it
+  acromion_inset_mm: 50.0 # the gleno-humeral centre below RSHO (Plug-in Gait itself offsets it from RSHO
+                          # by each subject's measured shoulder offset); calibration refines it
   elbow_inset_mm: 35.0    # RELB to the elbow centre: half the elbow's width plus the marker's radius
   moving_shoulder: true   # the shoulder centre follows RSHO's displacement relative to the thorax
   functional_joints: false  # needs 3 markers on every segment (the upper arm has 2, the hand 1)
