@@ -163,3 +163,40 @@ def test_the_isb_set_without_an_upper_arm_cluster(tmp_path: Path) -> None:
     rms, spread = np.sqrt(np.nanmean(errors**2, axis=0)), np.nanstd(errors, axis=0)
     assert np.all(rms < (2.0, 1.5, 2.0, 1.5, 16.0, 5.0, 7.0)), np.round(rms, 2)
     assert np.all(spread < (1.5, 1.5, 1.5, 1.0, 1.0, 5.0, 7.0)), np.round(spread, 2)
+
+
+def _turned_folder(source: Path, folder: Path, lab: tuple[str, str]) -> Path:
+    """The recordings of ``source`` as a lab with these axes (up, forward) would have written them (bit for bit
+    turned: the rotation only permutes and negates coordinates)."""
+    from pipeline.core.markers.lab_axes import lab_rotation
+    from pipeline.stages.synth.formats import read_recording, write_c3d
+
+    to_lab = lab_rotation(*lab).T
+    folder.mkdir(parents=True)
+    for path in sorted(source.glob("*.c3d")):
+        trial = read_recording(path)
+        write_c3d(folder / path.name, trial.rate_hz, trial.marker_names,
+                  np.einsum("ij,nmj->nmi", to_lab, trial.markers_mm))
+    return folder
+
+
+@pytest.mark.parametrize("identified", ["isb_upper_limb"], indirect=True)
+def test_an_opensim_y_up_lab_gives_the_same_angles(identified, tmp_path: Path) -> None:
+    """The ISB recordings turned into OpenSim's axes (x forward, y up, z right): read with ``lab: {up: +y}`` they give
+    the Z-up lab's angles; read as Z-up they stop the import, naming the axis."""
+    from pipeline.core.vocabulary.errors import DataError
+
+    markerset, ctx, truth = identified
+    y_up = _turned_folder(truth[0].path.parent, tmp_path / "y_up", ("+y", "+x"))
+    with pytest.raises(DataError, match=r"subject 1: the trunk in .*S01_static\.c3d points along the lab's \+y axis.*"
+                                        r"set lab.up: '\+y' in .*isb_upper_limb\.yaml"):
+        _stages(tmp_path / "as_z_up", markerset, y_up, "as_z_up")
+    doc = yaml.safe_load((MARKERSET_DIR / f"{markerset}.yaml").read_text()) | {"lab": {"up": "+y"}}
+    declared = tmp_path / "isb_y_up.yaml"
+    declared.write_text(yaml.safe_dump(doc))
+    theirs = _stages(tmp_path / "declared", str(declared), y_up, "y_up")
+    columns = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
+    a = pq.read_table(ctx.stage_dir("identify") / "joints").to_pandas()[columns].to_numpy()
+    b = pq.read_table(theirs.stage_dir("identify") / "joints").to_pandas()[columns].to_numpy()
+    np.testing.assert_array_equal(a[:, :4], b[:, :4])
+    assert np.abs(a[:, 4:] - b[:, 4:]).max() <= 1e-9
