@@ -77,7 +77,7 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
 ``lab``
     The lab's axes (:mod:`pipeline.core.markers.lab_axes`): ``up``, one of
     ``+x``, ``-x``, ``+y``, ``-y``, ``+z`` (the default), ``-z``, the lab
-    axis that points up (``+y`` for OpenSim and many Qualisys set-ups), and
+    axis that points up (``+y`` for OpenSim), and
     ``forward``, one of the four axes perpendicular to it, which way the
     stored lab frame's y points (optional: the trunk markers give the
     trunk's heading, so it changes no angle; default
@@ -254,6 +254,7 @@ class LabAxes:
         return self.up != DEFAULT_UP or self.forward is not None
 
     def to_dict(self) -> dict[str, str]:
+        """The block as the marker-set file writes it (``forward`` only if given)."""
         return {"up": self.up} | ({"forward": self.forward} if self.forward is not None else {})
 
 

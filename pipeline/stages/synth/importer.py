@@ -157,7 +157,6 @@ def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: l
     if mset.needs_static and mset.files.static is not None:
         lacking = [s for s in subjects if s not in statics]
         if lacking:
-            assert mset.files.static is not None  # a marker set with a cluster model names its static trials
             raise ConfigError(
                 f"no static trial for subject(s) {lacking} under dataset.recorded_dir={folder}: the cluster model of "
                 f"{mset.source} is built from each subject's static trial, a file matching files.static "
