@@ -34,6 +34,39 @@ log = logging.getLogger(__name__)
 
 TIMELINE = "time"
 
+RGB = tuple[int, int, int]
+
+#: One colour per method (and per planned variant), the same in the 3D view, the plots and the legends.
+#: The learned methods and baselines take the matplotlib ``tab10`` colours the evaluate figure uses; the
+#: human is near white so that it stands out on the viewer's dark background.
+METHOD_COLORS: dict[str, RGB] = {
+    "human": (235, 235, 235),
+    "fpca_closed_form": (255, 127, 14),
+    "fpca_map": (214, 39, 40),
+    "min_jerk": (31, 119, 180),
+    "linear": (127, 127, 127),
+    "promp": (44, 160, 44),
+    "penalty": (188, 189, 34),
+    "exact": (23, 190, 207),
+    "free": (190, 190, 190),
+}
+
+#: One colour per joint ``q1..q7``, the same in every panel of every recording (angles, speeds, true angles).
+JOINT_COLORS: dict[str, RGB] = {
+    "q1": (228, 26, 28), "q2": (55, 126, 184), "q3": (77, 175, 74), "q4": (152, 78, 163),
+    "q5": (255, 127, 0), "q6": (255, 255, 51), "q7": (166, 86, 40),
+}
+
+#: Colours of marker clouds: measured arm markers, chest-plate markers, markers predicted by a model.
+MARKER_COLORS: dict[str, RGB] = {"arm": (80, 160, 255), "chest": (120, 220, 120), "predicted": (255, 90, 90)}
+
+#: Colour of a name in no palette (a method added later): violet, never one of the palette's.
+OTHER_COLOR: RGB = (160, 90, 200)
+
+#: Vertical field of view (degrees) :func:`framing_eye` assumes of the viewer's 3D camera. The viewer's own is
+#: wider; framing for a narrower one leaves a margin and keeps the scene in view in a wide, short panel.
+FRAMING_FOV_DEG = 40.0
+
 #: The one Rerun application id of every stage's recordings (no ``/``: Rerun would migrate it, with a warning).
 APPLICATION_ID = "pipeline"
 
@@ -41,6 +74,89 @@ APPLICATION_ID = "pipeline"
 STAMPED_DIR = ".stamped"
 
 _run_recording_id: str | None = None
+
+
+def method_color(method: str) -> RGB:
+    """The colour of a method or planned variant (:data:`METHOD_COLORS`; :data:`OTHER_COLOR` for another name)."""
+    return METHOD_COLORS.get(method, OTHER_COLOR)
+
+
+def series_color(name: str) -> RGB | None:
+    """The colour of a series named ``name``: a joint's (:data:`JOINT_COLORS`), a method's, or None (the viewer's)."""
+    return JOINT_COLORS.get(name) or METHOD_COLORS.get(name)
+
+
+def legend_markdown(title: str, colors: Mapping[str, Sequence[int]], notes: Mapping[str, str] | None = None) -> str:
+    """A Markdown legend: one table row per name with its colour as hex and RGB (and an optional note).
+
+    The viewer draws a ``TextDocument`` in a plain font, so the colour is spelled
+    out; the 3D view labels each arm with its name as well.
+    """
+    rows = [f"### {title}", "", "| name | colour | RGB |" + (" note |" if notes else ""),
+            "|---|---|---|" + ("---|" if notes else "")]
+    for name, rgb in colors.items():
+        r, g, b = (int(c) for c in rgb[:3])
+        note = f" {(notes or {}).get(name, '')} |" if notes else ""
+        rows.append(f"| {name} | #{r:02x}{g:02x}{b:02x} | {r}, {g}, {b} |{note}")
+    return "\n".join(rows) + "\n"
+
+
+def framing_eye(points_mm: FloatArray, direction: Sequence[float] = (0.35, -1.0, 0.45),
+                fov_deg: float = FRAMING_FOV_DEG, margin: float = 1.15) -> tuple[FloatArray, FloatArray]:
+    """A camera position and look target (mm, shape (3,) each) from which every point is in view.
+
+    The camera looks at the centre of the points' bounding box from ``direction``
+    (from the target towards the eye; default in front, to the right and above,
+    z up), far enough that the sphere around the box, enlarged by ``margin``,
+    fits in a cone of full angle ``fov_deg``. NaN points are ignored.
+
+    Parameters
+    ----------
+    points_mm : array, shape (..., 3)
+        Every point the view must show.
+
+    Raises
+    ------
+    ValueError
+        No finite point, or a zero ``direction``.
+    """
+    pts = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        raise ValueError("framing_eye: no finite point to frame")
+    d = np.asarray(direction, dtype=float)
+    if not np.linalg.norm(d) > 0:
+        raise ValueError(f"framing_eye: direction {tuple(direction)} has no length")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = (lo + hi) / 2.0
+    radius = max(float(np.linalg.norm(pts - target, axis=1).max()), 1.0) * margin
+    distance = radius / np.sin(np.radians(fov_deg) / 2.0)
+    return target + distance * d / np.linalg.norm(d), target
+
+
+def eye_controls(points_mm: FloatArray, **framing: Any) -> rrb.EyeControls3D:
+    """The 3D view's camera framing ``points_mm`` (:func:`framing_eye`), orbiting the scene's centre, z up."""
+    import rerun.blueprint as rrb
+
+    position, target = framing_eye(points_mm, **framing)
+    return rrb.EyeControls3D(kind="Orbital", position=position.tolist(), look_target=target.tolist(),
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def time_panel(start_s: float, end_s: float) -> rrb.TimePanel:
+    """The time panel on the ``time`` timeline, playing ``[start_s, end_s]`` in a loop.
+
+    The Rerun blueprint has no time cursor of its own: a file opens with the
+    cursor at the end of its timeline, where the trials laid end to end have
+    all been cleared. A loop selection over the first trial and the play state
+    bring the cursor to its start and play it.
+    """
+    import rerun.blueprint as rrb
+    from rerun import TimeInt
+
+    return rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="playing", loop_mode="selection",
+                         time_selection=rrb.components.AbsoluteTimeRange(TimeInt(seconds=float(start_s)),
+                                                                          TimeInt(seconds=float(end_s))))
 
 
 def run_recording_id(outputs: Mapping[str, str], rerun: Mapping[str, Any]) -> str:
@@ -159,6 +275,7 @@ def log_skeleton_series(
     *,
     radius_mm: float = 8.0,
     color: Sequence[int] = (230, 160, 60),
+    label: str | None = None,
 ) -> None:
     """Log a moving kinematic chain as one line strip per frame.
 
@@ -166,6 +283,8 @@ def log_skeleton_series(
     ----------
     chain_mm : array, shape (n_frames, n_points, 3)
         The chain's points in order (e.g. shoulder, elbow, wrist, hand).
+    label : str, optional
+        Text the 3D view shows beside the chain (e.g. the method's name).
     """
     import rerun as rr
     chain_mm = np.asarray(chain_mm, dtype=float)
@@ -175,7 +294,10 @@ def log_skeleton_series(
         indexes=_time_index(time_s),
         columns=rr.LineStrips3D.columns(strips=list(chain_mm)).partition(np.ones(n, dtype=int)),
     )
-    rec.log(entity, rr.LineStrips3D.from_fields(radii=[radius_mm], colors=[color]), static=True)
+    static: dict[str, Any] = {"radii": [radius_mm], "colors": [color]}
+    if label is not None:
+        static.update(labels=[label], show_labels=True)
+    rec.log(entity, rr.LineStrips3D.from_fields(**static), static=True)
 
 
 def log_scalar_series(
@@ -184,10 +306,13 @@ def log_scalar_series(
     time_s: FloatArray,
     values: FloatArray,
     names: Sequence[str],
+    colors: Sequence[Sequence[int] | None] | None = None,
 ) -> None:
     """Log each column of ``values`` (shape (n_frames, k)) as a time series.
 
-    Column ``j`` goes to ``{entity_prefix}/{names[j]}``; NaN samples are skipped.
+    Column ``j`` goes to ``{entity_prefix}/{names[j]}``, drawn in ``colors[j]``
+    (default: :func:`series_color` of its name, so a joint or a method has one
+    colour in every panel; None leaves it to the viewer); NaN samples are skipped.
     """
     import rerun as rr
     values = np.asarray(values, dtype=float)
@@ -196,7 +321,11 @@ def log_scalar_series(
         ok = np.isfinite(values[:, j])
         entity = f"{entity_prefix}/{name}"
         rec.send_columns(entity, indexes=_time_index(time_s[ok]), columns=rr.Scalars.columns(scalars=values[ok, j]))
-        rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+        color = colors[j] if colors is not None else series_color(name)
+        style: dict[str, Any] = {"names": [name]}
+        if color is not None:
+            style["colors"] = [tuple(color)]
+        rec.log(entity, rr.SeriesLines(**style), static=True)
 
 
 def select_trials(
@@ -234,6 +363,43 @@ def recording_entities(path: str | Path) -> dict[str, int]:
             rows = 0 if match.group(3) == "True" else int(match.group(2))
             entities[match.group(1)] = entities.get(match.group(1), 0) + rows
     return entities
+
+
+def stored_components(path: str | Path, store: str = "recording") -> dict[str, dict[str, Any]]:
+    """What a ``.rrd`` file holds outside its time series: entity path -> component -> last logged value.
+
+    ``store="recording"``: the static rows of the recording (colours, labels,
+    series names, text documents); ``"blueprint"``: every row of its default
+    blueprint (view names, origins, contents queries, the camera, the time
+    panel). Colours come packed as ``0xRRGGBBAA`` integers (:func:`unpack_rgb`).
+    """
+    from rerun.chunk import RrdReader
+
+    if store not in ("recording", "blueprint"):
+        raise ValueError(f"store must be 'recording' or 'blueprint', got {store!r}")
+    reader = RrdReader(str(path))
+    if store == "blueprint":
+        blueprints = reader.blueprints()
+        if not blueprints:
+            return {}
+        chunks = reader.stream(store=blueprints[0])
+    else:
+        chunks = reader.stream()
+    out: dict[str, dict[str, Any]] = {}
+    for chunk in chunks:
+        if store == "recording" and not chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        values = out.setdefault(chunk.entity_path, {})
+        for name, column in zip(batch.schema.names, batch.columns, strict=True):
+            if ":" in name and len(column):
+                values[name] = column[len(column) - 1].as_py()
+    return out
+
+
+def unpack_rgb(packed: int) -> RGB:
+    """``(r, g, b)`` of a colour stored as ``0xRRGGBBAA``."""
+    return (packed >> 24) & 0xFF, (packed >> 16) & 0xFF, (packed >> 8) & 0xFF
 
 
 def recording_stamp(path: str | Path) -> tuple[str, str] | None:
@@ -334,20 +500,49 @@ def link_recording(source: str | Path, destination: str | Path) -> None:
     link_or_copy(stamped, destination)
 
 
-def trial_blueprint(root: str = "/") -> rrb.Blueprint:
-    """Default layout: the 3D scene beside the joint-angle time series, of the entities under ``root``."""
+def trial_blueprint(
+    root: str = "/",
+    *,
+    trials: Sequence[str] = (),
+    panels: Mapping[str, str] | None = None,
+    first_span_s: tuple[float, float] | None = None,
+    scene_mm: FloatArray | None = None,
+    scene_name: str = "markers and skeleton (mm)",
+) -> rrb.Blueprint:
+    """Default layout of trials logged by :func:`log_trial`: the 3D scene beside one plot per unit.
+
+    Parameters
+    ----------
+    root : str
+        Entity path the 3D view shows (``/``: everything).
+    trials : sequence of str
+        Entity prefixes of the logged trials (:func:`trial_entity`, as given to
+        :func:`log_trial`); each plot shows the series of every trial.
+    panels : mapping of str to str
+        Plot title (with its unit, e.g. ``"joint angles (rad)"``) to the series
+        name under each trial (a ``series`` key of :func:`log_trial`, e.g.
+        ``"joints"``). Series of different units go to different panels, so no
+        axis mixes them. None or empty: the 3D view alone.
+    first_span_s : (float, float), optional
+        Times (s) of the first trial on the timeline: the time panel plays it in
+        a loop (:func:`time_panel`).
+    scene_mm : array, shape (..., 3), optional
+        Points the 3D camera must frame (:func:`eye_controls`); None leaves the
+        viewer's default camera.
+    scene_name : str
+        Title of the 3D view.
+    """
     import rerun.blueprint as rrb
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(name="markers and skeleton", origin=root),
-            rrb.TimeSeriesView(name="joint angles (rad)", origin=root),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
 
-
-_MARKER_COLORS = {"arm": (80, 160, 255), "chest": (120, 220, 120), "predicted": (255, 90, 90)}
+    eye = eye_controls(scene_mm) if scene_mm is not None and np.isfinite(scene_mm).any() else None
+    scene = rrb.Spatial3DView(name=scene_name, origin=root, eye_controls=eye)
+    plots = [rrb.TimeSeriesView(name=title, origin="/", contents=[f"+ /{t.strip('/')}/{series}/**" for t in trials])
+             for title, series in (panels or {}).items() if trials]
+    layout = rrb.Horizontal(scene, rrb.Vertical(*plots), column_shares=[3, 2]) if plots else scene
+    parts: list[Any] = [layout]
+    if first_span_s is not None:
+        parts.append(time_panel(*first_span_s))
+    return rrb.Blueprint(*parts, collapse_panels=True)
 
 
 def log_trial(
@@ -385,9 +580,9 @@ def log_trial(
     import rerun as rr
     t = offset_s + np.asarray(time_s, dtype=float)
     for name, points in (markers_mm or {}).items():
-        log_point_series(rec, f"{entity}/markers/{name}", t, points, color=_MARKER_COLORS.get(name))
+        log_point_series(rec, f"{entity}/markers/{name}", t, points, color=MARKER_COLORS.get(name))
     for name, chain in (skeleton_mm or {}).items():
-        log_skeleton_series(rec, f"{entity}/{name}", t, chain)
+        log_skeleton_series(rec, f"{entity}/{name}", t, chain, label=name)
     for name, (values, columns) in (series or {}).items():
         log_scalar_series(rec, f"{entity}/{name}", t, values, columns)
     end = float(t[-1]) + 1.0 / max(len(t), 1)

@@ -11,17 +11,24 @@ from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.trials import key_label
 from pipeline.stages.calibrate.subject import SubjectCalibration
 
+#: Plot titles of the default blueprint (one unit each), to the series they show under each subject.
+PANELS = {"joint angles (rad)": "joints", "marker residual RMS (mm)": "residual_mm"}
+
 
 def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
     """The calibration frames laid one per second on the ``time`` timeline, under ``calibration/sNN``.
 
-    The residual of each frame is a time series beside the fitted joint angles.
+    The residual of each frame (mm) and the fitted joint angles (rad) are time
+    series in their own panels; the time panel plays the first subject's frames.
     ``outcomes`` are calibrated subjects (``row`` set, so their frames, poses
     and model are too).
     """
-    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint()) as rec:
+    entities = [f"calibration/{key_label(out.subject)}" for out in outcomes]
+    first = (0.0, float(len(outcomes[0].q_rad) - 1)) if outcomes and outcomes[0].q_rad is not None else None
+    blueprint = rrlog.trial_blueprint("calibration", trials=entities, panels=PANELS, first_span_s=first)
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=blueprint) as rec:
         offset = 0.0
-        for out in outcomes:
+        for out, entity in zip(outcomes, entities, strict=True):
             row, model, q_rad, frames_mm = out.row, out.model, out.q_rad, out.frames_mm
             assert row is not None and model is not None and q_rad is not None and frames_mm is not None
             predicted, pose = model.predict_with_pose(q_rad, row.params)
@@ -33,7 +40,7 @@ def write_recording(path: Path, outcomes: list[SubjectCalibration]) -> None:
             residual = np.sqrt(np.nanmean(np.sum((frames_mm - predicted) ** 2, axis=-1), axis=1))
             t = np.arange(len(q_rad), dtype=np.float64)
             offset = rrlog.log_trial(
-                rec, f"calibration/{key_label(out.subject)}", offset, t,
+                rec, entity, offset, t,
                 markers_mm={"arm": frames_mm, "predicted": predicted},
                 skeleton_mm={"skeleton": points},
                 series={"residual_mm": (residual[:, None], ["rms"]), "joints": (q_rad, list(JOINT_COLUMNS))},

@@ -31,7 +31,8 @@ def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
     chosen = set(logged_trials(cfg))
     n_arm = len(read_manifest(ctx.raw_dir)["arm_markers"])
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint("synth")) as rec:
+    blueprint = rrlog.trial_blueprint("synth", scene_name="arm and chest markers (mm)")
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=blueprint) as rec:
         offset = 0.0
         for subject in sorted({k[0] for k in chosen}):
             for trial in read_subject_trials(ctx.raw_dir, subject):
@@ -53,18 +54,22 @@ def log_recording(cfg: Config, ctx: RunContext) -> Path | None:
     for s, t, r in chosen:
         by_subject.setdefault(s, []).append((t, r))
     path = ctx.run_dir / "synth.rrd"
-    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint("synth")) as rec:
+    generated = [trial for subject, pairs in sorted(by_subject.items())
+                 for trial in generate_trials(cfg, subject, pairs, library, model)]
+    entities = [rrlog.trial_entity(t.subject, t.task, t.rep, stage="synth") for t in generated]
+    first = (float(generated[0].time_s[0]), float(generated[0].time_s[-1])) if generated else None
+    blueprint = rrlog.trial_blueprint("synth", trials=entities, panels={"true joint angles (rad)": "joints_true"},
+                                      first_span_s=first)
+    with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=blueprint) as rec:
         offset = 0.0
-        for subject, pairs in sorted(by_subject.items()):
-            generated = generate_trials(cfg, subject, pairs, library, model)
-            for trial in generated:
-                offset = rrlog.log_trial(
-                    rec, rrlog.trial_entity(trial.subject, trial.task, trial.rep, stage="synth"), offset, trial.time_s,
-                    markers_mm={"arm": trial.markers_mm[:, : model.n_markers],
-                                "chest": trial.markers_mm[:, model.n_markers:]},
-                    skeleton_mm={"skeleton": trial.arm_points_lab_mm},
-                    series={"joints_true": (trial.q_rad, JOINT_COLUMNS)},
-                )
+        for trial, entity in zip(generated, entities, strict=True):
+            offset = rrlog.log_trial(
+                rec, entity, offset, trial.time_s,
+                markers_mm={"arm": trial.markers_mm[:, : model.n_markers],
+                            "chest": trial.markers_mm[:, model.n_markers:]},
+                skeleton_mm={"skeleton": trial.arm_points_lab_mm},
+                series={"joints_true": (trial.q_rad, JOINT_COLUMNS)},
+            )
     return path
 
 

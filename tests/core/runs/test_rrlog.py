@@ -146,3 +146,75 @@ def test_link_recording_outside_a_run_or_of_an_unreadable_file_links_it_as_it_is
         rrlog.set_run(None)
     assert (tmp_path / "broken-linked.rrd").read_bytes() == b"not a recording"
     assert "broken.rrd cannot be read back" in caplog.text
+
+
+def _inside_view(points: np.ndarray, position: np.ndarray, target: np.ndarray, fov_deg: float) -> np.ndarray:
+    """Whether each point lies in the cone of full angle ``fov_deg`` from ``position`` towards ``target``."""
+    axis = (target - position) / np.linalg.norm(target - position)
+    rays = points - position
+    cos = rays @ axis / np.linalg.norm(rays, axis=1)
+    return cos >= np.cos(np.radians(fov_deg) / 2)
+
+
+def test_framing_eye_keeps_every_point_in_view_from_in_front_and_above() -> None:
+    rng = np.random.default_rng(2)
+    # Six arms 700 mm apart along x, as the evaluate recording lays them out, and a NaN (occluded) point.
+    points = rng.normal(scale=150.0, size=(6, 40, 4, 3)) + (np.arange(6) * 700.0)[:, None, None, None] * [1, 0, 0]
+    points[0, 0, 0] = np.nan
+    position, target = rrlog.framing_eye(points)
+    finite = points.reshape(-1, 3)[np.isfinite(points.reshape(-1, 3)).all(axis=1)]
+    assert _inside_view(finite, position, target, rrlog.FRAMING_FOV_DEG).all()
+    assert position[1] < target[1] and position[2] > target[2]  # in front (-y) and above (z up)
+    near = target + 0.5 * (position - target)  # half as far: the outer arms leave the view
+    assert not _inside_view(finite, near, target, rrlog.FRAMING_FOV_DEG).all()
+    with pytest.raises(ValueError, match="no finite point"):
+        rrlog.framing_eye(np.full((3, 3), np.nan))
+
+
+def test_palette_gives_each_method_and_joint_its_own_colour() -> None:
+    from pipeline.config.evaluate import HUMAN, METHODS
+    from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+
+    methods = [HUMAN, *METHODS]
+    assert len({rrlog.method_color(m) for m in methods}) == len(methods)
+    assert len({rrlog.method_color(v) for v in ("penalty", "exact", "free")}) == 3
+    assert rrlog.method_color("some_new_method") == rrlog.OTHER_COLOR not in {rrlog.method_color(m) for m in methods}
+    assert [rrlog.series_color(q) for q in JOINT_COLUMNS] == [rrlog.JOINT_COLORS[q] for q in JOINT_COLUMNS]
+    assert len(set(rrlog.JOINT_COLORS.values())) == len(JOINT_COLUMNS)
+    legend = rrlog.legend_markdown("Methods", {"fpca_map": rrlog.method_color("fpca_map")}, {"fpca_map": "arm 2"})
+    assert "| fpca_map | #d62728 | 214, 39, 40 | arm 2 |" in legend
+
+
+def test_trial_recording_keeps_units_apart_and_opens_on_the_first_trial(tmp_path: Path) -> None:
+    path = tmp_path / "trials.rrd"
+    t = np.arange(40) / 100.0 + 0.5
+    rng = np.random.default_rng(3)
+    points = rng.normal(scale=100.0, size=(40, 4, 3))
+    trials = ["identify/s01/t01/r1", "identify/s02/t03/r1"]
+    panels = {"joint angles (rad)": "joints", "innovation RMS (mm)": "innovation_mm"}
+    blueprint = rrlog.trial_blueprint("identify", trials=trials, panels=panels, first_span_s=(t[0], t[-1]),
+                                      scene_mm=points)
+    with rrlog.recording(path, "test", blueprint=blueprint) as rec:
+        offset = 0.0
+        for entity in trials:
+            offset = rrlog.log_trial(rec, entity, offset, t, markers_mm={"arm": points},
+                                     skeleton_mm={"skeleton": points},
+                                     series={"joints": (rng.normal(size=(40, 7)), [f"q{i}" for i in range(1, 8)]),
+                                             "innovation_mm": (rng.normal(size=(40, 1)), ["rms"])})
+    bp = rrlog.stored_components(path, "blueprint")
+    views = {v["ViewBlueprint:display_name"][0]: bp[f"{e}/ViewContents"]["ViewContents:query"]
+             for e, v in bp.items() if "ViewBlueprint:display_name" in v}
+    assert views["joint angles (rad)"] == [f"+ /{e}/joints/**" for e in trials]
+    assert views["innovation RMS (mm)"] == [f"+ /{e}/innovation_mm/**" for e in trials]
+    assert views["markers and skeleton (mm)"] == ["$origin/**"]
+    panel = bp["/time_panel"]
+    assert panel["TimePanelBlueprint:timeline"] == ["time"]
+    assert panel["TimePanelBlueprint:time_selection"] == [{"min": 500_000_000, "max": 890_000_000}]
+    (eye,) = [v for e, v in bp.items() if e.endswith("/EyeControls3D")]
+    position, target = np.array(eye["EyeControls3D:position"][0]), np.array(eye["EyeControls3D:look_target"][0])
+    assert _inside_view(points.reshape(-1, 3), position, target, rrlog.FRAMING_FOV_DEG).all()
+    static = rrlog.stored_components(path)
+    for e in trials:  # one colour per joint, the same in every trial
+        colors = [rrlog.unpack_rgb(static[f"/{e}/joints/q{i}"]["SeriesLines:colors"][0]) for i in range(1, 8)]
+        assert colors == [rrlog.JOINT_COLORS[f"q{i}"] for i in range(1, 8)]
+        assert static[f"/{e}/skeleton"]["LineStrips3D:labels"] == ["skeleton"]
