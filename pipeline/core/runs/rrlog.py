@@ -107,8 +107,9 @@ def framing_eye(points_mm: FloatArray, direction: Sequence[float] = (0.35, -1.0,
 
     The camera looks at the centre of the points' bounding box from ``direction``
     (from the target towards the eye; default in front, to the right and above,
-    z up), far enough that the sphere around the box, enlarged by ``margin``,
-    fits in a cone of full angle ``fov_deg``. NaN points are ignored.
+    z up), as close as it can while every point, its offset from the line of
+    sight enlarged by ``margin``, stays in a cone of full angle ``fov_deg``.
+    NaN points are ignored.
 
     Parameters
     ----------
@@ -127,11 +128,15 @@ def framing_eye(points_mm: FloatArray, direction: Sequence[float] = (0.35, -1.0,
     d = np.asarray(direction, dtype=float)
     if not np.linalg.norm(d) > 0:
         raise ValueError(f"framing_eye: direction {tuple(direction)} has no length")
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    target = (lo + hi) / 2.0
-    radius = max(float(np.linalg.norm(pts - target, axis=1).max()), 1.0) * margin
-    distance = radius / np.sin(np.radians(fov_deg) / 2.0)
-    return target + distance * d / np.linalg.norm(d), target
+    u = d / np.linalg.norm(d)
+    target = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+    r = pts - target
+    along = r @ u  # towards the eye
+    across = np.linalg.norm(r - along[:, None] * u, axis=1)
+    # A point is in view when across <= tan(fov / 2) * (distance - along): the nearest such distance.
+    distance = float(np.max(along + margin * across / np.tan(np.radians(fov_deg) / 2.0)))
+    distance = max(distance, float(along.max()) + 1.0)  # never inside the scene (a single point: 1 mm away)
+    return target + distance * u, target
 
 
 def eye_controls(points_mm: FloatArray, **framing: Any) -> rrb.EyeControls3D:

@@ -129,7 +129,7 @@ def obstacle_statement(clearance_mm: FloatArray, variants: list[str]) -> str:
         touching = [i for i in range(n) if lowest[i] < 0]
         if touching:
             head = (f"**The obstacle touches the free path** ({len(touching)} of {n}): the free arm (grey) passes "
-                    "through it and the planned variants move around it.")
+                    "through it, and the planned variants have to go around it.")
         else:
             head = (f"**The obstacle does not touch the free path** (nearest {lowest.min():.0f} mm away): "
                     "the free motion is not in its way, so the variants have nothing to avoid.")

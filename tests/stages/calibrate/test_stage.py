@@ -11,7 +11,7 @@ from pipeline.core.artifacts.raw import read_truth_subjects
 from pipeline.core.artifacts.rejections import rejected_file
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
-from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.runs.rrlog import recording_entities, stored_components
 from pipeline.core.vocabulary.errors import StageFailed
 from testkit.identify_helpers import copy_raw, damage, overrides_with
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_stage
@@ -48,6 +48,12 @@ def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
     entities = recording_entities(ctx.run_dir / "calibrate.rrd")
     for suffix in ("markers/arm", "markers/predicted", "skeleton", "residual_mm/rms", "joints/q1"):
         assert any(e.endswith(f"calibration/s01/{suffix}") for e in entities), (suffix, sorted(entities))
+    blueprint = stored_components(ctx.run_dir / "calibrate.rrd", "blueprint")
+    queries = {v["ViewBlueprint:display_name"][0]: blueprint[f"{e}/ViewContents"]["ViewContents:query"]
+               for e, v in blueprint.items() if "ViewBlueprint:display_name" in v}
+    assert all(q.endswith("/joints/**") for q in queries["joint angles (rad)"])  # rad and mm apart
+    assert all(q.endswith("/residual_mm/**") for q in queries["marker residual RMS (mm)"])
+    assert "+ /calibration/s01/residual_mm/**" in queries["marker residual RMS (mm)"]
 
 
 def test_same_seed_same_table(calibrated, tmp_path) -> None:

@@ -17,7 +17,7 @@ from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.artifacts.calibration import write_calibration
 from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.markers.models import PARAM_NAMES
-from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.runs.rrlog import FRAMING_FOV_DEG, method_color, recording_entities, stored_components, unpack_rgb
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.evaluate.folds import Fold
@@ -100,6 +100,50 @@ def test_outputs_hold_every_trial_method_and_grouping(evaluated) -> None:
     # Exactly one closest method per trial.
     closest = res[res.closest].groupby(["subject", "task", "rep"]).size()
     assert len(closest) == n_trials and (closest == 1).all()
+
+
+def _arm_points(path) -> np.ndarray:
+    """Every point of every arm strip logged in a recording, shape (n, 3), mm."""
+    from rerun.chunk import RrdReader
+
+    points = []
+    for chunk in RrdReader(str(path)).stream():
+        if chunk.entity_path.endswith("/arm") and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            if "LineStrips3D:strips" in batch.schema.names:
+                for row in batch.column("LineStrips3D:strips").to_pylist():
+                    points += [p for strip in row or [] for p in strip]
+    return np.asarray(points, dtype=float)
+
+
+def test_recording_names_each_method_in_one_colour_and_frames_every_arm(evaluated) -> None:
+    from pipeline.stages.evaluate.recording import LEGEND_ENTITY, LEGEND_PANEL, SCENE_PANEL, joint_panel
+
+    path = evaluated.ctx.run_dir / "evaluate.rrd"
+    entities, static = recording_entities(path), stored_components(path)
+    trials = sorted({e.rsplit("/", 2)[0] for e in entities if e.endswith("/human/arm")})
+    methods = sorted({e.split("/")[-2] for e in entities if e.endswith("/arm")})
+    assert trials and {"human", "fpca_map", "min_jerk", "linear"} <= set(methods)
+    legend = static[f"/{LEGEND_ENTITY}"]["TextDocument:text"][0]
+    for trial in trials:
+        for method in methods:
+            color = method_color(method)
+            arm = static[f"{trial}/{method}/arm"]
+            assert arm["LineStrips3D:labels"] == [method] and unpack_rgb(arm["LineStrips3D:colors"][0]) == color
+            for q in JOINT_COLUMNS:  # the same colour in the 3D view and every joint's plot
+                series = static[f"{trial}/joints/{q}/{method}"]
+                assert series["SeriesLines:names"] == [method]
+                assert unpack_rgb(series["SeriesLines:colors"][0]) == color
+            assert f"| {method} | #{color[0]:02x}{color[1]:02x}{color[2]:02x} |" in legend
+    blueprint = stored_components(path, "blueprint")
+    names = {v["ViewBlueprint:display_name"][0] for v in blueprint.values() if "ViewBlueprint:display_name" in v}
+    assert names == {SCENE_PANEL, LEGEND_PANEL, *(joint_panel(q) for q in JOINT_COLUMNS)}
+    (eye,) = [v for e, v in blueprint.items() if e.endswith("/EyeControls3D")]
+    position, target = np.array(eye["EyeControls3D:position"][0]), np.array(eye["EyeControls3D:look_target"][0])
+    points = _arm_points(path)
+    axis = (target - position) / np.linalg.norm(target - position)
+    cos = (points - position) @ axis / np.linalg.norm(points - position, axis=1)
+    assert len(points) and (cos >= np.cos(np.radians(FRAMING_FOV_DEG) / 2)).all()  # the camera sees every arm
 
 
 def test_segments_are_the_first_move_with_their_bounds(evaluated) -> None:

@@ -14,7 +14,7 @@ from pipeline.core.artifacts.rejections import rejected_file
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.models import RigidSupportMarkerModel
 from pipeline.core.markers.subject import SubjectMarkers
-from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.runs.rrlog import recording_entities, stored_components
 from pipeline.core.vocabulary.columns import FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, JOINT_COLUMNS
 from pipeline.core.vocabulary.errors import MissingInputError, StageFailed
 from pipeline.core.vocabulary.trials import TrialKey
@@ -110,6 +110,15 @@ def test_recording_has_markers_skeleton_and_angles(identified) -> None:
     entities = recording_entities(ctx.run_dir / "identify.rrd")
     for suffix in ("markers/arm", "markers/predicted", "skeleton", "joints/q1", "joints/q7", "innovation_mm/rms"):
         assert any(e.endswith(suffix) and "/s0" in e for e in entities), (suffix, sorted(entities))
+    blueprint = stored_components(ctx.run_dir / "identify.rrd", "blueprint")
+    queries = {v["ViewBlueprint:display_name"][0]: blueprint[f"{e}/ViewContents"]["ViewContents:query"]
+               for e, v in blueprint.items() if "ViewBlueprint:display_name" in v}
+    trials = sorted({e.rsplit("/joints/", 1)[0] for e in entities if "/joints/" in e})
+    # Angles (rad) and the innovation (mm) in panels of their own, each showing every logged trial.
+    assert queries["joint angles (rad)"] == [f"+ {t}/joints/**" for t in trials]
+    assert queries["innovation RMS (mm)"] == [f"+ {t}/innovation_mm/**" for t in trials]
+    selection = blueprint["/time_panel"]["TimePanelBlueprint:time_selection"][0]
+    assert 0 <= selection["min"] < selection["max"] < 60e9  # the first trial, not the whole timeline
 
 
 def test_bad_trials_are_flagged_or_rejected_and_the_rest_processed(identified, tiny_dataset, tmp_path) -> None:

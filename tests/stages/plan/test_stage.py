@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from pipeline.core.artifacts.manifest import manifest_path
-from pipeline.core.runs.rrlog import recording_entities
+from pipeline.core.runs.rrlog import JOINT_COLORS, method_color, recording_entities, stored_components, unpack_rgb
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.plan import summary
 from testkit.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compose_config, data_overrides, run_stage
@@ -18,6 +19,30 @@ from testkit.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compo
 
 def _overrides(tmp: Path, basis_dir: Path, *extra: str) -> list[str]:
     return data_overrides(tmp) + [f"plan.basis={basis_dir}", *extra]
+
+
+def _check_scenario_recording(folder: Path, scenario: str, touches: bool) -> None:
+    """A scenario's recording says whether the obstacle touches the free path, with one colour per joint and variant."""
+    from pipeline.stages.plan.recording import CLEARANCE_PANEL, SCENE_PANEL, STATEMENT_PANEL, angles_panel, speeds_panel
+
+    path, root = folder / f"{scenario}.rrd", f"/plan/{scenario}"
+    static = stored_components(path)
+    statement = static[f"{root}/obstacle/statement"]["TextDocument:text"][0]
+    said = "touches the free path**" if touches else "does not touch the free path**"
+    assert said in statement and "minimum clearance of the free arm" in statement, statement
+    (label,) = static[f"{root}/world/obstacles"]["Ellipsoids3D:labels"]
+    assert label.endswith("touches the free path" if touches else "clear of it")
+    assert recording_entities(path)[f"{root}/obstacle/clearance_free_mm/obstacle_1"] > 0
+    for variant in ("penalty", "exact", "free"):
+        arm = static[f"{root}/world/{variant}/arm"]
+        assert unpack_rgb(arm["LineStrips3D:colors"][0]) == method_color(variant)
+        assert arm["LineStrips3D:labels"] == [variant]
+        for q in JOINT_COLUMNS:  # a joint has the same colour in the angle and the speed plots
+            for kind in ("angles", "speeds"):
+                assert unpack_rgb(static[f"{root}/{kind}/{variant}/{q}"]["SeriesLines:colors"][0]) == JOINT_COLORS[q]
+    names = {v["ViewBlueprint:display_name"][0] for v in stored_components(path, "blueprint").values()
+             if "ViewBlueprint:display_name" in v}
+    assert names == {SCENE_PANEL, STATEMENT_PANEL, CLEARANCE_PANEL, angles_panel("penalty"), speeds_panel("penalty")}
 
 
 def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis_dir) -> None:
@@ -48,6 +73,8 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     for e in ("/world/obstacles", "/world/exact/arm", "/world/penalty/hand_path", "/angles/exact/q4",
               "/speeds/free/q1"):
         assert f"/plan/T4_obs1_on_free_path{e}" in ent, sorted(ent)
+    _check_scenario_recording(out / "rerun", "T4_obs1_on_free_path", touches=True)
+    _check_scenario_recording(out / "rerun", "T4_obs1_paper", touches=bool(paper.free_hits.iloc[0]))
     # The sweep summary gathers job folders.
     job2 = tmp_path / "sweep" / "job2" / "plan"
     job2.mkdir(parents=True)

@@ -126,6 +126,11 @@ def test_rerun_recording_holds_markers_skeleton_and_joint_angles(tiny_dataset: T
     # One row per frame (send_columns), plus the clear when the trial ends.
     assert entities[f"/{trial}/markers/arm"] == len(n_frames) + 1
     assert entities[f"/{trial}/joints_true/q4"] == len(n_frames)
+    static = rrlog.stored_components(path)
+    assert [rrlog.unpack_rgb(static[f"/{trial}/joints_true/q{i}"]["SeriesLines:colors"][0]) for i in range(1, 8)] \
+        == [rrlog.JOINT_COLORS[f"q{i}"] for i in range(1, 8)]
+    (selection,) = rrlog.stored_components(path, "blueprint")["/time_panel"]["TimePanelBlueprint:time_selection"]
+    assert selection["max"] == round(1e9 * (len(n_frames) - 1) / 100.0)  # the first trial's frames at 100 Hz
 
 
 def test_rerun_all_logs_every_trial(tmp_path: Path) -> None:
