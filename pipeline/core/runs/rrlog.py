@@ -4,6 +4,13 @@ Long series go through ``send_columns`` (one call per entity, not one ``log``
 per frame). Positions are logged in mm in the chest-plate (or lab) frame with
 z up; times on a ``time`` timeline in seconds.
 
+What a reader sees is kept the same across recordings: one colour per method
+(:data:`METHOD_COLORS`) and per joint (:data:`JOINT_COLORS`), a 3D camera
+that frames every point of the scene (:func:`framing_eye`), one plot per unit
+and a time panel that plays the first trial (:func:`trial_blueprint`,
+:func:`time_panel`). :func:`stored_components` reads a file's static values
+and blueprint back.
+
 The Rerun SDK is imported by the functions that use it, not with the module:
 the runner imports this module on every start, and a warm run that links
 cached recordings needs no SDK (whose import is slow).
@@ -63,8 +70,9 @@ MARKER_COLORS: dict[str, RGB] = {"arm": (80, 160, 255), "chest": (120, 220, 120)
 #: Colour of a name in no palette (a method added later): violet, never one of the palette's.
 OTHER_COLOR: RGB = (160, 90, 200)
 
-#: Vertical field of view (degrees) :func:`framing_eye` assumes of the viewer's 3D camera. The viewer's own is
-#: wider; framing for a narrower one leaves a margin and keeps the scene in view in a wide, short panel.
+#: Field of view (degrees) :func:`framing_eye` frames for, in every direction. The viewer's 3D camera has a
+#: vertical field of 55 degrees; framing for 40 leaves a margin and keeps the scene in view horizontally too
+#: in any panel at least about 0.7 times as wide as it is high.
 FRAMING_FOV_DEG = 40.0
 
 #: The one Rerun application id of every stage's recordings (no ``/``: Rerun would migrate it, with a warning).
@@ -151,10 +159,12 @@ def eye_controls(points_mm: FloatArray, **framing: Any) -> rrb.EyeControls3D:
 def time_panel(start_s: float, end_s: float) -> rrb.TimePanel:
     """The time panel on the ``time`` timeline, playing ``[start_s, end_s]`` in a loop.
 
-    The Rerun blueprint has no time cursor of its own: a file opens with the
-    cursor at the end of its timeline, where the trials laid end to end have
-    all been cleared. A loop selection over the first trial and the play state
-    bring the cursor to its start and play it.
+    The Rerun 0.41 blueprint cannot place the time cursor: a file opens with
+    it at the start or, following, at the end of the timeline, where the
+    trials laid end to end have all been cleared. Looping a selection turns
+    following off, and a playing viewer sends the cursor back to the
+    selection's start whenever it passes the selection's end, so the viewer
+    plays the first trial over and over wherever the cursor started.
     """
     import rerun.blueprint as rrb
     from rerun import TimeInt

@@ -210,6 +210,10 @@ def test_trial_recording_keeps_units_apart_and_opens_on_the_first_trial(tmp_path
     panel = bp["/time_panel"]
     assert panel["TimePanelBlueprint:timeline"] == ["time"]
     assert panel["TimePanelBlueprint:time_selection"] == [{"min": 500_000_000, "max": 890_000_000}]
+    from rerun.blueprint.components import LoopMode, PlayState
+
+    assert panel["TimePanelBlueprint:loop_mode"] == [LoopMode.Selection.value]
+    assert panel["TimePanelBlueprint:play_state"] == [PlayState.Playing.value]
     (eye,) = [v for e, v in bp.items() if e.endswith("/EyeControls3D")]
     position, target = np.array(eye["EyeControls3D:position"][0]), np.array(eye["EyeControls3D:look_target"][0])
     assert _inside_view(points.reshape(-1, 3), position, target, rrlog.FRAMING_FOV_DEG).all()
