@@ -57,8 +57,8 @@ def log_normalize_recording(
     views = []
     for k in keys:
         e = trial_entity(*k)
-        views.append(rrb.TimeSeriesView(origin=f"normalize/raw/{e}", name=f"{e} raw"))
-        views.append(rrb.TimeSeriesView(origin=f"normalize/normalized/{e}", name=f"{e} normalised"))
+        views.append(rrb.TimeSeriesView(origin=f"normalize/raw/{e}", name=f"{e} raw (rad)"))
+        views.append(rrb.TimeSeriesView(origin=f"normalize/normalized/{e}", name=f"{e} normalised (rad)"))
     blueprint = rrb.Blueprint(rrb.Grid(*views)) if views else None
     with recording(path, APPLICATION_ID, blueprint) as rec:
         for i, k in enumerate(keys):
