@@ -49,8 +49,8 @@ def log_fpca_recording(
                 rrb.BarChartView(origin=f"{root}/variance/mean", name="mean explained variance"),
                 rrb.BarChartView(origin=f"{root}/variance/cumulative", name="cumulative"),
             ),
-            rrb.Grid(*[rrb.TimeSeriesView(origin=f"{root}/contribution/q{j + 1}", name=f"DoF {j + 1} contribution (rad)")
-                       for j in range(7)]),
+            rrb.Grid(*[rrb.TimeSeriesView(origin=f"{root}/contribution/q{j + 1}",
+                                          name=f"DoF {j + 1} contribution (rad)") for j in range(7)]),
         )
     )
     with recording(path, APPLICATION_ID, blueprint) as rec:
