@@ -7,7 +7,8 @@ from enum import StrEnum
 from typing import Any
 
 from pipeline.config.checks import require
-from pipeline.core.vocabulary.tasks import TASK_CLASSES
+from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.tasks import CLASS_NAME, TASK_CLASSES, TASKS
 
 
 class Source(StrEnum):
@@ -15,21 +16,6 @@ class Source(StrEnum):
 
     synthetic = "synthetic"  # generated (the embedded default)
     recorded = "recorded"  # imported from the recordings in dataset.recorded_dir, read through dataset.markerset
-
-
-class TaskClass(StrEnum):
-    """The paper's task classes (Table 5), as a choice.
-
-    The members are :data:`~pipeline.core.vocabulary.tasks.TASK_CLASSES`, in order.
-    """
-
-    intransitive = "intransitive"
-    transitive = "transitive"
-    tool_mediated = "tool_mediated"
-
-
-if tuple(TaskClass) != TASK_CLASSES:  # one list of task classes: the choice names exactly those of the vocabulary
-    raise ImportError(f"TaskClass {[str(c) for c in TaskClass]} is not TASK_CLASSES {list(TASK_CLASSES)}")
 
 
 @dataclass
@@ -42,6 +28,13 @@ class DatasetConfig:
     marker-set file ``markerset`` describes, :mod:`pipeline.core.markers.markerset`).
     Later stages process the trials of that dataset that match the selection:
     ``subjects``, ``tasks``, ``task_class`` and ``exclude_subjects``.
+
+    The synthetic source generates the full grid ``subjects x tasks x reps`` of
+    the paper's tasks (Table 5). A recorded dataset imports the trials that
+    exist within ``subjects``, ``tasks`` and ``reps`` (filters: a missing
+    combination is reported, not an error), or exactly the trials ``trials``
+    names (each must exist). ``task_class`` names a class of the dataset's
+    tasks: Table 5's, or one the marker-set file's task map gives a lab's own task.
     """
 
     name: str = "synthetic"  # folder under data/raw (one keyed dataset per settings) and data/processed
@@ -50,10 +43,13 @@ class DatasetConfig:
     tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # task ids 1-30 (paper Table 5)
     reps: int = 3  # repetitions of each task per subject
     seed: int = 0  # seed of the synthetic generator: same seed, byte-identical files
-    task_class: TaskClass | None = None  # selection: intransitive | transitive | tool_mediated
+    task_class: str | None = None  # selection: intransitive | transitive | tool_mediated, or a class of a lab's tasks
     exclude_subjects: list[int] = field(default_factory=list)  # selection: e.g. leave-one-subject-out
     recorded_dir: str | None = None  # source=recorded: the folder of the recordings (relative: from paths.root)
     markerset: str | None = None  # source=recorded: conf/markerset/<name>.yaml (ue_adl, phase_space) or a .yaml path
+    # source=recorded: import exactly these [subject, task, rep] trials, each of which must exist (empty: every
+    # recorded trial within subjects, tasks and reps)
+    trials: list[list[int]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         # A plain folder name: ".." or "/" would write outside data/raw/ and data/processed/; a hidden name
@@ -61,6 +57,21 @@ class DatasetConfig:
         require(bool(self.name) and not self.name.startswith(".") and "/" not in self.name and "\\" not in self.name,
                 "dataset.name", self.name, "must be a plain folder name (not empty, no '/', not starting with '.')")
         require(self.reps >= 1, "dataset.reps", self.reps, "must be >= 1")
+        if self.task_class is not None:
+            require(bool(CLASS_NAME.fullmatch(self.task_class)), "dataset.task_class", self.task_class,
+                    "must be a task class name (letters, digits, '_', '-')")
+        if self.source == Source.synthetic:
+            # The generator scripts Table 5's tasks; a lab's own task ids and classes exist only in recorded data.
+            unknown = sorted({t for t in self.tasks if t not in TASKS})
+            if unknown:
+                raise ConfigError(f"dataset.tasks has unknown task id(s) {unknown}: the synthetic source generates the "
+                                  f"paper's tasks 1-{max(TASKS)} (Table 5)")
+            require(self.task_class is None or self.task_class in TASK_CLASSES, "dataset.task_class", self.task_class,
+                    f"must be one of {', '.join(TASK_CLASSES)} (the classes of Table 5) or null")
+            require(not self.trials, "dataset.trials", self.trials,
+                    "selects recorded trials; the synthetic source generates the full subjects x tasks x reps grid")
+        for i, trial in enumerate(self.trials):
+            require(len(trial) == 3, f"dataset.trials[{i}]", trial, "must be [subject, task, rep]")
         if self.source == Source.recorded:
             require(bool(self.recorded_dir), "dataset.recorded_dir", self.recorded_dir,
                     "must name the folder of the recordings for dataset.source=recorded")

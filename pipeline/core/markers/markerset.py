@@ -18,9 +18,16 @@ data with one YAML file and ``dataset.recorded_dir`` instead of Python:
     database's angle files). Every ``.c3d`` / ``.csv`` file under
     ``dataset.recorded_dir`` (searched recursively) must match one of them.
 ``tasks``
-    The task map: recorded task label (the ``task`` group's text) -> paper
-    task id (1-30, Table 5), as ``label: id`` or ``label: {task: id,
-    label: text}``. A trial whose label is not in the map is an error.
+    The task map: recorded task label (the ``task`` group's text) -> the task
+    it is. A task of the paper's Table 5 is ``label: id`` or ``label: {task:
+    id, label: text}`` (id 1-30; it keeps Table 5's class, ``text`` names it
+    in reports). A lab's own task is ``label: {id: n, name: text, class:
+    c}``: ``n`` an integer 31-127 (1-30 are Table 5's: a clash is refused,
+    write ``{task: n}`` to mean the paper's task), ``c`` a class name of
+    the lab's choosing (letters, digits, ``_``, ``-``; a Table 5 class name
+    puts it in that class) or ``null`` / ``none`` / absent for no class (such a
+    task is grouped alone: never pooled with other tasks as a class). A trial
+    whose label is not in the map is an error; two labels for one id too.
 ``trunk``
     The trunk reference, whose frame is the arm's base frame:
     ``kind: plate`` a rigid plate, ``markers`` and their ``layout_mm`` in the
@@ -74,7 +81,7 @@ from pipeline.config.yaml_text import parse_yaml
 from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static
 from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.vocabulary.errors import ConfigError
-from pipeline.core.vocabulary.tasks import TASKS
+from pipeline.core.vocabulary.tasks import CLASS_NAME, TASK_ID_RANGE, TASKS, TaskInfo, TaskTable
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
 
@@ -144,10 +151,32 @@ class FilePatterns:
 
 @dataclass(frozen=True)
 class TaskMapping:
-    """A recorded task label's paper task (Table 5 id) and a description."""
+    """A recorded task label's task: a Table 5 id, or a lab's own id; its description and class.
+
+    Attributes
+    ----------
+    task : int
+        The task id the trials get (1-30: Table 5's; else the lab's own).
+    label : str
+        Its description in reports (Table 5's text unless the map gives one; a lab task's ``name``).
+    task_class : str or None
+        Table 5's class of a paper task, the lab's class (or None) of its own.
+    """
 
     task: int
     label: str
+    task_class: str | None = None
+
+    @property
+    def paper(self) -> bool:
+        """Whether this is one of Table 5's tasks."""
+        return self.task in TASKS
+
+    def to_dict(self) -> dict[str, Any]:
+        """The map entry as the marker-set file writes it (:meth:`_Parser.tasks` reads it back)."""
+        if self.paper:
+            return {"task": self.task, "label": self.label}
+        return {"id": self.task, "name": self.label, "class": self.task_class}
 
 
 @dataclass(frozen=True)
@@ -299,7 +328,7 @@ class MarkerSet:
         return None
 
     def task_label(self, task: int) -> str:
-        """The description of a paper task this set records."""
+        """The description of a task this set records."""
         for mapping in self.tasks.values():
             if mapping.task == task:
                 return mapping.label
@@ -307,8 +336,14 @@ class MarkerSet:
 
     @property
     def paper_tasks(self) -> list[int]:
-        """The paper task ids (Table 5) this set records, sorted."""
+        """The task ids this set records (Table 5's and the lab's own), sorted."""
         return sorted(m.task for m in self.tasks.values())
+
+    @property
+    def task_table(self) -> TaskTable:
+        """The tasks this set records, by id: names and classes as the task map gives them."""
+        return TaskTable(tuple(TaskInfo(m.task, m.label, m.task_class)
+                               for m in sorted(self.tasks.values(), key=lambda m: m.task)))
 
     # --- the marker model ----------------------------------------------------------------------------------
 
@@ -389,7 +424,7 @@ class MarkerSet:
             files["static"] = self.files.static.pattern
         return {
             "name": self.name, "description": self.description, "files": files,
-            "tasks": {k: {"task": v.task, "label": v.label} for k, v in self.tasks.items()},
+            "tasks": {k: v.to_dict() for k, v in self.tasks.items()},
             "trunk": trunk, "segments": segments, "extra_markers": list(self.extra_markers),
             "landmarks": dict(self.landmarks), "model": model,
         }
@@ -619,24 +654,46 @@ class _Parser:
     def tasks(self, value: Any) -> dict[str, TaskMapping]:
         doc = self.mapping(value, "tasks")
         if not doc:
-            self.fail("tasks", "must map at least one recorded task label to a paper task")
+            self.fail("tasks", "must map at least one recorded task label to a task")
         out = {}
         for label, entry in doc.items():
             key = f"tasks.{label}"
             if not isinstance(label, str):
                 self.fail(key, f"the recorded task label must be text: quote it ('{label}'); YAML read {label!r} as a "
                                f"{type(label).__name__}")
-            if isinstance(entry, dict):
-                entry = self.mapping(entry, key, ("task", "label"), ("task",))
-                task, text = entry["task"], entry.get("label")
-            else:
-                task, text = entry, None
-            if isinstance(task, bool) or not isinstance(task, int) or task not in TASKS:
-                self.fail(key, f"the paper task must be an id 1-{max(TASKS)} (Table 5), got {task!r}")
-            if text is not None and not isinstance(text, str):
-                self.fail(f"{key}.label", f"must be text, got {text!r}")
-            out[label] = TaskMapping(task, text if text else TASKS[task][1])
+            out[label] = self.lab_task(entry, key) if isinstance(entry, dict) and "task" not in entry \
+                else self.paper_task(entry, key)
         twice = sorted(t for t, c in Counter(m.task for m in out.values()).items() if c > 1)
         if twice:
-            self.fail("tasks", f"paper task(s) {twice} mapped from more than one recorded label")
+            self.fail("tasks", f"task id(s) {twice} mapped from more than one recorded label")
         return out
+
+    def paper_task(self, entry: Any, key: str) -> TaskMapping:
+        """``id`` or ``{task: id, label: text}``: a task of Table 5, with its class."""
+        if isinstance(entry, dict):
+            entry = self.mapping(entry, key, ("task", "label"), ("task",))
+            task, text = entry["task"], entry.get("label")
+        else:
+            task, text = entry, None
+        if isinstance(task, bool) or not isinstance(task, int) or task not in TASKS:
+            self.fail(key, f"the paper task must be an id 1-{max(TASKS)} (Table 5), got {task!r} (a lab's own task "
+                           "is {id: n, name: text, class: c} with n outside 1-30)")
+        if text is not None and not isinstance(text, str):
+            self.fail(f"{key}.label", f"must be text, got {text!r}")
+        return TaskMapping(task, text if text else TASKS[task][1], TASKS[task][0])
+
+    def lab_task(self, entry: dict[Any, Any], key: str) -> TaskMapping:
+        """``{id: n, name: text, class: c}``: a lab's own task (an id outside Table 5, a class or none)."""
+        entry = self.mapping(entry, key, ("id", "name", "class"), ("id", "name"))
+        task, name, cls = entry["id"], entry["name"], entry.get("class")
+        low, high = TASK_ID_RANGE
+        if isinstance(task, bool) or not isinstance(task, int) or not low <= task <= high:
+            self.fail(f"{key}.id", f"must be an integer {low}-{high} (the trial key's task id), got {task!r}")
+        if task in TASKS:
+            self.fail(f"{key}.id", f"{task} is the paper's task {task} ({TASKS[task][1]}): write {{task: {task}}} to "
+                                   f"mean that task, or give the lab's own task an id {max(TASKS) + 1}-{high}")
+        if not isinstance(name, str) or not name.strip():
+            self.fail(f"{key}.name", f"must be the task's name (text), got {name!r}")
+        if cls is not None and (not isinstance(cls, str) or not CLASS_NAME.fullmatch(cls)):
+            self.fail(f"{key}.class", f"must be a class name (letters, digits, '_', '-') or null for none, got {cls!r}")
+        return TaskMapping(task, name.strip(), None if cls in (None, "none") else cls)

@@ -9,8 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.core.artifacts.raw import MANIFEST, PRODUCER, read_manifest
+from pipeline.core.artifacts.tasks import manifest_task_table
 from pipeline.core.vocabulary.errors import ConfigError
-from pipeline.core.vocabulary.tasks import TASK_CLASSES, TASKS, tasks_of_class
+from pipeline.core.vocabulary.tasks import PAPER_TASKS, TASK_ID_RANGE, TaskTable
 
 #: Sub-folder of a stage output holding what goes into the run's folder (recordings, figures, summaries).
 RUN_FILES = "run"
@@ -138,13 +139,24 @@ def subject_ids(subjects: Any) -> list[int]:
 
 
 def task_ids(tasks: Any) -> list[int]:
-    """Validated task ids from ``dataset.tasks`` (1-30, paper Table 5)."""
-    ids = [int(t) for t in tasks]
+    """Validated task ids from ``dataset.tasks``: integers 1-127 (1-30 the paper's Table 5, others a lab's own).
+
+    Which ids a dataset holds is checked against the dataset itself: the
+    synthetic source generates Table 5's (:class:`pipeline.config.dataset.DatasetConfig`),
+    a recorded one those of its marker set's task map, later stages those of its manifest.
+    """
+    values = list(tasks)
+    not_ids = [t for t in values if isinstance(t, bool) or not isinstance(t, numbers.Integral)]
+    if not_ids:
+        raise ConfigError(f"dataset.tasks has non-integer id(s) {not_ids}: task ids are integers")
+    ids = [int(t) for t in values]
     if not ids:
-        raise ConfigError("dataset.tasks is empty: select at least one task (ids 1-30)")
-    unknown = [t for t in ids if t not in TASKS]
+        raise ConfigError("dataset.tasks is empty: select at least one task (ids 1-30, or a lab's own)")
+    low, high = TASK_ID_RANGE
+    unknown = [t for t in ids if not low <= t <= high]
     if unknown:
-        raise ConfigError(f"dataset.tasks has unknown task id(s) {unknown}: ids are 1-30 (paper Table 5)")
+        raise ConfigError(f"dataset.tasks has unknown task id(s) {unknown}: ids are {low}-{high} (1-30 the paper's "
+                          "Table 5, others a lab's own tasks from its marker-set file)")
     if len(set(ids)) != len(ids):
         raise ConfigError(f"dataset.tasks lists a task twice: {ids}")
     return sorted(ids)
@@ -169,6 +181,7 @@ def selection_from_config(
     available_tasks: list[int] | None = None,
     *,
     analysis: bool = True,
+    task_table: TaskTable | None = None,
 ) -> Selection:
     """Resolve ``dataset.subjects/tasks/task_class/exclude_subjects`` into a selection.
 
@@ -189,6 +202,9 @@ def selection_from_config(
         the fpca stage and later do. False: only ``subjects`` and ``tasks``, what
         calibrate, identify and normalize process, so that one identification
         serves every class and leave-one-subject-out job of a sweep.
+    task_table : TaskTable, optional
+        The dataset's tasks (:mod:`pipeline.core.artifacts.tasks`), whose classes
+        ``task_class`` names; Table 5 when not given.
     """
     subjects = subject_ids(dataset_cfg.subjects)
     tasks = task_ids(dataset_cfg.tasks)
@@ -207,11 +223,14 @@ def selection_from_config(
     if not analysis:
         return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
     if dataset_cfg.task_class is not None:
-        if dataset_cfg.task_class not in TASK_CLASSES:
+        table = task_table if task_table is not None else PAPER_TASKS
+        if dataset_cfg.task_class not in table.classes:
             raise ConfigError(
-                f"dataset.task_class={dataset_cfg.task_class!r} is not one of {TASK_CLASSES}"
+                f"dataset.task_class={dataset_cfg.task_class!r} is not one of {table.classes} (the classes of the "
+                "dataset's tasks; a task of no class is selected by dataset.tasks alone)"
             )
-        tasks = [t for t in tasks if t in tasks_of_class(dataset_cfg.task_class)]
+        of_class = table.ids_of_class(dataset_cfg.task_class)
+        tasks = [t for t in tasks if t in of_class]
         parts.append(f"class-{dataset_cfg.task_class}")
     excluded = sorted(int(s) for s in dataset_cfg.exclude_subjects)
     if excluded:
@@ -227,9 +246,14 @@ def selection_from_config(
     return Selection(subjects=tuple(subjects), tasks=tuple(tasks), tag="_".join(parts) or "all")
 
 
-def selection_settings(dataset_cfg: Any, *, analysis: bool = True) -> dict[str, list[int]]:
-    """The selected subject and task ids, as a stage's key sees them (what the stage processes)."""
-    selection = selection_from_config(dataset_cfg, analysis=analysis)
+def selection_settings(dataset_cfg: Any, *, analysis: bool = True,
+                       task_table: TaskTable | None = None) -> dict[str, list[int]]:
+    """The selected subject and task ids, as a stage's key sees them (what the stage processes).
+
+    ``task_table``: the dataset's tasks, whose classes ``dataset.task_class`` names
+    (:func:`pipeline.core.artifacts.tasks.configured_task_table`); Table 5 when not given.
+    """
+    selection = selection_from_config(dataset_cfg, analysis=analysis, task_table=task_table)
     return {"subjects": list(selection.subjects), "tasks": list(selection.tasks)}
 
 
@@ -238,14 +262,17 @@ def dataset_selection(dataset_cfg: Any, raw_dir: Path, *, analysis: bool = True,
     """The selection checked against what the dataset holds: its manifest, or (without one) the trial ``keys`` given.
 
     ``raw_dir`` is the run's raw dataset (:attr:`RunContext.raw_dir`, the keyed folder of its settings).
+    ``dataset.task_class`` names a class of the manifest's task table (Table 5 without a manifest).
     """
     subjects: list[int] | None
     tasks: list[int] | None
+    table = None
     if (raw_dir / MANIFEST).exists():
         manifest = read_manifest(raw_dir)
         subjects, tasks = [int(s) for s in manifest["subjects"]], [int(t) for t in manifest["tasks"]]
+        table = manifest_task_table(manifest, str(raw_dir / MANIFEST))
     elif keys is not None:
         subjects, tasks = sorted({k[0] for k in keys}), sorted({k[1] for k in keys})
     else:
         subjects = tasks = None
-    return selection_from_config(dataset_cfg, subjects, tasks, analysis=analysis)
+    return selection_from_config(dataset_cfg, subjects, tasks, analysis=analysis, task_table=table)

@@ -1,6 +1,16 @@
-"""The paper's 30 daily-living tasks (its Table 5) and their classes."""
+"""The paper's 30 daily-living tasks (its Table 5) and their classes, and a dataset's task table.
+
+A recorded dataset may hold tasks that are not in Table 5 (a lab's own, named in its
+marker-set file): :class:`TaskTable` is the table of the tasks a dataset holds, which every
+stage that groups by task or class reads (the raw manifest's ``task_table``).
+"""
 
 from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
 
 TASK_CLASSES = ("intransitive", "transitive", "tool_mediated")
 
@@ -49,3 +59,120 @@ def tasks_of_class(name: str) -> list[int]:
     if name not in TASK_CLASSES:
         raise ValueError(f"unknown task class {name!r}; expected one of {TASK_CLASSES}")
     return [t for t, (c, _) in TASKS.items() if c == name]
+
+
+#: The range of a task id: the trial key's int8 column, 0 being a recorded dataset's static trial.
+TASK_ID_RANGE = (1, 127)
+
+#: What a dataset's task table may name a class (a ``dataset.task_class`` value and a folder tag ``class-<name>``).
+CLASS_NAME = re.compile(r"[A-Za-z0-9_-]+")
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """One task of a dataset: its id, a name, and its class (None: a task of no class, grouped alone).
+
+    Attributes
+    ----------
+    id : int
+        The trial key's task id: 1-30 a task of the paper's Table 5, any other id in
+        :data:`TASK_ID_RANGE` a lab's own task.
+    name : str
+        How reports name it (Table 5's description, or the lab's text).
+    task_class : str or None
+        Table 5's class of a paper task; the lab's class, or None, for its own.
+    """
+
+    id: int
+    name: str
+    task_class: str | None
+
+    @property
+    def paper(self) -> bool:
+        """Whether the task is one of Table 5's (its id is a Table 5 id)."""
+        return self.id in TASKS
+
+    @property
+    def class_label(self) -> str:
+        """The class as reports print it: its name, or ``no class``."""
+        return self.task_class if self.task_class is not None else "no class"
+
+    def label(self) -> str:
+        """``task 101 (pour water, transitive)`` for reports and messages."""
+        return f"task {self.id} ({self.name}, {self.class_label})"
+
+
+@dataclass(frozen=True)
+class TaskTable:
+    """The tasks a dataset holds, by id: Table 5's (:meth:`paper`) or a lab's own (the marker-set file's task map).
+
+    Every stage that groups by task or class asks the dataset's table, never
+    Table 5 directly, so a lab's own task keeps its name and class. A task of
+    no class (``task_class`` None) is grouped alone: :meth:`ids_of_class` never
+    returns it and no class-wide group pools it with other tasks.
+    """
+
+    tasks: tuple[TaskInfo, ...]
+
+    def __post_init__(self) -> None:
+        ids = [t.id for t in self.tasks]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"task table lists an id twice: {sorted(ids)}")
+        low, high = TASK_ID_RANGE
+        bad = [i for i in ids if not low <= i <= high]
+        if bad:
+            raise ValueError(f"task id(s) {bad} outside {low}-{high}")
+
+    @classmethod
+    def paper(cls) -> TaskTable:
+        """Table 5: the paper's 30 tasks and their classes."""
+        return cls(tuple(TaskInfo(t, text, c) for t, (c, text) in TASKS.items()))
+
+    @property
+    def ids(self) -> list[int]:
+        """The task ids, in the table's order."""
+        return [t.id for t in self.tasks]
+
+    def __contains__(self, task: object) -> bool:
+        return any(t.id == task for t in self.tasks)
+
+    def __getitem__(self, task: int) -> TaskInfo:
+        for info in self.tasks:
+            if info.id == task:
+                return info
+        raise KeyError(f"task {task} is not in the dataset's task table (tasks {self.ids})")
+
+    def class_of(self, task: int) -> str | None:
+        """The class of a task id (None: it has none)."""
+        return self[task].task_class
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """Every class a task of the table has: Table 5's in their order, then the lab's, sorted."""
+        named = {t.task_class for t in self.tasks if t.task_class is not None}
+        return tuple(c for c in TASK_CLASSES if c in named) + tuple(sorted(named - set(TASK_CLASSES)))
+
+    def ids_of_class(self, name: str) -> list[int]:
+        """Task ids of one class, in the table's order (ValueError naming the classes there are)."""
+        if name not in self.classes:
+            raise ValueError(f"unknown task class {name!r}; the dataset's classes are {', '.join(self.classes)}")
+        return [t.id for t in self.tasks if t.task_class == name]
+
+    def restricted(self, ids: Iterable[int]) -> TaskTable:
+        """The table of some of its tasks (those of ``ids``, in the table's order)."""
+        keep = set(ids)
+        return TaskTable(tuple(t for t in self.tasks if t.id in keep))
+
+    def to_records(self) -> list[dict[str, Any]]:
+        """The table as plain data (the raw manifest's ``task_table``): ``{task, name, class}`` per task."""
+        return [{"task": t.id, "name": t.name, "class": t.task_class} for t in self.tasks]
+
+    @classmethod
+    def from_records(cls, records: Iterable[dict[str, Any]]) -> TaskTable:
+        """Read :meth:`to_records` back (KeyError / ValueError on a malformed record)."""
+        return cls(tuple(TaskInfo(int(r["task"]), str(r["name"]), None if r["class"] is None else str(r["class"]))
+                         for r in records))
+
+
+#: Table 5 as a :class:`TaskTable`: the task table of a synthetic dataset and of one that stores none.
+PAPER_TASKS = TaskTable.paper()

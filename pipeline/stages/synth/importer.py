@@ -6,7 +6,14 @@ says how a file name maps to a trial (``files.trial``, ``files.static``,
 (``tasks``). This module finds the files under the folder (searched
 recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
 checks the selection against them at start-up, and checks that every selected
-file holds the labels the marker set names. The format of each file comes from
+file holds the labels the marker set names.
+
+The selection is the trials that exist: every recorded trial within
+``dataset.subjects``, ``dataset.tasks`` and ``dataset.reps`` (filters), each
+combination of them without a recording reported (:attr:`RecordedSelection.missing`,
+logged and stored in the raw manifest), not an error. A user who names trials
+(``dataset.trials``, ``[subject, task, rep]`` each) imports exactly those, and a
+named trial without a recording is an error naming it. The format of each file comes from
 its content (:func:`~pipeline.stages.synth.formats.read_recording`), so a
 ``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
 trial are an error naming both.
@@ -14,7 +21,9 @@ trial are an error naming both.
 Errors, each naming the file(s) and the key at fault:
 
 - the folder does not exist (``dataset.recorded_dir``);
-- a selected task is not in the task map, a repetition or a trial is absent;
+- a selected task is not in the task map, no recording has the repetition
+  ``dataset.reps`` asks for, a subject has no trial, a trial ``dataset.trials``
+  names is outside the filters or not recorded;
 - files that match no pattern (listed, with the patterns);
 - a static trial missing for a subject (cluster models are built from it);
 - labels the marker set names that no recording has (listed against the
@@ -54,10 +63,18 @@ class RecordedFiles:
 
 @dataclass(frozen=True)
 class RecordedSelection:
-    """The files a selection imports, in import order (subject, task, rep), and the subjects' static trials."""
+    """The files a selection imports, in import order (subject, task, rep), and the subjects' static trials.
+
+    Attributes
+    ----------
+    missing : tuple of TrialKey
+        The combinations of ``dataset.subjects x tasks x reps`` that no file records (none when
+        ``dataset.trials`` names the trials), in the same order.
+    """
 
     trials: dict[TrialKey, Path]
     statics: dict[int, Path]
+    missing: tuple[TrialKey, ...] = ()
 
 
 def _listing(paths: list[Path], folder: Path) -> str:
@@ -115,12 +132,29 @@ def find_recordings(folder: Path, mset: MarkerSet) -> RecordedFiles:
     return RecordedFiles(trials=trials, statics=statics)
 
 
-def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: list[int], reps: int
-                    ) -> RecordedSelection:
-    """The files of the selection; ConfigError naming what the folder or the marker set lacks."""
+def _keys(keys: list[TrialKey] | tuple[TrialKey, ...], limit: int = LISTED) -> str:
+    """``(1, 12, 3), (2, 101, 1) and 4 more`` for messages."""
+    more = f" and {len(keys) - limit} more" if len(keys) > limit else ""
+    return ", ".join(str(tuple(k)) for k in keys[:limit]) + more
+
+
+def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: list[int], reps: int,
+                    named: list[tuple[int, int, int]] | None = None) -> RecordedSelection:
+    """The files of the selection; ConfigError naming what the folder or the marker set lacks.
+
+    Parameters
+    ----------
+    subjects, tasks : list of int
+        ``dataset.subjects`` and ``dataset.tasks`` (the import follows their order).
+    reps : int
+        ``dataset.reps``: repetitions 1..reps.
+    named : list of (subject, task, rep), optional
+        ``dataset.trials``: import exactly these (each within the filters above, each recorded).
+        None or empty: every recorded trial within the filters, the others reported as missing.
+    """
     if not folder.is_dir():
         raise ConfigError(f"dataset.recorded_dir={folder}: no such folder (the folder of the recordings)")
-    unknown = [t for t in tasks if t not in mset.paper_tasks]
+    unknown = [t for t in tasks if t not in mset.task_table]
     if unknown:
         raise ConfigError(
             f"dataset.tasks {unknown} have no recording in the task map of {mset.source}; its tasks are "
@@ -134,12 +168,30 @@ def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: l
     if reps > max(present_reps):
         raise ConfigError(f"dataset.reps={reps}: the recordings in {folder} have repetitions (trials) "
                           f"{present_reps[0]}-{present_reps[-1]}")
-    wanted = [TrialKey(s, t, r) for s in subjects for t in tasks for r in range(1, reps + 1)]
-    absent = [k for k in wanted if k not in files.trials]
-    if absent:
+    grid = [TrialKey(s, t, r) for s in subjects for t in tasks for r in range(1, reps + 1)]
+    missing: tuple[TrialKey, ...] = ()
+    if named:
+        chosen = {TrialKey(*map(int, k)) for k in named}
+        outside = sorted(chosen - set(grid))
+        if outside:
+            raise ConfigError(f"dataset.trials names trial(s) {_keys(outside)} (subject, task, rep) outside "
+                              f"dataset.subjects={subjects}, dataset.tasks={tasks} and dataset.reps={reps}")
+        absent = sorted(k for k in chosen if k not in files.trials)
+        if absent:
+            raise ConfigError(f"dataset.trials names trial(s) {_keys(absent)} (subject, task, rep) that "
+                              f"dataset.recorded_dir={folder} does not record (no file matching files.trial "
+                              f"{mset.files.trial.pattern!r} of {mset.source})")
+        wanted = [k for k in grid if k in chosen]
+    else:
+        wanted = [k for k in grid if k in files.trials]
+        missing = tuple(k for k in grid if k not in files.trials)
+    lonely = [s for s in subjects if not any(k.subject == s for k in wanted)]
+    if lonely:
         have = sorted({k.subject for k in files.trials})
-        raise ConfigError(f"dataset.recorded_dir={folder} lacks trial(s) {[tuple(k) for k in absent[:5]]}"
-                          f"{' and more' if len(absent) > 5 else ''} (subject, task, rep; subjects present: {have})")
+        which = "dataset.trials names none of their trials" if named else (
+            f"no recording within dataset.tasks={tasks} and dataset.reps={reps}")
+        raise ConfigError(f"subject(s) {lonely} of dataset.subjects have no trial under dataset.recorded_dir={folder}: "
+                          f"{which} (subjects with recordings: {have})")
     statics = {s: files.statics[s] for s in subjects if s in files.statics}
     if mset.needs_static:
         lacking = [s for s in subjects if s not in statics]
@@ -150,7 +202,7 @@ def check_selection(folder: Path, mset: MarkerSet, subjects: list[int], tasks: l
                 f"{mset.source} is built from each subject's static trial, a file matching files.static "
                 f"{mset.files.static.pattern!r} (static trials found for subjects {sorted(files.statics)})"
             )
-    return RecordedSelection(trials={k: files.trials[k] for k in wanted}, statics=statics)
+    return RecordedSelection(trials={k: files.trials[k] for k in wanted}, statics=statics, missing=missing)
 
 
 def check_labels(selection: RecordedSelection, mset: MarkerSet) -> None:

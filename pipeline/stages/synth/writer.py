@@ -36,6 +36,7 @@ from pipeline.core.artifacts.raw import (
     truth_joints_table,
     write_file_manifests,
 )
+from pipeline.core.artifacts.tasks import TASK_TABLE
 from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.context import subject_ids, task_ids
@@ -75,7 +76,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         folder, mset = recorded_dir(cfg), markerset(cfg)
         selection = recorded_selection(cfg, folder, mset)
         files = [*selection.trials.values(), *selection.statics.values()]
-        return {
+        settings: dict[str, Any] = {
             "format": FORMAT,
             "source": "recorded",
             "subjects": subject_ids(cfg.dataset.subjects),
@@ -84,6 +85,9 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
             "marker_set": mset.to_dict(),
             "files": {p.relative_to(folder).as_posix(): file_fingerprint(p) for p in files},
         }
+        if cfg.dataset.trials:  # named trials: no missing ones to report, so another manifest than the filters'
+            settings["trials"] = sorted([int(v) for v in k] for k in cfg.dataset.trials)
+        return settings
     synth = dataclasses.asdict(cfg.synth)
     del synth["export"]  # an export is made from the dataset; it does not change it
     return {
@@ -103,8 +107,9 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
 
 def recorded_selection(cfg: Config, folder: Path, mset) -> importer.RecordedSelection:
     """The recordings the selection imports (ConfigError naming what the folder or the marker set lacks)."""
+    named = [(int(s), int(t), int(r)) for s, t, r in cfg.dataset.trials]
     return importer.check_selection(folder, mset, subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks),
-                                    int(cfg.dataset.reps))
+                                    int(cfg.dataset.reps), named)
 
 
 def json_roundtrip(obj: Any) -> Any:
@@ -260,10 +265,20 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     that order, ``static.parquet`` each subject's static trial with the
     landmarks after them. The manifest carries the marker set itself
     (``marker_set``), so calibrate and identify build the marker model from
-    the dataset alone.
+    the dataset alone, and the dataset's task table (``task_table``: id, name and
+    class of each selected task, :mod:`pipeline.core.artifacts.tasks`), which the
+    later stages group by. The import summary is ``trials`` (the imported
+    ``[subject, task, rep]``) and ``missing_trials`` (the combinations of the
+    selection's filters that no file records), also logged.
     """
     folder, mset = recorded_dir(cfg), markerset(cfg)
     selection = recorded_selection(cfg, folder, mset)
+    if selection.missing:
+        log.warning("synth: %d trial(s) of dataset.subjects x tasks x reps are not recorded under %s and are not "
+                    "imported: %s", len(selection.missing), folder,
+                    ", ".join(str(k) for k in selection.missing[:importer.LISTED])
+                    + (f" and {len(selection.missing) - importer.LISTED} more"
+                       if len(selection.missing) > importer.LISTED else ""))
     tasks = task_ids(cfg.dataset.tasks)
     names, static_names = mset.trial_markers, mset.static_markers
     # Filled while the trials stream into markers.parquet.
@@ -296,6 +311,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
         arm_markers=list(mset.arm_markers), chest_markers=list(mset.trunk_markers), n_trials=len(selection.trials),
         n_frames=sum(frames_per_trial), durations_s=durations_s, marker_set=mset.to_dict(), **extra,
         task_labels={str(t): mset.task_label(t) for t in tasks},
+        **{TASK_TABLE: mset.task_table.restricted(tasks).to_records()},
+        trials=[list(k) for k in selection.trials], missing_trials=[list(k) for k in selection.missing],
     )
     write_file_manifests(out)
     write_json(manifest, out / MANIFEST)

@@ -120,7 +120,7 @@ BAD_UE_ADL = [
     ("files.static", KeyError, r"files.static: a cluster model is built from each subject's static trial"),
     ("files.keep", {"hand": "R"}, r"files.keep.hand: must name another named group of files.trial"),
     ("tasks.F", 31, r"tasks.F: the paper task must be an id 1-30"),
-    ("tasks.A", 9, r"tasks: paper task\(s\) \[9\] mapped from more than one recorded label"),
+    ("tasks.A", 9, r"tasks: task id\(s\) \[9\] mapped from more than one recorded label"),
     ("trunk.kind", "harness", r"trunk.kind: must be one of plate, sternum_acromions, got 'harness'"),
     ("trunk.left_acromion", "LSHO1", r"trunk.left_acromion: must be a list of at least 1 marker label"),
     ("segments.hand.markers", ["RHAN1", "RHAN2"], r"segments.hand.markers: must be a list of at least 3"),

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.core.runs.context import selection_from_config, subject_ids, task_ids
 from pipeline.core.vocabulary.errors import ConfigError
-from pipeline.core.vocabulary.tasks import tasks_of_class
+from pipeline.core.vocabulary.tasks import TaskInfo, TaskTable, tasks_of_class
 
 
 def _dataset(**kw) -> SimpleNamespace:
@@ -30,10 +30,28 @@ def test_counts_and_lists_of_subjects() -> None:
             subject_ids(bad)
 
 
-def test_task_ids_are_the_papers() -> None:
+def test_task_ids_are_the_papers_or_a_labs_own() -> None:
     assert task_ids([3, 1]) == [1, 3]
-    with pytest.raises(ConfigError, match=r"unknown task id\(s\) \[0, 31\]"):
-        task_ids([0, 1, 31])
+    assert task_ids([101, 9]) == [9, 101]  # a lab's own task: checked against its dataset, not Table 5
+    with pytest.raises(ConfigError, match=r"unknown task id\(s\) \[0, 128\]: ids are 1-127"):
+        task_ids([0, 1, 128])  # 0 is a static trial; the key column is int8
+    with pytest.raises(ConfigError, match=r"dataset.tasks has non-integer id\(s\) \[1.5\]"):
+        task_ids([1.5])
+
+
+def test_a_lab_class_selects_the_lab_tasks_of_the_dataset_table() -> None:
+    table = TaskTable((TaskInfo(9, "forward reaching", "intransitive"), TaskInfo(101, "pour water", "kitchen"),
+                       TaskInfo(102, "push rim", None), TaskInfo(103, "wipe table", "kitchen")))
+    sel = selection_from_config(_dataset(tasks=[9, 101, 102, 103], task_class="kitchen"), task_table=table)
+    assert sel.tasks == (101, 103) and sel.tag == "class-kitchen"
+    assert selection_from_config(_dataset(tasks=[9, 101, 102], task_class="intransitive"),
+                                 task_table=table).tasks == (9,)
+    # A task of no class is grouped alone: no class name selects it, and the error lists the classes there are.
+    with pytest.raises(ConfigError, match=r"dataset.task_class='unclassed' is not one of \('intransitive', 'kitchen'\)"):
+        selection_from_config(_dataset(tasks=[102], task_class="unclassed"), task_table=table)
+    with pytest.raises(ConfigError, match=r"dataset.task_class='kitchen' is not one of \('intransitive', 'transitive', "
+                                          r"'tool_mediated'\)"):
+        selection_from_config(_dataset(task_class="kitchen"))  # Table 5 without a table
 
 
 def test_whole_dataset_is_tagged_all() -> None:

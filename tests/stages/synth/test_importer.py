@@ -71,8 +71,9 @@ def test_two_files_for_one_trial_are_named(tmp_path: Path) -> None:
 
 def test_absent_trials_and_folder_name_the_key(tmp_path: Path) -> None:
     folder = _phase_space_folder(tmp_path / "lab")
-    with pytest.raises(ConfigError, match=r"dataset.recorded_dir=.*lab lacks trial\(s\) \[\(3, 9, 1\)\] "
-                                          r"\(subject, task, rep; subjects present: \[1, 2\]\)"):
+    with pytest.raises(ConfigError, match=r"subject\(s\) \[3\] of dataset.subjects have no trial under "
+                                          r"dataset.recorded_dir=.*lab: no recording within dataset.tasks=\[9\] and "
+                                          r"dataset.reps=1 \(subjects with recordings: \[1, 2\]\)"):
         importer.check_selection(folder, PHASE_SPACE, [3], [9], 1)
     with pytest.raises(ConfigError, match=r"dataset.reps=2: the recordings in .* have repetitions \(trials\) 1-1"):
         importer.check_selection(folder, PHASE_SPACE, [1], [9], 2)

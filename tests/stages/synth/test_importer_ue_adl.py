@@ -59,16 +59,20 @@ def test_selection_errors_name_what_is_missing(tmp_path: Path) -> None:
         importer.check_selection(UE_ADL, MARKERSET, [1], [1], 1)
     present = shipped_participants()
     absent = max(present) + 1
-    with pytest.raises(ConfigError, match=rf"dataset.recorded_dir=.* lacks trial\(s\) \[\({absent}, 12, 1\)\]"):
+    with pytest.raises(ConfigError, match=rf"subject\(s\) \[{absent}\] of dataset.subjects have no trial under "
+                                          r"dataset.recorded_dir=.*ue_adl: no recording within"):
         importer.check_selection(UE_ADL, MARKERSET, [absent], [12], 1)
-    # A participant whose folder is there but lacks one trial file.
+    # A participant whose folder is there but lacks one trial file: the trials that exist, the other reported.
     folder = tmp_path / "ue_adl" / "ADL002"
     folder.mkdir(parents=True)
     for source in (UE_ADL / "ADL002").iterdir():
         if source.name != "ADL002DR3.csv":
             (folder / source.name).symlink_to(source)
-    with pytest.raises(ConfigError, match=r"lacks trial\(s\) \[\(2, 12, 3\)\] .*subjects present: \[2\]"):
-        importer.check_selection(tmp_path / "ue_adl", MARKERSET, [2], [12], 5)
+    selection = importer.check_selection(tmp_path / "ue_adl", MARKERSET, [2], [12], 5)
+    assert list(selection.trials) == [(2, 12, r) for r in (1, 2, 4, 5)] and selection.missing == ((2, 12, 3),)
+    with pytest.raises(ConfigError, match=r"dataset.trials names trial\(s\) \(2, 12, 3\) \(subject, task, rep\) that "
+                                          r"dataset.recorded_dir=.* does not record"):
+        importer.check_selection(tmp_path / "ue_adl", MARKERSET, [2], [12], 5, [(2, 12, 1), (2, 12, 3)])
     with pytest.raises(ConfigError, match=r"dataset.reps=6: .* repetitions \(trials\) 1-5"):
         importer.check_selection(UE_ADL, MARKERSET, [1], [12], 6)
 
