@@ -62,3 +62,9 @@ def configured_task_table(cfg: Config) -> TaskTable:
         return PAPER_TASKS
     root = Path(cfg.paths.root).expanduser().resolve()
     return load_markerset(markerset_path(str(cfg.dataset.markerset), root)).task_table
+
+
+def dataset_task_table(raw_dir: Path) -> TaskTable:
+    """The task table of the dataset in ``raw_dir``; Table 5 where it has no manifest (curves or joints written
+    without a raw dataset, whose selection is checked against the trials they hold)."""
+    return read_task_table(raw_dir) if (raw_dir / MANIFEST).exists() else PAPER_TASKS

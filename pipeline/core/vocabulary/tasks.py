@@ -142,6 +142,10 @@ class TaskTable:
                 return info
         raise KeyError(f"task {task} is not in the dataset's task table (tasks {self.ids})")
 
+    def get(self, task: int) -> TaskInfo | None:
+        """The task of an id, or None where the table has no such task."""
+        return next((t for t in self.tasks if t.id == task), None)
+
     def class_of(self, task: int) -> str | None:
         """The class of a task id (None: it has none)."""
         return self[task].task_class

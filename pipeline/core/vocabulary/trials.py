@@ -25,7 +25,7 @@ _KEY_DTYPES = (np.int16, np.int8, np.int8)
 
 
 class TrialKey(NamedTuple):
-    """One trial: subject id, task id (paper Table 5), repetition (from 1)."""
+    """One trial: subject id, task id (paper Table 5, or a lab's own: the dataset's task table), repetition (from 1)."""
 
     subject: int
     task: int

@@ -14,7 +14,10 @@ held-out subjects' segments are only scored.
 segments of the held-out trial's task (``per_task``; if the task has fewer
 than ``min_group_trials`` of them, its task class, and if that has too few,
 all tasks) or from all training segments (``global``, the paper's single
-basis). One model per fold and group, built when first needed.
+basis). Tasks and classes are the dataset's (its task table: a lab's own tasks
+and classes included); a task of no class is grouped alone, going from its
+own segments straight to all tasks. One model per fold and group, built when
+first needed.
 
 **The per-fold fPCA.** The group's segments are brought onto normalised time
 ``u = t / T`` in [0, 1] and resampled on ``n_samples`` points
@@ -65,7 +68,7 @@ from pipeline.core.motion.humanlike import finite_difference_derivatives, jerk_f
 from pipeline.core.motion.records import FunctionalBasis
 from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
-from pipeline.core.vocabulary.tasks import task_class
+from pipeline.core.vocabulary.tasks import PAPER_TASKS, TaskTable
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.evaluate.folds import Fold, subject_folds
@@ -171,26 +174,28 @@ class Group:
         """How rows and messages name the group: ``task 5``, ``class transitive``, ``all tasks``."""
         return {"task": f"task {self.value}", "class": f"class {self.value}"}.get(self.kind, "all tasks")
 
-    def holds(self, key: TrialKey) -> bool:
-        """Whether the trial ``key`` belongs to the group."""
+    def holds(self, key: TrialKey, tasks: TaskTable = PAPER_TASKS) -> bool:
+        """Whether the trial ``key`` belongs to the group (``tasks``: the dataset's task table)."""
         if self.kind == "task":
             return key.task == self.value
         if self.kind == "class":
-            return task_class(key.task) == self.value
+            return tasks.class_of(key.task) == self.value
         return True
 
 
-def training_group(task: int, grouping: str, train_keys: Sequence[TrialKey] | Counter, min_trials: int) -> Group:
+def training_group(task: int, grouping: str, train_keys: Sequence[TrialKey] | Counter, min_trials: int,
+                   tasks: TaskTable = PAPER_TASKS) -> Group:
     """The group a learned method of ``grouping`` (per_task | global) uses for a held-out trial of ``task``.
 
     ``train_keys``: the training trials' keys, or their count per task (a :class:`collections.Counter`).
+    ``tasks``: the dataset's task table; a task of no class has no class step.
     """
     per_task = train_keys if isinstance(train_keys, Counter) else Counter(k.task for k in train_keys)
     if grouping == "per_task":
         if per_task[task] >= min_trials:
             return Group("task", int(task))
-        cls = task_class(task)
-        if sum(n for t, n in per_task.items() if task_class(t) == cls) >= min_trials:
+        cls = tasks.class_of(task)
+        if cls is not None and sum(n for t, n in per_task.items() if tasks.class_of(t) == cls) >= min_trials:
             return Group("class", cls)
     return Group("all")
 
@@ -344,7 +349,7 @@ _NAN_METRICS = {"joint_rmse_deg": np.nan, **{f"joint_rmse_{q}_deg": np.nan for q
 def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_train: int, status: str, message: str,
          metrics: dict) -> dict:
     return {"method": method, "basis": basis, "subject": seg.key.subject, "task": seg.key.task, "rep": seg.key.rep,
-            "task_class": task_class(seg.key.task), "fold": fold, "segment_start_frame": seg.first_frame,
+            "task_class": None, "fold": fold, "segment_start_frame": seg.first_frame,
             "segment_end_frame": seg.last_frame, "segment_end_rule": seg.segment.end_rule, "duration_s": seg.duration_s,
             "n_samples": int(seg.time_s.size), "training_group": group, "n_training": n_train, "status": status,
             "message": message, **metrics, "closest": False}
@@ -370,7 +375,8 @@ class FoldOutcome:
 
 def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment], features: SegmentFeatures,
                   geometries: dict[int, ArmGeometry], groupings: Sequence[str], settings: ModelSettings,
-                  min_group_trials: int, keep_motions: frozenset[TrialKey] | None = None) -> FoldOutcome:
+                  min_group_trials: int, keep_motions: frozenset[TrialKey] | None = None,
+                  tasks: TaskTable = PAPER_TASKS) -> FoldOutcome:
     """Every method on every held-out segment of one fold (module docstring).
 
     Parameters
@@ -387,6 +393,9 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
         ``per_task`` and/or ``global``.
     keep_motions : frozenset of TrialKey, optional
         Trials whose sampled motions are returned (None: all).
+    tasks : TaskTable
+        The dataset's tasks (:mod:`pipeline.core.artifacts.tasks`): the classes of the training
+        groups and of the rows' ``task_class`` (null for a task of no class).
     """
     test = [segments[i] for i in fold.test]
     train_index = np.asarray(fold.train, dtype=int)
@@ -414,9 +423,9 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
             for grouping in variants:
                 group_label, n_train = "", 0
                 if method in LEARNED:
-                    group = training_group(seg.key.task, grouping, task_counts, min_group_trials)
+                    group = training_group(seg.key.task, grouping, task_counts, min_group_trials, tasks)
                     if group not in models:
-                        members = train_index[[group.holds(k) for k in train_keys]]
+                        members = train_index[[group.holds(k, tasks) for k in train_keys]]
                         models[group] = build_group_model(group, members, features, settings)
                     model = models[group]
                     group_label, n_train = group.label, model.n_train
@@ -441,6 +450,9 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
         scored = [r for r in trial_rows if r["method"] != HUMAN and r["status"] == "ok"]
         if scored:
             min(scored, key=lambda r: r["joint_rmse_deg"])["closest"] = True
+        cls = tasks.class_of(seg.key.task)
+        for r in trial_rows:
+            r["task_class"] = cls
         rows.extend(trial_rows)
     return FoldOutcome(rows, motions)
 

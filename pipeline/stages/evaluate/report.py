@@ -16,6 +16,7 @@ import pandas as pd
 
 from pipeline.config.evaluate import HUMAN, EvaluateConfig
 from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.tasks import PAPER_TASKS, TaskTable
 
 REPORT_FILE = "report.md"
 
@@ -75,18 +76,40 @@ def method_table(df: pd.DataFrame) -> list[str]:
     return lines
 
 
-def class_table(df: pd.DataFrame) -> list[str]:
-    """Markdown rows: median joint RMSE (deg) per method and task class."""
+def class_table(df: pd.DataFrame, tasks: TaskTable = PAPER_TASKS) -> list[str]:
+    """Markdown rows: median joint RMSE (deg) per method and task class.
+
+    The classes are the dataset's (``tasks``, a lab's own included); a task of no class
+    is grouped alone, in a column of its own named by the task.
+    """
     df = _labelled(df[(df.method != HUMAN) & (df.status == "ok")])
-    classes = sorted(df.task_class.unique())
-    lines = ["| method | " + " | ".join(f"{c} (n trials)" for c in classes) + " |", "|" + "---|" * (1 + len(classes))]
+    present = set(df.task_class.dropna())
+    columns = [(f"{c} (n trials)", df.task_class == c) for c in tasks.classes if c in present]
+    columns += [(f"{c} (n trials)", df.task_class == c) for c in sorted(present - set(tasks.classes))]
+    unclassed = df.task_class.isna()
+    for t in sorted(set(df.task[unclassed])):
+        info = tasks.get(int(t))
+        name = f"task {t} {info.name}" if info is not None else f"task {t}"
+        columns.append((f"{name}, no class (n trials)", unclassed & (df.task == t)))
+    lines = ["| method | " + " | ".join(h for h, _ in columns) + " |", "|" + "---|" * (1 + len(columns))]
     for name in _order(df):
-        g = df[df.label == name]
+        mine = df.label == name
         cells = []
-        for c in classes:
-            v = g[g.task_class == c].joint_rmse_deg
+        for _, member in columns:
+            v = df[mine & member].joint_rmse_deg
             cells.append(f"{v.median():.2f} ({len(v)})" if len(v) else "-")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def task_lines(df: pd.DataFrame, tasks: TaskTable = PAPER_TASKS) -> list[str]:
+    """One line per task evaluated: its id, name and class (the dataset's task table) and its held-out trials."""
+    human = df[df.method == HUMAN]
+    lines = []
+    for t, n in human.groupby("task").size().items():
+        info = tasks.get(int(t))
+        what = f"{info.name} ({info.class_label})" if info is not None else "(not in the dataset's task table)"
+        lines.append(f"- task {int(t)}: {what}, {int(n)} trial(s)")
     return lines
 
 
@@ -114,8 +137,9 @@ def summary_lines(df: pd.DataFrame) -> list[str]:
 
 
 def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: bool, settings: EvaluateConfig,
-                 n_rejected: int, rejected: dict[str, int], figure: Path | None, runtime_s: float) -> Path:
-    """Write ``<folder>/report.md`` (see the module docstring)."""
+                 n_rejected: int, rejected: dict[str, int], figure: Path | None, runtime_s: float,
+                 tasks: TaskTable = PAPER_TASKS) -> Path:
+    """Write ``<folder>/report.md`` (see the module docstring); ``tasks`` names the dataset's tasks and classes."""
     human = df[df.method == HUMAN]
     n_trials, n_subjects = len(human), human.subject.nunique()
     n_folds = human.fold.nunique()
@@ -133,7 +157,8 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
         "",
         f"- **Segment**: `{settings.segment}` {segment}; {n_rejected} trial(s) without a usable segment{reasons}.",
         f"- **Training groups**: `per_task` learns from the training segments of the held-out trial's task "
-        f"(its task class, then all tasks, when a task has fewer than {settings.min_group_trials}); `global` from all "
+        f"(its task class, then all tasks, when a task has fewer than {settings.min_group_trials}; a task of no class "
+        "goes straight to all tasks); `global` from all "
         "tasks (the paper's single basis). The fPC methods' bases are fitted per fold on the training segments "
         f"(normalised time, {settings.n_components} components at most).",
         "- **Figures**: joint RMSE over the segment's samples and the 7 joints (deg); hand RMSE, the RMS distance of "
@@ -149,7 +174,8 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
                   "(`dataset=ue_adl`) is the test that answers the question."]
     lines += ["", "## Per method", "", *method_table(df), "", "## Median joint RMSE against the baselines", ""]
     lines += ratios(df) or ["(no fPC method and baseline both ran)"]
-    lines += ["", "## Median joint RMSE (deg) per task class", "", *class_table(df)]
+    lines += ["", "## Median joint RMSE (deg) per task class", "", *class_table(df, tasks)]
+    lines += ["", "## Tasks", "", *task_lines(df, tasks)]
     noted = df[(df.status == "ok") & (df.message.fillna("") != "")]
     if len(noted):
         lines += ["", "## Notes", ""]

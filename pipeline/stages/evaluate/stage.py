@@ -44,10 +44,12 @@ from pipeline.core.artifacts.evaluate import (
 )
 from pipeline.core.artifacts.joints import joints_folder, read_joints
 from pipeline.core.artifacts.rejections import Rejections
+from pipeline.core.artifacts.tasks import configured_task_table, dataset_task_table
 from pipeline.core.markers.models import params_geometry
 from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.runs.parallel import map_subjects
 from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+from pipeline.core.vocabulary.tasks import PAPER_TASKS, TaskTable
 from pipeline.core.vocabulary.trials import TrialKey, trial_bounds
 from pipeline.stages import spec_of
 
@@ -62,7 +64,8 @@ PRODUCER = "evaluate"
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the evaluation depends on (its output key): evaluate.*, the fpca and plan options it uses, the selection."""
-    return {"selection": selection_settings(cfg.dataset), "evaluate": asdict(cfg.evaluate),
+    return {"selection": selection_settings(cfg.dataset, task_table=configured_task_table(cfg)),
+            "evaluate": asdict(cfg.evaluate),
             "fpca": {k: v for k, v in asdict(cfg.fpca).items() if k in ("representation", "n_basis", "smoothing")},
             "plan": {"basis_window": cfg.plan.basis_window, "time_warp": cfg.plan.time_warp},
             "hand_length_mm": float(cfg.arm.hand_length_mm), "seed": int(cfg.seed)}
@@ -71,7 +74,7 @@ def settings(cfg: Config) -> dict[str, Any]:
 def validate(cfg: Config) -> None:
     """Checks across sections: a fold needs two subjects; the per-fold bases' options must fit evaluate.n_samples."""
     e = cfg.evaluate
-    selection = selection_from_config(cfg.dataset)
+    selection = selection_from_config(cfg.dataset, task_table=configured_task_table(cfg))
     n_subjects = len(selection.subjects)
     if n_subjects < 2:
         raise ConfigError(f"evaluate needs at least two subjects to hold one out, the selection has {n_subjects} "
@@ -124,6 +127,7 @@ class _FoldJob:
     settings: ModelSettings
     min_group_trials: int
     keep: frozenset[TrialKey] | None
+    tasks: TaskTable = PAPER_TASKS
 
 
 def _fold_job(job: _FoldJob) -> FoldOutcome:
@@ -131,7 +135,7 @@ def _fold_job(job: _FoldJob) -> FoldOutcome:
     from pipeline.stages.evaluate.protocol import evaluate_fold
 
     return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings, job.settings,
-                         job.min_group_trials, job.keep)
+                         job.min_group_trials, job.keep, tasks=job.tasks)
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
@@ -165,7 +169,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
-    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep)
+    tasks = dataset_task_table(ctx.raw_dir).restricted(selection.tasks)
+    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep, tasks)
             for i, f in enumerate(folds)]
     log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
              len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods),
@@ -197,7 +202,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     df = results.to_pandas()
     figure = write_figure(out, df, motions, e.figure_trials) if e.figure_trials else None
     write_report(out, df, dataset=cfg.dataset.name, synthetic=cfg.dataset.source == "synthetic", settings=e,
-                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed)
+                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed, tasks=tasks)
     for line in summary_lines(df):
         log.info("evaluate: %s", line)
     if cfg.rerun.enabled:

@@ -2,15 +2,17 @@
 
 Reads ``<processed>/normalized.parquet`` (:mod:`pipeline.core.artifacts.normalized`),
 keeps the trials of the selection (``dataset.subjects``, ``tasks``,
-``task_class``, ``exclude_subjects``), and writes into
+``task_class``: a class of the dataset's task table, a lab's own included;
+``exclude_subjects``), and writes into
 ``<processed>/fpca/<selection tag>/`` (:mod:`pipeline.core.artifacts.fpca`)
 
 * ``basis.parquet`` and ``variance.parquet``: ``S_0..S_smax`` per joint and
   their explained-variance ratios;
 * ``scores.parquet``: ``subject, task, rep, joint, q_bar, alpha_1..alpha_smax``;
 
-and into the run folder the Fig. 4 / Fig. 5 PNGs, ``fpca_summary.json`` and
-``fpca.rrd``. Each selection has its own folder, so the jobs of a
+and into the run folder the Fig. 4 / Fig. 5 PNGs, ``fpca_summary.json`` (the
+selection, its tasks with their names, classes and trial counts, the explained
+variance) and ``fpca.rrd``. Each selection has its own folder, so the jobs of a
 ``-m dataset.task_class=...`` or leave-one-subject-out sweep never collide.
 The math is in :mod:`pipeline.core.motion.functional_pca`.
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -30,6 +33,7 @@ from pipeline.config.fpca import Representation
 from pipeline.core.artifacts.fpca import TrialScores, fpca_folder, write_basis, write_scores
 from pipeline.core.artifacts.normalized import normalized_path, read_normalized
 from pipeline.core.artifacts.raw import MANIFEST
+from pipeline.core.artifacts.tasks import configured_task_table, dataset_task_table
 from pipeline.core.io.files import write_json
 from pipeline.core.motion import functional_pca
 from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
@@ -41,7 +45,8 @@ log = logging.getLogger(__name__)
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the basis depends on (its output key): the selection (classes, exclusions), fpca.*, seed."""
-    return {"selection": selection_settings(cfg.dataset), "fpca": asdict(cfg.fpca), "seed": int(cfg.seed)}
+    return {"selection": selection_settings(cfg.dataset, task_table=configured_task_table(cfg)),
+            "fpca": asdict(cfg.fpca), "seed": int(cfg.seed)}
 
 
 def validate(cfg: Config) -> None:
@@ -54,7 +59,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"fpca.n_components={c.n_components} must be smaller than normalize.n_samples={n_samples}")
     if c.representation == Representation.bspline and c.n_basis > n_samples:
         raise ConfigError(f"fpca.n_basis={c.n_basis} must not exceed normalize.n_samples={n_samples}")
-    selection_from_config(cfg.dataset)  # task_class / exclude_subjects errors at start-up
+    # task_class (a class of the dataset's tasks) / exclude_subjects errors at start-up
+    selection_from_config(cfg.dataset, task_table=configured_task_table(cfg))
 
 
 def upstream(cfg: Config) -> tuple[str, ...]:
@@ -113,10 +119,14 @@ def run(cfg: Config, ctx: RunContext) -> None:
     plot_fig4(basis.explained_variance_ratio, ctx.run_dir / FIG4_FILE, title=f"Explained variance per fPC: {label}")
     plot_fig5(t_norm, mean_traj, contribution, ctx.run_dir / FIG5_FILE, n_show=c.figure_components,
               title=f"Mean and fPC contributions: {label}")
+    tasks = dataset_task_table(ctx.raw_dir).restricted(selection.tasks)
+    trials_per_task = Counter(int(k[1]) for k in keys)
     summary = {
         "selection": selection.tag,
         "subjects": list(selection.subjects),
         "tasks": list(selection.tasks),
+        # The dataset's names and classes (a lab's own tasks included; class null: a task of no class).
+        "task_table": [{**r, "n_trials": trials_per_task[r["task"]]} for r in tasks.to_records()],
         "n_trials": len(keys),
         "representation": c.representation,
         "smoothing": float(c.smoothing),
@@ -129,6 +139,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
         "output": str(fpca_folder(ctx.processed_dir, selection.tag)),
     }
     write_json(summary, ctx.run_dir / "fpca_summary.json")
+    log.info("fpca %s: tasks %s", selection.tag,
+             "; ".join(f"{t.id} {t.name} ({t.class_label}): {trials_per_task[t.id]} trials" for t in tasks.tasks))
     log.info(
         "fpca %s: %d trials, cumulative mean explained variance %s -> %s",
         selection.tag, len(keys), " ".join(f"{100 * v:.1f}%" for v in cum[:4]),

@@ -47,7 +47,8 @@ def test_a_lab_class_selects_the_lab_tasks_of_the_dataset_table() -> None:
     assert selection_from_config(_dataset(tasks=[9, 101, 102], task_class="intransitive"),
                                  task_table=table).tasks == (9,)
     # A task of no class is grouped alone: no class name selects it, and the error lists the classes there are.
-    with pytest.raises(ConfigError, match=r"dataset.task_class='unclassed' is not one of \('intransitive', 'kitchen'\)"):
+    with pytest.raises(ConfigError,
+                       match=r"dataset.task_class='unclassed' is not one of \('intransitive', 'kitchen'\)"):
         selection_from_config(_dataset(tasks=[102], task_class="unclassed"), task_table=table)
     with pytest.raises(ConfigError, match=r"dataset.task_class='kitchen' is not one of \('intransitive', 'transitive', "
                                           r"'tool_mediated'\)"):
