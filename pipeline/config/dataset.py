@@ -40,7 +40,7 @@ class DatasetConfig:
     name: str = "synthetic"  # folder under data/raw (one keyed dataset per settings) and data/processed
     source: Source = Source.synthetic  # synthetic (generated) | recorded (imported from recorded_dir)
     subjects: Any = 33  # a count (ids 1..n) or a list of subject ids
-    tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # task ids: 1-30 (Table 5), a lab's own (31-127)
+    tasks: list[int] = field(default_factory=lambda: list(range(1, 31)))  # ids: 1-30 Table 5, 31-127 a lab's own
     reps: int = 3  # repetitions of each task per subject
     seed: int = 0  # seed of the synthetic generator: same seed, byte-identical files
     task_class: str | None = None  # selection: intransitive | transitive | tool_mediated, or a class of a lab's tasks
