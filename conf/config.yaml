@@ -4,6 +4,7 @@
 defaults:
   - base_config          # the typed schema (pipeline/config/__init__.py)
   - dataset: synthetic   # synthetic (default) | ue_adl (recorded Vicon data)
+  - arm: adl             # joint ranges D_q: adl (daily living, default) | wide (sport, wheelchair use)
   - rerun: sample        # sample | all | off: which trials go to the .rrd logs
   - override hydra/launcher: joblib   # -m sweeps run their jobs in parallel
   - override hydra/help: pipeline     # `python -m pipeline --help` lists the stages
