@@ -128,7 +128,8 @@ def analysed(lab) -> SimpleNamespace:
     for stage in ("normalize", "fpca"):
         ctx = run_as(kitchen, ctx, stage)
     run_as(every, context_for(every, lab.root / "run-evaluate"), "evaluate")
-    return SimpleNamespace(ctx=ctx, fpca_run=lab.root / "run-fpca", evaluate_run=lab.root / "run-evaluate" / "evaluate")
+    return SimpleNamespace(cfg=kitchen, ctx=ctx, fpca_run=lab.root / "run-fpca",
+                           evaluate_run=lab.root / "run-evaluate" / "evaluate")
 
 
 class _Records(logging.Handler):
@@ -190,6 +191,11 @@ def test_a_lab_class_selects_the_fpca_basis(analysed) -> None:
     assert summary["selection"] == "class-kitchen"
     assert summary["task_table"] == [{"task": 101, "name": "pour water", "class": "kitchen", "n_trials": 3},
                                      {"task": 103, "name": "wipe table", "class": "kitchen", "n_trials": 4}]
+    # The plan report says what the basis was fitted on, by the lab's names.
+    from pipeline.stages.plan.stage import basis_tasks
+
+    assert basis_tasks(analysed.cfg, analysed.ctx, analysed.ctx.stage_dir("fpca")) == (
+        "task 101 pour water (kitchen): 3 trials; task 103 wipe table (kitchen): 4 trials")
 
 
 @pytest.mark.slow
@@ -205,6 +211,7 @@ def test_evaluate_groups_by_the_lab_tasks_and_classes(analysed) -> None:
     assert groups[(1, 102)] == "all tasks"
     report = (analysed.evaluate_run / "report.md").read_text()
     header = next(line for line in report.splitlines() if line.startswith("| method | intransitive"))
-    assert header == "| method | intransitive (n trials) | kitchen (n trials) | task 102 push rim, no class (n trials) |"
+    assert header == ("| method | intransitive (n trials) | kitchen (n trials) | "
+                      "task 102 push rim, no class (n trials) |")
     assert "- task 101: pour water (kitchen), 3 trial(s)" in report
     assert "- task 102: push rim (no class), 3 trial(s)" in report

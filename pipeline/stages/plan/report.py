@@ -181,11 +181,17 @@ def _measured_summary(df: pd.DataFrame, paper: dict) -> str:
     return "\n".join(out)
 
 
-def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = ()) -> str:
-    """The report's Markdown: summary, the variants side by side, Tables 3 and 4, every row, figures."""
+def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = (),
+                    basis_tasks: str = "") -> str:
+    """The report's Markdown: summary, the variants side by side, Tables 3 and 4, every row, figures.
+
+    ``basis_tasks``: the tasks the basis was fitted on, by the dataset's names and classes.
+    """
     parts = ["# Planning experiments (paper Tables 3 and 4)", ""]
     if basis_label:
         parts += [f"Basis: `{basis_label}`.", ""]
+    if basis_tasks:
+        parts += [f"Fitted on: {basis_tasks}.", ""]
     parts += ["Cells are `ours (paper)` for Table 3 and `ours / paper` for Table 4; `x` marks a failed row "
               "(see the details). Distances are from each obstacle centre to the nearest arm segment over the "
               "whole motion (mm); an obstacle is cleared when that distance exceeds its radius.", "",
@@ -214,9 +220,10 @@ def write_report(
     *,
     figures: Sequence[str] = (),
     basis_label: str = "",
+    basis_tasks: str = "",
 ) -> Path:
     """Write ``report.md`` into ``out`` (linking the PNGs named in ``figures``); returns its path."""
-    text = render_markdown(results, paper, basis_label=basis_label, figures=list(figures))
+    text = render_markdown(results, paper, basis_label=basis_label, figures=list(figures), basis_tasks=basis_tasks)
     path = Path(out) / "report.md"
     with atomic_path(path) as tmp:
         tmp.write_text(text)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -41,8 +42,9 @@ from typing import Any
 import numpy as np
 
 from pipeline.config import Config
-from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, read_basis
+from pipeline.core.artifacts.fpca import BASIS_FILE, SCORES_FILE, VARIANCE_FILE, read_basis, read_scores
 from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
+from pipeline.core.artifacts.tasks import dataset_task_table
 from pipeline.core.runs.context import RunContext
 from pipeline.core.vocabulary.errors import ConfigError
 
@@ -101,6 +103,19 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     return [folder / BASIS_FILE, folder / VARIANCE_FILE]
 
 
+def basis_tasks(cfg: Config, ctx: RunContext, folder: Path) -> str:
+    """The tasks the fpca stage fitted the basis on, by the dataset's names and classes ("" for ``plan.basis``).
+
+    ``task 101 pour water (kitchen): 12 trials; task 103 ...``: a lab's own tasks as its marker-set file named them.
+    """
+    if cfg.plan.basis or not (folder / SCORES_FILE).exists():
+        return ""
+    counts = Counter(k.task for k in read_scores(folder).keys)
+    table = dataset_task_table(ctx.raw_dir)
+    return "; ".join(f"task {t} {info.name} ({info.class_label}): {n} trials" if (info := table.get(t)) is not None
+                     else f"task {t}: {n} trials" for t, n in sorted(counts.items()))
+
+
 def run(cfg: Config, ctx: RunContext) -> None:
     """Plan every selected scenario and write the outputs listed in the module docstring."""
     from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
@@ -128,7 +143,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     figures = write_figures(out, trajectories.to_pandas()) if p.figures else []
     write_report(out, results.to_pandas(), data.paper, figures=figures,
                  basis_label=f"{folder} (window [{window[0]:.3f}, {window[1]:.3f}] of the basis time, "
-                             f"{interp.warp} time map)")
+                             f"{interp.warp} time map)", basis_tasks=basis_tasks(cfg, ctx, folder))
     if cfg.rerun.enabled:
         from pipeline.stages.plan.recording import write_scenario_recording
 

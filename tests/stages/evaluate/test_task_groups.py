@@ -69,7 +69,8 @@ def test_the_rows_carry_the_lab_classes_and_groups() -> None:
     groups = rows[rows.method == "fpca_map"].groupby("task").training_group.first()
     assert groups[101] == "class kitchen" and groups[102] == "all tasks" and groups[9] == "all tasks"
     table = class_table(rows, LAB)
-    assert table[0] == "| method | intransitive (n trials) | kitchen (n trials) | task 102 push rim, no class (n trials) |"
+    assert table[0] == ("| method | intransitive (n trials) | kitchen (n trials) | "
+                        "task 102 push rim, no class (n trials) |")
     assert task_lines(rows, LAB) == ["- task 9: pointing ahead (intransitive), 2 trial(s)",
                                      "- task 101: pour water (kitchen), 2 trial(s)",
                                      "- task 102: push rim (no class), 2 trial(s)",
