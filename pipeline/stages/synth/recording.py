@@ -17,19 +17,26 @@ from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.synth.library import generate_trials, marker_model, task_library
 
 
-def logged_trials(cfg: Config) -> list[TrialKey]:
-    """The (subject, task, rep) keys the ``rerun`` config group selects from the dataset."""
-    keys = [TrialKey(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
-            for r in range(1, int(cfg.dataset.reps) + 1)]
+def logged_trials(cfg: Config, keys: list[TrialKey] | None = None) -> list[TrialKey]:
+    """The (subject, task, rep) keys the ``rerun`` config group selects from the dataset.
+
+    ``keys``: the trials the dataset holds (an imported one's manifest ``trials``); the full
+    grid ``subjects x tasks x reps`` of the generated dataset when not given.
+    """
+    if keys is None:
+        keys = [TrialKey(s, t, r) for s in subject_ids(cfg.dataset.subjects) for t in task_ids(cfg.dataset.tasks)
+                for r in range(1, int(cfg.dataset.reps) + 1)]
     return rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)
 
 
 def log_recorded(cfg: Config, ctx: RunContext) -> Path | None:
-    """Write ``synth.rrd`` for an imported recorded dataset: arm and trunk markers."""
+    """Write ``synth.rrd`` for an imported recorded dataset: arm and trunk markers (of trials that exist)."""
     if not cfg.rerun.enabled:
         return None
-    chosen = set(logged_trials(cfg))
-    n_arm = len(read_manifest(ctx.raw_dir)["arm_markers"])
+    manifest = read_manifest(ctx.raw_dir)
+    held = [TrialKey(*map(int, k)) for k in manifest["trials"]] if "trials" in manifest else None
+    chosen = set(logged_trials(cfg, held))
+    n_arm = len(manifest["arm_markers"])
     path = ctx.run_dir / "synth.rrd"
     with rrlog.recording(path, rrlog.APPLICATION_ID, blueprint=rrlog.trial_blueprint("synth")) as rec:
         offset = 0.0
