@@ -91,8 +91,12 @@ def plan_subjects(cfg: Config, ctx: RunContext) -> SubjectPlan:
     manifest = read_manifest(ctx.raw_dir)
     check_marker_names(manifest, ctx.raw_dir / MANIFEST)
     selection = selection_from_config(cfg.dataset, manifest["subjects"], manifest["tasks"], analysis=False)
-    reps = range(1, int(manifest["reps"]) + 1)
-    keys = [TrialKey(s, t, r) for s in selection.subjects for t in selection.tasks for r in reps]
+    if "trials" in manifest:  # an imported dataset lists the trials it holds (its grid may be uneven)
+        subjects, tasks = set(selection.subjects), set(selection.tasks)
+        keys = [TrialKey(*map(int, k)) for k in manifest["trials"] if k[0] in subjects and k[1] in tasks]
+    else:
+        reps = range(1, int(manifest["reps"]) + 1)
+        keys = [TrialKey(s, t, r) for s in selection.subjects for t in selection.tasks for r in reps]
     logged = frozenset(TrialKey(*k) for k in rrlog.select_trials(keys, cfg.rerun.trials, cfg.rerun.sample_size)) \
         if cfg.rerun.enabled else frozenset()
     inputs = [

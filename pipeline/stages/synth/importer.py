@@ -6,17 +6,17 @@ says how a file name maps to a trial (``files.trial``, ``files.static``,
 (``tasks``). This module finds the files under the folder (searched
 recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
 checks the selection against them at start-up, and checks that every selected
-file holds the labels the marker set names.
+file holds the labels the marker set names. The format of each file comes from
+its content (:func:`~pipeline.stages.synth.formats.read_recording`), so a
+``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
+trial are an error naming both.
 
 The selection is the trials that exist: every recorded trial within
 ``dataset.subjects``, ``dataset.tasks`` and ``dataset.reps`` (filters), each
 combination of them without a recording reported (:attr:`RecordedSelection.missing`,
 logged and stored in the raw manifest), not an error. A user who names trials
 (``dataset.trials``, ``[subject, task, rep]`` each) imports exactly those, and a
-named trial without a recording is an error naming it. The format of each file comes from
-its content (:func:`~pipeline.stages.synth.formats.read_recording`), so a
-``.c3d`` may stand in for a ``.csv`` under the same name; two files for one
-trial are an error naming both.
+named trial without a recording is an error naming it.
 
 Errors, each naming the file(s) and the key at fault:
 
