@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -191,11 +192,13 @@ def test_a_lab_class_selects_the_fpca_basis(analysed) -> None:
     assert summary["selection"] == "class-kitchen"
     assert summary["task_table"] == [{"task": 101, "name": "pour water", "class": "kitchen", "n_trials": 3},
                                      {"task": 103, "name": "wipe table", "class": "kitchen", "n_trials": 4}]
-    # The plan report says what the basis was fitted on, by the lab's names.
-    from pipeline.stages.plan.stage import basis_tasks
+    # The plan report says what the basis was fitted on, by the lab's names (from the scores and the raw table).
+    from pipeline.core.artifacts.fpca import read_scores
+    from pipeline.stages.plan.report import fitted_tasks
 
-    assert basis_tasks(analysed.cfg, analysed.ctx, analysed.ctx.stage_dir("fpca")) == (
-        "task 101 pour water (kitchen): 3 trials; task 103 wipe table (kitchen): 4 trials")
+    counts = Counter(k.task for k in read_scores(analysed.ctx.stage_dir("fpca")).keys)
+    line = fitted_tasks(counts, read_task_table(analysed.ctx.raw_dir))
+    assert line == "task 101 pour water (kitchen): 3 trials; task 103 wipe table (kitchen): 4 trials"
 
 
 @pytest.mark.slow

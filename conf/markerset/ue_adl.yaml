@@ -12,7 +12,8 @@ files:                    # matched against each file's name (folders under data
   ignore:                 # files that are not recordings
     - 'angles\.csv$'      # the database's own joint angles (ADLnnnXYkangles.csv)
 
-tasks:                    # recorded task letter -> the paper's closest task (Table 5)
+tasks:                    # recorded task letter -> the paper's closest task (Table 5); a task of the
+                          # lab's own would be {id: 101, name: ..., class: ... or null} (markerset.py)
   F: {task: 9, label: forward reaching (UE-ADL F)}
   A: {task: 18, label: reaching across (UE-ADL A)}
   D: {task: 12, label: drinking (UE-ADL D)}

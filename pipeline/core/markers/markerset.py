@@ -302,7 +302,7 @@ class MarkerSet:
         Returns
         -------
         TrialFile
-            A trial (subject, paper task, rep) or a static trial (task = rep = 0).
+            A trial (subject, task id, rep) or a static trial (task = rep = 0).
         str
             Why a file that looks like a trial is not one: ``"skipped"`` (a
             ``keep`` group has another value: not an error) or a reason the

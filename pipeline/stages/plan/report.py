@@ -7,7 +7,7 @@ for the job folders of a sweep.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +16,7 @@ import pandas as pd
 
 from pipeline.config.plan import Task
 from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.tasks import TaskTable
 
 TASKS = tuple(str(t) for t in Task)
 
@@ -179,6 +180,16 @@ def _measured_summary(df: pd.DataFrame, paper: dict) -> str:
         out.append(f"- jerk norm (1 ms time base): {np.nanmean(jn):.3g} +- {np.nanstd(jn):.3g} rad, "
                    f"max {np.nanmax(jn):.3g} (paper {pj[0]:.3g} +- {pj[1]:.3g} rad, always < 5e-7)")
     return "\n".join(out)
+
+
+def fitted_tasks(trials_per_task: Mapping[int, int], tasks: TaskTable) -> str:
+    """``task 101 pour water (kitchen): 12 trials; ...``: a basis's tasks by the dataset's names and classes."""
+    parts = []
+    for t, n in sorted(trials_per_task.items()):
+        info = tasks.get(int(t))
+        parts.append(f"task {t} {info.name} ({info.class_label}): {n} trials" if info is not None
+                     else f"task {t}: {n} trials")
+    return "; ".join(parts)
 
 
 def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = (),

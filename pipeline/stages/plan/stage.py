@@ -103,17 +103,13 @@ def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
     return [folder / BASIS_FILE, folder / VARIANCE_FILE]
 
 
-def basis_tasks(cfg: Config, ctx: RunContext, folder: Path) -> str:
-    """The tasks the fpca stage fitted the basis on, by the dataset's names and classes ("" for ``plan.basis``).
-
-    ``task 101 pour water (kitchen): 12 trials; task 103 ...``: a lab's own tasks as its marker-set file named them.
-    """
+def _basis_tasks(cfg: Config, ctx: RunContext, folder: Path) -> str:
+    """The tasks the fpca stage fitted the basis on, by the dataset's names and classes ("" for ``plan.basis``)."""
     if cfg.plan.basis or not (folder / SCORES_FILE).exists():
         return ""
-    counts = Counter(k.task for k in read_scores(folder).keys)
-    table = dataset_task_table(ctx.raw_dir)
-    return "; ".join(f"task {t} {info.name} ({info.class_label}): {n} trials" if (info := table.get(t)) is not None
-                     else f"task {t}: {n} trials" for t, n in sorted(counts.items()))
+    from pipeline.stages.plan.report import fitted_tasks
+
+    return fitted_tasks(Counter(k.task for k in read_scores(folder).keys), dataset_task_table(ctx.raw_dir))
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
@@ -143,7 +139,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     figures = write_figures(out, trajectories.to_pandas()) if p.figures else []
     write_report(out, results.to_pandas(), data.paper, figures=figures,
                  basis_label=f"{folder} (window [{window[0]:.3f}, {window[1]:.3f}] of the basis time, "
-                             f"{interp.warp} time map)", basis_tasks=basis_tasks(cfg, ctx, folder))
+                             f"{interp.warp} time map)", basis_tasks=_basis_tasks(cfg, ctx, folder))
     if cfg.rerun.enabled:
         from pipeline.stages.plan.recording import write_scenario_recording
 

@@ -2,7 +2,7 @@
 
 The marker-set file (:mod:`pipeline.core.markers.markerset`, ``conf/markerset/*.yaml``)
 says how a file name maps to a trial (``files.trial``, ``files.static``,
-``files.keep``, ``files.ignore``) and which recorded task is which paper task
+``files.keep``, ``files.ignore``) and which recorded task is which task (the paper's or the lab's own)
 (``tasks``). This module finds the files under the folder (searched
 recursively; every ``.csv`` / ``.c3d`` file is considered, whatever its case),
 checks the selection against them at start-up, and checks that every selected
@@ -52,7 +52,7 @@ class RecordedFiles:
     Attributes
     ----------
     trials : dict of TrialKey to Path
-        Movement trials, keyed by (subject, paper task, rep).
+        Movement trials, keyed by (subject, task id, rep).
     statics : dict of int to Path
         Static trials, keyed by subject.
     """
