@@ -27,11 +27,17 @@ the stage that writes the raw dataset (``writes_raw``: synth) writes into
 keys of the outputs it reads, the stage's format version, the code that
 computes it and the versions of the libraries it computes with
 (:func:`pipeline.core.runs.code_version.library_versions`). A stage whose output
-for the key is already there and whole (its manifests check out) is not
+for the key is already there and whole (every file it was written with is
+there with the bytes its checksum in ``output.json`` says, every manifest
+checks out: :meth:`~pipeline.core.runs.store.StageOutput.problems`) is not
 recomputed: the log says so and names the key, and its run files
 (recordings, figures, summaries, plan reports) are copied into this run's
-folder. ``cache.enabled=false`` or ``cache.force=[<stage>]``
-recompute on demand. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
+folder. A damaged one is recomputed (the log names each damaged file, the
+checksum expected and the one found). ``cache.enabled=false`` or
+``cache.force=[<stage>]`` recompute on demand; a recomputed output replaces
+the one in the keyed folder. Before a stage computes, each output it reads
+that this run did not compute or verify is verified (once per run): a
+damaged one is an error naming the stage to rerun. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
 ``all``) is an alias of the newest key, ``data/raw/<dataset>/latest`` that of
 the newest raw dataset of the name, and the run's ``outputs.json`` lists the
 key and folder of every stage it ran or reused.
@@ -51,16 +57,15 @@ from typing import Any
 from omegaconf import DictConfig
 
 from pipeline.config import Config, resolve_config
-from pipeline.core.artifacts.manifest import verify_folder
 from pipeline.core.artifacts.raw import LATEST, dataset_lock, holds_unkeyed_dataset
 from pipeline.core.artifacts.rejections import rejected_file
-from pipeline.core.io.files import clean_stale_temporaries, link_or_copy, write_json
+from pipeline.core.io.files import clean_stale_temporaries, link_or_copy, read_json, write_json
 from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.code_version import library_versions, stage_code_version
 from pipeline.core.runs.context import RUN_FILES, RunContext, dataset_selection
 from pipeline.core.runs.store import StageOutput, move_aside, output_key, point_alias
-from pipeline.core.vocabulary.errors import ConfigError, MissingInputError, PipelineError
+from pipeline.core.vocabulary.errors import ConfigError, DataError, MissingInputError, PipelineError
 from pipeline.stages import RAW_STAGE, STAGE_NAMES, STAGES, Stage, StageSpec
 
 log = logging.getLogger(__name__)
@@ -103,6 +108,8 @@ def _clean_stale_temporaries(ctx: RunContext) -> None:
 PACKAGE = Path(__file__).resolve().parent
 #: Per-key folder of an unfinished output's per-subject results (calibrate, identify): a rerun resumes from it.
 RESUME_PREFIX = ".partial-"
+#: The file of a ``.partial-<key>/`` folder naming the upstream outputs (their fingerprints) its results came from.
+PARTIAL_INPUTS = "inputs.json"
 
 
 @cache
@@ -223,27 +230,93 @@ def _recorded_otherwise(out: StageOutput) -> dict[str, Any] | None:
     return None if made == wanted else (made or {})
 
 
-def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out: StageOutput) -> str:
-    """Reuse the stage's output for its key, or compute it into the keyed folder; returns what happened."""
-    recorded = None
-    if out.is_complete() and not _forced(cfg, spec.name):
-        problems = verify_folder(out.folder)
+def _verify_upstream(spec: StageSpec, stage: Stage, cfg: Config, outputs: dict[str, StageOutput],
+                     whole: set[str]) -> dict[str, str]:
+    """Check the outputs the stage reads before it computes; returns each one's fingerprint, by stage.
+
+    Each upstream output is verified once per run (:meth:`StageOutput.problems`, its files' bytes
+    against their checksums); one computed or verified earlier in the run (in ``whole``) is not
+    read again. The fingerprints are what a per-subject checkpoint was made from
+    (:func:`_prepare_partial`).
+
+    Raises
+    ------
+    DataError
+        Naming the damaged file, the checksum expected and the one found, and the stage to rerun.
+    """
+    fingerprints = {}
+    for up in stage.upstream(cfg):
+        out = outputs[up]
+        if up not in whole:
+            problems = out.problems()
+            if problems:
+                raise DataError(
+                    f"stage {spec.name!r} reads the {up} output {out.folder}, which is damaged: "
+                    f"{'; '.join(problems[:3])}; rerun `python -m pipeline +stage={up}` to recompute it"
+                )
+            whole.add(up)
+        fingerprints[up] = out.fingerprint()
+    return fingerprints
+
+
+def _prepare_partial(resume: Path, inputs: dict[str, str], forced: bool) -> None:
+    """Keep the per-subject checkpoints in ``resume`` only if they were made from these inputs' bytes.
+
+    ``resume/inputs.json`` records the fingerprints of the outputs the
+    checkpoints were computed from: a checkpoint made from an upstream output
+    that has since been regenerated with other bytes, or one a forced run
+    would reuse, is discarded (the log says so), so the stage recomputes
+    every subject.
+    """
+    record = resume / PARTIAL_INPUTS
+    if resume.exists():
+        try:
+            made_from = read_json(record).get("inputs") if record.exists() else None
+        except DataError:
+            made_from = None
+        if forced or made_from != inputs:
+            why = ("the run is forced" if forced else
+                   "they were made from other upstream data" if made_from is not None else "their inputs are unknown")
+            log.info("discarded the per-subject results in %s: %s", resume, why)
+            shutil.rmtree(resume, ignore_errors=True)
+    resume.mkdir(parents=True, exist_ok=True)
+    if not record.exists():
+        write_json({"inputs": inputs}, record)
+
+
+def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out: StageOutput,
+               outputs: dict[str, StageOutput], whole: set[str]) -> str:
+    """Reuse the stage's output for its key, or compute it into the keyed folder; returns what happened.
+
+    A cached output is reused only if it is whole (:meth:`StageOutput.problems`); a damaged one
+    is reported (each damaged file, the checksum expected and the one found) and recomputed. A
+    recomputed output replaces whatever is in the keyed folder (:meth:`StageOutput.writing`).
+    ``whole`` holds the stages whose outputs this run computed or verified; the stage is added.
+    """
+    forced = _forced(cfg, spec.name)
+    replace_old = out.folder.exists()  # a forced run, a damaged output, an incomplete folder: this run's wins
+    if out.is_complete() and forced:
+        log.info("stage %s: recomputing key %s (cache.force / cache.enabled=false); it replaces %s",
+                 spec.name, out.key, out.folder)
+    elif out.is_complete():
+        problems = out.problems()
         if problems:
-            log.warning("stage %s: the cached output %s is damaged (%s); recomputing it",
-                        spec.name, out.folder, "; ".join(problems[:3]))
-            shutil.rmtree(out.folder)
+            log.warning("stage %s: the cached output %s is damaged, recomputing it: %s",
+                        spec.name, out.folder, "; ".join(problems[:5]))
         else:
             recorded = _recorded_otherwise(out)
             if recorded is None:
                 log.info("stage %s: cached, key %s (%s); not recomputed", spec.name, out.key, out.folder)
+                whole.add(spec.name)
                 return "cached"
             log.info("stage %s: the output of key %s was recorded with other rerun settings (%s); recomputing it for "
                      "this run's recording (the same data)", spec.name, out.key, recorded or "none recorded")
-    # An incomplete folder of the key (from an older version) is replaced when the new output is renamed in.
+    inputs = _verify_upstream(spec, stage, cfg, outputs, whole)
     start = time.perf_counter()
     resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"  # made by a stage that keeps results there
+    _prepare_partial(resume, inputs, forced)
     try:
-        with out.writing(replace=recorded is not None) as tmp:
+        with out.writing(replace=replace_old) as tmp:
             try:
                 stage.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:
@@ -254,7 +327,10 @@ def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out:
                 raise
     finally:
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
+        if resume.exists() and not any(p.name != PARTIAL_INPUTS for p in resume.iterdir()):
+            shutil.rmtree(resume, ignore_errors=True)  # no subject's result kept: nothing to resume
     shutil.rmtree(resume, ignore_errors=True)  # the output is whole: nothing left to resume
+    whole.add(spec.name)
     log.info("stage %s: output key %s in %s", spec.name, out.key, out.folder)
     return "computed"
 
@@ -329,6 +405,7 @@ def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], Non
     rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun)))
     _check_inputs(stages, typed, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
+    whole: set[str] = set()  # stages whose outputs this run computed or verified (each is verified once per run)
     for spec, stage in stages:
         log.info("stage %s: %s", spec.name, spec.summary)
         out = outputs[spec.name]
@@ -336,7 +413,7 @@ def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], Non
             on_start(spec.name)
         if spec.writes_raw:
             _move_unkeyed_dataset(ctx)
-        status = _run_keyed(spec, stage, typed, ctx, out)
+        status = _run_keyed(spec, stage, typed, ctx, out, outputs, whole)
         stage.finish(typed, ctx)
         _copy_run_files(out.folder, ctx.run_dir)
         alias = point_alias(out, _alias(typed, ctx, spec))

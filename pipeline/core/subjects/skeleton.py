@@ -187,9 +187,12 @@ def run_subjects(
     With ``resume_dir`` (the runner's per-key folder for an unfinished stage
     output) each subject's outcome is saved there as soon as it arrives
     (atomically), and a subject already saved by an earlier, interrupted run
-    with the same settings is read back instead of recomputed. The outcomes
-    are the stage's own picklable records; the folder is removed when the
-    stage's output is complete.
+    with the same settings and inputs is read back instead of recomputed
+    (the runner discards the folder when its inputs changed). Only the
+    stage's own outcomes are saved: a :class:`SubjectFailure` (its markers
+    could not be read) is not, so the subject is tried again on the next run;
+    a saved outcome that cannot be read back is recomputed. The folder is
+    removed when the stage's output is complete.
     """
     # Only which subjects are done is known up front; each saved outcome is read when its turn comes,
     # so a resumed run holds one subject's outcome at a time, as a fresh one does.
@@ -203,15 +206,27 @@ def run_subjects(
     for job in jobs:
         subject = job.input.subject
         if resume_dir is not None and subject in done:
-            with open(_checkpoint(resume_dir, subject), "rb") as handle:
-                saved: R | SubjectFailure = pickle.load(handle)
-            yield saved
-            continue
-        outcome = next(computed)
-        if resume_dir is not None:
+            saved = _read_checkpoint(_checkpoint(resume_dir, subject))
+            if saved is not None:
+                yield saved
+                continue
+            log.warning("%s: the saved result of subject %d cannot be read back; recomputing it", desc, subject)
+            outcome = _load_and_run(_Work(job, fn))
+        else:
+            outcome = next(computed)
+        if resume_dir is not None and not isinstance(outcome, SubjectFailure):
             with atomic_path(_checkpoint(resume_dir, subject)) as tmp, open(tmp, "wb") as handle:
                 pickle.dump(outcome, handle, protocol=pickle.HIGHEST_PROTOCOL)
         yield outcome
+
+
+def _read_checkpoint(path: Path) -> Any:
+    """A saved subject outcome, or None if the file cannot be unpickled (damaged, or of other code)."""
+    try:
+        with open(path, "rb") as handle:
+            return pickle.load(handle)
+    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError, ValueError):
+        return None
 
 
 def _n_trials(outcome: SubjectOutcome) -> int:
