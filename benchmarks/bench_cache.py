@@ -11,19 +11,35 @@ a user would, and prints each run's wall time and what every stage did
 
 Each stage's own time comes from the run log (``stage <name> done in ...``).
 
+Then the cost of the content checksums, measured on the cold run's outputs in
+this process (targets: at most 10 % of the warm run, 5 % of the cold run):
+
+* warm: a cached stage is reused only when its files match their checksums;
+  what that costs is the verification of the warm run's outputs
+  (``StageOutput.problems`` of each), timed here, beside the warm run's wall
+  time less it (the baseline: the same run without checksum verification);
+* cold: each file is hashed once as it is written (its manifest's and
+  ``output.json``'s checksums); the time to hash them all, beside the cold
+  run's wall time less it;
+* the same files hashed with SHA-256 and BLAKE3 (if installed), the
+  alternatives to XXH3 (``pipeline/core/io/checksums.py``).
+
 Usage: python benchmarks/bench_cache.py [--json PATH] [--keep DIR] [--small]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from _common import print_table, timer, write_json
 
@@ -31,6 +47,8 @@ REPO = Path(__file__).resolve().parents[1]
 STAGES = ("synth", "calibrate", "identify", "normalize", "fpca", "plan", "evaluate")
 WARM_TARGET_S = 5.0
 DONE = re.compile(r"stage (\w+) done in ([0-9.]+) s")
+WARM_CHECKSUM_TARGET = 0.10  # verifying the warm run's outputs: at most this share of the warm run
+COLD_CHECKSUM_TARGET = 0.05  # hashing the cold run's outputs as they are written: at most this share of it
 
 
 def run(work: Path, name: str, extra: list[str], base: list[str]) -> dict:
@@ -46,7 +64,65 @@ def run(work: Path, name: str, extra: list[str], base: list[str]) -> dict:
     stage_s = {m.group(1): float(m.group(2)) for m in DONE.finditer(log)}
     outputs = json.loads((run_dir / "outputs.json").read_text())
     status = {s: outputs.get(s, {}).get("status", "-") for s in STAGES}  # synth's raw dataset is keyed too
-    return {"run": name, "wall_s": seconds, "stage_s": stage_s, "status": status}
+    return {"run": name, "wall_s": seconds, "stage_s": stage_s, "status": status, "outputs": outputs}
+
+
+def _hash_files(files: list[Path], make: Callable[[], Any]) -> float:
+    """Seconds to hash every file with ``make()``'s hash object (chunks as the pipeline reads them)."""
+    from pipeline.core.io.checksums import CHUNK_BYTES
+
+    start = timer()
+    for path in files:
+        digest = make()
+        with open(path, "rb") as handle:
+            while chunk := handle.read(CHUNK_BYTES):
+                digest.update(chunk)
+    return timer() - start
+
+
+def checksum_cost(work: Path, runs: list[dict]) -> dict:
+    """The checksum work of the cold and warm runs, timed on their outputs (best of 3: the files are cached)."""
+    import xxhash
+
+    from pipeline.core.runs.store import StageOutput
+
+    folders = [Path(entry["folder"]) for entry in runs[1]["outputs"].values()]  # the warm run's outputs
+    outputs = [StageOutput(f.parent.parent, f.parent.name, f.name, {}, home=f.parent) for f in folders]
+    verify_s = min(_time(lambda: [o.problems() for o in outputs]) for _ in range(3))
+    problems = [p for o in outputs for p in o.problems()]
+    if problems:
+        raise SystemExit(f"the warm run's outputs do not verify: {problems[:3]}")
+    files = sorted({p for o in outputs for name in o.read_description()["files"] for p in [o.folder / name]})
+    n_bytes = sum(p.stat().st_size for p in files)
+    hashers: dict[str, Callable[[], Any]] = {"xxh3_128 (used)": xxhash.xxh3_128, "sha256": hashlib.sha256}
+    try:
+        import blake3
+
+        hashers["blake3"] = blake3.blake3
+    except ImportError:
+        pass
+    speeds = {name: min(_hash_files(files, make) for _ in range(3)) for name, make in hashers.items()}
+    return {"verify_s": verify_s, "hash_s": speeds, "n_files": len(files), "n_bytes": n_bytes}
+
+
+def _time(fn: Callable[[], Any]) -> float:
+    start = timer()
+    fn()
+    return timer() - start
+
+
+def checksum_rows(runs: list[dict], cost: dict) -> list[dict]:
+    """Warm and cold wall time with and without the checksum work, beside the targets."""
+    cold, warm = runs[0]["wall_s"], runs[1]["wall_s"]
+    hash_s = cost["hash_s"]["xxh3_128 (used)"]
+    rows = []
+    for name, wall, work, target in (("warm", warm, cost["verify_s"], WARM_CHECKSUM_TARGET),
+                                     ("cold", cold, hash_s, COLD_CHECKSUM_TARGET)):
+        base = wall - work
+        rows.append({"run": name, "wall s": wall, "checksum work s": work, "without it s (baseline)": base,
+                     "added": f"{100 * work / base:.1f} %", "target": f"<= {100 * target:.0f} %",
+                     "met": "yes" if work <= target * base else "NO"})
+    return rows
 
 
 def main() -> None:
@@ -68,6 +144,7 @@ def main() -> None:
             run(work, "plan.rho=0.2", ["plan.rho=0.2"], base),
             run(work, "fpca.n_components=6", ["fpca.n_components=6"], base),
         ]
+        cost = checksum_cost(work, runs)
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
@@ -90,11 +167,20 @@ def main() -> None:
     verdict = (f"warm run {warm:.1f} s (target <= {WARM_TARGET_S:.0f} s): "
                f"{'met' if warm <= WARM_TARGET_S else 'NOT met'}")
     print(f"\n{verdict}")
+    checks = checksum_rows(runs, cost)
+    checks_title = (f"content checksums: {cost['n_files']} files, {cost['n_bytes'] / 1e6:.0f} MB "
+                    "(the warm run's outputs)")
+    speeds = [{"hash": name, "s": s, "GB/s": cost["n_bytes"] / s / 1e9} for name, s in cost["hash_s"].items()]
+    print_table(checks_title, checks)
+    print_table("the same files, hashed by each candidate (best of 3)", speeds)
     from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
 
     update_readme("bench_cache", markdown_table(title, rows) + "\n"
-                  + markdown_table("cold run, per stage (s)", per_stage) + f"\n{verdict}\n", skip=args.no_readme)
-    write_json(args.json, {"runs": runs, "rows": rows})
+                  + markdown_table("cold run, per stage (s)", per_stage) + f"\n{verdict}\n\n"
+                  + markdown_table(checks_title, checks) + "\n"
+                  + markdown_table("the same files, hashed by each candidate (best of 3)", speeds),
+                  skip=args.no_readme)
+    write_json(args.json, {"runs": runs, "rows": rows, "checksums": cost, "checksum_rows": checks})
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.code_version import library_versions, stage_code_version
 from pipeline.core.runs.context import RUN_FILES, RunContext, dataset_selection
-from pipeline.core.runs.store import StageOutput, move_aside, output_key, point_alias
+from pipeline.core.runs.store import PARTIAL_PREFIX, StageOutput, move_aside, output_key, point_alias
 from pipeline.core.vocabulary.errors import ConfigError, DataError, MissingInputError, PipelineError
 from pipeline.stages import RAW_STAGE, STAGE_NAMES, STAGES, Stage, StageSpec
 
@@ -107,7 +107,7 @@ def _clean_stale_temporaries(ctx: RunContext) -> None:
 
 PACKAGE = Path(__file__).resolve().parent
 #: Per-key folder of an unfinished output's per-subject results (calibrate, identify): a rerun resumes from it.
-RESUME_PREFIX = ".partial-"
+RESUME_PREFIX = PARTIAL_PREFIX
 #: The file of a ``.partial-<key>/`` folder naming the upstream outputs (their fingerprints) its results came from.
 PARTIAL_INPUTS = "inputs.json"
 

@@ -56,16 +56,26 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def clean_stale_temporaries(root: Path) -> list[Path]:
-    """Remove the temporaries under ``root`` whose process on this host is gone; returns what was removed."""
+def stale_temporaries(root: Path) -> list[Path]:
+    """The temporaries under ``root`` whose process on this host is gone (never a live run's), sorted."""
     if not root.exists():
         return []
     host = socket.gethostname().replace("-", "_")
-    removed = []
+    stale = []
     for path in sorted(root.rglob(f"{TMP_PREFIX}*")):
         owner = _owner(path.name)
-        if owner is None or owner[0] != host or _alive(owner[1]) or not path.exists():
+        if owner is None or owner[0] != host or _alive(owner[1]):
             continue
+        stale.append(path)
+    return stale
+
+
+def clean_stale_temporaries(root: Path) -> list[Path]:
+    """Remove the temporaries under ``root`` whose process on this host is gone; returns what was removed."""
+    removed = []
+    for path in stale_temporaries(root):
+        if not path.exists():
+            continue  # inside a temporary removed before it
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
         else:

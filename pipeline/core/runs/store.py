@@ -52,6 +52,8 @@ from pipeline.core.vocabulary.errors import DataError
 log = logging.getLogger(__name__)
 
 OUTPUT_FILE = "output.json"  # written last: marks a complete output folder
+#: The folder of an unfinished output's per-subject results, ``<stage folder>/.partial-<key>/`` (a rerun resumes).
+PARTIAL_PREFIX = ".partial-"
 FILES = "files"  # the key of output.json's checksum of each file of the output (relative path -> checksum)
 KEY_LENGTH = 12  # hex digits of the key (48 bits: collisions negligible per dataset and stage)
 

@@ -191,7 +191,8 @@ def run_subjects(
     (the runner discards the folder when its inputs changed). Only the
     stage's own outcomes are saved: a :class:`SubjectFailure` (its markers
     could not be read) is not, so the subject is tried again on the next run;
-    a saved outcome that cannot be read back is recomputed. The folder is
+    a saved outcome that cannot be read back, or a failure saved by an older
+    version, is recomputed. The folder is
     removed when the stage's output is complete.
     """
     # Only which subjects are done is known up front; each saved outcome is read when its turn comes,
@@ -207,10 +208,11 @@ def run_subjects(
         subject = job.input.subject
         if resume_dir is not None and subject in done:
             saved = _read_checkpoint(_checkpoint(resume_dir, subject))
-            if saved is not None:
+            if saved is not None and not isinstance(saved, SubjectFailure):
                 yield saved
                 continue
-            log.warning("%s: the saved result of subject %d cannot be read back; recomputing it", desc, subject)
+            log.warning("%s: the saved result of subject %d is %s; recomputing it", desc, subject,
+                        "a failure" if saved is not None else "unreadable")
             outcome = _load_and_run(_Work(job, fn))
         else:
             outcome = next(computed)

@@ -105,3 +105,68 @@ def test_stale_temporaries_of_dead_processes_are_removed_live_ones_kept(tmp_path
     removed = clean_stale_temporaries(tmp_path)
     assert removed == [stale]
     assert not stale.exists() and live.exists() and other_host.exists()
+
+
+def _parquet_output(root: Path) -> StageOutput:
+    """An output holding one table with its manifest (the way every contract writes one) and a plain file."""
+    import pyarrow as pa
+
+    from pipeline.core.artifacts.manifest import describe, write_manifest
+    from pipeline.core.io.files import write_table
+
+    out = _output(root)
+    with out.writing() as tmp:
+        table = pa.table({"subject": pa.array([1, 1, 2], pa.int16()), "q1": [0.1, 0.2, 0.3]})
+        write_table(table, tmp / "t.parquet")
+        write_manifest(tmp / "t.parquet", describe("t", 1, "fpca", table))
+        (tmp / "run").mkdir()
+        (tmp / "run" / "summary.json").write_text("{}")
+    return out
+
+
+def test_output_json_lists_the_checksum_of_every_file(tmp_path: Path) -> None:
+    from pipeline.core.io.checksums import file_checksum
+
+    out = _parquet_output(tmp_path)
+    files = out.read_description()["files"]
+    assert sorted(files) == ["run/summary.json", "t.parquet", "t.parquet.manifest.json"]
+    assert all(files[name] == file_checksum(out.folder / name) for name in files)
+    assert out.problems() == []
+
+
+def test_a_flipped_byte_a_deleted_manifest_and_a_missing_listing_are_problems(tmp_path: Path) -> None:
+    out = _parquet_output(tmp_path)
+    path = out.folder / "t.parquet"
+    data = bytearray(path.read_bytes())
+    expected = out.read_description()["files"]["t.parquet"]
+    data[len(data) // 3] ^= 0x01
+    path.write_bytes(bytes(data))
+    problem = out.problems()[0]  # the checksum's, first (the footer's own check may follow)
+    assert str(path) in problem and expected in problem and "found xxh3_128:" in problem
+    (out.folder / "t.parquet.manifest.json").unlink()
+    assert any("t.parquet.manifest.json: missing" in p for p in out.problems())
+    (out.folder / OUTPUT_FILE).write_text('{"key": "k1"}')  # an output.json of an older version
+    assert "lists no checksums" in out.problems()[0]
+
+
+def test_replace_puts_the_new_output_in_place_of_a_complete_one(tmp_path: Path) -> None:
+    out = _output(tmp_path)
+    with out.writing() as tmp:
+        (tmp / "a").write_text("damaged")
+    with out.writing(replace=True) as tmp:
+        (tmp / "a").write_text("recomputed")
+    assert (out.folder / "a").read_text() == "recomputed" and out.problems() == []
+    assert sorted(p.name for p in (tmp_path / "fpca").iterdir()) == ["k1"]  # the old one removed
+
+
+def test_the_fingerprint_follows_the_bytes_not_the_key(tmp_path: Path) -> None:
+    out = _output(tmp_path)
+    with out.writing() as tmp:
+        (tmp / "a").write_text("one")
+    first = out.fingerprint()
+    with out.writing(replace=True) as tmp:
+        (tmp / "a").write_text("one")
+    assert out.fingerprint() == first
+    with out.writing(replace=True) as tmp:
+        (tmp / "a").write_text("two")
+    assert out.fingerprint() != first
