@@ -54,12 +54,16 @@ def _store_folders(folders: list[str]) -> list[Path]:
     return [Path(paths.raw), Path(paths.processed)]
 
 
-def _size(n: int) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if n < 1024 or unit == "GiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024  # type: ignore[assignment]
-    return f"{n} B"
+def _size(n_bytes: int) -> str:
+    """Bytes as ``812 B``, ``3.4 MiB``, ``1.2 GiB``."""
+    if n_bytes < 1024:
+        return f"{n_bytes} B"
+    size = n_bytes / 1024
+    for unit in ("KiB", "MiB"):
+        if size < 1024:
+            return f"{size:.1f} {unit}"
+        size /= 1024
+    return f"{size:.1f} GiB"
 
 
 def verify_command(folders: list[str]) -> int:

@@ -64,3 +64,36 @@ def test_a_tracked_multirun_sweep_is_compared_from_folder_and_from_mlflow(tmp_pa
         assert a["overrides"] == b["overrides"] and a["outputs"] == b["outputs"] and set(a["outputs"]) == {"plan"}
         assert b["metrics"]["plan.success_rate"] == a["metrics"]["plan.success_rate"]
         assert "plan.runtime_s" in b["metrics"]
+
+
+def test_verify_reads_the_default_folders_and_exits_1_on_a_damaged_output(tmp_path: Path, monkeypatch, capsys) -> None:
+    from pipeline.core.runs.store import StageOutput
+
+    monkeypatch.chdir(tmp_path)  # data/raw and data/processed, the configured defaults, are under it
+    out = StageOutput(tmp_path / "data" / "processed" / "tiny", "fpca", "aaaaaaaaaaaa", {})
+    with out.writing() as tmp:
+        (tmp / "basis.bin").write_bytes(b"b" * 64)
+    assert main(["verify"]) == 0
+    assert "1 output(s) checked" in capsys.readouterr().out
+    (out.folder / "basis.bin").write_bytes(b"c" * 64)
+    assert main(["verify"]) == 1
+    printed = capsys.readouterr().out
+    assert f"DAMAGED {Path('data/processed/tiny/fpca/aaaaaaaaaaaa')}" in printed and "basis.bin: checksum" in printed
+    assert main(["verify", str(tmp_path / "nowhere")]) == 2
+
+
+def test_gc_lists_then_removes_an_output_nothing_refers_to(tmp_path: Path, monkeypatch, capsys) -> None:
+    from pipeline.core.runs.store import StageOutput, point_alias
+
+    monkeypatch.chdir(tmp_path)
+    outputs = [StageOutput(tmp_path / "data" / "processed" / "tiny", "fpca", key, {}) for key in ("a" * 12, "b" * 12)]
+    for out in outputs:
+        with out.writing() as tmp:
+            (tmp / "basis.bin").write_bytes(b"b" * 2048)
+    point_alias(outputs[1], "all")
+    assert main(["gc"]) == 0
+    listed = capsys.readouterr().out
+    assert "unreferenced output" in listed and "a" * 12 in listed and "b" * 12 not in listed and "--yes" in listed
+    assert main(["gc", "--yes"]) == 0
+    assert "removed 1 item(s), freed 2.1 KiB" in capsys.readouterr().out  # basis.bin and output.json
+    assert not outputs[0].folder.exists() and outputs[1].folder.exists()
