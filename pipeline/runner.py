@@ -37,10 +37,11 @@ checksum expected and the one found). ``cache.enabled=false`` or
 ``cache.force=[<stage>]`` recompute on demand; a recomputed output replaces
 the one in the keyed folder. Before a stage computes, each output it reads
 that this run did not compute or verify is verified (once per run): a
-damaged one is an error naming the stage to rerun. ``<processed>/<stage>/<tag>`` (the selection tag, e.g.
-``all``) is an alias of the newest key, ``data/raw/<dataset>/latest`` that of
-the newest raw dataset of the name, and the run's ``outputs.json`` lists the
-key and folder of every stage it ran or reused.
+damaged one is an error naming the stage to rerun.
+``<processed>/<stage>/<tag>`` (the selection tag, e.g. ``all``) is an alias
+of the newest key, ``data/raw/<dataset>/latest`` that of the newest raw
+dataset of the name, and the run's ``outputs.json`` lists the key and folder
+of every stage it ran or reused.
 """
 
 from __future__ import annotations
