@@ -28,7 +28,7 @@ from pipeline.core.artifacts.raw import read_manifest
 from pipeline.core.artifacts.tasks import read_task_table
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
-from pipeline.core.markers.models import PARAM_NAMES
+from pipeline.core.markers.models import CHEST_LAYOUT_MM, PARAM_NAMES
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.synth.formats import write_c3d
 from testkit.joint_curves import compose_config, make_dataset
@@ -48,7 +48,7 @@ MISSING = [[1, 101, 2], [2, 102, 1]]  # as the import reports them (subject, tas
 
 
 def _lab_folder(root: Path) -> tuple[Path, Path]:
-    """The lab's recordings (tiny C3D files in the Phase Space layout) and its marker-set file."""
+    """The lab's recordings (tiny C3D files in the Phase Space layout, arm markers at random) and its marker-set file."""
     doc = yaml.safe_load((MARKERSET_DIR / "phase_space.yaml").read_text())
     doc.update(name="lab", tasks=LAB_TASKS)
     markerset = root / "lab.yaml"
@@ -62,7 +62,10 @@ def _lab_folder(root: Path) -> tuple[Path, Path]:
                 if (s, label, r) not in NOT_RECORDED:
                     path = folder / f"S{s:02d}" / f"S{s:02d}_T{label}_R{r}.c3d"
                     path.parent.mkdir(parents=True, exist_ok=True)
-                    write_c3d(path, 100.0, names, rng.uniform(-300.0, 300.0, (5, len(names), 3)))
+                    markers = rng.uniform(-300.0, 300.0, (5, len(names), 3))
+                    # The chest plate upright: the import checks the lab's up axis on it.
+                    markers[:, -len(CHEST_LAYOUT_MM):] = CHEST_LAYOUT_MM + rng.normal(0.0, 0.5, (5, len(CHEST_LAYOUT_MM), 3))
+                    write_c3d(path, 100.0, names, markers)
     return folder, markerset
 
 
