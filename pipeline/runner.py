@@ -197,7 +197,9 @@ def _copy_run_files(folder: Path, run_dir: Path) -> None:
     shared file makes the cached output fail its manifest check, and it is recomputed.
     A recording made by a run of other settings is linked as a copy stamped with this
     run's recording id (:func:`pipeline.core.runs.rrlog.link_recording`; the stamped copies
-    are kept beside it, in ``.stamped/``, and not copied themselves).
+    are kept beside it, in ``.stamped/``, and not copied themselves). A run with
+    ``rerun.enabled=false`` links them as they are (:func:`pipeline.core.runs.rrlog.set_run` is not called
+    with an id), so it writes nothing into the cached folders.
     """
     if (folder / RUN_FILES).is_dir():
         shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_run_file,
@@ -325,8 +327,10 @@ def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], Non
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
     # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same
-    # settings carry it).
-    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun)))
+    # settings carry it). A run that records nothing (rerun.enabled=false) has no recording to merge the cached
+    # files into: they are linked as they are, never stamped into the cached output folders.
+    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun))
+                  if typed.rerun.enabled else None)
     _check_inputs(stages, typed, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
     for spec, stage in stages:

@@ -34,9 +34,10 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -44,7 +45,10 @@ from pipeline.config import Config
 from pipeline.core.artifacts.fpca import BASIS_FILE, VARIANCE_FILE, read_basis
 from pipeline.core.artifacts.plan import plan_folder, trajectories_table, write_results, write_trajectories
 from pipeline.core.runs.context import RunContext
-from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+
+if TYPE_CHECKING:
+    from pipeline.stages.plan.experiment import ScenarioOutcome
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +97,14 @@ def validate(cfg: Config) -> None:
         folder = _named_basis_folder(cfg, cfg.plan.basis)
         if not (folder / BASIS_FILE).exists():
             raise ConfigError(f"plan.basis: no {BASIS_FILE} in {folder}")
+    elif cfg.fpca.n_components < cfg.plan.smax and any(n > 0 for n in cfg.plan.obstacle_counts()):
+        # Algorithm 1 enrols up to plan.smax components of the fpca stage's basis, which has fpca.n_components:
+        # every scenario with an obstacle would fail on it.
+        raise ConfigError(
+            f"plan.smax={cfg.plan.smax} exceeds fpca.n_components={cfg.fpca.n_components}: the basis has fewer "
+            "components than Algorithm 1 may enrol, so every scenario with an obstacle would fail; lower plan.smax "
+            f"or raise fpca.n_components to at least {cfg.plan.smax}"
+        )
 
 
 def inputs(cfg: Config, ctx: RunContext) -> list[Path]:
@@ -137,6 +149,25 @@ def run(cfg: Config, ctx: RunContext) -> None:
                 write_scenario_recording(out / "rerun" / f"{o.key}.rrd", o, geometry, output_times(p))
     n_ok = sum(r.status == "ok" for r in rows)
     log.info("plan: %d/%d rows ok; outputs in plan/ of the run folder", n_ok, len(rows))
+    _fail_on_unplanned(outcomes, len(rows))
+
+
+def _fail_on_unplanned(outcomes: list[ScenarioOutcome], n_rows: int) -> None:
+    """Raise :class:`StageFailed` summing up the scenarios that could not be planned at all.
+
+    A variant with no trajectory failed before the optimiser ran (bad input: a pose outside the joint ranges,
+    an obstacle that holds the arm, a basis smaller than ``plan.smax``, ...), so the run did not do what was
+    asked; a planned motion that misses its goal or hits an obstacle is a result of the experiment (its row
+    says so) and does not fail the run.
+    """
+    unplanned = Counter(v.row.message for o in outcomes for v in o.variants if v.trajectory is None)
+    if not unplanned:
+        return
+    n_failed = sum(unplanned.values())
+    reasons = "; ".join(f"{n} x {message}" for message, n in unplanned.most_common(3))
+    more = f"; and {len(unplanned) - 3} other reason(s)" if len(unplanned) > 3 else ""
+    raise StageFailed(f"plan: {n_failed} of {n_rows} scenario row(s) could not be planned: {reasons}{more} "
+                      "(results.parquet in plan/ of the run folder lists them)")
 
 
 def finish(cfg: Config, ctx: RunContext) -> None:

@@ -13,8 +13,9 @@ negative (the C3D rule for an invalid point) or if its three coordinates are
 exactly 0 (what many exporters write for an occluded marker). Analog data,
 force plates and the other groups are ignored.
 
-Two readers give the same result. ``ezc3d`` reads any C3D (Intel, DEC or MIPS
-processor, float or scaled-integer data), but it builds an object per point
+Two readers give the same result. ``ezc3d`` reads any C3D (Intel or DEC
+processor, float or scaled-integer data; ezc3d 1.7 refuses MIPS files, which
+is then the error), but it builds an object per point
 sample: nine tenths of its read time for a trial of 770 frames x 49 markers.
 The common case, an Intel file with float data (what Vicon, Qualisys,
 OptiTrack and Phase Space export), is read directly: :func:`_c3d_parameters`
@@ -22,6 +23,9 @@ walks the parameter section (a list of group and parameter records) for the
 header and the ``POINT`` group, and the point block is one ``float32`` array
 read with numpy, its analog words skipped. Any other file, or one whose
 header and parameters disagree on the point or frame count, goes to ezc3d.
+Both readers refuse a cut file: ezc3d reports the frames it could read as the
+file's own count, so its result is checked against the header, ``POINT:FRAMES``
+and the bytes of point data the file holds (:func:`_check_frames_read`).
 
 **Vicon Nexus "Trajectories" CSV**: line 1 ``Trajectories``, line 2 the frame
 rate, line 3 ``Subject:Marker`` names (one every third column from the third),
@@ -325,7 +329,9 @@ def _c3d_labels(path: Path, point: dict[str, Any], n_points: int) -> list[str]:
 
 #: C3D processor types (parameter section byte 4) and parameter data types.
 C3D_INTEL, C3D_DEC, C3D_MIPS = 84, 85, 86
-_C3D_TYPES = {-1: "S", 1: "<i1", 2: "<i2", 4: "<f4"}
+_C3D_TYPES = {-1: "S", 1: "i1", 2: "i2", 4: "f4"}
+#: Byte order of each processor's integer words (DEC and Intel: little-endian; MIPS: big-endian).
+_C3D_ORDER = {C3D_INTEL: "<", C3D_DEC: "<", C3D_MIPS: ">"}
 
 
 def _int8(byte: int) -> int:
@@ -333,20 +339,36 @@ def _int8(byte: int) -> int:
     return byte - 256 if byte > 127 else byte
 
 
-def _c3d_parameters(buf: bytes) -> tuple[int, dict[str, dict[str, Any]]] | None:
-    """The processor type and the parameters of an Intel C3D, ``{group: {parameter: value}}``; None to defer to ezc3d.
+def _c3d_floats(buf: bytes, count: int, offset: int, processor: int) -> np.ndarray:
+    """``count`` 32-bit floats of a C3D at byte ``offset``, in the processor's format.
+
+    A DEC (VAX F) float is the IEEE float of four times its value with its two
+    16-bit words swapped.
+    """
+    if processor != C3D_DEC:
+        return np.frombuffer(buf, f"{_C3D_ORDER[processor]}f4", count, offset)
+    words = np.frombuffer(buf, "<u2", 2 * count, offset).reshape(count, 2)[:, ::-1]
+    return np.ascontiguousarray(words).view("<f4").ravel() / np.float32(4.0)
+
+
+def _c3d_parameters(buf: bytes, processors: tuple[int, ...] = (C3D_INTEL,)
+                    ) -> tuple[int, dict[str, dict[str, Any]]] | None:
+    """The processor type and the parameters of a C3D, ``{group: {parameter: value}}``; None to defer to ezc3d.
 
     A parameter's value is a list of str (character data, one string per
-    column of its first dimension) or a flat numpy array. Only Intel files are
-    parsed here (little-endian words, IEEE floats); None for any other
-    processor or a section that does not parse (ezc3d then reads the file and
-    names what is wrong).
+    column of its first dimension) or a flat numpy array. Only the
+    ``processors`` given are parsed (by default Intel: little-endian words,
+    IEEE floats, the files numpy reads directly); None for any other processor
+    or a section that does not parse (ezc3d then reads the file and names what
+    is wrong).
     """
     if len(buf) < 512 or buf[1] != C3D_MAGIC or buf[0] < 1:
         return None
     start = (buf[0] - 1) * 512
-    if len(buf) < start + 4 or buf[start + 3] != C3D_INTEL:
+    if len(buf) < start + 4 or buf[start + 3] not in processors or buf[start + 3] not in _C3D_ORDER:
         return None
+    processor = buf[start + 3]
+    order = _C3D_ORDER[processor]
     end = start + 512 * max(buf[start + 2], 1)
     groups: dict[int, str] = {}
     params: dict[int, dict[str, Any]] = defaultdict(dict)
@@ -358,7 +380,7 @@ def _c3d_parameters(buf: bytes) -> tuple[int, dict[str, dict[str, Any]]] | None:
                 break
             name = buf[at + 2 : at + 2 + n_chars].decode("latin-1").upper()
             pointer = at + 2 + n_chars
-            offset = int(np.frombuffer(buf, "<i2", 1, pointer)[0])
+            offset = int(np.frombuffer(buf, f"{order}i2", 1, pointer)[0])
             body = pointer + 2
             if gid < 0:
                 groups[-gid] = name
@@ -369,19 +391,74 @@ def _c3d_parameters(buf: bytes) -> tuple[int, dict[str, dict[str, Any]]] | None:
                 data = body + 2 + n_dims
                 if kind not in _C3D_TYPES:
                     return None
+                count = int(np.prod(dims)) if dims else 1
                 if kind == -1:
                     width = dims[0] if dims else 1
                     count = int(np.prod(dims[1:])) if n_dims > 1 else 1
                     raw = buf[data : data + width * count].decode("latin-1")
                     params[gid][name] = [raw[i * width : (i + 1) * width] for i in range(count)]
+                elif kind == 4:
+                    params[gid][name] = _c3d_floats(buf, count, data, processor)
                 else:
-                    params[gid][name] = np.frombuffer(buf, _C3D_TYPES[kind], int(np.prod(dims)) if dims else 1, data)
+                    params[gid][name] = np.frombuffer(buf, f"{order}{_C3D_TYPES[kind]}", count, data)
             if offset == 0:
                 break
             at = pointer + offset
     except (ValueError, IndexError):
         return None
-    return C3D_INTEL, {groups[g]: p for g, p in params.items() if g in groups}
+    return processor, {groups[g]: p for g, p in params.items() if g in groups}
+
+
+#: The 16-bit limit of a C3D header's frame numbers.
+C3D_HEADER_MAX_FRAME = 0xFFFF
+
+
+def _declared_frames(frames_param: np.ndarray | None) -> int | None:
+    """``POINT:FRAMES`` as a frame count (an integer parameter read as unsigned 16 bits); None when absent."""
+    if frames_param is None or not len(frames_param):
+        return None
+    value = frames_param[0]
+    return int(value) & 0xFFFF if frames_param.dtype.kind == "i" else int(value)
+
+
+def _check_frames_read(path: Path, buf: bytes, n_read: int) -> None:
+    """Refuse a C3D that ezc3d read with fewer (or other) frames than the file declares, from its own bytes.
+
+    ezc3d reads a cut file up to where its data end and then reports that
+    frame count as the header's and ``POINT:FRAMES``, so the check reads the
+    header and the parameter section itself (any processor): the frames the
+    header's range declares, ``POINT:FRAMES``, and the frames the point data
+    in the file hold (point and analog words per frame, 2 bytes each for
+    integer data, 4 for float). A file whose header is at its 16-bit limit but
+    whose data hold whole blocks more frames (over 65535 frames) is refused
+    too: neither reader can tell its frame count.
+    """
+    parsed = _c3d_parameters(buf, processors=(C3D_INTEL, C3D_DEC, C3D_MIPS))
+    if parsed is None:
+        return  # no parameter section this reader parses: ezc3d named any problem it found
+    processor, params = parsed
+    order = _C3D_ORDER[processor]
+    header = np.frombuffer(buf, f"{order}u2", 12, 0)
+    n_points, n_analog, first, last, start_block = (int(header[i]) for i in (1, 2, 3, 4, 8))
+    scale = float(_c3d_floats(buf, 1, 12, processor)[0])
+    header_frames = last - first + 1
+    param_frames = _declared_frames(params.get("POINT", {}).get("FRAMES"))
+    word_bytes = 4 if scale < 0 else 2
+    frame_bytes = word_bytes * (4 * n_points + n_analog)
+    data_bytes = len(buf) - (start_block - 1) * 512
+    in_file = max(data_bytes, 0) // frame_bytes if frame_bytes else None
+    counts = (f"header frames {first}-{last} ({header_frames}), POINT:FRAMES {param_frames}, "
+              f"{in_file} frame(s) of point data in the file, {n_read} read")
+    # Where the two disagree ezc3d reads POINT:FRAMES (the header cannot count past 65535): a file whose data
+    # end before either count is cut.
+    expected = max(header_frames, param_frames or 0)
+    if n_read < expected or (in_file is not None and in_file < expected):
+        raise DataError(f"{path}: the point data end after frame {min(n_read, in_file or n_read)} of {expected} "
+                        f"({counts}; the file is truncated?)")
+    if in_file is not None and last == C3D_HEADER_MAX_FRAME and data_bytes - expected * frame_bytes >= 512:
+        raise DataError(f"{path}: the point data hold more frames than the header and POINT:FRAMES declare "
+                        f"({counts}): a recording of more than {C3D_HEADER_MAX_FRAME} frames whose frame count "
+                        "the file does not state")
 
 
 def _c3d_point_block(path: Path, buf: bytes, params: dict[str, dict[str, Any]]) -> np.ndarray | None:
@@ -395,15 +472,12 @@ def _c3d_point_block(path: Path, buf: bytes, params: dict[str, dict[str, Any]]) 
     n_points, n_analog, first, last, start_block = (int(header[i]) for i in (1, 2, 3, 4, 8))
     scale = float(np.frombuffer(buf, "<f4", 1, 12)[0])
     point = params.get("POINT", {})
-    frames_param = point.get("FRAMES")
+    declared = _declared_frames(point.get("FRAMES"))
     n_frames = last - first + 1
     if not scale < 0 or n_frames < 1 or start_block < 1:
         return None
-    if frames_param is not None and len(frames_param):
-        value = frames_param[0]
-        declared = int(value) & 0xFFFF if frames_param.dtype.kind == "i" else int(value)
-        if declared != n_frames:
-            return None  # more than 65535 frames or an inconsistent header: ezc3d knows the rules
+    if (declared is not None and declared != n_frames) or last == C3D_HEADER_MAX_FRAME:
+        return None  # more than 65535 frames or an inconsistent header: ezc3d reads it, then it is checked
     used = point.get("USED")
     if used is not None and len(used) and int(used[0]) != n_points:
         return None
@@ -476,8 +550,12 @@ def read_c3d(path: Path, *, use_ezc3d: bool = False) -> RecordedTrial:
         Read with ezc3d even where numpy reads the file directly (tests compare the two).
     """
     path = Path(path)
-    fast = None if use_ezc3d else _c3d_fast(path, _read_bytes(path))
-    point, block = fast if fast is not None else _c3d_ezc3d(path)
+    buf = _read_bytes(path)
+    fast = None if use_ezc3d else _c3d_fast(path, buf)
+    if fast is None:
+        fast = _c3d_ezc3d(path)
+        _check_frames_read(path, buf, fast[1].shape[0])
+    point, block = fast
     n_frames, n_points = block.shape[:2]
     if n_points == 0 or n_frames == 0:
         raise DataError(f"{path}: no 3D points ({n_points} points, {n_frames} frames)")

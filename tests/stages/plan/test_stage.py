@@ -11,7 +11,7 @@ import yaml
 
 from pipeline.core.artifacts.manifest import manifest_path
 from pipeline.core.runs.rrlog import recording_entities
-from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
 from pipeline.stages.plan import summary
 from testkit.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compose_config, data_overrides, run_stage
 
@@ -87,10 +87,13 @@ def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_
     data["obstacles"]["T2"]["1"] = [[*wrist.tolist(), 30.0]]  # contains the goal arm
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(data))
-    _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}", "plan.task=all",
-                                          "plan.obstacles=1", "plan.placement=paper", "plan.variant=exact",
-                                          "rerun.enabled=false", "plan.figures=false"), tmp_path / "run")
-    res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").set_index("task")
+    # The rows are written, then the stage fails, summing up what could not be planned.
+    with pytest.raises(StageFailed, match=r"plan: 2 of 4 scenario row\(s\) could not be planned: 1 x start pose "
+                                          r"outside the joint ranges: q7=1.400.*; 1 x obstacle 1 .*goal pose"):
+        run_stage("plan", _overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}", "plan.task=all",
+                                     "plan.obstacles=1", "plan.placement=paper", "plan.variant=exact",
+                                     "rerun.enabled=false", "plan.figures=false"), tmp_path / "run")
+    res = pd.read_parquet(tmp_path / "run" / "plan" / "results.parquet").set_index("task")
     assert (res.loc["T1", "status"] == "failed"
             and "start pose outside the joint ranges: q7=1.400" in res.loc["T1", "message"])
     assert res.loc["T2", "status"] == "failed" and "contains the arm at the goal pose" in res.loc["T2", "message"]
@@ -127,10 +130,13 @@ def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
     small = FunctionalBasis(basis.t_norm, basis.mean_rad, basis.components[:, :2],
                             basis.explained_variance_ratio[:, :2])
     write_basis(small, tmp_path / "small")
-    _, ctx = run_stage("plan", _overrides(tmp_path, tmp_path / "small", "plan.task=T3", "plan.placement=on_free_path",
-                                          "plan.variant=exact", "plan.smax=3", "rerun.enabled=false",
-                                          "plan.figures=false"), tmp_path / "run")
-    res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").set_index("n_obstacles")
+    # A basis named by hand (plan.basis) is only read when planning: the stage fails once the rows are written.
+    with pytest.raises(StageFailed, match=r"plan: 2 of 3 scenario row\(s\) could not be planned: 2 x the basis has "
+                                          r"2 components, fewer than plan.smax = 3"):
+        run_stage("plan", _overrides(tmp_path, tmp_path / "small", "plan.task=T3", "plan.placement=on_free_path",
+                                     "plan.variant=exact", "plan.smax=3", "rerun.enabled=false",
+                                     "plan.figures=false"), tmp_path / "run")
+    res = pd.read_parquet(tmp_path / "run" / "plan" / "results.parquet").set_index("n_obstacles")
     assert res.loc[0, "status"] == "ok"
     for n in (1, 2):
         assert res.loc[n, "status"] == "failed"
@@ -182,3 +188,12 @@ def test_a_basis_named_by_hand_is_checked_at_start_up(tmp_path) -> None:
     with pytest.raises(ConfigError, match="plan.basis: no basis.parquet"):
         run_stage("all", data_overrides(tmp_path) + [f"plan.basis={tmp_path / 'nowhere'}"], tmp_path / "run")
     assert not (tmp_path / "raw").exists()  # nothing ran
+
+
+def test_a_basis_smaller_than_smax_is_refused_at_start_up(tmp_path) -> None:
+    """fpca.n_components below plan.smax would fail every obstacle scenario: refused before any stage runs,
+    naming both keys; with no obstacle scenario selected the combination is harmless and accepted."""
+    with pytest.raises(ConfigError, match=r"plan.smax=4 exceeds fpca.n_components=3"):
+        check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=3", "plan.smax=4"])
+    check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=3", "plan.smax=4", "plan.obstacles=0"])
+    check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=4", "plan.smax=4"])
