@@ -22,6 +22,8 @@ import contextlib
 import itertools
 import logging
 import os
+import signal
+import sys
 import time
 import warnings
 from collections import deque
@@ -185,6 +187,35 @@ def _worker_env(n_workers: int) -> dict[str, str]:
     return {var: os.environ.get(var, threads) for var in THREAD_VARS}
 
 
+#: ``prctl`` option (Linux, ``<sys/prctl.h>``): the signal a process gets when its parent ends.
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when its parent ends (the initializer of :func:`map_local`'s workers; Linux only).
+
+    loky's workers and their resource tracker outlive a parent that is killed
+    (``kill -9`` of the run's process alone, an out-of-memory kill): nothing
+    tells them, and they hold their memory until their idle timeout, or for
+    ever while a job runs. The kernel's parent-death signal (``prctl
+    PR_SET_PDEATHSIG``) sends this worker SIGKILL when the thread that started
+    it ends: the run's main thread, or loky's manager thread, which ends only
+    with its pool. A worker has nothing to save (results go to the parent).
+    ``parent_pid`` is the parent it was started for: if that one already
+    ended before the signal was armed, the worker ends now.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+        log.debug("prctl(PR_SET_PDEATHSIG) failed: errno %d", ctypes.get_errno())
+        return
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
 #: The process pools :func:`map_local` used in this process (joblib's reusable one, kept between stages).
 _POOLS: list[Any] = []
 
@@ -232,7 +263,8 @@ def map_local(fn: Callable[..., R], jobs: Sequence[tuple[Any, ...]], n_jobs: int
     # joblib's own reusable pool (the one its Parallel uses, so the two never clash), fed job by job.
     # Arguments are pickled to the workers, not memmapped: memmapped job arguments leave temporary files
     # that only joblib's Parallel cleans up (the resource tracker warns of them at exit).
-    executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers), max_nbytes=None)
+    executor = get_memmapping_executor(n_workers, env=_worker_env(n_workers), max_nbytes=None,
+                                       initializer=die_with_parent, initargs=(os.getpid(),))
     if executor not in _POOLS:
         _POOLS.append(executor)
     pending: deque[Any] = deque()

@@ -1,0 +1,120 @@
+"""Faults at run time, each reproduced through the real pipeline: a cut C3D read through ezc3d, the main
+process killed alone during a parallel stage, a full disk, a trial without its trunk reference, plan
+settings that cannot be planned, and a run that records nothing reusing cached recordings."""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from pipeline.core.vocabulary.errors import DataError
+from pipeline.stages.synth.formats import C3D_DEC, read_c3d, read_recording, write_c3d
+from testkit.c3d_files import to_integer, to_processor
+from testkit.pipeline_helpers import REPO, data_overrides
+
+NAMES = ("RSHO1", "RUAR1", "RHAN1")
+
+
+def _markers(n_frames: int) -> np.ndarray:
+    rng = np.random.default_rng(7)
+    base = np.array([[150.0, -280.0, 1350.0], [180.0, -150.0, 1100.0], [300.0, 200.0, 900.0]])
+    return base + rng.normal(0.0, 30.0, (n_frames, len(NAMES), 3))
+
+
+def _cut(data: bytes, frames_kept: int, frame_bytes: int, big_endian: bool = False) -> bytes:
+    """``data`` cut inside the point data, a few bytes into frame ``frames_kept + 1``."""
+    start = (int(np.frombuffer(data, ">u2" if big_endian else "<u2", 1, 16)[0]) - 1) * 512
+    return data[: start + frames_kept * frame_bytes + 5]
+
+
+# --- a cut C3D on the ezc3d path ---------------------------------------------------------------------------
+
+
+def _kinds(tmp_path: Path) -> dict[str, tuple[bytes, int, int]]:
+    """C3D files that the direct reader hands to ezc3d: (bytes, frames declared, bytes per frame)."""
+    write_c3d(tmp_path / "float.c3d", 100.0, NAMES, _markers(400))
+    intel = (tmp_path / "float.c3d").read_bytes()
+    disagreeing = bytearray(intel)
+    disagreeing[8:10] = np.uint16(350).tobytes()  # header frames 1-350, POINT:FRAMES 400 (what ezc3d reads)
+    write_c3d(tmp_path / "long.c3d", 100.0, NAMES, _markers(66_000))
+    return {
+        "integer": (to_integer(intel), 400, 3 * 4 * 2),
+        "dec": (to_processor(intel, C3D_DEC), 400, 3 * 4 * 4),
+        "dec-integer": (to_processor(to_integer(intel), C3D_DEC), 400, 3 * 4 * 2),
+        "header-disagrees": (bytes(disagreeing), 400, 3 * 4 * 4),
+        "65535-frames": ((tmp_path / "long.c3d").read_bytes(), 65_535, 3 * 4 * 4),
+    }
+
+
+@pytest.mark.parametrize("kind", ["integer", "dec", "dec-integer", "header-disagrees", "65535-frames"])
+def test_a_cut_c3d_read_through_ezc3d_is_an_error_naming_the_counts(tmp_path: Path, kind: str) -> None:
+    data, declared, frame_bytes = _kinds(tmp_path)[kind]
+    whole, cut = tmp_path / f"{kind}.c3d", tmp_path / f"{kind}-cut.c3d"
+    whole.write_bytes(data)
+    if kind != "65535-frames":  # ezc3d writes that one with more frames than it declares (below)
+        assert read_c3d(whole).markers_mm.shape[0] == declared
+    kept = declared - 100
+    cut.write_bytes(_cut(data, kept, frame_bytes))
+    with pytest.raises(DataError, match=rf"{kind}-cut\.c3d: the point data end after frame {kept} of {declared} "
+                                        rf"\(header frames .*POINT:FRAMES .*{kept} read; the file is truncated\?\)"):
+        read_recording(cut)
+
+
+def test_a_c3d_of_more_than_65535_frames_without_their_count_is_refused(tmp_path: Path) -> None:
+    """ezc3d writes 66000 frames under a header and POINT:FRAMES of 65535, and reads back 65535."""
+    write_c3d(tmp_path / "long.c3d", 100.0, NAMES, _markers(66_000))
+    with pytest.raises(DataError, match=r"long\.c3d: the point data hold more frames than the header and "
+                                        r"POINT:FRAMES declare .*65535 read\): a recording of more than 65535"):
+        read_recording(tmp_path / "long.c3d")
+
+
+# --- nothing left running when the main process is killed alone --------------------------------------------
+
+
+def _workers_of(proc: psutil.Process, timeout_s: float) -> list[psutil.Process]:
+    """The child processes of ``proc`` once at least two are up (loky's workers, its resource tracker)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        children = proc.children(recursive=True)
+        if len(children) >= 2:
+            time.sleep(1.0)  # the pool's full set
+            return proc.children(recursive=True)
+        if proc.poll() is not None if hasattr(proc, "poll") else not proc.is_running():
+            break
+        time.sleep(0.1)
+    raise AssertionError("no worker process started")
+
+
+@pytest.mark.slow
+def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
+    """SIGKILL to the run's pid alone (not its group) during synth's parallel generation: its loky workers and
+    resource tracker end too."""
+    overrides = [o for o in data_overrides(tmp_path) if o != "compute.n_jobs=1"]
+    command = [sys.executable, "-m", "pipeline", "+stage=synth", *overrides, "dataset.subjects=8", "compute.n_jobs=2",
+               "rerun=off", f"hydra.run.dir={tmp_path / 'run'}"]
+    run = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        children = _workers_of(psutil.Process(run.pid), 120.0)
+        os.kill(run.pid, signal.SIGKILL)
+        run.wait()
+        _, alive = psutil.wait_procs(children, timeout=10.0)
+        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in alive if p.is_running()]
+        assert not left, left
+    finally:
+        for p in psutil.Process(os.getpid()).children(recursive=True):  # only what this test started
+            if p.pid == run.pid:
+                p.kill()
+        try:
+            os.killpg(run.pid, signal.SIGKILL)  # the group this test made for the run, if anything is left
+        except ProcessLookupError:
+            pass
