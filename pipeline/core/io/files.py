@@ -2,7 +2,10 @@
 
 Every file is written under a temporary name in the destination folder and
 renamed into place once complete, so an interrupted run never leaves a
-half-written file where a later stage would read it. Temporary names carry
+half-written file where a later stage would read it; a full disk
+(ENOSPC, from Python, Arrow or the Rerun writer) is a
+:class:`~pipeline.core.vocabulary.errors.DiskFullError` naming the file, its
+temporary removed (:func:`atomic_path`). Temporary names carry
 their host and process id (:func:`temporary_name`), so the temporaries of a
 run that was killed can be told from a live run's and removed
 (:func:`clean_stale_temporaries`).
@@ -10,6 +13,7 @@ run that was killed can be told from a live run's and removed
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
@@ -23,7 +27,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.core.vocabulary.errors import DataError, MissingInputError
+from pipeline.core.vocabulary.errors import DataError, DiskFullError, MissingInputError
 
 #: Options of every Parquet file the pipeline writes (deterministic output bytes).
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "write_statistics": True}
@@ -92,15 +96,44 @@ def swap_folder(new: Path, path: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+#: How libraries that do not raise :class:`OSError` (Arrow, the Rerun writer's Rust code) word ENOSPC.
+_ENOSPC_TEXT = (os.strerror(errno.ENOSPC), f"os error {errno.ENOSPC}")
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` (or an exception it was raised from) says the file system is full (ENOSPC)."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno == errno.ENOSPC:
+            return True
+        if any(text in str(seen) for text in _ENOSPC_TEXT):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
+def disk_full_error(path: str | Path) -> DiskFullError:
+    """The one-line error of a write to ``path`` that found its file system full."""
+    return DiskFullError(f"{path}: no space left on device (ENOSPC); nothing was written in its place. Free space "
+                         "on that file system (or point paths.raw / paths.processed / hydra.run.dir elsewhere) "
+                         "and run again")
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it into place on success.
 
     Works for files and folders. On an exception the temporary is removed and
-    whatever stood at ``path`` before is left untouched.
+    whatever stood at ``path`` before is left untouched; a full file system
+    (:func:`is_disk_full`) is reported as a :class:`DiskFullError` naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        if is_disk_full(exc):
+            raise disk_full_error(path.parent) from None
+        raise
     tmp = _temporary_sibling(path)
     try:
         yield tmp
@@ -108,6 +141,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             swap_folder(tmp, path)
         else:
             os.replace(tmp, path)
+    except Exception as exc:
+        if not isinstance(exc, DiskFullError) and is_disk_full(exc):
+            raise disk_full_error(path) from None
+        raise
     finally:
         if tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipeline.core.io.files import atomic_path, link_or_copy
+from pipeline.core.io.files import atomic_path, disk_full_error, is_disk_full, link_or_copy
 from pipeline.core.vocabulary.trials import TrialKey, key_label
 from pipeline.core.vocabulary.types import FloatArray
 
@@ -91,7 +92,9 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID,
     """Open a recording that is saved to ``path`` when the block ends.
 
     The file is written under a temporary name and renamed when complete, so
-    a crash never leaves a truncated ``.rrd`` behind. The recording id is the
+    a crash never leaves a truncated ``.rrd`` behind; a full disk is a
+    :class:`~pipeline.core.vocabulary.errors.DiskFullError` naming ``path``
+    (:func:`pipeline.core.io.files.atomic_path`). The recording id is the
     run's (:func:`set_run`), so a run's files open as one recording; outside a
     run it is derived from the file name.
 
@@ -109,12 +112,81 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID,
     path = Path(path)
     recording_id = _run_recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, path.name))
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
-    with atomic_path(path) as tmp:
-        rec.save(tmp, default_blueprint=blueprint)
-        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        yield rec
-        rec.flush()
-        rec.disconnect()
+    try:
+        with atomic_path(path) as tmp:
+            rec.save(tmp, default_blueprint=blueprint)
+            rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            yield rec
+            _flush(rec, tmp)
+            rec.disconnect()
+    except RuntimeError as exc:
+        _raise_if_disk_full(path, exc, rec)
+        raise
+
+
+#: Free bytes below which a file system counts as full when the file writer has stopped.
+FULL_BELOW_BYTES = 1 << 20
+
+
+#: How often (s) a flush that has not finished looks at the file system it writes to.
+FLUSH_POLL_S = 1.0
+
+
+def _full(folder: Path) -> bool:
+    """Whether the file system of ``folder`` has (almost) no space left."""
+    try:
+        usage = os.statvfs(folder)
+    except OSError:
+        return False
+    return usage.f_bavail * usage.f_frsize < FULL_BELOW_BYTES
+
+
+def _flush(rec: rr.RecordingStream, tmp: Path) -> None:
+    """Wait until everything logged to ``rec`` is in its file ``tmp``; a full disk raises a ``RuntimeError``.
+
+    The SDK's file writer stops on a write error and its flush then waits for
+    ever, so the flush waits in steps and looks at the file system between them.
+    """
+    while True:
+        try:
+            rec.flush(timeout_sec=FLUSH_POLL_S)
+            return
+        except RuntimeError as exc:
+            if "timed out" not in str(exc) or _full(tmp.parent):
+                raise
+
+
+def _raise_if_disk_full(path: Path, exc: RuntimeError, rec: rr.RecordingStream) -> None:
+    """Raise :class:`~pipeline.core.vocabulary.errors.DiskFullError` for ``path`` if the writer stopped on a full disk.
+
+    The SDK's exception rarely carries the cause (ENOSPC is in a log line), so
+    a failed write on a file system with (almost) no space left counts as a
+    full disk; any other failure stays as it is. The stream is not touched
+    again, nor flushed at exit: the SDK waits for ever on a stopped writer
+    (nothing of the failed recording is kept anyway).
+    """
+    if not (is_disk_full(exc) or _full(path.parent)):
+        return
+    import rerun as rr
+
+    rr.unregister_shutdown()
+    # The stream's finaliser would flush the stopped writer (and wait for ever): its native stream is kept
+    # here until the process ends, and the Python object gets a stand-in its finaliser leaves alone.
+    _STOPPED.append(rec.to_native())
+    rec.inner = _StoppedStream()  # type: ignore[assignment]
+    raise disk_full_error(path) from None
+
+
+class _StoppedStream:
+    """Stand-in for a native stream whose writer stopped: ``RecordingStream.__del__`` skips the flush of a
+    stream that says it belongs to a forked child."""
+
+    def is_forked_child(self) -> bool:
+        return True
+
+
+#: Native recording streams whose file writer stopped on a full disk (never flushed again).
+_STOPPED: list[Any] = []
 
 
 def _time_index(time_s: FloatArray) -> list[rr.TimeColumn]:
@@ -292,11 +364,15 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
         raise ValueError(f"{source}: holds {n_recordings} recordings; restamp copies exactly one")
     blueprints = reader.blueprints()
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
-    with atomic_path(destination) as tmp:
-        rec.save(tmp, default_blueprint=_stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None)
-        rec.send_chunks(reader.stream())
-        rec.flush()
-        rec.disconnect()
+    try:
+        with atomic_path(destination) as tmp:
+            rec.save(tmp, default_blueprint=_stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None)
+            rec.send_chunks(reader.stream())
+            _flush(rec, tmp)
+            rec.disconnect()
+    except RuntimeError as exc:
+        _raise_if_disk_full(destination, exc, rec)
+        raise
     return destination
 
 

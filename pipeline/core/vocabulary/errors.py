@@ -29,3 +29,7 @@ class TrackingError(PipelineError):
 
 class ClusterError(PipelineError):
     """The Dask cluster cannot run the work: no worker left, the scheduler lost, a job killing workers."""
+
+
+class DiskFullError(PipelineError):
+    """A file could not be written: its file system is full (ENOSPC); the message names the path."""
