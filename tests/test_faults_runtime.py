@@ -4,7 +4,6 @@ settings that cannot be planned, and a run that records nothing reusing cached r
 
 from __future__ import annotations
 
-import errno
 import os
 import signal
 import subprocess
@@ -118,3 +117,117 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
             os.killpg(run.pid, signal.SIGKILL)  # the group this test made for the run, if anything is left
         except ProcessLookupError:
             pass
+
+
+# --- a full disk --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path: Path):
+    """A 256 KiB tmpfs mounted for the test (root only; skipped where mounting is not allowed)."""
+    mount = tmp_path / "small"
+    mount.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount)], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {done.stderr.decode(errors='replace').strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+def test_a_recording_on_a_full_disk_is_one_error_naming_it_and_nothing_is_left(small_tmpfs: Path) -> None:
+    """On a real full file system the Rerun writer stops (a Rust error in a log line, and its flush waited for
+    ever): in a child process, so a hang fails the test instead of holding it up."""
+    script = (
+        "import numpy as np\n"
+        "from pipeline.core.runs import rrlog\n"
+        "from pipeline.core.vocabulary.errors import DiskFullError\n"
+        "try:\n"
+        f"    with rrlog.recording({str(small_tmpfs / 'x.rrd')!r}) as rec:\n"
+        "        rrlog.log_point_series(rec, 'p', np.arange(20000) / 100,\n"
+        "                               np.random.default_rng(0).normal(size=(20000, 5, 3)))\n"
+        "except DiskFullError as exc:\n"
+        "    print(exc)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().startswith(f"{small_tmpfs / 'x.rrd'}: no space left on device (ENOSPC)"), done.stdout
+    assert list(small_tmpfs.iterdir()) == []  # neither the recording nor its temporary
+
+
+def test_parquet_on_a_full_disk_is_one_error_naming_it(small_tmpfs: Path) -> None:
+    import pyarrow as pa
+
+    from pipeline.core.io.files import write_table
+    from pipeline.core.vocabulary.errors import DiskFullError
+
+    table = pa.table({"x": np.random.default_rng(1).normal(size=200_000)})
+    with pytest.raises(DiskFullError, match=r"t\.parquet: no space left on device \(ENOSPC\)"):
+        write_table(table, small_tmpfs / "t.parquet")
+    assert list(small_tmpfs.iterdir()) == []
+
+
+# --- a trial without its trunk reference --------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_trial_whose_trunk_marker_is_missing_throughout_is_rejected_with_the_reason(tiny_dataset, tmp_path) -> None:
+    """One chest-plate marker gone from every frame of one trial: calibrate leaves the trial out, identify
+    rejects it naming the marker; the subject's other trials are identified as before."""
+    from pipeline.core.artifacts.joints import JOINTS_DIR, TRIALS_FILE
+    from pipeline.core.artifacts.rejections import rejected_file
+    from pipeline.core.io.files import read_table
+    from testkit.identify_helpers import copy_raw, damage, overrides_with
+    from testkit.pipeline_helpers import run_stage
+
+    raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
+    damage(raw, [((1, 6, 1), ["chest_1"], slice(0, None), None)])
+    overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw", processed=tmp_path / "processed")
+    overrides += ["rerun=off"]
+    run_stage("calibrate", overrides, tmp_path / "run-c")
+    _, ctx = run_stage("identify", overrides, tmp_path / "run-i")
+    rejected = read_table(ctx.stage_dir("identify") / rejected_file("identify")).to_pylist()
+    assert [r["key"] for r in rejected] == ["s01/t06/r1"]
+    assert rejected[0]["reason"].startswith("trunk reference marker(s) ['chest_1'] missing in every frame")
+    trials = read_table(ctx.stage_dir("identify") / TRIALS_FILE).to_pandas()
+    assert trials["accepted"].sum() == len(trials) - 1
+    joints = read_table(ctx.stage_dir("identify") / JOINTS_DIR).to_pandas()
+    assert not ((joints.subject == 1) & (joints.task == 6) & (joints.rep == 1)).any()
+
+
+# --- plan settings that cannot be planned ------------------------------------------------------------------
+
+
+def test_a_basis_smaller_than_smax_is_refused_before_any_stage_runs(tmp_path: Path) -> None:
+    """fpca.n_components=3 below plan.smax=4 failed two thirds of the plan scenarios and exited 0."""
+    done = subprocess.run([sys.executable, "-m", "pipeline", "+stage=all", *data_overrides(tmp_path),
+                           "fpca.n_components=3", "plan.smax=4", f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO,
+                          env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr[-2000:]
+    last = (done.stdout + done.stderr).strip().splitlines()[-1]
+    assert "plan.smax=4 exceeds fpca.n_components=3" in last, last
+    assert not (tmp_path / "raw").exists()  # refused at start-up: synth did not run
+
+
+# --- a run that records nothing reuses cached recordings -----------------------------------------------------
+
+
+def test_a_run_without_recordings_writes_nothing_into_the_cached_folders(tiny_dataset, tmp_path) -> None:
+    """rerun=off reusing a calibrate output recorded by a run of other settings: its recording is linked as it is,
+    no stamped copy is written beside it."""
+    from pipeline.core.runs import rrlog
+    from testkit.identify_helpers import overrides_with
+    from testkit.pipeline_helpers import run_stage
+
+    overrides = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed")
+    _, recorded = run_stage("calibrate", overrides, tmp_path / "run-recorded")
+    cached = recorded.stage_dir("calibrate")
+    before = sorted(p.relative_to(cached) for p in cached.rglob("*"))
+    _, off = run_stage("calibrate", [*overrides, "rerun=off"], tmp_path / "run-off")
+    assert off.stage_dir("calibrate") == cached  # the same output, reused
+    assert not list((tmp_path / "processed").rglob(rrlog.STAMPED_DIR))
+    assert sorted(p.relative_to(cached) for p in cached.rglob("*")) == before
+    linked = list((tmp_path / "run-off").rglob("*.rrd"))
+    assert linked and all(p.stat().st_nlink > 1 for p in linked)  # hard links of the cached files, not copies

@@ -34,6 +34,10 @@ class SubjectMarkers:
     base_motion : BaseMotion or None
         With a moving shoulder (:mod:`pipeline.core.markers.shoulder`), the
         shoulder cluster's motion in every frame; None: the shoulder is fixed.
+    reference_absent : tuple of tuple of str
+        Per trial, the trunk reference markers missing in every one of its
+        frames (empty: none; an empty tuple for the whole field: not checked).
+        Such a trial has no trunk frame (see :func:`absent_reference`).
     """
 
     subject: int
@@ -45,6 +49,7 @@ class SubjectMarkers:
     chest_interpolated: np.ndarray
     chest_outliers: np.ndarray
     base_motion: BaseMotion | None = None
+    reference_absent: tuple[tuple[str, ...], ...] = ()
 
     @property
     def n_trials(self) -> int:
@@ -54,3 +59,22 @@ class SubjectMarkers:
     def trial(self, i: int) -> slice:
         """The frames of trial ``i`` in :attr:`markers_mm` (and the other per-frame arrays)."""
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+
+def absent_reference(reference_mm: FloatArray, names: tuple[str, ...]) -> tuple[str, ...]:
+    """The trunk reference markers of one trial that are missing (NaN) in every frame.
+
+    The trunk frame is a rigid fit to the reference's markers at their layout
+    (the chest plate's, or the sternum and acromion clusters' static positions);
+    a marker absent for the whole trial leaves a fit to the others, which on a
+    trunk that is not rigid (the sternum against the acromions) turns the frame
+    by degrees, and so every joint angle, with nothing in the data to show it.
+
+    Parameters
+    ----------
+    reference_mm : array, shape (n_frames, n_reference, 3)
+    names : tuple of str
+        The ``n_reference`` marker names.
+    """
+    absent = ~np.isfinite(reference_mm).all(axis=-1).any(axis=0)
+    return tuple(n for n, gone in zip(names, absent, strict=True) if gone)

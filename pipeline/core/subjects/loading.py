@@ -18,7 +18,7 @@ from pipeline.core.markers.markerset import MarkerSet
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, SUPPORTS, RigidSupportMarkerModel
 from pipeline.core.markers.rigid import fast_kabsch_frames
 from pipeline.core.markers.shoulder import BaseMotion, track_cluster
-from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.markers.subject import SubjectMarkers, absent_reference
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
@@ -180,13 +180,18 @@ def load_subject(
     cluster = model.shoulder_cluster
     names = model.marker_names + (cluster.names if cluster is not None else ())
     n_arm = len(model.marker_names)
-    arms, oks, bridged, outliers, motions = [], [], [], [], []
+    arms, oks, bridged, outliers, motions, absent = [], [], [], [], [], []
     for trial in trials:
+        reference = trial.select(model.reference_names)
         points, fit = arm_in_chest_frame(
-            trial.select(names), trial.select(model.reference_names), model.reference_layout_mm,
+            trial.select(names), reference, model.reference_layout_mm,
             outlier_mm=chest.outlier_mm, smooth_frames=chest.smooth_frames, max_gap_frames=chest.max_gap_frames,
         )
         arm, ok = points[:, :n_arm], fit.ok
+        absent.append(absent_reference(reference, tuple(model.reference_names)))
+        if absent[-1]:  # no trunk frame to trust: the trial's markers are left out (identify says why)
+            arm, ok = np.full_like(arm, np.nan), np.zeros_like(ok)
+            points = np.full_like(points, np.nan)
         if cluster is not None:
             motion = track_cluster(points[:, n_arm:], cluster, chest.max_gap_frames)
             arm = np.where(motion.ok[:, None, None], arm, np.nan)
@@ -207,4 +212,5 @@ def load_subject(
         chest_interpolated=np.concatenate(bridged),
         chest_outliers=np.array(outliers, dtype=np.int64),
         base_motion=BaseMotion.concatenate(motions) if cluster is not None else None,
+        reference_absent=tuple(absent),
     )

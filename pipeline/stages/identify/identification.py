@@ -6,6 +6,8 @@ each trial's marker noise), measures each trial (innovation and residual RMS,
 missing and gated samples, the gate, flagged frames) and accepts or rejects it
 by what the identification achieved, with a reason:
 
+* a trunk reference marker missing in every frame of the trial (its markers
+  are then left out: :func:`pipeline.core.markers.subject.absent_reference`);
 * no usable marker at all, or more than ``max_unobserved_fraction`` of the
   frames without one (nothing to identify from);
 * more than ``max_clamped_fraction`` of the frames pinned on a joint limit of
@@ -190,6 +192,12 @@ def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, clamped: np.ndarra
     return None
 
 
+def _absent_reference_reason(absent: tuple[str, ...]) -> str:
+    """Why a trial whose trunk reference markers ``absent`` are missing in every frame is rejected."""
+    return (f"trunk reference marker(s) {list(absent)} missing in every frame: the trunk frame would rest on the "
+            "other reference markers alone (turned by degrees on a trunk that is not rigid), so the trial has none")
+
+
 def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, params: FloatArray,
                      settings: IdentifyConfig, limits_rad: tuple[FloatArray, FloatArray],
                      log_keys: frozenset[TrialKey]) -> SubjectIdentification:
@@ -242,7 +250,9 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     rejected: list[tuple[TrialKey, str]] = []
     quality: list[TrialQuality] = []
     for i, key in enumerate(data.keys):
-        reason = _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings)
+        absent = data.reference_absent[i] if data.reference_absent else ()
+        reason = (_absent_reference_reason(absent) if absent else
+                  _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings))
         if reason is not None:
             accepted[i] = False
             rejected.append((TrialKey(*key), reason))

@@ -55,3 +55,34 @@ def test_json_is_written_sorted_and_read_back(tmp_path: Path) -> None:
     path.write_text("{broken")
     with pytest.raises(DataError, match="not valid JSON"):
         read_json(path)
+
+
+def test_a_full_disk_is_one_error_naming_the_file_and_nothing_is_left(tmp_path: Path, monkeypatch) -> None:
+    """ENOSPC from Python (JSON), from Arrow (its OSError, or only its message) becomes a DiskFullError."""
+    import errno
+
+    import pyarrow.parquet as pq
+
+    from pipeline.core.io import files
+    from pipeline.core.vocabulary.errors import DiskFullError
+
+    write_json({"old": 1}, tmp_path / "kept.json")
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(DiskFullError, match=r"kept\.json: no space left on device \(ENOSPC\)"):
+        write_json({"new": 2}, tmp_path / "kept.json")
+    monkeypatch.undo()
+    assert read_json(tmp_path / "kept.json") == {"old": 1}
+    for raised in (OSError(errno.ENOSPC, "No space left on device"),
+                   OSError("IOError: error writing to file. Detail: [errno 28] No space left on device")):
+        def arrow_full(*args, raised=raised, **kwargs):
+            raise raised
+
+        monkeypatch.setattr(pq, "write_table", arrow_full)
+        with pytest.raises(DiskFullError, match=r"t\.parquet: no space left on device \(ENOSPC\)"):
+            write_table(pa.table({"a": [1]}), tmp_path / "t.parquet")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.json"]  # no temporary, no half-written file
+    assert not files.is_disk_full(OSError(errno.EACCES, "Permission denied"))
