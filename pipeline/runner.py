@@ -249,10 +249,13 @@ def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out:
             try:
                 stage.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:
-                # What the stage rejected explains the failure: keep it in the run's folder.
+                # What the stage rejected explains the failure: keep it in the run's folder, with the run files
+                # the stage wrote before it failed (e.g. plan's results of the scenarios it could not plan).
                 for table in tmp.glob(rejected_file(spec.name)):
                     ctx.run_dir.mkdir(parents=True, exist_ok=True)
                     shutil.copy(table, ctx.run_dir / table.name)
+                if (tmp / RUN_FILES).is_dir():
+                    shutil.copytree(tmp / RUN_FILES, ctx.run_dir, dirs_exist_ok=True)
                 raise
     finally:
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)

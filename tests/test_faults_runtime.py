@@ -4,6 +4,7 @@ settings that cannot be planned, and a run that records nothing reusing cached r
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -113,10 +114,8 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
         for p in psutil.Process(os.getpid()).children(recursive=True):  # only what this test started
             if p.pid == run.pid:
                 p.kill()
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(run.pid, signal.SIGKILL)  # the group this test made for the run, if anything is left
-        except ProcessLookupError:
-            pass
 
 
 # --- a full disk --------------------------------------------------------------------------------------------

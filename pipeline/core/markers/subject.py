@@ -76,5 +76,5 @@ def absent_reference(reference_mm: FloatArray, names: tuple[str, ...]) -> tuple[
     names : tuple of str
         The ``n_reference`` marker names.
     """
-    absent = ~np.isfinite(reference_mm).all(axis=-1).any(axis=0)
-    return tuple(n for n, gone in zip(names, absent, strict=True) if gone)
+    absent = np.flatnonzero(~np.isfinite(reference_mm).all(axis=-1).any(axis=0))
+    return tuple(names[int(j)] for j in absent)

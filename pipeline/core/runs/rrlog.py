@@ -364,9 +364,10 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
         raise ValueError(f"{source}: holds {n_recordings} recordings; restamp copies exactly one")
     blueprints = reader.blueprints()
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    blueprint = _stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None
     try:
         with atomic_path(destination) as tmp:
-            rec.save(tmp, default_blueprint=_stored_blueprint(reader.stream(store=blueprints[0])) if blueprints else None)
+            rec.save(tmp, default_blueprint=blueprint)
             rec.send_chunks(reader.stream())
             _flush(rec, tmp)
             rec.disconnect()

@@ -251,8 +251,8 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     quality: list[TrialQuality] = []
     for i, key in enumerate(data.keys):
         absent = data.reference_absent[i] if data.reference_absent else ()
-        reason = (_absent_reference_reason(absent) if absent else
-                  _verdict(i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings))
+        reason = _absent_reference_reason(absent) if absent else _verdict(
+            i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings)
         if reason is not None:
             accepted[i] = False
             rejected.append((TrialKey(*key), reason))

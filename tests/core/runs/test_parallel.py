@@ -280,3 +280,29 @@ def test_released_workers_are_gone_and_the_pool_is_made_anew() -> None:
     again = set(map_local(_worker_pid, [(i,) for i in range(4)], 2))
     assert again and not again & workers  # a new pool of new processes
     release_workers()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_a_worker_initialised_by_die_with_parent_ends_with_its_parent() -> None:
+    """A parent that starts a child armed by die_with_parent, then is killed alone: the child ends too; a child
+    armed for a parent that is not its own ends at once."""
+    import psutil
+
+    child = ("import sys, time; from pipeline.core.runs.parallel import die_with_parent; "
+             "die_with_parent(int(sys.argv[1])); print('armed', flush=True); time.sleep(60)")
+    parent = ("import os, subprocess, sys, time; "
+              f"c = subprocess.Popen([sys.executable, '-c', {child!r}, str(os.getpid())]); "
+              "print(c.pid, flush=True); time.sleep(60)")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    run = subprocess.Popen([sys.executable, "-c", parent], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        worker = psutil.Process(int(run.stdout.readline()))
+        time.sleep(2.0)  # armed
+        assert worker.is_running()
+        run.kill()  # the parent alone
+        run.wait()
+        worker.wait(timeout=10)  # raises psutil.TimeoutExpired if it outlives its parent
+    finally:
+        run.kill()
+    stray = subprocess.run([sys.executable, "-c", child, "1"], env=env, capture_output=True, text=True, timeout=60)
+    assert stray.returncode == -signal.SIGKILL and "armed" not in stray.stdout

@@ -358,3 +358,27 @@ def test_stage_imports_c3d_trials_like_their_csv(tmp_path: Path) -> None:
     (imported,) = read_subject_trials(ctx.raw_dir, 2)
     names = UE_ADL_SET.trial_markers
     np.testing.assert_array_equal(imported.select(names), trial.select(names).astype(np.float32))
+
+
+def test_c3d_integer_and_dec_files_read_as_the_intel_float_file(tmp_path: Path, rng: np.random.Generator) -> None:
+    """Files ezc3d reads (integer data, the DEC processor; built by testkit.c3d_files) give the same trial, and
+    the raw header check parses their parameters; ezc3d refuses MIPS files, named as unreadable."""
+    from testkit.c3d_files import to_integer, to_processor
+
+    markers = _markers(rng, 60)
+    markers[7, 1] = np.nan
+    write_c3d(tmp_path / "t.c3d", 100.0, NAMES, markers)
+    intel = (tmp_path / "t.c3d").read_bytes()
+    reference = read_c3d(tmp_path / "t.c3d")
+    for name, data, tol in (("int.c3d", to_integer(intel, 0.05), 0.03), ("dec.c3d", to_processor(intel, C3D_DEC), 0.0),
+                            ("decint.c3d", to_processor(to_integer(intel, 0.05), C3D_DEC), 0.03)):
+        (tmp_path / name).write_bytes(data)
+        assert _c3d_fast(tmp_path / name, data) is None  # read by ezc3d
+        trial = read_c3d(tmp_path / name)
+        assert trial.marker_names == NAMES and trial.rate_hz == 100.0
+        np.testing.assert_allclose(trial.markers_mm, reference.markers_mm, atol=tol)
+        assert _c3d_parameters(data, processors=(C3D_DEC,)) is not None or name == "int.c3d"
+    (tmp_path / "mips.c3d").write_bytes(to_processor(intel, C3D_MIPS))
+    assert _c3d_parameters((tmp_path / "mips.c3d").read_bytes(), processors=(C3D_MIPS,))[1]["POINT"]["RATE"][0] == 100
+    with pytest.raises(DataError, match=r"mips\.c3d: not a readable C3D file .*MIPS"):
+        read_recording(tmp_path / "mips.c3d")
