@@ -230,3 +230,31 @@ def test_a_run_without_recordings_writes_nothing_into_the_cached_folders(tiny_da
     assert sorted(p.relative_to(cached) for p in cached.rglob("*")) == before
     linked = list((tmp_path / "run-off").rglob("*.rrd"))
     assert linked and all(p.stat().st_nlink > 1 for p in linked)  # hard links of the cached files, not copies
+
+
+UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
+def test_a_recorded_trial_without_its_sternum_marker_is_rejected(tmp_path: Path) -> None:
+    """The UE-ADL set's trunk frame (sternum and acromion clusters, not rigid): the sternum gone from every frame
+    of one trial turned its angles by degrees, with no warning; now the trial is rejected, naming STRN."""
+    from pipeline.core.artifacts.rejections import rejected_file
+    from pipeline.core.io.files import read_table
+    from testkit.identify_helpers import copy_raw, damage, overrides_with
+    from testkit.pipeline_helpers import run_stage
+
+    overrides = data_overrides(tmp_path, name="rec") + [
+        "dataset=ue_adl", "dataset.name=rec", "dataset.subjects=[2]", "dataset.tasks=[9,12]", "dataset.reps=2",
+        "rerun=off"]
+    _, synth = run_stage("synth", overrides, tmp_path / "run-synth")
+    damaged = tmp_path / "damaged"
+    raw = copy_raw(synth.raw_dir, damaged, name="rec")
+    damage(raw, [((2, 9, 1), ["STRN"], slice(0, None), None)])
+    overrides = overrides_with(overrides, raw=damaged / "raw", processed=damaged / "processed")
+    run_stage("calibrate", overrides, tmp_path / "run-calibrate")
+    _, ctx = run_stage("identify", overrides, tmp_path / "run-identify")
+    rejected = read_table(ctx.stage_dir("identify") / rejected_file("identify")).to_pylist()
+    assert [r["key"] for r in rejected] == ["s02/t09/r1"], rejected
+    assert rejected[0]["reason"].startswith("trunk reference marker(s) ['STRN'] missing in every frame")
