@@ -205,7 +205,9 @@ def _copy_run_files(folder: Path, run_dir: Path) -> None:
     shared file makes the cached output fail its manifest check, and it is recomputed.
     A recording made by a run of other settings is linked as a copy stamped with this
     run's recording id (:func:`pipeline.core.runs.rrlog.link_recording`; the stamped copies
-    are kept beside it, in ``.stamped/``, and not copied themselves).
+    are kept beside it, in ``.stamped/``, and not copied themselves). A run with
+    ``rerun.enabled=false`` links them as they are (:func:`pipeline.core.runs.rrlog.set_run` is not called
+    with an id), so it writes nothing into the cached folders.
     """
     if (folder / RUN_FILES).is_dir():
         shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_run_file,
@@ -321,10 +323,13 @@ def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out:
             try:
                 stage.run(cfg, ctx.writing_to(tmp, resume))
             except PipelineError:
-                # What the stage rejected explains the failure: keep it in the run's folder.
+                # What the stage rejected explains the failure: keep it in the run's folder, with the run files
+                # the stage wrote before it failed (e.g. plan's results of the scenarios it could not plan).
                 for table in tmp.glob(rejected_file(spec.name)):
                     ctx.run_dir.mkdir(parents=True, exist_ok=True)
                     shutil.copy(table, ctx.run_dir / table.name)
+                if (tmp / RUN_FILES).is_dir():
+                    shutil.copytree(tmp / RUN_FILES, ctx.run_dir, dirs_exist_ok=True)
                 raise
     finally:
         log.info("stage %s done in %.1f s", spec.name, time.perf_counter() - start)
@@ -402,8 +407,10 @@ def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], Non
     ctx = with_outputs(ctx, outputs)
     _clean_stale_temporaries(ctx)
     # Every stage's .rrd of this run: one recording id, named by what the run shows (cached files of the same
-    # settings carry it).
-    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun)))
+    # settings carry it). A run that records nothing (rerun.enabled=false) has no recording to merge the cached
+    # files into: they are linked as they are, never stamped into the cached output folders.
+    rrlog.set_run(rrlog.run_recording_id({spec.name: outputs[spec.name].key for spec in specs}, asdict(typed.rerun))
+                  if typed.rerun.enabled else None)
     _check_inputs(stages, typed, ctx, outputs)
     record: dict[str, dict[str, str]] = {}
     whole: set[str] = set()  # stages whose outputs this run computed or verified (each is verified once per run)
