@@ -179,13 +179,16 @@ class ProtocolTrial:
 def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, prefix: str,
                           tasks: dict[str, int], subjects: tuple[int, ...] = (1,), reps: int = 1,
                           n_frames: int = 400, noise_mm: float = 0.3, seed: int = 0,
-                          geometry: ArmGeometry = SUBJECT_GEOMETRY) -> list[ProtocolTrial]:
+                          geometry: ArmGeometry = SUBJECT_GEOMETRY,
+                          relabel: dict[tuple[int, str, int], dict[str, str]] | None = None) -> list[ProtocolTrial]:
     """Write ``<prefix><subject>_<task label>_<rep>.c3d`` trials and ``<prefix><subject>_static.c3d`` (100 Hz, mm).
 
     Each subject's bones and shoulder are ``geometry`` scaled by a few per cent;
     each trial is :func:`testkit.arm_synthetic.trajectory` (minimum-jerk moves
     between poses inside the joint limits), with Gaussian marker noise
-    ``noise_mm``. Returns the trials with their true angles.
+    ``noise_mm``. ``relabel`` maps a trial ``(subject, task label, rep)`` to
+    labels written under other names in it (a permutation: a lab's labelling
+    mistake). Returns the trials with their true angles.
     """
     rng = np.random.default_rng(seed)
     names = tuple(placements)
@@ -207,6 +210,7 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
                 markers = np.stack([lab[n] for n in names], axis=1)
                 markers = markers + rng.normal(0.0, noise_mm, markers.shape)
                 path = folder / f"{prefix}{subject:02d}_{label}_{rep}.c3d"
-                write_c3d(path, 100.0, names, markers)
+                swap = (relabel or {}).get((subject, label, rep), {})
+                write_c3d(path, 100.0, tuple(swap.get(n, n) for n in names), markers)
                 written.append(ProtocolTrial(path, (subject, task, rep), q, poses.girdle_mm))
     return written

@@ -37,6 +37,8 @@ class CalibrateConfig:
     max_nfev: int = 200  # residual evaluations per attempt
     max_residual_mm: float = 3.0  # RMS marker residual (inliers) above which a fit counts as not converged
     outlier_mm: float = 15.0  # marker samples this far from the fit are outliers: counted, left out of the RMS
+    max_outlier_fraction: float = 0.1  # share of outlier samples above which a fit is rejected
+    swap_tolerance_mm: float = 10.0  # cluster distances off their layout by more than this: a suspect label swap
     n_restarts: int = 3  # extra attempts from perturbed p_0 when a fit does not converge (seeded by `seed`)
 
     def __post_init__(self) -> None:
@@ -47,8 +49,18 @@ class CalibrateConfig:
         for name in ("deviation_length_mm", "deviation_shoulder_mm", "deviation_along_mm", "deviation_angle_rad",
                      "deviation_radial_mm", "f_scale_mm", "max_residual_mm", "outlier_mm"):
             require(getattr(self, name) > 0, f"calibrate.{name}", getattr(self, name), "must be > 0")
+        require(0 <= self.max_outlier_fraction < 1, "calibrate.max_outlier_fraction", self.max_outlier_fraction,
+                "must be in [0, 1)")
+        require(self.swap_tolerance_mm > 0, "calibrate.swap_tolerance_mm", self.swap_tolerance_mm, "must be > 0")
         require(self.max_nfev >= 1, "calibrate.max_nfev", self.max_nfev, "must be >= 1")
         require(self.n_restarts >= 0, "calibrate.n_restarts", self.n_restarts, "must be >= 0")
+
+    @staticmethod
+    def deviation_keys() -> list[str]:
+        """The key of each parameter's D_p half-width, in PARAM_NAMES order (the key to widen at a bound)."""
+        kinds = ["calibrate.deviation_length_mm"] * 2 + ["calibrate.deviation_shoulder_mm"] * 3
+        return kinds + ["calibrate.deviation_along_mm", "calibrate.deviation_angle_rad",
+                        "calibrate.deviation_radial_mm"] * 3
 
     def deviations(self) -> list[float]:
         """D_p half-widths in PARAM_NAMES order (lengths, shoulder, then along/angle/radial per support)."""

@@ -31,9 +31,12 @@ Choices the paper leaves open, made here:
 * the reported residual RMS is over the inlier samples (within
   ``outlier_mm`` of the fit; outliers are counted), so a ghost that the robust
   loss ignored does not fail the subject;
-* if the fit ends above ``max_residual_mm`` (or with over 10 % outliers) it
-  is restarted from perturbed parameters (seeded), keeping the best; a subject
-  still above it is reported as not converged (the identify stage skips it).
+* if the fit ends above ``max_residual_mm``, with more than
+  ``max_outlier_fraction`` of its samples outliers, or without the optimiser
+  meeting a tolerance, it is restarted from perturbed parameters (seeded),
+  keeping the best; a subject that still breaks one of these rules is
+  rejected with the rules it breaks (:func:`verdict`; the identify stage skips
+  it).
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ from pipeline.core.arm.geometry import N_JOINTS
 from pipeline.core.markers.chain import MarkerChain, full_support_frames, pose_from_supports
 from pipeline.core.markers.models import MarkerModel
 from pipeline.core.vocabulary.types import FloatArray
+
+#: A parameter this close to its D_p bound, as a share of the bound's width, is at the bound.
+BOUND_TOLERANCE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -70,12 +76,20 @@ class CalibrationResult:
     n_outliers : int
         Samples further than ``outlier_mm`` from the fit.
     converged : bool
-        The optimiser stopped on a tolerance and the residual is below the threshold.
+        The fit is accepted: the optimiser stopped on a tolerance, the residual
+        is within ``max_residual_mm`` and outliers are within ``max_outlier_fraction``.
     status : str
         The optimiser's message (and the restart count).
     at_bounds : tuple of str
         Parameters that ended on a ``D_p`` bound (a sign the bound is too tight).
     nfev : int
+    optimiser_converged : bool
+        The optimiser stopped on one of its tolerances (not on ``max_nfev``).
+    sample_residual_mm : array, shape (N_p, m)
+        Distance between measured and predicted marker at each calibration
+        frame, NaN where the marker is not visible.
+    lower_p, upper_p : array, shape (n_params,)
+        ``D_p``.
     """
 
     params: FloatArray
@@ -88,6 +102,44 @@ class CalibrationResult:
     status: str
     at_bounds: tuple[str, ...]
     nfev: int
+    optimiser_converged: bool = True
+    sample_residual_mm: FloatArray | None = None
+    lower_p: FloatArray | None = None
+    upper_p: FloatArray | None = None
+
+    @property
+    def outlier_fraction(self) -> float:
+        """Share of the fit's marker samples that are outliers."""
+        return self.n_outliers / max(self.n_residuals, 1)
+
+
+def verdict(result: CalibrationResult, settings: CalibrateConfig) -> list[str]:
+    """The acceptance rules a fit breaks, each with its measured value, its limit and its key (empty: accepted).
+
+    The rules: the optimiser met a tolerance within ``calibrate.max_nfev``
+    evaluations (else it did not converge); the inlier residual RMS is within
+    ``calibrate.max_residual_mm``; the outliers (samples further than
+    ``calibrate.outlier_mm`` from the fit) are within
+    ``calibrate.max_outlier_fraction`` of the samples.
+    """
+    broken = []
+    if not result.optimiser_converged:
+        broken.append(f"did not converge: the optimiser met no tolerance within calibrate.max_nfev={settings.max_nfev} "
+                      f"evaluations per attempt ({result.status})")
+    if not result.residual_rms_mm <= settings.max_residual_mm:
+        broken.append(f"residual RMS {result.residual_rms_mm:.2f} mm above the limit {settings.max_residual_mm:g} mm "
+                      "(calibrate.max_residual_mm)")
+    if result.n_outliers > settings.max_outlier_fraction * max(result.n_residuals, 1):
+        broken.append(f"outliers {100 * result.outlier_fraction:.1f} % > {100 * settings.max_outlier_fraction:g} % "
+                      f"(calibrate.max_outlier_fraction): {result.n_outliers} of {result.n_residuals} marker samples "
+                      f"further than calibrate.outlier_mm={settings.outlier_mm:g} mm from the fit")
+    return broken
+
+
+def _accepted(sol_status: int, rms: float, n_out: int, n_samples: int, settings: CalibrateConfig) -> bool:
+    """The rules of :func:`verdict` on one attempt's outcome."""
+    return bool(sol_status > 0 and rms <= float(settings.max_residual_mm)
+                and n_out <= float(settings.max_outlier_fraction) * max(n_samples, 1))
 
 
 def choose_frames(markers_mm: FloatArray, n_frames: int, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
@@ -164,6 +216,7 @@ def calibrate_subject(
         ``outlier_mm`` (marker samples further than this from the fit are
         outliers: ghosts, swaps; counted and left out of the residual RMS, so one
         bad sample does not fail a fit the robust loss already shrugged off);
+        ``max_outlier_fraction`` (the most outliers an accepted fit has);
         ``n_restarts`` (extra attempts from perturbed parameters).
     seed : int
         Seed of the perturbations.
@@ -174,7 +227,7 @@ def calibrate_subject(
         If the subject has no frame that shows every support.
     """
     n_frames, loss, f_scale_mm = int(settings.n_frames), str(settings.loss), float(settings.f_scale_mm)
-    max_nfev, max_residual_mm = int(settings.max_nfev), float(settings.max_residual_mm)
+    max_nfev = int(settings.max_nfev)
     outlier_mm, n_restarts = float(settings.outlier_mm), int(settings.n_restarts)
     p0 = np.asarray(p0, dtype=float)
     lo_p, hi_p = parameter_bounds(model, p0, deviation)
@@ -225,7 +278,7 @@ def calibrate_subject(
         rms, n_out = _inlier_rms(sol.fun, outlier_mm)
         if best is None or rms < best[1]:
             best = (sol, rms, n_out)
-        if rms <= max_residual_mm and sol.status > 0 and n_out <= 0.1 * max(visible.sum(), 1):
+        if _accepted(sol.status, rms, n_out, int(visible.sum()), settings):
             break
     assert best is not None  # the loop runs at least once
     sol, rms, n_out = best
@@ -233,12 +286,15 @@ def calibrate_subject(
     span = hi_p - lo_p
     at_bounds = tuple(
         name for name, v, a, b, w in zip(model.param_names, p, lo_p, hi_p, span, strict=True)
-        if min(v - a, b - v) < 1e-6 * max(w, 1.0)
+        if min(v - a, b - v) <= BOUND_TOLERANCE * w
     )
-    # Converged: a tolerance was met, the inliers fit, and outliers are few.
-    converged = bool(sol.status > 0 and rms <= max_residual_mm and n_out <= 0.1 * max(visible.sum(), 1))
+    converged = _accepted(sol.status, rms, n_out, int(visible.sum()), settings)
     status = f"{sol.message} (attempts: {attempts})"
+    sample = np.full(n_f * model.n_markers, np.nan)
+    sample[visible.reshape(-1)] = np.linalg.norm(sol.fun.reshape(-1, 3), axis=1)
     return CalibrationResult(
         params=p, q_rad=q, frames=frames, residual_rms_mm=rms, n_residuals=int(visible.sum()), n_outliers=n_out,
         converged=converged, status=status, at_bounds=at_bounds, nfev=total_nfev,
+        optimiser_converged=bool(sol.status > 0), sample_residual_mm=sample.reshape(n_f, model.n_markers),
+        lower_p=lo_p, upper_p=hi_p,
     )

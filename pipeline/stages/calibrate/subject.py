@@ -9,7 +9,7 @@ cluster's static position, i.e. the centre's offset from the cluster.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -20,7 +20,8 @@ from pipeline.core.markers.models import MarkerModel
 from pipeline.core.markers.shoulder import markers_for_chain
 from pipeline.core.markers.subject import SubjectMarkers
 from pipeline.core.vocabulary.types import FloatArray
-from pipeline.stages.calibrate.calibration import calibrate_subject
+from pipeline.stages.calibrate.calibration import calibrate_subject, verdict
+from pipeline.stages.calibrate.diagnosis import CalibrationDiagnosis, diagnose
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,9 @@ class SubjectCalibration:
         The chain's base translation at those frames (a moving shoulder; zero if fixed).
     model : MarkerModel or None
         The subject's marker model (cluster sets differ per subject).
+    diagnosis : CalibrationDiagnosis
+        Residuals by trial and marker, bounds hit and suspect label swaps
+        (:mod:`pipeline.stages.calibrate.diagnosis`), rejected subjects' too.
     """
 
     subject: int
@@ -80,6 +84,7 @@ class SubjectCalibration:
     q_rad: FloatArray | None = None
     model: MarkerModel | None = None
     base_offset_mm: FloatArray | None = None
+    diagnosis: CalibrationDiagnosis = field(default_factory=CalibrationDiagnosis)
 
 
 def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, settings: CalibrateConfig,
@@ -99,13 +104,13 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
             result = calibrate_subject(markers, model, p0, np.asarray(settings.deviations(), dtype=float),
                                        lower, upper, settings, seed=seed * 1000 + subject)
     except (ValueError, np.linalg.LinAlgError) as exc:
-        return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}")
-    if not result.converged:
-        return SubjectCalibration(
-            subject, data.n_trials, None,
-            f"calibration did not converge: residual RMS {result.residual_rms_mm:.2f} mm "
-            f"(limit calibrate.max_residual_mm={settings.max_residual_mm}); {result.status}",
-        )
+        return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}",
+                                  diagnosis=diagnose(subject, None, model, data, settings, lower, upper))
+    diagnosis = diagnose(subject, result, model, data, settings, lower, upper)
+    broken = verdict(result, settings)
+    if broken:
+        return SubjectCalibration(subject, data.n_trials, None, "calibration rejected: " + "; ".join(broken),
+                                  diagnosis=diagnosis)
     row = CalibrationRow(
         subject=subject, params=result.params, residual_rms_mm=result.residual_rms_mm, n_frames_used=len(result.frames),
         n_residuals=result.n_residuals, n_outliers=result.n_outliers, nfev=result.nfev,
@@ -113,4 +118,4 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
     )
     base_offset_mm = None if data.base_motion is None else data.base_motion.offset_mm[result.frames]
     return SubjectCalibration(subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
-                              q_rad=result.q_rad, model=model, base_offset_mm=base_offset_mm)
+                              q_rad=result.q_rad, model=model, base_offset_mm=base_offset_mm, diagnosis=diagnosis)
