@@ -65,3 +65,23 @@ def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], sli
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(xyz[:, i], type=schema.field(c).type)
     pq.write_table(pa.table(columns, schema=schema), path)
+
+
+def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str, str]]) -> None:
+    """Rewrite ``markers.parquet`` with the samples of each pair of labels exchanged in trial ``key`` (a label swap)."""
+    path = raw_dir / MARKERS_FILE
+    table = pq.read_table(path)
+    xyz = np.stack([table[c].to_numpy(zero_copy_only=False).copy() for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+    s, t, r = (table[c].to_numpy() for c in ("subject", "task", "rep"))
+    frame = table["frame"].to_numpy()
+    marker = np.asarray(pc.cast(table["marker"], pa.string()).to_numpy(zero_copy_only=False))
+    trial = (s == key[0]) & (t == key[1]) & (r == key[2])
+    swapped = xyz.copy()
+    for a, b in pairs:
+        rows_a, rows_b = np.flatnonzero(trial & (marker == a)), np.flatnonzero(trial & (marker == b))
+        rows_a, rows_b = rows_a[np.argsort(frame[rows_a])], rows_b[np.argsort(frame[rows_b])]
+        swapped[rows_a], swapped[rows_b] = xyz[rows_b], xyz[rows_a]
+    columns = {name: table[name] for name in table.schema.names}
+    for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
+        columns[c] = pa.array(swapped[:, i], type=table.schema.field(c).type)
+    pq.write_table(pa.table(columns, schema=table.schema), path)

@@ -36,6 +36,7 @@ fits the permutation that moves the fewest markers is reported.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,17 +77,22 @@ class SuspectSwap:
 
 
 def pair_distances(markers_mm: FloatArray) -> FloatArray:
-    """Mutual distances of each frame's markers, shape (n, m, m), NaN where a marker is missing."""
-    diff = markers_mm[:, :, None, :] - markers_mm[:, None, :, :]
-    out: FloatArray = np.sqrt(np.sum(diff**2, axis=-1))
+    """Distance of every marker pair ``i < j`` in each frame, shape (n, m (m - 1) / 2), NaN where one is missing.
+
+    Pairs in :func:`numpy.triu_indices` order (offset 1).
+    """
+    i, j = np.triu_indices(markers_mm.shape[1], 1)
+    diff = markers_mm[:, i] - markers_mm[:, j]
+    out: FloatArray = np.sqrt(np.einsum("npk,npk->np", diff, diff))
     return out
 
 
 def frame_misfit_mm(distances_mm: FloatArray, layout_distances_mm: FloatArray) -> FloatArray:
-    """Per-frame largest difference of a visible pair's distance from the layout's, shape (n,), NaN without a pair."""
-    m = layout_distances_mm.shape[0]
-    upper = np.triu(np.ones((m, m), dtype=bool), 1)
-    err = np.abs(distances_mm - layout_distances_mm)[:, upper]  # (n, pairs)
+    """Per-frame largest difference of a visible pair's distance from the layout's, shape (n,), NaN without a pair.
+
+    ``distances_mm`` (n, pairs) and ``layout_distances_mm`` (pairs,) as :func:`pair_distances` gives them.
+    """
+    err = np.abs(distances_mm - layout_distances_mm)
     seen = np.isfinite(err)
     out: FloatArray = np.where(seen.any(axis=1), np.where(seen, err, 0.0).max(axis=1), np.nan)
     return out
@@ -121,30 +127,36 @@ def find_swap(markers_mm: FloatArray, layout_mm: FloatArray, tolerance_mm: float
     SuspectSwap or None
         None if every frame agrees with the layout (or none shows two markers).
     """
-    layout_d = pair_distances(np.asarray(layout_mm, dtype=float)[None])[0]  # (m, m)
-    d = pair_distances(np.asarray(markers_mm, dtype=float))  # (n, m, m)
+    layout = np.asarray(layout_mm, dtype=float)
+    m = len(layout)
+    layout_d = pair_distances(layout[None])[0]  # (pairs,)
+    d = pair_distances(np.asarray(markers_mm, dtype=float))  # (n, pairs)
     misfit = frame_misfit_mm(d, layout_d)
     seen_frames = np.isfinite(misfit)
     bad = seen_frames & (misfit > tolerance_mm)
     if not bad.any():
         return None
-    m = layout_d.shape[0]
-    db = d[bad]  # (k, m, m)
+    db = d[bad]  # (k, pairs)
     seen = np.isfinite(db)
-    count = seen.sum(axis=0).astype(float)  # (m, m) per-pair sums over the frames
+    count = seen.sum(axis=0).astype(float)  # per-pair sums over the frames
     s1 = np.where(seen, db, 0.0).sum(axis=0)
     s2 = np.where(seen, db**2, 0.0).sum(axis=0)
+    i, j = np.triu_indices(m, 1)
     # The markers that disagree most are the ones to permute.
     with np.errstate(invalid="ignore", divide="ignore"):
-        pair_err = np.sqrt((s2 - 2 * layout_d * s1 + count * layout_d**2) / count)
-    per_marker = np.nanmean(np.where(np.eye(m, dtype=bool), np.nan, pair_err), axis=1)
-    movable = np.sort(np.argsort(-np.nan_to_num(per_marker, nan=-1.0), kind="stable")[:MAX_PERMUTED])
+        pair_err = np.sqrt(np.maximum(s2 - 2 * layout_d * s1 + count * layout_d**2, 0.0) / count)
+    per_marker = np.full((m, m), np.nan)
+    per_marker[i, j] = per_marker[j, i] = pair_err
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker never seen: NaN, permuted last
+        worst = np.nanmean(per_marker, axis=1)
+    movable = np.sort(np.argsort(-np.nan_to_num(worst, nan=-1.0), kind="stable")[:MAX_PERMUTED])
     perms = _permutations(m, movable)  # (P, m)
-    lp = layout_d[perms[:, :, None], perms[:, None, :]]  # (P, m, m): layout distance of labels i, j under p
-    upper = np.triu(np.ones((m, m), dtype=bool), 1)
-    cost = np.sum(np.where(upper, s2 - 2 * lp * s1 + count * lp**2, 0.0), axis=(1, 2))
-    n_pairs = float(count[upper].sum())
-    rms = np.sqrt(np.maximum(cost, 0.0) / n_pairs)
+    full = np.zeros((m, m))
+    full[i, j] = full[j, i] = layout_d
+    lp = full[perms[:, i], perms[:, j]]  # (P, pairs): layout distance of labels i, j under p
+    cost = np.sum(s2 - 2 * lp * s1 + count * lp**2, axis=1)
+    rms = np.sqrt(np.maximum(cost, 0.0) / float(count.sum()))
     moved = np.sum(perms != np.arange(m), axis=1)
     # The best fit; of fits equal within a hundredth of the tolerance, the one that moves the fewest markers.
     close = rms <= rms.min() + 0.01 * tolerance_mm

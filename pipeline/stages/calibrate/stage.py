@@ -106,6 +106,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     write_diagnoses(residuals, swaps, ctx.out_dir)
     _log_worst(residuals, swaps)
     if not calibrated:
+        # Of a failed stage only the rejections are kept (in the run folder); their details hold the diagnoses.
         raise StageFailed(f"calibrate: no subject of {ctx.raw_dir} could be calibrated; see {rejected_file(PRODUCER)} "
                           "in the run folder")
     table = write_calibration([o.row for o in calibrated], ctx.out_dir)

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import logging
+import re
+
 import numpy as np
+import pyarrow.compute as pc
 import pytest
 from numpy.testing import assert_array_equal
 
-from pipeline.core.artifacts.calibration import CALIBRATION_FILE
+from pipeline.core.artifacts.calibration import CALIBRATION_FILE, RESIDUALS_SCHEMA, read_diagnoses
 from pipeline.core.artifacts.raw import read_truth_subjects
 from pipeline.core.artifacts.rejections import rejected_file
 from pipeline.core.io.files import read_table
 from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.rrlog import recording_entities
 from pipeline.core.vocabulary.errors import StageFailed
-from testkit.identify_helpers import copy_raw, damage, overrides_with
+from testkit.identify_helpers import copy_raw, damage, overrides_with, swap_labels
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_stage
 
 REJECTED_FILE = rejected_file("calibrate")
@@ -41,6 +45,35 @@ def test_one_row_per_subject_close_to_the_truth(calibrated, tiny_dataset) -> Non
     assert np.all(np.abs(est[:, :2] - true[:, :2]) < 2.0)  # bone lengths
     assert np.all(np.linalg.norm(est[:, 2:5] - true[:, 2:5], axis=1) < 5.0)  # shoulder offset
     assert read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).num_rows == 0
+
+
+def test_residuals_by_trial_and_marker_cover_the_calibration_frames(calibrated) -> None:
+    ctx, _ = calibrated
+    residuals, swaps = read_diagnoses(ctx.stage_dir("calibrate"))
+    table = read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)
+    assert set(residuals.column_names) == set(RESIDUALS_SCHEMA.names)
+    for subject, n_samples in zip(table["subject"].to_pylist(), table["n_residuals"].to_pylist(), strict=True):
+        mine = residuals.filter(pc.equal(residuals["subject"], subject))
+        assert sum(mine["n_samples"].to_pylist()) == n_samples  # every sample of the fit, once
+        assert set(mine["marker"].to_pylist()) == set(RigidSupportMarkerModel().marker_names)
+        assert all(mine["calibrated"].to_pylist())
+    assert swaps.num_rows == 0  # clean synthetic data: no cluster disagrees with its layout
+
+
+def test_a_label_swap_in_one_trial_is_found_and_named(tiny_dataset, tmp_path, caplog) -> None:
+    raw = copy_raw(tiny_dataset.raw_dir, tmp_path)
+    swap_labels(raw, (1, 6, 1), [("upper_arm_1", "upper_arm_6")])
+    overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw",
+                               processed=tmp_path / "processed") + ["rerun=off"]
+    with caplog.at_level(logging.WARNING, logger="pipeline.stages.calibrate.stage"):
+        _, ctx = run_stage("calibrate", overrides, tmp_path / "run")
+    _, swaps = read_diagnoses(ctx.stage_dir("calibrate"))
+    [row] = swaps.to_pylist()
+    assert (row["subject"], row["task"], row["rep"], row["cluster"]) == (1, 6, 1, "upper_arm")
+    assert row["permutation"] == "upper_arm_1<->upper_arm_6"
+    assert row["n_frames"] == row["n_frames_total"] and row["before_mm"] > 10.0 and row["after_mm"] < 1.0
+    assert any("suspect label swap s01/t06/r1 upper_arm: labels upper_arm_1<->upper_arm_6" in m
+               for m in caplog.messages), caplog.messages
 
 
 def test_recording_shows_measured_and_predicted_markers(calibrated) -> None:
@@ -82,7 +115,11 @@ def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
     # Nothing is cached for a failed stage; what it rejected is kept in the run's folder.
     rejected = read_table(tmp_path / "run" / REJECTED_FILE).to_pylist()
     assert [r["key"] for r in rejected] == ["s01", "s02"]
-    assert all("did not converge" in r["reason"] for r in rejected)
+    for r in rejected:  # the optimiser converged: the residual is what is above the limit, and by how much
+        assert re.fullmatch(r"calibration rejected: residual RMS \d+\.\d\d mm above the limit 0\.01 mm "
+                            r"\(calibrate\.max_residual_mm\)", r["reason"]), r["reason"]
+        # The diagnoses: where the residual is highest, trial by trial and marker by marker.
+        assert re.match(rf"worst trials {r['key']}/t\d\d/r\d \d+\.\d mm, .*; worst markers ", r["detail"]), r["detail"]
     assert not list((tmp_path / "processed" / "tiny").rglob(CALIBRATION_FILE))
 
 
