@@ -18,7 +18,8 @@ from pipeline.core.markers.models import PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.rrlog import recording_entities
 from pipeline.core.vocabulary.errors import StageFailed
 from testkit.identify_helpers import copy_raw, damage, overrides_with, swap_labels
-from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, run_stage
+from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides, run_stage
+from testkit.protocols import ISB_UPPER_LIMB, write_protocol_folder
 
 REJECTED_FILE = rejected_file("calibrate")
 
@@ -131,9 +132,36 @@ def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
         ("calibrate.deviation_angle_rad=0", "calibrate.deviation_angle_rad"),
         ("chest.smooth_frames=4", "chest.smooth_frames"),
         ("calibrate.initial_params=[1,2,3]", "calibrate.initial_params"),
+        ("calibrate.max_outlier_fraction=1.5", "calibrate.max_outlier_fraction"),
+        ("calibrate.swap_tolerance_mm=0", "calibrate.swap_tolerance_mm"),
     ],
 )
 def test_bad_options_fail_at_start_up(override: str, message: str) -> None:
 
     with pytest.raises(STARTUP_ERRORS, match=message):
         check_start_up("calibrate", [override])
+
+
+def test_four_labels_swapped_in_a_recorded_trial_are_found(tmp_path) -> None:
+    """ISB recordings (C3D, a skin cluster measured in the static trial) with the upper-arm cluster relabelled in
+    one of the subject's two trials: the swapped markers are outliers in half the calibration frames, so the
+    subject is rejected for its outlier share, and the rejection names the trial, the markers and the swap."""
+    swap = {"RUA1": "RUA3", "RUA3": "RUA1", "RUA2": "RUA4", "RUA4": "RUA2"}
+    lab = tmp_path / "lab"
+    write_protocol_folder(lab, ISB_UPPER_LIMB, prefix="S", tasks={"reach": 9, "drink": 12}, n_frames=200,
+                          relabel={(1, "drink", 1): swap})
+    overrides = data_overrides(tmp_path, name="lab") + [
+        "dataset.source=recorded", "dataset.markerset=isb_upper_limb", f"dataset.recorded_dir={lab}",
+        "dataset.subjects=[1]", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off",
+    ]
+    run_stage("synth", overrides, tmp_path / "run-synth")
+    with pytest.raises(StageFailed, match="no subject"):
+        run_stage("calibrate", overrides, tmp_path / "run-calibrate")
+    [row] = read_table(tmp_path / "run-calibrate" / REJECTED_FILE).to_pylist()
+    assert re.fullmatch(r"calibration rejected: outliers (\d+\.\d) % > 10 % \(calibrate\.max_outlier_fraction\): "
+                        r"\d+ of 100 marker samples further than calibrate\.outlier_mm=15 mm from the fit",
+                        row["reason"]), row["reason"]
+    assert row["detail"].startswith("worst trials s01/t12/r1 ")
+    assert re.search(r"suspect label swap s01/t12/r1 upper_arm: labels RUA1<->RUA3, RUA2<->RUA4 \(cluster distances "
+                     r"off the static layout by \d+\.\d mm RMS, 0\.\d mm relabelled, in 200 of 200 frames\)",
+                     row["detail"]), row["detail"]
