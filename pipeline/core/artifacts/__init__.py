@@ -10,7 +10,7 @@ other.
 module         written by        artifact
 ============== ================= ===========================================
 ``raw``        synth             markers, static trials, manifest, truth
-``calibration`` calibrate        the 14 parameters per subject (eq. 1-2)
+``calibration`` calibrate        the 14 parameters per subject (eq. 1-2), diagnoses
 ``joints``     identify          joint angles per frame, per-trial quality
 ``normalized`` normalize         curves on the normalised-time grid (eq. 4)
 ``fpca``       fpca              basis ``S_0..S_smax`` and scores (eq. 5-8)
