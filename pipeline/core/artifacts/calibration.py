@@ -6,7 +6,7 @@ calibrated subject: ``subject``, the 14 parameters
 ``residual_rms_mm`` (inlier RMS marker distance of the fit), ``n_frames_used``
 (N_p actually used), ``n_residuals`` (marker samples), ``n_outliers`` (samples
 beyond ``calibrate.outlier_mm``, left out of the RMS), ``nfev``, ``at_bounds``
-(parameters that ended on a D_p bound, comma-separated) and ``status`` (the
+(parameters that ended on a D_p bound, within 0.1 % of its width; comma-separated) and ``status`` (the
 optimiser's message); its manifest beside it.
 
 Beside it, the calibration's diagnoses (each with its manifest; read by

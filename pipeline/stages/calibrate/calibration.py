@@ -49,8 +49,8 @@ from threadpoolctl import threadpool_limits
 
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.core.arm.geometry import N_JOINTS
-from pipeline.core.markers.chain import MarkerChain, full_support_frames, pose_from_supports
-from pipeline.core.markers.models import MarkerModel
+from pipeline.core.markers.chain import MarkerChain, full_support_frames, pose_from_supports, support_counts
+from pipeline.core.markers.models import SUPPORTS, MarkerModel
 from pipeline.core.vocabulary.types import FloatArray
 
 #: A parameter this close to its D_p bound, as a share of the bound's width, is at the bound.
@@ -81,7 +81,7 @@ class CalibrationResult:
     status : str
         The optimiser's message (and the restart count).
     at_bounds : tuple of str
-        Parameters that ended on a ``D_p`` bound (a sign the bound is too tight).
+        Parameters within :data:`BOUND_TOLERANCE` of a ``D_p`` bound (a sign the bound is too tight).
     nfev : int
     optimiser_converged : bool
         The optimiser stopped on one of its tolerances (not on ``max_nfev``).
@@ -234,7 +234,11 @@ def calibrate_subject(
     chain0 = MarkerChain.from_model(model, p0)
     frames = choose_frames(markers_mm, n_frames, chain=chain0)
     if len(frames) == 0:
-        raise ValueError("no frame shows at least three markers of every support")
+        sizes = np.bincount(chain0.segment, minlength=len(SUPPORTS))
+        seen = np.sum(support_counts(markers_mm, chain0) >= np.minimum(3, sizes), axis=0)
+        counts = ", ".join(f"{s} {int(c)}" for s, c in zip(SUPPORTS, seen, strict=True))
+        raise ValueError(f"no frame shows at least three markers of every support (frames that show a support's: "
+                         f"{counts}, of {len(markers_mm)})")
     y = markers_mm[frames]  # (N, m, 3)
     visible = np.all(np.isfinite(y), axis=-1)  # (N, m)
     rows = np.repeat(visible[..., None], 3, axis=-1).reshape(-1)  # residual rows kept

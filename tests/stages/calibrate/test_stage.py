@@ -105,7 +105,10 @@ def test_a_subject_that_cannot_be_calibrated_is_rejected_and_the_rest_processed(
     assert read_table(ctx.stage_dir("calibrate") / CALIBRATION_FILE)["subject"].to_pylist() == [1]
     rejected = read_table(ctx.stage_dir("calibrate") / REJECTED_FILE).to_pylist()
     assert [(r["key"], r["stage"]) for r in rejected] == [("s02", "calibrate")]
-    assert "every support" in rejected[0]["reason"]
+    # The rule and the measured value: how many frames show each support (subject 2's hand: none).
+    n = re.fullmatch(r"calibration failed: no frame shows at least three markers of every support \(frames that "
+                     r"show a support's: upper_arm (\d+), forearm (\d+), hand 0, of (\d+)\)", rejected[0]["reason"])
+    assert n is not None and len(set(n.groups())) == 1, rejected[0]["reason"]
 
 
 def test_nothing_calibrated_fails_the_stage(tiny_dataset, tmp_path) -> None:
