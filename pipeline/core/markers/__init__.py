@@ -9,7 +9,8 @@ trial), :mod:`~pipeline.core.markers.chest` (arm markers in the chest-plate
 frame), :mod:`~pipeline.core.markers.shoulder` (the moving shoulder),
 :mod:`~pipeline.core.markers.functional_joints` (joint centres from motion),
 :mod:`~pipeline.core.markers.chain` (a marker model as the compiled kernel sees
-it) and :mod:`~pipeline.core.markers.subject` (one subject's stacked trials).
+it), :mod:`~pipeline.core.markers.subject` (one subject's stacked trials) and
+:mod:`~pipeline.core.markers.swaps` (suspect label swaps from a cluster's distances).
 May import ``pipeline.core.vocabulary``, ``pipeline.config`` and
 ``pipeline.core.arm``; math, no I/O beyond parsing a marker-set YAML file.
 """

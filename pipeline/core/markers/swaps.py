@@ -16,8 +16,8 @@ the marker that the layout calls ``p[i]``) the misfit is
 over the pairs visible in frame ``k`` (``d`` measured, ``L`` the layout's
 distances). Expanding the square, ``e(p)`` needs only per-pair sums over the
 frames (count, sum and sum of squares of ``d``), so every permutation of a
-cluster is scored at once from three ``(m, m)`` arrays whatever the trial's
-length: brute force over up to :data:`MAX_PERMUTED` markers (720
+cluster is scored at once from three arrays of one entry per pair, whatever
+the trial's length: brute force over up to :data:`MAX_PERMUTED` markers (720
 permutations of six) is cheap. A larger cluster permutes its
 :data:`MAX_PERMUTED` markers that disagree most.
 
@@ -27,10 +27,10 @@ relabelled after an occlusion) is found as well as one throughout it. A
 permutation fits when its misfit ``e`` over those frames is within the
 tolerance and at most :data:`FIT_RATIO` of the recorded labels' (a skin
 cluster that deforms, or a ghost, disagrees too, but no relabelling
-explains it). A permutation that maps
-the layout's distances onto themselves (a symmetric layout) cannot be told
-from the identity: such a swap does not show in the distances, and of equal
-fits the permutation that moves the fewest markers is reported.
+explains it). A permutation that maps the layout's distances onto
+themselves (a symmetric layout) cannot be told from the identity: such a
+swap does not show in the distances, and of equal fits the permutation
+that moves the fewest markers is reported.
 """
 
 from __future__ import annotations
