@@ -48,7 +48,7 @@ MISSING = [[1, 101, 2], [2, 102, 1]]  # as the import reports them (subject, tas
 
 
 def _lab_folder(root: Path) -> tuple[Path, Path]:
-    """The lab's recordings (tiny C3D files in the Phase Space layout, arm markers at random) and its marker-set file."""
+    """The lab's recordings (tiny Phase Space C3D files, arm markers at random) and its marker-set file."""
     doc = yaml.safe_load((MARKERSET_DIR / "phase_space.yaml").read_text())
     doc.update(name="lab", tasks=LAB_TASKS)
     markerset = root / "lab.yaml"
@@ -64,7 +64,8 @@ def _lab_folder(root: Path) -> tuple[Path, Path]:
                     path.parent.mkdir(parents=True, exist_ok=True)
                     markers = rng.uniform(-300.0, 300.0, (5, len(names), 3))
                     # The chest plate upright: the import checks the lab's up axis on it.
-                    markers[:, -len(CHEST_LAYOUT_MM):] = CHEST_LAYOUT_MM + rng.normal(0.0, 0.5, (5, len(CHEST_LAYOUT_MM), 3))
+                    chest = CHEST_LAYOUT_MM + rng.normal(0.0, 0.5, (5, len(CHEST_LAYOUT_MM), 3))
+                    markers[:, -len(CHEST_LAYOUT_MM):] = chest
                     write_c3d(path, 100.0, names, markers)
     return folder, markerset
 
