@@ -23,12 +23,31 @@ BasisChoice.__doc__ = """Which training trials a learned method (fPC bases and p
 ``global`` (every task, one model: the paper's single basis) or ``both`` side by side."""
 
 
-#: The methods' stable names, in the order the report lists them.
-METHODS = ("fpca_closed_form", "fpca_map", "min_jerk", "linear", "promp")
 #: ``method`` of the human segment's own rows and motions.
 HUMAN = "human"
+
+
+class MethodKind(StrEnum):
+    """What a method of the evaluation is (:data:`METHOD_KINDS`)."""
+
+    baseline = "baseline"  # a planner that learns nothing (per-joint interpolation)
+    learned = "learned"  # a planner that learns from the training subjects: one variant per training grouping
+    reference = "reference"  # a human floor, not a planner: human segments made to meet the scored start and goal
+
+
+#: Every method's kind, in the order the report lists them. A new method is one entry here and one
+#: producer in :data:`pipeline.stages.evaluate.protocol.PRODUCERS`.
+METHOD_KINDS: dict[str, MethodKind] = {
+    "fpca_closed_form": MethodKind.learned, "fpca_map": MethodKind.learned, "min_jerk": MethodKind.baseline,
+    "linear": MethodKind.baseline, "promp": MethodKind.learned, "dmp": MethodKind.learned,
+    "human_repeat": MethodKind.reference, "human_others": MethodKind.reference,
+}
+#: The methods' stable names, in the order the report lists them.
+METHODS = tuple(METHOD_KINDS)
 #: Methods that learn from the training subjects (each has a per_task and a global variant).
-LEARNED = ("fpca_closed_form", "fpca_map", "promp")
+LEARNED = tuple(m for m, k in METHOD_KINDS.items() if k == MethodKind.learned)
+#: Human floors: scored like the methods, but not planners (their rows say ``reference``).
+REFERENCES = tuple(m for m, k in METHOD_KINDS.items() if k == MethodKind.reference)
 
 
 @dataclass
@@ -80,6 +99,31 @@ class PrompConfig:
 
 
 @dataclass
+class DmpConfig:
+    """The DMP baseline (:class:`pipeline.stages.evaluate.methods.DMPMethod`)."""
+
+    n_weights_per_dim: int = 10  # radial basis functions of the forcing term per joint
+    alpha_y: float = 25.0  # spring-damper gain of the transformation system (beta_y = alpha_y / 4: critically damped)
+    smooth_scaling: bool = False  # Pastor et al. 2009's goal-change term (movement_primitives' smooth_scaling)
+    regularization: float = 0.0  # ridge coefficient of the forcing term's regression
+
+    def __post_init__(self) -> None:
+        require(self.n_weights_per_dim >= 2, "evaluate.dmp.n_weights_per_dim", self.n_weights_per_dim, "must be >= 2")
+        require(self.alpha_y > 0, "evaluate.dmp.alpha_y", self.alpha_y, "must be > 0")
+        require(self.regularization >= 0, "evaluate.dmp.regularization", self.regularization, "must be >= 0")
+
+
+@dataclass
+class SelectionRecord:
+    """How one setting was chosen (written by ``tools/select_evaluate.py``, repeated in the report)."""
+
+    setting: str = ""  # the key(s), e.g. evaluate.n_components
+    candidates: str = ""  # the values tried, each with its figure: "2 (4.10), 3 (3.95)"
+    chosen: str = ""  # the value frozen in the config
+    criterion: str = ""  # what was minimised, on which data
+
+
+@dataclass
 class EvaluateConfig:
     """How planned motions are compared with held-out human motion.
 
@@ -93,15 +137,21 @@ class EvaluateConfig:
     folds: int = 5
     segment: SegmentMode = SegmentMode.first_stop  # first_stop: onset to the first stop | whole: the whole trial
     segments: SegmentConfig = field(default_factory=SegmentConfig)
-    # any of fpca_closed_form, fpca_map, min_jerk, linear, promp
+    # any of fpca_closed_form, fpca_map, min_jerk, linear, promp, dmp (planners), human_repeat, human_others (floors)
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     basis: BasisChoice = BasisChoice["both"]  # per_task (the primary variant) | global (the paper's) | both
     n_components: int = 4  # s_max of the per-fold bases (a group of n training segments gets at most n - 1)
+    # fpca_map's prior: null = the Ledoit-Wolf estimate of the correlation's shrinkage, or a fixed value in [0, 1]
+    shrinkage: float | None = None
     min_group_trials: int = 10  # a task with fewer training segments learns from its task class (then from all tasks)
     n_samples: int = 100  # points of the normalised-time grid the training segments are resampled to
     promp: PrompConfig = field(default_factory=PrompConfig)
+    dmp: DmpConfig = field(default_factory=DmpConfig)
     figure_trials: int = 4  # trials drawn in the figure of human against methods
     max_trajectory_trials: int = 0  # trials whose sampled motions go to trajectories.parquet (0: every trial)
+    # how the settings above were chosen (a dataset's config records it; the report repeats it)
+    selection: list[SelectionRecord] = field(default_factory=list)
+    selection_note: str = ""  # one paragraph above that table: the data and command of the selection
 
     def __post_init__(self) -> None:
         require(self.folds == 0 or self.folds >= 2, "evaluate.folds", self.folds,
@@ -112,6 +162,8 @@ class EvaluateConfig:
         require(len(self.methods) > 0 and len(set(self.methods)) == len(self.methods), "evaluate.methods",
                 list(self.methods), "must list each method once, at least one")
         require(self.n_components >= 1, "evaluate.n_components", self.n_components, "must be >= 1")
+        require(self.shrinkage is None or 0.0 <= self.shrinkage <= 1.0, "evaluate.shrinkage", self.shrinkage,
+                "must be null (Ledoit-Wolf) or lie in [0, 1]")
         require(self.min_group_trials >= 2, "evaluate.min_group_trials", self.min_group_trials, "must be >= 2")
         require(self.n_samples >= 10, "evaluate.n_samples", self.n_samples, "must be >= 10")
         require(self.figure_trials >= 0, "evaluate.figure_trials", self.figure_trials, "must be >= 0")

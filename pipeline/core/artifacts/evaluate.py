@@ -5,7 +5,9 @@ On disk, in ``<run dir>/evaluate/``, each with its ``.manifest.json``:
 * ``results.parquet``: one row per held-out trial, method and training
   grouping (:data:`RESULTS_SCHEMA`), including a ``human`` row per trial
   (method :data:`pipeline.config.evaluate.HUMAN`) that holds the human
-  segment's own smoothness figures (its distances are 0);
+  segment's own smoothness figures (its distances are 0), and the human
+  floors' rows (``reference`` true: human segments made to meet the scored
+  start and goal, references rather than planners);
 * ``trajectories.parquet``: the sampled motions, ``method`` ``human`` for the
   human segment, at the segment's own sample times (:data:`TRAJECTORIES_SCHEMA`).
 
@@ -31,7 +33,7 @@ from pipeline.core.vocabulary.types import FloatArray
 EVALUATE_FOLDER = "evaluate"
 RESULTS_FILE = "results.parquet"
 TRAJECTORIES_FILE = "trajectories.parquet"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the reference column
 PRODUCER = "evaluate"
 
 #: Per-joint RMSE columns.
@@ -39,7 +41,8 @@ JOINT_RMSE_COLUMNS = tuple(f"joint_rmse_{q}_deg" for q in JOINT_COLUMNS)
 
 RESULTS_SCHEMA = pa.schema(
     [
-        pa.field("method", pa.string()),  # fpca_closed_form | fpca_map | min_jerk | linear | promp | human
+        # fpca_closed_form | fpca_map | min_jerk | linear | promp | dmp | human_repeat | human_others | human
+        pa.field("method", pa.string()),
         pa.field("basis", pa.string()),  # per_task | global for a learned method; "" otherwise
         pa.field("subject", pa.int32()),
         pa.field("task", pa.int32()),
@@ -66,7 +69,8 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("log_dimensionless_jerk", pa.float64()),
         pa.field("sparc", pa.float64()),
         pa.field("speed_peaks", pa.int32()),  # peaks of the joint-speed norm
-        pa.field("closest", pa.bool_()),  # the method (and grouping) with the lowest joint_rmse_deg of the trial
+        pa.field("reference", pa.bool_()),  # a human floor (human_repeat, human_others): scored, but not a planner
+        pa.field("closest", pa.bool_()),  # the planner (and grouping) with the lowest joint_rmse_deg of the trial
     ]
 )
 

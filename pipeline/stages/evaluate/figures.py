@@ -1,8 +1,13 @@
-"""``evaluate/evaluate_trials.png``: human against the methods for a few held-out trials.
+"""The evaluation's figures, beside ``report.md``.
 
-One row per trial (spread over the tasks): the joint the human moved most
-(angle against time, rad) and the joint-speed norm (rad/s), the human in
-black, each method (per-task grouping, and the baselines) in its colour.
+* ``evaluate_trials.png``: human against the methods for a few held-out
+  trials. One row per trial (spread over the tasks): the joint the human
+  moved most (angle against time, rad) and the joint-speed norm (rad/s), the
+  human in black, each method (per-task grouping, and the baselines) in its
+  colour.
+* ``evaluate_rmse.png``: the distributions over trials of each method's joint
+  RMSE (deg) and hand-path RMSE (mm), box plots (median, quartiles, 1.5 IQR
+  whiskers), the human floors shaded.
 """
 
 from __future__ import annotations
@@ -17,8 +22,9 @@ from pipeline.core.io.files import atomic_path
 from pipeline.core.vocabulary.types import FloatArray
 
 FIGURE_FILE = "evaluate_trials.png"
+DISTRIBUTION_FILE = "evaluate_rmse.png"
 COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "min_jerk": "tab:blue", "linear": "tab:gray",
-          "promp": "tab:green"}
+          "promp": "tab:green", "dmp": "tab:brown", "human_repeat": "black", "human_others": "dimgray"}
 
 
 def shown_trials(keys: list[tuple[int, int, int]], n: int) -> list[tuple[int, int, int]]:
@@ -86,6 +92,46 @@ def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: i
     fig.suptitle("Held-out human segments against the generated motions (per-task training)", fontsize=10)
     fig.tight_layout()
     path = Path(folder) / FIGURE_FILE
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    return path
+
+
+def write_distribution_figure(folder: Path, results: pd.DataFrame) -> Path | None:
+    """Draw ``evaluate_rmse.png`` from the result rows; None if no method scored a trial."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipeline.stages.evaluate.statistics import labels, scored
+
+    ok = scored(results)
+    names = labels(results)
+    if not names:
+        return None
+    panels = [("joint_rmse_deg", "joint RMSE (deg)"), ("hand_rmse_mm", "hand-path RMSE (mm)")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(12, 0.35 * len(names) + 1.8), squeeze=False)
+    for ax, (col, title) in zip(axes[0], panels, strict=True):
+        data = [ok[ok.label == n][col].dropna().to_numpy(float) for n in names]
+        shown = [i for i, d in enumerate(data) if d.size]
+        if not shown:
+            ax.set_visible(False)
+            continue
+        box = ax.boxplot([data[i] for i in shown], vert=False, patch_artist=True, widths=0.6,
+                         flierprops={"markersize": 2})
+        for patch, i in zip(box["boxes"], shown, strict=True):
+            method = names[i].split(" ")[0]
+            patch.set_facecolor(COLORS.get(method, "tab:purple"))
+            patch.set_alpha(0.3 if method.startswith("human") else 0.6)
+        ax.set_yticks(range(1, len(shown) + 1), [names[i] for i in shown], fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(title)
+        ax.grid(axis="x", alpha=0.3)
+    fig.suptitle("Held-out segments: distribution over trials per method (human floors shaded)", fontsize=10)
+    fig.tight_layout()
+    path = Path(folder) / DISTRIBUTION_FILE
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)

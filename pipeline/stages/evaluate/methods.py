@@ -61,6 +61,23 @@ time.
   covariance ``noise_std_rad^2 I`` (its own noise setting: the endpoints are
   met to about that accuracy, not exactly); the motion is the conditioned
   mean.
+* ``dmp``: a discrete dynamical movement primitive
+  (:class:`movement_primitives.dmp.DMP`, Ijspeert et al. 2013), one
+  transformation system per joint sharing one canonical system, its forcing
+  term imitated (:meth:`DMP.imitate`) from the mean of the training segments on
+  normalised time (imitation is linear in the demonstration, so this is the
+  mean of the per-segment forcing weights), then run open loop from ``q0`` to
+  the goal ``q1`` with the segment's duration as its execution time. A DMP
+  converges to its goal rather than being pinned to it: the goal is met to
+  the spring-damper's residual at ``t = T`` (``alpha_y``: larger is tighter).
+
+**Human floors** (references, not planners): :class:`BlendedTemplate` takes a
+human segment on normalised time, resamples it at the scored segment's
+``u = t / T`` and adds the linear blend
+``(1 - u) (q0 - r(0)) + u (q1 - r(1))`` (:func:`endpoint_corrected`), so it
+starts and ends exactly at the scored start and goal. ``human_repeat`` is
+one template per other repetition of the same person and task,
+``human_others`` the mean of the training people's segments of the task.
 
 The basis itself is not interpolated here: ``fpca_map`` takes a callable
 that evaluates ``S_0..S_smax`` on basis time (the evaluation passes
@@ -76,14 +93,15 @@ from typing import Protocol
 
 import numpy as np
 import scipy.linalg
+from movement_primitives.dmp import DMP
 from movement_primitives.promp import ProMP
-from sklearn.covariance import LedoitWolf
+from sklearn.covariance import LedoitWolf, ShrunkCovariance
 
 from pipeline.core.arm.geometry import N_JOINTS
 from pipeline.core.vocabulary.types import FloatArray
 
 #: The methods' stable names.
-METHOD_NAMES = ("min_jerk", "linear", "fpca_map", "promp")
+METHOD_NAMES = ("min_jerk", "linear", "fpca_map", "promp", "dmp")
 
 #: Evaluates the basis on basis time: ``u`` (m,) in [0, 1] -> ``S_0..S_smax`` (7, 1 + s_max, m), rad.
 BasisValues = Callable[[FloatArray], FloatArray]
@@ -207,7 +225,7 @@ def score_vectors(q_bar: FloatArray, alpha: FloatArray, n_components: int | None
     return np.concatenate([q_bar[:, :, None], alpha[:, :, :s]], axis=2).reshape(q_bar.shape[0], -1)
 
 
-def shrunk_covariance(x: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+def shrunk_covariance(x: FloatArray, shrinkage: float | None = None) -> tuple[FloatArray, FloatArray, float]:
     """Mean (d,), Ledoit-Wolf shrunk covariance (d, d) of the correlation, and the shrinkage, of samples ``x`` (n, d).
 
     Each column is standardised by its sample standard deviation, Ledoit-Wolf
@@ -215,19 +233,26 @@ def shrunk_covariance(x: FloatArray) -> tuple[FloatArray, FloatArray, float]:
     towards the identity, and the result is scaled back: the variances are the
     sample variances, the correlations are shrunk. A constant column is left
     unscaled (standard deviation taken as 1): it gets only the shrinkage
-    target's share of variance.
+    target's share of variance. ``shrinkage`` in [0, 1] fixes the coefficient
+    instead of estimating it (:class:`sklearn.covariance.ShrunkCovariance`,
+    the same target).
     """
     x = np.asarray(x, dtype=float)
     mean = x.mean(axis=0)
     sd = x.std(axis=0)
     sd = np.where(sd > 0, sd, 1.0)
-    lw = LedoitWolf(assume_centered=False).fit((x - mean) / sd)
-    cov = np.asarray(lw.covariance_, dtype=float) * np.outer(sd, sd)
-    return mean, cov, float(lw.shrinkage_)
+    if shrinkage is None:
+        lw = LedoitWolf(assume_centered=False).fit((x - mean) / sd)
+        corr, coef = np.asarray(lw.covariance_, dtype=float), float(lw.shrinkage_)
+    else:
+        fixed = ShrunkCovariance(shrinkage=float(shrinkage), assume_centered=False).fit((x - mean) / sd)
+        corr, coef = np.asarray(fixed.covariance_, dtype=float), float(shrinkage)
+    return mean, corr * np.outer(sd, sd), coef
 
 
 def fit_score_prior(
-    q_bar: FloatArray, alpha: FloatArray, n_components: int | None = None, *, min_eig_rel: float = 1e-10
+    q_bar: FloatArray, alpha: FloatArray, n_components: int | None = None, *, min_eig_rel: float = 1e-10,
+    shrinkage: float | None = None,
 ) -> ScorePrior:
     """Ledoit-Wolf Gaussian prior over the training scores (module docstring).
 
@@ -244,13 +269,15 @@ def fit_score_prior(
         ``ridge = min_eig_rel * max eigenvalue`` on the diagonal (reported in
         :attr:`ScorePrior.ridge`). Shrinkage makes this rare: it happens when
         the shrinkage estimate is 0 and the sample covariance is singular.
+    shrinkage : float, optional
+        A fixed shrinkage coefficient in [0, 1] (:func:`shrunk_covariance`); the Ledoit-Wolf estimate by default.
     """
     z = score_vectors(q_bar, alpha, n_components)
     if z.shape[0] < 2:
         raise ValueError(f"a score prior needs at least two training trials, got {z.shape[0]}")
     if not np.all(np.isfinite(z)):
         raise ValueError("training scores have non-finite values")
-    mean, cov, shrinkage = shrunk_covariance(z)
+    mean, cov, shrinkage = shrunk_covariance(z, shrinkage)
     eig = np.linalg.eigvalsh(cov)
     ridge = 0.0
     top = max(float(eig[-1]), 1e-300)
@@ -468,9 +495,129 @@ class ProMPMethod:
         return q[:-1]
 
 
+# --------------------------------------------------------------------------- dmp
+
+
+@dataclass
+class DMPMethod:
+    """``dmp``: a discrete DMP per joint imitated from the training mean, run from start to goal (module docstring).
+
+    Parameters
+    ----------
+    mean_curve : array, shape (n_steps, 7)
+        The training segments' mean on ``n_steps`` points of normalised time ``[0, 1]`` (rad).
+    n_weights_per_dim : int
+        Radial basis functions of the forcing term per joint.
+    alpha_y : float
+        Spring-damper gain; ``beta_y = alpha_y / 4`` (critically damped).
+    smooth_scaling : bool
+        The goal-change term of Pastor et al. 2009.
+    regularization : float
+        Ridge coefficient of the forcing term's regression.
+    """
+
+    mean_curve: FloatArray
+    n_weights_per_dim: int = 10
+    alpha_y: float = 25.0
+    smooth_scaling: bool = False
+    regularization: float = 0.0
+    name: str = field(default="dmp", init=False)
+
+    def __post_init__(self) -> None:
+        y = np.asarray(self.mean_curve, dtype=float)
+        if y.ndim != 2 or y.shape[1] != N_JOINTS or y.shape[0] < 3:
+            raise ValueError(f"the DMP's demonstration must have shape (n >= 3, 7), got {y.shape}")
+        if not np.all(np.isfinite(y)):
+            raise ValueError("the DMP's demonstration has non-finite values")
+        if not self.alpha_y > 0:
+            raise ValueError(f"alpha_y must be positive, got {self.alpha_y}")
+        n = y.shape[0]
+        self._n_steps = n
+        self.dmp = DMP(n_dims=N_JOINTS, execution_time=1.0, dt=1.0 / (n - 1), n_weights_per_dim=self.n_weights_per_dim,
+                       smooth_scaling=self.smooth_scaling, alpha_y=self.alpha_y, beta_y=self.alpha_y / 4.0)
+        self.dmp.imitate(np.linspace(0.0, 1.0, n), y, regularization_coefficient=self.regularization)
+
+    @classmethod
+    def from_curves(cls, curves: FloatArray, **kwargs) -> DMPMethod:
+        """Learn from segments on normalised time ``curves`` (n, n_steps, 7) rad (at least one): their mean."""
+        c = np.asarray(curves, dtype=float)
+        if c.ndim != 3 or c.shape[0] < 1:
+            raise ValueError(f"a DMP needs at least one training segment (n, n_steps, 7), got {c.shape}")
+        return cls(c.mean(axis=0), **kwargs)
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """The DMP from ``q0`` to ``q1`` with execution time ``duration_s``, at ``time_s`` (m,) s -> (m, 7) rad.
+
+        It is integrated (the library's RK4) at ``n_steps`` points over ``[0, duration_s]`` and
+        interpolated linearly at ``time_s``.
+        """
+        q0, q1 = _poses(q0, q1)
+        u = _normalised_time(duration_s, time_s)
+        self.dmp.execution_time_ = float(duration_s)  # keeps the forcing weights, rescales the canonical system
+        self.dmp.dt_ = float(duration_s) / (self._n_steps - 1)
+        self.dmp.configure(start_y=q0, goal_y=q1)
+        t, y = self.dmp.open_loop()
+        # open_loop's last step may overshoot T by rounding: at most n_steps + 1 samples, clipped to [0, 1].
+        grid = np.clip(np.asarray(t, dtype=float) / float(duration_s), 0.0, 1.0)
+        return np.stack([np.interp(u, grid, y[:, j]) for j in range(N_JOINTS)], axis=1)
+
+
+# --------------------------------------------------------------------------- human floors
+
+
+def resample_at(time_s: FloatArray, q: FloatArray, u: FloatArray) -> FloatArray:
+    """A segment (n,) s, (n, 7) rad resampled linearly at normalised times ``u`` (m,) in [0, 1] -> (m, 7) rad."""
+    t = np.asarray(time_s, dtype=float)
+    q = np.asarray(q, dtype=float)
+    v = (t - t[0]) / (t[-1] - t[0])
+    return np.stack([np.interp(u, v, q[:, j]) for j in range(q.shape[1])], axis=1)
+
+
+def endpoint_corrected(u: FloatArray, r: FloatArray, r_start: FloatArray, r_goal: FloatArray, q0: FloatArray,
+                       q1: FloatArray) -> FloatArray:
+    """``r(u) + (1 - u) (q0 - r(0)) + u (q1 - r(1))``, shape (m, 7) rad.
+
+    The linear blend that moves a human template onto the start ``q0`` (7,) and goal ``q1`` (7,) rad
+    while keeping its shape. ``r`` (m, 7) rad: the template at normalised times ``u`` (m,) in [0, 1];
+    ``r_start``, ``r_goal`` (7,): the template at ``u = 0`` and ``u = 1``. Where ``u`` is 0 or 1 the
+    result is ``q0`` or ``q1`` to rounding.
+    """
+    u = np.asarray(u, dtype=float)
+    r = np.asarray(r, dtype=float)
+    if u.ndim != 1 or r.shape != (u.size, N_JOINTS):
+        raise ValueError(f"endpoint correction needs u (m,) and r (m, 7), got {u.shape} and {r.shape}")
+    q0, q1 = _poses(q0, q1)
+    r_start, r_goal = _poses(r_start, r_goal)
+    return r + np.outer(1.0 - u, q0 - r_start) + np.outer(u, q1 - r_goal)
+
+
+@dataclass(frozen=True)
+class BlendedTemplate:
+    """A human segment time-normalised onto the scored segment and endpoint-corrected (module docstring).
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        The template's sample times (s), or any increasing grid (normalised time ``[0, 1]`` for a mean).
+    q : array, shape (n, 7)
+        Its joint angles (rad).
+    """
+
+    time_s: FloatArray
+    q: FloatArray
+    name: str = "human_template"
+
+    def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
+        """The template at the scored segment's ``u = time_s / duration_s``, blended onto ``q0``, ``q1`` (m, 7) rad."""
+        u = _normalised_time(duration_s, time_s)
+        q = np.asarray(self.q, dtype=float)
+        return endpoint_corrected(u, resample_at(self.time_s, q, u), q[0], q[-1], q0, q1)
+
+
 def build_method(name: str, **kwargs) -> MotionMethod:
     """The method called ``name``: ``min_jerk`` and ``linear`` take no arguments, ``fpca_map`` those of
-    :class:`FpcaMap`, ``promp`` those of :meth:`ProMPMethod.from_segments`; an unknown name is a :class:`ValueError`."""
+    :class:`FpcaMap`, ``promp`` those of :meth:`ProMPMethod.from_segments`, ``dmp`` those of
+    :meth:`DMPMethod.from_curves`; an unknown name is a :class:`ValueError`."""
     check_method_name(name)
     if name == "min_jerk":
         return MinimumJerk(**kwargs)
@@ -478,4 +625,6 @@ def build_method(name: str, **kwargs) -> MotionMethod:
         return Linear(**kwargs)
     if name == "fpca_map":
         return FpcaMap(**kwargs)
+    if name == "dmp":
+        return DMPMethod.from_curves(**kwargs)
     return ProMPMethod.from_segments(**kwargs)

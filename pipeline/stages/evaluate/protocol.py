@@ -39,13 +39,32 @@ n - 1)`` components for a group of ``n`` segments.
   of the group's ``(qbar, alpha_1..alpha_s)`` of all joints, conditioned on
   both poses;
 * ``min_jerk``, ``linear``: per-joint interpolation, nothing learned;
-* ``promp``: a ProMP learned from the group's segments, conditioned on both poses.
+* ``promp``: a ProMP learned from the group's segments, conditioned on both poses;
+* ``dmp``: a DMP imitated from the group's mean segment, run from the start to the goal over the
+  segment's duration.
+
+**Human floors** (references, not planners: ``reference`` is true in their rows, and they never
+count as ``closest``), each a human segment time-normalised onto the scored one and
+endpoint-corrected by a linear blend (:class:`~pipeline.stages.evaluate.methods.BlendedTemplate`):
+
+* ``human_repeat``: each of the held-out person's *other* repetitions of the same task; the row
+  holds the median of each figure over them (the motion kept is the repetition with the median
+  joint RMSE). A trial whose person has no other repetition of the task gets no row, only a
+  stated reason (:attr:`FoldOutcome.skipped`);
+* ``human_others``: the mean of the training people's segments of the task (its ``per_task``
+  group with at least one segment).
 
 **Metrics** (:mod:`pipeline.stages.evaluate.metrics`) of each motion
 against its human segment, every method sampled at the segment's own sample
 times; a ``human`` row per trial holds the segment's own smoothness
 figures. ``closest`` marks, per trial, the method (and grouping) with the
-lowest joint RMSE.
+lowest joint RMSE among the planners.
+
+**Adding a method.** A method is a name and kind in
+:data:`pipeline.config.evaluate.METHOD_KINDS` and a producer in :data:`PRODUCERS`: a function of
+the fold (:class:`FoldData`: its training groups and models, and the held-out person's own other
+segments through :meth:`FoldData.own_repetitions`), the scored segment and the grouping, which
+returns the motion(s) to score (:class:`Produced`).
 """
 
 from __future__ import annotations
@@ -56,7 +75,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pipeline.config.evaluate import HUMAN, LEARNED, EvaluateConfig
+from pipeline.config.evaluate import HUMAN, LEARNED, METHOD_KINDS, REFERENCES, EvaluateConfig, MethodKind
 from pipeline.config.fpca import FpcaConfig
 from pipeline.config.plan import BasisWindow, TimeWarp
 from pipeline.core.arm.geometry import ArmGeometry
@@ -70,6 +89,8 @@ from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.evaluate.folds import Fold, subject_folds
 from pipeline.stages.evaluate.methods import (
+    BlendedTemplate,
+    DMPMethod,
     FpcaMap,
     Linear,
     MinimumJerk,
@@ -211,14 +232,21 @@ class ModelSettings:
     promp_weight_ridge: float
     promp_covariance: str
     seed: int
+    shrinkage: float | None = None
+    dmp_n_weights: int = 10
+    dmp_alpha_y: float = 25.0
+    dmp_smooth_scaling: bool = False
+    dmp_regularization: float = 0.0
 
     @classmethod
     def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window: BasisWindow | tuple[float, float],
                     time_warp: TimeWarp, seed: int) -> ModelSettings:
         """The settings of ``evaluate.*`` and ``fpca.*``, the plan stage's basis window and time map, and the seed."""
-        p = evaluate.promp
+        p, d = evaluate.promp, evaluate.dmp
         return cls(tuple(evaluate.methods), evaluate.n_components, evaluate.n_samples, fpca, basis_window, time_warp,
-                   p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed))
+                   p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed),
+                   evaluate.shrinkage, d.n_weights_per_dim, float(d.alpha_y), bool(d.smooth_scaling),
+                   float(d.regularization))
 
 
 @dataclass
@@ -303,7 +331,8 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
         else:
             for name in fpc:
                 try:
-                    prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None)
+                    prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None,
+                                            shrinkage=settings.shrinkage)
                     model.methods[name] = FpcaMap(prior=prior, basis_values=values)
                     if prior.regularised and name == "fpca_map":  # the closed form does not depend on its prior
                         model.notes[name] = (f"{group.label}: the shrunk score covariance was singular; "
@@ -319,6 +348,13 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
                 covariance=settings.promp_covariance)
         except (ValueError, np.linalg.LinAlgError) as exc:
             model.failures["promp"] = f"{group.label}: {exc}"
+    if "dmp" in wanted:
+        try:
+            model.methods["dmp"] = DMPMethod.from_curves(
+                features.curves[members], n_weights_per_dim=settings.dmp_n_weights, alpha_y=settings.dmp_alpha_y,
+                smooth_scaling=settings.dmp_smooth_scaling, regularization=settings.dmp_regularization)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            model.failures["dmp"] = f"{group.label}: {exc}"
     return model
 
 
@@ -347,7 +383,7 @@ def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_tr
             "task_class": task_class(seg.key.task), "fold": fold, "segment_start_frame": seg.first_frame,
             "segment_end_frame": seg.last_frame, "segment_end_rule": seg.segment.end_rule, "duration_s": seg.duration_s,
             "n_samples": int(seg.time_s.size), "training_group": group, "n_training": n_train, "status": status,
-            "message": message, **metrics, "closest": False}
+            "message": message, **metrics, "reference": method in REFERENCES, "closest": False}
 
 
 def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeometry | None, human_hand,
@@ -362,10 +398,151 @@ def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeo
 
 @dataclass
 class FoldOutcome:
-    """Rows of ``results.parquet`` and the sampled motions ``(method, basis, key, time_s, q)`` of one fold."""
+    """Rows of ``results.parquet``, the sampled motions ``(method, basis, key, time_s, q)`` of one fold, and
+    ``skipped``: ``(key, method, reason)`` of the trials a method has no row for (a floor with nothing to compare)."""
 
     rows: list[dict]
     motions: list[tuple[str, str, tuple[int, int, int], FloatArray, FloatArray]]
+    skipped: list[tuple[TrialKey, str, str]] = field(default_factory=list)
+
+
+@dataclass
+class FoldData:
+    """What a fold's producers read: its segments, training side, groups and (lazily built) group models.
+
+    ``train_index`` (n_train,) int: the training segments' indices into ``segments``; ``test_index``
+    likewise for the held-out subjects' segments.
+    """
+
+    index: int
+    segments: Sequence[HumanSegment]
+    features: SegmentFeatures
+    train_index: np.ndarray
+    test_index: np.ndarray
+    settings: ModelSettings
+    min_group_trials: int
+    models: dict[Group, GroupModel] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.train_keys = [self.segments[i].key for i in self.train_index]
+        self.task_counts = Counter(k.task for k in self.train_keys)
+        self._own: dict[tuple[int, int], list[int]] = {}
+        for i in self.test_index:
+            key = self.segments[i].key
+            self._own.setdefault((key.subject, key.task), []).append(int(i))
+
+    def group(self, task: int, grouping: str, min_trials: int | None = None) -> Group:
+        """The training group of a held-out trial of ``task`` (:func:`training_group` on this fold's training side)."""
+        return training_group(task, grouping, self.task_counts, self.min_group_trials if min_trials is None
+                              else min_trials)
+
+    def members(self, group: Group) -> np.ndarray:
+        """Indices into ``segments`` of the group's training segments."""
+        return self.train_index[[group.holds(k) for k in self.train_keys]]
+
+    def model(self, group: Group) -> GroupModel:
+        """The group's learned methods, built when first asked for."""
+        if group not in self.models:
+            self.models[group] = build_group_model(group, self.members(group), self.features, self.settings)
+        return self.models[group]
+
+    def own_repetitions(self, seg: HumanSegment) -> list[HumanSegment]:
+        """The held-out person's other segments of ``seg``'s task (never ``seg`` itself), in repetition order."""
+        return [self.segments[i] for i in self._own.get((seg.key.subject, seg.key.task), [])
+                if self.segments[i].key != seg.key]
+
+
+@dataclass(frozen=True)
+class Produced:
+    """What a producer returns for one scored segment and grouping.
+
+    Attributes
+    ----------
+    motions : tuple of arrays, shape (m, 7)
+        The motion(s) at the segment's sample times (rad). Several (a floor over repetitions): the row
+        holds the median of each figure over them.
+    group : str
+        What it learnt from (``task 12``, ``subject 3, task 12``), for the row's ``training_group``.
+    n_train : int
+        Segments it learnt from (``n_training``).
+    note : str
+        The row's message.
+    failure : str, optional
+        The method could not produce a motion: a ``failed`` row with this message.
+    skip : str, optional
+        The method does not apply to this trial: no row, this reason in :attr:`FoldOutcome.skipped`.
+    """
+
+    motions: tuple[FloatArray, ...] = ()
+    group: str = ""
+    n_train: int = 0
+    note: str = ""
+    failure: str | None = None
+    skip: str | None = None
+
+
+def _generated(generator: MotionMethod, seg: HumanSegment, group: str = "", n_train: int = 0,
+               note: str = "") -> Produced:
+    try:
+        q = generator.generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return Produced(group=group, n_train=n_train, failure=str(exc))
+    return Produced((q,), group, n_train, note)
+
+
+_BASELINES: dict[str, MotionMethod] = {"min_jerk": MinimumJerk(), "linear": Linear()}
+
+
+def _baseline(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> Produced:
+    return _generated(_BASELINES[method], seg)
+
+
+def _learned(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> Produced:
+    group = data.group(seg.key.task, grouping)
+    model = data.model(group)
+    generator = model.methods.get(method)
+    if generator is None:
+        return Produced(group=group.label, n_train=model.n_train, failure=model.failures.get(method, "not built"))
+    return _generated(generator, seg, group.label, model.n_train, model.notes.get(method, ""))
+
+
+def _human_repeat(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> Produced:
+    others = data.own_repetitions(seg)
+    label = f"subject {seg.key.subject}, task {seg.key.task}"
+    if not others:
+        return Produced(skip=f"subject {seg.key.subject} has no other repetition of task {seg.key.task}")
+    motions = tuple(BlendedTemplate(o.time_s, o.q_rad).generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s,
+                                                                seg.time_s) for o in others)
+    return Produced(motions, label, len(others), f"median over repetitions {[o.key.rep for o in others]}")
+
+
+def _human_others(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> Produced:
+    group = data.group(seg.key.task, "per_task", min_trials=1)
+    members = data.members(group)
+    if members.size == 0:
+        return Produced(group=group.label, failure=f"{group.label}: no training segment")
+    mean = data.features.curves[members].mean(axis=0)
+    template = BlendedTemplate(np.linspace(0.0, 1.0, mean.shape[0]), mean)
+    return _generated(template, seg, group.label, int(members.size))
+
+
+#: Producer of each method: ``(fold, scored segment, grouping, method name) -> Produced``.
+PRODUCERS = {"min_jerk": _baseline, "linear": _baseline, "fpca_closed_form": _learned, "fpca_map": _learned,
+             "promp": _learned, "dmp": _learned, "human_repeat": _human_repeat, "human_others": _human_others}
+if set(PRODUCERS) != set(METHOD_KINDS):  # one registry: every configured method has a producer
+    raise ImportError(f"PRODUCERS {sorted(PRODUCERS)} and METHOD_KINDS {sorted(METHOD_KINDS)} differ")
+
+
+def _median_metrics(scored: list[dict]) -> dict:
+    """Per figure, the median over several motions' figures (``speed_peaks`` rounded to a count)."""
+    if len(scored) == 1:
+        return scored[0]
+    out: dict = {}
+    for k in scored[0]:
+        values = np.array([np.nan if d[k] is None else float(d[k]) for d in scored])
+        med = float(np.nanmedian(values)) if np.isfinite(values).any() else np.nan
+        out[k] = (None if not np.isfinite(med) else int(round(med))) if k == "speed_peaks" else med
+    return out
 
 
 def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment], features: SegmentFeatures,
@@ -388,18 +565,15 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
     keep_motions : frozenset of TrialKey, optional
         Trials whose sampled motions are returned (None: all).
     """
-    test = [segments[i] for i in fold.test]
+    test_index = np.asarray(fold.test, dtype=int)
     train_index = np.asarray(fold.train, dtype=int)
-    train_keys = [segments[i].key for i in train_index]
-    overlap = {s.key.subject for s in test} & {k.subject for k in train_keys}
+    overlap = {segments[i].key.subject for i in test_index} & {segments[i].key.subject for i in train_index}
     if overlap:
         raise ValueError(f"fold {fold_index}: subjects {sorted(overlap)} are on both sides")
-    task_counts = Counter(k.task for k in train_keys)
-    models: dict[Group, GroupModel] = {}
-    baselines: dict[str, MotionMethod] = {"min_jerk": MinimumJerk(), "linear": Linear()}
-    rows: list[dict] = []
-    motions: list = []
-    for seg in test:
+    data = FoldData(fold_index, segments, features, train_index, test_index, settings, min_group_trials)
+    outcome = FoldOutcome([], [])
+    for i in test_index:
+        seg = segments[i]
         t, q_h = seg.time_s, seg.q_rad
         geometry = geometries.get(seg.key.subject)
         human_hand = hand_path(geometry)(q_h) if geometry is not None else None
@@ -408,41 +582,29 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
         trial_rows = [_row(seg, fold_index, HUMAN, "", "", 0, "ok", "",
                            _scored(t, q_h, q_h, geometry, human_hand, human_speed))]
         if keep:
-            motions.append((HUMAN, "", tuple(seg.key), t, q_h))
+            outcome.motions.append((HUMAN, "", tuple(seg.key), t, q_h))
         for method in settings.methods:
-            variants = groupings if method in LEARNED else ("",)
-            for grouping in variants:
-                group_label, n_train = "", 0
-                if method in LEARNED:
-                    group = training_group(seg.key.task, grouping, task_counts, min_group_trials)
-                    if group not in models:
-                        members = train_index[[group.holds(k) for k in train_keys]]
-                        models[group] = build_group_model(group, members, features, settings)
-                    model = models[group]
-                    group_label, n_train = group.label, model.n_train
-                    generator = model.methods.get(method)
-                    if generator is None:
-                        trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "failed",
-                                               model.failures.get(method, "not built"), dict(_NAN_METRICS)))
-                        continue
-                else:
-                    generator = baselines[method]
-                try:
-                    q = generator.generate(q_h[0], q_h[-1], seg.duration_s, t)
-                except (ValueError, np.linalg.LinAlgError) as exc:
-                    trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "failed", str(exc),
-                                           dict(_NAN_METRICS)))
+            for grouping in (groupings if METHOD_KINDS[method] == MethodKind.learned else ("",)):
+                made = PRODUCERS[method](data, seg, grouping, method)
+                if made.skip is not None:
+                    outcome.skipped.append((seg.key, method, made.skip))
                     continue
-                note = model.notes.get(method, "") if method in LEARNED else ""
-                trial_rows.append(_row(seg, fold_index, method, grouping, group_label, n_train, "ok", note,
-                                       _scored(t, q, q_h, geometry, human_hand, human_speed)))
+                if made.failure is not None:
+                    trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "failed",
+                                           made.failure, dict(_NAN_METRICS)))
+                    continue
+                scored = [_scored(t, q, q_h, geometry, human_hand, human_speed) for q in made.motions]
+                trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "ok", made.note,
+                                       _median_metrics(scored)))
                 if keep:
-                    motions.append((method, grouping, tuple(seg.key), t, q))
-        scored = [r for r in trial_rows if r["method"] != HUMAN and r["status"] == "ok"]
-        if scored:
-            min(scored, key=lambda r: r["joint_rmse_deg"])["closest"] = True
-        rows.extend(trial_rows)
-    return FoldOutcome(rows, motions)
+                    rmse = np.array([m["joint_rmse_deg"] for m in scored])
+                    shown = int(np.argmin(np.abs(rmse - np.median(rmse))))
+                    outcome.motions.append((method, grouping, tuple(seg.key), t, made.motions[shown]))
+        planners = [r for r in trial_rows if r["method"] != HUMAN and not r["reference"] and r["status"] == "ok"]
+        if planners:
+            min(planners, key=lambda r: r["joint_rmse_deg"])["closest"] = True
+        outcome.rows.extend(trial_rows)
+    return outcome
 
 
 def plan_folds(segments: Sequence[HumanSegment], n_folds: int) -> list[Fold]:

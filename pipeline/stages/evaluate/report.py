@@ -1,21 +1,26 @@
 """``evaluate/report.md``: how close each method comes to the held-out human motion.
 
-Every figure is computed here from ``results.parquet`` as written; nothing is
-chosen or tuned after the fact. Medians with the interquartile range
-``[q25, q75]`` over the trials a method produced a motion for; ``wins`` counts
-the trials on which the method (with its training grouping) had the lowest
-joint RMSE of all.
+Every figure is computed here from ``results.parquet`` as written
+(:mod:`pipeline.stages.evaluate.statistics`); nothing is chosen or tuned after
+the fact (the settings' own choice is the ``evaluate.selection`` record the
+report repeats). Medians with the interquartile range ``[q25, q75]`` over the
+trials a method produced a motion for; ``wins`` counts the trials on which the
+planner (with its training grouping) had the lowest joint RMSE of the
+planners (the human floors are references and never win).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from pipeline.config.evaluate import HUMAN, EvaluateConfig
+from pipeline.config.evaluate import HUMAN, REFERENCES, EvaluateConfig
 from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.trials import TrialKey
+from pipeline.stages.evaluate.statistics import label, median_table, paired_tests, per_joint_table, ratio_table
 
 REPORT_FILE = "report.md"
 
@@ -29,11 +34,6 @@ COLUMNS = (
     ("sparc", "SPARC", "{:.2f}"),
     ("speed_peaks", "speed peaks", "{:.0f}"),
 )
-
-
-def label(method: str, basis: str) -> str:
-    """``fpca_map (per_task)`` for a learned method, the bare name otherwise."""
-    return f"{method} ({basis})" if basis else method
 
 
 def _labelled(df: pd.DataFrame) -> pd.DataFrame:
@@ -69,53 +69,102 @@ def method_table(df: pd.DataFrame) -> list[str]:
                 cells.append("(reference)")
             else:
                 cells.append(_median_iqr(ok[col], fmt))
-        wins = "-" if name == HUMAN else str(int(ok.closest.sum()))
+        reference = name == HUMAN or bool(g.reference.any())
+        wins = "-" if reference else str(int(ok.closest.sum()))
         n_failed = int((g.status == "failed").sum())
-        lines.append(f"| {name} | {len(ok)} | {n_failed} | " + " | ".join(cells) + f" | {wins} |")
+        shown = f"{name} (human floor)" if name in REFERENCES else name
+        lines.append(f"| {shown} | {len(ok)} | {n_failed} | " + " | ".join(cells) + f" | {wins} |")
+    return lines
+
+
+def _cell(value: float, fmt: str, n: int | None = None) -> str:
+    if not np.isfinite(value):
+        return "-"
+    return fmt.format(value) + (f" ({n})" if n is not None else "")
+
+
+def grouped_table(df: pd.DataFrame, by: str, metric: str = "joint_rmse_deg", fmt: str = "{:.2f}",
+                  header: str = "{}") -> list[str]:
+    """Markdown rows: median ``metric`` (trials) per method and value of ``by`` (task, task_class)."""
+    med = median_table(df, by, metric)
+    n = med.attrs["n"]
+    cols = list(med.columns)
+    lines = ["| method | " + " | ".join(header.format(c) + " (n)" for c in cols) + " |", "|" + "---|" * (1 + len(cols))]
+    for name in med.index:
+        lines.append(f"| {name} | " + " | ".join(_cell(float(med.loc[name, c]), fmt, int(n.loc[name, c]))
+                                                 for c in cols) + " |")
     return lines
 
 
 def class_table(df: pd.DataFrame) -> list[str]:
     """Markdown rows: median joint RMSE (deg) per method and task class."""
-    df = _labelled(df[(df.method != HUMAN) & (df.status == "ok")])
-    classes = sorted(df.task_class.unique())
-    lines = ["| method | " + " | ".join(f"{c} (n trials)" for c in classes) + " |", "|" + "---|" * (1 + len(classes))]
-    for name in _order(df):
-        g = df[df.label == name]
-        cells = []
-        for c in classes:
-            v = g[g.task_class == c].joint_rmse_deg
-            cells.append(f"{v.median():.2f} ({len(v)})" if len(v) else "-")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return grouped_table(df, "task_class")
+
+
+def joint_table(df: pd.DataFrame) -> list[str]:
+    """Markdown rows: median per-joint RMSE (deg) per method."""
+    table = per_joint_table(df)
+    lines = ["| method | " + " | ".join(table.columns) + " |", "|" + "---|" * (1 + len(table.columns))]
+    for name in table.index:
+        lines.append(f"| {name} | " + " | ".join(_cell(float(v), "{:.2f}") for v in table.loc[name]) + " |")
     return lines
 
 
 def ratios(df: pd.DataFrame) -> list[str]:
-    """Median joint RMSE of each fPC method against min_jerk and promp of the same grouping (ratio < 1: closer)."""
-    ok = _labelled(df[(df.method != HUMAN) & (df.status == "ok")])
-    med = ok.groupby("label").joint_rmse_deg.median()
-    lines = []
-    for fpc in ("fpca_map", "fpca_closed_form"):
-        for basis in sorted(ok[ok.method == fpc].basis.unique()):
-            mine = med.get(label(fpc, basis))
-            for other in ("min_jerk", label("promp", basis)):
-                if mine is not None and other in med and med[other] > 0:
-                    lines.append(f"- {label(fpc, basis)} / {other}: {mine:.2f} / {med[other]:.2f} deg = "
-                                 f"**{mine / med[other]:.2f}**")
+    """Markdown rows: each method's median joint RMSE and its ratio to human_repeat, min_jerk and promp."""
+    table = ratio_table(df)
+    refs = [c.removeprefix("over_") for c in table.columns if c.startswith("over_")]
+    lines = ["| method | trials | median joint RMSE (deg) | " + " | ".join(f"/ {r}" for r in refs) + " |",
+             "|" + "---|" * (3 + len(refs))]
+    for name, row in table.iterrows():
+        lines.append(f"| {name} | {row.trials} | {row.median_deg:.2f} | "
+                     + " | ".join(_cell(float(row[f"over_{r}"]), "{:.2f}") for r in refs) + " |")
+    return lines
+
+
+def _p(value: float) -> str:
+    return "-" if not np.isfinite(value) else (f"{value:.1e}" if value < 1e-3 else f"{value:.3f}")
+
+
+def wilcoxon_table(df: pd.DataFrame) -> list[str]:
+    """Markdown rows: per method pair, pairs, medians, median paired difference and the Wilcoxon p-value."""
+    tests = paired_tests(df)
+    lines = ["| a | b | pairs | median a (deg) | median b (deg) | median a - b (deg) | p |",
+             "|---|---|---|---|---|---|---|"]
+    for r in tests.itertuples():
+        lines.append(f"| {r.a} | {r.b} | {r.n_pairs} | {_cell(r.median_a, '{:.2f}')} | {_cell(r.median_b, '{:.2f}')} "
+                     f"| {_cell(r.median_difference, '{:+.2f}')} | {_p(r.p_value)} |")
+    return lines
+
+
+def selection_table(settings: EvaluateConfig) -> list[str]:
+    """Markdown rows of ``evaluate.selection``: how each setting was chosen (empty when none is recorded)."""
+    if not settings.selection:
+        return []
+    lines = ["| setting | candidates tried (median joint RMSE, deg) | chosen | criterion |", "|---|---|---|---|"]
+    for s in settings.selection:
+        lines.append(f"| `{s.setting}` | {s.candidates} | {s.chosen} | {s.criterion} |")
     return lines
 
 
 def summary_lines(df: pd.DataFrame) -> list[str]:
-    """One line per method for the log: median joint RMSE and wins."""
+    """One line per method for the log: median joint RMSE and wins (references: none)."""
     ok = _labelled(df[(df.method != HUMAN) & (df.status == "ok")])
     return [f"{name}: median joint RMSE {ok[ok.label == name].joint_rmse_deg.median():.2f} deg over "
-            f"{int((ok.label == name).sum())} trials, {int(ok[ok.label == name].closest.sum())} wins"
+            f"{int((ok.label == name).sum())} trials, "
+            + ("a human floor (reference)" if ok[ok.label == name].reference.any()
+               else f"{int(ok[ok.label == name].closest.sum())} wins")
             for name in _order(ok)]
 
 
 def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: bool, settings: EvaluateConfig,
-                 n_rejected: int, rejected: dict[str, int], figure: Path | None, runtime_s: float) -> Path:
-    """Write ``<folder>/report.md`` (see the module docstring)."""
+                 n_rejected: int, rejected: dict[str, int], figure: Path | None, runtime_s: float,
+                 skipped: Sequence[tuple[TrialKey, str, str]] = (), distributions: Path | None = None) -> Path:
+    """Write ``<folder>/report.md`` (see the module docstring).
+
+    ``skipped``: ``(key, method, reason)`` of the trials a method has no row for; ``distributions``:
+    the figure of the RMSE distributions, if drawn.
+    """
     human = df[df.method == HUMAN]
     n_trials, n_subjects = len(human), human.subject.nunique()
     n_folds = human.fold.nunique()
@@ -141,15 +190,42 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
         "norm profiles; goal error, the largest joint error at the last sample (rad); jerk norm, SPARC and peaks of "
         "the speed norm of the motion itself (finite differences; the `human` row shows the human segment's own).",
         "- Cells: median [25th, 75th percentile] over the trials a method produced a motion for; **wins**: trials on "
-        "which it came closest (lowest joint RMSE of every method and grouping).",
+        "which it came closest (lowest joint RMSE of every planner and grouping).",
+        "- **Human floors** (references, not planners; `reference` in the rows): `human_repeat`, the same person's "
+        "other repetitions of the task, and `human_others`, the mean of the training people's segments of the task, "
+        "each time-normalised onto the scored segment and endpoint-corrected by a linear blend "
+        "(`human_repeat`: the median over the repetitions).",
     ]
     if synthetic:
         lines += ["- **Note**: the synthetic motions are built from minimum-jerk sub-movements "
                   "(`pipeline/stages/synth/motion.py`), which favours `min_jerk` here; recorded data "
                   "(`dataset=ue_adl`) is the test that answers the question."]
-    lines += ["", "## Per method", "", *method_table(df), "", "## Median joint RMSE against the baselines", ""]
-    lines += ratios(df) or ["(no fPC method and baseline both ran)"]
+    lines += ["", "## Per method", "", *method_table(df), "",
+              "## Median joint RMSE against the human floor and the baselines", "",
+              "Each method's median joint RMSE over that of `human_repeat`, `min_jerk` and `promp` (of the same "
+              "grouping); below 1: closer.", "", *ratios(df)]
+    lines += ["", "## Paired tests", "",
+              "Per pair of methods, the two-sided Wilcoxon signed-rank test of joint RMSE over the trials both "
+              "scored (`scipy.stats.wilcoxon`); the median paired difference a - b below 0: a came closer.", "",
+              *wilcoxon_table(df)]
     lines += ["", "## Median joint RMSE (deg) per task class", "", *class_table(df)]
+    lines += ["", "## Median joint RMSE (deg) per task", "", *grouped_table(df, "task", header="task {}")]
+    lines += ["", "## Median RMSE (deg) per joint", "", *joint_table(df)]
+    lines += ["", "## Median hand-path RMSE (mm) per task", "",
+              "The hand centre by forward kinematics of the subject's calibrated arm, RMS distance over the segment.",
+              "", *grouped_table(df, "task", metric="hand_rmse_mm", fmt="{:.1f}", header="task {}")]
+    if distributions is not None:
+        lines += ["", f"![joint and hand RMSE distributions per method]({distributions.name})"]
+    chosen = selection_table(settings)
+    if chosen:
+        lines += ["", "## How the settings were chosen", "", settings.selection_note or "", "", *chosen]
+    if skipped:
+        lines += ["", "## Not scored", ""]
+        by_method: dict[str, list[str]] = {}
+        for _, method, reason in skipped:
+            by_method.setdefault(method, []).append(reason)
+        for method, reasons in by_method.items():
+            lines.append(f"- {method}: {len(reasons)} trial(s) without a row; first: {reasons[0]}")
     noted = df[(df.status == "ok") & (df.message.fillna("") != "")]
     if len(noted):
         lines += ["", "## Notes", ""]

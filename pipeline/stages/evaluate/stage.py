@@ -11,9 +11,11 @@ Writes, in ``<run dir>/evaluate/``:
 * ``results.parquet`` (one row per trial, method and training grouping) and
   ``trajectories.parquet`` (the sampled motions, ``human`` included): the
   contract :mod:`pipeline.core.artifacts.evaluate`;
-* ``report.md`` (median and interquartile range per method, wins, per task
-  class), ``evaluate_trials.png`` (human against the methods for a few
-  trials) and ``evaluate.rrd`` (human and generated arms side by side);
+* ``report.md`` (median and interquartile range per method, wins, ratios to
+  the human floor and the baselines, paired Wilcoxon tests, per task class,
+  task and joint, hand path), ``evaluate_trials.png`` (human against the
+  methods for a few trials), ``evaluate_rmse.png`` (the RMSE distributions)
+  and ``evaluate.rrd`` (human and generated arms side by side);
 
 and ``evaluate_rejected.parquet`` (trials without a usable segment) in its
 output folder. The folds run in parallel (``compute.*``).
@@ -173,10 +175,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     t_folds = time.perf_counter()
     rows: list[dict] = []
     motions: list = []
+    skipped: list[tuple[TrialKey, str, str]] = []
     for outcome in map_subjects(_fold_job, jobs, cfg.compute, desc="evaluate", count=lambda o: len(o.rows),
                                 unit_count="motions"):
         rows.extend(outcome.rows)
         motions.extend(outcome.motions)
+        skipped.extend(outcome.skipped)
+    skipped.sort()
+    for key, method, reason in skipped:
+        log.info("evaluate: no %s row for subject %d task %d rep %d: %s", method, *key, reason)
     order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
     rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"]))
     motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
@@ -191,13 +198,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     log.info("evaluate: read and cut the segments %.1f s, folds %.1f s, wrote the tables %.1f s", t_read, t_folds,
              t_write)
 
-    from pipeline.stages.evaluate.figures import write_figure
+    from pipeline.stages.evaluate.figures import write_distribution_figure, write_figure
     from pipeline.stages.evaluate.report import summary_lines, write_report
 
     df = results.to_pandas()
     figure = write_figure(out, df, motions, e.figure_trials) if e.figure_trials else None
+    distributions = write_distribution_figure(out, df)
     write_report(out, df, dataset=cfg.dataset.name, synthetic=cfg.dataset.source == "synthetic", settings=e,
-                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed)
+                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed,
+                 skipped=skipped, distributions=distributions)
     for line in summary_lines(df):
         log.info("evaluate: %s", line)
     if cfg.rerun.enabled:

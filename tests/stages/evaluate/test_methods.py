@@ -24,7 +24,7 @@ T = np.linspace(0.0, 1.3, 131)
 
 
 def test_names_are_stable_and_unknown_names_error() -> None:
-    assert METHOD_NAMES == ("min_jerk", "linear", "fpca_map", "promp")
+    assert METHOD_NAMES == ("min_jerk", "linear", "fpca_map", "promp", "dmp")
     assert MinimumJerk().name == "min_jerk" and Linear().name == "linear"
     assert build_method("linear").name == "linear"
     with pytest.raises(ValueError, match="unknown motion method 'chomp'"):

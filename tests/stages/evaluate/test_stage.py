@@ -11,7 +11,7 @@ import pyarrow as pa
 import pytest
 
 from pipeline.config import resolve_config
-from pipeline.config.evaluate import LEARNED
+from pipeline.config.evaluate import LEARNED, REFERENCES
 from pipeline.core.arm.chain import forward_kinematics
 from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.artifacts.calibration import write_calibration
@@ -87,8 +87,10 @@ def test_outputs_hold_every_trial_method_and_grouping(evaluated) -> None:
     res, out = evaluated.results, evaluated.out
     n_trials = SUBJECTS * len(TASKS) * REPS
     assert res[res.method == "human"].shape[0] == n_trials
-    # human + 3 learned methods x 2 groupings + min_jerk + linear
-    assert len(res) == n_trials * (1 + len(LEARNED) * 2 + 2)
+    # human + the learned methods x 2 groupings + min_jerk + linear + the two human floors (REPS = 2: every
+    # trial has another repetition)
+    assert len(res) == n_trials * (1 + len(LEARNED) * 2 + 2 + len(REFERENCES))
+    assert set(res[res.reference].method) == set(REFERENCES) and not res[res.reference].closest.any()
     assert (res.status == "ok").all(), res[res.status != "ok"].message.tolist()
     for name in ("results.parquet", "trajectories.parquet"):
         assert manifest_path(out / name).exists()
@@ -140,10 +142,12 @@ def test_metrics_recomputed_from_the_trajectories(evaluated) -> None:
             if method != "human":
                 v, vh = (np.linalg.norm(np.gradient(x, time_s, axis=0), axis=1) for x in (q, qh))
                 assert row.speed_correlation == pytest.approx(np.corrcoef(v, vh)[0, 1], abs=1e-9)
-            if method not in ("promp", "human"):  # conditioning is exact for these; ProMP meets them within its noise
+            if method not in ("promp", "dmp", "human"):  # exact for these (floors: the blend meets both ends)
                 assert max(row.start_error_rad, row.goal_error_rad) < 1e-9
-            elif method == "promp":
+            elif method == "promp":  # within its observation noise
                 assert max(row.start_error_rad, row.goal_error_rad) < 1e-3
+            elif method == "dmp":  # starts exactly, converges to its goal
+                assert row.start_error_rad < 1e-12 and row.goal_error_rad < 1e-2
 
 
 def test_same_settings_give_identical_results(evaluated, tmp_path) -> None:
@@ -209,7 +213,10 @@ def test_a_training_side_too_small_fails_the_learned_rows_only() -> None:
     rows = evaluate_fold(0, fold, segs, segment_features(segs, settings), {}, ("per_task",), settings, 2).rows
     by_method = {r["method"]: r for r in rows if r["subject"] == 2 and r["rep"] == 1}
     for name in LEARNED:
+        if name == "dmp":  # one demonstration is enough to imitate
+            assert by_method[name]["status"] == "ok"
+            continue
         assert by_method[name]["status"] == "failed" and re.search("at least (2|two)", by_method[name]["message"])
         assert np.isnan(by_method[name]["joint_rmse_deg"])
     assert by_method["min_jerk"]["status"] == "ok" and by_method["linear"]["status"] == "ok"
-    assert by_method["min_jerk"]["closest"] or by_method["linear"]["closest"]
+    assert by_method["min_jerk"]["closest"] or by_method["linear"]["closest"] or by_method["dmp"]["closest"]

@@ -1,0 +1,234 @@
+"""Choose the evaluation's method settings by leave-one-subject-out on a recorded dataset, and freeze them.
+
+    .venv/bin/python tools/select_evaluate.py [--identify DIR] [--write] [--json PATH] [override ...]
+
+Reads the identified joints of the dataset (``--identify``, default
+``data/processed/ue_adl/identify/all``: run ``python -m pipeline dataset=ue_adl
++stage=identify`` first), cuts the segments with the config's rules, and for
+each setting below scores every candidate by leave-one-subject-out, changing
+one setting at a time from the frozen ones (coordinate search, in this order,
+each later step using the earlier choices):
+
+1. **segment rules** (``evaluate.segments.*``): these change the targets, not
+   a planner, so they are not chosen by a planner's error; the criterion is the
+   median joint RMSE of ``human_repeat`` (how alike one person's repetitions
+   are, cut by the rule) among the rules that keep at least as many segments
+   as the shipped rule;
+2. **fpca_map**: ``evaluate.n_components``, then ``evaluate.shrinkage``, by
+   ``fpca_map (per_task)``'s median joint RMSE;
+3. **promp**: ``evaluate.promp.n_weights_per_dim`` and ``covariance``, by
+   ``promp (per_task)``'s;
+4. **dmp**: ``evaluate.dmp.n_weights_per_dim``, ``alpha_y`` and
+   ``smooth_scaling``, by ``dmp (per_task)``'s.
+
+Prints the table (setting, candidates with their median joint RMSE, chosen,
+criterion); ``--write`` rewrites the ``evaluate:`` block of
+``conf/dataset/<dataset>.yaml`` with the choices and the table
+(``evaluate.selection``, which the evaluate stage's report repeats). Extra
+arguments are Hydra overrides (default ``dataset=ue_adl``). Hand-path figures
+are not computed here (joint RMSE is the criterion).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from joblib import Parallel, delayed
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.config import compose_config, resolve_config  # noqa: E402
+from pipeline.config.evaluate import EvaluateConfig, SegmentConfig  # noqa: E402
+from pipeline.core.artifacts.joints import read_joints  # noqa: E402
+from pipeline.stages.evaluate.protocol import (  # noqa: E402
+    ModelSettings,
+    cut_segments,
+    evaluate_fold,
+    plan_folds,
+    segment_features,
+)
+from pipeline.stages.evaluate.stage import _trials  # noqa: E402
+
+#: Candidates per setting, in search order: (keys, values, the method whose per_task rows judge them).
+SEGMENT_CANDIDATES = {
+    "segments.lowpass_hz": [4.0, 6.0, 10.0],
+    "segments.dip_prominence": [0.1, 0.2, 0.3],
+    "segments.stop_frac": [0.03, 0.05, 0.1],
+}
+METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
+    ("n_components", [2, 3, 4, 6, 8], "fpca_map"),
+    ("shrinkage", [None, 0.1, 0.3, 0.5, 0.8], "fpca_map"),
+    ("promp.n_weights_per_dim", [5, 8, 10, 15], "promp"),
+    ("promp.covariance", ["per_joint", "full"], "promp"),
+    ("dmp.n_weights_per_dim", [5, 10, 20, 40], "dmp"),
+    ("dmp.alpha_y", [10.0, 25.0, 50.0], "dmp"),
+    ("dmp.smooth_scaling", [False, True], "dmp"),
+]
+
+
+def _set(e: EvaluateConfig, key: str, value: Any) -> EvaluateConfig:
+    """A copy of ``e`` with the dotted ``key`` (under evaluate.) set to ``value``."""
+    head, _, tail = key.partition(".")
+    if not tail:
+        return replace(e, **{head: value})
+    return replace(e, **{head: replace(getattr(e, head), **{tail: value})})
+
+
+def _get(e: EvaluateConfig, key: str) -> Any:
+    head, _, tail = key.partition(".")
+    return getattr(getattr(e, head), tail) if tail else getattr(e, head)
+
+
+class Loso:
+    """Leave-one-subject-out scoring of one method on the identified trials, settings varied in process."""
+
+    def __init__(self, cfg, identify: Path, n_jobs: int) -> None:
+        self.cfg = cfg
+        self.n_jobs = n_jobs
+        table = read_joints(identify, columns=["subject", "task", "rep", "frame", "time_s",
+                                               *[f"q{j}" for j in range(1, 8)], "ok"])
+        subjects = set(cfg.dataset.subjects) - set(cfg.dataset.exclude_subjects)
+        self.trials = _trials(table, subjects, set(cfg.dataset.tasks))
+
+    def segments(self, e: EvaluateConfig):
+        return cut_segments(self.trials, e)[0]
+
+    def rows(self, e: EvaluateConfig, methods: Sequence[str]) -> pd.DataFrame:
+        e = replace(e, methods=list(methods))
+        segments = self.segments(e)
+        settings = ModelSettings.from_config(e, self.cfg.fpca, self.cfg.plan.window(), self.cfg.plan.time_warp,
+                                             self.cfg.seed)
+        features = segment_features(segments, settings)
+        folds = plan_folds(segments, 0)
+        outcomes = Parallel(n_jobs=self.n_jobs)(
+            delayed(evaluate_fold)(i, f, segments, features, {}, ("per_task",), settings, e.min_group_trials)
+            for i, f in enumerate(folds))
+        return pd.DataFrame([r for o in outcomes for r in o.rows])
+
+    def median(self, e: EvaluateConfig, method: str) -> tuple[float, int]:
+        """Median joint RMSE (deg) of ``method`` (per_task where learned) and its trial count."""
+        df = self.rows(e, [method])
+        ok = df[(df.method == method) & (df.status == "ok")]
+        return float(ok.joint_rmse_deg.median()), len(ok)
+
+
+def _fmt(value: Any) -> str:
+    return "null (Ledoit-Wolf)" if value is None else str(value)
+
+
+def search(loso: Loso, e: EvaluateConfig, log: Callable[[str], None]) -> tuple[EvaluateConfig, list[dict]]:
+    """The coordinate search of the module docstring: the chosen config and one record per setting."""
+    records = []
+    base_n = len(loso.segments(e))
+    for key, values in SEGMENT_CANDIDATES.items():
+        scores = {}
+        for v in values:
+            cand = _set(e, key, v)
+            med, n = loso.median(cand, "human_repeat")
+            scores[v] = (med, len(loso.segments(cand)))
+            log(f"  {key}={v}: human_repeat {med:.3f} deg, {scores[v][1]} segments")
+        eligible = {v: s for v, s in scores.items() if s[1] >= base_n} or scores
+        best = min(eligible, key=lambda v: eligible[v][0])
+        e = _set(e, key, best)
+        base_n = scores[best][1]
+        records.append({"setting": f"evaluate.{key}",
+                        "candidates": ", ".join(f"{v} ({s[0]:.2f}; {s[1]} segments)" for v, s in scores.items()),
+                        "chosen": _fmt(best),
+                        "criterion": "human_repeat median, among rules keeping the most segments"})
+    for key, values, method in METHOD_CANDIDATES:
+        scores = {}
+        for v in values:
+            scores[v] = loso.median(_set(e, key, v), method)[0]
+            log(f"  {key}={_fmt(v)}: {method} {scores[v]:.3f} deg")
+        best = min(scores, key=lambda v: scores[v])
+        e = _set(e, key, best)
+        records.append({"setting": f"evaluate.{key}",
+                        "candidates": ", ".join(f"{_fmt(v)} ({s:.2f})" for v, s in scores.items()),
+                        "chosen": _fmt(best), "criterion": f"{method} (per_task) median"})
+    return e, records
+
+
+def _yaml_value(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def evaluate_block(e: EvaluateConfig, records: list[dict], note: str) -> str:
+    """The ``evaluate:`` block of the dataset config with the chosen settings and their record."""
+    seg_keys = [k.split(".", 1)[1] for k in SEGMENT_CANDIDATES]
+    lines = ["# The recorded protocol: leave one subject out. The method settings below were chosen by",
+             "# leave-one-subject-out on the shipped participants (tools/select_evaluate.py --write, which",
+             "# writes this block; the evaluate report repeats evaluate.selection).",
+             "evaluate:", "  folds: 0              # leave one subject out",
+             f"  n_components: {e.n_components}", f"  shrinkage: {_yaml_value(e.shrinkage)}",
+             "  segments:", *[f"    {k}: {_yaml_value(getattr(e.segments, k))}" for k in seg_keys],
+             "  promp:", f"    n_weights_per_dim: {e.promp.n_weights_per_dim}", f"    covariance: {e.promp.covariance}",
+             "  dmp:", f"    n_weights_per_dim: {e.dmp.n_weights_per_dim}", f"    alpha_y: {e.dmp.alpha_y}",
+             f"    smooth_scaling: {_yaml_value(e.dmp.smooth_scaling)}",
+             f"  selection_note: {json.dumps(note)}", "  selection:"]
+    for r in records:
+        lines.append(f"    - {{setting: {json.dumps(r['setting'])}, candidates: {json.dumps(r['candidates'])}, "
+                     f"chosen: {json.dumps(r['chosen'])}, criterion: {json.dumps(r['criterion'])}}}")
+    return "\n".join(lines) + "\n"
+
+
+def write_block(path: Path, block: str) -> None:
+    """Replace everything from the block's first comment line (or ``evaluate:``) to the end of ``path``."""
+    text = path.read_text()
+    for marker in ("# The recorded protocol", "\nevaluate:"):
+        i = text.find(marker)
+        if i >= 0:
+            text = text[: i + (1 if marker.startswith("\n") else 0)]
+            break
+    path.write_text(text.rstrip("\n") + "\n" + block)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--identify", default=None, help="identify output (default data/processed/<dataset>/"
+                                                          "identify/all)")
+    parser.add_argument("--write", action="store_true", help="rewrite the evaluate block of the dataset config")
+    parser.add_argument("--json", default=None, help="also write the records to this JSON file")
+    parser.add_argument("--n-jobs", type=int, default=2)
+    parser.add_argument("overrides", nargs="*", default=["dataset=ue_adl"])
+    args = parser.parse_args()
+    cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
+    identify = Path(args.identify or ROOT / "data" / "processed" / cfg.dataset.name / "identify" / "all")
+    start = time.perf_counter()
+    loso = Loso(cfg, identify, args.n_jobs)
+    # The search starts from the schema's defaults, not from a previous selection.
+    e = replace(EvaluateConfig(), segments=SegmentConfig(), folds=0)
+    e, records = search(loso, e, lambda line: print(line, flush=True))
+    n_subjects = len({t.key.subject for t in loso.trials})
+    note = (f"Each setting was chosen by leave-one-subject-out on the {n_subjects} participants of "
+            f"`dataset={cfg.dataset.name}` ({len(loso.segments(e))} segments), one setting at a time in the "
+            "order below, each from the earlier choices (`tools/select_evaluate.py`); the figures are median "
+            "joint RMSE (deg).")
+    print(f"\n{note}\n")
+    print("| setting | candidates tried (median joint RMSE, deg) | chosen | criterion |\n|---|---|---|---|")
+    for r in records:
+        print(f"| `{r['setting']}` | {r['candidates']} | {r['chosen']} | {r['criterion']} |")
+    print(f"\nsearch took {time.perf_counter() - start:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"records": records, "note": note}, indent=1))
+    if args.write:
+        path = ROOT / "conf" / "dataset" / f"{cfg.dataset.name}.yaml"
+        write_block(path, evaluate_block(e, records, note))
+        print(f"wrote the evaluate block of {path}")
+
+
+if __name__ == "__main__":
+    main()
