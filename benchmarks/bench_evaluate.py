@@ -15,8 +15,10 @@ calls) and ``promp`` conditioning plus its mean trajectory. Target:
 
 ``--stage`` also times the whole ``evaluate`` stage on the default dataset
 (``python -m pipeline +stage=evaluate cache.force=[evaluate]`` in a
-subprocess, after ``+stage=all`` has made its inputs; target < 60 s), and
-prints its own per-phase log line beside it.
+subprocess, after the stages it reads have made its inputs; target < 60 s),
+and prints its own per-phase log line beside it. ``--dataset ue_adl`` times it
+on the recorded default instead (the nine shipped participants, leave one
+subject out, every method; target < 120 s on 2 cores).
 
 Without ``--basis`` it uses the stand-in basis of
 :func:`testkit.demo_basis.demo_basis` (8 components) with random
@@ -59,6 +61,7 @@ def main() -> None:
     parser.add_argument("--no-readme", action="store_true",
                         help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--stage", action="store_true", help="also time the evaluate stage on the default dataset")
+    parser.add_argument("--dataset", default=None, help="with --stage: time it on this dataset config (ue_adl)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
 
@@ -133,38 +136,48 @@ def main() -> None:
     target_ok = rows[0]["median_us"] < 1000.0 and rows[1]["median_us"] < 1000.0
     verdict = f"target fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}"
     print(f"\n{verdict}")
-    stage = time_stage() if args.stage else None
+    stage = time_stage(args.dataset) if args.stage else None
     from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
 
     stage_md = "" if stage is None else "\n" + markdown_table(
-        "the evaluate stage on the default dataset (python -m pipeline +stage=evaluate, forced)",
-        [{"what": "wall time incl. start-up (s)", "value": round(stage["wall_s"], 1), "target": "< 60 s",
-          "met": stage["target_met"]}]) + "".join(f"\n- {line}" for line in stage["phases"]) + "\n"
+        stage["title"], [{"what": "wall time incl. start-up (s)", "value": round(stage["wall_s"], 1),
+                          "target": f"< {stage['budget_s']:.0f} s", "met": stage["target_met"]}]) \
+        + "".join(f"\n- {line}" for line in stage["phases"]) + "\n"
     update_readme("bench_evaluate", f"Basis: {args.basis or 'the stand-in demo basis'}.\n\n"
                   + markdown_table(title, rows) + f"\n{verdict}\n" + stage_md, skip=args.no_readme)
     write_json(args.json, {"rows": rows, "target_met": target_ok, "dim": dim, "samples": args.samples, "stage": stage})
 
 
-def time_stage() -> dict:
-    """Wall time of ``+stage=evaluate`` (forced) on the default dataset, its inputs made first."""
+#: Budget of the whole evaluate stage (s) per dataset config: the synthetic default, the recorded default.
+STAGE_BUDGET_S = {None: 60.0, "ue_adl": 120.0}
+
+
+def time_stage(dataset: str | None = None) -> dict:
+    """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made first."""
     import re
     import subprocess
     import time
 
     cmd = [sys.executable, "-m", "pipeline", "tracking.enabled=false", "compute.progress=false"]
-    subprocess.run(cmd + ["+stage=all"], cwd=ROOT, check=True, capture_output=True)  # inputs (cached when present)
+    if dataset:
+        cmd.append(f"dataset={dataset}")
+    # The stages evaluate reads (cached when present).
+    subprocess.run(cmd + ["+stage=[synth,calibrate,identify]"], cwd=ROOT, check=True, capture_output=True)
     start = time.perf_counter()
     done = subprocess.run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd=ROOT, check=True,
                           capture_output=True, text=True)
     wall = time.perf_counter() - start
     phases = re.findall(r"evaluate: (read and cut.*)", done.stderr + done.stdout)
     scored = re.findall(r"evaluate: (\d+ motions scored.*?) in", done.stderr + done.stdout)
-    print_table("the evaluate stage on the default dataset (python -m pipeline +stage=evaluate, forced)",
-                [{"what": "wall time incl. start-up (s)", "value": round(wall, 1), "target": "< 60 s",
-                  "met": wall < 60.0}])
+    budget = STAGE_BUDGET_S.get(dataset, 60.0)
+    title = (f"the evaluate stage on {'dataset=' + dataset if dataset else 'the default dataset'} "
+             "(python -m pipeline +stage=evaluate, forced)")
+    print_table(title, [{"what": "wall time incl. start-up (s)", "value": round(wall, 1), "target": f"< {budget:.0f} s",
+                         "met": wall < budget}])
     for line in phases + scored:
         print("  " + line)
-    return {"wall_s": wall, "target_met": wall < 60.0, "phases": phases}
+    return {"wall_s": wall, "target_met": wall < budget, "phases": phases + scored, "title": title,
+            "budget_s": budget}
 
 
 if __name__ == "__main__":

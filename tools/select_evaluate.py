@@ -19,7 +19,9 @@ each later step using the earlier choices):
 3. **promp**: ``evaluate.promp.n_weights_per_dim`` and ``covariance``, by
    ``promp (per_task)``'s;
 4. **dmp**: ``evaluate.dmp.n_weights_per_dim``, ``alpha_y`` and
-   ``smooth_scaling``, by ``dmp (per_task)``'s.
+   ``smooth_scaling``, by ``dmp (per_task)``'s, among the candidates whose
+   median goal error is below :data:`MAX_GOAL_ERROR_RAD` (a soft spring-damper
+   would otherwise trade reaching the goal for shape).
 
 Prints the table (setting, candidates with their median joint RMSE, chosen,
 criterion); ``--write`` rewrites the ``evaluate:`` block of
@@ -33,31 +35,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 from joblib import Parallel, delayed
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from pipeline.config import compose_config, resolve_config
+from pipeline.config.evaluate import EvaluateConfig, SegmentConfig
+from pipeline.core.artifacts.joints import read_joints
+from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, evaluate_fold, plan_folds, segment_features
+from pipeline.stages.evaluate.stage import _trials
 
-from pipeline.config import compose_config, resolve_config  # noqa: E402
-from pipeline.config.evaluate import EvaluateConfig, SegmentConfig  # noqa: E402
-from pipeline.core.artifacts.joints import read_joints  # noqa: E402
-from pipeline.stages.evaluate.protocol import (  # noqa: E402
-    ModelSettings,
-    cut_segments,
-    evaluate_fold,
-    plan_folds,
-    segment_features,
-)
-from pipeline.stages.evaluate.stage import _trials  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 #: Candidates per setting, in search order: (keys, values, the method whose per_task rows judge them).
 SEGMENT_CANDIDATES = {
@@ -66,14 +59,18 @@ SEGMENT_CANDIDATES = {
     "segments.stop_frac": [0.03, 0.05, 0.1],
 }
 METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
-    ("n_components", [2, 3, 4, 6, 8], "fpca_map"),
-    ("shrinkage", [None, 0.1, 0.3, 0.5, 0.8], "fpca_map"),
+    ("n_components", [2, 3, 4, 6, 8, 10, 12, 16, 20], "fpca_map"),
+    ("shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map"),
     ("promp.n_weights_per_dim", [5, 8, 10, 15], "promp"),
     ("promp.covariance", ["per_joint", "full"], "promp"),
     ("dmp.n_weights_per_dim", [5, 10, 20, 40], "dmp"),
-    ("dmp.alpha_y", [10.0, 25.0, 50.0], "dmp"),
+    ("dmp.alpha_y", [5.0, 10.0, 15.0, 25.0, 50.0], "dmp"),
     ("dmp.smooth_scaling", [False, True], "dmp"),
 ]
+
+
+#: A candidate whose method misses the goal by more than this (median over trials, rad) is not eligible.
+MAX_GOAL_ERROR_RAD = 0.01
 
 
 def _set(e: EvaluateConfig, key: str, value: Any) -> EvaluateConfig:
@@ -87,6 +84,14 @@ def _set(e: EvaluateConfig, key: str, value: Any) -> EvaluateConfig:
 def _get(e: EvaluateConfig, key: str) -> Any:
     head, _, tail = key.partition(".")
     return getattr(getattr(e, head), tail) if tail else getattr(e, head)
+
+
+def _one_fold(i, fold, segments, features, settings, min_group_trials):
+    """One fold on one BLAS thread (the folds run in parallel; see the evaluate stage's fold job)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return evaluate_fold(i, fold, segments, features, {}, ("per_task",), settings, min_group_trials)
 
 
 class Loso:
@@ -111,15 +116,14 @@ class Loso:
         features = segment_features(segments, settings)
         folds = plan_folds(segments, 0)
         outcomes = Parallel(n_jobs=self.n_jobs)(
-            delayed(evaluate_fold)(i, f, segments, features, {}, ("per_task",), settings, e.min_group_trials)
-            for i, f in enumerate(folds))
+            delayed(_one_fold)(i, f, segments, features, settings, e.min_group_trials) for i, f in enumerate(folds))
         return pd.DataFrame([r for o in outcomes for r in o.rows])
 
-    def median(self, e: EvaluateConfig, method: str) -> tuple[float, int]:
-        """Median joint RMSE (deg) of ``method`` (per_task where learned) and its trial count."""
+    def median(self, e: EvaluateConfig, method: str) -> tuple[float, float]:
+        """Median joint RMSE (deg) of ``method`` (per_task where learned) and its median goal error (rad)."""
         df = self.rows(e, [method])
         ok = df[(df.method == method) & (df.status == "ok")]
-        return float(ok.joint_rmse_deg.median()), len(ok)
+        return float(ok.joint_rmse_deg.median()), float(ok.goal_error_rad.median())
 
 
 def _fmt(value: Any) -> str:
@@ -146,14 +150,17 @@ def search(loso: Loso, e: EvaluateConfig, log: Callable[[str], None]) -> tuple[E
                         "chosen": _fmt(best),
                         "criterion": "human_repeat median, among rules keeping the most segments"})
     for key, values, method in METHOD_CANDIDATES:
-        scores = {}
+        scores, goal = {}, {}
         for v in values:
-            scores[v] = loso.median(_set(e, key, v), method)[0]
-            log(f"  {key}={_fmt(v)}: {method} {scores[v]:.3f} deg")
-        best = min(scores, key=lambda v: scores[v])
+            scores[v], goal[v] = loso.median(_set(e, key, v), method)
+            log(f"  {key}={_fmt(v)}: {method} {scores[v]:.3f} deg, goal error {goal[v]:.1e} rad")
+        eligible = [v for v in values if goal[v] <= MAX_GOAL_ERROR_RAD] or list(values)
+        best = min(eligible, key=lambda v: scores[v])
         e = _set(e, key, best)
+        far = [v for v in values if v not in eligible]
         records.append({"setting": f"evaluate.{key}",
-                        "candidates": ", ".join(f"{_fmt(v)} ({s:.2f})" for v, s in scores.items()),
+                        "candidates": ", ".join(f"{_fmt(v)} ({s:.2f}{', misses the goal' if v in far else ''})"
+                                                for v, s in scores.items()),
                         "chosen": _fmt(best), "criterion": f"{method} (per_task) median"})
     return e, records
 

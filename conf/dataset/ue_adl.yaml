@@ -23,8 +23,33 @@ calibrate:
   outlier_mm: 30.0      # marker samples further than this are outliers
 identify:
   max_residual_mm: 30.0 # per-trial residual RMS above which a trial is rejected
-# The recorded protocol: leave one subject out. The evaluation's method settings
-# below were chosen by leave-one-subject-out on these nine participants
-# (tools/select_evaluate.py, which writes this block) and are frozen here.
+# The recorded protocol: leave one subject out. The method settings below were chosen by
+# leave-one-subject-out on the shipped participants (tools/select_evaluate.py --write, which
+# writes this block; the evaluate report repeats evaluate.selection).
 evaluate:
   folds: 0              # leave one subject out
+  n_components: 12
+  shrinkage: 0.8
+  segments:
+    lowpass_hz: 4.0
+    dip_prominence: 0.2
+    stop_frac: 0.05
+  promp:
+    n_weights_per_dim: 8
+    covariance: per_joint
+  dmp:
+    n_weights_per_dim: 40
+    alpha_y: 15.0
+    smooth_scaling: false
+  selection_note: "Each setting was chosen by leave-one-subject-out on the 9 participants of `dataset=ue_adl` (174 segments), one setting at a time in the order below, each from the earlier choices (`tools/select_evaluate.py`); the figures are median joint RMSE (deg)."
+  selection:
+    - {setting: "evaluate.segments.lowpass_hz", candidates: "4.0 (3.67; 174 segments), 6.0 (4.11; 169 segments), 10.0 (3.80; 164 segments)", chosen: "4.0", criterion: "human_repeat median, among rules keeping the most segments"}
+    - {setting: "evaluate.segments.dip_prominence", candidates: "0.1 (3.88; 173 segments), 0.2 (3.67; 174 segments), 0.3 (3.70; 175 segments)", chosen: "0.2", criterion: "human_repeat median, among rules keeping the most segments"}
+    - {setting: "evaluate.segments.stop_frac", candidates: "0.03 (3.89; 174 segments), 0.05 (3.67; 174 segments), 0.1 (3.67; 174 segments)", chosen: "0.05", criterion: "human_repeat median, among rules keeping the most segments"}
+    - {setting: "evaluate.n_components", candidates: "2 (4.86), 3 (4.65), 4 (4.59), 6 (4.49), 8 (4.34), 10 (4.30), 12 (4.23)", chosen: "12", criterion: "fpca_map (per_task) median"}
+    - {setting: "evaluate.shrinkage", candidates: "null (Ledoit-Wolf) (4.23), 0.3 (4.63), 0.5 (4.51), 0.8 (4.22), 0.9 (4.27), 1.0 (4.41)", chosen: "0.8", criterion: "fpca_map (per_task) median"}
+    - {setting: "evaluate.promp.n_weights_per_dim", candidates: "5 (4.84), 8 (4.61), 10 (4.61), 15 (4.61)", chosen: "8", criterion: "promp (per_task) median"}
+    - {setting: "evaluate.promp.covariance", candidates: "per_joint (4.61), full (6.10)", chosen: "per_joint", criterion: "promp (per_task) median"}
+    - {setting: "evaluate.dmp.n_weights_per_dim", candidates: "5 (6.57), 10 (6.53), 20 (6.53), 40 (6.53)", chosen: "40", criterion: "dmp (per_task) median"}
+    - {setting: "evaluate.dmp.alpha_y", candidates: "5.0 (6.26, misses the goal), 10.0 (4.74, misses the goal), 15.0 (5.33), 25.0 (6.53), 50.0 (8.00)", chosen: "15.0", criterion: "dmp (per_task) median"}
+    - {setting: "evaluate.dmp.smooth_scaling", candidates: "False (5.33), True (4.66, misses the goal)", chosen: "False", criterion: "dmp (per_task) median"}

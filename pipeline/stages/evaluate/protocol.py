@@ -579,10 +579,11 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
         human_hand = hand_path(geometry)(q_h) if geometry is not None else None
         human_speed = joint_speed_norm(t, q_h)
         keep = keep_motions is None or seg.key in keep_motions
+        key = (seg.key.subject, seg.key.task, seg.key.rep)
         trial_rows = [_row(seg, fold_index, HUMAN, "", "", 0, "ok", "",
                            _scored(t, q_h, q_h, geometry, human_hand, human_speed))]
         if keep:
-            outcome.motions.append((HUMAN, "", tuple(seg.key), t, q_h))
+            outcome.motions.append((HUMAN, "", key, t, q_h))
         for method in settings.methods:
             for grouping in (groupings if METHOD_KINDS[method] == MethodKind.learned else ("",)):
                 made = PRODUCERS[method](data, seg, grouping, method)
@@ -599,7 +600,7 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
                 if keep:
                     rmse = np.array([m["joint_rmse_deg"] for m in scored])
                     shown = int(np.argmin(np.abs(rmse - np.median(rmse))))
-                    outcome.motions.append((method, grouping, tuple(seg.key), t, made.motions[shown]))
+                    outcome.motions.append((method, grouping, key, t, made.motions[shown]))
         planners = [r for r in trial_rows if r["method"] != HUMAN and not r["reference"] and r["status"] == "ok"]
         if planners:
             min(planners, key=lambda r: r["joint_rmse_deg"])["closest"] = True

@@ -117,7 +117,7 @@ def ratios(df: pd.DataFrame) -> list[str]:
     lines = ["| method | trials | median joint RMSE (deg) | " + " | ".join(f"/ {r}" for r in refs) + " |",
              "|" + "---|" * (3 + len(refs))]
     for name, row in table.iterrows():
-        lines.append(f"| {name} | {row.trials} | {row.median_deg:.2f} | "
+        lines.append(f"| {name} | {int(row.trials)} | {row.median_deg:.2f} | "
                      + " | ".join(_cell(float(row[f"over_{r}"]), "{:.2f}") for r in refs) + " |")
     return lines
 
@@ -222,10 +222,10 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
     if skipped:
         lines += ["", "## Not scored", ""]
         by_method: dict[str, list[str]] = {}
-        for _, method, reason in skipped:
-            by_method.setdefault(method, []).append(reason)
-        for method, reasons in by_method.items():
-            lines.append(f"- {method}: {len(reasons)} trial(s) without a row; first: {reasons[0]}")
+        for _, method, why in skipped:
+            by_method.setdefault(method, []).append(why)
+        for method, whys in by_method.items():
+            lines.append(f"- {method}: {len(whys)} trial(s) without a row; first: {whys[0]}")
     noted = df[(df.status == "ok") & (df.message.fillna("") != "")]
     if len(noted):
         lines += ["", "## Notes", ""]

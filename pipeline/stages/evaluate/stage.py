@@ -129,11 +129,19 @@ class _FoldJob:
 
 
 def _fold_job(job: _FoldJob) -> FoldOutcome:
-    """One fold, in a worker."""
+    """One fold, in a worker, on one BLAS thread.
+
+    The folds already run in parallel, one per core; the fold's matrices (fPCA on ``n_samples``
+    points, the priors) are small, and a BLAS thread pool per worker on top only oversubscribes the
+    cores, which slows these small solves many times over.
+    """
+    from threadpoolctl import threadpool_limits
+
     from pipeline.stages.evaluate.protocol import evaluate_fold
 
-    return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings, job.settings,
-                         job.min_group_trials, job.keep)
+    with threadpool_limits(1):
+        return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings,
+                             job.settings, job.min_group_trials, job.keep)
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
