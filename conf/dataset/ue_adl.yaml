@@ -46,7 +46,7 @@ evaluate:
     - {setting: "evaluate.segments.lowpass_hz", candidates: "4.0 (3.67; 174 segments), 6.0 (4.11; 169 segments), 10.0 (3.80; 164 segments)", chosen: "4.0", criterion: "human_repeat median, among rules keeping the most segments"}
     - {setting: "evaluate.segments.dip_prominence", candidates: "0.1 (3.88; 173 segments), 0.2 (3.67; 174 segments), 0.3 (3.70; 175 segments)", chosen: "0.2", criterion: "human_repeat median, among rules keeping the most segments"}
     - {setting: "evaluate.segments.stop_frac", candidates: "0.03 (3.89; 174 segments), 0.05 (3.67; 174 segments), 0.1 (3.67; 174 segments)", chosen: "0.05", criterion: "human_repeat median, among rules keeping the most segments"}
-    - {setting: "evaluate.n_components", candidates: "2 (4.86), 3 (4.65), 4 (4.59), 6 (4.49), 8 (4.34), 10 (4.30), 12 (4.23)", chosen: "12", criterion: "fpca_map (per_task) median"}
+    - {setting: "evaluate.n_components", candidates: "2 (4.86), 3 (4.65), 4 (4.59), 6 (4.49), 8 (4.34), 10 (4.30), 12 (4.23), 16 (4.24), 20 (4.32)", chosen: "12", criterion: "fpca_map (per_task) median"}
     - {setting: "evaluate.shrinkage", candidates: "null (Ledoit-Wolf) (4.23), 0.3 (4.63), 0.5 (4.51), 0.8 (4.22), 0.9 (4.27), 1.0 (4.41)", chosen: "0.8", criterion: "fpca_map (per_task) median"}
     - {setting: "evaluate.promp.n_weights_per_dim", candidates: "5 (4.84), 8 (4.61), 10 (4.61), 15 (4.61)", chosen: "8", criterion: "promp (per_task) median"}
     - {setting: "evaluate.promp.covariance", candidates: "per_joint (4.61), full (6.10)", chosen: "per_joint", criterion: "promp (per_task) median"}

@@ -220,3 +220,15 @@ def test_a_training_side_too_small_fails_the_learned_rows_only() -> None:
         assert np.isnan(by_method[name]["joint_rmse_deg"])
     assert by_method["min_jerk"]["status"] == "ok" and by_method["linear"]["status"] == "ok"
     assert by_method["min_jerk"]["closest"] or by_method["linear"]["closest"] or by_method["dmp"]["closest"]
+
+
+def test_the_recorded_default_is_nine_participants_left_out_one_at_a_time_with_its_choices_recorded() -> None:
+    cfg = resolve_config(compose_config(["dataset=ue_adl", "+stage=evaluate"]))
+    assert list(cfg.dataset.subjects) == list(range(1, 10)) and cfg.evaluate.folds == 0
+    assert cfg.evaluate.selection_note and cfg.evaluate.selection
+    for record in cfg.evaluate.selection:  # each recorded choice is the value the config runs with
+        head, _, tail = record.setting.removeprefix("evaluate.").partition(".")
+        value = getattr(getattr(cfg.evaluate, head), tail) if tail else getattr(cfg.evaluate, head)
+        chosen = None if record.chosen.startswith("null") else record.chosen
+        assert str(value) == str(chosen) or (chosen is None and value is None), record.setting
+        assert chosen is None or record.chosen in record.candidates, record.setting
