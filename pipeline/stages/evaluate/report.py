@@ -226,7 +226,7 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
             by_method.setdefault(method, []).append(why)
         for method, whys in by_method.items():
             lines.append(f"- {method}: {len(whys)} trial(s) without a row; first: {whys[0]}")
-    noted = df[(df.status == "ok") & (df.message.fillna("") != "")]
+    noted = df[(df.status == "ok") & (df.message.fillna("") != "") & ~df.reference.fillna(False).astype(bool)]
     if len(noted):
         lines += ["", "## Notes", ""]
         for (m, b), g in noted.groupby(["method", "basis"]):
