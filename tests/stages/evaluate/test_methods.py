@@ -16,6 +16,7 @@ from pipeline.stages.evaluate.methods import (
     check_method_name,
     fit_score_prior,
     score_vectors,
+    shrunk_covariance,
 )
 from pipeline.stages.plan.free_motion import closed_form
 from tests.stages.evaluate.conftest import Q0, Q1
@@ -160,3 +161,16 @@ def test_promp_meets_its_endpoints_within_its_noise(segments) -> None:
     assert np.abs(loose[0] - Q0 - 0.2).max() > 1e-4  # a looser setting leaves a visible error
     with pytest.raises(ValueError, match="at least two"):
         ProMPMethod.from_segments(segments[:1])
+
+
+def test_a_fixed_shrinkage_runs_from_the_sample_covariance_to_the_sample_variances() -> None:
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(40, 5)) @ rng.normal(size=(5, 5)) + rng.normal(size=5)
+    sample = np.cov(x, rowvar=False, bias=True)
+    _, none, coef = shrunk_covariance(x, 0.0)
+    np.testing.assert_allclose(none, sample, rtol=1e-10, atol=1e-12)
+    _, full, _ = shrunk_covariance(x, 1.0)
+    np.testing.assert_allclose(full, np.diag(np.diag(sample)), rtol=1e-10, atol=1e-12)
+    _, half, coef = shrunk_covariance(x, 0.5)
+    assert coef == 0.5
+    np.testing.assert_allclose(half, 0.5 * sample + 0.5 * np.diag(np.diag(sample)), rtol=1e-10, atol=1e-12)
