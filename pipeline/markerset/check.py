@@ -111,22 +111,23 @@ def classify(folder: Path, mset: MarkerSet) -> list[FileEntry]:
             entries.append(FileEntry(rel, "ignored", reason="no pattern matched",
                                      rule=f"files.trial {mset.files.trial.pattern!r}{static}"))
         elif parsed == "skipped":
-            entries.append(FileEntry(rel, "ignored", **_why_skipped(path.name, mset)))
+            reason, rule = _why_skipped(path.name, mset)
+            entries.append(FileEntry(rel, "ignored", reason=reason, rule=rule))
         else:
             entries.append(FileEntry(rel, "ignored", reason="unusable name", rule=parsed))
     return entries
 
 
-def _why_skipped(name: str, mset: MarkerSet) -> dict[str, str]:
+def _why_skipped(name: str, mset: MarkerSet) -> tuple[str, str]:
     """Which ``files.keep`` filter or ``files.ignore`` pattern made :meth:`MarkerSet.parse_name` skip ``name``."""
     m = mset.files.trial.match(name)
     if m:
         for group, wanted in mset.files.keep.items():
             if m[group] != wanted:
-                return {"reason": "files.keep", "rule": f"files.keep.{group}: {wanted!r} (this file: {m[group]!r})"}
+                return "files.keep", f"files.keep.{group}: {wanted!r} (this file: {m[group]!r})"
     for i, pattern in enumerate(mset.files.ignore):
         if pattern.search(name):
-            return {"reason": "files.ignore", "rule": f"files.ignore[{i}] {pattern.pattern!r}"}
+            return "files.ignore", f"files.ignore[{i}] {pattern.pattern!r}"
     raise AssertionError(f"{name}: parse_name skipped it but no keep filter or ignore pattern applies")
 
 
@@ -208,7 +209,7 @@ def dry_run(folder: Path, mset: MarkerSet, subjects: list[int] | None = None, ta
     posture = posture or PostureConfig()
     entries = classify(folder, mset) if folder.is_dir() else []
     found = [e.trial for e in entries if e.kind == "trial" and e.trial is not None]
-    defaults = []
+    defaults: list[str] = []
     if subjects is None:
         subjects, defaults = sorted({t.subject for t in found}), [*defaults, "subjects"]
     if tasks is None:

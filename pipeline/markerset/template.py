@@ -147,8 +147,9 @@ def guess_roles(labels: tuple[str, ...]) -> Guess:
     return g
 
 
-def _flow(names: list[str] | tuple[str, ...]) -> str:
-    return "[" + ", ".join(names) + "]"
+def _flow(names: str | list[str] | tuple[str, ...]) -> str:
+    """A YAML flow list of labels (one label as itself)."""
+    return names if isinstance(names, str) else "[" + ", ".join(names) + "]"
 
 
 def _line(key: str, value: str, comment: str, indent: int = 2, width: int = 34, limit: int = 110) -> str:
@@ -261,17 +262,15 @@ def template_text(labels: tuple[str, ...], source: Path) -> str:
 
 def _landmark_lines(g: Guess) -> list[str]:
     out = []
-    out.append("landmarks:                        # static posture: the joint centres' first estimates "
-               "(a landmark may also be a trunk or segment marker)")
+    out.append("landmarks:                        # the joint centres' first estimates (may also be "
+               "trunk or segment markers)")
     for role in LANDMARK_ROLES:
         if role in g.landmarks:
             out.append(_line(role, g.landmarks[role], f"GUESS: {ROLE_HELP[role]}"))
-        elif role == "acromion" and "greater_tubercle" in g.landmarks:
-            out.append(f"  # acromion: ~                    # {ROLE_HELP[role]}")
-        elif role == "greater_tubercle" and "acromion" in g.landmarks:
-            out.append(f"  # greater_tubercle: ~            # {ROLE_HELP[role]}")
-        elif role == "medial_epicondyle":
-            out.append(f"  # medial_epicondyle: ~           # {ROLE_HELP[role]}")
+        elif role in ("acromion", "greater_tubercle", "medial_epicondyle") and (
+                role == "medial_epicondyle" or {"acromion", "greater_tubercle"} & set(g.landmarks)):
+            # Optional, or the other shoulder landmark is given: left as a comment, so the file loads.
+            out.append(_line(f"# {role}", "~", ROLE_HELP[role]))
         else:
             out.append(_line(role, "~", ROLE_HELP[role] + ("; give greater_tubercle or acromion, not both"
                                                            if role in ("greater_tubercle", "acromion") else "")))
@@ -279,13 +278,8 @@ def _landmark_lines(g: Guess) -> list[str]:
 
 
 def _wrap(names: list[str] | tuple[str, ...], width: int = 96) -> list[str]:
-    lines, line = [], ""
-    for n in names:
-        if line and len(line) + len(n) + 2 > width:
-            lines.append(line.rstrip(","))
-            line = ""
-        line += n + ", "
-    return [*lines, line.rstrip(", ")] if line else lines
+    """Labels as comma-separated lines of at most ``width`` characters."""
+    return textwrap.wrap(", ".join(names), width, break_on_hyphens=False) or [""]
 
 
 def _trunk_lines(g: Guess) -> list[str]:
@@ -314,9 +308,8 @@ def _trunk_lines(g: Guess) -> list[str]:
             out.append("  # acromion: ~                    # the arm-side acromion marker (or a cluster of 3 or "
                        "more), for a moving shoulder")
         else:
-            value = acromion if isinstance(acromion, str) else _flow(acromion)
-            out.append(_line("acromion", value, "GUESS: the arm-side acromion (one marker or a cluster of 3 or "
-                                                "more)"))
+            out.append(_line("acromion", _flow(acromion),
+                             "GUESS: the arm-side acromion (one marker or a cluster of 3 or more)"))
     else:
         out.append(_line("sternum", str(g.trunk["sternum"]), "GUESS: the sternum marker"))
         for k in ("left_acromion", "right_acromion"):
@@ -325,9 +318,9 @@ def _trunk_lines(g: Guess) -> list[str]:
 
 
 def _model_lines(g: Guess) -> list[str]:
-    acromion = g.trunk.get("acromion") if g.trunk_kind == "isb_thorax" else g.trunk.get("right_acromion" if g.side
-                                                                                        == "R" else "left_acromion")
-    moving = bool(acromion) and (isinstance(acromion, str) or len(acromion) != 2)
+    # The marker a moving shoulder follows (MarkerSet.trunk.arm_side_acromion): one marker or a cluster of 3+.
+    acromion = g.trunk.get("acromion" if g.trunk_kind == "isb_thorax" else "right_acromion", [])
+    moving = isinstance(acromion, str) or len(acromion) >= 3
     functional = len(g.segments) == 3 and all(len(m) >= 3 for m in g.segments.values())
     head = "model:                            # the marker model (pipeline/core/markers/clusters.py, models.py)"
     if g.trunk_kind == "plate":
