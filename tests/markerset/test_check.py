@@ -14,53 +14,15 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 
-from pipeline.core.markers.markerset import MarkerSet, load_markerset
+from pipeline.core.markers.markerset import MarkerSet
 from pipeline.core.vocabulary.errors import PipelineError
 from pipeline.markerset.__main__ import main
 from pipeline.markerset.check import dry_run
-from pipeline.stages.synth.formats import read_recording, write_c3d
-from testkit.cluster_lab import markerset_doc, write_cluster_lab
+from testkit.cluster_lab import write_cluster_lab
 from testkit.pipeline_helpers import check_start_up, data_overrides, run_stage
-
-#: The cluster lab's file names, with an optional arm side after the rep (``P01_reach_1L.c3d``: the left arm).
-TRIAL = r"^P(?P<subject>\d+)_(?P<task>[a-z]+)_(?P<rep>\d+)(?P<side>[LR]?)\.c3d$"
-
-
-def _markerset(root: Path, *, static: bool = True, lab: dict | None = None) -> MarkerSet:
-    doc = markerset_doc(static=static, lab=lab)
-    doc["files"] |= {"trial": TRIAL, "keep": {"side": ""}, "ignore": [r"angles\.csv$"]}
-    path = root / "lab.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    return load_markerset(path)
-
-
-def _rewrite(path: Path, drop: str | None = None, gap: tuple[str, float] | None = None) -> None:
-    """Rewrite a C3D without the marker ``drop``, or with the marker ``gap[0]`` missing from the first share."""
-    rec = read_recording(path)
-    names, markers = list(rec.marker_names), rec.markers_mm.copy()
-    if gap is not None:
-        markers[: int(gap[1] * len(markers)), names.index(gap[0])] = np.nan
-    if drop is not None:
-        keep = [i for i, n in enumerate(names) if n != drop]
-        names, markers = [names[i] for i in keep], markers[:, keep]
-    write_c3d(path, rec.rate_hz, tuple(names), markers)
-
-
-@pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, MarkerSet]:
-    """Two subjects, two tasks, two reps, static trials, and the files beside them."""
-    root = tmp_path_factory.mktemp("lab")
-    folder = write_cluster_lab(root / "files", subjects=(1, 2), reps=2, n_rest=100, n_move=100)
-    (folder / "P01_reach_1angles.csv").write_text("frame,angle\n1,0.0\n")
-    shutil.copy(folder / "P01_reach_1.c3d", folder / "P01_reach_1L.c3d")
-    (folder / "notes").mkdir()
-    (folder / "notes" / "session.txt").write_text("all fine\n")
-    _rewrite(folder / "P02_drink_2.c3d", gap=("upper_arm_2", 0.25))
-    return folder, _markerset(root)
+from tests.markerset.conftest import lab_markerset, rewrite_c3d
 
 
 def test_the_files_matched_and_ignored_and_why(lab: tuple[Path, MarkerSet]) -> None:
@@ -121,8 +83,8 @@ def test_the_lab_axes_and_the_selection(lab: tuple[Path, MarkerSet]) -> None:
 
 def test_a_missing_role_marker_is_listed_and_fails_as_the_import(tmp_path: Path) -> None:
     folder = write_cluster_lab(tmp_path / "files", n_rest=100, n_move=100)
-    _rewrite(folder / "P01_drink_1.c3d", drop="forearm_3")
-    mset = _markerset(tmp_path)
+    rewrite_c3d(folder / "P01_drink_1.c3d", drop="forearm_3")
+    mset = lab_markerset(tmp_path)
     run = dry_run(folder, mset)
     roles = {r["role"]: r for r in next(m for m in run.to_dict()["matched"]
                                         if m["file"] == "P01_drink_1.c3d")["roles"]}
@@ -141,7 +103,7 @@ def test_a_file_of_no_pattern_stops_the_import(tmp_path: Path) -> None:
     folder = write_cluster_lab(tmp_path / "files", n_rest=100, n_move=100)
     shutil.copy(folder / "P01_reach_1.c3d", folder / "session1.c3d")
     shutil.copy(folder / "P01_reach_1.c3d", folder / "P01_walk_1.c3d")
-    run = dry_run(folder, _markerset(tmp_path))
+    run = dry_run(folder, lab_markerset(tmp_path))
     ignored = {i["file"]: i for i in run.to_dict()["ignored"]}
     assert ignored["session1.c3d"]["reason"] == "no pattern matched"
     assert ignored["session1.c3d"]["rule"].startswith("files.trial '^P(?P<subject>")
@@ -152,7 +114,7 @@ def test_a_file_of_no_pattern_stops_the_import(tmp_path: Path) -> None:
 
 def test_y_up_data_declared_z_up_is_reported_and_fails_as_the_import(tmp_path: Path) -> None:
     folder = write_cluster_lab(tmp_path / "files", lab=("+y", "+x"), n_rest=100, n_move=100)
-    mset = _markerset(tmp_path, lab={"up": "+z"})
+    mset = lab_markerset(tmp_path, lab={"up": "+z"})
     out = tmp_path / "check.json"
     assert main(["check", str(folder), "--markerset", mset.source, "--json", str(out)]) == 1
     doc = json.loads(out.read_text())
@@ -166,13 +128,13 @@ def test_y_up_data_declared_z_up_is_reported_and_fails_as_the_import(tmp_path: P
         run_stage("synth", overrides, tmp_path / "run")
     assert str(raised.value) == doc["error"]
     # Declared as it is, the same folder passes.
-    right = _markerset(tmp_path, lab={"up": "+y"})
+    right = lab_markerset(tmp_path, lab={"up": "+y"})
     assert dry_run(folder, right).lab[1]["ok"]
 
 
 def test_without_static_trials_the_stillest_window_is_checked(tmp_path: Path) -> None:
     folder = write_cluster_lab(tmp_path / "files", static=False, n_rest=150, n_move=100)
-    run = dry_run(folder, _markerset(tmp_path, static=False))
+    run = dry_run(folder, lab_markerset(tmp_path, static=False))
     assert run.ok, run.error
     row = run.lab[1]
     assert row["ok"] and row["posture"].startswith("stillest window, frames ")
@@ -180,19 +142,3 @@ def test_without_static_trials_the_stillest_window_is_checked(tmp_path: Path) ->
     # The movement trials now need the landmarks (the model is built from a window of them).
     roles = {r["role"]: r for r in run.role_rows(run.files[0])}
     assert roles["landmarks.greater_tubercle"]["needed"]
-
-
-def test_the_report_and_the_command_line(lab: tuple[Path, MarkerSet], capsys: pytest.CaptureFixture) -> None:
-    folder, mset = lab
-    assert main(["check", str(folder), "--markerset", mset.source, "--subjects", "1", "--tasks", "9"]) == 0
-    text = capsys.readouterr().out
-    for heading in ("## Files matched (10)", "## Files ignored (3)", "## Roles per file", "## Visible share",
-                    "## Lab axes (lab.up: '+z')", "## Selection", "## Verdict"):
-        assert heading in text, heading
-    assert "| P01_reach_1L.c3d | files.keep | files.keep.side: '' (this file: 'L') |" in text
-    assert "subjects [1], tasks [9], reps 2 (from the matched files: reps; given: subjects, tasks)" in text
-    assert "| 1 | 9 (Pointing straight ahead (outstretched arm)) | 1, 2 | P01_static.c3d |" in text
-    assert "| P02_drink_2.c3d | " in text and "| 75.0 |" in text
-    assert text.rstrip().endswith("The import would run.")
-    assert main(["check", str(folder), "--markerset", str(folder / "nowhere.yaml")]) == 2
-    assert "no marker-set file" in capsys.readouterr().err

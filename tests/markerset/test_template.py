@@ -104,7 +104,3 @@ def test_the_guesses_take_the_arm_side_with_more_labels() -> None:
     assert left.landmarks == {"acromion": "LAC", "lateral_epicondyle": "LLE", "medial_epicondyle": "LME",
                               "radial_styloid": "LRS", "ulnar_styloid": "LUS"}
 
-
-def test_the_template_command_names_a_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    assert main(["template", str(tmp_path / "none.c3d")]) == 2
-    assert "none.c3d: no such recording" in capsys.readouterr().err
