@@ -23,6 +23,9 @@ IO_IMPORTS = ("pipeline.core.io", "pipeline.core.artifacts", "pipeline.core.runs
               "pyarrow.parquet", "rerun", "matplotlib")
 #: The core's packages that are math (no I/O).
 MATH_PACKAGES = ("pipeline.core.vocabulary", "pipeline.core.arm", "pipeline.core.markers", "pipeline.core.motion")
+#: Command-line packages beside the stages (``python -m pipeline.<name>``): they read files and runs, so they sit
+#: on top, imported by no core, config or stage module.
+CLI_PACKAGES = ("pipeline.runs", "pipeline.recorded_check", "pipeline.markerset")
 #: What each layer of the core (and config) may import of the package: the layers beneath it.
 ALLOWED = {
     "pipeline.core.vocabulary": set(),
@@ -179,3 +182,13 @@ def test_stage_modules_hold_only_the_stage_protocol(module: str) -> None:
                     if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_"))
     assert set(public) <= {"validate", "settings", "upstream", "inputs", "run", "finish"}, (
         f"{module} defines {public} beyond the stage protocol")
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if layer_of(m) or stage_of(m)))
+def test_no_core_or_stage_module_imports_a_command_line_package(module: str) -> None:
+    wrong = sorted(i for i in MODULES[module] if i.startswith(CLI_PACKAGES))
+    assert not wrong, f"{module} imports the command-line package(s) {wrong}"
+
+
+def test_the_command_line_packages_exist() -> None:
+    assert {p for p in CLI_PACKAGES if f"{p}.__main__" in MODULES} == set(CLI_PACKAGES)
