@@ -255,8 +255,8 @@ def template_text(labels: tuple[str, ...], source: Path) -> str:
     out += ["", *_model_lines(g), "",
             "lab:                              # the lab's axes (pipeline/core/markers/lab_axes.py)",
             _line("up", DEFAULT_UP, f"the default; the lab axis that points up, one of {', '.join(AXES)} "
-                                    "(+y for OpenSim); the import checks it against each subject's trunk, and check names the axis the "
-                                    "data suggests"),
+                                    "(+y for OpenSim); the import checks it against each subject's trunk, and "
+                                    "check names the axis the data suggests"),
             "  # forward: +y                    # optional: which lab axis points forward (changes no angle)", ""]
     return "\n".join(out)
 
