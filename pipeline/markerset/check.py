@@ -18,6 +18,7 @@ lab-axis check of every subject.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -285,8 +286,7 @@ def _read_and_check_axes(run: DryRun, chosen: list[FileEntry], posture: PostureC
         s = entry.trial.subject
         if not set(window_names) <= set(index) or not set(trunk) <= set(index):
             continue  # the labels' check reports it
-        markers = to_project_frame(rec.markers_mm, rotation)
-        trial = type(rec)(rec.path, rec.rate_hz, markers, rec.marker_names)
+        trial = dataclasses.replace(rec, markers_mm=to_project_frame(rec.markers_mm, rotation))
         if entry.kind == "static":
             static_errors += _axes(run, s, path, "static trial", _mean(trial.select(trunk), trunk), posture)
             continue

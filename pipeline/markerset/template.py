@@ -164,20 +164,29 @@ def _line(key: str, value: str, comment: str, indent: int = 2, width: int = 34, 
     return "\n".join([*(f"{' ' * indent}# {line}" for line in above), text])
 
 
-def _file_patterns(name: str) -> tuple[str | None, str | None, str | None]:
-    """(trial pattern, static pattern, task label) guessed from a file name such as ``S01_reach_2.c3d``."""
-    m = re.fullmatch(r"(?P<pre>[A-Za-z]*)(?P<subject>\d+)(?P<s1>[_-]?)(?P<task>[A-Za-z]+)(?P<s2>[_-]?)(?P<rep>\d+)"
-                     r"\.(?P<ext>\w+)", name)
-    if m is None or m["task"].lower() == "static":
-        m2 = re.fullmatch(r"(?P<pre>[A-Za-z]*)(?P<subject>\d+)(?P<s1>[_-]?)static\.\w+", name, re.IGNORECASE)
-        if m2 is None:
-            return None, None, None
-        pre, s1 = re.escape(m2["pre"]), re.escape(m2["s1"])
-        return (f"^{pre}(?P<subject>\\d+){s1}(?P<task>[A-Za-z]+)_(?P<rep>\\d+)\\.(c3d|trc|csv)$",
-                f"^{pre}(?P<subject>\\d+){s1}static\\.(c3d|trc|csv)$", None)
+def file_patterns(name: str) -> tuple[str | None, str | None, str | None]:
+    """(trial pattern, static pattern, task label) guessed from a file name.
+
+    The first run of digits is the subject and the last the rep; between them, after a separator,
+    the task label, and before the rep a separator and at most three letters (``S01_reach_2.c3d``,
+    ``S01_T09_R1.c3d``, ``subj03_task12_rep2.csv``, ``ADL001FR1.csv``). A name ending in ``static``
+    gives the static pattern and a trial pattern with ``_`` before the rep.
+    """
+    ext = "\\.(c3d|trc|csv)$"
+    m = re.fullmatch(r"(?P<pre>\D*?)(?P<subject>\d+)(?P<s1>[_-]?)static\.\w+", name, re.IGNORECASE)
+    if m is not None:
+        pre, s1 = re.escape(m["pre"]), re.escape(m["s1"])
+        return (f"^{pre}(?P<subject>\\d+){s1}(?P<task>[A-Za-z]+)_(?P<rep>\\d+){ext}",
+                f"^{pre}(?P<subject>\\d+){s1}static{ext}", None)
+    m = re.fullmatch(r"(?P<pre>\D*?)(?P<subject>\d+)(?P<s1>[_-]?)(?P<task>[A-Za-z0-9]*?[A-Za-z0-9])"
+                     r"(?P<s2>(?:[_-][A-Za-z]{0,3})?)(?P<rep>\d+)\.\w+", name)
+    if m is None:
+        return None, None, None
+    task = m["task"]
+    group = "[A-Za-z]+" if task.isalpha() else "\\d+" if task.isdigit() else "[A-Za-z0-9]+"
     pre, s1, s2 = re.escape(m["pre"]), re.escape(m["s1"]), re.escape(m["s2"])
-    return (f"^{pre}(?P<subject>\\d+){s1}(?P<task>[A-Za-z]+){s2}(?P<rep>\\d+)\\.(c3d|trc|csv)$",
-            f"^{pre}(?P<subject>\\d+){s1}static\\.(c3d|trc|csv)$", m["task"])
+    return (f"^{pre}(?P<subject>\\d+){s1}(?P<task>{group}){s2}(?P<rep>\\d+){ext}",
+            f"^{pre}(?P<subject>\\d+){s1}static{ext}", task)
 
 
 def _quote(pattern: str) -> str:
@@ -187,7 +196,7 @@ def _quote(pattern: str) -> str:
 def template_text(labels: tuple[str, ...], source: Path) -> str:
     """The marker-set skeleton (module docstring) for a recording ``source`` with ``labels``."""
     g = guess_roles(labels)
-    trial, static, task = _file_patterns(source.name)
+    trial, static, task = file_patterns(source.name)
     unused = [n for n in labels if n not in g.used]
     out = [
         f"# A marker-set file drafted by `python -m pipeline.markerset template` from {source.name}.",

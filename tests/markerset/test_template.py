@@ -9,6 +9,7 @@ give the shipped file's roles.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ import yaml
 from pipeline.core.markers.markerset import MARKERSET_DIR, TOP_KEYS, MarkerSet, load_markerset
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.markerset.__main__ import main
-from pipeline.markerset.template import guess_roles, template_text
+from pipeline.markerset.template import file_patterns, guess_roles, template_text
 from pipeline.stages.synth.formats import read_labels, write_c3d, write_trc
 from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, write_protocol_folder
 
@@ -104,3 +105,18 @@ def test_the_guesses_take_the_arm_side_with_more_labels() -> None:
     assert left.landmarks == {"acromion": "LAC", "lateral_epicondyle": "LLE", "medial_epicondyle": "LME",
                               "radial_styloid": "LRS", "ulnar_styloid": "LUS"}
 
+
+
+@pytest.mark.parametrize(("name", "task"), [
+    ("S01_reach_2.c3d", "reach"), ("S01_T09_R1.trc", "T09"), ("subj03_task12_rep2.csv", "task12"),
+    ("ADL001FR1.csv", "FR"), ("S1-drink-3.c3d", "drink"), ("P01_static.c3d", None),
+])
+def test_the_file_patterns_guessed_from_a_name(name: str, task: str | None) -> None:
+    trial, static, label = file_patterns(name)
+    assert trial is not None and static is not None and label == task
+    if task is None:
+        assert re.match(static, name) and re.match(trial, "P01_reach_2.c3d")["subject"] == "01"
+    else:
+        m = re.match(trial, name)
+        assert m is not None and m["task"] == task and int(m["subject"]) >= 1 and m["rep"] == name.split(".")[0][-1]
+    assert file_patterns("walk.c3d") == (None, None, None)
