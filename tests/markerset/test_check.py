@@ -142,3 +142,13 @@ def test_without_static_trials_the_stillest_window_is_checked(tmp_path: Path) ->
     # The movement trials now need the landmarks (the model is built from a window of them).
     roles = {r["role"]: r for r in run.role_rows(run.files[0])}
     assert roles["landmarks.greater_tubercle"]["needed"]
+
+
+def test_two_files_for_one_trial_are_both_listed_and_stop_the_import(tmp_path: Path) -> None:
+    folder = write_cluster_lab(tmp_path / "files", n_rest=100, n_move=100)
+    (folder / "again").mkdir()
+    shutil.copy(folder / "P01_reach_1.c3d", folder / "again" / "P01_reach_1.c3d")
+    run = dry_run(folder, lab_markerset(tmp_path))
+    twins = [m["file"] for m in run.to_dict()["matched"] if (m.get("task"), m.get("rep")) == (9, 1)]
+    assert twins == ["P01_reach_1.c3d", "again/P01_reach_1.c3d"]
+    assert not run.ok and "are trial (1, 9, 1): keep one" in str(run.error)
