@@ -153,7 +153,7 @@ BAD_UE_ADL = [
     ("lab", {"down": "-z"}, r"lab: unknown key\(s\) \['down'\] \(allowed: up, forward\)"),
     ("files.keep", {"hand": "R"}, r"files.keep.hand: must name another named group of files.trial"),
     ("tasks.F", 31, r"tasks.F: the paper task must be an id 1-30"),
-    ("tasks.A", 9, r"tasks: paper task\(s\) \[9\] mapped from more than one recorded label"),
+    ("tasks.A", 9, r"tasks: task id\(s\) \[9\] mapped from more than one recorded label"),
     ("trunk.kind", "harness", r"trunk.kind: must be one of plate, sternum_acromions, isb_thorax, got 'harness'"),
     ("trunk.left_acromion", "LSHO1", r"trunk.left_acromion: must be a list of at least 1 marker label"),
     ("segments.hand.markers", [], r"segments.hand.markers: must be a list of at least 1"),

@@ -10,14 +10,39 @@ import pytest
 import yaml
 
 from pipeline.core.artifacts.manifest import manifest_path
-from pipeline.core.runs.rrlog import recording_entities
-from pipeline.core.vocabulary.errors import ConfigError
+from pipeline.core.runs.rrlog import JOINT_COLORS, method_color, recording_entities, stored_components, unpack_rgb
+from pipeline.core.vocabulary.columns import JOINT_COLUMNS
+from pipeline.core.vocabulary.errors import ConfigError, StageFailed
 from pipeline.stages.plan import summary
 from testkit.pipeline_helpers import REPO, STARTUP_ERRORS, check_start_up, compose_config, data_overrides, run_stage
 
 
 def _overrides(tmp: Path, basis_dir: Path, *extra: str) -> list[str]:
     return data_overrides(tmp) + [f"plan.basis={basis_dir}", *extra]
+
+
+def _check_scenario_recording(folder: Path, scenario: str, touches: bool) -> None:
+    """A scenario's recording says whether the obstacle touches the free path, with one colour per joint and variant."""
+    from pipeline.stages.plan.recording import CLEARANCE_PANEL, SCENE_PANEL, STATEMENT_PANEL, angles_panel, speeds_panel
+
+    path, root = folder / f"{scenario}.rrd", f"/plan/{scenario}"
+    static = stored_components(path)
+    statement = static[f"{root}/obstacle/statement"]["TextDocument:text"][0]
+    said = "touches the free path**" if touches else "does not touch the free path**"
+    assert said in statement and "minimum clearance of the free arm" in statement, statement
+    (label,) = static[f"{root}/world/obstacles"]["Ellipsoids3D:labels"]
+    assert label.endswith("touches the free path" if touches else "clear of it")
+    assert recording_entities(path)[f"{root}/obstacle/clearance_free_mm/obstacle_1"] > 0
+    for variant in ("penalty", "exact", "free"):
+        arm = static[f"{root}/world/{variant}/arm"]
+        assert unpack_rgb(arm["LineStrips3D:colors"][0]) == method_color(variant)
+        assert arm["LineStrips3D:labels"] == [variant]
+        for q in JOINT_COLUMNS:  # a joint has the same colour in the angle and the speed plots
+            for kind in ("angles", "speeds"):
+                assert unpack_rgb(static[f"{root}/{kind}/{variant}/{q}"]["SeriesLines:colors"][0]) == JOINT_COLORS[q]
+    names = {v["ViewBlueprint:display_name"][0] for v in stored_components(path, "blueprint").values()
+             if "ViewBlueprint:display_name" in v}
+    assert names == {SCENE_PANEL, STATEMENT_PANEL, CLEARANCE_PANEL, angles_panel("penalty"), speeds_panel("penalty")}
 
 
 def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis_dir) -> None:
@@ -48,6 +73,8 @@ def test_stage_writes_results_trajectories_report_and_recordings(tmp_path, basis
     for e in ("/world/obstacles", "/world/exact/arm", "/world/penalty/hand_path", "/angles/exact/q4",
               "/speeds/free/q1"):
         assert f"/plan/T4_obs1_on_free_path{e}" in ent, sorted(ent)
+    _check_scenario_recording(out / "rerun", "T4_obs1_on_free_path", touches=True)
+    _check_scenario_recording(out / "rerun", "T4_obs1_paper", touches=bool(paper.free_hits.iloc[0]))
     # The sweep summary gathers job folders.
     job2 = tmp_path / "sweep" / "job2" / "plan"
     job2.mkdir(parents=True)
@@ -87,10 +114,13 @@ def test_bad_scenarios_give_failed_rows_and_the_rest_still_runs(tmp_path, basis_
     data["obstacles"]["T2"]["1"] = [[*wrist.tolist(), 30.0]]  # contains the goal arm
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(data))
-    _, ctx = run_stage("plan", _overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}", "plan.task=all",
-                                          "plan.obstacles=1", "plan.placement=paper", "plan.variant=exact",
-                                          "rerun.enabled=false", "plan.figures=false"), tmp_path / "run")
-    res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").set_index("task")
+    # The rows are written, then the stage fails, summing up what could not be planned.
+    with pytest.raises(StageFailed, match=r"plan: 2 of 4 scenario row\(s\) could not be planned: 1 x start pose "
+                                          r"outside the joint ranges: q7=1.400.*; 1 x obstacle 1 .*goal pose"):
+        run_stage("plan", _overrides(tmp_path, basis_dir, f"plan.scenarios_file={path}", "plan.task=all",
+                                     "plan.obstacles=1", "plan.placement=paper", "plan.variant=exact",
+                                     "rerun.enabled=false", "plan.figures=false"), tmp_path / "run")
+    res = pd.read_parquet(tmp_path / "run" / "plan" / "results.parquet").set_index("task")
     assert (res.loc["T1", "status"] == "failed"
             and "start pose outside the joint ranges: q7=1.400" in res.loc["T1", "message"])
     assert res.loc["T2", "status"] == "failed" and "contains the arm at the goal pose" in res.loc["T2", "message"]
@@ -127,10 +157,13 @@ def test_too_small_basis_fails_the_obstacle_rows_only(tmp_path, basis) -> None:
     small = FunctionalBasis(basis.t_norm, basis.mean_rad, basis.components[:, :2],
                             basis.explained_variance_ratio[:, :2])
     write_basis(small, tmp_path / "small")
-    _, ctx = run_stage("plan", _overrides(tmp_path, tmp_path / "small", "plan.task=T3", "plan.placement=on_free_path",
-                                          "plan.variant=exact", "plan.smax=3", "rerun.enabled=false",
-                                          "plan.figures=false"), tmp_path / "run")
-    res = pd.read_parquet(ctx.run_dir / "plan" / "results.parquet").set_index("n_obstacles")
+    # A basis named by hand (plan.basis) is only read when planning: the stage fails once the rows are written.
+    with pytest.raises(StageFailed, match=r"plan: 2 of 3 scenario row\(s\) could not be planned: 2 x the basis has "
+                                          r"2 components, fewer than plan.smax = 3"):
+        run_stage("plan", _overrides(tmp_path, tmp_path / "small", "plan.task=T3", "plan.placement=on_free_path",
+                                     "plan.variant=exact", "plan.smax=3", "rerun.enabled=false",
+                                     "plan.figures=false"), tmp_path / "run")
+    res = pd.read_parquet(tmp_path / "run" / "plan" / "results.parquet").set_index("n_obstacles")
     assert res.loc[0, "status"] == "ok"
     for n in (1, 2):
         assert res.loc[n, "status"] == "failed"
@@ -182,3 +215,12 @@ def test_a_basis_named_by_hand_is_checked_at_start_up(tmp_path) -> None:
     with pytest.raises(ConfigError, match="plan.basis: no basis.parquet"):
         run_stage("all", data_overrides(tmp_path) + [f"plan.basis={tmp_path / 'nowhere'}"], tmp_path / "run")
     assert not (tmp_path / "raw").exists()  # nothing ran
+
+
+def test_a_basis_smaller_than_smax_is_refused_at_start_up(tmp_path) -> None:
+    """fpca.n_components below plan.smax would fail every obstacle scenario: refused before any stage runs,
+    naming both keys; with no obstacle scenario selected the combination is harmless and accepted."""
+    with pytest.raises(ConfigError, match=r"plan.smax=4 exceeds fpca.n_components=3"):
+        check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=3", "plan.smax=4"])
+    check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=3", "plan.smax=4", "plan.obstacles=0"])
+    check_start_up("all", data_overrides(tmp_path) + ["fpca.n_components=4", "plan.smax=4"])
