@@ -5,12 +5,13 @@ marker-set file ``FILE`` (a path, or the name of a shipped set in
 ``conf/markerset/``): it prints, as Markdown, the files matched per subject,
 task and rep, the files ignored and why, every role's markers found or missing
 in every file, each marker's visible share per file, the lab-axis check of
-every subject and the selection the import would make (``--subjects``,
-``--tasks`` as paper task ids, ``--reps``; by default every subject and task
-matched and the highest rep). Nothing is imported or written except
-``--json PATH``. Exit code 0 if the import would run, 1 with the import's own
-message if it would stop, 2 with one line if the marker-set file cannot be
-loaded.
+every subject and the selection the import would make. ``--subjects``,
+``--tasks`` (task ids) and ``--reps`` are the selection's filters (default:
+every subject and task matched, the highest rep; the combinations without a
+recording are listed), ``--trial S,T,R`` (repeated) names exact trials as
+``dataset.trials`` does. Nothing is imported or written except ``--json
+PATH``. Exit code 0 if the import would run, 1 with the import's own message if
+it would stop, 2 with one line if the marker-set file cannot be loaded.
 
 ``template`` writes a marker-set skeleton from one recording's labels (any
 format the importer reads) to ``-o OUT`` or standard output: every key of the
@@ -45,10 +46,19 @@ def _ids(text: str) -> list[int]:
     return out
 
 
+def _trial(text: str) -> tuple[int, int, int]:
+    """``1,9,2`` -> (1, 9, 2): subject, task id, rep."""
+    try:
+        subject, task, rep = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a trial as SUBJECT,TASK,REP, e.g. 1,9,2") from None
+    return subject, task, rep
+
+
 def _check(args: argparse.Namespace) -> int:
     mset = load_markerset(markerset_path(args.markerset, Path.cwd()))
     posture = PostureConfig(max_tilt_deg=args.max_tilt_deg, window_s=args.window_s, max_speed_mm_s=args.max_speed)
-    run = dry_run(Path(args.folder), mset, args.subjects, args.tasks, args.reps, posture)
+    run = dry_run(Path(args.folder), mset, args.subjects, args.tasks, args.reps, posture, args.trials)
     print(report(run), end="")
     if args.json_path:
         Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
@@ -83,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     chk.add_argument("--subjects", type=_ids, help="dataset.subjects, e.g. 1,2,5-7 (default: every subject found)")
     chk.add_argument("--tasks", type=_ids, help="dataset.tasks as paper task ids (default: every task found)")
     chk.add_argument("--reps", type=int, help="dataset.reps (default: the highest rep found)")
+    chk.add_argument("--trial", dest="trials", type=_trial, action="append",
+                     help="dataset.trials: import exactly this trial, SUBJECT,TASK,REP (repeat for more)")
     defaults = PostureConfig()
     chk.add_argument("--max-tilt-deg", type=float, default=defaults.max_tilt_deg,
                      help="dataset.posture.max_tilt_deg (default %(default)s)")

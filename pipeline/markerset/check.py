@@ -143,6 +143,7 @@ class DryRun:
     tasks: list[int]
     reps: int
     defaults: list[str]
+    named: list[tuple[int, int, int]] = field(default_factory=list)
     selection: importer.RecordedSelection | None = None
     labels: dict[str, tuple[str, ...]] = field(default_factory=dict)
     read_errors: dict[str, str] = field(default_factory=dict)
@@ -182,6 +183,7 @@ class DryRun:
                 "trials": [{"subject": k.subject, "task": k.task, "rep": k.rep,
                             "file": p.relative_to(self.folder).as_posix()} for k, p in self.selection.trials.items()],
                 "statics": {str(s): p.relative_to(self.folder).as_posix() for s, p in self.selection.statics.items()},
+                "missing": [list(k) for k in self.selection.missing],
             }
         return {
             "folder": str(self.folder), "markerset": self.mset.source, "ok": self.ok, "error": self.error,
@@ -191,21 +193,24 @@ class DryRun:
             "lab_axes": {"up": self.mset.lab.up, "forward": self.mset.lab.forward,
                          "subjects": {str(s): v for s, v in self.lab.items()}},
             "selection": {"subjects": self.subjects, "tasks": self.tasks, "reps": self.reps,
-                          "defaults": self.defaults, "files": selection},
+                          "trials": [list(k) for k in self.named], "defaults": self.defaults, "files": selection},
         }
 
 
 def dry_run(folder: Path, mset: MarkerSet, subjects: list[int] | None = None, tasks: list[int] | None = None,
-            reps: int | None = None, posture: PostureConfig | None = None) -> DryRun:
+            reps: int | None = None, posture: PostureConfig | None = None,
+            named: list[tuple[int, int, int]] | None = None) -> DryRun:
     """Everything the import of ``folder`` with ``mset`` would do, reported, nothing written (module docstring).
 
     Parameters
     ----------
     subjects, tasks, reps
-        The selection (``dataset.subjects``, ``dataset.tasks`` as paper ids, ``dataset.reps``); each one not
-        given is every subject, every task and the highest rep among the matched trials.
+        The selection's filters (``dataset.subjects``, ``dataset.tasks`` as task ids, ``dataset.reps``); each
+        one not given is every subject, every task and the highest rep among the matched trials.
     posture : PostureConfig, optional
         ``dataset.posture`` (default: the config's defaults).
+    named : list of (subject, task, rep), optional
+        ``dataset.trials``: exactly these trials (within the filters).
     """
     posture = posture or PostureConfig()
     entries = classify(folder, mset) if folder.is_dir() else []
@@ -217,15 +222,19 @@ def dry_run(folder: Path, mset: MarkerSet, subjects: list[int] | None = None, ta
         tasks, defaults = sorted({t.task for t in found}), [*defaults, "tasks"]
     if reps is None:
         reps, defaults = max((t.rep for t in found), default=1), [*defaults, "reps"]
-    run = DryRun(folder, mset, entries, subjects, tasks, reps, defaults)
+    run = DryRun(folder, mset, entries, subjects, tasks, reps, defaults, named=list(named or []))
     errors: list[str] = []
     try:
-        run.selection = importer.check_selection(folder, mset, subjects, tasks, reps)
+        run.selection = importer.check_selection(folder, mset, subjects, tasks, reps, named)
     except PipelineError as exc:
         errors.append(str(exc))
-    # The files the import would read: the selection's, or, where it fails, the matched files it names.
-    chosen = [e for e in entries if e.trial is not None and e.trial.subject in subjects
-              and (e.kind == "static" or (e.trial.task in tasks and e.trial.rep <= reps))]
+    # The files the import would read: the selection's, or, where it fails, the matched files within the filters.
+    if run.selection is not None:
+        taken = {*run.selection.trials.values(), *run.selection.statics.values()}
+        chosen = [e for e in entries if folder / e.file in taken]
+    else:
+        chosen = [e for e in entries if e.trial is not None and e.trial.subject in subjects
+                  and (e.kind == "static" or (e.trial.task in tasks and e.trial.rep <= reps))]
     for e in entries:
         if e.trial is not None:
             try:
@@ -404,6 +413,8 @@ def report(run: DryRun) -> str:
             if rows else ["(no subject checked)"])
     out += ["", "## Selection", ""]
     given = [k for k in ("subjects", "tasks", "reps") if k not in run.defaults]
+    if run.named:
+        out += ["trials named: " + ", ".join(str(tuple(k)) for k in run.named), ""]
     out += [f"subjects {run.subjects}, tasks {run.tasks}, reps {run.reps}"
             + (f" (from the matched files: {', '.join(run.defaults)}" + (f"; given: {', '.join(given)})" if given
                                                                         else ")") if run.defaults else ""), ""]
@@ -417,6 +428,10 @@ def report(run: DryRun) -> str:
                         statics[s].relative_to(run.folder).as_posix() if s in statics else "-"]
                        for (s, t), r in by_trial.items()])
         out += ["", f"{len(run.selection.trials)} trial(s), {len(statics)} static trial(s)."]
+        missing = run.selection.missing
+        if missing:
+            out += [f"Not recorded, so not imported ({len(missing)} of subjects x tasks x reps): "
+                    + ", ".join(str(tuple(k)) for k in missing) + "."]
     else:
         out += ["(no selection: see the verdict)"]
     out += ["", "## Verdict", ""]

@@ -231,9 +231,9 @@ def template_text(labels: tuple[str, ...], source: Path) -> str:
         _line("keep", "{}", "group: value a trial's other named groups must have, e.g. {side: R}"),
         _line("ignore", "[]", "regular expressions of file names that are not recordings, e.g. 'angles\\.csv$'"),
         "",
-        "tasks:                            # recorded task label (the task group's text) -> paper task id 1-30"
-        " (Table 5)",
-        "  # label: {task: <id>, label: <description>}, one line per recorded task",
+        "tasks:                            # recorded task label (the task group's text) -> the task it is",
+        "  # one line per recorded task: label: <Table 5 id 1-30> or label: {task: <id>, label: <description>};",
+        "  # a lab's own task: label: {id: <31-127>, name: <description>, class: <a class of your own, or null>}",
     ]
     out.append(_line(task or "reach", "~", ("GUESS: the task label of " + source.name if task else
                                             "an example label") + "; fill in its task id"))

@@ -152,3 +152,18 @@ def test_two_files_for_one_trial_are_both_listed_and_stop_the_import(tmp_path: P
     twins = [m["file"] for m in run.to_dict()["matched"] if (m.get("task"), m.get("rep")) == (9, 1)]
     assert twins == ["P01_reach_1.c3d", "again/P01_reach_1.c3d"]
     assert not run.ok and "are trial (1, 9, 1): keep one" in str(run.error)
+
+
+def test_a_combination_without_a_recording_is_listed_and_a_named_trial_is_taken(tmp_path: Path) -> None:
+    folder = write_cluster_lab(tmp_path / "files", reps=2, n_rest=100, n_move=100)
+    (folder / "P01_drink_2.c3d").unlink()
+    mset = lab_markerset(tmp_path)
+    run = dry_run(folder, mset)
+    assert run.ok, run.error
+    selection = run.to_dict()["selection"]["files"]
+    assert selection["missing"] == [[1, 12, 2]]
+    assert [(t["task"], t["rep"]) for t in selection["trials"]] == [(9, 1), (9, 2), (12, 1)]
+    named = dry_run(folder, mset, named=[(1, 12, 1)])
+    assert named.selection is not None and list(named.selection.trials) == [(1, 12, 1)]
+    absent = dry_run(folder, mset, named=[(1, 12, 2)])
+    assert not absent.ok and "dataset.trials names trial(s) (1, 12, 2)" in str(absent.error)

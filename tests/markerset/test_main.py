@@ -35,3 +35,13 @@ def test_a_bad_id_list_is_refused(capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit):
         main(["check", ".", "--markerset", "ue_adl", "--subjects", "one"])
     assert "'one': give ids as 1,2,5-7" in capsys.readouterr().err
+
+
+def test_named_trials_on_the_command_line(lab: tuple[Path, MarkerSet], capsys: pytest.CaptureFixture) -> None:
+    folder, mset = lab
+    assert main(["check", str(folder), "--markerset", mset.source, "--trial", "2,12,2", "--trial", "1,9,1"]) == 0
+    text = capsys.readouterr().out
+    assert "trials named: (2, 12, 2), (1, 9, 1)" in text and "2 trial(s), 2 static trial(s)." in text
+    with pytest.raises(SystemExit):
+        main(["check", str(folder), "--markerset", mset.source, "--trial", "2,12"])
+    assert "give a trial as SUBJECT,TASK,REP" in capsys.readouterr().err
