@@ -31,8 +31,10 @@ def ui_url(port: int = DEFAULT_PORT) -> str:
     return f"http://{HOST}:{port}"
 
 
-def serve_ui(uri: str, port: int = DEFAULT_PORT, run: Callable[[list[str]], int] = subprocess.call) -> int:
+def serve_ui(uri: str, port: int = DEFAULT_PORT, run: Callable[[list[str]], int] | None = None) -> int:
     """Print the URL, then run the UI until it is stopped (Ctrl-C); its exit code.
+
+    ``run`` runs the command (default :func:`subprocess.call`).
 
     Raises
     ------
@@ -45,6 +47,6 @@ def serve_ui(uri: str, port: int = DEFAULT_PORT, run: Callable[[list[str]], int]
         raise TrackingError(f"no MLflow store at {uri}: run the pipeline first, or pass --uri")
     print(f"MLflow UI on {ui_url(port)} (store {uri}); Ctrl-C stops it", flush=True)
     try:
-        return run(ui_command(uri, port))
+        return (run or subprocess.call)(ui_command(uri, port))
     except KeyboardInterrupt:
         return 0

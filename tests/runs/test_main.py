@@ -63,4 +63,4 @@ def test_a_tracked_multirun_sweep_is_compared_from_folder_and_from_mlflow(tmp_pa
     for a, b in zip(from_folder, from_mlflow, strict=True):
         assert a["overrides"] == b["overrides"] and a["outputs"] == b["outputs"] and set(a["outputs"]) == {"plan"}
         assert b["metrics"]["plan.success_rate"] == a["metrics"]["plan.success_rate"]
-        assert "plan.runtime_s" in b["metrics"]
+        assert "plan.stage_time_s" in b["metrics"] and "plan.scenario_time_s.mean" in b["metrics"]

@@ -32,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, TypeVar
 
@@ -362,7 +363,7 @@ def _start(client: MlflowClient, experiment_id: str, msg: dict[str, Any], rec: _
 
     run_id, artifact_uri = created[0].info.run_id, created[0].info.artifact_uri
     for chunk in _batches([Param(k, v) for k, v in msg["params"].items()]):
-        rec.write(_plural(len(chunk), "param"), lambda chunk=chunk: client.log_batch(run_id, params=chunk))
+        rec.write(_plural(len(chunk), "param"), partial(client.log_batch, run_id, params=chunk))
     return run_id, artifact_uri
 
 
@@ -374,9 +375,9 @@ def _end(client: MlflowClient, run_id: str, artifact_uri: str, msg: dict[str, An
     metrics = [Metric(k, v, msg["stamp"], 0) for k, v in msg["metrics"].items()]
     tags = [RunTag(k, v) for k, v in msg["tags"].items()]
     for chunk in _batches(metrics):
-        rec.write(_plural(len(chunk), "metric"), lambda chunk=chunk: client.log_batch(run_id, metrics=chunk))
+        rec.write(_plural(len(chunk), "metric"), partial(client.log_batch, run_id, metrics=chunk))
     for chunk in _batches(tags):
-        rec.write(_plural(len(chunk), "tag"), lambda chunk=chunk: client.log_batch(run_id, tags=chunk))
+        rec.write(_plural(len(chunk), "tag"), partial(client.log_batch, run_id, tags=chunk))
     repo = get_artifact_repository(artifact_uri)  # files go straight to the artifact store: no query per file
     files = [(str(path), sub) for path, sub in msg["artifacts"]]
     with tempfile.TemporaryDirectory() as tmp:

@@ -395,8 +395,8 @@ class RunTracker:
             self._sidecar = None
 
     def _fail(self, message: str) -> None:
-        if self._sidecar is not None:
-            self._sidecar.stop()
+        if self._sidecar is not None:  # killed: it could open nothing, and would first finish importing MLflow
+            self._sidecar.kill()
         self._sidecar, self.enabled = None, False
         error = TrackingError(message)
         if self.required:

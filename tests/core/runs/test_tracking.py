@@ -16,8 +16,16 @@ import pytest
 
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.mlflow_sidecar import end_stale_runs, open_client
-from pipeline.core.runs.tracking import (RunTracker, default_uri, param_value, record_metrics, run_name, run_params,
-                                         run_stages, stage_metrics)
+from pipeline.core.runs.tracking import (
+    RunTracker,
+    default_uri,
+    param_value,
+    record_metrics,
+    run_name,
+    run_params,
+    run_stages,
+    stage_metrics,
+)
 from pipeline.core.vocabulary.errors import TrackingError
 
 
@@ -253,6 +261,7 @@ def test_a_store_locked_mid_run_fails_the_run_in_one_line(tmp_path: Path) -> Non
     assert not r.data.metrics and r.info.status == "RUNNING"  # its end was not recorded either; a later run ends it
 
 
+@pytest.mark.slow  # a second helper process importing MLflow, for the same lock as the test above
 def test_a_store_locked_mid_run_is_a_warning_when_not_required(tmp_path: Path, caplog) -> None:
     tracker, db = _started_tracker(tmp_path, required=False)
     lock = _locked(db)
