@@ -348,8 +348,8 @@ class _Recorder:
     def answer(self, **extra: Any) -> dict[str, Any]:
         if self.error is None:
             return {"ok": True, **extra}
-        return {"ok": False, "error": self.error, "attempts": len(self.delays_s) + 1,
-                "wait_s": sum(self.delays_s), "unrecorded": self.unrecorded, **extra}
+        return {"ok": False, "error": self.error, "attempts": len(self.delays_s) + 1, "unrecorded": self.unrecorded,
+                **extra}
 
 
 def _start(client: MlflowClient, experiment_id: str, msg: dict[str, Any], rec: _Recorder) -> tuple[str, str] | None:
@@ -387,19 +387,23 @@ def _end(client: MlflowClient, run_id: str, artifact_uri: str, msg: dict[str, An
             local.write_text(text)
             sub = Path(name).parent.as_posix()
             files.append((str(local), None if sub == "." else sub))
-        failed = [(p, s) for p, s in files if not _log_file(repo, p, s, rec.delays_s)]
-    if failed:
-        rec.unrecorded.append(f"{_plural(len(failed), 'artifact')} ({Path(failed[0][0]).name}...)")
+        for i, (path, sub) in enumerate(files):
+            error = _log_file(repo, path, sub, rec.delays_s)
+            if error is not None:  # the store refuses this file after its retries: the rest are not tried
+                rec.unrecorded.append(f"{_plural(len(files) - i, 'artifact')} ({Path(path).name}, ...)")
+                rec.error = rec.error or f"artifact store {artifact_uri}: {error}"
+                break
     rec.write("the run's end (it stays RUNNING until a later run marks it KILLED)",
               lambda: client.set_terminated(run_id, msg["status"], end_time=msg["end_time"]))
 
 
-def _log_file(repo: Any, path: str, sub: str | None, delays_s: Sequence[float]) -> bool:
+def _log_file(repo: Any, path: str, sub: str | None, delays_s: Sequence[float]) -> str | None:
+    """Copy one file into the artifact store (retried); the failure in one line, or None."""
     try:
         retry(lambda: repo.log_artifact(path, sub), delays_s)
-    except Exception:  # noqa: BLE001 - counted in the answer
-        return False
-    return True
+    except Exception as exc:  # noqa: BLE001 - counted in the answer
+        return one_line(exc)
+    return None
 
 
 def _transient(exc: BaseException) -> bool:

@@ -39,9 +39,15 @@ def test_a_write_is_retried_then_its_last_failure_raised() -> None:
         return "done"
 
     assert retry(flaky, (0.0, 0.0, 0.0)) == "done" and len(calls) == 3
-    calls.clear()
-    with pytest.raises(OSError):
-        retry(lambda: flaky() if len(calls) > 10 else (_ for _ in ()).throw(OSError("locked")), (0.0, 0.0))
+    attempts = []
+
+    def locked() -> None:
+        attempts.append(1)
+        raise OSError("database is locked")
+
+    with pytest.raises(OSError, match="locked"):
+        retry(locked, (0.0, 0.0))
+    assert len(attempts) == 3  # one attempt, then one after each pause
     delays, busy_ms = retry_schedule(60.0)
     assert len(delays) == 3 and delays == tuple(sorted(delays))  # growing pauses
     assert sum(delays) + 4 * busy_ms / 1000 == pytest.approx(60.0, abs=0.01)  # the attempts share the time
