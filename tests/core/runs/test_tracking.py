@@ -275,3 +275,41 @@ def test_a_store_locked_mid_run_is_a_warning_when_not_required(tmp_path: Path, c
     assert "not recorded: " in text and "metrics" in text and "tracking.required=false" in text
     assert "\n" not in text and "[SQL" not in text
     assert "finished" not in caplog.text.split(text)[-1]  # the run is not said to be recorded as finished
+
+
+@pytest.mark.slow
+def test_a_run_whose_store_is_locked_mid_run_exits_2_with_one_line(tmp_path: Path) -> None:
+    """The real command line: the store is locked once the MLflow run exists, and stays locked to the end."""
+    import time
+
+    from testkit.pipeline_helpers import REPO, data_overrides
+
+    db = tmp_path / "mlflow.db"
+    overrides = [o for o in data_overrides(tmp_path) if not o.startswith("tracking.")]
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "+stage=[synth,calibrate]", *overrides,
+                             "dataset.subjects=[1,2]", "dataset.tasks=[1]", "dataset.reps=1", f"tracking.uri=sqlite:///{db}",
+                             "tracking.lock_timeout_s=1", f"hydra.run.dir={tmp_path / 'run'}"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lock = None
+    try:
+        while lock is None and proc.poll() is None:
+            time.sleep(0.2)
+            try:
+                with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as db_read:
+                    created = db_read.execute("SELECT count(*) FROM runs").fetchone()[0]
+            except sqlite3.Error:
+                continue  # no store or no table yet
+            if created:
+                lock = _locked(db)
+        out, _ = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if lock is not None:
+            lock.rollback()
+            lock.close()
+    assert lock is not None, out[-2000:]  # the run was created while the stages worked
+    assert proc.returncode == 2, out[-2000:]
+    errors = [line for line in out.splitlines() if "[ERROR]" in line]
+    assert len(errors) == 1 and "not recorded: " in errors[0] and f"tracking.uri=sqlite:///{db}" in errors[0]
+    assert "[SQL" not in out and "MLflow run" not in out.split(errors[0])[-1]
