@@ -1,4 +1,4 @@
-"""Compare runs: ``python -m pipeline.runs compare <multirun folder | run folder | experiment> [--json PATH]``.
+"""Runs: ``python -m pipeline.runs compare <multirun folder | run folder | experiment> [--json PATH]``, ``ui``.
 
 Prints the jobs side by side as Markdown (the overrides that differ, then each
 stage's headline metrics) and with ``--json PATH`` writes one row per job:
@@ -18,6 +18,10 @@ and no run folder under ``--runs`` (default ``outputs``) refers to, stamped
 copies of recordings, temporaries of dead runs and partial per-subject results;
 ``--yes`` removes them. Run ``gc --yes`` when no pipeline run is going (a live
 run's partial results are not told from a dead one's).
+
+``python -m pipeline.runs ui [--port 5000] [--uri URI]`` starts the MLflow UI
+on the project's store, bound to 127.0.0.1, and prints its URL
+(:mod:`pipeline.runs.ui`).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from pipeline.core.runs import housekeeping
 from pipeline.core.runs.tracking import default_uri
 from pipeline.core.vocabulary.errors import PipelineError
 from pipeline.runs import job_folders, markdown, rows_from_experiment, rows_from_folder
+from pipeline.runs.ui import DEFAULT_PORT, serve_ui
 
 
 def compare(target: str, uri: str | None) -> list[dict]:
@@ -103,6 +108,22 @@ def gc_command(folders: list[str], runs: list[str], yes: bool) -> int:
     return 0
 
 
+def add_ui(sub: argparse._SubParsersAction) -> None:
+    """The ``ui`` subcommand's arguments."""
+    ui = sub.add_parser("ui", help="start the MLflow UI on the project's store (127.0.0.1) and print its URL")
+    ui.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port to serve on (default {DEFAULT_PORT})")
+    ui.add_argument("--uri", help="MLflow tracking URI (default: sqlite:///<cwd>/outputs/mlflow.db)")
+
+
+def ui(args: argparse.Namespace) -> int:
+    """``ui``: serve the MLflow UI until stopped; 2 with one line when there is no store."""
+    try:
+        return serve_ui(args.uri or default_uri("."), args.port)
+    except PipelineError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line (module docstring); returns the exit code (2: unknown run)."""
     parser = argparse.ArgumentParser(prog="python -m pipeline.runs", description=__doc__.splitlines()[0])
@@ -120,7 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     gc.add_argument("--runs", action="append", default=[], metavar="DIR",
                     help="folder of run folders whose outputs.json keep outputs (default: outputs; repeatable)")
     gc.add_argument("--yes", action="store_true", help="remove what is listed")
+    add_ui(sub)
     args = parser.parse_args(argv)
+    if args.command == "ui":
+        return ui(args)
     if args.command == "verify":
         return verify_command(args.folders)
     if args.command == "gc":
