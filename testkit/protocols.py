@@ -214,3 +214,28 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
                 write_c3d(path, 100.0, tuple(swap.get(n, n) for n in names), markers)
                 written.append(ProtocolTrial(path, (subject, task, rep), q, poses.girdle_mm))
     return written
+
+
+def rewrite_folder(source: Path, dest: Path, *, fmt: str = "c3d", lab: tuple[str, str] = ("+z", "+y"),
+                   relabel: dict[str, dict[str, str]] | None = None) -> Path:
+    """Every recording under ``source`` written again under ``dest`` as ``fmt`` (``c3d`` or ``trc``), in a lab of
+    these axes (up, forward; ``source`` is taken as Z-up, the project's frame); returns ``dest``.
+
+    The coordinates are moved, never rounded: the source's C3D values are float32, the turn only permutes and
+    negates them, and TRC's 9 significant digits give every float32 back. So every variant of a folder holds the
+    same markers and must import to the same dataset. ``relabel`` maps a file name (as in ``source``) to labels
+    written under other names in it. Folders under ``source`` are kept; file names get the new suffix.
+    """
+    from pipeline.core.markers.lab_axes import lab_rotation
+    from pipeline.stages.synth.formats import read_recording, write_trc
+
+    writers = {"c3d": write_c3d, "trc": write_trc}
+    to_lab = lab_rotation(*lab).T  # the project's frame -> the lab's
+    for path in sorted(source.rglob("*.c3d")):
+        trial = read_recording(path)
+        swap = (relabel or {}).get(path.name, {})
+        out = (dest / path.relative_to(source)).with_suffix(f".{fmt}")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        writers[fmt](out, trial.rate_hz, tuple(swap.get(n, n) for n in trial.marker_names),
+                     np.einsum("ij,nmj->nmi", to_lab, trial.markers_mm))
+    return dest
