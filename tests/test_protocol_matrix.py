@@ -254,3 +254,121 @@ def test_the_dry_run_lists_a_y_up_trc_folder(matrix: dict, tmp_path: Path, capsy
         (1, 9, 1, "S01_reach_1.trc"), (1, 12, 1, "S01_drink_1.trc")]
     assert doc["selection"]["files"]["statics"] == {"1": "S01_static.trc"}
     assert "S01_static.trc" in text and "+y" in text
+
+
+# --- bad input, through the synth stage ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def isb_trc(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny ISB lab as Z-up TRC files (a static trial, two trials), copied by each bad-input test."""
+    root = tmp_path_factory.mktemp("isb-trc")
+    source = root / "source"
+    write_protocol_folder(source, ISB_UPPER_LIMB, prefix="S", tasks={"reach": 9, "drink": 12}, n_frames=40)
+    return rewrite_folder(source, root / "trc", fmt="trc")
+
+
+def _bad_import(tmp_path: Path, isb_trc: Path, *, edit_file=None, edit_doc=None) -> tuple[PipelineError, Path, Path]:
+    """Copy the ISB TRC lab, apply ``edit_file(folder)`` and ``edit_doc(doc)``, run synth: its error, folder, file."""
+    import shutil
+
+    folder = tmp_path / "lab"
+    shutil.copytree(isb_trc, folder)
+    if edit_file is not None:
+        edit_file(folder)
+    doc = _markerset_doc("isb_upper_limb", True)
+    if edit_doc is not None:
+        edit_doc(doc)
+    markerset = tmp_path / "isb.yaml"
+    markerset.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(PipelineError) as raised:
+        run_stage("synth", _overrides(tmp_path, "bad", folder, markerset, [9, 12]), tmp_path / "run")
+    _nothing_written(tmp_path, "bad")
+    return raised.value, folder, markerset
+
+
+def _edit_line(path: Path, number: int, edit) -> None:
+    lines = path.read_text().split("\n")
+    lines[number - 1] = edit(lines[number - 1])
+    path.write_text("\n".join(lines))
+
+
+def test_a_trc_row_with_an_extra_column(tmp_path: Path, isb_trc: Path) -> None:
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
+        f / "S01_drink_1.trc", 12, lambda line: line + "\t1.5"))
+    assert isinstance(error, DataError)
+    cells = 2 + 3 * len(ISB_UPPER_LIMB)
+    assert str(error) == f"{folder / 'S01_drink_1.trc'}: line 12 has {cells + 1} cells, expected {cells} (Frame#, " \
+                         "Time and 3 per marker of line 4)"
+
+
+def test_a_trc_row_with_a_missing_column(tmp_path: Path, isb_trc: Path) -> None:
+    """A row cut short: its last marker missing (writers drop trailing empty cells) is read as a gap, not an error;
+    a cell removed from the middle shifts the row, which the Time check or a marker's jump cannot always see, so a
+    short row whose cells are all numbers is a gap. A row with a non-number where a coordinate belongs is named."""
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
+        f / "S01_reach_1.trc", 9, lambda line: line.replace("\t", "\tabc\t", 1)))
+    assert isinstance(error, DataError)
+    assert re.fullmatch(re.escape(f"{folder / 'S01_reach_1.trc'}: line 9") + r".*", str(error)), str(error)
+
+
+def test_a_trc_without_data_rate(tmp_path: Path, isb_trc: Path) -> None:
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
+        f / "S01_static.trc", 2, lambda line: line.replace("DataRate", "FrameRate")))
+    assert isinstance(error, DataError)
+    assert str(error).startswith(f"{folder / 'S01_static.trc'}: line 2 has no DataRate keyword")
+
+
+@pytest.mark.parametrize("units", ["cm", "in"])
+def test_a_trc_in_other_units(tmp_path: Path, isb_trc: Path, units: str) -> None:
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
+        f / "S01_reach_1.trc", 3, lambda line: line.replace("\tmm\t", f"\t{units}\t")))
+    assert isinstance(error, DataError)
+    assert str(error) == f"{folder / 'S01_reach_1.trc'}: line 3: Units {units!r} is not one of ['m', 'mm']"
+
+
+def test_a_declared_axis_the_data_contradict(tmp_path: Path, isb_trc: Path) -> None:
+    """Z-up files declared Y-up: the trunk then points along the lab's +z, named with the key to set."""
+    error, folder, markerset = _bad_import(tmp_path, isb_trc, edit_doc=lambda d: d.update(lab={"up": "+y"}))
+    assert isinstance(error, DataError)
+    assert str(error).startswith(f"subject 1: the trunk in {folder / 'S01_static.trc'} points along the lab's +z "
+                                 "axis, 90 deg from the declared up (lab.up: '+y', tolerance "
+                                 f"dataset.posture.max_tilt_deg=45): set lab.up: '+z' in {markerset}")
+
+
+@pytest.mark.parametrize(("role", "edit"), [
+    ("landmarks.lateral_epicondyle", lambda d: d["landmarks"].update(lateral_epicondyle=None)),
+    ("segments.forearm.markers", lambda d: d["segments"]["forearm"].update(markers=[])),
+    ("trunk.px", lambda d: d["trunk"].update(px="")),
+])
+def test_a_role_left_empty_in_the_markerset_file(tmp_path: Path, isb_trc: Path, role: str, edit) -> None:
+    error, _, markerset = _bad_import(tmp_path, isb_trc, edit_doc=edit)
+    assert isinstance(error, ConfigError), type(error).__mro__
+    lines, line = markerset.read_text().split("\n"), 0
+    for part in role.split("."):  # each key of the path, the first one below the one before
+        line = next(i for i in range(line + 1, len(lines) + 1) if lines[i - 1].strip().startswith(f"{part}:"))
+    assert str(error).startswith(f"{markerset}: {role}: must be "), str(error)
+    assert str(error).endswith(f" (line {line})"), str(error)
+
+
+def test_a_label_that_no_recording_has(tmp_path: Path, isb_trc: Path) -> None:
+    def misspell(doc: dict) -> None:
+        doc["landmarks"]["lateral_epicondyle"] = "RLE_"
+        doc["segments"]["upper_arm"]["markers"] = [m if m != "RLE" else "RLE_" for m in
+                                                   doc["segments"]["upper_arm"]["markers"]]
+
+    error, folder, markerset = _bad_import(tmp_path, isb_trc, edit_doc=misspell)
+    assert isinstance(error, ConfigError), type(error).__mro__
+    assert str(error).startswith(f"{markerset} names label(s) that no selected recording has: RLE_ "
+                                 "(segments.upper_arm.markers, landmarks.lateral_epicondyle)"), str(error)
+    assert str(folder) in str(error)
+
+
+def test_two_files_for_one_trial(tmp_path: Path, isb_trc: Path) -> None:
+    def twin(folder: Path) -> None:
+        rewrite_folder(isb_trc.parent / "source", folder, fmt="c3d")
+
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=twin)
+    assert isinstance(error, DataError)
+    assert str(error) == f"both {folder / 'S01_drink_1.c3d'} and {folder / 'S01_drink_1.trc'} are trial (1, 12, 1): " \
+                         "keep one"

@@ -18,3 +18,32 @@ def parse_yaml(text: str) -> Any:
     ``yaml.YAMLError`` as there.
     """
     return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+
+
+def key_lines(text: str) -> dict[str, int]:
+    """The line (1-based) of every key and list item of a YAML document, by its dotted path.
+
+    ``segments.forearm.markers`` is the line of that key, ``segments.forearm.markers[1]`` that of the list's
+    second item: error messages that name a key can then name its line too. Text that does not parse gives
+    an empty mapping (its parse error names the line itself).
+    """
+    try:
+        root = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError:
+        return {}
+    lines: dict[str, int] = {}
+
+    def walk(node: yaml.Node, path: str) -> None:
+        if isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                child = f"{path}.{key.value}" if path else str(key.value)
+                lines.setdefault(child, key.start_mark.line + 1)
+                walk(value, child)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                lines.setdefault(f"{path}[{i}]", item.start_mark.line + 1)
+                walk(item, f"{path}[{i}]")
+
+    if root is not None:
+        walk(root, "")
+    return lines

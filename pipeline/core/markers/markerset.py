@@ -113,7 +113,7 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
-from pipeline.config.yaml_text import parse_yaml
+from pipeline.config.yaml_text import key_lines, parse_yaml
 from pipeline.core.markers.clusters import ClusterMarkerSet, cluster_model_from_static, isb_thorax_frame
 from pipeline.core.markers.lab_axes import AXES, DEFAULT_UP, lab_rotation, plate_long_axis, sternum_acromions_long_axis
 from pipeline.core.markers.models import NOMINAL_PARAMS, PARAM_NAMES, SUPPORTS, RigidSupportMarkerModel
@@ -357,25 +357,20 @@ class MarkerSet:
         return self.model.kind == ModelKind.cluster
 
     def key_of(self, label: str) -> str:
-        """The marker-set file's key that names ``label`` (for error messages)."""
-        for s in SUPPORTS:
-            if label in self.segments[s].markers:
-                return f"segments.{s}.markers"
+        """The marker-set file's keys that name ``label``, comma-separated (for error messages; one label may
+        serve several roles, e.g. a segment marker and a landmark)."""
+        keys = [f"segments.{s}.markers" for s in SUPPORTS if label in self.segments[s].markers]
         if label in self.extra_markers:
-            return "extra_markers"
+            keys.append("extra_markers")
         if self.trunk.kind == TrunkKind.plate and label in self.trunk.markers:
-            return "trunk.markers"
+            keys.append("trunk.markers")
         if label in self.trunk.thorax:
-            return f"trunk.{ISB_THORAX_KEYS[self.trunk.thorax.index(label)]}"
-        for key in ("left_acromion", "right_acromion", "acromion"):
-            if label in getattr(self.trunk, key):
-                return f"trunk.{key}"
+            keys.append(f"trunk.{ISB_THORAX_KEYS[self.trunk.thorax.index(label)]}")
+        keys += [f"trunk.{k}" for k in ("left_acromion", "right_acromion", "acromion") if label in getattr(self.trunk, k)]
         if label == self.trunk.sternum:
-            return "trunk.sternum"
-        for role, name in self.landmarks.items():
-            if name == label:
-                return f"landmarks.{role}"
-        return "?"
+            keys.append("trunk.sternum")
+        keys += [f"landmarks.{role}" for role, name in self.landmarks.items() if name == label]
+        return ", ".join(keys) or "?"
 
     def describe_missing(self, labels: list[str]) -> str:
         """``RUAR3 (segments.upper_arm.markers), RGTH (landmarks.greater_tubercle)`` for error messages."""
@@ -555,15 +550,18 @@ class MarkerSet:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str) -> MarkerSet:
+    def from_dict(cls, data: Any, source: str, lines: dict[str, int] | None = None) -> MarkerSet:
         """Validate plain data (a parsed marker-set file) into a :class:`MarkerSet`.
+
+        ``lines`` (:func:`~pipeline.config.yaml_text.key_lines` of the file's text) adds the key's line to
+        an error.
 
         Raises
         ------
         ConfigError
-            ``<source>: <key>: <what is wrong>`` for the first problem found.
+            ``<source>: <key>: <what is wrong> (line <n>)`` for the first problem found.
         """
-        return _Parser(source).markerset(data)
+        return _Parser(source, lines).markerset(data)
 
 
 # --- the loader ---------------------------------------------------------------------------------------------
@@ -593,22 +591,29 @@ def load_markerset(path: Path) -> MarkerSet:
     """Read and validate a marker-set file (module docstring); ConfigError naming the file and the key."""
     path = Path(path)
     try:
-        data = parse_yaml(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = parse_yaml(text)
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read marker-set file {path}: {exc}") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
-    return MarkerSet.from_dict(data, str(path))
+    return MarkerSet.from_dict(data, str(path), key_lines(text))
 
 
 class _Parser:
     """Checks one marker-set document key by key; every error names ``source`` and the key."""
 
-    def __init__(self, source: str) -> None:
+    def __init__(self, source: str, lines: dict[str, int] | None = None) -> None:
         self.source = source
+        self.lines = lines or {}
 
     def fail(self, key: str, what: str) -> NoReturn:
-        raise ConfigError(f"{self.source}: {key}: {what}")
+        # The key's line, or its nearest enclosing key's (a missing key is reported at its parent).
+        path = key
+        while path and path not in self.lines:
+            path = path.rpartition("[")[0] if path.endswith("]") else path.rpartition(".")[0]
+        where = f" (line {self.lines[path]})" if path else ""
+        raise ConfigError(f"{self.source}: {key}: {what}{where}")
 
     def mapping(self, value: Any, key: str, allowed: tuple[str, ...] | None = None,
                 required: tuple[str, ...] = ()) -> dict[Any, Any]:
