@@ -158,6 +158,10 @@ def test_every_variant_imports_to_the_same_dataset(matrix: dict, case: str) -> N
         assert manifest["lab"]["up"] == LABS[lab][0][0]
         assert manifest["trials"] == [[1, t, 1] for t in CASES[case][1]]
         assert manifest["lab"]["trunk_tilt_deg"]["1"] < 25.0
+        assert set(manifest["recordings"]) == set(manifest["settings"]["files"])
+        for record in manifest["recordings"].values():
+            assert (record["format"], record["rate_hz"], record["units"]) == (fmt, 100.0, "mm")
+            assert record.get("OrigDataStartFrame") == ("1" if fmt == "trc" else None)
         if case == "clusters_no_static":
             assert manifest["still_windows"]["1"]["file"] in {f"P01_reach_1.{fmt}", f"P01_drink_1.{fmt}"}
 
@@ -302,14 +306,22 @@ def test_a_trc_row_with_an_extra_column(tmp_path: Path, isb_trc: Path) -> None:
                          "Time and 3 per marker of line 4)"
 
 
-def test_a_trc_row_with_a_missing_column(tmp_path: Path, isb_trc: Path) -> None:
-    """A row cut short: its last marker missing (writers drop trailing empty cells) is read as a gap, not an error;
-    a cell removed from the middle shifts the row, which the Time check or a marker's jump cannot always see, so a
-    short row whose cells are all numbers is a gap. A row with a non-number where a coordinate belongs is named."""
+def test_a_trc_cell_that_is_not_a_number(tmp_path: Path, isb_trc: Path) -> None:
+    """A row's cell in the wrong place (text where a coordinate belongs) is named by line and column.
+
+    A row with fewer cells is not an error: writers drop a row's trailing empty cells, so its last
+    markers are read as missing (the module docstring of the readers)."""
     error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
-        f / "S01_reach_1.trc", 9, lambda line: line.replace("\t", "\tabc\t", 1)))
+        f / "S01_reach_1.trc", 9, lambda line: "\t".join([*line.split("\t")[:2], "abc", *line.split("\t")[3:]])))
     assert isinstance(error, DataError)
-    assert re.fullmatch(re.escape(f"{folder / 'S01_reach_1.trc'}: line 9") + r".*", str(error)), str(error)
+    assert str(error) == f"{folder / 'S01_reach_1.trc'}: line 9, column 3 (IJ X): 'abc' is not a number"
+
+
+def test_a_trc_whose_marker_line_disagrees_with_num_markers(tmp_path: Path, isb_trc: Path) -> None:
+    error, folder, _ = _bad_import(tmp_path, isb_trc, edit_file=lambda f: _edit_line(
+        f / "S01_static.trc", 4, lambda line: line.replace("\tT8\t\t", "\t")))
+    assert isinstance(error, DataError)
+    assert str(error) == f"{folder / 'S01_static.trc'}: line 4 names 14 marker(s), but line 3 says NumMarkers 15"
 
 
 def test_a_trc_without_data_rate(tmp_path: Path, isb_trc: Path) -> None:

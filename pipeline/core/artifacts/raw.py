@@ -17,7 +17,11 @@ positions are in the project's frame (z up), recordings turned into it by the ma
   trunk tilt from up (``lab``), and, where a still window of the trials
   stood in for a static trial or checked the axes, that window per subject
   (``still_windows``: ``file``, ``first_frame``, ``n_frames``, ``length_s``,
-  ``max_speed_mm_s``);
+  ``max_speed_mm_s``), and what each imported file's header said
+  (``recordings``, keyed by the file's path under ``dataset.recorded_dir``
+  as ``settings.files`` is: ``format``, ``rate_hz``, ``units``, ``n_frames``,
+  and a TRC's ``OrigDataRate``, ``OrigDataStartFrame``, ``OrigNumFrames`` as
+  written);
 * ``markers.parquet``: long format, schema :data:`MARKERS`,
   lab frame turned z up, mm, NaN where occluded; every frame has one row per marker, rows
   ordered by subject, task, rep, frame and marker (manifest order), one or more

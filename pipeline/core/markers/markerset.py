@@ -357,8 +357,13 @@ class MarkerSet:
         return self.model.kind == ModelKind.cluster
 
     def key_of(self, label: str) -> str:
-        """The marker-set file's keys that name ``label``, comma-separated (for error messages; one label may
-        serve several roles, e.g. a segment marker and a landmark)."""
+        """The marker-set file's (first) key that names ``label`` (for error messages)."""
+        keys = self.keys_of(label)
+        return keys[0] if keys else "?"
+
+    def keys_of(self, label: str) -> list[str]:
+        """Every key of the marker-set file that names ``label`` (one label may serve several roles, e.g. a
+        segment marker and a landmark)."""
         keys = [f"segments.{s}.markers" for s in SUPPORTS if label in self.segments[s].markers]
         if label in self.extra_markers:
             keys.append("extra_markers")
@@ -370,11 +375,11 @@ class MarkerSet:
         if label == self.trunk.sternum:
             keys.append("trunk.sternum")
         keys += [f"landmarks.{role}" for role, name in self.landmarks.items() if name == label]
-        return ", ".join(keys) or "?"
+        return keys
 
     def describe_missing(self, labels: list[str]) -> str:
         """``RUAR3 (segments.upper_arm.markers), RGTH (landmarks.greater_tubercle)`` for error messages."""
-        return ", ".join(f"{n} ({self.key_of(n)})" for n in labels)
+        return ", ".join(f"{n} ({', '.join(self.keys_of(n)) or '?'})" for n in labels)
 
     # --- files ---------------------------------------------------------------------------------------------
 

@@ -152,6 +152,9 @@ class RecordedTrial:
         The file's own header values by key, as written (a TRC's line 2 keys
         and line 3 values: ``DataRate``, ..., ``OrigDataStartFrame``); empty
         for the other formats.
+    units : str
+        The unit the file stores positions in (C3D ``POINT:UNITS``, TRC
+        ``Units``; ``mm`` for the CSVs), before conversion to mm.
     """
 
     path: Path
@@ -159,6 +162,7 @@ class RecordedTrial:
     markers_mm: FloatArray
     marker_names: tuple[str, ...]
     header: dict[str, str] = field(default_factory=dict)
+    units: str = "mm"
 
     def select(self, names: tuple[str, ...]) -> FloatArray:
         """The markers ``names`` in that order, shape (n_frames, len(names), 3), mm.
@@ -543,7 +547,7 @@ def read_trc(path: Path) -> RecordedTrial:
     markers[np.isnan(markers).any(axis=2)] = np.nan
     _check_scale(path, markers, header.units)
     return RecordedTrial(path=path, rate_hz=header.rate_hz, markers_mm=markers, marker_names=header.names,
-                         header=header.values)
+                         header=header.values, units=header.units)
 
 
 def _check_trc_time(path: Path, time_s: np.ndarray, rate_hz: float, lines: np.ndarray) -> None:
@@ -845,7 +849,7 @@ def read_c3d(path: Path, *, use_ezc3d: bool = False) -> RecordedTrial:
     invalid = (block[..., 3] < 0) | (zero[..., 0] & zero[..., 1] & zero[..., 2])
     markers[invalid] = np.nan
     _check_scale(path, markers, units)
-    return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names)
+    return RecordedTrial(path=path, rate_hz=rate, markers_mm=markers, marker_names=names, units=units)
 
 
 def _c3d_labels_only(path: Path) -> tuple[str, ...]:

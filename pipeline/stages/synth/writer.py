@@ -45,7 +45,7 @@ from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
 from pipeline.core.vocabulary.errors import ConfigError
 from pipeline.stages.synth import importer
-from pipeline.stages.synth.formats import RecordedTrial, read_recording, write_c3d, write_trc
+from pipeline.stages.synth.formats import RecordedTrial, detect_format, read_recording, write_c3d, write_trc
 from pipeline.stages.synth.library import (
     _generate,
     marker_model,
@@ -264,6 +264,19 @@ def _project_frame(trial: RecordedTrial, rotation: np.ndarray) -> RecordedTrial:
     return dataclasses.replace(trial, markers_mm=to_project_frame(trial.markers_mm, rotation))
 
 
+#: The TRC header keys a file's record keeps: where its frames came from in the original capture.
+TRC_RECORD_KEYS = ("OrigDataRate", "OrigDataStartFrame", "OrigNumFrames")
+
+
+def _file_record(trial: RecordedTrial) -> dict[str, Any]:
+    """What the raw manifest keeps of one imported file's header (``recordings``): its format, rate, units and
+    frame count, and for a TRC its ``OrigDataStartFrame`` and the other original-capture keys, as written."""
+    record: dict[str, Any] = {"format": detect_format(trial.path), "rate_hz": trial.rate_hz, "units": trial.units,
+                              "n_frames": int(trial.markers_mm.shape[0])}
+    record |= {k: trial.header[k] for k in TRC_RECORD_KEYS if k in trial.header}
+    return record
+
+
 def _mean_posture(markers_mm: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Each marker's mean position (3,) over a posture's frames (n, len(names), 3), occluded samples left out
     (NaN for a marker never seen: the lab-axis check then names the trunk markers)."""
@@ -293,7 +306,9 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     lab-axis check (``lab``: the axes, each subject's trunk tilt). The
     dataset's task table (``task_table``: id, name and class of each selected
     task, :mod:`pipeline.core.artifacts.tasks`) is what the later stages
-    group by. The import summary is ``trials`` (the imported
+    group by. ``recordings`` holds what each imported file's header said
+    (format, rate, units, frame count; a TRC's ``OrigDataStartFrame``...),
+    keyed like ``settings.files``. The import summary is ``trials`` (the imported
     ``[subject, task, rep]``) and ``missing_trials`` (the combinations of the
     selection's filters that no file records), also logged.
     """
@@ -314,8 +329,10 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     kept_names = static_names if importer.posture_from_trials(mset) else mset.trunk_markers
     tilts: dict[int, float] = {}
     statics: dict[int, RecordedTrial] = {}
+    recordings: dict[str, dict[str, Any]] = {}  # each file's header (_file_record), by its path under the folder
     for s, path in selection.statics.items():
         statics[s] = _project_frame(read_recording(path), rotation)
+        recordings[path.relative_to(folder).as_posix()] = _file_record(statics[s])
         tilts[s] = importer.check_lab_axes(
             s, path, _mean_posture(statics[s].select(mset.trunk_markers), mset.trunk_markers), mset, posture)
     windowed = [s for s in subject_ids(cfg.dataset.subjects) if s not in statics]
@@ -330,6 +347,7 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     def trial_tables() -> Iterator[pa.Table]:
         for (s, t, r), path in selection.trials.items():
             trial = _project_frame(read_recording(path), rotation)
+            recordings[path.relative_to(folder).as_posix()] = _file_record(trial)
             frames_per_trial.append(trial.markers_mm.shape[0])
             durations_s.append((trial.markers_mm.shape[0] - 1) / trial.rate_hz)
             rates_hz.add(trial.rate_hz)
@@ -377,6 +395,7 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
              "rotation": rotation.tolist(), "trunk_tilt_deg": {str(s): tilts[s] for s in sorted(tilts)}},
         **{TASK_TABLE: mset.task_table.restricted(tasks).to_records()},
         trials=[list(k) for k in selection.trials], missing_trials=[list(k) for k in selection.missing],
+        recordings=dict(sorted(recordings.items())),
     )
     write_file_manifests(out)
     write_json(manifest, out / MANIFEST)
