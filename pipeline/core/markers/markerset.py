@@ -371,7 +371,8 @@ class MarkerSet:
             keys.append("trunk.markers")
         if label in self.trunk.thorax:
             keys.append(f"trunk.{ISB_THORAX_KEYS[self.trunk.thorax.index(label)]}")
-        keys += [f"trunk.{k}" for k in ("left_acromion", "right_acromion", "acromion") if label in getattr(self.trunk, k)]
+        keys += [f"trunk.{k}" for k in ("left_acromion", "right_acromion", "acromion")
+                 if label in getattr(self.trunk, k)]
         if label == self.trunk.sternum:
             keys.append("trunk.sternum")
         keys += [f"landmarks.{role}" for role, name in self.landmarks.items() if name == label]
