@@ -115,3 +115,38 @@ def test_imported_export_gives_the_synthetic_joints(round_trip: dict, fmt: str) 
     cal_ours = pq.read_table(round_trip["synthetic"].stage_dir("calibrate") / "calibration.parquet").to_pandas()
     cal_theirs = pq.read_table(round_trip[fmt].stage_dir("calibrate") / "calibration.parquet").to_pandas()
     np.testing.assert_allclose(cal_theirs.l_ua_mm, cal_ours.l_ua_mm, rtol=0, atol=1e-9)
+
+
+def test_a_y_up_trc_export_reads_back_with_its_markerset(tmp_path) -> None:
+    """``synth.export_up=+y`` writes an OpenSim-style lab (y up, x forward) and the marker-set file that declares it;
+    importing the folder with that file gives back the dataset's markers, bit for bit."""
+    from pipeline.core.markers.lab_axes import lab_rotation
+
+    small = ["dataset.subjects=1", "dataset.tasks=[9]", "dataset.reps=1", "rerun=off"]
+    synthetic = data_overrides(tmp_path, name="synthetic-y-up") + small
+    _, ctx = run_stage("synth", [*synthetic, "synth.export=trc", "synth.export_up=+y"], tmp_path / "run-export")
+    export = ctx.raw_dir / "trc-up+y"
+    assert json.loads((export / "export.json").read_text())["up"] == "+y"
+    assert not (ctx.raw_dir / "trc").exists()  # the Z-up export is another folder
+    ours = read_subject_trials(ctx.raw_dir, 1, [9])[0]
+    theirs = read_recording(export / "S01" / "S01_T09_R1.trc")
+    np.testing.assert_array_equal(theirs.markers_mm.astype(np.float32),
+                                  np.einsum("ij,nmj->nmi", lab_rotation("+y").T, ours.markers_mm).astype(np.float32))
+    recorded = data_overrides(tmp_path, name="imported-y-up") + small + [
+        "dataset.source=recorded", f"dataset.markerset={export / 'markerset.yaml'}", f"dataset.recorded_dir={export}"]
+    _, imported = run_stage("synth", recorded, tmp_path / "run-import")
+    assert read_manifest(imported.raw_dir)["lab"]["up"] == "+y"
+    a, b = pq.read_table(ctx.raw_dir / "markers.parquet"), pq.read_table(imported.raw_dir / "markers.parquet")
+    xyz = ["x_mm", "y_mm", "z_mm"]
+    assert a.schema.equals(b.schema) and a.drop_columns(xyz).equals(b.drop_columns(xyz))
+    for axis in xyz:
+        np.testing.assert_array_equal(a[axis].to_numpy(zero_copy_only=False), b[axis].to_numpy(zero_copy_only=False))
+
+
+def test_export_up_needs_an_export(tmp_path) -> None:
+    from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up
+
+    with pytest.raises(STARTUP_ERRORS, match=r"synth.export_up.*give synth.export=c3d or trc"):
+        check_start_up("synth", [*data_overrides(tmp_path), "synth.export_up=+y"])
+    with pytest.raises(STARTUP_ERRORS, match=r"synth.export_up.*must be one of"):
+        check_start_up("synth", [*data_overrides(tmp_path), "synth.export=trc", "synth.export_up=up"])

@@ -16,6 +16,10 @@ class ExportFormat(StrEnum):
     trc = "trc"  # one OpenSim TRC file per trial in data/raw/<name>/<key>/trc/ (read back the same way)
 
 
+#: The up axes an export's lab may have (the marker-set file's ``lab.up`` values).
+EXPORT_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
 @dataclass
 class MotionConfig:
     """How movements vary between subjects and repetitions."""
@@ -104,7 +108,13 @@ class SynthConfig:
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
     # none | c3d | trc: also write every trial as a C3D or TRC file (data/raw/<name>/<key>/c3d/ or trc/)
     export: ExportFormat = ExportFormat.none
+    # the export's lab up axis (+z: the project's frame); another (e.g. +y, OpenSim's) writes the files turned into
+    # that lab (in <fmt>-up<axis>/, e.g. trc-up+y/) with the marker-set file that reads them back (markerset.yaml)
+    export_up: str = "+z"
 
     def __post_init__(self) -> None:
         require(self.rate_hz > 0, "synth.rate_hz", self.rate_hz, "must be > 0")
         require(self.noise_mm >= 0, "synth.noise_mm", self.noise_mm, "must be >= 0")
+        require(self.export_up in EXPORT_AXES, "synth.export_up", self.export_up, f"must be one of {EXPORT_AXES}")
+        require(self.export_up == "+z" or self.export != ExportFormat.none, "synth.export_up", self.export_up,
+                "turns an export: give synth.export=c3d or trc")

@@ -98,7 +98,9 @@ one body (the trunk reference, each acromion, a segment, or the extra
 markers) and may also be a landmark; the same label twice in one list, on
 two bodies, for two landmarks, or for two of an ISB thorax's four markers
 is refused (each would make a frame or a joint centre degenerate). Errors are
-:class:`~pipeline.core.vocabulary.errors.ConfigError` naming the file and the key.
+:class:`~pipeline.core.vocabulary.errors.ConfigError` naming the file and the key, and
+the key's line where the set was read from a file (:func:`load_markerset`; a missing
+key: its parent's line).
 """
 
 from __future__ import annotations
@@ -594,7 +596,7 @@ def markerset_path(value: str, root: Path) -> Path:
 
 
 def load_markerset(path: Path) -> MarkerSet:
-    """Read and validate a marker-set file (module docstring); ConfigError naming the file and the key."""
+    """Read and validate a marker-set file (module docstring); ConfigError naming the file, the key and its line."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

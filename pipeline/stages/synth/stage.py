@@ -51,8 +51,10 @@ from pipeline.stages.synth import recording as recording_module
 from pipeline.stages.synth.library import markerset, recorded_dir, task_library
 from pipeline.stages.synth.recording import log_recorded, log_recording
 from pipeline.stages.synth.writer import (
+    EXPORT_MARKERSET,
     EXPORT_RECORD,
     dataset_settings,
+    export_folder,
     export_recordings,
     json_roundtrip,
     recorded_selection,
@@ -123,15 +125,17 @@ def finish(cfg: Config, ctx: RunContext) -> None:
     dataset name take turns (its lock file,
     :func:`pipeline.core.artifacts.raw.dataset_lock`).
     """
-    fmt = str(cfg.synth.export)
-    if cfg.synth.export != ExportFormat.none and not (ctx.raw_dir / fmt / EXPORT_RECORD).exists():
+    fmt, up = str(cfg.synth.export), str(cfg.synth.export_up)
+    record = export_folder(ctx.raw_dir, fmt, up) / EXPORT_RECORD
+    if cfg.synth.export != ExportFormat.none and not record.exists():
         with exclusive_lock(dataset_lock(ctx.dataset_dir)):
-            if not (ctx.raw_dir / fmt / EXPORT_RECORD).exists():
+            if not record.exists():
                 start = time.perf_counter()
-                folder = export_recordings(ctx.raw_dir, fmt)
+                folder = export_recordings(ctx.raw_dir, fmt, up)
+                markerset = "phase_space" if up == "+z" else folder / EXPORT_MARKERSET
                 log.info("synth: exported the dataset as %s to %s in %.1f s (import it with dataset.source=recorded "
-                         "dataset.markerset=phase_space dataset.recorded_dir=%s)", fmt.upper(), folder,
-                         time.perf_counter() - start, folder)
+                         "dataset.markerset=%s dataset.recorded_dir=%s)", fmt.upper(), folder,
+                         time.perf_counter() - start, markerset, folder)
     if not cfg.rerun.enabled:
         return
     # The recording depends only on the dataset, the rerun group and the code that draws it: kept beside the

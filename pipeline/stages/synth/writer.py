@@ -39,7 +39,8 @@ from pipeline.core.artifacts.raw import (
 )
 from pipeline.core.artifacts.tasks import TASK_TABLE
 from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
-from pipeline.core.markers.lab_axes import default_forward, to_project_frame
+from pipeline.core.markers.lab_axes import default_forward, lab_rotation, to_project_frame
+from pipeline.core.markers.markerset import MARKERSET_DIR
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
 from pipeline.core.runs.context import subject_ids, task_ids
 from pipeline.core.runs.parallel import map_local
@@ -94,7 +95,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
             settings["trials"] = sorted([int(v) for v in k] for k in cfg.dataset.trials)
         return settings
     synth = dataclasses.asdict(cfg.synth)
-    del synth["export"]  # an export is made from the dataset; it does not change it
+    del synth["export"], synth["export_up"]  # an export is made from the dataset; it does not change it
     return {
         "format": FORMAT,
         "source": cfg.dataset.source,
@@ -404,6 +405,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
 
 #: An export's record in its folder (``<raw_dir>/<format>/``: ``c3d/``, ``trc/``).
 EXPORT_RECORD = "export.json"
+#: The marker-set file written beside an export in another lab's axes (``synth.export_up``).
+EXPORT_MARKERSET = "markerset.yaml"
 #: The writer of each export format (``synth.export``), ``(path, rate_hz, marker_names, markers_mm)``.
 EXPORT_WRITERS = {"c3d": write_c3d, "trc": write_trc}
 
@@ -413,7 +416,12 @@ def export_name(subject: int, task: int, rep: int, fmt: str = "c3d") -> str:
     return f"S{subject:02d}/S{subject:02d}_T{task:02d}_R{rep}.{fmt}"
 
 
-def export_recordings(raw_dir: Path, fmt: str) -> Path:
+def export_folder(raw_dir: Path, fmt: str, up: str = "+z") -> Path:
+    """Where an export goes: ``<raw_dir>/<fmt>/`` for the project's Z-up frame, else ``<raw_dir>/<fmt>-up<up>/``."""
+    return raw_dir / (fmt if up == "+z" else f"{fmt}-up{up}")
+
+
+def export_recordings(raw_dir: Path, fmt: str, up: str = "+z") -> Path:
     """Write every trial of a raw dataset as one ``fmt`` file (``synth.export=c3d`` or ``trc``), atomically.
 
     The files go to ``<raw_dir>/<fmt>/`` as :func:`export_name` names them
@@ -427,10 +435,19 @@ def export_recordings(raw_dir: Path, fmt: str) -> Path:
     content. No static trial is written: the Phase Space marker model needs
     none (the supports' layouts are known and calibration starts from the
     nominal parameters of the marker-set file).
+
+    ``up`` other than ``+z`` writes a lab whose up axis is that one (forward
+    the default of :func:`~pipeline.core.markers.lab_axes.default_forward`;
+    ``+y``: OpenSim's axes) into ``<raw_dir>/<fmt>-up<up>/``
+    (:func:`export_folder`): the markers turned by a signed permutation (so
+    still the same float32 values), with ``markerset.yaml`` beside them, the
+    Phase Space marker-set file and its ``lab: {up: ...}`` block, which
+    imports them back to the same ``markers.parquet``.
     """
     write = EXPORT_WRITERS[fmt]
     manifest = read_manifest(raw_dir)
-    folder = raw_dir / fmt
+    folder = export_folder(raw_dir, fmt, up)
+    to_lab = lab_rotation(up).T  # the project's frame -> the lab's
     rate_hz = float(manifest["rate_hz"])
     n_trials = 0
     with atomic_path(folder) as tmp:
@@ -439,9 +456,15 @@ def export_recordings(raw_dir: Path, fmt: str) -> Path:
             for trial in read_subject_trials(raw_dir, subject):
                 path = tmp / export_name(*trial.key, fmt)
                 path.parent.mkdir(exist_ok=True)
-                write(path, rate_hz, trial.marker_names, trial.markers_mm)
+                write(path, rate_hz, trial.marker_names, to_project_frame(trial.markers_mm, to_lab))
                 n_trials += 1
-        write_json({"format": f"pipeline-{fmt}-export/1", "dataset": manifest["name"], "markerset": "phase_space",
-                    "n_trials": n_trials, "rate_hz": rate_hz, "naming": export_name(1, 9, 1, fmt)},
-                   tmp / EXPORT_RECORD)
+        record = {"format": f"pipeline-{fmt}-export/1", "dataset": manifest["name"], "markerset": "phase_space",
+                  "n_trials": n_trials, "rate_hz": rate_hz, "naming": export_name(1, 9, 1, fmt)}
+        if up != "+z":
+            shipped = (MARKERSET_DIR / "phase_space.yaml").read_text(encoding="utf-8")
+            (tmp / EXPORT_MARKERSET).write_text(
+                f"{shipped.rstrip()}\n\nlab:                      # the export's lab axes (synth.export_up)\n"
+                f"  up: '{up}'\n", encoding="utf-8")
+            record |= {"markerset": EXPORT_MARKERSET, "up": up}
+        write_json(record, tmp / EXPORT_RECORD)
     return folder
