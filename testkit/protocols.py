@@ -166,6 +166,18 @@ def place_markers(placements: dict[str, Placement], poses: SegmentPoses) -> dict
     return out
 
 
+def _held_start(poses: SegmentPoses, q_rad: np.ndarray, geometry: ArmGeometry, n: int) -> SegmentPoses:
+    """``poses`` after ``n`` frames of its first frame held (the subject still before moving)."""
+    if n == 0:
+        return poses
+
+    def held(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.repeat(a[:1], n, axis=0), a])
+
+    arm = forward_kinematics(held(q_rad), geometry)
+    return SegmentPoses(held(poses.thorax_R), held(poses.thorax_o_mm), held(poses.girdle_mm), arm)
+
+
 @dataclass(frozen=True)
 class ProtocolTrial:
     """One written trial and its truth."""
@@ -180,7 +192,8 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
                           tasks: dict[str, int], subjects: tuple[int, ...] = (1,), reps: int = 1,
                           n_frames: int = 400, noise_mm: float = 0.3, seed: int = 0,
                           geometry: ArmGeometry = SUBJECT_GEOMETRY,
-                          relabel: dict[tuple[int, str, int], dict[str, str]] | None = None) -> list[ProtocolTrial]:
+                          relabel: dict[tuple[int, str, int], dict[str, str]] | None = None,
+                          static: bool = True, rest_frames: int = 0) -> list[ProtocolTrial]:
     """Write ``<prefix><subject>_<task label>_<rep>.c3d`` trials and ``<prefix><subject>_static.c3d`` (100 Hz, mm).
 
     Each subject's bones and shoulder are ``geometry`` scaled by a few per cent;
@@ -188,7 +201,9 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
     between poses inside the joint limits), with Gaussian marker noise
     ``noise_mm``. ``relabel`` maps a trial ``(subject, task label, rep)`` to
     labels written under other names in it (a permutation: a lab's labelling
-    mistake). Returns the trials with their true angles.
+    mistake). ``static=False`` writes no static trial; ``rest_frames`` starts each trial with the
+    subject still that long (the first frame's pose, thorax and girdle held), a still window a marker
+    model can be built from. Returns the trials with their true angles.
     """
     rng = np.random.default_rng(seed)
     names = tuple(placements)
@@ -199,13 +214,15 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
         geo = ArmGeometry(geometry.l_ua_mm * scale, geometry.l_fa_mm * scale, geometry.l_hand_mm,
                           tuple(float(v) * scale for v in geometry.shoulder_mm))
         static_q = np.tile(STATIC_Q_RAD, (60, 1))
-        static = place_markers(placements, segment_poses(static_q, geo, None))
-        noisy = np.stack([static[n] for n in names], axis=1) + rng.normal(0.0, noise_mm, (60, len(names), 3))
-        write_c3d(folder / f"{prefix}{subject:02d}_static.c3d", 100.0, names, noisy)
+        still = place_markers(placements, segment_poses(static_q, geo, None))
+        noisy = np.stack([still[n] for n in names], axis=1) + rng.normal(0.0, noise_mm, (60, len(names), 3))
+        if static:  # the noise is drawn all the same: the same seed gives the same trials without static trials
+            write_c3d(folder / f"{prefix}{subject:02d}_static.c3d", 100.0, names, noisy)
         for label, task in tasks.items():
             for rep in range(1, reps + 1):
                 q = trajectory(rng, n_frames)
-                poses = segment_poses(q, geo, rng)
+                poses = _held_start(segment_poses(q, geo, rng), q, geo, rest_frames)
+                q = np.vstack([np.repeat(q[:1], rest_frames, axis=0), q])
                 lab = place_markers(placements, poses)
                 markers = np.stack([lab[n] for n in names], axis=1)
                 markers = markers + rng.normal(0.0, noise_mm, markers.shape)

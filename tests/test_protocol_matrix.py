@@ -48,14 +48,17 @@ VARIANTS = [(fmt, lab) for fmt in FORMATS for lab in LABS]
 COLUMNS = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
 SELECTION = ["dataset.source=recorded", "dataset.subjects=[1]", "dataset.reps=1", "rerun=off"]
 #: Each protocol case: its marker-set file (shipped name or the cluster lab's), tasks, with static trials.
-#: The skin-cluster lab's trials start still, so its model can come from a still window instead; the Phase
-#: Space supports need no static trial; the ISB and Plug-in Gait trials move throughout (no still window).
+#: Without static trials a cluster model comes from the stillest window of the trials (each starts still:
+#: the cluster lab's at rest, the ISB and Plug-in Gait ones written with ``rest_frames``); the Phase Space
+#: supports need no static trial at all.
 CASES = {
     "clusters": ("cluster_lab", [9, 12], True),
     "clusters_no_static": ("cluster_lab", [9, 12], False),
     "phase_space": ("phase_space", [9, 12], False),
     "isb_upper_limb": ("isb_upper_limb", [9, 12], True),
+    "isb_upper_limb_no_static": ("isb_upper_limb", [9, 12], False),
     "plugin_gait_upper": ("plugin_gait_upper", [9, 12], True),
+    "plugin_gait_upper_no_static": ("plugin_gait_upper", [9, 12], False),
 }
 ANY_SUFFIX = r"\.(c3d|trc)$"
 
@@ -63,7 +66,10 @@ ANY_SUFFIX = r"\.(c3d|trc)$"
 def _markerset_doc(markerset: str, static: bool) -> dict[str, Any]:
     """The marker-set file of a protocol as data; the cluster lab's names take both suffixes."""
     if markerset != "cluster_lab":
-        return yaml.safe_load((MARKERSET_DIR / f"{markerset}.yaml").read_text())
+        doc = yaml.safe_load((MARKERSET_DIR / f"{markerset}.yaml").read_text())
+        if not static and markerset != "phase_space":
+            del doc["files"]["static"]
+        return doc
     doc = markerset_doc(static=static)
     doc["files"] = {k: v.removesuffix(r"\.c3d$") + ANY_SUFFIX for k, v in doc["files"].items()}
     return doc
@@ -103,7 +109,8 @@ def _source(root: Path, case: str) -> Path:
     else:
         placements, prefix = {"isb_upper_limb": (ISB_UPPER_LIMB, "S"),
                               "plugin_gait_upper": (PLUGIN_GAIT_UPPER, "P")}[markerset]
-        write_protocol_folder(folder, placements, prefix=prefix, tasks={"reach": 9, "drink": 12}, n_frames=120)
+        write_protocol_folder(folder, placements, prefix=prefix, tasks={"reach": 9, "drink": 12}, n_frames=120,
+                              static=static, rest_frames=0 if static else 100)
     return folder
 
 
@@ -147,7 +154,7 @@ def test_every_variant_imports_to_the_same_dataset(matrix: dict, case: str) -> N
     variants = matrix[case]
     reference = variants[("c3d", "z_up")]["ctx"].raw_dir
     files = sorted(p.name for p in reference.glob("*.parquet"))
-    static = CASES[case][2] or case == "clusters_no_static"
+    static = CASES[case][0] != "phase_space"  # a static trial, or a still window standing in for it
     assert ("static.parquet" in files) == static, files
     for fmt, lab in VARIANTS:
         raw = variants[(fmt, lab)]["ctx"].raw_dir
@@ -162,8 +169,11 @@ def test_every_variant_imports_to_the_same_dataset(matrix: dict, case: str) -> N
         for record in manifest["recordings"].values():
             assert (record["format"], record["rate_hz"], record["units"]) == (fmt, 100.0, "mm")
             assert record.get("OrigDataStartFrame") == ("1" if fmt == "trc" else None)
-        if case == "clusters_no_static":
-            assert manifest["still_windows"]["1"]["file"] in {f"P01_reach_1.{fmt}", f"P01_drink_1.{fmt}"}
+        if case.endswith("_no_static"):
+            prefix = "S" if case.startswith("isb") else "P"
+            assert manifest["still_windows"]["1"]["file"] in {f"{prefix}01_reach_1.{fmt}", f"{prefix}01_drink_1.{fmt}"}
+            # The still start (100 frames, the window's length), or a few frames on: a move starts at zero speed.
+            assert manifest["still_windows"]["1"]["first_frame"] < 10
 
 
 def _identified(matrix: dict, case: str, variant: tuple[str, str]) -> np.ndarray:
