@@ -108,12 +108,5 @@ def test_a_marker_set_without_a_model_is_refused_clearly(tmp_path: Path) -> None
     manifest = json.loads(manifest_path.read_text())
     manifest["marker_model"] = "skin_markers_v2"
     manifest_path.write_text(json.dumps(manifest))
-    # A newer synth's dataset, not a damaged one: its output record holds the edited manifest's checksum.
-    from pipeline.core.io.checksums import file_checksum
-
-    record_path = ctx.raw_dir / "output.json"
-    record = json.loads(record_path.read_text())
-    record["files"]["manifest.json"] = file_checksum(manifest_path)
-    record_path.write_text(json.dumps(record))
     with pytest.raises(Refused, match="marker model is 'skin_markers_v2', for which no marker model is plugged in"):
         run_stage("calibrate", overrides, tmp_path / "run-cal")
