@@ -11,6 +11,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from pipeline.core.artifacts.raw import MARKERS_FILE
+from testkit.pipeline_helpers import reseal
 
 
 def overrides_with(base: list[str], **paths: Path) -> list[str]:
@@ -34,7 +35,7 @@ def copy_calibration(ctx, dest: Path) -> None:
 
 
 def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], slice, np.ndarray | None]]) -> None:
-    """Rewrite ``markers.parquet`` with some samples removed (NaN) or moved.
+    """Rewrite ``markers.parquet`` with some samples removed (NaN) or moved (its checksums re-recorded).
 
     Parameters
     ----------
@@ -65,6 +66,7 @@ def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], sli
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(xyz[:, i], type=schema.field(c).type)
     pq.write_table(pa.table(columns, schema=schema), path)
+    reseal(raw_dir)
 
 
 def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str, str]]) -> None:
@@ -85,3 +87,4 @@ def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str,
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(swapped[:, i], type=table.schema.field(c).type)
     pq.write_table(pa.table(columns, schema=table.schema), path)
+    reseal(raw_dir)

@@ -12,8 +12,10 @@ from omegaconf import DictConfig
 
 from pipeline import runner
 from pipeline.config import CONF_DIR, CacheConfig, StageConfig, compose_config, resolve_config
+from pipeline.core.artifacts.manifest import MANIFEST_SUFFIX, Manifest, write_manifest
+from pipeline.core.io.files import read_json, write_json
 from pipeline.core.runs.context import RunContext
-from pipeline.core.runs.store import StageOutput
+from pipeline.core.runs.store import FILES, OUTPUT_FILE, StageOutput, contents
 from pipeline.core.vocabulary.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,6 +70,19 @@ def write_stage_output(ctx: RunContext, stage: str, write) -> Path:
     with out.writing() as tmp:
         write(tmp)
     return out.folder
+
+
+def reseal(folder: Path) -> None:
+    """Re-record the checksums of a complete output a test has edited on purpose (a damaged trial to process).
+
+    Each artifact manifest under ``folder`` gets its files' checksums again, then ``output.json`` its list
+    of every file's: the pipeline then takes the edit for the output's own content, as if a stage wrote it.
+    """
+    for path in folder.rglob(f"*{MANIFEST_SUFFIX}"):
+        write_manifest(path.with_name(path.name[: -len(MANIFEST_SUFFIX)]), Manifest(**read_json(path)))
+    description = read_json(folder / OUTPUT_FILE)
+    description[FILES] = contents(folder)
+    write_json(description, folder / OUTPUT_FILE)
 
 
 def run_stage(stage: str, overrides: list[str], run_dir: Path) -> tuple[DictConfig, RunContext]:

@@ -12,7 +12,7 @@ from pipeline.core.markers.markerset import MARKERSET_DIR, load_markerset
 from pipeline.core.vocabulary.errors import ConfigError, DataError
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.formats import read_vicon_trajectories
-from testkit.pipeline_helpers import REPO, data_overrides, run_stage
+from testkit.pipeline_helpers import REPO, data_overrides, reseal, run_stage
 
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
 pytestmark = pytest.mark.skipif(not UE_ADL.exists(), reason="shared/data/ue_adl not present")
@@ -108,5 +108,6 @@ def test_a_marker_set_without_a_model_is_refused_clearly(tmp_path: Path) -> None
     manifest = json.loads(manifest_path.read_text())
     manifest["marker_model"] = "skin_markers_v2"
     manifest_path.write_text(json.dumps(manifest))
+    reseal(ctx.raw_dir)  # the edit is the dataset's content, not damage
     with pytest.raises(Refused, match="marker model is 'skin_markers_v2', for which no marker model is plugged in"):
         run_stage("calibrate", overrides, tmp_path / "run-cal")
