@@ -6,7 +6,8 @@ in the lab for given segment poses, and :func:`write_protocol_folder` writes a
 small folder of C3D trials and static trials as a lab in that protocol would
 hand it over, with the true joint angles beside it. The protocols are those
 of the shipped marker-set files ``conf/markerset/isb_upper_limb.yaml`` and
-``conf/markerset/plugin_gait_upper.yaml``.
+``conf/markerset/plugin_gait_upper.yaml``. :func:`rewrite_folder` writes any
+folder of C3D recordings again as TRC, or as a lab with other axes would.
 
 The synthetic body:
 
