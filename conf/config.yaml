@@ -28,3 +28,5 @@ hydra:
   callbacks:
     failed_jobs:            # a failed sweep job is marked FAILED, the others go on; the sweep exits 2
       _target_: pipeline.sweep.FailedJobs
+    workers_die_with_sweep:   # the launcher's workers end when the sweep's process does (kill -9 of its pid)
+      _target_: pipeline.sweep.WorkersDieWithSweep

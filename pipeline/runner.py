@@ -49,7 +49,8 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, replace
 from functools import cache
 from pathlib import Path
@@ -60,7 +61,14 @@ from omegaconf import DictConfig
 from pipeline.config import Config, resolve_config
 from pipeline.core.artifacts.raw import LATEST, dataset_lock, holds_unkeyed_dataset
 from pipeline.core.artifacts.rejections import rejected_file
-from pipeline.core.io.files import clean_stale_temporaries, link_or_copy, read_json, write_json
+from pipeline.core.io.files import (
+    clean_stale_temporaries,
+    disk_full_error,
+    is_disk_full,
+    link_or_copy,
+    read_json,
+    write_json,
+)
 from pipeline.core.io.locks import exclusive_lock
 from pipeline.core.runs import rrlog
 from pipeline.core.runs.code_version import library_versions, stage_code_version
@@ -212,6 +220,36 @@ def _copy_run_files(folder: Path, run_dir: Path) -> None:
     if (folder / RUN_FILES).is_dir():
         shutil.copytree(folder / RUN_FILES, run_dir, dirs_exist_ok=True, copy_function=_link_run_file,
                         ignore=shutil.ignore_patterns(rrlog.STAMPED_DIR))
+
+
+@contextmanager
+def _full_disk_named(folder: Path) -> Iterator[None]:
+    """A full file system met by any write in the block, as one :class:`DiskFullError` line naming the file.
+
+    The keyed outputs' own files are written through :func:`pipeline.core.io.files.atomic_path`,
+    which says so itself; other writes (a stage's figures and reports, the run files copied
+    into the run folder) raise whatever their library raises. The file is the one the error
+    names (the destination of a copy), else ``folder``, where the block writes.
+    """
+    try:
+        yield
+    except PipelineError:
+        raise
+    except Exception as exc:
+        if not is_disk_full(exc):
+            raise
+        seen: BaseException | None = exc
+        path: str | Path = folder
+        while seen is not None:
+            named = getattr(seen, "filename2", None) or getattr(seen, "filename", None)
+            if isinstance(seen, shutil.Error) and seen.args and isinstance(seen.args[0], list):
+                # copytree's errors, collected: (source, destination, why) of each file it could not copy.
+                named = next((dst for _, dst, why in seen.args[0] if is_disk_full(OSError(why))), None)
+            if isinstance(named, str | Path) and str(named):
+                path = named
+                break
+            seen = seen.__cause__ or seen.__context__
+        raise disk_full_error(path) from None
 
 
 def _forced(cfg: Config, name: str) -> bool:
@@ -421,10 +459,12 @@ def run(cfg: DictConfig | Config, ctx: RunContext, on_start: Callable[[str], Non
             on_start(spec.name)
         if spec.writes_raw:
             _move_unkeyed_dataset(ctx)
-        status = _run_keyed(spec, stage, typed, ctx, out, outputs, whole)
-        stage.finish(typed, ctx)
-        _copy_run_files(out.folder, ctx.run_dir)
-        alias = point_alias(out, _alias(typed, ctx, spec))
-        record[spec.name] = {"key": out.key, "folder": str(out.folder), "alias": str(alias), "status": status}
-        write_json(record, ctx.run_dir / "outputs.json")
+        with _full_disk_named(out.folder.parent):
+            status = _run_keyed(spec, stage, typed, ctx, out, outputs, whole)
+        with _full_disk_named(ctx.run_dir):
+            stage.finish(typed, ctx)
+            _copy_run_files(out.folder, ctx.run_dir)
+            alias = point_alias(out, _alias(typed, ctx, spec))
+            record[spec.name] = {"key": out.key, "folder": str(out.folder), "alias": str(alias), "status": status}
+            write_json(record, ctx.run_dir / "outputs.json")
     return ctx

@@ -118,6 +118,32 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
             os.killpg(run.pid, signal.SIGKILL)  # the group this test made for the run, if anything is left
 
 
+@pytest.mark.slow
+def test_killing_only_a_sweeps_main_process_ends_the_launchers_workers(tmp_path: Path) -> None:
+    """SIGKILL to a ``-m`` sweep's pid alone while its two jobs run in the joblib launcher's workers: they end too."""
+    overrides = [o for o in data_overrides(tmp_path) if not o.startswith("paths.raw")]
+    command = [sys.executable, "-m", "pipeline", "-m", "+stage=synth", *overrides, "dataset.subjects=8",
+               f"paths.raw={tmp_path / 'raw'}", "dataset.seed=1,2", "rerun=off", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    run = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180.0
+        while len(list((tmp_path / "sweep").glob("*/.hydra"))) < 2 and time.monotonic() < deadline:
+            assert run.poll() is None, "the sweep ended before its jobs started"
+            time.sleep(0.2)
+        time.sleep(2.0)  # each job past its start
+        children = psutil.Process(run.pid).children(recursive=True)
+        assert len(children) >= 2, children
+        os.kill(run.pid, signal.SIGKILL)
+        run.wait()
+        _, alive = psutil.wait_procs(children, timeout=10.0)
+        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in alive if p.is_running()]
+        assert not left, left
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(run.pid, signal.SIGKILL)  # the group this test made for the sweep, if anything is left
+
+
 # --- a full disk --------------------------------------------------------------------------------------------
 
 
@@ -168,13 +194,35 @@ def test_parquet_on_a_full_disk_is_one_error_naming_it(small_tmpfs: Path) -> Non
     assert list(small_tmpfs.iterdir()) == []
 
 
+def _fill(folder: Path) -> None:
+    """Write one file into ``folder`` until its file system is full."""
+    with contextlib.suppress(OSError), open(folder / "filler", "wb", buffering=0) as handle:
+        while True:
+            handle.write(b"\0" * 4096)
+
+
+@pytest.mark.slow
+def test_run_files_copied_onto_a_full_disk_are_one_error_naming_the_file(tiny_dataset, tmp_path, small_tmpfs) -> None:
+    """The run folder on a full file system, the outputs elsewhere: the stage's recording, copied into the run
+    folder (not through an atomic write), ends the run in one DiskFullError naming the copy, not an OSError."""
+    from pipeline.core.vocabulary.errors import DiskFullError
+    from testkit.identify_helpers import overrides_with
+    from testkit.pipeline_helpers import run_stage
+
+    overrides = overrides_with(tiny_dataset.overrides, processed=tmp_path / "processed")
+    (small_tmpfs / "run").mkdir()
+    _fill(small_tmpfs)
+    with pytest.raises(DiskFullError, match=rf"^{small_tmpfs / 'run'}/calibrate\.rrd: no space left on device"):
+        run_stage("calibrate", overrides, small_tmpfs / "run")
+
+
 # --- a trial without its trunk reference --------------------------------------------------------------------
 
 
 @pytest.mark.slow
 def test_a_trial_whose_trunk_marker_is_missing_throughout_is_rejected_with_the_reason(tiny_dataset, tmp_path) -> None:
-    """One chest-plate marker gone from every frame of one trial: calibrate leaves the trial out, identify
-    rejects it naming the marker; the subject's other trials are identified as before."""
+    """One chest-plate marker gone from every frame of one trial: calibrate leaves the trial out and lists it,
+    identify rejects it naming the marker; the subject's other trials are identified as before."""
     from pipeline.core.artifacts.joints import JOINTS_DIR, TRIALS_FILE
     from pipeline.core.artifacts.rejections import rejected_file
     from pipeline.core.io.files import read_table
@@ -185,7 +233,10 @@ def test_a_trial_whose_trunk_marker_is_missing_throughout_is_rejected_with_the_r
     damage(raw, [((1, 6, 1), ["chest_1"], slice(0, None), None)])
     overrides = overrides_with(tiny_dataset.overrides, raw=tmp_path / "raw", processed=tmp_path / "processed")
     overrides += ["rerun=off"]
-    run_stage("calibrate", overrides, tmp_path / "run-c")
+    _, calibrated = run_stage("calibrate", overrides, tmp_path / "run-c")
+    left_out = read_table(calibrated.stage_dir("calibrate") / rejected_file("calibrate")).to_pylist()
+    assert [(r["key"], r["reason"][:60]) for r in left_out] == [
+        ("s01/t06/r1", "trunk reference marker(s) ['chest_1'] missing in every frame")]
     _, ctx = run_stage("identify", overrides, tmp_path / "run-i")
     rejected = read_table(ctx.stage_dir("identify") / rejected_file("identify")).to_pylist()
     assert [r["key"] for r in rejected] == ["s01/t06/r1"]

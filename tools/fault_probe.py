@@ -138,7 +138,7 @@ def _flipped_normalized(w: Work, case: str) -> tuple[Path, Path, str]:
 def case_flip_rerun(w: Work) -> Row:
     root, path, original = _flipped_normalized(w, "flip-rerun")
     done = w.pipeline(root, "normalize")
-    named = "normalized.parquet: checksum" in done.log and "expected" in done.log and "found" in done.log
+    named = "normalized.parquet: checksum xxh3_128:" in done.log and ", found xxh3_128:" in done.log
     fixed = sha256(path) == original
     cached = "stage normalize: cached" in done.log
     return Row("16 bytes flipped in normalized.parquet, +stage=normalize",
@@ -152,7 +152,8 @@ def _forced(w: Work, case: str, override: str) -> Row:
     done = w.pipeline(root, "normalize", override)
     fixed = sha256(path) == original
     left = [p.name for p in path.parent.parent.iterdir() if p.name.startswith(".")]
-    return Row(f"16 bytes flipped, +stage=normalize {override}", "exit 0, file fixed (SHA-256 back), nothing left aside",
+    return Row(f"16 bytes flipped, +stage=normalize {override}",
+               "exit 0, file fixed (SHA-256 back), nothing left aside",
                f"exit {done.code}, sha256 back={fixed}, hidden left={left}", done.code == 0 and fixed and not left)
 
 
@@ -464,7 +465,7 @@ def case_gc(w: Work) -> Row:
                    f"{short(last_line(other.out))}", False)
     # A run of other rerun settings reusing the cached normalize output: its recording is stamped beside it.
     stamp = w.pipeline(root, "normalize", "rerun=all", name="normalize-rerun-all")
-    stamped = [p for p in (root / "processed").rglob(".stamped")]
+    stamped = list((root / "processed").rglob(".stamped"))
     runs = root / "no-runs"
     runs.mkdir()
     done = w.cli(["gc", str(root / "raw"), str(root / "processed"), "--runs", str(runs)], module="pipeline.runs")

@@ -78,3 +78,9 @@ def absent_reference(reference_mm: FloatArray, names: tuple[str, ...]) -> tuple[
     """
     absent = np.flatnonzero(~np.isfinite(reference_mm).all(axis=-1).any(axis=0))
     return tuple(names[int(j)] for j in absent)
+
+
+def absent_reference_reason(absent: tuple[str, ...]) -> str:
+    """Why a trial whose trunk reference markers ``absent`` are missing in every frame is left out (its rejection)."""
+    return (f"trunk reference marker(s) {list(absent)} missing in every frame: the trunk frame would rest on the "
+            "other reference markers alone (turned by degrees on a trunk that is not rigid), so the trial has none")

@@ -5,7 +5,8 @@ contract (:mod:`pipeline.core.artifacts.calibration`: ``calibration.parquet``,
 one row per calibrated subject, and its diagnoses ``calibration_residuals.parquet``
 and ``calibration_swaps.parquet``), ``calibrate_rejected.parquet`` (subjects that
 could not be calibrated, each with the rule it broke and the measured value, and
-the diagnoses in its detail) and ``calibrate.rrd`` in the run folder. The log
+the diagnoses in its detail, and trials left out because a trunk reference
+marker is missing in every frame) and ``calibrate.rrd`` in the run folder. The log
 names the worst trials and markers, parameters and joint angles at a bound
 (with the key to widen) and suspect label swaps. The math is in
 :mod:`pipeline.stages.calibrate.calibration` (eq. 1-2),
@@ -94,6 +95,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
         if isinstance(out, SubjectFailure):
             rejected.add(out.subject, out.reason, logger=log)
             continue
+        for key, reason in out.left_out:
+            rejected.add(key, reason, logger=log)
         ok = out.row is not None
         residuals += [{**r, "calibrated": ok} for r in out.diagnosis.residuals]
         swaps += out.diagnosis.swaps
@@ -113,8 +116,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     rms = table["residual_rms_mm"].to_numpy()
     log.info(
         "calibrate: %d subject(s) calibrated, %d rejected; residual RMS median %.2f mm, max %.2f mm; %s (%.1f s)",
-        len(calibrated), len(rejected), float(np.median(rms)), float(rms.max()), calibration_path(ctx.out_dir).name,
-        time.perf_counter() - start,
+        len(calibrated), sum(r["task"] is None for r in rejected.rows), float(np.median(rms)), float(rms.max()),
+        calibration_path(ctx.out_dir).name, time.perf_counter() - start,
     )
     if plan.logged_keys:
         # The subjects of the trials the other stages log.

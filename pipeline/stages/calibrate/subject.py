@@ -18,7 +18,8 @@ from pipeline.config.arm import ArmConfig
 from pipeline.config.calibrate import CalibrateConfig
 from pipeline.core.markers.models import MarkerModel
 from pipeline.core.markers.shoulder import markers_for_chain
-from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.markers.subject import SubjectMarkers, absent_reference_reason
+from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
 from pipeline.stages.calibrate.calibration import calibrate_subject, verdict
 from pipeline.stages.calibrate.diagnosis import CalibrationDiagnosis, diagnose
@@ -74,6 +75,10 @@ class SubjectCalibration:
     diagnosis : CalibrationDiagnosis
         Residuals by trial and marker, bounds hit and suspect label swaps
         (:mod:`pipeline.stages.calibrate.diagnosis`), rejected subjects' too.
+    left_out : tuple of (TrialKey, str)
+        The subject's trials the calibration could not use, with the reason
+        (a trunk reference marker missing in every frame: the trial has no
+        trunk frame), one rejection row each.
     """
 
     subject: int
@@ -85,6 +90,7 @@ class SubjectCalibration:
     model: MarkerModel | None = None
     base_offset_mm: FloatArray | None = None
     diagnosis: CalibrationDiagnosis = field(default_factory=CalibrationDiagnosis)
+    left_out: tuple[tuple[TrialKey, str], ...] = ()
 
 
 def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, settings: CalibrateConfig,
@@ -98,6 +104,9 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
           else np.asarray(settings.initial_params, dtype=float))
     lower, upper = arm.limits_rad()
     markers = markers_for_chain(data.markers_mm, data.base_motion)
+    # Such a trial's markers are already left out (NaN) by the loader; the rejection says why.
+    left_out = tuple((TrialKey(*key), absent_reference_reason(absent))
+                     for key, absent in zip(data.keys, data.reference_absent, strict=False) if absent)
     try:
         # One BLAS thread: the workers already use every core.
         with threadpool_limits(1):
@@ -105,12 +114,13 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
                                        lower, upper, settings, seed=seed * 1000 + subject)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return SubjectCalibration(subject, data.n_trials, None, f"calibration failed: {exc}",
-                                  diagnosis=diagnose(subject, None, model, data, settings, lower, upper))
+                                  diagnosis=diagnose(subject, None, model, data, settings, lower, upper),
+                                  left_out=left_out)
     diagnosis = diagnose(subject, result, model, data, settings, lower, upper)
     broken = verdict(result, settings)
     if broken:
         return SubjectCalibration(subject, data.n_trials, None, "calibration rejected: " + "; ".join(broken),
-                                  diagnosis=diagnosis)
+                                  diagnosis=diagnosis, left_out=left_out)
     row = CalibrationRow(
         subject=subject, params=result.params, residual_rms_mm=result.residual_rms_mm, n_frames_used=len(result.frames),
         n_residuals=result.n_residuals, n_outliers=result.n_outliers, nfev=result.nfev,
@@ -118,4 +128,5 @@ def calibrate_markers(subject: int, model: MarkerModel, data: SubjectMarkers, se
     )
     base_offset_mm = None if data.base_motion is None else data.base_motion.offset_mm[result.frames]
     return SubjectCalibration(subject, data.n_trials, row, None, frames_mm=data.markers_mm[result.frames],
-                              q_rad=result.q_rad, model=model, base_offset_mm=base_offset_mm, diagnosis=diagnosis)
+                              q_rad=result.q_rad, model=model, base_offset_mm=base_offset_mm, diagnosis=diagnosis,
+                              left_out=left_out)

@@ -48,7 +48,7 @@ from pipeline.config.identify import IdentifyConfig
 from pipeline.core.markers.chain import MarkerChain, support_counts
 from pipeline.core.markers.models import MarkerModel
 from pipeline.core.markers.shoulder import markers_for_chain
-from pipeline.core.markers.subject import SubjectMarkers
+from pipeline.core.markers.subject import SubjectMarkers, absent_reference_reason
 from pipeline.core.vocabulary.columns import FLAG_CLAMPED, FLAG_NO_MARKER, FLAG_SUPPORT_MISSING, FLAG_UNCERTAIN
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.core.vocabulary.types import FloatArray
@@ -192,12 +192,6 @@ def _verdict(i: int, used: np.ndarray, no_marker: np.ndarray, clamped: np.ndarra
     return None
 
 
-def _absent_reference_reason(absent: tuple[str, ...]) -> str:
-    """Why a trial whose trunk reference markers ``absent`` are missing in every frame is rejected."""
-    return (f"trunk reference marker(s) {list(absent)} missing in every frame: the trunk frame would rest on the "
-            "other reference markers alone (turned by degrees on a trunk that is not rigid), so the trial has none")
-
-
 def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, params: FloatArray,
                      settings: IdentifyConfig, limits_rad: tuple[FloatArray, FloatArray],
                      log_keys: frozenset[TrialKey]) -> SubjectIdentification:
@@ -251,7 +245,7 @@ def identify_markers(subject: int, model: MarkerModel, data: SubjectMarkers, par
     quality: list[TrialQuality] = []
     for i, key in enumerate(data.keys):
         absent = data.reference_absent[i] if data.reference_absent else ()
-        reason = _absent_reference_reason(absent) if absent else _verdict(
+        reason = absent_reference_reason(absent) if absent else _verdict(
             i, used_count, no_marker, clamped, n_frames, residual_rms, clamped_rms, typical_rms, settings)
         if reason is not None:
             accepted[i] = False
