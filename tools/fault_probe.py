@@ -303,15 +303,21 @@ def case_mlflow_killed(w: Work) -> Row:
     shutil.rmtree(root, ignore_errors=True)
     root.mkdir(parents=True)
     db = root / "mlflow.db"
+    first = w.cli(_tracked(root, db, "synth"), root / "run-0")  # the store made (a fresh one takes its time)
+    if first.code != 0:
+        return Row("a run killed (-9) in calibrate", "-", f"a first tracked run failed: {short(last_line(first.out))}",
+                   False)
     run = subprocess.Popen([sys.executable, "-m", "pipeline", *_tracked(root, db, "synth", "calibrate"),
-                            f"hydra.run.dir={root / 'run-1'}"], cwd=REPO,
+                            "dataset.subjects=4", f"hydra.run.dir={root / 'run-1'}"], cwd=REPO,
                            env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)
     try:
+        # Killed once calibrate has started (the MLflow run is opened before synth).
+        log = root / "run-1" / "pipeline.log"
         deadline = time.monotonic() + 300
-        while not _runs_created(db) and run.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
+        while run.poll() is None and time.monotonic() < deadline and (
+                _runs_created(db) < 2 or not log.exists() or "stage calibrate: per-subject" not in log.read_text()):
+            time.sleep(0.1)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(run.pid, signal.SIGKILL)
         run.wait()
@@ -319,13 +325,15 @@ def case_mlflow_killed(w: Work) -> Row:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(run.pid, signal.SIGKILL)
     with sqlite3.connect(db) as read:
-        before = [r[0] for r in read.execute("SELECT status FROM runs")]
+        before = [r[0] for r in read.execute("SELECT status FROM runs ORDER BY start_time")][1:]
     done = w.cli(_tracked(root, db, "synth"), root / "run-2")
     with sqlite3.connect(db) as read:
-        statuses = [r[0] for r in read.execute("SELECT status FROM runs ORDER BY start_time")]
-    return Row("a run killed (-9) mid-run; the next run starts on the same store",
-               "the killed run is KILLED", f"before {before}; after: {statuses} (next run exit {done.code})",
-               bool(statuses) and statuses[0] == "KILLED" and done.code == 0)
+        statuses = [r[0] for r in read.execute("SELECT status FROM runs ORDER BY start_time")][1:]
+    stage = "during" if log.exists() and "stage calibrate: output key" not in log.read_text() else "after"
+    return Row("a run killed (-9) in calibrate; the next run starts on the same store",
+               "the killed run is KILLED", f"killed {stage} calibrate; before {before}; after: {statuses} "
+               f"(next run exit {done.code})",
+               before == ["RUNNING"] and statuses[:1] == ["KILLED"] and done.code == 0)
 
 
 def case_mlflow_locked(w: Work) -> Row:
@@ -458,26 +466,28 @@ def case_verify(w: Work) -> Row:
 
 def case_gc(w: Work) -> Row:
     root = w.copy("gc")
-    old = w.stage_dir(root, "normalize")
     other = w.pipeline(root, "normalize", "normalize.n_samples=50", name="normalize-50")
     if other.code != 0:
         return Row("runs gc", "lists old keys and stamped copies", f"normalize.n_samples=50 failed: "
                    f"{short(last_line(other.out))}", False)
-    # A run of other rerun settings reusing the cached normalize output: its recording is stamped beside it.
-    stamp = w.pipeline(root, "normalize", "rerun=all", name="normalize-rerun-all")
+    old = Path(json.loads((root / "runs" / f"{w.n:02d}-normalize-50" / "outputs.json").read_text())
+               ["normalize"]["folder"])
+    # Back to the default settings (the alias moves back): a run of normalize alone reuses the output the base
+    # run recorded, and stamps its recording with this run's recording id beside it.
+    stamp = w.pipeline(root, "normalize", name="normalize-again")
     stamped = list((root / "processed").rglob(".stamped"))
     runs = root / "no-runs"
     runs.mkdir()
     done = w.cli(["gc", str(root / "raw"), str(root / "processed"), "--runs", str(runs)], module="pipeline.runs")
     lines = done.out.splitlines()
     lists_old = any(line.rstrip().endswith(str(old)) for line in lines)
-    lists_stamped = not stamped or any(".stamped" in line for line in lines)
-    has_bytes = any(unit in done.out for unit in (" B", "KiB", "MiB"))
-    return Row("runs gc after a normalize.n_samples change (+ a rerun=all reuse)",
-               "exit 0, lists the old key and stamped copies, with bytes",
-               f"exit {done.code}, old key listed={lists_old}, stamped made={len(stamped)} "
-               f"(exit {stamp.code}) listed={lists_stamped}, bytes={has_bytes}",
-               done.code == 0 and lists_old and lists_stamped and has_bytes and bool(stamped))
+    lists_stamped = bool(stamped) and any(line.rstrip().endswith(str(stamped[0])) for line in lines)
+    has_bytes = all(any(u in line for u in (" B ", "KiB", "MiB")) for line in lines if str(root) in line)
+    return Row("runs gc after a normalize.n_samples=50 run and a default one",
+               "exit 0, lists the old key and the stamped copies, each with its bytes",
+               f"exit {done.code}, old key listed={lists_old}, stamped made={len(stamped)} (exit {stamp.code}) "
+               f"listed={lists_stamped}, bytes={has_bytes}",
+               done.code == 0 and lists_old and lists_stamped and has_bytes)
 
 
 CASES: dict[str, Callable[[Work], Row]] = {
