@@ -121,9 +121,8 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_killing_only_a_sweeps_main_process_ends_the_launchers_workers(tmp_path: Path) -> None:
     """SIGKILL to a ``-m`` sweep's pid alone while its two jobs run in the joblib launcher's workers: they end too."""
-    overrides = [o for o in data_overrides(tmp_path) if not o.startswith("paths.raw")]
-    command = [sys.executable, "-m", "pipeline", "-m", "+stage=synth", *overrides, "dataset.subjects=8",
-               f"paths.raw={tmp_path / 'raw'}", "dataset.seed=1,2", "rerun=off", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    command = [sys.executable, "-m", "pipeline", "-m", "+stage=synth", *data_overrides(tmp_path), "dataset.subjects=8",
+               "dataset.seed=1,2", "rerun=off", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     run = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)
     try:
