@@ -10,7 +10,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from pipeline.core.artifacts.manifest import Manifest, manifest_path, write_manifest
 from pipeline.core.artifacts.raw import MARKERS_FILE
+from pipeline.core.io.files import read_json, write_json
+from pipeline.core.runs.store import FILES, OUTPUT_FILE, contents
 
 
 def overrides_with(base: list[str], **paths: Path) -> list[str]:
@@ -25,6 +28,20 @@ def copy_raw(raw_dir: Path, root: Path, name: str = "tiny") -> Path:
     dest = root / "raw" / name / raw_dir.name
     shutil.copytree(raw_dir, dest)
     return dest
+
+
+def rewrite_markers(raw_dir: Path, table: pa.Table) -> None:
+    """Replace a copied raw dataset's ``markers.parquet`` with ``table``, its checksums taken anew.
+
+    The edited recording stands for a lab's own data as recorded (a marker
+    lost, labels swapped), not a damaged file: its manifest and the output's
+    ``output.json`` record the new bytes, as the import would have.
+    """
+    path = raw_dir / MARKERS_FILE
+    pq.write_table(table, path)
+    write_manifest(path, Manifest(**read_json(manifest_path(path))))
+    description = read_json(raw_dir / OUTPUT_FILE)
+    write_json({**description, FILES: contents(raw_dir)}, raw_dir / OUTPUT_FILE)
 
 
 def copy_calibration(ctx, dest: Path) -> None:
@@ -64,7 +81,7 @@ def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], sli
     columns = {name: table[name] for name in schema.names}
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(xyz[:, i], type=schema.field(c).type)
-    pq.write_table(pa.table(columns, schema=schema), path)
+    rewrite_markers(raw_dir, pa.table(columns, schema=schema))
 
 
 def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str, str]]) -> None:
@@ -84,4 +101,4 @@ def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str,
     columns = {name: table[name] for name in table.schema.names}
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(swapped[:, i], type=table.schema.field(c).type)
-    pq.write_table(pa.table(columns, schema=table.schema), path)
+    rewrite_markers(raw_dir, pa.table(columns, schema=table.schema))
