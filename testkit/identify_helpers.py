@@ -28,6 +28,17 @@ def copy_raw(raw_dir: Path, root: Path, name: str = "tiny") -> Path:
     return dest
 
 
+def rewrite_markers(raw_dir: Path, table: pa.Table) -> None:
+    """Replace a copied raw dataset's ``markers.parquet`` with ``table``, its checksums taken anew.
+
+    The edited recording stands for a lab's own data as recorded (a marker
+    lost, labels swapped), not a damaged file: its manifest and the output's
+    ``output.json`` record the new bytes, as the import would have.
+    """
+    pq.write_table(table, raw_dir / MARKERS_FILE)
+    reseal(raw_dir)
+
+
 def copy_calibration(ctx, dest: Path) -> None:
     """Copy a run's calibrate output (its keyed folder) into another processed folder ``dest``."""
     folder = ctx.stage_dir("calibrate")
@@ -65,8 +76,7 @@ def damage(raw_dir: Path, edits: list[tuple[tuple[int, int, int], list[str], sli
     columns = {name: table[name] for name in schema.names}
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(xyz[:, i], type=schema.field(c).type)
-    pq.write_table(pa.table(columns, schema=schema), path)
-    reseal(raw_dir)
+    rewrite_markers(raw_dir, pa.table(columns, schema=schema))
 
 
 def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str, str]]) -> None:
@@ -86,5 +96,4 @@ def swap_labels(raw_dir: Path, key: tuple[int, int, int], pairs: list[tuple[str,
     columns = {name: table[name] for name in table.schema.names}
     for i, c in enumerate(("x_mm", "y_mm", "z_mm")):
         columns[c] = pa.array(swapped[:, i], type=table.schema.field(c).type)
-    pq.write_table(pa.table(columns, schema=table.schema), path)
-    reseal(raw_dir)
+    rewrite_markers(raw_dir, pa.table(columns, schema=table.schema))
