@@ -38,7 +38,8 @@ class MethodKind(StrEnum):
 #: Every method's kind, in the order the report lists them. A new method is one entry here and one
 #: producer in :data:`pipeline.stages.evaluate.protocol.PRODUCERS`.
 METHOD_KINDS: dict[str, MethodKind] = {
-    "fpca_closed_form": MethodKind.learned, "fpca_map": MethodKind.learned, "min_jerk": MethodKind.baseline,
+    "fpca_closed_form": MethodKind.learned, "fpca_map": MethodKind.learned,
+    "fpca_map_personal": MethodKind.learned, "min_jerk": MethodKind.baseline,
     "linear": MethodKind.baseline, "promp": MethodKind.learned, "dmp": MethodKind.learned,
     "human_repeat": MethodKind.reference, "human_others": MethodKind.reference,
 }
@@ -137,12 +138,15 @@ class EvaluateConfig:
     folds: int = 5
     segment: SegmentMode = SegmentMode.first_stop  # first_stop: onset to the first stop | whole: the whole trial
     segments: SegmentConfig = field(default_factory=SegmentConfig)
-    # any of fpca_closed_form, fpca_map, min_jerk, linear, promp, dmp (planners), human_repeat, human_others (floors)
+    # any of fpca_closed_form, fpca_map, fpca_map_personal, min_jerk, linear, promp, dmp (planners),
+    # human_repeat, human_others (floors)
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     basis: BasisChoice = BasisChoice["both"]  # per_task (the primary variant) | global (the paper's) | both
     n_components: int = 4  # s_max of the per-fold bases (a group of n training segments gets at most n - 1)
     # fpca_map's prior: null = the Ledoit-Wolf estimate of the correlation's shrinkage, or a fixed value in [0, 1]
     shrinkage: float | None = None
+    # fpca_map_personal: how many of the held-out person's other repetitions of the task tune the prior (one row each)
+    personal_k: list[int] = field(default_factory=lambda: [1, 2, 4])
     min_group_trials: int = 10  # a task with fewer training segments learns from its task class (then from all tasks)
     n_samples: int = 100  # points of the normalised-time grid the training segments are resampled to
     promp: PrompConfig = field(default_factory=PrompConfig)
@@ -164,6 +168,9 @@ class EvaluateConfig:
         require(self.n_components >= 1, "evaluate.n_components", self.n_components, "must be >= 1")
         require(self.shrinkage is None or 0.0 <= self.shrinkage <= 1.0, "evaluate.shrinkage", self.shrinkage,
                 "must be null (Ledoit-Wolf) or lie in [0, 1]")
+        require(len(self.personal_k) > 0 and all(int(k) >= 1 for k in self.personal_k)
+                and len(set(self.personal_k)) == len(self.personal_k), "evaluate.personal_k", list(self.personal_k),
+                "must list distinct repetition counts >= 1, at least one")
         require(self.min_group_trials >= 2, "evaluate.min_group_trials", self.min_group_trials, "must be >= 2")
         require(self.n_samples >= 10, "evaluate.n_samples", self.n_samples, "must be >= 10")
         require(self.figure_trials >= 0, "evaluate.figure_trials", self.figure_trials, "must be >= 0")

@@ -33,7 +33,7 @@ from pipeline.core.vocabulary.types import FloatArray
 EVALUATE_FOLDER = "evaluate"
 RESULTS_FILE = "results.parquet"
 TRAJECTORIES_FILE = "trajectories.parquet"
-FORMAT_VERSION = 2  # 2: the reference column
+FORMAT_VERSION = 3  # 2: the reference column; 3: personal_k
 PRODUCER = "evaluate"
 
 #: Per-joint RMSE columns.
@@ -41,7 +41,8 @@ JOINT_RMSE_COLUMNS = tuple(f"joint_rmse_{q}_deg" for q in JOINT_COLUMNS)
 
 RESULTS_SCHEMA = pa.schema(
     [
-        # fpca_closed_form | fpca_map | min_jerk | linear | promp | dmp | human_repeat | human_others | human
+        # fpca_closed_form | fpca_map | fpca_map_personal | min_jerk | linear | promp | dmp | human_repeat
+        # | human_others | human
         pa.field("method", pa.string()),
         pa.field("basis", pa.string()),  # per_task | global for a learned method; "" otherwise
         pa.field("subject", pa.int32()),
@@ -71,6 +72,8 @@ RESULTS_SCHEMA = pa.schema(
         pa.field("speed_peaks", pa.int32()),  # peaks of the joint-speed norm
         pa.field("reference", pa.bool_()),  # a human floor (human_repeat, human_others): scored, but not a planner
         pa.field("closest", pa.bool_()),  # the planner (and grouping) with the lowest joint_rmse_deg of the trial
+        # fpca_map_personal: how many of the person's other repetitions tuned its prior; null for every other method
+        pa.field("personal_k", pa.int32()),
     ]
 )
 

@@ -23,7 +23,8 @@ from pipeline.core.vocabulary.types import FloatArray
 
 FIGURE_FILE = "evaluate_trials.png"
 DISTRIBUTION_FILE = "evaluate_rmse.png"
-COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "min_jerk": "tab:blue", "linear": "tab:gray",
+COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "fpca_map_personal": "tab:pink",
+          "min_jerk": "tab:blue", "linear": "tab:gray",
           "promp": "tab:green", "dmp": "tab:brown", "human_repeat": "black", "human_others": "dimgray"}
 
 

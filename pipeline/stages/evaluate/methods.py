@@ -48,6 +48,56 @@ time.
   one evaluation of the basis at the sample times (cached for repeated
   sample grids); one step of iterative refinement keeps ``A z^* = y`` to
   rounding.
+* ``fpca_map_personal`` (beyond the paper and any published tool): ``fpca_map``
+  with the population prior replaced by the held-out person's own, learnt
+  from ``k`` of their *other* repetitions of the task
+  (:func:`fit_person_covariances`, :func:`personal_prior`): a hierarchical
+  Gaussian in which the score vector of person ``p``'s repetition ``r`` is
+
+  .. math::
+
+      z_{pr} = \mu + b_p + e_{pr}, \qquad b_p \sim N(0, \Sigma_b), \qquad
+      e_{pr} \sim N(0, \Sigma_w),
+
+  with ``mu`` the training trials' mean (``fpca_map``'s), ``Sigma_w`` the
+  within-person covariance pooled over the ``P`` training people
+  (``N`` trials, person means ``zbar_p`` of ``n_p`` trials):
+
+  .. math::
+
+      \hat\Sigma_w = \frac{1}{N - P} \sum_p \sum_r (z_{pr} - \bar z_p)(z_{pr} - \bar z_p)^T,
+
+  and ``Sigma_b`` the method-of-moments between-person covariance, the
+  covariance of the person means less the within-person part they carry:
+
+  .. math::
+
+      \hat\Sigma_b = \Big[\frac{1}{P - 1} \sum_p (\bar z_p - \bar z)(\bar z_p - \bar z)^T
+      - \overline{n^{-1}}\, \hat\Sigma_w\Big]_+, \qquad \overline{n^{-1}} = \frac{1}{P}\sum_p \frac{1}{n_p},
+
+  ``[.]_+`` the projection onto the positive semi-definite matrices
+  (negative eigenvalues set to 0). Both are then shrunk towards their
+  diagonal like ``fpca_map``'s prior (the correlations shrunk, the variances
+  kept: ``(1 - lambda) S + lambda diag(S)``, ``lambda`` the fixed
+  ``evaluate.shrinkage`` or the Ledoit-Wolf estimate of the standardised
+  within-person residuals and person-mean deviations). Given the person's
+  ``k`` repetitions' scores ``y_1..y_k`` (mean ``ybar``; each repetition
+  projected onto the group's basis exactly as the training scores are,
+  :func:`project_scores`), the offset's posterior is Gaussian,
+
+  .. math::
+
+      G = \Sigma_b (\Sigma_b + \Sigma_w / k)^{-1}, \qquad
+      E[b_p \mid y] = G (\bar y - \mu), \qquad
+      \mathrm{Cov}[b_p \mid y] = \Sigma_b - G \Sigma_b,
+
+  and a new repetition of the person's has the prior
+  ``N(mu + E[b_p | y], Sigma_w + Cov[b_p | y])``, which is then conditioned on
+  start and goal exactly as ``fpca_map``'s. As ``k`` grows, ``G -> I``: the
+  prior's mean goes to the person's own mean and its covariance to
+  ``Sigma_w``; with ``Sigma_b = 0`` nothing is learnt from the person and the
+  prior is ``N(mu, Sigma_w)`` (``fpca_map``'s, when ``Sigma_w`` is its
+  covariance). The ``k`` repetitions are never the scored trial.
 * ``promp``: a probabilistic movement primitive
   (:class:`movement_primitives.promp.ProMP`, Paraschos et al. 2013), one
   weight vector per training segment by the library's ridge regression
@@ -87,6 +137,7 @@ interpolant the plan stage uses too).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -95,9 +146,11 @@ import numpy as np
 import scipy.linalg
 from movement_primitives.dmp import DMP
 from movement_primitives.promp import ProMP
-from sklearn.covariance import LedoitWolf, ShrunkCovariance
+from sklearn.covariance import LedoitWolf, ShrunkCovariance, ledoit_wolf_shrinkage
 
 from pipeline.core.arm.geometry import N_JOINTS
+from pipeline.core.motion.functional_pca import quadrature_weights, time_average
+from pipeline.core.motion.records import FunctionalBasis
 from pipeline.core.vocabulary.types import FloatArray
 
 #: The methods' stable names.
@@ -349,6 +402,19 @@ class FpcaMap:
         self._cache_key: bytes | None = None
         self._cache_design: FloatArray | None = None
 
+    def with_prior(self, prior: ScorePrior) -> FpcaMap:
+        """The same basis and window under another prior of the same size (the endpoint rows reused)."""
+        if prior.n_components != self.prior.n_components:
+            raise ValueError(f"the new prior has {prior.n_components} components, this map {self.prior.n_components}")
+        new = copy.copy(self)
+        new.prior = prior
+        sigma_at = prior.cov @ self._A.T
+        chol = scipy.linalg.cho_factor(self._A @ sigma_at)
+        new._K = scipy.linalg.cho_solve(chol, sigma_at.T).T
+        new._z0 = prior.mean - new._K @ (self._A @ prior.mean)
+        new._cache_key, new._cache_design = None, None
+        return new
+
     def scores(self, q0: FloatArray, q1: FloatArray) -> FloatArray:
         """Conditional mean ``z^*`` reshaped (7, 1 + s): column 0 ``qbar`` (rad), then ``alpha_1..alpha_s``."""
         q0, q1 = _poses(q0, q1)
@@ -371,6 +437,143 @@ class FpcaMap:
         g = self._design(_normalised_time(duration_s, time_s))  # (7, 1 + s, m)
         q = g[:, 0] + z[:, :1] + np.einsum("jk,jkm->jm", z[:, 1:], g[:, 1:])
         return q.T
+
+
+# --------------------------------------------------------------------------- fpca_map_personal
+
+
+def project_scores(basis: FunctionalBasis, curves: FloatArray) -> FloatArray:
+    """Score vectors ``z`` (n, 7 (1 + s)) of curves on the basis's grid, as the fPCA scores its training curves.
+
+    ``curves`` (n, n_samples, 7) rad on ``basis.t_norm``: eq. 6's ``qbar_j`` by the quadrature
+    weights, then ``alpha_ji = <q_j - qbar_j - S_0j, S_ij>`` in the same weighted inner product
+    (:mod:`pipeline.core.motion.functional_pca`), stacked joint-major (:func:`score_vectors`).
+    """
+    c = np.asarray(curves, dtype=float)
+    t = np.asarray(basis.t_norm, dtype=float)
+    if c.ndim != 3 or c.shape[1:] != (t.size, N_JOINTS):
+        raise ValueError(f"curves must have shape (n, {t.size}, 7) on the basis's grid, got {c.shape}")
+    w = quadrature_weights(t)
+    q_bar = np.stack([time_average(c[:, :, j], w) for j in range(N_JOINTS)], axis=1)  # (n, 7)
+    resid = c - q_bar[:, None, :] - basis.mean_rad.T[None]  # (n, n_samples, 7)
+    alpha = np.einsum("nmj,jsm->njs", resid * w[None, :, None], basis.components)
+    return score_vectors(q_bar, alpha)
+
+
+def _shrunk_to_diagonal(cov: FloatArray, coef: float) -> FloatArray:
+    return (1.0 - coef) * cov + coef * np.diag(np.diag(cov))
+
+
+def _lw_coefficient(x: FloatArray) -> float:
+    """Ledoit-Wolf shrinkage of the correlation of centred samples ``x`` (n, d) (columns standardised)."""
+    sd = np.sqrt(np.mean(x**2, axis=0))
+    if x.shape[0] < 2:
+        return 1.0
+    return float(ledoit_wolf_shrinkage(x / np.where(sd > 0, sd, 1.0), assume_centered=True))
+
+
+@dataclass(frozen=True)
+class PersonCovariances:
+    """The hierarchical model of the training scores (module docstring, ``fpca_map_personal``).
+
+    Attributes
+    ----------
+    mean : array, shape (d,)
+        ``mu``, the training trials' mean score vector.
+    between : array, shape (d, d)
+        ``Sigma_b``, the person offset's covariance (positive semi-definite, shrunk).
+    within : array, shape (d, d)
+        ``Sigma_w``, the covariance of a repetition about its person's mean (positive definite, shrunk).
+    n_people, n_trials : int
+    shrinkage_between, shrinkage_within : float
+        The coefficients applied to ``Sigma_b`` and ``Sigma_w``.
+    """
+
+    mean: FloatArray
+    between: FloatArray
+    within: FloatArray
+    n_people: int
+    n_trials: int
+    shrinkage_between: float
+    shrinkage_within: float
+
+
+def fit_person_covariances(z: FloatArray, person: np.ndarray, shrinkage: float | None = None, *,
+                           min_eig_rel: float = 1e-10) -> PersonCovariances:
+    """``mu``, ``Sigma_b`` and ``Sigma_w`` of training score vectors ``z`` (n, d) of people ``person`` (n,).
+
+    The estimators of the module docstring; ``shrinkage`` in [0, 1] fixes both coefficients, None
+    estimates each by Ledoit-Wolf. ``Sigma_w`` gets ``min_eig_rel`` times its largest eigenvalue on
+    the diagonal if it is singular. Needs at least two people and one person with two trials.
+    """
+    z = np.asarray(z, dtype=float)
+    person = np.asarray(person)
+    if z.ndim != 2 or person.shape != (z.shape[0],):
+        raise ValueError(f"scores (n, d) and people (n,) disagree: {z.shape}, {person.shape}")
+    if not np.all(np.isfinite(z)):
+        raise ValueError("training scores have non-finite values")
+    people, idx, n_p = np.unique(person, return_inverse=True, return_counts=True)
+    n, n_people = z.shape[0], people.size
+    if n_people < 2:
+        raise ValueError(f"a between-person covariance needs at least two training people, got {n_people}")
+    if n - n_people < 1:
+        raise ValueError("no training person has two repetitions: the within-person covariance is undefined")
+    means = np.zeros((n_people, z.shape[1]))
+    np.add.at(means, idx, z)
+    means /= n_p[:, None]
+    resid = z - means[idx]
+    within = resid.T @ resid / (n - n_people)
+    dev = means - means.mean(axis=0)
+    between = dev.T @ dev / (n_people - 1) - np.mean(1.0 / n_p) * within
+    eig, vec = np.linalg.eigh((between + between.T) / 2.0)
+    between = (vec * np.clip(eig, 0.0, None)) @ vec.T
+    lam_w = _lw_coefficient(resid[n_p[idx] > 1]) if shrinkage is None else float(shrinkage)
+    lam_b = _lw_coefficient(dev) if shrinkage is None else float(shrinkage)
+    within = _shrunk_to_diagonal(within, lam_w)
+    between = _shrunk_to_diagonal(between, lam_b)
+    eig_w = np.linalg.eigvalsh(within)
+    top = max(float(eig_w[-1]), 1e-300)
+    if eig_w[0] < min_eig_rel * top:
+        within = within + (min_eig_rel * top - min(float(eig_w[0]), 0.0)) * np.eye(within.shape[0])
+    return PersonCovariances(z.mean(axis=0), between, within, int(n_people), int(n), lam_b, lam_w)
+
+
+def personal_prior(model: PersonCovariances, own: FloatArray) -> ScorePrior:
+    """The prior of a new repetition by a person whose other repetitions scored ``own`` (k, d) (module docstring).
+
+    ``N(mu + E[b | own], Sigma_w + Cov[b | own])`` as a :class:`ScorePrior` (its ``shrinkage`` is
+    ``Sigma_w``'s, ``n_trials`` the training trials).
+    """
+    own = np.atleast_2d(np.asarray(own, dtype=float))
+    d = model.mean.size
+    if own.shape[1] != d or own.shape[0] < 1:
+        raise ValueError(f"own scores must have shape (k >= 1, {d}), got {own.shape}")
+    k = own.shape[0]
+    sb = model.between
+    # G = Sigma_b (Sigma_b + Sigma_w / k)^-1 without inverting Sigma_b (it may be singular, even 0).
+    chol = scipy.linalg.cho_factor(sb + model.within / k)
+    gain = scipy.linalg.cho_solve(chol, sb).T  # Sigma_b symmetric: (M^-1 Sigma_b)^T = Sigma_b M^-1
+    mean = model.mean + gain @ (own.mean(axis=0) - model.mean)
+    post = sb - gain @ sb
+    cov = model.within + (post + post.T) / 2.0
+    return ScorePrior(mean=mean, cov=cov, n_components=d // N_JOINTS - 1, shrinkage=model.shrinkage_within,
+                      ridge=0.0, n_trials=model.n_trials)
+
+
+@dataclass
+class PersonalFpca:
+    """``fpca_map_personal`` of one training group: the hierarchical model, the basis and the population map.
+
+    :meth:`for_person` gives the :class:`FpcaMap` of one person from their own repetitions.
+    """
+
+    covariances: PersonCovariances
+    basis: FunctionalBasis
+    population: FpcaMap
+
+    def for_person(self, own_curves: FloatArray) -> FpcaMap:
+        """The person's map from their own repetitions on the basis grid ``own_curves`` (k, n_samples, 7) rad."""
+        return self.population.with_prior(personal_prior(self.covariances, project_scores(self.basis, own_curves)))
 
 
 # --------------------------------------------------------------------------- promp

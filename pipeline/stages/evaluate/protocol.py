@@ -98,8 +98,11 @@ from pipeline.stages.evaluate.methods import (
     Linear,
     MinimumJerk,
     MotionMethod,
+    PersonalFpca,
     ProMPMethod,
+    fit_person_covariances,
     fit_score_prior,
+    score_vectors,
     promp_weights,
     resample_segment,
 )
@@ -241,6 +244,7 @@ class ModelSettings:
     dmp_alpha_y: float = 25.0
     dmp_smooth_scaling: bool = False
     dmp_regularization: float = 0.0
+    personal_k: tuple[int, ...] = (1, 2, 4)
 
     @classmethod
     def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window: BasisWindow | tuple[float, float],
@@ -250,7 +254,7 @@ class ModelSettings:
         return cls(tuple(evaluate.methods), evaluate.n_components, evaluate.n_samples, fpca, basis_window, time_warp,
                    p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed),
                    evaluate.shrinkage, d.n_weights_per_dim, float(d.alpha_y), bool(d.smooth_scaling),
-                   float(d.regularization))
+                   float(d.regularization), tuple(int(k) for k in evaluate.personal_k))
 
 
 @dataclass
@@ -262,6 +266,7 @@ class GroupModel:
     methods: dict[str, MotionMethod] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)  # what a built method's rows should say (a regularised prior)
+    personal: PersonalFpca | None = None  # fpca_map_personal's model (a map per person, made from their repetitions)
 
 
 @dataclass(frozen=True)
@@ -315,10 +320,11 @@ def fit_segment_basis(curves: FloatArray, settings: ModelSettings) -> tuple[Func
 
 
 def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatures,
-                      settings: ModelSettings) -> GroupModel:
+                      settings: ModelSettings, subjects: np.ndarray | None = None) -> GroupModel:
     """The group's learned methods (those of ``settings.methods``), each built or its failure recorded.
 
-    ``members`` (n,) int: the indices of the group's training segments into ``features``.
+    ``members`` (n,) int: the indices of the group's training segments into ``features``;
+    ``subjects`` (n,) int: their people (needed by ``fpca_map_personal`` only).
     """
     model = GroupModel(group, int(members.size))
     wanted = [m for m in settings.methods if m in LEARNED]
@@ -337,6 +343,13 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
                 try:
                     prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None,
                                             shrinkage=settings.shrinkage)
+                    if name == "fpca_map_personal":
+                        if subjects is None:
+                            raise ValueError("the training segments' people were not given")
+                        covariances = fit_person_covariances(score_vectors(q_bar, alpha), subjects,
+                                                             settings.shrinkage)
+                        model.personal = PersonalFpca(covariances, basis, FpcaMap(prior=prior, basis_values=values))
+                        continue
                     model.methods[name] = FpcaMap(prior=prior, basis_values=values)
                     if prior.regularised and name == "fpca_map":  # the closed form does not depend on its prior
                         model.notes[name] = (f"{group.label}: the shrunk score covariance was singular; "
@@ -382,12 +395,13 @@ _NAN_METRICS = {"joint_rmse_deg": np.nan, **{f"joint_rmse_{q}_deg": np.nan for q
 
 
 def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_train: int, status: str, message: str,
-         metrics: dict) -> dict:
+         metrics: dict, personal_k: int | None = None) -> dict:
     return {"method": method, "basis": basis, "subject": seg.key.subject, "task": seg.key.task, "rep": seg.key.rep,
             "task_class": None, "fold": fold, "segment_start_frame": seg.first_frame,
             "segment_end_frame": seg.last_frame, "segment_end_rule": seg.segment.end_rule, "duration_s": seg.duration_s,
             "n_samples": int(seg.time_s.size), "training_group": group, "n_training": n_train, "status": status,
-            "message": message, **metrics, "reference": method in REFERENCES, "closest": False}
+            "message": message, **metrics, "reference": method in REFERENCES, "closest": False,
+            "personal_k": personal_k}
 
 
 def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeometry | None, human_hand,
@@ -431,6 +445,7 @@ class FoldData:
     def __post_init__(self) -> None:
         self.train_keys = [self.segments[i].key for i in self.train_index]
         self.task_counts = Counter(k.task for k in self.train_keys)
+        self.train_subjects = np.array([k.subject for k in self.train_keys], dtype=int)
         self._own: dict[tuple[int, int], list[int]] = {}
         for i in self.test_index:
             key = self.segments[i].key
@@ -448,13 +463,18 @@ class FoldData:
     def model(self, group: Group) -> GroupModel:
         """The group's learned methods, built when first asked for."""
         if group not in self.models:
-            self.models[group] = build_group_model(group, self.members(group), self.features, self.settings)
+            inside = np.array([group.holds(k, self.tasks) for k in self.train_keys], dtype=bool)
+            self.models[group] = build_group_model(group, self.train_index[inside], self.features, self.settings,
+                                                   self.train_subjects[inside])
         return self.models[group]
+
+    def own_repetition_indices(self, seg: HumanSegment) -> list[int]:
+        """Indices into ``segments`` of the held-out person's other segments of ``seg``'s task, in repetition order."""
+        return [i for i in self._own.get((seg.key.subject, seg.key.task), []) if self.segments[i].key != seg.key]
 
     def own_repetitions(self, seg: HumanSegment) -> list[HumanSegment]:
         """The held-out person's other segments of ``seg``'s task (never ``seg`` itself), in repetition order."""
-        return [self.segments[i] for i in self._own.get((seg.key.subject, seg.key.task), [])
-                if self.segments[i].key != seg.key]
+        return [self.segments[i] for i in self.own_repetition_indices(seg)]
 
 
 @dataclass(frozen=True)
@@ -476,6 +496,11 @@ class Produced:
         The method could not produce a motion: a ``failed`` row with this message.
     skip : str, optional
         The method does not apply to this trial: no row, this reason in :attr:`FoldOutcome.skipped`.
+    personal_k : int, optional
+        ``fpca_map_personal``'s number of own repetitions (the row's ``personal_k``).
+
+    A producer returns one :class:`Produced`, or a tuple of them for a method with variants (one
+    row each: ``fpca_map_personal``'s values of ``personal_k``).
     """
 
     motions: tuple[FloatArray, ...] = ()
@@ -484,6 +509,7 @@ class Produced:
     note: str = ""
     failure: str | None = None
     skip: str | None = None
+    personal_k: int | None = None
 
 
 def _generated(generator: MotionMethod, seg: HumanSegment, group: str = "", n_train: int = 0,
@@ -511,6 +537,33 @@ def _learned(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> P
     return _generated(generator, seg, group.label, model.n_train, model.notes.get(method, ""))
 
 
+def _personal(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> tuple[Produced, ...]:
+    """``fpca_map_personal`` for each ``k`` of ``settings.personal_k``: the first ``k`` other repetitions by rep number."""
+    group = data.group(seg.key.task, grouping)
+    model = data.model(group)
+    own = data.own_repetition_indices(seg)
+    made = []
+    for k in data.settings.personal_k:
+        if len(own) < k:
+            made.append(Produced(skip=f"subject {seg.key.subject} has {len(own)} other repetition(s) of task "
+                                      f"{seg.key.task}, fewer than k={k}", personal_k=k))
+            continue
+        if model.personal is None:
+            made.append(Produced(group=group.label, n_train=model.n_train, personal_k=k,
+                                 failure=model.failures.get(method, "not built")))
+            continue
+        chosen = own[:k]
+        try:
+            generator = model.personal.for_person(data.features.curves[chosen])
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            made.append(Produced(group=group.label, n_train=model.n_train, personal_k=k, failure=str(exc)))
+            continue
+        reps = [data.segments[i].key.rep for i in chosen]
+        made.append(replace(_generated(generator, seg, group.label, model.n_train,
+                                       f"own repetitions {reps} of subject {seg.key.subject}"), personal_k=k))
+    return tuple(made)
+
+
 def _human_repeat(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> Produced:
     others = data.own_repetitions(seg)
     label = f"subject {seg.key.subject}, task {seg.key.task}"
@@ -533,7 +586,7 @@ def _human_others(data: FoldData, seg: HumanSegment, grouping: str, method: str)
 
 #: Producer of each method: ``(fold, scored segment, grouping, method name) -> Produced``.
 PRODUCERS = {"min_jerk": _baseline, "linear": _baseline, "fpca_closed_form": _learned, "fpca_map": _learned,
-             "promp": _learned, "dmp": _learned, "human_repeat": _human_repeat, "human_others": _human_others}
+             "fpca_map_personal": _personal, "promp": _learned, "dmp": _learned, "human_repeat": _human_repeat, "human_others": _human_others}
 if set(PRODUCERS) != set(METHOD_KINDS):  # one registry: every configured method has a producer
     raise ImportError(f"PRODUCERS {sorted(PRODUCERS)} and METHOD_KINDS {sorted(METHOD_KINDS)} differ")
 
@@ -548,6 +601,38 @@ def _median_metrics(scored: list[dict]) -> dict:
         med = float(np.nanmedian(values)) if np.isfinite(values).any() else np.nan
         out[k] = (None if not np.isfinite(med) else int(round(med))) if k == "speed_peaks" else med
     return out
+
+
+def _variant(method: str, grouping: str, personal_k: int | None) -> str:
+    """A method's name in skip lists: ``fpca_map_personal k=2 (per_task)``, ``human_repeat``."""
+    if personal_k is None:
+        return method
+    return f"{method} k={personal_k}" + (f" ({grouping})" if grouping else "")
+
+
+def _add(outcome: FoldOutcome, trial_rows: list[dict], made: Produced, seg: HumanSegment, fold_index: int,
+         method: str, grouping: str, keep: bool, key: tuple[int, int, int], geometry: ArmGeometry | None, human_hand,
+         human_speed, kept_k: int) -> None:
+    """Score one :class:`Produced` into a row (or a skip), and keep its motion if asked.
+
+    ``trajectories.parquet`` has one motion per method and grouping: of a method with variants,
+    the variant with ``personal_k == kept_k`` (the first of ``evaluate.personal_k``).
+    """
+    if made.skip is not None:
+        outcome.skipped.append((seg.key, _variant(method, grouping, made.personal_k), made.skip))
+        return
+    if made.failure is not None:
+        trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "failed", made.failure,
+                               dict(_NAN_METRICS), made.personal_k))
+        return
+    t, q_h = seg.time_s, seg.q_rad
+    scored = [_scored(t, q, q_h, geometry, human_hand, human_speed) for q in made.motions]
+    trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "ok", made.note,
+                           _median_metrics(scored), made.personal_k))
+    if keep and made.personal_k in (None, kept_k):
+        rmse = np.array([m["joint_rmse_deg"] for m in scored])
+        shown = int(np.argmin(np.abs(rmse - np.median(rmse))))
+        outcome.motions.append((method, grouping, key, t, made.motions[shown]))
 
 
 def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment], features: SegmentFeatures,
@@ -595,21 +680,10 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
             outcome.motions.append((HUMAN, "", key, t, q_h))
         for method in settings.methods:
             for grouping in (groupings if METHOD_KINDS[method] == MethodKind.learned else ("",)):
-                made = PRODUCERS[method](data, seg, grouping, method)
-                if made.skip is not None:
-                    outcome.skipped.append((seg.key, method, made.skip))
-                    continue
-                if made.failure is not None:
-                    trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "failed",
-                                           made.failure, dict(_NAN_METRICS)))
-                    continue
-                scored = [_scored(t, q, q_h, geometry, human_hand, human_speed) for q in made.motions]
-                trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "ok", made.note,
-                                       _median_metrics(scored)))
-                if keep:
-                    rmse = np.array([m["joint_rmse_deg"] for m in scored])
-                    shown = int(np.argmin(np.abs(rmse - np.median(rmse))))
-                    outcome.motions.append((method, grouping, key, t, made.motions[shown]))
+                produced = PRODUCERS[method](data, seg, grouping, method)
+                for made in (produced if isinstance(produced, tuple) else (produced,)):
+                    _add(outcome, trial_rows, made, seg, fold_index, method, grouping, keep, key, geometry,
+                         human_hand, human_speed, settings.personal_k[0])
         planners = [r for r in trial_rows if r["method"] != HUMAN and not r["reference"] and r["status"] == "ok"]
         if planners:
             min(planners, key=lambda r: r["joint_rmse_deg"])["closest"] = True

@@ -21,7 +21,7 @@ from pipeline.config.evaluate import HUMAN, REFERENCES, EvaluateConfig
 from pipeline.core.io.files import atomic_path
 from pipeline.core.vocabulary.tasks import PAPER_TASKS, TaskTable
 from pipeline.core.vocabulary.trials import TrialKey
-from pipeline.stages.evaluate.statistics import label, median_table, paired_tests, per_joint_table, ratio_table
+from pipeline.stages.evaluate.statistics import median_table, paired_tests, per_joint_table, ratio_table, row_labels
 
 REPORT_FILE = "report.md"
 
@@ -39,7 +39,7 @@ COLUMNS = (
 
 def _labelled(df: pd.DataFrame) -> pd.DataFrame:
     df = df.copy()
-    df["label"] = [label(m, b) for m, b in zip(df.method, df.basis, strict=True)]
+    df["label"] = row_labels(df)
     return df
 
 
@@ -73,7 +73,7 @@ def method_table(df: pd.DataFrame) -> list[str]:
         reference = name == HUMAN or bool(g.reference.any())
         wins = "-" if reference else str(int(ok.closest.sum()))
         n_failed = int((g.status == "failed").sum())
-        shown = f"{name} (human floor)" if name in REFERENCES else name
+        shown = f"{name} (human floor)" if name in REFERENCES else name  # fpca_map_personal is a planner
         lines.append(f"| {shown} | {len(ok)} | {n_failed} | " + " | ".join(cells) + f" | {wins} |")
     return lines
 
@@ -262,16 +262,18 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
             by_method.setdefault(method, []).append(why)
         for method, whys in by_method.items():
             lines.append(f"- {method}: {len(whys)} trial(s) without a row; first: {whys[0]}")
-    noted = df[(df.status == "ok") & (df.message.fillna("") != "") & ~df.reference.fillna(False).astype(bool)]
+    labelled = _labelled(df)
+    noted = labelled[(labelled.status == "ok") & (labelled.message.fillna("") != "")
+                     & ~labelled.reference.fillna(False).astype(bool)]
     if len(noted):
         lines += ["", "## Notes", ""]
-        for (m, b), g in noted.groupby(["method", "basis"]):
-            lines.append(f"- {label(m, b)}: {len(g)} trial(s); first: {g.message.iloc[0]}")
-    failed = df[df.status == "failed"]
+        for name, g in noted.groupby("label", sort=False):
+            lines.append(f"- {name}: {len(g)} trial(s); first: {g.message.iloc[0]}")
+    failed = labelled[labelled.status == "failed"]
     if len(failed):
         lines += ["", "## Failures", ""]
-        for (m, b), g in failed.groupby(["method", "basis"]):
-            lines.append(f"- {label(m, b)}: {len(g)} trial(s); first: {g.message.iloc[0]}")
+        for name, g in failed.groupby("label", sort=False):
+            lines.append(f"- {name}: {len(g)} trial(s); first: {g.message.iloc[0]}")
     if figure is not None:
         lines += ["", f"![human against the methods]({figure.name})"]
     lines += ["", f"Computed in {runtime_s:.1f} s.", ""]

@@ -198,7 +198,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
     for key, method, reason in skipped:
         log.info("evaluate: no %s row for subject %d task %d rep %d: %s", method, *key, reason)
     order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
-    rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"]))
+    rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"], r["personal_k"] or 0))
     motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
     t_folds = time.perf_counter() - t_folds
     t_write = time.perf_counter()

@@ -3,7 +3,8 @@
 Every function takes the rows of ``results.parquet`` as a :class:`pandas.DataFrame`
 (:data:`pipeline.core.artifacts.evaluate.RESULTS_SCHEMA`) and uses only the rows with
 ``status == "ok"``; the ``human`` rows (the segments' own figures) are left out. A method is
-named by its :func:`label`: ``fpca_map (per_task)`` for a learned method, the bare name otherwise.
+named by its :func:`label`: ``fpca_map (per_task)`` for a learned method, the bare name otherwise,
+and ``fpca_map_personal k=2 (per_task)`` for a row with ``personal_k``.
 
 * :func:`median_table`: the median of a figure per method and per value of a column (task,
   task class), with the trial count;
@@ -31,15 +32,24 @@ from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 TRIAL = ["subject", "task", "rep"]
 
 
-def label(method: str, basis: str) -> str:
-    """``fpca_map (per_task)`` for a learned method, the bare name otherwise."""
+def label(method: str, basis: str, personal_k: object = None) -> str:
+    """``fpca_map (per_task)`` for a learned method, the bare name otherwise; ``personal_k`` (null or
+    NaN for none) adds ``k=2``: ``fpca_map_personal k=2 (per_task)``."""
+    if personal_k is not None and not pd.isna(personal_k):
+        method = f"{method} k={int(personal_k)}"  # type: ignore[call-overload]
     return f"{method} ({basis})" if basis else method
+
+
+def row_labels(df: pd.DataFrame) -> list[str]:
+    """:func:`label` of every row (results without a ``personal_k`` column, older ones, read as null)."""
+    ks = df["personal_k"] if "personal_k" in df.columns else [None] * len(df)
+    return [label(m, b, k) for m, b, k in zip(df.method, df.basis, ks, strict=True)]
 
 
 def scored(df: pd.DataFrame) -> pd.DataFrame:
     """The rows with a motion (``status == "ok"``), less the ``human`` rows, with a ``label`` column."""
     ok = df[(df.method != HUMAN) & (df.status == "ok")].copy()
-    ok["label"] = [label(m, b) for m, b in zip(ok.method, ok.basis, strict=True)]
+    ok["label"] = row_labels(ok)
     return ok
 
 
