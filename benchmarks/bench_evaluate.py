@@ -25,7 +25,10 @@ Without ``--basis`` it uses the stand-in basis of
 correlated scores; ``--basis data/processed/<dataset>/fpca/all`` reads a real
 basis and its ``scores.parquet``. The ProMP is learned from minimum-jerk
 segments between random poses (what it learns from does not change its
-conditioning time).
+conditioning time). ``fpca_map_personal`` is timed per motion with its person
+prior made from two own repetitions each time (projection, offset posterior,
+conditioning matrices, a new grid); the per-motion timings run on one BLAS
+thread, as the stage's fold workers do.
 """
 
 from __future__ import annotations
@@ -38,7 +41,14 @@ import numpy as np
 from _common import print_table, timer, write_json
 
 from pipeline.core.motion.trajectory import BasisInterpolant
-from pipeline.stages.evaluate.methods import FpcaMap, ProMPMethod, fit_score_prior
+from pipeline.stages.evaluate.methods import (
+    FpcaMap,
+    PersonalFpca,
+    ProMPMethod,
+    fit_person_covariances,
+    fit_score_prior,
+    score_vectors,
+)
 from testkit.demo_basis import demo_basis
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,10 +104,21 @@ def main() -> None:
     promp = ProMPMethod.from_segments(segs)
     t_build_promp = timer() - start
 
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread, as in the stage's fold workers: a thread pool on these small solves only
+    # oversubscribes a shared machine.
+    threadpool_limits(1)
     poses = [(Q0 + rng.normal(0, 0.2, 7), Q1 + rng.normal(0, 0.2, 7)) for _ in range(args.motions)]
     grid = np.linspace(0.0, 1.2, args.samples)
-    timings: dict[str, list[float]] = {k: [] for k in ("fpca_map", "fpca_map_new_grid", "promp_condition", "promp")}
-    worst = {"fpca_map": 0.0, "promp": 0.0}
+    # fpca_map_personal: the training trials as 30 people of 20 repetitions; each motion's person
+    # prior from k = 2 own repetitions' curves (projected onto the basis), then conditioned.
+    people = np.repeat(np.arange(q_bar.shape[0] // 20 + 1), 20)[: q_bar.shape[0]]
+    personal = PersonalFpca(fit_person_covariances(score_vectors(q_bar, alpha), people), basis, fpca)
+    own_curves = np.stack([basis.mean_rad.T + 0.01 * rng.normal(size=basis.mean_rad.T.shape) for _ in range(2)])
+    timings: dict[str, list[float]] = {k: [] for k in ("fpca_map", "fpca_map_new_grid", "fpca_map_personal",
+                                                       "promp_condition", "promp")}
+    worst = {"fpca_map": 0.0, "promp": 0.0, "fpca_map_personal": 0.0}
     fresh = FpcaMap(prior, values)  # its own instance, so it does not evict the other's cached design
     fpca.generate(Q0, Q1, 1.2, grid)  # warm the design cache and the BLAS
     for q0, q1 in poses:
@@ -111,6 +132,10 @@ def main() -> None:
         fresh.generate(q0, q1, 1.2, new)
         timings["fpca_map_new_grid"].append(timer() - s)
         s = timer()
+        q = personal.for_person(own_curves).generate(q0, q1, 1.2, grid)
+        timings["fpca_map_personal"].append(timer() - s)
+        worst["fpca_map_personal"] = max(worst["fpca_map_personal"], np.abs(q[0] - q0).max(), np.abs(q[-1] - q1).max())
+        s = timer()
         promp.condition(q0, q1)
         timings["promp_condition"].append(timer() - s)
         s = timer()
@@ -122,6 +147,8 @@ def main() -> None:
     for name, label, build, err in (
         ("fpca_map", "fpca_map (grid cached)", t_build_fpca, worst["fpca_map"]),
         ("fpca_map_new_grid", "fpca_map (new grid)", t_build_fpca, worst["fpca_map"]),
+        ("fpca_map_personal", "fpca_map_personal k=2 (person prior + new grid)", t_build_fpca,
+         worst["fpca_map_personal"]),
         ("promp_condition", "promp condition only", t_build_promp, float("nan")),
         ("promp", "promp condition + mean", t_build_promp, worst["promp"]),
     ):
@@ -133,8 +160,8 @@ def main() -> None:
              f"{prior.n_trials} trials, shrinkage {prior.shrinkage:.3g}; ProMP 7 x {promp.n_weights_per_dim} "
              f"weights, {len(segs)} segments, noise {promp.noise_std_rad:g} rad")
     print_table(title, rows)
-    target_ok = rows[0]["median_us"] < 1000.0 and rows[1]["median_us"] < 1000.0
-    verdict = f"target fpca_map < 1 ms per motion: {'met' if target_ok else 'NOT met'}"
+    target_ok = all(r["median_us"] < 1000.0 for r in rows[:3])
+    verdict = f"target fpca_map and fpca_map_personal < 1 ms per motion: {'met' if target_ok else 'NOT met'}"
     print(f"\n{verdict}")
     stage = time_stage(args.dataset) if args.stage else None
     from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md

@@ -56,8 +56,8 @@ time.
 
   .. math::
 
-      z_{pr} = \mu + b_p + e_{pr}, \qquad b_p \sim N(0, \Sigma_b), \qquad
-      e_{pr} \sim N(0, \Sigma_w),
+      z_{pr} = \\mu + b_p + e_{pr}, \\qquad b_p \\sim N(0, \\Sigma_b), \\qquad
+      e_{pr} \\sim N(0, \\Sigma_w),
 
   with ``mu`` the training trials' mean (``fpca_map``'s), ``Sigma_w`` the
   within-person covariance pooled over the ``P`` training people
@@ -65,15 +65,15 @@ time.
 
   .. math::
 
-      \hat\Sigma_w = \frac{1}{N - P} \sum_p \sum_r (z_{pr} - \bar z_p)(z_{pr} - \bar z_p)^T,
+      \\hat\\Sigma_w = \\frac{1}{N - P} \\sum_p \\sum_r (z_{pr} - \\bar z_p)(z_{pr} - \\bar z_p)^T,
 
   and ``Sigma_b`` the method-of-moments between-person covariance, the
   covariance of the person means less the within-person part they carry:
 
   .. math::
 
-      \hat\Sigma_b = \Big[\frac{1}{P - 1} \sum_p (\bar z_p - \bar z)(\bar z_p - \bar z)^T
-      - \overline{n^{-1}}\, \hat\Sigma_w\Big]_+, \qquad \overline{n^{-1}} = \frac{1}{P}\sum_p \frac{1}{n_p},
+      \\hat\\Sigma_b = \\Big[\\frac{1}{P - 1} \\sum_p (\\bar z_p - \\bar z)(\\bar z_p - \\bar z)^T
+      - \\overline{n^{-1}}\\, \\hat\\Sigma_w\\Big]_+, \\qquad \\overline{n^{-1}} = \\frac{1}{P}\\sum_p \\frac{1}{n_p},
 
   ``[.]_+`` the projection onto the positive semi-definite matrices
   (negative eigenvalues set to 0). Both are then shrunk towards their
@@ -87,9 +87,9 @@ time.
 
   .. math::
 
-      G = \Sigma_b (\Sigma_b + \Sigma_w / k)^{-1}, \qquad
-      E[b_p \mid y] = G (\bar y - \mu), \qquad
-      \mathrm{Cov}[b_p \mid y] = \Sigma_b - G \Sigma_b,
+      G = \\Sigma_b (\\Sigma_b + \\Sigma_w / k)^{-1}, \\qquad
+      E[b_p \\mid y] = G (\\bar y - \\mu), \\qquad
+      \\mathrm{Cov}[b_p \\mid y] = \\Sigma_b - G \\Sigma_b,
 
   and a new repetition of the person's has the prior
   ``N(mu + E[b_p | y], Sigma_w + Cov[b_p | y])``, which is then conditioned on
@@ -409,8 +409,8 @@ class FpcaMap:
         new = copy.copy(self)
         new.prior = prior
         sigma_at = prior.cov @ self._A.T
-        chol = scipy.linalg.cho_factor(self._A @ sigma_at)
-        new._K = scipy.linalg.cho_solve(chol, sigma_at.T).T
+        chol = scipy.linalg.cho_factor(self._A @ sigma_at, check_finite=False)  # the prior's values are checked
+        new._K = scipy.linalg.cho_solve(chol, sigma_at.T, check_finite=False).T
         new._z0 = prior.mean - new._K @ (self._A @ prior.mean)
         new._cache_key, new._cache_design = None, None
         return new
@@ -442,18 +442,20 @@ class FpcaMap:
 # --------------------------------------------------------------------------- fpca_map_personal
 
 
-def project_scores(basis: FunctionalBasis, curves: FloatArray) -> FloatArray:
+def project_scores(basis: FunctionalBasis, curves: FloatArray, weights: FloatArray | None = None) -> FloatArray:
     """Score vectors ``z`` (n, 7 (1 + s)) of curves on the basis's grid, as the fPCA scores its training curves.
 
     ``curves`` (n, n_samples, 7) rad on ``basis.t_norm``: eq. 6's ``qbar_j`` by the quadrature
     weights, then ``alpha_ji = <q_j - qbar_j - S_0j, S_ij>`` in the same weighted inner product
     (:mod:`pipeline.core.motion.functional_pca`), stacked joint-major (:func:`score_vectors`).
+    ``weights`` (n_samples,): :func:`~pipeline.core.motion.functional_pca.quadrature_weights` of
+    ``basis.t_norm``, if already computed.
     """
     c = np.asarray(curves, dtype=float)
     t = np.asarray(basis.t_norm, dtype=float)
     if c.ndim != 3 or c.shape[1:] != (t.size, N_JOINTS):
         raise ValueError(f"curves must have shape (n, {t.size}, 7) on the basis's grid, got {c.shape}")
-    w = quadrature_weights(t)
+    w = quadrature_weights(t) if weights is None else np.asarray(weights, dtype=float)
     q_bar = np.stack([time_average(c[:, :, j], w) for j in range(N_JOINTS)], axis=1)  # (n, 7)
     resid = c - q_bar[:, None, :] - basis.mean_rad.T[None]  # (n, n_samples, 7)
     alpha = np.einsum("nmj,jsm->njs", resid * w[None, :, None], basis.components)
@@ -551,8 +553,10 @@ def personal_prior(model: PersonCovariances, own: FloatArray) -> ScorePrior:
     k = own.shape[0]
     sb = model.between
     # G = Sigma_b (Sigma_b + Sigma_w / k)^-1 without inverting Sigma_b (it may be singular, even 0).
-    chol = scipy.linalg.cho_factor(sb + model.within / k)
-    gain = scipy.linalg.cho_solve(chol, sb).T  # Sigma_b symmetric: (M^-1 Sigma_b)^T = Sigma_b M^-1
+    if not np.all(np.isfinite(own)):
+        raise ValueError("own repetitions' scores have non-finite values")
+    chol = scipy.linalg.cho_factor(sb + model.within / k, check_finite=False)
+    gain = scipy.linalg.cho_solve(chol, sb, check_finite=False).T  # Sigma_b symmetric: (M^-1 Sigma_b)^T = Sigma_b M^-1
     mean = model.mean + gain @ (own.mean(axis=0) - model.mean)
     post = sb - gain @ sb
     cov = model.within + (post + post.T) / 2.0
@@ -571,9 +575,13 @@ class PersonalFpca:
     basis: FunctionalBasis
     population: FpcaMap
 
+    def __post_init__(self) -> None:
+        self._weights = quadrature_weights(np.asarray(self.basis.t_norm, dtype=float))  # once: O(n_samples^2)
+
     def for_person(self, own_curves: FloatArray) -> FpcaMap:
         """The person's map from their own repetitions on the basis grid ``own_curves`` (k, n_samples, 7) rad."""
-        return self.population.with_prior(personal_prior(self.covariances, project_scores(self.basis, own_curves)))
+        own = project_scores(self.basis, own_curves, self._weights)
+        return self.population.with_prior(personal_prior(self.covariances, own))
 
 
 # --------------------------------------------------------------------------- promp

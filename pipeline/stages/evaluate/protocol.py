@@ -41,6 +41,11 @@ n - 1)`` components for a group of ``n`` segments.
 * ``fpca_map``: the most probable motion under the Ledoit-Wolf Gaussian prior
   of the group's ``(qbar, alpha_1..alpha_s)`` of all joints, conditioned on
   both poses;
+* ``fpca_map_personal``: ``fpca_map`` with the prior made the held-out person's own by a
+  hierarchical Gaussian over the training people (:class:`~pipeline.stages.evaluate.methods.PersonalFpca`),
+  updated with the first ``k`` (by rep number) of their *other* repetitions of the task, one row
+  per ``k`` of ``evaluate.personal_k`` (its ``personal_k``); a trial with fewer than ``k`` other
+  repetitions gets no row for that ``k``, only a stated reason (:attr:`FoldOutcome.skipped`);
 * ``min_jerk``, ``linear``: per-joint interpolation, nothing learned;
 * ``promp``: a ProMP learned from the group's segments, conditioned on both poses;
 * ``dmp``: a DMP imitated from the group's mean segment, run from the start to the goal over the
@@ -102,9 +107,9 @@ from pipeline.stages.evaluate.methods import (
     ProMPMethod,
     fit_person_covariances,
     fit_score_prior,
-    score_vectors,
     promp_weights,
     resample_segment,
+    score_vectors,
 )
 from pipeline.stages.evaluate.metrics import hand_path, trial_metrics
 from pipeline.stages.evaluate.segments import Segment, find_segment, joint_speed_norm
@@ -538,7 +543,8 @@ def _learned(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> P
 
 
 def _personal(data: FoldData, seg: HumanSegment, grouping: str, method: str) -> tuple[Produced, ...]:
-    """``fpca_map_personal`` for each ``k`` of ``settings.personal_k``: the first ``k`` other repetitions by rep number."""
+    """``fpca_map_personal`` for each ``k`` of ``settings.personal_k``, from the first ``k`` of the person's
+    other repetitions by rep number (:class:`~pipeline.stages.evaluate.methods.PersonalFpca`)."""
     group = data.group(seg.key.task, grouping)
     model = data.model(group)
     own = data.own_repetition_indices(seg)
@@ -586,7 +592,8 @@ def _human_others(data: FoldData, seg: HumanSegment, grouping: str, method: str)
 
 #: Producer of each method: ``(fold, scored segment, grouping, method name) -> Produced``.
 PRODUCERS = {"min_jerk": _baseline, "linear": _baseline, "fpca_closed_form": _learned, "fpca_map": _learned,
-             "fpca_map_personal": _personal, "promp": _learned, "dmp": _learned, "human_repeat": _human_repeat, "human_others": _human_others}
+             "fpca_map_personal": _personal, "promp": _learned, "dmp": _learned, "human_repeat": _human_repeat,
+             "human_others": _human_others}
 if set(PRODUCERS) != set(METHOD_KINDS):  # one registry: every configured method has a producer
     raise ImportError(f"PRODUCERS {sorted(PRODUCERS)} and METHOD_KINDS {sorted(METHOD_KINDS)} differ")
 

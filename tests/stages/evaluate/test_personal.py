@@ -115,7 +115,7 @@ def test_rows_carry_k_skip_when_too_few_and_never_use_the_scored_trial(monkeypat
     assert {r["message"] for r in rows if r["rep"] == 2} == {"own repetitions [1] of subject 4",
                                                             "own repetitions [1, 3] of subject 4"}
     assert sorted(out.skipped) == [(TrialKey(4, 1, r), "fpca_map_personal k=4 (per_task)",
-                                    f"subject 4 has 2 other repetition(s) of task 1, fewer than k=4")
+                                    "subject 4 has 2 other repetition(s) of task 1, fewer than k=4")
                                    for r in (1, 2, 3)]
     # The curves it learnt from are the held-out person's other repetitions, never the scored one.
     from pipeline.stages.evaluate.protocol import segment_features
