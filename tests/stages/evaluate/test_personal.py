@@ -138,3 +138,26 @@ def test_a_persons_own_style_brings_the_motion_closer() -> None:
     assert len(personal) == 5
     assert np.median([personal[k]["joint_rmse_deg"] for k in personal]) < \
         np.median([plain[k]["joint_rmse_deg"] for k in personal])
+
+
+def test_results_table_and_report_name_each_k() -> None:
+    from pipeline.core.artifacts.evaluate import results_table
+    from pipeline.stages.evaluate.report import method_table, ratios
+    from pipeline.stages.evaluate.statistics import labels, ratio_table
+
+    rng = np.random.default_rng(7)
+    segs = _people_segments(rng, n_people=4, n_reps=3)
+    out = _run(segs, list(range(9)), list(range(9, 12)), "fpca_map", "fpca_map_personal", "human_repeat")
+    df = results_table(out.rows).to_pandas()
+    assert set(df.personal_k.dropna().astype(int)) == {1, 2}
+    names = labels(df)
+    assert names == ["fpca_map (per_task)", "fpca_map_personal k=1 (per_task)", "fpca_map_personal k=2 (per_task)",
+                     "human_repeat"]
+    table = ratio_table(df)
+    for k in (1, 2):
+        name = f"fpca_map_personal k={k} (per_task)"
+        mine = df[(df.method == "fpca_map_personal") & (df.personal_k == k)].joint_rmse_deg.median()
+        assert table.loc[name, "over_human_repeat"] == pytest.approx(
+            mine / df[df.method == "human_repeat"].joint_rmse_deg.median())
+    assert any(line.startswith("| fpca_map_personal k=2 (per_task) |") for line in method_table(df))
+    assert any(line.startswith("| fpca_map_personal k=1 (per_task) |") for line in ratios(df))
