@@ -73,9 +73,11 @@ RECORDINGS: dict[str, tuple[str, list[str]]] = {
 
 @dataclass(frozen=True)
 class Tracked:
-    """The tracked runs: the store's URI, the first run's folder, and run id -> run name."""
+    """The tracked runs: the store's URI, the experiment's id, the first run's id and folder, run id -> run name."""
 
     uri: str
+    experiment_id: str
+    first_run: str
     run_dir: Path
     names: dict[str, str]
 
@@ -102,7 +104,9 @@ def tracked(tmp_path_factory: pytest.TempPathFactory) -> Tracked:
     assert experiment is not None
     runs = client.search_runs([experiment.experiment_id])
     assert len(runs) == 2
-    return Tracked(uri, root / "run-all", {r.info.run_id: r.info.run_name for r in runs})
+    first = min(runs, key=lambda r: r.info.start_time)
+    return Tracked(uri, experiment.experiment_id, first.info.run_id, root / "run-all",
+                   {r.info.run_id: r.info.run_name for r in runs})
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +116,17 @@ def context() -> Any:
         yield ctx
 
 
+@dataclass(frozen=True)
+class UI:
+    """The MLflow UI: the URL a person is told to open, and the server's root."""
+
+    url: str
+    base: str
+
+
 @pytest.fixture(scope="module")
 def mlflow_ui(tracked: Tracked, tmp_path_factory: pytest.TempPathFactory) -> Any:
-    """The MLflow UI on the store; yields the URL it tells a person to open."""
+    """The MLflow UI on the store."""
     port = browser.free_port()
     base = f"http://{browser.HOST}:{port}"
     if importlib.util.find_spec("pipeline.runs.ui") is not None:  # the project's launcher
@@ -124,8 +136,8 @@ def mlflow_ui(tracked: Tracked, tmp_path_factory: pytest.TempPathFactory) -> Any
                "--port", str(port), "--workers", "1"]
     log = tmp_path_factory.mktemp("mlflow-ui") / "server.log"
     with browser.serve(cmd, base + "/", log, timeout_s=300, cwd=REPO) as server:
-        printed = re.search(r"https?://\S+", server.output())  # the launcher prints where to go
-        yield printed.group(0) if printed else base + "/"
+        printed = re.search(r"MLflow UI on (http://\S+)", server.output())  # where the launcher says to go
+        yield UI(printed.group(1) if printed else base + "/", base)
 
 
 def _open_experiment(page: Any, url: str) -> str:
@@ -141,11 +153,11 @@ def _open_experiment(page: Any, url: str) -> str:
     return str(page.inner_text("body"))
 
 
-def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: str, tracked: Tracked, context: Any,
+def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                        tmp_path: Path) -> None:
     page = context.new_page()
     try:
-        text = _open_experiment(page, mlflow_ui)
+        text = _open_experiment(page, mlflow_ui.url)
         page.screenshot(path=tmp_path / "mlflow_experiment.png")
         assert GENAI_LANDING not in text, f"the experiment opens on MLflow's GenAI page ({page.url})"
         for name in tracked.names.values():
@@ -155,22 +167,17 @@ def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: str, tracked: 
 
 
 def test_mlflow_run_names_say_what_ran(tracked: Tracked) -> None:
-    names = sorted(tracked.names.values())
-    assert len(set(names)) == 2, names
-    first = next(n for n in names if n.split(" ")[0] == "all")
-    second = next(n for n in names if n.split(" ")[0] == "fpca")
-    assert "fpca.n_components=3" in second and "fpca.n_components" not in first, names
+    by_label = {name.split(" ")[0]: name for name in tracked.names.values()}
+    assert set(by_label) == {"all", "fpca"}, f"run names do not start with the stages they ran: {by_label}"
+    assert "fpca.n_components=3" in by_label["fpca"] and "fpca.n_components" not in by_label["all"], by_label
 
 
-def _open_artifacts(page: Any, url: str, tracked: Tracked) -> None:
-    """From the experiment's runs table, open the ``+stage=all`` run's Artifacts tab."""
-    _open_experiment(page, url)
-    name = next(n for n in tracked.names.values() if "fpca.n_components" not in n)
-    page.get_by_role("link", name=name, exact=True).first.click()
-    page.get_by_role("tab", name="Artifacts").first.click()
+def _open_artifacts(page: Any, ui: UI, tracked: Tracked) -> None:
+    """The ``+stage=all`` run's Artifacts tab (by its address: where the UI opens is checked on its own)."""
+    page.goto(f"{ui.base}/#/experiments/{tracked.experiment_id}/runs/{tracked.first_run}/artifacts")
 
 
-def test_mlflow_previews_a_figure_and_the_rendered_report(mlflow_ui: str, tracked: Tracked, context: Any,
+def test_mlflow_previews_a_figure_and_the_rendered_report(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                           tmp_path: Path) -> None:
     page = context.new_page()
     try:
@@ -189,7 +196,7 @@ def test_mlflow_previews_a_figure_and_the_rendered_report(mlflow_ui: str, tracke
         page.close()
 
 
-def test_mlflow_lists_the_recordings_as_artifacts(mlflow_ui: str, tracked: Tracked, context: Any,
+def test_mlflow_lists_the_recordings_as_artifacts(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                   tmp_path: Path) -> None:
     page = context.new_page()
     try:
@@ -206,8 +213,12 @@ def test_mlflow_lists_the_recordings_as_artifacts(mlflow_ui: str, tracked: Track
 
 
 def _viewer_titles(page: Any, folder: Path) -> list[str]:
-    """The view names of the blueprint the viewer holds (``save_blueprint()``, read back from a file)."""
-    data = page.evaluate("() => Array.from(window._handle.save_blueprint())")
+    """The view names of the blueprint the viewer holds (``save_blueprint()``, read back from a file);
+    none while no recording is active yet."""
+    data = page.evaluate("() => { try { return Array.from(window._handle.save_blueprint()); } "
+                         "catch (e) { return null; } }")
+    if data is None:
+        return []
     path = folder / "viewer_blueprint.rbl"
     path.write_bytes(bytes(data))
     return [name for row in stored_components(path, "blueprint").values()
