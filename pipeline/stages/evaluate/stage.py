@@ -11,9 +11,11 @@ Writes, in ``<run dir>/evaluate/``:
 * ``results.parquet`` (one row per trial, method and training grouping) and
   ``trajectories.parquet`` (the sampled motions, ``human`` included): the
   contract :mod:`pipeline.core.artifacts.evaluate`;
-* ``report.md`` (median and interquartile range per method, wins, per task
-  class), ``evaluate_trials.png`` (human against the methods for a few
-  trials) and ``evaluate.rrd`` (human and generated arms side by side);
+* ``report.md`` (median and interquartile range per method, wins, ratios to
+  the human floor and the baselines, paired Wilcoxon tests, per task class,
+  task and joint, hand path), ``evaluate_trials.png`` (human against the
+  methods for a few trials), ``evaluate_rmse.png`` (the RMSE distributions)
+  and ``evaluate.rrd`` (human and generated arms side by side);
 
 and ``evaluate_rejected.parquet`` (trials without a usable segment) in its
 output folder. The folds run in parallel (``compute.*``).
@@ -44,10 +46,12 @@ from pipeline.core.artifacts.evaluate import (
 )
 from pipeline.core.artifacts.joints import joints_folder, read_joints
 from pipeline.core.artifacts.rejections import Rejections
+from pipeline.core.artifacts.tasks import configured_task_table, dataset_task_table
 from pipeline.core.markers.models import params_geometry
 from pipeline.core.runs.context import RunContext, dataset_selection, selection_from_config, selection_settings
 from pipeline.core.runs.parallel import map_subjects
 from pipeline.core.vocabulary.errors import ConfigError, StageFailed
+from pipeline.core.vocabulary.tasks import PAPER_TASKS, TaskTable
 from pipeline.core.vocabulary.trials import TrialKey, trial_bounds
 from pipeline.stages import spec_of
 
@@ -62,7 +66,8 @@ PRODUCER = "evaluate"
 
 def settings(cfg: Config) -> dict[str, Any]:
     """What the evaluation depends on (its output key): evaluate.*, the fpca and plan options it uses, the selection."""
-    return {"selection": selection_settings(cfg.dataset), "evaluate": asdict(cfg.evaluate),
+    return {"selection": selection_settings(cfg.dataset, task_table=configured_task_table(cfg)),
+            "evaluate": asdict(cfg.evaluate),
             "fpca": {k: v for k, v in asdict(cfg.fpca).items() if k in ("representation", "n_basis", "smoothing")},
             "plan": {"basis_window": cfg.plan.basis_window, "time_warp": cfg.plan.time_warp},
             "hand_length_mm": float(cfg.arm.hand_length_mm), "seed": int(cfg.seed)}
@@ -71,7 +76,7 @@ def settings(cfg: Config) -> dict[str, Any]:
 def validate(cfg: Config) -> None:
     """Checks across sections: a fold needs two subjects; the per-fold bases' options must fit evaluate.n_samples."""
     e = cfg.evaluate
-    selection = selection_from_config(cfg.dataset)
+    selection = selection_from_config(cfg.dataset, task_table=configured_task_table(cfg))
     n_subjects = len(selection.subjects)
     if n_subjects < 2:
         raise ConfigError(f"evaluate needs at least two subjects to hold one out, the selection has {n_subjects} "
@@ -124,14 +129,23 @@ class _FoldJob:
     settings: ModelSettings
     min_group_trials: int
     keep: frozenset[TrialKey] | None
+    tasks: TaskTable = PAPER_TASKS
 
 
 def _fold_job(job: _FoldJob) -> FoldOutcome:
-    """One fold, in a worker."""
+    """One fold, in a worker, on one BLAS thread.
+
+    The folds already run in parallel, one per core; the fold's matrices (fPCA on ``n_samples``
+    points, the priors) are small, and a BLAS thread pool per worker on top only oversubscribes the
+    cores, which slows these small solves many times over.
+    """
+    from threadpoolctl import threadpool_limits
+
     from pipeline.stages.evaluate.protocol import evaluate_fold
 
-    return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings, job.settings,
-                         job.min_group_trials, job.keep)
+    with threadpool_limits(1):
+        return evaluate_fold(job.index, job.fold, job.segments, job.features, job.geometries, job.groupings,
+                             job.settings, job.min_group_trials, job.keep, tasks=job.tasks)
 
 
 def run(cfg: Config, ctx: RunContext) -> None:
@@ -165,7 +179,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
-    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep)
+    tasks = dataset_task_table(ctx.raw_dir).restricted(selection.tasks)
+    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep, tasks)
             for i, f in enumerate(folds)]
     log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
              len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods),
@@ -173,10 +188,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     t_folds = time.perf_counter()
     rows: list[dict] = []
     motions: list = []
+    skipped: list[tuple[TrialKey, str, str]] = []
     for outcome in map_subjects(_fold_job, jobs, cfg.compute, desc="evaluate", count=lambda o: len(o.rows),
                                 unit_count="motions"):
         rows.extend(outcome.rows)
         motions.extend(outcome.motions)
+        skipped.extend(outcome.skipped)
+    skipped.sort()
+    for key, method, reason in skipped:
+        log.info("evaluate: no %s row for subject %d task %d rep %d: %s", method, *key, reason)
     order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
     rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"]))
     motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
@@ -191,13 +211,15 @@ def run(cfg: Config, ctx: RunContext) -> None:
     log.info("evaluate: read and cut the segments %.1f s, folds %.1f s, wrote the tables %.1f s", t_read, t_folds,
              t_write)
 
-    from pipeline.stages.evaluate.figures import write_figure
+    from pipeline.stages.evaluate.figures import write_distribution_figure, write_figure
     from pipeline.stages.evaluate.report import summary_lines, write_report
 
     df = results.to_pandas()
     figure = write_figure(out, df, motions, e.figure_trials) if e.figure_trials else None
+    distributions = write_distribution_figure(out, df)
     write_report(out, df, dataset=cfg.dataset.name, synthetic=cfg.dataset.source == "synthetic", settings=e,
-                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed)
+                 n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed,
+                 skipped=skipped, distributions=distributions, tasks=tasks)
     for line in summary_lines(df):
         log.info("evaluate: %s", line)
     if cfg.rerun.enabled:

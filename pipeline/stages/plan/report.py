@@ -7,7 +7,7 @@ for the job folders of a sweep.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +16,7 @@ import pandas as pd
 
 from pipeline.config.plan import Task
 from pipeline.core.io.files import atomic_path
+from pipeline.core.vocabulary.tasks import TaskTable
 
 TASKS = tuple(str(t) for t in Task)
 
@@ -181,11 +182,27 @@ def _measured_summary(df: pd.DataFrame, paper: dict) -> str:
     return "\n".join(out)
 
 
-def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = ()) -> str:
-    """The report's Markdown: summary, the variants side by side, Tables 3 and 4, every row, figures."""
+def fitted_tasks(trials_per_task: Mapping[int, int], tasks: TaskTable) -> str:
+    """``task 101 pour water (kitchen): 12 trials; ...``: a basis's tasks by the dataset's names and classes."""
+    parts = []
+    for t, n in sorted(trials_per_task.items()):
+        info = tasks.get(int(t))
+        parts.append(f"task {t} {info.name} ({info.class_label}): {n} trials" if info is not None
+                     else f"task {t}: {n} trials")
+    return "; ".join(parts)
+
+
+def render_markdown(df: pd.DataFrame, paper: dict, *, basis_label: str = "", figures: Sequence[str] = (),
+                    basis_tasks: str = "") -> str:
+    """The report's Markdown: summary, the variants side by side, Tables 3 and 4, every row, figures.
+
+    ``basis_tasks``: the tasks the basis was fitted on, by the dataset's names and classes.
+    """
     parts = ["# Planning experiments (paper Tables 3 and 4)", ""]
     if basis_label:
         parts += [f"Basis: `{basis_label}`.", ""]
+    if basis_tasks:
+        parts += [f"Fitted on: {basis_tasks}.", ""]
     parts += ["Cells are `ours (paper)` for Table 3 and `ours / paper` for Table 4; `x` marks a failed row "
               "(see the details). Distances are from each obstacle centre to the nearest arm segment over the "
               "whole motion (mm); an obstacle is cleared when that distance exceeds its radius.", "",
@@ -214,9 +231,10 @@ def write_report(
     *,
     figures: Sequence[str] = (),
     basis_label: str = "",
+    basis_tasks: str = "",
 ) -> Path:
     """Write ``report.md`` into ``out`` (linking the PNGs named in ``figures``); returns its path."""
-    text = render_markdown(results, paper, basis_label=basis_label, figures=list(figures))
+    text = render_markdown(results, paper, basis_label=basis_label, figures=list(figures), basis_tasks=basis_tasks)
     path = Path(out) / "report.md"
     with atomic_path(path) as tmp:
         tmp.write_text(text)

@@ -37,6 +37,7 @@ from pipeline.core.artifacts.raw import (
     truth_joints_table,
     write_file_manifests,
 )
+from pipeline.core.artifacts.tasks import TASK_TABLE
 from pipeline.core.io.files import atomic_path, parquet_sink, write_json, write_table, write_tables
 from pipeline.core.markers.lab_axes import default_forward, to_project_frame
 from pipeline.core.markers.models import CHEST_MARKER_NAMES, PARAM_NAMES, RigidSupportMarkerModel
@@ -79,7 +80,7 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
         files = [*selection.trials.values(), *selection.statics.values()]
         # The window's length shapes static.parquet when the cluster model is built from the trials.
         window = {"still_window_s": float(cfg.dataset.posture.window_s)} if importer.posture_from_trials(mset) else {}
-        return {
+        settings: dict[str, Any] = {
             "format": FORMAT,
             "source": "recorded",
             "subjects": subject_ids(cfg.dataset.subjects),
@@ -89,6 +90,9 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
             "files": {p.relative_to(folder).as_posix(): file_fingerprint(p) for p in files},
             **window,
         }
+        if cfg.dataset.trials:  # named trials: no missing ones to report, so another manifest than the filters'
+            settings["trials"] = sorted([int(v) for v in k] for k in cfg.dataset.trials)
+        return settings
     synth = dataclasses.asdict(cfg.synth)
     del synth["export"]  # an export is made from the dataset; it does not change it
     return {
@@ -108,8 +112,9 @@ def dataset_settings(cfg: Config) -> dict[str, Any]:
 
 def recorded_selection(cfg: Config, folder: Path, mset) -> importer.RecordedSelection:
     """The recordings the selection imports (ConfigError naming what the folder or the marker set lacks)."""
+    named = [(int(s), int(t), int(r)) for s, t, r in cfg.dataset.trials]
     return importer.check_selection(folder, mset, subject_ids(cfg.dataset.subjects), task_ids(cfg.dataset.tasks),
-                                    int(cfg.dataset.reps))
+                                    int(cfg.dataset.reps), named)
 
 
 def json_roundtrip(obj: Any) -> Any:
@@ -285,12 +290,23 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
     (``dataset.posture``; the manifest's ``still_windows`` says which). The
     manifest carries the marker set itself (``marker_set``), so calibrate
     and identify build the marker model from the dataset alone, and the
-    lab-axis check (``lab``: the axes, each subject's trunk tilt).
+    lab-axis check (``lab``: the axes, each subject's trunk tilt). The
+    dataset's task table (``task_table``: id, name and class of each selected
+    task, :mod:`pipeline.core.artifacts.tasks`) is what the later stages
+    group by. The import summary is ``trials`` (the imported
+    ``[subject, task, rep]``) and ``missing_trials`` (the combinations of the
+    selection's filters that no file records), also logged.
     """
     folder, mset = recorded_dir(cfg), markerset(cfg)
     selection = recorded_selection(cfg, folder, mset)
     posture = cfg.dataset.posture
     rotation = mset.lab.rotation
+    if selection.missing:
+        log.warning("synth: %d trial(s) of dataset.subjects x tasks x reps are not recorded under %s and are not "
+                    "imported: %s", len(selection.missing), folder,
+                    ", ".join(str(k) for k in selection.missing[:importer.LISTED])
+                    + (f" and {len(selection.missing) - importer.LISTED} more"
+                       if len(selection.missing) > importer.LISTED else ""))
     tasks = task_ids(cfg.dataset.tasks)
     names, static_names = mset.trial_markers, mset.static_markers
     window_names = importer.window_labels(mset)
@@ -359,6 +375,8 @@ def write_recorded_dataset(cfg: Config, out: Path) -> dict[str, Any]:
         task_labels={str(t): mset.task_label(t) for t in tasks},
         lab={"up": mset.lab.up, "forward": mset.lab.forward or default_forward(mset.lab.up),
              "rotation": rotation.tolist(), "trunk_tilt_deg": {str(s): tilts[s] for s in sorted(tilts)}},
+        **{TASK_TABLE: mset.task_table.restricted(tasks).to_records()},
+        trials=[list(k) for k in selection.trials], missing_trials=[list(k) for k in selection.missing],
     )
     write_file_manifests(out)
     write_json(manifest, out / MANIFEST)
