@@ -89,7 +89,7 @@ def wait_until_answers(url: str, process: subprocess.Popen[bytes], timeout_s: fl
     deadline = time.monotonic() + timeout_s
     while True:
         if process.poll() is not None:
-            raise RuntimeError(f"{process.args} exited with {process.returncode} before {url} answered:\n"
+            raise RuntimeError(f"{process.args!r} exited with {process.returncode} before {url} answered:\n"
                                f"{log.read_text(errors='replace')[-4000:]}")
         try:
             with urllib.request.urlopen(url, timeout=2):
@@ -99,7 +99,7 @@ def wait_until_answers(url: str, process: subprocess.Popen[bytes], timeout_s: fl
         except (urllib.error.URLError, OSError):
             pass
         if time.monotonic() > deadline:
-            raise RuntimeError(f"{url} did not answer within {timeout_s:.0f} s ({process.args}):\n"
+            raise RuntimeError(f"{url} did not answer within {timeout_s:.0f} s ({process.args!r}):\n"
                                f"{log.read_text(errors='replace')[-4000:]}")
         time.sleep(0.25)
 

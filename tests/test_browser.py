@@ -42,8 +42,7 @@ from pipeline.core.runs.rrlog import recording_stamp, stored_components
 from testkit import browser
 from testkit.pipeline_helpers import REPO
 
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(bool(browser.missing()), reason="browser test needs " + "; ".join(browser.missing()))]
+needs_browser = pytest.mark.skipif(bool(browser.missing()), reason="needs " + "; ".join(browser.missing()))
 
 EXPERIMENT = "browser-test"
 #: A small dataset and plan: 12 trials, one task, one placement and variant, one sampled trial per recording.
@@ -153,6 +152,8 @@ def _open_experiment(page: Any, url: str) -> str:
     return str(page.inner_text("body"))
 
 
+@pytest.mark.slow
+@needs_browser
 def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                        tmp_path: Path) -> None:
     page = context.new_page()
@@ -166,6 +167,8 @@ def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: UI, tracked: T
         page.close()
 
 
+@pytest.mark.slow
+@needs_browser
 def test_mlflow_run_names_say_what_ran(tracked: Tracked) -> None:
     by_label = {name.split(" ")[0]: name for name in tracked.names.values()}
     assert set(by_label) == {"all", "fpca"}, f"run names do not start with the stages they ran: {by_label}"
@@ -177,6 +180,8 @@ def _open_artifacts(page: Any, ui: UI, tracked: Tracked) -> None:
     page.goto(f"{ui.base}/#/experiments/{tracked.experiment_id}/runs/{tracked.first_run}/artifacts")
 
 
+@pytest.mark.slow
+@needs_browser
 def test_mlflow_previews_a_figure_and_the_rendered_report(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                           tmp_path: Path) -> None:
     page = context.new_page()
@@ -188,14 +193,19 @@ def test_mlflow_previews_a_figure_and_the_rendered_report(mlflow_ui: UI, tracked
         page.screenshot(path=tmp_path / "mlflow_figure.png")
         page.get_by_text("evaluate", exact=True).first.click()
         page.get_by_text("report.md", exact=True).first.click()
-        # Rendered Markdown: the report's tables are HTML tables, not pipes in a text view.
-        page.wait_for_function("document.querySelectorAll('table').length > 0 && "
-                               "!document.body.innerText.includes('|---')", timeout=TIMEOUT_MS)
+        # Rendered Markdown: the report's title is a heading, and no table's pipes are left as text.
+        title = (tracked.run_dir / "evaluate" / "report.md").read_text().splitlines()[0]
+        assert title.startswith("# "), title
+        shown = title[2:].split("`")[0].strip()  # up to the first code span (rendered as code)
+        page.wait_for_function(f"Array.from(document.querySelectorAll('h1')).some(h => h.innerText.startsWith("
+                               f"{shown!r})) && !document.body.innerText.includes('|---')", timeout=TIMEOUT_MS)
         page.screenshot(path=tmp_path / "mlflow_report.png")
     finally:
         page.close()
 
 
+@pytest.mark.slow
+@needs_browser
 def test_mlflow_lists_the_recordings_as_artifacts(mlflow_ui: UI, tracked: Tracked, context: Any,
                                                   tmp_path: Path) -> None:
     page = context.new_page()
@@ -236,6 +246,8 @@ def _off_machine(message: Any) -> bool:
         or "net::ERR_FAILED" in message.text
 
 
+@pytest.mark.slow
+@needs_browser
 @pytest.mark.parametrize("stage", list(RECORDINGS))
 def test_rerun_web_viewer_loads_the_stage_recording(stage: str, tracked: Tracked, context: Any,
                                                     tmp_path: Path) -> None:
@@ -284,3 +296,37 @@ def _assert_drawn(png: Path) -> None:
     pixels = np.asarray(Image.open(png).convert("L"), dtype=np.float64)
     assert pixels.std() > 5.0, f"{png.name}: the canvas looks blank"
     assert len(np.unique(pixels.astype(np.uint8))) > 32, f"{png.name}: too few shades for drawn plots"
+
+
+def test_a_served_process_group_is_gone_after_the_block(tmp_path: Path) -> None:
+    port = browser.free_port()
+    # The server's own child stands for a web server's workers: it must end with the group.
+    cmd = [sys.executable, "-c", "import subprocess, sys; subprocess.Popen([sys.executable, '-c', "
+           "'import time; time.sleep(600)']); import runpy; sys.argv = ['http.server', '--bind', "
+           f"'{browser.HOST}', '{port}']; runpy.run_module('http.server', run_name='__main__')"]
+    with browser.serve(cmd, f"http://{browser.HOST}:{port}/", tmp_path / "server.log", timeout_s=30) as server:
+        group = server.process.pid
+        assert os.getpgid(group) == group  # a process group of its own
+    deadline = time.monotonic() + 10  # the orphaned child is killed at once; its reaping may take a moment
+    while _group_alive(group) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _group_alive(group), f"process group {group} outlived the with block"
+
+
+def _group_alive(group: int) -> bool:
+    """Whether a process of ``group`` still runs (zombies waiting to be reaped do not count)."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == group and fields[0] != "Z":
+            return True
+    return False
+
+
+def test_a_server_that_exits_early_is_reported_with_its_output(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-c", "import sys; print('no such store'); sys.exit(3)"]
+    with pytest.raises(RuntimeError, match=r"exited with 3 .*\n.*no such store"), \
+            browser.serve(cmd, f"http://{browser.HOST}:{browser.free_port()}/", tmp_path / "server.log"):
+        pass
