@@ -113,12 +113,14 @@ def add_ui(sub: argparse._SubParsersAction) -> None:
     ui = sub.add_parser("ui", help="start the MLflow UI on the project's store (127.0.0.1) and print its URL")
     ui.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port to serve on (default {DEFAULT_PORT})")
     ui.add_argument("--uri", help="MLflow tracking URI (default: sqlite:///<cwd>/outputs/mlflow.db)")
+    ui.add_argument("--experiment", default="pipeline",
+                    help="the experiment whose runs the printed URL opens (default: pipeline, tracking.experiment's)")
 
 
 def ui(args: argparse.Namespace) -> int:
     """``ui``: serve the MLflow UI until stopped; 2 with one line when there is no store."""
     try:
-        return serve_ui(args.uri or default_uri("."), args.port)
+        return serve_ui(args.uri or default_uri("."), args.port, experiment=args.experiment)
     except PipelineError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -33,6 +33,19 @@ def test_ui_prints_the_url_and_runs_mlflow_on_the_default_store(tmp_path: Path, 
     assert cmd == ui_command(f"sqlite:///{tmp_path.resolve()}/outputs/mlflow.db", 5077)
 
 
+def test_the_printed_url_opens_the_experiment_on_its_runs_table(tmp_path: Path, capsys) -> None:
+    import sqlite3
+
+    store = tmp_path / "mlflow.db"
+    with sqlite3.connect(store) as db:  # the one table the launcher reads, as MLflow's schema has it
+        db.execute("CREATE TABLE experiments (experiment_id INTEGER PRIMARY KEY, name VARCHAR(256))")
+        db.executemany("INSERT INTO experiments VALUES (?, ?)", [(0, "Default"), (4, "pipeline")])
+    assert serve_ui(f"sqlite:///{store}", 5078, run=lambda cmd: 0) == 0
+    assert "http://127.0.0.1:5078/#/experiments/4?workflowType=machine_learning " in capsys.readouterr().out
+    assert serve_ui(f"sqlite:///{store}", 5078, run=lambda cmd: 0, experiment="other") == 0
+    assert capsys.readouterr().out.startswith("MLflow UI on http://127.0.0.1:5078 ")  # no such experiment: the root
+
+
 def test_no_store_or_a_bad_port_is_one_line(tmp_path: Path, capsys) -> None:
     assert main(["ui", "--uri", f"sqlite:///{tmp_path / 'none.db'}"]) == 2
     err = capsys.readouterr().err
