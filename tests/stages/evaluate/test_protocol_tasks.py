@@ -20,7 +20,7 @@ from pipeline.stages.evaluate.protocol import (
     training_group,
 )
 from pipeline.stages.evaluate.report import class_table, task_lines
-from pipeline.stages.evaluate.segments import Segment
+from testkit.human_segments import human_segments
 from testkit.joint_curves import compose_config
 
 LAB = TaskTable((TaskInfo(9, "pointing ahead", "intransitive"), TaskInfo(101, "pour water", "kitchen"),
@@ -38,18 +38,8 @@ def test_a_lab_task_falls_back_to_its_class_and_a_classless_one_to_all_tasks() -
     assert not Group("class", "kitchen").holds(TrialKey(1, 102, 1), LAB)
 
 
-def _segments(tasks: tuple[int, ...], subjects=(1, 2), reps=2) -> list[HumanSegment]:
-    rng = np.random.default_rng(0)
-    out = []
-    for s in subjects:
-        for t in tasks:
-            for r in range(1, reps + 1):
-                time_s = np.arange(0, 1.0, 0.01)
-                u = time_s / time_s[-1]
-                q = rng.normal(0, 0.2, 7) + np.outer(u**3 * (10 - 15 * u + 6 * u**2), rng.normal(0.5, 0.1, 7))
-                out.append(HumanSegment(TrialKey(s, t, r), Segment(0, time_s.size - 1, 0.0, time_s[-1], "hold"), 0,
-                                        time_s.size - 1, time_s, q))
-    return out
+def _segments(tasks: tuple[int, ...]) -> list[HumanSegment]:
+    return human_segments((1, 2), tasks, reps=2)
 
 
 def test_the_rows_carry_the_lab_classes_and_groups() -> None:

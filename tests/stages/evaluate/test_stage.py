@@ -21,15 +21,8 @@ from pipeline.core.runs.rrlog import FRAMING_FOV_DEG, method_color, recording_en
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.evaluate.folds import Fold
-from pipeline.stages.evaluate.protocol import (
-    HumanSegment,
-    ModelSettings,
-    evaluate_fold,
-    plan_folds,
-    segment_features,
-    training_group,
-)
-from pipeline.stages.evaluate.segments import Segment
+from pipeline.stages.evaluate.protocol import ModelSettings, evaluate_fold, plan_folds, segment_features, training_group
+from testkit.human_segments import human_segments
 from testkit.joint_curves import compose_config, make_dataset, write_joints_folder
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, context_for, run_as, write_stage_output
 
@@ -200,18 +193,7 @@ def test_same_settings_give_identical_results(evaluated, tmp_path) -> None:
     pd.testing.assert_frame_equal(again, evaluated.results)
 
 
-def _segments(subjects, tasks=(1,), reps=3, seed=0):
-    rng = np.random.default_rng(seed)
-    out = []
-    for s in subjects:
-        for t in tasks:
-            for r in range(1, reps + 1):
-                time_s = np.arange(0, 1.0, 0.01)
-                u = time_s / time_s[-1]
-                q = rng.normal(0, 0.2, 7) + np.outer(u**3 * (10 - 15 * u + 6 * u**2), rng.normal(0.5, 0.1, 7))
-                out.append(HumanSegment(TrialKey(s, t, r), Segment(0, time_s.size - 1, 0.0, time_s[-1], "hold"), 0,
-                                        time_s.size - 1, time_s, q))
-    return out
+_segments = human_segments
 
 
 def test_no_subject_is_on_both_sides_of_a_fold() -> None:
