@@ -129,7 +129,8 @@ def mlflow_ui(tracked: Tracked, tmp_path_factory: pytest.TempPathFactory) -> Any
     port = browser.free_port()
     base = f"http://{browser.HOST}:{port}"
     if importlib.util.find_spec("pipeline.runs.ui") is not None:  # the project's launcher
-        cmd = [sys.executable, "-m", "pipeline.runs", "ui", "--port", str(port), "--uri", tracked.uri]
+        cmd = [sys.executable, "-m", "pipeline.runs", "ui", "--port", str(port), "--uri", tracked.uri,
+               "--experiment", EXPERIMENT]
     else:
         cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", tracked.uri, "--host", browser.HOST,
                "--port", str(port), "--workers", "1"]
