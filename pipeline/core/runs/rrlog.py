@@ -46,9 +46,10 @@ RGB = tuple[int, int, int]
 
 #: One colour per method (and per planned variant), the same in the 3D view, the plots and the legends.
 #: The learned methods and baselines take the matplotlib ``tab10`` colours the evaluate figure uses; the
-#: human is near white so that it stands out on the viewer's dark background.
+#: human is gold, which stands out on the viewer's dark theme and on its light one (a browser that prefers
+#: light colours opens the web viewer light, where white would vanish).
 METHOD_COLORS: dict[str, RGB] = {
-    "human": (235, 235, 235),
+    "human": (230, 171, 2),
     "fpca_closed_form": (255, 127, 14),
     "fpca_map": (214, 39, 40),
     "min_jerk": (31, 119, 180),
