@@ -64,5 +64,4 @@ class CalibrateConfig:
 
     def deviations(self) -> list[float]:
         """D_p half-widths in PARAM_NAMES order (lengths, shoulder, then along/angle/radial per support)."""
-        kinds = [self.deviation_length_mm] * 2 + [self.deviation_shoulder_mm] * 3
-        return kinds + [self.deviation_along_mm, self.deviation_angle_rad, self.deviation_radial_mm] * 3
+        return [float(getattr(self, key.removeprefix("calibrate."))) for key in self.deviation_keys()]

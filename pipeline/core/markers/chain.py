@@ -200,8 +200,8 @@ def pose_from_supports(markers_mm: FloatArray, chain: MarkerChain, lower: FloatA
         if len(idx) >= 3:
             R, _ = kabsch_frames(markers_mm[:, idx], chain.local_mm[idx])
         else:
-            R = _sparse_support_rotation(markers_mm[:, idx], chain.local_mm[idx], joint,
-                                         np.where(np.isfinite(parent), parent, np.eye(3)))
+            # A parent frame that is unknown (NaN) leaves this one unknown: its joints take the mid-range values.
+            R = _sparse_support_rotation(markers_mm[:, idx], chain.local_mm[idx], joint, parent)
         R_seg[:, g] = R
         if g < 2:
             length = chain.l_ua_mm if g == 0 else chain.l_fa_mm

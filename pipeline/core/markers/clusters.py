@@ -356,7 +356,9 @@ def cluster_model_from_static(
         ``right_shoulder`` markers, or the one acromion marker, at their static
         positions in the trunk frame) when ``markers.moving_shoulder``.
     """
-    needed = markers.arm_markers + markers.trunk_markers + markers.right_shoulder + markers.landmarks
+    # One label may serve several roles: each is named once.
+    needed = tuple(dict.fromkeys(markers.arm_markers + markers.trunk_markers + markers.right_shoulder
+                                 + markers.landmarks))
     missing = [n for n in needed if n not in static_lab_mm or not np.all(np.isfinite(static_lab_mm[n]))]
     if missing:
         raise DataError(f"static trial lacks marker(s) {missing}")

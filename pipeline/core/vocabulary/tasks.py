@@ -49,11 +49,6 @@ TASKS: dict[int, tuple[str, str]] = {
 }
 
 
-def task_class(task_id: int) -> str:
-    """Class of a task id (1-30)."""
-    return TASKS[task_id][0]
-
-
 def tasks_of_class(name: str) -> list[int]:
     """Task ids of one class, in order."""
     if name not in TASK_CLASSES:
@@ -137,10 +132,10 @@ class TaskTable:
         return any(t.id == task for t in self.tasks)
 
     def __getitem__(self, task: int) -> TaskInfo:
-        for info in self.tasks:
-            if info.id == task:
-                return info
-        raise KeyError(f"task {task} is not in the dataset's task table (tasks {self.ids})")
+        info = self.get(task)
+        if info is None:
+            raise KeyError(f"task {task} is not in the dataset's task table (tasks {self.ids})")
+        return info
 
     def get(self, task: int) -> TaskInfo | None:
         """The task of an id, or None where the table has no such task."""

@@ -122,24 +122,32 @@ def verdict(result: CalibrationResult, settings: CalibrateConfig) -> list[str]:
     ``calibrate.outlier_mm`` from the fit) are within
     ``calibrate.max_outlier_fraction`` of the samples.
     """
+    optimiser_ok, rms_ok, outliers_ok = _rules(result.optimiser_converged, result.residual_rms_mm,
+                                               result.n_outliers, result.n_residuals, settings)
     broken = []
-    if not result.optimiser_converged:
+    if not optimiser_ok:
         broken.append(f"did not converge: the optimiser met no tolerance within calibrate.max_nfev={settings.max_nfev} "
                       f"evaluations per attempt ({result.status})")
-    if not result.residual_rms_mm <= settings.max_residual_mm:
+    if not rms_ok:
         broken.append(f"residual RMS {result.residual_rms_mm:.2f} mm above the limit {settings.max_residual_mm:g} mm "
                       "(calibrate.max_residual_mm)")
-    if result.n_outliers > settings.max_outlier_fraction * max(result.n_residuals, 1):
+    if not outliers_ok:
         broken.append(f"outliers {100 * result.outlier_fraction:.1f} % > {100 * settings.max_outlier_fraction:g} % "
                       f"(calibrate.max_outlier_fraction): {result.n_outliers} of {result.n_residuals} marker samples "
                       f"further than calibrate.outlier_mm={settings.outlier_mm:g} mm from the fit")
     return broken
 
 
+def _rules(optimiser_converged: bool, rms: float, n_out: int, n_samples: int,
+           settings: CalibrateConfig) -> tuple[bool, bool, bool]:
+    """Whether a fit meets each rule of :func:`verdict`: the optimiser, the residual RMS, the outlier share."""
+    return (bool(optimiser_converged), bool(rms <= float(settings.max_residual_mm)),
+            bool(n_out <= float(settings.max_outlier_fraction) * max(n_samples, 1)))
+
+
 def _accepted(sol_status: int, rms: float, n_out: int, n_samples: int, settings: CalibrateConfig) -> bool:
-    """The rules of :func:`verdict` on one attempt's outcome."""
-    return bool(sol_status > 0 and rms <= float(settings.max_residual_mm)
-                and n_out <= float(settings.max_outlier_fraction) * max(n_samples, 1))
+    """The rules of :func:`verdict` on one attempt's outcome (``sol_status`` > 0: the optimiser converged)."""
+    return all(_rules(sol_status > 0, rms, n_out, n_samples, settings))
 
 
 def choose_frames(markers_mm: FloatArray, n_frames: int, chain: MarkerChain, min_per_support: int = 3) -> np.ndarray:
