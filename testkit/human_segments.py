@@ -9,6 +9,7 @@ import numpy as np
 from pipeline.core.vocabulary.trials import TrialKey
 from pipeline.stages.evaluate.protocol import HumanSegment
 from pipeline.stages.evaluate.segments import Segment
+from testkit.joint_curves import min_jerk
 
 
 def human_segments(subjects: Iterable[int], tasks: Iterable[int] = (1,), reps: int = 3,
@@ -25,7 +26,7 @@ def human_segments(subjects: Iterable[int], tasks: Iterable[int] = (1,), reps: i
             for r in range(1, reps + 1):
                 time_s = np.arange(0, 1.0, 0.01)
                 u = time_s / time_s[-1]
-                q = rng.normal(0, 0.2, 7) + np.outer(u**3 * (10 - 15 * u + 6 * u**2), rng.normal(0.5, 0.1, 7))
+                q = rng.normal(0, 0.2, 7) + np.outer(min_jerk(u), rng.normal(0.5, 0.1, 7))
                 out.append(HumanSegment(TrialKey(s, t, r), Segment(0, time_s.size - 1, 0.0, time_s[-1], "hold"), 0,
                                         time_s.size - 1, time_s, q))
     return out

@@ -169,7 +169,6 @@ def test_mlflow_opens_the_experiment_on_its_runs_table(mlflow_ui: UI, tracked: T
 
 
 @pytest.mark.slow
-@needs_browser
 def test_mlflow_run_names_say_what_ran(tracked: Tracked) -> None:
     by_label = {name.split(" ")[0]: name for name in tracked.names.values()}
     assert set(by_label) == {"all", "fpca"}, f"run names do not start with the stages they ran: {by_label}"

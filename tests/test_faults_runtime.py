@@ -80,15 +80,16 @@ def test_a_c3d_of_more_than_65535_frames_without_their_count_is_refused(tmp_path
 # --- nothing left running when the main process is killed alone --------------------------------------------
 
 
-def _workers_of(proc: psutil.Process, timeout_s: float) -> list[psutil.Process]:
-    """The child processes of ``proc`` once at least two are up (loky's workers, its resource tracker)."""
+def _workers_of(run: subprocess.Popen, timeout_s: float) -> list[psutil.Process]:
+    """The child processes of ``run`` once at least two are up (loky's workers, its resource tracker)."""
+    proc = psutil.Process(run.pid)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         children = proc.children(recursive=True)
         if len(children) >= 2:
             time.sleep(1.0)  # the pool's full set
             return proc.children(recursive=True)
-        if proc.poll() is not None if hasattr(proc, "poll") else not proc.is_running():
+        if run.poll() is not None:  # ended before its workers started (a zombie still "is running")
             break
         time.sleep(0.1)
     raise AssertionError("no worker process started")
@@ -104,7 +105,7 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
     run = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        children = _workers_of(psutil.Process(run.pid), 120.0)
+        children = _workers_of(run, 120.0)
         os.kill(run.pid, signal.SIGKILL)
         run.wait()
         _, alive = psutil.wait_procs(children, timeout=10.0)

@@ -28,6 +28,16 @@ COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "fpca_map_per
           "promp": "tab:green", "dmp": "tab:brown", "human_repeat": "black", "human_others": "dimgray"}
 
 
+def _save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` as PNG (atomically) and close it."""
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    return path
+
+
 def shown_trials(keys: list[tuple[int, int, int]], n: int) -> list[tuple[int, int, int]]:
     """``n`` trials, one per task as far as they go (the first repetition of the lowest subject), in key order."""
     by_task: dict[int, tuple[int, int, int]] = {}
@@ -92,11 +102,7 @@ def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: i
     axes[0, 1].legend(fontsize=7, loc="upper right")
     fig.suptitle("Held-out human segments against the generated motions (per-task training)", fontsize=10)
     fig.tight_layout()
-    path = Path(folder) / FIGURE_FILE
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, Path(folder) / FIGURE_FILE)
 
 
 def write_distribution_figure(folder: Path, results: pd.DataFrame) -> Path | None:
@@ -132,8 +138,4 @@ def write_distribution_figure(folder: Path, results: pd.DataFrame) -> Path | Non
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle("Held-out segments: distribution over trials per method (human floors shaded)", fontsize=10)
     fig.tight_layout()
-    path = Path(folder) / DISTRIBUTION_FILE
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, Path(folder) / DISTRIBUTION_FILE)

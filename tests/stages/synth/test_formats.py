@@ -15,6 +15,7 @@ from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.synth import importer
 from pipeline.stages.synth.formats import (
     C3D_DEC,
+    C3D_INTEL,
     C3D_MIPS,
     _c3d_fast,
     _c3d_parameters,
@@ -545,7 +546,7 @@ def test_c3d_integer_and_dec_files_read_as_the_intel_float_file(tmp_path: Path, 
         trial = read_c3d(tmp_path / name)
         assert trial.marker_names == NAMES and trial.rate_hz == 100.0
         np.testing.assert_allclose(trial.markers_mm, reference.markers_mm, atol=tol)
-        assert _c3d_parameters(data, processors=(C3D_DEC,)) is not None or name == "int.c3d"
+        assert _c3d_parameters(data, processors=(C3D_INTEL, C3D_DEC)) is not None
     (tmp_path / "mips.c3d").write_bytes(to_processor(intel, C3D_MIPS))
     assert _c3d_parameters((tmp_path / "mips.c3d").read_bytes(), processors=(C3D_MIPS,))[1]["POINT"]["RATE"][0] == 100
     with pytest.raises(DataError, match=r"mips\.c3d: not a readable C3D file .*MIPS"):
