@@ -115,8 +115,6 @@ def _clean_stale_temporaries(ctx: RunContext) -> None:
 
 
 PACKAGE = Path(__file__).resolve().parent
-#: Per-key folder of an unfinished output's per-subject results (calibrate, identify): a rerun resumes from it.
-RESUME_PREFIX = PARTIAL_PREFIX
 #: The file of a ``.partial-<key>/`` folder naming the upstream outputs (their fingerprints) its results came from.
 PARTIAL_INPUTS = "inputs.json"
 
@@ -354,7 +352,7 @@ def _run_keyed(spec: StageSpec, stage: Stage, cfg: Config, ctx: RunContext, out:
                      "this run's recording (the same data)", spec.name, out.key, recorded or "none recorded")
     inputs = _verify_upstream(spec, stage, cfg, outputs, whole)
     start = time.perf_counter()
-    resume = out.folder.parent / f"{RESUME_PREFIX}{out.key}"  # made by a stage that keeps results there
+    resume = out.folder.parent / f"{PARTIAL_PREFIX}{out.key}"  # made by a stage that keeps results there
     _prepare_partial(resume, inputs, forced)
     try:
         with out.writing(replace=replace_old) as tmp:

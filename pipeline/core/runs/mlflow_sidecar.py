@@ -380,6 +380,7 @@ def _end(client: MlflowClient, run_id: str, artifact_uri: str, msg: dict[str, An
         rec.write(_plural(len(chunk), "tag"), partial(client.log_batch, run_id, tags=chunk))
     repo = get_artifact_repository(artifact_uri)  # files go straight to the artifact store: no query per file
     files = [(str(path), sub) for path, sub in msg["artifacts"]]
+    artifact_error = None  # the run is still ended when only the artifact store fails
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in msg.get("texts", []):
             local = Path(tmp) / name
@@ -391,10 +392,12 @@ def _end(client: MlflowClient, run_id: str, artifact_uri: str, msg: dict[str, An
             error = _log_file(repo, path, sub, rec.delays_s)
             if error is not None:  # the store refuses this file after its retries: the rest are not tried
                 rec.unrecorded.append(f"{_plural(len(files) - i, 'artifact')} ({Path(path).name}, ...)")
-                rec.error = rec.error or f"artifact store {artifact_uri}: {error}"
+                artifact_error = f"artifact store {artifact_uri}: {error}"
                 break
     rec.write("the run's end (it stays RUNNING until a later run marks it KILLED)",
               lambda: client.set_terminated(run_id, msg["status"], end_time=msg["end_time"]))
+    if artifact_error is not None:
+        rec.error = rec.error or artifact_error
 
 
 def _log_file(repo: Any, path: str, sub: str | None, delays_s: Sequence[float]) -> str | None:

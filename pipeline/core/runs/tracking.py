@@ -60,6 +60,7 @@ from pipeline.core.artifacts.evaluate import EVALUATE_FOLDER
 from pipeline.core.artifacts.evaluate import RESULTS_FILE as EVALUATE_RESULTS
 from pipeline.core.artifacts.fpca import VARIANCE_FILE
 from pipeline.core.artifacts.joints import TRIALS_FILE
+from pipeline.core.artifacts.manifest import MANIFEST_SUFFIX
 from pipeline.core.artifacts.plan import PLAN_FOLDER, RESULTS_FILE
 from pipeline.core.artifacts.rejections import rejected_file
 from pipeline.core.runs import mlflow_sidecar
@@ -85,7 +86,6 @@ PARAM_MAX_CHARS, NAME_MAX_CHARS = 6000, 250
 
 #: Run-folder files logged as artifacts (:func:`run_artifacts`).
 ARTIFACT_SUFFIXES = (".md", ".png", ".svg", ".html", ".json", ".yaml", ".rrd", ".parquet", ".csv", ".log", ".txt")
-MANIFEST_SUFFIX = ".manifest.json"
 REFERENCE_SUFFIX = ".ref.txt"
 OPEN_TIMEOUT_S = 120.0  # the helper process must have opened the store by the first stage
 
