@@ -105,8 +105,11 @@ def trajectories_table(blocks: Sequence[tuple[str, str, tuple[int, int, int], Fl
     if not blocks:
         return TRAJECTORIES_SCHEMA.empty_table()
     sizes = np.array([len(b[3]) for b in blocks])
+    block_of_row = pa.array(np.repeat(np.arange(len(blocks)), sizes))
 
-    def rep(values: Sequence[Any], dtype: DTypeLike) -> np.ndarray:
+    def rep(values: Sequence[Any], dtype: DTypeLike) -> np.ndarray | pa.Array:
+        if dtype is object:  # strings: one per block, repeated by Arrow, not as Python objects per sample
+            return pa.array(list(values), type=pa.string()).take(block_of_row)
         return np.repeat(np.asarray(values, dtype=dtype), sizes)
 
     q = np.concatenate([np.asarray(b[4], dtype=float) for b in blocks])

@@ -55,10 +55,6 @@ class HumanLikeness:
     speed_min_jerk_r2: float  # of the speed norm ||q'||
 
 
-def _trapezoid(y: FloatArray, x: FloatArray) -> float:
-    return float(np.trapezoid(y, x))
-
-
 def sparc(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float = 10.0,
           amp_threshold: float = 0.05) -> float:
     """Spectral arc length of a speed profile (Balasubramanian et al. 2015).
@@ -70,21 +66,35 @@ def sparc(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float =
     fs_hz : float
         Sampling rate.
     """
+    return float(sparc_batch(np.asarray(speed, dtype=float)[None], fs_hz, pad_level=pad_level, fc_hz=fc_hz,
+                             amp_threshold=amp_threshold)[0])
+
+
+def sparc_batch(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float = 10.0,
+                amp_threshold: float = 0.05) -> FloatArray:
+    """:func:`sparc` of ``k`` speed profiles on the same sampling, ``speed`` (k, n) -> (k,).
+
+    One FFT call for all profiles; only the adaptive cut-off, which differs per profile, is a loop.
+    """
     speed = np.asarray(speed, dtype=float)
-    if not np.any(speed > 0):
-        return 0.0
-    nfft = int(2 ** (np.ceil(np.log2(speed.size)) + pad_level))
+    out = np.zeros(speed.shape[0])
+    moving = np.flatnonzero(np.any(speed > 0, axis=1))
+    if moving.size == 0:
+        return out
+    nfft = int(2 ** (np.ceil(np.log2(speed.shape[1])) + pad_level))
     freq = np.arange(nfft) * fs_hz / nfft
-    mag = np.abs(np.fft.fft(speed, nfft))
-    mag = mag / mag.max()
     keep = freq <= fc_hz
-    f_sel, m_sel = freq[keep], mag[keep]
-    above = np.flatnonzero(m_sel >= amp_threshold)
-    f_sel, m_sel = f_sel[above[0] : above[-1] + 1], m_sel[above[0] : above[-1] + 1]
-    if f_sel.size < 2:
-        return 0.0
-    df = np.diff(f_sel) / (f_sel[-1] - f_sel[0])
-    return float(-np.sum(np.sqrt(df**2 + np.diff(m_sel) ** 2)))
+    mag = np.abs(np.fft.fft(speed[moving], nfft, axis=1))
+    mag = (mag / mag.max(axis=1, keepdims=True))[:, keep]
+    f_keep = freq[keep]
+    for row, i in zip(mag, moving, strict=True):
+        above = np.flatnonzero(row >= amp_threshold)
+        f_sel, m_sel = f_keep[above[0] : above[-1] + 1], row[above[0] : above[-1] + 1]
+        if f_sel.size < 2:
+            continue
+        df = np.diff(f_sel) / (f_sel[-1] - f_sel[0])
+        out[i] = -np.sum(np.sqrt(df**2 + np.diff(m_sel) ** 2))
+    return out
 
 
 def minimum_jerk_speed(u: FloatArray) -> FloatArray:
@@ -128,14 +138,24 @@ def jerk_figures(time_s: FloatArray, speed: FloatArray, jerk: FloatArray) -> tup
     jerk : array, shape (n, 7)
         Joint jerk (rad/s^3).
     """
+    figures = jerk_figures_batch(time_s, np.asarray(speed, dtype=float)[None], np.asarray(jerk, dtype=float)[None])
+    jerk_norm, integral, dj, ldlj = (float(f[0]) for f in figures)
+    return jerk_norm, integral, dj, ldlj
+
+
+def jerk_figures_batch(time_s: FloatArray, speed: FloatArray,
+                       jerk: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`jerk_figures` of ``k`` motions on the same times: ``speed`` (k, n) rad/s, ``jerk`` (k, n, 7)
+    rad/s^3 -> four arrays (k,); ``dimensionless_jerk`` and its log are NaN for a motion that does not move."""
     t = np.asarray(time_s, dtype=float)
     T = float(t[-1] - t[0])
-    jn = np.linalg.norm(jerk, axis=1)
-    integral = _trapezoid(jn**2, t)
-    v_peak = float(np.max(speed))
-    dj = T**3 / v_peak**2 * integral if v_peak > 0 else float("nan")
-    ldlj = float(-np.log(dj)) if dj > 0 else float("nan")
-    return _trapezoid(jn, t) / T * JERK_TIME_BASE_S**3, integral, float(dj), ldlj
+    jn = np.linalg.norm(jerk, axis=-1)
+    integral = np.trapezoid(jn**2, t, axis=-1)
+    v_peak = np.max(speed, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dj = np.where(v_peak > 0, T**3 / np.where(v_peak > 0, v_peak, 1.0) ** 2 * integral, np.nan)
+        ldlj = np.where(dj > 0, -np.log(np.where(dj > 0, dj, 1.0)), np.nan)
+    return np.trapezoid(jn, t, axis=-1) / T * JERK_TIME_BASE_S**3, integral, dj, ldlj
 
 
 def human_likeness(time_s: FloatArray, v: FloatArray, jerk: FloatArray) -> HumanLikeness:
@@ -171,9 +191,10 @@ def human_likeness(time_s: FloatArray, v: FloatArray, jerk: FloatArray) -> Human
 def finite_difference_derivatives(time_s: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Speed and jerk of a sampled trajectory by repeated central differences (np.gradient).
 
-    For waypoint trajectories (the baseline) that have no analytic derivatives.
+    For waypoint trajectories (the baseline) that have no analytic derivatives. ``q`` (n, 7) rad at
+    ``time_s`` (n,) s, or (k, n, 7) for k motions on the same times; ``v`` and ``j`` have its shape.
     """
-    v = np.gradient(q, time_s, axis=0)
-    a = np.gradient(v, time_s, axis=0)
-    j = np.gradient(a, time_s, axis=0)
+    v = np.gradient(q, time_s, axis=-2)
+    a = np.gradient(v, time_s, axis=-2)
+    j = np.gradient(a, time_s, axis=-2)
     return v, j

@@ -74,3 +74,26 @@ def subject_folds(keys: Sequence[Sequence[int]], n_folds: int | None = None) -> 
         assert not set(held) & set(subjects[train].tolist())
         folds.append(Fold(train=np.sort(train), test=np.sort(test), test_subjects=held))
     return sorted(folds, key=lambda f: f.test_subjects)
+
+
+def fold_parts(fold: Fold, keys: Sequence[Sequence[int]], n_parts: int) -> list[Fold]:
+    """``fold`` with its held-out trials split into at most ``n_parts`` parts of whole tasks, same training side.
+
+    A part holds every held-out trial of its tasks, so what is scored against a held-out person's
+    other repetitions of a task stays in one part. Tasks go to parts largest first, each to the part
+    with the fewest trials so far (parts of about equal work, so parallel workers finish together).
+    ``keys`` are the trial keys ``(subject, task, rep)`` the fold's indices point into.
+    """
+    tasks = np.array([int(keys[i][1]) for i in fold.test], dtype=int)
+    unique, counts = np.unique(tasks, return_counts=True)
+    n = max(1, min(int(n_parts), unique.size))
+    if n == 1:
+        return [fold]
+    load = np.zeros(n, dtype=int)
+    part_of_task: dict[int, int] = {}
+    for i in np.argsort(-counts, kind="stable"):
+        p = int(np.argmin(load))
+        part_of_task[int(unique[i])] = p
+        load[p] += counts[i]
+    owner = np.array([part_of_task[int(t)] for t in tasks], dtype=int)
+    return [Fold(train=fold.train, test=fold.test[owner == p], test_subjects=fold.test_subjects) for p in range(n)]

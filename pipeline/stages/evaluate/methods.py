@@ -120,6 +120,15 @@ time.
   the goal ``q1`` with the segment's duration as its execution time. A DMP
   converges to its goal rather than being pinned to it: the goal is met to
   the spring-damper's residual at ``t = T`` (``alpha_y``: larger is tighter).
+  The library's transformation system, ``T^2 y'' = alpha_y (beta_y (g - y) -
+  T y' [- beta_y (g - y_0) x]) + f(x)`` with the phase ``x`` a function of
+  ``t / T`` only and a forcing term not scaled by ``g - y_0``, is linear in
+  ``(y, y', y_0, g)``, and on normalised time ``u = t / T`` it does not contain
+  ``T`` (nor do the library's RK4 steps of ``dt = T / (n - 1)``). So its roll-out is
+  ``y(u) = F(u) + a(u) y_0 + b(u) g`` per joint, and three roll-outs by the
+  library per model (:meth:`DMP.open_loop`, over ``[0, 1]``: start and goal 0,
+  start 1, goal 1) give every start, goal and duration exactly, to rounding
+  (a test checks it against the library run at the segment's own duration).
 
 **Human floors** (references, not planners): :class:`BlendedTemplate` takes a
 human segment on normalised time, resamples it at the scored segment's
@@ -743,10 +752,23 @@ class DMPMethod:
         if not self.alpha_y > 0:
             raise ValueError(f"alpha_y must be positive, got {self.alpha_y}")
         n = y.shape[0]
-        self._n_steps = n
         self.dmp = DMP(n_dims=N_JOINTS, execution_time=1.0, dt=1.0 / (n - 1), n_weights_per_dim=self.n_weights_per_dim,
                        smooth_scaling=self.smooth_scaling, alpha_y=self.alpha_y, beta_y=self.alpha_y / 4.0)
         self.dmp.imitate(np.linspace(0.0, 1.0, n), y, regularization_coefficient=self.regularization)
+        zero, one = np.zeros(N_JOINTS), np.ones(N_JOINTS)
+        self._u, free = self._roll_out(zero, zero)
+        self._free = free  # F(u) (n, 7): start and goal 0, the forcing term alone
+        self._from_start = self._roll_out(one, zero)[1] - free  # a(u) (n, 7)
+        self._to_goal = self._roll_out(zero, one)[1] - free  # b(u) (n, 7)
+
+    def _roll_out(self, q0: FloatArray, q1: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The library's roll-out over normalised time [0, 1]: times (n,) and positions (n, 7)."""
+        self.dmp.configure(start_y=q0, goal_y=q1)
+        u, y = self.dmp.open_loop()
+        u = np.asarray(u, dtype=float)
+        # np.arange may add one step past u = 1 by rounding: the model ends at u = 1.
+        inside = u <= 1.0 + 1e-9
+        return np.clip(u[inside], 0.0, 1.0), np.asarray(y, dtype=float)[inside]
 
     @classmethod
     def from_curves(cls, curves: FloatArray, **kwargs) -> DMPMethod:
@@ -759,18 +781,26 @@ class DMPMethod:
     def generate(self, q0: FloatArray, q1: FloatArray, duration_s: float, time_s: FloatArray) -> FloatArray:
         """The DMP from ``q0`` to ``q1`` with execution time ``duration_s``, at ``time_s`` (m,) s -> (m, 7) rad.
 
-        It is integrated (the library's RK4) at ``n_steps`` points over ``[0, duration_s]`` and
-        interpolated linearly at ``time_s``.
+        ``F + a q0 + b q1`` on the roll-outs' ``n_steps`` points of normalised time (module
+        docstring), interpolated linearly at ``time_s / duration_s``.
         """
         q0, q1 = _poses(q0, q1)
         u = _normalised_time(duration_s, time_s)
-        self.dmp.execution_time_ = float(duration_s)  # keeps the forcing weights, rescales the canonical system
-        self.dmp.dt_ = float(duration_s) / (self._n_steps - 1)
-        self.dmp.configure(start_y=q0, goal_y=q1)
-        t, y = self.dmp.open_loop()
-        # open_loop's last step may overshoot T by rounding: at most n_steps + 1 samples, clipped to [0, 1].
-        grid = np.clip(np.asarray(t, dtype=float) / float(duration_s), 0.0, 1.0)
-        return np.stack([np.interp(u, grid, y[:, j]) for j in range(N_JOINTS)], axis=1)
+        y = self._free + self._from_start * q0 + self._to_goal * q1
+        return interpolate_rows(u, self._u, y)
+
+
+def interpolate_rows(u: FloatArray, grid: FloatArray, y: FloatArray) -> FloatArray:
+    """Linear interpolation of the rows of ``y`` (n, d) given at the increasing ``grid`` (n,) at ``u`` (m,) -> (m, d).
+
+    ``np.interp`` of every column, with the interval search done once for all; ``u`` outside the
+    grid holds the end values.
+    """
+    grid = np.asarray(grid, dtype=float)
+    u = np.clip(np.asarray(u, dtype=float), grid[0], grid[-1])
+    i = np.clip(np.searchsorted(grid, u, side="right") - 1, 0, grid.size - 2)
+    w = ((u - grid[i]) / (grid[i + 1] - grid[i]))[:, None]
+    return (1.0 - w) * y[i] + w * y[i + 1]
 
 
 # --------------------------------------------------------------------------- human floors

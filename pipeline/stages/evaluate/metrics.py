@@ -24,7 +24,7 @@ times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +38,8 @@ from pipeline.stages.evaluate.segments import joint_speed_norm
 HandPath = Callable[[FloatArray], FloatArray]
 #: Smoothness figures of one sampled motion: (time_s (n,) s, q (n, 7) rad) -> {name: value}.
 Smoothness = Callable[[FloatArray, FloatArray], Mapping[str, object]]
+#: The same for k motions on the same times: (time_s (n,) s, q (k, n, 7) rad) -> k mappings.
+BatchSmoothness = Callable[[FloatArray, FloatArray], Sequence[Mapping[str, object]]]
 
 
 def _pair(q: FloatArray, q_human: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -136,17 +138,68 @@ def trial_metrics(
     smoothness : callable, optional
         Smoothness figures of the method's motion (jerk norm, SPARC, speed peaks).
     """
-    t = np.asarray(time_s, dtype=float)
     q, q_human = _pair(q, q_human)
-    if t.shape != (q.shape[0],):
-        raise ValueError(f"time_s must have shape ({q.shape[0]},), got {t.shape}")
-    start, goal = endpoint_errors_rad(q, q_human)
-    return TrialMetrics(
-        joint_rmse_deg=joint_rmse_deg(q, q_human),
-        joint_rmse_per_joint_deg=joint_rmse_per_joint_deg(q, q_human).tolist(),
-        speed_correlation=speed_correlation(t, q, q_human, human_speed),
-        start_error_rad=start,
-        goal_error_rad=goal,
-        hand_rmse_mm=hand_rmse_mm(q, q_human, hand, human_hand_mm) if hand is not None else float("nan"),
-        smoothness=dict(smoothness(t, q)) if smoothness is not None else {},
-    )
+    batch = None if smoothness is None else (lambda t, qs: [smoothness(t, qs[0])])
+    return score_motions(time_s, q[None], q_human, hand=hand, human_hand_mm=human_hand_mm, human_speed=human_speed,
+                         smoothness=batch)[0]
+
+
+def score_motions(
+    time_s: FloatArray,
+    motions: FloatArray,
+    q_human: FloatArray,
+    *,
+    hand: HandPath | None = None,
+    human_hand_mm: FloatArray | None = None,
+    human_speed: FloatArray | None = None,
+    smoothness: BatchSmoothness | None = None,
+) -> list[TrialMetrics]:
+    """:func:`trial_metrics` of ``k`` motions against one human segment, computed together.
+
+    The evaluation scores every method's motion of a trial on the trial's own sample times, so the
+    differences, norms and forward kinematics run once over all of them instead of once per motion.
+
+    Parameters
+    ----------
+    time_s : array, shape (n,)
+        Common sample times (s), strictly increasing.
+    motions : array, shape (k, n, 7)
+        The motions (rad).
+    q_human : array, shape (n, 7)
+        The human segment (rad).
+    hand, human_hand_mm, human_speed
+        As in :func:`trial_metrics`.
+    smoothness : callable, optional
+        Smoothness figures of the k motions at once (:data:`BatchSmoothness`).
+    """
+    t = np.asarray(time_s, dtype=float)
+    qs = np.asarray(motions, dtype=float)
+    q_human = np.asarray(q_human, dtype=float)
+    if qs.ndim != 3 or qs.shape[1:] != q_human.shape or q_human.ndim != 2 or q_human.shape[1] != N_JOINTS:
+        raise ValueError(f"motions must have shape (k, n, 7) and the human segment (n, 7), got {qs.shape} and "
+                         f"{q_human.shape}")
+    if t.shape != (qs.shape[1],):
+        raise ValueError(f"time_s must have shape ({qs.shape[1]},), got {t.shape}")
+    k, n = qs.shape[:2]
+    sq = (qs - q_human[None]) ** 2
+    per_joint = np.degrees(np.sqrt(np.mean(sq, axis=1)))  # (k, 7)
+    overall = np.degrees(np.sqrt(np.mean(sq.reshape(k, -1), axis=1)))
+    start = np.abs(qs[:, 0] - q_human[0]).max(axis=1)
+    goal = np.abs(qs[:, -1] - q_human[-1]).max(axis=1)
+    a = joint_speed_norm(t, qs)  # (k, n)
+    b = joint_speed_norm(t, q_human) if human_speed is None else np.asarray(human_speed, dtype=float)
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean()
+    den = np.sqrt(np.einsum("kn,kn->k", a, a) * (b @ b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = np.where(den > 0, (a @ b) / np.where(den > 0, den, 1.0), np.nan)
+    hand_rmse = np.full(k, np.nan)
+    if hand is not None:
+        human = hand(q_human) if human_hand_mm is None else np.asarray(human_hand_mm, dtype=float)
+        d = np.asarray(hand(qs.reshape(k * n, N_JOINTS)), dtype=float).reshape(k, n, 3) - human[None]
+        hand_rmse = np.sqrt(np.mean(np.sum(d**2, axis=2), axis=1))
+    smooth = smoothness(t, qs) if smoothness is not None else [{}] * k
+    return [TrialMetrics(joint_rmse_deg=float(overall[i]), joint_rmse_per_joint_deg=per_joint[i].tolist(),
+                         speed_correlation=float(corr[i]), start_error_rad=float(start[i]),
+                         goal_error_rad=float(goal[i]), hand_rmse_mm=float(hand_rmse[i]),
+                         smoothness=dict(smooth[i])) for i in range(k)]

@@ -77,6 +77,7 @@ returns the motion(s) to score (:class:`Produced`).
 
 from __future__ import annotations
 
+import warnings
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -88,7 +89,12 @@ from pipeline.config.fpca import FpcaConfig
 from pipeline.config.plan import BasisWindow, TimeWarp
 from pipeline.core.arm.geometry import ArmGeometry
 from pipeline.core.motion.functional_pca import basis_and_scores, fit_all_joints
-from pipeline.core.motion.humanlike import finite_difference_derivatives, jerk_figures, sparc, speed_peak_counts
+from pipeline.core.motion.humanlike import (
+    finite_difference_derivatives,
+    jerk_figures_batch,
+    sparc_batch,
+    speed_peak_counts,
+)
 from pipeline.core.motion.records import FunctionalBasis
 from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
@@ -111,7 +117,7 @@ from pipeline.stages.evaluate.methods import (
     resample_segment,
     score_vectors,
 )
-from pipeline.stages.evaluate.metrics import hand_path, trial_metrics
+from pipeline.stages.evaluate.metrics import hand_path, score_motions
 from pipeline.stages.evaluate.segments import Segment, find_segment, joint_speed_norm
 
 
@@ -383,14 +389,17 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
 # --------------------------------------------------------------------------- scoring
 
 
-def smoothness(time_s: FloatArray, q: FloatArray) -> dict[str, float]:
-    """Jerk norm, log dimensionless jerk, SPARC and speed-norm peaks of a sampled motion (core/motion/humanlike.py)."""
+def smoothness(time_s: FloatArray, q: FloatArray) -> list[dict[str, float]]:
+    """Jerk norm, log dimensionless jerk, SPARC and speed-norm peaks of ``k`` sampled motions
+    ``q`` (k, n, 7) rad at ``time_s`` (n,) s, one mapping each (core/motion/humanlike.py)."""
     v, j = finite_difference_derivatives(time_s, q)
-    speed = np.linalg.norm(v, axis=1)
-    jerk_norm, _, _, ldlj = jerk_figures(time_s, speed, j)
+    speed = np.linalg.norm(v, axis=-1)  # (k, n)
+    jerk_norm, _, _, ldlj = jerk_figures_batch(time_s, speed, j)
     fs_hz = (time_s.size - 1) / float(time_s[-1] - time_s[0])
-    return {"jerk_norm_rad": jerk_norm, "log_dimensionless_jerk": ldlj, "sparc": sparc(speed, fs_hz),
-            "speed_peaks": int(speed_peak_counts(speed[:, None])[0])}
+    arc = sparc_batch(speed, fs_hz)
+    peaks = speed_peak_counts(speed.T)
+    return [{"jerk_norm_rad": float(jerk_norm[i]), "log_dimensionless_jerk": float(ldlj[i]), "sparc": float(arc[i]),
+             "speed_peaks": int(peaks[i])} for i in range(speed.shape[0])]
 
 
 _NAN_METRICS = {"joint_rmse_deg": np.nan, **{f"joint_rmse_{q}_deg": np.nan for q in JOINT_COLUMNS},
@@ -409,14 +418,17 @@ def _row(seg: HumanSegment, fold: int, method: str, basis: str, group: str, n_tr
             "personal_k": personal_k}
 
 
-def _scored(time_s: FloatArray, q: FloatArray, q_h: FloatArray, geometry: ArmGeometry | None, human_hand,
-            human_speed) -> dict:
-    m = trial_metrics(time_s, q, q_h, hand=hand_path(geometry) if geometry is not None else None,
-                      human_hand_mm=human_hand, human_speed=human_speed, smoothness=smoothness)
-    return {"joint_rmse_deg": m.joint_rmse_deg,
-            **{f"joint_rmse_{name}_deg": v for name, v in zip(JOINT_COLUMNS, m.joint_rmse_per_joint_deg, strict=True)},
-            "hand_rmse_mm": m.hand_rmse_mm, "speed_correlation": m.speed_correlation,
-            "start_error_rad": m.start_error_rad, "goal_error_rad": m.goal_error_rad, **m.smoothness}
+def _scored(time_s: FloatArray, motions: FloatArray, q_h: FloatArray, geometry: ArmGeometry | None, human_hand,
+            human_speed) -> list[dict]:
+    """The row figures of ``motions`` (k, n, 7) rad against the human segment ``q_h`` (n, 7), one dict each."""
+    scored = score_motions(time_s, motions, q_h, hand=hand_path(geometry) if geometry is not None else None,
+                           human_hand_mm=human_hand, human_speed=human_speed, smoothness=smoothness)
+    return [{"joint_rmse_deg": m.joint_rmse_deg,
+             **{f"joint_rmse_{name}_deg": v for name, v in zip(JOINT_COLUMNS, m.joint_rmse_per_joint_deg,
+                                                                 strict=True)},
+             "hand_rmse_mm": m.hand_rmse_mm, "speed_correlation": m.speed_correlation,
+             "start_error_rad": m.start_error_rad, "goal_error_rad": m.goal_error_rad, **m.smoothness}
+            for m in scored]
 
 
 @dataclass
@@ -452,6 +464,7 @@ class FoldData:
         self.task_counts = Counter(k.task for k in self.train_keys)
         self.train_subjects = np.array([k.subject for k in self.train_keys], dtype=int)
         self._own: dict[tuple[int, int], list[int]] = {}
+        self._members: dict[Group, np.ndarray] = {}
         for i in self.test_index:
             key = self.segments[i].key
             self._own.setdefault((key.subject, key.task), []).append(int(i))
@@ -461,14 +474,20 @@ class FoldData:
         return training_group(task, grouping, self.task_counts, self.min_group_trials if min_trials is None
                               else min_trials, self.tasks)
 
+    def _inside(self, group: Group) -> np.ndarray:
+        """Which training segments (n_train,) bool belong to ``group`` (found once per group)."""
+        if group not in self._members:
+            self._members[group] = np.array([group.holds(k, self.tasks) for k in self.train_keys], dtype=bool)
+        return self._members[group]
+
     def members(self, group: Group) -> np.ndarray:
         """Indices into ``segments`` of the group's training segments."""
-        return self.train_index[[group.holds(k, self.tasks) for k in self.train_keys]]
+        return self.train_index[self._inside(group)]
 
     def model(self, group: Group) -> GroupModel:
         """The group's learned methods, built when first asked for."""
         if group not in self.models:
-            inside = np.array([group.holds(k, self.tasks) for k in self.train_keys], dtype=bool)
+            inside = self._inside(group)
             self.models[group] = build_group_model(group, self.train_index[inside], self.features, self.settings,
                                                    self.train_subjects[inside])
         return self.models[group]
@@ -602,11 +621,14 @@ def _median_metrics(scored: list[dict]) -> dict:
     """Per figure, the median over several motions' figures (``speed_peaks`` rounded to a count)."""
     if len(scored) == 1:
         return scored[0]
+    names = list(scored[0])
+    values = np.array([[np.nan if d[k] is None else float(d[k]) for k in names] for d in scored])  # (motions, figures)
+    with warnings.catch_warnings():  # a figure NaN for every motion stays NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(values, axis=0)
     out: dict = {}
-    for k in scored[0]:
-        values = np.array([np.nan if d[k] is None else float(d[k]) for d in scored])
-        med = float(np.nanmedian(values)) if np.isfinite(values).any() else np.nan
-        out[k] = (None if not np.isfinite(med) else int(round(med))) if k == "speed_peaks" else med
+    for k, m in zip(names, med.tolist(), strict=True):
+        out[k] = (None if not np.isfinite(m) else int(round(m))) if k == "speed_peaks" else m
     return out
 
 
@@ -617,10 +639,9 @@ def _variant(method: str, grouping: str, personal_k: int | None) -> str:
     return f"{method} k={personal_k}" + (f" ({grouping})" if grouping else "")
 
 
-def _add(outcome: FoldOutcome, trial_rows: list[dict], made: Produced, seg: HumanSegment, fold_index: int,
-         method: str, grouping: str, keep: bool, key: tuple[int, int, int], geometry: ArmGeometry | None, human_hand,
-         human_speed, kept_k: int) -> None:
-    """Score one :class:`Produced` into a row (or a skip), and keep its motion if asked.
+def _add(outcome: FoldOutcome, trial_rows: list[dict], made: Produced, scored: list[dict], seg: HumanSegment,
+         fold_index: int, method: str, grouping: str, keep: bool, key: tuple[int, int, int], kept_k: int) -> None:
+    """One :class:`Produced` into a row (or a skip), from its motions' figures ``scored``; keep its motion if asked.
 
     ``trajectories.parquet`` has one motion per method and grouping: of a method with variants,
     the variant with ``personal_k == kept_k`` (the first of ``evaluate.personal_k``).
@@ -632,14 +653,16 @@ def _add(outcome: FoldOutcome, trial_rows: list[dict], made: Produced, seg: Huma
         trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "failed", made.failure,
                                dict(_NAN_METRICS), made.personal_k))
         return
-    t, q_h = seg.time_s, seg.q_rad
-    scored = [_scored(t, q, q_h, geometry, human_hand, human_speed) for q in made.motions]
     trial_rows.append(_row(seg, fold_index, method, grouping, made.group, made.n_train, "ok", made.note,
                            _median_metrics(scored), made.personal_k))
     if keep and made.personal_k in (None, kept_k):
         rmse = np.array([m["joint_rmse_deg"] for m in scored])
         shown = int(np.argmin(np.abs(rmse - np.median(rmse))))
-        outcome.motions.append((method, grouping, key, t, made.motions[shown]))
+        outcome.motions.append((method, grouping, key, seg.time_s, made.motions[shown]))
+
+
+def _scorable(made: Produced) -> bool:
+    return made.skip is None and made.failure is None
 
 
 def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment], features: SegmentFeatures,
@@ -681,16 +704,24 @@ def evaluate_fold(fold_index: int, fold: Fold, segments: Sequence[HumanSegment],
         human_speed = joint_speed_norm(t, q_h)
         keep = keep_motions is None or seg.key in keep_motions
         key = (seg.key.subject, seg.key.task, seg.key.rep)
-        trial_rows = [_row(seg, fold_index, HUMAN, "", "", 0, "ok", "",
-                           _scored(t, q_h, q_h, geometry, human_hand, human_speed))]
-        if keep:
-            outcome.motions.append((HUMAN, "", key, t, q_h))
+        made_here: list[tuple[str, str, Produced]] = []
         for method in settings.methods:
             for grouping in (groupings if METHOD_KINDS[method] == MethodKind.learned else ("",)):
                 produced = PRODUCERS[method](data, seg, grouping, method)
-                for made in (produced if isinstance(produced, tuple) else (produced,)):
-                    _add(outcome, trial_rows, made, seg, fold_index, method, grouping, keep, key, geometry,
-                         human_hand, human_speed, settings.personal_k[0])
+                made_here.extend((method, grouping, made)
+                                 for made in (produced if isinstance(produced, tuple) else (produced,)))
+        # The human row and every method's motions of this trial share its sample times: scored in one batch.
+        motions = [q_h, *(q for _, _, made in made_here if _scorable(made) for q in made.motions)]
+        scored = _scored(t, np.stack(motions), q_h, geometry, human_hand, human_speed)
+        trial_rows = [_row(seg, fold_index, HUMAN, "", "", 0, "ok", "", scored[0])]
+        if keep:
+            outcome.motions.append((HUMAN, "", key, t, q_h))
+        cursor = 1
+        for method, grouping, made in made_here:
+            n_made = len(made.motions) if _scorable(made) else 0
+            _add(outcome, trial_rows, made, scored[cursor : cursor + n_made], seg, fold_index, method, grouping, keep,
+                 key, settings.personal_k[0])
+            cursor += n_made
         planners = [r for r in trial_rows if r["method"] != HUMAN and not r["reference"] and r["status"] == "ok"]
         if planners:
             min(planners, key=lambda r: r["joint_rmse_deg"])["closest"] = True

@@ -47,6 +47,7 @@ kinematic ones (5 % onset and stop).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,16 +90,16 @@ class Segment:
 
 
 def joint_speed_norm(time_s: FloatArray, q: FloatArray) -> FloatArray:
-    """``||q'(t)||_2`` over the 7 joints by central differences, shape (n,), rad/s.
+    """``||q'(t)||_2`` over the 7 joints by central differences, shape (n,) (or (k, n)), rad/s.
 
     Parameters
     ----------
     time_s : array, shape (n,)
         Sample times (s), strictly increasing.
-    q : array, shape (n, 7)
+    q : array, shape (n, 7), or (k, n, 7) for k motions on the same times
         Joint angles (rad).
     """
-    return np.linalg.norm(np.gradient(np.asarray(q, dtype=float), np.asarray(time_s, dtype=float), axis=0), axis=1)
+    return np.linalg.norm(np.gradient(np.asarray(q, dtype=float), np.asarray(time_s, dtype=float), axis=-2), axis=-1)
 
 
 def _first_hold(below: np.ndarray, time_s: FloatArray, start: int, min_hold_s: float) -> int | None:
@@ -129,8 +130,16 @@ def _lowpass(time_s: FloatArray, q: FloatArray, cutoff_hz: float | None) -> Floa
     fs_hz = (time_s.size - 1) / float(time_s[-1] - time_s[0])
     if cutoff_hz >= fs_hz / 2 or q.shape[0] <= 9:  # at or above Nyquist, or shorter than filtfilt's padding
         return q
-    b, a = butter(2, cutoff_hz / (fs_hz / 2))
+    b, a = _butterworth(2, cutoff_hz / (fs_hz / 2))
     return filtfilt(b, a, q, axis=0)
+
+
+@functools.lru_cache(maxsize=64)
+def _butterworth(order: int, wn: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`scipy.signal.butter` coefficients ``(b, a)``, designed once per order and normalised cut-off
+    (trials of one dataset share their rate)."""
+    b, a = butter(order, wn)
+    return b, a
 
 
 def find_segment(

@@ -150,6 +150,7 @@ def _fold_job(job: _FoldJob) -> FoldOutcome:
 
 def run(cfg: Config, ctx: RunContext) -> None:
     """Evaluate every method on every held-out segment; write the outputs listed in the module docstring."""
+    from pipeline.stages.evaluate.folds import fold_parts
     from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, plan_folds, segment_features
 
     e = cfg.evaluate
@@ -180,8 +181,11 @@ def run(cfg: Config, ctx: RunContext) -> None:
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
     tasks = dataset_task_table(ctx.raw_dir).restricted(selection.tasks)
-    jobs = [_FoldJob(i, f, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep, tasks)
-            for i, f in enumerate(folds)]
+    keys = [tuple(s.key) for s in segments]
+    parts = _parts_per_fold(len(folds), cfg.compute.n_jobs)
+    jobs = [_FoldJob(i, part, segments, features, geometries, e.bases(), model_settings, e.min_group_trials, keep,
+                     tasks)
+            for i, f in enumerate(folds) for part in fold_parts(f, keys, parts)]
     log.info("evaluate: %d segment(s) of %d trial(s) (%s), %d subject(s) in %d fold(s); methods %s; training %s",
              len(segments), len(trials), e.segment, len(subjects), len(folds), ", ".join(e.methods),
              " and ".join(e.bases()))
@@ -230,6 +234,17 @@ def run(cfg: Config, ctx: RunContext) -> None:
     n_failed = int((df.status == "failed").sum())
     log.info("evaluate: %d motions scored (%d failed) in %.1f s; outputs in evaluate/ of the run folder",
              len(df) - n_failed, n_failed, elapsed)
+
+
+def _parts_per_fold(n_folds: int, n_jobs: int) -> int:
+    """Parts to split each fold into (:func:`~pipeline.stages.evaluate.folds.fold_parts`): enough for about four
+    jobs per worker, so that a few folds on a few workers do not leave one worker idle while another runs the
+    last fold. A part builds only the models its tasks use: the per-task ones once in all, the all-tasks one
+    once per part. One worker: whole folds."""
+    from joblib import cpu_count
+
+    workers = cpu_count() if n_jobs == -1 else max(int(n_jobs), 1)
+    return 1 if workers == 1 else -(-4 * workers // max(n_folds, 1))
 
 
 def _kept_trials(segments, max_trials: int) -> frozenset[TrialKey] | None:

@@ -42,8 +42,16 @@ def label(method: str, basis: str, personal_k: object = None) -> str:
 
 def row_labels(df: pd.DataFrame) -> list[str]:
     """:func:`label` of every row (results without a ``personal_k`` column, older ones, read as null)."""
-    ks = df["personal_k"] if "personal_k" in df.columns else [None] * len(df)
-    return [label(m, b, k) for m, b, k in zip(df.method, df.basis, ks, strict=True)]
+    ks = (pd.to_numeric(df["personal_k"]).to_numpy(dtype=float, na_value=np.nan) if "personal_k" in df.columns
+          else np.full(len(df), np.nan))
+    ks = np.where(np.isnan(ks), -1, ks).astype(int)
+    made: dict[tuple[str, str, int], str] = {}  # a few distinct labels over many rows
+    out = []
+    for key in zip(df["method"].to_numpy(dtype=object), df["basis"].to_numpy(dtype=object), ks.tolist(), strict=True):
+        if key not in made:
+            made[key] = label(key[0], key[1], None if key[2] < 0 else key[2])
+        out.append(made[key])
+    return out
 
 
 def scored(df: pd.DataFrame) -> pd.DataFrame:

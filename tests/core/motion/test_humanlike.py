@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.core.motion.humanlike import finite_difference_derivatives, human_likeness, sparc, speed_peak_counts
+from pipeline.core.motion.humanlike import (
+    finite_difference_derivatives,
+    human_likeness,
+    jerk_figures,
+    jerk_figures_batch,
+    sparc,
+    sparc_batch,
+    speed_peak_counts,
+)
 from testkit.demo_basis import minimum_jerk
 
 
@@ -41,3 +49,25 @@ def test_two_bumps_and_jerkier_motion_score_worse() -> None:
     assert hl2.sparc < hl1.sparc and hl2.log_dimensionless_jerk < hl1.log_dimensionless_jerk
     assert speed_peak_counts(np.zeros((10, 7))) == [0] * 7
     assert sparc(np.zeros(50), 100.0) == 0.0
+
+
+def test_batched_figures_equal_one_profile_at_a_time() -> None:
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.2, 121)
+    u = t / 1.2
+    wobble = np.sin(9 * u)[:, None]
+    q = np.stack([np.outer(minimum_jerk(u), rng.normal(size=7)) + 0.02 * rng.normal(size=(1, 7)) * wobble
+                  for _ in range(5)] + [np.zeros((121, 7))])  # the last one does not move
+    v, j = finite_difference_derivatives(t, q)
+    assert v.shape == j.shape == q.shape
+    speed = np.linalg.norm(v, axis=-1)
+    batch = jerk_figures_batch(t, speed, j)
+    arcs = sparc_batch(speed, 100.0)
+    for i in range(q.shape[0]):
+        vi, ji = finite_difference_derivatives(t, q[i])
+        np.testing.assert_array_equal(v[i], vi)
+        np.testing.assert_array_equal(j[i], ji)
+        one = jerk_figures(t, speed[i], ji)
+        np.testing.assert_allclose([b[i] for b in batch], one, rtol=1e-13, equal_nan=True)
+        assert arcs[i] == pytest.approx(sparc(speed[i], 100.0), rel=1e-13, abs=0.0)
+    assert np.isnan(batch[2][-1]) and np.isnan(batch[3][-1]) and arcs[-1] == 0.0  # still: no dimensionless jerk

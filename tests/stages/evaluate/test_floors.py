@@ -145,3 +145,26 @@ def test_dmp_of_one_demonstration_reproduces_it_between_its_own_ends() -> None:
     demo = MinimumJerk().generate(Q0, Q1, 1.0, t)
     q = DMPMethod(demo, n_weights_per_dim=30).generate(Q0, Q1, 2.0, 2.0 * t)  # its duration rescales time only
     assert np.degrees(np.abs(q - demo).max()) < 1.5  # of a 50 deg move
+
+
+@pytest.mark.parametrize("smooth_scaling", [False, True])
+def test_dmp_roll_outs_equal_the_library_run_at_the_segment_duration(smooth_scaling: bool) -> None:
+    """F + a q0 + b q1 from three roll-outs on normalised time is the library's own run at duration T."""
+    from movement_primitives.dmp import DMP
+
+    rng = np.random.default_rng(11)
+    grid = np.linspace(0.0, 1.0, 101)
+    demo = np.stack([np.sin(3.0 * grid + j) * (1.0 - grid) + 0.2 * j for j in range(7)], axis=1)
+    method = DMPMethod(demo, n_weights_per_dim=20, alpha_y=15.0, smooth_scaling=smooth_scaling)
+    for duration in (0.37, 1.0, 1.73, 2.9):  # 1.73 s: np.arange gives the library one step past T
+        q0, q1 = rng.normal(size=7), rng.normal(size=7)
+        lib = DMP(n_dims=7, execution_time=1.0, dt=0.01, n_weights_per_dim=20, smooth_scaling=smooth_scaling,
+                  alpha_y=15.0, beta_y=15.0 / 4.0)
+        lib.imitate(grid, demo)
+        lib.execution_time_, lib.dt_ = duration, duration / 100
+        lib.configure(start_y=q0, goal_y=q1)
+        t_lib, y_lib = lib.open_loop()
+        inside = t_lib <= duration * (1 + 1e-9)
+        t = np.linspace(0.0, duration, 57)
+        expected = np.stack([np.interp(t, t_lib[inside], y_lib[inside, j]) for j in range(7)], axis=1)
+        np.testing.assert_allclose(method.generate(q0, q1, duration, t), expected, rtol=0, atol=1e-12)

@@ -14,6 +14,7 @@ from pipeline.stages.evaluate.metrics import (
     hand_rmse_mm,
     joint_rmse_deg,
     joint_rmse_per_joint_deg,
+    score_motions,
     speed_correlation,
     trial_metrics,
 )
@@ -87,3 +88,32 @@ def test_trial_metrics_gathers_everything() -> None:
     assert np.isnan(trial_metrics(t, q, qh).hand_rmse_mm) and trial_metrics(t, q, qh).smoothness == {}
     with pytest.raises(ValueError, match="shape"):
         trial_metrics(t, q[:, :6], qh[:, :6])
+
+
+def test_scoring_motions_together_equals_each_figure_alone() -> None:
+    """score_motions on k motions gives each figure of the single-motion functions, for every motion."""
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 1.5, 90)
+    u = t / 1.5
+    qh = np.outer(u**3 * (10 - 15 * u + 6 * u**2), rng.uniform(-0.6, 0.6, 7)) + rng.uniform(-0.3, 0.3, 7)
+    motions = qh[None] + 0.03 * rng.normal(size=(4, 1, 7)) * np.sin(np.pi * u)[None, :, None]
+    motions = np.concatenate([motions, np.zeros((1, 90, 7))])  # a motionless one: NaN correlation
+    geom = ArmGeometry(300.0, 260.0, 80.0, (180.0, -60.0, 110.0))
+    hand = hand_path(geom)
+
+    def smooth(tt, qs):
+        return [{"peak": float(np.abs(np.gradient(q, tt, axis=0)).max())} for q in qs]
+
+    scored = score_motions(t, motions, qh, hand=hand, smoothness=smooth)
+    assert len(scored) == motions.shape[0]
+    for q, m in zip(motions, scored, strict=True):
+        assert m.joint_rmse_deg == pytest.approx(joint_rmse_deg(q, qh), rel=1e-12)
+        np.testing.assert_allclose(m.joint_rmse_per_joint_deg, joint_rmse_per_joint_deg(q, qh), rtol=1e-12)
+        start, goal = endpoint_errors_rad(q, qh)
+        assert (m.start_error_rad, m.goal_error_rad) == (start, goal)
+        np.testing.assert_allclose(m.speed_correlation, speed_correlation(t, q, qh), rtol=1e-12, equal_nan=True)
+        assert m.hand_rmse_mm == pytest.approx(hand_rmse_mm(q, qh, hand), rel=1e-12)
+        assert m.smoothness == {"peak": float(np.abs(np.gradient(q, t, axis=0)).max())}
+    assert np.isnan(scored[-1].speed_correlation)
+    with pytest.raises(ValueError, match="shape"):
+        score_motions(t, motions[:, :, :6], qh)
