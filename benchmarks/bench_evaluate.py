@@ -18,7 +18,10 @@ calls) and ``promp`` conditioning plus its mean trajectory. Target:
 subprocess, after the stages it reads have made its inputs; target < 60 s),
 and prints its own per-phase log line beside it. ``--dataset ue_adl`` times it
 on the recorded default instead (the nine shipped participants, leave one
-subject out, every method; target < 120 s on 2 cores).
+subject out, every method; target < 120 s on 2 cores). ``--baseline REV``
+times the same stage, on the same inputs, at the commit ``REV`` too (checked
+out in a temporary git worktree, run with this interpreter), right after, and
+prints both side by side.
 
 Without ``--basis`` it uses the stand-in basis of
 :func:`testkit.demo_basis.demo_basis` (8 components) with random
@@ -72,6 +75,8 @@ def main() -> None:
                         help="do not rewrite this script's section of benchmarks/README.md")
     parser.add_argument("--stage", action="store_true", help="also time the evaluate stage on the default dataset")
     parser.add_argument("--dataset", default=None, help="with --stage: time it on this dataset config (ue_adl)")
+    parser.add_argument("--baseline", default=None, metavar="REV",
+                        help="with --stage: also time the stage at this commit, on the same inputs")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
 
@@ -163,12 +168,10 @@ def main() -> None:
     target_ok = all(r["median_us"] < 1000.0 for r in rows[:3])
     verdict = f"target fpca_map and fpca_map_personal < 1 ms per motion: {'met' if target_ok else 'NOT met'}"
     print(f"\n{verdict}")
-    stage = time_stage(args.dataset) if args.stage else None
+    stage = time_stage(args.dataset, args.baseline) if args.stage else None
     from benchmarks._common import markdown_table, update_readme  # the figures into benchmarks/README.md
 
-    stage_md = "" if stage is None else "\n" + markdown_table(
-        stage["title"], [{"what": "wall time incl. start-up (s)", "value": round(stage["wall_s"], 1),
-                          "target": f"< {stage['budget_s']:.0f} s", "met": stage["target_met"]}]) \
+    stage_md = "" if stage is None else "\n" + markdown_table(stage["title"], stage["rows"]) \
         + "".join(f"\n- {line}" for line in stage["phases"]) + "\n"
     update_readme("bench_evaluate", f"Basis: {args.basis or 'the stand-in demo basis'}.\n\n"
                   + markdown_table(title, rows) + f"\n{verdict}\n" + stage_md, skip=args.no_readme)
@@ -179,32 +182,60 @@ def main() -> None:
 STAGE_BUDGET_S = {None: 60.0, "ue_adl": 120.0}
 
 
-def time_stage(dataset: str | None = None) -> dict:
-    """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made first."""
+def _stage_wall(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[float, list[str]]:
+    """Wall time (s) of one forced ``+stage=evaluate`` run and its per-phase log lines."""
     import re
     import subprocess
     import time
+
+    start = time.perf_counter()
+    done = subprocess.run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd=cwd, check=True,
+                          capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - start
+    log = done.stderr + done.stdout
+    phases = re.findall(r"evaluate: (read and cut.*)", log) + re.findall(r"evaluate: (\d+ motions scored.*?) in", log)
+    return wall, phases
+
+
+def time_stage(dataset: str | None = None, baseline: str | None = None) -> dict:
+    """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made first;
+    with ``baseline`` (a commit) the same at that commit, reading the same inputs (``paths.raw``/``paths.processed``)."""
+    import os
+    import subprocess
+    import tempfile
 
     cmd = [sys.executable, "-m", "pipeline", "tracking.enabled=false", "compute.progress=false"]
     if dataset:
         cmd.append(f"dataset={dataset}")
     # The stages evaluate reads (cached when present).
     subprocess.run(cmd + ["+stage=[synth,calibrate,identify]"], cwd=ROOT, check=True, capture_output=True)
-    start = time.perf_counter()
-    done = subprocess.run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd=ROOT, check=True,
-                          capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    phases = re.findall(r"evaluate: (read and cut.*)", done.stderr + done.stdout)
-    scored = re.findall(r"evaluate: (\d+ motions scored.*?) in", done.stderr + done.stdout)
+    wall, phases = _stage_wall(cmd, ROOT)
     budget = STAGE_BUDGET_S.get(dataset, 60.0)
     title = (f"the evaluate stage on {'dataset=' + dataset if dataset else 'the default dataset'} "
              "(python -m pipeline +stage=evaluate, forced)")
-    print_table(title, [{"what": "wall time incl. start-up (s)", "value": round(wall, 1), "target": f"< {budget:.0f} s",
-                         "met": wall < budget}])
-    for line in phases + scored:
+    rows = [{"code": "this commit", "wall time incl. start-up (s)": round(wall, 1), "target": f"< {budget:.0f} s",
+             "met": wall < budget}]
+    if baseline:
+        with tempfile.TemporaryDirectory() as tmp:
+            tree = Path(tmp) / "baseline"
+            subprocess.run(["git", "worktree", "add", "--detach", str(tree), baseline], cwd=ROOT, check=True,
+                           capture_output=True)
+            try:
+                paths = [f"paths.raw={ROOT / 'data/raw'}", f"paths.processed={ROOT / 'data/processed'}",
+                         f"paths.shared={(ROOT / '../shared').resolve()}"]
+                env = {**os.environ, "PYTHONPATH": str(tree)}
+                base_wall, base_phases = _stage_wall(cmd + paths, tree, env)
+            finally:
+                subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=False,
+                               capture_output=True)
+        rows.append({"code": f"baseline {baseline}", "wall time incl. start-up (s)": round(base_wall, 1),
+                     "target": f"< {budget:.0f} s", "met": base_wall < budget})
+        phases = [f"this commit: {p}" for p in phases] + [f"baseline {baseline}: {p}" for p in base_phases]
+    print_table(title, rows)
+    for line in phases:
         print("  " + line)
-    return {"wall_s": wall, "target_met": wall < budget, "phases": phases + scored, "title": title,
-            "budget_s": budget}
+    return {"wall_s": wall, "target_met": wall < budget, "phases": phases, "title": title, "budget_s": budget,
+            "rows": rows}
 
 
 if __name__ == "__main__":
