@@ -198,8 +198,8 @@ def _stage_wall(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) ->
 
 
 def time_stage(dataset: str | None = None, baseline: str | None = None) -> dict:
-    """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made first;
-    with ``baseline`` (a commit) the same at that commit, reading the same inputs (``paths.raw``/``paths.processed``)."""
+    """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made
+    first; with ``baseline`` (a commit) the same at that commit, on the same inputs (``paths.raw``, ``.processed``)."""
     import os
     import subprocess
     import tempfile

@@ -737,3 +737,22 @@ def plan_folds(segments: Sequence[HumanSegment], n_folds: int) -> list[Fold]:
     (``n_folds`` 0, or at least as many folds as subjects)."""
     n_subjects = len({s.key.subject for s in segments})
     return subject_folds([tuple(s.key) for s in segments], None if n_folds == 0 or n_folds >= n_subjects else n_folds)
+
+
+def capped_personal_k(segments: Sequence[HumanSegment], personal_k: Sequence[int]) -> tuple[tuple[int, ...], str]:
+    """``personal_k`` with each ``k`` above the most other repetitions anyone has of a task capped to that count.
+
+    A person with ``n`` segments of a task has ``n - 1`` *other* repetitions to learn from; a ``k``
+    above the largest such count in ``segments`` could give no row at all, so it becomes that count
+    (values then repeated are listed once). Returns the values and what was capped ("" if nothing;
+    unchanged when no one has a second repetition: every trial then gets a stated reason instead).
+    """
+    per_task = Counter((s.key.subject, s.key.task) for s in segments)
+    most = max(per_task.values(), default=1) - 1
+    wanted = tuple(int(k) for k in personal_k)
+    if most < 1 or max(wanted) <= most:
+        return wanted, ""
+    capped = tuple(dict.fromkeys(min(k, most) for k in wanted))
+    return capped, (f"evaluate.personal_k {list(wanted)}: no person has more than {most} other repetition(s) of a "
+                    f"task here, so {', '.join(f'k={k}' for k in wanted if k > most)} became k={most}: "
+                    f"k = {list(capped)}")

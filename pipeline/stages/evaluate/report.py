@@ -193,11 +193,13 @@ def summary_lines(df: pd.DataFrame) -> list[str]:
 def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: bool, settings: EvaluateConfig,
                  n_rejected: int, rejected: dict[str, int], figure: Path | None, runtime_s: float,
                  skipped: Sequence[tuple[TrialKey, str, str]] = (), distributions: Path | None = None,
-                 tasks: TaskTable = PAPER_TASKS) -> Path:
+                 tasks: TaskTable = PAPER_TASKS, notes: Sequence[str] = ()) -> Path:
     """Write ``<folder>/report.md`` (see the module docstring).
 
     ``skipped``: ``(key, method, reason)`` of the trials a method has no row for; ``distributions``:
-    the figure of the RMSE distributions, if drawn; ``tasks``: the dataset's tasks and classes.
+    the figure of the RMSE distributions, if drawn; ``tasks``: the dataset's tasks and classes;
+    ``notes``: what the stage changed from the settings (a capped ``evaluate.personal_k``), listed
+    under "Not scored".
     """
     human = df[df.method == HUMAN]
     n_trials, n_subjects = len(human), human.subject.nunique()
@@ -255,8 +257,8 @@ def write_report(folder: Path, df: pd.DataFrame, *, dataset: str, synthetic: boo
     chosen = selection_table(settings)
     if chosen:
         lines += ["", "## How the settings were chosen", "", settings.selection_note or "", "", *chosen]
-    if skipped:
-        lines += ["", "## Not scored", ""]
+    if skipped or notes:
+        lines += ["", "## Not scored", "", *(f"- {note}" for note in notes)]
         by_method: dict[str, list[str]] = {}
         for _, method, why in skipped:
             by_method.setdefault(method, []).append(why)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -151,7 +151,13 @@ def _fold_job(job: _FoldJob) -> FoldOutcome:
 def run(cfg: Config, ctx: RunContext) -> None:
     """Evaluate every method on every held-out segment; write the outputs listed in the module docstring."""
     from pipeline.stages.evaluate.folds import fold_parts
-    from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, plan_folds, segment_features
+    from pipeline.stages.evaluate.protocol import (
+        ModelSettings,
+        capped_personal_k,
+        cut_segments,
+        plan_folds,
+        segment_features,
+    )
 
     e = cfg.evaluate
     start = time.perf_counter()
@@ -177,6 +183,12 @@ def run(cfg: Config, ctx: RunContext) -> None:
     calibration = calibration_artifact.read_calibration(ctx.stage_dir("calibrate"))
     geometries = {s: params_geometry(calibration[s], cfg.arm.hand_length_mm) for s in subjects if s in calibration}
     model_settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
+    personal_note = ""
+    if "fpca_map_personal" in e.methods:
+        personal_k, personal_note = capped_personal_k(segments, model_settings.personal_k)
+        model_settings = replace(model_settings, personal_k=personal_k)
+        if personal_note:
+            log.warning("evaluate: %s", personal_note)
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
@@ -199,8 +211,9 @@ def run(cfg: Config, ctx: RunContext) -> None:
         motions.extend(outcome.motions)
         skipped.extend(outcome.skipped)
     skipped.sort()
-    for key, method, reason in skipped:
-        log.info("evaluate: no %s row for subject %d task %d rep %d: %s", method, *key, reason)
+    for method, first, n_trials in _skip_summary(skipped):
+        log.info("evaluate: no %s row for %d trial(s) (the report's \"Not scored\"); first, subject %d task %d "
+                 "rep %d: %s", method, n_trials, *first[0], first[2])
     order = {m: i for i, m in enumerate((HUMAN, *e.methods))}
     rows.sort(key=lambda r: (r["subject"], r["task"], r["rep"], order[r["method"]], r["basis"], r["personal_k"] or 0))
     motions.sort(key=lambda m: (m[2], order[m[0]], m[1]))
@@ -223,7 +236,8 @@ def run(cfg: Config, ctx: RunContext) -> None:
     distributions = write_distribution_figure(out, df)
     write_report(out, df, dataset=cfg.dataset.name, synthetic=cfg.dataset.source == "synthetic", settings=e,
                  n_rejected=len(rejected), rejected=rejected.counts(), figure=figure, runtime_s=elapsed,
-                 skipped=skipped, distributions=distributions, tasks=tasks)
+                 skipped=skipped, distributions=distributions, tasks=tasks,
+                 notes=[personal_note] if personal_note else [])
     for line in summary_lines(df):
         log.info("evaluate: %s", line)
     if cfg.rerun.enabled:
@@ -234,6 +248,16 @@ def run(cfg: Config, ctx: RunContext) -> None:
     n_failed = int((df.status == "failed").sum())
     log.info("evaluate: %d motions scored (%d failed) in %.1f s; outputs in evaluate/ of the run folder",
              len(df) - n_failed, n_failed, elapsed)
+
+
+def _skip_summary(skipped: Sequence[tuple[TrialKey, str, str]]) -> list[tuple[str, tuple[TrialKey, str, str], int]]:
+    """Per method variant without rows: ``(variant, its first skip (key, variant, reason), trial count)``."""
+    first: dict[str, tuple[TrialKey, str, str]] = {}
+    count: dict[str, int] = {}
+    for item in skipped:
+        first.setdefault(item[1], item)
+        count[item[1]] = count.get(item[1], 0) + 1
+    return [(m, first[m], count[m]) for m in first]
 
 
 def _parts_per_fold(n_folds: int, n_jobs: int) -> int:

@@ -161,3 +161,16 @@ def test_results_table_and_report_name_each_k() -> None:
             mine / df[df.method == "human_repeat"].joint_rmse_deg.median())
     assert any(line.startswith("| fpca_map_personal k=2 (per_task) |") for line in method_table(df))
     assert any(line.startswith("| fpca_map_personal k=1 (per_task) |") for line in ratios(df))
+
+
+def test_personal_k_above_every_persons_repetitions_is_capped_and_said() -> None:
+    from pipeline.stages.evaluate.protocol import capped_personal_k
+
+    rng = np.random.default_rng(8)
+    segs = _people_segments(rng, n_people=3, n_reps=3)  # two other repetitions at most
+    assert capped_personal_k(segs, (1, 2)) == ((1, 2), "")
+    ks, note = capped_personal_k(segs, (1, 2, 4))
+    assert ks == (1, 2) and "k=4 became k=2" in note and "evaluate.personal_k [1, 2, 4]" in note
+    assert capped_personal_k(segs, (4, 8))[0] == (2,)
+    one_each = [s for s in segs if s.key.rep == 1]  # nobody has another repetition: left for the stated reasons
+    assert capped_personal_k(one_each, (1, 2)) == ((1, 2), "")

@@ -90,6 +90,10 @@ def test_outputs_hold_every_trial_method_and_grouping(evaluated) -> None:
     assert (out / "report.md").exists() and (out / "evaluate_trials.png").exists()
     report = (out / "report.md").read_text()
     assert "## Per method" in report and "fpca_map (per_task)" in report and "minimum-jerk sub-movements" in report
+    # REPS = 2: one other repetition each, so personal_k [1, 2, 4] is capped to [1], and the report says so.
+    assert "- evaluate.personal_k [1, 2, 4]: no person has more than 1 other repetition(s) of a task here, so " \
+        "k=2, k=4 became k=1: k = [1]" in report
+    assert set(res[res.method == "fpca_map_personal"].personal_k) == {1}
     entities = recording_entities(evaluated.ctx.run_dir / "evaluate.rrd")
     assert any(e.endswith("/human/arm") for e in entities) and any(e.endswith("/fpca_map/arm") for e in entities)
     # Exactly one closest method per trial.
