@@ -22,6 +22,7 @@ import json
 import logging
 import os
 import re
+import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -266,6 +267,12 @@ FULL_BELOW_BYTES = 1 << 20
 
 #: How often (s) a flush that has not finished looks at the file system it writes to.
 FLUSH_POLL_S = 1.0
+#: A flush whose file has not grown for this long (s) has a stopped writer: it is given up.
+FLUSH_STALL_S = 60.0
+
+
+class RecordingWriterStopped(RuntimeError):
+    """The SDK's file writer of a recording stopped on a write error other than a full disk."""
 
 
 def _full(folder: Path) -> bool:
@@ -277,19 +284,38 @@ def _full(folder: Path) -> bool:
     return usage.f_bavail * usage.f_frsize < FULL_BELOW_BYTES
 
 
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return -1
+
+
 def _flush(rec: rr.RecordingStream, tmp: Path) -> None:
     """Wait until everything logged to ``rec`` is in its file ``tmp``; a full disk raises a ``RuntimeError``.
 
     The SDK's file writer stops on a write error and its flush then waits for
-    ever, so the flush waits in steps and looks at the file system between them.
+    ever, so the flush waits in steps and looks at the file system between them:
+    a full disk ends the wait at once, a file that has not grown for
+    :data:`FLUSH_STALL_S` with :class:`RecordingWriterStopped`, as does a
+    writer that reports it stopped (any other write error).
     """
+    size, since = _size(tmp), time.monotonic()
     while True:
         try:
             rec.flush(timeout_sec=FLUSH_POLL_S)
             return
         except RuntimeError as exc:
-            if "timed out" not in str(exc) or _full(tmp.parent):
+            if _full(tmp.parent):
                 raise
+            if "timed out" not in str(exc):  # e.g. "File-writer thread shut down prematurely": no file named
+                raise RecordingWriterStopped(f"the recording's file writer stopped: {exc}") from None
+        now = _size(tmp)
+        if now != size:
+            size, since = now, time.monotonic()
+        elif time.monotonic() - since >= FLUSH_STALL_S:
+            raise RecordingWriterStopped(f"the recording's file writer stopped ({size} bytes written, none for "
+                                         f"{FLUSH_STALL_S:.0f} s)")
 
 
 def _raise_if_disk_full(path: Path, exc: RuntimeError, rec: rr.RecordingStream) -> None:
@@ -297,11 +323,14 @@ def _raise_if_disk_full(path: Path, exc: RuntimeError, rec: rr.RecordingStream) 
 
     The SDK's exception rarely carries the cause (ENOSPC is in a log line), so
     a failed write on a file system with (almost) no space left counts as a
-    full disk; any other failure stays as it is. The stream is not touched
-    again, nor flushed at exit: the SDK waits for ever on a stopped writer
-    (nothing of the failed recording is kept anyway).
+    full disk; any other failure stays as it is, except a writer that stopped
+    (:class:`RecordingWriterStopped`), which is re-raised naming ``path``. The
+    stream of a stopped writer is not touched again, nor flushed at exit: the
+    SDK waits for ever on it (nothing of the failed recording is kept anyway).
     """
-    if not (is_disk_full(exc) or _full(path.parent)):
+    stopped = isinstance(exc, RecordingWriterStopped)
+    full = is_disk_full(exc) or _full(path.parent)
+    if not (full or stopped):
         return
     import rerun as rr
 
@@ -310,7 +339,9 @@ def _raise_if_disk_full(path: Path, exc: RuntimeError, rec: rr.RecordingStream) 
     # here until the process ends, and the Python object gets a stand-in its finaliser leaves alone.
     _STOPPED.append(rec.to_native())
     rec.inner = _StoppedStream()  # type: ignore[assignment]
-    raise disk_full_error(path) from None
+    if full:
+        raise disk_full_error(path) from None
+    raise RecordingWriterStopped(f"{path}: not written: {exc}") from None
 
 
 class _StoppedStream:
@@ -321,7 +352,7 @@ class _StoppedStream:
         return True
 
 
-#: Native recording streams whose file writer stopped on a full disk (never flushed again).
+#: Native recording streams whose file writer stopped (never flushed again).
 _STOPPED: list[Any] = []
 
 

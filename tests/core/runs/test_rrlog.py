@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -222,3 +223,64 @@ def test_trial_recording_keeps_units_apart_and_opens_on_the_first_trial(tmp_path
         colors = [rrlog.unpack_rgb(static[f"/{e}/joints/q{i}"]["SeriesLines:colors"][0]) for i in range(1, 8)]
         assert colors == [rrlog.JOINT_COLORS[f"q{i}"] for i in range(1, 8)]
         assert static[f"/{e}/skeleton"]["LineStrips3D:labels"] == ["skeleton"]
+
+
+class _SlowWriter:
+    """A stream whose flush times out ``n_slow`` times while its file grows (or, with ``grow`` False, never ends)."""
+
+    def __init__(self, path: Path, n_slow: int, grow: bool) -> None:
+        self.path, self.n_slow, self.grow, self.calls = path, n_slow, grow, 0
+
+    def flush(self, timeout_sec: float) -> None:
+        self.calls += 1
+        if self.grow and self.calls > self.n_slow:
+            return
+        if self.grow:
+            with self.path.open("ab") as f:
+                f.write(b"x" * 10)
+        raise RuntimeError("flush timed out")
+
+
+def test_a_flush_waits_while_its_file_grows_and_gives_up_on_a_stopped_writer(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(rrlog, "FLUSH_STALL_S", 0.05)
+    path = tmp_path / "x.rrd"
+    path.write_bytes(b"")
+    growing = _SlowWriter(path, n_slow=30, grow=True)  # longer than the stall window in all, but never idle
+    monkeypatch.setattr(rrlog, "time", SimpleNamespace(monotonic=_ticking_clock(0.01)))  # this module's clock only
+    rrlog._flush(growing, path)  # type: ignore[arg-type]
+    assert growing.calls == 31
+    stuck = _SlowWriter(path, n_slow=0, grow=False)
+    with pytest.raises(rrlog.RecordingWriterStopped, match=r"stopped \(300 bytes written, none for 0 s\)"):
+        rrlog._flush(stuck, path)  # type: ignore[arg-type]
+    assert stuck.calls == 5
+
+
+def _ticking_clock(step_s: float):
+    now = [0.0]
+
+    def monotonic() -> float:
+        now[0] += step_s
+        return now[0]
+
+    return monotonic
+
+
+def test_a_recording_whose_writer_fails_is_one_error_naming_it_and_nothing_is_left(tmp_path: Path) -> None:
+    """A real write error other than a full disk (EFBIG: the process's file size limit) while saving."""
+    script = (
+        "import resource, signal, sys\n"
+        "import numpy as np\n"
+        "from pipeline.core.runs import rrlog\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (256 * 1024, 256 * 1024))\n"
+        "try:\n"
+        f"    with rrlog.recording({str(tmp_path / 'x.rrd')!r}) as rec:\n"
+        "        t = np.arange(2000) / 100.0\n"
+        "        rrlog.log_point_series(rec, 'p', t, np.random.default_rng(0).normal(size=(2000, 20, 3)))\n"
+        "except rrlog.RecordingWriterStopped as exc:\n"
+        "    print('stopped:', exc)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"stopped: {tmp_path / 'x.rrd'}: not written: the recording's file writer stopped" in done.stdout
+    assert list(tmp_path.iterdir()) == []  # no partial .rrd, no temporary
