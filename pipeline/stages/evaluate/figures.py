@@ -19,13 +19,17 @@ import pandas as pd
 
 from pipeline.config.evaluate import HUMAN
 from pipeline.core.io.files import atomic_path
+from pipeline.core.runs.rrlog import method_color
 from pipeline.core.vocabulary.types import FloatArray
 
 FIGURE_FILE = "evaluate_trials.png"
 DISTRIBUTION_FILE = "evaluate_rmse.png"
-COLORS = {"fpca_closed_form": "tab:orange", "fpca_map": "tab:red", "fpca_map_personal": "tab:pink",
-          "min_jerk": "tab:blue", "linear": "tab:gray",
-          "promp": "tab:green", "dmp": "tab:brown", "human_repeat": "black", "human_others": "dimgray"}
+def method_rgb(method: str) -> tuple[float, float, float]:
+    """A method's colour in the figures, as matplotlib takes it: the recordings'
+    (:func:`~pipeline.core.runs.rrlog.method_color`), so a method looks the same in the viewer, the plots
+    and their legends."""
+    r, g, b = method_color(method)
+    return r / 255.0, g / 255.0, b / 255.0
 
 
 def _save(fig, path: Path) -> Path:
@@ -84,8 +88,7 @@ def write_figure(folder: Path, results: pd.DataFrame, motions: list, n_trials: i
         human = next(m for m in ms if m[0] == HUMAN)
         j = int(np.argmax(np.ptp(human[4], axis=0)))
         for method, _basis, _, t, q in ms:
-            style = {"color": "black", "lw": 2.5, "label": "human"} if method == HUMAN else \
-                {"color": COLORS.get(method, "tab:purple"), "lw": 1.3, "label": method}
+            style = {"color": method_rgb(method), "lw": 2.5 if method == HUMAN else 1.3, "label": method}
             axes[row, 0].plot(t, q[:, j], **style)
             axes[row, 1].plot(t, _speed(t, q), **style)
         rmse = results[(results.subject == key[0]) & (results.task == key[1]) & (results.rep == key[2])
@@ -130,7 +133,7 @@ def write_distribution_figure(folder: Path, results: pd.DataFrame) -> Path | Non
                          flierprops={"markersize": 2})
         for patch, i in zip(box["boxes"], shown, strict=True):
             method = names[i].split(" ")[0]
-            patch.set_facecolor(COLORS.get(method, "tab:purple"))
+            patch.set_facecolor(method_rgb(method))
             patch.set_alpha(0.3 if method.startswith("human") else 0.6)
         ax.set_yticks(range(1, len(shown) + 1), [names[i] for i in shown], fontsize=8)
         ax.invert_yaxis()

@@ -111,6 +111,7 @@ from pipeline.stages.evaluate.methods import (
     MotionMethod,
     PersonalFpca,
     ProMPMethod,
+    ScorePrior,
     fit_person_covariances,
     fit_score_prior,
     promp_weights,
@@ -350,10 +351,13 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
         except (ValueError, np.linalg.LinAlgError) as exc:
             model.failures.update(dict.fromkeys(fpc, f"{group.label}: {exc}"))
         else:
+            priors: dict[int | None, ScorePrior] = {}  # fpca_map and fpca_map_personal share the full prior
             for name in fpc:
                 try:
-                    prior = fit_score_prior(q_bar, alpha, 1 if name == "fpca_closed_form" else None,
-                                            shrinkage=settings.shrinkage)
+                    n_used = 1 if name == "fpca_closed_form" else None  # the closed form: one component
+                    if n_used not in priors:
+                        priors[n_used] = fit_score_prior(q_bar, alpha, n_used, shrinkage=settings.shrinkage)
+                    prior = priors[n_used]
                     if name == "fpca_map_personal":
                         if subjects is None:
                             raise ValueError("the training segments' people were not given")
@@ -465,6 +469,7 @@ class FoldData:
         self.train_subjects = np.array([k.subject for k in self.train_keys], dtype=int)
         self._own: dict[tuple[int, int], list[int]] = {}
         self._members: dict[Group, np.ndarray] = {}
+        self._templates: dict[Group, BlendedTemplate] = {}
         for i in self.test_index:
             key = self.segments[i].key
             self._own.setdefault((key.subject, key.task), []).append(int(i))
@@ -491,6 +496,13 @@ class FoldData:
             self.models[group] = build_group_model(group, self.train_index[inside], self.features, self.settings,
                                                    self.train_subjects[inside])
         return self.models[group]
+
+    def mean_template(self, group: Group) -> BlendedTemplate:
+        """The mean of the group's training segments on normalised time, as a template (made once per group)."""
+        if group not in self._templates:
+            mean = self.features.curves[self.members(group)].mean(axis=0)
+            self._templates[group] = BlendedTemplate(np.linspace(0.0, 1.0, mean.shape[0]), mean)
+        return self._templates[group]
 
     def own_repetition_indices(self, seg: HumanSegment) -> list[int]:
         """Indices into ``segments`` of the held-out person's other segments of ``seg``'s task, in repetition order."""
@@ -604,9 +616,7 @@ def _human_others(data: FoldData, seg: HumanSegment, grouping: str, method: str)
     members = data.members(group)
     if members.size == 0:
         return Produced(group=group.label, failure=f"{group.label}: no training segment")
-    mean = data.features.curves[members].mean(axis=0)
-    template = BlendedTemplate(np.linspace(0.0, 1.0, mean.shape[0]), mean)
-    return _generated(template, seg, group.label, int(members.size))
+    return _generated(data.mean_template(group), seg, group.label, int(members.size))
 
 
 #: Producer of each method: ``(fold, scored segment, grouping, method name) -> Produced``.
