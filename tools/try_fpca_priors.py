@@ -1,0 +1,165 @@
+"""Would another prior bring ``fpca_map`` closer to people? Two experiments, by leave-one-subject-out.
+
+    .venv/bin/python tools/try_fpca_priors.py covariates [--covariates log_duration,log_amplitude]
+                                                         [--shrinkage 0.8] [override ...]
+    .venv/bin/python tools/try_fpca_priors.py pooled [--shrinkage 0.5] [override ...]
+
+Both are scored against ``fpca_map (per_task)`` on every held-out segment of a recorded dataset
+(default ``dataset=ue_adl``; run ``python -m pipeline dataset=ue_adl +stage=identify`` first,
+or give ``--identify``), and print the two median joint RMSEs (deg), their median paired
+difference and the paired Wilcoxon p-value. They are experiments, not methods of the stage: one
+is kept only if it helps.
+
+* ``covariates``: ``fpca_map`` conditions its Gaussian prior over a trial's fPC scores ``z`` on
+  the start and goal poses only. A segment's duration ``T`` (every planner is given it) and its
+  amplitude ``||q1 - q0||`` are known too; if the scores vary with them, a prior over ``(z, x)``,
+  with ``x`` those covariates, conditioned on the held-out ``x`` first,
+
+      z | x ~ N(mu_z + S_zx S_xx^-1 (x - mu_x), S_zz - S_zx S_xx^-1 S_xz),
+
+  and then on both poses as ``fpca_map``'s, should come closer. ``(z, x)`` is shrunk like
+  ``fpca_map``'s prior (:func:`pipeline.stages.evaluate.methods.shrunk_covariance`, the fixed
+  ``--shrinkage``, default the dataset's ``evaluate.shrinkage``).
+* ``pooled``: the fold's basis fitted on all training segments, each task's prior mean its own
+  segments' mean score vector and one covariance for all tasks, of the scores less their task's
+  mean (shrunk by ``--shrinkage``, default 0.5): a task of few segments borrows the others' spread
+  instead of estimating its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import wilcoxon
+
+from pipeline.config import compose_config, resolve_config
+from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
+from pipeline.stages.evaluate.methods import FpcaMap, ScorePrior, fit_score_prior, score_vectors, shrunk_covariance
+from pipeline.stages.evaluate.protocol import (
+    HumanSegment,
+    ModelSettings,
+    fit_segment_basis,
+    plan_folds,
+    segment_features,
+    training_group,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from select_evaluate import Loso  # noqa: E402 - the tools folder is not a package
+
+ROOT = Path(__file__).resolve().parents[1]
+COVARIATES = {
+    "log_duration": lambda s: np.log(s.duration_s),
+    "log_amplitude": lambda s: np.log(np.linalg.norm(s.q_rad[-1] - s.q_rad[0]) + 1e-3),
+}
+
+
+def covariates(seg: HumanSegment, names: list[str]) -> np.ndarray:
+    """The covariates ``names`` of one segment, shape (len(names),)."""
+    return np.array([COVARIATES[n](seg) for n in names])
+
+
+def _per_task_fpca(segs, curves, train, counts, settings, min_group_trials, cache, seg) -> np.ndarray:
+    """``fpca_map (per_task)``'s motion for ``seg`` (its group's model made once in ``cache``)."""
+    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
+    if group not in cache:
+        members = train[[group.holds(segs[j].key) for j in train]]
+        cache[group] = _fold_fpca(curves[members], settings)
+    return cache[group][0].generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
+
+
+def _fold_fpca(curves: np.ndarray, settings: ModelSettings) -> tuple[FpcaMap, ScorePrior, np.ndarray, np.ndarray]:
+    """``fpca_map`` on a group's segments ``curves`` (n, n_samples, 7), its prior, and the scores (q_bar, alpha)."""
+    basis, q_bar, alpha = fit_segment_basis(curves, settings)
+    window = resolve_window(settings.basis_window, basis, settings.time_warp)
+    values = BasisInterpolant.from_basis(basis, window, warp=settings.time_warp).evaluate
+    prior = fit_score_prior(q_bar, alpha, None, shrinkage=settings.shrinkage)
+    return FpcaMap(prior=prior, basis_values=values), prior, q_bar, alpha
+
+
+def _rmse_deg(q: np.ndarray, seg: HumanSegment) -> float:
+    return float(np.degrees(np.sqrt(np.mean((q - seg.q_rad) ** 2))))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("experiment", choices=["covariates", "pooled"])
+    parser.add_argument("--identify", default=None, help="identify output (default data/processed/<dataset>/"
+                                                          "identify/all)")
+    parser.add_argument("--covariates", default="log_duration", help=f"comma-separated, of {sorted(COVARIATES)}")
+    parser.add_argument("--shrinkage", type=float, default=None,
+                        help="covariates: of (z, x) (default evaluate.shrinkage); pooled: of the pooled covariance "
+                             "(default 0.5)")
+    parser.add_argument("overrides", nargs="*", default=["dataset=ue_adl"])
+    args = parser.parse_args()
+    names = args.covariates.split(",")
+    unknown = set(names) - set(COVARIATES)
+    if unknown:
+        parser.error(f"unknown covariates {sorted(unknown)}; known: {sorted(COVARIATES)}")
+    cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
+    e = cfg.evaluate
+    identify = Path(args.identify or ROOT / "data" / "processed" / cfg.dataset.name / "identify" / "all")
+    segs = Loso(cfg, identify, 1).segments(e)
+    settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
+    default = settings.shrinkage if args.experiment == "covariates" else 0.5
+    lam = default if args.shrinkage is None else args.shrinkage
+    curves = segment_features(segs, settings).curves
+    plain, other = [], []
+    for fold in plan_folds(segs, 0):
+        train = np.asarray(fold.train)
+        counts = Counter(segs[i].key.task for i in train)
+        cache: dict = {}
+        if args.experiment == "pooled":
+            everyone, prior, q_bar, alpha = _fold_fpca(curves[train], settings)
+            z = score_vectors(q_bar, alpha)
+            tasks = np.array([segs[i].key.task for i in train])
+            task_mean = {int(t): z[tasks == t].mean(axis=0) for t in np.unique(tasks)}
+            _, pooled_cov, _ = shrunk_covariance(z - np.stack([task_mean[int(t)] for t in tasks]), lam)
+        for i in fold.test:
+            seg = segs[i]
+            plain.append(_rmse_deg(_per_task_fpca(segs, curves, train, counts, settings, e.min_group_trials, cache,
+                                                  seg), seg))
+            if args.experiment == "pooled":
+                mean = task_mean.get(seg.key.task, z.mean(axis=0))
+                generator = everyone.with_prior(replace(prior, mean=mean, cov=pooled_cov))
+            else:
+                generator = _with_covariates(segs, curves, train, counts, settings, e.min_group_trials, cache, seg,
+                                             names, lam)
+            other.append(_rmse_deg(generator.generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s), seg))
+    a, b = np.array(plain), np.array(other)
+    what = f"covariates {names}" if args.experiment == "covariates" else "per-task means, pooled covariance"
+    print(f"{len(a)} held-out segments of dataset={cfg.dataset.name}: {what}, shrinkage {lam}")
+    print(f"median joint RMSE: fpca_map (per_task) {np.median(a):.3f} deg, {args.experiment} {np.median(b):.3f} deg; "
+          f"median paired difference {np.median(b - a):+.3f} deg, Wilcoxon p {wilcoxon(b, a).pvalue:.3g}")
+
+
+def _with_covariates(segs, curves, train, counts, settings, min_group_trials, cache, seg, names, lam) -> FpcaMap:
+    """The per-task ``fpca_map`` with its prior conditioned on ``seg``'s covariates ``names`` first."""
+    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
+    key = (group, "covariates")
+    if key not in cache:
+        members = train[[group.holds(segs[j].key) for j in train]]
+        if group not in cache:
+            cache[group] = _fold_fpca(curves[members], settings)
+        _, _, q_bar, alpha = cache[group]
+        z = score_vectors(q_bar, alpha)
+        x = np.stack([covariates(segs[j], names) for j in members])
+        mean, cov, _ = shrunk_covariance(np.hstack([z, x]), lam)
+        d = z.shape[1]
+        gain = np.linalg.solve(cov[d:, d:], cov[d:, :d]).T  # S_zx S_xx^-1, (d, n_x)
+        conditional = cov[:d, :d] - gain @ cov[d:, :d]
+        cache[key] = (mean, gain, (conditional + conditional.T) / 2.0)
+    fpca, prior = cache[group][0], cache[group][1]
+    mean, gain, conditional = cache[key]
+    d = gain.shape[0]
+    shifted = replace(prior, mean=mean[:d] + gain @ (covariates(seg, names) - mean[d:]), cov=conditional)
+    return fpca.with_prior(shifted)
+
+
+if __name__ == "__main__":
+    main()
