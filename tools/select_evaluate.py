@@ -2,9 +2,10 @@
 
     .venv/bin/python tools/select_evaluate.py [--identify DIR] [--write] [--json PATH] [override ...]
 
-Reads the identified joints of the dataset (``--identify``, default
-``data/processed/ue_adl/identify/all``: run ``python -m pipeline dataset=ue_adl
-+stage=identify`` first), cuts the segments with the config's rules, and for
+Reads the identified joints of the dataset (``--identify``, default the identify
+output the evaluate stage of these settings reads: run ``python -m pipeline
+dataset=ue_adl '+stage=[synth,calibrate,identify]'`` first) and the trials of the dataset's selection,
+cuts the segments with the config's rules, and for
 each setting below scores every candidate by leave-one-subject-out, changing
 one setting at a time from the frozen ones (coordinate search, in this order,
 each later step using the earlier choices):
@@ -86,24 +87,50 @@ def _get(e: EvaluateConfig, key: str) -> Any:
     return getattr(getattr(e, head), tail) if tail else getattr(e, head)
 
 
-def _one_fold(i, fold, segments, features, settings, min_group_trials):
+def _one_fold(i, fold, segments, features, settings, min_group_trials, tasks):
     """One fold on one BLAS thread (the folds run in parallel; see the evaluate stage's fold job)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        return evaluate_fold(i, fold, segments, features, {}, ("per_task",), settings, min_group_trials)
+        return evaluate_fold(i, fold, segments, features, {}, ("per_task",), settings, min_group_trials, tasks=tasks)
+
+
+def stage_inputs(cfg) -> tuple[Path, Path]:
+    """The identify output and the raw dataset that ``cfg``'s evaluate stage reads (the folders keyed by its
+    settings, as the runner finds them); the folder names the stage to run if it is missing."""
+    import tempfile
+
+    from pipeline import runner
+    from pipeline.core.runs.context import RunContext
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ctx = RunContext.from_config(cfg, Path(tmp))
+        ctx = runner.with_outputs(ctx, runner.stage_outputs(cfg, ctx, ["synth", "identify"]))
+    return ctx.stage_dir("identify"), ctx.raw_dir
 
 
 class Loso:
-    """Leave-one-subject-out scoring of one method on the identified trials, settings varied in process."""
+    """Leave-one-subject-out scoring of one method on the identified trials, settings varied in process.
 
-    def __init__(self, cfg, identify: Path, n_jobs: int) -> None:
+    It reads what the evaluate stage reads: the trials of the dataset's selection (its subjects and
+    tasks, exclusions applied) and the dataset's task table (a lab's own tasks and classes), which
+    the per-task groups fall back through.
+    """
+
+    def __init__(self, cfg, identify: Path, n_jobs: int, raw_dir: Path | None = None) -> None:
+        from pipeline.core.artifacts.tasks import dataset_task_table
+        from pipeline.core.runs.context import dataset_selection
+
         self.cfg = cfg
         self.n_jobs = n_jobs
         table = read_joints(identify, columns=["subject", "task", "rep", "frame", "time_s",
                                                *[f"q{j}" for j in range(1, 8)], "ok"])
-        subjects = set(cfg.dataset.subjects) - set(cfg.dataset.exclude_subjects)
-        self.trials = _trials(table, subjects, set(cfg.dataset.tasks))
+        have = sorted({(int(s), int(t))
+                       for s, t in zip(table["subject"].to_numpy(), table["task"].to_numpy(), strict=True)})
+        raw = raw_dir if raw_dir is not None else identify / "no raw dataset"
+        selection = dataset_selection(cfg.dataset, raw, keys=[(s, t, 0) for s, t in have])
+        self.tasks = dataset_task_table(raw).restricted(selection.tasks)
+        self.trials = _trials(table, set(selection.subjects), set(selection.tasks))
 
     def segments(self, e: EvaluateConfig):
         return cut_segments(self.trials, e)[0]
@@ -116,7 +143,8 @@ class Loso:
         features = segment_features(segments, settings)
         folds = plan_folds(segments, 0)
         outcomes = Parallel(n_jobs=self.n_jobs)(
-            delayed(_one_fold)(i, f, segments, features, settings, e.min_group_trials) for i, f in enumerate(folds))
+            delayed(_one_fold)(i, f, segments, features, settings, e.min_group_trials, self.tasks)
+            for i, f in enumerate(folds))
         return pd.DataFrame([r for o in outcomes for r in o.rows])
 
     def median(self, e: EvaluateConfig, method: str) -> tuple[float, float]:
@@ -205,23 +233,29 @@ def write_block(path: Path, block: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--identify", default=None, help="identify output (default data/processed/<dataset>/"
-                                                          "identify/all)")
+    parser.add_argument("--identify", default=None, help="identify output (default: the one the evaluate stage "
+                                                          "of these settings reads)")
     parser.add_argument("--write", action="store_true", help="rewrite the evaluate block of the dataset config")
     parser.add_argument("--json", default=None, help="also write the records to this JSON file")
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument("overrides", nargs="*", default=["dataset=ue_adl"])
     args = parser.parse_args()
     cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
-    identify = Path(args.identify or ROOT / "data" / "processed" / cfg.dataset.name / "identify" / "all")
+    identify, raw_dir = stage_inputs(cfg)
+    if args.identify:
+        identify = Path(args.identify)
+    elif not identify.exists():
+        parser.error(f"{identify}: no identify output of these settings; run python -m pipeline "
+                     f"{' '.join(args.overrides)} '+stage=[synth,calibrate,identify]' first (or give --identify)")
     start = time.perf_counter()
-    loso = Loso(cfg, identify, args.n_jobs)
+    loso = Loso(cfg, identify, args.n_jobs, raw_dir)
     # The search starts from the schema's defaults, not from a previous selection.
     e = replace(EvaluateConfig(), segments=SegmentConfig(), folds=0)
     e, records = search(loso, e, lambda line: print(line, flush=True))
-    n_subjects = len({t.key.subject for t in loso.trials})
+    segments = loso.segments(e)
+    n_subjects = len({s.key.subject for s in segments})  # the people scored: those with a segment
     note = (f"Each setting was chosen by leave-one-subject-out on the {n_subjects} participants of "
-            f"`dataset={cfg.dataset.name}` ({len(loso.segments(e))} segments), one setting at a time in the "
+            f"`dataset={cfg.dataset.name}` ({len(segments)} segments), one setting at a time in the "
             "order below, each from the earlier choices (`tools/select_evaluate.py`); the figures are median "
             "joint RMSE (deg).")
     print(f"\n{note}\n")

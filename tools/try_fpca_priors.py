@@ -5,9 +5,10 @@
     .venv/bin/python tools/try_fpca_priors.py pooled [--shrinkage 0.5] [override ...]
 
 Both are scored against ``fpca_map (per_task)`` on every held-out segment of a recorded dataset
-(default ``dataset=ue_adl``; run ``python -m pipeline dataset=ue_adl +stage=identify`` first,
-or give ``--identify``), and print the two median joint RMSEs (deg), their median paired
-difference and the paired Wilcoxon p-value. They are experiments, not methods of the stage: one
+(default ``dataset=ue_adl``; run ``python -m pipeline dataset=ue_adl '+stage=[synth,calibrate,identify]'`` first,
+or give ``--identify``; the trials of the dataset's selection, as the evaluate stage reads them),
+and print the two median joint RMSEs (deg), their median paired difference and the paired
+Wilcoxon p-value. They are experiments, not methods of the stage: one
 is kept only if it helps.
 
 * ``covariates``: ``fpca_map`` conditions its Gaussian prior over a trial's fPC scores ``z`` on
@@ -50,9 +51,8 @@ from pipeline.stages.evaluate.protocol import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from select_evaluate import Loso  # noqa: E402 - the tools folder is not a package
+from select_evaluate import Loso, stage_inputs  # noqa: E402 - the tools folder is not a package
 
-ROOT = Path(__file__).resolve().parents[1]
 COVARIATES = {
     "log_duration": lambda s: np.log(s.duration_s),
     "log_amplitude": lambda s: np.log(np.linalg.norm(s.q_rad[-1] - s.q_rad[0]) + 1e-3),
@@ -89,8 +89,8 @@ def _rmse_deg(q: np.ndarray, seg: HumanSegment) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("experiment", choices=["covariates", "pooled"])
-    parser.add_argument("--identify", default=None, help="identify output (default data/processed/<dataset>/"
-                                                          "identify/all)")
+    parser.add_argument("--identify", default=None, help="identify output (default: the one the evaluate stage "
+                                                          "of these settings reads)")
     parser.add_argument("--covariates", default="log_duration", help=f"comma-separated, of {sorted(COVARIATES)}")
     parser.add_argument("--shrinkage", type=float, default=None,
                         help="covariates: of (z, x) (default evaluate.shrinkage); pooled: of the pooled covariance "
@@ -103,8 +103,13 @@ def main() -> None:
         parser.error(f"unknown covariates {sorted(unknown)}; known: {sorted(COVARIATES)}")
     cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
     e = cfg.evaluate
-    identify = Path(args.identify or ROOT / "data" / "processed" / cfg.dataset.name / "identify" / "all")
-    segs = Loso(cfg, identify, 1).segments(e)
+    identify, raw_dir = stage_inputs(cfg)
+    if args.identify:
+        identify = Path(args.identify)
+    elif not identify.exists():
+        parser.error(f"{identify}: no identify output of these settings; run python -m pipeline "
+                     f"{' '.join(args.overrides)} '+stage=[synth,calibrate,identify]' first (or give --identify)")
+    segs = Loso(cfg, identify, 1, raw_dir).segments(e)
     settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     default = settings.shrinkage if args.experiment == "covariates" else 0.5
     lam = default if args.shrinkage is None else args.shrinkage
