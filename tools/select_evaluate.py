@@ -109,6 +109,19 @@ def stage_inputs(cfg) -> tuple[Path, Path]:
     return ctx.stage_dir("identify"), ctx.raw_dir
 
 
+def chosen_inputs(cfg, identify: str | None, overrides: Sequence[str],
+                  parser: argparse.ArgumentParser) -> tuple[Path, Path]:
+    """The identify output to read (``--identify`` if given, else :func:`stage_inputs`'s) and the raw dataset;
+    a missing one is a command-line error naming the stages to run."""
+    default, raw_dir = stage_inputs(cfg)
+    if identify:
+        return Path(identify), raw_dir
+    if not default.exists():
+        parser.error(f"{default}: no identify output of these settings; run python -m pipeline "
+                     f"{' '.join(overrides)} '+stage=[synth,calibrate,identify]' first (or give --identify)")
+    return default, raw_dir
+
+
 class Loso:
     """Leave-one-subject-out scoring of one method on the identified trials, settings varied in process.
 
@@ -241,12 +254,7 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", default=["dataset=ue_adl"])
     args = parser.parse_args()
     cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
-    identify, raw_dir = stage_inputs(cfg)
-    if args.identify:
-        identify = Path(args.identify)
-    elif not identify.exists():
-        parser.error(f"{identify}: no identify output of these settings; run python -m pipeline "
-                     f"{' '.join(args.overrides)} '+stage=[synth,calibrate,identify]' first (or give --identify)")
+    identify, raw_dir = chosen_inputs(cfg, args.identify, args.overrides, parser)
     start = time.perf_counter()
     loso = Loso(cfg, identify, args.n_jobs, raw_dir)
     # The search starts from the schema's defaults, not from a previous selection.

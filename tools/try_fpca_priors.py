@@ -51,7 +51,7 @@ from pipeline.stages.evaluate.protocol import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from select_evaluate import Loso, stage_inputs  # noqa: E402 - the tools folder is not a package
+from select_evaluate import Loso, chosen_inputs  # noqa: E402 - the tools folder is not a package
 
 COVARIATES = {
     "log_duration": lambda s: np.log(s.duration_s),
@@ -103,12 +103,7 @@ def main() -> None:
         parser.error(f"unknown covariates {sorted(unknown)}; known: {sorted(COVARIATES)}")
     cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
     e = cfg.evaluate
-    identify, raw_dir = stage_inputs(cfg)
-    if args.identify:
-        identify = Path(args.identify)
-    elif not identify.exists():
-        parser.error(f"{identify}: no identify output of these settings; run python -m pipeline "
-                     f"{' '.join(args.overrides)} '+stage=[synth,calibrate,identify]' first (or give --identify)")
+    identify, raw_dir = chosen_inputs(cfg, args.identify, args.overrides, parser)
     segs = Loso(cfg, identify, 1, raw_dir).segments(e)
     settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     default = settings.shrinkage if args.experiment == "covariates" else 0.5
