@@ -188,7 +188,7 @@ def run(cfg: Config, ctx: RunContext) -> None:
         personal_k, personal_note = capped_personal_k(segments, model_settings.personal_k)
         model_settings = replace(model_settings, personal_k=personal_k)
         if personal_note:
-            log.warning("evaluate: %s", personal_note)
+            log.info("evaluate: %s", personal_note)
     folds = plan_folds(segments, e.folds)
     keep = _kept_trials(segments, e.max_trajectory_trials)
     features = segment_features(segments, model_settings)
