@@ -13,9 +13,9 @@ sways; the static trial is the subject still in another pose. Every file holds t
 landmarks, so a set without ``files.static`` can build its model from a trial's
 still start.
 
-``lab`` turns the whole recording into a lab whose axes are another way round
-(:func:`pipeline.core.markers.lab_axes.lab_rotation`): the files then hold what a
-Y-up camera system would have written for the same movement.
+The files are in the project's frame (Z up, Y forward, mm);
+:func:`testkit.recordings.rewrite_folder` writes them again as a lab whose axes
+are another way round (a Y-up camera system) would have written the same movement.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ import numpy as np
 
 from pipeline.core.arm.chain import axis_rotation, forward_kinematics
 from pipeline.core.arm.geometry import ArmGeometry
-from pipeline.core.markers.lab_axes import lab_rotation
 from pipeline.core.markers.models import NOMINAL_PARAMS, SUPPORTS, RigidSupportMarkerModel
 from pipeline.stages.synth.formats import write_c3d
 
@@ -107,27 +106,25 @@ def _trial_q(rng: np.random.Generator, n_rest: int, n_move: int) -> np.ndarray:
 
 
 def write_cluster_lab(folder: Path, *, subjects: tuple[int, ...] = (1,), reps: int = 1, static: bool = True,
-                      lab: tuple[str, str] = ("+z", "+y"), noise_mm: float = 0.2, n_rest: int = 150,
-                      n_move: int = 250, seed: int = 0, truth: dict[tuple[int, int, int], np.ndarray] | None = None
-                      ) -> Path:
-    """Write the lab's recordings into ``folder``; returns it.
+                      noise_mm: float = 0.2, n_rest: int = 150, n_move: int = 250, seed: int = 0,
+                      truth: dict[tuple[int, int, int], np.ndarray] | None = None) -> Path:
+    """Write the lab's recordings (C3D, 100 Hz, mm, the project's frame: Z up, Y forward) into ``folder``;
+    returns it.
 
     Parameters
     ----------
     subjects, reps
         ``P<s>_<task>_<r>.c3d`` for every subject, task of :data:`TASKS` and rep; ``P<s>_static.c3d`` too when
         ``static``.
-    lab : (up, forward)
-        The axes of the lab the files are written in (:func:`~pipeline.core.markers.lab_axes.lab_rotation`);
-        the same seed gives the same movement whatever the axes, with or without static trials.
     noise_mm : float
         Camera noise, per coordinate.
     n_rest, n_move : int
         Frames of each trial's still start and of its movement.
+    seed : int
+        The same seed gives the same movement with or without static trials.
     truth : dict, optional
         Filled with each trial's true joint angles (n, 7), by (subject, paper task, rep).
     """
-    to_lab = lab_rotation(*lab).T  # project frame -> the lab's
     folder.mkdir(parents=True, exist_ok=True)
     for subject in subjects:
         # One generator per subject and per recording: a lab without static trials has the same trials.
@@ -152,5 +149,5 @@ def write_cluster_lab(folder: Path, *, subjects: tuple[int, ...] = (1,), reps: i
                 recordings[f"P{subject:02d}_{label}_{rep}.c3d"] = _in_lab(_chest_frame_markers(q, params), heading,
                                                                           sway, trial_rng, noise_mm)
         for name, lab_mm in recordings.items():
-            write_c3d(folder / name, RATE_HZ, LABELS, np.einsum("ij,nmj->nmi", to_lab, lab_mm))
+            write_c3d(folder / name, RATE_HZ, LABELS, lab_mm)
     return folder

@@ -6,8 +6,9 @@ in the lab for given segment poses, and :func:`write_protocol_folder` writes a
 small folder of C3D trials and static trials as a lab in that protocol would
 hand it over, with the true joint angles beside it. The protocols are those
 of the shipped marker-set files ``conf/markerset/isb_upper_limb.yaml`` and
-``conf/markerset/plugin_gait_upper.yaml``. :func:`rewrite_folder` writes any
-folder of C3D recordings again as TRC, or as a lab with other axes would.
+``conf/markerset/plugin_gait_upper.yaml``. The files are in the project's
+frame with the protocol's labels; :func:`testkit.recordings.rewrite_folder`
+writes them again as TRC, in another lab's axes or relabelled.
 
 The synthetic body:
 
@@ -193,16 +194,13 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
                           tasks: dict[str, int], subjects: tuple[int, ...] = (1,), reps: int = 1,
                           n_frames: int = 400, noise_mm: float = 0.3, seed: int = 0,
                           geometry: ArmGeometry = SUBJECT_GEOMETRY,
-                          relabel: dict[tuple[int, str, int], dict[str, str]] | None = None,
                           static: bool = True, rest_frames: int = 0) -> list[ProtocolTrial]:
     """Write ``<prefix><subject>_<task label>_<rep>.c3d`` trials and ``<prefix><subject>_static.c3d`` (100 Hz, mm).
 
     Each subject's bones and shoulder are ``geometry`` scaled by a few per cent;
     each trial is :func:`testkit.arm_synthetic.trajectory` (minimum-jerk moves
     between poses inside the joint limits), with Gaussian marker noise
-    ``noise_mm``. ``relabel`` maps a trial ``(subject, task label, rep)`` to
-    labels written under other names in it (a permutation: a lab's labelling
-    mistake). ``static=False`` writes no static trial; ``rest_frames`` starts each trial with the
+    ``noise_mm``. ``static=False`` writes no static trial; ``rest_frames`` starts each trial with the
     subject still that long (the first frame's pose, thorax and girdle held), a still window a marker
     model can be built from. Returns the trials with their true angles.
     """
@@ -228,32 +226,7 @@ def write_protocol_folder(folder: Path, placements: dict[str, Placement], *, pre
                 markers = np.stack([lab[n] for n in names], axis=1)
                 markers = markers + rng.normal(0.0, noise_mm, markers.shape)
                 path = folder / f"{prefix}{subject:02d}_{label}_{rep}.c3d"
-                swap = (relabel or {}).get((subject, label, rep), {})
-                write_c3d(path, 100.0, tuple(swap.get(n, n) for n in names), markers)
+                write_c3d(path, 100.0, names, markers)
                 written.append(ProtocolTrial(path, (subject, task, rep), q, poses.girdle_mm))
     return written
 
-
-def rewrite_folder(source: Path, dest: Path, *, fmt: str = "c3d", lab: tuple[str, str] = ("+z", "+y"),
-                   relabel: dict[str, dict[str, str]] | None = None) -> Path:
-    """Every recording under ``source`` written again under ``dest`` as ``fmt`` (``c3d`` or ``trc``), in a lab of
-    these axes (up, forward; ``source`` is taken as Z-up, the project's frame); returns ``dest``.
-
-    The coordinates are moved, never rounded: the source's C3D values are float32, the turn only permutes and
-    negates them, and TRC's 9 significant digits give every float32 back. So every variant of a folder holds the
-    same markers and must import to the same dataset. ``relabel`` maps a file name (as in ``source``) to labels
-    written under other names in it. Folders under ``source`` are kept; file names get the new suffix.
-    """
-    from pipeline.core.markers.lab_axes import lab_rotation
-    from pipeline.stages.synth.formats import read_recording, write_trc
-
-    writers = {"c3d": write_c3d, "trc": write_trc}
-    to_lab = lab_rotation(*lab).T  # the project's frame -> the lab's
-    for path in sorted(source.rglob("*.c3d")):
-        trial = read_recording(path)
-        swap = (relabel or {}).get(path.name, {})
-        out = (dest / path.relative_to(source)).with_suffix(f".{fmt}")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        writers[fmt](out, trial.rate_hz, tuple(swap.get(n, n) for n in trial.marker_names),
-                     np.einsum("ij,nmj->nmi", to_lab, trial.markers_mm))
-    return dest

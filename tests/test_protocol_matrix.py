@@ -4,7 +4,7 @@ Each protocol's recordings are written once, as a Z-up lab's C3D files
 (:mod:`testkit.cluster_lab` for the UE-ADL-style skin clusters,
 :mod:`testkit.arm_synthetic` for the Phase Space supports,
 :mod:`testkit.protocols` for the ISB and Plug-in Gait sets), and then again
-as TRC and in a Y-up (OpenSim) lab (:func:`testkit.protocols.rewrite_folder`:
+as TRC and in a Y-up (OpenSim) lab (:func:`testkit.recordings.rewrite_folder`:
 the same float32 values, turned and reprinted, never rounded). Read with the
 marker-set file that declares each lab's axes, every variant of a protocol
 must import to the same dataset and so identify the same joints; read as
@@ -39,7 +39,8 @@ from pipeline.stages.synth.formats import write_c3d
 from testkit.arm_synthetic import make_trial, subject_params
 from testkit.cluster_lab import markerset_doc, write_cluster_lab
 from testkit.pipeline_helpers import data_overrides, run_stage
-from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, rewrite_folder, write_protocol_folder
+from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, write_protocol_folder
+from testkit.recordings import rewrite_folder
 
 FORMATS = ("c3d", "trc")
 #: The lab a variant is written in (up, forward) and the ``lab:`` block its marker-set file declares.

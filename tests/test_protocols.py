@@ -26,6 +26,7 @@ from pipeline.core.markers.markerset import MARKERSET_DIR
 from pipeline.core.vocabulary.columns import JOINT_COLUMNS
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides, run_stage
 from testkit.protocols import ISB_UPPER_LIMB, PLUGIN_GAIT_UPPER, SUBJECT_GEOMETRY, write_protocol_folder
+from testkit.recordings import rewrite_folder
 
 #: marker-set file -> its protocol's placements and the file names' prefix.
 PROTOCOLS = {"isb_upper_limb": (ISB_UPPER_LIMB, "S"), "plugin_gait_upper": (PLUGIN_GAIT_UPPER, "P")}
@@ -165,21 +166,6 @@ def test_the_isb_set_without_an_upper_arm_cluster(tmp_path: Path) -> None:
     assert np.all(spread < (1.5, 1.5, 1.5, 1.0, 1.0, 5.0, 7.0)), np.round(spread, 2)
 
 
-def _turned_folder(source: Path, folder: Path, lab: tuple[str, str]) -> Path:
-    """The recordings of ``source`` as a lab with these axes (up, forward) would have written them (bit for bit
-    turned: the rotation only permutes and negates coordinates)."""
-    from pipeline.core.markers.lab_axes import lab_rotation
-    from pipeline.stages.synth.formats import read_recording, write_c3d
-
-    to_lab = lab_rotation(*lab).T
-    folder.mkdir(parents=True)
-    for path in sorted(source.glob("*.c3d")):
-        trial = read_recording(path)
-        write_c3d(folder / path.name, trial.rate_hz, trial.marker_names,
-                  np.einsum("ij,nmj->nmi", to_lab, trial.markers_mm))
-    return folder
-
-
 @pytest.mark.parametrize("identified", ["isb_upper_limb"], indirect=True)
 def test_an_opensim_y_up_lab_gives_the_same_angles(identified, tmp_path: Path) -> None:
     """The ISB recordings turned into OpenSim's axes (x forward, y up, z right): read with ``lab: {up: +y}`` they give
@@ -187,7 +173,7 @@ def test_an_opensim_y_up_lab_gives_the_same_angles(identified, tmp_path: Path) -
     from pipeline.core.vocabulary.errors import DataError
 
     markerset, ctx, truth = identified
-    y_up = _turned_folder(truth[0].path.parent, tmp_path / "y_up", ("+y", "+x"))
+    y_up = rewrite_folder(truth[0].path.parent, tmp_path / "y_up", lab=("+y", "+x"))
     with pytest.raises(DataError, match=r"subject 1: the trunk in .*S01_static\.c3d points along the lab's \+y axis.*"
                                         r"set lab.up: '\+y' in .*isb_upper_limb\.yaml"):
         _stages(tmp_path / "as_z_up", markerset, y_up, "as_z_up")

@@ -5,13 +5,12 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
 from pipeline.core.markers.markerset import MarkerSet, load_markerset
-from pipeline.stages.synth.formats import read_recording, write_c3d
 from testkit.cluster_lab import markerset_doc, write_cluster_lab
+from testkit.recordings import rewrite_recording
 
 #: The cluster lab's file names, with an optional arm side after the rep (``P01_reach_1L.c3d``: the left arm).
 TRIAL = r"^P(?P<subject>\d+)_(?P<task>[a-z]+)_(?P<rep>\d+)(?P<side>[LR]?)\.c3d$"
@@ -27,18 +26,6 @@ def lab_markerset(root: Path, *, static: bool = True, lab: dict | None = None) -
     return load_markerset(path)
 
 
-def rewrite_c3d(path: Path, drop: str | None = None, gap: tuple[str, float] | None = None) -> None:
-    """Rewrite a C3D without the marker ``drop``, or with the marker ``gap[0]`` missing from the first share."""
-    rec = read_recording(path)
-    names, markers = list(rec.marker_names), rec.markers_mm.copy()
-    if gap is not None:
-        markers[: int(gap[1] * len(markers)), names.index(gap[0])] = np.nan
-    if drop is not None:
-        keep = [i for i, n in enumerate(names) if n != drop]
-        names, markers = [names[i] for i in keep], markers[:, keep]
-    write_c3d(path, rec.rate_hz, tuple(names), markers)
-
-
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, MarkerSet]:
     """Two subjects, two tasks, two reps, static trials, and the files beside them."""
@@ -48,5 +35,5 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, MarkerSet]:
     shutil.copy(folder / "P01_reach_1.c3d", folder / "P01_reach_1L.c3d")
     (folder / "notes").mkdir()
     (folder / "notes" / "session.txt").write_text("all fine\n")
-    rewrite_c3d(folder / "P02_drink_2.c3d", gap=("upper_arm_2", 0.25))
+    rewrite_recording(folder / "P02_drink_2.c3d", gap=("upper_arm_2", 0.25))
     return folder, lab_markerset(root)

@@ -22,7 +22,8 @@ from pipeline.markerset.__main__ import main
 from pipeline.markerset.check import dry_run
 from testkit.cluster_lab import write_cluster_lab
 from testkit.pipeline_helpers import check_start_up, data_overrides, run_stage
-from tests.markerset.conftest import lab_markerset, rewrite_c3d
+from testkit.recordings import rewrite_folder, rewrite_recording
+from tests.markerset.conftest import lab_markerset
 
 
 def test_the_files_matched_and_ignored_and_why(lab: tuple[Path, MarkerSet]) -> None:
@@ -83,7 +84,7 @@ def test_the_lab_axes_and_the_selection(lab: tuple[Path, MarkerSet]) -> None:
 
 def test_a_missing_role_marker_is_listed_and_fails_as_the_import(tmp_path: Path) -> None:
     folder = write_cluster_lab(tmp_path / "files", n_rest=100, n_move=100)
-    rewrite_c3d(folder / "P01_drink_1.c3d", drop="forearm_3")
+    rewrite_recording(folder / "P01_drink_1.c3d", drop=("forearm_3",))
     mset = lab_markerset(tmp_path)
     run = dry_run(folder, mset)
     roles = {r["role"]: r for r in next(m for m in run.to_dict()["matched"]
@@ -113,7 +114,8 @@ def test_a_file_of_no_pattern_stops_the_import(tmp_path: Path) -> None:
 
 
 def test_y_up_data_declared_z_up_is_reported_and_fails_as_the_import(tmp_path: Path) -> None:
-    folder = write_cluster_lab(tmp_path / "files", lab=("+y", "+x"), n_rest=100, n_move=100)
+    z_up = write_cluster_lab(tmp_path / "z_up", n_rest=100, n_move=100)
+    folder = rewrite_folder(z_up, tmp_path / "files", lab=("+y", "+x"))
     mset = lab_markerset(tmp_path, lab={"up": "+z"})
     out = tmp_path / "check.json"
     assert main(["check", str(folder), "--markerset", mset.source, "--json", str(out)]) == 1

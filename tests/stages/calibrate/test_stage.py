@@ -20,6 +20,7 @@ from pipeline.core.vocabulary.errors import StageFailed
 from testkit.identify_helpers import copy_raw, damage, overrides_with, swap_labels
 from testkit.pipeline_helpers import STARTUP_ERRORS, check_start_up, data_overrides, run_stage
 from testkit.protocols import ISB_UPPER_LIMB, write_protocol_folder
+from testkit.recordings import rewrite_recording
 
 REJECTED_FILE = rejected_file("calibrate")
 
@@ -157,8 +158,8 @@ def test_four_labels_swapped_in_a_recorded_trial_are_found(tmp_path) -> None:
     subject is rejected for its outlier share, and the rejection names the trial, the markers and the swap."""
     swap = {"RUA1": "RUA3", "RUA3": "RUA1", "RUA2": "RUA4", "RUA4": "RUA2"}
     lab = tmp_path / "lab"
-    write_protocol_folder(lab, ISB_UPPER_LIMB, prefix="S", tasks={"reach": 9, "drink": 12}, n_frames=200,
-                          relabel={(1, "drink", 1): swap})
+    write_protocol_folder(lab, ISB_UPPER_LIMB, prefix="S", tasks={"reach": 9, "drink": 12}, n_frames=200)
+    rewrite_recording(lab / "S01_drink_1.c3d", relabel=swap)
     overrides = data_overrides(tmp_path, name="lab") + [
         "dataset.source=recorded", "dataset.markerset=isb_upper_limb", f"dataset.recorded_dir={lab}",
         "dataset.subjects=[1]", "dataset.tasks=[9,12]", "dataset.reps=1", "rerun=off",

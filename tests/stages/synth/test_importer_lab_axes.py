@@ -26,6 +26,7 @@ from pipeline.stages.synth.formats import write_c3d
 from testkit.arm_synthetic import make_trial, subject_params
 from testkit.cluster_lab import LEFT_ACROMION_MM, RIGHT_ACROMION_MM, STERNUM_MM, markerset_doc, write_cluster_lab
 from testkit.pipeline_helpers import check_start_up, data_overrides, run_stage
+from testkit.recordings import rewrite_folder
 
 COLUMNS = ["subject", "task", "rep", "frame", *JOINT_COLUMNS]
 SELECTION = ["dataset.source=recorded", "dataset.subjects=[1]", "dataset.tasks=[9,12]", "dataset.reps=1",
@@ -47,7 +48,8 @@ def _overrides(root: Path, case: str, folder: Path, markerset: Path, *extra: str
 
 def _lab(root: Path, case: str, markerset_lab: dict | None = None, truth: dict | None = None) -> tuple[Path, Path]:
     (up, forward), lab, static = CASES[case]
-    folder = write_cluster_lab(root / f"{case}-files", static=static, lab=(up, forward), truth=truth)
+    z_up = write_cluster_lab(root / f"{case}-z-up", static=static, truth=truth)
+    folder = rewrite_folder(z_up, root / f"{case}-files", lab=(up, forward))
     markerset = root / f"{case}.yaml"
     markerset.write_text(yaml.safe_dump(markerset_doc(static=static, lab=markerset_lab or lab)))
     return folder, markerset
