@@ -9,7 +9,6 @@ are run on a damaged and a stale store.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import pickle
 import shutil
@@ -29,6 +28,7 @@ from pipeline.core.runs.store import PARTIAL_PREFIX, StageOutput
 from pipeline.core.subjects.skeleton import SubjectFailure
 from pipeline.core.vocabulary.errors import DataError
 from pipeline.runs.__main__ import main as runs_main
+from testkit.faults import flip_bytes, sha256
 from testkit.identify_helpers import overrides_with
 from testkit.pipeline_helpers import run_stage
 
@@ -55,40 +55,27 @@ def _copy(computed, tmp_path: Path):
     return overrides_with(overrides, processed=processed), folders
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _flip(path: Path, n_bytes: int, at: float = 0.4) -> None:
-    """Invert ``n_bytes`` bytes of the file from ``at`` of its length (inside its data pages, not its footer)."""
-    data = bytearray(path.read_bytes())
-    start = int(len(data) * at)
-    for i in range(start, start + n_bytes):
-        data[i] ^= 0xFF
-    path.write_bytes(bytes(data))
-
-
 def test_flipped_bytes_in_a_cached_output_are_reported_and_recomputed(computed, tmp_path, caplog) -> None:
     overrides, folders = _copy(computed, tmp_path)
     path = folders["normalize"] / NORMALIZED_FILE
-    original = _sha256(path)
-    _flip(path, 16)
+    original = sha256(path)
+    flip_bytes(path, 16)
     assert pq.ParquetFile(path).metadata.num_rows > 0  # the footer still reads: only the bytes tell
     caplog.set_level(logging.WARNING, logger="pipeline.runner")
     run_stage("normalize", overrides, tmp_path / "run")
     assert "is damaged" in caplog.text and f"{path}: checksum xxh3_128:" in caplog.text and "found" in caplog.text
-    assert _sha256(path) == original
+    assert sha256(path) == original
 
 
 @pytest.mark.parametrize("force", ["cache.force=[normalize]", "cache.enabled=false"])
 def test_a_forced_run_replaces_the_damaged_output(computed, tmp_path, force) -> None:
     overrides, folders = _copy(computed, tmp_path)
     path = folders["normalize"] / NORMALIZED_FILE
-    original = _sha256(path)
-    _flip(path, 16)
-    assert _sha256(path) != original
+    original = sha256(path)
+    flip_bytes(path, 16)
+    assert sha256(path) != original
     run_stage("normalize", [*overrides, force], tmp_path / "run")
-    assert _sha256(path) == original
+    assert sha256(path) == original
     assert sorted(p.name for p in folders["normalize"].parent.iterdir() if p.name.startswith(".")) == []
 
 
@@ -107,14 +94,14 @@ def test_a_flipped_bit_in_an_upstream_partition_stops_the_reader_until_its_stage
         computed, tmp_path) -> None:
     overrides, folders = _copy(computed, tmp_path)
     partition = folders["identify"] / JOINTS_DIR / "subject-02.parquet"
-    original = _sha256(partition)
+    original = sha256(partition)
     data = bytearray(partition.read_bytes())
     data[len(data) // 2] ^= 0x04  # one bit
     partition.write_bytes(bytes(data))
     with pytest.raises(DataError, match=r"subject-02\.parquet: checksum .*found .*\+stage=identify"):
         run_stage("normalize", [*overrides, "cache.force=[normalize]"], tmp_path / "run-1")
     run_stage("identify", overrides, tmp_path / "run-2")  # finds its cached output damaged, recomputes it
-    assert _sha256(partition) == original
+    assert sha256(partition) == original
     run_stage("normalize", [*overrides, "cache.force=[normalize]"], tmp_path / "run-3")
 
 
@@ -160,7 +147,7 @@ def test_verify_lists_the_damaged_output_and_gc_what_nothing_refers_to(computed,
     assert runs_main(["verify", str(processed)]) == 0
     damaged = folders["normalize"] / NORMALIZED_FILE
     original = damaged.read_bytes()
-    _flip(damaged, 1)
+    flip_bytes(damaged, 1)
     capsys.readouterr()
     assert runs_main(["verify", str(processed)]) == 1
     out = capsys.readouterr().out

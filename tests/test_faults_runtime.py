@@ -19,6 +19,7 @@ import pytest
 from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.synth.formats import C3D_DEC, read_c3d, read_recording, write_c3d
 from testkit.c3d_files import to_integer, to_processor
+from testkit.faults import children_once_up
 from testkit.pipeline_helpers import REPO, data_overrides
 
 NAMES = ("RSHO1", "RUAR1", "RHAN1")
@@ -80,21 +81,6 @@ def test_a_c3d_of_more_than_65535_frames_without_their_count_is_refused(tmp_path
 # --- nothing left running when the main process is killed alone --------------------------------------------
 
 
-def _workers_of(run: subprocess.Popen, timeout_s: float) -> list[psutil.Process]:
-    """The child processes of ``run`` once at least two are up (loky's workers, its resource tracker)."""
-    proc = psutil.Process(run.pid)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        children = proc.children(recursive=True)
-        if len(children) >= 2:
-            time.sleep(1.0)  # the pool's full set
-            return proc.children(recursive=True)
-        if run.poll() is not None:  # ended before its workers started (a zombie still "is running")
-            break
-        time.sleep(0.1)
-    raise AssertionError("no worker process started")
-
-
 @pytest.mark.slow
 def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
     """SIGKILL to the run's pid alone (not its group) during synth's parallel generation: its loky workers and
@@ -105,7 +91,8 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
     run = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        children = _workers_of(run, 120.0)
+        children = children_once_up(run, 120.0)
+        assert children, "no worker process started"
         os.kill(run.pid, signal.SIGKILL)
         run.wait()
         _, alive = psutil.wait_procs(children, timeout=10.0)

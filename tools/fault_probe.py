@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
-import hashlib
 import json
 import os
 import shutil
@@ -27,6 +26,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+from testkit.faults import children_once_up, flip_bytes, lock_store, runs_created, sha256
 
 REPO = Path(__file__).resolve().parents[1]
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
@@ -98,18 +99,6 @@ class Work:
         return alias.resolve()
 
 
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def flip(path: Path, n_bytes: int, at: float = 0.4) -> None:
-    data = bytearray(path.read_bytes())
-    start = int(len(data) * at)
-    for i in range(start, start + n_bytes):
-        data[i] ^= 0xFF
-    path.write_bytes(bytes(data))
-
-
 def last_line(text: str) -> str:
     lines = [line for line in text.strip().splitlines() if line.strip()]
     return lines[-1] if lines else ""
@@ -131,7 +120,7 @@ def _flipped_normalized(w: Work, case: str) -> tuple[Path, Path, str]:
     root = w.copy(case)
     path = w.stage_dir(root, "normalize") / "normalized.parquet"
     original = sha256(path)
-    flip(path, 16)
+    flip_bytes(path, 16)
     return root, path, original
 
 
@@ -204,7 +193,7 @@ def case_raw_damaged(w: Work) -> Row:
     root = w.copy("raw-damaged")
     shutil.rmtree(w.stage_dir(root, "calibrate"))
     markers = w.stage_dir(root, "synth") / "markers.parquet"
-    flip(markers, 64)
+    flip_bytes(markers, 64)
     failed = w.pipeline(root, "calibrate")
     synth = w.pipeline(root, "synth")
     again = w.pipeline(root, "calibrate")
@@ -240,19 +229,6 @@ print('frames', read_recording({str(folder / 'cut.c3d')!r}).markers_mm.shape[0])
                "error naming the file and the counts", f"exit {proc.returncode}: {short(last_line(out), 90)}", ok)
 
 
-def _children_up(pid: int, timeout_s: float) -> list:
-    import psutil
-
-    proc = psutil.Process(pid)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if len(proc.children(recursive=True)) >= 2:
-            time.sleep(1.0)
-            return proc.children(recursive=True)
-        time.sleep(0.1)
-    return []
-
-
 def case_kill_main(w: Work) -> Row:
     import psutil
 
@@ -264,7 +240,7 @@ def case_kill_main(w: Work) -> Row:
     run = subprocess.Popen(cmd, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        children = _children_up(run.pid, 180.0)
+        children = children_once_up(run, 180.0)
         if not children:
             return Row("kill -9 of the main pid during synth (n_jobs=2)", "no worker left after 10 s",
                        "no worker started", False)
@@ -277,14 +253,6 @@ def case_kill_main(w: Work) -> Row:
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(run.pid, signal.SIGKILL)  # the session this probe made for the run
-
-
-def _runs_created(db: Path) -> int:
-    try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as read:
-            return int(read.execute("SELECT count(*) FROM runs").fetchone()[0])
-    except sqlite3.Error:
-        return 0
 
 
 def _tracked(root: Path, db: Path, *stages: str) -> list[str]:
@@ -316,7 +284,7 @@ def case_mlflow_killed(w: Work) -> Row:
         log = root / "run-1" / "pipeline.log"
         deadline = time.monotonic() + 300
         while run.poll() is None and time.monotonic() < deadline and (
-                _runs_created(db) < 2 or not log.exists() or "stage calibrate: per-subject" not in log.read_text()):
+                runs_created(db) < 2 or not log.exists() or "stage calibrate: per-subject" not in log.read_text()):
             time.sleep(0.1)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(run.pid, signal.SIGKILL)
@@ -348,9 +316,8 @@ def case_mlflow_locked(w: Work) -> Row:
     try:
         while lock is None and proc.poll() is None:
             time.sleep(0.2)
-            if _runs_created(db):
-                lock = sqlite3.connect(db, isolation_level=None)
-                lock.execute("BEGIN EXCLUSIVE")
+            if runs_created(db):
+                lock = lock_store(db)
         out, _ = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
@@ -455,7 +422,7 @@ def case_verify(w: Work) -> Row:
     root = w.copy("verify")
     clean = w.cli(["verify", str(root / "raw"), str(root / "processed")], module="pipeline.runs")
     damaged = w.stage_dir(root, "identify") / "joints" / "subject-01.parquet"
-    flip(damaged, 1)
+    flip_bytes(damaged, 1)
     done = w.cli(["verify", str(root / "raw"), str(root / "processed")], module="pipeline.runs")
     listed = str(damaged) in done.out and "DAMAGED" in done.out
     return Row("runs verify on a clean store, then one byte flipped in a joints partition",

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ from pipeline.core.runs.tracking import (
     stage_metrics,
 )
 from pipeline.core.vocabulary.errors import TrackingError
+from testkit.faults import lock_store, runs_created
 
 
 def fake_run(root: Path, name: str = "job", n_components: int = 3, residual: float = 0.8) -> Path:
@@ -236,16 +236,9 @@ def _started_tracker(tmp_path: Path, required: bool) -> tuple[RunTracker, Path]:
     return tracker, db
 
 
-def _locked(db: Path) -> sqlite3.Connection:
-    """Another writer holding the store: an exclusive transaction, left open."""
-    lock = sqlite3.connect(db, isolation_level=None)
-    lock.execute("BEGIN EXCLUSIVE")
-    return lock
-
-
 def test_a_store_locked_mid_run_fails_the_run_in_one_line(tmp_path: Path) -> None:
     tracker, db = _started_tracker(tmp_path, required=True)
-    lock = _locked(db)
+    lock = lock_store(db)
     try:
         with pytest.raises(TrackingError) as info:
             tracker.close("FINISHED")
@@ -264,7 +257,7 @@ def test_a_store_locked_mid_run_fails_the_run_in_one_line(tmp_path: Path) -> Non
 @pytest.mark.slow  # a second helper process importing MLflow, for the same lock as the test above
 def test_a_store_locked_mid_run_is_a_warning_when_not_required(tmp_path: Path, caplog) -> None:
     tracker, db = _started_tracker(tmp_path, required=False)
-    lock = _locked(db)
+    lock = lock_store(db)
     try:
         tracker.close("FINISHED")  # no error: the run exits 0
     finally:
@@ -294,13 +287,8 @@ def test_a_run_whose_store_is_locked_mid_run_exits_2_with_one_line(tmp_path: Pat
     try:
         while lock is None and proc.poll() is None:
             time.sleep(0.2)
-            try:
-                with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as db_read:
-                    created = db_read.execute("SELECT count(*) FROM runs").fetchone()[0]
-            except sqlite3.Error:
-                continue  # no store or no table yet
-            if created:
-                lock = _locked(db)
+            if runs_created(db):
+                lock = lock_store(db)
         out, _ = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
