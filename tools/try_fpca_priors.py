@@ -1,8 +1,9 @@
-"""Would another prior bring ``fpca_map`` closer to people? Two experiments, by leave-one-subject-out.
+"""Would another prior bring ``fpca_map`` closer to people? Three experiments, by leave-one-subject-out.
 
     .venv/bin/python tools/try_fpca_priors.py covariates [--covariates log_duration,log_amplitude]
                                                          [--shrinkage 0.8] [override ...]
     .venv/bin/python tools/try_fpca_priors.py pooled [--shrinkage 0.5] [override ...]
+    .venv/bin/python tools/try_fpca_priors.py local [--bandwidths 0.25,0.5,1,2] [override ...]
 
 Both are scored against ``fpca_map (per_task)`` on every held-out segment of a recorded dataset
 (default ``dataset=ue_adl``; run ``python -m pipeline dataset=ue_adl '+stage=[synth,calibrate,identify]'`` first,
@@ -25,6 +26,15 @@ is kept only if it helps.
   segments' mean score vector and one covariance for all tasks, of the scores less their task's
   mean (shrunk by ``--shrinkage``, default 0.5): a task of few segments borrows the others' spread
   instead of estimating its own.
+* ``local``: the per-task prior's mean replaced by the training segments' mean score vector
+  weighted by a Gaussian kernel of their start and goal poses' distance to the held-out ones,
+
+      w_j = exp(-||x_j - x||^2 / (2 h^2)),   x = (q_start, q_goal) in rad,   h = b median_j ||x_j - x||,
+
+  for each bandwidth factor ``b`` of ``--bandwidths`` (the covariance stays the group's; as
+  ``b`` grows the prior is ``fpca_map``'s). It asks whether the scores depend on the poses
+  non-linearly, which the Gaussian's linear conditioning cannot follow: a mixture per task in the
+  limit of one component per segment.
 """
 
 from __future__ import annotations
@@ -88,13 +98,15 @@ def _rmse_deg(q: np.ndarray, seg: HumanSegment) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("experiment", choices=["covariates", "pooled"])
+    parser.add_argument("experiment", choices=["covariates", "pooled", "local"])
     parser.add_argument("--identify", default=None, help="identify output (default: the one the evaluate stage "
                                                           "of these settings reads)")
     parser.add_argument("--covariates", default="log_duration", help=f"comma-separated, of {sorted(COVARIATES)}")
     parser.add_argument("--shrinkage", type=float, default=None,
                         help="covariates: of (z, x) (default evaluate.shrinkage); pooled: of the pooled covariance "
                              "(default 0.5)")
+    parser.add_argument("--bandwidths", default="0.25,0.5,1,2",
+                        help="local: comma-separated kernel widths, in medians of the distances to the held-out poses")
     parser.add_argument("overrides", nargs="*", default=["dataset=ue_adl"])
     args = parser.parse_args()
     names = args.covariates.split(",")
@@ -109,7 +121,11 @@ def main() -> None:
     default = settings.shrinkage if args.experiment == "covariates" else 0.5
     lam = default if args.shrinkage is None else args.shrinkage
     curves = segment_features(segs, settings).curves
-    plain, other = [], []
+    widths = [float(b) for b in args.bandwidths.split(",")]
+    labels = ([f"bandwidth {b:g}" for b in widths] if args.experiment == "local"
+              else [f"covariates {names}" if args.experiment == "covariates" else "per-task means, pooled covariance"])
+    plain: list[float] = []
+    other: dict[str, list[float]] = {label: [] for label in labels}
     for fold in plan_folds(segs, 0):
         train = np.asarray(fold.train)
         counts = Counter(segs[i].key.task for i in train)
@@ -126,16 +142,42 @@ def main() -> None:
                                                   seg), seg))
             if args.experiment == "pooled":
                 mean = task_mean.get(seg.key.task, z.mean(axis=0))
-                generator = everyone.with_prior(replace(prior, mean=mean, cov=pooled_cov))
+                generators = [everyone.with_prior(replace(prior, mean=mean, cov=pooled_cov))]
+            elif args.experiment == "local":
+                generators = _local(segs, train, counts, e.min_group_trials, cache, seg, widths)
             else:
-                generator = _with_covariates(segs, curves, train, counts, settings, e.min_group_trials, cache, seg,
-                                             names, lam)
-            other.append(_rmse_deg(generator.generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s), seg))
-    a, b = np.array(plain), np.array(other)
-    what = f"covariates {names}" if args.experiment == "covariates" else "per-task means, pooled covariance"
-    print(f"{len(a)} held-out segments of dataset={cfg.dataset.name}: {what}, shrinkage {lam}")
-    print(f"median joint RMSE: fpca_map (per_task) {np.median(a):.3f} deg, {args.experiment} {np.median(b):.3f} deg; "
-          f"median paired difference {np.median(b - a):+.3f} deg, Wilcoxon p {wilcoxon(b, a).pvalue:.3g}")
+                generators = [_with_covariates(segs, curves, train, counts, settings, e.min_group_trials, cache, seg,
+                                               names, lam)]
+            for label, generator in zip(labels, generators, strict=True):
+                q = generator.generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
+                other[label].append(_rmse_deg(q, seg))
+    a = np.array(plain)
+    print(f"{len(a)} held-out segments of dataset={cfg.dataset.name}; fpca_map (per_task) {np.median(a):.3f} deg")
+    for label, values in other.items():
+        b = np.array(values)
+        shrunk = f", shrinkage {lam}" if args.experiment != "local" else ""
+        print(f"{args.experiment} ({label}{shrunk}): median joint RMSE {np.median(b):.3f} deg; "
+              f"median paired difference {np.median(b - a):+.3f} deg, Wilcoxon p {wilcoxon(b, a).pvalue:.3g}")
+
+
+def _local(segs, train, counts, min_group_trials, cache, seg, widths) -> list[FpcaMap]:
+    """The per-task ``fpca_map`` with its prior mean the kernel-weighted training mean, one per bandwidth factor."""
+    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
+    key = (group, "poses")
+    if key not in cache:
+        members = train[[group.holds(segs[j].key) for j in train]]
+        _, _, q_bar, alpha = cache[group]  # made by the plain per-task fpca_map of this segment
+        poses = np.stack([np.concatenate([segs[j].q_rad[0], segs[j].q_rad[-1]]) for j in members])
+        cache[key] = (score_vectors(q_bar, alpha), poses)
+    fpca, prior = cache[group][0], cache[group][1]
+    z, poses = cache[key]
+    d2 = np.sum((poses - np.concatenate([seg.q_rad[0], seg.q_rad[-1]])) ** 2, axis=1)
+    scale2 = max(float(np.median(d2)), 1e-12)
+    out = []
+    for b in widths:
+        w = np.exp(-(d2 - d2.min()) / (2.0 * b * b * scale2))  # less the nearest: no underflow to all zeros
+        out.append(fpca.with_prior(replace(prior, mean=(w @ z) / w.sum())))
+    return out
 
 
 def _with_covariates(segs, curves, train, counts, settings, min_group_trials, cache, seg, names, lam) -> FpcaMap:
