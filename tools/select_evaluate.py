@@ -16,13 +16,21 @@ each later step using the earlier choices):
    are, cut by the rule) among the rules that keep at least as many segments
    as the shipped rule;
 2. **fpca_map**: ``evaluate.n_components``, then ``evaluate.shrinkage``, by
-   ``fpca_map (per_task)``'s median joint RMSE;
+   ``fpca_map (per_task)``'s median joint RMSE; then **fpca_map_personal**'s
+   ``evaluate.personal_shrinkage`` by its ``k = 2`` rows' (``per_task``), on the
+   chosen basis;
 3. **promp**: ``evaluate.promp.n_weights_per_dim`` and ``covariance``, by
    ``promp (per_task)``'s;
 4. **dmp**: ``evaluate.dmp.n_weights_per_dim``, ``alpha_y`` and
    ``smooth_scaling``, by ``dmp (per_task)``'s, among the candidates whose
    median goal error is below :data:`MAX_GOAL_ERROR_RAD` (a soft spring-damper
    would otherwise trade reaching the goal for shape).
+
+In steps 2-4 the candidates are scored on the same segments, so they are also compared trial by
+trial: a candidate that another eligible one beats (a median paired difference below 0 with a
+paired Wilcoxon p-value below :data:`PAIRED_ALPHA`) is not eligible, however low its median. The
+median of the RMSEs can fall while most trials get a little worse; such a candidate is not closer
+to people.
 
 Prints the table (setting, candidates with their median joint RMSE, chosen,
 criterion); ``--write`` rewrites the ``evaluate:`` block of
@@ -42,8 +50,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from joblib import Parallel, delayed
+from scipy.stats import wilcoxon
 
 from pipeline.config import compose_config, resolve_config
 from pipeline.config.evaluate import EvaluateConfig, SegmentConfig
@@ -62,6 +72,7 @@ SEGMENT_CANDIDATES = {
 METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
     ("n_components", [2, 3, 4, 6, 8, 10, 12, 16, 20], "fpca_map"),
     ("shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map"),
+    ("personal_shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map_personal k=2"),
     ("promp.n_weights_per_dim", [5, 8, 10, 15], "promp"),
     ("promp.covariance", ["per_joint", "full"], "promp"),
     ("dmp.n_weights_per_dim", [5, 10, 20, 40], "dmp"),
@@ -72,6 +83,10 @@ METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
 
 #: A candidate whose method misses the goal by more than this (median over trials, rad) is not eligible.
 MAX_GOAL_ERROR_RAD = 0.01
+
+#: A method candidate that another candidate beats trial by trial at this level (paired Wilcoxon test) is not
+#: eligible, whatever its median: a lower median of the RMSEs can come with most trials a little worse.
+PAIRED_ALPHA = 0.05
 
 
 def _set(e: EvaluateConfig, key: str, value: Any) -> EvaluateConfig:
@@ -160,11 +175,34 @@ class Loso:
             for i, f in enumerate(folds))
         return pd.DataFrame([r for o in outcomes for r in o.rows])
 
+    def scores(self, e: EvaluateConfig, method: str) -> tuple[pd.Series, float]:
+        """Joint RMSE (deg) of ``method`` per scored trial (index subject, task, rep; per_task where learned) and
+        its median goal error (rad).
+
+        ``method`` may name ``fpca_map_personal``'s rows of one ``k``: ``"fpca_map_personal k=2"``.
+        """
+        name, _, k = method.partition(" k=")
+        if k:
+            e = replace(e, personal_k=[int(k)])
+        df = self.rows(e, [name])
+        ok = df[(df.method == name) & (df.status == "ok")]
+        if k:
+            ok = ok[ok.personal_k == int(k)]
+        return ok.set_index(["subject", "task", "rep"]).joint_rmse_deg, float(ok.goal_error_rad.median())
+
     def median(self, e: EvaluateConfig, method: str) -> tuple[float, float]:
-        """Median joint RMSE (deg) of ``method`` (per_task where learned) and its median goal error (rad)."""
-        df = self.rows(e, [method])
-        ok = df[(df.method == method) & (df.status == "ok")]
-        return float(ok.joint_rmse_deg.median()), float(ok.goal_error_rad.median())
+        """Median joint RMSE (deg) of ``method`` and its median goal error (rad) (:meth:`scores`)."""
+        rmse, goal = self.scores(e, method)
+        return float(rmse.median()), goal
+
+
+def beats(a: pd.Series, b: pd.Series, alpha: float = PAIRED_ALPHA) -> bool:
+    """Whether the scores ``a`` are closer than ``b`` on the trials both scored: a median paired difference
+    below 0 with a paired Wilcoxon p-value below ``alpha``."""
+    d = (a - b).dropna()
+    if d.size < 2 or not np.any(d != 0.0):
+        return False
+    return bool(np.median(d) < 0.0 and wilcoxon(d).pvalue < alpha)
 
 
 def _fmt(value: Any) -> str:
@@ -191,19 +229,31 @@ def search(loso: Loso, e: EvaluateConfig, log: Callable[[str], None]) -> tuple[E
                         "chosen": _fmt(best),
                         "criterion": "human_repeat median, among rules keeping the most segments"})
     for key, values, method in METHOD_CANDIDATES:
-        scores, goal = {}, {}
+        per_trial, scores, goal = {}, {}, {}
         for v in values:
-            scores[v], goal[v] = loso.median(_set(e, key, v), method)
+            per_trial[v], goal[v] = loso.scores(_set(e, key, v), method)
+            scores[v] = float(per_trial[v].median())
             log(f"  {key}={_fmt(v)}: {method} {scores[v]:.3f} deg, goal error {goal[v]:.1e} rad")
-        eligible = [v for v in values if goal[v] <= MAX_GOAL_ERROR_RAD] or list(values)
+        reach = [v for v in values if goal[v] <= MAX_GOAL_ERROR_RAD] or list(values)
+        beaten = {v: [u for u in reach if u != v and beats(per_trial[u], per_trial[v])] for v in reach}
+        eligible = [v for v in reach if not beaten[v]] or reach
         best = min(eligible, key=lambda v: scores[v])
         e = _set(e, key, best)
-        far = [v for v in values if v not in eligible]
         records.append({"setting": f"evaluate.{key}",
-                        "candidates": ", ".join(f"{_fmt(v)} ({s:.2f}{', misses the goal' if v in far else ''})"
+                        "candidates": ", ".join(f"{_fmt(v)} ({s:.2f}{_why_not(v, reach, beaten)})"
                                                 for v, s in scores.items()),
-                        "chosen": _fmt(best), "criterion": f"{method} (per_task) median"})
+                        "chosen": _fmt(best),
+                        "criterion": f"{method} (per_task) median, among candidates no other beats trial by trial"})
     return e, records
+
+
+def _why_not(v: Any, reach: list[Any], beaten: dict[Any, list[Any]]) -> str:
+    """Why candidate ``v`` was not eligible, for the table ("" if it was)."""
+    if v not in reach:
+        return ", misses the goal"
+    if beaten[v]:
+        return ", beaten by " + " and ".join(_fmt(u) for u in beaten[v])
+    return ""
 
 
 def _yaml_value(v: Any) -> str:
@@ -222,6 +272,7 @@ def evaluate_block(e: EvaluateConfig, records: list[dict], note: str) -> str:
              "# writes this block; the evaluate report repeats evaluate.selection).",
              "evaluate:", "  folds: 0              # leave one subject out",
              f"  n_components: {e.n_components}", f"  shrinkage: {_yaml_value(e.shrinkage)}",
+             f"  personal_shrinkage: {_yaml_value(e.personal_shrinkage)}",
              "  segments:", *[f"    {k}: {_yaml_value(getattr(e.segments, k))}" for k in seg_keys],
              "  promp:", f"    n_weights_per_dim: {e.promp.n_weights_per_dim}", f"    covariance: {e.promp.covariance}",
              "  dmp:", f"    n_weights_per_dim: {e.dmp.n_weights_per_dim}", f"    alpha_y: {e.dmp.alpha_y}",

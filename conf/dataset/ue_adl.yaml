@@ -30,6 +30,7 @@ evaluate:
   folds: 0              # leave one subject out
   n_components: 12
   shrinkage: 0.8
+  personal_shrinkage: 0.9
   segments:
     lowpass_hz: 4.0
     dip_prominence: 0.2
@@ -46,10 +47,11 @@ evaluate:
     - {setting: "evaluate.segments.lowpass_hz", candidates: "4.0 (3.67; 174 segments), 6.0 (4.11; 169 segments), 10.0 (3.80; 164 segments)", chosen: "4.0", criterion: "human_repeat median, among rules keeping the most segments"}
     - {setting: "evaluate.segments.dip_prominence", candidates: "0.1 (3.88; 173 segments), 0.2 (3.67; 174 segments), 0.3 (3.70; 175 segments)", chosen: "0.2", criterion: "human_repeat median, among rules keeping the most segments"}
     - {setting: "evaluate.segments.stop_frac", candidates: "0.03 (3.89; 174 segments), 0.05 (3.67; 174 segments), 0.1 (3.67; 174 segments)", chosen: "0.05", criterion: "human_repeat median, among rules keeping the most segments"}
-    - {setting: "evaluate.n_components", candidates: "2 (4.86), 3 (4.65), 4 (4.59), 6 (4.49), 8 (4.34), 10 (4.30), 12 (4.23), 16 (4.24), 20 (4.32)", chosen: "12", criterion: "fpca_map (per_task) median"}
-    - {setting: "evaluate.shrinkage", candidates: "null (Ledoit-Wolf) (4.23), 0.3 (4.63), 0.5 (4.51), 0.8 (4.22), 0.9 (4.27), 1.0 (4.41)", chosen: "0.8", criterion: "fpca_map (per_task) median"}
-    - {setting: "evaluate.promp.n_weights_per_dim", candidates: "5 (4.84), 8 (4.61), 10 (4.61), 15 (4.61)", chosen: "8", criterion: "promp (per_task) median"}
-    - {setting: "evaluate.promp.covariance", candidates: "per_joint (4.61), full (6.10)", chosen: "per_joint", criterion: "promp (per_task) median"}
-    - {setting: "evaluate.dmp.n_weights_per_dim", candidates: "5 (6.57), 10 (6.53), 20 (6.53), 40 (6.53)", chosen: "40", criterion: "dmp (per_task) median"}
-    - {setting: "evaluate.dmp.alpha_y", candidates: "5.0 (6.26, misses the goal), 10.0 (4.74, misses the goal), 15.0 (5.33), 25.0 (6.53), 50.0 (8.00)", chosen: "15.0", criterion: "dmp (per_task) median"}
-    - {setting: "evaluate.dmp.smooth_scaling", candidates: "False (5.33), True (4.66, misses the goal)", chosen: "False", criterion: "dmp (per_task) median"}
+    - {setting: "evaluate.n_components", candidates: "2 (4.86, beaten by 3 and 4 and 6 and 8 and 10 and 12 and 16 and 20), 3 (4.65, beaten by 4 and 6 and 8 and 10 and 12), 4 (4.59, beaten by 6 and 8 and 10 and 12), 6 (4.49, beaten by 8 and 10), 8 (4.34), 10 (4.30), 12 (4.23), 16 (4.24), 20 (4.32, beaten by 12 and 16)", chosen: "12", criterion: "fpca_map (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.shrinkage", candidates: "null (Ledoit-Wolf) (4.23), 0.3 (4.63, beaten by null (Ledoit-Wolf) and 0.5 and 0.8 and 0.9), 0.5 (4.51, beaten by 0.8), 0.8 (4.22), 0.9 (4.27), 1.0 (4.41, beaten by null (Ledoit-Wolf) and 0.8 and 0.9)", chosen: "0.8", criterion: "fpca_map (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.personal_shrinkage", candidates: "null (Ledoit-Wolf) (3.31), 0.3 (3.63, beaten by null (Ledoit-Wolf) and 0.5 and 0.8 and 0.9 and 1.0), 0.5 (3.50, beaten by null (Ledoit-Wolf) and 0.8 and 0.9), 0.8 (3.26), 0.9 (3.18), 1.0 (3.11, beaten by 0.8 and 0.9)", chosen: "0.9", criterion: "fpca_map_personal k=2 (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.promp.n_weights_per_dim", candidates: "5 (4.84, beaten by 8 and 10 and 15), 8 (4.61), 10 (4.61), 15 (4.61, beaten by 10)", chosen: "8", criterion: "promp (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.promp.covariance", candidates: "per_joint (4.61), full (6.10, beaten by per_joint)", chosen: "per_joint", criterion: "promp (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.dmp.n_weights_per_dim", candidates: "5 (6.57), 10 (6.53), 20 (6.53), 40 (6.53)", chosen: "40", criterion: "dmp (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.dmp.alpha_y", candidates: "5.0 (6.26, misses the goal), 10.0 (4.74, misses the goal), 15.0 (5.33), 25.0 (6.53, beaten by 15.0), 50.0 (8.00, beaten by 15.0 and 25.0)", chosen: "15.0", criterion: "dmp (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.dmp.smooth_scaling", candidates: "False (5.33), True (4.66, misses the goal)", chosen: "False", criterion: "dmp (per_task) median, among candidates no other beats trial by trial"}

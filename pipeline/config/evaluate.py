@@ -147,6 +147,10 @@ class EvaluateConfig:
     shrinkage: float | None = None
     # fpca_map_personal: how many of the held-out person's other repetitions of the task tune the prior (one row each)
     personal_k: list[int] = field(default_factory=lambda: [1, 2, 4])
+    # fpca_map_personal's between- and within-person covariances, shrunk towards their diagonals: null = the
+    # Ledoit-Wolf estimate of each, or a fixed value in [0, 1] (its own setting: a person's offset is another
+    # estimate than the population's spread)
+    personal_shrinkage: float | None = None
     min_group_trials: int = 10  # a task with fewer training segments learns from its task class (then from all tasks)
     n_samples: int = 100  # points of the normalised-time grid the training segments are resampled to
     promp: PrompConfig = field(default_factory=PrompConfig)
@@ -168,6 +172,8 @@ class EvaluateConfig:
         require(self.n_components >= 1, "evaluate.n_components", self.n_components, "must be >= 1")
         require(self.shrinkage is None or 0.0 <= self.shrinkage <= 1.0, "evaluate.shrinkage", self.shrinkage,
                 "must be null (Ledoit-Wolf) or lie in [0, 1]")
+        require(self.personal_shrinkage is None or 0.0 <= self.personal_shrinkage <= 1.0,
+                "evaluate.personal_shrinkage", self.personal_shrinkage, "must be null (Ledoit-Wolf) or lie in [0, 1]")
         require(len(self.personal_k) > 0 and all(int(k) >= 1 for k in self.personal_k)
                 and len(set(self.personal_k)) == len(self.personal_k), "evaluate.personal_k", list(self.personal_k),
                 "must list distinct repetition counts >= 1, at least one")

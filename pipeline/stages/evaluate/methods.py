@@ -79,8 +79,9 @@ time.
   (negative eigenvalues set to 0). Both are then shrunk towards their
   diagonal like ``fpca_map``'s prior (the correlations shrunk, the variances
   kept: ``(1 - lambda) S + lambda diag(S)``, ``lambda`` the fixed
-  ``evaluate.shrinkage`` or the Ledoit-Wolf estimate of the standardised
-  within-person residuals and person-mean deviations). Given the person's
+  ``evaluate.personal_shrinkage`` or the Ledoit-Wolf estimate of the standardised
+  within-person residuals and person-mean deviations; a setting of its own,
+  not ``fpca_map``'s ``evaluate.shrinkage``). Given the person's
   ``k`` repetitions' scores ``y_1..y_k`` (mean ``ybar``; each repetition
   projected onto the group's basis exactly as the training scores are,
   :func:`project_scores`), the offset's posterior is Gaussian,

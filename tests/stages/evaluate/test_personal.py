@@ -140,6 +140,27 @@ def test_a_persons_own_style_brings_the_motion_closer() -> None:
         np.median([plain[k]["joint_rmse_deg"] for k in personal])
 
 
+def test_the_personal_covariances_take_their_own_shrinkage_not_fpca_maps() -> None:
+    from dataclasses import replace
+
+    from pipeline.stages.evaluate.folds import Fold
+    from pipeline.stages.evaluate.protocol import evaluate_fold, segment_features
+    from tests.stages.evaluate.test_floors import _settings
+
+    segs = _people_segments(np.random.default_rng(6), n_people=6, n_reps=5)
+    fold = Fold(train=np.arange(25), test=np.arange(25, 30), test_subjects=(6,))
+
+    def personal_rmse(shrinkage: float, personal_shrinkage: float) -> list[float]:
+        settings = replace(_settings("fpca_map_personal"), shrinkage=shrinkage, personal_shrinkage=personal_shrinkage)
+        out = evaluate_fold(0, fold, segs, segment_features(segs, settings), {}, ("per_task",), settings, 2)
+        return [r["joint_rmse_deg"] for r in out.rows if r["method"] == "fpca_map_personal"]
+
+    mine = personal_rmse(0.3, 1.0)
+    assert len(mine) == 15  # 5 trials x k = 1, 2, 4
+    assert personal_rmse(0.8, 1.0) == mine  # fpca_map's shrinkage does not reach it
+    assert not np.allclose(personal_rmse(0.3, 0.3), mine)
+
+
 def test_results_table_and_report_name_each_k() -> None:
     from pipeline.core.artifacts.evaluate import results_table
     from pipeline.stages.evaluate.report import method_table, ratios

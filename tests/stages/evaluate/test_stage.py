@@ -228,6 +228,7 @@ def test_training_groups_fall_back_from_task_to_class_to_all() -> None:
     ("evaluate.folds=1", "evaluate.folds"),
     ("dataset.subjects=[1]", "at least two subjects"),
     ("evaluate.n_components=100", "evaluate.n_components"),
+    ("evaluate.personal_shrinkage=1.5", "evaluate.personal_shrinkage must be null"),
     ("evaluate.segments.onset_frac=0", "onset_frac"),
 ])
 def test_bad_options_fail_at_start_up(tmp_path, override, match) -> None:
