@@ -19,9 +19,11 @@ subprocess, after the stages it reads have made its inputs; target < 60 s),
 and prints its own per-phase log line beside it. ``--dataset ue_adl`` times it
 on the recorded default instead (the nine shipped participants, leave one
 subject out, every method; target < 120 s on 2 cores). ``--baseline REV``
-times the same stage, on the same inputs, at the commit ``REV`` too (checked
-out in a temporary git worktree, run with this interpreter), right after, and
-prints both side by side.
+times the same stage at the commit ``REV`` too (checked out in a temporary git
+worktree, run with this interpreter, under the same data roots), right after,
+and prints both side by side. Each output key holds a hash of the code that
+made it, so the baseline first makes (or finds cached) its own upstream
+outputs from the same recordings; only the evaluate run is timed.
 
 Without ``--basis`` it uses the stand-in basis of
 :func:`testkit.demo_basis.demo_basis` (8 components) with random
@@ -37,7 +39,12 @@ thread, as the stage's fold workers do.
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import subprocess
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +83,7 @@ def main() -> None:
     parser.add_argument("--stage", action="store_true", help="also time the evaluate stage on the default dataset")
     parser.add_argument("--dataset", default=None, help="with --stage: time it on this dataset config (ue_adl)")
     parser.add_argument("--baseline", default=None, metavar="REV",
-                        help="with --stage: also time the stage at this commit, on the same inputs")
+                        help="with --stage: also time the stage at this commit, under the same data roots")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
 
@@ -182,15 +189,19 @@ def main() -> None:
 STAGE_BUDGET_S = {None: 60.0, "ue_adl": 120.0}
 
 
+def _run(cmd: list[str], cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``cmd`` in ``cwd``; on a non-zero exit, its output is printed before the error."""
+    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        print(done.stdout + done.stderr, file=sys.stderr)
+        done.check_returncode()
+    return done
+
+
 def _stage_wall(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[float, list[str]]:
     """Wall time (s) of one forced ``+stage=evaluate`` run and its per-phase log lines."""
-    import re
-    import subprocess
-    import time
-
     start = time.perf_counter()
-    done = subprocess.run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd=cwd, check=True,
-                          capture_output=True, text=True, env=env)
+    done = _run(cmd + ["+stage=evaluate", "cache.force=[evaluate]"], cwd, env)
     wall = time.perf_counter() - start
     log = done.stderr + done.stdout
     phases = re.findall(r"evaluate: (read and cut.*)", log) + re.findall(r"evaluate: (\d+ motions scored.*?) in", log)
@@ -199,16 +210,14 @@ def _stage_wall(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) ->
 
 def time_stage(dataset: str | None = None, baseline: str | None = None) -> dict:
     """Wall time of ``+stage=evaluate`` (forced) on the default dataset or ``dataset=<name>``, its inputs made
-    first; with ``baseline`` (a commit) the same at that commit, on the same inputs (``paths.raw``, ``.processed``)."""
-    import os
-    import subprocess
-    import tempfile
-
+    first; with ``baseline`` (a commit) the same at that commit under the same data roots (``paths.raw``,
+    ``.processed``), its own upstream outputs made first (their keys hold the code's hash)."""
     cmd = [sys.executable, "-m", "pipeline", "tracking.enabled=false", "compute.progress=false"]
     if dataset:
         cmd.append(f"dataset={dataset}")
     # The stages evaluate reads (cached when present).
-    subprocess.run(cmd + ["+stage=[synth,calibrate,identify]"], cwd=ROOT, check=True, capture_output=True)
+    upstream = ["+stage=[synth,calibrate,identify]"]
+    _run(cmd + upstream, ROOT)
     wall, phases = _stage_wall(cmd, ROOT)
     budget = STAGE_BUDGET_S.get(dataset, 60.0)
     title = (f"the evaluate stage on {'dataset=' + dataset if dataset else 'the default dataset'} "
@@ -218,12 +227,12 @@ def time_stage(dataset: str | None = None, baseline: str | None = None) -> dict:
     if baseline:
         with tempfile.TemporaryDirectory() as tmp:
             tree = Path(tmp) / "baseline"
-            subprocess.run(["git", "worktree", "add", "--detach", str(tree), baseline], cwd=ROOT, check=True,
-                           capture_output=True)
+            _run(["git", "worktree", "add", "--detach", str(tree), baseline], ROOT)
             try:
                 paths = [f"paths.raw={ROOT / 'data/raw'}", f"paths.processed={ROOT / 'data/processed'}",
                          f"paths.shared={(ROOT / '../shared').resolve()}"]
                 env = {**os.environ, "PYTHONPATH": str(tree)}
+                _run(cmd + paths + upstream, tree, env)
                 base_wall, base_phases = _stage_wall(cmd + paths, tree, env)
             finally:
                 subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=False,

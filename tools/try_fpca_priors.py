@@ -5,11 +5,11 @@
     .venv/bin/python tools/try_fpca_priors.py pooled [--shrinkage 0.5] [override ...]
     .venv/bin/python tools/try_fpca_priors.py local [--bandwidths 0.25,0.5,1,2] [override ...]
 
-Both are scored against ``fpca_map (per_task)`` on every held-out segment of a recorded dataset
+Each is scored against ``fpca_map (per_task)`` on every held-out segment of a recorded dataset
 (default ``dataset=ue_adl``; run ``python -m pipeline dataset=ue_adl '+stage=[synth,calibrate,identify]'`` first,
 or give ``--identify``; the trials of the dataset's selection, as the evaluate stage reads them),
-and print the two median joint RMSEs (deg), their median paired difference and the paired
-Wilcoxon p-value. They are experiments, not methods of the stage: one
+and print the median joint RMSEs (deg) of both (``local``: one line per bandwidth), their median
+paired difference and the paired Wilcoxon p-value. They are experiments, not methods of the stage: one
 is kept only if it helps.
 
 * ``covariates``: ``fpca_map`` conditions its Gaussian prior over a trial's fPC scores ``z`` on
@@ -42,7 +42,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +50,10 @@ from scipy.stats import wilcoxon
 
 from pipeline.config import compose_config, resolve_config
 from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
+from pipeline.core.vocabulary.tasks import TaskTable
 from pipeline.stages.evaluate.methods import FpcaMap, ScorePrior, fit_score_prior, score_vectors, shrunk_covariance
 from pipeline.stages.evaluate.protocol import (
+    Group,
     HumanSegment,
     ModelSettings,
     fit_segment_basis,
@@ -74,13 +76,39 @@ def covariates(seg: HumanSegment, names: list[str]) -> np.ndarray:
     return np.array([COVARIATES[n](seg) for n in names])
 
 
-def _per_task_fpca(segs, curves, train, counts, settings, min_group_trials, cache, seg) -> np.ndarray:
-    """``fpca_map (per_task)``'s motion for ``seg`` (its group's model made once in ``cache``)."""
-    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
-    if group not in cache:
-        members = train[[group.holds(segs[j].key) for j in train]]
-        cache[group] = _fold_fpca(curves[members], settings)
-    return cache[group][0].generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
+@dataclass
+class FoldGroups:
+    """One fold's per-task training groups, as the evaluate stage forms them, and their models (made once)."""
+
+    segs: list[HumanSegment]
+    curves: np.ndarray  # (n_segments, n_samples, 7) rad, on the normalised-time grid
+    train: np.ndarray  # the fold's training segment indices
+    settings: ModelSettings
+    min_trials: int
+    tasks: TaskTable  # the dataset's task table: a lab's own classes group as in the stage
+    cache: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.counts = Counter(self.segs[i].key.task for i in self.train)
+
+    def group(self, seg: HumanSegment) -> Group:
+        """The per_task group ``fpca_map`` learns from for the held-out ``seg``."""
+        return training_group(seg.key.task, "per_task", self.counts, self.min_trials, self.tasks)
+
+    def members(self, group: Group) -> np.ndarray:
+        """The training segments of ``group`` (indices into ``segs``)."""
+        return self.train[[group.holds(self.segs[j].key, self.tasks) for j in self.train]]
+
+    def model(self, group: Group) -> tuple[FpcaMap, ScorePrior, np.ndarray, np.ndarray]:
+        """:func:`_fold_fpca` of ``group``'s segments."""
+        if group not in self.cache:
+            self.cache[group] = _fold_fpca(self.curves[self.members(group)], self.settings)
+        return self.cache[group]
+
+
+def _per_task_fpca(groups: FoldGroups, seg: HumanSegment) -> np.ndarray:
+    """``fpca_map (per_task)``'s motion for ``seg``."""
+    return groups.model(groups.group(seg))[0].generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
 
 
 def _fold_fpca(curves: np.ndarray, settings: ModelSettings) -> tuple[FpcaMap, ScorePrior, np.ndarray, np.ndarray]:
@@ -116,7 +144,8 @@ def main() -> None:
     cfg = resolve_config(compose_config(["+stage=evaluate", *args.overrides]))
     e = cfg.evaluate
     identify, raw_dir = chosen_inputs(cfg, args.identify, args.overrides, parser)
-    segs = Loso(cfg, identify, 1, raw_dir).segments(e)
+    loso = Loso(cfg, identify, 1, raw_dir)
+    segs = loso.segments(e)
     settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     default = settings.shrinkage if args.experiment == "covariates" else 0.5
     lam = default if args.shrinkage is None else args.shrinkage
@@ -128,8 +157,7 @@ def main() -> None:
     other: dict[str, list[float]] = {label: [] for label in labels}
     for fold in plan_folds(segs, 0):
         train = np.asarray(fold.train)
-        counts = Counter(segs[i].key.task for i in train)
-        cache: dict = {}
+        groups = FoldGroups(segs, curves, train, settings, e.min_group_trials, loso.tasks)
         if args.experiment == "pooled":
             everyone, prior, q_bar, alpha = _fold_fpca(curves[train], settings)
             z = score_vectors(q_bar, alpha)
@@ -138,16 +166,14 @@ def main() -> None:
             _, pooled_cov, _ = shrunk_covariance(z - np.stack([task_mean[int(t)] for t in tasks]), lam)
         for i in fold.test:
             seg = segs[i]
-            plain.append(_rmse_deg(_per_task_fpca(segs, curves, train, counts, settings, e.min_group_trials, cache,
-                                                  seg), seg))
+            plain.append(_rmse_deg(_per_task_fpca(groups, seg), seg))
             if args.experiment == "pooled":
                 mean = task_mean.get(seg.key.task, z.mean(axis=0))
                 generators = [everyone.with_prior(replace(prior, mean=mean, cov=pooled_cov))]
             elif args.experiment == "local":
-                generators = _local(segs, train, counts, e.min_group_trials, cache, seg, widths)
+                generators = _local(groups, seg, widths)
             else:
-                generators = [_with_covariates(segs, curves, train, counts, settings, e.min_group_trials, cache, seg,
-                                               names, lam)]
+                generators = [_with_covariates(groups, seg, names, lam)]
             for label, generator in zip(labels, generators, strict=True):
                 q = generator.generate(seg.q_rad[0], seg.q_rad[-1], seg.duration_s, seg.time_s)
                 other[label].append(_rmse_deg(q, seg))
@@ -160,17 +186,16 @@ def main() -> None:
               f"median paired difference {np.median(b - a):+.3f} deg, Wilcoxon p {wilcoxon(b, a).pvalue:.3g}")
 
 
-def _local(segs, train, counts, min_group_trials, cache, seg, widths) -> list[FpcaMap]:
+def _local(groups: FoldGroups, seg: HumanSegment, widths: list[float]) -> list[FpcaMap]:
     """The per-task ``fpca_map`` with its prior mean the kernel-weighted training mean, one per bandwidth factor."""
-    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
+    group = groups.group(seg)
+    fpca, prior, q_bar, alpha = groups.model(group)
     key = (group, "poses")
-    if key not in cache:
-        members = train[[group.holds(segs[j].key) for j in train]]
-        _, _, q_bar, alpha = cache[group]  # made by the plain per-task fpca_map of this segment
-        poses = np.stack([np.concatenate([segs[j].q_rad[0], segs[j].q_rad[-1]]) for j in members])
-        cache[key] = (score_vectors(q_bar, alpha), poses)
-    fpca, prior = cache[group][0], cache[group][1]
-    z, poses = cache[key]
+    if key not in groups.cache:
+        poses = np.stack([np.concatenate([groups.segs[j].q_rad[0], groups.segs[j].q_rad[-1]])
+                          for j in groups.members(group)])
+        groups.cache[key] = (score_vectors(q_bar, alpha), poses)
+    z, poses = groups.cache[key]
     d2 = np.sum((poses - np.concatenate([seg.q_rad[0], seg.q_rad[-1]])) ** 2, axis=1)
     scale2 = max(float(np.median(d2)), 1e-12)
     out = []
@@ -180,24 +205,20 @@ def _local(segs, train, counts, min_group_trials, cache, seg, widths) -> list[Fp
     return out
 
 
-def _with_covariates(segs, curves, train, counts, settings, min_group_trials, cache, seg, names, lam) -> FpcaMap:
+def _with_covariates(groups: FoldGroups, seg: HumanSegment, names: list[str], lam: float) -> FpcaMap:
     """The per-task ``fpca_map`` with its prior conditioned on ``seg``'s covariates ``names`` first."""
-    group = training_group(seg.key.task, "per_task", counts, min_group_trials)
+    group = groups.group(seg)
+    fpca, prior, q_bar, alpha = groups.model(group)
     key = (group, "covariates")
-    if key not in cache:
-        members = train[[group.holds(segs[j].key) for j in train]]
-        if group not in cache:
-            cache[group] = _fold_fpca(curves[members], settings)
-        _, _, q_bar, alpha = cache[group]
+    if key not in groups.cache:
         z = score_vectors(q_bar, alpha)
-        x = np.stack([covariates(segs[j], names) for j in members])
+        x = np.stack([covariates(groups.segs[j], names) for j in groups.members(group)])
         mean, cov, _ = shrunk_covariance(np.hstack([z, x]), lam)
         d = z.shape[1]
         gain = np.linalg.solve(cov[d:, d:], cov[d:, :d]).T  # S_zx S_xx^-1, (d, n_x)
         conditional = cov[:d, :d] - gain @ cov[d:, :d]
-        cache[key] = (mean, gain, (conditional + conditional.T) / 2.0)
-    fpca, prior = cache[group][0], cache[group][1]
-    mean, gain, conditional = cache[key]
+        groups.cache[key] = (mean, gain, (conditional + conditional.T) / 2.0)
+    mean, gain, conditional = groups.cache[key]
     d = gain.shape[0]
     shifted = replace(prior, mean=mean[:d] + gain @ (covariates(seg, names) - mean[d:]), cov=conditional)
     return fpca.with_prior(shifted)

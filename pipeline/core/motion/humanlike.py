@@ -72,9 +72,28 @@ def sparc(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float =
 
 def sparc_batch(speed: FloatArray, fs_hz: float, *, pad_level: int = 4, fc_hz: float = 10.0,
                 amp_threshold: float = 0.05) -> FloatArray:
-    """:func:`sparc` of ``k`` speed profiles on the same sampling, ``speed`` (k, n) -> (k,).
+    """:func:`sparc` of ``k`` speed profiles on the same sampling.
 
     One FFT call for all profiles; only the adaptive cut-off, which differs per profile, is a loop.
+
+    Parameters
+    ----------
+    speed : array, shape (k, n)
+        Speed profiles (any unit: SPARC is scale-free), sampled at ``fs_hz``.
+    fs_hz : float
+        Sampling rate (Hz).
+    pad_level : int
+        The FFT runs on ``2 ** (ceil(log2 n) + pad_level)`` points (zero padding).
+    fc_hz : float
+        Highest frequency of the arc (Hz).
+    amp_threshold : float
+        The arc runs from the first to the last frequency up to ``fc_hz`` whose normalised
+        magnitude is at least this (the adaptive cut-off).
+
+    Returns
+    -------
+    array, shape (k,)
+        SPARC of each profile (dimensionless; 0 for a profile that never moves or whose arc has one point).
     """
     speed = np.asarray(speed, dtype=float)
     out = np.zeros(speed.shape[0])

@@ -46,9 +46,9 @@ TIMELINE = "time"
 RGB = tuple[int, int, int]
 
 #: One colour per method (and per planned variant), the same in the 3D view, the plots and the legends.
-#: The learned methods and baselines take the matplotlib ``tab10`` colours the evaluate figure uses; the
-#: human is gold, which stands out on the viewer's dark theme and on its light one (a browser that prefers
-#: light colours opens the web viewer light, where white would vanish).
+#: The learned methods and baselines take matplotlib's ``tab10`` colours (the evaluate stage's figures take
+#: this table too); the human is gold, which stands out on the viewer's dark theme and on its light one (a
+#: browser that prefers light colours opens the web viewer light, where white would vanish).
 METHOD_COLORS: dict[str, RGB] = {
     "human": (230, 171, 2),
     "fpca_closed_form": (255, 127, 14),
@@ -231,7 +231,10 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID,
     The file is written under a temporary name and renamed when complete, so
     a crash never leaves a truncated ``.rrd`` behind; a full disk is a
     :class:`~pipeline.core.vocabulary.errors.DiskFullError` naming ``path``
-    (:func:`pipeline.core.io.files.atomic_path`). The recording id is the
+    (:func:`pipeline.core.io.files.atomic_path`), a file writer that stops on
+    any other error a :class:`RecordingWriterStopped` naming it, and a flush
+    whose file stops growing for :data:`FLUSH_STALL_S` is given up the same
+    way rather than waited on. The recording id is the
     run's (:func:`set_run`), so a run's files open as one recording; outside a
     run it is derived from the file name.
 
@@ -257,7 +260,7 @@ def recording(path: str | Path, application_id: str = APPLICATION_ID,
             _flush(rec, tmp)
             rec.disconnect()
     except RuntimeError as exc:
-        _raise_if_disk_full(path, exc, rec)
+        _raise_if_writer_failed(path, exc, rec)
         raise
 
 
@@ -318,7 +321,7 @@ def _flush(rec: rr.RecordingStream, tmp: Path) -> None:
                                          f"{FLUSH_STALL_S:.0f} s)")
 
 
-def _raise_if_disk_full(path: Path, exc: RuntimeError, rec: rr.RecordingStream) -> None:
+def _raise_if_writer_failed(path: Path, exc: RuntimeError, rec: rr.RecordingStream) -> None:
     """Raise :class:`~pipeline.core.vocabulary.errors.DiskFullError` for ``path`` if the writer stopped on a full disk.
 
     The SDK's exception rarely carries the cause (ENOSPC is in a log line), so
@@ -589,7 +592,7 @@ def restamp(source: str | Path, destination: str | Path, recording_id: str,
             _flush(rec, tmp)
             rec.disconnect()
     except RuntimeError as exc:
-        _raise_if_disk_full(destination, exc, rec)
+        _raise_if_writer_failed(destination, exc, rec)
         raise
     return destination
 

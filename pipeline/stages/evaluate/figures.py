@@ -3,8 +3,8 @@
 * ``evaluate_trials.png``: human against the methods for a few held-out
   trials. One row per trial (spread over the tasks): the joint the human
   moved most (angle against time, rad) and the joint-speed norm (rad/s), the
-  human in black, each method (per-task grouping, and the baselines) in its
-  colour.
+  human and each method (per-task grouping, and the baselines) in its colour
+  in the recordings (:func:`method_rgb`).
 * ``evaluate_rmse.png``: the distributions over trials of each method's joint
   RMSE (deg) and hand-path RMSE (mm), box plots (median, quartiles, 1.5 IQR
   whiskers), the human floors shaded.
@@ -24,6 +24,8 @@ from pipeline.core.vocabulary.types import FloatArray
 
 FIGURE_FILE = "evaluate_trials.png"
 DISTRIBUTION_FILE = "evaluate_rmse.png"
+
+
 def method_rgb(method: str) -> tuple[float, float, float]:
     """A method's colour in the figures, as matplotlib takes it: the recordings'
     (:func:`~pipeline.core.runs.rrlog.method_color`), so a method looks the same in the viewer, the plots

@@ -16,10 +16,17 @@ times ``time_s`` (n,) s (the segment's frames, shifted to start at 0), both
 * ``hand_rmse_mm``: ``sqrt(mean_k ||p(q_k) - p(q_h,k)||^2)``, ``p`` the hand
   centre by forward kinematics (:func:`hand_path`, with the subject's
   :class:`~pipeline.core.arm.geometry.ArmGeometry`);
-* smoothness (jerk norm, SPARC, speed peaks): :func:`trial_metrics` takes
-  them as a ``smoothness`` callable; the evaluation's
-  (:func:`pipeline.stages.evaluate.protocol.smoothness`) uses the plan stage's
-  definitions in :mod:`pipeline.core.motion.humanlike`.
+* smoothness (jerk norm, SPARC, speed peaks): :func:`score_motions` takes
+  them as a :data:`BatchSmoothness` callable (:func:`trial_metrics` a
+  :data:`Smoothness` one); the evaluation's
+  (:func:`pipeline.stages.evaluate.protocol.smoothness`, batched) uses the plan
+  stage's definitions in :mod:`pipeline.core.motion.humanlike`.
+
+The evaluation scores all methods' motions of a trial at once with
+:func:`score_motions`. The one-motion functions (:func:`joint_rmse_deg`,
+:func:`speed_correlation`, :func:`hand_rmse_mm`, ...) are the definitions
+written out plainly, for a user scoring one motion and for the tests, which
+hold the batch to them.
 """
 
 from __future__ import annotations

@@ -264,7 +264,8 @@ def _parts_per_fold(n_folds: int, n_jobs: int) -> int:
     """Parts to split each fold into (:func:`~pipeline.stages.evaluate.folds.fold_parts`): enough for about four
     jobs per worker, so that a few folds on a few workers do not leave one worker idle while another runs the
     last fold. A part builds only the models its tasks use: the per-task ones once in all, the all-tasks one
-    once per part. One worker: whole folds."""
+    once per part. One worker: whole folds. On a cluster (``compute.scheduler_address``) this machine's
+    ``compute.n_jobs`` stands in for the workers: their number is the cluster's, known only once jobs run."""
     from joblib import cpu_count
 
     workers = cpu_count() if n_jobs == -1 else max(int(n_jobs), 1)
