@@ -17,8 +17,8 @@ each later step using the earlier choices):
    as the shipped rule;
 2. **fpca_map**: ``evaluate.n_components``, then ``evaluate.shrinkage``, by
    ``fpca_map (per_task)``'s median joint RMSE; then **fpca_map_personal**'s
-   ``evaluate.personal_shrinkage`` by its ``k = 2`` rows' (``per_task``), on the
-   chosen basis;
+   ``evaluate.personal_shrinkage`` and ``personal_between_scale`` by its ``k = 2``
+   rows' (``per_task``), on the chosen basis;
 3. **promp**: ``evaluate.promp.n_weights_per_dim`` and ``covariance``, by
    ``promp (per_task)``'s;
 4. **dmp**: ``evaluate.dmp.n_weights_per_dim``, ``alpha_y`` and
@@ -73,6 +73,7 @@ METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
     ("n_components", [2, 3, 4, 6, 8, 10, 12, 16, 20], "fpca_map"),
     ("shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map"),
     ("personal_shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map_personal k=2"),
+    ("personal_between_scale", [0.5, 1.0, 2.0, 4.0, 10.0], "fpca_map_personal k=2"),
     ("promp.n_weights_per_dim", [5, 8, 10, 15], "promp"),
     ("promp.covariance", ["per_joint", "full"], "promp"),
     ("dmp.n_weights_per_dim", [5, 10, 20, 40], "dmp"),
@@ -273,6 +274,7 @@ def evaluate_block(e: EvaluateConfig, records: list[dict], note: str) -> str:
              "evaluate:", "  folds: 0              # leave one subject out",
              f"  n_components: {e.n_components}", f"  shrinkage: {_yaml_value(e.shrinkage)}",
              f"  personal_shrinkage: {_yaml_value(e.personal_shrinkage)}",
+             f"  personal_between_scale: {_yaml_value(e.personal_between_scale)}",
              "  segments:", *[f"    {k}: {_yaml_value(getattr(e.segments, k))}" for k in seg_keys],
              "  promp:", f"    n_weights_per_dim: {e.promp.n_weights_per_dim}", f"    covariance: {e.promp.covariance}",
              "  dmp:", f"    n_weights_per_dim: {e.dmp.n_weights_per_dim}", f"    alpha_y: {e.dmp.alpha_y}",

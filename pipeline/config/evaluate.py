@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -151,6 +152,9 @@ class EvaluateConfig:
     # Ledoit-Wolf estimate of each, or a fixed value in [0, 1] (its own setting: a person's offset is another
     # estimate than the population's spread)
     personal_shrinkage: float | None = None
+    # fpca_map_personal: the factor on the between-person covariance after its shrinkage (1: the moment estimate;
+    # > 1 leaves a person's offset more room than the few training people's plug-in estimate gives it)
+    personal_between_scale: float = 1.0
     min_group_trials: int = 10  # a task with fewer training segments learns from its task class (then from all tasks)
     n_samples: int = 100  # points of the normalised-time grid the training segments are resampled to
     promp: PrompConfig = field(default_factory=PrompConfig)
@@ -174,6 +178,8 @@ class EvaluateConfig:
                 "must be null (Ledoit-Wolf) or lie in [0, 1]")
         require(self.personal_shrinkage is None or 0.0 <= self.personal_shrinkage <= 1.0,
                 "evaluate.personal_shrinkage", self.personal_shrinkage, "must be null (Ledoit-Wolf) or lie in [0, 1]")
+        require(math.isfinite(self.personal_between_scale) and self.personal_between_scale >= 0.0,
+                "evaluate.personal_between_scale", self.personal_between_scale, "must be a finite number >= 0")
         require(len(self.personal_k) > 0 and all(int(k) >= 1 for k in self.personal_k)
                 and len(set(self.personal_k)) == len(self.personal_k), "evaluate.personal_k", list(self.personal_k),
                 "must list distinct repetition counts >= 1, at least one")

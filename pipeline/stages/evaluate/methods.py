@@ -81,7 +81,13 @@ time.
   kept: ``(1 - lambda) S + lambda diag(S)``, ``lambda`` the fixed
   ``evaluate.personal_shrinkage`` or the Ledoit-Wolf estimate of the standardised
   within-person residuals and person-mean deviations; a setting of its own,
-  not ``fpca_map``'s ``evaluate.shrinkage``). Given the person's
+  not ``fpca_map``'s ``evaluate.shrinkage``). The shrunk ``Sigma_b`` is then
+  multiplied by ``evaluate.personal_between_scale`` (``c``, 1 by default). The
+  moment estimate is unbiased, but a plug-in from a few training people
+  ignores its own uncertainty, and the posterior below then trusts the
+  population more than a new person warrants; ``c > 1`` is the empirical-Bayes
+  correction, chosen by leave-one-subject-out like the shrinkage (``c -> inf``
+  gives the person's own mean, ``c = 0`` ``fpca_map``). Given the person's
   ``k`` repetitions' scores ``y_1..y_k`` (mean ``ybar``; each repetition
   projected onto the group's basis exactly as the training scores are,
   :func:`project_scores`), the offset's posterior is Gaussian,
@@ -511,12 +517,14 @@ class PersonCovariances:
 
 
 def fit_person_covariances(z: FloatArray, person: np.ndarray, shrinkage: float | None = None, *,
-                           min_eig_rel: float = 1e-10) -> PersonCovariances:
+                           between_scale: float = 1.0, min_eig_rel: float = 1e-10) -> PersonCovariances:
     """``mu``, ``Sigma_b`` and ``Sigma_w`` of training score vectors ``z`` (n, d) of people ``person`` (n,).
 
     The estimators of the module docstring; ``shrinkage`` in [0, 1] fixes both coefficients, None
-    estimates each by Ledoit-Wolf. ``Sigma_w`` gets ``min_eig_rel`` times its largest eigenvalue on
-    the diagonal if it is singular. Needs at least two people and one person with two trials.
+    estimates each by Ledoit-Wolf; the shrunk ``Sigma_b`` is then multiplied by ``between_scale``
+    (>= 0; ``evaluate.personal_between_scale``). ``Sigma_w`` gets ``min_eig_rel`` times its largest
+    eigenvalue on the diagonal if it is singular. Needs at least two people and one person with two
+    trials.
     """
     z = np.asarray(z, dtype=float)
     person = np.asarray(person)
@@ -528,6 +536,8 @@ def fit_person_covariances(z: FloatArray, person: np.ndarray, shrinkage: float |
     n, n_people = z.shape[0], people.size
     if n_people < 2:
         raise ValueError(f"a between-person covariance needs at least two training people, got {n_people}")
+    if not (np.isfinite(between_scale) and between_scale >= 0.0):
+        raise ValueError(f"between_scale must be a finite number >= 0, got {between_scale}")
     if n - n_people < 1:
         raise ValueError("no training person has two repetitions: the within-person covariance is undefined")
     means = np.zeros((n_people, z.shape[1]))
@@ -542,7 +552,7 @@ def fit_person_covariances(z: FloatArray, person: np.ndarray, shrinkage: float |
     lam_w = _lw_coefficient(resid[n_p[idx] > 1]) if shrinkage is None else float(shrinkage)
     lam_b = _lw_coefficient(dev) if shrinkage is None else float(shrinkage)
     within = _shrunk_to_diagonal(within, lam_w)
-    between = _shrunk_to_diagonal(between, lam_b)
+    between = float(between_scale) * _shrunk_to_diagonal(between, lam_b)
     eig_w = np.linalg.eigvalsh(within)
     top = max(float(eig_w[-1]), 1e-300)
     if eig_w[0] < min_eig_rel * top:

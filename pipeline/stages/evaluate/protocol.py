@@ -258,6 +258,7 @@ class ModelSettings:
     dmp_regularization: float = 0.0
     personal_k: tuple[int, ...] = (1, 2, 4)
     personal_shrinkage: float | None = None
+    personal_between_scale: float = 1.0
 
     @classmethod
     def from_config(cls, evaluate: EvaluateConfig, fpca: FpcaConfig, basis_window: BasisWindow | tuple[float, float],
@@ -268,7 +269,7 @@ class ModelSettings:
                    p.n_weights_per_dim, p.n_steps, p.noise_std_rad, p.weight_ridge, str(p.covariance), int(seed),
                    evaluate.shrinkage, d.n_weights_per_dim, float(d.alpha_y), bool(d.smooth_scaling),
                    float(d.regularization), tuple(int(k) for k in evaluate.personal_k),
-                   evaluate.personal_shrinkage)
+                   evaluate.personal_shrinkage, float(evaluate.personal_between_scale))
 
 
 @dataclass
@@ -364,7 +365,8 @@ def build_group_model(group: Group, members: np.ndarray, features: SegmentFeatur
                         if subjects is None:
                             raise ValueError("the training segments' people were not given")
                         covariances = fit_person_covariances(score_vectors(q_bar, alpha), subjects,
-                                                             settings.personal_shrinkage)
+                                                             settings.personal_shrinkage,
+                                                             between_scale=settings.personal_between_scale)
                         model.personal = PersonalFpca(covariances, basis, FpcaMap(prior=prior, basis_values=values))
                         continue
                     model.methods[name] = FpcaMap(prior=prior, basis_values=values)

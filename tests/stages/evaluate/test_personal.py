@@ -77,6 +77,25 @@ def test_covariances_separate_between_and_within_person_spread() -> None:
         fit_person_covariances(z[::5], person[::5])
 
 
+def test_the_between_scale_multiplies_the_shrunk_between_person_covariance_alone() -> None:
+    z, person, offsets = _people(np.random.default_rng(4), n_people=8, n_reps=3, d=5, between=1.0, within=0.3)
+    plain = fit_person_covariances(z, person, shrinkage=0.5)
+    scaled = fit_person_covariances(z, person, shrinkage=0.5, between_scale=3.0)
+    np.testing.assert_allclose(scaled.between, 3.0 * plain.between, rtol=1e-12)
+    np.testing.assert_array_equal(scaled.within, plain.within)
+    np.testing.assert_array_equal(scaled.mean, plain.mean)
+    # More room for the offset: the prior's mean moves further from the population towards the person's own.
+    own = offsets[0] + np.random.default_rng(5).normal(0.0, 0.3, (2, 5))
+    gap = [np.linalg.norm(personal_prior(m, own).mean - own.mean(axis=0)) for m in (plain, scaled)]
+    assert gap[1] < gap[0]
+    # 0: nothing is learnt from the person (the prior is the population's mean).
+    none = fit_person_covariances(z, person, shrinkage=0.5, between_scale=0.0)
+    np.testing.assert_allclose(personal_prior(none, own).mean, none.mean, atol=1e-12)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="between_scale"):
+            fit_person_covariances(z, person, between_scale=bad)
+
+
 def test_projection_gives_the_fpcas_own_training_scores() -> None:
     rng = np.random.default_rng(4)
     grid = np.linspace(0.0, 1.0, _settings("fpca_map").n_samples)
@@ -159,6 +178,11 @@ def test_the_personal_covariances_take_their_own_shrinkage_not_fpca_maps() -> No
     assert len(mine) == 15  # 5 trials x k = 1, 2, 4
     assert personal_rmse(0.8, 1.0) == mine  # fpca_map's shrinkage does not reach it
     assert not np.allclose(personal_rmse(0.3, 0.3), mine)
+
+    scaled = replace(_settings("fpca_map_personal"), shrinkage=0.3, personal_shrinkage=1.0,
+                     personal_between_scale=4.0)
+    out = evaluate_fold(0, fold, segs, segment_features(segs, scaled), {}, ("per_task",), scaled, 2)
+    assert not np.allclose([r["joint_rmse_deg"] for r in out.rows if r["method"] == "fpca_map_personal"], mine)
 
 
 def test_results_table_and_report_name_each_k() -> None:

@@ -229,6 +229,7 @@ def test_training_groups_fall_back_from_task_to_class_to_all() -> None:
     ("dataset.subjects=[1]", "at least two subjects"),
     ("evaluate.n_components=100", "evaluate.n_components"),
     ("evaluate.personal_shrinkage=1.5", "evaluate.personal_shrinkage must be null"),
+    ("evaluate.personal_between_scale=-1", "evaluate.personal_between_scale must be a finite number"),
     ("evaluate.segments.onset_frac=0", "onset_frac"),
 ])
 def test_bad_options_fail_at_start_up(tmp_path, override, match) -> None:
