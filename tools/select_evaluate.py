@@ -15,7 +15,9 @@ each later step using the earlier choices):
    median joint RMSE of ``human_repeat`` (how alike one person's repetitions
    are, cut by the rule) among the rules that keep at least as many segments
    as the shipped rule;
-2. **fpca_map**: ``evaluate.n_components``, then ``evaluate.shrinkage``, by
+2. **fpca_map**: ``evaluate.n_components``, then ``evaluate.shrinkage``, then
+   the per-task groups' fallback size ``evaluate.min_group_trials`` (shared by
+   every learned method; judged by the primary method), by
    ``fpca_map (per_task)``'s median joint RMSE; then **fpca_map_personal**'s
    ``evaluate.personal_shrinkage`` and ``personal_between_scale`` by its ``k = 2``
    rows' (``per_task``), on the chosen basis;
@@ -28,7 +30,8 @@ each later step using the earlier choices):
 
 In steps 2-4 the candidates are scored on the same segments, so they are also compared trial by
 trial: a candidate that another eligible one beats (a median paired difference below 0 with a
-paired Wilcoxon p-value below :data:`PAIRED_ALPHA`) is not eligible, however low its median. The
+paired Wilcoxon p-value below :data:`PAIRED_ALPHA`) is not eligible, however low its median. Of
+candidates with the same median, the setting's current value (the schema's default) is kept. The
 median of the RMSEs can fall while most trials get a little worse; such a candidate is not closer
 to people.
 
@@ -72,6 +75,7 @@ SEGMENT_CANDIDATES = {
 METHOD_CANDIDATES: list[tuple[str, list[Any], str]] = [
     ("n_components", [2, 3, 4, 6, 8, 10, 12, 16, 20], "fpca_map"),
     ("shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map"),
+    ("min_group_trials", [5, 10, 20, 30, 60], "fpca_map"),
     ("personal_shrinkage", [None, 0.3, 0.5, 0.8, 0.9, 1.0], "fpca_map_personal k=2"),
     ("personal_between_scale", [0.5, 1.0, 2.0, 4.0, 10.0], "fpca_map_personal k=2"),
     ("promp.n_weights_per_dim", [5, 8, 10, 15], "promp"),
@@ -238,7 +242,8 @@ def search(loso: Loso, e: EvaluateConfig, log: Callable[[str], None]) -> tuple[E
         reach = [v for v in values if goal[v] <= MAX_GOAL_ERROR_RAD] or list(values)
         beaten = {v: [u for u in reach if u != v and beats(per_trial[u], per_trial[v])] for v in reach}
         eligible = [v for v in reach if not beaten[v]] or reach
-        best = min(eligible, key=lambda v: scores[v])
+        current = _get(e, key)  # a tie keeps the setting it had (the schema's default, or an earlier choice)
+        best = min(eligible, key=lambda v: (scores[v], v != current))
         e = _set(e, key, best)
         records.append({"setting": f"evaluate.{key}",
                         "candidates": ", ".join(f"{_fmt(v)} ({s:.2f}{_why_not(v, reach, beaten)})"
@@ -273,6 +278,7 @@ def evaluate_block(e: EvaluateConfig, records: list[dict], note: str) -> str:
              "# writes this block; the evaluate report repeats evaluate.selection).",
              "evaluate:", "  folds: 0              # leave one subject out",
              f"  n_components: {e.n_components}", f"  shrinkage: {_yaml_value(e.shrinkage)}",
+             f"  min_group_trials: {e.min_group_trials}",
              f"  personal_shrinkage: {_yaml_value(e.personal_shrinkage)}",
              f"  personal_between_scale: {_yaml_value(e.personal_between_scale)}",
              "  segments:", *[f"    {k}: {_yaml_value(getattr(e.segments, k))}" for k in seg_keys],

@@ -30,6 +30,7 @@ evaluate:
   folds: 0              # leave one subject out
   n_components: 12
   shrinkage: 0.8
+  min_group_trials: 10
   personal_shrinkage: 0.9
   personal_between_scale: 4.0
   segments:
@@ -50,6 +51,7 @@ evaluate:
     - {setting: "evaluate.segments.stop_frac", candidates: "0.03 (3.89; 174 segments), 0.05 (3.67; 174 segments), 0.1 (3.67; 174 segments)", chosen: "0.05", criterion: "human_repeat median, among rules keeping the most segments"}
     - {setting: "evaluate.n_components", candidates: "2 (4.86, beaten by 3 and 4 and 6 and 8 and 10 and 12 and 16 and 20), 3 (4.65, beaten by 4 and 6 and 8 and 10 and 12), 4 (4.59, beaten by 6 and 8 and 10 and 12), 6 (4.49, beaten by 8 and 10), 8 (4.34), 10 (4.30), 12 (4.23), 16 (4.24), 20 (4.32, beaten by 12 and 16)", chosen: "12", criterion: "fpca_map (per_task) median, among candidates no other beats trial by trial"}
     - {setting: "evaluate.shrinkage", candidates: "null (Ledoit-Wolf) (4.23), 0.3 (4.63, beaten by null (Ledoit-Wolf) and 0.5 and 0.8 and 0.9), 0.5 (4.51, beaten by 0.8), 0.8 (4.22), 0.9 (4.27), 1.0 (4.41, beaten by null (Ledoit-Wolf) and 0.8 and 0.9)", chosen: "0.8", criterion: "fpca_map (per_task) median, among candidates no other beats trial by trial"}
+    - {setting: "evaluate.min_group_trials", candidates: "5 (4.22), 10 (4.22), 20 (4.22), 30 (4.22), 60 (4.27)", chosen: "10", criterion: "fpca_map (per_task) median, among candidates no other beats trial by trial"}
     - {setting: "evaluate.personal_shrinkage", candidates: "null (Ledoit-Wolf) (3.31), 0.3 (3.63, beaten by null (Ledoit-Wolf) and 0.5 and 0.8 and 0.9 and 1.0), 0.5 (3.50, beaten by null (Ledoit-Wolf) and 0.8 and 0.9), 0.8 (3.26), 0.9 (3.18), 1.0 (3.11, beaten by 0.8 and 0.9)", chosen: "0.9", criterion: "fpca_map_personal k=2 (per_task) median, among candidates no other beats trial by trial"}
     - {setting: "evaluate.personal_between_scale", candidates: "0.5 (3.27, beaten by 1.0 and 2.0 and 4.0), 1.0 (3.18), 2.0 (3.06), 4.0 (3.05), 10.0 (3.12, beaten by 2.0 and 4.0)", chosen: "4.0", criterion: "fpca_map_personal k=2 (per_task) median, among candidates no other beats trial by trial"}
     - {setting: "evaluate.promp.n_weights_per_dim", candidates: "5 (4.84, beaten by 8 and 10 and 15), 8 (4.61), 10 (4.61), 15 (4.61, beaten by 10)", chosen: "8", criterion: "promp (per_task) median, among candidates no other beats trial by trial"}
