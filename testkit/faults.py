@@ -3,13 +3,16 @@
 Used by ``tests/test_faults*.py`` and ``tests/core/runs``: damage to a cached
 file (:func:`flip_bytes`, checked with :func:`sha256`), another writer holding
 an MLflow SQLite store (:func:`runs_created` to wait for the run,
-:func:`lock_store` to hold it), and the worker processes of a run about to be
-killed (:func:`children_once_up`).
+:func:`lock_store` to hold it; :func:`communicate_store_locked` for a run that
+finds it held once its run exists), and the worker processes of a run about to be
+killed (:func:`children_once_up`, then :func:`survivors_of_killing`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import signal
 import sqlite3
 import subprocess
 import time
@@ -52,6 +55,31 @@ def lock_store(db: Path) -> sqlite3.Connection:
     return lock
 
 
+def communicate_store_locked(run: subprocess.Popen, db: Path, timeout_s: float = 600.0) -> tuple[str, bool]:
+    """Wait for ``run`` (text output on a pipe) while another writer holds its MLflow store ``db`` from the moment
+    the run is created there to the end: its output, and whether the store was locked while ``run`` still went on.
+
+    The run is created by MLflow's helper process once MLflow has imported (seconds), so ``run`` must work for
+    longer than that for the lock to fall mid-run. The lock is released, and ``run`` killed if it is still going,
+    however this returns.
+    """
+    lock, mid_run = None, False
+    try:
+        while lock is None and run.poll() is None:
+            time.sleep(0.2)
+            if runs_created(db):
+                lock = lock_store(db)
+                mid_run = run.poll() is None  # not when the run had ended while the lock was being taken
+        out, _ = run.communicate(timeout=timeout_s)
+    finally:
+        if run.poll() is None:
+            run.kill()
+        if lock is not None:
+            lock.rollback()
+            lock.close()
+    return out, mid_run
+
+
 def children_once_up(run: subprocess.Popen, timeout_s: float) -> list[psutil.Process]:
     """The child processes of ``run`` once at least two are up (a process pool's workers, loky's resource tracker),
     a second later (the pool's full set); empty if none started within ``timeout_s`` or ``run`` ended first."""
@@ -67,3 +95,14 @@ def children_once_up(run: subprocess.Popen, timeout_s: float) -> list[psutil.Pro
             break
         time.sleep(0.1)
     return []
+
+
+def survivors_of_killing(run: subprocess.Popen, children: list[psutil.Process],
+                         timeout_s: float = 10.0) -> list[psutil.Process]:
+    """SIGKILL to ``run``'s pid alone (not its group), then the ``children`` still running ``timeout_s`` after."""
+    import psutil
+
+    os.kill(run.pid, signal.SIGKILL)
+    run.wait()
+    _, alive = psutil.wait_procs(children, timeout=timeout_s)
+    return [p for p in alive if p.is_running()]

@@ -19,7 +19,7 @@ import pytest
 from pipeline.core.vocabulary.errors import DataError
 from pipeline.stages.synth.formats import C3D_DEC, read_c3d, read_recording, write_c3d
 from testkit.c3d_files import to_integer, to_processor
-from testkit.faults import children_once_up
+from testkit.faults import children_once_up, survivors_of_killing
 from testkit.pipeline_helpers import REPO, data_overrides
 
 NAMES = ("RSHO1", "RUAR1", "RHAN1")
@@ -93,10 +93,7 @@ def test_killing_only_the_main_process_ends_its_workers(tmp_path: Path) -> None:
     try:
         children = children_once_up(run, 120.0)
         assert children, "no worker process started"
-        os.kill(run.pid, signal.SIGKILL)
-        run.wait()
-        _, alive = psutil.wait_procs(children, timeout=10.0)
-        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in alive if p.is_running()]
+        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in survivors_of_killing(run, children)]
         assert not left, left
     finally:
         for p in psutil.Process(os.getpid()).children(recursive=True):  # only what this test started
@@ -121,10 +118,7 @@ def test_killing_only_a_sweeps_main_process_ends_the_launchers_workers(tmp_path:
         time.sleep(2.0)  # each job past its start
         children = psutil.Process(run.pid).children(recursive=True)
         assert len(children) >= 2, children
-        os.kill(run.pid, signal.SIGKILL)
-        run.wait()
-        _, alive = psutil.wait_procs(children, timeout=10.0)
-        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in alive if p.is_running()]
+        left = [(p.pid, " ".join(p.cmdline())[:120]) for p in survivors_of_killing(run, children)]
         assert not left, left
     finally:
         with contextlib.suppress(ProcessLookupError):

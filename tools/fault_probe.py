@@ -27,7 +27,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from testkit.faults import children_once_up, flip_bytes, lock_store, runs_created, sha256
+from pipeline.core.vocabulary.tasks import TASKS
+from testkit.faults import (
+    children_once_up,
+    communicate_store_locked,
+    flip_bytes,
+    runs_created,
+    sha256,
+    survivors_of_killing,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 UE_ADL = REPO.parent / "shared" / "data" / "ue_adl"
@@ -230,8 +238,6 @@ print('frames', read_recording({str(folder / 'cut.c3d')!r}).markers_mm.shape[0])
 
 
 def case_kill_main(w: Work) -> Row:
-    import psutil
-
     root = w.root / "kill-main"
     shutil.rmtree(root, ignore_errors=True)
     cmd = [sys.executable, "-m", "pipeline", "+stage=synth", *w.paths(root), "dataset.name=k", "dataset.subjects=8",
@@ -244,10 +250,7 @@ def case_kill_main(w: Work) -> Row:
         if not children:
             return Row("kill -9 of the main pid during synth (n_jobs=2)", "no worker left after 10 s",
                        "no worker started", False)
-        os.kill(run.pid, signal.SIGKILL)
-        run.wait()
-        _, alive = psutil.wait_procs(children, timeout=10.0)
-        left = [p.pid for p in alive if p.is_running()]
+        left = survivors_of_killing(run, children)
         return Row("kill -9 of the main pid during synth (n_jobs=2)", "no worker left after 10 s",
                    f"{len(children)} children, {len(left)} alive after 10 s", not left)
     finally:
@@ -309,27 +312,18 @@ def case_mlflow_locked(w: Work) -> Row:
     shutil.rmtree(root, ignore_errors=True)
     root.mkdir(parents=True)
     db = root / "mlflow.db"
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *_tracked(root, db, "synth", "calibrate"),
-                             f"hydra.run.dir={root / 'run'}"], cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+    # Stages that outlast MLflow's import in the helper process, which creates the run (communicate_store_locked).
+    longer = ["dataset.subjects=6", f"dataset.tasks=[{','.join(map(str, TASKS))}]", "dataset.reps=2"]
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *_tracked(root, db, "synth", "calibrate", "identify"),
+                             *longer, f"hydra.run.dir={root / 'run'}"],
+                            cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lock = None
-    try:
-        while lock is None and proc.poll() is None:
-            time.sleep(0.2)
-            if runs_created(db):
-                lock = lock_store(db)
-        out, _ = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        if lock is not None:
-            lock.rollback()
-            lock.close()
+    out, locked = communicate_store_locked(proc, db)
     errors = [line for line in out.splitlines() if "[ERROR]" in line]
     one = len(errors) == 1 and "[SQL" not in out
     return Row("MLflow store locked once the run exists, to the end", "exit non-zero, one error line, no SQL dump",
                f"exit {proc.returncode}, {len(errors)} error line(s): {short(errors[-1] if errors else '-', 70)}",
-               lock is not None and proc.returncode != 0 and one)
+               locked and proc.returncode != 0 and one)
 
 
 def _refused(w: Work, case: str, override: str, check: Callable[[Path], bool]) -> Row:

@@ -26,7 +26,7 @@ from pipeline.core.runs.tracking import (
     stage_metrics,
 )
 from pipeline.core.vocabulary.errors import TrackingError
-from testkit.faults import lock_store, runs_created
+from testkit.faults import communicate_store_locked, lock_store
 
 
 def fake_run(root: Path, name: str = "job", n_components: int = 3, residual: float = 0.8) -> Path:
@@ -273,30 +273,17 @@ def test_a_store_locked_mid_run_is_a_warning_when_not_required(tmp_path: Path, c
 @pytest.mark.slow
 def test_a_run_whose_store_is_locked_mid_run_exits_2_with_one_line(tmp_path: Path) -> None:
     """The real command line: the store is locked once the MLflow run exists, and stays locked to the end."""
-    import time
-
     from testkit.pipeline_helpers import REPO, data_overrides
 
     db = tmp_path / "mlflow.db"
     overrides = [o for o in data_overrides(tmp_path) if not o.startswith("tracking.")]
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "+stage=[synth,calibrate]", *overrides,
-                             "dataset.subjects=[1,2]", "dataset.tasks=[1]", "dataset.reps=1", f"tracking.uri=sqlite:///{db}",
+    # Stages that outlast MLflow's import in the helper process, which creates the run (communicate_store_locked).
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "+stage=[synth,calibrate,identify]", *overrides,
+                             "dataset.subjects=6", "dataset.reps=2", f"tracking.uri=sqlite:///{db}",
                              "tracking.lock_timeout_s=1", f"hydra.run.dir={tmp_path / 'run'}"],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lock = None
-    try:
-        while lock is None and proc.poll() is None:
-            time.sleep(0.2)
-            if runs_created(db):
-                lock = lock_store(db)
-        out, _ = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        if lock is not None:
-            lock.rollback()
-            lock.close()
-    assert lock is not None, out[-2000:]  # the run was created while the stages worked
+    out, locked = communicate_store_locked(proc, db)
+    assert locked, out[-2000:]  # the run was created while the stages worked
     assert proc.returncode == 2, out[-2000:]
     errors = [line for line in out.splitlines() if "[ERROR]" in line]
     assert len(errors) == 1 and "not recorded: " in errors[0] and f"tracking.uri=sqlite:///{db}" in errors[0]
