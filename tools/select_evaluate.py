@@ -61,8 +61,8 @@ from scipy.stats import wilcoxon
 from pipeline.config import compose_config, resolve_config
 from pipeline.config.evaluate import EvaluateConfig, SegmentConfig
 from pipeline.core.artifacts.joints import read_joints
-from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, evaluate_fold, plan_folds, segment_features
-from pipeline.stages.evaluate.stage import _trials
+from pipeline.stages.evaluate.protocol import ModelSettings, cut_segments, plan_folds, segment_features
+from pipeline.stages.evaluate.stage import _fold_job, _FoldJob, _trials
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,14 +105,6 @@ def _set(e: EvaluateConfig, key: str, value: Any) -> EvaluateConfig:
 def _get(e: EvaluateConfig, key: str) -> Any:
     head, _, tail = key.partition(".")
     return getattr(getattr(e, head), tail) if tail else getattr(e, head)
-
-
-def _one_fold(i, fold, segments, features, settings, min_group_trials, tasks):
-    """One fold on one BLAS thread (the folds run in parallel; see the evaluate stage's fold job)."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):
-        return evaluate_fold(i, fold, segments, features, {}, ("per_task",), settings, min_group_trials, tasks=tasks)
 
 
 def stage_inputs(cfg) -> tuple[Path, Path]:
@@ -176,7 +168,9 @@ class Loso:
         features = segment_features(segments, settings)
         folds = plan_folds(segments, 0)
         outcomes = Parallel(n_jobs=self.n_jobs)(
-            delayed(_one_fold)(i, f, segments, features, settings, e.min_group_trials, self.tasks)
+            # the stage's fold job (one BLAS thread); no hand geometry, no motions kept: joint RMSE is the criterion
+            delayed(_fold_job)(_FoldJob(i, f, segments, features, {}, ("per_task",), settings, e.min_group_trials,
+                                        frozenset(), self.tasks))
             for i, f in enumerate(folds))
         return pd.DataFrame([r for o in outcomes for r in o.rows])
 

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -50,16 +50,15 @@ from scipy.stats import wilcoxon
 
 from pipeline.config import compose_config, resolve_config
 from pipeline.core.motion.trajectory import BasisInterpolant, resolve_window
-from pipeline.core.vocabulary.tasks import TaskTable
 from pipeline.stages.evaluate.methods import FpcaMap, ScorePrior, fit_score_prior, score_vectors, shrunk_covariance
 from pipeline.stages.evaluate.protocol import (
+    FoldData,
     Group,
     HumanSegment,
     ModelSettings,
     fit_segment_basis,
     plan_folds,
     segment_features,
-    training_group,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -78,31 +77,28 @@ def covariates(seg: HumanSegment, names: list[str]) -> np.ndarray:
 
 @dataclass
 class FoldGroups:
-    """One fold's per-task training groups, as the evaluate stage forms them, and their models (made once)."""
+    """One fold's per-task training groups, as the evaluate stage forms them (its :class:`FoldData`), and the
+    experiments' models of them (made once)."""
 
-    segs: list[HumanSegment]
-    curves: np.ndarray  # (n_segments, n_samples, 7) rad, on the normalised-time grid
-    train: np.ndarray  # the fold's training segment indices
-    settings: ModelSettings
-    min_trials: int
-    tasks: TaskTable  # the dataset's task table: a lab's own classes group as in the stage
+    data: FoldData
     cache: dict = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        self.counts = Counter(self.segs[i].key.task for i in self.train)
+    @property
+    def segs(self) -> Sequence[HumanSegment]:
+        return self.data.segments
 
     def group(self, seg: HumanSegment) -> Group:
         """The per_task group ``fpca_map`` learns from for the held-out ``seg``."""
-        return training_group(seg.key.task, "per_task", self.counts, self.min_trials, self.tasks)
+        return self.data.group(seg.key.task, "per_task")
 
     def members(self, group: Group) -> np.ndarray:
         """The training segments of ``group`` (indices into ``segs``)."""
-        return self.train[[group.holds(self.segs[j].key, self.tasks) for j in self.train]]
+        return self.data.members(group)
 
     def model(self, group: Group) -> tuple[FpcaMap, ScorePrior, np.ndarray, np.ndarray]:
         """:func:`_fold_fpca` of ``group``'s segments."""
         if group not in self.cache:
-            self.cache[group] = _fold_fpca(self.curves[self.members(group)], self.settings)
+            self.cache[group] = _fold_fpca(self.data.features.curves[self.members(group)], self.data.settings)
         return self.cache[group]
 
 
@@ -149,17 +145,18 @@ def main() -> None:
     settings = ModelSettings.from_config(e, cfg.fpca, cfg.plan.window(), cfg.plan.time_warp, cfg.seed)
     default = settings.shrinkage if args.experiment == "covariates" else 0.5
     lam = default if args.shrinkage is None else args.shrinkage
-    curves = segment_features(segs, settings).curves
+    features = segment_features(segs, settings)
     widths = [float(b) for b in args.bandwidths.split(",")]
     labels = ([f"bandwidth {b:g}" for b in widths] if args.experiment == "local"
               else [f"covariates {names}" if args.experiment == "covariates" else "per-task means, pooled covariance"])
     plain: list[float] = []
     other: dict[str, list[float]] = {label: [] for label in labels}
-    for fold in plan_folds(segs, 0):
+    for index, fold in enumerate(plan_folds(segs, 0)):
         train = np.asarray(fold.train)
-        groups = FoldGroups(segs, curves, train, settings, e.min_group_trials, loso.tasks)
+        groups = FoldGroups(FoldData(index, segs, features, train, np.asarray(fold.test), settings, e.min_group_trials,
+                                     loso.tasks))
         if args.experiment == "pooled":
-            everyone, prior, q_bar, alpha = _fold_fpca(curves[train], settings)
+            everyone, prior, q_bar, alpha = _fold_fpca(features.curves[train], settings)
             z = score_vectors(q_bar, alpha)
             tasks = np.array([segs[i].key.task for i in train])
             task_mean = {int(t): z[tasks == t].mean(axis=0) for t in np.unique(tasks)}
