@@ -609,11 +609,7 @@ class PersonalFpca:
 
 def resample_segment(time_s: FloatArray, q: FloatArray, n_steps: int) -> FloatArray:
     """A segment (n,) s, (n, 7) rad linearly resampled at ``n_steps`` points of normalised time -> (n_steps, 7)."""
-    t = np.asarray(time_s, dtype=float)
-    q = np.asarray(q, dtype=float)
-    u = (t - t[0]) / (t[-1] - t[0])
-    grid = np.linspace(0.0, 1.0, n_steps)
-    return np.stack([np.interp(grid, u, q[:, j]) for j in range(q.shape[1])], axis=1)
+    return resample_at(time_s, q, np.linspace(0.0, 1.0, n_steps))
 
 
 def promp_weights(segments: Sequence[tuple[FloatArray, FloatArray]], *, n_weights_per_dim: int = 10, n_steps: int = 100,
